@@ -1,0 +1,123 @@
+//! Zero-order-hold discretisation of the linearisation, with its affine term.
+//!
+//! About a point `(x̄, T̄)` with `f̄ = f(x̄, T̄, d)`, the deviation `y = x − x̄` obeys
+//! `ẏ = A y + B (T − T̄) + f̄`. Holding T over one period `h` gives exactly
+//! ```text
+//! x⁺ = x̄ + Γ f̄ + Ad (x − x̄) + Bd (T − T̄),   Ad = e^{A h},  Γ = ∫₀ʰ e^{A s} ds,  Bd = Γ B
+//! ```
+//! i.e. `x⁺ = Ad x + Bd T + cd` with `cd = x̄ + Γ f̄ − Ad x̄ − Bd T̄`.
+//!
+//! Two ways to compute it: [`Discretiser::Exact`] exponentiates the 19×19 augmented
+//! matrix `[[A, B, f̄], [0, 0, 0]] h` (Padé with scaling and squaring); the hot-path
+//! default [`Discretiser::Series`] evaluates Γ by a Horner-form Taylor series, then
+//! `Ad = I + A Γ`. At the control periods used (h ≤ 0.05 s) `‖A h‖` is small and A is
+//! nearly nilpotent (positions ← velocities ← attitude ← rates), so a handful of terms
+//! meets round-off; the tests measure the gap against the exact form.
+
+use nalgebra::SMatrix;
+
+use crate::dynamics::Jacobians;
+use crate::state::*;
+
+/// `x⁺ ≈ x̄ + drift + Ad (x − x̄) + Bd (T − T̄)` over one hold period.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DiscreteLinearisation {
+    pub Ad: MatA,
+    pub Bd: MatB,
+    /// `Γ f̄`: where the linearisation point itself goes in one period, minus `x̄`.
+    pub drift: State,
+}
+
+impl DiscreteLinearisation {
+    /// The affine term of `x⁺ = Ad x + Bd T + cd` for the linearisation point `(x̄, T̄)`.
+    #[must_use]
+    pub fn cd(&self, x_bar: &State, t_bar: &Thrusts) -> State {
+        x_bar + self.drift - self.Ad * x_bar - self.Bd * t_bar
+    }
+
+    /// One-step prediction of the linear model.
+    #[must_use]
+    pub fn predict(&self, x_bar: &State, t_bar: &Thrusts, x: &State, t: &Thrusts) -> State {
+        x_bar + self.drift + self.Ad * (x - x_bar) + self.Bd * (t - t_bar)
+    }
+}
+
+/// How the zero-order hold is computed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Discretiser {
+    /// Matrix exponential of the augmented matrix: the reference.
+    Exact,
+    /// Taylor series of Γ with this many terms (`Ad` then carries one more).
+    Series(usize),
+    /// Taylor series with as many terms as the bound `‖A h‖ᵏ / (k+1)! < tol` asks
+    /// (∞-norm), at most 20. The bound ignores A's near-nilpotency, so it overshoots
+    /// the terms really needed by two or three.
+    Adaptive { tol: f64 },
+}
+
+impl Default for Discretiser {
+    /// Adaptive to 1e-13: the tests measure below 1e-11 relative against
+    /// [`Discretiser::Exact`] at 100, 50 and 20 Hz on harsh random points (1.2 rad
+    /// attitudes, 3 rad/s rates), far under the QP tolerance of 1e-8.
+    fn default() -> Self {
+        Self::Adaptive { tol: 1e-13 }
+    }
+}
+
+/// Number of series terms the bound `‖M‖ᵏ / (k+1)! < tol` asks for.
+fn terms_for(norm: f64, tol: f64) -> usize {
+    let mut term = 1.0; // ‖M‖ᵏ / (k+1)! at k = 0
+    for k in 1..=20 {
+        term *= norm / (k + 1) as f64;
+        if term < tol {
+            return k;
+        }
+    }
+    20
+}
+
+const NA: usize = NX + NU + 1;
+
+impl Discretiser {
+    /// Discretises `j` over the hold period `h`, s.
+    #[must_use]
+    pub fn discretise(self, j: &Jacobians, h: f64) -> DiscreteLinearisation {
+        match self {
+            Self::Exact => {
+                let mut m = SMatrix::<f64, NA, NA>::zeros();
+                m.fixed_view_mut::<NX, NX>(0, 0).copy_from(&(j.A * h));
+                m.fixed_view_mut::<NX, NU>(0, NX).copy_from(&(j.B * h));
+                m.fixed_view_mut::<NX, 1>(0, NX + NU).copy_from(&(j.f * h));
+                let e = m.exp();
+                DiscreteLinearisation {
+                    Ad: e.fixed_view::<NX, NX>(0, 0).into_owned(),
+                    Bd: e.fixed_view::<NX, NU>(0, NX).into_owned(),
+                    drift: e.fixed_view::<NX, 1>(0, NX + NU).into_owned(),
+                }
+            }
+            Self::Series(_) | Self::Adaptive { .. } => {
+                let ah = j.A * h;
+                let terms = match self {
+                    Self::Series(k) => k.max(1),
+                    Self::Adaptive { tol } => {
+                        let norm = ah.row_iter().map(|r| r.abs().sum()).fold(0.0, f64::max);
+                        terms_for(norm, tol)
+                    }
+                    Self::Exact => unreachable!(),
+                };
+                let eye = MatA::identity();
+                // Σ_{k<terms} (A h)^k / (k+1)!  by Horner: I + M/2 (I + M/3 (… (I + M/terms))).
+                let mut g = eye;
+                for k in (2..=terms).rev() {
+                    g = eye + ah * g * (1.0 / k as f64);
+                }
+                let gamma = g * h;
+                DiscreteLinearisation {
+                    Ad: eye + j.A * gamma,
+                    Bd: gamma * j.B,
+                    drift: gamma * j.f,
+                }
+            }
+        }
+    }
+}

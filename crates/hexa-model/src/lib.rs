@@ -1,0 +1,33 @@
+//! The hexacopter model of `shared/MODEL.md`: a rigid body driven by six rotor thrusts,
+//! with linear (and optionally quadratic) aerodynamic drag on the air-relative velocity,
+//! body-frame disturbance forces and moments, and analytic Jacobians.
+//!
+//! Frames: the inertial frame E is right-handed with **z up**; the body frame B has z_B
+//! along the rotor thrust. Attitude is Z-Y-X Euler angles, `R = Rz(ψ) Ry(θ) Rx(φ)` maps
+//! body vectors into E.
+//!
+//! State (12): `x = [x y z | u v w | φ θ ψ | p q r]` — position in E (m), velocity in B
+//! (m/s), Euler angles (rad), body rates (rad/s). Input (6): rotor thrusts `T1..T6` (N).
+//!
+//! ```text
+//! ξ̇ = R V                     σ̇ = S(φ, θ) Ω
+//! m V̇ = F_drag(V − Rᵀ w_E) − m g Rᵀ e3 − Ω × (m V) + (ΣTi) e3 + F_d
+//! J Ω̇ = M(T) − k_r Ω − Ω × (J Ω) + M_d
+//! ```
+#![allow(non_snake_case)]
+
+pub mod discretize;
+pub mod dynamics;
+pub mod error;
+pub mod integrate;
+pub mod params;
+pub mod rotors;
+pub mod state;
+
+pub use discretize::{DiscreteLinearisation, Discretiser};
+pub use dynamics::{Disturbance, Jacobians, Model};
+pub use error::ModelError;
+pub use integrate::Integrator;
+pub use params::{Vehicle, VehicleParams};
+pub use rotors::{paper_mixer, RotorLayout};
+pub use state::*;

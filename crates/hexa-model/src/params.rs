@@ -1,0 +1,199 @@
+//! Vehicle parameters: the paper's Table 1 as defaults, overridable from a `[vehicle]`
+//! TOML table, validated into a [`Vehicle`] that carries the derived constants.
+
+use nalgebra::{Matrix3, Vector3};
+use serde::Deserialize;
+
+use crate::error::ModelError;
+use crate::rotors::RotorLayout;
+
+/// The user-facing parameter set, as in a `[vehicle]` table. SI units throughout.
+/// Unknown keys are rejected.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VehicleParams {
+    /// Mass, kg (Table 1: 4).
+    pub m: f64,
+    /// Gravity, m/s² (9.806).
+    pub g: f64,
+    /// Arm length, centre of gravity to rotor hub, m (0.36).
+    pub l: f64,
+    /// Air density, kg/m³ (1.293).
+    pub rho: f64,
+    /// Rotor radius, m (0.15).
+    #[serde(rename = "R")]
+    pub r: f64,
+    /// Rotor disc area, m² (0.071).
+    #[serde(rename = "A")]
+    pub a: f64,
+    /// Inertia about x_B, kg m² (3.8e-3).
+    pub jx: f64,
+    /// Inertia about y_B, kg m² (3.8e-3).
+    pub jy: f64,
+    /// Inertia about z_B, kg m² (7.1e-3).
+    pub jz: f64,
+    /// Translational drag coefficient, N s/m (4.8e-2).
+    pub kt: f64,
+    /// Rotational drag coefficient, N m s/rad (6.4e-4).
+    pub kr: f64,
+    /// Torque coefficient (1.037e-3).
+    pub cq: f64,
+    /// Thrust coefficient (0.01458).
+    pub ct: f64,
+    /// Upper thrust limit per rotor, N (project default 13.0).
+    pub t_max: f64,
+    /// Lower thrust limit per rotor, N (0).
+    pub t_min: f64,
+    /// Optional quadratic drag `C_D A_ref` per body axis, m² (extension, default off: 0).
+    pub drag_area: [f64; 3],
+    /// Optional first-order rotor lag time constant, s (extension, default off: 0).
+    /// A plant term only: the 12-state model does not carry rotor states.
+    pub motor_tau: f64,
+}
+
+impl Default for VehicleParams {
+    fn default() -> Self {
+        Self {
+            m: 4.0,
+            g: 9.806,
+            l: 0.36,
+            rho: 1.293,
+            r: 0.15,
+            a: 0.071,
+            jx: 3.8e-3,
+            jy: 3.8e-3,
+            jz: 7.1e-3,
+            kt: 4.8e-2,
+            kr: 6.4e-4,
+            cq: 1.037e-3,
+            ct: 0.01458,
+            t_max: 13.0,
+            t_min: 0.0,
+            drag_area: [0.0; 3],
+            motor_tau: 0.0,
+        }
+    }
+}
+
+/// A validated vehicle: parameters plus the constants derived from them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Vehicle {
+    pub params: VehicleParams,
+    /// `k_T = ρ C_T A R²`, N s² (thrust per squared rotor speed).
+    pub k_thrust: f64,
+    /// `k_Q = ρ C_Q A R³`, N m s² (reaction torque per squared rotor speed).
+    pub k_torque: f64,
+    /// Diagonal inertia, kg m².
+    pub inertia: Vector3<f64>,
+    /// Rotor positions and spin signs, and the wrench map derived from them.
+    pub rotors: RotorLayout,
+}
+
+impl Default for Vehicle {
+    fn default() -> Self {
+        Self::new(VehicleParams::default()).expect("Table 1 is valid")
+    }
+}
+
+impl Vehicle {
+    /// Validates the parameters and derives `k_T`, `k_Q` and the rotor layout.
+    ///
+    /// # Errors
+    /// [`ModelError::BadParameter`] naming the first key out of range.
+    pub fn new(params: VehicleParams) -> Result<Self, ModelError> {
+        let p = &params;
+        let positive = [
+            ("m", p.m),
+            ("g", p.g),
+            ("l", p.l),
+            ("rho", p.rho),
+            ("R", p.r),
+            ("A", p.a),
+            ("jx", p.jx),
+            ("jy", p.jy),
+            ("jz", p.jz),
+            ("cq", p.cq),
+            ("ct", p.ct),
+            ("t_max", p.t_max),
+        ];
+        for (key, value) in positive {
+            if !value.is_finite() {
+                return Err(ModelError::BadParameter { key, value, reason: "must be finite" });
+            }
+            if value <= 0.0 {
+                return Err(ModelError::BadParameter { key, value, reason: "must be positive" });
+            }
+        }
+        let non_negative = [
+            ("kt", p.kt),
+            ("kr", p.kr),
+            ("t_min", p.t_min),
+            ("motor_tau", p.motor_tau),
+            ("drag_area", p.drag_area[0]),
+            ("drag_area", p.drag_area[1]),
+            ("drag_area", p.drag_area[2]),
+        ];
+        for (key, value) in non_negative {
+            if !value.is_finite() {
+                return Err(ModelError::BadParameter { key, value, reason: "must be finite" });
+            }
+            if value < 0.0 {
+                return Err(ModelError::BadParameter {
+                    key,
+                    value,
+                    reason: "must not be negative",
+                });
+            }
+        }
+        if p.t_min >= p.t_max {
+            return Err(ModelError::BadParameter {
+                key: "t_min",
+                value: p.t_min,
+                reason: "must be below t_max",
+            });
+        }
+        // Each principal moment of a rigid body is at most the sum of the other two.
+        let (jx, jy, jz) = (p.jx, p.jy, p.jz);
+        if jx > jy + jz || jy > jx + jz || jz > jx + jy {
+            return Err(ModelError::BadParameter {
+                key: "jz",
+                value: jz,
+                reason: "inertias violate the triangle inequality of a rigid body",
+            });
+        }
+        let k_thrust = p.rho * p.ct * p.a * p.r * p.r;
+        let k_torque = p.rho * p.cq * p.a * p.r.powi(3);
+        let rotors = RotorLayout::paper_hexacopter(p.l, k_torque / k_thrust);
+        Ok(Self {
+            k_thrust,
+            k_torque,
+            inertia: Vector3::new(jx, jy, jz),
+            rotors,
+            params,
+        })
+    }
+
+    /// Diagonal inertia matrix J, kg m².
+    #[must_use]
+    pub fn inertia_matrix(&self) -> Matrix3<f64> {
+        Matrix3::from_diagonal(&self.inertia)
+    }
+
+    /// Thrust of each rotor at hover, N: `m g / n` (equal thrusts, no disturbance).
+    #[must_use]
+    pub fn hover_thrust(&self) -> f64 {
+        self.params.m * self.params.g / self.rotors.count() as f64
+    }
+
+    /// Rotor speed for a thrust, rad/s: `ω = √(T / k_T)` (negative thrust clamps to 0).
+    #[must_use]
+    pub fn speed_from_thrust(&self, thrust: f64) -> f64 {
+        (thrust.max(0.0) / self.k_thrust).sqrt()
+    }
+
+    /// Thrust for a rotor speed, N: `T = k_T ω²`.
+    #[must_use]
+    pub fn thrust_from_speed(&self, omega: f64) -> f64 {
+        self.k_thrust * omega * omega
+    }
+}

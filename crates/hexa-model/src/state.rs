@@ -1,0 +1,91 @@
+//! The state layout, pinned in one place: index constants, names and the fixed-size types.
+//! The CSV header, the JSON output and the tests all read the names from here.
+
+use nalgebra::{SMatrix, SVector, Vector3};
+
+/// Number of states.
+pub const NX: usize = 12;
+/// Number of inputs (rotor thrusts).
+pub const NU: usize = 6;
+
+/// Position in E, m.
+pub const X: usize = 0;
+pub const Y: usize = 1;
+pub const Z: usize = 2;
+/// Velocity in B, m/s.
+pub const U: usize = 3;
+pub const V: usize = 4;
+pub const W: usize = 5;
+/// Euler angles (Z-Y-X), rad.
+pub const PHI: usize = 6;
+pub const THETA: usize = 7;
+pub const PSI: usize = 8;
+/// Body rates, rad/s.
+pub const P: usize = 9;
+pub const Q: usize = 10;
+pub const R: usize = 11;
+
+/// The state names in MODEL.md's order, as they appear in `log.csv` and JSON.
+pub const STATE_NAMES: [&str; NX] = [
+    "x", "y", "z", "u", "v", "w", "phi", "theta", "psi", "p", "q", "r",
+];
+/// The input names.
+pub const THRUST_NAMES: [&str; NU] = ["T1", "T2", "T3", "T4", "T5", "T6"];
+
+/// A 12-state vector.
+pub type State = SVector<f64, NX>;
+/// The six rotor thrusts, N.
+pub type Thrusts = SVector<f64, NU>;
+/// `∂f/∂x`.
+pub type MatA = SMatrix<f64, NX, NX>;
+/// `∂f/∂T`.
+pub type MatB = SMatrix<f64, NX, NU>;
+
+/// Builds a state from its four physical blocks.
+#[must_use]
+pub fn state_from_parts(
+    position_e: Vector3<f64>,
+    velocity_b: Vector3<f64>,
+    euler: Vector3<f64>,
+    rates_b: Vector3<f64>,
+) -> State {
+    let mut x = State::zeros();
+    x.fixed_rows_mut::<3>(X).copy_from(&position_e);
+    x.fixed_rows_mut::<3>(U).copy_from(&velocity_b);
+    x.fixed_rows_mut::<3>(PHI).copy_from(&euler);
+    x.fixed_rows_mut::<3>(P).copy_from(&rates_b);
+    x
+}
+
+/// Position in E, m.
+#[must_use]
+pub fn position(x: &State) -> Vector3<f64> {
+    x.fixed_rows::<3>(X).into_owned()
+}
+/// Velocity in B, m/s.
+#[must_use]
+pub fn velocity_b(x: &State) -> Vector3<f64> {
+    x.fixed_rows::<3>(U).into_owned()
+}
+/// Euler angles [φ θ ψ], rad.
+#[must_use]
+pub fn euler(x: &State) -> Vector3<f64> {
+    x.fixed_rows::<3>(PHI).into_owned()
+}
+/// Body rates [p q r], rad/s.
+#[must_use]
+pub fn rates_b(x: &State) -> Vector3<f64> {
+    x.fixed_rows::<3>(P).into_owned()
+}
+
+/// Wraps an angle to (−π, π].
+#[must_use]
+pub fn wrap_angle(a: f64) -> f64 {
+    use std::f64::consts::PI;
+    let w = (a + PI).rem_euclid(2.0 * PI) - PI;
+    if w <= -PI {
+        w + 2.0 * PI
+    } else {
+        w
+    }
+}

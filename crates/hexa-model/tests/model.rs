@@ -1,0 +1,369 @@
+//! The model against independent references: closed-form hover and free fall, MODEL.md's
+//! moment formulas, central finite differences, fine integration, convergence orders.
+
+use hexa_model::*;
+use nalgebra::{Vector3, Vector4};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn rng() -> ChaCha8Rng {
+    ChaCha8Rng::seed_from_u64(20261213)
+}
+
+fn uniform(r: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
+    r.random_range(lo..hi)
+}
+
+/// A random point of the kind the cross-check uses: attitudes up to ±1.2 rad, moving,
+/// rotating, thrusts within limits, wind, force and moment.
+fn random_point(r: &mut ChaCha8Rng, m: &Model) -> (State, Thrusts, Disturbance) {
+    let mut x = State::zeros();
+    for i in 0..3 {
+        x[X + i] = uniform(r, -10.0, 10.0);
+        x[U + i] = uniform(r, -5.0, 5.0);
+        x[PHI + i] = uniform(r, -1.2, 1.2);
+        x[P + i] = uniform(r, -3.0, 3.0);
+    }
+    let tmax = m.vehicle.params.t_max;
+    let t = Thrusts::from_fn(|_, _| uniform(r, 0.0, tmax));
+    let d = Disturbance {
+        wind_e: Vector3::from_fn(|_, _| uniform(r, -6.0, 6.0)),
+        force_b: Vector3::from_fn(|_, _| uniform(r, -2.0, 2.0)),
+        moment_b: Vector3::from_fn(|_, _| uniform(r, -0.2, 0.2)),
+    };
+    (x, t, d)
+}
+
+fn quad_drag_model() -> Model {
+    let mut p = VehicleParams::default();
+    p.drag_area = [0.05, 0.07, 0.12];
+    Model::new(Vehicle::new(p).unwrap())
+}
+
+#[test]
+fn derived_constants_match_model_md() {
+    let v = Vehicle::default();
+    assert!((v.k_thrust - 3.0116e-5).abs() < 1e-9);
+    assert!((v.k_torque - 3.2130e-7).abs() < 1e-11);
+    assert!((v.k_torque / v.k_thrust - 0.0106687).abs() < 1e-7);
+    assert!((v.hover_thrust() - 6.5373).abs() < 1e-4);
+    let omega = v.speed_from_thrust(v.hover_thrust());
+    assert!((omega - 465.91).abs() < 0.01, "{omega}");
+    assert!((omega * 60.0 / (2.0 * std::f64::consts::PI) - 4449.1).abs() < 0.1);
+    assert!((v.thrust_from_speed(omega) - v.hover_thrust()).abs() < 1e-12);
+}
+
+#[test]
+fn hover_is_an_equilibrium_at_any_yaw() {
+    let m = Model::default();
+    for k in 0..16 {
+        let psi = -3.0 + 0.4 * k as f64;
+        let (x, t) = m.hover(Vector3::new(1.0, -2.0, 5.0), psi);
+        let f = m.f(&x, &t, &Disturbance::none()).unwrap();
+        assert!(f.amax() < 1e-14, "yaw {psi}: {f}");
+    }
+}
+
+#[test]
+fn rotor_table_gives_model_md_moments() {
+    let v = Vehicle::default();
+    let (l, kqt) = (v.params.l, v.k_torque / v.k_thrust);
+    let mut r = rng();
+    for _ in 0..200 {
+        let t = Thrusts::from_fn(|_, _| uniform(&mut r, 0.0, 13.0));
+        let w = v.rotors.wrench(&t);
+        let s3 = 3f64.sqrt();
+        let expect = Vector4::new(
+            t.sum(),
+            s3 / 2.0 * l * (t[2] - t[3] - t[4] + t[5]),
+            0.5 * l * (2.0 * t[0] - 2.0 * t[1] + t[2] - t[3] + t[4] - t[5]),
+            kqt * (t[0] - t[1] - t[2] + t[3] - t[4] + t[5]),
+        );
+        assert!((w - expect).amax() < 1e-12, "{w} vs {expect}");
+        // And the speed form of Mz.
+        let om = t.map(|ti| v.speed_from_thrust(ti));
+        let sq = |i: usize| om[i] * om[i];
+        let mz = v.k_torque * (sq(0) + sq(3) + sq(5) - sq(1) - sq(2) - sq(4));
+        assert!((w[3] - mz).abs() < 1e-12);
+    }
+}
+
+#[test]
+fn equations_match_model_md_componentwise() {
+    // Written out as MODEL.md prints them, independently of the block form in dynamics.rs.
+    let m = Model::default();
+    let p = &m.vehicle.params;
+    let mut r = rng();
+    for _ in 0..50 {
+        let (x, t, mut d) = random_point(&mut r, &m);
+        d.wind_e = Vector3::zeros();
+        let f = m.f(&x, &t, &d).unwrap();
+        let (u, v, w) = (x[U], x[V], x[W]);
+        let (ph, th) = (x[PHI], x[THETA]);
+        let (pp, q, rr) = (x[P], x[Q], x[R]);
+        let (jx, jy, jz) = (p.jx, p.jy, p.jz);
+        let mm = m.vehicle.rotors.wrench(&t);
+        let e = [
+            -(p.kt / p.m) * u + p.g * th.sin() - (q * w - rr * v) + d.force_b[0] / p.m,
+            -(p.kt / p.m) * v - p.g * ph.sin() * th.cos() - (rr * u - pp * w) + d.force_b[1] / p.m,
+            t.sum() / p.m - (p.kt / p.m) * w - p.g * ph.cos() * th.cos() - (pp * v - q * u)
+                + d.force_b[2] / p.m,
+            (mm[1] - p.kr * pp - q * rr * (jz - jy) + d.moment_b[0]) / jx,
+            (mm[2] - p.kr * q - pp * rr * (jx - jz) + d.moment_b[1]) / jy,
+            (mm[3] - p.kr * rr - pp * q * (jy - jx) + d.moment_b[2]) / jz,
+        ];
+        for (k, idx) in [U, V, W, P, Q, R].into_iter().enumerate() {
+            assert!((f[idx] - e[k]).abs() < 1e-12, "row {idx}: {} vs {}", f[idx], e[k]);
+        }
+        let tt = th.tan();
+        let phid = pp + ph.sin() * tt * q + ph.cos() * tt * rr;
+        assert!((f[PHI] - phid).abs() < 1e-12);
+    }
+}
+
+#[test]
+fn free_fall_accelerates_at_minus_g_in_e() {
+    let m = Model::default();
+    let mut r = rng();
+    for _ in 0..20 {
+        let mut x = State::zeros();
+        for i in 0..3 {
+            x[PHI + i] = uniform(&mut r, -1.2, 1.2);
+            x[P + i] = uniform(&mut r, -2.0, 2.0);
+        }
+        let f = m.f(&x, &Thrusts::zeros(), &Disturbance::none()).unwrap();
+        // ξ̈ = R (V̇ + Ω × V) and V = 0.
+        let rot = dynamics::rotation(&euler(&x));
+        let acc = rot * velocity_b(&f);
+        assert!((acc - Vector3::new(0.0, 0.0, -m.vehicle.params.g)).amax() < 1e-13, "{acc}");
+    }
+}
+
+fn check_jacobians(m: &Model, points: usize) {
+    let mut r = rng();
+    let h = 1e-6;
+    let mut worst: f64 = 0.0;
+    for _ in 0..points {
+        let (x, t, d) = random_point(&mut r, m);
+        let j = m.jacobians(&x, &t, &d).unwrap();
+        assert!((j.f - m.f(&x, &t, &d).unwrap()).amax() == 0.0);
+        for c in 0..NX {
+            let mut xp = x;
+            let mut xm = x;
+            xp[c] += h;
+            xm[c] -= h;
+            let fd = (m.f(&xp, &t, &d).unwrap() - m.f(&xm, &t, &d).unwrap()) / (2.0 * h);
+            for row in 0..NX {
+                let err = (fd[row] - j.A[(row, c)]).abs() / (1.0 + j.A[(row, c)].abs());
+                worst = worst.max(err);
+                assert!(err < 1e-6, "A[{row},{c}] = {} vs fd {}", j.A[(row, c)], fd[row]);
+            }
+        }
+        for c in 0..NU {
+            let mut tp = t;
+            let mut tm = t;
+            tp[c] += h;
+            tm[c] -= h;
+            let fd = (m.f(&x, &tp, &d).unwrap() - m.f(&x, &tm, &d).unwrap()) / (2.0 * h);
+            for row in 0..NX {
+                let err = (fd[row] - j.B[(row, c)]).abs() / (1.0 + j.B[(row, c)].abs());
+                assert!(err < 1e-6, "B[{row},{c}] = {} vs fd {}", j.B[(row, c)], fd[row]);
+            }
+        }
+        for c in 0..3 {
+            let mut dp = d;
+            let mut dm = d;
+            dp.wind_e[c] += h;
+            dm.wind_e[c] -= h;
+            let fd = (m.f(&x, &t, &dp).unwrap() - m.f(&x, &t, &dm).unwrap()) / (2.0 * h);
+            for row in 0..NX {
+                assert!((fd[row] - j.Aw[(row, c)]).abs() < 1e-7, "Aw[{row},{c}]");
+            }
+        }
+    }
+    assert!(worst > 0.0, "the comparison must have compared something");
+}
+
+#[test]
+fn analytic_jacobians_match_central_differences() {
+    check_jacobians(&Model::default(), 120);
+}
+
+#[test]
+fn analytic_jacobians_with_quadratic_drag_match_central_differences() {
+    check_jacobians(&quad_drag_model(), 100);
+}
+
+#[test]
+fn domain_guard_returns_typed_errors() {
+    let m = Model::default();
+    let (mut x, t) = m.hover(Vector3::zeros(), 0.0);
+    x[THETA] = std::f64::consts::FRAC_PI_2;
+    assert!(matches!(
+        m.f(&x, &t, &Disturbance::none()),
+        Err(ModelError::GimbalLock { .. })
+    ));
+    assert!(m.jacobians(&x, &t, &Disturbance::none()).is_err());
+    let (mut x, t) = m.hover(Vector3::zeros(), 0.0);
+    x[Q] = f64::NAN;
+    assert!(matches!(
+        m.f(&x, &t, &Disturbance::none()),
+        Err(ModelError::NonFinite { what: "state", index: Q, .. })
+    ));
+    let mut d = Disturbance::none();
+    d.wind_e[1] = f64::INFINITY;
+    let (x, t) = m.hover(Vector3::zeros(), 0.0);
+    match m.f(&x, &t, &d) {
+        Err(ModelError::NonFinite { what: "wind", index: 1, .. }) => {}
+        other => panic!("{other:?}"),
+    }
+    let mut t2 = t;
+    t2[4] = f64::NEG_INFINITY;
+    assert!(matches!(
+        m.f(&x, &t2, &Disturbance::none()),
+        Err(ModelError::NonFinite { what: "thrust", index: 4, .. })
+    ));
+}
+
+/// Error of one integrator over 1 s of a tumbling, drifting flight against a very fine RK4.
+fn integration_error(integ: Integrator, dt: f64) -> f64 {
+    let m = Model::default();
+    let mut r = rng();
+    // A manoeuvring flight that stays well inside the domain for the whole second.
+    let (mut x0, _, d) = random_point(&mut r, &m);
+    x0.fixed_rows_mut::<3>(PHI).copy_from(&Vector3::new(0.2, -0.3, 1.0));
+    x0.fixed_rows_mut::<3>(P).copy_from(&Vector3::new(0.5, -0.4, 0.3));
+    let t = Thrusts::from_fn(|i, _| m.vehicle.hover_thrust() + 0.02 * (i as f64 - 2.5));
+    let rhs = |x: &State| m.f(x, &t, &d);
+    let run = |integ: Integrator, dt: f64| {
+        let n = (1.0 / dt).round() as usize;
+        let mut x = x0;
+        for _ in 0..n {
+            x = integ.step(rhs, &x, dt).unwrap();
+        }
+        x
+    };
+    let truth = run(Integrator::Rk4, 1e-4);
+    (run(integ, dt) - truth).norm()
+}
+
+#[test]
+fn rk4_is_fourth_order_and_rk2_second_order() {
+    let r4 = integration_error(Integrator::Rk4, 0.02) / integration_error(Integrator::Rk4, 0.01);
+    assert!((12.0..20.0).contains(&r4), "RK4 ratio {r4}");
+    let r2 = integration_error(Integrator::Rk2, 0.02) / integration_error(Integrator::Rk2, 0.01);
+    assert!((3.5..4.5).contains(&r2), "RK2 ratio {r2}");
+    let r1 = integration_error(Integrator::Euler, 0.002) / integration_error(Integrator::Euler, 0.001);
+    assert!((1.8..2.2).contains(&r1), "Euler ratio {r1}");
+}
+
+#[test]
+fn zoh_matches_fine_integration_of_the_linear_system() {
+    let m = Model::default();
+    let mut r = rng();
+    for _ in 0..10 {
+        let (x, t, d) = random_point(&mut r, &m);
+        let j = m.jacobians(&x, &t, &d).unwrap();
+        let h = 0.02;
+        let exact = Discretiser::Exact.discretise(&j, h);
+        // Integrate the augmented linear system [y; T; 1] with fine RK4, one column at a
+        // time: Ad's columns from unit initial deviations, Bd's from unit thrust steps,
+        // the drift from the affine term alone.
+        let n = 2000;
+        let dt = h / n as f64;
+        let lin = |y: &State, du: &Thrusts, aff: f64| j.A * y + j.B * du + j.f * aff;
+        let flow = |y0: State, du: Thrusts, aff: f64| {
+            let mut y = y0;
+            for _ in 0..n {
+                y = Integrator::Rk4
+                    .step(|y: &State| Ok::<_, ()>(lin(y, &du, aff)), &y, dt)
+                    .unwrap();
+            }
+            y
+        };
+        for c in 0..NX {
+            let col = flow(State::ith(c, 1.0), Thrusts::zeros(), 0.0);
+            assert!((col - exact.Ad.column(c)).amax() < 1e-12, "Ad col {c}");
+        }
+        for c in 0..NU {
+            let col = flow(State::zeros(), Thrusts::ith(c, 1.0), 0.0);
+            assert!((col - exact.Bd.column(c)).amax() < 1e-12, "Bd col {c}");
+        }
+        let drift = flow(State::zeros(), Thrusts::zeros(), 1.0);
+        assert!((drift - exact.drift).amax() < 1e-12);
+        // cd closes the affine form: x⁺ = Ad x + Bd T + cd at the linearisation point.
+        let xp = exact.Ad * x + exact.Bd * t + exact.cd(&x, &t);
+        assert!((xp - (x + exact.drift)).amax() < 1e-9);
+    }
+}
+
+#[test]
+fn series_zoh_is_far_below_qp_tolerance() {
+    let m = quad_drag_model();
+    let mut r = rng();
+    let mut worst: f64 = 0.0;
+    for _ in 0..100 {
+        let (x, t, d) = random_point(&mut r, &m);
+        let j = m.jacobians(&x, &t, &d).unwrap();
+        for h in [0.01, 0.02, 0.05] {
+            let e = Discretiser::Exact.discretise(&j, h);
+            let s = Discretiser::default().discretise(&j, h);
+            let rel = |a: f64, b: f64| (a - b).abs() / (1.0 + b.abs());
+            for (a, b) in s.Ad.iter().zip(e.Ad.iter()) {
+                worst = worst.max(rel(*a, *b));
+            }
+            for (a, b) in s.Bd.iter().zip(e.Bd.iter()) {
+                worst = worst.max(rel(*a, *b));
+            }
+            for (a, b) in s.drift.iter().zip(e.drift.iter()) {
+                worst = worst.max(rel(*a, *b));
+            }
+        }
+    }
+    // These random points spin at up to 3 rad/s with attitudes of 1.2 rad: harsher than
+    // any flight in problems/. Still far below the QP tolerance of 1e-8.
+    assert!(worst < 1e-11, "series ZOH error {worst:e}");
+    // A shorter series must be visibly worse: the test can tell.
+    let (x, t, d) = random_point(&mut r, &m);
+    let j = m.jacobians(&x, &t, &d).unwrap();
+    let e = Discretiser::Exact.discretise(&j, 0.05);
+    let s2 = Discretiser::Series(2).discretise(&j, 0.05);
+    assert!((s2.Ad - e.Ad).amax() > 1e-6);
+}
+
+#[test]
+fn bad_vehicle_values_are_refused_with_their_key() {
+    let bad = [
+        ("m = -4.0", "vehicle.m = -4"),
+        ("jx = 0.0", "vehicle.jx = 0"),
+        ("t_max = nan", "vehicle.t_max = NaN"),
+        ("t_min = 20.0", "vehicle.t_min = 20"),
+        ("kt = -1.0", "vehicle.kt = -1"),
+    ];
+    for (line, expect) in bad {
+        let p: VehicleParams = toml::from_str(line).unwrap();
+        let e = Vehicle::new(p).unwrap_err().to_string();
+        assert!(e.starts_with(expect), "{line}: {e}");
+    }
+    let e = toml::from_str::<VehicleParams>("mass = 4.0").unwrap_err().to_string();
+    assert!(e.contains("unknown field `mass`"), "{e}");
+    let p: VehicleParams = toml::from_str("m = 5.0\nR = 0.2").unwrap();
+    assert_eq!((p.m, p.r), (5.0, 0.2));
+}
+
+#[test]
+fn paper_mixer_rows_and_its_roll_sign_erratum() {
+    let v = Vehicle::default();
+    // Pure u_T: six equal speeds.
+    let w = paper_mixer(0.0, 0.0, 0.0, 1230.0);
+    assert!(w.iter().all(|&wi| wi == 1230.0));
+    // A positive u_r through the paper's mixer gives a negative roll moment (the erratum).
+    let rpm = std::f64::consts::PI / 30.0;
+    let omega = paper_mixer(0.0, 50.0, 0.0, 4000.0);
+    let t = Thrusts::from_fn(|i, _| v.thrust_from_speed(omega[i] * rpm));
+    assert!(v.rotors.wrench(&t)[1] < 0.0);
+    // A positive u_p pitches nose-up by MODEL.md's My (rotors 1, 3, 5 speed up).
+    let omega = paper_mixer(50.0, 0.0, 0.0, 4000.0);
+    let t = Thrusts::from_fn(|i, _| v.thrust_from_speed(omega[i] * rpm));
+    assert!(v.rotors.wrench(&t)[2] > 0.0);
+}
