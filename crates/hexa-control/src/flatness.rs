@@ -1,0 +1,178 @@
+//! Feed-forward by differential flatness of MODEL.md's model.
+//!
+//! In E the translational dynamics read `m ξ̈ = ΣT · R e3 − k_t (ξ̇ − w_E) − m g e3`
+//! (the body-frame form with `Ω × V` is the same equation seen from B). So from the flat
+//! outputs (position, its derivatives, yaw):
+//! ```text
+//! t = m (ξ̈ + g e3) + k_t (ξ̇ − w_E)       thrust vector, ΣT = |t|, z_B = t/|t|
+//! ṫ = m ξ⃛ + k_t ξ̈,  ẗ = m ξ⁗ + k_t ξ⃛    (mean wind held constant)
+//! x_B ∝ y_C × z_B,  y_C = (−sin ψ, cos ψ, 0),  y_B = z_B × x_B   (Z-Y-X Euler angles)
+//! Ω = vee(Rᵀ Ṙ),  Ω̇ = vee(Ṙᵀ Ṙ + Rᵀ R̈)
+//! M = J Ω̇ + Ω × J Ω + k_r Ω,   [ΣT, M] = E T
+//! ```
+//! and `T` is the minimum-norm solution of the wrench equation over the healthy rotors:
+//! of the six thrusts only four wrench directions are controlled, and the two redundant
+//! directions (the null space of E) are set to zero, i.e. no internal thrust fight.
+//!
+//! With the optional quadratic drag the thrust vector includes it (two fixed-point
+//! passes for the attitude it depends on), but rates and moments neglect its derivatives.
+
+use nalgebra::{Matrix3, SMatrix, Vector3, Vector4};
+
+use hexa_model::{rotors::Allocation, Model, State, Thrusts, NU, P, PHI, U, X};
+
+use crate::trajectory::FlatOutput;
+
+/// One point of the model trajectory that realises a flat output.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RefPoint {
+    pub x: State,
+    pub thrusts: Thrusts,
+    /// `ẋ` along the reference, for checks: `f(x, T) = ẋ`.
+    pub xdot: State,
+}
+
+/// Unit vector of `a` and its first two time derivatives, from those of `a`.
+fn normalise(a: Vector3<f64>, da: Vector3<f64>, dda: Vector3<f64>) -> [Vector3<f64>; 3] {
+    let n = a.norm();
+    let u = a / n;
+    let dn = u.dot(&da);
+    let du = (da - u * dn) / n;
+    let ddn = du.dot(&da) + u.dot(&dda);
+    let ddu = (dda - du * (2.0 * dn) - u * ddn) / n;
+    [u, du, ddu]
+}
+
+fn vee(m: &Matrix3<f64>) -> Vector3<f64> {
+    Vector3::new(m[(2, 1)] - m[(1, 2)], m[(0, 2)] - m[(2, 0)], m[(1, 0)] - m[(0, 1)]) * 0.5
+}
+
+/// The flatness map for one vehicle, a known mean wind and a set of healthy rotors.
+#[derive(Debug, Clone)]
+pub struct Flatness {
+    model: Model,
+    wind_e: Vector3<f64>,
+    /// Minimum-norm right inverse of the wrench map over the healthy rotors (6 × 4).
+    alloc_pinv: SMatrix<f64, NU, 4>,
+}
+
+impl Flatness {
+    #[must_use]
+    pub fn new(model: Model, wind_e: Vector3<f64>) -> Self {
+        let mut f = Self { model, wind_e, alloc_pinv: SMatrix::zeros() };
+        f.set_healthy([true; NU]);
+        f
+    }
+
+    /// Re-derives the allocation for the rotors that still work (a failed rotor's column
+    /// of E is removed, so it gets zero thrust).
+    pub fn set_healthy(&mut self, healthy: [bool; NU]) {
+        let mut e: Allocation = *self.model.vehicle.rotors.allocation();
+        for (i, ok) in healthy.iter().enumerate() {
+            if !ok {
+                e.column_mut(i).fill(0.0);
+            }
+        }
+        // E⁺ by SVD: with a failed rotor E may lose rank (yaw authority), where EEᵀ is
+        // singular; the pseudo-inverse then gives the least-squares wrench.
+        self.alloc_pinv = e.pseudo_inverse(1e-12).expect("SVD of a 4x6 matrix");
+    }
+
+    /// The mean wind the feed-forward compensates, E, m/s.
+    pub fn set_wind(&mut self, wind_e: Vector3<f64>) {
+        self.wind_e = wind_e;
+    }
+
+    #[must_use]
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// Thrusts for a wrench `[ΣT, Mx, My, Mz]` (minimum norm over healthy rotors).
+    #[must_use]
+    pub fn allocate(&self, wrench: &Vector4<f64>) -> Thrusts {
+        self.alloc_pinv * wrench
+    }
+
+    /// The model state, thrusts and state derivative that realise `out`.
+    #[must_use]
+    pub fn reference(&self, out: &FlatOutput) -> RefPoint {
+        let p = &self.model.vehicle.params;
+        let (m, g, kt) = (p.m, p.g, p.kt);
+        let [_, v, a, j, s] = out.pos;
+        let [psi, dpsi, ddpsi] = out.yaw;
+        let e3 = Vector3::z();
+        let va = v - self.wind_e;
+        let mut t = m * (a + g * e3) + kt * va;
+        let dt = m * j + kt * a;
+        let ddt = m * s + kt * j;
+        let quad = self.model.vehicle.params.drag_area.iter().any(|&c| c > 0.0);
+        let mut frame = self.frame(t, dt, ddt, psi, dpsi, ddpsi);
+        if quad {
+            let c = Vector3::from(self.model.vehicle.params.drag_area) * (0.5 * p.rho);
+            for _ in 0..2 {
+                let r = Matrix3::from_columns(&[frame[0][0], frame[0][1], frame[0][2]]);
+                let va_b = r.tr_mul(&va);
+                let drag_e = r * c.component_mul(&va_b) * va_b.norm();
+                let tq = t + drag_e;
+                frame = self.frame(tq, dt, ddt, psi, dpsi, ddpsi);
+            }
+            let r = Matrix3::from_columns(&[frame[0][0], frame[0][1], frame[0][2]]);
+            let va_b = r.tr_mul(&va);
+            t += r * c.component_mul(&va_b) * va_b.norm();
+        }
+        let [r, dr, ddr] = frame.map(|cols| Matrix3::from_columns(&cols));
+        let omega = vee(&(r.transpose() * dr));
+        let domega = vee(&(dr.transpose() * dr + r.transpose() * ddr));
+        let theta = (-r[(2, 0)]).clamp(-1.0, 1.0).asin();
+        let phi = r[(2, 1)].atan2(r[(2, 2)]);
+        let vb = r.tr_mul(&v);
+        let dvb = dr.tr_mul(&v) + r.tr_mul(&a);
+        let jv = self.model.vehicle.inertia;
+        let moment = jv.component_mul(&domega)
+            + omega.cross(&jv.component_mul(&omega))
+            + p.kr * omega;
+        let thrusts = self.allocate(&Vector4::new(t.norm(), moment[0], moment[1], moment[2]));
+
+        let mut x = State::zeros();
+        x.fixed_rows_mut::<3>(X).copy_from(&out.pos[0]);
+        x.fixed_rows_mut::<3>(U).copy_from(&vb);
+        x.fixed_rows_mut::<3>(PHI).copy_from(&Vector3::new(phi, theta, psi));
+        x.fixed_rows_mut::<3>(P).copy_from(&omega);
+        let (sf, cf) = phi.sin_cos();
+        let ct = theta.cos();
+        let tt = theta.tan();
+        let s_map = Matrix3::new(1.0, sf * tt, cf * tt, 0.0, cf, -sf, 0.0, sf / ct, cf / ct);
+        let mut xdot = State::zeros();
+        xdot.fixed_rows_mut::<3>(X).copy_from(&v);
+        xdot.fixed_rows_mut::<3>(U).copy_from(&dvb);
+        xdot.fixed_rows_mut::<3>(PHI).copy_from(&(s_map * omega));
+        xdot.fixed_rows_mut::<3>(P).copy_from(&domega);
+        RefPoint { x, thrusts, xdot }
+    }
+
+    /// Body axes as columns of R, with their first two derivatives: `[[x, y, z]; 3]`.
+    fn frame(
+        &self,
+        t: Vector3<f64>,
+        dt: Vector3<f64>,
+        ddt: Vector3<f64>,
+        psi: f64,
+        dpsi: f64,
+        ddpsi: f64,
+    ) -> [[Vector3<f64>; 3]; 3] {
+        let [z, dz, ddz] = normalise(t, dt, ddt);
+        let (sp, cp) = psi.sin_cos();
+        let yc = Vector3::new(-sp, cp, 0.0);
+        let dyc = -dpsi * Vector3::new(cp, sp, 0.0);
+        let ddyc = -ddpsi * Vector3::new(cp, sp, 0.0) + dpsi * dpsi * Vector3::new(sp, -cp, 0.0);
+        let b = yc.cross(&z);
+        let db = dyc.cross(&z) + yc.cross(&dz);
+        let ddb = ddyc.cross(&z) + 2.0 * dyc.cross(&dz) + yc.cross(&ddz);
+        let [x, dx, ddx] = normalise(b, db, ddb);
+        let y = z.cross(&x);
+        let dy = dz.cross(&x) + z.cross(&dx);
+        let ddy = ddz.cross(&x) + 2.0 * dz.cross(&dx) + z.cross(&ddx);
+        [[x, y, z], [dx, dy, dz], [ddx, ddy, ddz]]
+    }
+}

@@ -1,0 +1,192 @@
+//! Riccati equations and LQR gains, as pure functions (the controller wrapper lives in
+//! [`crate::lqr`]). Sign convention: `u = −K x`.
+//!
+//! - Discrete (DARE): `P = Aᵀ P A − Aᵀ P B (R + Bᵀ P B)⁻¹ Bᵀ P A + Q`,
+//!   `K = (R + Bᵀ P B)⁻¹ Bᵀ P A`. Solved by the structure-preserving doubling algorithm
+//!   (SDA): only LU solves, quadratic convergence, and no trouble with the unit
+//!   eigenvalues the hover model has (integrators) or with a rank-deficient B (six rotors,
+//!   four wrench directions), as long as (A, B) is stabilisable and (A, Q) detectable.
+//!   Generic over nalgebra dimensions so the MPC's per-step terminal cost stays on the
+//!   stack (no allocation) at 12 × 12.
+//! - Continuous (CARE): `Aᵀ P + P A − P B R⁻¹ Bᵀ P + Q = 0`, `K = R⁻¹ Bᵀ P`. Solved once
+//!   at set-up with faer: the matrix sign function of the Hamiltonian
+//!   `H = [[A, −B R⁻¹ Bᵀ], [−Q, −Aᵀ]]` (Newton iteration with determinant scaling), then
+//!   `[W₁₂; W₂₂ + I] P = −[W₁₁ + I; W₂₁]` in the least-squares sense.
+
+use nalgebra::allocator::Allocator;
+use nalgebra::{DMatrix, DefaultAllocator, Dim, DimMin, OMatrix};
+use thiserror::Error;
+
+/// Why a Riccati solve gave no answer.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum RiccatiError {
+    #[error("R is not symmetric positive definite")]
+    RNotPositiveDefinite,
+    #[error("singular matrix in the iteration (is (A, B) stabilisable and (A, Q) detectable?)")]
+    Singular,
+    #[error("no convergence after {iterations} iterations (relative change {change:e})")]
+    NoConvergence { iterations: usize, change: f64 },
+    #[error("non-finite entry in the Riccati solution")]
+    NonFinite,
+}
+
+/// Relative change at which the iterations stop.
+pub const RICCATI_TOL: f64 = 1e-13;
+const MAX_ITER: usize = 100;
+
+/// Stabilising solution of the DARE (see the module docs).
+///
+/// # Errors
+/// [`RiccatiError`] when R is not positive definite or the iteration fails.
+pub fn dare<N, M>(
+    a: &OMatrix<f64, N, N>,
+    b: &OMatrix<f64, N, M>,
+    q: &OMatrix<f64, N, N>,
+    r: &OMatrix<f64, M, M>,
+) -> Result<OMatrix<f64, N, N>, RiccatiError>
+where
+    N: Dim + DimMin<N, Output = N>,
+    M: Dim,
+    DefaultAllocator: Allocator<N, N> + Allocator<N, M> + Allocator<M, M> + Allocator<M, N>,
+    DefaultAllocator: Allocator<N> + Allocator<M>,
+{
+    let (n, _) = a.shape_generic();
+    let chol = r.clone().cholesky().ok_or(RiccatiError::RNotPositiveDefinite)?;
+    // G = B R⁻¹ Bᵀ
+    let rinv_bt = chol.solve(&b.transpose());
+    let mut g = b * rinv_bt;
+    let mut ak = a.clone();
+    let mut h = q.clone();
+    let eye = OMatrix::<f64, N, N>::identity_generic(n, n);
+    for it in 0..MAX_ITER {
+        let w = &eye + &g * &h;
+        let lu = w.lu();
+        let winv_a = lu.solve(&ak).ok_or(RiccatiError::Singular)?;
+        let winv_g = lu.solve(&g).ok_or(RiccatiError::Singular)?;
+        let h_next = &h + ak.transpose() * &h * &winv_a;
+        g = &g + &ak * winv_g * ak.transpose();
+        ak = &ak * winv_a;
+        let change = (&h_next - &h).abs().max() / h_next.abs().max().max(f64::MIN_POSITIVE);
+        h = h_next;
+        if !change.is_finite() {
+            return Err(RiccatiError::NonFinite);
+        }
+        if change < RICCATI_TOL {
+            let p = (&h + h.transpose()) * 0.5;
+            return Ok(p);
+        }
+        if it + 1 == MAX_ITER {
+            return Err(RiccatiError::NoConvergence { iterations: MAX_ITER, change });
+        }
+    }
+    unreachable!("the loop returns")
+}
+
+/// Discrete LQR gain for a DARE solution P: `K = (R + Bᵀ P B)⁻¹ Bᵀ P A`.
+///
+/// # Errors
+/// [`RiccatiError::RNotPositiveDefinite`] when `R + Bᵀ P B` is not positive definite.
+pub fn dlqr_gain<N, M>(
+    a: &OMatrix<f64, N, N>,
+    b: &OMatrix<f64, N, M>,
+    r: &OMatrix<f64, M, M>,
+    p: &OMatrix<f64, N, N>,
+) -> Result<OMatrix<f64, M, N>, RiccatiError>
+where
+    N: Dim,
+    M: Dim,
+    DefaultAllocator: Allocator<N, N> + Allocator<N, M> + Allocator<M, M> + Allocator<M, N>,
+    DefaultAllocator: Allocator<M>,
+{
+    let btp = b.transpose() * p;
+    let s = r + &btp * b;
+    let chol = s.cholesky().ok_or(RiccatiError::RNotPositiveDefinite)?;
+    Ok(chol.solve(&(btp * a)))
+}
+
+fn to_faer(m: &DMatrix<f64>) -> faer::Mat<f64> {
+    faer::Mat::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)])
+}
+
+/// Stabilising solution of the CARE (see the module docs).
+///
+/// # Errors
+/// [`RiccatiError`] when R is not positive definite or the sign iteration fails.
+pub fn care(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+) -> Result<DMatrix<f64>, RiccatiError> {
+    use faer::linalg::solvers::{DenseSolveCore, SolveLstsq};
+    let n = a.nrows();
+    let chol = r.clone().cholesky().ok_or(RiccatiError::RNotPositiveDefinite)?;
+    let g = b * chol.solve(&b.transpose());
+    let mut ham = DMatrix::zeros(2 * n, 2 * n);
+    ham.view_mut((0, 0), (n, n)).copy_from(a);
+    ham.view_mut((0, n), (n, n)).copy_from(&(-&g));
+    ham.view_mut((n, 0), (n, n)).copy_from(&(-q));
+    ham.view_mut((n, n), (n, n)).copy_from(&(-a.transpose()));
+    let mut z = to_faer(&ham);
+    let dim = 2 * n;
+    let mut converged = false;
+    let mut change = f64::INFINITY;
+    for _ in 0..MAX_ITER {
+        let lu = z.partial_piv_lu();
+        let zinv = lu.inverse();
+        let det = z.determinant();
+        if !det.is_finite() || det == 0.0 {
+            return Err(RiccatiError::Singular);
+        }
+        let c = det.abs().powf(1.0 / dim as f64);
+        let next = (&z * (1.0 / c) + &zinv * c) * 0.5;
+        let diff = (&next - &z).norm_l1();
+        change = diff / next.norm_l1();
+        z = next;
+        if !change.is_finite() {
+            return Err(RiccatiError::NonFinite);
+        }
+        if change < 1e-14 {
+            converged = true;
+            break;
+        }
+    }
+    if !converged {
+        // The sign iteration stalls at round-off rather than reaching 1e-14 on some
+        // problems; accept a small stall, refuse a real failure.
+        if change > 1e-9 {
+            return Err(RiccatiError::NoConvergence { iterations: MAX_ITER, change });
+        }
+    }
+    // [W12; W22 + I] P = −[W11 + I; W21]
+    let mut lhs = faer::Mat::<f64>::zeros(dim, n);
+    let mut rhs = faer::Mat::<f64>::zeros(dim, n);
+    for i in 0..n {
+        for j in 0..n {
+            lhs[(i, j)] = z[(i, n + j)];
+            lhs[(n + i, j)] = z[(n + i, n + j)] + if i == j { 1.0 } else { 0.0 };
+            rhs[(i, j)] = -(z[(i, j)] + if i == j { 1.0 } else { 0.0 });
+            rhs[(n + i, j)] = -z[(n + i, j)];
+        }
+    }
+    let qr = lhs.qr();
+    qr.solve_lstsq_in_place(&mut rhs);
+    let p = DMatrix::from_fn(n, n, |i, j| 0.5 * (rhs[(i, j)] + rhs[(j, i)]));
+    if p.iter().any(|v| !v.is_finite()) {
+        return Err(RiccatiError::NonFinite);
+    }
+    Ok(p)
+}
+
+/// Continuous LQR gain `K = R⁻¹ Bᵀ P`.
+///
+/// # Errors
+/// [`RiccatiError::RNotPositiveDefinite`].
+pub fn lqr_gain(
+    b: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+    p: &DMatrix<f64>,
+) -> Result<DMatrix<f64>, RiccatiError> {
+    let chol = r.clone().cholesky().ok_or(RiccatiError::RNotPositiveDefinite)?;
+    Ok(chol.solve(&(b.transpose() * p)))
+}

@@ -1,0 +1,193 @@
+//! Reference trajectories of the flat outputs (position in E and yaw), each with analytic
+//! derivatives up to snap, so the flatness map can turn them into full model trajectories.
+
+use nalgebra::{SMatrix, SVector, Vector3};
+use serde::Deserialize;
+use std::f64::consts::FRAC_PI_2;
+
+/// Position and its first four derivatives (E frame, m, m/s, …, m/s⁴) and yaw with two.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FlatOutput {
+    /// `[p, ṗ, p̈, p⃛, p⁗]`.
+    pub pos: [Vector3<f64>; 5],
+    /// `[ψ, ψ̇, ψ̈]`, rad.
+    pub yaw: [f64; 3],
+}
+
+/// A trajectory kind, as in a `[trajectory]` table (checked by `hexa-sim`'s loader).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Trajectory {
+    Hover { position: Vector3<f64>, yaw: f64 },
+    /// Position jumps from `from` to `to` at time `at`: a set-point step.
+    Step { from: Vector3<f64>, to: Vector3<f64>, at: f64, yaw: f64 },
+    Circle { center: Vector3<f64>, radius: f64, period: f64, yaw: f64 },
+    /// `x = cx + a sin(ωt)`, `y = cy + b sin(2ωt)`, `z = cz`.
+    Figure8 { center: Vector3<f64>, size: [f64; 2], period: f64, yaw: f64 },
+    Helix { center: Vector3<f64>, radius: f64, period: f64, climb: f64, yaw: f64 },
+    Waypoints(Waypoints),
+}
+
+/// `d^k/dt^k sin(ωt + φ)` for k = 0..4.
+fn sin_derivs(omega: f64, t: f64, phase: f64) -> [f64; 5] {
+    let mut out = [0.0; 5];
+    for (k, o) in out.iter_mut().enumerate() {
+        *o = omega.powi(k as i32) * (omega * t + phase + k as f64 * FRAC_PI_2).sin();
+    }
+    out
+}
+
+impl Trajectory {
+    /// The flat outputs at time `t`, s.
+    #[must_use]
+    pub fn sample(&self, t: f64) -> FlatOutput {
+        let mut out = FlatOutput::default();
+        let yaw = match self {
+            Self::Hover { position, yaw } => {
+                out.pos[0] = *position;
+                *yaw
+            }
+            Self::Step { from, to, at, yaw } => {
+                out.pos[0] = if t < *at { *from } else { *to };
+                *yaw
+            }
+            Self::Circle { center, radius, period, yaw }
+            | Self::Helix { center, radius, period, yaw, .. } => {
+                let w = 2.0 * std::f64::consts::PI / period;
+                let c = sin_derivs(w, t, FRAC_PI_2);
+                let s = sin_derivs(w, t, 0.0);
+                for k in 0..5 {
+                    out.pos[k] = Vector3::new(radius * c[k], radius * s[k], 0.0);
+                }
+                out.pos[0] += center;
+                if let Self::Helix { climb, .. } = self {
+                    out.pos[0].z += climb * t;
+                    out.pos[1].z += climb;
+                }
+                *yaw
+            }
+            Self::Figure8 { center, size, period, yaw } => {
+                let w = 2.0 * std::f64::consts::PI / period;
+                let sx = sin_derivs(w, t, 0.0);
+                let sy = sin_derivs(2.0 * w, t, 0.0);
+                for k in 0..5 {
+                    out.pos[k] = Vector3::new(size[0] * sx[k], size[1] * sy[k], 0.0);
+                }
+                out.pos[0] += center;
+                *yaw
+            }
+            Self::Waypoints(w) => return w.sample(t),
+        };
+        out.yaw = [yaw, 0.0, 0.0];
+        out
+    }
+
+    /// The reference's nominal end, s, if it has one (waypoints).
+    #[must_use]
+    pub fn end_time(&self) -> Option<f64> {
+        match self {
+            Self::Waypoints(w) => w.times.last().copied(),
+            _ => None,
+        }
+    }
+}
+
+/// Waypoints joined by degree-7 polynomial segments per axis: C³ (position to jerk
+/// continuous), through each point at its time, with velocity at interior points from
+/// the neighbouring chords (Catmull-Rom), acceleration and jerk zero there, and rest at
+/// both ends. The vehicle holds the last point after the last time.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Waypoints {
+    pub points: Vec<Vector3<f64>>,
+    pub times: Vec<f64>,
+    pub yaw: f64,
+    /// Per segment, per axis: coefficients of `Σ c_k τ^k`, τ = t − t_i.
+    coeffs: Vec<[SVector<f64, 8>; 3]>,
+}
+
+impl Waypoints {
+    /// Builds the segments. `points` and `times` must have equal length ≥ 2 and strictly
+    /// increasing times (the loader checks this and names the key).
+    #[must_use]
+    pub fn new(points: Vec<Vector3<f64>>, times: Vec<f64>, yaw: f64) -> Self {
+        let n = points.len();
+        let vel: Vec<Vector3<f64>> = (0..n)
+            .map(|i| {
+                if i == 0 || i + 1 == n {
+                    Vector3::zeros()
+                } else {
+                    (points[i + 1] - points[i - 1]) / (times[i + 1] - times[i - 1])
+                }
+            })
+            .collect();
+        let mut coeffs = Vec::with_capacity(n.saturating_sub(1));
+        for i in 0..n - 1 {
+            let h = times[i + 1] - times[i];
+            // Rows: value, 1st, 2nd, 3rd derivative at τ = 0 and τ = h.
+            let mut m = SMatrix::<f64, 8, 8>::zeros();
+            for (row, tau) in [(0usize, 0.0f64), (4, h)] {
+                for d in 0..4 {
+                    for k in d..8 {
+                        let falling: f64 = ((k - d + 1)..=k).map(|j| j as f64).product();
+                        m[(row + d, k)] = falling * tau.powi((k - d) as i32);
+                    }
+                }
+            }
+            let lu = m.lu();
+            let mut axes = [SVector::<f64, 8>::zeros(); 3];
+            for (ax, c) in axes.iter_mut().enumerate() {
+                let rhs = SVector::<f64, 8>::from_column_slice(&[
+                    points[i][ax],
+                    vel[i][ax],
+                    0.0,
+                    0.0,
+                    points[i + 1][ax],
+                    vel[i + 1][ax],
+                    0.0,
+                    0.0,
+                ]);
+                *c = lu.solve(&rhs).expect("Hermite system of distinct times is regular");
+            }
+            coeffs.push(axes);
+        }
+        Self { points, times, yaw, coeffs }
+    }
+
+    fn sample(&self, t: f64) -> FlatOutput {
+        let mut out = FlatOutput { yaw: [self.yaw, 0.0, 0.0], ..FlatOutput::default() };
+        let last = self.times.len() - 1;
+        if t <= self.times[0] {
+            out.pos[0] = self.points[0];
+            return out;
+        }
+        if t >= self.times[last] {
+            out.pos[0] = self.points[last];
+            return out;
+        }
+        let seg = self.times.partition_point(|&ti| ti <= t) - 1;
+        let tau = t - self.times[seg];
+        for ax in 0..3 {
+            let c = &self.coeffs[seg][ax];
+            for d in 0..5 {
+                let mut v = 0.0;
+                for k in d..8 {
+                    let falling: f64 = ((k - d + 1)..=k).map(|j| j as f64).product();
+                    v += c[k] * falling * tau.powi((k - d) as i32);
+                }
+                out.pos[d][ax] = v;
+            }
+        }
+        out
+    }
+}
+
+/// How a trajectory names itself in files and summaries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TrajectoryKind {
+    Hover,
+    Step,
+    Circle,
+    Figure8,
+    Helix,
+    Waypoints,
+}

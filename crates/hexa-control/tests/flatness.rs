@@ -1,0 +1,92 @@
+//! The flatness map makes references that are trajectories of the model itself.
+
+use hexa_control::{Flatness, Trajectory, Waypoints};
+use hexa_model::*;
+use nalgebra::Vector3;
+
+fn figure8(yaw: f64) -> Trajectory {
+    Trajectory::Figure8 {
+        center: Vector3::new(0.0, 0.0, 5.0),
+        size: [3.0, 1.5],
+        period: 12.0,
+        yaw,
+    }
+}
+
+fn trajectories() -> Vec<Trajectory> {
+    vec![
+        figure8(0.0),
+        figure8(0.7),
+        Trajectory::Circle { center: Vector3::new(1.0, 0.0, 4.0), radius: 2.0, period: 8.0, yaw: -0.4 },
+        Trajectory::Helix {
+            center: Vector3::new(0.0, 0.0, 2.0),
+            radius: 1.5,
+            period: 10.0,
+            climb: 0.3,
+            yaw: 0.0,
+        },
+        Trajectory::Waypoints(Waypoints::new(
+            vec![
+                Vector3::new(0.0, 0.0, 3.0),
+                Vector3::new(2.0, 1.0, 4.0),
+                Vector3::new(3.0, -1.0, 3.5),
+                Vector3::new(0.0, 0.0, 3.0),
+            ],
+            vec![0.0, 3.0, 6.0, 10.0],
+            0.3,
+        )),
+    ]
+}
+
+#[test]
+fn reference_satisfies_the_model_at_random_times() {
+    let wind = Vector3::new(2.0, -0.5, 0.0);
+    let flat = Flatness::new(Model::default(), wind);
+    let d = Disturbance { wind_e: wind, ..Disturbance::none() };
+    for traj in trajectories() {
+        for k in 0..40 {
+            let t = 0.2 + 0.237 * k as f64;
+            let r = flat.reference(&traj.sample(t));
+            let f = flat.model().f(&r.x, &r.thrusts, &d).unwrap();
+            let scale = 1.0 + r.xdot.amax();
+            assert!((f - r.xdot).amax() < 1e-10 * scale, "{traj:?} t={t}: f - xdot = {}", f - r.xdot);
+            // And ẋ_ref is the time derivative of x_ref (central difference, independent).
+            let h = 1e-5;
+            let xp = flat.reference(&traj.sample(t + h)).x;
+            let xm = flat.reference(&traj.sample(t - h)).x;
+            let fd = (xp - xm) / (2.0 * h);
+            assert!((fd - r.xdot).amax() < 1e-6 * scale, "{traj:?} t={t}: fd {} vs {}", fd, r.xdot);
+        }
+    }
+}
+
+#[test]
+fn hover_reference_is_equal_thrusts() {
+    let flat = Flatness::new(Model::default(), Vector3::zeros());
+    let r = flat.reference(
+        &Trajectory::Hover { position: Vector3::new(1.0, 2.0, 3.0), yaw: 0.5 }.sample(1.0),
+    );
+    let th = flat.model().vehicle.hover_thrust();
+    assert!((r.thrusts - Thrusts::repeat(th)).amax() < 1e-12);
+    assert!((r.x[PSI] - 0.5).abs() < 1e-15);
+}
+
+#[test]
+fn feed_forward_alone_flies_the_first_second_of_the_figure8() {
+    let model = Model::default();
+    let flat = Flatness::new(model.clone(), Vector3::zeros());
+    let traj = figure8(0.0);
+    let d = Disturbance::none();
+    let dt = 0.002;
+    let mut x = flat.reference(&traj.sample(0.0)).x;
+    let mut worst: f64 = 0.0;
+    for k in 0..500 {
+        let t = k as f64 * dt;
+        // Thrusts held over each plant step at their mid-step value.
+        let u = flat.reference(&traj.sample(t + 0.5 * dt)).thrusts;
+        x = Integrator::Rk4.step(|x: &State| model.f(x, &u, &d), &x, dt).unwrap();
+        let r = flat.reference(&traj.sample(t + dt)).x;
+        worst = worst.max((position(&x) - position(&r)).norm());
+    }
+    assert!(worst < 3e-3, "open-loop feed-forward drifted {worst} m in 1 s");
+}
