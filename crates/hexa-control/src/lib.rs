@@ -2,9 +2,20 @@
 //! reference, and the linear-time-varying MPC.
 #![allow(non_snake_case)]
 
+pub mod controller;
 pub mod flatness;
+pub mod lqr;
+pub mod mpc;
 pub mod riccati;
 pub mod trajectory;
+pub mod weights;
 
+pub use controller::{
+    state_error, ControlError, ControlOutput, Controller, Fallback, Reference, StepStats,
+    ThrustLimits,
+};
 pub use flatness::{Flatness, RefPoint};
+pub use lqr::{hover_lqr, LqrController, LqrDesign};
+pub use mpc::{Linearisation, Mpc, MpcConfig, SolverKind};
 pub use trajectory::{FlatOutput, Trajectory, Waypoints};
+pub use weights::Weights;

@@ -1,1 +1,182 @@
-//! placeholder
+//! A small sparse QP interface, knowing nothing about drones:
+//! ```text
+//! minimise  ½ zᵀ P z + qᵀ z
+//! subject to  A z = b,   lo ≤ C z ≤ hi
+//! ```
+//! The structure (which entries of P, A, C exist, and which sides of each inequality are
+//! finite) is fixed when a backend is set up; the values are overwritten in place before
+//! each solve. Callers write values in the order of their own triplet lists ([`Qp`]);
+//! each backend keeps an index map into its own storage, so an update copies numbers and
+//! allocates nothing.
+//!
+//! Duals follow one convention for every backend: `P z + q + Aᵀ y_eq + Cᵀ y_in = 0`, with
+//! `y_in > 0` on an active upper bound and `< 0` on an active lower bound.
+#![allow(non_snake_case)]
+
+mod clarabel_backend;
+pub mod csc;
+pub mod kkt;
+#[cfg(feature = "osqp")]
+mod osqp_backend;
+
+pub use clarabel_backend::ClarabelBackend;
+pub use csc::Triplets;
+pub use kkt::{kkt_residuals, KktResiduals};
+#[cfg(feature = "osqp")]
+pub use osqp_backend::OsqpBackend;
+
+use thiserror::Error;
+
+/// A QP's structure and current values. See the crate docs for the form.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Qp {
+    /// Number of variables.
+    pub n: usize,
+    /// Upper-triangular entries of P (row ≤ column), values in `p_val`.
+    pub p: Triplets,
+    pub p_val: Vec<f64>,
+    pub q: Vec<f64>,
+    /// Equality rows.
+    pub a: Triplets,
+    pub a_val: Vec<f64>,
+    pub b: Vec<f64>,
+    /// Inequality rows; a side that is infinite at set-up is left out of the problem.
+    pub c: Triplets,
+    pub c_val: Vec<f64>,
+    pub lo: Vec<f64>,
+    pub hi: Vec<f64>,
+}
+
+impl Qp {
+    /// An empty problem over `n` variables with `m_eq` equality and `m_in` inequality rows.
+    #[must_use]
+    pub fn new(n: usize, m_eq: usize, m_in: usize) -> Self {
+        Self {
+            n,
+            p: Triplets::new(n, n),
+            p_val: Vec::new(),
+            q: vec![0.0; n],
+            a: Triplets::new(m_eq, n),
+            a_val: Vec::new(),
+            b: vec![0.0; m_eq],
+            c: Triplets::new(m_in, n),
+            c_val: Vec::new(),
+            lo: vec![f64::NEG_INFINITY; m_in],
+            hi: vec![f64::INFINITY; m_in],
+        }
+    }
+
+    /// Objective value at `z`.
+    #[must_use]
+    pub fn objective(&self, z: &[f64]) -> f64 {
+        let mut v: f64 = self.q.iter().zip(z).map(|(q, z)| q * z).sum();
+        for (k, (&i, &j)) in self.p.rows.iter().zip(&self.p.cols).enumerate() {
+            let w = self.p_val[k] * z[i] * z[j];
+            v += if i == j { 0.5 * w } else { w };
+        }
+        v
+    }
+
+    /// Checks sizes, index ranges, upper-triangularity of P and finiteness of values.
+    ///
+    /// # Errors
+    /// [`QpError::Structure`] naming what is wrong.
+    pub fn validate(&self) -> Result<(), QpError> {
+        let bad = |s: String| Err(QpError::Structure(s));
+        if self.p_val.len() != self.p.len()
+            || self.a_val.len() != self.a.len()
+            || self.c_val.len() != self.c.len()
+        {
+            return bad("values and triplets differ in length".into());
+        }
+        if self.q.len() != self.n || self.b.len() != self.a.nrows {
+            return bad("q or b has the wrong length".into());
+        }
+        if self.lo.len() != self.c.nrows || self.hi.len() != self.c.nrows {
+            return bad("lo or hi has the wrong length".into());
+        }
+        if self.p.rows.iter().zip(&self.p.cols).any(|(i, j)| i > j) {
+            return bad("P entries must be upper triangular".into());
+        }
+        for t in [&self.p, &self.a, &self.c] {
+            t.check()?;
+        }
+        Ok(())
+    }
+}
+
+/// How a solve ended. Only [`QpStatus::Solved`] and [`QpStatus::AlmostSolved`] carry a
+/// usable solution.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum QpStatus {
+    Solved,
+    /// Converged to the reduced tolerances only.
+    AlmostSolved,
+    MaxIterations,
+    PrimalInfeasible,
+    DualInfeasible,
+    NumericalError,
+    /// Any other outcome (time limit, insufficient progress, …).
+    Other,
+}
+
+impl QpStatus {
+    #[must_use]
+    pub fn is_usable(self) -> bool {
+        matches!(self, Self::Solved | Self::AlmostSolved)
+    }
+}
+
+/// The result of one solve. The vectors are owned by the backend and overwritten by the
+/// next solve.
+#[derive(Debug, Clone, Copy)]
+pub struct QpResult<'a> {
+    pub status: QpStatus,
+    pub x: &'a [f64],
+    pub y_eq: &'a [f64],
+    pub y_in: &'a [f64],
+    pub objective: f64,
+    pub iterations: u32,
+}
+
+/// Errors at set-up or update: misuse, not solver outcomes (those are [`QpStatus`]).
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum QpError {
+    #[error("QP structure: {0}")]
+    Structure(String),
+    #[error("QP update: {0}")]
+    Update(String),
+    #[error("QP backend set-up failed: {0}")]
+    Setup(String),
+}
+
+/// Backend tolerances. Defaults: 1e-8 absolute and relative on gap and feasibility.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct QpSettings {
+    pub eps_abs: f64,
+    pub eps_rel: f64,
+    pub max_iter: u32,
+}
+
+impl Default for QpSettings {
+    fn default() -> Self {
+        Self { eps_abs: 1e-8, eps_rel: 1e-8, max_iter: 100 }
+    }
+}
+
+/// A QP backend: structure fixed at set-up, values overwritten per solve, status as a
+/// value. Implementations must not allocate in `update` or `solve` beyond what the
+/// underlying solver does itself.
+pub trait QpBackend {
+    /// Name as on the command line.
+    fn name(&self) -> &'static str;
+    /// Copies the values of `qp` (same structure as at set-up) into the backend.
+    ///
+    /// # Errors
+    /// [`QpError::Update`] if the structure differs or a value that must stay finite is not.
+    fn update(&mut self, qp: &Qp) -> Result<(), QpError>;
+    /// Hints a primal starting point (ignored by interior-point backends).
+    fn warm_start(&mut self, _x: &[f64]) {}
+    /// Solves with the current values.
+    fn solve(&mut self) -> QpResult<'_>;
+}

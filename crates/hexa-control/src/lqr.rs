@@ -1,0 +1,125 @@
+//! LQR about the flatness reference: `T = T_ref − K (x − x_ref)`, clipped to the rotor
+//! limits, with K from the discrete (ZOH at the control period) or continuous Riccati
+//! equation of the hover linearisation at the reference's initial yaw.
+
+use hexa_model::{Discretiser, Disturbance, Model, State, Thrusts, NU, NX};
+use nalgebra::{DMatrix, SMatrix, Vector3};
+
+use crate::controller::{
+    state_error, ControlError, ControlOutput, Controller, Reference, StepStats, ThrustLimits,
+};
+use crate::riccati;
+use crate::weights::Weights;
+
+/// The gain and cost-to-go matrix of an LQR design.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LqrDesign {
+    pub K: SMatrix<f64, NU, NX>,
+    pub P: SMatrix<f64, NX, NX>,
+}
+
+/// LQR about hover at `position` with yaw `psi`: discrete-time for the ZOH at `dt` when
+/// given, continuous-time otherwise. Sign convention `T = T_hover − K (x − x_hover)`.
+///
+/// # Errors
+/// [`ControlError`] when the Riccati solve fails or the weights are invalid.
+pub fn hover_lqr(
+    model: &Model,
+    weights: &Weights,
+    psi: f64,
+    dt: Option<f64>,
+) -> Result<LqrDesign, ControlError> {
+    if !weights.is_valid() {
+        return Err(ControlError::Config(
+            "weights must be finite, Q >= 0 and R > 0".into(),
+        ));
+    }
+    let (x, t) = model.hover(Vector3::zeros(), psi);
+    let j = model.jacobians(&x, &t, &Disturbance::none())?;
+    let (q, r) = (weights.q_matrix(), weights.r_matrix());
+    match dt {
+        Some(h) => {
+            if !(h.is_finite() && h > 0.0) {
+                return Err(ControlError::Config(format!("dt = {h}: must be positive")));
+            }
+            let d = Discretiser::Exact.discretise(&j, h);
+            let p = riccati::dare(&d.Ad, &d.Bd, &q, &r)?;
+            let k = riccati::dlqr_gain(&d.Ad, &d.Bd, &r, &p)?;
+            Ok(LqrDesign { K: k, P: p })
+        }
+        None => {
+            let dm = |m: &dyn Fn(usize, usize) -> f64, rows, cols| {
+                DMatrix::from_fn(rows, cols, |i, j| m(i, j))
+            };
+            let a = dm(&|i, k| j.A[(i, k)], NX, NX);
+            let b = dm(&|i, k| j.B[(i, k)], NX, NU);
+            let qd = dm(&|i, k| q[(i, k)], NX, NX);
+            let rd = dm(&|i, k| r[(i, k)], NU, NU);
+            let p = riccati::care(&a, &b, &qd, &rd)?;
+            let k = riccati::lqr_gain(&b, &rd, &p)?;
+            Ok(LqrDesign {
+                K: SMatrix::from_fn(|i, c| k[(i, c)]),
+                P: SMatrix::from_fn(|i, c| p[(i, c)]),
+            })
+        }
+    }
+}
+
+/// The LQR tracking controller.
+#[derive(Debug, Clone)]
+pub struct LqrController {
+    pub design: LqrDesign,
+    reference: Reference,
+    limits: ThrustLimits,
+}
+
+impl LqrController {
+    /// # Errors
+    /// As [`hover_lqr`].
+    pub fn new(reference: Reference, weights: &Weights, period: f64) -> Result<Self, ControlError> {
+        let model = reference.flatness.model();
+        let psi = reference.trajectory.sample(0.0).yaw[0];
+        let design = hover_lqr(model, weights, psi, Some(period))?;
+        let p = &model.vehicle.params;
+        let limits = ThrustLimits::new(p.t_min, p.t_max);
+        Ok(Self { design, reference, limits })
+    }
+
+    /// The clipped LQR command for a reference point (shared with the MPC's fallback).
+    pub(crate) fn command(
+        k: &SMatrix<f64, NU, NX>,
+        limits: &ThrustLimits,
+        x: &State,
+        x_ref: &State,
+        t_ref: &Thrusts,
+    ) -> (Thrusts, bool) {
+        let mut t = t_ref - k * state_error(x, x_ref);
+        let sat = limits.clip(&mut t);
+        (t, sat)
+    }
+}
+
+impl Controller for LqrController {
+    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
+        let r = self.reference.at(t);
+        let (thrusts, saturated) = Self::command(&self.design.K, &self.limits, x, &r.x, &r.thrusts);
+        Ok(ControlOutput {
+            thrusts,
+            reference: r,
+            stats: StepStats { saturated, ..StepStats::default() },
+        })
+    }
+
+    fn rotor_failed(&mut self, index: usize) {
+        self.limits.fail(index);
+        self.reference.flatness.set_healthy(self.limits.healthy());
+    }
+
+    fn set_wind(&mut self, wind_e: Vector3<f64>) {
+        self.reference.flatness.set_wind(wind_e);
+    }
+
+    fn name(&self) -> &'static str {
+        "lqr"
+    }
+}

@@ -1,0 +1,618 @@
+//! Linear-time-varying MPC over the six rotor thrusts.
+//!
+//! Each control step, with horizon N and stage length h = the control period:
+//! ```text
+//! minimise   ½ Σ_{k=0}^{N−1} ( δx_kᵀ Q δx_k + δu_kᵀ R δu_k ) + ½ δx_Nᵀ P_N δx_N
+//! over       δu_0 … δu_{N−1},  δx_1 … δx_N         (δx = x − x_ref, δu = T − T_ref)
+//! subject to δx_{k+1} = Ad_k δx_k + Bd_k δu_k + e_k,   δx_0 = x − x_ref(t) (yaw wrapped)
+//!            T_min ≤ T_ref,k + δu_k ≤ T_max,i          (a failed rotor: both bounds 0)
+//!            |φ|, |θ| ≤ tilt_max                        (optional)
+//!            |T_k − T_{k−1}| ≤ slew_max h               (optional; T_{−1} = last command)
+//! ```
+//! where `(Ad_k, Bd_k)` is the zero-order-hold discretisation of the Jacobians at stage k's
+//! linearisation point `(x̄_k, T̄_k)`, `e_k = x̄_k + Γ_k f̄_k + Ad_k (x_ref,k − x̄_k) +
+//! Bd_k (T_ref,k − T̄_k) − x_ref,k+1` its affine term in deviation coordinates, and P_N the
+//! DARE solution of the last stage's pair. The references come from differential
+//! flatness, so along an exact reference `e_k` is only the discretisation residual.
+//!
+//! The QP is sparse (states kept as variables, stages interleaved), so its size and the
+//! solve time grow linearly in N. Its structure is built once; each step overwrites the
+//! values of `Ad_k`, `Bd_k`, `P_N`, `b` and the bounds in place.
+
+use std::time::Instant;
+
+use hexa_model::{
+    DiscreteLinearisation, Discretiser, Disturbance, MatA, Model, State, Thrusts, NU, NX, PHI,
+    THETA,
+};
+use hexa_qp::{ClarabelBackend, Qp, QpBackend, QpSettings};
+use nalgebra::Vector3;
+
+use crate::controller::{
+    state_error, ControlError, ControlOutput, Controller, Fallback, Reference, StepStats,
+    ThrustLimits,
+};
+use crate::flatness::RefPoint;
+use crate::lqr::{hover_lqr, LqrController};
+use crate::riccati;
+use crate::weights::Weights;
+
+/// Which QP backend solves the MPC's problem.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SolverKind {
+    Clarabel,
+    /// Needs the `osqp` cargo feature.
+    Osqp,
+}
+
+impl SolverKind {
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Clarabel => "clarabel",
+            Self::Osqp => "osqp",
+        }
+    }
+
+    /// The backends this build carries.
+    #[must_use]
+    pub fn available() -> &'static [SolverKind] {
+        if cfg!(feature = "osqp") {
+            &[Self::Clarabel, Self::Osqp]
+        } else {
+            &[Self::Clarabel]
+        }
+    }
+}
+
+/// Where the dynamics are linearised along the horizon.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Linearisation {
+    /// Along the flatness reference (x_ref,k, T_ref,k).
+    #[default]
+    Reference,
+    /// Stage 0 at the measured state, later stages along the previous solution shifted
+    /// by one step (real-time-iteration style); the reference where there is none.
+    PreviousSolution,
+}
+
+/// MPC settings; see the module docs for the problem they define.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MpcConfig {
+    pub horizon: usize,
+    /// Stage length = control period, s.
+    pub period: f64,
+    pub weights: Weights,
+    pub solver: SolverKind,
+    pub linearisation: Linearisation,
+    /// Bound on |φ| and |θ|, rad.
+    pub max_tilt: Option<f64>,
+    /// Bound on each rotor's thrust rate of change, N/s.
+    pub max_slew: Option<f64>,
+    pub discretiser: Discretiser,
+    pub qp: QpSettings,
+}
+
+impl MpcConfig {
+    #[must_use]
+    pub fn new(horizon: usize, period: f64, weights: Weights) -> Self {
+        Self {
+            horizon,
+            period,
+            weights,
+            solver: SolverKind::Clarabel,
+            linearisation: Linearisation::default(),
+            max_tilt: None,
+            max_slew: None,
+            discretiser: Discretiser::default(),
+            qp: QpSettings::default(),
+        }
+    }
+}
+
+/// Index bookkeeping of the QP: where each stage's variables, entries and rows live.
+#[derive(Debug, Clone)]
+struct Layout {
+    n_stage: usize,
+    /// Structural pattern of Ad and Bd (row, col), shared by every stage.
+    ad: Vec<(usize, usize)>,
+    bd: Vec<(usize, usize)>,
+    /// Per stage: first slot of its −Ad entries (stage ≥ 1) and of its −Bd entries.
+    ad_slot: Vec<usize>,
+    bd_slot: Vec<usize>,
+    /// First P slot of the terminal block (upper triangle, column by column).
+    pn_slot: usize,
+    /// First inequality row of each constraint family.
+    thrust_row: usize,
+    tilt_row: Option<usize>,
+    slew_row: Option<usize>,
+}
+
+impl Layout {
+    fn u(&self, k: usize) -> usize {
+        k * self.n_stage
+    }
+    /// Column of δx_k, k ≥ 1.
+    fn x(&self, k: usize) -> usize {
+        (k - 1) * self.n_stage + NU
+    }
+}
+
+/// Structural sparsity of `A` over every state the model can be in, found by OR-ing the
+/// non-zeros of Jacobians at scattered points (wind on), then closed under the matrix
+/// exponential: `Ad = e^{Ah}` can be non-zero wherever A's graph (plus I) reaches.
+fn zoh_pattern(model: &Model) -> (Vec<(usize, usize)>, Vec<(usize, usize)>) {
+    let mut a_nz = [[false; NX]; NX];
+    for s in 0..8 {
+        let v = |i: usize| ((s * 31 + i * 17) as f64 * 0.7913).sin();
+        let x = State::from_fn(|i, _| 0.9 * v(i));
+        let t = Thrusts::from_fn(|i, _| 5.0 + v(20 + i));
+        let d = Disturbance {
+            wind_e: Vector3::new(v(40), v(41), v(42)) * 3.0,
+            ..Disturbance::none()
+        };
+        if let Ok(j) = model.jacobians(&x, &t, &d) {
+            for i in 0..NX {
+                for c in 0..NX {
+                    a_nz[i][c] |= j.A[(i, c)] != 0.0;
+                }
+            }
+        }
+    }
+    let mut reach = a_nz;
+    for i in 0..NX {
+        reach[i][i] = true;
+    }
+    loop {
+        let mut next = reach;
+        for i in 0..NX {
+            for k in 0..NX {
+                if reach[i][k] {
+                    for c in 0..NX {
+                        next[i][c] |= a_nz[k][c];
+                    }
+                }
+            }
+        }
+        if next == reach {
+            break;
+        }
+        reach = next;
+    }
+    let b = model.b();
+    let ad = (0..NX)
+        .flat_map(|c| (0..NX).map(move |i| (i, c)))
+        .filter(|&(i, c)| reach[i][c])
+        .collect();
+    let bd = (0..NU)
+        .flat_map(|c| (0..NX).map(move |i| (i, c)))
+        .filter(|&(i, c)| (0..NX).any(|k| reach[i][k] && b[(k, c)] != 0.0))
+        .collect();
+    (ad, bd)
+}
+
+/// The LTV-MPC controller. Built once; [`Controller::step`] allocates nothing.
+pub struct Mpc {
+    cfg: MpcConfig,
+    reference: Reference,
+    model: Model,
+    disturbance: Disturbance,
+    limits: ThrustLimits,
+    /// LQR gain for the last fallback and the terminal cost when a stage DARE fails.
+    lqr_k: nalgebra::SMatrix<f64, NU, NX>,
+    hover_p: MatA,
+    layout: Layout,
+    qp: Qp,
+    /// Always `Some` after `new`.
+    backend: Option<Box<dyn QpBackend>>,
+    refs: Vec<RefPoint>,
+    /// The last solution, absolute, aligned with the current step after the shift at the
+    /// start of a step: `plan_x[k]` ≈ state at stage k, `plan_u[k]` thrust at stage k.
+    plan_x: Vec<State>,
+    plan_u: Vec<Thrusts>,
+    /// Steps since the plan was computed; the plan is usable while this is < N.
+    plan_age: usize,
+    last_command: Thrusts,
+    last_terminal_dare_failed: bool,
+}
+
+fn make_backend(kind: SolverKind, qp: &Qp, s: &QpSettings) -> Result<Box<dyn QpBackend>, ControlError> {
+    match kind {
+        SolverKind::Clarabel => Ok(Box::new(ClarabelBackend::new(qp, s)?)),
+        #[cfg(feature = "osqp")]
+        SolverKind::Osqp => Ok(Box::new(hexa_qp::OsqpBackend::new(qp, s)?)),
+        #[cfg(not(feature = "osqp"))]
+        SolverKind::Osqp => Err(ControlError::Config(
+            "solver \"osqp\" needs a build with the `osqp` cargo feature (cargo build --features osqp)"
+                .into(),
+        )),
+    }
+}
+
+impl Mpc {
+    /// Builds the QP structure and the backend.
+    ///
+    /// # Errors
+    /// [`ControlError::Config`] for a bad horizon, period or weights, or a backend that
+    /// is not built in; [`ControlError::Qp`] if the backend's set-up fails.
+    pub fn new(reference: Reference, cfg: MpcConfig) -> Result<Self, ControlError> {
+        let n = cfg.horizon;
+        if n == 0 {
+            return Err(ControlError::Config("horizon must be at least 1".into()));
+        }
+        if !(cfg.period.is_finite() && cfg.period > 0.0) {
+            return Err(ControlError::Config(format!("period {} must be positive", cfg.period)));
+        }
+        let model = reference.flatness.model().clone();
+        let psi0 = reference.trajectory.sample(0.0).yaw[0];
+        let lqr = hover_lqr(&model, &cfg.weights, psi0, Some(cfg.period))?;
+        let p = &model.vehicle.params;
+        let limits = ThrustLimits::new(p.t_min, p.t_max);
+        let (ad, bd) = zoh_pattern(&model);
+        let n_stage = NU + NX;
+        let mut layout = Layout {
+            n_stage,
+            ad,
+            bd,
+            ad_slot: vec![0; n],
+            bd_slot: vec![0; n],
+            pn_slot: 0,
+            thrust_row: 0,
+            tilt_row: None,
+            slew_row: None,
+        };
+        let m_in = n * NU
+            + if cfg.max_tilt.is_some() { 2 * n } else { 0 }
+            + if cfg.max_slew.is_some() { n * NU } else { 0 };
+        let mut qp = Qp::new(n * n_stage, n * NX, m_in);
+        // Dynamics rows, block k for δx_{k+1}: δx_{k+1} − Ad_k δx_k − Bd_k δu_k = e_k.
+        for k in 0..n {
+            for i in 0..NX {
+                qp.a.push(k * NX + i, layout.x(k + 1) + i);
+                qp.a_val.push(1.0);
+            }
+            if k > 0 {
+                layout.ad_slot[k] = qp.a.len();
+                for &(i, c) in &layout.ad {
+                    qp.a.push(k * NX + i, layout.x(k) + c);
+                }
+            }
+            layout.bd_slot[k] = qp.a.len();
+            for &(i, c) in &layout.bd {
+                qp.a.push(k * NX + i, layout.u(k) + c);
+            }
+            qp.a_val.resize(qp.a.len(), 0.0);
+        }
+        // Cost: R on every δu_k, Q on δx_1..δx_{N−1}, dense P_N on δx_N.
+        let w = &cfg.weights;
+        for k in 0..n {
+            for i in 0..NU {
+                let c = layout.u(k) + i;
+                qp.p.push(c, c);
+                qp.p_val.push(w.r[i]);
+            }
+            if k + 1 < n {
+                for i in 0..NX {
+                    let c = layout.x(k + 1) + i;
+                    qp.p.push(c, c);
+                    qp.p_val.push(w.q[i]);
+                }
+            }
+        }
+        layout.pn_slot = qp.p.len();
+        for c in 0..NX {
+            for r in 0..=c {
+                qp.p.push(layout.x(n) + r, layout.x(n) + c);
+                qp.p_val.push(lqr.P[(r, c)]);
+            }
+        }
+        // Inequalities.
+        for k in 0..n {
+            for i in 0..NU {
+                qp.c.push(layout.thrust_row + k * NU + i, layout.u(k) + i);
+                qp.c_val.push(1.0);
+            }
+        }
+        let mut row = n * NU;
+        if cfg.max_tilt.is_some() {
+            layout.tilt_row = Some(row);
+            for k in 1..=n {
+                qp.c.push(row, layout.x(k) + PHI);
+                qp.c.push(row + 1, layout.x(k) + THETA);
+                qp.c_val.extend([1.0, 1.0]);
+                row += 2;
+            }
+        }
+        if cfg.max_slew.is_some() {
+            layout.slew_row = Some(row);
+            for k in 0..n {
+                for i in 0..NU {
+                    qp.c.push(row, layout.u(k) + i);
+                    qp.c_val.push(1.0);
+                    if k > 0 {
+                        qp.c.push(row, layout.u(k - 1) + i);
+                        qp.c_val.push(-1.0);
+                    }
+                    row += 1;
+                }
+            }
+        }
+        let hover_t = Thrusts::repeat(model.vehicle.hover_thrust());
+        let mut mpc = Self {
+            refs: vec![reference.at(0.0); n + 1],
+            plan_x: vec![State::zeros(); n + 1],
+            plan_u: vec![hover_t; n],
+            plan_age: usize::MAX,
+            last_command: hover_t,
+            last_terminal_dare_failed: false,
+            lqr_k: lqr.K,
+            hover_p: lqr.P,
+            disturbance: Disturbance::none(),
+            cfg,
+            reference,
+            model,
+            limits,
+            layout,
+            qp,
+            backend: None,
+        };
+        // Build the backend from a real QP (the reference's start, at rest on it) so that
+        // its equilibration is scaled by representative values, not placeholders.
+        let x0 = mpc.reference.at(0.0).x;
+        mpc.prepare(0.0, &x0)?;
+        mpc.backend = Some(make_backend(mpc.cfg.solver, &mpc.qp, &mpc.cfg.qp)?);
+        Ok(mpc)
+    }
+
+    /// The QP as last written (for export and checks).
+    #[must_use]
+    pub fn qp(&self) -> &Qp {
+        &self.qp
+    }
+
+    #[must_use]
+    pub fn config(&self) -> &MpcConfig {
+        &self.cfg
+    }
+
+    /// The last plan's predicted states, absolute (valid after a successful step).
+    #[must_use]
+    pub fn plan(&self) -> (&[State], &[Thrusts]) {
+        (&self.plan_x, &self.plan_u)
+    }
+
+    /// Whether the last step's terminal DARE failed (hover P used instead).
+    #[must_use]
+    pub fn terminal_dare_failed(&self) -> bool {
+        self.last_terminal_dare_failed
+    }
+
+    fn plan_usable(&self) -> bool {
+        self.plan_age < self.cfg.horizon
+    }
+
+    /// Shifts the plan by one step: stage k now holds what was stage k + 1.
+    fn shift_plan(&mut self) {
+        if self.plan_age == usize::MAX {
+            return;
+        }
+        self.plan_x.rotate_left(1);
+        let n = self.cfg.horizon;
+        self.plan_x[n] = self.plan_x[n - 1];
+        self.plan_u.rotate_left(1);
+        self.plan_u[n - 1] = self.plan_u[n.saturating_sub(2)];
+        self.plan_age = self.plan_age.saturating_add(1);
+    }
+
+    /// Linearisation point of stage k.
+    fn linearisation_point(&self, k: usize, dx0: &State) -> (State, Thrusts) {
+        let r = &self.refs[k];
+        match self.cfg.linearisation {
+            Linearisation::Reference => (r.x, r.thrusts),
+            Linearisation::PreviousSolution => {
+                let u = if self.plan_usable() { self.plan_u[k] } else { r.thrusts };
+                if k == 0 {
+                    (r.x + dx0, u)
+                } else if self.plan_usable() {
+                    (self.plan_x[k], u)
+                } else {
+                    (r.x, r.thrusts)
+                }
+            }
+        }
+    }
+
+    fn discretise(&self, x_bar: &State, t_bar: &Thrusts) -> Result<DiscreteLinearisation, ControlError> {
+        let j = self.model.jacobians(x_bar, t_bar, &self.disturbance)?;
+        Ok(self.cfg.discretiser.discretise(&j, self.cfg.period))
+    }
+
+    /// Writes stage k's dynamics into the QP; returns its discretisation's (Ad, Bd).
+    fn write_stage(&mut self, k: usize, dx0: &State) -> Result<DiscreteLinearisation, ControlError> {
+        let (mut xb, mut tb) = self.linearisation_point(k, dx0);
+        let d = match self.discretise(&xb, &tb) {
+            Ok(d) => d,
+            // A plan point outside the model's domain: fall back to the reference there.
+            Err(_) if k > 0 => {
+                xb = self.refs[k].x;
+                tb = self.refs[k].thrusts;
+                self.discretise(&xb, &tb)?
+            }
+            Err(e) => return Err(e),
+        };
+        let (r0, r1) = (&self.refs[k], &self.refs[k + 1]);
+        let mut e = xb + d.drift + d.Ad * (r0.x - xb) + d.Bd * (r0.thrusts - tb) - r1.x;
+        if k == 0 {
+            e += d.Ad * dx0;
+        } else {
+            let s = self.layout.ad_slot[k];
+            for (o, &(i, c)) in self.qp.a_val[s..].iter_mut().zip(&self.layout.ad) {
+                *o = -d.Ad[(i, c)];
+            }
+        }
+        let s = self.layout.bd_slot[k];
+        for (o, &(i, c)) in self.qp.a_val[s..].iter_mut().zip(&self.layout.bd) {
+            *o = -d.Bd[(i, c)];
+        }
+        self.qp.b[k * NX..(k + 1) * NX].copy_from_slice(e.as_slice());
+        Ok(d)
+    }
+
+    fn write_bounds(&mut self) {
+        let n = self.cfg.horizon;
+        for k in 0..n {
+            let tr = self.refs[k].thrusts;
+            for i in 0..NU {
+                let row = self.layout.thrust_row + k * NU + i;
+                self.qp.lo[row] = self.limits.lo[i] - tr[i];
+                self.qp.hi[row] = self.limits.hi[i] - tr[i];
+            }
+        }
+        if let (Some(r0), Some(tilt)) = (self.layout.tilt_row, self.cfg.max_tilt) {
+            for k in 1..=n {
+                let xr = self.refs[k].x;
+                let row = r0 + 2 * (k - 1);
+                self.qp.lo[row] = -tilt - xr[PHI];
+                self.qp.hi[row] = tilt - xr[PHI];
+                self.qp.lo[row + 1] = -tilt - xr[THETA];
+                self.qp.hi[row + 1] = tilt - xr[THETA];
+            }
+        }
+        if let (Some(r0), Some(slew)) = (self.layout.slew_row, self.cfg.max_slew) {
+            let dmax = slew * self.cfg.period;
+            for k in 0..n {
+                let prev = if k == 0 { self.last_command } else { self.refs[k - 1].thrusts };
+                // k = 0: δu_0 ∈ T_prev ± Δ − T_ref,0; k ≥ 1: δu_k − δu_{k−1} ∈ ±Δ − (T_ref,k − T_ref,k−1).
+                let offset = self.refs[k].thrusts - prev;
+                for i in 0..NU {
+                    let row = r0 + k * NU + i;
+                    self.qp.lo[row] = -dmax - offset[i];
+                    self.qp.hi[row] = dmax - offset[i];
+                }
+            }
+        }
+    }
+
+    fn write_terminal(&mut self, last: &DiscreteLinearisation) {
+        let q = self.cfg.weights.q_matrix();
+        let r = self.cfg.weights.r_matrix();
+        let pn = match riccati::dare(&last.Ad, &last.Bd, &q, &r) {
+            Ok(p) => {
+                self.last_terminal_dare_failed = false;
+                p
+            }
+            Err(_) => {
+                self.last_terminal_dare_failed = true;
+                self.hover_p
+            }
+        };
+        let mut s = self.layout.pn_slot;
+        for c in 0..NX {
+            for rr in 0..=c {
+                self.qp.p_val[s] = pn[(rr, c)];
+                s += 1;
+            }
+        }
+    }
+
+    /// Builds this step's QP values in place (also used by tests and `bench --export-qp`).
+    ///
+    /// # Errors
+    /// [`ControlError::Model`] when the measured state is outside the model's domain.
+    pub fn prepare(&mut self, t: f64, x: &State) -> Result<State, ControlError> {
+        let n = self.cfg.horizon;
+        for k in 0..=n {
+            self.refs[k] = self.reference.at(t + k as f64 * self.cfg.period);
+        }
+        let dx0 = state_error(x, &self.refs[0].x);
+        self.shift_plan();
+        let mut last = None;
+        for k in 0..n {
+            last = Some(self.write_stage(k, &dx0)?);
+        }
+        if let Some(last) = last {
+            self.write_terminal(&last);
+        }
+        self.write_bounds();
+        Ok(dx0)
+    }
+
+    fn fallback(&mut self, x: &State) -> (Thrusts, Fallback) {
+        if self.plan_usable() {
+            (self.plan_u[0], Fallback::ShiftedPlan)
+        } else {
+            let r = &self.refs[0];
+            let (t, _) = LqrController::command(&self.lqr_k, &self.limits, x, &r.x, &r.thrusts);
+            (t, Fallback::Lqr)
+        }
+    }
+}
+
+impl Controller for Mpc {
+    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
+        let dx0 = self.prepare(t, x)?;
+        let mut stats = StepStats::default();
+        let backend = self.backend.as_mut().expect("built in new");
+        backend.update(&self.qp)?;
+        if self.plan_age < self.cfg.horizon {
+            // Warm start (used by OSQP): the shifted plan, in deviation coordinates.
+            // Interior-point backends ignore it, so skip the work for them.
+            if self.cfg.solver == SolverKind::Osqp {
+                let mut z = std::mem::take(&mut self.qp.q);
+                let ly = &self.layout;
+                for k in 0..self.cfg.horizon {
+                    for i in 0..NU {
+                        z[ly.u(k) + i] = self.plan_u[k][i] - self.refs[k].thrusts[i];
+                    }
+                    let dx = state_error(&self.plan_x[k + 1], &self.refs[k + 1].x);
+                    for i in 0..NX {
+                        z[ly.x(k + 1) + i] = dx[i];
+                    }
+                }
+                backend.warm_start(&z);
+                z.fill(0.0);
+                self.qp.q = z;
+            }
+        }
+        let start = Instant::now();
+        let res = backend.solve();
+        stats.solve_us = start.elapsed().as_secs_f64() * 1e6;
+        stats.qp_status = Some(res.status);
+        stats.iterations = res.iterations;
+        let mut thrusts;
+        if res.status.is_usable() {
+            let ly = &self.layout;
+            let n = self.cfg.horizon;
+            self.plan_x[0] = self.refs[0].x + dx0;
+            for k in 0..n {
+                let du = Thrusts::from_fn(|i, _| res.x[ly.u(k) + i]);
+                self.plan_u[k] = self.refs[k].thrusts + du;
+                let dx = State::from_fn(|i, _| res.x[ly.x(k + 1) + i]);
+                self.plan_x[k + 1] = self.refs[k + 1].x + dx;
+            }
+            self.plan_age = 0;
+            thrusts = self.plan_u[0];
+        } else {
+            let (t_fb, which) = self.fallback(x);
+            thrusts = t_fb;
+            stats.fallback = Some(which);
+        }
+        stats.saturated = self.limits.clip(&mut thrusts);
+        self.last_command = thrusts;
+        Ok(ControlOutput { thrusts, reference: self.refs[0], stats })
+    }
+
+    fn rotor_failed(&mut self, index: usize) {
+        self.limits.fail(index);
+        self.reference.flatness.set_healthy(self.limits.healthy());
+    }
+
+    fn set_wind(&mut self, wind_e: Vector3<f64>) {
+        self.disturbance.wind_e = wind_e;
+        self.reference.flatness.set_wind(wind_e);
+    }
+
+    fn name(&self) -> &'static str {
+        "mpc"
+    }
+}

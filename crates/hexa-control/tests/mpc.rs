@@ -1,0 +1,92 @@
+//! The MPC against independent references: the LQR's first move when no bound is active,
+//! KKT residuals computed from the QP data, and a freshly built solver.
+
+use hexa_control::*;
+use hexa_model::*;
+use hexa_qp::{kkt_residuals, ClarabelBackend, QpBackend, QpSettings};
+use nalgebra::Vector3;
+
+fn hover_reference(psi: f64) -> Reference {
+    Reference {
+        trajectory: Trajectory::Hover { position: Vector3::new(0.0, 0.0, 5.0), yaw: psi },
+        flatness: Flatness::new(Model::default(), Vector3::zeros()),
+    }
+}
+
+fn figure8_reference(wind: Vector3<f64>) -> Reference {
+    Reference {
+        trajectory: Trajectory::Figure8 {
+            center: Vector3::new(0.0, 0.0, 5.0),
+            size: [3.0, 1.5],
+            period: 12.0,
+            yaw: 0.0,
+        },
+        flatness: Flatness::new(Model::default(), wind),
+    }
+}
+
+#[test]
+fn unconstrained_mpc_first_move_equals_lqr_at_hover() {
+    let w = Weights::interface_defaults();
+    for psi in [0.0, 0.8] {
+        for horizon in [1, 5, 20] {
+            let period = 0.02;
+            let mut mpc = Mpc::new(hover_reference(psi), MpcConfig::new(horizon, period, w)).unwrap();
+            let lqr = hover_lqr(&Model::default(), &w, psi, Some(period)).unwrap();
+            let mut x = State::zeros();
+            x[Z] = 5.0;
+            x[PSI] = psi + 0.05;
+            x[X] = 0.03;
+            x[V] = -0.02;
+            x[PHI] = 0.01;
+            let out = mpc.step(0.0, &x).unwrap();
+            assert_eq!(out.stats.qp_status, Some(hexa_qp::QpStatus::Solved));
+            let (_, th) = Model::default().hover(Vector3::new(0.0, 0.0, 5.0), psi);
+            let mut xr = State::zeros();
+            xr[Z] = 5.0;
+            xr[PSI] = psi;
+            let t_lqr = th - lqr.K * state_error(&x, &xr);
+            // Bounds inactive: the thrusts are well inside [0, 13] N.
+            assert!(t_lqr.min() > 1.0 && t_lqr.max() < 12.0);
+            let diff = (out.thrusts - t_lqr).amax();
+            assert!(diff < 1e-6 * t_lqr.amax(), "N={horizon} psi={psi}: {diff:e}");
+        }
+    }
+}
+
+#[test]
+fn qp_solutions_satisfy_kkt_and_match_a_fresh_solver() {
+    let w = Weights::interface_defaults();
+    let mut cfg = MpcConfig::new(20, 0.02, w);
+    cfg.max_tilt = Some(0.5);
+    cfg.max_slew = Some(200.0);
+    let wind = Vector3::new(2.0, 0.0, 0.0);
+    let mut mpc = Mpc::new(figure8_reference(wind), cfg).unwrap();
+    mpc.set_wind(wind);
+    let model = Model::default();
+    // Start at rest at the reference's start (so bounds are active during catch-up) and
+    // fly the linear predictions forward with the nonlinear model.
+    let (mut x, _) = model.hover(Vector3::new(0.0, 0.0, 5.0), 0.0);
+    let d = Disturbance { wind_e: wind, ..Disturbance::none() };
+    for step in 0..30 {
+        let t = step as f64 * 0.02;
+        let out = mpc.step(t, &x).unwrap();
+        assert!(out.stats.qp_status.unwrap().is_usable(), "step {step}");
+        // Fresh solver on the very QP the in-place one just solved.
+        let qp = mpc.qp().clone();
+        let mut fresh = ClarabelBackend::new(&qp, &QpSettings::default()).unwrap();
+        let res = fresh.solve();
+        assert!(res.status.is_usable());
+        let kkt = kkt_residuals(&qp, res.x, res.y_eq, res.y_in);
+        assert!(kkt.max() < 1e-5, "step {step}: {kkt:?}");
+        let (_, plan_u) = mpc.plan();
+        let du0: Vec<f64> = (0..NU).map(|i| plan_u[0][i] - out.reference.thrusts[i]).collect();
+        for i in 0..NU {
+            assert!((du0[i] - res.x[i]).abs() < 1e-6 * (1.0 + du0[i].abs()), "step {step} rotor {i}: {} vs {} obj {} status {:?}", du0[i], res.x[i], res.objective, out.stats);
+        }
+        let u = out.thrusts;
+        for _ in 0..10 {
+            x = Integrator::Rk4.step(|x: &State| model.f(x, &u, &d), &x, 0.002).unwrap();
+        }
+    }
+}
