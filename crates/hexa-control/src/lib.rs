@@ -6,6 +6,7 @@ pub mod controller;
 pub mod flatness;
 pub mod lqr;
 pub mod mpc;
+pub mod open_loop;
 pub mod riccati;
 pub mod trajectory;
 pub mod weights;
@@ -16,6 +17,7 @@ pub use controller::{
 };
 pub use flatness::{Flatness, RefPoint};
 pub use lqr::{hover_lqr, LqrController, LqrDesign};
+pub use open_loop::OpenLoopMixer;
 pub use mpc::{Linearisation, Mpc, MpcConfig, SolverKind};
 pub use trajectory::{FlatOutput, Trajectory, Waypoints};
 pub use weights::Weights;

@@ -26,6 +26,8 @@ use hexa_model::{
     THETA,
 };
 use hexa_qp::{ClarabelBackend, Qp, QpBackend, QpSettings};
+/// Re-exported so users of [`Mpc::qp`] need not depend on `hexa-qp` themselves.
+pub use hexa_qp::Triplets;
 use nalgebra::Vector3;
 
 use crate::controller::{

@@ -1,1 +1,63 @@
-fn main() {}
+//! `hexa-mpc`: parses, calls the library crates, prints. See INTERFACE.md.
+
+mod commands;
+mod output;
+mod plots;
+mod vectors;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "hexa-mpc", version, about = "Optimal control and trajectory tracking of a hexacopter")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Fly the closed loop on the full nonlinear plant; write summary.json, log.csv, plots.
+    Track(commands::TrackArgs),
+    /// Print f(x, T, d) and the analytic Jacobians A = ∂f/∂x, B = ∂f/∂T.
+    Linearize(commands::LinearizeArgs),
+    /// LQR about hover at the origin, zero yaw: T = T_hover − K (x − x_hover).
+    Lqr(commands::LqrArgs),
+    /// Time the controller step along the closed loop (solve and whole step, µs).
+    Bench(commands::BenchArgs),
+    /// Validate a problem file: print what is wrong, or `ok`.
+    Check(commands::CheckArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            if e.use_stderr() {
+                // One line: clap's first line names the argument; usage follows on --help.
+                let text = e.to_string();
+                let first = text.lines().next().unwrap_or("bad arguments");
+                eprintln!("{first} (see hexa-mpc --help)");
+                return ExitCode::from(2);
+            }
+            let _ = e.print();
+            return ExitCode::SUCCESS;
+        }
+    };
+    let result = match cli.command {
+        Command::Track(a) => commands::track(&a),
+        Command::Linearize(a) => commands::linearize(&a),
+        Command::Lqr(a) => commands::lqr(&a),
+        Command::Bench(a) => commands::bench(&a),
+        Command::Check(a) => commands::check(&a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            let msg = format!("{e:#}");
+            eprintln!("error: {}", msg.split_whitespace().collect::<Vec<_>>().join(" "));
+            ExitCode::FAILURE
+        }
+    }
+}

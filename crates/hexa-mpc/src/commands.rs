@@ -1,0 +1,442 @@
+//! The subcommands. Each parses its arguments, calls the library and prints.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use hexa_control::{ControlError, ControlOutput, Controller, Mpc, SolverKind, Weights};
+use hexa_model::{Disturbance, Model, State, Thrusts, Vehicle, NU, NX, STATE_NAMES, THRUST_NAMES};
+use hexa_sim::problem::{ControllerKind, MAX_HORIZON};
+use hexa_sim::{Problem, RunOutput, Summary};
+use nalgebra::Vector3;
+use serde_json::json;
+
+use crate::output::{self, Staged};
+use crate::{plots, vectors};
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum ControllerArg {
+    Mpc,
+    Lqr,
+    OpenLoop,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum SolverArg {
+    /// Interior point (default).
+    Clarabel,
+    /// ADMM, warm-started (needs a build with `--features osqp`).
+    Osqp,
+}
+
+impl SolverArg {
+    fn kind(self) -> SolverKind {
+        match self {
+            Self::Clarabel => SolverKind::Clarabel,
+            Self::Osqp => SolverKind::Osqp,
+        }
+    }
+}
+
+#[derive(Args)]
+pub struct TrackArgs {
+    /// Problem file (TOML).
+    problem: PathBuf,
+    /// Output directory [default: out/<name>/].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[arg(long, value_enum)]
+    controller: Option<ControllerArg>,
+    #[arg(long, value_enum)]
+    solver: Option<SolverArg>,
+    /// MPC horizon (stages).
+    #[arg(long)]
+    horizon: Option<usize>,
+    /// Seed of the turbulence.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Print nothing but errors.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(Args)]
+pub struct LinearizeArgs {
+    /// State x y z u v w phi theta psi p q r (12 numbers).
+    #[arg(long, value_parser = vectors::parse, allow_hyphen_values = true)]
+    state: Vec<f64>,
+    /// Rotor thrusts T1..T6, N.
+    #[arg(long, value_parser = vectors::parse, allow_hyphen_values = true)]
+    thrust: Vec<f64>,
+    /// Wind in E, m/s.
+    #[arg(long, value_parser = vectors::parse, allow_hyphen_values = true)]
+    wind: Option<Vec<f64>>,
+    /// Body force, N.
+    #[arg(long, value_parser = vectors::parse, allow_hyphen_values = true)]
+    force: Option<Vec<f64>>,
+    /// Body moment, N m.
+    #[arg(long, value_parser = vectors::parse, allow_hyphen_values = true)]
+    moment: Option<Vec<f64>>,
+    /// Vehicle parameters: a TOML file with a [vehicle] table (a problem file works) or
+    /// the vehicle keys at its top level.
+    #[arg(long)]
+    vehicle: Option<PathBuf>,
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args)]
+pub struct LqrArgs {
+    /// Diagonal of Q (12 numbers, or one to broadcast).
+    #[arg(long, value_parser = vectors::parse, allow_hyphen_values = true)]
+    q: Vec<f64>,
+    /// Diagonal of R (6 numbers, or one to broadcast).
+    #[arg(long, value_parser = vectors::parse, allow_hyphen_values = true)]
+    r: Vec<f64>,
+    /// Sampling period for the discrete LQR of the zero-order hold, s; continuous without.
+    #[arg(long)]
+    dt: Option<f64>,
+    #[arg(long)]
+    vehicle: Option<PathBuf>,
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args)]
+#[command(after_help = "QP backends: clarabel (interior point, default), osqp (ADMM; in builds with --features osqp)")]
+pub struct BenchArgs {
+    /// Problem file [default: the built-in figure-8].
+    problem: Option<PathBuf>,
+    /// Control steps to time.
+    #[arg(long, default_value_t = 500)]
+    steps: usize,
+    /// QP backend: clarabel, osqp.
+    #[arg(long, value_enum)]
+    solver: Option<SolverArg>,
+    /// MPC horizon (overrides the problem's).
+    #[arg(long)]
+    horizon: Option<usize>,
+    /// Also write each step's QP (solver-neutral JSON, see INTERFACE.md) into DIR.
+    #[arg(long)]
+    export_qp: Option<PathBuf>,
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args)]
+pub struct CheckArgs {
+    /// Problem file (TOML).
+    problem: PathBuf,
+}
+
+fn load(path: &Path) -> Result<Problem> {
+    hexa_sim::load(path).map_err(|e| anyhow::anyhow!("{e}"))
+}
+
+fn set_horizon(p: &mut Problem, h: Option<usize>) -> Result<()> {
+    if let Some(h) = h {
+        if h == 0 || h > MAX_HORIZON {
+            bail!("--horizon {h}: must be between 1 and {MAX_HORIZON}");
+        }
+        p.controller.horizon = h;
+    }
+    Ok(())
+}
+
+fn vehicle(path: Option<&Path>) -> Result<Vehicle> {
+    match path {
+        None => Ok(Vehicle::default()),
+        Some(p) => hexa_sim::load_vehicle(p).map_err(|e| anyhow::anyhow!("{e}")),
+    }
+}
+
+fn progress_bar(total: usize, quiet: bool) -> indicatif::ProgressBar {
+    if quiet || !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(total as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} flying [{bar:30}] {pos}/{len} steps, {eta} left")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    bar
+}
+
+fn log_csv(out: &RunOutput) -> String {
+    let mut s = hexa_sim::log_header().join(",");
+    s.push('\n');
+    for r in &out.rows {
+        let vals: Vec<String> = r.values().iter().map(|v| format!("{v}")).collect();
+        s.push_str(&vals.join(","));
+        s.push('\n');
+    }
+    s
+}
+
+fn print_summary(s: &Summary, files: &[PathBuf]) {
+    let ctl = match (&s.solver, s.horizon) {
+        (Some(sv), Some(n)) => format!("{} ({sv}, N = {n})", s.controller),
+        _ => s.controller.clone(),
+    };
+    println!("{}: {ctl}, {} control steps over {:.2} s (wall {:.2} s)", s.problem, s.steps, s.duration_s, s.wall_s);
+    let lap = s.rms_position_error_last_lap_m.map(|e| format!(", last lap rms {e:.4} m")).unwrap_or_default();
+    println!(
+        "  position error: rms {:.4} m, max {:.4} m, final {:.4} m{lap}",
+        s.rms_position_error_m, s.max_position_error_m, s.final_position_error_m
+    );
+    println!("  yaw error rms {:.4} rad, min altitude {:.3} m", s.rms_yaw_error_rad, s.min_altitude_m);
+    if s.solver.is_some() {
+        println!(
+            "  QP solve: p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; whole step p50 {:.0} µs; qp failures {} (fallbacks: {} shifted plan, {} lqr)",
+            s.solve_us.p50, s.solve_us.p99, s.solve_us.max, s.step_us.p50, s.qp_failures, s.fallbacks.shifted_plan, s.fallbacks.lqr
+        );
+    }
+    println!("  saturated on {:.1} % of steps", 100.0 * s.saturated_fraction);
+    match &s.diverged_reason {
+        Some(why) => println!("  DIVERGED: {why}"),
+        None => println!("  diverged: no"),
+    }
+    if let Some(first) = files.first() {
+        let dir = first.parent().map(|d| d.display().to_string()).unwrap_or_default();
+        let names: Vec<String> = files.iter().filter_map(|f| f.file_name()).map(|n| n.to_string_lossy().into_owned()).collect();
+        println!("  wrote {dir}/: {}", names.join(", "));
+    }
+}
+
+pub fn track(a: &TrackArgs) -> Result<()> {
+    let mut p = load(&a.problem)?;
+    if let Some(c) = a.controller {
+        p.controller.kind = match c {
+            ControllerArg::Mpc => ControllerKind::Mpc,
+            ControllerArg::Lqr => ControllerKind::Lqr,
+            ControllerArg::OpenLoop => {
+                if p.controller.open_loop.is_none() {
+                    bail!("--controller open-loop: {} has no [controller.open_loop] inputs", a.problem.display());
+                }
+                ControllerKind::OpenLoop
+            }
+        };
+    }
+    if let Some(s) = a.solver {
+        p.controller.solver = s.kind();
+    }
+    set_horizon(&mut p, a.horizon)?;
+    if let Some(seed) = a.seed {
+        p.disturbance.seed = seed;
+    }
+    let dir = a.out.clone().unwrap_or_else(|| PathBuf::from("out").join(&p.name));
+    output::prepare_dir(&dir)?;
+    let total = (p.sim.duration * p.controller.rate).round() as usize;
+    let bar = progress_bar(total, a.quiet);
+    let out = hexa_sim::run(&p, &mut |done, _| bar.set_position(done as u64))
+        .with_context(|| format!("{}", a.problem.display()))?;
+    bar.finish_and_clear();
+    let summary = serde_json::to_string_pretty(&out.summary)?;
+    let mut staged = vec![
+        Staged::write(&dir, "summary.json", (summary + "\n").as_bytes())?,
+        Staged::write(&dir, "log.csv", log_csv(&out).as_bytes())?,
+    ];
+    let vp = &p.vehicle.params;
+    let with_solver = out.summary.solver.is_some();
+    for (tmp, fin) in plots::write_all(&dir, &out.rows, vp.t_min, vp.t_max, with_solver)? {
+        staged.push(Staged::from_paths(tmp, fin));
+    }
+    let files = output::commit_all(staged)?;
+    if !a.quiet {
+        print_summary(&out.summary, &files);
+    }
+    Ok(())
+}
+
+fn rows<const R: usize, const C: usize>(m: &nalgebra::SMatrix<f64, R, C>) -> Vec<Vec<f64>> {
+    (0..R).map(|i| (0..C).map(|j| m[(i, j)]).collect()).collect()
+}
+
+fn print_matrix(title: &str, row_names: &[&str], col_names: &[&str], get: impl Fn(usize, usize) -> f64) {
+    println!("{title}");
+    print!("{:>8}", "");
+    for c in col_names {
+        print!(" {c:>11}");
+    }
+    println!();
+    for (i, r) in row_names.iter().enumerate() {
+        print!("{r:>8}");
+        for j in 0..col_names.len() {
+            print!(" {:>11.4e}", get(i, j));
+        }
+        println!();
+    }
+}
+
+pub fn linearize(a: &LinearizeArgs) -> Result<()> {
+    let x = State::from(vectors::sized::<NX>("--state", &a.state, false)?);
+    let t = Thrusts::from(vectors::sized::<NU>("--thrust", &a.thrust, false)?);
+    let v3 = |name: &str, v: &Option<Vec<f64>>| -> Result<Vector3<f64>> {
+        Ok(match v {
+            Some(v) => Vector3::from(vectors::sized::<3>(name, v, false)?),
+            None => Vector3::zeros(),
+        })
+    };
+    let d = Disturbance { wind_e: v3("--wind", &a.wind)?, force_b: v3("--force", &a.force)?, moment_b: v3("--moment", &a.moment)? };
+    let model = Model::new(vehicle(a.vehicle.as_deref())?);
+    let j = model.jacobians(&x, &t, &d).map_err(|e| anyhow::anyhow!("--state/--thrust: {e}"))?;
+    if a.json {
+        let v = json!({ "f": j.f.as_slice(), "A": rows(&j.A), "B": rows(&j.B) });
+        println!("{v}");
+    } else {
+        let names: Vec<String> = STATE_NAMES.iter().map(|n| format!("d{n}/dt")).collect();
+        let row_names: Vec<&str> = names.iter().map(String::as_str).collect();
+        print_matrix("f(x, T, d)", &row_names, &["value"], |i, _| j.f[i]);
+        println!();
+        print_matrix("A = df/dx", &row_names, &STATE_NAMES, |i, c| j.A[(i, c)]);
+        println!();
+        print_matrix("B = df/dT", &row_names, &THRUST_NAMES, |i, c| j.B[(i, c)]);
+    }
+    Ok(())
+}
+
+pub fn lqr(a: &LqrArgs) -> Result<()> {
+    let q = vectors::sized::<NX>("--q", &a.q, true)?;
+    let r = vectors::sized::<NU>("--r", &a.r, true)?;
+    if let Some(i) = q.iter().position(|v| *v < 0.0) {
+        bail!("--q: entry {} is {}: Q must not be negative", i + 1, q[i]);
+    }
+    if let Some(i) = r.iter().position(|v| *v <= 0.0) {
+        bail!("--r: entry {} is {}: R must be positive", i + 1, r[i]);
+    }
+    if let Some(dt) = a.dt {
+        if !(dt.is_finite() && dt > 0.0) {
+            bail!("--dt {dt}: must be a positive number of seconds");
+        }
+    }
+    let w = Weights { q: State::from(q), r: Thrusts::from(r) };
+    let model = Model::new(vehicle(a.vehicle.as_deref())?);
+    let design = hexa_control::hover_lqr(&model, &w, 0.0, a.dt).map_err(|e| anyhow::anyhow!("LQR: {e}"))?;
+    if a.json {
+        println!("{}", json!({ "K": rows(&design.K), "P": rows(&design.P) }));
+    } else {
+        let kind = match a.dt {
+            Some(dt) => format!("discrete LQR of the ZOH at dt = {dt} s"),
+            None => "continuous LQR".into(),
+        };
+        println!("{kind}, hover at the origin, zero yaw; T = T_hover - K (x - x_hover)");
+        print_matrix("K", &THRUST_NAMES, &STATE_NAMES, |i, c| design.K[(i, c)]);
+        println!();
+        print_matrix("P", &STATE_NAMES, &STATE_NAMES, |i, c| design.P[(i, c)]);
+    }
+    Ok(())
+}
+
+const BUILTIN_FIGURE8: &str = include_str!("../../../problems/figure8.toml");
+
+/// Writes each step's QP after the MPC step that built it.
+struct ExportingMpc {
+    inner: Mpc,
+    dir: PathBuf,
+    k: usize,
+    error: Option<anyhow::Error>,
+}
+
+fn triplets_json(t: &hexa_control::mpc::Triplets, v: &[f64]) -> serde_json::Value {
+    json!({ "nrows": t.nrows, "ncols": t.ncols, "rows": t.rows, "cols": t.cols, "vals": v })
+}
+
+fn bound_json(v: &[f64]) -> Vec<Option<f64>> {
+    v.iter().map(|x| x.is_finite().then_some(*x)).collect()
+}
+
+impl Controller for ExportingMpc {
+    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
+        let out = self.inner.step(t, x)?;
+        if self.error.is_none() {
+            let qp = self.inner.qp();
+            let (_, plan_u) = self.inner.plan();
+            let v = json!({
+                "format": "hexa-mpc-qp/1",
+                "step": self.k, "t": t, "n": qp.n,
+                "P": triplets_json(&qp.p, &qp.p_val), "q": qp.q,
+                "A": triplets_json(&qp.a, &qp.a_val), "b": qp.b,
+                "C": triplets_json(&qp.c, &qp.c_val), "lo": bound_json(&qp.lo), "hi": bound_json(&qp.hi),
+                "status": out.stats.qp_status.map(|s| format!("{s:?}")),
+                "first_move": plan_u.first().map(|u| u.as_slice().to_vec()),
+                "solve_us": out.stats.solve_us,
+            });
+            let r = Staged::write(&self.dir, &format!("qp_{:05}.json", self.k), v.to_string().as_bytes()).and_then(Staged::commit);
+            if let Err(e) = r {
+                self.error = Some(e);
+            }
+        }
+        self.k += 1;
+        Ok(out)
+    }
+    fn rotor_failed(&mut self, index: usize) {
+        self.inner.rotor_failed(index);
+    }
+    fn set_wind(&mut self, w: Vector3<f64>) {
+        self.inner.set_wind(w);
+    }
+    fn name(&self) -> &'static str {
+        "mpc"
+    }
+}
+
+pub fn bench(a: &BenchArgs) -> Result<()> {
+    let mut p = match &a.problem {
+        Some(path) => load(path)?,
+        None => hexa_sim::parse("<built-in figure8>", BUILTIN_FIGURE8, "figure8").map_err(|e| anyhow::anyhow!("{e}"))?,
+    };
+    p.controller.kind = ControllerKind::Mpc;
+    if let Some(s) = a.solver {
+        p.controller.solver = s.kind();
+    }
+    set_horizon(&mut p, a.horizon)?;
+    if a.steps == 0 || a.steps > 1_000_000 {
+        bail!("--steps {}: must be between 1 and 1000000", a.steps);
+    }
+    // Time along the closed loop: as many steps as asked, repeating the problem's
+    // duration if it is shorter (a bench measures, it does not judge the flight).
+    p.sim.duration = a.steps as f64 / p.controller.rate;
+    let out = match &a.export_qp {
+        None => hexa_sim::run(&p, &mut |_, _| {})?,
+        Some(dir) => {
+            output::prepare_dir(dir)?;
+            let mut ex = ExportingMpc { inner: hexa_sim::build_mpc(&p)?, dir: dir.clone(), k: 0, error: None };
+            let out = hexa_sim::run_with(&p, &mut ex, &mut |_, _| {})?;
+            if let Some(e) = ex.error {
+                return Err(e.context(format!("--export-qp {}", dir.display())));
+            }
+            out
+        }
+    };
+    let s = &out.summary;
+    let v = json!({
+        "problem": s.problem, "steps": s.steps, "solver": s.solver, "horizon": s.horizon,
+        "solve_us": s.solve_us, "step_us": s.step_us,
+        "qp_failures": s.qp_failures, "rms_position_error_m": s.rms_position_error_m, "diverged": s.diverged,
+    });
+    if a.json {
+        println!("{v}");
+    } else {
+        println!(
+            "{}: {} steps, solver {}, N = {}",
+            s.problem,
+            s.steps,
+            s.solver.as_deref().unwrap_or("-"),
+            s.horizon.unwrap_or(0)
+        );
+        for (name, pc) in [("QP solve", &s.solve_us), ("whole step", &s.step_us)] {
+            println!("  {name:>10}: p50 {:>8.1} µs  p90 {:>8.1}  p99 {:>8.1}  max {:>8.1}", pc.p50, pc.p90, pc.p99, pc.max);
+        }
+        println!("  qp failures {}, diverged {}", s.qp_failures, s.diverged);
+    }
+    Ok(())
+}
+
+pub fn check(a: &CheckArgs) -> Result<()> {
+    let p = load(&a.problem)?;
+    hexa_sim::build_controller(&p).map_err(|e| anyhow::anyhow!("{}: controller: {e}", a.problem.display()))?;
+    println!("ok");
+    Ok(())
+}

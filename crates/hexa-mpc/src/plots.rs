@@ -1,0 +1,176 @@
+//! SVG plots of a run: the path against the reference, position error, attitude, the
+//! six thrusts with their limits, and solve time per step.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use hexa_sim::LogRow;
+use plotters::prelude::*;
+
+const COLORS: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+];
+
+struct Series<'a> {
+    name: &'a str,
+    points: Vec<(f64, f64)>,
+    dashed: bool,
+}
+
+fn bounds(series: &[Series], extra_y: &[f64]) -> (f64, f64, f64, f64) {
+    let mut b = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for s in series {
+        for &(x, y) in &s.points {
+            if x.is_finite() && y.is_finite() {
+                b = (b.0.min(x), b.1.max(x), b.2.min(y), b.3.max(y));
+            }
+        }
+    }
+    for &y in extra_y {
+        b = (b.0, b.1, b.2.min(y), b.3.max(y));
+    }
+    if !b.0.is_finite() {
+        return (0.0, 1.0, 0.0, 1.0);
+    }
+    let pad = |lo: f64, hi: f64| {
+        let d = if hi > lo { 0.05 * (hi - lo) } else { 0.5 * lo.abs().max(1e-3) };
+        (lo - d, hi + d)
+    };
+    let (x0, x1) = pad(b.0, b.1);
+    let (y0, y1) = pad(b.2, b.3);
+    (x0, x1, y0, y1)
+}
+
+fn chart(
+    path: &Path,
+    title: &str,
+    xlabel: &str,
+    ylabel: &str,
+    series: &[Series],
+    hlines: &[(f64, &str)],
+    equal_axes: bool,
+) -> Result<()> {
+    let root = SVGBackend::new(path, (900, 560)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (mut x0, mut x1, mut y0, mut y1) =
+        bounds(series, &hlines.iter().map(|h| h.0).collect::<Vec<_>>());
+    if equal_axes {
+        // Same metres per pixel on both axes, so a figure-8 looks like one.
+        let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+        let half = ((x1 - x0) / 800.0).max((y1 - y0) / 460.0) / 2.0;
+        (x0, x1, y0, y1) = (cx - 800.0 * half, cx + 800.0 * half, cy - 460.0 * half, cy + 460.0 * half);
+    }
+    let mut ch = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(64)
+        .build_cartesian_2d(x0..x1, y0..y1)?;
+    ch.configure_mesh().x_desc(xlabel).y_desc(ylabel).light_line_style(WHITE.mix(0.0)).draw()?;
+    for (i, s) in series.iter().enumerate() {
+        let color = COLORS[i % COLORS.len()];
+        let style = ShapeStyle::from(&color).stroke_width(2);
+        let pts = s.points.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite());
+        if s.dashed {
+            ch.draw_series(DashedLineSeries::new(pts, 6, 4, style))?
+                .label(s.name)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+        } else {
+            ch.draw_series(LineSeries::new(pts, style))?
+                .label(s.name)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+        }
+    }
+    for &(y, name) in hlines {
+        let style = ShapeStyle::from(&BLACK.mix(0.6)).stroke_width(1);
+        ch.draw_series(DashedLineSeries::new([(x0, y), (x1, y)], 4, 4, style))?
+            .label(name)
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.6)));
+    }
+    ch.configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.3))
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()?;
+    root.present().with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
+
+fn col(rows: &[LogRow], f: impl Fn(&LogRow) -> f64) -> Vec<(f64, f64)> {
+    rows.iter().map(|r| (r.t, f(r))).collect()
+}
+
+/// Writes the plots into `dir` (through temporary names the caller renames) and returns
+/// `(temporary, final)` path pairs.
+pub fn write_all(dir: &Path, rows: &[LogRow], t_min: f64, t_max: f64, with_solver: bool) -> Result<Vec<(PathBuf, PathBuf)>> {
+    let mut out = Vec::new();
+    let mut file = |name: &str| {
+        let fin = dir.join(name);
+        let tmp = dir.join(format!(".{name}.tmp.svg"));
+        out.push((tmp.clone(), fin));
+        tmp
+    };
+    let s = |name, points, dashed| Series { name, points, dashed };
+    chart(
+        &file("path.svg"),
+        "Path in the x-y plane",
+        "x (m)",
+        "y (m)",
+        &[
+            s("reference", rows.iter().map(|r| (r.reference[0], r.reference[1])).collect(), true),
+            s("flown", rows.iter().map(|r| (r.x[0], r.x[1])).collect(), false),
+        ],
+        &[],
+        true,
+    )?;
+    let err = |r: &LogRow, i: usize| r.x[i] - r.reference[i];
+    chart(
+        &file("position_error.svg"),
+        "Position error",
+        "t (s)",
+        "error (m)",
+        &[
+            s("x", col(rows, |r| err(r, 0)), false),
+            s("y", col(rows, |r| err(r, 1)), false),
+            s("z", col(rows, |r| err(r, 2)), false),
+            s("|e|", col(rows, |r| (err(r, 0).powi(2) + err(r, 1).powi(2) + err(r, 2).powi(2)).sqrt()), true),
+        ],
+        &[],
+        false,
+    )?;
+    chart(
+        &file("attitude.svg"),
+        "Attitude",
+        "t (s)",
+        "angle (rad)",
+        &[
+            s("phi", col(rows, |r| r.x[6]), false),
+            s("theta", col(rows, |r| r.x[7]), false),
+            s("psi", col(rows, |r| r.x[8]), false),
+            s("psi_ref", col(rows, |r| r.reference[3]), true),
+        ],
+        &[],
+        false,
+    )?;
+    let thrusts: Vec<Series> = (0..6)
+        .map(|i| Series { name: hexa_model::THRUST_NAMES[i], points: col(rows, |r| r.thrusts[i]), dashed: false })
+        .collect();
+    chart(&file("thrusts.svg"), "Rotor thrusts", "t (s)", "thrust (N)", &thrusts, &[(t_min, "T_min"), (t_max, "T_max")], false)?;
+    if with_solver {
+        chart(
+            &file("solve_time.svg"),
+            "Solve time per control step",
+            "t (s)",
+            "time (µs)",
+            &[s("QP solve", col(rows, |r| r.solve_us), false), s("whole step", col(rows, |r| r.step_us), false)],
+            &[],
+            false,
+        )?;
+    }
+    Ok(out)
+}

@@ -1,0 +1,91 @@
+//! The plant: the full nonlinear model, integrated at the plant step, with the rotor
+//! limits applied physically (a failed rotor gives no thrust), optional first-order rotor
+//! lag, mean wind plus Dryden turbulence, and constant body force and moment.
+
+use hexa_model::{Disturbance, Integrator, Model, ModelError, State, Thrusts, NU, NX};
+use nalgebra::{SVector, Vector3};
+
+use crate::turbulence::Dryden;
+
+/// The plant's state beyond the model: what the disturbances and rotors are doing.
+#[derive(Debug, Clone)]
+pub struct Plant {
+    pub model: Model,
+    pub integrator: Integrator,
+    pub x: State,
+    /// Actual rotor thrusts, N (differ from the command only with rotor lag).
+    pub thrusts: Thrusts,
+    pub healthy: [bool; NU],
+    pub mean_wind_e: Vector3<f64>,
+    pub force_b: Vector3<f64>,
+    pub moment_b: Vector3<f64>,
+    turbulence: Dryden,
+    /// The last wind the vehicle felt (mean + turbulence), E, m/s.
+    pub wind_e: Vector3<f64>,
+}
+
+impl Plant {
+    #[must_use]
+    pub fn new(model: Model, integrator: Integrator, x0: State, turbulence: Dryden) -> Self {
+        let hover = Thrusts::repeat(model.vehicle.hover_thrust());
+        Self {
+            model,
+            integrator,
+            x: x0,
+            thrusts: hover,
+            healthy: [true; NU],
+            mean_wind_e: Vector3::zeros(),
+            force_b: Vector3::zeros(),
+            moment_b: Vector3::zeros(),
+            turbulence,
+            wind_e: Vector3::zeros(),
+        }
+    }
+
+    /// What the rotors can physically give for a command.
+    fn realisable(&self, cmd: &Thrusts) -> Thrusts {
+        let p = &self.model.vehicle.params;
+        Thrusts::from_fn(|i, _| if self.healthy[i] { cmd[i].clamp(p.t_min, p.t_max) } else { 0.0 })
+    }
+
+    /// Advances by `dt` with the command held.
+    ///
+    /// # Errors
+    /// [`ModelError`] when the state leaves the model's domain during the step.
+    pub fn step(&mut self, cmd: &Thrusts, dt: f64) -> Result<(), ModelError> {
+        let target = self.realisable(cmd);
+        let airspeed = (self.model_velocity_e() - self.mean_wind_e).norm();
+        let gust = self.turbulence.step(dt, self.x[hexa_model::Z], airspeed, &self.mean_wind_e);
+        self.wind_e = self.mean_wind_e + gust;
+        let d = Disturbance { wind_e: self.wind_e, force_b: self.force_b, moment_b: self.moment_b };
+        let tau = self.model.vehicle.params.motor_tau;
+        if tau > 0.0 {
+            // Rotor lag: Ṫ = (T_cmd − T)/τ, integrated with the rigid body.
+            let mut s = SVector::<f64, { NX + NU }>::zeros();
+            s.fixed_rows_mut::<NX>(0).copy_from(&self.x);
+            s.fixed_rows_mut::<NU>(NX).copy_from(&self.thrusts);
+            let model = &self.model;
+            let rhs = |s: &SVector<f64, { NX + NU }>| -> Result<SVector<f64, { NX + NU }>, ModelError> {
+                let x: State = s.fixed_rows::<NX>(0).into_owned();
+                let t: Thrusts = s.fixed_rows::<NU>(NX).into_owned();
+                let mut ds = SVector::<f64, { NX + NU }>::zeros();
+                ds.fixed_rows_mut::<NX>(0).copy_from(&model.f(&x, &t, &d)?);
+                ds.fixed_rows_mut::<NU>(NX).copy_from(&((target - t) / tau));
+                Ok(ds)
+            };
+            let s = self.integrator.step(rhs, &s, dt)?;
+            self.x = s.fixed_rows::<NX>(0).into_owned();
+            self.thrusts = s.fixed_rows::<NU>(NX).into_owned();
+        } else {
+            self.thrusts = target;
+            let model = &self.model;
+            let t = self.thrusts;
+            self.x = self.integrator.step(|x: &State| model.f(x, &t, &d), &self.x, dt)?;
+        }
+        Ok(())
+    }
+
+    fn model_velocity_e(&self) -> Vector3<f64> {
+        hexa_model::dynamics::rotation(&hexa_model::euler(&self.x)) * hexa_model::velocity_b(&self.x)
+    }
+}
