@@ -130,11 +130,13 @@ impl ThrustLimits {
         std::array::from_fn(|i| self.hi[i] > 0.0)
     }
 
-    /// Clips to the limits; returns whether any thrust was at or beyond one.
+    /// Clips to the limits; returns whether any working rotor's thrust was at or beyond
+    /// one (a failed rotor, pinned at zero, does not count).
     pub fn clip(&self, t: &mut Thrusts) -> bool {
         let mut sat = false;
         for i in 0..NU {
-            if t[i] <= self.lo[i] + 1e-6 || t[i] >= self.hi[i] - 1e-6 {
+            let working = self.hi[i] > self.lo[i];
+            if working && (t[i] <= self.lo[i] + 1e-6 || t[i] >= self.hi[i] - 1e-6) {
                 sat = true;
             }
             t[i] = t[i].clamp(self.lo[i], self.hi[i]);

@@ -13,7 +13,8 @@ use nalgebra::Vector3;
 use serde_json::json;
 
 use crate::output::{self, Staged};
-use crate::{plots, vectors};
+use crate::vectors::{self, Numbers};
+use crate::plots;
 
 #[derive(Clone, Copy, ValueEnum)]
 pub enum ControllerArg {
@@ -64,20 +65,20 @@ pub struct TrackArgs {
 #[derive(Args)]
 pub struct LinearizeArgs {
     /// State x y z u v w phi theta psi p q r (12 numbers).
-    #[arg(long, value_parser = vectors::parse, allow_hyphen_values = true)]
-    state: Vec<f64>,
+    #[arg(long, value_parser = vectors::numbers, allow_hyphen_values = true)]
+    state: Numbers,
     /// Rotor thrusts T1..T6, N.
-    #[arg(long, value_parser = vectors::parse, allow_hyphen_values = true)]
-    thrust: Vec<f64>,
+    #[arg(long, value_parser = vectors::numbers, allow_hyphen_values = true)]
+    thrust: Numbers,
     /// Wind in E, m/s.
-    #[arg(long, value_parser = vectors::parse, allow_hyphen_values = true)]
-    wind: Option<Vec<f64>>,
+    #[arg(long, value_parser = vectors::numbers, allow_hyphen_values = true)]
+    wind: Option<Numbers>,
     /// Body force, N.
-    #[arg(long, value_parser = vectors::parse, allow_hyphen_values = true)]
-    force: Option<Vec<f64>>,
+    #[arg(long, value_parser = vectors::numbers, allow_hyphen_values = true)]
+    force: Option<Numbers>,
     /// Body moment, N m.
-    #[arg(long, value_parser = vectors::parse, allow_hyphen_values = true)]
-    moment: Option<Vec<f64>>,
+    #[arg(long, value_parser = vectors::numbers, allow_hyphen_values = true)]
+    moment: Option<Numbers>,
     /// Vehicle parameters: a TOML file with a [vehicle] table (a problem file works) or
     /// the vehicle keys at its top level.
     #[arg(long)]
@@ -89,11 +90,11 @@ pub struct LinearizeArgs {
 #[derive(Args)]
 pub struct LqrArgs {
     /// Diagonal of Q (12 numbers, or one to broadcast).
-    #[arg(long, value_parser = vectors::parse, allow_hyphen_values = true)]
-    q: Vec<f64>,
+    #[arg(long, value_parser = vectors::numbers, allow_hyphen_values = true)]
+    q: Numbers,
     /// Diagonal of R (6 numbers, or one to broadcast).
-    #[arg(long, value_parser = vectors::parse, allow_hyphen_values = true)]
-    r: Vec<f64>,
+    #[arg(long, value_parser = vectors::numbers, allow_hyphen_values = true)]
+    r: Numbers,
     /// Sampling period for the discrete LQR of the zero-order hold, s; continuous without.
     #[arg(long)]
     dt: Option<f64>,
@@ -271,11 +272,11 @@ fn print_matrix(title: &str, row_names: &[&str], col_names: &[&str], get: impl F
 }
 
 pub fn linearize(a: &LinearizeArgs) -> Result<()> {
-    let x = State::from(vectors::sized::<NX>("--state", &a.state, false)?);
-    let t = Thrusts::from(vectors::sized::<NU>("--thrust", &a.thrust, false)?);
-    let v3 = |name: &str, v: &Option<Vec<f64>>| -> Result<Vector3<f64>> {
+    let x = State::from(vectors::sized::<NX>("--state", &a.state.0, false)?);
+    let t = Thrusts::from(vectors::sized::<NU>("--thrust", &a.thrust.0, false)?);
+    let v3 = |name: &str, v: &Option<Numbers>| -> Result<Vector3<f64>> {
         Ok(match v {
-            Some(v) => Vector3::from(vectors::sized::<3>(name, v, false)?),
+            Some(v) => Vector3::from(vectors::sized::<3>(name, &v.0, false)?),
             None => Vector3::zeros(),
         })
     };
@@ -298,8 +299,8 @@ pub fn linearize(a: &LinearizeArgs) -> Result<()> {
 }
 
 pub fn lqr(a: &LqrArgs) -> Result<()> {
-    let q = vectors::sized::<NX>("--q", &a.q, true)?;
-    let r = vectors::sized::<NU>("--r", &a.r, true)?;
+    let q = vectors::sized::<NX>("--q", &a.q.0, true)?;
+    let r = vectors::sized::<NU>("--r", &a.r.0, true)?;
     if let Some(i) = q.iter().position(|v| *v < 0.0) {
         bail!("--q: entry {} is {}: Q must not be negative", i + 1, q[i]);
     }

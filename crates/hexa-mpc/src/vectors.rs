@@ -1,5 +1,14 @@
 //! Comma-separated numbers on the command line: `--state 0,0,5,…` (or `--state=-0.5,…`).
 
+/// A comma-separated list of numbers given as one command-line value.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Numbers(pub Vec<f64>);
+
+/// The clap value parser for [`Numbers`].
+pub fn numbers(s: &str) -> Result<Numbers, String> {
+    parse(s).map(Numbers)
+}
+
 /// Parses `a,b,c` into numbers; every entry must be a finite number.
 pub fn parse(s: &str) -> Result<Vec<f64>, String> {
     if s.trim().is_empty() {

@@ -221,7 +221,8 @@ pub fn run_with(
     let mut solve = Vec::with_capacity(total);
     let mut step_times = Vec::with_capacity(total);
     'control: for k in 0..total {
-        let t = k as f64 * period;
+        // k / rate rather than k * period: exact decimals in the log (0.6, not 0.6000000000000001).
+        let t = k as f64 / p.controller.rate;
         while next_event < p.events.len() && p.events[next_event].at <= t + 1e-9 {
             match p.events[next_event].kind {
                 EventKind::RotorFailure(i) => {

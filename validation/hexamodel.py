@@ -1,0 +1,69 @@
+"""MODEL.md rebuilt in CasADi symbolics, independently of the Rust code.
+
+Everything here is written from MODEL.md's equations as printed (component by
+component), so a transcription error on either side shows up as a mismatch.
+"""
+import math
+
+import casadi as ca
+
+TABLE1 = dict(m=4.0, g=9.806, l=0.36, rho=1.293, R=0.15, A=0.071, jx=3.8e-3, jy=3.8e-3,
+              jz=7.1e-3, kt=4.8e-2, kr=6.4e-4, cq=1.037e-3, ct=0.01458, t_max=13.0, t_min=0.0,
+              drag_area=(0.0, 0.0, 0.0))
+
+
+def build(params=None):
+    """Returns a CasADi Function (x[12], T[6], wind[3], force[3], moment[3]) -> (f, A, B)."""
+    p = dict(TABLE1)
+    p.update(params or {})
+    x = ca.SX.sym("x", 12)
+    T = ca.SX.sym("T", 6)
+    wind = ca.SX.sym("wind", 3)
+    Fd = ca.SX.sym("Fd", 3)
+    Md = ca.SX.sym("Md", 3)
+    u, v, w = x[3], x[4], x[5]
+    ph, th, ps = x[6], x[7], x[8]
+    pp, q, r = x[9], x[10], x[11]
+    m, g, l = p["m"], p["g"], p["l"]
+    jx, jy, jz = p["jx"], p["jy"], p["jz"]
+    kt, kr = p["kt"], p["kr"]
+    kT = p["rho"] * p["ct"] * p["A"] * p["R"] ** 2
+    kQ = p["rho"] * p["cq"] * p["A"] * p["R"] ** 3
+    cf, sf = ca.cos(ph), ca.sin(ph)
+    ct, st = ca.cos(th), ca.sin(th)
+    cs, ss = ca.cos(ps), ca.sin(ps)
+    # R = Rz(psi) Ry(theta) Rx(phi), as MODEL.md prints it.
+    Rm = ca.vertcat(
+        ca.horzcat(cs * ct, cs * st * sf - ss * cf, cs * st * cf + ss * sf),
+        ca.horzcat(ss * ct, ss * st * sf + cs * cf, ss * st * cf - cs * sf),
+        ca.horzcat(-st, ct * sf, ct * cf),
+    )
+    V = ca.vertcat(u, v, w)
+    Va = V - Rm.T @ wind
+    ua, va, wa = Va[0], Va[1], Va[2]
+    # Optional quadratic drag (MODEL.md's extensions), zero for Table 1.
+    c = [0.5 * p["rho"] * a for a in p["drag_area"]]
+    nVa = ca.sqrt(ua ** 2 + va ** 2 + wa ** 2 + 1e-300)
+    quad = [c[0] * nVa * ua / m, c[1] * nVa * va / m, c[2] * nVa * wa / m]
+    sumT = T[0] + T[1] + T[2] + T[3] + T[4] + T[5]
+    udot = -(kt / m) * ua + g * st - (q * w - r * v) + Fd[0] / m - quad[0]
+    vdot = -(kt / m) * va - g * sf * ct - (r * u - pp * w) + Fd[1] / m - quad[1]
+    wdot = sumT / m - (kt / m) * wa - g * cf * ct - (pp * v - q * u) + Fd[2] / m - quad[2]
+    s3 = math.sqrt(3.0)
+    Mx = s3 / 2 * l * (T[2] - T[3] - T[4] + T[5])
+    My = 0.5 * l * (2 * T[0] - 2 * T[1] + T[2] - T[3] + T[4] - T[5])
+    Mz = (kQ / kT) * (T[0] - T[1] - T[2] + T[3] - T[4] + T[5])
+    pdot = (Mx - kr * pp - q * r * (jz - jy) + Md[0]) / jx
+    qdot = (My - kr * q - pp * r * (jx - jz) + Md[1]) / jy
+    rdot = (Mz - kr * r - pp * q * (jy - jx) + Md[2]) / jz
+    S = ca.vertcat(
+        ca.horzcat(1, sf * st / ct, cf * st / ct),
+        ca.horzcat(0, cf, -sf),
+        ca.horzcat(0, sf / ct, cf / ct),
+    )
+    xi_dot = Rm @ V
+    sigma_dot = S @ ca.vertcat(pp, q, r)
+    f = ca.vertcat(xi_dot, udot, vdot, wdot, sigma_dot, pdot, qdot, rdot)
+    A = ca.jacobian(f, x)
+    B = ca.jacobian(f, T)
+    return ca.Function("model", [x, T, wind, Fd, Md], [f, A, B]), p
