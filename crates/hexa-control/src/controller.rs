@@ -117,7 +117,10 @@ pub struct ThrustLimits {
 impl ThrustLimits {
     #[must_use]
     pub fn new(t_min: f64, t_max: f64) -> Self {
-        Self { lo: Thrusts::repeat(t_min), hi: Thrusts::repeat(t_max) }
+        Self {
+            lo: Thrusts::repeat(t_min),
+            hi: Thrusts::repeat(t_max),
+        }
     }
 
     pub fn fail(&mut self, index: usize) {

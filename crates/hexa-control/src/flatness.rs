@@ -44,7 +44,11 @@ fn normalise(a: Vector3<f64>, da: Vector3<f64>, dda: Vector3<f64>) -> [Vector3<f
 }
 
 fn vee(m: &Matrix3<f64>) -> Vector3<f64> {
-    Vector3::new(m[(2, 1)] - m[(1, 2)], m[(0, 2)] - m[(2, 0)], m[(1, 0)] - m[(0, 1)]) * 0.5
+    Vector3::new(
+        m[(2, 1)] - m[(1, 2)],
+        m[(0, 2)] - m[(2, 0)],
+        m[(1, 0)] - m[(0, 1)],
+    ) * 0.5
 }
 
 /// The flatness map for one vehicle, a known mean wind and a set of healthy rotors.
@@ -59,7 +63,11 @@ pub struct Flatness {
 impl Flatness {
     #[must_use]
     pub fn new(model: Model, wind_e: Vector3<f64>) -> Self {
-        let mut f = Self { model, wind_e, alloc_pinv: SMatrix::zeros() };
+        let mut f = Self {
+            model,
+            wind_e,
+            alloc_pinv: SMatrix::zeros(),
+        };
         f.set_healthy([true; NU]);
         f
     }
@@ -129,15 +137,15 @@ impl Flatness {
         let vb = r.tr_mul(&v);
         let dvb = dr.tr_mul(&v) + r.tr_mul(&a);
         let jv = self.model.vehicle.inertia;
-        let moment = jv.component_mul(&domega)
-            + omega.cross(&jv.component_mul(&omega))
-            + p.kr * omega;
+        let moment =
+            jv.component_mul(&domega) + omega.cross(&jv.component_mul(&omega)) + p.kr * omega;
         let thrusts = self.allocate(&Vector4::new(t.norm(), moment[0], moment[1], moment[2]));
 
         let mut x = State::zeros();
         x.fixed_rows_mut::<3>(X).copy_from(&out.pos[0]);
         x.fixed_rows_mut::<3>(U).copy_from(&vb);
-        x.fixed_rows_mut::<3>(PHI).copy_from(&Vector3::new(phi, theta, psi));
+        x.fixed_rows_mut::<3>(PHI)
+            .copy_from(&Vector3::new(phi, theta, psi));
         x.fixed_rows_mut::<3>(P).copy_from(&omega);
         let (sf, cf) = phi.sin_cos();
         let ct = theta.cos();

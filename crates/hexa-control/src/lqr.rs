@@ -82,7 +82,11 @@ impl LqrController {
         let design = hover_lqr(model, weights, psi, Some(period))?;
         let p = &model.vehicle.params;
         let limits = ThrustLimits::new(p.t_min, p.t_max);
-        Ok(Self { design, reference, limits })
+        Ok(Self {
+            design,
+            reference,
+            limits,
+        })
     }
 
     /// The clipped LQR command for a reference point (shared with the MPC's fallback).
@@ -106,7 +110,10 @@ impl Controller for LqrController {
         Ok(ControlOutput {
             thrusts,
             reference: r,
-            stats: StepStats { saturated, ..StepStats::default() },
+            stats: StepStats {
+                saturated,
+                ..StepStats::default()
+            },
         })
     }
 

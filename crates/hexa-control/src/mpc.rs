@@ -25,9 +25,9 @@ use hexa_model::{
     DiscreteLinearisation, Discretiser, Disturbance, MatA, Model, State, Thrusts, NU, NX, PHI,
     THETA,
 };
-use hexa_qp::{ClarabelBackend, Qp, QpBackend, QpSettings};
 /// Re-exported so users of [`Mpc::qp`] need not depend on `hexa-qp` themselves.
 pub use hexa_qp::Triplets;
+use hexa_qp::{ClarabelBackend, Qp, QpBackend, QpSettings};
 use nalgebra::Vector3;
 
 use crate::controller::{
@@ -53,6 +53,15 @@ impl SolverKind {
         match self {
             Self::Clarabel => "clarabel",
             Self::Osqp => "osqp",
+        }
+    }
+
+    /// The tolerances this backend runs with by default.
+    #[must_use]
+    pub fn default_settings(self) -> QpSettings {
+        match self {
+            Self::Clarabel => QpSettings::default(),
+            Self::Osqp => QpSettings::first_order(),
         }
     }
 
@@ -218,7 +227,11 @@ pub struct Mpc {
     last_terminal_dare_failed: bool,
 }
 
-fn make_backend(kind: SolverKind, qp: &Qp, s: &QpSettings) -> Result<Box<dyn QpBackend>, ControlError> {
+fn make_backend(
+    kind: SolverKind,
+    qp: &Qp,
+    s: &QpSettings,
+) -> Result<Box<dyn QpBackend>, ControlError> {
     match kind {
         SolverKind::Clarabel => Ok(Box::new(ClarabelBackend::new(qp, s)?)),
         #[cfg(feature = "osqp")]
@@ -243,7 +256,10 @@ impl Mpc {
             return Err(ControlError::Config("horizon must be at least 1".into()));
         }
         if !(cfg.period.is_finite() && cfg.period > 0.0) {
-            return Err(ControlError::Config(format!("period {} must be positive", cfg.period)));
+            return Err(ControlError::Config(format!(
+                "period {} must be positive",
+                cfg.period
+            )));
         }
         let model = reference.flatness.model().clone();
         let psi0 = reference.trajectory.sample(0.0).yaw[0];
@@ -412,7 +428,11 @@ impl Mpc {
         match self.cfg.linearisation {
             Linearisation::Reference => (r.x, r.thrusts),
             Linearisation::PreviousSolution => {
-                let u = if self.plan_usable() { self.plan_u[k] } else { r.thrusts };
+                let u = if self.plan_usable() {
+                    self.plan_u[k]
+                } else {
+                    r.thrusts
+                };
                 if k == 0 {
                     (r.x + dx0, u)
                 } else if self.plan_usable() {
@@ -424,13 +444,21 @@ impl Mpc {
         }
     }
 
-    fn discretise(&self, x_bar: &State, t_bar: &Thrusts) -> Result<DiscreteLinearisation, ControlError> {
+    fn discretise(
+        &self,
+        x_bar: &State,
+        t_bar: &Thrusts,
+    ) -> Result<DiscreteLinearisation, ControlError> {
         let j = self.model.jacobians(x_bar, t_bar, &self.disturbance)?;
         Ok(self.cfg.discretiser.discretise(&j, self.cfg.period))
     }
 
     /// Writes stage k's dynamics into the QP; returns its discretisation's (Ad, Bd).
-    fn write_stage(&mut self, k: usize, dx0: &State) -> Result<DiscreteLinearisation, ControlError> {
+    fn write_stage(
+        &mut self,
+        k: usize,
+        dx0: &State,
+    ) -> Result<DiscreteLinearisation, ControlError> {
         let (mut xb, mut tb) = self.linearisation_point(k, dx0);
         let d = match self.discretise(&xb, &tb) {
             Ok(d) => d,
@@ -483,7 +511,11 @@ impl Mpc {
         if let (Some(r0), Some(slew)) = (self.layout.slew_row, self.cfg.max_slew) {
             let dmax = slew * self.cfg.period;
             for k in 0..n {
-                let prev = if k == 0 { self.last_command } else { self.refs[k - 1].thrusts };
+                let prev = if k == 0 {
+                    self.last_command
+                } else {
+                    self.refs[k - 1].thrusts
+                };
                 // k = 0: δu_0 ∈ T_prev ± Δ − T_ref,0; k ≥ 1: δu_k − δu_{k−1} ∈ ±Δ − (T_ref,k − T_ref,k−1).
                 let offset = self.refs[k].thrusts - prev;
                 for i in 0..NU {
@@ -601,7 +633,11 @@ impl Controller for Mpc {
         }
         stats.saturated = self.limits.clip(&mut thrusts);
         self.last_command = thrusts;
-        Ok(ControlOutput { thrusts, reference: self.refs[0], stats })
+        Ok(ControlOutput {
+            thrusts,
+            reference: self.refs[0],
+            stats,
+        })
     }
 
     fn rotor_failed(&mut self, index: usize) {

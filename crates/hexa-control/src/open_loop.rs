@@ -4,7 +4,9 @@
 use hexa_model::{paper_mixer, Thrusts};
 use nalgebra::Vector3;
 
-use crate::controller::{ControlError, ControlOutput, Controller, Reference, StepStats, ThrustLimits};
+use crate::controller::{
+    ControlError, ControlOutput, Controller, Reference, StepStats, ThrustLimits,
+};
 
 /// Open loop through the paper's mixer.
 #[derive(Debug, Clone)]
@@ -23,7 +25,11 @@ impl OpenLoopMixer {
         let omega = paper_mixer(u_p, u_r, u_y, u_t);
         let thrusts = Thrusts::from_fn(|i, _| v.thrust_from_speed(omega[i] * rpm));
         let limits = ThrustLimits::new(v.params.t_min, v.params.t_max);
-        Self { reference, thrusts, limits }
+        Self {
+            reference,
+            thrusts,
+            limits,
+        }
     }
 
     /// The thrusts the mixer gives, N.
@@ -40,7 +46,10 @@ impl Controller for OpenLoopMixer {
         Ok(ControlOutput {
             thrusts,
             reference: self.reference.at(t),
-            stats: StepStats { saturated, ..StepStats::default() },
+            stats: StepStats {
+                saturated,
+                ..StepStats::default()
+            },
         })
     }
 

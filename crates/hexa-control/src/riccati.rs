@@ -51,7 +51,10 @@ where
     DefaultAllocator: Allocator<N> + Allocator<M>,
 {
     let (n, _) = a.shape_generic();
-    let chol = r.clone().cholesky().ok_or(RiccatiError::RNotPositiveDefinite)?;
+    let chol = r
+        .clone()
+        .cholesky()
+        .ok_or(RiccatiError::RNotPositiveDefinite)?;
     // G = B R⁻¹ Bᵀ
     let rinv_bt = chol.solve(&b.transpose());
     let mut g = b * rinv_bt;
@@ -76,7 +79,10 @@ where
             return Ok(p);
         }
         if it + 1 == MAX_ITER {
-            return Err(RiccatiError::NoConvergence { iterations: MAX_ITER, change });
+            return Err(RiccatiError::NoConvergence {
+                iterations: MAX_ITER,
+                change,
+            });
         }
     }
     unreachable!("the loop returns")
@@ -120,7 +126,10 @@ pub fn care(
 ) -> Result<DMatrix<f64>, RiccatiError> {
     use faer::linalg::solvers::{DenseSolveCore, SolveLstsq};
     let n = a.nrows();
-    let chol = r.clone().cholesky().ok_or(RiccatiError::RNotPositiveDefinite)?;
+    let chol = r
+        .clone()
+        .cholesky()
+        .ok_or(RiccatiError::RNotPositiveDefinite)?;
     let g = b * chol.solve(&b.transpose());
     let mut ham = DMatrix::zeros(2 * n, 2 * n);
     ham.view_mut((0, 0), (n, n)).copy_from(a);
@@ -155,7 +164,10 @@ pub fn care(
         // The sign iteration stalls at round-off rather than reaching 1e-14 on some
         // problems; accept a small stall, refuse a real failure.
         if change > 1e-9 {
-            return Err(RiccatiError::NoConvergence { iterations: MAX_ITER, change });
+            return Err(RiccatiError::NoConvergence {
+                iterations: MAX_ITER,
+                change,
+            });
         }
     }
     // [W12; W22 + I] P = −[W11 + I; W21]
@@ -187,6 +199,9 @@ pub fn lqr_gain(
     r: &DMatrix<f64>,
     p: &DMatrix<f64>,
 ) -> Result<DMatrix<f64>, RiccatiError> {
-    let chol = r.clone().cholesky().ok_or(RiccatiError::RNotPositiveDefinite)?;
+    let chol = r
+        .clone()
+        .cholesky()
+        .ok_or(RiccatiError::RNotPositiveDefinite)?;
     Ok(chol.solve(&(b.transpose() * p)))
 }

@@ -17,13 +17,37 @@ pub struct FlatOutput {
 /// A trajectory kind, as in a `[trajectory]` table (checked by `hexa-sim`'s loader).
 #[derive(Debug, Clone, PartialEq)]
 pub enum Trajectory {
-    Hover { position: Vector3<f64>, yaw: f64 },
+    Hover {
+        position: Vector3<f64>,
+        yaw: f64,
+    },
     /// Position jumps from `from` to `to` at time `at`: a set-point step.
-    Step { from: Vector3<f64>, to: Vector3<f64>, at: f64, yaw: f64 },
-    Circle { center: Vector3<f64>, radius: f64, period: f64, yaw: f64 },
+    Step {
+        from: Vector3<f64>,
+        to: Vector3<f64>,
+        at: f64,
+        yaw: f64,
+    },
+    Circle {
+        center: Vector3<f64>,
+        radius: f64,
+        period: f64,
+        yaw: f64,
+    },
     /// `x = cx + a sin(ωt)`, `y = cy + b sin(2ωt)`, `z = cz`.
-    Figure8 { center: Vector3<f64>, size: [f64; 2], period: f64, yaw: f64 },
-    Helix { center: Vector3<f64>, radius: f64, period: f64, climb: f64, yaw: f64 },
+    Figure8 {
+        center: Vector3<f64>,
+        size: [f64; 2],
+        period: f64,
+        yaw: f64,
+    },
+    Helix {
+        center: Vector3<f64>,
+        radius: f64,
+        period: f64,
+        climb: f64,
+        yaw: f64,
+    },
     Waypoints(Waypoints),
 }
 
@@ -50,8 +74,19 @@ impl Trajectory {
                 out.pos[0] = if t < *at { *from } else { *to };
                 *yaw
             }
-            Self::Circle { center, radius, period, yaw }
-            | Self::Helix { center, radius, period, yaw, .. } => {
+            Self::Circle {
+                center,
+                radius,
+                period,
+                yaw,
+            }
+            | Self::Helix {
+                center,
+                radius,
+                period,
+                yaw,
+                ..
+            } => {
                 let w = 2.0 * std::f64::consts::PI / period;
                 let c = sin_derivs(w, t, FRAC_PI_2);
                 let s = sin_derivs(w, t, 0.0);
@@ -65,7 +100,12 @@ impl Trajectory {
                 }
                 *yaw
             }
-            Self::Figure8 { center, size, period, yaw } => {
+            Self::Figure8 {
+                center,
+                size,
+                period,
+                yaw,
+            } => {
                 let w = 2.0 * std::f64::consts::PI / period;
                 let sx = sin_derivs(w, t, 0.0);
                 let sy = sin_derivs(2.0 * w, t, 0.0);
@@ -145,15 +185,25 @@ impl Waypoints {
                     0.0,
                     0.0,
                 ]);
-                *c = lu.solve(&rhs).expect("Hermite system of distinct times is regular");
+                *c = lu
+                    .solve(&rhs)
+                    .expect("Hermite system of distinct times is regular");
             }
             coeffs.push(axes);
         }
-        Self { points, times, yaw, coeffs }
+        Self {
+            points,
+            times,
+            yaw,
+            coeffs,
+        }
     }
 
     fn sample(&self, t: f64) -> FlatOutput {
-        let mut out = FlatOutput { yaw: [self.yaw, 0.0, 0.0], ..FlatOutput::default() };
+        let mut out = FlatOutput {
+            yaw: [self.yaw, 0.0, 0.0],
+            ..FlatOutput::default()
+        };
         let last = self.times.len() - 1;
         if t <= self.times[0] {
             out.pos[0] = self.points[0];

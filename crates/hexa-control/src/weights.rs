@@ -27,7 +27,10 @@ impl Weights {
             q[6 + i] = attitude[i];
             q[9 + i] = rates[i];
         }
-        Self { q, r: Thrusts::from_column_slice(&thrust) }
+        Self {
+            q,
+            r: Thrusts::from_column_slice(&thrust),
+        }
     }
 
     #[must_use]

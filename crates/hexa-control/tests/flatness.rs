@@ -17,7 +17,12 @@ fn trajectories() -> Vec<Trajectory> {
     vec![
         figure8(0.0),
         figure8(0.7),
-        Trajectory::Circle { center: Vector3::new(1.0, 0.0, 4.0), radius: 2.0, period: 8.0, yaw: -0.4 },
+        Trajectory::Circle {
+            center: Vector3::new(1.0, 0.0, 4.0),
+            radius: 2.0,
+            period: 8.0,
+            yaw: -0.4,
+        },
         Trajectory::Helix {
             center: Vector3::new(0.0, 0.0, 2.0),
             radius: 1.5,
@@ -42,20 +47,32 @@ fn trajectories() -> Vec<Trajectory> {
 fn reference_satisfies_the_model_at_random_times() {
     let wind = Vector3::new(2.0, -0.5, 0.0);
     let flat = Flatness::new(Model::default(), wind);
-    let d = Disturbance { wind_e: wind, ..Disturbance::none() };
+    let d = Disturbance {
+        wind_e: wind,
+        ..Disturbance::none()
+    };
     for traj in trajectories() {
         for k in 0..40 {
             let t = 0.2 + 0.237 * k as f64;
             let r = flat.reference(&traj.sample(t));
             let f = flat.model().f(&r.x, &r.thrusts, &d).unwrap();
             let scale = 1.0 + r.xdot.amax();
-            assert!((f - r.xdot).amax() < 1e-10 * scale, "{traj:?} t={t}: f - xdot = {}", f - r.xdot);
+            assert!(
+                (f - r.xdot).amax() < 1e-10 * scale,
+                "{traj:?} t={t}: f - xdot = {}",
+                f - r.xdot
+            );
             // And ẋ_ref is the time derivative of x_ref (central difference, independent).
             let h = 1e-5;
             let xp = flat.reference(&traj.sample(t + h)).x;
             let xm = flat.reference(&traj.sample(t - h)).x;
             let fd = (xp - xm) / (2.0 * h);
-            assert!((fd - r.xdot).amax() < 1e-6 * scale, "{traj:?} t={t}: fd {} vs {}", fd, r.xdot);
+            assert!(
+                (fd - r.xdot).amax() < 1e-6 * scale,
+                "{traj:?} t={t}: fd {} vs {}",
+                fd,
+                r.xdot
+            );
         }
     }
 }
@@ -64,7 +81,11 @@ fn reference_satisfies_the_model_at_random_times() {
 fn hover_reference_is_equal_thrusts() {
     let flat = Flatness::new(Model::default(), Vector3::zeros());
     let r = flat.reference(
-        &Trajectory::Hover { position: Vector3::new(1.0, 2.0, 3.0), yaw: 0.5 }.sample(1.0),
+        &Trajectory::Hover {
+            position: Vector3::new(1.0, 2.0, 3.0),
+            yaw: 0.5,
+        }
+        .sample(1.0),
     );
     let th = flat.model().vehicle.hover_thrust();
     assert!((r.thrusts - Thrusts::repeat(th)).amax() < 1e-12);
@@ -84,9 +105,14 @@ fn feed_forward_alone_flies_the_first_second_of_the_figure8() {
         let t = k as f64 * dt;
         // Thrusts held over each plant step at their mid-step value.
         let u = flat.reference(&traj.sample(t + 0.5 * dt)).thrusts;
-        x = Integrator::Rk4.step(|x: &State| model.f(x, &u, &d), &x, dt).unwrap();
+        x = Integrator::Rk4
+            .step(|x: &State| model.f(x, &u, &d), &x, dt)
+            .unwrap();
         let r = flat.reference(&traj.sample(t + dt)).x;
         worst = worst.max((position(&x) - position(&r)).norm());
     }
-    assert!(worst < 3e-3, "open-loop feed-forward drifted {worst} m in 1 s");
+    assert!(
+        worst < 3e-3,
+        "open-loop feed-forward drifted {worst} m in 1 s"
+    );
 }

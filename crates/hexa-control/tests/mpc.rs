@@ -8,7 +8,10 @@ use nalgebra::Vector3;
 
 fn hover_reference(psi: f64) -> Reference {
     Reference {
-        trajectory: Trajectory::Hover { position: Vector3::new(0.0, 0.0, 5.0), yaw: psi },
+        trajectory: Trajectory::Hover {
+            position: Vector3::new(0.0, 0.0, 5.0),
+            yaw: psi,
+        },
         flatness: Flatness::new(Model::default(), Vector3::zeros()),
     }
 }
@@ -31,7 +34,8 @@ fn unconstrained_mpc_first_move_equals_lqr_at_hover() {
     for psi in [0.0, 0.8] {
         for horizon in [1, 5, 20] {
             let period = 0.02;
-            let mut mpc = Mpc::new(hover_reference(psi), MpcConfig::new(horizon, period, w)).unwrap();
+            let mut mpc =
+                Mpc::new(hover_reference(psi), MpcConfig::new(horizon, period, w)).unwrap();
             let lqr = hover_lqr(&Model::default(), &w, psi, Some(period)).unwrap();
             let mut x = State::zeros();
             x[Z] = 5.0;
@@ -49,7 +53,10 @@ fn unconstrained_mpc_first_move_equals_lqr_at_hover() {
             // Bounds inactive: the thrusts are well inside [0, 13] N.
             assert!(t_lqr.min() > 1.0 && t_lqr.max() < 12.0);
             let diff = (out.thrusts - t_lqr).amax();
-            assert!(diff < 1e-6 * t_lqr.amax(), "N={horizon} psi={psi}: {diff:e}");
+            assert!(
+                diff < 1e-6 * t_lqr.amax(),
+                "N={horizon} psi={psi}: {diff:e}"
+            );
         }
     }
 }
@@ -67,7 +74,10 @@ fn qp_solutions_satisfy_kkt_and_match_a_fresh_solver() {
     // Start at rest at the reference's start (so bounds are active during catch-up) and
     // fly the linear predictions forward with the nonlinear model.
     let (mut x, _) = model.hover(Vector3::new(0.0, 0.0, 5.0), 0.0);
-    let d = Disturbance { wind_e: wind, ..Disturbance::none() };
+    let d = Disturbance {
+        wind_e: wind,
+        ..Disturbance::none()
+    };
     for step in 0..30 {
         let t = step as f64 * 0.02;
         let out = mpc.step(t, &x).unwrap();
@@ -80,13 +90,24 @@ fn qp_solutions_satisfy_kkt_and_match_a_fresh_solver() {
         let kkt = kkt_residuals(&qp, res.x, res.y_eq, res.y_in);
         assert!(kkt.max() < 1e-5, "step {step}: {kkt:?}");
         let (_, plan_u) = mpc.plan();
-        let du0: Vec<f64> = (0..NU).map(|i| plan_u[0][i] - out.reference.thrusts[i]).collect();
+        let du0: Vec<f64> = (0..NU)
+            .map(|i| plan_u[0][i] - out.reference.thrusts[i])
+            .collect();
         for i in 0..NU {
-            assert!((du0[i] - res.x[i]).abs() < 1e-6 * (1.0 + du0[i].abs()), "step {step} rotor {i}: {} vs {} obj {} status {:?}", du0[i], res.x[i], res.objective, out.stats);
+            assert!(
+                (du0[i] - res.x[i]).abs() < 1e-6 * (1.0 + du0[i].abs()),
+                "step {step} rotor {i}: {} vs {} obj {} status {:?}",
+                du0[i],
+                res.x[i],
+                res.objective,
+                out.stats
+            );
         }
         let u = out.thrusts;
         for _ in 0..10 {
-            x = Integrator::Rk4.step(|x: &State| model.f(x, &u, &d), &x, 0.002).unwrap();
+            x = Integrator::Rk4
+                .step(|x: &State| model.f(x, &u, &d), &x, 0.002)
+                .unwrap();
         }
     }
 }

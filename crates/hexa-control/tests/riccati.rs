@@ -7,7 +7,11 @@ use nalgebra::{DMatrix, SMatrix, Vector3};
 
 #[test]
 fn scalar_dare_matches_closed_form() {
-    for (a, b, q, r) in [(1.0f64, 1.0, 1.0, 1.0), (1.2, 0.5, 2.0, 0.3), (0.9, 2.0, 0.1, 5.0)] {
+    for (a, b, q, r) in [
+        (1.0f64, 1.0, 1.0, 1.0),
+        (1.2, 0.5, 2.0, 0.3),
+        (0.9, 2.0, 0.1, 5.0),
+    ] {
         let c = r - a * a * r - q * b * b;
         let expect = (-c + (c * c + 4.0 * b * b * q * r).sqrt()) / (2.0 * b * b);
         let p = dare(
@@ -23,7 +27,11 @@ fn scalar_dare_matches_closed_form() {
 
 #[test]
 fn scalar_care_matches_closed_form() {
-    for (a, b, q, r) in [(0.0f64, 1.0, 1.0, 1.0), (1.5, 0.5, 2.0, 0.3), (-2.0, 2.0, 0.1, 5.0)] {
+    for (a, b, q, r) in [
+        (0.0f64, 1.0, 1.0, 1.0),
+        (1.5, 0.5, 2.0, 0.3),
+        (-2.0, 2.0, 0.1, 5.0),
+    ] {
         let expect = r * (a + (a * a + b * b * q / r).sqrt()) / (b * b);
         let m = |v: f64| DMatrix::from_element(1, 1, v);
         let p = care(&m(a), &m(b), &m(q), &m(r)).unwrap()[(0, 0)];
@@ -42,7 +50,10 @@ fn weights() -> (MatA, SMatrix<f64, NU, NU>) {
     let q = SMatrix::<f64, NX, 1>::from_column_slice(&[
         50.0, 50.0, 50.0, 5.0, 5.0, 5.0, 5.0, 5.0, 5.0, 0.5, 0.5, 0.5,
     ]);
-    (MatA::from_diagonal(&q), SMatrix::<f64, NU, NU>::identity() * 0.01)
+    (
+        MatA::from_diagonal(&q),
+        SMatrix::<f64, NU, NU>::identity() * 0.01,
+    )
 }
 
 #[test]
@@ -65,7 +76,11 @@ fn hover_dare_residual_and_closed_loop() {
         assert!((p - p.transpose()).amax() == 0.0);
         assert!(p.symmetric_eigenvalues().min() > 0.0);
         let cl = d.Ad - d.Bd * k;
-        let rho = cl.complex_eigenvalues().iter().map(|e| e.norm()).fold(0.0, f64::max);
+        let rho = cl
+            .complex_eigenvalues()
+            .iter()
+            .map(|e| e.norm())
+            .fold(0.0, f64::max);
         assert!(rho < 1.0, "spectral radius {rho}");
     }
 }
@@ -86,7 +101,11 @@ fn hover_care_residual_and_closed_loop() {
     assert!(res.amax() < 1e-7 * p.amax(), "CARE residual {}", res.amax());
     let k = lqr_gain(&b, &r, &p).unwrap();
     let cl = &a - &b * k;
-    let worst = cl.complex_eigenvalues().iter().map(|e| e.re).fold(f64::MIN, f64::max);
+    let worst = cl
+        .complex_eigenvalues()
+        .iter()
+        .map(|e| e.re)
+        .fold(f64::MIN, f64::max);
     assert!(worst < 0.0, "closed-loop eigenvalue with real part {worst}");
 }
 

@@ -78,9 +78,19 @@ impl Trig {
         let (st, ct) = x[THETA].sin_cos();
         let (ss, cs) = x[PSI].sin_cos();
         if ct.abs() < GIMBAL_GUARD {
-            return Err(ModelError::GimbalLock { theta: x[THETA], cos_theta: ct });
+            return Err(ModelError::GimbalLock {
+                theta: x[THETA],
+                cos_theta: ct,
+            });
         }
-        Ok(Self { sf, cf, st, ct, ss, cs })
+        Ok(Self {
+            sf,
+            cf,
+            st,
+            ct,
+            ss,
+            cs,
+        })
     }
 
     fn rx(&self) -> Matrix3<f64> {
@@ -93,13 +103,19 @@ impl Trig {
         Matrix3::new(self.cs, -self.ss, 0.0, self.ss, self.cs, 0.0, 0.0, 0.0, 1.0)
     }
     fn drx(&self) -> Matrix3<f64> {
-        Matrix3::new(0.0, 0.0, 0.0, 0.0, -self.sf, -self.cf, 0.0, self.cf, -self.sf)
+        Matrix3::new(
+            0.0, 0.0, 0.0, 0.0, -self.sf, -self.cf, 0.0, self.cf, -self.sf,
+        )
     }
     fn dry(&self) -> Matrix3<f64> {
-        Matrix3::new(-self.st, 0.0, self.ct, 0.0, 0.0, 0.0, -self.ct, 0.0, -self.st)
+        Matrix3::new(
+            -self.st, 0.0, self.ct, 0.0, 0.0, 0.0, -self.ct, 0.0, -self.st,
+        )
     }
     fn drz(&self) -> Matrix3<f64> {
-        Matrix3::new(-self.ss, -self.cs, 0.0, self.cs, -self.ss, 0.0, 0.0, 0.0, 0.0)
+        Matrix3::new(
+            -self.ss, -self.cs, 0.0, self.cs, -self.ss, 0.0, 0.0, 0.0, 0.0,
+        )
     }
 
     /// Euler-rate map S(φ, θ): σ̇ = S Ω.
@@ -125,7 +141,14 @@ pub fn rotation(euler: &Vector3<f64>) -> Matrix3<f64> {
     let (sf, cf) = euler[0].sin_cos();
     let (st, ct) = euler[1].sin_cos();
     let (ss, cs) = euler[2].sin_cos();
-    let t = Trig { sf, cf, st, ct, ss, cs };
+    let t = Trig {
+        sf,
+        cf,
+        st,
+        ct,
+        ss,
+        cs,
+    };
     t.rz() * t.ry() * t.rx()
 }
 
@@ -134,7 +157,11 @@ fn check_finite<const N: usize>(
     v: &SMatrix<f64, N, 1>,
 ) -> Result<(), ModelError> {
     match v.iter().position(|e| !e.is_finite()) {
-        Some(index) => Err(ModelError::NonFinite { what, index, value: v[index] }),
+        Some(index) => Err(ModelError::NonFinite {
+            what,
+            index,
+            value: v[index],
+        }),
         None => Ok(()),
     }
 }
@@ -161,7 +188,12 @@ impl Model {
             }
         }
         let quad_drag = Vector3::from(p.drag_area) * (0.5 * p.rho);
-        Self { b, inv_j, quad_drag, vehicle }
+        Self {
+            b,
+            inv_j,
+            quad_drag,
+            vehicle,
+        }
     }
 
     /// The drag force in B for an air-relative velocity in B, N.
@@ -203,8 +235,8 @@ impl Model {
         let mut vdot = (self.drag(&va) + d.force_b) / p.m + gravity_b - om.cross(&vb);
         let j = self.vehicle.inertia;
         let jom = j.component_mul(&om);
-        let mut omdot = (d.moment_b - self.vehicle.params.kr * om - om.cross(&jom))
-            .component_mul(&self.inv_j);
+        let mut omdot =
+            (d.moment_b - self.vehicle.params.kr * om - om.cross(&jom)).component_mul(&self.inv_j);
         // Thrust: B is constant, so its product covers both ΣT/m and J⁻¹ M(T).
         let bt = self.b * t;
         vdot[2] += bt[W];
@@ -290,9 +322,15 @@ impl Model {
         a[(R, R)] = -kr * ij[2];
 
         let mut aw = SMatrix::<f64, NX, 3>::zeros();
-        aw.fixed_view_mut::<3, 3>(U, 0).copy_from(&(-jd * r.transpose()));
+        aw.fixed_view_mut::<3, 3>(U, 0)
+            .copy_from(&(-jd * r.transpose()));
 
-        Ok(Jacobians { f, A: a, B: self.b, Aw: aw })
+        Ok(Jacobians {
+            f,
+            A: a,
+            B: self.b,
+            Aw: aw,
+        })
     }
 
     /// The state of hover at `position` with yaw `psi`, and the thrusts that hold it with

@@ -118,10 +118,18 @@ impl Vehicle {
         ];
         for (key, value) in positive {
             if !value.is_finite() {
-                return Err(ModelError::BadParameter { key, value, reason: "must be finite" });
+                return Err(ModelError::BadParameter {
+                    key,
+                    value,
+                    reason: "must be finite",
+                });
             }
             if value <= 0.0 {
-                return Err(ModelError::BadParameter { key, value, reason: "must be positive" });
+                return Err(ModelError::BadParameter {
+                    key,
+                    value,
+                    reason: "must be positive",
+                });
             }
         }
         let non_negative = [
@@ -135,7 +143,11 @@ impl Vehicle {
         ];
         for (key, value) in non_negative {
             if !value.is_finite() {
-                return Err(ModelError::BadParameter { key, value, reason: "must be finite" });
+                return Err(ModelError::BadParameter {
+                    key,
+                    value,
+                    reason: "must be finite",
+                });
             }
             if value < 0.0 {
                 return Err(ModelError::BadParameter {

@@ -34,7 +34,12 @@ impl RotorLayout {
             allocation[(2, i)] = -x;
             allocation[(3, i)] = spin[i] * torque_per_thrust;
         }
-        Self { positions, spin, torque_per_thrust, allocation }
+        Self {
+            positions,
+            spin,
+            torque_per_thrust,
+            allocation,
+        }
     }
 
     /// The paper's numbering (MODEL.md's rotor table): by angle from +x_B the rotors run

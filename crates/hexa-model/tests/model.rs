@@ -113,7 +113,12 @@ fn equations_match_model_md_componentwise() {
             (mm[3] - p.kr * rr - pp * q * (jy - jx) + d.moment_b[2]) / jz,
         ];
         for (k, idx) in [U, V, W, P, Q, R].into_iter().enumerate() {
-            assert!((f[idx] - e[k]).abs() < 1e-12, "row {idx}: {} vs {}", f[idx], e[k]);
+            assert!(
+                (f[idx] - e[k]).abs() < 1e-12,
+                "row {idx}: {} vs {}",
+                f[idx],
+                e[k]
+            );
         }
         let tt = th.tan();
         let phid = pp + ph.sin() * tt * q + ph.cos() * tt * rr;
@@ -135,7 +140,10 @@ fn free_fall_accelerates_at_minus_g_in_e() {
         // ξ̈ = R (V̇ + Ω × V) and V = 0.
         let rot = dynamics::rotation(&euler(&x));
         let acc = rot * velocity_b(&f);
-        assert!((acc - Vector3::new(0.0, 0.0, -m.vehicle.params.g)).amax() < 1e-13, "{acc}");
+        assert!(
+            (acc - Vector3::new(0.0, 0.0, -m.vehicle.params.g)).amax() < 1e-13,
+            "{acc}"
+        );
     }
 }
 
@@ -156,7 +164,12 @@ fn check_jacobians(m: &Model, points: usize) {
             for row in 0..NX {
                 let err = (fd[row] - j.A[(row, c)]).abs() / (1.0 + j.A[(row, c)].abs());
                 worst = worst.max(err);
-                assert!(err < 1e-6, "A[{row},{c}] = {} vs fd {}", j.A[(row, c)], fd[row]);
+                assert!(
+                    err < 1e-6,
+                    "A[{row},{c}] = {} vs fd {}",
+                    j.A[(row, c)],
+                    fd[row]
+                );
             }
         }
         for c in 0..NU {
@@ -167,7 +180,12 @@ fn check_jacobians(m: &Model, points: usize) {
             let fd = (m.f(&x, &tp, &d).unwrap() - m.f(&x, &tm, &d).unwrap()) / (2.0 * h);
             for row in 0..NX {
                 let err = (fd[row] - j.B[(row, c)]).abs() / (1.0 + j.B[(row, c)].abs());
-                assert!(err < 1e-6, "B[{row},{c}] = {} vs fd {}", j.B[(row, c)], fd[row]);
+                assert!(
+                    err < 1e-6,
+                    "B[{row},{c}] = {} vs fd {}",
+                    j.B[(row, c)],
+                    fd[row]
+                );
             }
         }
         for c in 0..3 {
@@ -208,20 +226,32 @@ fn domain_guard_returns_typed_errors() {
     x[Q] = f64::NAN;
     assert!(matches!(
         m.f(&x, &t, &Disturbance::none()),
-        Err(ModelError::NonFinite { what: "state", index: Q, .. })
+        Err(ModelError::NonFinite {
+            what: "state",
+            index: Q,
+            ..
+        })
     ));
     let mut d = Disturbance::none();
     d.wind_e[1] = f64::INFINITY;
     let (x, t) = m.hover(Vector3::zeros(), 0.0);
     match m.f(&x, &t, &d) {
-        Err(ModelError::NonFinite { what: "wind", index: 1, .. }) => {}
+        Err(ModelError::NonFinite {
+            what: "wind",
+            index: 1,
+            ..
+        }) => {}
         other => panic!("{other:?}"),
     }
     let mut t2 = t;
     t2[4] = f64::NEG_INFINITY;
     assert!(matches!(
         m.f(&x, &t2, &Disturbance::none()),
-        Err(ModelError::NonFinite { what: "thrust", index: 4, .. })
+        Err(ModelError::NonFinite {
+            what: "thrust",
+            index: 4,
+            ..
+        })
     ));
 }
 
@@ -231,8 +261,10 @@ fn integration_error(integ: Integrator, dt: f64) -> f64 {
     let mut r = rng();
     // A manoeuvring flight that stays well inside the domain for the whole second.
     let (mut x0, _, d) = random_point(&mut r, &m);
-    x0.fixed_rows_mut::<3>(PHI).copy_from(&Vector3::new(0.2, -0.3, 1.0));
-    x0.fixed_rows_mut::<3>(P).copy_from(&Vector3::new(0.5, -0.4, 0.3));
+    x0.fixed_rows_mut::<3>(PHI)
+        .copy_from(&Vector3::new(0.2, -0.3, 1.0));
+    x0.fixed_rows_mut::<3>(P)
+        .copy_from(&Vector3::new(0.5, -0.4, 0.3));
     let t = Thrusts::from_fn(|i, _| m.vehicle.hover_thrust() + 0.02 * (i as f64 - 2.5));
     let rhs = |x: &State| m.f(x, &t, &d);
     let run = |integ: Integrator, dt: f64| {
@@ -253,7 +285,8 @@ fn rk4_is_fourth_order_and_rk2_second_order() {
     assert!((12.0..20.0).contains(&r4), "RK4 ratio {r4}");
     let r2 = integration_error(Integrator::Rk2, 0.02) / integration_error(Integrator::Rk2, 0.01);
     assert!((3.5..4.5).contains(&r2), "RK2 ratio {r2}");
-    let r1 = integration_error(Integrator::Euler, 0.002) / integration_error(Integrator::Euler, 0.001);
+    let r1 =
+        integration_error(Integrator::Euler, 0.002) / integration_error(Integrator::Euler, 0.001);
     assert!((1.8..2.2).contains(&r1), "Euler ratio {r1}");
 }
 
@@ -345,7 +378,9 @@ fn bad_vehicle_values_are_refused_with_their_key() {
         let e = Vehicle::new(p).unwrap_err().to_string();
         assert!(e.starts_with(expect), "{line}: {e}");
     }
-    let e = toml::from_str::<VehicleParams>("mass = 4.0").unwrap_err().to_string();
+    let e = toml::from_str::<VehicleParams>("mass = 4.0")
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("unknown field `mass`"), "{e}");
     let p: VehicleParams = toml::from_str("m = 5.0\nR = 0.2").unwrap();
     assert_eq!((p.m, p.r), (5.0, 0.2));

@@ -13,8 +13,8 @@ use nalgebra::Vector3;
 use serde_json::json;
 
 use crate::output::{self, Staged};
-use crate::vectors::{self, Numbers};
 use crate::plots;
+use crate::vectors::{self, Numbers};
 
 #[derive(Clone, Copy, ValueEnum)]
 pub enum ControllerArg {
@@ -57,6 +57,9 @@ pub struct TrackArgs {
     /// Seed of the turbulence.
     #[arg(long)]
     seed: Option<u64>,
+    /// Fly only this long, s (shorter than the problem's duration).
+    #[arg(long, allow_negative_numbers = true)]
+    duration: Option<f64>,
     /// Print nothing but errors.
     #[arg(long)]
     quiet: bool,
@@ -96,7 +99,7 @@ pub struct LqrArgs {
     #[arg(long, value_parser = vectors::numbers, allow_hyphen_values = true)]
     r: Numbers,
     /// Sampling period for the discrete LQR of the zero-order hold, s; continuous without.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     dt: Option<f64>,
     #[arg(long)]
     vehicle: Option<PathBuf>,
@@ -105,7 +108,9 @@ pub struct LqrArgs {
 }
 
 #[derive(Args)]
-#[command(after_help = "QP backends: clarabel (interior point, default), osqp (ADMM; in builds with --features osqp)")]
+#[command(
+    after_help = "QP backends: clarabel (interior point, default), osqp (ADMM; in builds with --features osqp)"
+)]
 pub struct BenchArgs {
     /// Problem file [default: the built-in figure-8].
     problem: Option<PathBuf>,
@@ -158,9 +163,11 @@ fn progress_bar(total: usize, quiet: bool) -> indicatif::ProgressBar {
     }
     let bar = indicatif::ProgressBar::new(total as u64);
     bar.set_style(
-        indicatif::ProgressStyle::with_template("{spinner} flying [{bar:30}] {pos}/{len} steps, {eta} left")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-            .progress_chars("=> "),
+        indicatif::ProgressStyle::with_template(
+            "{spinner} flying [{bar:30}] {pos}/{len} steps, {eta} left",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> "),
     );
     bar
 }
@@ -181,27 +188,46 @@ fn print_summary(s: &Summary, files: &[PathBuf]) {
         (Some(sv), Some(n)) => format!("{} ({sv}, N = {n})", s.controller),
         _ => s.controller.clone(),
     };
-    println!("{}: {ctl}, {} control steps over {:.2} s (wall {:.2} s)", s.problem, s.steps, s.duration_s, s.wall_s);
-    let lap = s.rms_position_error_last_lap_m.map(|e| format!(", last lap rms {e:.4} m")).unwrap_or_default();
+    println!(
+        "{}: {ctl}, {} control steps over {:.2} s (wall {:.2} s)",
+        s.problem, s.steps, s.duration_s, s.wall_s
+    );
+    let lap = s
+        .rms_position_error_last_lap_m
+        .map(|e| format!(", last lap rms {e:.4} m"))
+        .unwrap_or_default();
     println!(
         "  position error: rms {:.4} m, max {:.4} m, final {:.4} m{lap}",
         s.rms_position_error_m, s.max_position_error_m, s.final_position_error_m
     );
-    println!("  yaw error rms {:.4} rad, min altitude {:.3} m", s.rms_yaw_error_rad, s.min_altitude_m);
+    println!(
+        "  yaw error rms {:.4} rad, min altitude {:.3} m",
+        s.rms_yaw_error_rad, s.min_altitude_m
+    );
     if s.solver.is_some() {
         println!(
             "  QP solve: p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; whole step p50 {:.0} µs; qp failures {} (fallbacks: {} shifted plan, {} lqr)",
             s.solve_us.p50, s.solve_us.p99, s.solve_us.max, s.step_us.p50, s.qp_failures, s.fallbacks.shifted_plan, s.fallbacks.lqr
         );
     }
-    println!("  saturated on {:.1} % of steps", 100.0 * s.saturated_fraction);
+    println!(
+        "  saturated on {:.1} % of steps",
+        100.0 * s.saturated_fraction
+    );
     match &s.diverged_reason {
         Some(why) => println!("  DIVERGED: {why}"),
         None => println!("  diverged: no"),
     }
     if let Some(first) = files.first() {
-        let dir = first.parent().map(|d| d.display().to_string()).unwrap_or_default();
-        let names: Vec<String> = files.iter().filter_map(|f| f.file_name()).map(|n| n.to_string_lossy().into_owned()).collect();
+        let dir = first
+            .parent()
+            .map(|d| d.display().to_string())
+            .unwrap_or_default();
+        let names: Vec<String> = files
+            .iter()
+            .filter_map(|f| f.file_name())
+            .map(|n| n.to_string_lossy().into_owned())
+            .collect();
         println!("  wrote {dir}/: {}", names.join(", "));
     }
 }
@@ -214,7 +240,10 @@ pub fn track(a: &TrackArgs) -> Result<()> {
             ControllerArg::Lqr => ControllerKind::Lqr,
             ControllerArg::OpenLoop => {
                 if p.controller.open_loop.is_none() {
-                    bail!("--controller open-loop: {} has no [controller.open_loop] inputs", a.problem.display());
+                    bail!(
+                        "--controller open-loop: {} has no [controller.open_loop] inputs",
+                        a.problem.display()
+                    );
                 }
                 ControllerKind::OpenLoop
             }
@@ -227,7 +256,19 @@ pub fn track(a: &TrackArgs) -> Result<()> {
     if let Some(seed) = a.seed {
         p.disturbance.seed = seed;
     }
-    let dir = a.out.clone().unwrap_or_else(|| PathBuf::from("out").join(&p.name));
+    if let Some(d) = a.duration {
+        if !(d.is_finite() && d > 0.0 && d <= p.sim.duration) {
+            bail!(
+                "--duration {d}: must be positive and at most the problem's {} s",
+                p.sim.duration
+            );
+        }
+        p.sim.duration = d;
+    }
+    let dir = a
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("out").join(&p.name));
     output::prepare_dir(&dir)?;
     let total = (p.sim.duration * p.controller.rate).round() as usize;
     let bar = progress_bar(total, a.quiet);
@@ -252,10 +293,17 @@ pub fn track(a: &TrackArgs) -> Result<()> {
 }
 
 fn rows<const R: usize, const C: usize>(m: &nalgebra::SMatrix<f64, R, C>) -> Vec<Vec<f64>> {
-    (0..R).map(|i| (0..C).map(|j| m[(i, j)]).collect()).collect()
+    (0..R)
+        .map(|i| (0..C).map(|j| m[(i, j)]).collect())
+        .collect()
 }
 
-fn print_matrix(title: &str, row_names: &[&str], col_names: &[&str], get: impl Fn(usize, usize) -> f64) {
+fn print_matrix(
+    title: &str,
+    row_names: &[&str],
+    col_names: &[&str],
+    get: impl Fn(usize, usize) -> f64,
+) {
     println!("{title}");
     print!("{:>8}", "");
     for c in col_names {
@@ -280,9 +328,15 @@ pub fn linearize(a: &LinearizeArgs) -> Result<()> {
             None => Vector3::zeros(),
         })
     };
-    let d = Disturbance { wind_e: v3("--wind", &a.wind)?, force_b: v3("--force", &a.force)?, moment_b: v3("--moment", &a.moment)? };
+    let d = Disturbance {
+        wind_e: v3("--wind", &a.wind)?,
+        force_b: v3("--force", &a.force)?,
+        moment_b: v3("--moment", &a.moment)?,
+    };
     let model = Model::new(vehicle(a.vehicle.as_deref())?);
-    let j = model.jacobians(&x, &t, &d).map_err(|e| anyhow::anyhow!("--state/--thrust: {e}"))?;
+    let j = model
+        .jacobians(&x, &t, &d)
+        .map_err(|e| anyhow::anyhow!("--state/--thrust: {e}"))?;
     if a.json {
         let v = json!({ "f": j.f.as_slice(), "A": rows(&j.A), "B": rows(&j.B) });
         println!("{v}");
@@ -312,9 +366,13 @@ pub fn lqr(a: &LqrArgs) -> Result<()> {
             bail!("--dt {dt}: must be a positive number of seconds");
         }
     }
-    let w = Weights { q: State::from(q), r: Thrusts::from(r) };
+    let w = Weights {
+        q: State::from(q),
+        r: Thrusts::from(r),
+    };
     let model = Model::new(vehicle(a.vehicle.as_deref())?);
-    let design = hexa_control::hover_lqr(&model, &w, 0.0, a.dt).map_err(|e| anyhow::anyhow!("LQR: {e}"))?;
+    let design =
+        hexa_control::hover_lqr(&model, &w, 0.0, a.dt).map_err(|e| anyhow::anyhow!("LQR: {e}"))?;
     if a.json {
         println!("{}", json!({ "K": rows(&design.K), "P": rows(&design.P) }));
     } else {
@@ -364,7 +422,12 @@ impl Controller for ExportingMpc {
                 "first_move": plan_u.first().map(|u| u.as_slice().to_vec()),
                 "solve_us": out.stats.solve_us,
             });
-            let r = Staged::write(&self.dir, &format!("qp_{:05}.json", self.k), v.to_string().as_bytes()).and_then(Staged::commit);
+            let r = Staged::write(
+                &self.dir,
+                &format!("qp_{:05}.json", self.k),
+                v.to_string().as_bytes(),
+            )
+            .and_then(Staged::commit);
             if let Err(e) = r {
                 self.error = Some(e);
             }
@@ -386,7 +449,8 @@ impl Controller for ExportingMpc {
 pub fn bench(a: &BenchArgs) -> Result<()> {
     let mut p = match &a.problem {
         Some(path) => load(path)?,
-        None => hexa_sim::parse("<built-in figure8>", BUILTIN_FIGURE8, "figure8").map_err(|e| anyhow::anyhow!("{e}"))?,
+        None => hexa_sim::parse("<built-in figure8>", BUILTIN_FIGURE8, "figure8")
+            .map_err(|e| anyhow::anyhow!("{e}"))?,
     };
     p.controller.kind = ControllerKind::Mpc;
     if let Some(s) = a.solver {
@@ -403,7 +467,12 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
         None => hexa_sim::run(&p, &mut |_, _| {})?,
         Some(dir) => {
             output::prepare_dir(dir)?;
-            let mut ex = ExportingMpc { inner: hexa_sim::build_mpc(&p)?, dir: dir.clone(), k: 0, error: None };
+            let mut ex = ExportingMpc {
+                inner: hexa_sim::build_mpc(&p)?,
+                dir: dir.clone(),
+                k: 0,
+                error: None,
+            };
             let out = hexa_sim::run_with(&p, &mut ex, &mut |_, _| {})?;
             if let Some(e) = ex.error {
                 return Err(e.context(format!("--export-qp {}", dir.display())));
@@ -428,7 +497,10 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
             s.horizon.unwrap_or(0)
         );
         for (name, pc) in [("QP solve", &s.solve_us), ("whole step", &s.step_us)] {
-            println!("  {name:>10}: p50 {:>8.1} µs  p90 {:>8.1}  p99 {:>8.1}  max {:>8.1}", pc.p50, pc.p90, pc.p99, pc.max);
+            println!(
+                "  {name:>10}: p50 {:>8.1} µs  p90 {:>8.1}  p99 {:>8.1}  max {:>8.1}",
+                pc.p50, pc.p90, pc.p99, pc.max
+            );
         }
         println!("  qp failures {}, diverged {}", s.qp_failures, s.diverged);
     }
@@ -437,7 +509,8 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
 
 pub fn check(a: &CheckArgs) -> Result<()> {
     let p = load(&a.problem)?;
-    hexa_sim::build_controller(&p).map_err(|e| anyhow::anyhow!("{}: controller: {e}", a.problem.display()))?;
+    hexa_sim::build_controller(&p)
+        .map_err(|e| anyhow::anyhow!("{}: controller: {e}", a.problem.display()))?;
     println!("ok");
     Ok(())
 }

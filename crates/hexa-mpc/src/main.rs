@@ -10,7 +10,11 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "hexa-mpc", version, about = "Optimal control and trajectory tracking of a hexacopter")]
+#[command(
+    name = "hexa-mpc",
+    version,
+    about = "Optimal control and trajectory tracking of a hexacopter"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -36,8 +40,16 @@ fn main() -> ExitCode {
         Err(e) => {
             if e.use_stderr() {
                 // One line: clap's first line names the argument; usage follows on --help.
+                // Keep one line; where clap's first line ends in ':' (as in "required
+                // arguments were not provided:") the names follow on the next.
                 let text = e.to_string();
-                let first = text.lines().next().unwrap_or("bad arguments");
+                let mut lines = text.lines().map(str::trim).filter(|l| !l.is_empty());
+                let mut first = lines.next().unwrap_or("bad arguments").to_string();
+                if first.ends_with(':') {
+                    if let Some(next) = lines.next() {
+                        first = format!("{first} {next}");
+                    }
+                }
                 eprintln!("{first} (see hexa-mpc --help)");
                 return ExitCode::from(2);
             }
@@ -56,7 +68,10 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             let msg = format!("{e:#}");
-            eprintln!("error: {}", msg.split_whitespace().collect::<Vec<_>>().join(" "));
+            eprintln!(
+                "error: {}",
+                msg.split_whitespace().collect::<Vec<_>>().join(" ")
+            );
             ExitCode::FAILURE
         }
     }

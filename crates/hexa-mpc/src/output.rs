@@ -13,7 +13,8 @@ pub fn prepare_dir(dir: &Path) -> Result<()> {
     if dir.exists() && !dir.is_dir() {
         bail!("--out {}: exists and is not a directory", dir.display());
     }
-    fs::create_dir_all(dir).with_context(|| format!("--out {}: cannot create directory", dir.display()))?;
+    fs::create_dir_all(dir)
+        .with_context(|| format!("--out {}: cannot create directory", dir.display()))?;
     Ok(())
 }
 
@@ -27,8 +28,10 @@ impl Staged {
     pub fn write(dir: &Path, name: &str, bytes: &[u8]) -> Result<Self> {
         let fin = dir.join(name);
         let tmp = dir.join(format!(".{name}.tmp"));
-        let mut f = fs::File::create(&tmp).with_context(|| format!("{}: cannot write", tmp.display()))?;
-        f.write_all(bytes).with_context(|| format!("{}: cannot write", tmp.display()))?;
+        let mut f =
+            fs::File::create(&tmp).with_context(|| format!("{}: cannot write", tmp.display()))?;
+        f.write_all(bytes)
+            .with_context(|| format!("{}: cannot write", tmp.display()))?;
         f.sync_all().ok();
         Ok(Self { tmp, fin })
     }

@@ -23,7 +23,12 @@ struct Series<'a> {
 }
 
 fn bounds(series: &[Series], extra_y: &[f64]) -> (f64, f64, f64, f64) {
-    let mut b = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let mut b = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
     for s in series {
         for &(x, y) in &s.points {
             if x.is_finite() && y.is_finite() {
@@ -38,7 +43,11 @@ fn bounds(series: &[Series], extra_y: &[f64]) -> (f64, f64, f64, f64) {
         return (0.0, 1.0, 0.0, 1.0);
     }
     let pad = |lo: f64, hi: f64| {
-        let d = if hi > lo { 0.05 * (hi - lo) } else { 0.5 * lo.abs().max(1e-3) };
+        let d = if hi > lo {
+            0.05 * (hi - lo)
+        } else {
+            0.5 * lo.abs().max(1e-3)
+        };
         (lo - d, hi + d)
     };
     let (x0, x1) = pad(b.0, b.1);
@@ -63,7 +72,12 @@ fn chart(
         // Same metres per pixel on both axes, so a figure-8 looks like one.
         let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
         let half = ((x1 - x0) / 800.0).max((y1 - y0) / 460.0) / 2.0;
-        (x0, x1, y0, y1) = (cx - 800.0 * half, cx + 800.0 * half, cy - 460.0 * half, cy + 460.0 * half);
+        (x0, x1, y0, y1) = (
+            cx - 800.0 * half,
+            cx + 800.0 * half,
+            cy - 460.0 * half,
+            cy + 460.0 * half,
+        );
     }
     let mut ch = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 22))
@@ -71,11 +85,19 @@ fn chart(
         .x_label_area_size(40)
         .y_label_area_size(64)
         .build_cartesian_2d(x0..x1, y0..y1)?;
-    ch.configure_mesh().x_desc(xlabel).y_desc(ylabel).light_line_style(WHITE.mix(0.0)).draw()?;
+    ch.configure_mesh()
+        .x_desc(xlabel)
+        .y_desc(ylabel)
+        .light_line_style(WHITE.mix(0.0))
+        .draw()?;
     for (i, s) in series.iter().enumerate() {
         let color = COLORS[i % COLORS.len()];
         let style = ShapeStyle::from(&color).stroke_width(2);
-        let pts = s.points.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite());
+        let pts = s
+            .points
+            .iter()
+            .copied()
+            .filter(|p| p.0.is_finite() && p.1.is_finite());
         if s.dashed {
             ch.draw_series(DashedLineSeries::new(pts, 6, 4, style))?
                 .label(s.name)
@@ -97,7 +119,8 @@ fn chart(
         .border_style(BLACK.mix(0.3))
         .position(SeriesLabelPosition::UpperRight)
         .draw()?;
-    root.present().with_context(|| format!("writing {}", path.display()))?;
+    root.present()
+        .with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }
 
@@ -107,7 +130,13 @@ fn col(rows: &[LogRow], f: impl Fn(&LogRow) -> f64) -> Vec<(f64, f64)> {
 
 /// Writes the plots into `dir` (through temporary names the caller renames) and returns
 /// `(temporary, final)` path pairs.
-pub fn write_all(dir: &Path, rows: &[LogRow], t_min: f64, t_max: f64, with_solver: bool) -> Result<Vec<(PathBuf, PathBuf)>> {
+pub fn write_all(
+    dir: &Path,
+    rows: &[LogRow],
+    t_min: f64,
+    t_max: f64,
+    with_solver: bool,
+) -> Result<Vec<(PathBuf, PathBuf)>> {
     let mut out = Vec::new();
     let mut file = |name: &str| {
         let fin = dir.join(name);
@@ -115,15 +144,29 @@ pub fn write_all(dir: &Path, rows: &[LogRow], t_min: f64, t_max: f64, with_solve
         out.push((tmp.clone(), fin));
         tmp
     };
-    let s = |name, points, dashed| Series { name, points, dashed };
+    let s = |name, points, dashed| Series {
+        name,
+        points,
+        dashed,
+    };
     chart(
         &file("path.svg"),
         "Path in the x-y plane",
         "x (m)",
         "y (m)",
         &[
-            s("reference", rows.iter().map(|r| (r.reference[0], r.reference[1])).collect(), true),
-            s("flown", rows.iter().map(|r| (r.x[0], r.x[1])).collect(), false),
+            s(
+                "reference",
+                rows.iter()
+                    .map(|r| (r.reference[0], r.reference[1]))
+                    .collect(),
+                true,
+            ),
+            s(
+                "flown",
+                rows.iter().map(|r| (r.x[0], r.x[1])).collect(),
+                false,
+            ),
         ],
         &[],
         true,
@@ -138,7 +181,13 @@ pub fn write_all(dir: &Path, rows: &[LogRow], t_min: f64, t_max: f64, with_solve
             s("x", col(rows, |r| err(r, 0)), false),
             s("y", col(rows, |r| err(r, 1)), false),
             s("z", col(rows, |r| err(r, 2)), false),
-            s("|e|", col(rows, |r| (err(r, 0).powi(2) + err(r, 1).powi(2) + err(r, 2).powi(2)).sqrt()), true),
+            s(
+                "|e|",
+                col(rows, |r| {
+                    (err(r, 0).powi(2) + err(r, 1).powi(2) + err(r, 2).powi(2)).sqrt()
+                }),
+                true,
+            ),
         ],
         &[],
         false,
@@ -158,16 +207,31 @@ pub fn write_all(dir: &Path, rows: &[LogRow], t_min: f64, t_max: f64, with_solve
         false,
     )?;
     let thrusts: Vec<Series> = (0..6)
-        .map(|i| Series { name: hexa_model::THRUST_NAMES[i], points: col(rows, |r| r.thrusts[i]), dashed: false })
+        .map(|i| Series {
+            name: hexa_model::THRUST_NAMES[i],
+            points: col(rows, |r| r.thrusts[i]),
+            dashed: false,
+        })
         .collect();
-    chart(&file("thrusts.svg"), "Rotor thrusts", "t (s)", "thrust (N)", &thrusts, &[(t_min, "T_min"), (t_max, "T_max")], false)?;
+    chart(
+        &file("thrusts.svg"),
+        "Rotor thrusts",
+        "t (s)",
+        "thrust (N)",
+        &thrusts,
+        &[(t_min, "T_min"), (t_max, "T_max")],
+        false,
+    )?;
     if with_solver {
         chart(
             &file("solve_time.svg"),
             "Solve time per control step",
             "t (s)",
             "time (µs)",
-            &[s("QP solve", col(rows, |r| r.solve_us), false), s("whole step", col(rows, |r| r.step_us), false)],
+            &[
+                s("QP solve", col(rows, |r| r.solve_us), false),
+                s("whole step", col(rows, |r| r.step_us), false),
+            ],
             &[],
             false,
         )?;

@@ -18,7 +18,9 @@ pub fn parse(s: &str) -> Result<Vec<f64>, String> {
         .enumerate()
         .map(|(i, p)| {
             let p = p.trim();
-            let v: f64 = p.parse().map_err(|_| format!("entry {} ({p:?}) is not a number", i + 1))?;
+            let v: f64 = p
+                .parse()
+                .map_err(|_| format!("entry {} ({p:?}) is not a number", i + 1))?;
             if !v.is_finite() {
                 return Err(format!("entry {} is {v}: must be finite", i + 1));
             }
@@ -33,7 +35,11 @@ pub fn sized<const N: usize>(name: &str, v: &[f64], broadcast: bool) -> anyhow::
         return Ok([v[0]; N]);
     }
     if v.len() != N {
-        let one = if broadcast { " (or one number to broadcast)" } else { "" };
+        let one = if broadcast {
+            " (or one number to broadcast)"
+        } else {
+            ""
+        };
         anyhow::bail!("{name}: got {} numbers, expected {N}{one}", v.len());
     }
     Ok(std::array::from_fn(|i| v[i]))
@@ -50,7 +56,10 @@ mod tests {
         assert!(parse("nan").unwrap_err().contains("finite"));
         assert!(parse("inf,1").unwrap_err().contains("entry 1"));
         assert!(parse("").is_err());
-        assert!(sized::<3>("--wind", &[1.0, 2.0], false).unwrap_err().to_string().contains("expected 3"));
+        assert!(sized::<3>("--wind", &[1.0, 2.0], false)
+            .unwrap_err()
+            .to_string()
+            .contains("expected 3"));
         assert_eq!(sized::<6>("--r", &[0.5], true).unwrap(), [0.5; 6]);
     }
 }

@@ -5,8 +5,7 @@
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
-    DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus,
-    SupportedConeT,
+    DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
 
 use crate::csc::CscPattern;
@@ -62,7 +61,9 @@ impl ClarabelBackend {
         let p_map = CscPattern::from_entries(
             n,
             n,
-            (0..qp.p.len()).map(|k| (qp.p.rows[k], qp.p.cols[k], k)).collect(),
+            (0..qp.p.len())
+                .map(|k| (qp.p.rows[k], qp.p.cols[k], k))
+                .collect(),
         );
         let n_eq = qp.a.nrows;
         let mut rows: Vec<RowSource> = (0..n_eq).map(RowSource::Eq).collect();
@@ -229,7 +230,11 @@ impl QpBackend for ClarabelBackend {
         }
         let finite = sol.x.iter().all(|v| v.is_finite());
         QpResult {
-            status: if finite { status } else { QpStatus::NumericalError },
+            status: if finite {
+                status
+            } else {
+                QpStatus::NumericalError
+            },
             x: &sol.x,
             y_eq: &self.y_eq,
             y_in: &self.y_in,

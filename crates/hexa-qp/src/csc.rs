@@ -15,7 +15,12 @@ pub struct Triplets {
 impl Triplets {
     #[must_use]
     pub fn new(nrows: usize, ncols: usize) -> Self {
-        Self { nrows, ncols, rows: Vec::new(), cols: Vec::new() }
+        Self {
+            nrows,
+            ncols,
+            rows: Vec::new(),
+            cols: Vec::new(),
+        }
     }
 
     /// Appends an entry and returns its index (the slot its value goes in).
@@ -44,8 +49,12 @@ impl Triplets {
         {
             return Err(QpError::Structure("entry out of range".into()));
         }
-        let mut seen: Vec<(usize, usize)> =
-            self.cols.iter().copied().zip(self.rows.iter().copied()).collect();
+        let mut seen: Vec<(usize, usize)> = self
+            .cols
+            .iter()
+            .copied()
+            .zip(self.rows.iter().copied())
+            .collect();
         seen.sort_unstable();
         if seen.windows(2).any(|w| w[0] == w[1]) {
             return Err(QpError::Structure("duplicate entry".into()));
@@ -68,7 +77,11 @@ pub struct CscPattern {
 impl CscPattern {
     /// Sorts `(row, col, source)` entries into CSC order.
     #[must_use]
-    pub fn from_entries(nrows: usize, ncols: usize, mut entries: Vec<(usize, usize, usize)>) -> Self {
+    pub fn from_entries(
+        nrows: usize,
+        ncols: usize,
+        mut entries: Vec<(usize, usize, usize)>,
+    ) -> Self {
         entries.sort_unstable_by_key(|&(r, c, _)| (c, r));
         let mut colptr = vec![0; ncols + 1];
         for &(_, c, _) in &entries {

@@ -20,7 +20,10 @@ pub struct KktResiduals {
 impl KktResiduals {
     #[must_use]
     pub fn max(&self) -> f64 {
-        self.stationarity.max(self.equality).max(self.inequality).max(self.complementarity)
+        self.stationarity
+            .max(self.equality)
+            .max(self.inequality)
+            .max(self.complementarity)
     }
 }
 
@@ -52,9 +55,17 @@ pub fn kkt_residuals(qp: &Qp, z: &[f64], y_eq: &[f64], y_in: &[f64]) -> KktResid
         ineq = ineq.max(qp.lo[i] - cz[i]).max(cz[i] - qp.hi[i]);
         let y = y_in[i];
         if y > 0.0 {
-            comp = comp.max(if qp.hi[i].is_finite() { y * (qp.hi[i] - cz[i]).abs() } else { y });
+            comp = comp.max(if qp.hi[i].is_finite() {
+                y * (qp.hi[i] - cz[i]).abs()
+            } else {
+                y
+            });
         } else if y < 0.0 {
-            comp = comp.max(if qp.lo[i].is_finite() { -y * (cz[i] - qp.lo[i]).abs() } else { -y });
+            comp = comp.max(if qp.lo[i].is_finite() {
+                -y * (cz[i] - qp.lo[i]).abs()
+            } else {
+                -y
+            });
         }
     }
     KktResiduals {

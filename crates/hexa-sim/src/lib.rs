@@ -8,4 +8,7 @@ pub mod run;
 pub mod turbulence;
 
 pub use problem::{load, load_vehicle, parse, Problem, ProblemError};
-pub use run::{build_controller, build_mpc, reference, log_header, run, run_with, LogRow, Percentiles, RunOutput, Summary};
+pub use run::{
+    build_controller, build_mpc, log_header, reference, run, run_with, LogRow, Percentiles,
+    RunOutput, Summary,
+};

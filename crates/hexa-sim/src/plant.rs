@@ -45,7 +45,13 @@ impl Plant {
     /// What the rotors can physically give for a command.
     fn realisable(&self, cmd: &Thrusts) -> Thrusts {
         let p = &self.model.vehicle.params;
-        Thrusts::from_fn(|i, _| if self.healthy[i] { cmd[i].clamp(p.t_min, p.t_max) } else { 0.0 })
+        Thrusts::from_fn(|i, _| {
+            if self.healthy[i] {
+                cmd[i].clamp(p.t_min, p.t_max)
+            } else {
+                0.0
+            }
+        })
     }
 
     /// Advances by `dt` with the command held.
@@ -55,9 +61,15 @@ impl Plant {
     pub fn step(&mut self, cmd: &Thrusts, dt: f64) -> Result<(), ModelError> {
         let target = self.realisable(cmd);
         let airspeed = (self.model_velocity_e() - self.mean_wind_e).norm();
-        let gust = self.turbulence.step(dt, self.x[hexa_model::Z], airspeed, &self.mean_wind_e);
+        let gust = self
+            .turbulence
+            .step(dt, self.x[hexa_model::Z], airspeed, &self.mean_wind_e);
         self.wind_e = self.mean_wind_e + gust;
-        let d = Disturbance { wind_e: self.wind_e, force_b: self.force_b, moment_b: self.moment_b };
+        let d = Disturbance {
+            wind_e: self.wind_e,
+            force_b: self.force_b,
+            moment_b: self.moment_b,
+        };
         let tau = self.model.vehicle.params.motor_tau;
         if tau > 0.0 {
             // Rotor lag: Ṫ = (T_cmd − T)/τ, integrated with the rigid body.
@@ -65,14 +77,15 @@ impl Plant {
             s.fixed_rows_mut::<NX>(0).copy_from(&self.x);
             s.fixed_rows_mut::<NU>(NX).copy_from(&self.thrusts);
             let model = &self.model;
-            let rhs = |s: &SVector<f64, { NX + NU }>| -> Result<SVector<f64, { NX + NU }>, ModelError> {
-                let x: State = s.fixed_rows::<NX>(0).into_owned();
-                let t: Thrusts = s.fixed_rows::<NU>(NX).into_owned();
-                let mut ds = SVector::<f64, { NX + NU }>::zeros();
-                ds.fixed_rows_mut::<NX>(0).copy_from(&model.f(&x, &t, &d)?);
-                ds.fixed_rows_mut::<NU>(NX).copy_from(&((target - t) / tau));
-                Ok(ds)
-            };
+            let rhs =
+                |s: &SVector<f64, { NX + NU }>| -> Result<SVector<f64, { NX + NU }>, ModelError> {
+                    let x: State = s.fixed_rows::<NX>(0).into_owned();
+                    let t: Thrusts = s.fixed_rows::<NU>(NX).into_owned();
+                    let mut ds = SVector::<f64, { NX + NU }>::zeros();
+                    ds.fixed_rows_mut::<NX>(0).copy_from(&model.f(&x, &t, &d)?);
+                    ds.fixed_rows_mut::<NU>(NX).copy_from(&((target - t) / tau));
+                    Ok(ds)
+                };
             let s = self.integrator.step(rhs, &s, dt)?;
             self.x = s.fixed_rows::<NX>(0).into_owned();
             self.thrusts = s.fixed_rows::<NU>(NX).into_owned();
@@ -80,12 +93,15 @@ impl Plant {
             self.thrusts = target;
             let model = &self.model;
             let t = self.thrusts;
-            self.x = self.integrator.step(|x: &State| model.f(x, &t, &d), &self.x, dt)?;
+            self.x = self
+                .integrator
+                .step(|x: &State| model.f(x, &t, &d), &self.x, dt)?;
         }
         Ok(())
     }
 
     fn model_velocity_e(&self) -> Vector3<f64> {
-        hexa_model::dynamics::rotation(&hexa_model::euler(&self.x)) * hexa_model::velocity_b(&self.x)
+        hexa_model::dynamics::rotation(&hexa_model::euler(&self.x))
+            * hexa_model::velocity_b(&self.x)
     }
 }

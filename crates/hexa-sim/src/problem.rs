@@ -36,7 +36,11 @@ impl fmt::Display for ProblemError {
             write!(f, ": {}", self.key)?;
         }
         // Keep it to one line whatever the parser said.
-        let msg: String = self.message.split_whitespace().collect::<Vec<_>>().join(" ");
+        let msg: String = self
+            .message
+            .split_whitespace()
+            .collect::<Vec<_>>()
+            .join(" ");
         write!(f, ": {msg}")
     }
 }
@@ -362,7 +366,10 @@ struct Source<'a> {
 
 impl Source<'_> {
     fn line_of_offset(&self, offset: usize) -> usize {
-        self.text[..offset.min(self.text.len())].matches('\n').count() + 1
+        self.text[..offset.min(self.text.len())]
+            .matches('\n')
+            .count()
+            + 1
     }
 
     /// Line of `path` (segments: table keys or array indices), or of the closest parent
@@ -426,7 +433,10 @@ pub fn load(path: &Path) -> Result<Problem, ProblemError> {
         line: None,
         message: format!("not UTF-8 text (byte {})", e.utf8_error().valid_up_to()),
     })?;
-    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
     parse(&file, &text, &stem)
 }
 
@@ -449,7 +459,10 @@ pub fn parse(file: &str, text: &str, stem: &str) -> Result<Problem, ProblemError
 impl Source<'_> {
     fn toml_error(&self, e: &toml::de::Error, path: &str) -> ProblemError {
         let line = e.span().map(|s| self.line_of_offset(s.start)).or_else(|| {
-            let segs: Vec<&str> = path.split(['.', '[', ']']).filter(|s| !s.is_empty()).collect();
+            let segs: Vec<&str> = path
+                .split(['.', '[', ']'])
+                .filter(|s| !s.is_empty())
+                .collect();
             self.line_of(&segs)
         });
         ProblemError {
@@ -505,7 +518,10 @@ fn expand<const N: usize>(src: &Source, key: &str, s: &Scalars) -> Result<[f64; 
         }
     };
     if let Some(x) = v.iter().find(|x| !x.is_finite() || **x < 0.0) {
-        return Err(src.err(&path, format!("{x}: weights must be finite and not negative")));
+        return Err(src.err(
+            &path,
+            format!("{x}: weights must be finite and not negative"),
+        ));
     }
     Ok(v)
 }
@@ -540,11 +556,19 @@ fn trajectory(src: &Source, t: &TrajectoryFile) -> Result<Trajectory, ProblemErr
         if present && !used.contains(&key) {
             return Err(src.err(
                 &["trajectory", key],
-                format!("not used by kind \"{kname}\" (it reads: {})", used.join(", ")),
+                format!(
+                    "not used by kind \"{kname}\" (it reads: {})",
+                    used.join(", ")
+                ),
             ));
         }
     }
-    let need = |key: &str| src.err(&["trajectory", key], format!("required for kind \"{kname}\""));
+    let need = |key: &str| {
+        src.err(
+            &["trajectory", key],
+            format!("required for kind \"{kname}\""),
+        )
+    };
     let yaw = finite(src, &["trajectory", "yaw"], t.yaw)?;
     let v3 = |key: &str, v: Option<[f64; 3]>| -> Result<Vector3<f64>, ProblemError> {
         finite3(src, &["trajectory", key], v.ok_or_else(|| need(key))?)
@@ -553,7 +577,10 @@ fn trajectory(src: &Source, t: &TrajectoryFile) -> Result<Trajectory, ProblemErr
         positive(src, &["trajectory", key], v.ok_or_else(|| need(key))?)
     };
     Ok(match kind {
-        K::Hover => Trajectory::Hover { position: v3("position", t.position)?, yaw },
+        K::Hover => Trajectory::Hover {
+            position: v3("position", t.position)?,
+            yaw,
+        },
         K::Step => Trajectory::Step {
             from: v3("from", t.from)?,
             to: v3("to", t.to)?,
@@ -587,7 +614,11 @@ fn trajectory(src: &Source, t: &TrajectoryFile) -> Result<Trajectory, ProblemErr
             center: v3("center", t.center)?,
             radius: pos("radius", t.radius)?,
             period: pos("period", t.period)?,
-            climb: finite(src, &["trajectory", "climb"], t.climb.ok_or_else(|| need("climb"))?)?,
+            climb: finite(
+                src,
+                &["trajectory", "climb"],
+                t.climb.ok_or_else(|| need("climb"))?,
+            )?,
             yaw,
         },
         K::Waypoints => {
@@ -611,7 +642,11 @@ fn trajectory(src: &Source, t: &TrajectoryFile) -> Result<Trajectory, ProblemErr
                 if !(w[0].is_finite() && w[1].is_finite() && w[1] > w[0]) {
                     return Err(src.err(
                         &["trajectory", "times"],
-                        format!("entries {} and {} must be finite and increasing", i + 1, i + 2),
+                        format!(
+                            "entries {} and {} must be finite and increasing",
+                            i + 1,
+                            i + 2
+                        ),
                     ));
                 }
             }
@@ -623,7 +658,10 @@ fn trajectory(src: &Source, t: &TrajectoryFile) -> Result<Trajectory, ProblemErr
 fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
     let name = raw.name.clone().unwrap_or_else(|| stem.to_string());
     if name.is_empty() || name.contains(['/', '\\']) || name.starts_with('.') {
-        return Err(src.err(&["name"], format!("{name:?}: must be a plain, non-empty file name")));
+        return Err(src.err(
+            &["name"],
+            format!("{name:?}: must be a plain, non-empty file name"),
+        ));
     }
     let plant = vehicle(src, "vehicle", raw.vehicle.clone())?;
     let controller_vehicle = match raw.controller.vehicle.clone() {
@@ -673,12 +711,18 @@ fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
         expand::<NU>(src, "thrust", &w.thrust)?,
     );
     if weights.r.iter().any(|&r| r <= 0.0) {
-        return Err(src.err(&["controller", "weights", "thrust"], "must be positive (R > 0)"));
+        return Err(src.err(
+            &["controller", "weights", "thrust"],
+            "must be positive (R > 0)",
+        ));
     }
     if let Some(t) = c.max_tilt {
         let t = positive(src, &["controller", "max_tilt"], t)?;
         if t >= 1.5 {
-            return Err(src.err(&["controller", "max_tilt"], format!("{t} rad: must be below 1.5")));
+            return Err(src.err(
+                &["controller", "max_tilt"],
+                format!("{t} rad: must be below 1.5"),
+            ));
         }
     }
     if let Some(sl) = c.max_slew {
@@ -695,7 +739,12 @@ fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
         ));
     }
     if let Some(o) = &c.open_loop {
-        for (k, v) in [("u_p", o.u_p), ("u_r", o.u_r), ("u_y", o.u_y), ("u_t", o.u_t)] {
+        for (k, v) in [
+            ("u_p", o.u_p),
+            ("u_r", o.u_r),
+            ("u_y", o.u_y),
+            ("u_t", o.u_t),
+        ] {
             finite(src, &["controller", "open_loop", k], v)?;
         }
     }
@@ -716,10 +765,16 @@ fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
     let d = &raw.disturbance;
     let turbulence = finite(src, &["disturbance", "turbulence"], d.turbulence)?;
     if turbulence < 0.0 {
-        return Err(src.err(&["disturbance", "turbulence"], format!("{turbulence}: must not be negative")));
+        return Err(src.err(
+            &["disturbance", "turbulence"],
+            format!("{turbulence}: must not be negative"),
+        ));
     }
     if d.seed < 0 {
-        return Err(src.err(&["disturbance", "seed"], format!("{}: must not be negative", d.seed)));
+        return Err(src.err(
+            &["disturbance", "seed"],
+            format!("{}: must not be negative", d.seed),
+        ));
     }
     let disturbance = DisturbanceSettings {
         wind_e: finite3(src, &["disturbance", "wind"], d.wind)?,
@@ -734,7 +789,10 @@ fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
         let idx = i.to_string();
         let at = finite(src, &["events", &idx, "at"], e.at)?;
         if at < 0.0 {
-            return Err(src.err(&["events", &idx, "at"], format!("{at}: must not be negative")));
+            return Err(src.err(
+                &["events", &idx, "at"],
+                format!("{at}: must not be negative"),
+            ));
         }
         if at < last_at {
             return Err(src.err(&["events", &idx, "at"], "events must be in time order"));
@@ -754,10 +812,18 @@ fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
             kinds.push(EventKind::Wind(finite3(src, &["events", &idx, "wind"], w)?));
         }
         if let Some(f) = e.force {
-            kinds.push(EventKind::Force(finite3(src, &["events", &idx, "force"], f)?));
+            kinds.push(EventKind::Force(finite3(
+                src,
+                &["events", &idx, "force"],
+                f,
+            )?));
         }
         if let Some(m) = e.moment {
-            kinds.push(EventKind::Moment(finite3(src, &["events", &idx, "moment"], m)?));
+            kinds.push(EventKind::Moment(finite3(
+                src,
+                &["events", &idx, "moment"],
+                m,
+            )?));
         }
         if kinds.is_empty() {
             return Err(src.err(
@@ -794,7 +860,11 @@ fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
         name,
         vehicle: plant,
         controller_vehicle,
-        sim: SimSettings { duration, dt, integrator: s.integrator },
+        sim: SimSettings {
+            duration,
+            dt,
+            integrator: s.integrator,
+        },
         trajectory,
         initial,
         controller,
@@ -817,7 +887,11 @@ pub fn load_vehicle(path: &Path) -> Result<Vehicle, ProblemError> {
         message: format!("cannot read: {e}"),
     })?;
     let doc = toml_edit::Document::parse(text.as_str()).ok();
-    let src = Source { file: &file, text: &text, doc };
+    let src = Source {
+        file: &file,
+        text: &text,
+        doc,
+    };
     let table: toml::Table = toml::from_str(&text).map_err(|e| src.toml_error(&e, ""))?;
     let (prefix, value) = match table.get("vehicle") {
         Some(v) => ("vehicle", v.clone()),
@@ -825,13 +899,21 @@ pub fn load_vehicle(path: &Path) -> Result<Vehicle, ProblemError> {
     };
     let params: VehicleParams = serde_path_to_error::deserialize(value).map_err(|e| {
         let key = e.path().to_string();
-        let key = if prefix.is_empty() { key } else { format!("{prefix}.{key}") };
+        let key = if prefix.is_empty() {
+            key
+        } else {
+            format!("{prefix}.{key}")
+        };
         let segs: Vec<&str> = key.split('.').collect();
         let mut err = src.err(&segs, e.into_inner().message().to_string());
         err.key = key;
         err
     })?;
-    vehicle(&src, if prefix.is_empty() { "vehicle" } else { prefix }, params)
+    vehicle(
+        &src,
+        if prefix.is_empty() { "vehicle" } else { prefix },
+        params,
+    )
 }
 
 impl Problem {

@@ -76,7 +76,12 @@ impl Percentiles {
         let mut v = values.to_vec();
         v.sort_by(f64::total_cmp);
         let at = |q: f64| v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
-        Self { p50: at(0.5), p90: at(0.9), p99: at(0.99), max: v[v.len() - 1] }
+        Self {
+            p50: at(0.5),
+            p90: at(0.9),
+            p99: at(0.99),
+            max: v[v.len() - 1],
+        }
     }
 }
 
@@ -131,7 +136,9 @@ pub struct RunOutput {
 pub fn build_controller(p: &Problem) -> Result<Box<dyn Controller>, ControlError> {
     let c = &p.controller;
     let mut ctl: Box<dyn Controller> = match c.kind {
-        ControllerKind::Lqr => Box::new(LqrController::new(reference(p), &c.weights, 1.0 / c.rate)?),
+        ControllerKind::Lqr => {
+            Box::new(LqrController::new(reference(p), &c.weights, 1.0 / c.rate)?)
+        }
         ControllerKind::Mpc => Box::new(build_mpc(p)?),
         ControllerKind::OpenLoop => {
             let reference = reference(p);
@@ -149,7 +156,10 @@ pub fn build_controller(p: &Problem) -> Result<Box<dyn Controller>, ControlError
 pub fn reference(p: &Problem) -> Reference {
     Reference {
         trajectory: p.trajectory.clone(),
-        flatness: Flatness::new(Model::new(p.controller_vehicle.clone()), p.disturbance.wind_e),
+        flatness: Flatness::new(
+            Model::new(p.controller_vehicle.clone()),
+            p.disturbance.wind_e,
+        ),
     }
 }
 
@@ -161,6 +171,7 @@ pub fn build_mpc(p: &Problem) -> Result<Mpc, ControlError> {
     let c = &p.controller;
     let mut cfg = MpcConfig::new(c.horizon, 1.0 / c.rate, c.weights);
     cfg.solver = c.solver;
+    cfg.qp = c.solver.default_settings();
     cfg.linearisation = c.linearisation;
     cfg.max_tilt = c.max_tilt;
     cfg.max_slew = c.max_slew;
@@ -175,7 +186,10 @@ fn out_of_domain(x: &State) -> Option<String> {
         return Some("non-finite state".into());
     }
     if x[THETA].abs() >= DIVERGED_PITCH {
-        return Some(format!("pitch |theta| = {:.3} rad reached the limit of {DIVERGED_PITCH} rad", x[THETA].abs()));
+        return Some(format!(
+            "pitch |theta| = {:.3} rad reached the limit of {DIVERGED_PITCH} rad",
+            x[THETA].abs()
+        ));
     }
     if x[Z] < 0.0 {
         return Some(format!("hit the ground (z = {:.3} m)", x[Z]));
@@ -205,7 +219,12 @@ pub fn run_with(
     let wall = Instant::now();
     let model = Model::new(p.vehicle.clone());
     let d = &p.disturbance;
-    let mut plant = Plant::new(model, p.sim.integrator, p.initial_state(), Dryden::new(d.turbulence, d.seed));
+    let mut plant = Plant::new(
+        model,
+        p.sim.integrator,
+        p.initial_state(),
+        Dryden::new(d.turbulence, d.seed),
+    );
     plant.mean_wind_e = d.wind_e;
     plant.force_b = d.force_b;
     plant.moment_b = d.moment_b;
@@ -276,17 +295,35 @@ pub fn run_with(
         });
         for s in 0..per {
             if let Err(e) = plant.step(&out.thrusts, p.sim.dt) {
-                diverged_reason = Some(format!("model domain left at t = {:.3} s: {e}", t + s as f64 * p.sim.dt));
+                diverged_reason = Some(format!(
+                    "model domain left at t = {:.3} s: {e}",
+                    t + s as f64 * p.sim.dt
+                ));
                 break 'control;
             }
             if let Some(why) = out_of_domain(&plant.x) {
-                diverged_reason = Some(format!("{why} at t = {:.3} s", t + (s + 1) as f64 * p.sim.dt));
+                diverged_reason = Some(format!(
+                    "{why} at t = {:.3} s",
+                    t + (s + 1) as f64 * p.sim.dt
+                ));
                 break 'control;
             }
         }
         progress(k + 1, total);
     }
-    let summary = summarise(p, ctl.name(), &rows, qp_failures, saturated, fallbacks, &solve, &step_times, diverged_reason, period, wall.elapsed().as_secs_f64());
+    let summary = summarise(
+        p,
+        ctl.name(),
+        &rows,
+        qp_failures,
+        saturated,
+        fallbacks,
+        &solve,
+        &step_times,
+        diverged_reason,
+        period,
+        wall.elapsed().as_secs_f64(),
+    );
     Ok(RunOutput { rows, summary })
 }
 
@@ -305,13 +342,21 @@ fn summarise(
     wall_s: f64,
 ) -> Summary {
     let err = |r: &LogRow| {
-        ((r.x[0] - r.reference[0]).powi(2) + (r.x[1] - r.reference[1]).powi(2) + (r.x[2] - r.reference[2]).powi(2)).sqrt()
+        ((r.x[0] - r.reference[0]).powi(2)
+            + (r.x[1] - r.reference[1]).powi(2)
+            + (r.x[2] - r.reference[2]).powi(2))
+        .sqrt()
     };
     let n = rows.len().max(1) as f64;
     let rms = (rows.iter().map(|r| err(r).powi(2)).sum::<f64>() / n).sqrt();
     let max = rows.iter().map(err).fold(0.0, f64::max);
     let fin = rows.last().map(err).unwrap_or(0.0);
-    let yaw = (rows.iter().map(|r| wrap_angle(r.x[PSI] - r.reference[3]).powi(2)).sum::<f64>() / n).sqrt();
+    let yaw = (rows
+        .iter()
+        .map(|r| wrap_angle(r.x[PSI] - r.reference[3]).powi(2))
+        .sum::<f64>()
+        / n)
+        .sqrt();
     let min_alt = rows.iter().map(|r| r.x[Z]).fold(f64::INFINITY, f64::min);
     let lap = match &p.trajectory {
         hexa_control::Trajectory::Circle { period, .. }
@@ -319,11 +364,13 @@ fn summarise(
         | hexa_control::Trajectory::Figure8 { period, .. } => Some(*period),
         _ => None,
     };
-    let last_lap = lap.filter(|l| *l <= p.sim.duration && diverged_reason.is_none()).map(|l| {
-        let from = p.sim.duration - l - 1e-9;
-        let tail: Vec<f64> = rows.iter().filter(|r| r.t >= from).map(err).collect();
-        (tail.iter().map(|e| e * e).sum::<f64>() / tail.len().max(1) as f64).sqrt()
-    });
+    let last_lap = lap
+        .filter(|l| *l <= p.sim.duration && diverged_reason.is_none())
+        .map(|l| {
+            let from = p.sim.duration - l - 1e-9;
+            let tail: Vec<f64> = rows.iter().filter(|r| r.t >= from).map(err).collect();
+            (tail.iter().map(|e| e * e).sum::<f64>() / tail.len().max(1) as f64).sqrt()
+        });
     let mpc = p.controller.kind == ControllerKind::Mpc;
     Summary {
         problem: p.name.clone(),

@@ -50,12 +50,24 @@ pub fn low_altitude(z: f64, intensity: f64) -> ([f64; 3], [f64; 3]) {
 impl Dryden {
     #[must_use]
     pub fn new(intensity: f64, seed: u64) -> Self {
-        Self { intensity, rng: ChaCha8Rng::seed_from_u64(seed), u: 0.0, v: (0.0, 0.0), w: (0.0, 0.0) }
+        Self {
+            intensity,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            u: 0.0,
+            v: (0.0, 0.0),
+            w: (0.0, 0.0),
+        }
     }
 
     /// Advances by `dt` at altitude `z` (m) with airspeed `airspeed` relative to the
     /// mean wind (m/s), and returns the turbulent wind in E, m/s.
-    pub fn step(&mut self, dt: f64, z: f64, airspeed: f64, mean_wind_e: &Vector3<f64>) -> Vector3<f64> {
+    pub fn step(
+        &mut self,
+        dt: f64,
+        z: f64,
+        airspeed: f64,
+        mean_wind_e: &Vector3<f64>,
+    ) -> Vector3<f64> {
         if self.intensity == 0.0 {
             return Vector3::zeros();
         }
@@ -78,7 +90,11 @@ impl Dryden {
         let gv = second(&mut self.v, l[1] / v_air, s[1], nv);
         let gw = second(&mut self.w, l[2] / v_air, s[2], nw);
         let horiz = Vector3::new(mean_wind_e.x, mean_wind_e.y, 0.0);
-        let along = if horiz.norm() > 1e-9 { horiz.normalize() } else { Vector3::x() };
+        let along = if horiz.norm() > 1e-9 {
+            horiz.normalize()
+        } else {
+            Vector3::x()
+        };
         let across = Vector3::z().cross(&along);
         along * self.u + across * gv + Vector3::z() * gw
     }

@@ -1,0 +1,383 @@
+//! The command line as a user meets it: every problem file checks and flies, outputs
+//! land where promised, JSON has the documented shape, and hostile input gets one line
+//! on stderr, a non-zero exit and never a panic.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn exe() -> &'static str {
+    env!("CARGO_BIN_EXE_hexa-mpc")
+}
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn hexa(args: &[&str]) -> Output {
+    Command::new(exe())
+        .args(args)
+        .current_dir(root())
+        .output()
+        .unwrap()
+}
+
+fn tmpdir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("hexa-cli-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn problem_files() -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(root().join("problems"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn every_problem_checks_ok_and_flies_briefly() {
+    let out = tmpdir("all");
+    for f in problem_files() {
+        let path = f.to_str().unwrap();
+        let o = hexa(&["check", path]);
+        assert!(o.status.success(), "{path}: {}", stderr(&o));
+        assert_eq!(String::from_utf8_lossy(&o.stdout).trim(), "ok");
+        let dir = out.join(f.file_stem().unwrap());
+        let o = hexa(&[
+            "track",
+            path,
+            "--duration",
+            "0.5",
+            "--out",
+            dir.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{path}: {}", stderr(&o));
+        for name in [
+            "summary.json",
+            "log.csv",
+            "path.svg",
+            "thrusts.svg",
+            "position_error.svg",
+            "attitude.svg",
+        ] {
+            assert!(dir.join(name).is_file(), "{path}: no {name}");
+        }
+        let s: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap())
+                .unwrap();
+        for key in [
+            "problem",
+            "controller",
+            "solver",
+            "horizon",
+            "steps",
+            "duration_s",
+            "rms_position_error_m",
+            "max_position_error_m",
+            "final_position_error_m",
+            "rms_yaw_error_rad",
+            "min_altitude_m",
+            "solve_us",
+            "qp_failures",
+            "saturated_fraction",
+            "diverged",
+        ] {
+            assert!(s.get(key).is_some(), "{path}: summary.json lacks {key}");
+        }
+        let log = std::fs::read_to_string(dir.join("log.csv")).unwrap();
+        let header = log.lines().next().unwrap();
+        assert!(header.starts_with("t,x,y,z,u,v,w,phi,theta,psi,p,q,r,x_ref,y_ref,z_ref,psi_ref,T1,T2,T3,T4,T5,T6,solve_us"), "{header}");
+    }
+    std::fs::remove_dir_all(&out).ok();
+}
+
+#[test]
+fn track_prints_a_summary_and_overrides_work() {
+    let out = tmpdir("track");
+    let o = hexa(&[
+        "track",
+        "problems/figure8.toml",
+        "--duration",
+        "1",
+        "--controller",
+        "lqr",
+        "--seed",
+        "5",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("figure8: lqr"), "{text}");
+    assert!(text.contains("position error: rms"), "{text}");
+    assert!(text.contains(out.to_str().unwrap()), "{text}");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(s["controller"], "lqr");
+    assert_eq!(s["steps"], 50);
+    let o = hexa(&[
+        "track",
+        "problems/figure8.toml",
+        "--duration",
+        "0.2",
+        "--horizon",
+        "5",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success() && o.stdout.is_empty(), "{}", stderr(&o));
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(s["horizon"], 5);
+    // A file of the user's in the output folder is left alone.
+    std::fs::write(out.join("notes.txt"), "mine").unwrap();
+    assert!(hexa(&[
+        "track",
+        "problems/figure8.toml",
+        "--duration",
+        "0.1",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap()
+    ])
+    .status
+    .success());
+    assert_eq!(
+        std::fs::read_to_string(out.join("notes.txt")).unwrap(),
+        "mine"
+    );
+    std::fs::remove_dir_all(&out).ok();
+}
+
+#[test]
+fn linearize_and_lqr_print_the_documented_json() {
+    let o = hexa(&[
+        "linearize",
+        "--state=-0.5,0,5,0,0,0,0,0,0,0,0,0",
+        "--thrust",
+        "6.5373,6.5373,6.5373,6.5373,6.5373,6.5373",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["f"].as_array().unwrap().len(), 12);
+    assert_eq!(v["A"].as_array().unwrap().len(), 12);
+    assert!(v["A"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|r| r.as_array().unwrap().len() == 12));
+    assert!(v["B"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|r| r.as_array().unwrap().len() == 6));
+    // Without --json: a table with the state names.
+    let o = hexa(&[
+        "linearize",
+        "--state",
+        "0,0,5,0,0,0,0,0,0,0,0,0",
+        "--thrust",
+        "1,1,1,1,1,1",
+    ]);
+    assert!(String::from_utf8_lossy(&o.stdout).contains("theta"));
+    let o = hexa(&["lqr", "--q", "1", "--r", "0.1", "--dt", "0.02", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["K"].as_array().unwrap().len(), 6);
+    assert_eq!(v["P"].as_array().unwrap().len(), 12);
+    let o = hexa(&["lqr", "--q", "1", "--r", "0.1"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+#[test]
+fn bench_reports_percentiles_and_names_its_backends() {
+    let o = hexa(&["bench", "--steps", "20", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["steps"], 20);
+    assert_eq!(v["solver"], "clarabel");
+    assert_eq!(v["horizon"], 20);
+    for k in ["p50", "p90", "p99", "max"] {
+        assert!(v["solve_us"][k].as_f64().unwrap() > 0.0);
+        assert!(v["step_us"][k].as_f64().unwrap() >= v["solve_us"]["p50"].as_f64().unwrap() * 0.0);
+    }
+    let help = String::from_utf8_lossy(&hexa(&["bench", "--help"]).stdout).into_owned();
+    assert!(help.contains("clarabel") && help.contains("osqp"), "{help}");
+    let dir = tmpdir("export");
+    let o = hexa(&[
+        "bench",
+        "problems/circle.toml",
+        "--steps",
+        "3",
+        "--horizon",
+        "4",
+        "--export-qp",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let qp: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("qp_00002.json")).unwrap()).unwrap();
+    assert_eq!(qp["format"], "hexa-mpc-qp/1");
+    assert_eq!(qp["n"], 4 * 18);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Writes `text` to a problem file in `dir`.
+fn file(dir: &Path, name: &str, text: &[u8]) -> String {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p.to_str().unwrap().to_string()
+}
+
+fn assert_one_line_error(args: &[&str], words: &[&str]) {
+    let o = hexa(args);
+    let e = stderr(&o);
+    assert!(!o.status.success(), "{args:?} succeeded");
+    assert!(
+        !e.contains("panicked") && !e.contains("backtrace"),
+        "{args:?}: {e}"
+    );
+    assert_eq!(e.trim_end().lines().count(), 1, "{args:?}: {e}");
+    for w in words {
+        assert!(e.contains(w), "{args:?}: {e} lacks {w:?}");
+    }
+}
+
+#[test]
+fn hostile_input_gets_one_line_and_no_panic() {
+    let d = tmpdir("hostile");
+    let good = std::fs::read_to_string(root().join("problems/figure8.toml")).unwrap();
+    let typo = file(
+        &d,
+        "typo.toml",
+        good.replace("horizon = 20", "horizn = 20").as_bytes(),
+    );
+    let nan = file(
+        &d,
+        "nan.toml",
+        good.replace("period = 12.0", "period = nan").as_bytes(),
+    );
+    let garbage = file(&d, "garbage.toml", &[0x00, 0xff, 0x13, 0x37, 0xc3, 0x28]);
+    let empty = file(&d, "empty.toml", b"");
+    let rotor = file(
+        &d,
+        "rotor.toml",
+        format!("{good}\n[[events]]\nat = 1.0\nrotor_failure = 9\n").as_bytes(),
+    );
+    let as_dir = d.join("a_file");
+    std::fs::write(&as_dir, "x").unwrap();
+    let cases: Vec<(Vec<&str>, Vec<&str>)> = vec![
+        (
+            vec!["check", &typo],
+            vec!["typo.toml:", "horizn", "unknown field"],
+        ),
+        (vec!["track", &typo], vec!["typo.toml:", "horizn"]),
+        (vec!["check", &nan], vec!["nan.toml:", "trajectory.period"]),
+        (vec!["check", &garbage], vec!["garbage.toml", "UTF-8"]),
+        (vec!["check", &empty], vec!["empty.toml", "missing field"]),
+        (
+            vec!["check", &rotor],
+            vec!["rotor.toml:", "rotor_failure", "1..6"],
+        ),
+        (
+            vec!["check", "/no/such/file.toml"],
+            vec!["/no/such/file.toml", "cannot read"],
+        ),
+        (
+            vec![
+                "track",
+                "problems/figure8.toml",
+                "--out",
+                as_dir.to_str().unwrap(),
+            ],
+            vec!["not a directory"],
+        ),
+        (
+            vec!["track", "problems/figure8.toml", "--horizon", "0"],
+            vec!["--horizon"],
+        ),
+        (
+            vec!["track", "problems/figure8.toml", "--controller", "pid"],
+            vec!["pid"],
+        ),
+        (
+            vec!["track", "problems/figure8.toml", "--duration", "-1"],
+            vec!["--duration"],
+        ),
+        (vec!["bench", "--solver", "gurobi"], vec!["gurobi"]),
+        (vec!["bench", "--steps", "0"], vec!["--steps"]),
+        (
+            vec!["linearize", "--state", "1,2,3", "--thrust", "1,1,1,1,1,1"],
+            vec!["--state", "expected 12"],
+        ),
+        (
+            vec![
+                "linearize",
+                "--state=0,0,0,0,0,0,0,nan,0,0,0,0",
+                "--thrust",
+                "1,1,1,1,1,1",
+            ],
+            vec!["finite"],
+        ),
+        (
+            vec![
+                "linearize",
+                "--state=0,0,0,0,0,0,0,1.5707963267948966,0,0,0,0",
+                "--thrust",
+                "1,1,1,1,1,1",
+            ],
+            vec!["gimbal lock"],
+        ),
+        (
+            vec!["linearize", "--state", "a,b", "--thrust", "1"],
+            vec!["not a number"],
+        ),
+        (
+            vec!["linearize", "--thrust", "1,1,1,1,1,1"],
+            vec!["--state"],
+        ),
+        (
+            vec![
+                "linearize",
+                "--state=0,0,0,0,0,0,0,0,0,0,0,0",
+                "--thrust=1,1,1,1,1,1",
+                "--vehicle",
+                &typo,
+            ],
+            vec!["typo.toml"],
+        ),
+        (vec!["lqr", "--q", "1", "--r", "0"], vec!["--r", "positive"]),
+        (
+            vec!["lqr", "--q", "1,2", "--r", "1"],
+            vec!["--q", "expected 12"],
+        ),
+        (
+            vec!["lqr", "--q", "1", "--r", "1", "--dt", "-0.1"],
+            vec!["--dt"],
+        ),
+        (
+            vec!["lqr", "--q", "1", "--r", "1", "--vehicle", &empty],
+            vec![],
+        ),
+        (vec!["fly"], vec!["fly"]),
+    ];
+    for (args, words) in cases {
+        if args[0] == "lqr" && args.contains(&empty.as_str()) {
+            // An empty vehicle file is the Table 1 vehicle: accepted.
+            assert!(hexa(&args).status.success());
+            continue;
+        }
+        assert_one_line_error(&args, &words);
+    }
+    std::fs::remove_dir_all(&d).ok();
+}

@@ -1,0 +1,146 @@
+//! The closed loop on the full nonlinear plant: targets, determinism, failures, the
+//! paper's scenario against a closed form, and the turbulence's statistics.
+
+use std::path::PathBuf;
+
+use hexa_sim::problem::ControllerKind;
+use hexa_sim::turbulence::{low_altitude, Dryden};
+use hexa_sim::{load, run, Problem};
+use nalgebra::Vector3;
+
+fn problem(name: &str) -> Problem {
+    let path =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("../../problems/{name}.toml"));
+    load(&path).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn fly(p: &Problem) -> hexa_sim::RunOutput {
+    run(p, &mut |_, _| {}).unwrap()
+}
+
+#[test]
+fn figure8_mpc_meets_its_target_and_beats_the_lqr() {
+    let p = problem("figure8");
+    let mpc = fly(&p).summary;
+    let mut pl = p.clone();
+    pl.controller.kind = ControllerKind::Lqr;
+    let lqr = fly(&pl).summary;
+    for s in [&mpc, &lqr] {
+        assert!(!s.diverged, "{s:?}");
+        assert_eq!(s.steps, 1200);
+    }
+    assert_eq!(mpc.qp_failures, 0);
+    assert!(
+        mpc.rms_position_error_m <= 0.07,
+        "MPC rms {}",
+        mpc.rms_position_error_m
+    );
+    assert!(
+        lqr.rms_position_error_m < 0.15,
+        "LQR rms {}",
+        lqr.rms_position_error_m
+    );
+    assert!(
+        mpc.rms_position_error_m <= lqr.rms_position_error_m,
+        "{} > {}",
+        mpc.rms_position_error_m,
+        lqr.rms_position_error_m
+    );
+    // The second lap: disturbance rejection once the start-up transient has gone.
+    assert!(mpc.rms_position_error_last_lap_m.unwrap() < 0.01);
+}
+
+fn without_timing(rows: &[hexa_sim::LogRow]) -> Vec<Vec<f64>> {
+    let n = hexa_sim::log_header().len() - 2; // solve_us and step_us are measured times
+    rows.iter().map(|r| r.values()[..n].to_vec()).collect()
+}
+
+#[test]
+fn same_seed_same_log_other_seed_other_log() {
+    let mut p = problem("hover_wind");
+    p.sim.duration = 2.0;
+    let a = fly(&p);
+    let b = fly(&p);
+    assert_eq!(without_timing(&a.rows), without_timing(&b.rows));
+    p.disturbance.seed += 1;
+    let c = fly(&p);
+    assert_ne!(without_timing(&a.rows), without_timing(&c.rows));
+}
+
+#[test]
+fn rotor_failure_run_finishes_in_the_air() {
+    let p = problem("rotor_failure");
+    let out = fly(&p);
+    let s = &out.summary;
+    assert!(!s.diverged, "{s:?}");
+    assert!(s.min_altitude_m > 4.0, "{s:?}");
+    assert_eq!(s.steps, 1200);
+    // After the failure rotor 3 gives nothing: the plan respects its zero bound.
+    for r in out.rows.iter().filter(|r| r.t >= 8.0) {
+        assert!(r.thrusts[2].abs() < 1e-6, "t={} T3={}", r.t, r.thrusts[2]);
+    }
+}
+
+#[test]
+fn paper_scenario_falls_as_the_closed_form_says() {
+    // With u_T = 1230 rpm every rotor gives k_T ω² ≈ 0.50 N: the vehicle accelerates
+    // down at g − ΣT/m (drag at these speeds changes the time by well under a step).
+    let p = problem("paper_fig3");
+    let out = fly(&p);
+    let s = &out.summary;
+    assert!(s.diverged);
+    assert!(s
+        .diverged_reason
+        .as_deref()
+        .unwrap()
+        .contains("hit the ground"));
+    let v = &p.vehicle;
+    let omega = 1230.0 * std::f64::consts::PI / 30.0;
+    // The paper's mixer adds ±u_p to some rotors; the sum of thrusts is what matters.
+    let w = hexa_model::paper_mixer(10.0, 0.0, 0.0, 1230.0);
+    let total: f64 = w
+        .iter()
+        .map(|wi| v.thrust_from_speed(wi * std::f64::consts::PI / 30.0))
+        .sum();
+    assert!((v.thrust_from_speed(omega) * 6.0 - 3.0).abs() < 0.05);
+    let a = v.params.g - total / v.params.m;
+    let t_hit = (2.0 * 5.0 / a).sqrt();
+    let t_end = out.rows.last().unwrap().t + 0.05;
+    assert!(
+        (t_end - t_hit).abs() <= 0.05 + 1e-9,
+        "hit at {t_end} s, closed form {t_hit} s"
+    );
+}
+
+#[test]
+fn dryden_turbulence_has_the_intensity_asked_for() {
+    let sigma = 1.0;
+    let mut d = Dryden::new(sigma, 42);
+    let dt = 0.01;
+    let z = 20.0;
+    // At 20 m/s the longest time constant L_u/V is about 6 s, so 4000 s of samples hold
+    // some 700 correlation times: the sample std is then within a few per cent of σ and
+    // the sample mean within about 0.05 σ of zero (bounds below at 2-4 standard errors).
+    let mean = Vector3::new(20.0, 0.0, 0.0);
+    let n = 400_000;
+    let (mut s2, mut mean_acc) = (Vector3::zeros(), Vector3::zeros());
+    for _ in 0..n {
+        let g = d.step(dt, z, 20.0, &mean);
+        s2 += g.component_mul(&g);
+        mean_acc += g;
+    }
+    let std = (s2 / n as f64).map(f64::sqrt);
+    let (_, sig) = low_altitude(z, sigma);
+    for i in 0..3 {
+        let rel = (std[i] - sig[i]).abs() / sig[i];
+        assert!(rel < 0.1, "axis {i}: std {} vs {}", std[i], sig[i]);
+        assert!(
+            (mean_acc[i] / n as f64).abs() < 0.2 * sig[i],
+            "axis {i}: mean {}",
+            mean_acc[i] / n as f64
+        );
+    }
+    // Off means off.
+    let mut calm = Dryden::new(0.0, 1);
+    assert_eq!(calm.step(dt, z, 5.0, &mean), Vector3::zeros());
+}
