@@ -111,3 +111,47 @@ fn qp_solutions_satisfy_kkt_and_match_a_fresh_solver() {
         }
     }
 }
+
+/// Clarabel and OSQP solve the same MPC problems to the same first moves.
+#[cfg(feature = "osqp")]
+#[test]
+fn clarabel_and_osqp_agree_along_the_figure8() {
+    let w = Weights::interface_defaults();
+    let wind = Vector3::new(2.0, 0.0, 0.0);
+    let mk = |solver: SolverKind| {
+        let mut cfg = MpcConfig::new(20, 0.02, w);
+        cfg.solver = solver;
+        cfg.qp = solver.default_settings();
+        if solver == SolverKind::Osqp {
+            cfg.qp = QpSettings::first_order_accurate();
+        }
+        let mut m = Mpc::new(figure8_reference(wind), cfg).unwrap();
+        m.set_wind(wind);
+        m
+    };
+    let (mut a, mut b) = (mk(SolverKind::Clarabel), mk(SolverKind::Osqp));
+    let model = Model::default();
+    let d = Disturbance { wind_e: wind, ..Disturbance::none() };
+    let (mut x, _) = model.hover(Vector3::new(0.0, 0.0, 5.0), 0.0);
+    for step in 0..40 {
+        let t = step as f64 * 0.02;
+        let ua = a.step(t, &x).unwrap();
+        let ub = b.step(t, &x).unwrap();
+        assert!(ub.stats.qp_status.unwrap().is_usable(), "step {step}");
+        let diff = (ua.thrusts - ub.thrusts).amax();
+        assert!(diff < 1e-4, "step {step}: first moves differ by {diff} N");
+        let u = ua.thrusts;
+        for _ in 0..10 {
+            x = Integrator::Rk4.step(|x: &State| model.f(x, &u, &d), &x, 0.002).unwrap();
+        }
+    }
+}
+
+#[cfg(not(feature = "osqp"))]
+#[test]
+fn osqp_without_the_feature_is_a_clear_error() {
+    let mut cfg = MpcConfig::new(5, 0.02, Weights::interface_defaults());
+    cfg.solver = SolverKind::Osqp;
+    let e = Mpc::new(figure8_reference(Vector3::zeros()), cfg).err().unwrap().to_string();
+    assert!(e.contains("osqp") && e.contains("feature"), "{e}");
+}

@@ -173,15 +173,16 @@ impl Default for QpSettings {
 }
 
 impl QpSettings {
-    /// For a first-order method (OSQP): 1e-6 absolute and relative, 4000 iterations, no
-    /// polishing. Measured on the figure-8 at N = 20, this tracks to the same RMS error as
-    /// Clarabel at 1e-8 (0.0526 m) in about 60 % of its solve time; 1e-8 with polishing
-    /// takes as long as Clarabel.
+    /// For a first-order method (OSQP): 1e-4 absolute and relative, 4000 iterations, no
+    /// polishing. Measured on the figure-8 at N = 20 (`hexa-mpc bench --solver osqp
+    /// --steps 1200`): about 30 iterations, solve median ≈ 400 µs, and the same tracking
+    /// as Clarabel at 1e-8 (RMS 0.0524 m against 0.0526 m). At 1e-6 the solves take 40
+    /// iterations (≈ 530 µs); at 1e-8 with polishing as long as Clarabel.
     #[must_use]
     pub fn first_order() -> Self {
         Self {
-            eps_abs: 1e-6,
-            eps_rel: 1e-6,
+            eps_abs: 1e-4,
+            eps_rel: 1e-4,
             max_iter: 4000,
             polish: false,
         }

@@ -38,6 +38,9 @@ fn settings(s: &QpSettings) -> Settings {
         .max_iter(s.max_iter)
         .polish(s.polish)
         .warm_start(true)
+        // Checking every 10 iterations (OSQP's default is 25) stops the ~30-iteration
+        // solves of this MPC without running on to 50.
+        .check_termination(Some(10))
 }
 
 fn borrowed<'a>(m: &'a CscPattern, data: &'a [f64]) -> CscMatrix<'a> {
@@ -155,8 +158,8 @@ impl QpBackend for OsqpBackend {
 
     fn update(&mut self, qp: &Qp) -> Result<(), QpError> {
         self.fill(qp)?;
-        self.problem.update_P(borrowed(&self.p_map, &self.p_buf));
-        self.problem.update_A(borrowed(&self.a_map, &self.a_buf));
+        // One call for both: each separate matrix update refactorises the KKT system.
+        self.problem.update_P_A(borrowed(&self.p_map, &self.p_buf), borrowed(&self.a_map, &self.a_buf));
         self.problem.update_lin_cost(&qp.q);
         self.problem.update_bounds(&self.l_buf, &self.u_buf);
         Ok(())
