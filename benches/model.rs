@@ -12,9 +12,14 @@ fn bench(c: &mut Criterion) {
     let model = Model::default();
     let states = closed_loop_states(50);
     let t = Thrusts::from_fn(|i, _| 6.2 + 0.1 * i as f64);
-    let d = Disturbance { wind_e: Vector3::new(2.0, 0.0, 0.0), ..Disturbance::none() };
+    let d = Disturbance {
+        wind_e: Vector3::new(2.0, 0.0, 0.0),
+        ..Disturbance::none()
+    };
     let x = states[25].1;
-    c.bench_function("model/f", |b| b.iter(|| model.f(black_box(&x), black_box(&t), black_box(&d))));
+    c.bench_function("model/f", |b| {
+        b.iter(|| model.f(black_box(&x), black_box(&t), black_box(&d)))
+    });
     c.bench_function("model/jacobians", |b| {
         b.iter(|| model.jacobians(black_box(&x), black_box(&t), black_box(&d)))
     });
@@ -22,7 +27,9 @@ fn bench(c: &mut Criterion) {
     c.bench_function("model/zoh/series", |b| {
         b.iter(|| Discretiser::default().discretise(black_box(&j), 0.02))
     });
-    c.bench_function("model/zoh/exact", |b| b.iter(|| Discretiser::Exact.discretise(black_box(&j), 0.02)));
+    c.bench_function("model/zoh/exact", |b| {
+        b.iter(|| Discretiser::Exact.discretise(black_box(&j), 0.02))
+    });
 }
 
 criterion_group! { name = benches; config = hexa_benches::criterion(); targets = bench }

@@ -77,13 +77,20 @@ impl SolverKind {
 }
 
 /// Where the dynamics are linearised along the horizon.
+///
+/// The default is [`Linearisation::PreviousSolution`]: measured on `figure8.toml`
+/// (N = 20, 50 Hz) it tracks to an RMS error of 0.0490 m against 0.0526 m along the
+/// reference, and with the rotor limit lowered to 7 N (bounds active through the
+/// catch-up) to 0.115 m against 0.208 m, at the same solve time. Along the reference the
+/// prediction is linearised where the vehicle is not while it catches up; the shifted
+/// plan is where it is going.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Linearisation {
     /// Along the flatness reference (x_ref,k, T_ref,k).
-    #[default]
     Reference,
     /// Stage 0 at the measured state, later stages along the previous solution shifted
     /// by one step (real-time-iteration style); the reference where there is none.
+    #[default]
     PreviousSolution,
 }
 

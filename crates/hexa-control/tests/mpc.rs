@@ -34,8 +34,11 @@ fn unconstrained_mpc_first_move_equals_lqr_at_hover() {
     for psi in [0.0, 0.8] {
         for horizon in [1, 5, 20] {
             let period = 0.02;
-            let mut mpc =
-                Mpc::new(hover_reference(psi), MpcConfig::new(horizon, period, w)).unwrap();
+            // Along the reference every stage is the hover pair: the LTI problem the LQR
+            // solves, so the first moves must agree.
+            let mut cfg = MpcConfig::new(horizon, period, w);
+            cfg.linearisation = Linearisation::Reference;
+            let mut mpc = Mpc::new(hover_reference(psi), cfg).unwrap();
             let lqr = hover_lqr(&Model::default(), &w, psi, Some(period)).unwrap();
             let mut x = State::zeros();
             x[Z] = 5.0;
@@ -67,6 +70,15 @@ fn qp_solutions_satisfy_kkt_and_match_a_fresh_solver() {
     let mut cfg = MpcConfig::new(20, 0.02, w);
     cfg.max_tilt = Some(0.5);
     cfg.max_slew = Some(200.0);
+    // Tight tolerances on both instances so that their answers must agree to 1e-6: at
+    // the default 1e-8 gap on objectives of a few hundred with thrust weights of 0.01,
+    // first moves are only determined to about 1e-4.
+    let tight = QpSettings {
+        eps_abs: 1e-10,
+        eps_rel: 1e-10,
+        ..QpSettings::default()
+    };
+    cfg.qp = tight;
     let wind = Vector3::new(2.0, 0.0, 0.0);
     let mut mpc = Mpc::new(figure8_reference(wind), cfg).unwrap();
     mpc.set_wind(wind);
@@ -84,7 +96,7 @@ fn qp_solutions_satisfy_kkt_and_match_a_fresh_solver() {
         assert!(out.stats.qp_status.unwrap().is_usable(), "step {step}");
         // Fresh solver on the very QP the in-place one just solved.
         let qp = mpc.qp().clone();
-        let mut fresh = ClarabelBackend::new(&qp, &QpSettings::default()).unwrap();
+        let mut fresh = ClarabelBackend::new(&qp, &tight).unwrap();
         let res = fresh.solve();
         assert!(res.status.is_usable());
         let kkt = kkt_residuals(&qp, res.x, res.y_eq, res.y_in);
@@ -94,13 +106,12 @@ fn qp_solutions_satisfy_kkt_and_match_a_fresh_solver() {
             .map(|i| plan_u[0][i] - out.reference.thrusts[i])
             .collect();
         for i in 0..NU {
+            let tol = 1e-6 * (1.0 + du0[i].abs());
             assert!(
-                (du0[i] - res.x[i]).abs() < 1e-6 * (1.0 + du0[i].abs()),
-                "step {step} rotor {i}: {} vs {} obj {} status {:?}",
+                (du0[i] - res.x[i]).abs() < tol,
+                "step {step} rotor {i}: {} vs {}",
                 du0[i],
-                res.x[i],
-                res.objective,
-                out.stats
+                res.x[i]
             );
         }
         let u = out.thrusts;
@@ -131,7 +142,10 @@ fn clarabel_and_osqp_agree_along_the_figure8() {
     };
     let (mut a, mut b) = (mk(SolverKind::Clarabel), mk(SolverKind::Osqp));
     let model = Model::default();
-    let d = Disturbance { wind_e: wind, ..Disturbance::none() };
+    let d = Disturbance {
+        wind_e: wind,
+        ..Disturbance::none()
+    };
     let (mut x, _) = model.hover(Vector3::new(0.0, 0.0, 5.0), 0.0);
     for step in 0..40 {
         let t = step as f64 * 0.02;
@@ -142,7 +156,9 @@ fn clarabel_and_osqp_agree_along_the_figure8() {
         assert!(diff < 1e-4, "step {step}: first moves differ by {diff} N");
         let u = ua.thrusts;
         for _ in 0..10 {
-            x = Integrator::Rk4.step(|x: &State| model.f(x, &u, &d), &x, 0.002).unwrap();
+            x = Integrator::Rk4
+                .step(|x: &State| model.f(x, &u, &d), &x, 0.002)
+                .unwrap();
         }
     }
 }
@@ -152,6 +168,9 @@ fn clarabel_and_osqp_agree_along_the_figure8() {
 fn osqp_without_the_feature_is_a_clear_error() {
     let mut cfg = MpcConfig::new(5, 0.02, Weights::interface_defaults());
     cfg.solver = SolverKind::Osqp;
-    let e = Mpc::new(figure8_reference(Vector3::zeros()), cfg).err().unwrap().to_string();
+    let e = Mpc::new(figure8_reference(Vector3::zeros()), cfg)
+        .err()
+        .unwrap()
+        .to_string();
     assert!(e.contains("osqp") && e.contains("feature"), "{e}");
 }

@@ -483,7 +483,7 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
     let s = &out.summary;
     let v = json!({
         "problem": s.problem, "steps": s.steps, "solver": s.solver, "horizon": s.horizon,
-        "solve_us": s.solve_us, "step_us": s.step_us,
+        "solve_us": s.solve_us, "step_us": s.step_us, "qp_iterations": s.qp_iterations,
         "qp_failures": s.qp_failures, "rms_position_error_m": s.rms_position_error_m, "diverged": s.diverged,
     });
     if a.json {

@@ -159,7 +159,10 @@ impl QpBackend for OsqpBackend {
     fn update(&mut self, qp: &Qp) -> Result<(), QpError> {
         self.fill(qp)?;
         // One call for both: each separate matrix update refactorises the KKT system.
-        self.problem.update_P_A(borrowed(&self.p_map, &self.p_buf), borrowed(&self.a_map, &self.a_buf));
+        self.problem.update_P_A(
+            borrowed(&self.p_map, &self.p_buf),
+            borrowed(&self.a_map, &self.a_buf),
+        );
         self.problem.update_lin_cost(&qp.q);
         self.problem.update_bounds(&self.l_buf, &self.u_buf);
         Ok(())

@@ -142,8 +142,8 @@ enum SolverFile {
 #[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq, Default)]
 #[serde(rename_all = "lowercase")]
 enum LinearisationFile {
-    #[default]
     Reference,
+    #[default]
     Previous,
 }
 

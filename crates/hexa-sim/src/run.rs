@@ -116,6 +116,8 @@ pub struct Summary {
     /// lap of a two-lap figure-8): disturbance rejection without the start-up transient.
     pub rms_position_error_last_lap_m: Option<f64>,
     pub step_us: Percentiles,
+    /// Solver iterations per step (interior-point or ADMM iterations).
+    pub qp_iterations: Percentiles,
     pub fallbacks: FallbackCounts,
     /// Wall time of the run, s.
     pub wall_s: f64,
@@ -239,6 +241,7 @@ pub fn run_with(
     let mut fallbacks = FallbackCounts::default();
     let mut solve = Vec::with_capacity(total);
     let mut step_times = Vec::with_capacity(total);
+    let mut iterations = Vec::with_capacity(total);
     'control: for k in 0..total {
         // k / rate rather than k * period: exact decimals in the log (0.6, not 0.6000000000000001).
         let t = k as f64 / p.controller.rate;
@@ -273,6 +276,7 @@ pub fn run_with(
                 qp_failures += 1;
             }
             solve.push(st.solve_us);
+            iterations.push(f64::from(st.iterations));
         }
         if st.qp_status.is_none() && st.fallback.is_some() {
             qp_failures += 1;
@@ -313,6 +317,7 @@ pub fn run_with(
     }
     let summary = summarise(
         p,
+        &iterations,
         ctl.name(),
         &rows,
         qp_failures,
@@ -330,6 +335,7 @@ pub fn run_with(
 #[allow(clippy::too_many_arguments)]
 fn summarise(
     p: &Problem,
+    iterations: &[f64],
     controller: &str,
     rows: &[LogRow],
     qp_failures: usize,
@@ -391,6 +397,7 @@ fn summarise(
         diverged_reason,
         rms_position_error_last_lap_m: last_lap,
         step_us: Percentiles::of(step_times),
+        qp_iterations: Percentiles::of(iterations),
         fallbacks,
         wall_s,
     }
