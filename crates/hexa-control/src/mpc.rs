@@ -27,7 +27,7 @@ use hexa_model::{
 };
 /// Re-exported so users of [`Mpc::qp`] need not depend on `hexa-qp` themselves.
 pub use hexa_qp::Triplets;
-use hexa_qp::{ClarabelBackend, Qp, QpBackend, QpSettings};
+use hexa_qp::{ClarabelBackend, Qp, QpBackend, QpSettings, QpStatus};
 use nalgebra::Vector3;
 
 use crate::controller::{
@@ -209,6 +209,27 @@ fn zoh_pattern(model: &Model) -> (Vec<(usize, usize)>, Vec<(usize, usize)>) {
     (ad, bd)
 }
 
+/// Turns a QP solution into the absolute plan; refuses (returns false, plan untouched
+/// for the caller to discard) a solution with a non-finite entry.
+fn store_plan(
+    ly: &Layout,
+    refs: &[RefPoint],
+    dx0: &State,
+    z: &[f64],
+    plan_x: &mut [State],
+    plan_u: &mut [Thrusts],
+) -> bool {
+    if z.iter().any(|v| !v.is_finite()) {
+        return false;
+    }
+    plan_x[0] = refs[0].x + dx0;
+    for k in 0..plan_u.len() {
+        plan_u[k] = refs[k].thrusts + Thrusts::from_fn(|i, _| z[ly.u(k) + i]);
+        plan_x[k + 1] = refs[k + 1].x + State::from_fn(|i, _| z[ly.x(k + 1) + i]);
+    }
+    true
+}
+
 /// The LTV-MPC controller. Built once; [`Controller::step`] allocates nothing.
 pub struct Mpc {
     cfg: MpcConfig,
@@ -232,6 +253,8 @@ pub struct Mpc {
     plan_age: usize,
     last_command: Thrusts,
     last_terminal_dare_failed: bool,
+    /// Warm-start point for backends that use one, in QP coordinates.
+    warm: Vec<f64>,
 }
 
 fn make_backend(
@@ -258,6 +281,20 @@ impl Mpc {
     /// [`ControlError::Config`] for a bad horizon, period or weights, or a backend that
     /// is not built in; [`ControlError::Qp`] if the backend's set-up fails.
     pub fn new(reference: Reference, cfg: MpcConfig) -> Result<Self, ControlError> {
+        let kind = cfg.solver;
+        Self::with_backend(reference, cfg, |qp, s| make_backend(kind, qp, s))
+    }
+
+    /// As [`Mpc::new`], with the QP backend built by `make` from the first QP (tests
+    /// inject faulty backends this way; users may bring their own solver).
+    ///
+    /// # Errors
+    /// As [`Mpc::new`], and whatever `make` returns.
+    pub fn with_backend(
+        reference: Reference,
+        cfg: MpcConfig,
+        make: impl FnOnce(&Qp, &QpSettings) -> Result<Box<dyn QpBackend>, ControlError>,
+    ) -> Result<Self, ControlError> {
         let n = cfg.horizon;
         if n == 0 {
             return Err(ControlError::Config("horizon must be at least 1".into()));
@@ -370,6 +407,7 @@ impl Mpc {
             plan_age: usize::MAX,
             last_command: hover_t,
             last_terminal_dare_failed: false,
+            warm: vec![0.0; n * n_stage],
             lqr_k: lqr.K,
             hover_p: lqr.P,
             disturbance: Disturbance::none(),
@@ -385,7 +423,7 @@ impl Mpc {
         // its equilibration is scaled by representative values, not placeholders.
         let x0 = mpc.reference.at(0.0).x;
         mpc.prepare(0.0, &x0)?;
-        mpc.backend = Some(make_backend(mpc.cfg.solver, &mpc.qp, &mpc.cfg.qp)?);
+        mpc.backend = Some(make(&mpc.qp, &mpc.cfg.qp)?);
         Ok(mpc)
     }
 
@@ -578,6 +616,20 @@ impl Mpc {
         Ok(dx0)
     }
 
+    /// The shifted plan in QP (deviation) coordinates, for warm-starting.
+    fn fill_warm_start(&mut self) {
+        let ly = &self.layout;
+        for k in 0..self.cfg.horizon {
+            for i in 0..NU {
+                self.warm[ly.u(k) + i] = self.plan_u[k][i] - self.refs[k].thrusts[i];
+            }
+            let dx = state_error(&self.plan_x[k + 1], &self.refs[k + 1].x);
+            for i in 0..NX {
+                self.warm[ly.x(k + 1) + i] = dx[i];
+            }
+        }
+    }
+
     fn fallback(&mut self, x: &State) -> (Thrusts, Fallback) {
         if self.plan_usable() {
             (self.plan_u[0], Fallback::ShiftedPlan)
@@ -593,51 +645,50 @@ impl Controller for Mpc {
     fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
         let dx0 = self.prepare(t, x)?;
         let mut stats = StepStats::default();
+        // Interior-point backends ignore a warm start: skip the work for them.
+        let warm = self.cfg.solver == SolverKind::Osqp && self.plan_usable();
+        if warm {
+            self.fill_warm_start();
+        }
         let backend = self.backend.as_mut().expect("built in new");
-        backend.update(&self.qp)?;
-        if self.plan_age < self.cfg.horizon {
-            // Warm start (used by OSQP): the shifted plan, in deviation coordinates.
-            // Interior-point backends ignore it, so skip the work for them.
-            if self.cfg.solver == SolverKind::Osqp {
-                let mut z = std::mem::take(&mut self.qp.q);
-                let ly = &self.layout;
-                for k in 0..self.cfg.horizon {
-                    for i in 0..NU {
-                        z[ly.u(k) + i] = self.plan_u[k][i] - self.refs[k].thrusts[i];
-                    }
-                    let dx = state_error(&self.plan_x[k + 1], &self.refs[k + 1].x);
-                    for i in 0..NX {
-                        z[ly.x(k + 1) + i] = dx[i];
-                    }
+        let solved = match backend.update(&self.qp) {
+            // A backend that refuses the values has failed this step like a bad solve.
+            Err(_) => {
+                stats.qp_status = Some(QpStatus::NumericalError);
+                false
+            }
+            Ok(()) => {
+                if warm {
+                    backend.warm_start(&self.warm);
                 }
-                backend.warm_start(&z);
-                z.fill(0.0);
-                self.qp.q = z;
+                let start = Instant::now();
+                let res = backend.solve();
+                stats.solve_us = start.elapsed().as_secs_f64() * 1e6;
+                stats.qp_status = Some(res.status);
+                stats.iterations = res.iterations;
+                res.status.is_usable()
+                    && store_plan(
+                        &self.layout,
+                        &self.refs,
+                        &dx0,
+                        res.x,
+                        &mut self.plan_x,
+                        &mut self.plan_u,
+                    )
             }
-        }
-        let start = Instant::now();
-        let res = backend.solve();
-        stats.solve_us = start.elapsed().as_secs_f64() * 1e6;
-        stats.qp_status = Some(res.status);
-        stats.iterations = res.iterations;
-        let mut thrusts;
-        if res.status.is_usable() {
-            let ly = &self.layout;
-            let n = self.cfg.horizon;
-            self.plan_x[0] = self.refs[0].x + dx0;
-            for k in 0..n {
-                let du = Thrusts::from_fn(|i, _| res.x[ly.u(k) + i]);
-                self.plan_u[k] = self.refs[k].thrusts + du;
-                let dx = State::from_fn(|i, _| res.x[ly.x(k + 1) + i]);
-                self.plan_x[k + 1] = self.refs[k + 1].x + dx;
-            }
+        };
+        let mut thrusts = if solved {
             self.plan_age = 0;
-            thrusts = self.plan_u[0];
+            self.plan_u[0]
         } else {
+            if stats.qp_status.is_some_and(QpStatus::is_usable) {
+                // "Solved" with a non-finite plan: never fly it.
+                stats.qp_status = Some(QpStatus::NumericalError);
+            }
             let (t_fb, which) = self.fallback(x);
-            thrusts = t_fb;
             stats.fallback = Some(which);
-        }
+            t_fb
+        };
         stats.saturated = self.limits.clip(&mut thrusts);
         self.last_command = thrusts;
         Ok(ControlOutput {

@@ -63,3 +63,35 @@ mod tests {
         assert_eq!(sized::<6>("--r", &[0.5], true).unwrap(), [0.5; 6]);
     }
 }
+
+#[cfg(test)]
+mod fuzz {
+    use super::*;
+
+    /// Seeded random strings from a hostile alphabet: the parser returns a value or an
+    /// error, never panics, and every value it returns is finite.
+    #[test]
+    fn random_strings_never_panic() {
+        const ALPHABET: &[&str] = &[
+            "1", "-", ".", "e", ",", " ", "nan", "inf", "+", "x", "9", "0", "E", "_", "é", "\u{0}",
+        ];
+        let mut state: u64 = 0x9e37_79b9_7f4a_7c15;
+        let mut next = || {
+            // SplitMix64: a dependency-free, seeded stream.
+            state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+            let mut z = state;
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            z ^ (z >> 31)
+        };
+        for _ in 0..20_000 {
+            let len = (next() % 12) as usize;
+            let s: String = (0..len)
+                .map(|_| ALPHABET[(next() % ALPHABET.len() as u64) as usize])
+                .collect();
+            if let Ok(v) = parse(&s) {
+                assert!(v.iter().all(|x| x.is_finite()), "{s:?} -> {v:?}");
+            }
+        }
+    }
+}

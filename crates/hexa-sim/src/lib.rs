@@ -9,6 +9,6 @@ pub mod turbulence;
 
 pub use problem::{load, load_vehicle, parse, Problem, ProblemError};
 pub use run::{
-    build_controller, build_mpc, log_header, reference, run, run_with, LogRow, Percentiles,
-    RunOutput, Summary,
+    build_controller, build_mpc, log_header, mpc_config, reference, run, run_with, LogRow,
+    Percentiles, RunOutput, Summary,
 };

@@ -165,11 +165,9 @@ pub fn reference(p: &Problem) -> Reference {
     }
 }
 
-/// The MPC the problem describes (whatever its controller kind), told the mean wind.
-///
-/// # Errors
-/// [`ControlError`] on a bad configuration or an unavailable backend.
-pub fn build_mpc(p: &Problem) -> Result<Mpc, ControlError> {
+/// The MPC settings the problem describes.
+#[must_use]
+pub fn mpc_config(p: &Problem) -> MpcConfig {
     let c = &p.controller;
     let mut cfg = MpcConfig::new(c.horizon, 1.0 / c.rate, c.weights);
     cfg.solver = c.solver;
@@ -177,7 +175,15 @@ pub fn build_mpc(p: &Problem) -> Result<Mpc, ControlError> {
     cfg.linearisation = c.linearisation;
     cfg.max_tilt = c.max_tilt;
     cfg.max_slew = c.max_slew;
-    let mut mpc = Mpc::new(reference(p), cfg)?;
+    cfg
+}
+
+/// The MPC the problem describes (whatever its controller kind), told the mean wind.
+///
+/// # Errors
+/// [`ControlError`] on a bad configuration or an unavailable backend.
+pub fn build_mpc(p: &Problem) -> Result<Mpc, ControlError> {
+    let mut mpc = Mpc::new(reference(p), mpc_config(p))?;
     mpc.set_wind(p.disturbance.wind_e);
     Ok(mpc)
 }
