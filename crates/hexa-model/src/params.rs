@@ -2,14 +2,14 @@
 //! TOML table, validated into a [`Vehicle`] that carries the derived constants.
 
 use nalgebra::{Matrix3, Vector3};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::error::ModelError;
 use crate::rotors::RotorLayout;
 
 /// The user-facing parameter set, as in a `[vehicle]` table. SI units throughout.
 /// Unknown keys are rejected.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct VehicleParams {
     /// Mass, kg (Table 1: 4).

@@ -164,7 +164,8 @@ struct ControllerFile {
     max_slew: Option<f64>,
     #[serde(default)]
     weights: WeightsFile,
-    /// The controller's own model, if it differs from the plant's (model mismatch).
+    /// The controller's own model, if it differs from the plant's (model mismatch): keys
+    /// given here override the plant's `[vehicle]`.
     vehicle: Option<VehicleParams>,
     open_loop: Option<OpenLoopFile>,
 }
@@ -505,6 +506,26 @@ fn vehicle(src: &Source, table: &str, p: VehicleParams) -> Result<Vehicle, Probl
     })
 }
 
+/// The plant's vehicle with the keys of `[controller.vehicle]` laid over it. (The typed
+/// parse has already checked those keys and their types.)
+fn overlay_vehicle(src: &Source, plant: &VehicleParams) -> Result<VehicleParams, ProblemError> {
+    let fail = |m: String| src.err(&["controller", "vehicle"], m);
+    let mut base = toml::Table::try_from(plant).map_err(|e| fail(e.to_string()))?;
+    let file: toml::Table = toml::from_str(src.text).map_err(|e| fail(e.to_string()))?;
+    if let Some(over) = file
+        .get("controller")
+        .and_then(|c| c.get("vehicle"))
+        .and_then(toml::Value::as_table)
+    {
+        for (k, v) in over {
+            base.insert(k.clone(), v.clone());
+        }
+    }
+    toml::Value::Table(base)
+        .try_into()
+        .map_err(|e: toml::de::Error| fail(e.message().to_string()))
+}
+
 fn expand<const N: usize>(src: &Source, key: &str, s: &Scalars) -> Result<[f64; N], ProblemError> {
     let path = ["controller", "weights", key];
     let v: [f64; N] = match s {
@@ -664,8 +685,12 @@ fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
         ));
     }
     let plant = vehicle(src, "vehicle", raw.vehicle.clone())?;
-    let controller_vehicle = match raw.controller.vehicle.clone() {
-        Some(p) => vehicle(src, "controller.vehicle", p)?,
+    let controller_vehicle = match raw.controller.vehicle {
+        Some(_) => vehicle(
+            src,
+            "controller.vehicle",
+            overlay_vehicle(src, &raw.vehicle)?,
+        )?,
         None => plant.clone(),
     };
     let s = &raw.sim;

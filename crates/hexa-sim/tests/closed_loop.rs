@@ -144,3 +144,32 @@ fn dryden_turbulence_has_the_intensity_asked_for() {
     let mut calm = Dryden::new(0.0, 1);
     assert_eq!(calm.step(dt, z, 5.0, &mean), Vector3::zeros());
 }
+
+#[test]
+fn model_mismatch_degrades_tracking_without_losing_the_vehicle() {
+    let nominal = fly(&problem("figure8")).summary;
+    let p = problem("model_mismatch");
+    assert!((p.controller_vehicle.params.m - 4.8).abs() < 1e-12);
+    assert!((p.vehicle.params.m - 4.0).abs() < 1e-12);
+    let s = fly(&p).summary;
+    assert!(!s.diverged, "{s:?}");
+    // A heavier believed mass is a constant thrust surplus: an altitude offset the
+    // controller, without integral action, does not remove.
+    let lap = s.rms_position_error_last_lap_m.unwrap();
+    assert!(
+        lap > 10.0 * nominal.rms_position_error_last_lap_m.unwrap(),
+        "{lap}"
+    );
+    assert!(lap < 0.2, "{lap}");
+}
+
+#[test]
+fn controller_vehicle_overrides_only_the_keys_it_names() {
+    let text = "[sim]\nduration = 1.0\n[trajectory]\nkind = \"hover\"\nposition = [0.0, 0.0, 2.0]\n\
+                [vehicle]\nm = 5.0\ndrag_area = [0.1, 0.1, 0.1]\n[controller.vehicle]\njz = 7.5e-3\n";
+    let p = hexa_sim::parse("x.toml", text, "x").unwrap();
+    assert_eq!(p.controller_vehicle.params.m, 5.0);
+    assert_eq!(p.controller_vehicle.params.drag_area, [0.1; 3]);
+    assert_eq!(p.controller_vehicle.params.jz, 7.5e-3);
+    assert_eq!(p.vehicle.params.jz, 7.1e-3);
+}
