@@ -131,6 +131,9 @@ fn clarabel_and_osqp_agree_along_the_figure8() {
     let wind = Vector3::new(2.0, 0.0, 0.0);
     let mk = |solver: SolverKind| {
         let mut cfg = MpcConfig::new(20, 0.02, w);
+        // Along the reference both solve the very same QP each step; along their own
+        // previous plans they would linearise at slightly different points.
+        cfg.linearisation = Linearisation::Reference;
         cfg.solver = solver;
         cfg.qp = solver.default_settings();
         if solver == SolverKind::Osqp {

@@ -136,7 +136,7 @@ pub struct CheckArgs {
     problem: PathBuf,
 }
 
-fn load(path: &Path) -> Result<Problem> {
+pub(crate) fn load(path: &Path) -> Result<Problem> {
     hexa_sim::load(path).map_err(|e| anyhow::anyhow!("{e}"))
 }
 
@@ -157,7 +157,7 @@ fn vehicle(path: Option<&Path>) -> Result<Vehicle> {
     }
 }
 
-fn progress_bar(total: usize, quiet: bool) -> indicatif::ProgressBar {
+pub(crate) fn progress_bar(total: usize, quiet: bool) -> indicatif::ProgressBar {
     if quiet || !std::io::stderr().is_terminal() {
         return indicatif::ProgressBar::hidden();
     }

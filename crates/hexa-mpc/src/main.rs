@@ -3,6 +3,7 @@
 mod commands;
 mod output;
 mod plots;
+mod sweep;
 mod vectors;
 
 use std::process::ExitCode;
@@ -32,6 +33,8 @@ enum Command {
     Bench(commands::BenchArgs),
     /// Validate a problem file: print what is wrong, or `ok`.
     Check(commands::CheckArgs),
+    /// Monte Carlo over seeds and the file's [sweep] ranges, in parallel; shard and merge.
+    Sweep(sweep::SweepArgs),
 }
 
 fn main() -> ExitCode {
@@ -63,6 +66,7 @@ fn main() -> ExitCode {
         Command::Lqr(a) => commands::lqr(&a),
         Command::Bench(a) => commands::bench(&a),
         Command::Check(a) => commands::check(&a),
+        Command::Sweep(a) => sweep::sweep(&a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -381,3 +381,102 @@ fn hostile_input_gets_one_line_and_no_panic() {
     }
     std::fs::remove_dir_all(&d).ok();
 }
+
+/// The deterministic part of a sweep directory: runs.csv without the two measured-time
+/// columns, and sweep.json without the solve-time percentiles.
+fn sweep_content(dir: &Path) -> (Vec<String>, serde_json::Value) {
+    let csv = std::fs::read_to_string(dir.join("runs.csv")).unwrap();
+    let rows = csv
+        .lines()
+        .map(|l| l.rsplitn(3, ',').nth(2).unwrap().to_string())
+        .collect();
+    let mut agg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("sweep.json")).unwrap()).unwrap();
+    let m = agg.as_object_mut().unwrap();
+    m.remove("solve_us_p50");
+    m.remove("solve_us_p99");
+    (rows, agg)
+}
+
+#[test]
+fn sharded_then_merged_sweep_equals_the_single_machine_one() {
+    let d = tmpdir("sweep");
+    let good = std::fs::read_to_string(root().join("problems/figure8.toml")).unwrap();
+    let short = file(
+        &d,
+        "short.toml",
+        good.replace("duration = 24.0", "duration = 1.0")
+            .replace(
+                "rotor_failure_time = [4.0, 20.0]",
+                "rotor_failure_time = [0.2, 0.8]",
+            )
+            .as_bytes(),
+    );
+    let dir = |n: &str| d.join(n).to_str().unwrap().to_string();
+    let ok = |args: &[&str]| {
+        let o = hexa(args);
+        assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+    };
+    ok(&[
+        "sweep",
+        &short,
+        "--runs",
+        "7",
+        "--jobs",
+        "2",
+        "--out",
+        &dir("single"),
+        "--quiet",
+    ]);
+    for i in 1..=3 {
+        ok(&[
+            "sweep",
+            &short,
+            "--runs",
+            "7",
+            "--jobs",
+            "1",
+            "--shard",
+            &format!("{i}/3"),
+            "--out",
+            &dir(&format!("s{i}")),
+            "--quiet",
+        ]);
+    }
+    ok(&[
+        "sweep",
+        "--merge",
+        &dir("s1"),
+        &dir("s2"),
+        &dir("s3"),
+        "--out",
+        &dir("merged"),
+        "--quiet",
+    ]);
+    let (single_rows, single_agg) = sweep_content(&d.join("single"));
+    let (merged_rows, merged_agg) = sweep_content(&d.join("merged"));
+    assert_eq!(single_rows.len(), 8); // header + 7 runs
+    assert_eq!(single_rows, merged_rows);
+    assert_eq!(single_agg, merged_agg);
+    assert_eq!(single_agg["runs"], 7);
+    // An incomplete or doubled merge is refused.
+    assert_one_line_error(&["sweep", "--merge", &dir("s1"), &dir("s2")], &["missing"]);
+    assert_one_line_error(
+        &[
+            "sweep",
+            "--merge",
+            &dir("s1"),
+            &dir("s1"),
+            &dir("s2"),
+            &dir("s3"),
+        ],
+        &["more than one shard"],
+    );
+    assert_one_line_error(&["sweep", &short, "--runs", "0"], &["--runs"]);
+    assert_one_line_error(
+        &["sweep", &short, "--runs", "3", "--shard", "4/3"],
+        &["shard"],
+    );
+    assert_one_line_error(&["sweep", &short, "--runs", "100000000"], &["--runs"]);
+    std::fs::remove_dir_all(&d).ok();
+}

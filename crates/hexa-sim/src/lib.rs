@@ -5,6 +5,7 @@
 pub mod plant;
 pub mod problem;
 pub mod run;
+pub mod sweep;
 pub mod turbulence;
 
 pub use problem::{load, load_vehicle, parse, Problem, ProblemError};

@@ -64,6 +64,7 @@ struct File {
     disturbance: DisturbanceFile,
     #[serde(default)]
     events: Vec<EventFile>,
+    sweep: Option<crate::sweep::SweepFile>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -354,6 +355,8 @@ pub struct Problem {
     pub controller: ControllerSettings,
     pub disturbance: DisturbanceSettings,
     pub events: Vec<Event>,
+    /// What `hexa-mpc sweep` varies (only the seed when the file has no `[sweep]`).
+    pub sweep: crate::sweep::SweepSettings,
 }
 
 // ---------------------------------------------------------------- loading
@@ -881,7 +884,12 @@ fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
             Some(hexa_model::state_from_parts(p, v, a, r))
         }
     };
+    let sweep = match &raw.sweep {
+        Some(sw) => crate::sweep::check(sw, &|path, msg| src.err(path, msg))?,
+        None => crate::sweep::SweepSettings::default(),
+    };
     Ok(Problem {
+        sweep,
         name,
         vehicle: plant,
         controller_vehicle,

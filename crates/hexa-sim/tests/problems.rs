@@ -44,7 +44,7 @@ fn bad_cases() -> Vec<(
     &'static str,
 )> {
     vec![
-        ("unknown top-level key", format!("{GOOD}\n[controler]\nkind = \"mpc\"\n"), "", Some(11), "unknown field `controler`"),
+        ("unknown top-level key", format!("{GOOD}\n[controler]\nkind = \"mpc\"\n"), "controler", Some(11), "unknown field `controler`"),
         ("misspelt nested key", format!("{GOOD}\n[vehicle]\nmass = 4.0\n"), "vehicle.mass", Some(12), "unknown field `mass`"),
         ("wrong type", format!("{GOOD}\n[controller]\nhorizon = \"twenty\"\n"), "controller.horizon", Some(12), "invalid type"),
         ("negative mass", format!("{GOOD}\n[vehicle]\nm = -1.0\n"), "vehicle.m", Some(12), "must be positive"),
@@ -52,7 +52,7 @@ fn bad_cases() -> Vec<(
         ("nan", format!("{GOOD}\n[disturbance]\nwind = [nan, 0.0, 0.0]\n"), "disturbance.wind", Some(12), "finite"),
         ("infinity", "[sim]\nduration = inf\n[trajectory]\nkind = \"hover\"\nposition = [0.0, 0.0, 1.0]\n".into(), "sim.duration", Some(2), "positive finite"),
         ("rotor out of range", format!("{GOOD}\n[[events]]\nat = 1.0\nrotor_failure = 7\n"), "events.0.rotor_failure", Some(13), "within 1..6"),
-        ("rotor zero", format!("{GOOD}\n[[events]]\nat = 1.0\n\n[[events]]\nat = 2.0\nrotor_failure = 0\n"), "events.1.rotor_failure", Some(16), "within 1..6"),
+        ("rotor zero", format!("{GOOD}\n[[events]]\nat = 1.0\nwind = [1.0, 0.0, 0.0]\n\n[[events]]\nat = 2.0\nrotor_failure = 0\n"), "events.1.rotor_failure", Some(17), "within 1..6"),
         ("key of another kind", format!("{GOOD}radius = 2.0\n"), "trajectory.radius", Some(10), "not used by kind \"figure8\""),
         ("missing required key", "[sim]\nduration = 1.0\n[trajectory]\nkind = \"circle\"\ncenter = [0.0, 0.0, 1.0]\nperiod = 3.0\n".into(), "trajectory.radius", None, "required"),
         ("rate not a multiple of dt", format!("{GOOD}\n[controller]\nrate = 33.0\n"), "controller.rate", Some(12), "whole number of plant steps"),
@@ -102,4 +102,29 @@ fn missing_and_binary_files_are_refused() {
     let e = load(&f).unwrap_err().to_string();
     assert!(e.contains("not UTF-8"), "{e}");
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn sweep_draws_depend_on_the_index_alone_and_stay_in_range() {
+    let p = load(&problems_dir().join("figure8.toml")).unwrap();
+    for k in [0usize, 1, 17, 199] {
+        let (a, ra) = hexa_sim::sweep::sample(&p, k);
+        let (b, rb) = hexa_sim::sweep::sample(&p, k);
+        assert_eq!(ra.csv_row(), rb.csv_row());
+        assert_eq!(a.disturbance, b.disturbance);
+        assert!((0.0..=4.0).contains(&ra.wind_speed));
+        assert!((0.9..=1.1).contains(&ra.mass_scale));
+        assert!((a.vehicle.params.m - 4.0 * ra.mass_scale).abs() < 1e-12);
+        // The controller's model is not scaled: that is the point of the sweep.
+        assert_eq!(a.controller_vehicle.params.m, 4.0);
+    }
+    let (_, r0) = hexa_sim::sweep::sample(&p, 0);
+    let (_, r1) = hexa_sim::sweep::sample(&p, 1);
+    assert_ne!(r0.csv_row(), r1.csv_row());
+    let e = parse("x.toml", "[sim]\nduration = 1.0\n[trajectory]\nkind = \"hover\"\nposition = [0.0, 0.0, 1.0]\n[sweep]\nmass_scale = [1.2, 0.9]\n", "x").unwrap_err();
+    assert_eq!(
+        (e.key.as_str(), e.line),
+        ("sweep.mass_scale", Some(7)),
+        "{e}"
+    );
 }

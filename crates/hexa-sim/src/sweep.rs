@@ -1,0 +1,397 @@
+//! Monte Carlo sweeps: run i of a sweep draws its disturbances and vehicle scalings from a
+//! generator seeded by `(sweep seed, i)` alone, so any subset of the runs (a shard) gives
+//! exactly the rows a single machine would, and joining the shards' rows gives the same
+//! aggregate.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::problem::{Event, EventKind, Problem, ProblemError};
+use crate::run::{run, Percentiles};
+
+/// Most runs a sweep may ask for.
+pub const MAX_RUNS: usize = 1_000_000;
+
+/// The `[sweep]` table: uniform ranges `[lo, hi]`.
+#[derive(Debug, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct SweepFile {
+    wind_speed: Option<[f64; 2]>,
+    wind_direction: Option<[f64; 2]>,
+    turbulence: Option<[f64; 2]>,
+    mass_scale: Option<[f64; 2]>,
+    inertia_scale: Option<[f64; 2]>,
+    rotor_failure_time: Option<[f64; 2]>,
+    rotor_failure_index: Option<[i64; 2]>,
+    #[serde(default)]
+    rotor_failure_probability: f64,
+    #[serde(default = "default_seed")]
+    seed: i64,
+}
+
+fn default_seed() -> i64 {
+    1
+}
+
+/// Checked sweep ranges (`None`: keep the problem's value).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct SweepSettings {
+    /// Mean wind speed, m/s, horizontal.
+    pub wind_speed: Option<[f64; 2]>,
+    /// Direction the wind blows towards, degrees from +x towards +y.
+    pub wind_direction: Option<[f64; 2]>,
+    /// Turbulence intensity, m/s.
+    pub turbulence: Option<[f64; 2]>,
+    /// Multiplier of the plant's mass (the controller keeps its model).
+    pub mass_scale: Option<[f64; 2]>,
+    /// Multiplier of the plant's three inertias.
+    pub inertia_scale: Option<[f64; 2]>,
+    /// With this probability a run loses one rotor, at a time and index drawn from these.
+    pub rotor_failure_probability: f64,
+    pub rotor_failure_time: [f64; 2],
+    pub rotor_failure_index: [usize; 2],
+    pub seed: u64,
+}
+
+type ErrFn<'a> = dyn Fn(&[&str], String) -> ProblemError + 'a;
+
+pub(crate) fn check(f: &SweepFile, err: &ErrFn) -> Result<SweepSettings, ProblemError> {
+    let range = |key: &str,
+                 r: Option<[f64; 2]>,
+                 lo: f64,
+                 hi: f64|
+     -> Result<Option<[f64; 2]>, ProblemError> {
+        match r {
+            None => Ok(None),
+            Some([a, b]) if a.is_finite() && b.is_finite() && a <= b && a >= lo && b <= hi => {
+                Ok(Some([a, b]))
+            }
+            Some([a, b]) => Err(err(
+                &["sweep", key],
+                format!("[{a}, {b}]: must be finite, in order, and within [{lo}, {hi}]"),
+            )),
+        }
+    };
+    let p = f.rotor_failure_probability;
+    if !(0.0..=1.0).contains(&p) {
+        return Err(err(
+            &["sweep", "rotor_failure_probability"],
+            format!("{p}: must be within [0, 1]"),
+        ));
+    }
+    if f.seed < 0 {
+        return Err(err(
+            &["sweep", "seed"],
+            format!("{}: must not be negative", f.seed),
+        ));
+    }
+    let idx = f.rotor_failure_index.unwrap_or([1, 6]);
+    if !(1 <= idx[0] && idx[0] <= idx[1] && idx[1] <= 6) {
+        return Err(err(
+            &["sweep", "rotor_failure_index"],
+            format!("{idx:?}: must be within 1..6, in order"),
+        ));
+    }
+    Ok(SweepSettings {
+        wind_speed: range("wind_speed", f.wind_speed, 0.0, 50.0)?,
+        wind_direction: range("wind_direction", f.wind_direction, -360.0, 720.0)?,
+        turbulence: range("turbulence", f.turbulence, 0.0, 10.0)?,
+        mass_scale: range("mass_scale", f.mass_scale, 0.1, 10.0)?,
+        inertia_scale: range("inertia_scale", f.inertia_scale, 0.1, 10.0)?,
+        rotor_failure_probability: p,
+        rotor_failure_time: range("rotor_failure_time", f.rotor_failure_time, 0.0, f64::MAX)?
+            .unwrap_or([0.0, 0.0]),
+        rotor_failure_index: [idx[0] as usize, idx[1] as usize],
+        seed: f.seed as u64,
+    })
+}
+
+/// One run's draw and outcome: a row of `runs.csv`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RunRecord {
+    pub index: usize,
+    pub seed: u64,
+    pub wind_speed: f64,
+    pub wind_direction: f64,
+    pub turbulence: f64,
+    pub mass_scale: f64,
+    pub inertia_scale: f64,
+    /// 1-based rotor index, 0 for none.
+    pub failed_rotor: usize,
+    pub failure_time: f64,
+    pub rms_position_error_m: f64,
+    pub max_position_error_m: f64,
+    pub steps: usize,
+    pub diverged: bool,
+    pub qp_failures: usize,
+    pub solve_us_p50: f64,
+    pub solve_us_p99: f64,
+}
+
+/// The `runs.csv` columns, in order.
+pub const RUN_COLUMNS: [&str; 16] = [
+    "index",
+    "seed",
+    "wind_speed",
+    "wind_direction",
+    "turbulence",
+    "mass_scale",
+    "inertia_scale",
+    "failed_rotor",
+    "failure_time",
+    "rms_position_error_m",
+    "max_position_error_m",
+    "steps",
+    "diverged",
+    "qp_failures",
+    "solve_us_p50",
+    "solve_us_p99",
+];
+
+impl RunRecord {
+    /// The row in [`RUN_COLUMNS`] order. Floats print in Rust's shortest round-trip form, so
+    /// a row read back is bit-identical.
+    #[must_use]
+    pub fn csv_row(&self) -> String {
+        format!(
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            self.index,
+            self.seed,
+            self.wind_speed,
+            self.wind_direction,
+            self.turbulence,
+            self.mass_scale,
+            self.inertia_scale,
+            self.failed_rotor,
+            self.failure_time,
+            self.rms_position_error_m,
+            self.max_position_error_m,
+            self.steps,
+            self.diverged,
+            self.qp_failures,
+            self.solve_us_p50,
+            self.solve_us_p99
+        )
+    }
+
+    /// Parses a row written by [`RunRecord::csv_row`].
+    ///
+    /// # Errors
+    /// A message naming the column that does not parse.
+    pub fn parse_csv_row(line: &str) -> Result<Self, String> {
+        let f: Vec<&str> = line.trim_end().split(',').collect();
+        if f.len() != RUN_COLUMNS.len() {
+            return Err(format!(
+                "{} columns, expected {}",
+                f.len(),
+                RUN_COLUMNS.len()
+            ));
+        }
+        let num = |i: usize| {
+            f[i].parse::<f64>()
+                .map_err(|_| format!("column {}: {:?} is not a number", RUN_COLUMNS[i], f[i]))
+        };
+        let int = |i: usize| {
+            f[i].parse::<usize>()
+                .map_err(|_| format!("column {}: {:?} is not a count", RUN_COLUMNS[i], f[i]))
+        };
+        Ok(Self {
+            index: int(0)?,
+            seed: f[1]
+                .parse()
+                .map_err(|_| format!("column seed: {:?}", f[1]))?,
+            wind_speed: num(2)?,
+            wind_direction: num(3)?,
+            turbulence: num(4)?,
+            mass_scale: num(5)?,
+            inertia_scale: num(6)?,
+            failed_rotor: int(7)?,
+            failure_time: num(8)?,
+            rms_position_error_m: num(9)?,
+            max_position_error_m: num(10)?,
+            steps: int(11)?,
+            diverged: f[12]
+                .parse()
+                .map_err(|_| format!("column diverged: {:?}", f[12]))?,
+            qp_failures: int(13)?,
+            solve_us_p50: num(14)?,
+            solve_us_p99: num(15)?,
+        })
+    }
+}
+
+/// The generator of run `index`: depends on the sweep seed and the index only.
+fn rng_for(seed: u64, index: usize) -> ChaCha8Rng {
+    let mut r = ChaCha8Rng::seed_from_u64(seed);
+    r.set_stream(index as u64);
+    r
+}
+
+fn draw(r: &mut ChaCha8Rng, range: Option<[f64; 2]>, default: f64) -> f64 {
+    match range {
+        Some([a, b]) if b > a => r.random_range(a..b),
+        Some([a, _]) => a,
+        None => default,
+    }
+}
+
+/// The problem of run `index`, and its record with the outcome still empty.
+#[must_use]
+pub fn sample(base: &Problem, index: usize) -> (Problem, RunRecord) {
+    let s = &base.sweep;
+    let mut r = rng_for(s.seed, index);
+    let mut p = base.clone();
+    let w0 = base.disturbance.wind_e;
+    let speed = draw(&mut r, s.wind_speed, w0.xy().norm());
+    let dir = draw(&mut r, s.wind_direction, w0.y.atan2(w0.x).to_degrees());
+    let (sd, cd) = dir.to_radians().sin_cos();
+    p.disturbance.wind_e = nalgebra::Vector3::new(speed * cd, speed * sd, w0.z);
+    p.disturbance.turbulence = draw(&mut r, s.turbulence, base.disturbance.turbulence);
+    p.disturbance.seed = r.random::<u32>() as u64;
+    let mass_scale = draw(&mut r, s.mass_scale, 1.0);
+    let inertia_scale = draw(&mut r, s.inertia_scale, 1.0);
+    let mut vp = base.vehicle.params.clone();
+    vp.m *= mass_scale;
+    vp.jx *= inertia_scale;
+    vp.jy *= inertia_scale;
+    vp.jz *= inertia_scale;
+    p.vehicle = hexa_model::Vehicle::new(vp)
+        .expect("scalings within the checked ranges keep the vehicle valid");
+    let (mut failed_rotor, mut failure_time) = (0, 0.0);
+    if r.random::<f64>() < s.rotor_failure_probability {
+        failure_time = draw(&mut r, Some(s.rotor_failure_time), 0.0);
+        failed_rotor = r.random_range(s.rotor_failure_index[0]..=s.rotor_failure_index[1]);
+        p.events.push(Event {
+            at: failure_time,
+            kind: EventKind::RotorFailure(failed_rotor - 1),
+        });
+        p.events.sort_by(|a, b| a.at.total_cmp(&b.at));
+    }
+    let rec = RunRecord {
+        index,
+        seed: p.disturbance.seed,
+        wind_speed: speed,
+        wind_direction: dir,
+        turbulence: p.disturbance.turbulence,
+        mass_scale,
+        inertia_scale,
+        failed_rotor,
+        failure_time,
+        rms_position_error_m: f64::NAN,
+        max_position_error_m: f64::NAN,
+        steps: 0,
+        diverged: false,
+        qp_failures: 0,
+        solve_us_p50: 0.0,
+        solve_us_p99: 0.0,
+    };
+    (p, rec)
+}
+
+/// Flies run `index`. A controller that cannot be built counts as a diverged run.
+#[must_use]
+pub fn fly(base: &Problem, index: usize) -> RunRecord {
+    let (p, mut rec) = sample(base, index);
+    match run(&p, &mut |_, _| {}) {
+        Ok(out) => {
+            let s = out.summary;
+            rec.rms_position_error_m = s.rms_position_error_m;
+            rec.max_position_error_m = s.max_position_error_m;
+            rec.steps = s.steps;
+            rec.diverged = s.diverged;
+            rec.qp_failures = s.qp_failures;
+            rec.solve_us_p50 = s.solve_us.p50;
+            rec.solve_us_p99 = s.solve_us.p99;
+        }
+        Err(_) => rec.diverged = true,
+    }
+    rec
+}
+
+/// The indices of shard `i` of `n` (1-based: `1/4` … `4/4`) among `runs`.
+#[must_use]
+pub fn shard_indices(runs: usize, shard: (usize, usize)) -> Vec<usize> {
+    let (i, n) = shard;
+    (0..runs).filter(|k| k % n == i - 1).collect()
+}
+
+/// Flies `indices` on `jobs` threads; `done()` is called after each run. Rows come back
+/// sorted by index, whatever order the threads finished in.
+///
+/// # Errors
+/// If the thread pool cannot be built.
+pub fn fly_all(
+    base: &Problem,
+    indices: &[usize],
+    jobs: usize,
+    done: &(dyn Fn() + Sync),
+) -> Result<Vec<RunRecord>, String> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(jobs)
+        .build()
+        .map_err(|e| e.to_string())?;
+    let mut rows: Vec<RunRecord> = pool.install(|| {
+        indices
+            .par_iter()
+            .map(|&k| {
+                let r = fly(base, k);
+                done();
+                r
+            })
+            .collect()
+    });
+    rows.sort_by_key(|r| r.index);
+    Ok(rows)
+}
+
+/// `sweep.json`: the aggregate over all runs.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Aggregate {
+    pub problem: String,
+    pub runs: usize,
+    /// Percentiles of the per-run RMS position error, over the runs that did not diverge.
+    pub rms_position_error_m: Percentiles,
+    pub max_position_error_m: Percentiles,
+    pub divergence_rate: f64,
+    /// Fraction of runs with at least one QP failure.
+    pub qp_failure_rate: f64,
+    pub qp_failures_total: usize,
+    pub runs_with_rotor_failure: usize,
+    pub divergence_rate_with_rotor_failure: Option<f64>,
+    /// Percentiles over the runs of each run's median and p99 solve time, µs (measured
+    /// times: they differ between machines and repetitions, unlike everything else here).
+    pub solve_us_p50: Percentiles,
+    pub solve_us_p99: Percentiles,
+    pub simulated_s: f64,
+}
+
+/// Aggregates rows (in any order; duplicates are the caller's to refuse).
+#[must_use]
+pub fn aggregate(problem: &str, rows: &[RunRecord], control_period: f64) -> Aggregate {
+    let mut rows = rows.to_vec();
+    rows.sort_by_key(|r| r.index);
+    let n = rows.len().max(1) as f64;
+    let ok: Vec<&RunRecord> = rows.iter().filter(|r| !r.diverged).collect();
+    let pick = |f: &dyn Fn(&RunRecord) -> f64, from: &[&RunRecord]| {
+        Percentiles::of(&from.iter().map(|r| f(r)).collect::<Vec<_>>())
+    };
+    let all: Vec<&RunRecord> = rows.iter().collect();
+    let failed: Vec<&RunRecord> = rows.iter().filter(|r| r.failed_rotor > 0).collect();
+    Aggregate {
+        problem: problem.to_string(),
+        runs: rows.len(),
+        rms_position_error_m: pick(&|r| r.rms_position_error_m, &ok),
+        max_position_error_m: pick(&|r| r.max_position_error_m, &ok),
+        divergence_rate: rows.iter().filter(|r| r.diverged).count() as f64 / n,
+        qp_failure_rate: rows.iter().filter(|r| r.qp_failures > 0).count() as f64 / n,
+        qp_failures_total: rows.iter().map(|r| r.qp_failures).sum(),
+        runs_with_rotor_failure: failed.len(),
+        divergence_rate_with_rotor_failure: (!failed.is_empty())
+            .then(|| failed.iter().filter(|r| r.diverged).count() as f64 / failed.len() as f64),
+        solve_us_p50: pick(&|r| r.solve_us_p50, &all),
+        solve_us_p99: pick(&|r| r.solve_us_p99, &all),
+        simulated_s: rows.iter().map(|r| r.steps as f64 * control_period).sum(),
+    }
+}
