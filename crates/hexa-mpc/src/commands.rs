@@ -157,7 +157,7 @@ fn vehicle(path: Option<&Path>) -> Result<Vehicle> {
     }
 }
 
-pub(crate) fn progress_bar(total: usize, quiet: bool) -> indicatif::ProgressBar {
+pub(crate) fn progress_bar(total: usize, unit: &str, quiet: bool) -> indicatif::ProgressBar {
     if quiet || !std::io::stderr().is_terminal() {
         return indicatif::ProgressBar::hidden();
     }
@@ -271,7 +271,7 @@ pub fn track(a: &TrackArgs) -> Result<()> {
         .unwrap_or_else(|| PathBuf::from("out").join(&p.name));
     output::prepare_dir(&dir)?;
     let total = (p.sim.duration * p.controller.rate).round() as usize;
-    let bar = progress_bar(total, a.quiet);
+    let bar = progress_bar(total, "control steps", a.quiet);
     let out = hexa_sim::run(&p, &mut |done, _| bar.set_position(done as u64))
         .with_context(|| format!("{}", a.problem.display()))?;
     bar.finish_and_clear();

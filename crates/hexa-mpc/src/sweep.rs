@@ -170,7 +170,7 @@ pub fn sweep(a: &SweepArgs) -> Result<()> {
         }
     });
     output::prepare_dir(&dir)?;
-    let bar = progress_bar(indices.len(), a.quiet);
+    let bar = progress_bar(indices.len(), "runs", a.quiet);
     let start = std::time::Instant::now();
     let rows = sweep::fly_all(&p, &indices, jobs, &|| bar.inc(1))
         .map_err(|e| anyhow::anyhow!("--jobs {jobs}: {e}"))?;

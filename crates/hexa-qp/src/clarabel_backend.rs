@@ -8,7 +8,7 @@ use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
 
-use crate::csc::CscPattern;
+use crate::csc::Gathered;
 use crate::{Qp, QpBackend, QpError, QpResult, QpSettings, QpStatus};
 
 /// Where each stacked constraint row of Clarabel's `A` comes from.
@@ -21,16 +21,10 @@ enum RowSource {
 
 pub struct ClarabelBackend {
     solver: DefaultSolver<f64>,
-    p_map: CscPattern,
-    /// Stacked `[A; C_hi; −C_lo]`; sources index into the concatenation
-    /// `[a_val, c_val]`, with the sign held separately.
-    a_map: CscPattern,
-    a_sign: Vec<f64>,
+    /// P and the stacked `[A; C_hi; −C_lo]`.
+    m: Gathered,
     rows: Vec<RowSource>,
     // Buffers reused every update and solve.
-    p_buf: Vec<f64>,
-    a_src: Vec<f64>,
-    a_buf: Vec<f64>,
     b_buf: Vec<f64>,
     y_eq: Vec<f64>,
     y_in: Vec<f64>,
@@ -58,13 +52,6 @@ impl ClarabelBackend {
     pub fn new(qp: &Qp, s: &QpSettings) -> Result<Self, QpError> {
         qp.validate()?;
         let n = qp.n;
-        let p_map = CscPattern::from_entries(
-            n,
-            n,
-            (0..qp.p.len())
-                .map(|k| (qp.p.rows[k], qp.p.cols[k], k))
-                .collect(),
-        );
         let n_eq = qp.a.nrows;
         let mut rows: Vec<RowSource> = (0..n_eq).map(RowSource::Eq).collect();
         let mut hi_row = vec![usize::MAX; qp.c.nrows];
@@ -81,58 +68,43 @@ impl ClarabelBackend {
                 rows.push(RowSource::Lo(i));
             }
         }
-        let mut entries = Vec::new();
-        let mut signs_by_src = Vec::new();
-        for k in 0..qp.a.len() {
-            entries.push((qp.a.rows[k], qp.a.cols[k], signs_by_src.len()));
-            signs_by_src.push((k, 1.0));
-        }
         let na = qp.a.len();
+        let mut stacked: Vec<(usize, usize, usize, f64)> = (0..na)
+            .map(|k| (qp.a.rows[k], qp.a.cols[k], k, 1.0))
+            .collect();
         for k in 0..qp.c.len() {
             let (i, j) = (qp.c.rows[k], qp.c.cols[k]);
             if hi_row[i] != usize::MAX {
-                entries.push((hi_row[i], j, signs_by_src.len()));
-                signs_by_src.push((na + k, 1.0));
+                stacked.push((hi_row[i], j, na + k, 1.0));
             }
             if lo_row[i] != usize::MAX {
-                entries.push((lo_row[i], j, signs_by_src.len()));
-                signs_by_src.push((na + k, -1.0));
+                stacked.push((lo_row[i], j, na + k, -1.0));
             }
-        }
-        let mut a_map = CscPattern::from_entries(rows.len(), n, entries);
-        // Re-point sources at the concatenated value array and keep the signs aside.
-        let a_sign: Vec<f64> = a_map.source.iter().map(|&s| signs_by_src[s].1).collect();
-        for s in &mut a_map.source {
-            *s = signs_by_src[*s].0;
         }
         let n_in = rows.len() - n_eq;
         let mut me = Self {
             solver: placeholder_solver()?,
-            p_buf: vec![0.0; p_map.source.len()],
-            a_src: vec![0.0; na + qp.c.len()],
-            a_buf: vec![0.0; a_map.source.len()],
+            m: Gathered::new(qp, rows.len(), stacked),
             b_buf: vec![0.0; rows.len()],
             y_eq: vec![0.0; n_eq],
             y_in: vec![0.0; qp.c.nrows],
-            p_map,
-            a_map,
-            a_sign,
             rows,
         };
         me.fill(qp)?;
+        let g = &me.m;
         let p = CscMatrix::new(
             n,
             n,
-            me.p_map.colptr.clone(),
-            me.p_map.rowval.clone(),
-            me.p_buf.clone(),
+            g.p_map.colptr.clone(),
+            g.p_map.rowval.clone(),
+            g.p_buf.clone(),
         );
         let a = CscMatrix::new(
             me.rows.len(),
             n,
-            me.a_map.colptr.clone(),
-            me.a_map.rowval.clone(),
-            me.a_buf.clone(),
+            g.a_map.colptr.clone(),
+            g.a_map.rowval.clone(),
+            g.a_buf.clone(),
         );
         let mut cones = Vec::new();
         if n_eq > 0 {
@@ -149,18 +121,7 @@ impl ClarabelBackend {
     /// Gathers values into the backend's buffers; checks the sides fixed at set-up stay
     /// finite.
     fn fill(&mut self, qp: &Qp) -> Result<(), QpError> {
-        if qp.p_val.len() != self.p_buf.len() || qp.a_val.len() + qp.c_val.len() != self.a_src.len()
-        {
-            return Err(QpError::Update("structure differs from set-up".into()));
-        }
-        self.p_map.gather(&qp.p_val, &mut self.p_buf);
-        let na = qp.a_val.len();
-        self.a_src[..na].copy_from_slice(&qp.a_val);
-        self.a_src[na..].copy_from_slice(&qp.c_val);
-        self.a_map.gather(&self.a_src, &mut self.a_buf);
-        for (v, s) in self.a_buf.iter_mut().zip(&self.a_sign) {
-            *v *= s;
-        }
+        self.m.fill(qp)?;
         for (b, src) in self.b_buf.iter_mut().zip(&self.rows) {
             *b = match *src {
                 RowSource::Eq(i) => qp.b[i],
@@ -197,9 +158,9 @@ impl QpBackend for ClarabelBackend {
     fn update(&mut self, qp: &Qp) -> Result<(), QpError> {
         self.fill(qp)?;
         let e = |e: clarabel::solver::DataUpdateError| QpError::Update(e.to_string());
-        self.solver.update_P(&self.p_buf).map_err(e)?;
+        self.solver.update_P(&self.m.p_buf).map_err(e)?;
         self.solver.update_q(&qp.q).map_err(e)?;
-        self.solver.update_A(&self.a_buf).map_err(e)?;
+        self.solver.update_A(&self.m.a_buf).map_err(e)?;
         self.solver.update_b(&self.b_buf).map_err(e)?;
         Ok(())
     }

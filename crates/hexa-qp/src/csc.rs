@@ -106,3 +106,73 @@ impl CscPattern {
         }
     }
 }
+
+/// A backend's copy of P and of its stacked constraint matrix, with the maps that refill
+/// them from a [`Qp`](crate::Qp) in place. The stacked matrix's entries each name a slot of
+/// the concatenation `[a_val, c_val]` and a sign (Clarabel stores `−C` for lower bounds).
+#[derive(Debug, Clone)]
+pub(crate) struct Gathered {
+    pub p_map: CscPattern,
+    pub p_buf: Vec<f64>,
+    pub a_map: CscPattern,
+    a_sign: Vec<f64>,
+    a_src: Vec<f64>,
+    pub a_buf: Vec<f64>,
+}
+
+impl Gathered {
+    /// `stacked`: `(row, col, slot in [a_val, c_val], sign)` for each stored entry.
+    pub fn new(qp: &crate::Qp, nrows: usize, stacked: Vec<(usize, usize, usize, f64)>) -> Self {
+        let p_map = CscPattern::from_entries(
+            qp.n,
+            qp.n,
+            (0..qp.p.len())
+                .map(|k| (qp.p.rows[k], qp.p.cols[k], k))
+                .collect(),
+        );
+        let signs: Vec<f64> = stacked.iter().map(|e| e.3).collect();
+        let mut a_map = CscPattern::from_entries(
+            nrows,
+            qp.n,
+            stacked
+                .iter()
+                .enumerate()
+                .map(|(k, e)| (e.0, e.1, k))
+                .collect(),
+        );
+        // Entry k of `stacked` now sits at CSC position j with source k: keep its sign
+        // there and point the source at its value slot.
+        let a_sign = a_map.source.iter().map(|&k| signs[k]).collect();
+        for s in &mut a_map.source {
+            *s = stacked[*s].2;
+        }
+        Self {
+            p_buf: vec![0.0; p_map.source.len()],
+            a_buf: vec![0.0; a_map.source.len()],
+            a_src: vec![0.0; qp.a.len() + qp.c.len()],
+            p_map,
+            a_map,
+            a_sign,
+        }
+    }
+
+    /// Refills both matrices from `qp`'s values.
+    ///
+    /// # Errors
+    /// [`QpError::Update`] when `qp` no longer has the set-up's structure.
+    pub fn fill(&mut self, qp: &crate::Qp) -> Result<(), QpError> {
+        if qp.p_val.len() != self.p_buf.len() || qp.a_val.len() + qp.c_val.len() != self.a_src.len()
+        {
+            return Err(QpError::Update("structure differs from set-up".into()));
+        }
+        self.p_map.gather(&qp.p_val, &mut self.p_buf);
+        let na = qp.a_val.len();
+        self.a_src[..na].copy_from_slice(&qp.a_val);
+        self.a_src[na..].copy_from_slice(&qp.c_val);
+        self.a_map.gather(&self.a_src, &mut self.a_buf);
+        for (v, s) in self.a_buf.iter_mut().zip(&self.a_sign) {
+            *v *= s;
+        }
+        Ok(())
+    }
+}

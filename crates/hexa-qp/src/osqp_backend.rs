@@ -8,26 +8,21 @@ use std::borrow::Cow;
 
 use osqp::{CscMatrix, Problem, Settings, Status};
 
-use crate::csc::CscPattern;
+use crate::csc::{CscPattern, Gathered};
 use crate::{Qp, QpBackend, QpError, QpResult, QpSettings, QpStatus};
 
 const OSQP_INF: f64 = 1e30;
 
 pub struct OsqpBackend {
     problem: Problem,
-    p_map: CscPattern,
-    /// `[A; C]`, sources index into the concatenation `[a_val, c_val]`.
-    a_map: CscPattern,
+    /// P and the stacked `[A; C]`.
+    m: Gathered,
     n_eq: usize,
-    p_buf: Vec<f64>,
-    a_src: Vec<f64>,
-    a_buf: Vec<f64>,
     l_buf: Vec<f64>,
     u_buf: Vec<f64>,
     x: Vec<f64>,
     y_eq: Vec<f64>,
     y_in: Vec<f64>,
-    warm: bool,
 }
 
 fn settings(s: &QpSettings) -> Settings {
@@ -59,40 +54,28 @@ impl OsqpBackend {
     pub fn new(qp: &Qp, s: &QpSettings) -> Result<Self, QpError> {
         qp.validate()?;
         let n = qp.n;
-        let p_map = CscPattern::from_entries(
-            n,
-            n,
-            (0..qp.p.len())
-                .map(|k| (qp.p.rows[k], qp.p.cols[k], k))
-                .collect(),
-        );
         let n_eq = qp.a.nrows;
         let na = qp.a.len();
-        let mut entries: Vec<(usize, usize, usize)> =
-            (0..na).map(|k| (qp.a.rows[k], qp.a.cols[k], k)).collect();
-        entries.extend((0..qp.c.len()).map(|k| (n_eq + qp.c.rows[k], qp.c.cols[k], na + k)));
-        let a_map = CscPattern::from_entries(n_eq + qp.c.nrows, n, entries);
+        let mut stacked: Vec<(usize, usize, usize, f64)> = (0..na)
+            .map(|k| (qp.a.rows[k], qp.a.cols[k], k, 1.0))
+            .collect();
+        stacked.extend((0..qp.c.len()).map(|k| (n_eq + qp.c.rows[k], qp.c.cols[k], na + k, 1.0)));
         let m = n_eq + qp.c.nrows;
         let mut me = Self {
             problem: placeholder()?,
-            p_buf: vec![0.0; p_map.source.len()],
-            a_src: vec![0.0; na + qp.c.len()],
-            a_buf: vec![0.0; a_map.source.len()],
+            m: Gathered::new(qp, m, stacked),
             l_buf: vec![0.0; m],
             u_buf: vec![0.0; m],
             x: vec![0.0; n],
             y_eq: vec![0.0; n_eq],
             y_in: vec![0.0; qp.c.nrows],
-            warm: false,
-            p_map,
-            a_map,
             n_eq,
         };
         me.fill(qp)?;
         me.problem = Problem::new(
-            borrowed(&me.p_map, &me.p_buf),
+            borrowed(&me.m.p_map, &me.m.p_buf),
             &qp.q,
-            borrowed(&me.a_map, &me.a_buf),
+            borrowed(&me.m.a_map, &me.m.a_buf),
             &me.l_buf,
             &me.u_buf,
             &settings(s),
@@ -102,15 +85,7 @@ impl OsqpBackend {
     }
 
     fn fill(&mut self, qp: &Qp) -> Result<(), QpError> {
-        if qp.p_val.len() != self.p_buf.len() || qp.a_val.len() + qp.c_val.len() != self.a_src.len()
-        {
-            return Err(QpError::Update("structure differs from set-up".into()));
-        }
-        self.p_map.gather(&qp.p_val, &mut self.p_buf);
-        let na = qp.a_val.len();
-        self.a_src[..na].copy_from_slice(&qp.a_val);
-        self.a_src[na..].copy_from_slice(&qp.c_val);
-        self.a_map.gather(&self.a_src, &mut self.a_buf);
+        self.m.fill(qp)?;
         self.l_buf[..self.n_eq].copy_from_slice(&qp.b);
         self.u_buf[..self.n_eq].copy_from_slice(&qp.b);
         for (i, (lo, hi)) in qp.lo.iter().zip(&qp.hi).enumerate() {
@@ -160,8 +135,8 @@ impl QpBackend for OsqpBackend {
         self.fill(qp)?;
         // One call for both: each separate matrix update refactorises the KKT system.
         self.problem.update_P_A(
-            borrowed(&self.p_map, &self.p_buf),
-            borrowed(&self.a_map, &self.a_buf),
+            borrowed(&self.m.p_map, &self.m.p_buf),
+            borrowed(&self.m.a_map, &self.m.a_buf),
         );
         self.problem.update_lin_cost(&qp.q);
         self.problem.update_bounds(&self.l_buf, &self.u_buf);
@@ -171,7 +146,6 @@ impl QpBackend for OsqpBackend {
     fn warm_start(&mut self, x: &[f64]) {
         if x.len() == self.x.len() && x.iter().all(|v| v.is_finite()) {
             self.problem.warm_start_x(x);
-            self.warm = true;
         }
     }
 

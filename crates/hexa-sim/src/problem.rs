@@ -419,24 +419,31 @@ impl Source<'_> {
     }
 }
 
+/// A file's name (for messages) and its text, or an error saying why it has none.
+fn read_text(path: &Path) -> Result<(String, String), ProblemError> {
+    let file = path.display().to_string();
+    let whole_file = |message: String| ProblemError {
+        file: file.clone(),
+        key: String::new(),
+        line: None,
+        message,
+    };
+    let bytes = std::fs::read(path).map_err(|e| whole_file(format!("cannot read: {e}")))?;
+    let text = String::from_utf8(bytes).map_err(|e| {
+        whole_file(format!(
+            "not UTF-8 text (byte {})",
+            e.utf8_error().valid_up_to()
+        ))
+    })?;
+    Ok((file, text))
+}
+
 /// Reads and checks a problem file.
 ///
 /// # Errors
 /// [`ProblemError`] naming the file, key and line of the first problem found.
 pub fn load(path: &Path) -> Result<Problem, ProblemError> {
-    let file = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|e| ProblemError {
-        file: file.clone(),
-        key: String::new(),
-        line: None,
-        message: format!("cannot read: {e}"),
-    })?;
-    let text = String::from_utf8(bytes).map_err(|e| ProblemError {
-        file: file.clone(),
-        key: String::new(),
-        line: None,
-        message: format!("not UTF-8 text (byte {})", e.utf8_error().valid_up_to()),
-    })?;
+    let (file, text) = read_text(path)?;
     let stem = path
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
@@ -912,13 +919,7 @@ fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
 /// # Errors
 /// [`ProblemError`] naming the file, key and line.
 pub fn load_vehicle(path: &Path) -> Result<Vehicle, ProblemError> {
-    let file = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|e| ProblemError {
-        file: file.clone(),
-        key: String::new(),
-        line: None,
-        message: format!("cannot read: {e}"),
-    })?;
+    let (file, text) = read_text(path)?;
     let doc = toml_edit::Document::parse(text.as_str()).ok();
     let src = Source {
         file: &file,
