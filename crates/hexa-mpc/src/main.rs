@@ -37,7 +37,18 @@ enum Command {
     Sweep(sweep::SweepArgs),
 }
 
+/// Rust ignores SIGPIPE, so printing into a closed pipe (`hexa-mpc linearize … | head`)
+/// would panic; end quietly instead, as Unix tools do.
+fn default_sigpipe() {
+    #[cfg(unix)]
+    // SAFETY: restoring the default disposition of one signal before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 fn main() -> ExitCode {
+    default_sigpipe();
     let cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {

@@ -480,3 +480,25 @@ fn sharded_then_merged_sweep_equals_the_single_machine_one() {
     assert_one_line_error(&["sweep", &short, "--runs", "100000000"], &["--runs"]);
     std::fs::remove_dir_all(&d).ok();
 }
+
+#[test]
+fn a_closed_pipe_ends_quietly() {
+    use std::process::Stdio;
+    let mut child = Command::new(exe())
+        .args([
+            "linearize",
+            "--state",
+            "0,0,5,0,0,0,0,0,0,0,0,0",
+            "--thrust",
+            "1,1,1,1,1,1",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Close our end before hexa-mpc (still starting up) prints: its first write fails.
+    drop(child.stdout.take());
+    let o = child.wait_with_output().unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!e.contains("panicked"), "{e}");
+}
