@@ -50,6 +50,8 @@ pub struct StepStats {
     pub solve_us: f64,
     /// QP outcome, if a QP was solved.
     pub qp_status: Option<QpStatus>,
+    /// The QP's objective at the solver's answer (deviation coordinates).
+    pub objective: Option<f64>,
     pub iterations: u32,
     /// Set when the command did not come from this step's optimisation.
     pub fallback: Option<Fallback>,

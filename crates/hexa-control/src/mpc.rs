@@ -27,7 +27,7 @@ use hexa_model::{
 };
 /// Re-exported so users of [`Mpc::qp`] need not depend on `hexa-qp` themselves.
 pub use hexa_qp::Triplets;
-use hexa_qp::{ClarabelBackend, Qp, QpBackend, QpSettings, QpStatus};
+use hexa_qp::{ClarabelBackend, OcpLayout, Qp, QpBackend, QpSettings, QpStatus, RiccatiBackend};
 use nalgebra::Vector3;
 
 use crate::controller::{
@@ -45,6 +45,8 @@ pub enum SolverKind {
     Clarabel,
     /// Needs the `osqp` cargo feature.
     Osqp,
+    /// Interior point with a Riccati recursion over the stages (no slew bounds).
+    Riccati,
 }
 
 impl SolverKind {
@@ -53,6 +55,7 @@ impl SolverKind {
         match self {
             Self::Clarabel => "clarabel",
             Self::Osqp => "osqp",
+            Self::Riccati => "riccati",
         }
     }
 
@@ -62,6 +65,12 @@ impl SolverKind {
         match self {
             Self::Clarabel => QpSettings::default(),
             Self::Osqp => QpSettings::first_order(),
+            Self::Riccati => QpSettings {
+                eps_abs: 1e-9,
+                eps_rel: 1e-9,
+                max_iter: 60,
+                polish: false,
+            },
         }
     }
 
@@ -69,9 +78,9 @@ impl SolverKind {
     #[must_use]
     pub fn available() -> &'static [SolverKind] {
         if cfg!(feature = "osqp") {
-            &[Self::Clarabel, Self::Osqp]
+            &[Self::Clarabel, Self::Osqp, Self::Riccati]
         } else {
-            &[Self::Clarabel]
+            &[Self::Clarabel, Self::Riccati]
         }
     }
 }
@@ -259,11 +268,13 @@ pub struct Mpc {
 
 fn make_backend(
     kind: SolverKind,
+    horizon: usize,
     qp: &Qp,
     s: &QpSettings,
 ) -> Result<Box<dyn QpBackend>, ControlError> {
     match kind {
         SolverKind::Clarabel => Ok(Box::new(ClarabelBackend::new(qp, s)?)),
+        SolverKind::Riccati => Ok(Box::new(RiccatiBackend::<NX, NU>::new(qp, OcpLayout { horizon }, s)?)),
         #[cfg(feature = "osqp")]
         SolverKind::Osqp => Ok(Box::new(hexa_qp::OsqpBackend::new(qp, s)?)),
         #[cfg(not(feature = "osqp"))]
@@ -281,8 +292,8 @@ impl Mpc {
     /// [`ControlError::Config`] for a bad horizon, period or weights, or a backend that
     /// is not built in; [`ControlError::Qp`] if the backend's set-up fails.
     pub fn new(reference: Reference, cfg: MpcConfig) -> Result<Self, ControlError> {
-        let kind = cfg.solver;
-        Self::with_backend(reference, cfg, |qp, s| make_backend(kind, qp, s))
+        let (kind, horizon) = (cfg.solver, cfg.horizon);
+        Self::with_backend(reference, cfg, |qp, s| make_backend(kind, horizon, qp, s))
     }
 
     /// As [`Mpc::new`], with the QP backend built by `make` from the first QP (tests
@@ -645,8 +656,9 @@ impl Controller for Mpc {
     fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
         let dx0 = self.prepare(t, x)?;
         let mut stats = StepStats::default();
-        // Interior-point backends ignore a warm start: skip the work for them.
-        let warm = self.cfg.solver == SolverKind::Osqp && self.plan_usable();
+        // Clarabel ignores a warm start: skip the work for it.
+        let warm =
+            matches!(self.cfg.solver, SolverKind::Osqp | SolverKind::Riccati) && self.plan_usable();
         if warm {
             self.fill_warm_start();
         }
@@ -666,6 +678,7 @@ impl Controller for Mpc {
                 stats.solve_us = start.elapsed().as_secs_f64() * 1e6;
                 stats.qp_status = Some(res.status);
                 stats.iterations = res.iterations;
+                stats.objective = Some(res.objective);
                 res.status.is_usable()
                     && store_plan(
                         &self.layout,

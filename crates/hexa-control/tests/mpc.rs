@@ -177,3 +177,115 @@ fn osqp_without_the_feature_is_a_clear_error() {
         .to_string();
     assert!(e.contains("osqp") && e.contains("feature"), "{e}");
 }
+
+/// The Riccati backend on the MPC's own QPs along the figure-8's catch-up, with tilt
+/// bounds and, from step 30, a failed rotor (a zero-width bound): every answer is usable
+/// and passes KKT residuals computed from the data; where both Clarabel (at 1e-12) and the
+/// Riccati backend (at 1e-10) report Solved, first moves agree within 1e-6 relative and
+/// objectives within 1e-8; where Clarabel only manages AlmostSolved (it does on the
+/// zero-width bound), the Riccati objective is no worse.
+#[test]
+fn riccati_backend_matches_clarabel_on_the_mpc_problems() {
+    use hexa_qp::{kkt_residuals, ClarabelBackend, OcpLayout, QpBackend, QpStatus, RiccatiBackend};
+    let w = Weights::interface_defaults();
+    let wind = Vector3::new(2.0, 0.0, 0.0);
+    let mk = |solver: SolverKind| {
+        let mut cfg = MpcConfig::new(20, 0.02, w);
+        cfg.linearisation = Linearisation::Reference;
+        cfg.max_tilt = Some(0.3);
+        cfg.solver = solver;
+        let mut m = Mpc::new(figure8_reference(wind), cfg).unwrap();
+        m.set_wind(wind);
+        m
+    };
+    let (mut a, mut b) = (mk(SolverKind::Clarabel), mk(SolverKind::Riccati));
+    let clarabel_tight = QpSettings {
+        eps_abs: 1e-12,
+        eps_rel: 1e-12,
+        max_iter: 200,
+        ..QpSettings::default()
+    };
+    // 1e-10: the dual residual's round-off floor here is ~3e-12 relative (no equilibration).
+    let riccati_tight = QpSettings {
+        eps_abs: 1e-10,
+        eps_rel: 1e-10,
+        max_iter: 100,
+        ..QpSettings::default()
+    };
+    let model = Model::default();
+    let d = Disturbance {
+        wind_e: wind,
+        ..Disturbance::none()
+    };
+    let (mut x, _) = model.hover(Vector3::new(0.0, 0.0, 5.0), 0.0);
+    let (mut worst, mut compared): (f64, usize) = (0.0, 0);
+    for step in 0..60 {
+        if step == 30 {
+            a.rotor_failed(2);
+            b.rotor_failed(2);
+        }
+        let t = step as f64 * 0.02;
+        let ua = a.step(t, &x).unwrap();
+        let ub = b.step(t, &x).unwrap();
+        assert_eq!(ub.stats.qp_status, Some(QpStatus::Solved), "step {step}");
+        let q = a.qp().clone();
+        assert!(
+            &q == b.qp(),
+            "step {step}: the two controllers built different QPs"
+        );
+        let mut ric =
+            RiccatiBackend::<NX, NU>::new(&q, OcpLayout { horizon: 20 }, &riccati_tight).unwrap();
+        let rr = ric.solve();
+        assert!(rr.status.is_usable(), "step {step}: {:?}", rr.status);
+        let full = rr.status == QpStatus::Solved;
+        let kkt = kkt_residuals(&q, rr.x, rr.y_eq, rr.y_in);
+        assert!(kkt.max() < 1e-6, "step {step}: {kkt:?}");
+        let (r_move, r_obj) = (rr.x[..NU].to_vec(), rr.objective);
+        let mut cl = ClarabelBackend::new(&q, &clarabel_tight).unwrap();
+        let cr = cl.solve();
+        if cr.status == QpStatus::Solved && full {
+            for i in 0..NU {
+                worst = worst.max((r_move[i] - cr.x[i]).abs() / (1.0 + cr.x[i].abs()));
+            }
+            assert!(
+                (r_obj - cr.objective).abs() <= 1e-8 * (1.0 + r_obj.abs()),
+                "step {step}: {r_obj} vs {}",
+                cr.objective
+            );
+            compared += 1;
+        } else if cr.status != QpStatus::Solved {
+            assert!(
+                r_obj <= cr.objective + 1e-8 * r_obj.abs(),
+                "step {step}: {r_obj} vs Clarabel's {:?} {}",
+                cr.status,
+                cr.objective
+            );
+        }
+        // And the controllers' own steps fly the same. At their default tolerances the
+        // objective is flat in the thrusts (weight 0.01): objectives agree to ~1e-8 while
+        // first moves may differ by ~1e-3 N, both within tolerance.
+        assert!(
+            (ua.thrusts - ub.thrusts).amax() < 1e-2,
+            "step {step}: {} vs {} ({:?} {:?})",
+            ua.thrusts,
+            ub.thrusts,
+            ua.stats,
+            ub.stats
+        );
+        let u = ua.thrusts;
+        for _ in 0..10 {
+            x = Integrator::Rk4
+                .step(|x: &State| model.f(x, &u, &d), &x, 0.002)
+                .unwrap();
+        }
+    }
+    assert!(
+        compared >= 30,
+        "only {compared} steps where both solved to full accuracy"
+    );
+    // Measured: 5.2e-8 over 57 of the 60 steps; on the other three one of the two solvers
+    // stops at reduced accuracy (Clarabel on the zero-width bound, the Riccati backend
+    // when its dual residual meets its round-off floor) and the answers are checked by
+    // KKT residuals and objective instead.
+    assert!(worst < 1e-6, "first moves differ by {worst:e} relative");
+}

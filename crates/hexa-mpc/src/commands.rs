@@ -29,6 +29,8 @@ pub enum SolverArg {
     Clarabel,
     /// ADMM, warm-started (needs a build with `--features osqp`).
     Osqp,
+    /// Interior point with a Riccati recursion over the stages (no slew bounds).
+    Riccati,
 }
 
 impl SolverArg {
@@ -36,6 +38,7 @@ impl SolverArg {
         match self {
             Self::Clarabel => SolverKind::Clarabel,
             Self::Osqp => SolverKind::Osqp,
+            Self::Riccati => SolverKind::Riccati,
         }
     }
 }
@@ -109,7 +112,7 @@ pub struct LqrArgs {
 
 #[derive(Args)]
 #[command(
-    after_help = "QP backends: clarabel (interior point, default), osqp (ADMM; in builds with --features osqp)"
+    after_help = "QP backends: clarabel (interior point, default), osqp (ADMM; in builds with --features osqp), riccati (interior point, Riccati recursion over the stages; no slew bounds)"
 )]
 pub struct BenchArgs {
     /// Problem file [default: the built-in figure-8].
@@ -117,7 +120,7 @@ pub struct BenchArgs {
     /// Control steps to time.
     #[arg(long, default_value_t = 500)]
     steps: usize,
-    /// QP backend: clarabel, osqp.
+    /// QP backend: clarabel, osqp, riccati.
     #[arg(long, value_enum)]
     solver: Option<SolverArg>,
     /// MPC horizon (overrides the problem's).
@@ -163,9 +166,9 @@ pub(crate) fn progress_bar(total: usize, unit: &str, quiet: bool) -> indicatif::
     }
     let bar = indicatif::ProgressBar::new(total as u64);
     bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{spinner} flying [{bar:30}] {pos}/{len} steps, {eta} left",
-        )
+        indicatif::ProgressStyle::with_template(&format!(
+            "{{spinner}} flying [{{bar:30}}] {{pos}}/{{len}} {unit}, {{eta}} left"
+        ))
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
         .progress_chars("=> "),
     );

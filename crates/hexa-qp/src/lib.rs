@@ -18,12 +18,14 @@ pub mod csc;
 pub mod kkt;
 #[cfg(feature = "osqp")]
 mod osqp_backend;
+pub mod riccati;
 
 pub use clarabel_backend::ClarabelBackend;
 pub use csc::Triplets;
 pub use kkt::{kkt_residuals, KktResiduals};
 #[cfg(feature = "osqp")]
 pub use osqp_backend::OsqpBackend;
+pub use riccati::{OcpLayout, RiccatiBackend};
 
 use thiserror::Error;
 

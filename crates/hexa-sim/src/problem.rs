@@ -138,6 +138,7 @@ enum SolverFile {
     #[default]
     Clarabel,
     Osqp,
+    Riccati,
 }
 
 #[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq, Default)]
@@ -766,6 +767,7 @@ fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
     let solver = match c.solver {
         SolverFile::Clarabel => SolverKind::Clarabel,
         SolverFile::Osqp => SolverKind::Osqp,
+        SolverFile::Riccati => SolverKind::Riccati,
     };
     if c.kind == ControllerKind::OpenLoop && c.open_loop.is_none() {
         return Err(src.err(

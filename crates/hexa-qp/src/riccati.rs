@@ -1,0 +1,889 @@
+//! A structure-exploiting QP backend for optimal-control problems: a primal-dual
+//! interior-point method (Mehrotra predictor-corrector) whose Newton systems are solved by
+//! a Riccati recursion over the stages, on fixed-size matrices.
+//!
+//! It accepts the [`Qp`] of an optimal-control problem in this layout (the one
+//! `hexa-control`'s MPC writes), with `NX` states, `NU` inputs and horizon `N`:
+//! ```text
+//! variables   z = [u_0, x_1, u_1, x_2, …, u_{N−1}, x_N]      (x_0 is data, folded into b_0)
+//! equalities  x_{k+1} − A_k x_k − B_k u_k = b_k              (rows k·NX … (k+1)·NX − 1)
+//! cost        ½ Σ u_kᵀ R_k u_k + x_kᵀ Q_k x_k + linear terms (blocks within one stage)
+//! bounds      lo ≤ a z_i ≤ hi on single variables             (a ≠ 0; rows touching two
+//!                                                              variables are refused)
+//! ```
+//! A variable whose bounds coincide (a failed rotor) is fixed at that value and taken out
+//! of the Newton systems, rather than squeezed between two barriers.
+//!
+//! Each iteration eliminates slacks and multipliers, leaving an equality-constrained LQ
+//! problem with the barrier Hessian on the diagonal; the Riccati factorisation is done once
+//! per iteration and its back-substitution twice (predictor and corrector). Cost per
+//! iteration is linear in N. Convergence: primal, dual and complementarity residuals below
+//! the tolerance (∞-norms, relative to 1 + the data's norms); "solved" is only ever
+//! reported on those measured residuals.
+
+use nalgebra::{SMatrix, SVector};
+
+use crate::{Qp, QpBackend, QpError, QpResult, QpSettings, QpStatus};
+
+/// Stage layout of the problem: horizon N (NX and NU are the backend's type parameters).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct OcpLayout {
+    pub horizon: usize,
+}
+
+/// Which stage variable a QP column is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Var {
+    /// u_k, component i
+    U(usize, usize),
+    /// x_k (k ≥ 1), component i
+    X(usize, usize),
+}
+
+/// Where a Qp value goes.
+#[derive(Debug, Clone, Copy)]
+enum Slot {
+    R(usize, usize, usize),
+    Q(usize, usize, usize),
+    /// −A_k[i, j] (the equality stores −A)
+    A(usize, usize, usize),
+    B(usize, usize, usize),
+    /// The coefficient of x_{k+1} in its own row: must be 1.
+    Identity,
+}
+
+/// One side of a bound: `sign · a · v ≤ h`.
+#[derive(Debug, Clone, Copy)]
+struct Ineq {
+    var: Var,
+    /// Coefficient `sign · a`.
+    g: f64,
+    h: f64,
+    /// C row, and whether this is its upper (+) or lower (−) side.
+    row: usize,
+    upper: bool,
+}
+
+type Mx<const R: usize, const C: usize> = SMatrix<f64, R, C>;
+type Vx<const R: usize> = SVector<f64, R>;
+
+/// The Riccati-structured interior-point backend.
+pub struct RiccatiBackend<const NX: usize, const NU: usize> {
+    n: usize,
+    settings: QpSettings,
+    nstage: usize,
+    p_slots: Vec<Slot>,
+    a_slots: Vec<Slot>,
+    /// Per C triplet: its variable and coefficient, and its row.
+    c_vars: Vec<(Var, f64)>,
+    c_rows: Vec<usize>,
+    // Problem data, per stage.
+    a: Vec<Mx<NX, NX>>,
+    b: Vec<Mx<NX, NU>>,
+    c: Vec<Vx<NX>>,
+    q: Vec<Mx<NX, NX>>,
+    r: Vec<Mx<NU, NU>>,
+    qv: Vec<Vx<NX>>,
+    rv: Vec<Vx<NU>>,
+    ineq: Vec<Ineq>,
+    /// Fixed inputs (coinciding bounds) and their values.
+    fixed: Vec<[Option<f64>; NU]>,
+    // Iterate.
+    u: Vec<Vx<NU>>,
+    x: Vec<Vx<NX>>,
+    y: Vec<Vx<NX>>,
+    s: Vec<f64>,
+    lam: Vec<f64>,
+    // Newton work.
+    du: Vec<Vx<NU>>,
+    dx: Vec<Vx<NX>>,
+    dy: Vec<Vx<NX>>,
+    ds: Vec<f64>,
+    dlam: Vec<f64>,
+    ds_aff: Vec<f64>,
+    dlam_aff: Vec<f64>,
+    rd_u: Vec<Vx<NU>>,
+    rd_x: Vec<Vx<NX>>,
+    re: Vec<Vx<NX>>,
+    ri: Vec<f64>,
+    rc: Vec<f64>,
+    gu: Vec<Vx<NU>>,
+    gx: Vec<Vx<NX>>,
+    wu: Vec<Vx<NU>>,
+    wx: Vec<Vx<NX>>,
+    pm: Vec<Mx<NX, NX>>,
+    pv: Vec<Vx<NX>>,
+    kk: Vec<Mx<NU, NX>>,
+    kv: Vec<Vx<NU>>,
+    hchol: Vec<Mx<NU, NU>>,
+    gux: Vec<Mx<NU, NX>>,
+    // Iterative refinement: the step before correction, and the residuals of the Newton
+    // system it leaves, swapped in as right-hand sides.
+    step_u: Vec<Vx<NU>>,
+    step_x: Vec<Vx<NX>>,
+    step_y: Vec<Vx<NX>>,
+    step_s: Vec<f64>,
+    step_l: Vec<f64>,
+    res_u: Vec<Vx<NU>>,
+    res_x: Vec<Vx<NX>>,
+    res_e: Vec<Vx<NX>>,
+    res_i: Vec<f64>,
+    res_c: Vec<f64>,
+    // Output in Qp order.
+    z_out: Vec<f64>,
+    y_eq: Vec<f64>,
+    y_in: Vec<f64>,
+    warm: bool,
+    /// Largest barrier weight λ/s of the current factorisation.
+    max_weight: f64,
+}
+
+impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
+    /// Reads the stage structure of `qp` (see the module docs).
+    ///
+    /// # Errors
+    /// [`QpError::Structure`] when `qp` is not an optimal-control problem of this layout.
+    pub fn new(qp: &Qp, layout: OcpLayout, settings: &QpSettings) -> Result<Self, QpError> {
+        qp.validate()?;
+        let n = layout.horizon;
+        let nstage = NX + NU;
+        let bad = |m: String| Err(QpError::Structure(format!("riccati backend: {m}")));
+        if n == 0 || qp.n != n * nstage || qp.a.nrows != n * NX {
+            return bad(format!(
+                "{} variables and {} equality rows do not fit N = {n}",
+                qp.n, qp.a.nrows
+            ));
+        }
+        let var = |col: usize| -> Var {
+            let (k, i) = (col / nstage, col % nstage);
+            if i < NU {
+                Var::U(k, i)
+            } else {
+                Var::X(k + 1, i - NU)
+            }
+        };
+        let mut p_slots = Vec::with_capacity(qp.p.len());
+        for (&i, &j) in qp.p.rows.iter().zip(&qp.p.cols) {
+            p_slots.push(match (var(i), var(j)) {
+                (Var::U(k, a), Var::U(l, b)) if k == l => Slot::R(k, a, b),
+                (Var::X(k, a), Var::X(l, b)) if k == l => Slot::Q(k, a, b),
+                _ => {
+                    return bad(format!(
+                        "cost entry ({i}, {j}) couples two stages or a state with an input"
+                    ))
+                }
+            });
+        }
+        let mut a_slots = Vec::with_capacity(qp.a.len());
+        for (&row, &col) in qp.a.rows.iter().zip(&qp.a.cols) {
+            let (k, i) = (row / NX, row % NX);
+            a_slots.push(match var(col) {
+                Var::X(l, j) if l == k + 1 && j == i => Slot::Identity,
+                Var::X(l, j) if l == k && k > 0 => Slot::A(k, i, j),
+                Var::U(l, j) if l == k => Slot::B(k, i, j),
+                _ => {
+                    return bad(format!(
+                        "equality entry ({row}, {col}) is not of x_(k+1) = A x_k + B u_k + b"
+                    ))
+                }
+            });
+        }
+        let mut rows_seen = vec![usize::MAX; qp.c.nrows];
+        let mut c_vars = Vec::with_capacity(qp.c.len());
+        for (k, (&row, &col)) in qp.c.rows.iter().zip(&qp.c.cols).enumerate() {
+            if rows_seen[row] != usize::MAX {
+                return bad(format!(
+                    "bound row {row} touches two variables (slew bounds need the clarabel or osqp backend)"
+                ));
+            }
+            rows_seen[row] = k;
+            c_vars.push((var(col), 0.0));
+        }
+        let m_max = 2 * qp.c.nrows;
+        let zx = || vec![Vx::<NX>::zeros(); n + 1];
+        let zu = || vec![Vx::<NU>::zeros(); n];
+        Ok(Self {
+            n,
+            settings: *settings,
+            nstage,
+            p_slots,
+            a_slots,
+            c_vars,
+            c_rows: qp.c.rows.clone(),
+            a: vec![Mx::zeros(); n],
+            b: vec![Mx::zeros(); n],
+            c: vec![Vx::zeros(); n],
+            q: vec![Mx::zeros(); n + 1],
+            r: vec![Mx::zeros(); n],
+            qv: zx(),
+            rv: zu(),
+            ineq: Vec::with_capacity(m_max),
+            fixed: vec![[None; NU]; n],
+            u: zu(),
+            x: zx(),
+            y: zx(),
+            s: Vec::with_capacity(m_max),
+            lam: Vec::with_capacity(m_max),
+            du: zu(),
+            dx: zx(),
+            dy: zx(),
+            ds: Vec::with_capacity(m_max),
+            dlam: Vec::with_capacity(m_max),
+            ds_aff: Vec::with_capacity(m_max),
+            dlam_aff: Vec::with_capacity(m_max),
+            rd_u: zu(),
+            rd_x: zx(),
+            re: zx(),
+            ri: Vec::with_capacity(m_max),
+            rc: Vec::with_capacity(m_max),
+            gu: zu(),
+            gx: zx(),
+            wu: zu(),
+            wx: zx(),
+            pm: vec![Mx::zeros(); n + 1],
+            pv: zx(),
+            kk: vec![Mx::zeros(); n],
+            kv: zu(),
+            hchol: vec![Mx::zeros(); n],
+            gux: vec![Mx::zeros(); n],
+            step_u: zu(),
+            step_x: zx(),
+            step_y: zx(),
+            step_s: Vec::with_capacity(m_max),
+            step_l: Vec::with_capacity(m_max),
+            res_u: zu(),
+            res_x: zx(),
+            res_e: zx(),
+            res_i: Vec::with_capacity(m_max),
+            res_c: Vec::with_capacity(m_max),
+            z_out: vec![0.0; qp.n],
+            y_eq: vec![0.0; qp.a.nrows],
+            y_in: vec![0.0; qp.c.nrows],
+            warm: false,
+            max_weight: 0.0,
+        }
+        .with_values(qp)?)
+    }
+
+    fn with_values(mut self, qp: &Qp) -> Result<Self, QpError> {
+        self.update(qp)?;
+        Ok(self)
+    }
+
+    /// Residuals at the current iterate; returns (dual, primal-eq, primal-ineq, μ, and the
+    /// size of the terms the dual residual sums, to judge it relatively).
+    fn residuals(&mut self) -> (f64, f64, f64, f64, f64) {
+        let n = self.n;
+        let mut dual_scale: f64 = 0.0;
+        for k in 0..n {
+            let (ru, bty) = (self.r[k] * self.u[k], self.b[k].transpose() * self.y[k]);
+            dual_scale = dual_scale
+                .max(ru.amax())
+                .max(bty.amax())
+                .max(self.rv[k].amax());
+            self.rd_u[k] = ru + self.rv[k] - bty;
+            let ax = if k > 0 {
+                self.a[k] * self.x[k]
+            } else {
+                Vx::zeros()
+            };
+            self.re[k] = self.x[k + 1] - ax - self.b[k] * self.u[k] - self.c[k];
+        }
+        for k in 1..=n {
+            let qx = self.q[k] * self.x[k];
+            dual_scale = dual_scale
+                .max(qx.amax())
+                .max(self.y[k - 1].amax())
+                .max(self.qv[k].amax());
+            let mut v = qx + self.qv[k] + self.y[k - 1];
+            if k < n {
+                let aty = self.a[k].transpose() * self.y[k];
+                dual_scale = dual_scale.max(aty.amax());
+                v -= aty;
+            }
+            self.rd_x[k] = v;
+        }
+        let mut comp = 0.0;
+        for (j, e) in self.ineq.iter().enumerate() {
+            let v = match e.var {
+                Var::U(k, i) => self.u[k][i],
+                Var::X(k, i) => self.x[k][i],
+            };
+            self.ri[j] = e.g * v + self.s[j] - e.h;
+            match e.var {
+                Var::U(k, i) => self.rd_u[k][i] += e.g * self.lam[j],
+                Var::X(k, i) => self.rd_x[k][i] += e.g * self.lam[j],
+            }
+            comp += self.s[j] * self.lam[j];
+        }
+        for k in 0..n {
+            for i in 0..NU {
+                if self.fixed[k][i].is_some() {
+                    self.rd_u[k][i] = 0.0;
+                }
+            }
+        }
+        let inf_u = |v: &[Vx<NU>]| v.iter().map(|x| x.amax()).fold(0.0, f64::max);
+        let inf_x = |v: &[Vx<NX>]| v.iter().map(|x| x.amax()).fold(0.0, f64::max);
+        let rd = inf_u(&self.rd_u).max(inf_x(&self.rd_x[1..]));
+        let re = inf_x(&self.re[..n]);
+        let ri = self.ri.iter().fold(0.0, |m: f64, v| m.max(v.abs()));
+        let mu = if self.ineq.is_empty() {
+            0.0
+        } else {
+            comp / self.ineq.len() as f64
+        };
+        (rd, re, ri, mu, dual_scale)
+    }
+
+    /// Riccati factorisation of the Newton system with barrier weights w = λ/s.
+    fn factor(&mut self) -> Result<(), ()> {
+        let n = self.n;
+        for k in 0..n {
+            self.wu[k] = Vx::zeros();
+        }
+        for k in 0..=n {
+            self.wx[k] = Vx::zeros();
+        }
+        self.max_weight = 0.0;
+        for (j, e) in self.ineq.iter().enumerate() {
+            self.max_weight = self.max_weight.max(self.lam[j] / self.s[j]);
+            let w = self.lam[j] / self.s[j] * e.g * e.g;
+            match e.var {
+                Var::U(k, i) => self.wu[k][i] += w,
+                Var::X(k, i) => self.wx[k][i] += w,
+            }
+        }
+        let mut p = self.q[n];
+        for i in 0..NX {
+            p[(i, i)] += self.wx[n][i];
+        }
+        self.pm[n] = p;
+        for k in (0..n).rev() {
+            let pb = self.pm[k + 1] * self.b[k];
+            let mut hu = self.r[k] + self.b[k].transpose() * pb;
+            for i in 0..NU {
+                hu[(i, i)] += self.wu[k][i];
+            }
+            let mut gux = if k > 0 {
+                pb.transpose() * self.a[k]
+            } else {
+                Mx::zeros()
+            };
+            for i in 0..NU {
+                if self.fixed[k][i].is_some() {
+                    hu.row_mut(i).fill(0.0);
+                    hu.column_mut(i).fill(0.0);
+                    hu[(i, i)] = 1.0;
+                    gux.row_mut(i).fill(0.0);
+                }
+            }
+            let chol = hu.cholesky().ok_or(())?;
+            let kgain = -chol.solve(&gux);
+            self.hchol[k] = chol.l();
+            self.kk[k] = kgain;
+            self.gux[k] = gux;
+            if k > 0 {
+                let mut pk = self.q[k]
+                    + self.a[k].transpose() * self.pm[k + 1] * self.a[k]
+                    + gux.transpose() * kgain;
+                for i in 0..NX {
+                    pk[(i, i)] += self.wx[k][i];
+                }
+                self.pm[k] = (pk + pk.transpose()) * 0.5;
+            }
+        }
+        Ok(())
+    }
+
+    /// Back-substitution for the current right-hand side (`self.rc` holds r_c); writes
+    /// the full step into du, dx, dy, dlam, ds.
+    fn solve_step(&mut self) {
+        let n = self.n;
+        // Gradient of the reduced problem: r_d + Gᵀ (W r_i − S⁻¹ r_c).
+        for k in 0..n {
+            self.gu[k] = self.rd_u[k];
+        }
+        for k in 1..=n {
+            self.gx[k] = self.rd_x[k];
+        }
+        for (j, e) in self.ineq.iter().enumerate() {
+            let w = self.lam[j] / self.s[j];
+            let add = e.g * (w * self.ri[j] - self.rc[j] / self.s[j]);
+            match e.var {
+                Var::U(k, i) => self.gu[k][i] += add,
+                Var::X(k, i) => self.gx[k][i] += add,
+            }
+        }
+        for k in 0..n {
+            for i in 0..NU {
+                if self.fixed[k][i].is_some() {
+                    self.gu[k][i] = 0.0;
+                }
+            }
+        }
+        // Backward: value function gradient p_k; affine term of the step dynamics −r_e.
+        self.pv[n] = self.gx[n];
+        for k in (0..n).rev() {
+            let cbar = -self.re[k];
+            let t = self.pm[k + 1] * cbar + self.pv[k + 1];
+            let mut hu_rhs = self.gu[k] + self.b[k].transpose() * t;
+            for i in 0..NU {
+                if self.fixed[k][i].is_some() {
+                    hu_rhs[i] = 0.0;
+                }
+            }
+            // k_k = −H_u⁻¹ h_u with H_u = L Lᵀ.
+            let l = &self.hchol[k];
+            let y = l.solve_lower_triangular(&hu_rhs).unwrap_or_else(Vx::zeros);
+            let kv = -l
+                .transpose()
+                .solve_upper_triangular(&y)
+                .unwrap_or_else(Vx::zeros);
+            self.kv[k] = kv;
+            if k > 0 {
+                self.pv[k] = self.gx[k] + self.a[k].transpose() * t + self.gux[k].transpose() * kv;
+            }
+        }
+        // Forward.
+        self.dx[0] = Vx::zeros();
+        for k in 0..n {
+            self.du[k] = self.kk[k] * self.dx[k] + self.kv[k];
+            let ax = if k > 0 {
+                self.a[k] * self.dx[k]
+            } else {
+                Vx::zeros()
+            };
+            self.dx[k + 1] = ax + self.b[k] * self.du[k] - self.re[k];
+        }
+        // Multipliers and slacks of the bounds, then Gᵀ Δλ per state (gx is free now).
+        for k in 1..=n {
+            self.gx[k] = Vx::zeros();
+        }
+        for (j, e) in self.ineq.iter().enumerate() {
+            let dv = match e.var {
+                Var::U(k, i) => self.du[k][i],
+                Var::X(k, i) => self.dx[k][i],
+            };
+            let w = self.lam[j] / self.s[j];
+            self.dlam[j] = w * (e.g * dv + self.ri[j]) - self.rc[j] / self.s[j];
+            self.ds[j] = -(self.rc[j] + self.s[j] * self.dlam[j]) / self.lam[j];
+            if let Var::X(k, i) = e.var {
+                self.gx[k][i] += e.g * self.dlam[j];
+            }
+        }
+        // Equality multipliers from the states' stationarity, run backward without the
+        // barrier terms: Δy_{k−1} = A_kᵀ Δy_k − (Q_k Δx_k + r_d,x + Gᵀ Δλ). The costate form
+        // −(P Δx + p) would subtract numbers carrying barrier weights of 1e10 near the end.
+        for k in (1..=n).rev() {
+            let mut v = -(self.q[k] * self.dx[k] + self.rd_x[k] + self.gx[k]);
+            if k < n {
+                v += self.a[k].transpose() * self.dy[k];
+            }
+            self.dy[k - 1] = v;
+        }
+    }
+
+    /// One step of iterative refinement of the last solve: the residual of the full
+    /// (unreduced) Newton system for the step found, solved for with the same
+    /// factorisation and subtracted. Near the end the barrier weights reach 1e10 and the
+    /// reduced solve alone leaves residuals of ~1e-8; one refinement takes them to
+    /// round-off.
+    fn refine(&mut self) {
+        let n = self.n;
+        // Residuals of: H Δz + Eᵀ Δy + Gᵀ Δλ = −r_d, E Δz = −r_e, G Δz + Δs = −r_i,
+        // Λ Δs + S Δλ = −r_c, for the step in du, dx, dy, dlam, ds.
+        for k in 0..n {
+            self.res_u[k] =
+                self.r[k] * self.du[k] - self.b[k].transpose() * self.dy[k] + self.rd_u[k];
+            let ax = if k > 0 {
+                self.a[k] * self.dx[k]
+            } else {
+                Vx::zeros()
+            };
+            self.res_e[k] = self.dx[k + 1] - ax - self.b[k] * self.du[k] + self.re[k];
+        }
+        for k in 1..=n {
+            let mut v = self.q[k] * self.dx[k] + self.dy[k - 1] + self.rd_x[k];
+            if k < n {
+                v -= self.a[k].transpose() * self.dy[k];
+            }
+            self.res_x[k] = v;
+        }
+        for (j, e) in self.ineq.iter().enumerate() {
+            let dv = match e.var {
+                Var::U(k, i) => {
+                    self.res_u[k][i] += e.g * self.dlam[j];
+                    self.du[k][i]
+                }
+                Var::X(k, i) => {
+                    self.res_x[k][i] += e.g * self.dlam[j];
+                    self.dx[k][i]
+                }
+            };
+            self.res_i[j] = e.g * dv + self.ds[j] + self.ri[j];
+            self.res_c[j] = self.lam[j] * self.ds[j] + self.s[j] * self.dlam[j] + self.rc[j];
+        }
+        for k in 0..n {
+            for i in 0..NU {
+                if self.fixed[k][i].is_some() {
+                    self.res_u[k][i] = 0.0;
+                }
+            }
+        }
+        // Keep the step, solve for the correction with the residuals as right-hand sides.
+        self.step_u.copy_from_slice(&self.du);
+        self.step_x.copy_from_slice(&self.dx);
+        self.step_y.copy_from_slice(&self.dy);
+        self.step_s.copy_from_slice(&self.ds);
+        self.step_l.copy_from_slice(&self.dlam);
+        self.swap_rhs();
+        self.solve_step();
+        self.swap_rhs();
+        for k in 0..n {
+            self.du[k] = self.step_u[k] - self.du[k];
+            self.dy[k] = self.step_y[k] - self.dy[k];
+        }
+        for k in 1..=n {
+            self.dx[k] = self.step_x[k] - self.dx[k];
+        }
+        for j in 0..self.ineq.len() {
+            self.ds[j] = self.step_s[j] - self.ds[j];
+            self.dlam[j] = self.step_l[j] - self.dlam[j];
+        }
+    }
+
+    fn swap_rhs(&mut self) {
+        std::mem::swap(&mut self.rd_u, &mut self.res_u);
+        std::mem::swap(&mut self.rd_x, &mut self.res_x);
+        std::mem::swap(&mut self.re, &mut self.res_e);
+        std::mem::swap(&mut self.ri, &mut self.res_i);
+        std::mem::swap(&mut self.rc, &mut self.res_c);
+    }
+
+    /// Largest step in (0, 1] keeping s and λ positive (fraction to the boundary τ).
+    fn max_step(s: &[f64], ds: &[f64], lam: &[f64], dlam: &[f64], tau: f64) -> f64 {
+        let mut a: f64 = 1.0;
+        for j in 0..s.len() {
+            if ds[j] < 0.0 {
+                a = a.min(-tau * s[j] / ds[j]);
+            }
+            if dlam[j] < 0.0 {
+                a = a.min(-tau * lam[j] / dlam[j]);
+            }
+        }
+        a
+    }
+
+    fn objective(&self) -> f64 {
+        let mut v = 0.0;
+        for k in 0..self.n {
+            v += 0.5 * self.u[k].dot(&(self.r[k] * self.u[k])) + self.rv[k].dot(&self.u[k]);
+        }
+        for k in 1..=self.n {
+            v += 0.5 * self.x[k].dot(&(self.q[k] * self.x[k])) + self.qv[k].dot(&self.x[k]);
+        }
+        v
+    }
+
+    /// Initial point: the equality-constrained minimiser (no bounds) or the warm start,
+    /// with fixed inputs at their values and slacks pushed inside.
+    fn initialise(&mut self) {
+        let n = self.n;
+        if !self.warm {
+            for k in 0..n {
+                self.u[k] = Vx::zeros();
+            }
+            for k in 0..=n {
+                self.x[k] = Vx::zeros();
+            }
+        }
+        for k in 0..n {
+            for i in 0..NU {
+                if let Some(v) = self.fixed[k][i] {
+                    self.u[k][i] = v;
+                }
+            }
+        }
+        // Make the dynamics hold exactly by a forward pass from the inputs.
+        for k in 0..n {
+            let ax = if k > 0 {
+                self.a[k] * self.x[k]
+            } else {
+                Vx::zeros()
+            };
+            self.x[k + 1] = ax + self.b[k] * self.u[k] + self.c[k];
+        }
+        for k in 0..=n {
+            self.y[k] = Vx::zeros();
+        }
+        self.s.clear();
+        self.lam.clear();
+        for e in &self.ineq {
+            let v = match e.var {
+                Var::U(k, i) => self.u[k][i],
+                Var::X(k, i) => self.x[k][i],
+            };
+            let slack = e.h - e.g * v;
+            self.s.push(slack.max(1.0));
+            self.lam.push(1.0);
+        }
+        let m = self.ineq.len();
+        for v in [
+            &mut self.ds,
+            &mut self.dlam,
+            &mut self.ds_aff,
+            &mut self.dlam_aff,
+            &mut self.ri,
+            &mut self.rc,
+            &mut self.step_s,
+            &mut self.step_l,
+            &mut self.res_i,
+            &mut self.res_c,
+        ] {
+            v.clear();
+            v.resize(m, 0.0);
+        }
+        self.warm = false;
+    }
+
+    fn run(&mut self) -> (QpStatus, u32) {
+        self.initialise();
+        let tol = self.settings.eps_abs.max(1e-14);
+        let mut scale = 1.0;
+        for k in 0..self.n {
+            scale = f64::max(scale, self.c[k].amax());
+        }
+        for e in &self.ineq {
+            scale = scale.max(e.h.abs());
+        }
+        let m = self.ineq.len().max(1) as f64;
+        let mut reduced = false;
+        let stalled = |reduced: bool| {
+            if reduced {
+                QpStatus::AlmostSolved
+            } else {
+                QpStatus::NumericalError
+            }
+        };
+        for it in 0..self.settings.max_iter {
+            let (rd, re, ri, mu, dual_scale) = self.residuals();
+            if ![rd, re, ri, mu].iter().all(|v| v.is_finite()) {
+                return (QpStatus::NumericalError, it);
+            }
+            // Primal residuals relative to the data (b, bounds), the dual one relative to
+            // the terms it sums (as Clarabel does), complementarity to the data.
+            // μ two orders below the residuals: with weakly weighted inputs the first moves
+            // are the least determined part of the answer, and they follow μ most.
+            let within = |t: f64| {
+                rd <= t * (1.0 + dual_scale)
+                    && re <= t * scale
+                    && ri <= t * scale
+                    && mu <= 1e-2 * t * scale
+            };
+            if within(tol) {
+                return (QpStatus::Solved, it);
+            }
+            // Reduced accuracy, reported as such if the iteration stalls or runs out.
+            reduced = within(1e3 * tol);
+            if self.factor().is_err() {
+                return (stalled(reduced), it);
+            }
+            // Predictor (affine scaling).
+            for j in 0..self.ineq.len() {
+                self.rc[j] = self.s[j] * self.lam[j];
+            }
+            // Refinement pays only once barrier weights are large enough to cost accuracy.
+            let refine = self.max_weight > 1e6;
+            self.solve_step();
+            if refine {
+                self.refine();
+            }
+            let a_aff = Self::max_step(&self.s, &self.ds, &self.lam, &self.dlam, 1.0);
+            let mut mu_aff = 0.0;
+            for j in 0..self.ineq.len() {
+                mu_aff += (self.s[j] + a_aff * self.ds[j]) * (self.lam[j] + a_aff * self.dlam[j]);
+            }
+            mu_aff /= m;
+            let sigma = if mu > 0.0 {
+                (mu_aff / mu).clamp(0.0, 1.0).powi(3)
+            } else {
+                0.0
+            };
+            self.ds_aff.copy_from_slice(&self.ds);
+            self.dlam_aff.copy_from_slice(&self.dlam);
+            // Corrector.
+            for j in 0..self.ineq.len() {
+                self.rc[j] =
+                    self.s[j] * self.lam[j] + self.ds_aff[j] * self.dlam_aff[j] - sigma * mu;
+            }
+            self.solve_step();
+            if refine {
+                self.refine();
+            }
+            let alpha = Self::max_step(&self.s, &self.ds, &self.lam, &self.dlam, 0.995);
+            for k in 0..self.n {
+                self.u[k] += self.du[k] * alpha;
+                self.x[k + 1] += self.dx[k + 1] * alpha;
+                self.y[k] += self.dy[k] * alpha;
+            }
+            for j in 0..self.ineq.len() {
+                self.s[j] += alpha * self.ds[j];
+                self.lam[j] += alpha * self.dlam[j];
+            }
+            if alpha < 1e-10 {
+                return (stalled(reduced), it + 1);
+            }
+        }
+        (
+            if reduced {
+                QpStatus::AlmostSolved
+            } else {
+                QpStatus::MaxIterations
+            },
+            self.settings.max_iter,
+        )
+    }
+}
+
+impl<const NX: usize, const NU: usize> QpBackend for RiccatiBackend<NX, NU> {
+    fn name(&self) -> &'static str {
+        "riccati"
+    }
+
+    fn update(&mut self, qp: &Qp) -> Result<(), QpError> {
+        if qp.p_val.len() != self.p_slots.len()
+            || qp.a_val.len() != self.a_slots.len()
+            || qp.c_val.len() != self.c_vars.len()
+        {
+            return Err(QpError::Update("structure differs from set-up".into()));
+        }
+        let n = self.n;
+        for k in 0..n {
+            self.r[k] = Mx::zeros();
+        }
+        for k in 0..=n {
+            self.q[k] = Mx::zeros();
+        }
+        for (slot, &v) in self.p_slots.iter().zip(&qp.p_val) {
+            match *slot {
+                Slot::R(k, a, b) => {
+                    self.r[k][(a, b)] = v;
+                    self.r[k][(b, a)] = v;
+                }
+                Slot::Q(k, a, b) => {
+                    self.q[k][(a, b)] = v;
+                    self.q[k][(b, a)] = v;
+                }
+                _ => {}
+            }
+        }
+        for (slot, &v) in self.a_slots.iter().zip(&qp.a_val) {
+            match *slot {
+                Slot::A(k, i, j) => self.a[k][(i, j)] = -v,
+                Slot::B(k, i, j) => self.b[k][(i, j)] = -v,
+                Slot::Identity if v != 1.0 => {
+                    return Err(QpError::Update(
+                        "riccati backend: x_(k+1) must have coefficient 1".into(),
+                    ))
+                }
+                _ => {}
+            }
+        }
+        for k in 0..n {
+            self.c[k] = Vx::<NX>::from_column_slice(&qp.b[k * NX..(k + 1) * NX]);
+            let base = k * self.nstage;
+            self.rv[k] = Vx::from_column_slice(&qp.q[base..base + NU]);
+            self.qv[k + 1] = Vx::from_column_slice(&qp.q[base + NU..base + self.nstage]);
+        }
+        // Bounds: coinciding bounds on an input fix it; every other finite side is an
+        // inequality.
+        for f in &mut self.fixed {
+            *f = [None; NU];
+        }
+        for (k, &cv) in qp.c_val.iter().enumerate() {
+            self.c_vars[k].1 = cv;
+        }
+        self.ineq.clear();
+        for (k, &(var, a)) in self.c_vars.iter().enumerate() {
+            let row = self.c_rows[k];
+            let (lo, hi) = (qp.lo[row], qp.hi[row]);
+            if a == 0.0 || lo.is_nan() || hi.is_nan() {
+                return Err(QpError::Update(format!(
+                    "riccati backend: bound row {row} is degenerate"
+                )));
+            }
+            if let (Var::U(stage, i), true) = (var, (hi - lo).abs() <= 1e-12 * (1.0 + hi.abs())) {
+                self.fixed[stage][i] = Some(0.5 * (lo + hi) / a);
+                continue;
+            }
+            if hi.is_finite() {
+                self.ineq.push(Ineq {
+                    var,
+                    g: a,
+                    h: hi,
+                    row,
+                    upper: true,
+                });
+            }
+            if lo.is_finite() {
+                self.ineq.push(Ineq {
+                    var,
+                    g: -a,
+                    h: -lo,
+                    row,
+                    upper: false,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    fn warm_start(&mut self, z: &[f64]) {
+        if z.len() != self.z_out.len() || z.iter().any(|v| !v.is_finite()) {
+            return;
+        }
+        for k in 0..self.n {
+            let base = k * self.nstage;
+            self.u[k] = Vx::from_column_slice(&z[base..base + NU]);
+        }
+        self.warm = true;
+    }
+
+    fn solve(&mut self) -> QpResult<'_> {
+        let (status, iterations) = self.run();
+        let n = self.n;
+        for k in 0..n {
+            let base = k * self.nstage;
+            self.z_out[base..base + NU].copy_from_slice(self.u[k].as_slice());
+            self.z_out[base + NU..base + self.nstage].copy_from_slice(self.x[k + 1].as_slice());
+            self.y_eq[k * NX..(k + 1) * NX].copy_from_slice(self.y[k].as_slice());
+        }
+        self.y_in.fill(0.0);
+        for (j, e) in self.ineq.iter().enumerate() {
+            // Qp convention: y_in = λ_upper − λ_lower; our g carries the side's sign.
+            let l = self.lam[j];
+            self.y_in[e.row] += if e.upper { l } else { -l };
+        }
+        // Fixed inputs: their bound multiplier is what stationarity leaves over.
+        for (k, c) in self.c_vars.iter().enumerate() {
+            if let (Var::U(stage, i), a) = *c {
+                if self.fixed[stage][i].is_some() {
+                    let row_resid = self.r[stage].row(i).dot(&self.u[stage].transpose())
+                        + self.rv[stage][i]
+                        - self.b[stage].column(i).dot(&self.y[stage]);
+                    self.y_in[self.c_rows[k]] = -row_resid / a;
+                }
+            }
+        }
+        let objective = self.objective();
+        QpResult {
+            status,
+            x: &self.z_out,
+            y_eq: &self.y_eq,
+            y_in: &self.y_in,
+            objective,
+            iterations,
+        }
+    }
+}

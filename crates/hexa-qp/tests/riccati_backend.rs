@@ -1,0 +1,176 @@
+//! The Riccati interior-point backend on random optimal-control problems: against
+//! Clarabel (tight tolerance) and against KKT residuals computed from the data alone.
+
+use hexa_qp::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+const NX: usize = 3;
+const NU: usize = 2;
+
+/// An OCP in the MPC's layout: z = [u_0, x_1, …, u_{N−1}, x_N], random dynamics, diagonal
+/// stage costs, a dense terminal cost, input boxes (one input fixed in one stage), and a
+/// box on state component 0.
+fn ocp(r: &mut ChaCha8Rng, n: usize, fix: bool) -> Qp {
+    let ns = NX + NU;
+    let u = |k: usize| k * ns;
+    let x = |k: usize| (k - 1) * ns + NU;
+    let m_in = n * NU + n;
+    let mut qp = Qp::new(n * ns, n * NX, m_in);
+    for k in 0..n {
+        for i in 0..NX {
+            qp.a.push(k * NX + i, x(k + 1) + i);
+            qp.a_val.push(1.0);
+            if k > 0 {
+                for j in 0..NX {
+                    qp.a.push(k * NX + i, x(k) + j);
+                    qp.a_val
+                        .push(-(if i == j { 1.0 } else { 0.0 } + r.random_range(-0.3..0.3)));
+                }
+            }
+            for j in 0..NU {
+                qp.a.push(k * NX + i, u(k) + j);
+                qp.a_val.push(-r.random_range(-1.0..1.0));
+            }
+            qp.b[k * NX + i] = r.random_range(-1.0..1.0);
+        }
+        for i in 0..NU {
+            qp.p.push(u(k) + i, u(k) + i);
+            qp.p_val.push(r.random_range(0.01..1.0));
+        }
+        if k + 1 < n {
+            for i in 0..NX {
+                qp.p.push(x(k + 1) + i, x(k + 1) + i);
+                qp.p_val.push(r.random_range(0.0..10.0));
+            }
+        }
+    }
+    // Dense terminal block LᵀL + I.
+    let l: Vec<Vec<f64>> = (0..NX)
+        .map(|_| (0..NX).map(|_| r.random_range(-1.0..1.0)).collect())
+        .collect();
+    for c in 0..NX {
+        for rr in 0..=c {
+            let v: f64 =
+                (0..NX).map(|k| l[k][rr] * l[k][c]).sum::<f64>() + if rr == c { 1.0 } else { 0.0 };
+            qp.p.push(x(n) + rr, x(n) + c);
+            qp.p_val.push(v);
+        }
+    }
+    for v in qp.q.iter_mut() {
+        *v = r.random_range(-1.0..1.0);
+    }
+    let mut row = 0;
+    for k in 0..n {
+        for i in 0..NU {
+            qp.c.push(row, u(k) + i);
+            qp.c_val.push(1.0);
+            qp.lo[row] = -0.4;
+            qp.hi[row] = 0.5;
+            if fix && k == 1 && i == 0 {
+                qp.lo[row] = 0.2;
+                qp.hi[row] = 0.2;
+            }
+            row += 1;
+        }
+    }
+    for k in 1..=n {
+        qp.c.push(row, x(k));
+        qp.c_val.push(2.0);
+        qp.hi[row] = 1.0; // 2 x ≤ 1, lower side absent
+        row += 1;
+    }
+    qp
+}
+
+fn tight() -> QpSettings {
+    QpSettings {
+        eps_abs: 1e-10,
+        eps_rel: 1e-10,
+        max_iter: 100,
+        polish: false,
+    }
+}
+
+#[test]
+fn riccati_matches_clarabel_and_satisfies_kkt() {
+    let mut r = ChaCha8Rng::seed_from_u64(99);
+    let mut worst: f64 = 0.0;
+    let mut infeasible = 0;
+    for case in 0..30 {
+        let n = [1, 2, 5, 10, 20][case % 5];
+        let qp = ocp(&mut r, n, case % 2 == 0);
+        let mut ric =
+            RiccatiBackend::<NX, NU>::new(&qp, OcpLayout { horizon: n }, &tight()).unwrap();
+        let mut cl = ClarabelBackend::new(&qp, &tight()).unwrap();
+        let cstatus = cl.solve().status;
+        let res = ric.solve();
+        if !cstatus.is_usable() {
+            // Random bounds can be unreachable: then neither may claim a solution.
+            assert!(
+                !res.status.is_usable(),
+                "case {case}: Clarabel {cstatus:?}, riccati {:?}",
+                res.status
+            );
+            infeasible += 1;
+            continue;
+        }
+        assert_eq!(
+            res.status,
+            QpStatus::Solved,
+            "case {case} (N = {n}) after {} iterations",
+            res.iterations
+        );
+        let kkt = kkt_residuals(&qp, res.x, res.y_eq, res.y_in);
+        assert!(kkt.max() < 1e-7, "case {case}: {kkt:?}");
+        let xr = res.x.to_vec();
+        let obj = res.objective;
+        let mut cl = ClarabelBackend::new(&qp, &tight()).unwrap();
+        let cres = cl.solve();
+        assert!(cres.status.is_usable());
+        for (a, b) in xr.iter().zip(cres.x) {
+            worst = worst.max((a - b).abs() / (1.0 + b.abs()));
+        }
+        assert!(
+            (obj - cres.objective).abs() <= 1e-8 * (1.0 + obj.abs()),
+            "case {case}: objective {obj} vs {}",
+            cres.objective
+        );
+    }
+    assert!(
+        worst < 1e-6,
+        "worst relative difference from Clarabel {worst:e}"
+    );
+    assert!(
+        infeasible < 10,
+        "{infeasible} of 30 random problems infeasible: the test would test little"
+    );
+    eprintln!("worst relative difference {worst:e}; {infeasible} infeasible cases");
+}
+
+#[test]
+fn infeasible_bounds_are_not_reported_solved() {
+    let mut r = ChaCha8Rng::seed_from_u64(5);
+    let mut qp = ocp(&mut r, 4, false);
+    // Input bounds that cannot hold: lo > hi.
+    qp.lo[0] = 1.0;
+    qp.hi[0] = 0.5;
+    let mut ric = RiccatiBackend::<NX, NU>::new(&qp, OcpLayout { horizon: 4 }, &tight()).unwrap();
+    let res = ric.solve();
+    assert!(!res.status.is_usable(), "{:?}", res.status);
+}
+
+#[test]
+fn problems_of_another_shape_are_refused() {
+    let mut r = ChaCha8Rng::seed_from_u64(6);
+    let qp = ocp(&mut r, 3, false);
+    assert!(RiccatiBackend::<NX, NU>::new(&qp, OcpLayout { horizon: 4 }, &tight()).is_err());
+    let mut two = qp.clone();
+    // A row coupling two inputs (like a slew bound).
+    two.c.push(0, 1);
+    two.c_val.push(-1.0);
+    assert!(matches!(
+        RiccatiBackend::<NX, NU>::new(&two, OcpLayout { horizon: 3 }, &tight()),
+        Err(QpError::Structure(_))
+    ));
+}
