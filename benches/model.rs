@@ -1,5 +1,6 @@
 //! `model/f`, `model/jacobians`, and the zero-order hold: `model/zoh/series` (the hot
-//! path's adaptive series) against `model/zoh/exact` (19 × 19 matrix exponential).
+//! path's adaptive series) against `model/zoh/exact` (19 × 19 matrix exponential); and
+//! `control/dare`, the MPC's per-step terminal cost.
 
 use std::hint::black_box;
 
@@ -29,6 +30,13 @@ fn bench(c: &mut Criterion) {
     });
     c.bench_function("model/zoh/exact", |b| {
         b.iter(|| Discretiser::Exact.discretise(black_box(&j), 0.02))
+    });
+    // The MPC's terminal cost: the DARE of the last stage's pair, every step.
+    let zoh = Discretiser::default().discretise(&j, 0.02);
+    let w = hexa_control::Weights::interface_defaults();
+    let (q, r) = (w.q_matrix(), w.r_matrix());
+    c.bench_function("control/dare", |b| {
+        b.iter(|| hexa_control::riccati::dare(black_box(&zoh.Ad), black_box(&zoh.Bd), &q, &r))
     });
 }
 
