@@ -62,6 +62,8 @@ pub struct StepStats {
 /// One control step's result.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ControlOutput {
+    /// The time the command is for, s.
+    pub t: f64,
     pub thrusts: Thrusts,
     /// The reference at this step's time.
     pub reference: RefPoint,

@@ -17,7 +17,7 @@ pub use controller::{
 };
 pub use flatness::{Flatness, RefPoint};
 pub use lqr::{hover_lqr, LqrController, LqrDesign};
-pub use mpc::{Linearisation, Mpc, MpcConfig, SolverKind};
+pub use mpc::{Inspected, Linearisation, Mpc, MpcConfig, SolverKind};
 pub use open_loop::OpenLoopMixer;
 pub use trajectory::{FlatOutput, Trajectory, Waypoints};
 pub use weights::Weights;

@@ -108,6 +108,7 @@ impl Controller for LqrController {
         let r = self.reference.at(t);
         let (thrusts, saturated) = Self::command(&self.design.K, &self.limits, x, &r.x, &r.thrusts);
         Ok(ControlOutput {
+            t,
             thrusts,
             reference: r,
             stats: StepStats {

@@ -705,6 +705,7 @@ impl Controller for Mpc {
         stats.saturated = self.limits.clip(&mut thrusts);
         self.last_command = thrusts;
         Ok(ControlOutput {
+            t,
             thrusts,
             reference: self.refs[0],
             stats,
@@ -723,5 +724,38 @@ impl Controller for Mpc {
 
     fn name(&self) -> &'static str {
         "mpc"
+    }
+}
+
+/// An [`Mpc`] that hands itself and each step's output to `inspect` after the step: for
+/// exporting the QPs it solved, cross-checking backends on them, or logging.
+pub struct Inspected<F: FnMut(&Mpc, &ControlOutput)> {
+    pub mpc: Mpc,
+    inspect: F,
+}
+
+impl<F: FnMut(&Mpc, &ControlOutput)> Inspected<F> {
+    pub fn new(mpc: Mpc, inspect: F) -> Self {
+        Self { mpc, inspect }
+    }
+}
+
+impl<F: FnMut(&Mpc, &ControlOutput)> Controller for Inspected<F> {
+    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
+        let out = self.mpc.step(t, x)?;
+        (self.inspect)(&self.mpc, &out);
+        Ok(out)
+    }
+
+    fn rotor_failed(&mut self, index: usize) {
+        self.mpc.rotor_failed(index);
+    }
+
+    fn set_wind(&mut self, wind_e: Vector3<f64>) {
+        self.mpc.set_wind(wind_e);
+    }
+
+    fn name(&self) -> &'static str {
+        self.mpc.name()
     }
 }

@@ -44,6 +44,7 @@ impl Controller for OpenLoopMixer {
         let mut thrusts = self.thrusts;
         let saturated = self.limits.clip(&mut thrusts);
         Ok(ControlOutput {
+            t,
             thrusts,
             reference: self.reference.at(t),
             stats: StepStats {

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
-use hexa_control::{ControlError, ControlOutput, Controller, Mpc, SolverKind, Weights};
+use hexa_control::{ControlOutput, Inspected, Mpc, SolverKind, Weights};
 use hexa_model::{Disturbance, Model, State, Thrusts, Vehicle, NU, NX, STATE_NAMES, THRUST_NAMES};
 use hexa_sim::problem::{ControllerKind, MAX_HORIZON};
 use hexa_sim::{Problem, RunOutput, Summary};
@@ -393,14 +393,6 @@ pub fn lqr(a: &LqrArgs) -> Result<()> {
 
 const BUILTIN_FIGURE8: &str = include_str!("../../../problems/figure8.toml");
 
-/// Writes each step's QP after the MPC step that built it.
-struct ExportingMpc {
-    inner: Mpc,
-    dir: PathBuf,
-    k: usize,
-    error: Option<anyhow::Error>,
-}
-
 fn triplets_json(t: &hexa_control::mpc::Triplets, v: &[f64]) -> serde_json::Value {
     json!({ "nrows": t.nrows, "ncols": t.ncols, "rows": t.rows, "cols": t.cols, "vals": v })
 }
@@ -409,44 +401,22 @@ fn bound_json(v: &[f64]) -> Vec<Option<f64>> {
     v.iter().map(|x| x.is_finite().then_some(*x)).collect()
 }
 
-impl Controller for ExportingMpc {
-    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
-        let out = self.inner.step(t, x)?;
-        if self.error.is_none() {
-            let qp = self.inner.qp();
-            let (_, plan_u) = self.inner.plan();
-            let v = json!({
-                "format": "hexa-mpc-qp/1",
-                "step": self.k, "t": t, "n": qp.n,
-                "P": triplets_json(&qp.p, &qp.p_val), "q": qp.q,
-                "A": triplets_json(&qp.a, &qp.a_val), "b": qp.b,
-                "C": triplets_json(&qp.c, &qp.c_val), "lo": bound_json(&qp.lo), "hi": bound_json(&qp.hi),
-                "status": out.stats.qp_status.map(|s| format!("{s:?}")),
-                "first_move": plan_u.first().map(|u| u.as_slice().to_vec()),
-                "solve_us": out.stats.solve_us,
-            });
-            let r = Staged::write(
-                &self.dir,
-                &format!("qp_{:05}.json", self.k),
-                v.to_string().as_bytes(),
-            )
-            .and_then(Staged::commit);
-            if let Err(e) = r {
-                self.error = Some(e);
-            }
-        }
-        self.k += 1;
-        Ok(out)
-    }
-    fn rotor_failed(&mut self, index: usize) {
-        self.inner.rotor_failed(index);
-    }
-    fn set_wind(&mut self, w: Vector3<f64>) {
-        self.inner.set_wind(w);
-    }
-    fn name(&self) -> &'static str {
-        "mpc"
-    }
+/// Writes the QP an MPC step solved, in the `hexa-mpc-qp/1` format.
+fn export_qp(dir: &Path, k: usize, t: f64, mpc: &Mpc, out: &ControlOutput) -> Result<()> {
+    let qp = mpc.qp();
+    let (_, plan_u) = mpc.plan();
+    let v = json!({
+        "format": "hexa-mpc-qp/1",
+        "step": k, "t": t, "n": qp.n,
+        "P": triplets_json(&qp.p, &qp.p_val), "q": qp.q,
+        "A": triplets_json(&qp.a, &qp.a_val), "b": qp.b,
+        "C": triplets_json(&qp.c, &qp.c_val), "lo": bound_json(&qp.lo), "hi": bound_json(&qp.hi),
+        "status": out.stats.qp_status.map(|s| format!("{s:?}")),
+        "first_move": plan_u.first().map(|u| u.as_slice().to_vec()),
+        "solve_us": out.stats.solve_us,
+    });
+    Staged::write(dir, &format!("qp_{k:05}.json"), v.to_string().as_bytes())?.commit()?;
+    Ok(())
 }
 
 pub fn bench(a: &BenchArgs) -> Result<()> {
@@ -470,14 +440,16 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
         None => hexa_sim::run(&p, &mut |_, _| {})?,
         Some(dir) => {
             output::prepare_dir(dir)?;
-            let mut ex = ExportingMpc {
-                inner: hexa_sim::build_mpc(&p)?,
-                dir: dir.clone(),
-                k: 0,
-                error: None,
-            };
+            let (mut k, mut error) = (0, None);
+            let mut ex = Inspected::new(hexa_sim::build_mpc(&p)?, |mpc, out| {
+                if error.is_none() {
+                    error = export_qp(dir, k, out.t, mpc, out).err();
+                }
+                k += 1;
+            });
             let out = hexa_sim::run_with(&p, &mut ex, &mut |_, _| {})?;
-            if let Some(e) = ex.error {
+            drop(ex);
+            if let Some(e) = error {
                 return Err(e.context(format!("--export-qp {}", dir.display())));
             }
             out

@@ -6,108 +6,87 @@
 
 use std::path::PathBuf;
 
-use hexa_control::{ControlError, ControlOutput, Controller, Mpc};
-use hexa_model::{State, NU, NX};
+use hexa_control::{Inspected, Mpc};
+use hexa_model::{NU, NX};
 use hexa_qp::{
     kkt_residuals, ClarabelBackend, OcpLayout, QpBackend, QpSettings, QpStatus, RiccatiBackend,
 };
 use hexa_sim::problem::ControllerKind;
-use nalgebra::Vector3;
 
-struct Checking {
-    inner: Mpc,
-    horizon: usize,
+/// What the comparison found over one problem's steps.
+#[derive(Default)]
+struct Tally {
     worst_move: f64,
     worst_obj: f64,
     compared: usize,
     steps: usize,
 }
 
-impl Controller for Checking {
-    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
-        let out = self.inner.step(t, x)?;
-        let qp = self.inner.qp().clone();
-        let ric_s = QpSettings {
-            eps_abs: 1e-10,
-            eps_rel: 1e-10,
-            max_iter: 100,
-            ..QpSettings::default()
-        };
-        let cl_s = QpSettings {
-            eps_abs: 1e-12,
-            eps_rel: 1e-12,
-            max_iter: 200,
-            ..QpSettings::default()
-        };
-        let mut ric = RiccatiBackend::<NX, NU>::new(
-            &qp,
-            OcpLayout {
-                horizon: self.horizon,
-            },
-            &ric_s,
-        )
-        .unwrap();
-        let rr = ric.solve();
-        assert!(rr.status.is_usable(), "t = {t}: riccati {:?}", rr.status);
-        let kkt = kkt_residuals(&qp, rr.x, rr.y_eq, rr.y_in);
-        // Stationarity sums terms as large as the multipliers: judge it relative to them.
-        let ymax = rr
-            .y_eq
-            .iter()
-            .chain(rr.y_in)
-            .fold(1.0f64, |m, v| m.max(v.abs()));
-        // A reduced-accuracy answer (AlmostSolved: within 1e3 of the tolerance) is held to
-        // what it claims.
-        let loose = if rr.status == QpStatus::Solved {
-            1.0
-        } else {
-            1e3
-        };
-        assert!(
-            kkt.stationarity < 1e-9 * loose * ymax
-                && kkt.equality.max(kkt.inequality) < 1e-8 * loose,
-            "t = {t}: {kkt:?} (|y| up to {ymax:.1e}), {:?} after {}",
-            rr.status,
-            rr.iterations
-        );
-        assert!(kkt.complementarity < 1e-6, "t = {t}: {kkt:?}");
-        let (rmove, robj, rfull) = (
-            rr.x[..NU].to_vec(),
-            rr.objective,
-            rr.status == QpStatus::Solved,
-        );
-        let mut cl = ClarabelBackend::new(&qp, &cl_s).unwrap();
-        let cr = cl.solve();
-        if rfull && cr.status == QpStatus::Solved {
-            for i in 0..NU {
-                self.worst_move = self
-                    .worst_move
-                    .max((rmove[i] - cr.x[i]).abs() / (1.0 + cr.x[i].abs()));
-            }
-            self.worst_obj = self
-                .worst_obj
-                .max((robj - cr.objective).abs() / (1.0 + cr.objective.abs()));
-            self.compared += 1;
-        } else if cr.status != QpStatus::Solved {
-            assert!(
-                robj <= cr.objective + 1e-8 * robj.abs(),
-                "t = {t}: {robj} vs {:?} {}",
-                cr.status,
-                cr.objective
-            );
+/// Solves the QP `mpc` just solved again with both backends at tight tolerance.
+fn check_step(mpc: &Mpc, t: f64, horizon: usize, tally: &mut Tally) {
+    let qp = mpc.qp().clone();
+    let ric_s = QpSettings {
+        eps_abs: 1e-10,
+        eps_rel: 1e-10,
+        max_iter: 100,
+        ..QpSettings::default()
+    };
+    let cl_s = QpSettings {
+        eps_abs: 1e-12,
+        eps_rel: 1e-12,
+        max_iter: 200,
+        ..QpSettings::default()
+    };
+    let mut ric = RiccatiBackend::<NX, NU>::new(&qp, OcpLayout { horizon }, &ric_s).unwrap();
+    let rr = ric.solve();
+    assert!(rr.status.is_usable(), "t = {t}: riccati {:?}", rr.status);
+    let kkt = kkt_residuals(&qp, rr.x, rr.y_eq, rr.y_in);
+    // Stationarity sums terms as large as the multipliers: judge it relative to them.
+    let ymax = rr
+        .y_eq
+        .iter()
+        .chain(rr.y_in)
+        .fold(1.0f64, |m, v| m.max(v.abs()));
+    // A reduced-accuracy answer (AlmostSolved: within 1e3 of the tolerance) is held to
+    // what it claims.
+    let loose = if rr.status == QpStatus::Solved {
+        1.0
+    } else {
+        1e3
+    };
+    assert!(
+        kkt.stationarity < 1e-9 * loose * ymax && kkt.equality.max(kkt.inequality) < 1e-8 * loose,
+        "t = {t}: {kkt:?} (|y| up to {ymax:.1e}), {:?} after {}",
+        rr.status,
+        rr.iterations
+    );
+    assert!(kkt.complementarity < 1e-6, "t = {t}: {kkt:?}");
+    let (rmove, robj, rfull) = (
+        rr.x[..NU].to_vec(),
+        rr.objective,
+        rr.status == QpStatus::Solved,
+    );
+    let mut cl = ClarabelBackend::new(&qp, &cl_s).unwrap();
+    let cr = cl.solve();
+    if rfull && cr.status == QpStatus::Solved {
+        for i in 0..NU {
+            tally.worst_move = tally
+                .worst_move
+                .max((rmove[i] - cr.x[i]).abs() / (1.0 + cr.x[i].abs()));
         }
-        self.steps += 1;
-        Ok(out)
+        tally.worst_obj = tally
+            .worst_obj
+            .max((robj - cr.objective).abs() / (1.0 + cr.objective.abs()));
+        tally.compared += 1;
+    } else if cr.status != QpStatus::Solved {
+        assert!(
+            robj <= cr.objective + 1e-8 * robj.abs(),
+            "t = {t}: {robj} vs {:?} {}",
+            cr.status,
+            cr.objective
+        );
     }
-    fn rotor_failed(&mut self, index: usize) {
-        self.inner.rotor_failed(index);
-    }
-    fn set_wind(&mut self, w: Vector3<f64>) {
-        self.inner.set_wind(w);
-    }
-    fn name(&self) -> &'static str {
-        "mpc"
-    }
+    tally.steps += 1;
 }
 
 #[test]
@@ -133,15 +112,13 @@ fn riccati_agrees_with_clarabel_on_every_problem() {
             }
         }
         p.sim.duration = 1.0;
-        let mut c = Checking {
-            inner: hexa_sim::build_mpc(&p).unwrap(),
-            horizon: p.controller.horizon,
-            worst_move: 0.0,
-            worst_obj: 0.0,
-            compared: 0,
-            steps: 0,
-        };
-        let out = hexa_sim::run_with(&p, &mut c, &mut |_, _| {}).unwrap();
+        let horizon = p.controller.horizon;
+        let mut c = Tally::default();
+        let mut mpc = Inspected::new(hexa_sim::build_mpc(&p).unwrap(), |mpc, out| {
+            check_step(mpc, out.t, horizon, &mut c)
+        });
+        let out = hexa_sim::run_with(&p, &mut mpc, &mut |_, _| {}).unwrap();
+        drop(mpc);
         assert!(!out.summary.diverged, "{}", p.name);
         assert!(
             c.compared * 10 >= c.steps * 8,
