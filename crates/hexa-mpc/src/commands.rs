@@ -413,6 +413,7 @@ fn export_qp(dir: &Path, k: usize, t: f64, mpc: &Mpc, out: &ControlOutput) -> Re
         "C": triplets_json(&qp.c, &qp.c_val), "lo": bound_json(&qp.lo), "hi": bound_json(&qp.hi),
         "status": out.stats.qp_status.map(|s| format!("{s:?}")),
         "first_move": plan_u.first().map(|u| u.as_slice().to_vec()),
+        "reference_thrusts": out.reference.thrusts.as_slice(),
         "solve_us": out.stats.solve_us,
     });
     Staged::write(dir, &format!("qp_{k:05}.json"), v.to_string().as_bytes())?.commit()?;
