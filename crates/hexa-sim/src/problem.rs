@@ -16,6 +16,9 @@ pub const MAX_DURATION: f64 = 3600.0;
 pub const MAX_PLANT_STEPS: f64 = 2.0e7;
 /// Longest MPC horizon accepted.
 pub const MAX_HORIZON: usize = 1000;
+/// Most MPC stage-steps (horizon × control steps) one run may take: about half an hour
+/// with Clarabel on this project's reference machine (~70 µs per stage-step).
+pub const MAX_STAGE_STEPS: f64 = 2.5e7;
 
 /// A problem-file error: `file:line: key: message`, one line.
 #[derive(Debug, Clone, PartialEq)]
@@ -736,6 +739,16 @@ fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
         return Err(src.err(
             &["controller", "horizon"],
             format!("{}: must be between 1 and {MAX_HORIZON}", c.horizon),
+        ));
+    }
+    let stage_steps = c.horizon as f64 * duration * rate;
+    if c.kind == ControllerKind::Mpc && stage_steps > MAX_STAGE_STEPS {
+        return Err(src.err(
+            &["controller", "horizon"],
+            format!(
+                "{} stages over {duration} s at {rate} Hz is {stage_steps:.2e} stage-steps, more than the limit of {MAX_STAGE_STEPS:.1e}",
+                c.horizon
+            ),
         ));
     }
     let w = &c.weights;

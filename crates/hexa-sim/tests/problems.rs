@@ -58,6 +58,7 @@ fn bad_cases() -> Vec<(
         ("rate not a multiple of dt", format!("{GOOD}\n[controller]\nrate = 33.0\n"), "controller.rate", Some(12), "whole number of plant steps"),
         ("horizon zero", format!("{GOOD}\n[controller]\nhorizon = 0\n"), "controller.horizon", Some(12), "between 1 and"),
         ("absurd horizon", format!("{GOOD}\n[controller]\nhorizon = 100000000\n"), "controller.horizon", Some(12), "between 1 and"),
+        ("hours of MPC work", GOOD.replace("duration = 2.0", "duration = 3000.0") + "\n[controller]\nhorizon = 900\n", "controller.horizon", Some(12), "stage-steps"),
         ("absurd duration", GOOD.replace("duration = 2.0", "duration = 1e9"), "sim.duration", Some(3), "limit"),
         ("too many plant steps", GOOD.replace("duration = 2.0", "duration = 3000.0\ndt = 1e-6"), "sim.dt", Some(4), "plant steps"),
         ("unknown kind", GOOD.replace("\"figure8\"", "\"figure9\""), "trajectory.kind", Some(6), "unknown variant"),
