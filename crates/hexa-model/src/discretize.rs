@@ -49,9 +49,8 @@ pub enum Discretiser {
     Exact,
     /// Taylor series of Γ with this many terms (`Ad` then carries one more).
     Series(usize),
-    /// Taylor series with as many terms as the bound `‖A h‖ᵏ / (k+1)! < tol` asks
-    /// (∞-norm), at most 20. The bound ignores A's near-nilpotency, so it overshoots
-    /// the terms really needed by two or three.
+    /// Taylor series with as many terms as the bound `‖(A h)ᵏ‖ / (k+1)! < tol` asks
+    /// (∞-norm, with `‖(Ah)ᵏ‖ ≤ ‖(Ah)²‖^⌊k/2⌋ ‖Ah‖^(k mod 2)`), at most 20.
     Adaptive { tol: f64 },
 }
 
@@ -65,15 +64,25 @@ impl Default for Discretiser {
 }
 
 /// Number of series terms the bound `‖M‖ᵏ / (k+1)! < tol` asks for.
-fn terms_for(norm: f64, tol: f64) -> usize {
-    let mut term = 1.0; // ‖M‖ᵏ / (k+1)! at k = 0
+/// Number of series terms for which the first omitted one is below `tol`, bounding
+/// `‖Mᵏ‖ ≤ ‖M²‖^⌊k/2⌋ ‖M‖^(k mod 2)`: for the nearly nilpotent A of this model (positions
+/// ← velocities ← attitude ← rates) `‖M²‖` is far below `‖M‖²`, and the plain bound
+/// `‖M‖ᵏ` would ask for two or three terms more than needed.
+fn terms_for(norm1: f64, norm2: f64, tol: f64) -> usize {
+    let mut factorial = 1.0;
     for k in 1..=20 {
-        term *= norm / (k + 1) as f64;
-        if term < tol {
+        factorial *= (k + 1) as f64;
+        let odd = if k % 2 == 1 { norm1 } else { 1.0 };
+        if norm2.powi((k / 2) as i32) * odd / factorial < tol {
             return k;
         }
     }
     20
+}
+
+/// ∞-norm (largest absolute row sum).
+fn norm_inf(m: &MatA) -> f64 {
+    m.row_iter().map(|r| r.abs().sum()).fold(0.0, f64::max)
 }
 
 const NA: usize = NX + NU + 1;
@@ -99,10 +108,7 @@ impl Discretiser {
                 let ah = j.A * h;
                 let terms = match self {
                     Self::Series(k) => k.max(1),
-                    Self::Adaptive { tol } => {
-                        let norm = ah.row_iter().map(|r| r.abs().sum()).fold(0.0, f64::max);
-                        terms_for(norm, tol)
-                    }
+                    Self::Adaptive { tol } => terms_for(norm_inf(&ah), norm_inf(&(ah * ah)), tol),
                     Self::Exact => unreachable!(),
                 };
                 let eye = MatA::identity();
