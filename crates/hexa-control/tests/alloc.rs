@@ -6,8 +6,10 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
+mod common;
+
 use hexa_control::*;
-use hexa_model::{Model, State};
+use hexa_model::State;
 use nalgebra::Vector3;
 
 struct Counting;
@@ -29,15 +31,7 @@ static GLOBAL: Counting = Counting;
 #[test]
 fn preparing_a_step_allocates_nothing() {
     let wind = Vector3::new(2.0, 0.0, 0.0);
-    let reference = Reference {
-        trajectory: Trajectory::Figure8 {
-            center: Vector3::new(0.0, 0.0, 5.0),
-            size: [3.0, 1.5],
-            period: 12.0,
-            yaw: 0.0,
-        },
-        flatness: Flatness::new(Model::default(), wind),
-    };
+    let reference = common::figure8_reference(wind);
     let mut cfg = MpcConfig::new(20, 0.02, Weights::interface_defaults());
     cfg.max_tilt = Some(0.5);
     cfg.max_slew = Some(200.0);

@@ -1,17 +1,11 @@
 //! The flatness map makes references that are trajectories of the model itself.
 
+mod common;
+
+use common::figure8;
 use hexa_control::{Flatness, Trajectory, Waypoints};
 use hexa_model::*;
 use nalgebra::Vector3;
-
-fn figure8(yaw: f64) -> Trajectory {
-    Trajectory::Figure8 {
-        center: Vector3::new(0.0, 0.0, 5.0),
-        size: [3.0, 1.5],
-        period: 12.0,
-        yaw,
-    }
-}
 
 fn trajectories() -> Vec<Trajectory> {
     vec![

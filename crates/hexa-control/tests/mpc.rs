@@ -1,6 +1,9 @@
 //! The MPC against independent references: the LQR's first move when no bound is active,
 //! KKT residuals computed from the QP data, and a freshly built solver.
 
+mod common;
+
+use common::figure8_reference;
 use hexa_control::*;
 use hexa_model::*;
 use hexa_qp::{kkt_residuals, ClarabelBackend, QpBackend, QpSettings};
@@ -13,18 +16,6 @@ fn hover_reference(psi: f64) -> Reference {
             yaw: psi,
         },
         flatness: Flatness::new(Model::default(), Vector3::zeros()),
-    }
-}
-
-fn figure8_reference(wind: Vector3<f64>) -> Reference {
-    Reference {
-        trajectory: Trajectory::Figure8 {
-            center: Vector3::new(0.0, 0.0, 5.0),
-            size: [3.0, 1.5],
-            period: 12.0,
-            yaw: 0.0,
-        },
-        flatness: Flatness::new(Model::default(), wind),
     }
 }
 

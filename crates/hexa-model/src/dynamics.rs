@@ -73,24 +73,30 @@ struct Trig {
 }
 
 impl Trig {
-    fn new(x: &State) -> Result<Self, ModelError> {
-        let (sf, cf) = x[PHI].sin_cos();
-        let (st, ct) = x[THETA].sin_cos();
-        let (ss, cs) = x[PSI].sin_cos();
-        if ct.abs() < GIMBAL_GUARD {
-            return Err(ModelError::GimbalLock {
-                theta: x[THETA],
-                cos_theta: ct,
-            });
-        }
-        Ok(Self {
+    fn from_euler(e: &Vector3<f64>) -> Self {
+        let (sf, cf) = e[0].sin_cos();
+        let (st, ct) = e[1].sin_cos();
+        let (ss, cs) = e[2].sin_cos();
+        Self {
             sf,
             cf,
             st,
             ct,
             ss,
             cs,
-        })
+        }
+    }
+
+    /// The state's attitude, refused at gimbal lock.
+    fn new(x: &State) -> Result<Self, ModelError> {
+        let t = Self::from_euler(&euler(x));
+        if t.ct.abs() < GIMBAL_GUARD {
+            return Err(ModelError::GimbalLock {
+                theta: x[THETA],
+                cos_theta: t.ct,
+            });
+        }
+        Ok(t)
     }
 
     fn rx(&self) -> Matrix3<f64> {
@@ -138,17 +144,7 @@ impl Trig {
 /// Body-to-inertial rotation `R = Rz(ψ) Ry(θ) Rx(φ)`.
 #[must_use]
 pub fn rotation(euler: &Vector3<f64>) -> Matrix3<f64> {
-    let (sf, cf) = euler[0].sin_cos();
-    let (st, ct) = euler[1].sin_cos();
-    let (ss, cs) = euler[2].sin_cos();
-    let t = Trig {
-        sf,
-        cf,
-        st,
-        ct,
-        ss,
-        cs,
-    };
+    let t = Trig::from_euler(euler);
     t.rz() * t.ry() * t.rx()
 }
 
