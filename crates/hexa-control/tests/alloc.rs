@@ -1,10 +1,11 @@
 //! The MPC's per-step work of our own (sampling the reference, 20 linearisations and
 //! discretisations, the terminal DARE, writing the QP values in place) allocates nothing:
-//! counted by a global allocator wrapper. The whole step allocates only what Clarabel's
-//! solve does itself.
+//! counted by a global allocator wrapper, per thread (tests run in parallel). The whole
+//! step allocates only what Clarabel's solve does itself, and nothing with the Riccati
+//! backend.
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
 mod common;
 
@@ -13,11 +14,17 @@ use hexa_model::State;
 use nalgebra::Vector3;
 
 struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    static ALLOCS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn allocations() -> usize {
+    ALLOCS.with(Cell::get)
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        ALLOCS.with(|c| c.set(c.get() + 1));
         unsafe { System.alloc(l) }
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
@@ -43,24 +50,64 @@ fn preparing_a_step_allocates_nothing() {
     for k in 0..3 {
         mpc.step(k as f64 * 0.02, &x).unwrap();
     }
-    let before = ALLOCS.load(Ordering::Relaxed);
+    let before = allocations();
     for k in 3..13 {
         mpc.prepare(k as f64 * 0.02, &x).unwrap();
     }
-    let prepare_allocs = ALLOCS.load(Ordering::Relaxed) - before;
+    let prepare_allocs = allocations() - before;
     assert_eq!(
         prepare_allocs, 0,
         "prepare allocated {prepare_allocs} times in 10 steps"
     );
-    let before = ALLOCS.load(Ordering::Relaxed);
+    let before = allocations();
     for k in 13..23 {
         mpc.step(k as f64 * 0.02, &x).unwrap();
     }
-    let step_allocs = ALLOCS.load(Ordering::Relaxed) - before;
+    let step_allocs = allocations() - before;
     // Clarabel 0.11's solve() allocates once per call (measured on a two-variable QP:
     // update 0, solve 1); nothing else in the step may.
     assert!(
         step_allocs <= 10,
         "{step_allocs} allocations in 10 whole steps"
     );
+}
+
+/// The Riccati backend allocates nothing in a whole step, on the active-set path (small
+/// offset) and through the interior point (a large offset saturates rotors).
+#[test]
+fn riccati_steps_allocate_nothing() {
+    let wind = Vector3::new(2.0, 0.0, 0.0);
+    let reference = common::figure8_reference(wind);
+    let mut cfg = MpcConfig::new(20, 0.02, Weights::interface_defaults());
+    cfg.max_tilt = Some(0.5);
+    cfg.solver = SolverKind::Riccati;
+    cfg.qp = SolverKind::Riccati.default_settings();
+    for offset in [0.1, 3.0] {
+        let mut mpc = Mpc::new(reference.clone(), cfg.clone()).unwrap();
+        mpc.set_wind(wind);
+        let mut x: State = reference.at(0.0).x;
+        x[0] += offset;
+        for k in 0..3 {
+            mpc.step(k as f64 * 0.02, &x).unwrap();
+        }
+        let before = allocations();
+        let mut most_iterations = 0;
+        for k in 3..13 {
+            let out = mpc.step(k as f64 * 0.02, &x).unwrap();
+            assert!(out.stats.fallback.is_none());
+            most_iterations = most_iterations.max(out.stats.iterations);
+        }
+        let allocs = allocations() - before;
+        assert_eq!(
+            allocs, 0,
+            "offset {offset}: {allocs} allocations in 10 steps"
+        );
+        // The paths the doc names were the ones taken (the active-set step reports its
+        // guesses, at most 3; the interior point its iterations).
+        assert_eq!(
+            most_iterations > 3,
+            offset > 1.0,
+            "offset {offset}: {most_iterations}"
+        );
+    }
 }

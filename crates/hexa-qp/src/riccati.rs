@@ -14,6 +14,15 @@
 //! A variable whose bounds coincide (a failed rotor) is fixed at that value and taken out
 //! of the Newton systems, rather than squeezed between two barriers.
 //!
+//! Before the interior point runs, an exact active-set step is tried: guess which input
+//! bounds are active (those the warm start sits on; none without one), fix those inputs at
+//! their bounds, solve the remaining equality-constrained LQ problem with one Riccati
+//! recursion, and accept it only if it satisfies every KKT condition (all bounds hold,
+//! every fixed input's multiplier has the right sign). Otherwise the guess is corrected
+//! (violated bounds added, wrongly signed ones dropped) a few times, then the interior
+//! point solves from the warm start. In MPC the active set changes rarely from one step to
+//! the next, so most steps cost one recursion instead of five or more iterations.
+//!
 //! Each iteration eliminates slacks and multipliers, leaving an equality-constrained LQ
 //! problem with the barrier Hessian on the diagonal; the Riccati factorisation is done once
 //! per iteration and its back-substitution twice (predictor and corrector). Cost per
@@ -86,8 +95,17 @@ pub struct RiccatiBackend<const NX: usize, const NU: usize> {
     qv: Vec<Vx<NX>>,
     rv: Vec<Vx<NU>>,
     ineq: Vec<Ineq>,
-    /// Fixed inputs (coinciding bounds) and their values.
+    /// Fixed inputs and their values: those the QP fixes (coinciding bounds, `fixed_qp`)
+    /// and, during the active-set step, those guessed at a bound.
     fixed: Vec<[Option<f64>; NU]>,
+    fixed_qp: Vec<[Option<f64>; NU]>,
+    /// Active-set guess per input bound (same order as `ineq`), and how many guesses to
+    /// try before the interior point.
+    guess: Vec<bool>,
+    guess_attempts: u32,
+    by_active_set: bool,
+    /// The inputs of the warm start, if one was given for this solve.
+    warm_u: Vec<Vx<NU>>,
     // Iterate.
     u: Vec<Vx<NU>>,
     x: Vec<Vx<NX>>,
@@ -136,6 +154,13 @@ pub struct RiccatiBackend<const NX: usize, const NU: usize> {
     warm: bool,
     /// Largest barrier weight λ/s of the current factorisation.
     max_weight: f64,
+    // The best interior-point iterate so far and its score (see `interior_point`).
+    best_score: f64,
+    best_u: Vec<Vx<NU>>,
+    best_x: Vec<Vx<NX>>,
+    best_y: Vec<Vx<NX>>,
+    best_s: Vec<f64>,
+    best_l: Vec<f64>,
 }
 
 impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
@@ -219,6 +244,11 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
             rv: zu(),
             ineq: Vec::with_capacity(m_max),
             fixed: vec![[None; NU]; n],
+            fixed_qp: vec![[None; NU]; n],
+            guess: Vec::with_capacity(m_max),
+            guess_attempts: 3,
+            by_active_set: false,
+            warm_u: zu(),
             u: zu(),
             x: zx(),
             y: zx(),
@@ -261,8 +291,28 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
             y_in: vec![0.0; qp.c.nrows],
             warm: false,
             max_weight: 0.0,
+            best_score: f64::INFINITY,
+            best_u: zu(),
+            best_x: zx(),
+            best_y: zx(),
+            best_s: Vec::with_capacity(m_max),
+            best_l: Vec::with_capacity(m_max),
         }
         .with_values(qp)?)
+    }
+
+    /// How many active-set guesses to try before the interior point (default 3; 0 runs
+    /// the interior point alone).
+    #[must_use]
+    pub fn with_guess_attempts(mut self, attempts: u32) -> Self {
+        self.guess_attempts = attempts;
+        self
+    }
+
+    /// Whether the last solve was settled by the active-set step (else the interior point).
+    #[must_use]
+    pub fn solved_by_active_set(&self) -> bool {
+        self.by_active_set
     }
 
     fn with_values(mut self, qp: &Qp) -> Result<Self, QpError> {
@@ -590,13 +640,12 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
     /// with fixed inputs at their values and slacks pushed inside.
     fn initialise(&mut self) {
         let n = self.n;
-        if !self.warm {
-            for k in 0..n {
-                self.u[k] = Vx::zeros();
-            }
-            for k in 0..=n {
-                self.x[k] = Vx::zeros();
-            }
+        for k in 0..n {
+            self.u[k] = if self.warm {
+                self.warm_u[k]
+            } else {
+                Vx::zeros()
+            };
         }
         for k in 0..n {
             for i in 0..NU {
@@ -644,11 +693,9 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
             v.clear();
             v.resize(m, 0.0);
         }
-        self.warm = false;
     }
 
     fn run(&mut self) -> (QpStatus, u32) {
-        self.initialise();
         let tol = self.settings.eps_abs.max(1e-14);
         let mut scale = 1.0;
         for k in 0..self.n {
@@ -657,37 +704,165 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
         for e in &self.ineq {
             scale = scale.max(e.h.abs());
         }
-        let m = self.ineq.len().max(1) as f64;
-        let mut reduced = false;
-        let stalled = |reduced: bool| {
-            if reduced {
-                QpStatus::AlmostSolved
-            } else {
-                QpStatus::NumericalError
+        let attempt = self.active_set_step(tol, scale);
+        self.by_active_set = attempt.is_some();
+        let result = match attempt {
+            Some(attempts) => (QpStatus::Solved, attempts),
+            None => {
+                self.fixed.copy_from_slice(&self.fixed_qp);
+                self.interior_point(tol, scale)
             }
         };
+        self.warm = false;
+        result
+    }
+
+    /// The value of the variable a bound acts on.
+    fn value(&self, var: Var) -> f64 {
+        match var {
+            Var::U(k, i) => self.u[k][i],
+            Var::X(k, i) => self.x[k][i],
+        }
+    }
+
+    /// (R u + r − Bᵀ y)_i at stage k: what a bound multiplier on u_k,i must balance.
+    fn input_stationarity(&self, k: usize, i: usize) -> f64 {
+        self.r[k].row(i).dot(&self.u[k].transpose()) + self.rv[k][i]
+            - self.b[k].column(i).dot(&self.y[k])
+    }
+
+    /// The exact active-set step of the module docs. Returns the number of recursions
+    /// spent if a guess passed every KKT check (iterate, slacks and multipliers set), or
+    /// `None` to hand over to the interior point.
+    fn active_set_step(&mut self, tol: f64, scale: f64) -> Option<u32> {
+        if self.guess_attempts == 0 {
+            return None;
+        }
+        let n = self.n;
+        self.guess.clear();
+        for e in &self.ineq {
+            let on = match e.var {
+                Var::U(k, i) if self.warm => {
+                    (e.g * self.warm_u[k][i] - e.h).abs() <= 1e-6 * (1.0 + e.h.abs())
+                }
+                _ => false,
+            };
+            self.guess.push(on);
+        }
+        // The bounds leave the Newton system while the guessed ones are fixed inputs.
+        let ineq = std::mem::take(&mut self.ineq);
+        let mut accepted = None;
+        for attempt in 1..=self.guess_attempts {
+            self.fixed.copy_from_slice(&self.fixed_qp);
+            for (e, &on) in ineq.iter().zip(&self.guess) {
+                if let (Var::U(k, i), true) = (e.var, on) {
+                    self.fixed[k][i] = Some(e.h / e.g);
+                }
+            }
+            // One Newton step from a point with the fixed values and the dynamics
+            // satisfied solves the equality-constrained problem exactly.
+            for k in 0..n {
+                self.u[k] = Vx::from_fn(|i, _| self.fixed[k][i].unwrap_or(0.0));
+                let ax = if k > 0 {
+                    self.a[k] * self.x[k]
+                } else {
+                    Vx::zeros()
+                };
+                self.x[k + 1] = ax + self.b[k] * self.u[k] + self.c[k];
+            }
+            for k in 0..=n {
+                self.y[k] = Vx::zeros();
+            }
+            self.residuals();
+            if self.factor().is_err() {
+                break;
+            }
+            self.solve_step();
+            for k in 0..n {
+                self.u[k] += self.du[k];
+                self.x[k + 1] += self.dx[k + 1];
+                self.y[k] += self.dy[k];
+            }
+            let (rd, re, _, _, dual_scale) = self.residuals();
+            if !(rd <= tol * (1.0 + dual_scale) && re <= tol * scale) {
+                break;
+            }
+            let (mut changed, mut hopeless) = (false, false);
+            for (j, e) in ineq.iter().enumerate() {
+                let violated = e.g * self.value(e.var) - e.h > tol * scale;
+                match (e.var, self.guess[j]) {
+                    (Var::U(k, i), true) => {
+                        // Violated while guessed: the other side of the same input holds
+                        // it (crossed bounds), which no guess can mend.
+                        hopeless |= violated;
+                        if -self.input_stationarity(k, i) / e.g < -tol * (1.0 + dual_scale) {
+                            self.guess[j] = false;
+                            changed = true;
+                        }
+                    }
+                    (Var::U(..), false) if violated => {
+                        self.guess[j] = true;
+                        changed = true;
+                    }
+                    // A state bound cannot be fixed here: the interior point's job.
+                    (Var::X(..), _) => hopeless |= violated,
+                    _ => {}
+                }
+            }
+            if hopeless {
+                break;
+            }
+            if !changed {
+                accepted = Some(attempt);
+                break;
+            }
+        }
+        self.ineq = ineq;
+        let attempts = accepted?;
+        self.s.clear();
+        self.lam.clear();
+        for (j, e) in self.ineq.iter().enumerate() {
+            self.s.push((e.h - e.g * self.value(e.var)).max(0.0));
+            self.lam.push(match (e.var, self.guess[j]) {
+                (Var::U(k, i), true) => (-self.input_stationarity(k, i) / e.g).max(0.0),
+                _ => 0.0,
+            });
+        }
+        Some(attempts)
+    }
+
+    fn interior_point(&mut self, tol: f64, scale: f64) -> (QpStatus, u32) {
+        self.initialise();
+        let m = self.ineq.len().max(1) as f64;
+        // The best iterate so far, by its worst residual in units of its tolerance: near
+        // the end, barrier weights of 1e12 and more can make the last iterates worse than
+        // an earlier one, which is then the answer (at reduced accuracy, if within 1e3).
+        self.best_score = f64::INFINITY;
+        let mut status = QpStatus::MaxIterations;
+        let mut iterations = self.settings.max_iter;
         for it in 0..self.settings.max_iter {
             let (rd, re, ri, mu, dual_scale) = self.residuals();
             if ![rd, re, ri, mu].iter().all(|v| v.is_finite()) {
-                return (QpStatus::NumericalError, it);
+                (status, iterations) = (QpStatus::NumericalError, it);
+                break;
             }
             // Primal residuals relative to the data (b, bounds), the dual one relative to
             // the terms it sums (as Clarabel does), complementarity to the data.
             // μ two orders below the residuals: with weakly weighted inputs the first moves
             // are the least determined part of the answer, and they follow μ most.
-            let within = |t: f64| {
-                rd <= t * (1.0 + dual_scale)
-                    && re <= t * scale
-                    && ri <= t * scale
-                    && mu <= 1e-2 * t * scale
-            };
-            if within(tol) {
+            let score = f64::max(
+                (rd / (1.0 + dual_scale)).max(re / scale).max(ri / scale),
+                mu / (1e-2 * scale),
+            ) / tol;
+            if score <= 1.0 {
                 return (QpStatus::Solved, it);
             }
-            // Reduced accuracy, reported as such if the iteration stalls or runs out.
-            reduced = within(1e3 * tol);
+            if score < self.best_score {
+                self.save_best(score);
+            }
             if self.factor().is_err() {
-                return (stalled(reduced), it);
+                (status, iterations) = (QpStatus::NumericalError, it);
+                break;
             }
             // Predictor (affine scaling).
             for j in 0..self.ineq.len() {
@@ -732,17 +907,34 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
                 self.lam[j] += alpha * self.dlam[j];
             }
             if alpha < 1e-10 {
-                return (stalled(reduced), it + 1);
+                (status, iterations) = (QpStatus::NumericalError, it + 1);
+                break;
             }
         }
-        (
-            if reduced {
-                QpStatus::AlmostSolved
-            } else {
-                QpStatus::MaxIterations
-            },
-            self.settings.max_iter,
-        )
+        if self.best_score <= 1e3 {
+            self.restore_best();
+            status = QpStatus::AlmostSolved;
+        }
+        (status, iterations)
+    }
+
+    fn save_best(&mut self, score: f64) {
+        self.best_score = score;
+        self.best_u.copy_from_slice(&self.u);
+        self.best_x.copy_from_slice(&self.x);
+        self.best_y.copy_from_slice(&self.y);
+        self.best_s.clear();
+        self.best_s.extend_from_slice(&self.s);
+        self.best_l.clear();
+        self.best_l.extend_from_slice(&self.lam);
+    }
+
+    fn restore_best(&mut self) {
+        self.u.copy_from_slice(&self.best_u);
+        self.x.copy_from_slice(&self.best_x);
+        self.y.copy_from_slice(&self.best_y);
+        self.s.copy_from_slice(&self.best_s);
+        self.lam.copy_from_slice(&self.best_l);
     }
 }
 
@@ -798,7 +990,7 @@ impl<const NX: usize, const NU: usize> QpBackend for RiccatiBackend<NX, NU> {
         }
         // Bounds: coinciding bounds on an input fix it; every other finite side is an
         // inequality.
-        for f in &mut self.fixed {
+        for f in &mut self.fixed_qp {
             *f = [None; NU];
         }
         for (k, &cv) in qp.c_val.iter().enumerate() {
@@ -814,7 +1006,7 @@ impl<const NX: usize, const NU: usize> QpBackend for RiccatiBackend<NX, NU> {
                 )));
             }
             if let (Var::U(stage, i), true) = (var, (hi - lo).abs() <= 1e-12 * (1.0 + hi.abs())) {
-                self.fixed[stage][i] = Some(0.5 * (lo + hi) / a);
+                self.fixed_qp[stage][i] = Some(0.5 * (lo + hi) / a);
                 continue;
             }
             if hi.is_finite() {
@@ -845,7 +1037,7 @@ impl<const NX: usize, const NU: usize> QpBackend for RiccatiBackend<NX, NU> {
         }
         for k in 0..self.n {
             let base = k * self.nstage;
-            self.u[k] = Vx::from_column_slice(&z[base..base + NU]);
+            self.warm_u[k] = Vx::from_column_slice(&z[base..base + NU]);
         }
         self.warm = true;
     }
@@ -869,10 +1061,7 @@ impl<const NX: usize, const NU: usize> QpBackend for RiccatiBackend<NX, NU> {
         for (k, c) in self.c_vars.iter().enumerate() {
             if let (Var::U(stage, i), a) = *c {
                 if self.fixed[stage][i].is_some() {
-                    let row_resid = self.r[stage].row(i).dot(&self.u[stage].transpose())
-                        + self.rv[stage][i]
-                        - self.b[stage].column(i).dot(&self.y[stage]);
-                    self.y_in[self.c_rows[k]] = -row_resid / a;
+                    self.y_in[self.c_rows[k]] = -self.input_stationarity(stage, i) / a;
                 }
             }
         }

@@ -148,6 +148,67 @@ fn riccati_matches_clarabel_and_satisfies_kkt() {
     eprintln!("worst relative difference {worst:e}; {infeasible} infeasible cases");
 }
 
+/// The exact active-set step against the interior point alone: warm-started at the
+/// answer it must settle in one recursion where the active set is one of input bounds;
+/// from a wrong or no warm start it may take a few guesses or hand over; whenever it
+/// claims the answer, the answer is the interior point's and passes KKT.
+#[test]
+fn active_set_step_agrees_with_interior_point() {
+    let mut r = ChaCha8Rng::seed_from_u64(17);
+    let (mut by_guess, mut first_time, mut feasible) = (0, 0, 0);
+    let mut worst: f64 = 0.0;
+    for case in 0..40 {
+        let n = [1, 3, 8, 20][case % 4];
+        let qp = ocp(&mut r, n, case % 3 == 0);
+        let layout = OcpLayout { horizon: n };
+        let mut ipm = RiccatiBackend::<NX, NU>::new(&qp, layout, &tight())
+            .unwrap()
+            .with_guess_attempts(0);
+        let reference = ipm.solve();
+        if reference.status != QpStatus::Solved {
+            continue;
+        }
+        feasible += 1;
+        let z_ipm = reference.x.to_vec();
+        let obj_ipm = reference.objective;
+        let wrong: Vec<f64> = z_ipm
+            .iter()
+            .map(|v| v + r.random_range(-0.3..0.3))
+            .collect();
+        for (warm, exact_start) in [(Some(&z_ipm), true), (Some(&wrong), false), (None, false)] {
+            let mut fast = RiccatiBackend::<NX, NU>::new(&qp, layout, &tight()).unwrap();
+            if let Some(z) = warm {
+                fast.warm_start(z);
+            }
+            let res = fast.solve();
+            assert_eq!(res.status, QpStatus::Solved, "case {case}");
+            let kkt = kkt_residuals(&qp, res.x, res.y_eq, res.y_in);
+            assert!(kkt.max() < 1e-7, "case {case}: {kkt:?}");
+            for (a, b) in res.x.iter().zip(&z_ipm) {
+                worst = worst.max((a - b).abs() / (1.0 + b.abs()));
+            }
+            assert!((res.objective - obj_ipm).abs() <= 1e-8 * (1.0 + obj_ipm.abs()));
+            let iterations = res.iterations;
+            if fast.solved_by_active_set() {
+                by_guess += 1;
+                first_time += usize::from(exact_start && iterations == 1);
+            }
+        }
+    }
+    assert!(feasible >= 30, "only {feasible} feasible cases");
+    // Warm-started at the answer, the guess is right unless a state bound is active.
+    assert!(
+        first_time * 2 >= feasible,
+        "the exact warm start settled only {first_time} of {feasible} in one recursion"
+    );
+    assert!(worst < 1e-6, "worst relative difference {worst:e}");
+    eprintln!(
+        "{by_guess} of {} solves by the active-set step ({first_time} of {feasible} at once \
+         from the answer); worst difference {worst:e}",
+        3 * feasible
+    );
+}
+
 #[test]
 fn infeasible_bounds_are_not_reported_solved() {
     let mut r = ChaCha8Rng::seed_from_u64(5);

@@ -1,15 +1,17 @@
-//! At every control step of every MPC problem in problems/ (first second of each), the
-//! QP the MPC built is solved again by the Riccati backend and by Clarabel, both at tight
-//! tolerance: where both reach full accuracy, first moves agree within 1e-6 relative and
-//! objectives within 1e-8 relative; the Riccati answer always passes KKT residuals
-//! computed from the data.
+//! At every control step of every MPC problem in problems/ (first second of each), flown
+//! by the Riccati backend (warm-started, as in `track`), the QP the MPC built is solved
+//! again by Clarabel and by fresh Riccati backends (with the active-set step, and by the
+//! interior point alone), all at tight tolerance: where both reach full accuracy, first
+//! moves agree within 1e-6 relative and objectives within 1e-8 relative; every Riccati
+//! answer passes KKT residuals computed from the data; the command the closed loop flew
+//! is Clarabel's first move.
 
 use std::path::PathBuf;
 
-use hexa_control::{Inspected, Mpc};
+use hexa_control::{ControlOutput, Controller, Inspected, Mpc, SolverKind};
 use hexa_model::{NU, NX};
 use hexa_qp::{
-    kkt_residuals, ClarabelBackend, OcpLayout, QpBackend, QpSettings, QpStatus, RiccatiBackend,
+    kkt_residuals, ClarabelBackend, OcpLayout, Qp, QpBackend, QpSettings, QpStatus, RiccatiBackend,
 };
 use hexa_sim::problem::ControllerKind;
 
@@ -18,28 +20,36 @@ use hexa_sim::problem::ControllerKind;
 struct Tally {
     worst_move: f64,
     worst_obj: f64,
+    /// Worst difference between the command flown and Clarabel's first move.
+    worst_flown: f64,
     compared: usize,
     steps: usize,
+    /// Steps the fresh backend solved by its active-set step.
+    active_set: usize,
 }
 
-/// Solves the QP `mpc` just solved again with both backends at tight tolerance.
-fn check_step(mpc: &Mpc, t: f64, horizon: usize, tally: &mut Tally) {
-    let qp = mpc.qp().clone();
-    let ric_s = QpSettings {
+fn ric_settings() -> QpSettings {
+    QpSettings {
         eps_abs: 1e-10,
         eps_rel: 1e-10,
         max_iter: 100,
         ..QpSettings::default()
-    };
-    let cl_s = QpSettings {
-        eps_abs: 1e-12,
-        eps_rel: 1e-12,
-        max_iter: 200,
-        ..QpSettings::default()
-    };
-    let mut ric = RiccatiBackend::<NX, NU>::new(&qp, OcpLayout { horizon }, &ric_s).unwrap();
+    }
+}
+
+/// Solves `qp` with a fresh Riccati backend and checks its answer's KKT residuals;
+/// returns (first move, objective, fully solved, by the active-set step).
+fn riccati_answer(qp: &Qp, horizon: usize, attempts: u32, t: f64) -> (Vec<f64>, f64, bool, bool) {
+    let mut ric = RiccatiBackend::<NX, NU>::new(qp, OcpLayout { horizon }, &ric_settings())
+        .unwrap()
+        .with_guess_attempts(attempts);
     let rr = ric.solve();
-    assert!(rr.status.is_usable(), "t = {t}: riccati {:?}", rr.status);
+    assert!(
+        rr.status.is_usable(),
+        "t = {t}: riccati {:?} after {} (attempts {attempts})",
+        rr.status,
+        rr.iterations
+    );
     let kkt = kkt_residuals(&qp, rr.x, rr.y_eq, rr.y_in);
     // Stationarity sums terms as large as the multipliers: judge it relative to them.
     let ymax = rr
@@ -61,32 +71,57 @@ fn check_step(mpc: &Mpc, t: f64, horizon: usize, tally: &mut Tally) {
         rr.iterations
     );
     assert!(kkt.complementarity < 1e-6, "t = {t}: {kkt:?}");
-    let (rmove, robj, rfull) = (
+    let answer = (
         rr.x[..NU].to_vec(),
         rr.objective,
         rr.status == QpStatus::Solved,
     );
+    (answer.0, answer.1, answer.2, ric.solved_by_active_set())
+}
+
+/// Solves the QP `mpc` just solved again with Clarabel and fresh Riccati backends at
+/// tight tolerance, and compares the command flown (`out`) with Clarabel's first move.
+fn check_step(mpc: &Mpc, out: &ControlOutput, horizon: usize, tally: &mut Tally) {
+    let (qp, t) = (mpc.qp().clone(), out.t);
+    let cl_s = QpSettings {
+        eps_abs: 1e-12,
+        eps_rel: 1e-12,
+        max_iter: 200,
+        ..QpSettings::default()
+    };
     let mut cl = ClarabelBackend::new(&qp, &cl_s).unwrap();
     let cr = cl.solve();
-    if rfull && cr.status == QpStatus::Solved {
-        for i in 0..NU {
-            tally.worst_move = tally
-                .worst_move
-                .max((rmove[i] - cr.x[i]).abs() / (1.0 + cr.x[i].abs()));
+    for attempts in [0, 3] {
+        let (rmove, robj, rfull, by_active_set) = riccati_answer(&qp, horizon, attempts, t);
+        tally.active_set += usize::from(by_active_set);
+        if rfull && cr.status == QpStatus::Solved {
+            for i in 0..NU {
+                tally.worst_move = tally
+                    .worst_move
+                    .max((rmove[i] - cr.x[i]).abs() / (1.0 + cr.x[i].abs()));
+            }
+            tally.worst_obj = tally
+                .worst_obj
+                .max((robj - cr.objective).abs() / (1.0 + cr.objective.abs()));
+            tally.compared += 1;
+        } else if cr.status != QpStatus::Solved {
+            assert!(
+                robj <= cr.objective + 1e-8 * robj.abs(),
+                "t = {t}: {robj} vs {:?} {}",
+                cr.status,
+                cr.objective
+            );
         }
-        tally.worst_obj = tally
-            .worst_obj
-            .max((robj - cr.objective).abs() / (1.0 + cr.objective.abs()));
-        tally.compared += 1;
-    } else if cr.status != QpStatus::Solved {
-        assert!(
-            robj <= cr.objective + 1e-8 * robj.abs(),
-            "t = {t}: {robj} vs {:?} {}",
-            cr.status,
-            cr.objective
-        );
+        tally.steps += 1;
     }
-    tally.steps += 1;
+    if cr.status == QpStatus::Solved && out.stats.fallback.is_none() {
+        for i in 0..NU {
+            let clarabel = out.reference.thrusts[i] + cr.x[i];
+            tally.worst_flown = tally
+                .worst_flown
+                .max((out.thrusts[i] - clarabel).abs() / (1.0 + clarabel.abs()));
+        }
+    }
 }
 
 #[test]
@@ -113,10 +148,13 @@ fn riccati_agrees_with_clarabel_on_every_problem() {
         }
         p.sim.duration = 1.0;
         let horizon = p.controller.horizon;
+        let mut cfg = hexa_sim::mpc_config(&p);
+        cfg.solver = SolverKind::Riccati;
+        cfg.qp = ric_settings();
+        let mut flown = Mpc::new(hexa_sim::reference(&p), cfg).unwrap();
+        flown.set_wind(p.disturbance.wind_e);
         let mut c = Tally::default();
-        let mut mpc = Inspected::new(hexa_sim::build_mpc(&p).unwrap(), |mpc, out| {
-            check_step(mpc, out.t, horizon, &mut c)
-        });
+        let mut mpc = Inspected::new(flown, |mpc, out| check_step(mpc, out, horizon, &mut c));
         let out = hexa_sim::run_with(&p, &mut mpc, &mut |_, _| {}).unwrap();
         drop(mpc);
         assert!(!out.summary.diverged, "{}", p.name);
@@ -139,9 +177,16 @@ fn riccati_agrees_with_clarabel_on_every_problem() {
             p.name,
             c.worst_obj
         );
+        assert!(
+            c.worst_flown < 1e-6,
+            "{}: the command flown differs from Clarabel's by {:e}",
+            p.name,
+            c.worst_flown
+        );
         eprintln!(
-            "{}: {} steps, {} compared, worst move {:.1e}, worst objective {:.1e}",
-            p.name, c.steps, c.compared, c.worst_move, c.worst_obj
+            "{}: {} solves ({} by the active-set step), {} compared, worst move {:.1e}, \
+             worst objective {:.1e}, worst flown {:.1e}",
+            p.name, c.steps, c.active_set, c.compared, c.worst_move, c.worst_obj, c.worst_flown
         );
         problems += 1;
     }
