@@ -13,6 +13,16 @@
 //! `Ad = I + A Γ`. At the control periods used (h ≤ 0.05 s) `‖A h‖` is small and A is
 //! nearly nilpotent (positions ← velocities ← attitude ← rates), so a handful of terms
 //! meets round-off; the tests measure the gap against the exact form.
+//!
+//! Nothing in the dynamics depends on position, so A's position columns are zero and
+//! with z = (velocity, attitude, rates), `A = [[0, A_pz], [0, A_zz]]`. The series then runs
+//! on the 9 × 9 block `M = A_zz h` alone (less than half the work of 12 × 12 products):
+//! ```text
+//! Ad = [[I, h A_pz φ₁], [0, I + M φ₁]],   Γ = [[h I, h² A_pz φ₂], [0, h φ₁]],
+//! φ₁ = Σ Mᵏ/(k+1)! = I + M φ₂,   φ₂ = Σ Mᵏ/(k+2)!
+//! ```
+//! truncated where the full series would be; a Jacobian with a non-zero position
+//! column takes the full 12 × 12 series.
 
 use nalgebra::SMatrix;
 
@@ -86,6 +96,61 @@ fn norm_inf(m: &MatA) -> f64 {
 }
 
 const NA: usize = NX + NU + 1;
+/// Positions lead the state; z is the rest.
+const NP: usize = 3;
+const NZ: usize = NX - NP;
+type MatZ = SMatrix<f64, NZ, NZ>;
+
+/// ∞-norm (largest absolute row sum) of the z block.
+fn norm_inf_z(m: &MatZ) -> f64 {
+    m.row_iter().map(|r| r.abs().sum()).fold(0.0, f64::max)
+}
+
+/// Whether no state derivative depends on position.
+fn position_free(a: &MatA) -> bool {
+    a.fixed_columns::<NP>(0).iter().all(|&v| v == 0.0)
+}
+
+/// The series ZOH on the z block (module docs), `terms` as in the full series.
+fn series_position_free(j: &Jacobians, h: f64, terms: usize) -> DiscreteLinearisation {
+    let m: MatZ = j.A.fixed_view::<NZ, NZ>(NP, NP) * h;
+    let a_pz = j.A.fixed_view::<NP, NZ>(0, NP);
+    let eye = MatZ::identity();
+    // φ₂ with terms − 1 terms by Horner: ½ (I + M/3 (I + M/4 (… (I + M/terms)))).
+    let phi2 = if terms < 2 {
+        MatZ::zeros()
+    } else {
+        let mut g = eye;
+        for k in (3..=terms).rev() {
+            g = eye + m * g * (1.0 / k as f64);
+        }
+        g * 0.5
+    };
+    let phi1 = eye + m * phi2;
+    let gamma_zz = phi1 * h;
+    let gamma_pz = a_pz * phi2 * (h * h);
+    let (b_p, b_z) = (j.B.fixed_rows::<NP>(0), j.B.fixed_rows::<NZ>(NP));
+    let (f_p, f_z) = (j.f.fixed_rows::<NP>(0), j.f.fixed_rows::<NZ>(NP));
+    let mut ad = MatA::identity();
+    ad.fixed_view_mut::<NP, NZ>(0, NP)
+        .copy_from(&(a_pz * phi1 * h));
+    ad.fixed_view_mut::<NZ, NZ>(NP, NP)
+        .copy_from(&(eye + m * phi1));
+    let mut bd = MatB::zeros();
+    bd.fixed_rows_mut::<NP>(0)
+        .copy_from(&(b_p * h + gamma_pz * b_z));
+    bd.fixed_rows_mut::<NZ>(NP).copy_from(&(gamma_zz * b_z));
+    let mut drift = State::zeros();
+    drift
+        .fixed_rows_mut::<NP>(0)
+        .copy_from(&(f_p * h + gamma_pz * f_z));
+    drift.fixed_rows_mut::<NZ>(NP).copy_from(&(gamma_zz * f_z));
+    DiscreteLinearisation {
+        Ad: ad,
+        Bd: bd,
+        drift,
+    }
+}
 
 impl Discretiser {
     /// Discretises `j` over the hold period `h`, s.
@@ -103,6 +168,12 @@ impl Discretiser {
                     Bd: e.fixed_view::<NX, NU>(0, NX).into_owned(),
                     drift: e.fixed_view::<NX, 1>(0, NX + NU).into_owned(),
                 }
+            }
+            Self::Series(k) if position_free(&j.A) => series_position_free(j, h, k.max(1)),
+            Self::Adaptive { tol } if position_free(&j.A) => {
+                let m: MatZ = j.A.fixed_view::<NZ, NZ>(NP, NP) * h;
+                let terms = terms_for(norm_inf_z(&m), norm_inf_z(&(m * m)), tol);
+                series_position_free(j, h, terms)
             }
             Self::Series(_) | Self::Adaptive { .. } => {
                 let ah = j.A * h;

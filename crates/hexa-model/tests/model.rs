@@ -364,6 +364,42 @@ fn series_zoh_is_far_below_qp_tolerance() {
     assert!((s2.Ad - e.Ad).amax() > 1e-6);
 }
 
+/// The series runs on the 9 × 9 block when A's position columns are zero (as this model's
+/// always are) and on the full matrix otherwise: both against the exact exponential.
+#[test]
+fn series_zoh_with_and_without_position_dependence() {
+    let m = quad_drag_model();
+    let mut r = rng();
+    let rel = |a: &DiscreteLinearisation, b: &DiscreteLinearisation| {
+        let d = |x: f64, y: f64| (x - y).abs() / (1.0 + y.abs());
+        let ad = a.Ad.iter().zip(b.Ad.iter()).map(|(x, y)| d(*x, *y));
+        let bd = a.Bd.iter().zip(b.Bd.iter()).map(|(x, y)| d(*x, *y));
+        let dr = a.drift.iter().zip(b.drift.iter()).map(|(x, y)| d(*x, *y));
+        ad.chain(bd).chain(dr).fold(0.0, f64::max)
+    };
+    for _ in 0..20 {
+        let (x, t, d) = random_point(&mut r, &m);
+        let mut j = m.jacobians(&x, &t, &d).unwrap();
+        assert!(j.A.columns(0, 3).iter().all(|&v| v == 0.0));
+        let h = 0.02;
+        let block = rel(
+            &Discretiser::default().discretise(&j, h),
+            &Discretiser::Exact.discretise(&j, h),
+        );
+        // Couple the velocity to the position, as terrain-following drag might.
+        j.A[(3, 0)] = 0.8;
+        j.A[(11, 2)] = -0.5;
+        let full = rel(
+            &Discretiser::default().discretise(&j, h),
+            &Discretiser::Exact.discretise(&j, h),
+        );
+        assert!(
+            block < 1e-11 && full < 1e-11,
+            "block {block:e}, full {full:e}"
+        );
+    }
+}
+
 #[test]
 fn bad_vehicle_values_are_refused_with_their_key() {
     let bad = [
