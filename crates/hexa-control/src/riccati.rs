@@ -66,8 +66,9 @@ where
         let lu = w.lu();
         let winv_a = lu.solve(&ak).ok_or(RiccatiError::Singular)?;
         let winv_g = lu.solve(&g).ok_or(RiccatiError::Singular)?;
-        let h_next = &h + ak.transpose() * &h * &winv_a;
-        g = &g + &ak * winv_g * ak.transpose();
+        let at = ak.transpose();
+        let h_next = &h + &at * (&h * &winv_a);
+        g = &g + &ak * winv_g * at;
         ak = &ak * winv_a;
         let change = (&h_next - &h).abs().max() / h_next.abs().max().max(f64::MIN_POSITIVE);
         h = h_next;

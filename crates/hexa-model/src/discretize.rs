@@ -65,11 +65,12 @@ pub enum Discretiser {
 }
 
 impl Default for Discretiser {
-    /// Adaptive to 1e-13: the tests measure below 1e-11 relative against
-    /// [`Discretiser::Exact`] at 100, 50 and 20 Hz on harsh random points (1.2 rad
-    /// attitudes, 3 rad/s rates), far under the QP tolerance of 1e-8.
+    /// Adaptive to a bound of 1e-10 on the first omitted term: the bound is loose, and
+    /// the tests measure at most 7e-12 relative against [`Discretiser::Exact`] at 100, 50
+    /// and 20 Hz on harsh random points (1.2 rad attitudes, 3 rad/s rates), far under the
+    /// QP tolerances (1e-8, 1e-9). A bound of 1e-13 measures 2e-15 for two more terms.
     fn default() -> Self {
-        Self::Adaptive { tol: 1e-13 }
+        Self::Adaptive { tol: 1e-10 }
     }
 }
 

@@ -326,7 +326,7 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
         let n = self.n;
         let mut dual_scale: f64 = 0.0;
         for k in 0..n {
-            let (ru, bty) = (self.r[k] * self.u[k], self.b[k].transpose() * self.y[k]);
+            let (ru, bty) = (self.r[k] * self.u[k], self.b[k].tr_mul(&self.y[k]));
             dual_scale = dual_scale
                 .max(ru.amax())
                 .max(bty.amax())
@@ -347,7 +347,7 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
                 .max(self.qv[k].amax());
             let mut v = qx + self.qv[k] + self.y[k - 1];
             if k < n {
-                let aty = self.a[k].transpose() * self.y[k];
+                let aty = self.a[k].tr_mul(&self.y[k]);
                 dual_scale = dual_scale.max(aty.amax());
                 v -= aty;
             }
@@ -411,12 +411,12 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
         self.pm[n] = p;
         for k in (0..n).rev() {
             let pb = self.pm[k + 1] * self.b[k];
-            let mut hu = self.r[k] + self.b[k].transpose() * pb;
+            let mut hu = self.r[k] + self.b[k].tr_mul(&pb);
             for i in 0..NU {
                 hu[(i, i)] += self.wu[k][i];
             }
             let mut gux = if k > 0 {
-                pb.transpose() * self.a[k]
+                pb.tr_mul(&self.a[k])
             } else {
                 Mx::zeros()
             };
@@ -434,9 +434,8 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
             self.kk[k] = kgain;
             self.gux[k] = gux;
             if k > 0 {
-                let mut pk = self.q[k]
-                    + self.a[k].transpose() * self.pm[k + 1] * self.a[k]
-                    + gux.transpose() * kgain;
+                let pa = self.pm[k + 1] * self.a[k];
+                let mut pk = self.q[k] + self.a[k].tr_mul(&pa) + gux.tr_mul(&kgain);
                 for i in 0..NX {
                     pk[(i, i)] += self.wx[k][i];
                 }
@@ -477,7 +476,7 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
         for k in (0..n).rev() {
             let cbar = -self.re[k];
             let t = self.pm[k + 1] * cbar + self.pv[k + 1];
-            let mut hu_rhs = self.gu[k] + self.b[k].transpose() * t;
+            let mut hu_rhs = self.gu[k] + self.b[k].tr_mul(&t);
             for i in 0..NU {
                 if self.fixed[k][i].is_some() {
                     hu_rhs[i] = 0.0;
@@ -492,7 +491,7 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
                 .unwrap_or_else(Vx::zeros);
             self.kv[k] = kv;
             if k > 0 {
-                self.pv[k] = self.gx[k] + self.a[k].transpose() * t + self.gux[k].transpose() * kv;
+                self.pv[k] = self.gx[k] + self.a[k].tr_mul(&t) + self.gux[k].tr_mul(&kv);
             }
         }
         // Forward.
@@ -528,7 +527,7 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
         for k in (1..=n).rev() {
             let mut v = -(self.q[k] * self.dx[k] + self.rd_x[k] + self.gx[k]);
             if k < n {
-                v += self.a[k].transpose() * self.dy[k];
+                v += self.a[k].tr_mul(&self.dy[k]);
             }
             self.dy[k - 1] = v;
         }
@@ -544,8 +543,7 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
         // Residuals of: H Δz + Eᵀ Δy + Gᵀ Δλ = −r_d, E Δz = −r_e, G Δz + Δs = −r_i,
         // Λ Δs + S Δλ = −r_c, for the step in du, dx, dy, dlam, ds.
         for k in 0..n {
-            self.res_u[k] =
-                self.r[k] * self.du[k] - self.b[k].transpose() * self.dy[k] + self.rd_u[k];
+            self.res_u[k] = self.r[k] * self.du[k] - self.b[k].tr_mul(&self.dy[k]) + self.rd_u[k];
             let ax = if k > 0 {
                 self.a[k] * self.dx[k]
             } else {
@@ -556,7 +554,7 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
         for k in 1..=n {
             let mut v = self.q[k] * self.dx[k] + self.dy[k - 1] + self.rd_x[k];
             if k < n {
-                v -= self.a[k].transpose() * self.dy[k];
+                v -= self.a[k].tr_mul(&self.dy[k]);
             }
             self.res_x[k] = v;
         }
