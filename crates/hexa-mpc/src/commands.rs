@@ -134,6 +134,18 @@ pub struct BenchArgs {
 }
 
 #[derive(Args)]
+pub struct ReferenceArgs {
+    /// Problem file (TOML).
+    problem: PathBuf,
+    /// Samples per second [default: the controller's rate].
+    #[arg(long, allow_negative_numbers = true)]
+    rate: Option<f64>,
+    /// Seconds past the problem's duration to cover [default: one MPC horizon].
+    #[arg(long, allow_negative_numbers = true)]
+    beyond: Option<f64>,
+}
+
+#[derive(Args)]
 pub struct CheckArgs {
     /// Problem file (TOML).
     problem: PathBuf,
@@ -480,6 +492,43 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
         }
         println!("  qp failures {}, diverged {}", s.qp_failures, s.diverged);
     }
+    Ok(())
+}
+
+/// Prints the reference the controller tracks (trajectory through the flatness map, with
+/// the known wind) as CSV: t, the 12 reference states, the 6 reference thrusts.
+pub fn reference(a: &ReferenceArgs) -> Result<()> {
+    let p = load(&a.problem)?;
+    let rate = a.rate.unwrap_or(p.controller.rate);
+    if !(rate.is_finite() && rate > 0.0 && rate <= 1e4) {
+        bail!("--rate {rate}: must be positive and at most 10000 per second");
+    }
+    let beyond = a
+        .beyond
+        .unwrap_or(p.controller.horizon as f64 / p.controller.rate);
+    if !(beyond.is_finite() && (0.0..=3600.0).contains(&beyond)) {
+        bail!("--beyond {beyond}: must be between 0 and 3600 s");
+    }
+    let r = hexa_sim::reference(&p);
+    let samples = ((p.sim.duration + beyond) * rate).round() as usize + 1;
+    let mut out = String::new();
+    let mut header = vec!["t"];
+    header.extend(STATE_NAMES);
+    header.extend(THRUST_NAMES);
+    out.push_str(&header.join(","));
+    out.push('\n');
+    for k in 0..samples {
+        let t = k as f64 / rate;
+        let pt = r.at(t);
+        let row: Vec<String> = std::iter::once(t)
+            .chain(pt.x.iter().copied())
+            .chain(pt.thrusts.iter().copied())
+            .map(|v| format!("{v:e}"))
+            .collect();
+        out.push_str(&row.join(","));
+        out.push('\n');
+    }
+    print!("{out}");
     Ok(())
 }
 

@@ -33,6 +33,8 @@ enum Command {
     Bench(commands::BenchArgs),
     /// Validate a problem file: print what is wrong, or `ok`.
     Check(commands::CheckArgs),
+    /// Print the flatness reference (states and thrusts) at the control rate, as CSV.
+    Reference(commands::ReferenceArgs),
     /// Monte Carlo over seeds and the file's [sweep] ranges, in parallel; shard and merge.
     Sweep(sweep::SweepArgs),
 }
@@ -77,6 +79,7 @@ fn main() -> ExitCode {
         Command::Lqr(a) => commands::lqr(&a),
         Command::Bench(a) => commands::bench(&a),
         Command::Check(a) => commands::check(&a),
+        Command::Reference(a) => commands::reference(&a),
         Command::Sweep(a) => sweep::sweep(&a),
     };
     match result {
