@@ -45,7 +45,8 @@ pub enum SolverKind {
     Clarabel,
     /// Needs the `osqp` cargo feature.
     Osqp,
-    /// Interior point with a Riccati recursion over the stages (no slew bounds).
+    /// Interior point with a Riccati recursion over the stages (on the state augmented
+    /// with the last thrusts when slew bounds are on).
     Riccati,
 }
 
@@ -269,12 +270,18 @@ pub struct Mpc {
 fn make_backend(
     kind: SolverKind,
     horizon: usize,
+    slew: bool,
     qp: &Qp,
     s: &QpSettings,
 ) -> Result<Box<dyn QpBackend>, ControlError> {
+    let layout = OcpLayout { horizon };
     match kind {
         SolverKind::Clarabel => Ok(Box::new(ClarabelBackend::new(qp, s)?)),
-        SolverKind::Riccati => Ok(Box::new(RiccatiBackend::<NX, NU>::new(qp, OcpLayout { horizon }, s)?)),
+        // Slew rows couple consecutive inputs: the recursion runs on x̃ = [x; T_prev].
+        SolverKind::Riccati if slew => Ok(Box::new(
+            RiccatiBackend::<NX, NU, { NX + NU }>::new(qp, layout, s)?,
+        )),
+        SolverKind::Riccati => Ok(Box::new(RiccatiBackend::<NX, NU>::new(qp, layout, s)?)),
         #[cfg(feature = "osqp")]
         SolverKind::Osqp => Ok(Box::new(hexa_qp::OsqpBackend::new(qp, s)?)),
         #[cfg(not(feature = "osqp"))]
@@ -292,8 +299,10 @@ impl Mpc {
     /// [`ControlError::Config`] for a bad horizon, period or weights, or a backend that
     /// is not built in; [`ControlError::Qp`] if the backend's set-up fails.
     pub fn new(reference: Reference, cfg: MpcConfig) -> Result<Self, ControlError> {
-        let (kind, horizon) = (cfg.solver, cfg.horizon);
-        Self::with_backend(reference, cfg, |qp, s| make_backend(kind, horizon, qp, s))
+        let (kind, horizon, slew) = (cfg.solver, cfg.horizon, cfg.max_slew.is_some());
+        Self::with_backend(reference, cfg, |qp, s| {
+            make_backend(kind, horizon, slew, qp, s)
+        })
     }
 
     /// As [`Mpc::new`], with the QP backend built by `make` from the first QP (tests
@@ -566,9 +575,14 @@ impl Mpc {
         }
         if let (Some(r0), Some(slew)) = (self.layout.slew_row, self.cfg.max_slew) {
             let dmax = slew * self.cfg.period;
+            // The last command, as far as the rotors can still give it (a failed rotor gives
+            // 0 whatever it was commanded; without this its first slew row is infeasible).
+            let last = Thrusts::from_fn(|i, _| {
+                self.last_command[i].clamp(self.limits.lo[i], self.limits.hi[i])
+            });
             for k in 0..n {
                 let prev = if k == 0 {
-                    self.last_command
+                    last
                 } else {
                     self.refs[k - 1].thrusts
                 };

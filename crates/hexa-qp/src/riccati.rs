@@ -61,12 +61,23 @@ enum Slot {
     Identity,
 }
 
-/// One side of a bound: `sign · a · v ≤ h`.
+/// The variables a bound row acts on, as slots into the Qp's C values: one, or for a
+/// rate bound `a u_k,i + a' u_{k−1},i` two (the second is then the augmented state).
+#[derive(Debug, Clone, Copy)]
+struct Row {
+    var: Var,
+    slot: usize,
+    second: Option<(Var, usize)>,
+}
+
+/// One side of a bound: `sign · (a v + a₂ v₂) ≤ h` (a₂ = 0 for a single variable).
 #[derive(Debug, Clone, Copy)]
 struct Ineq {
     var: Var,
     /// Coefficient `sign · a`.
     g: f64,
+    var2: Var,
+    g2: f64,
     h: f64,
     /// C row, and whether this is its upper (+) or lower (−) side.
     row: usize,
@@ -76,23 +87,61 @@ struct Ineq {
 type Mx<const R: usize, const C: usize> = SMatrix<f64, R, C>;
 type Vx<const R: usize> = SVector<f64, R>;
 
+/// The entry of `var` in a per-stage (inputs, states) pair.
+fn at<const NU: usize, const NS: usize>(u: &[Vx<NU>], x: &[Vx<NS>], var: Var) -> f64 {
+    match var {
+        Var::U(k, i) => u[k][i],
+        Var::X(k, i) => x[k][i],
+    }
+}
+
+/// Adds `v` to the entry of `var` in a per-stage (inputs, states) pair.
+fn add_at<const NU: usize, const NS: usize>(u: &mut [Vx<NU>], x: &mut [Vx<NS>], var: Var, v: f64) {
+    match var {
+        Var::U(k, i) => u[k][i] += v,
+        Var::X(k, i) => x[k][i] += v,
+    }
+}
+
+impl Ineq {
+    /// `sign · (a v + a₂ v₂)` at (u, x).
+    fn lhs<const NU: usize, const NS: usize>(&self, u: &[Vx<NU>], x: &[Vx<NS>]) -> f64 {
+        self.g * at(u, x, self.var) + self.g2 * at(u, x, self.var2)
+    }
+
+    /// Adds `v` times the row's coefficients into a per-stage (inputs, states) pair.
+    fn scatter<const NU: usize, const NS: usize>(
+        &self,
+        u: &mut [Vx<NU>],
+        x: &mut [Vx<NS>],
+        v: f64,
+    ) {
+        add_at(u, x, self.var, self.g * v);
+        if self.g2 != 0.0 {
+            add_at(u, x, self.var2, self.g2 * v);
+        }
+    }
+}
+
 /// The Riccati-structured interior-point backend.
-pub struct RiccatiBackend<const NX: usize, const NU: usize> {
+pub struct RiccatiBackend<const NX: usize, const NU: usize, const NS: usize = NX> {
     n: usize,
     settings: QpSettings,
     nstage: usize,
     p_slots: Vec<Slot>,
     a_slots: Vec<Slot>,
-    /// Per C triplet: its variable and coefficient, and its row.
-    c_vars: Vec<(Var, f64)>,
-    c_rows: Vec<usize>,
+    /// Per C row, and its (first) coefficient as last written.
+    rows: Vec<Row>,
+    coef: Vec<f64>,
+    /// Rows whose coinciding bounds fix their input (not in `ineq`).
+    fixing: Vec<bool>,
     // Problem data, per stage.
-    a: Vec<Mx<NX, NX>>,
-    b: Vec<Mx<NX, NU>>,
-    c: Vec<Vx<NX>>,
-    q: Vec<Mx<NX, NX>>,
+    a: Vec<Mx<NS, NS>>,
+    b: Vec<Mx<NS, NU>>,
+    c: Vec<Vx<NS>>,
+    q: Vec<Mx<NS, NS>>,
     r: Vec<Mx<NU, NU>>,
-    qv: Vec<Vx<NX>>,
+    qv: Vec<Vx<NS>>,
     rv: Vec<Vx<NU>>,
     ineq: Vec<Ineq>,
     /// Fixed inputs and their values: those the QP fixes (coinciding bounds, `fixed_qp`)
@@ -108,43 +157,45 @@ pub struct RiccatiBackend<const NX: usize, const NU: usize> {
     warm_u: Vec<Vx<NU>>,
     // Iterate.
     u: Vec<Vx<NU>>,
-    x: Vec<Vx<NX>>,
-    y: Vec<Vx<NX>>,
+    x: Vec<Vx<NS>>,
+    y: Vec<Vx<NS>>,
     s: Vec<f64>,
     lam: Vec<f64>,
     // Newton work.
     du: Vec<Vx<NU>>,
-    dx: Vec<Vx<NX>>,
-    dy: Vec<Vx<NX>>,
+    dx: Vec<Vx<NS>>,
+    dy: Vec<Vx<NS>>,
     ds: Vec<f64>,
     dlam: Vec<f64>,
     ds_aff: Vec<f64>,
     dlam_aff: Vec<f64>,
     rd_u: Vec<Vx<NU>>,
-    rd_x: Vec<Vx<NX>>,
-    re: Vec<Vx<NX>>,
+    rd_x: Vec<Vx<NS>>,
+    re: Vec<Vx<NS>>,
     ri: Vec<f64>,
     rc: Vec<f64>,
     gu: Vec<Vx<NU>>,
-    gx: Vec<Vx<NX>>,
+    gx: Vec<Vx<NS>>,
     wu: Vec<Vx<NU>>,
-    wx: Vec<Vx<NX>>,
-    pm: Vec<Mx<NX, NX>>,
-    pv: Vec<Vx<NX>>,
-    kk: Vec<Mx<NU, NX>>,
+    wx: Vec<Vx<NS>>,
+    pm: Vec<Mx<NS, NS>>,
+    pv: Vec<Vx<NS>>,
+    kk: Vec<Mx<NU, NS>>,
     kv: Vec<Vx<NU>>,
     hchol: Vec<Mx<NU, NU>>,
-    gux: Vec<Mx<NU, NX>>,
+    gux: Vec<Mx<NU, NS>>,
+    /// Barrier coupling of u_k with x̃_k from rate bounds.
+    cross: Vec<Mx<NU, NS>>,
     // Iterative refinement: the step before correction, and the residuals of the Newton
     // system it leaves, swapped in as right-hand sides.
     step_u: Vec<Vx<NU>>,
-    step_x: Vec<Vx<NX>>,
-    step_y: Vec<Vx<NX>>,
+    step_x: Vec<Vx<NS>>,
+    step_y: Vec<Vx<NS>>,
     step_s: Vec<f64>,
     step_l: Vec<f64>,
     res_u: Vec<Vx<NU>>,
-    res_x: Vec<Vx<NX>>,
-    res_e: Vec<Vx<NX>>,
+    res_x: Vec<Vx<NS>>,
+    res_e: Vec<Vx<NS>>,
     res_i: Vec<f64>,
     res_c: Vec<f64>,
     // Output in Qp order.
@@ -157,13 +208,13 @@ pub struct RiccatiBackend<const NX: usize, const NU: usize> {
     // The best interior-point iterate so far and its score (see `interior_point`).
     best_score: f64,
     best_u: Vec<Vx<NU>>,
-    best_x: Vec<Vx<NX>>,
-    best_y: Vec<Vx<NX>>,
+    best_x: Vec<Vx<NS>>,
+    best_y: Vec<Vx<NS>>,
     best_s: Vec<f64>,
     best_l: Vec<f64>,
 }
 
-impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
+impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, NS> {
     /// Reads the stage structure of `qp` (see the module docs).
     ///
     /// # Errors
@@ -213,19 +264,68 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
                 }
             });
         }
-        let mut rows_seen = vec![usize::MAX; qp.c.nrows];
-        let mut c_vars = Vec::with_capacity(qp.c.len());
-        for (k, (&row, &col)) in qp.c.rows.iter().zip(&qp.c.cols).enumerate() {
-            if rows_seen[row] != usize::MAX {
-                return bad(format!(
-                    "bound row {row} touches two variables (slew bounds need the clarabel or osqp backend)"
-                ));
+        let augmented = NS == NX + NU;
+        if NS != NX && !augmented {
+            return bad(format!(
+                "internal state size {NS} is neither {NX} nor {}",
+                NX + NU
+            ));
+        }
+        let mut first: Vec<Option<(Var, usize)>> = vec![None; qp.c.nrows];
+        let mut second: Vec<Option<(Var, usize)>> = vec![None; qp.c.nrows];
+        for (slot, (&row, &col)) in qp.c.rows.iter().zip(&qp.c.cols).enumerate() {
+            match (first[row], second[row]) {
+                (None, _) => first[row] = Some((var(col), slot)),
+                (Some(_), None) => second[row] = Some((var(col), slot)),
+                _ => return bad(format!("bound row {row} touches more than two variables")),
             }
-            rows_seen[row] = k;
-            c_vars.push((var(col), 0.0));
+        }
+        let mut rows = Vec::with_capacity(qp.c.nrows);
+        for (row, (f, s2)) in first.iter().zip(&second).enumerate() {
+            let Some((v1, slot1)) = *f else {
+                return bad(format!("bound row {row} has no entry"));
+            };
+            let Some((v2, slot2)) = *s2 else {
+                rows.push(Row {
+                    var: v1,
+                    slot: slot1,
+                    second: None,
+                });
+                continue;
+            };
+            // Two entries: the same input in consecutive stages (a rate bound), which the
+            // augmented state x̃_k = [x_k; u_{k−1}] turns into a bound on stage k alone.
+            let rate = match (v1, v2) {
+                (Var::U(k, i), Var::U(l, j)) if i == j && (k == l + 1 || l == k + 1) => {
+                    let ((kc, sc), sp) = if k > l {
+                        ((k, slot1), slot2)
+                    } else {
+                        ((l, slot2), slot1)
+                    };
+                    Some(Row {
+                        var: Var::U(kc, i),
+                        slot: sc,
+                        second: Some((Var::X(kc, NX + i), sp)),
+                    })
+                }
+                _ => None,
+            };
+            match rate {
+                Some(r) if augmented => rows.push(r),
+                Some(_) => {
+                    return bad(format!(
+                        "bound row {row} couples an input across stages: a rate bound needs the augmented backend RiccatiBackend<NX, NU, {{NX + NU}}>"
+                    ))
+                }
+                None => {
+                    return bad(format!(
+                        "bound row {row} couples two variables other than one input in consecutive stages"
+                    ))
+                }
+            }
         }
         let m_max = 2 * qp.c.nrows;
-        let zx = || vec![Vx::<NX>::zeros(); n + 1];
+        let zx = || vec![Vx::<NS>::zeros(); n + 1];
         let zu = || vec![Vx::<NU>::zeros(); n];
         Ok(Self {
             n,
@@ -233,8 +333,9 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
             nstage,
             p_slots,
             a_slots,
-            c_vars,
-            c_rows: qp.c.rows.clone(),
+            coef: vec![0.0; rows.len()],
+            fixing: vec![false; rows.len()],
+            rows,
             a: vec![Mx::zeros(); n],
             b: vec![Mx::zeros(); n],
             c: vec![Vx::zeros(); n],
@@ -276,6 +377,7 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
             kv: zu(),
             hchol: vec![Mx::zeros(); n],
             gux: vec![Mx::zeros(); n],
+            cross: vec![Mx::zeros(); n],
             step_u: zu(),
             step_x: zx(),
             step_y: zx(),
@@ -355,15 +457,8 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
         }
         let mut comp = 0.0;
         for (j, e) in self.ineq.iter().enumerate() {
-            let v = match e.var {
-                Var::U(k, i) => self.u[k][i],
-                Var::X(k, i) => self.x[k][i],
-            };
-            self.ri[j] = e.g * v + self.s[j] - e.h;
-            match e.var {
-                Var::U(k, i) => self.rd_u[k][i] += e.g * self.lam[j],
-                Var::X(k, i) => self.rd_x[k][i] += e.g * self.lam[j],
-            }
+            self.ri[j] = e.lhs(&self.u, &self.x) + self.s[j] - e.h;
+            e.scatter(&mut self.rd_u, &mut self.rd_x, self.lam[j]);
             comp += self.s[j] * self.lam[j];
         }
         for k in 0..n {
@@ -374,7 +469,7 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
             }
         }
         let inf_u = |v: &[Vx<NU>]| v.iter().map(|x| x.amax()).fold(0.0, f64::max);
-        let inf_x = |v: &[Vx<NX>]| v.iter().map(|x| x.amax()).fold(0.0, f64::max);
+        let inf_x = |v: &[Vx<NS>]| v.iter().map(|x| x.amax()).fold(0.0, f64::max);
         let rd = inf_u(&self.rd_u).max(inf_x(&self.rd_x[1..]));
         let re = inf_x(&self.re[..n]);
         let ri = self.ri.iter().fold(0.0, |m: f64, v| m.max(v.abs()));
@@ -395,17 +490,24 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
         for k in 0..=n {
             self.wx[k] = Vx::zeros();
         }
+        for k in 0..n {
+            self.cross[k] = Mx::zeros();
+        }
         self.max_weight = 0.0;
         for (j, e) in self.ineq.iter().enumerate() {
-            self.max_weight = self.max_weight.max(self.lam[j] / self.s[j]);
-            let w = self.lam[j] / self.s[j] * e.g * e.g;
-            match e.var {
-                Var::U(k, i) => self.wu[k][i] += w,
-                Var::X(k, i) => self.wx[k][i] += w,
+            let w = self.lam[j] / self.s[j];
+            self.max_weight = self.max_weight.max(w);
+            add_at(&mut self.wu, &mut self.wx, e.var, w * e.g * e.g);
+            if e.g2 != 0.0 {
+                add_at(&mut self.wu, &mut self.wx, e.var2, w * e.g2 * e.g2);
+                // A rate bound couples u_k,i with the augmented state x̃_k[NX + i].
+                if let (Var::U(k, i), Var::X(_, c)) = (e.var, e.var2) {
+                    self.cross[k][(i, c)] += w * e.g * e.g2;
+                }
             }
         }
         let mut p = self.q[n];
-        for i in 0..NX {
+        for i in 0..NS {
             p[(i, i)] += self.wx[n][i];
         }
         self.pm[n] = p;
@@ -416,7 +518,7 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
                 hu[(i, i)] += self.wu[k][i];
             }
             let mut gux = if k > 0 {
-                pb.tr_mul(&self.a[k])
+                pb.tr_mul(&self.a[k]) + self.cross[k]
             } else {
                 Mx::zeros()
             };
@@ -436,7 +538,7 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
             if k > 0 {
                 let pa = self.pm[k + 1] * self.a[k];
                 let mut pk = self.q[k] + self.a[k].tr_mul(&pa) + gux.tr_mul(&kgain);
-                for i in 0..NX {
+                for i in 0..NS {
                     pk[(i, i)] += self.wx[k][i];
                 }
                 self.pm[k] = (pk + pk.transpose()) * 0.5;
@@ -458,11 +560,11 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
         }
         for (j, e) in self.ineq.iter().enumerate() {
             let w = self.lam[j] / self.s[j];
-            let add = e.g * (w * self.ri[j] - self.rc[j] / self.s[j]);
-            match e.var {
-                Var::U(k, i) => self.gu[k][i] += add,
-                Var::X(k, i) => self.gx[k][i] += add,
-            }
+            e.scatter(
+                &mut self.gu,
+                &mut self.gx,
+                w * self.ri[j] - self.rc[j] / self.s[j],
+            );
         }
         for k in 0..n {
             for i in 0..NU {
@@ -505,21 +607,19 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
             };
             self.dx[k + 1] = ax + self.b[k] * self.du[k] - self.re[k];
         }
-        // Multipliers and slacks of the bounds, then Gᵀ Δλ per state (gx is free now).
+        // Multipliers and slacks of the bounds, then Gᵀ Δλ (gu and gx are free now; only
+        // the state part is used).
+        for k in 0..n {
+            self.gu[k] = Vx::zeros();
+        }
         for k in 1..=n {
             self.gx[k] = Vx::zeros();
         }
         for (j, e) in self.ineq.iter().enumerate() {
-            let dv = match e.var {
-                Var::U(k, i) => self.du[k][i],
-                Var::X(k, i) => self.dx[k][i],
-            };
             let w = self.lam[j] / self.s[j];
-            self.dlam[j] = w * (e.g * dv + self.ri[j]) - self.rc[j] / self.s[j];
+            self.dlam[j] = w * (e.lhs(&self.du, &self.dx) + self.ri[j]) - self.rc[j] / self.s[j];
             self.ds[j] = -(self.rc[j] + self.s[j] * self.dlam[j]) / self.lam[j];
-            if let Var::X(k, i) = e.var {
-                self.gx[k][i] += e.g * self.dlam[j];
-            }
+            e.scatter(&mut self.gu, &mut self.gx, self.dlam[j]);
         }
         // Equality multipliers from the states' stationarity, run backward without the
         // barrier terms: Δy_{k−1} = A_kᵀ Δy_k − (Q_k Δx_k + r_d,x + Gᵀ Δλ). The costate form
@@ -559,17 +659,8 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
             self.res_x[k] = v;
         }
         for (j, e) in self.ineq.iter().enumerate() {
-            let dv = match e.var {
-                Var::U(k, i) => {
-                    self.res_u[k][i] += e.g * self.dlam[j];
-                    self.du[k][i]
-                }
-                Var::X(k, i) => {
-                    self.res_x[k][i] += e.g * self.dlam[j];
-                    self.dx[k][i]
-                }
-            };
-            self.res_i[j] = e.g * dv + self.ds[j] + self.ri[j];
+            e.scatter(&mut self.res_u, &mut self.res_x, self.dlam[j]);
+            self.res_i[j] = e.lhs(&self.du, &self.dx) + self.ds[j] + self.ri[j];
             self.res_c[j] = self.lam[j] * self.ds[j] + self.s[j] * self.dlam[j] + self.rc[j];
         }
         for k in 0..n {
@@ -667,11 +758,7 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
         self.s.clear();
         self.lam.clear();
         for e in &self.ineq {
-            let v = match e.var {
-                Var::U(k, i) => self.u[k][i],
-                Var::X(k, i) => self.x[k][i],
-            };
-            let slack = e.h - e.g * v;
+            let slack = e.h - e.lhs(&self.u, &self.x);
             self.s.push(slack.max(1.0));
             self.lam.push(1.0);
         }
@@ -715,14 +802,6 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
         result
     }
 
-    /// The value of the variable a bound acts on.
-    fn value(&self, var: Var) -> f64 {
-        match var {
-            Var::U(k, i) => self.u[k][i],
-            Var::X(k, i) => self.x[k][i],
-        }
-    }
-
     /// (R u + r − Bᵀ y)_i at stage k: what a bound multiplier on u_k,i must balance.
     fn input_stationarity(&self, k: usize, i: usize) -> f64 {
         self.r[k].row(i).dot(&self.u[k].transpose()) + self.rv[k][i]
@@ -740,7 +819,7 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
         self.guess.clear();
         for e in &self.ineq {
             let on = match e.var {
-                Var::U(k, i) if self.warm => {
+                Var::U(k, i) if self.warm && e.g2 == 0.0 => {
                     (e.g * self.warm_u[k][i] - e.h).abs() <= 1e-6 * (1.0 + e.h.abs())
                 }
                 _ => false,
@@ -752,9 +831,15 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
         let mut accepted = None;
         for attempt in 1..=self.guess_attempts {
             self.fixed.copy_from_slice(&self.fixed_qp);
-            for (e, &on) in ineq.iter().zip(&self.guess) {
-                if let (Var::U(k, i), true) = (e.var, on) {
-                    self.fixed[k][i] = Some(e.h / e.g);
+            for (e, on) in ineq.iter().zip(self.guess.iter_mut()) {
+                if let (Var::U(k, i), true) = (e.var, *on) {
+                    // One guessed row per input (a thrust bound and a slew bound on u_0
+                    // can coincide); a second is dropped and checked like any other.
+                    if self.fixed[k][i].is_some() {
+                        *on = false;
+                    } else {
+                        self.fixed[k][i] = Some(e.h / e.g);
+                    }
                 }
             }
             // One Newton step from a point with the fixed values and the dynamics
@@ -787,22 +872,27 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
             }
             let (mut changed, mut hopeless) = (false, false);
             for (j, e) in ineq.iter().enumerate() {
-                let violated = e.g * self.value(e.var) - e.h > tol * scale;
+                let violated = e.lhs(&self.u, &self.x) - e.h > tol * scale;
                 match (e.var, self.guess[j]) {
+                    // Rate bounds and state bounds cannot be fixed here: the interior
+                    // point's job.
+                    _ if e.g2 != 0.0 => hopeless |= violated,
                     (Var::U(k, i), true) => {
-                        // Violated while guessed: the other side of the same input holds
-                        // it (crossed bounds), which no guess can mend.
-                        hopeless |= violated;
+                        // A guessed row holds with equality by construction; anything
+                        // else is a conflict no guess can mend.
+                        hopeless |= (e.lhs(&self.u, &self.x) - e.h).abs() > tol * scale;
                         if -self.input_stationarity(k, i) / e.g < -tol * (1.0 + dual_scale) {
                             self.guess[j] = false;
                             changed = true;
                         }
                     }
-                    (Var::U(..), false) if violated => {
+                    (Var::U(k, i), false) if violated => {
+                        // An input another row already holds (or the QP fixes) cannot
+                        // take this bound too.
+                        hopeless |= self.fixed[k][i].is_some();
                         self.guess[j] = true;
                         changed = true;
                     }
-                    // A state bound cannot be fixed here: the interior point's job.
                     (Var::X(..), _) => hopeless |= violated,
                     _ => {}
                 }
@@ -820,7 +910,7 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
         self.s.clear();
         self.lam.clear();
         for (j, e) in self.ineq.iter().enumerate() {
-            self.s.push((e.h - e.g * self.value(e.var)).max(0.0));
+            self.s.push((e.h - e.lhs(&self.u, &self.x)).max(0.0));
             self.lam.push(match (e.var, self.guess[j]) {
                 (Var::U(k, i), true) => (-self.input_stationarity(k, i) / e.g).max(0.0),
                 _ => 0.0,
@@ -936,7 +1026,7 @@ impl<const NX: usize, const NU: usize> RiccatiBackend<NX, NU> {
     }
 }
 
-impl<const NX: usize, const NU: usize> QpBackend for RiccatiBackend<NX, NU> {
+impl<const NX: usize, const NU: usize, const NS: usize> QpBackend for RiccatiBackend<NX, NU, NS> {
     fn name(&self) -> &'static str {
         "riccati"
     }
@@ -944,7 +1034,8 @@ impl<const NX: usize, const NU: usize> QpBackend for RiccatiBackend<NX, NU> {
     fn update(&mut self, qp: &Qp) -> Result<(), QpError> {
         if qp.p_val.len() != self.p_slots.len()
             || qp.a_val.len() != self.a_slots.len()
-            || qp.c_val.len() != self.c_vars.len()
+            || qp.c.len() != qp.c_val.len()
+            || qp.c.nrows != self.rows.len()
         {
             return Err(QpError::Update("structure differs from set-up".into()));
         }
@@ -980,37 +1071,56 @@ impl<const NX: usize, const NU: usize> QpBackend for RiccatiBackend<NX, NU> {
                 _ => {}
             }
         }
+        // Augmented state: x̃_{k+1}[NX + i] = u_k,i.
         for k in 0..n {
-            self.c[k] = Vx::<NX>::from_column_slice(&qp.b[k * NX..(k + 1) * NX]);
+            for i in 0..NS - NX {
+                self.b[k][(NX + i, i)] = 1.0;
+            }
+        }
+        for k in 0..n {
+            // The augmented part of x̃ (if any) has no affine term and no linear cost.
+            self.c[k]
+                .fixed_rows_mut::<NX>(0)
+                .copy_from_slice(&qp.b[k * NX..(k + 1) * NX]);
             let base = k * self.nstage;
             self.rv[k] = Vx::from_column_slice(&qp.q[base..base + NU]);
-            self.qv[k + 1] = Vx::from_column_slice(&qp.q[base + NU..base + self.nstage]);
+            self.qv[k + 1]
+                .fixed_rows_mut::<NX>(0)
+                .copy_from_slice(&qp.q[base + NU..base + self.nstage]);
         }
         // Bounds: coinciding bounds on an input fix it; every other finite side is an
         // inequality.
         for f in &mut self.fixed_qp {
             *f = [None; NU];
         }
-        for (k, &cv) in qp.c_val.iter().enumerate() {
-            self.c_vars[k].1 = cv;
-        }
         self.ineq.clear();
-        for (k, &(var, a)) in self.c_vars.iter().enumerate() {
-            let row = self.c_rows[k];
+        for (row, r) in self.rows.iter().enumerate() {
+            let var = r.var;
+            let a = qp.c_val[r.slot];
+            self.coef[row] = a;
+            let (var2, a2) = match r.second {
+                Some((v, slot)) => (v, qp.c_val[slot]),
+                None => (var, 0.0),
+            };
             let (lo, hi) = (qp.lo[row], qp.hi[row]);
             if a == 0.0 || lo.is_nan() || hi.is_nan() {
                 return Err(QpError::Update(format!(
                     "riccati backend: bound row {row} is degenerate"
                 )));
             }
-            if let (Var::U(stage, i), true) = (var, (hi - lo).abs() <= 1e-12 * (1.0 + hi.abs())) {
+            let zero_width = (hi - lo).abs() <= 1e-12 * (1.0 + hi.abs());
+            self.fixing[row] = false;
+            if let (Var::U(stage, i), None, true) = (var, r.second, zero_width) {
                 self.fixed_qp[stage][i] = Some(0.5 * (lo + hi) / a);
+                self.fixing[row] = true;
                 continue;
             }
             if hi.is_finite() {
                 self.ineq.push(Ineq {
                     var,
                     g: a,
+                    var2,
+                    g2: a2,
                     h: hi,
                     row,
                     upper: true,
@@ -1020,6 +1130,8 @@ impl<const NX: usize, const NU: usize> QpBackend for RiccatiBackend<NX, NU> {
                 self.ineq.push(Ineq {
                     var,
                     g: -a,
+                    var2,
+                    g2: -a2,
                     h: -lo,
                     row,
                     upper: false,
@@ -1046,8 +1158,9 @@ impl<const NX: usize, const NU: usize> QpBackend for RiccatiBackend<NX, NU> {
         for k in 0..n {
             let base = k * self.nstage;
             self.z_out[base..base + NU].copy_from_slice(self.u[k].as_slice());
-            self.z_out[base + NU..base + self.nstage].copy_from_slice(self.x[k + 1].as_slice());
-            self.y_eq[k * NX..(k + 1) * NX].copy_from_slice(self.y[k].as_slice());
+            self.z_out[base + NU..base + self.nstage]
+                .copy_from_slice(&self.x[k + 1].as_slice()[..NX]);
+            self.y_eq[k * NX..(k + 1) * NX].copy_from_slice(&self.y[k].as_slice()[..NX]);
         }
         self.y_in.fill(0.0);
         for (j, e) in self.ineq.iter().enumerate() {
@@ -1055,12 +1168,18 @@ impl<const NX: usize, const NU: usize> QpBackend for RiccatiBackend<NX, NU> {
             let l = self.lam[j];
             self.y_in[e.row] += if e.upper { l } else { -l };
         }
-        // Fixed inputs: their bound multiplier is what stationarity leaves over.
-        for (k, c) in self.c_vars.iter().enumerate() {
-            if let (Var::U(stage, i), a) = *c {
-                if self.fixed[stage][i].is_some() {
-                    self.y_in[self.c_rows[k]] = -self.input_stationarity(stage, i) / a;
-                }
+        // A row that fixes its input: its multiplier is what the input's stationarity
+        // leaves over after the other bounds on it (gu, gx are free here).
+        for k in 0..n {
+            self.gu[k] = Vx::zeros();
+        }
+        for (j, e) in self.ineq.iter().enumerate() {
+            e.scatter(&mut self.gu, &mut self.gx, self.lam[j]);
+        }
+        for (row, r) in self.rows.iter().enumerate() {
+            if let (Var::U(stage, i), true) = (r.var, self.fixing[row]) {
+                let rest = self.input_stationarity(stage, i) + self.gu[stage][i];
+                self.y_in[row] = -rest / self.coef[row];
             }
         }
         let objective = self.objective();

@@ -209,6 +209,83 @@ fn active_set_step_agrees_with_interior_point() {
     );
 }
 
+/// Appends rate bounds |u_k,i − u_{k−1},i| ≤ d (k ≥ 1), rows coupling consecutive stages.
+fn with_rate_bounds(qp: &Qp, n: usize, d: f64) -> Qp {
+    let ns = NX + NU;
+    let extra = (n - 1) * NU;
+    let mut out = qp.clone();
+    out.c.nrows += extra;
+    let mut row = qp.c.nrows;
+    for k in 1..n {
+        for i in 0..NU {
+            out.c.push(row, k * ns + i);
+            out.c_val.push(1.0);
+            out.c.push(row, (k - 1) * ns + i);
+            out.c_val.push(-1.0);
+            out.lo.push(-d);
+            out.hi.push(d);
+            row += 1;
+        }
+    }
+    out
+}
+
+/// Rate bounds through the augmented backend (state x̃ = [x; u_prev]) against Clarabel and
+/// KKT residuals; the plain backend refuses them with the reason.
+#[test]
+fn rate_bounds_through_the_augmented_state() {
+    let mut r = ChaCha8Rng::seed_from_u64(23);
+    let (mut solved, mut active) = (0, 0);
+    let mut worst: f64 = 0.0;
+    for case in 0..24 {
+        let n = [2, 5, 12][case % 3];
+        let base = ocp(&mut r, n, case % 2 == 0);
+        let qp = with_rate_bounds(&base, n, [0.05, 0.2, 1.0][case % 3]);
+        let layout = OcpLayout { horizon: n };
+        assert!(matches!(
+            RiccatiBackend::<NX, NU>::new(&qp, layout, &tight()),
+            Err(QpError::Structure(m)) if m.contains("rate bound")
+        ));
+        let mut cl = ClarabelBackend::new(&qp, &tight()).unwrap();
+        let cres = cl.solve();
+        let (cz, cobj, cstatus) = (cres.x.to_vec(), cres.objective, cres.status);
+        let mut ric = RiccatiBackend::<NX, NU, { NX + NU }>::new(&qp, layout, &tight()).unwrap();
+        let res = ric.solve();
+        if !cstatus.is_usable() {
+            assert!(
+                !res.status.is_usable(),
+                "case {case}: Clarabel {cstatus:?}, riccati {:?}",
+                res.status
+            );
+            continue;
+        }
+        assert_eq!(res.status, QpStatus::Solved, "case {case} (N = {n})");
+        let kkt = kkt_residuals(&qp, res.x, res.y_eq, res.y_in);
+        assert!(kkt.max() < 1e-7, "case {case}: {kkt:?}");
+        for (a, b) in res.x.iter().zip(&cz) {
+            worst = worst.max((a - b).abs() / (1.0 + b.abs()));
+        }
+        assert!(
+            (res.objective - cobj).abs() <= 1e-8 * (1.0 + cobj.abs()),
+            "case {case}"
+        );
+        // Some rate bound active: the case tests the coupling, not just its presence.
+        let rate_rows = base.c.nrows..qp.c.nrows;
+        active += usize::from(res.y_in[rate_rows].iter().any(|y| y.abs() > 1e-6));
+        solved += 1;
+    }
+    assert!(solved >= 16, "only {solved} feasible cases");
+    assert!(
+        active * 2 >= solved,
+        "rate bounds active in only {active} of {solved}"
+    );
+    assert!(
+        worst < 1e-6,
+        "worst relative difference from Clarabel {worst:e}"
+    );
+    eprintln!("{solved} solved, rate bounds active in {active}; worst difference {worst:e}");
+}
+
 #[test]
 fn infeasible_bounds_are_not_reported_solved() {
     let mut r = ChaCha8Rng::seed_from_u64(5);

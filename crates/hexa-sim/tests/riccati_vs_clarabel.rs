@@ -30,8 +30,8 @@ struct Tally {
 
 fn ric_settings() -> QpSettings {
     QpSettings {
-        eps_abs: 1e-10,
-        eps_rel: 1e-10,
+        eps_abs: 1e-11,
+        eps_rel: 1e-11,
         max_iter: 100,
         ..QpSettings::default()
     }
@@ -39,8 +39,14 @@ fn ric_settings() -> QpSettings {
 
 /// Solves `qp` with a fresh Riccati backend and checks its answer's KKT residuals;
 /// returns (first move, objective, fully solved, by the active-set step).
-fn riccati_answer(qp: &Qp, horizon: usize, attempts: u32, t: f64) -> (Vec<f64>, f64, bool, bool) {
-    let mut ric = RiccatiBackend::<NX, NU>::new(qp, OcpLayout { horizon }, &ric_settings())
+/// `NS` is the backend's internal state size: NX, or NX + NU with slew bounds.
+fn riccati_answer<const NS: usize>(
+    qp: &Qp,
+    horizon: usize,
+    attempts: u32,
+    t: f64,
+) -> (Vec<f64>, f64, bool, bool) {
+    let mut ric = RiccatiBackend::<NX, NU, NS>::new(qp, OcpLayout { horizon }, &ric_settings())
         .unwrap()
         .with_guess_attempts(attempts);
     let rr = ric.solve();
@@ -91,8 +97,12 @@ fn check_step(mpc: &Mpc, out: &ControlOutput, horizon: usize, tally: &mut Tally)
     };
     let mut cl = ClarabelBackend::new(&qp, &cl_s).unwrap();
     let cr = cl.solve();
-    for attempts in [0, 3] {
-        let (rmove, robj, rfull, by_active_set) = riccati_answer(&qp, horizon, attempts, t);
+    for attempts in [3, 0] {
+        let (rmove, robj, rfull, by_active_set) = if mpc.config().max_slew.is_some() {
+            riccati_answer::<{ NX + NU }>(&qp, horizon, attempts, t)
+        } else {
+            riccati_answer::<NX>(&qp, horizon, attempts, t)
+        };
         tally.active_set += usize::from(by_active_set);
         if rfull && cr.status == QpStatus::Solved {
             for i in 0..NU {
@@ -114,7 +124,8 @@ fn check_step(mpc: &Mpc, out: &ControlOutput, horizon: usize, tally: &mut Tally)
         }
         tally.steps += 1;
     }
-    if cr.status == QpStatus::Solved && out.stats.fallback.is_none() {
+    // The command flown, where the closed loop's own solve claimed full accuracy.
+    if cr.status == QpStatus::Solved && out.stats.qp_status == Some(QpStatus::Solved) {
         for i in 0..NU {
             let clarabel = out.reference.thrusts[i] + cr.x[i];
             tally.worst_flown = tally
@@ -136,7 +147,7 @@ fn riccati_agrees_with_clarabel_on_every_problem() {
     let mut problems = 0;
     for f in files {
         let mut p = hexa_sim::load(&f).unwrap();
-        if p.controller.kind != ControllerKind::Mpc || p.controller.max_slew.is_some() {
+        if p.controller.kind != ControllerKind::Mpc {
             continue;
         }
         // The first second, and for rotor_failure.toml the second after its failure.
