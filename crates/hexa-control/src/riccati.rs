@@ -32,6 +32,8 @@ pub enum RiccatiError {
 
 /// Relative change at which the iterations stop.
 pub const RICCATI_TOL: f64 = 1e-13;
+/// Predicted relative error of the DARE iterate at which SDA stops early (see [`dare`]).
+const PREDICTED_TOL: f64 = 1e-12;
 const MAX_ITER: usize = 100;
 
 /// Stabilising solution of the DARE (see the module docs).
@@ -61,24 +63,31 @@ where
     let mut ak = a.clone();
     let mut h = q.clone();
     let eye = OMatrix::<f64, N, N>::identity_generic(n, n);
+    let mut last_change = f64::INFINITY;
     for it in 0..MAX_ITER {
         let w = &eye + &g * &h;
         let lu = w.lu();
         let winv_a = lu.solve(&ak).ok_or(RiccatiError::Singular)?;
-        let winv_g = lu.solve(&g).ok_or(RiccatiError::Singular)?;
         let at = ak.transpose();
         let h_next = &h + &at * (&h * &winv_a);
-        g = &g + &ak * winv_g * at;
-        ak = &ak * winv_a;
         let change = (&h_next - &h).abs().max() / h_next.abs().max().max(f64::MIN_POSITIVE);
         h = h_next;
         if !change.is_finite() {
             return Err(RiccatiError::NonFinite);
         }
-        if change < RICCATI_TOL {
+        // SDA converges quadratically: once the changes are small, the error of the new
+        // iterate is about c·change² with c = change / last_change², measured. Stopping
+        // when that prediction is below PREDICTED_TOL saves the one or two iterations
+        // that would only confirm it (1.6e-13 measured where 1.1e-13 was predicted).
+        let predicted = change / (last_change * last_change) * change * change;
+        if change < RICCATI_TOL || (change < 1e-5 && predicted < PREDICTED_TOL) {
             let p = (&h + h.transpose()) * 0.5;
             return Ok(p);
         }
+        last_change = change;
+        let winv_g = lu.solve(&g).ok_or(RiccatiError::Singular)?;
+        g = &g + &ak * winv_g * at;
+        ak = &ak * winv_a;
         if it + 1 == MAX_ITER {
             return Err(RiccatiError::NoConvergence {
                 iterations: MAX_ITER,

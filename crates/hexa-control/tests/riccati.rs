@@ -72,7 +72,12 @@ fn hover_dare_residual_and_closed_loop() {
             - d.Ad.transpose() * p * d.Bd * s.try_inverse().unwrap() * btp * d.Ad
             + q
             - p;
-        assert!(res.amax() < 1e-8 * p.amax(), "DARE residual {}", res.amax());
+        // SDA stops early on a predicted error of 1e-12 (measured residuals ≤ 5e-14).
+        assert!(
+            res.amax() < 1e-12 * p.amax(),
+            "DARE residual {}",
+            res.amax()
+        );
         assert!((p - p.transpose()).amax() == 0.0);
         assert!(p.symmetric_eigenvalues().min() > 0.0);
         let cl = d.Ad - d.Bd * k;

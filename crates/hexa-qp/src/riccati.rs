@@ -87,6 +87,28 @@ struct Ineq {
 type Mx<const R: usize, const C: usize> = SMatrix<f64, R, C>;
 type Vx<const R: usize> = SVector<f64, R>;
 
+/// Solves `L Lᵀ X = B` in place for a lower-triangular `L` with a positive diagonal (a
+/// Cholesky factor). Written out for the small fixed sizes here, where nalgebra's generic
+/// triangular solves cost more in bookkeeping than in arithmetic.
+fn chol_solve<const N: usize, const C: usize>(l: &Mx<N, N>, b: &mut Mx<N, C>) {
+    for c in 0..C {
+        for i in 0..N {
+            let mut v = b[(i, c)];
+            for j in 0..i {
+                v -= l[(i, j)] * b[(j, c)];
+            }
+            b[(i, c)] = v / l[(i, i)];
+        }
+        for i in (0..N).rev() {
+            let mut v = b[(i, c)];
+            for j in i + 1..N {
+                v -= l[(j, i)] * b[(j, c)];
+            }
+            b[(i, c)] = v / l[(i, i)];
+        }
+    }
+}
+
 /// The entry of `var` in a per-stage (inputs, states) pair.
 fn at<const NU: usize, const NS: usize>(u: &[Vx<NU>], x: &[Vx<NS>], var: Var) -> f64 {
     match var {
@@ -530,9 +552,10 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
                     gux.row_mut(i).fill(0.0);
                 }
             }
-            let chol = hu.cholesky().ok_or(())?;
-            let kgain = -chol.solve(&gux);
-            self.hchol[k] = chol.l();
+            let l = hu.cholesky().ok_or(())?.l();
+            let mut kgain = -gux;
+            chol_solve(&l, &mut kgain);
+            self.hchol[k] = l;
             self.kk[k] = kgain;
             self.gux[k] = gux;
             if k > 0 {
@@ -585,12 +608,8 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
                 }
             }
             // k_k = −H_u⁻¹ h_u with H_u = L Lᵀ.
-            let l = &self.hchol[k];
-            let y = l.solve_lower_triangular(&hu_rhs).unwrap_or_else(Vx::zeros);
-            let kv = -l
-                .transpose()
-                .solve_upper_triangular(&y)
-                .unwrap_or_else(Vx::zeros);
+            let mut kv = -hu_rhs;
+            chol_solve(&self.hchol[k], &mut kv);
             self.kv[k] = kv;
             if k > 0 {
                 self.pv[k] = self.gx[k] + self.a[k].tr_mul(&t) + self.gux[k].tr_mul(&kv);
