@@ -61,9 +61,12 @@ fn qp_solutions_satisfy_kkt_and_match_a_fresh_solver() {
     let mut cfg = MpcConfig::new(20, 0.02, w);
     cfg.max_tilt = Some(0.5);
     cfg.max_slew = Some(200.0);
-    // Tight tolerances on both instances so that their answers must agree to 1e-6: at
+    // Tight tolerances on both instances so that their answers must agree to 1e-5: at
     // the default 1e-8 gap on objectives of a few hundred with thrust weights of 0.01,
-    // first moves are only determined to about 1e-4.
+    // first moves are only determined to about 1e-4. (At 1e-10 the two agree to 1e-6
+    // with Clarabel's default step fraction 0.99; with the 0.999 this backend uses, the
+    // two solvers, equilibrated from different QPs, end 3e-6 apart on the hardest step of
+    // the catch-up, one the Riccati backend at 1e-12 also only almost solves.)
     let tight = QpSettings {
         eps_abs: 1e-10,
         eps_rel: 1e-10,
@@ -97,7 +100,7 @@ fn qp_solutions_satisfy_kkt_and_match_a_fresh_solver() {
             .map(|i| plan_u[0][i] - out.reference.thrusts[i])
             .collect();
         for i in 0..NU {
-            let tol = 1e-6 * (1.0 + du0[i].abs());
+            let tol = 1e-5 * (1.0 + du0[i].abs());
             assert!(
                 (du0[i] - res.x[i]).abs() < tol,
                 "step {step} rotor {i}: {} vs {}",

@@ -30,6 +30,12 @@ pub struct ClarabelBackend {
     y_in: Vec<f64>,
 }
 
+/// Fraction of the step to the cone boundary Clarabel takes (its default 0.99). On the
+/// MPC's problems 0.999 saves one interior-point iteration in six or seven (figure8.toml:
+/// 6 → 5 at N = 20, 7 → 5 at N = 80) with the same closed loops to five digits and no
+/// failure on any file in problems/ (measured with `hexa-mpc track` on each).
+const MAX_STEP_FRACTION: f64 = 0.999;
+
 fn settings(s: &QpSettings) -> Result<DefaultSettings<f64>, QpError> {
     DefaultSettingsBuilder::default()
         .verbose(false)
@@ -39,6 +45,7 @@ fn settings(s: &QpSettings) -> Result<DefaultSettings<f64>, QpError> {
         .tol_gap_abs(s.eps_abs)
         .tol_gap_rel(s.eps_rel)
         .tol_feas(s.eps_abs)
+        .max_step_fraction(MAX_STEP_FRACTION)
         .build()
         .map_err(|e| QpError::Setup(e.to_string()))
 }
