@@ -36,6 +36,15 @@ pub struct ClarabelBackend {
 /// failure on any file in problems/ (measured with `hexa-mpc track` on each).
 const MAX_STEP_FRACTION: f64 = 0.999;
 
+/// Relative tolerance of Clarabel's iterative refinement of each linear solve: two orders
+/// below the QP tolerance, within Clarabel's default 1e-13 and 1e-10. At the MPC's 1e-8
+/// this is 1e-10, which on figure8.toml cuts the solve by 9 % at N = 20 and 13 % at
+/// N = 80 (refinement passes that bought digits the 1e-8 answer does not use), with the
+/// same closed loop to five digits; tight tolerances keep the default.
+fn refinement_reltol(s: &QpSettings) -> f64 {
+    (1e-2 * s.eps_abs.min(s.eps_rel)).clamp(1e-13, 1e-10)
+}
+
 fn settings(s: &QpSettings) -> Result<DefaultSettings<f64>, QpError> {
     DefaultSettingsBuilder::default()
         .verbose(false)
@@ -46,6 +55,7 @@ fn settings(s: &QpSettings) -> Result<DefaultSettings<f64>, QpError> {
         .tol_gap_rel(s.eps_rel)
         .tol_feas(s.eps_abs)
         .max_step_fraction(MAX_STEP_FRACTION)
+        .iterative_refinement_reltol(refinement_reltol(s))
         .build()
         .map_err(|e| QpError::Setup(e.to_string()))
 }
