@@ -14,7 +14,9 @@ Timing: "solve" columns time the solver call alone on a solver already set up
 (Clarabel, OSQP: their own Python APIs); "setup+solve" columns go through qpsolvers and
 include its conversion and the solver's set-up, as a user of those packages would meet it.
 """
+import contextlib
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -100,6 +102,65 @@ def qpsolvers_solve(name):
     return run
 
 
+@contextlib.contextmanager
+def quiet_stdout():
+    """Silences file descriptor 1 (output written by C libraries) for the block."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    with open(os.devnull, "w") as null:
+        os.dup2(null.fileno(), 1)
+        try:
+            yield
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
+
+
+def casadi_solve(plugin):
+    """CasADi's conic (qpsol's low-level form) with `plugin`; single-variable bound rows become variable bounds,
+    the dynamics (and any coupling rows) linear constraints. Set-up is outside the timing.
+    HPIPM detects the stage structure itself (z = [u_0, x_1, u_1, …, x_N] is its
+    [x_0, u_0, x_1, …] with nx_0 = 0; telling it the sizes gives the same answers)."""
+    def run(qp):
+        import casadi as ca
+        n = qp["n"]
+        C = qp["C"].tocsr()
+        lbx, ubx = np.full(n, -np.inf), np.full(n, np.inf)
+        rows = []
+        for i in range(C.shape[0]):
+            cols, vals = C.indices[C.indptr[i]:C.indptr[i + 1]], C.data[C.indptr[i]:C.indptr[i + 1]]
+            if len(cols) == 1:
+                lo, hi = sorted((qp["lo"][i] / vals[0], qp["hi"][i] / vals[0]))
+                lbx[cols[0]], ubx[cols[0]] = max(lbx[cols[0]], lo), min(ubx[cols[0]], hi)
+            else:
+                rows.append(i)
+        G = sp.vstack([qp["A"], C[rows]]).tocsc()
+        lba = np.concatenate([qp["b"], qp["lo"][rows]])
+        uba = np.concatenate([qp["b"], qp["hi"][rows]])
+        H = qp["P"].tocsc()
+        def dm(m):
+            m = m.tocsc()
+            return ca.DM(ca.Sparsity(m.shape[0], m.shape[1], m.indptr.tolist(), m.indices.tolist()), m.data)
+        Hd, Gd = dm(H), dm(G)
+        opts = {"print_problem": False, "error_on_fail": False}
+        if plugin == "qpoases":
+            opts["printLevel"] = "none"
+        elif plugin == "osqp":
+            opts["osqp"] = {"verbose": False, "eps_abs": 1e-4, "eps_rel": 1e-4}
+        elif plugin == "hpipm":
+            # At 1e-8 HPIPM runs into its iteration limit on these QPs; 1e-6 converges.
+            opts["hpipm"] = {"mode": "balance", "iter_max": 100, "res_g_max": 1e-6,
+                             "res_b_max": 1e-6, "res_d_max": 1e-6, "res_m_max": 1e-6}
+        S = ca.conic("S", plugin, {"h": Hd.sparsity(), "a": Gd.sparsity()}, opts)
+        with quiet_stdout():  # qpOASES prints its licence banner from C on first use
+            t = time.perf_counter()
+            r = S(h=Hd, g=qp["q"], a=Gd, lba=lba, uba=uba, lbx=lbx, ubx=ubx)
+            dt = time.perf_counter() - t
+        ok = S.stats().get("success", True)
+        return dt, np.array(r["x"]).ravel() if ok else None
+    return run
+
+
 PEERS = [
     ("Clarabel (Python), solve", clarabel_solve),
     ("OSQP 1e-4 (Python), solve", osqp_solve),
@@ -108,6 +169,10 @@ PEERS = [
     ("DAQP, setup+solve", qpsolvers_solve("daqp")),
     ("OSQP, setup+solve", qpsolvers_solve("osqp")),
     ("Clarabel, setup+solve", qpsolvers_solve("clarabel")),
+    ("CasADi conic hpipm 1e-6, solve", casadi_solve("hpipm")),
+    ("CasADi conic osqp 1e-4, solve", casadi_solve("osqp")),
+    # Dense active set from a cold start: about a second per QP here, so every 20th QP.
+    ("CasADi conic qpoases, solve (1 in 20)", casadi_solve("qpoases"), 20),
 ]
 
 
@@ -132,10 +197,10 @@ def main():
             p = r[what]
             label = f"hexa-mpc {s}, {'QP solve' if what == 'solve_us' else 'whole step'}"
             print(f"{label:36} {p['p50']:9.0f} {p['p99']:9.0f} {p['p50'] / base:28.2f} {'-':>12} {'-':>7}")
-    for name, fn in PEERS:
+    for name, fn, *stride in PEERS:
         times, failed, dev = [], 0, 0.0
         try:
-            for qp in qps:
+            for qp in qps[:: stride[0] if stride else 1]:
                 t, x = fn(qp)
                 times.append(t * 1e6)
                 if x is None or not np.all(np.isfinite(x[:6])):

@@ -29,7 +29,7 @@ pub enum SolverArg {
     Clarabel,
     /// ADMM, warm-started (needs a build with `--features osqp`).
     Osqp,
-    /// Interior point with a Riccati recursion over the stages (no slew bounds).
+    /// Active-set step, then interior point, both by Riccati recursions over the stages.
     Riccati,
 }
 
@@ -112,7 +112,7 @@ pub struct LqrArgs {
 
 #[derive(Args)]
 #[command(
-    after_help = "QP backends: clarabel (interior point, default), osqp (ADMM; in builds with --features osqp), riccati (interior point, Riccati recursion over the stages; no slew bounds)"
+    after_help = "QP backends: clarabel (interior point, default), osqp (ADMM; in builds with --features osqp), riccati (exact active-set step, then interior point, by Riccati recursions over the stages)"
 )]
 pub struct BenchArgs {
     /// Problem file [default: the built-in figure-8].

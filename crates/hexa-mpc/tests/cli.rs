@@ -502,3 +502,51 @@ fn a_closed_pipe_ends_quietly() {
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(!e.contains("panicked"), "{e}");
 }
+
+/// `reference` prints the flatness reference as CSV: the documented header, the run plus
+/// one horizon at the control rate, and positions that move as the printed body
+/// velocities rotated into E say (central differences, independent of the flatness map).
+#[test]
+fn reference_prints_a_consistent_csv() {
+    let o = hexa(&["reference", "problems/figure8.toml"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout);
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "t,x,y,z,u,v,w,phi,theta,psi,p,q,r,T1,T2,T3,T4,T5,T6"
+    );
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    // 24 s + 20 stages at 50 Hz, both ends included.
+    assert_eq!(rows.len(), 24 * 50 + 20 + 1);
+    let h = 0.02;
+    let mut worst: f64 = 0.0;
+    for k in 1..rows.len() - 1 {
+        let r = &rows[k];
+        assert!((r[0] - k as f64 * h).abs() < 1e-12);
+        let (ph, th, ps) = (r[7], r[8], r[9]);
+        let (cf, sf, ct, st, cs, ss) = (ph.cos(), ph.sin(), th.cos(), th.sin(), ps.cos(), ps.sin());
+        let rot = [
+            [cs * ct, cs * st * sf - ss * cf, cs * st * cf + ss * sf],
+            [ss * ct, ss * st * sf + cs * cf, ss * st * cf - cs * sf],
+            [-st, ct * sf, ct * cf],
+        ];
+        for i in 0..3 {
+            let v_e: f64 = (0..3).map(|j| rot[i][j] * r[4 + j]).sum();
+            let fd = (rows[k + 1][1 + i] - rows[k - 1][1 + i]) / (2.0 * h);
+            worst = worst.max((fd - v_e).abs());
+        }
+    }
+    // Central differences at 50 Hz on a 1.6 m/s figure-8: O(h² · jerk) ≈ 1e-3 m/s.
+    assert!(
+        worst < 2e-3,
+        "position rate vs rotated velocity: {worst:e} m/s"
+    );
+    assert_one_line_error(
+        &["reference", "problems/figure8.toml", "--rate", "0"],
+        &["--rate"],
+    );
+    assert_one_line_error(&["reference", "problems/nope.toml"], &["nope.toml"]);
+}

@@ -8,11 +8,18 @@
 //! variables   z = [u_0, x_1, u_1, x_2, …, u_{N−1}, x_N]      (x_0 is data, folded into b_0)
 //! equalities  x_{k+1} − A_k x_k − B_k u_k = b_k              (rows k·NX … (k+1)·NX − 1)
 //! cost        ½ Σ u_kᵀ R_k u_k + x_kᵀ Q_k x_k + linear terms (blocks within one stage)
-//! bounds      lo ≤ a z_i ≤ hi on single variables             (a ≠ 0; rows touching two
-//!                                                              variables are refused)
+//! bounds      lo ≤ a z_i ≤ hi on single variables             (a ≠ 0)
+//! rate bounds lo ≤ a u_k,i + a' u_{k−1},i ≤ hi                (with NS = NX + NU only)
 //! ```
 //! A variable whose bounds coincide (a failed rotor) is fixed at that value and taken out
 //! of the Newton systems, rather than squeezed between two barriers.
+//!
+//! The third type parameter `NS` is the state size the recursion runs on: `NX`, or
+//! `NX + NU` for rate (slew) bounds, which couple consecutive stages: the state is then
+//! augmented with the last input, `x̃_k = [x_k; u_{k−1}]` (dynamics `x̃_{k+1} = [A_k x_k +
+//! B_k u_k + b_k; u_k]`), which makes each rate bound a bound on stage k alone whose barrier
+//! couples `u_k` with `x̃_k`. The QP itself keeps its layout; other rows touching two
+//! variables are refused at set-up.
 //!
 //! Before the interior point runs, an exact active-set step is tried: guess which input
 //! bounds are active (those the warm start sits on; none without one), fix those inputs at
