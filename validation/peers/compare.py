@@ -151,8 +151,9 @@ def casadi_solve(plugin):
             # At 1e-8 HPIPM runs into its iteration limit on these QPs; 1e-6 converges.
             opts["hpipm"] = {"mode": "balance", "iter_max": 100, "res_g_max": 1e-6,
                              "res_b_max": 1e-6, "res_d_max": 1e-6, "res_m_max": 1e-6}
-        S = ca.conic("S", plugin, {"h": Hd.sparsity(), "a": Gd.sparsity()}, opts)
-        with quiet_stdout():  # qpOASES prints its licence banner from C on first use
+        with quiet_stdout():  # qpOASES prints its licence banner from C at set-up
+            S = ca.conic("S", plugin, {"h": Hd.sparsity(), "a": Gd.sparsity()}, opts)
+        with quiet_stdout():
             t = time.perf_counter()
             r = S(h=Hd, g=qp["q"], a=Gd, lba=lba, uba=uba, lbx=lbx, ubx=ubx)
             dt = time.perf_counter() - t
