@@ -7,7 +7,8 @@
 //! subject to δx_{k+1} = Ad_k δx_k + Bd_k δu_k + e_k,   δx_0 = x − x_ref(t) (yaw wrapped)
 //!            T_min ≤ T_ref,k + δu_k ≤ T_max,i          (a failed rotor: both bounds 0)
 //!            |φ|, |θ| ≤ tilt_max                        (optional)
-//!            |T_k − T_{k−1}| ≤ slew_max h               (optional; T_{−1} = last command)
+//!            |T_k − T_{k−1}| ≤ slew_max h               (optional; T_{−1} = last command,
+//!                                                        within the current limits)
 //! ```
 //! where `(Ad_k, Bd_k)` is the zero-order-hold discretisation of the Jacobians at stage k's
 //! linearisation point `(x̄_k, T̄_k)`, `e_k = x̄_k + Γ_k f̄_k + Ad_k (x_ref,k − x̄_k) +
