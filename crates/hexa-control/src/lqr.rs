@@ -48,9 +48,7 @@ pub fn hover_lqr(
             Ok(LqrDesign { K: k, P: p })
         }
         None => {
-            let dm = |m: &dyn Fn(usize, usize) -> f64, rows, cols| {
-                DMatrix::from_fn(rows, cols, |i, j| m(i, j))
-            };
+            let dm = |m: &dyn Fn(usize, usize) -> f64, rows, cols| DMatrix::from_fn(rows, cols, m);
             let a = dm(&|i, k| j.A[(i, k)], NX, NX);
             let b = dm(&|i, k| j.B[(i, k)], NX, NU);
             let qd = dm(&|i, k| q[(i, k)], NX, NX);

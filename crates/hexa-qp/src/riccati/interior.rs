@@ -1,0 +1,167 @@
+//! The interior point: Mehrotra predictor-corrector steps on the Newton system of
+//! `newton`, from the warm start, keeping the best iterate.
+
+use super::*;
+
+impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, NS> {
+    /// Initial point: the equality-constrained minimiser (no bounds) or the warm start,
+    /// with fixed inputs at their values and slacks pushed inside.
+    pub(super) fn initialise(&mut self) {
+        let n = self.n;
+        for k in 0..n {
+            self.u[k] = if self.warm {
+                self.warm_u[k]
+            } else {
+                Vx::zeros()
+            };
+        }
+        for k in 0..n {
+            for i in 0..NU {
+                if let Some(v) = self.fixed[k][i] {
+                    self.u[k][i] = v;
+                }
+            }
+        }
+        // Make the dynamics hold exactly by a forward pass from the inputs.
+        for k in 0..n {
+            let ax = if k > 0 {
+                self.a[k] * self.x[k]
+            } else {
+                Vx::zeros()
+            };
+            self.x[k + 1] = ax + self.b[k] * self.u[k] + self.c[k];
+        }
+        for k in 0..=n {
+            self.y[k] = Vx::zeros();
+        }
+        self.s.clear();
+        self.lam.clear();
+        for e in &self.ineq {
+            let slack = e.h - e.lhs(&self.u, &self.x);
+            self.s.push(slack.max(1.0));
+            self.lam.push(1.0);
+        }
+        let m = self.ineq.len();
+        for v in [
+            &mut self.ds,
+            &mut self.dlam,
+            &mut self.ds_aff,
+            &mut self.dlam_aff,
+            &mut self.ri,
+            &mut self.rc,
+            &mut self.step_s,
+            &mut self.step_l,
+            &mut self.res_i,
+            &mut self.res_c,
+        ] {
+            v.clear();
+            v.resize(m, 0.0);
+        }
+    }
+
+    pub(super) fn interior_point(&mut self, tol: f64, scale: f64) -> (QpStatus, u32) {
+        self.initialise();
+        let m = self.ineq.len().max(1) as f64;
+        // The best iterate so far, by its worst residual in units of its tolerance: near
+        // the end, barrier weights of 1e12 and more can make the last iterates worse than
+        // an earlier one, which is then the answer (at reduced accuracy, if within 1e3).
+        self.best_score = f64::INFINITY;
+        let mut status = QpStatus::MaxIterations;
+        let mut iterations = self.settings.max_iter;
+        for it in 0..self.settings.max_iter {
+            let (rd, re, ri, mu, dual_scale) = self.residuals();
+            if ![rd, re, ri, mu].iter().all(|v| v.is_finite()) {
+                (status, iterations) = (QpStatus::NumericalError, it);
+                break;
+            }
+            // Primal residuals relative to the data (b, bounds), the dual one relative to
+            // the terms it sums (as Clarabel does), complementarity to the data.
+            // μ two orders below the residuals: with weakly weighted inputs the first moves
+            // are the least determined part of the answer, and they follow μ most.
+            let score = f64::max(
+                (rd / (1.0 + dual_scale)).max(re / scale).max(ri / scale),
+                mu / (1e-2 * scale),
+            ) / tol;
+            if score <= 1.0 {
+                return (QpStatus::Solved, it);
+            }
+            if score < self.best_score {
+                self.save_best(score);
+            }
+            if self.factor().is_err() {
+                (status, iterations) = (QpStatus::NumericalError, it);
+                break;
+            }
+            // Predictor (affine scaling).
+            for j in 0..self.ineq.len() {
+                self.rc[j] = self.s[j] * self.lam[j];
+            }
+            // Refinement pays only once barrier weights are large enough to cost accuracy.
+            let refine = self.max_weight > 1e6;
+            self.solve_step();
+            if refine {
+                self.refine();
+            }
+            let a_aff = Self::max_step(&self.s, &self.ds, &self.lam, &self.dlam, 1.0);
+            let mut mu_aff = 0.0;
+            for j in 0..self.ineq.len() {
+                mu_aff += (self.s[j] + a_aff * self.ds[j]) * (self.lam[j] + a_aff * self.dlam[j]);
+            }
+            mu_aff /= m;
+            let sigma = if mu > 0.0 {
+                (mu_aff / mu).clamp(0.0, 1.0).powi(3)
+            } else {
+                0.0
+            };
+            self.ds_aff.copy_from_slice(&self.ds);
+            self.dlam_aff.copy_from_slice(&self.dlam);
+            // Corrector.
+            for j in 0..self.ineq.len() {
+                self.rc[j] =
+                    self.s[j] * self.lam[j] + self.ds_aff[j] * self.dlam_aff[j] - sigma * mu;
+            }
+            self.solve_step();
+            if refine {
+                self.refine();
+            }
+            let alpha = Self::max_step(&self.s, &self.ds, &self.lam, &self.dlam, 0.995);
+            for k in 0..self.n {
+                self.u[k] += self.du[k] * alpha;
+                self.x[k + 1] += self.dx[k + 1] * alpha;
+                self.y[k] += self.dy[k] * alpha;
+            }
+            for j in 0..self.ineq.len() {
+                self.s[j] += alpha * self.ds[j];
+                self.lam[j] += alpha * self.dlam[j];
+            }
+            if alpha < 1e-10 {
+                (status, iterations) = (QpStatus::NumericalError, it + 1);
+                break;
+            }
+        }
+        if self.best_score <= 1e3 {
+            self.restore_best();
+            status = QpStatus::AlmostSolved;
+        }
+        (status, iterations)
+    }
+
+    pub(super) fn save_best(&mut self, score: f64) {
+        self.best_score = score;
+        self.best_u.copy_from_slice(&self.u);
+        self.best_x.copy_from_slice(&self.x);
+        self.best_y.copy_from_slice(&self.y);
+        self.best_s.clear();
+        self.best_s.extend_from_slice(&self.s);
+        self.best_l.clear();
+        self.best_l.extend_from_slice(&self.lam);
+    }
+
+    pub(super) fn restore_best(&mut self) {
+        self.u.copy_from_slice(&self.best_u);
+        self.x.copy_from_slice(&self.best_x);
+        self.y.copy_from_slice(&self.best_y);
+        self.s.copy_from_slice(&self.best_s);
+        self.lam.copy_from_slice(&self.best_l);
+    }
+}
