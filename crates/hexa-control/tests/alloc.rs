@@ -73,7 +73,8 @@ fn preparing_a_step_allocates_nothing() {
 }
 
 /// The Riccati backend allocates nothing in a whole step, on the active-set path (small
-/// offset) and through the interior point (a large offset saturates rotors).
+/// offset) and through the interior point (a large offset saturates rotors), with and
+/// without slew bounds (the augmented-state backend).
 #[test]
 fn riccati_steps_allocate_nothing() {
     let wind = Vector3::new(2.0, 0.0, 0.0);
@@ -82,7 +83,13 @@ fn riccati_steps_allocate_nothing() {
     cfg.max_tilt = Some(0.5);
     cfg.solver = SolverKind::Riccati;
     cfg.qp = SolverKind::Riccati.default_settings();
-    for offset in [0.1, 3.0] {
+    for (offset, slew) in [
+        (0.1, None),
+        (3.0, None),
+        (0.1, Some(200.0)),
+        (3.0, Some(200.0)),
+    ] {
+        cfg.max_slew = slew;
         let mut mpc = Mpc::new(reference.clone(), cfg.clone()).unwrap();
         mpc.set_wind(wind);
         let mut x: State = reference.at(0.0).x;
