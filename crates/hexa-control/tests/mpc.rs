@@ -22,35 +22,42 @@ fn hover_reference(psi: f64) -> Reference {
 #[test]
 fn unconstrained_mpc_first_move_equals_lqr_at_hover() {
     let w = Weights::interface_defaults();
-    for psi in [0.0, 0.8] {
-        for horizon in [1, 5, 20] {
-            let period = 0.02;
-            // Along the reference every stage is the hover pair: the LTI problem the LQR
-            // solves, so the first moves must agree.
-            let mut cfg = MpcConfig::new(horizon, period, w);
-            cfg.linearisation = Linearisation::Reference;
-            let mut mpc = Mpc::new(hover_reference(psi), cfg).unwrap();
-            let lqr = hover_lqr(&Model::default(), &w, psi, Some(period)).unwrap();
-            let mut x = State::zeros();
-            x[Z] = 5.0;
-            x[PSI] = psi + 0.05;
-            x[X] = 0.03;
-            x[V] = -0.02;
-            x[PHI] = 0.01;
-            let out = mpc.step(0.0, &x).unwrap();
-            assert_eq!(out.stats.qp_status, Some(hexa_qp::QpStatus::Solved));
-            let (_, th) = Model::default().hover(Vector3::new(0.0, 0.0, 5.0), psi);
-            let mut xr = State::zeros();
-            xr[Z] = 5.0;
-            xr[PSI] = psi;
-            let t_lqr = th - lqr.K * state_error(&x, &xr);
-            // Bounds inactive: the thrusts are well inside [0, 13] N.
-            assert!(t_lqr.min() > 1.0 && t_lqr.max() < 12.0);
-            let diff = (out.thrusts - t_lqr).amax();
-            assert!(
-                diff < 1e-6 * t_lqr.amax(),
-                "N={horizon} psi={psi}: {diff:e}"
-            );
+    // Clarabel to its 1e-8 tolerance; the Riccati backend settles these by its exact
+    // active-set step (one recursion, no bound active), so to round-off.
+    for (solver, tol) in [(SolverKind::Clarabel, 1e-6), (SolverKind::Riccati, 1e-10)] {
+        for psi in [0.0, 0.8] {
+            for horizon in [1, 5, 20] {
+                let period = 0.02;
+                // Along the reference every stage is the hover pair: the LTI problem the LQR
+                // solves, so the first moves must agree.
+                let mut cfg = MpcConfig::new(horizon, period, w);
+                cfg.linearisation = Linearisation::Reference;
+                cfg.solver = solver;
+                cfg.qp = solver.default_settings();
+                let mut mpc = Mpc::new(hover_reference(psi), cfg).unwrap();
+                let lqr = hover_lqr(&Model::default(), &w, psi, Some(period)).unwrap();
+                let mut x = State::zeros();
+                x[Z] = 5.0;
+                x[PSI] = psi + 0.05;
+                x[X] = 0.03;
+                x[V] = -0.02;
+                x[PHI] = 0.01;
+                let out = mpc.step(0.0, &x).unwrap();
+                assert_eq!(out.stats.qp_status, Some(hexa_qp::QpStatus::Solved));
+                let (_, th) = Model::default().hover(Vector3::new(0.0, 0.0, 5.0), psi);
+                let mut xr = State::zeros();
+                xr[Z] = 5.0;
+                xr[PSI] = psi;
+                let t_lqr = th - lqr.K * state_error(&x, &xr);
+                // Bounds inactive: the thrusts are well inside [0, 13] N.
+                assert!(t_lqr.min() > 1.0 && t_lqr.max() < 12.0);
+                let diff = (out.thrusts - t_lqr).amax();
+                assert!(
+                    diff < tol * t_lqr.amax(),
+                    "{} N={horizon} psi={psi}: {diff:e}",
+                    solver.name()
+                );
+            }
         }
     }
 }
