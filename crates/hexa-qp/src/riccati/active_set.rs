@@ -41,16 +41,8 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             // satisfied solves the equality-constrained problem exactly.
             for k in 0..n {
                 self.u[k] = Vx::from_fn(|i, _| self.fixed[k][i].unwrap_or(0.0));
-                let ax = if k > 0 {
-                    self.a[k] * self.x[k]
-                } else {
-                    Vx::zeros()
-                };
-                self.x[k + 1] = ax + self.b[k] * self.u[k] + self.c[k];
             }
-            for k in 0..=n {
-                self.y[k] = Vx::zeros();
-            }
+            self.start_from_inputs();
             self.residuals();
             if self.factor().is_err() {
                 break;

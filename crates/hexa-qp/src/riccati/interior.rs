@@ -22,18 +22,8 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
                 }
             }
         }
-        // Make the dynamics hold exactly by a forward pass from the inputs.
-        for k in 0..n {
-            let ax = if k > 0 {
-                self.a[k] * self.x[k]
-            } else {
-                Vx::zeros()
-            };
-            self.x[k + 1] = ax + self.b[k] * self.u[k] + self.c[k];
-        }
-        for k in 0..=n {
-            self.y[k] = Vx::zeros();
-        }
+        // Make the dynamics hold exactly.
+        self.start_from_inputs();
         self.s.clear();
         self.lam.clear();
         for e in &self.ineq {

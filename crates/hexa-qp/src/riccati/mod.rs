@@ -433,7 +433,19 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             best_s: Vec::with_capacity(m_max),
             best_l: Vec::with_capacity(m_max),
         }
+        .with_augmentation()
         .with_values(qp)
+    }
+
+    /// The augmented state's copy of the inputs, `x̃_{k+1}[NX + i] = u_k,i`: fixed, so
+    /// written once (updates only write the entries the QP carries).
+    fn with_augmentation(mut self) -> Self {
+        for b in &mut self.b {
+            for i in 0..NS - NX {
+                b[(NX + i, i)] = 1.0;
+            }
+        }
+        self
     }
 
     /// How many active-set guesses to try before the interior point (default 3; 0 runs
@@ -538,12 +550,6 @@ impl<const NX: usize, const NU: usize, const NS: usize> QpBackend for RiccatiBac
                     ))
                 }
                 _ => {}
-            }
-        }
-        // Augmented state: x̃_{k+1}[NX + i] = u_k,i.
-        for k in 0..n {
-            for i in 0..NS - NX {
-                self.b[k][(NX + i, i)] = 1.0;
             }
         }
         for k in 0..n {

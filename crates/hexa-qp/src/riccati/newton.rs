@@ -7,6 +7,28 @@ use super::*;
 impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, NS> {
     /// Residuals at the current iterate; returns (dual, primal-eq, primal-ineq, μ, and the
     /// size of the terms the dual residual sums, to judge it relatively).
+    /// `A_k v` for stage k's state deviation; stage 0's state is data (folded into b_0),
+    /// so nothing multiplies it.
+    pub(super) fn a_mul(&self, k: usize, v: &Vx<NS>) -> Vx<NS> {
+        if k > 0 {
+            self.a[k] * v
+        } else {
+            Vx::zeros()
+        }
+    }
+
+    /// The states by a forward pass of the dynamics from the current inputs, and zero
+    /// equality multipliers: the point both stages start from.
+    pub(super) fn start_from_inputs(&mut self) {
+        for k in 0..self.n {
+            let ax = self.a_mul(k, &self.x[k]);
+            self.x[k + 1] = ax + self.b[k] * self.u[k] + self.c[k];
+        }
+        for y in &mut self.y {
+            *y = Vx::zeros();
+        }
+    }
+
     pub(super) fn residuals(&mut self) -> (f64, f64, f64, f64, f64) {
         let n = self.n;
         let mut dual_scale: f64 = 0.0;
@@ -17,11 +39,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
                 .max(bty.amax())
                 .max(self.rv[k].amax());
             self.rd_u[k] = ru + self.rv[k] - bty;
-            let ax = if k > 0 {
-                self.a[k] * self.x[k]
-            } else {
-                Vx::zeros()
-            };
+            let ax = self.a_mul(k, &self.x[k]);
             self.re[k] = self.x[k + 1] - ax - self.b[k] * self.u[k] - self.c[k];
         }
         for k in 1..=n {
@@ -180,11 +198,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         self.dx[0] = Vx::zeros();
         for k in 0..n {
             self.du[k] = self.kk[k] * self.dx[k] + self.kv[k];
-            let ax = if k > 0 {
-                self.a[k] * self.dx[k]
-            } else {
-                Vx::zeros()
-            };
+            let ax = self.a_mul(k, &self.dx[k]);
             self.dx[k + 1] = ax + self.b[k] * self.du[k] - self.re[k];
         }
         // Multipliers and slacks of the bounds, then Gᵀ Δλ (gu and gx are free now; only
@@ -224,11 +238,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         // Λ Δs + S Δλ = −r_c, for the step in du, dx, dy, dlam, ds.
         for k in 0..n {
             self.res_u[k] = self.r[k] * self.du[k] - self.b[k].tr_mul(&self.dy[k]) + self.rd_u[k];
-            let ax = if k > 0 {
-                self.a[k] * self.dx[k]
-            } else {
-                Vx::zeros()
-            };
+            let ax = self.a_mul(k, &self.dx[k]);
             self.res_e[k] = self.dx[k + 1] - ax - self.b[k] * self.du[k] + self.re[k];
         }
         for k in 1..=n {
