@@ -92,7 +92,7 @@ fn terms_for(norm1: f64, norm2: f64, tol: f64) -> usize {
 }
 
 /// ∞-norm (largest absolute row sum).
-fn norm_inf(m: &MatA) -> f64 {
+fn norm_inf<const N: usize>(m: &SMatrix<f64, N, N>) -> f64 {
     m.row_iter().map(|r| r.abs().sum()).fold(0.0, f64::max)
 }
 
@@ -101,11 +101,6 @@ const NA: usize = NX + NU + 1;
 const NP: usize = 3;
 const NZ: usize = NX - NP;
 type MatZ = SMatrix<f64, NZ, NZ>;
-
-/// ∞-norm (largest absolute row sum) of the z block.
-fn norm_inf_z(m: &MatZ) -> f64 {
-    m.row_iter().map(|r| r.abs().sum()).fold(0.0, f64::max)
-}
 
 /// Whether no state derivative depends on position.
 fn position_free(a: &MatA) -> bool {
@@ -173,7 +168,7 @@ impl Discretiser {
             Self::Series(k) if position_free(&j.A) => series_position_free(j, h, k.max(1)),
             Self::Adaptive { tol } if position_free(&j.A) => {
                 let m: MatZ = j.A.fixed_view::<NZ, NZ>(NP, NP) * h;
-                let terms = terms_for(norm_inf_z(&m), norm_inf_z(&(m * m)), tol);
+                let terms = terms_for(norm_inf(&m), norm_inf(&(m * m)), tol);
                 series_position_free(j, h, terms)
             }
             Self::Series(_) | Self::Adaptive { .. } => {
