@@ -576,14 +576,9 @@ impl Mpc {
         }
         if let (Some(r0), Some(slew)) = (self.layout.slew_row, self.cfg.max_slew) {
             let dmax = slew * self.cfg.period;
-            // The last command, as far as the rotors can still give it (a failed rotor gives
-            // 0 whatever it was commanded; without this its first slew row is infeasible).
-            let last = Thrusts::from_fn(|i, _| {
-                self.last_command[i].clamp(self.limits.lo[i], self.limits.hi[i])
-            });
             for k in 0..n {
                 let prev = if k == 0 {
-                    last
+                    self.last_command
                 } else {
                     self.refs[k - 1].thrusts
                 };
@@ -729,6 +724,9 @@ impl Controller for Mpc {
 
     fn rotor_failed(&mut self, index: usize) {
         self.limits.fail(index);
+        // The failed rotor gives 0 N whatever it was last commanded: the slew bound of the
+        // next step starts from there (from the old command it would be infeasible).
+        self.limits.clip(&mut self.last_command);
         self.reference.flatness.set_healthy(self.limits.healthy());
     }
 
