@@ -142,11 +142,11 @@ def nmpc_run(cfg, ref, vehicle):
 
 
 def case(problem, t_max):
-    text = Path(problem).read_text()
-    cfg = tomllib.loads(variant(text, t_max))
+    text = variant(Path(problem).read_text(), t_max)
+    cfg = tomllib.loads(text)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / (Path(problem).stem + ".toml")
-        path.write_text(variant(text, t_max))
+        path.write_text(text)
         out = Path(tmp) / "out"
         hexa(["track", str(path), "--out", str(out), "--quiet", "--solver", "riccati"])
         summary = json.loads((out / "summary.json").read_text())
