@@ -46,8 +46,8 @@ pub enum SolverKind {
     Clarabel,
     /// Needs the `osqp` cargo feature.
     Osqp,
-    /// Interior point with a Riccati recursion over the stages (on the state augmented
-    /// with the last thrusts when slew bounds are on).
+    /// An exact active-set step, then an interior point, both by Riccati recursions over
+    /// the stages (on the state augmented with the last thrusts when slew bounds are on).
     Riccati,
 }
 
