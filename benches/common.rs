@@ -15,9 +15,12 @@ pub fn figure8() -> Problem {
 /// (seed 1): the catch-up from rest and the start of the lap.
 #[must_use]
 pub fn closed_loop_states(steps: usize) -> Vec<(f64, State)> {
-    let mut p = figure8();
-    p.sim.duration = steps as f64 / p.controller.rate;
-    let out = hexa_sim::run(&p, &mut |_, _| {}).expect("figure-8 flies");
+    let p = figure8();
+    let p = p
+        .clone()
+        .with_duration(steps as f64 / p.scenario().control_rate())
+        .expect("a short run is within the limits");
+    let out = p.run(&mut |_, _| {}).expect("figure-8 flies");
     out.rows.iter().map(|r| (r.t, r.x)).collect()
 }
 

@@ -11,10 +11,11 @@ fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("mpc/step");
     for &solver in SolverKind::available() {
         for n in [10, 20, 40, 80] {
-            let mut p = figure8();
-            p.controller.horizon = n;
-            p.controller.solver = solver;
-            let mut mpc = hexa_sim::build_mpc(&p).expect("MPC builds");
+            let p = figure8()
+                .with_solver(solver)
+                .with_horizon(n)
+                .expect("horizon within the limits");
+            let mut mpc = p.build_mpc().expect("MPC builds");
             let mut k = 0;
             group.bench_function(BenchmarkId::new(solver.name(), format!("N={n}")), |b| {
                 b.iter(|| {

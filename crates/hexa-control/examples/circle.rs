@@ -3,26 +3,22 @@
 //!
 //! cargo run --release -p hexa-control --example circle
 
-use hexa_control::{Controller, Flatness, Mpc, MpcConfig, Reference, Trajectory, Weights};
+use hexa_control::{Controller, FlatnessReference, Mpc, MpcConfig, Reference, Trajectory, Weights};
 use hexa_model::{Disturbance, Integrator, Model, State};
 use nalgebra::Vector3;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let model = Model::default();
-    let reference = Reference {
-        trajectory: Trajectory::Circle {
-            center: Vector3::new(0.0, 0.0, 4.0),
-            radius: 2.0,
-            period: 8.0,
-            yaw: 0.0,
-        },
-        flatness: Flatness::new(model.clone(), Vector3::zeros()),
+    let circle = Trajectory::Circle {
+        center: Vector3::new(0.0, 0.0, 4.0),
+        radius: 2.0,
+        period: 8.0,
+        yaw: 0.0,
     };
+    let reference = FlatnessReference::new(circle, model.clone(), Vector3::zeros());
     let period = 0.02; // 50 Hz
-    let mut mpc = Mpc::new(
-        reference.clone(),
-        MpcConfig::new(20, period, Weights::interface_defaults()),
-    )?;
+    let cfg = MpcConfig::new(20, period, Weights::interface_defaults())?;
+    let mut mpc = Mpc::new(model.clone(), reference.clone(), cfg)?;
 
     // Start hovering at the circle's first point.
     let (mut x, _) = model.hover(reference.at(0.0).x.fixed_rows::<3>(0).into(), 0.0);

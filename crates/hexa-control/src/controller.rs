@@ -1,26 +1,71 @@
 //! The seam between controllers and whoever runs them (simulator, bench, user code).
 
-use hexa_model::{State, Thrusts, NU};
+use hexa_model::{Model, State, Thrusts, NU};
 use hexa_qp::QpStatus;
 use nalgebra::Vector3;
 use thiserror::Error;
 
+use crate::config::ConfigError;
 use crate::flatness::{Flatness, RefPoint};
 use crate::trajectory::Trajectory;
 
-/// The reference a controller tracks: a flat-output trajectory and the flatness map that
-/// turns it into model states and thrusts.
-#[derive(Debug, Clone)]
-pub struct Reference {
-    pub trajectory: Trajectory,
-    pub flatness: Flatness,
+/// What a controller tracks: states and thrusts of the model along time. Sampled at
+/// every stage of every step, so `at` should not allocate.
+pub trait Reference: Send {
+    /// State, thrusts and state derivative of the reference at time `t`, s.
+    fn at(&self, t: f64) -> RefPoint;
+
+    /// The mean wind (E, m/s) has changed; a reference that depends on it re-derives
+    /// itself. Default: ignored.
+    fn set_wind(&mut self, _wind_e: Vector3<f64>) {}
+
+    /// Only the rotors marked `true` work now; a reference that allocates thrusts
+    /// re-allocates over them. Default: ignored.
+    fn set_healthy(&mut self, _healthy: [bool; NU]) {}
 }
 
-impl Reference {
-    /// State, thrusts and state derivative of the reference at time `t`, s.
+/// The flatness reference: a flat-output trajectory (position and yaw) and the flatness
+/// map of one vehicle with a known mean wind that turns it into model states and thrusts.
+#[derive(Debug, Clone)]
+pub struct FlatnessReference {
+    trajectory: Trajectory,
+    flatness: Flatness,
+}
+
+impl FlatnessReference {
+    /// `trajectory` through the flatness map of `model` with the mean wind `wind_e`.
     #[must_use]
-    pub fn at(&self, t: f64) -> RefPoint {
+    pub fn new(trajectory: Trajectory, model: Model, wind_e: Vector3<f64>) -> Self {
+        Self {
+            trajectory,
+            flatness: Flatness::new(model, wind_e),
+        }
+    }
+
+    /// The flat-output trajectory.
+    #[must_use]
+    pub fn trajectory(&self) -> &Trajectory {
+        &self.trajectory
+    }
+
+    /// The flatness map.
+    #[must_use]
+    pub fn flatness(&self) -> &Flatness {
+        &self.flatness
+    }
+}
+
+impl Reference for FlatnessReference {
+    fn at(&self, t: f64) -> RefPoint {
         self.flatness.reference(&self.trajectory.sample(t))
+    }
+
+    fn set_wind(&mut self, wind_e: Vector3<f64>) {
+        self.flatness.set_wind(wind_e);
+    }
+
+    fn set_healthy(&mut self, healthy: [bool; NU]) {
+        self.flatness.set_healthy(healthy);
     }
 }
 
@@ -34,6 +79,7 @@ pub enum Fallback {
 }
 
 impl Fallback {
+    /// Name as in logs.
     #[must_use]
     pub fn name(self) -> &'static str {
         match self {
@@ -52,6 +98,7 @@ pub struct StepStats {
     pub qp_status: Option<QpStatus>,
     /// The QP's objective at the solver's answer (deviation coordinates).
     pub objective: Option<f64>,
+    /// Solver iterations (interior-point or ADMM iterations, active-set recursions).
     pub iterations: u32,
     /// Set when the command did not come from this step's optimisation.
     pub fallback: Option<Fallback>,
@@ -64,9 +111,11 @@ pub struct StepStats {
 pub struct ControlOutput {
     /// The time the command is for, s.
     pub t: f64,
+    /// The command, N, within the rotor limits.
     pub thrusts: Thrusts,
     /// The reference at this step's time.
     pub reference: RefPoint,
+    /// What the step cost and how it ended.
     pub stats: StepStats,
 }
 
@@ -74,14 +123,18 @@ pub struct ControlOutput {
 /// domain); solver failures are not errors, they are handled by fallbacks.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum ControlError {
+    /// A state outside the model's domain.
     #[error(transparent)]
     Model(#[from] hexa_model::ModelError),
+    /// A Riccati equation of a design has no usable solution.
     #[error(transparent)]
     Riccati(#[from] crate::riccati::RiccatiError),
+    /// The QP backend refused its set-up.
     #[error(transparent)]
     Qp(#[from] hexa_qp::QpError),
-    #[error("{0}")]
-    Config(String),
+    /// A setting out of range, or a backend this build does not carry.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
 }
 
 /// A feedback controller: owns its workspace, allocates nothing per step.
@@ -101,6 +154,16 @@ pub trait Controller {
 
     /// Name as in summaries: "mpc", "lqr", "open-loop".
     fn name(&self) -> &'static str;
+
+    /// The QP backend that solves this controller's problem, if it has one.
+    fn backend(&self) -> Option<&'static str> {
+        None
+    }
+
+    /// The prediction horizon in stages, if the controller has one.
+    fn horizon(&self) -> Option<usize> {
+        None
+    }
 }
 
 /// State error `x − x_ref` with the yaw error wrapped to (−π, π].
@@ -114,11 +177,14 @@ pub fn state_error(x: &State, x_ref: &State) -> State {
 /// Per-rotor thrust limits, N. A failed rotor has both at zero.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ThrustLimits {
+    /// Lower limits.
     pub lo: Thrusts,
+    /// Upper limits.
     pub hi: Thrusts,
 }
 
 impl ThrustLimits {
+    /// The same limits on every rotor.
     #[must_use]
     pub fn new(t_min: f64, t_max: f64) -> Self {
         Self {
@@ -127,11 +193,13 @@ impl ThrustLimits {
         }
     }
 
+    /// Rotor `index` (0-based) gives no thrust from now on.
     pub fn fail(&mut self, index: usize) {
         self.lo[index] = 0.0;
         self.hi[index] = 0.0;
     }
 
+    /// Which rotors still work.
     #[must_use]
     pub fn healthy(&self) -> [bool; NU] {
         std::array::from_fn(|i| self.hi[i] > 0.0)

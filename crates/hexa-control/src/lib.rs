@@ -2,6 +2,7 @@
 //! reference, and the linear-time-varying MPC.
 #![allow(non_snake_case)]
 
+pub mod config;
 pub mod controller;
 pub mod flatness;
 pub mod lqr;
@@ -11,13 +12,17 @@ pub mod riccati;
 pub mod trajectory;
 pub mod weights;
 
+pub use config::{ConfigError, ControllerKind, Linearisation, MpcConfig, SolverKind, MAX_HORIZON};
 pub use controller::{
-    state_error, ControlError, ControlOutput, Controller, Fallback, Reference, StepStats,
-    ThrustLimits,
+    state_error, ControlError, ControlOutput, Controller, Fallback, FlatnessReference, Reference,
+    StepStats, ThrustLimits,
 };
 pub use flatness::{Flatness, RefPoint};
+/// Re-exported: the QP types in [`Mpc`]'s signatures, so users need not depend on
+/// `hexa-qp` themselves.
+pub use hexa_qp::{Qp, QpBackend, QpError, QpSettings, QpStatus};
 pub use lqr::{hover_lqr, LqrController, LqrDesign};
-pub use mpc::{Inspected, Linearisation, Mpc, MpcConfig, SolverKind};
-pub use open_loop::OpenLoopMixer;
+pub use mpc::{Inspected, Mpc};
+pub use open_loop::{OpenLoopInputs, OpenLoopMixer};
 pub use trajectory::{FlatOutput, Trajectory, Waypoints};
 pub use weights::Weights;

@@ -5,6 +5,7 @@
 use hexa_model::{Discretiser, Disturbance, Model, State, Thrusts, NU, NX};
 use nalgebra::{DMatrix, SMatrix, Vector3};
 
+use crate::config::{positive, ConfigError};
 use crate::controller::{
     state_error, ControlError, ControlOutput, Controller, Reference, StepStats, ThrustLimits,
 };
@@ -14,7 +15,9 @@ use crate::weights::Weights;
 /// The gain and cost-to-go matrix of an LQR design.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LqrDesign {
+    /// The gain, `T = T_ref − K δx`.
     pub K: SMatrix<f64, NU, NX>,
+    /// The cost-to-go matrix, `J = δxᵀ P δx` (½ of it for the discrete design's QP).
     pub P: SMatrix<f64, NX, NX>,
 }
 
@@ -22,26 +25,33 @@ pub struct LqrDesign {
 /// given, continuous-time otherwise. Sign convention `T = T_hover − K (x − x_hover)`.
 ///
 /// # Errors
-/// [`ControlError`] when the Riccati solve fails or the weights are invalid.
+/// [`ControlError`] when the Riccati solve fails, the yaw is not finite or `dt` is not
+/// a positive finite number of seconds.
+///
+/// ```
+/// use hexa_control::{hover_lqr, Weights};
+/// use hexa_model::Model;
+/// let d = hover_lqr(&Model::default(), &Weights::interface_defaults(), 0.0, Some(0.02))?;
+/// // The hover thrust is held: a small altitude error gives a small, equal correction.
+/// let dz = d.K.column(2);
+/// assert!(dz.iter().all(|k| (k - dz[0]).abs() < 1e-9 && *k > 0.0));
+/// # Ok::<(), hexa_control::ControlError>(())
+/// ```
 pub fn hover_lqr(
     model: &Model,
     weights: &Weights,
     psi: f64,
     dt: Option<f64>,
 ) -> Result<LqrDesign, ControlError> {
-    if !weights.is_valid() {
-        return Err(ControlError::Config(
-            "weights must be finite, Q >= 0 and R > 0".into(),
-        ));
+    if !psi.is_finite() {
+        return Err(ConfigError::new("yaw", format!("{psi} rad: must be finite")).into());
     }
     let (x, t) = model.hover(Vector3::zeros(), psi);
     let j = model.jacobians(&x, &t, &Disturbance::none())?;
     let (q, r) = (weights.q_matrix(), weights.r_matrix());
     match dt {
         Some(h) => {
-            if !(h.is_finite() && h > 0.0) {
-                return Err(ControlError::Config(format!("dt = {h}: must be positive")));
-            }
+            positive("dt", h, " s")?;
             let d = Discretiser::Exact.discretise(&j, h);
             let p = riccati::dare(&d.Ad, &d.Bd, &q, &r)?;
             let k = riccati::dlqr_gain(&d.Ad, &d.Bd, &r, &p)?;
@@ -64,27 +74,39 @@ pub fn hover_lqr(
 }
 
 /// The LQR tracking controller.
-#[derive(Debug, Clone)]
 pub struct LqrController {
-    pub design: LqrDesign,
-    reference: Reference,
+    design: LqrDesign,
+    reference: Box<dyn Reference>,
     limits: ThrustLimits,
 }
 
 impl LqrController {
+    /// The discrete LQR of `model` at `period` about hover at the reference's initial
+    /// yaw, tracking `reference` within `model`'s rotor limits.
+    ///
     /// # Errors
     /// As [`hover_lqr`].
-    pub fn new(reference: Reference, weights: &Weights, period: f64) -> Result<Self, ControlError> {
-        let model = reference.flatness.model();
-        let psi = reference.trajectory.sample(0.0).yaw[0];
+    pub fn new(
+        model: &Model,
+        reference: impl Reference + 'static,
+        weights: &Weights,
+        period: f64,
+    ) -> Result<Self, ControlError> {
+        let psi = reference.at(0.0).x[hexa_model::PSI];
         let design = hover_lqr(model, weights, psi, Some(period))?;
         let p = &model.vehicle.params;
         let limits = ThrustLimits::new(p.t_min, p.t_max);
         Ok(Self {
             design,
-            reference,
+            reference: Box::new(reference),
             limits,
         })
+    }
+
+    /// The design flown.
+    #[must_use]
+    pub fn design(&self) -> &LqrDesign {
+        &self.design
     }
 
     /// The clipped LQR command for a reference point (shared with the MPC's fallback).
@@ -118,11 +140,11 @@ impl Controller for LqrController {
 
     fn rotor_failed(&mut self, index: usize) {
         self.limits.fail(index);
-        self.reference.flatness.set_healthy(self.limits.healthy());
+        self.reference.set_healthy(self.limits.healthy());
     }
 
     fn set_wind(&mut self, wind_e: Vector3<f64>) {
-        self.reference.flatness.set_wind(wind_e);
+        self.reference.set_wind(wind_e);
     }
 
     fn name(&self) -> &'static str {

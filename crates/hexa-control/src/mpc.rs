@@ -23,14 +23,15 @@
 use std::time::Instant;
 
 use hexa_model::{
-    DiscreteLinearisation, Discretiser, Disturbance, MatA, Model, State, Thrusts, NU, NX, PHI,
-    THETA,
+    DiscreteLinearisation, Disturbance, MatA, Model, State, Thrusts, NU, NX, PHI, THETA,
 };
 /// Re-exported so users of [`Mpc::qp`] need not depend on `hexa-qp` themselves.
 pub use hexa_qp::Triplets;
 use hexa_qp::{ClarabelBackend, OcpLayout, Qp, QpBackend, QpSettings, QpStatus, RiccatiBackend};
 use nalgebra::Vector3;
 
+use crate::config::ConfigError;
+pub use crate::config::{Linearisation, MpcConfig, SolverKind};
 use crate::controller::{
     state_error, ControlError, ControlOutput, Controller, Fallback, Reference, StepStats,
     ThrustLimits,
@@ -38,106 +39,6 @@ use crate::controller::{
 use crate::flatness::RefPoint;
 use crate::lqr::{hover_lqr, LqrController};
 use crate::riccati;
-use crate::weights::Weights;
-
-/// Which QP backend solves the MPC's problem.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum SolverKind {
-    Clarabel,
-    /// Needs the `osqp` cargo feature.
-    Osqp,
-    /// An exact active-set step, then an interior point, both by Riccati recursions over
-    /// the stages (on the state augmented with the last thrusts when slew bounds are on).
-    Riccati,
-}
-
-impl SolverKind {
-    #[must_use]
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Clarabel => "clarabel",
-            Self::Osqp => "osqp",
-            Self::Riccati => "riccati",
-        }
-    }
-
-    /// The tolerances this backend runs with by default.
-    #[must_use]
-    pub fn default_settings(self) -> QpSettings {
-        match self {
-            Self::Clarabel => QpSettings::default(),
-            Self::Osqp => QpSettings::first_order(),
-            Self::Riccati => QpSettings {
-                eps_abs: 1e-9,
-                eps_rel: 1e-9,
-                max_iter: 60,
-                polish: false,
-            },
-        }
-    }
-
-    /// The backends this build carries.
-    #[must_use]
-    pub fn available() -> &'static [SolverKind] {
-        if cfg!(feature = "osqp") {
-            &[Self::Clarabel, Self::Osqp, Self::Riccati]
-        } else {
-            &[Self::Clarabel, Self::Riccati]
-        }
-    }
-}
-
-/// Where the dynamics are linearised along the horizon.
-///
-/// The default is [`Linearisation::PreviousSolution`]: measured on `figure8.toml`
-/// (N = 20, 50 Hz) it tracks to an RMS error of 0.0490 m against 0.0526 m along the
-/// reference, and with the rotor limit lowered to 7 N (bounds active through the
-/// catch-up) to 0.115 m against 0.208 m, at the same solve time. Along the reference the
-/// prediction is linearised where the vehicle is not while it catches up; the shifted
-/// plan is where it is going.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Linearisation {
-    /// Along the flatness reference (x_ref,k, T_ref,k).
-    Reference,
-    /// Stage 0 at the measured state, later stages along the previous solution shifted
-    /// by one step (real-time-iteration style); the reference where there is none.
-    #[default]
-    PreviousSolution,
-}
-
-/// MPC settings; see the module docs for the problem they define.
-#[derive(Debug, Clone, PartialEq)]
-pub struct MpcConfig {
-    pub horizon: usize,
-    /// Stage length = control period, s.
-    pub period: f64,
-    pub weights: Weights,
-    pub solver: SolverKind,
-    pub linearisation: Linearisation,
-    /// Bound on |φ| and |θ|, rad.
-    pub max_tilt: Option<f64>,
-    /// Bound on each rotor's thrust rate of change, N/s.
-    pub max_slew: Option<f64>,
-    pub discretiser: Discretiser,
-    pub qp: QpSettings,
-}
-
-impl MpcConfig {
-    #[must_use]
-    pub fn new(horizon: usize, period: f64, weights: Weights) -> Self {
-        Self {
-            horizon,
-            period,
-            weights,
-            solver: SolverKind::Clarabel,
-            linearisation: Linearisation::default(),
-            max_tilt: None,
-            max_slew: None,
-            discretiser: Discretiser::default(),
-            qp: QpSettings::default(),
-        }
-    }
-}
 
 /// Index bookkeeping of the QP: where each stage's variables, entries and rows live.
 #[derive(Debug, Clone)]
@@ -242,9 +143,28 @@ fn store_plan(
 }
 
 /// The LTV-MPC controller. Built once; [`Controller::step`] allocates nothing.
+///
+/// ```
+/// use hexa_control::{Controller, FlatnessReference, Mpc, MpcConfig, Trajectory, Weights};
+/// use hexa_model::{Model, State};
+/// use nalgebra::Vector3;
+///
+/// let model = Model::default();
+/// let hover = Trajectory::Hover { position: Vector3::new(0.0, 0.0, 2.0), yaw: 0.0 };
+/// let reference = FlatnessReference::new(hover, model.clone(), Vector3::zeros());
+/// let cfg = MpcConfig::new(10, 0.02, Weights::interface_defaults())?;
+/// let mut mpc = Mpc::new(model, reference, cfg)?;
+/// // 10 cm below the set-point: the MPC asks for more than the hover thrust.
+/// let mut x = State::zeros();
+/// x[2] = 1.9;
+/// let out = mpc.step(0.0, &x)?;
+/// let hover_thrust = hexa_model::Vehicle::default().hover_thrust();
+/// assert!(out.thrusts.iter().all(|t| *t > hover_thrust));
+/// # Ok::<(), hexa_control::ControlError>(())
+/// ```
 pub struct Mpc {
     cfg: MpcConfig,
-    reference: Reference,
+    reference: Box<dyn Reference>,
     model: Model,
     disturbance: Disturbance,
     limits: ThrustLimits,
@@ -279,56 +199,55 @@ fn make_backend(
     match kind {
         SolverKind::Clarabel => Ok(Box::new(ClarabelBackend::new(qp, s)?)),
         // Slew rows couple consecutive inputs: the recursion runs on x̃ = [x; T_prev].
-        SolverKind::Riccati if slew => Ok(Box::new(
-            RiccatiBackend::<NX, NU, { NX + NU }>::new(qp, layout, s)?,
-        )),
+        SolverKind::Riccati if slew => Ok(Box::new(RiccatiBackend::<NX, NU, { NX + NU }>::new(
+            qp, layout, s,
+        )?)),
         SolverKind::Riccati => Ok(Box::new(RiccatiBackend::<NX, NU>::new(qp, layout, s)?)),
         #[cfg(feature = "osqp")]
         SolverKind::Osqp => Ok(Box::new(hexa_qp::OsqpBackend::new(qp, s)?)),
         #[cfg(not(feature = "osqp"))]
-        SolverKind::Osqp => Err(ControlError::Config(
-            "solver \"osqp\" needs a build with the `osqp` cargo feature (cargo build --features osqp)"
-                .into(),
-        )),
+        SolverKind::Osqp => Err(ConfigError::new(
+            "solver",
+            "\"osqp\" needs a build with the `osqp` cargo feature (cargo build --features osqp)",
+        )
+        .into()),
     }
 }
 
 impl Mpc {
-    /// Builds the QP structure and the backend.
+    /// Builds the QP structure and the backend: `model` predicts, `reference` is tracked,
+    /// `cfg` (checked when it was built) says how.
     ///
     /// # Errors
-    /// [`ControlError::Config`] for a bad horizon, period or weights, or a backend that
-    /// is not built in; [`ControlError::Qp`] if the backend's set-up fails.
-    pub fn new(reference: Reference, cfg: MpcConfig) -> Result<Self, ControlError> {
-        let (kind, horizon, slew) = (cfg.solver, cfg.horizon, cfg.max_slew.is_some());
-        Self::with_backend(reference, cfg, |qp, s| {
+    /// [`ControlError::Config`] for a backend this build does not carry;
+    /// [`ControlError::Qp`] if the backend's set-up fails; [`ControlError::Riccati`] if
+    /// the hover LQR (the fallback) has no solution.
+    pub fn new(
+        model: Model,
+        reference: impl Reference + 'static,
+        cfg: MpcConfig,
+    ) -> Result<Self, ControlError> {
+        let (kind, horizon, slew) = (cfg.solver(), cfg.horizon(), cfg.max_slew().is_some());
+        Self::with_backend(model, reference, cfg, |qp, s| {
             make_backend(kind, horizon, slew, qp, s)
         })
     }
 
     /// As [`Mpc::new`], with the QP backend built by `make` from the first QP (tests
-    /// inject faulty backends this way; users may bring their own solver).
+    /// inject faulty backends this way; users may bring their own solver). The backend
+    /// is warm-started from the shifted plan if it says it uses a warm start.
     ///
     /// # Errors
     /// As [`Mpc::new`], and whatever `make` returns.
     pub fn with_backend(
-        reference: Reference,
+        model: Model,
+        reference: impl Reference + 'static,
         cfg: MpcConfig,
         make: impl FnOnce(&Qp, &QpSettings) -> Result<Box<dyn QpBackend>, ControlError>,
     ) -> Result<Self, ControlError> {
-        let n = cfg.horizon;
-        if n == 0 {
-            return Err(ControlError::Config("horizon must be at least 1".into()));
-        }
-        if !(cfg.period.is_finite() && cfg.period > 0.0) {
-            return Err(ControlError::Config(format!(
-                "period {} must be positive",
-                cfg.period
-            )));
-        }
-        let model = reference.flatness.model().clone();
-        let psi0 = reference.trajectory.sample(0.0).yaw[0];
-        let lqr = hover_lqr(&model, &cfg.weights, psi0, Some(cfg.period))?;
+        let n = cfg.horizon();
+        let psi0 = reference.at(0.0).x[hexa_model::PSI];
+        let lqr = hover_lqr(&model, cfg.weights(), psi0, Some(cfg.period()))?;
         let p = &model.vehicle.params;
         let limits = ThrustLimits::new(p.t_min, p.t_max);
         let (ad, bd) = zoh_pattern(&model);
@@ -345,8 +264,8 @@ impl Mpc {
             slew_row: None,
         };
         let m_in = n * NU
-            + if cfg.max_tilt.is_some() { 2 * n } else { 0 }
-            + if cfg.max_slew.is_some() { n * NU } else { 0 };
+            + if cfg.max_tilt().is_some() { 2 * n } else { 0 }
+            + if cfg.max_slew().is_some() { n * NU } else { 0 };
         let mut qp = Qp::new(n * n_stage, n * NX, m_in);
         // Dynamics rows, block k for δx_{k+1}: δx_{k+1} − Ad_k δx_k − Bd_k δu_k = e_k.
         for k in 0..n {
@@ -367,18 +286,18 @@ impl Mpc {
             qp.a_val.resize(qp.a.len(), 0.0);
         }
         // Cost: R on every δu_k, Q on δx_1..δx_{N−1}, dense P_N on δx_N.
-        let w = &cfg.weights;
+        let w = cfg.weights();
         for k in 0..n {
             for i in 0..NU {
                 let c = layout.u(k) + i;
                 qp.p.push(c, c);
-                qp.p_val.push(w.r[i]);
+                qp.p_val.push(w.r()[i]);
             }
             if k + 1 < n {
                 for i in 0..NX {
                     let c = layout.x(k + 1) + i;
                     qp.p.push(c, c);
-                    qp.p_val.push(w.q[i]);
+                    qp.p_val.push(w.q()[i]);
                 }
             }
         }
@@ -397,7 +316,7 @@ impl Mpc {
             }
         }
         let mut row = n * NU;
-        if cfg.max_tilt.is_some() {
+        if cfg.max_tilt().is_some() {
             layout.tilt_row = Some(row);
             for k in 1..=n {
                 qp.c.push(row, layout.x(k) + PHI);
@@ -406,7 +325,7 @@ impl Mpc {
                 row += 2;
             }
         }
-        if cfg.max_slew.is_some() {
+        if cfg.max_slew().is_some() {
             layout.slew_row = Some(row);
             for k in 0..n {
                 for i in 0..NU {
@@ -433,7 +352,7 @@ impl Mpc {
             hover_p: lqr.P,
             disturbance: Disturbance::none(),
             cfg,
-            reference,
+            reference: Box::new(reference),
             model,
             limits,
             layout,
@@ -444,8 +363,17 @@ impl Mpc {
         // its equilibration is scaled by representative values, not placeholders.
         let x0 = mpc.reference.at(0.0).x;
         mpc.prepare(0.0, &x0)?;
-        mpc.backend = Some(make(&mpc.qp, &mpc.cfg.qp)?);
+        mpc.backend = Some(make(&mpc.qp, mpc.cfg.qp())?);
         Ok(mpc)
+    }
+
+    /// Tracks `reference` from the next step on, without rebuilding the QP (replanning).
+    /// The previous plan is kept as the next linearisation point; the reference is told
+    /// the mean wind and the failed rotors this MPC knows of.
+    pub fn set_reference(&mut self, reference: impl Reference + 'static) {
+        self.reference = Box::new(reference);
+        self.reference.set_wind(self.disturbance.wind_e);
+        self.reference.set_healthy(self.limits.healthy());
     }
 
     /// The QP as last written (for export and checks).
@@ -472,7 +400,7 @@ impl Mpc {
     }
 
     fn plan_usable(&self) -> bool {
-        self.plan_age < self.cfg.horizon
+        self.plan_age < self.cfg.horizon()
     }
 
     /// Shifts the plan by one step: stage k now holds what was stage k + 1.
@@ -481,7 +409,7 @@ impl Mpc {
             return;
         }
         self.plan_x.rotate_left(1);
-        let n = self.cfg.horizon;
+        let n = self.cfg.horizon();
         self.plan_x[n] = self.plan_x[n - 1];
         self.plan_u.rotate_left(1);
         self.plan_u[n - 1] = self.plan_u[n.saturating_sub(2)];
@@ -491,7 +419,7 @@ impl Mpc {
     /// Linearisation point of stage k.
     fn linearisation_point(&self, k: usize, dx0: &State) -> (State, Thrusts) {
         let r = &self.refs[k];
-        match self.cfg.linearisation {
+        match self.cfg.linearisation() {
             Linearisation::Reference => (r.x, r.thrusts),
             Linearisation::PreviousSolution => {
                 let u = if self.plan_usable() {
@@ -516,7 +444,7 @@ impl Mpc {
         t_bar: &Thrusts,
     ) -> Result<DiscreteLinearisation, ControlError> {
         let j = self.model.jacobians(x_bar, t_bar, &self.disturbance)?;
-        Ok(self.cfg.discretiser.discretise(&j, self.cfg.period))
+        Ok(self.cfg.discretiser().discretise(&j, self.cfg.period()))
     }
 
     /// Writes stage k's dynamics into the QP; returns its discretisation's (Ad, Bd).
@@ -555,7 +483,7 @@ impl Mpc {
     }
 
     fn write_bounds(&mut self) {
-        let n = self.cfg.horizon;
+        let n = self.cfg.horizon();
         for k in 0..n {
             let tr = self.refs[k].thrusts;
             for i in 0..NU {
@@ -564,7 +492,7 @@ impl Mpc {
                 self.qp.hi[row] = self.limits.hi[i] - tr[i];
             }
         }
-        if let (Some(r0), Some(tilt)) = (self.layout.tilt_row, self.cfg.max_tilt) {
+        if let (Some(r0), Some(tilt)) = (self.layout.tilt_row, self.cfg.max_tilt()) {
             for k in 1..=n {
                 let xr = self.refs[k].x;
                 let row = r0 + 2 * (k - 1);
@@ -574,8 +502,8 @@ impl Mpc {
                 self.qp.hi[row + 1] = tilt - xr[THETA];
             }
         }
-        if let (Some(r0), Some(slew)) = (self.layout.slew_row, self.cfg.max_slew) {
-            let dmax = slew * self.cfg.period;
+        if let (Some(r0), Some(slew)) = (self.layout.slew_row, self.cfg.max_slew()) {
+            let dmax = slew * self.cfg.period();
             for k in 0..n {
                 let prev = if k == 0 {
                     self.last_command
@@ -594,8 +522,8 @@ impl Mpc {
     }
 
     fn write_terminal(&mut self, last: &DiscreteLinearisation) {
-        let q = self.cfg.weights.q_matrix();
-        let r = self.cfg.weights.r_matrix();
+        let q = self.cfg.weights().q_matrix();
+        let r = self.cfg.weights().r_matrix();
         let pn = match riccati::dare(&last.Ad, &last.Bd, &q, &r) {
             Ok(p) => {
                 self.last_terminal_dare_failed = false;
@@ -620,9 +548,9 @@ impl Mpc {
     /// # Errors
     /// [`ControlError::Model`] when the measured state is outside the model's domain.
     pub fn prepare(&mut self, t: f64, x: &State) -> Result<State, ControlError> {
-        let n = self.cfg.horizon;
+        let n = self.cfg.horizon();
         for k in 0..=n {
-            self.refs[k] = self.reference.at(t + k as f64 * self.cfg.period);
+            self.refs[k] = self.reference.at(t + k as f64 * self.cfg.period());
         }
         let dx0 = state_error(x, &self.refs[0].x);
         self.shift_plan();
@@ -640,7 +568,7 @@ impl Mpc {
     /// The shifted plan in QP (deviation) coordinates, for warm-starting.
     fn fill_warm_start(&mut self) {
         let ly = &self.layout;
-        for k in 0..self.cfg.horizon {
+        for k in 0..self.cfg.horizon() {
             for i in 0..NU {
                 self.warm[ly.u(k) + i] = self.plan_u[k][i] - self.refs[k].thrusts[i];
             }
@@ -666,13 +594,16 @@ impl Controller for Mpc {
     fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
         let dx0 = self.prepare(t, x)?;
         let mut stats = StepStats::default();
-        // Clarabel ignores a warm start: skip the work for it.
-        let warm =
-            matches!(self.cfg.solver, SolverKind::Osqp | SolverKind::Riccati) && self.plan_usable();
+        let Some(uses_warm) = self.backend.as_ref().map(|b| b.uses_warm_start()) else {
+            unreachable!("the backend is built in new")
+        };
+        let warm = uses_warm && self.plan_usable();
         if warm {
             self.fill_warm_start();
         }
-        let backend = self.backend.as_mut().expect("built in new");
+        let Some(backend) = self.backend.as_mut() else {
+            unreachable!("the backend is built in new")
+        };
         let solved = match backend.update(&self.qp) {
             // A backend that refuses the values has failed this step like a bad solve.
             Err(_) => {
@@ -727,27 +658,37 @@ impl Controller for Mpc {
         // The failed rotor gives 0 N whatever it was last commanded: the slew bound of the
         // next step starts from there (from the old command it would be infeasible).
         self.limits.clip(&mut self.last_command);
-        self.reference.flatness.set_healthy(self.limits.healthy());
+        self.reference.set_healthy(self.limits.healthy());
     }
 
     fn set_wind(&mut self, wind_e: Vector3<f64>) {
         self.disturbance.wind_e = wind_e;
-        self.reference.flatness.set_wind(wind_e);
+        self.reference.set_wind(wind_e);
     }
 
     fn name(&self) -> &'static str {
         "mpc"
+    }
+
+    fn backend(&self) -> Option<&'static str> {
+        self.backend.as_ref().map(|b| b.name())
+    }
+
+    fn horizon(&self) -> Option<usize> {
+        Some(self.cfg.horizon())
     }
 }
 
 /// An [`Mpc`] that hands itself and each step's output to `inspect` after the step: for
 /// exporting the QPs it solved, cross-checking backends on them, or logging.
 pub struct Inspected<F: FnMut(&Mpc, &ControlOutput)> {
+    /// The MPC that flies.
     pub mpc: Mpc,
     inspect: F,
 }
 
 impl<F: FnMut(&Mpc, &ControlOutput)> Inspected<F> {
+    /// `mpc`, with `inspect` called after each of its steps.
     pub fn new(mpc: Mpc, inspect: F) -> Self {
         Self { mpc, inspect }
     }
@@ -770,5 +711,13 @@ impl<F: FnMut(&Mpc, &ControlOutput)> Controller for Inspected<F> {
 
     fn name(&self) -> &'static str {
         self.mpc.name()
+    }
+
+    fn backend(&self) -> Option<&'static str> {
+        self.mpc.backend()
+    }
+
+    fn horizon(&self) -> Option<usize> {
+        self.mpc.horizon()
     }
 }

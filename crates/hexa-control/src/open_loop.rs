@@ -1,35 +1,86 @@
 //! The paper's scenario: constant artificial inputs through its Section VI mixer, no
 //! feedback. Rotor speeds in rpm become thrusts `k_T ω²`.
 
-use hexa_model::{paper_mixer, Thrusts};
+use hexa_model::{paper_mixer, Model, Thrusts};
 use nalgebra::Vector3;
+use serde::Deserialize;
 
+use crate::config::ConfigError;
 use crate::controller::{
     ControlError, ControlOutput, Controller, Reference, StepStats, ThrustLimits,
 };
 
+/// The paper's artificial inputs (pitch, roll, yaw, collective), rpm; as
+/// `[controller.open_loop]` of a problem file writes them.
+#[derive(Debug, Deserialize, Clone, Copy, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct OpenLoopInputs {
+    /// Pitch input, rpm.
+    #[serde(default)]
+    pub u_p: f64,
+    /// Roll input, rpm.
+    #[serde(default)]
+    pub u_r: f64,
+    /// Yaw input, rpm.
+    #[serde(default)]
+    pub u_y: f64,
+    /// Collective, rpm.
+    pub u_t: f64,
+}
+
+impl OpenLoopInputs {
+    /// Every input finite.
+    ///
+    /// # Errors
+    /// [`ConfigError`] naming the input (`open_loop.u_p`, …).
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        for (k, v) in [
+            ("u_p", self.u_p),
+            ("u_r", self.u_r),
+            ("u_y", self.u_y),
+            ("u_t", self.u_t),
+        ] {
+            if !v.is_finite() {
+                return Err(ConfigError::new(
+                    format!("open_loop.{k}"),
+                    format!("{v}: must be finite"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Open loop through the paper's mixer.
-#[derive(Debug, Clone)]
 pub struct OpenLoopMixer {
-    reference: Reference,
+    reference: Box<dyn Reference>,
     thrusts: Thrusts,
     limits: ThrustLimits,
 }
 
 impl OpenLoopMixer {
-    /// Inputs `u_p, u_r, u_y, u_T` in rpm.
-    #[must_use]
-    pub fn new(reference: Reference, u_p: f64, u_r: f64, u_y: f64, u_t: f64) -> Self {
-        let v = &reference.flatness.model().vehicle;
+    /// Constant `inputs` through the mixer into `model`'s rotors; `reference` is only
+    /// reported (the loop measures the error against it).
+    ///
+    /// # Errors
+    /// [`ControlError::Config`] for a non-finite input.
+    pub fn new(
+        model: &Model,
+        reference: impl Reference + 'static,
+        inputs: OpenLoopInputs,
+    ) -> Result<Self, ControlError> {
+        inputs.validate()?;
+        let v = &model.vehicle;
         let rpm = std::f64::consts::PI / 30.0;
+        let OpenLoopInputs { u_p, u_r, u_y, u_t } = inputs;
         let omega = paper_mixer(u_p, u_r, u_y, u_t);
         let thrusts = Thrusts::from_fn(|i, _| v.thrust_from_speed(omega[i] * rpm));
         let limits = ThrustLimits::new(v.params.t_min, v.params.t_max);
-        Self {
-            reference,
+        Ok(Self {
+            reference: Box::new(reference),
             thrusts,
             limits,
-        }
+        })
     }
 
     /// The thrusts the mixer gives, N.

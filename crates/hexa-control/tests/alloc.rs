@@ -10,7 +10,7 @@ use std::cell::Cell;
 mod common;
 
 use hexa_control::*;
-use hexa_model::State;
+use hexa_model::{Model, State};
 use nalgebra::Vector3;
 
 struct Counting;
@@ -39,10 +39,11 @@ static GLOBAL: Counting = Counting;
 fn preparing_a_step_allocates_nothing() {
     let wind = Vector3::new(2.0, 0.0, 0.0);
     let reference = common::figure8_reference(wind);
-    let mut cfg = MpcConfig::new(20, 0.02, Weights::interface_defaults());
-    cfg.max_tilt = Some(0.5);
-    cfg.max_slew = Some(200.0);
-    let mut mpc = Mpc::new(reference.clone(), cfg).unwrap();
+    let cfg = MpcConfig::new(20, 0.02, Weights::interface_defaults())
+        .and_then(|c| c.with_max_tilt(Some(0.5)))
+        .and_then(|c| c.with_max_slew(Some(200.0)))
+        .unwrap();
+    let mut mpc = Mpc::new(Model::default(), reference.clone(), cfg).unwrap();
     mpc.set_wind(wind);
     let mut x: State = reference.at(0.0).x;
     x[0] += 0.1;
@@ -79,18 +80,18 @@ fn preparing_a_step_allocates_nothing() {
 fn riccati_steps_allocate_nothing() {
     let wind = Vector3::new(2.0, 0.0, 0.0);
     let reference = common::figure8_reference(wind);
-    let mut cfg = MpcConfig::new(20, 0.02, Weights::interface_defaults());
-    cfg.max_tilt = Some(0.5);
-    cfg.solver = SolverKind::Riccati;
-    cfg.qp = SolverKind::Riccati.default_settings();
+    let cfg = MpcConfig::new(20, 0.02, Weights::interface_defaults())
+        .and_then(|c| c.with_max_tilt(Some(0.5)))
+        .unwrap()
+        .with_solver(SolverKind::Riccati);
     for (offset, slew) in [
         (0.1, None),
         (3.0, None),
         (0.1, Some(200.0)),
         (3.0, Some(200.0)),
     ] {
-        cfg.max_slew = slew;
-        let mut mpc = Mpc::new(reference.clone(), cfg.clone()).unwrap();
+        let cfg = cfg.clone().with_max_slew(slew).unwrap();
+        let mut mpc = Mpc::new(Model::default(), reference.clone(), cfg).unwrap();
         mpc.set_wind(wind);
         let mut x: State = reference.at(0.0).x;
         x[0] += offset;

@@ -9,14 +9,12 @@ use hexa_model::*;
 use hexa_qp::{kkt_residuals, ClarabelBackend, QpBackend, QpSettings};
 use nalgebra::Vector3;
 
-fn hover_reference(psi: f64) -> Reference {
-    Reference {
-        trajectory: Trajectory::Hover {
-            position: Vector3::new(0.0, 0.0, 5.0),
-            yaw: psi,
-        },
-        flatness: Flatness::new(Model::default(), Vector3::zeros()),
-    }
+fn hover_reference(psi: f64) -> FlatnessReference {
+    let hover = Trajectory::Hover {
+        position: Vector3::new(0.0, 0.0, 5.0),
+        yaw: psi,
+    };
+    FlatnessReference::new(hover, Model::default(), Vector3::zeros())
 }
 
 #[test]
@@ -30,11 +28,11 @@ fn unconstrained_mpc_first_move_equals_lqr_at_hover() {
                 let period = 0.02;
                 // Along the reference every stage is the hover pair: the LTI problem the LQR
                 // solves, so the first moves must agree.
-                let mut cfg = MpcConfig::new(horizon, period, w);
-                cfg.linearisation = Linearisation::Reference;
-                cfg.solver = solver;
-                cfg.qp = solver.default_settings();
-                let mut mpc = Mpc::new(hover_reference(psi), cfg).unwrap();
+                let cfg = MpcConfig::new(horizon, period, w)
+                    .unwrap()
+                    .with_linearisation(Linearisation::Reference)
+                    .with_solver(solver);
+                let mut mpc = Mpc::new(Model::default(), hover_reference(psi), cfg).unwrap();
                 let lqr = hover_lqr(&Model::default(), &w, psi, Some(period)).unwrap();
                 let mut x = State::zeros();
                 x[Z] = 5.0;
@@ -65,9 +63,10 @@ fn unconstrained_mpc_first_move_equals_lqr_at_hover() {
 #[test]
 fn qp_solutions_satisfy_kkt_and_match_a_fresh_solver() {
     let w = Weights::interface_defaults();
-    let mut cfg = MpcConfig::new(20, 0.02, w);
-    cfg.max_tilt = Some(0.5);
-    cfg.max_slew = Some(200.0);
+    let cfg = MpcConfig::new(20, 0.02, w)
+        .and_then(|c| c.with_max_tilt(Some(0.5)))
+        .and_then(|c| c.with_max_slew(Some(200.0)))
+        .unwrap();
     // Tight tolerances on both instances so that their answers must agree to 1e-5: at
     // the default 1e-8 gap on objectives of a few hundred with thrust weights of 0.01,
     // first moves are only determined to about 1e-4. (At 1e-10 the two agree to 1e-6
@@ -79,9 +78,9 @@ fn qp_solutions_satisfy_kkt_and_match_a_fresh_solver() {
         eps_rel: 1e-10,
         ..QpSettings::default()
     };
-    cfg.qp = tight;
+    let cfg = cfg.with_qp_settings(tight).unwrap();
     let wind = Vector3::new(2.0, 0.0, 0.0);
-    let mut mpc = Mpc::new(figure8_reference(wind), cfg).unwrap();
+    let mut mpc = Mpc::new(Model::default(), figure8_reference(wind), cfg).unwrap();
     mpc.set_wind(wind);
     let model = Model::default();
     // Start at rest at the reference's start (so bounds are active during catch-up) and
@@ -131,16 +130,18 @@ fn clarabel_and_osqp_agree_along_the_figure8() {
     let w = Weights::interface_defaults();
     let wind = Vector3::new(2.0, 0.0, 0.0);
     let mk = |solver: SolverKind| {
-        let mut cfg = MpcConfig::new(20, 0.02, w);
+        let cfg = MpcConfig::new(20, 0.02, w).unwrap();
         // Along the reference both solve the very same QP each step; along their own
         // previous plans they would linearise at slightly different points.
-        cfg.linearisation = Linearisation::Reference;
-        cfg.solver = solver;
-        cfg.qp = solver.default_settings();
+        let mut cfg = cfg
+            .with_linearisation(Linearisation::Reference)
+            .with_solver(solver);
         if solver == SolverKind::Osqp {
-            cfg.qp = QpSettings::first_order_accurate();
+            cfg = cfg
+                .with_qp_settings(QpSettings::first_order_accurate())
+                .unwrap();
         }
-        let mut m = Mpc::new(figure8_reference(wind), cfg).unwrap();
+        let mut m = Mpc::new(Model::default(), figure8_reference(wind), cfg).unwrap();
         m.set_wind(wind);
         m
     };
@@ -170,9 +171,10 @@ fn clarabel_and_osqp_agree_along_the_figure8() {
 #[cfg(not(feature = "osqp"))]
 #[test]
 fn osqp_without_the_feature_is_a_clear_error() {
-    let mut cfg = MpcConfig::new(5, 0.02, Weights::interface_defaults());
-    cfg.solver = SolverKind::Osqp;
-    let e = Mpc::new(figure8_reference(Vector3::zeros()), cfg)
+    let cfg = MpcConfig::new(5, 0.02, Weights::interface_defaults())
+        .unwrap()
+        .with_solver(SolverKind::Osqp);
+    let e = Mpc::new(Model::default(), figure8_reference(Vector3::zeros()), cfg)
         .err()
         .unwrap()
         .to_string();
@@ -191,11 +193,12 @@ fn riccati_backend_matches_clarabel_on_the_mpc_problems() {
     let w = Weights::interface_defaults();
     let wind = Vector3::new(2.0, 0.0, 0.0);
     let mk = |solver: SolverKind| {
-        let mut cfg = MpcConfig::new(20, 0.02, w);
-        cfg.linearisation = Linearisation::Reference;
-        cfg.max_tilt = Some(0.3);
-        cfg.solver = solver;
-        let mut m = Mpc::new(figure8_reference(wind), cfg).unwrap();
+        let cfg = MpcConfig::new(20, 0.02, w)
+            .and_then(|c| c.with_max_tilt(Some(0.3)))
+            .unwrap()
+            .with_linearisation(Linearisation::Reference)
+            .with_solver(solver);
+        let mut m = Mpc::new(Model::default(), figure8_reference(wind), cfg).unwrap();
         m.set_wind(wind);
         m
     };

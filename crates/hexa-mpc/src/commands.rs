@@ -4,10 +4,11 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use clap::{Args, ValueEnum};
-use hexa_control::{ControlOutput, Inspected, Mpc, SolverKind, Weights};
+use clap::Args;
+use hexa_control::{
+    ConfigError, ControlOutput, ControllerKind, Inspected, Mpc, Reference, SolverKind, Weights,
+};
 use hexa_model::{Disturbance, Model, State, Thrusts, Vehicle, NU, NX, STATE_NAMES, THRUST_NAMES};
-use hexa_sim::problem::{ControllerKind, MAX_HORIZON};
 use hexa_sim::{Problem, RunOutput, Summary};
 use nalgebra::Vector3;
 use serde_json::json;
@@ -15,33 +16,6 @@ use serde_json::json;
 use crate::output::{self, Staged};
 use crate::plots;
 use crate::vectors::{self, Numbers};
-
-#[derive(Clone, Copy, ValueEnum)]
-pub enum ControllerArg {
-    Mpc,
-    Lqr,
-    OpenLoop,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-pub enum SolverArg {
-    /// Interior point (default).
-    Clarabel,
-    /// ADMM, warm-started (needs a build with `--features osqp`).
-    Osqp,
-    /// Active-set step, then interior point, both by Riccati recursions over the stages.
-    Riccati,
-}
-
-impl SolverArg {
-    fn kind(self) -> SolverKind {
-        match self {
-            Self::Clarabel => SolverKind::Clarabel,
-            Self::Osqp => SolverKind::Osqp,
-            Self::Riccati => SolverKind::Riccati,
-        }
-    }
-}
 
 #[derive(Args)]
 pub struct TrackArgs {
@@ -51,9 +25,9 @@ pub struct TrackArgs {
     #[arg(long)]
     out: Option<PathBuf>,
     #[arg(long, value_enum)]
-    controller: Option<ControllerArg>,
+    controller: Option<ControllerKind>,
     #[arg(long, value_enum)]
-    solver: Option<SolverArg>,
+    solver: Option<SolverKind>,
     /// MPC horizon (stages).
     #[arg(long)]
     horizon: Option<usize>,
@@ -122,7 +96,7 @@ pub struct BenchArgs {
     steps: usize,
     /// QP backend: clarabel, osqp, riccati.
     #[arg(long, value_enum)]
-    solver: Option<SolverArg>,
+    solver: Option<SolverKind>,
     /// MPC horizon (overrides the problem's).
     #[arg(long)]
     horizon: Option<usize>,
@@ -155,14 +129,18 @@ pub(crate) fn load(path: &Path) -> Result<Problem> {
     hexa_sim::load(path).map_err(|e| anyhow::anyhow!("{e}"))
 }
 
-fn set_horizon(p: &mut Problem, h: Option<usize>) -> Result<()> {
-    if let Some(h) = h {
-        if h == 0 || h > MAX_HORIZON {
-            bail!("--horizon {h}: must be between 1 and {MAX_HORIZON}");
-        }
-        p.controller.horizon = h;
+/// A flag's value refused by the library's check: `--flag value: reason`.
+fn flag_error(flag: &str, value: impl std::fmt::Display, e: &ConfigError) -> anyhow::Error {
+    anyhow::anyhow!("{flag} {value}: {}", e.reason)
+}
+
+fn with_horizon(p: Problem, h: Option<usize>) -> Result<Problem> {
+    match h {
+        Some(h) => p
+            .with_horizon(h)
+            .map_err(|e| flag_error("--horizon", h, &e)),
+        None => Ok(p),
     }
-    Ok(())
 }
 
 fn vehicle(path: Option<&Path>) -> Result<Vehicle> {
@@ -250,44 +228,35 @@ fn print_summary(s: &Summary, files: &[PathBuf]) {
 pub fn track(a: &TrackArgs) -> Result<()> {
     let mut p = load(&a.problem)?;
     if let Some(c) = a.controller {
-        p.controller.kind = match c {
-            ControllerArg::Mpc => ControllerKind::Mpc,
-            ControllerArg::Lqr => ControllerKind::Lqr,
-            ControllerArg::OpenLoop => {
-                if p.controller.open_loop.is_none() {
-                    bail!(
-                        "--controller open-loop: {} has no [controller.open_loop] inputs",
-                        a.problem.display()
-                    );
-                }
-                ControllerKind::OpenLoop
-            }
-        };
+        p = p
+            .with_controller_kind(c)
+            .map_err(|e| anyhow::anyhow!("--controller {}: {}", c.name(), e.reason))?;
     }
     if let Some(s) = a.solver {
-        p.controller.solver = s.kind();
+        p = p.with_solver(s);
     }
-    set_horizon(&mut p, a.horizon)?;
+    p = with_horizon(p, a.horizon)?;
     if let Some(seed) = a.seed {
-        p.disturbance.seed = seed;
+        p = p.with_seed(seed);
     }
     if let Some(d) = a.duration {
-        if !(d.is_finite() && d > 0.0 && d <= p.sim.duration) {
-            bail!(
-                "--duration {d}: must be positive and at most the problem's {} s",
-                p.sim.duration
-            );
+        let full = p.scenario().duration();
+        if !(d.is_finite() && d > 0.0 && d <= full) {
+            bail!("--duration {d}: must be positive and at most the problem's {full} s");
         }
-        p.sim.duration = d;
+        p = p
+            .with_duration(d)
+            .map_err(|e| flag_error("--duration", d, &e))?;
     }
     let dir = a
         .out
         .clone()
-        .unwrap_or_else(|| PathBuf::from("out").join(&p.name));
+        .unwrap_or_else(|| PathBuf::from("out").join(p.name()));
     output::prepare_dir(&dir)?;
-    let total = (p.sim.duration * p.controller.rate).round() as usize;
+    let total = p.scenario().control_steps();
     let bar = progress_bar(total, "control steps", a.quiet);
-    let out = hexa_sim::run(&p, &mut |done, _| bar.set_position(done as u64))
+    let out = p
+        .run(&mut |done, _| bar.set_position(done as u64))
         .with_context(|| format!("{}", a.problem.display()))?;
     bar.finish_and_clear();
     let summary = serde_json::to_string_pretty(&out.summary)?;
@@ -295,7 +264,7 @@ pub fn track(a: &TrackArgs) -> Result<()> {
         Staged::write(&dir, "summary.json", (summary + "\n").as_bytes())?,
         Staged::write(&dir, "log.csv", log_csv(&out).as_bytes())?,
     ];
-    let vp = &p.vehicle.params;
+    let vp = &p.scenario().vehicle().params;
     let with_solver = out.summary.solver.is_some();
     for (tmp, fin) in plots::write_all(&dir, &out.rows, vp.t_min, vp.t_max, with_solver)? {
         staged.push(Staged::from_paths(tmp, fin));
@@ -370,21 +339,19 @@ pub fn linearize(a: &LinearizeArgs) -> Result<()> {
 pub fn lqr(a: &LqrArgs) -> Result<()> {
     let q = vectors::sized::<NX>("--q", &a.q.0, true)?;
     let r = vectors::sized::<NU>("--r", &a.r.0, true)?;
-    if let Some(i) = q.iter().position(|v| *v < 0.0) {
-        bail!("--q: entry {} is {}: Q must not be negative", i + 1, q[i]);
-    }
-    if let Some(i) = r.iter().position(|v| *v <= 0.0) {
-        bail!("--r: entry {} is {}: R must be positive", i + 1, r[i]);
-    }
     if let Some(dt) = a.dt {
         if !(dt.is_finite() && dt > 0.0) {
             bail!("--dt {dt}: must be a positive number of seconds");
         }
     }
-    let w = Weights {
-        q: State::from(q),
-        r: Thrusts::from(r),
-    };
+    let w = Weights::new(State::from(q), Thrusts::from(r)).map_err(|e| {
+        let flag = if e.field == "weights.thrust" {
+            "--r"
+        } else {
+            "--q"
+        };
+        anyhow::anyhow!("{flag}: {}", e.reason)
+    })?;
     let model = Model::new(vehicle(a.vehicle.as_deref())?);
     let design =
         hexa_control::hover_lqr(&model, &w, 0.0, a.dt).map_err(|e| anyhow::anyhow!("LQR: {e}"))?;
@@ -438,29 +405,33 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
         None => hexa_sim::parse("<built-in figure8>", BUILTIN_FIGURE8, "figure8")
             .map_err(|e| anyhow::anyhow!("{e}"))?,
     };
-    p.controller.kind = ControllerKind::Mpc;
+    // Solver and horizon first: the run's length is checked against the horizon last.
     if let Some(s) = a.solver {
-        p.controller.solver = s.kind();
+        p = p.with_solver(s);
     }
-    set_horizon(&mut p, a.horizon)?;
+    p = with_horizon(p, a.horizon)?;
     if a.steps == 0 || a.steps > 1_000_000 {
         bail!("--steps {}: must be between 1 and 1000000", a.steps);
     }
     // Time along the closed loop: as many steps as asked, repeating the problem's
     // duration if it is shorter (a bench measures, it does not judge the flight).
-    p.sim.duration = a.steps as f64 / p.controller.rate;
+    let duration = a.steps as f64 / p.scenario().control_rate();
+    p = p
+        .with_controller_kind(ControllerKind::Mpc)
+        .and_then(|p| p.with_duration(duration))
+        .map_err(|e| flag_error("--steps", a.steps, &e))?;
     let out = match &a.export_qp {
-        None => hexa_sim::run(&p, &mut |_, _| {})?,
+        None => p.run(&mut |_, _| {})?,
         Some(dir) => {
             output::prepare_dir(dir)?;
             let (mut k, mut error) = (0, None);
-            let mut ex = Inspected::new(hexa_sim::build_mpc(&p)?, |mpc, out| {
+            let mut ex = Inspected::new(p.build_mpc()?, |mpc, out| {
                 if error.is_none() {
                     error = export_qp(dir, k, out.t, mpc, out).err();
                 }
                 k += 1;
             });
-            let out = hexa_sim::run_with(&p, &mut ex, &mut |_, _| {})?;
+            let out = p.run_with(&mut ex, &mut |_, _| {})?;
             drop(ex);
             if let Some(e) = error {
                 return Err(e.context(format!("--export-qp {}", dir.display())));
@@ -499,18 +470,19 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
 /// the known wind) as CSV: t, the 12 reference states, the 6 reference thrusts.
 pub fn reference(a: &ReferenceArgs) -> Result<()> {
     let p = load(&a.problem)?;
-    let rate = a.rate.unwrap_or(p.controller.rate);
+    let sc = p.scenario();
+    let rate = a.rate.unwrap_or(sc.control_rate());
     if !(rate.is_finite() && rate > 0.0 && rate <= 1e4) {
         bail!("--rate {rate}: must be positive and at most 10000 per second");
     }
     let beyond = a
         .beyond
-        .unwrap_or(p.controller.horizon as f64 / p.controller.rate);
+        .unwrap_or(p.mpc_config().horizon() as f64 * p.mpc_config().period());
     if !(beyond.is_finite() && (0.0..=3600.0).contains(&beyond)) {
         bail!("--beyond {beyond}: must be between 0 and 3600 s");
     }
-    let r = hexa_sim::reference(&p);
-    let samples = ((p.sim.duration + beyond) * rate).round() as usize + 1;
+    let r = p.reference();
+    let samples = ((sc.duration() + beyond) * rate).round() as usize + 1;
     let mut out = String::new();
     let mut header = vec!["t"];
     header.extend(STATE_NAMES);
@@ -533,8 +505,10 @@ pub fn reference(a: &ReferenceArgs) -> Result<()> {
 }
 
 pub fn check(a: &CheckArgs) -> Result<()> {
-    let p = load(&a.problem)?;
-    hexa_sim::build_controller(&p)
+    let p = hexa_sim::sweep::load(&a.problem)
+        .map_err(|e| anyhow::anyhow!("{e}"))?
+        .problem;
+    p.build_controller()
         .map_err(|e| anyhow::anyhow!("{}: controller: {e}", a.problem.display()))?;
     println!("ok");
     Ok(())

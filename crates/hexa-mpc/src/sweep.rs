@@ -7,7 +7,7 @@ use clap::Args;
 use hexa_sim::sweep::{self, Aggregate, RunRecord, MAX_RUNS, RUN_COLUMNS};
 use serde::{Deserialize, Serialize};
 
-use crate::commands::{load, progress_bar};
+use crate::commands::progress_bar;
 use crate::output::{self, Staged};
 
 #[derive(Args)]
@@ -148,7 +148,8 @@ pub fn sweep(a: &SweepArgs) -> Result<()> {
         .problem
         .as_deref()
         .expect("clap requires it without --merge");
-    let p = load(path)?;
+    let sw = hexa_sim::sweep::load(path).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let p = &sw.problem;
     let runs = a.runs.expect("clap requires it without --merge");
     if runs == 0 || runs > MAX_RUNS {
         bail!("--runs {runs}: must be between 1 and {MAX_RUNS}");
@@ -162,7 +163,7 @@ pub fn sweep(a: &SweepArgs) -> Result<()> {
     let shard = a.shard.unwrap_or((1, 1));
     let indices = sweep::shard_indices(runs, shard);
     let dir = a.out.clone().unwrap_or_else(|| {
-        let base = PathBuf::from("out").join(&p.name);
+        let base = PathBuf::from("out").join(p.name());
         if shard == (1, 1) {
             base.join("sweep")
         } else {
@@ -172,14 +173,15 @@ pub fn sweep(a: &SweepArgs) -> Result<()> {
     output::prepare_dir(&dir)?;
     let bar = progress_bar(indices.len(), "runs", a.quiet);
     let start = std::time::Instant::now();
-    let rows = sweep::fly_all(&p, &indices, jobs, &|| bar.inc(1))
+    let rows = sw
+        .fly_all(&indices, jobs, &|| bar.inc(1))
         .map_err(|e| anyhow::anyhow!("--jobs {jobs}: {e}"))?;
     bar.finish_and_clear();
     let wall_s = start.elapsed().as_secs_f64();
-    let period = 1.0 / p.controller.rate;
-    let agg = sweep::aggregate(&p.name, &rows, period);
+    let period = 1.0 / p.scenario().control_rate();
+    let agg = sweep::aggregate(p.name(), &rows, period);
     let info = ShardInfo {
-        problem: p.name.clone(),
+        problem: p.name().to_string(),
         runs_requested: runs,
         shard,
         control_period_s: period,

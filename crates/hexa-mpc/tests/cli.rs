@@ -209,7 +209,8 @@ fn bench_reports_percentiles_and_names_its_backends() {
     assert_eq!(v["horizon"], 20);
     for k in ["p50", "p90", "p99", "max"] {
         assert!(v["solve_us"][k].as_f64().unwrap() > 0.0);
-        assert!(v["step_us"][k].as_f64().unwrap() >= v["solve_us"]["p50"].as_f64().unwrap() * 0.0);
+        // Each step's time includes its solve's, so every order statistic does too.
+        assert!(v["step_us"][k].as_f64().unwrap() >= v["solve_us"][k].as_f64().unwrap());
     }
     let help = String::from_utf8_lossy(&hexa(&["bench", "--help"]).stdout).into_owned();
     assert!(help.contains("clarabel") && help.contains("osqp"), "{help}");
@@ -274,9 +275,32 @@ fn hostile_input_gets_one_line_and_no_panic() {
         "rotor.toml",
         format!("{good}\n[[events]]\nat = 1.0\nrotor_failure = 9\n").as_bytes(),
     );
+    let long = file(
+        &d,
+        "long.toml",
+        good.replace("duration = 24.0", "duration = 3000.0")
+            .as_bytes(),
+    );
     let as_dir = d.join("a_file");
     std::fs::write(&as_dir, "x").unwrap();
     let cases: Vec<(Vec<&str>, Vec<&str>)> = vec![
+        // Overrides go through the library's checks: the work limit holds on every path.
+        (
+            vec!["track", &long, "--horizon", "900"],
+            vec!["--horizon 900", "stage-steps"],
+        ),
+        (
+            vec!["bench", "--horizon", "1000", "--steps", "100000"],
+            vec!["--steps 100000", "stage-steps"],
+        ),
+        (
+            vec!["bench", "--steps", "1000000"],
+            vec!["--steps 1000000", "limit of 3600 s"],
+        ),
+        (
+            vec!["track", &long, "--horizon", "0"],
+            vec!["--horizon 0", "between 1 and 1000"],
+        ),
         (
             vec!["check", &typo],
             vec!["typo.toml:", "horizn", "unknown field"],

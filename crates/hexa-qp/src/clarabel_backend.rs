@@ -57,7 +57,7 @@ fn settings(s: &QpSettings) -> Result<DefaultSettings<f64>, QpError> {
         .max_step_fraction(MAX_STEP_FRACTION)
         .iterative_refinement_reltol(refinement_reltol(s))
         .build()
-        .map_err(|e| QpError::Setup(e.to_string()))
+        .map_err(setup_error)
 }
 
 impl ClarabelBackend {
@@ -67,6 +67,7 @@ impl ClarabelBackend {
     /// # Errors
     /// [`QpError`] on a malformed problem or a Clarabel set-up failure.
     pub fn new(qp: &Qp, s: &QpSettings) -> Result<Self, QpError> {
+        s.validate()?;
         qp.validate()?;
         let n = qp.n;
         let n_eq = qp.a.nrows;
@@ -131,14 +132,14 @@ impl ClarabelBackend {
             cones.push(SupportedConeT::NonnegativeConeT(n_in));
         }
         me.solver = DefaultSolver::new(&p, &qp.q, &a, &me.b_buf, &cones, settings(s)?)
-            .map_err(|e| QpError::Setup(e.to_string()))?;
+            .map_err(setup_error)?;
         Ok(me)
     }
 
     /// Gathers values into the backend's buffers; checks the sides fixed at set-up stay
     /// finite.
     fn fill(&mut self, qp: &Qp) -> Result<(), QpError> {
-        self.m.fill(qp)?;
+        self.m.fill(NAME, qp)?;
         for (b, src) in self.b_buf.iter_mut().zip(&self.rows) {
             *b = match *src {
                 RowSource::Eq(i) => qp.b[i],
@@ -146,9 +147,10 @@ impl ClarabelBackend {
                 RowSource::Lo(i) => -qp.lo[i],
             };
             if !b.is_finite() {
-                return Err(QpError::Update(
-                    "a bound that was finite at set-up is not finite now".into(),
-                ));
+                return Err(QpError::Update {
+                    backend: NAME,
+                    what: "a bound that was finite at set-up is not finite now".into(),
+                });
             }
         }
         Ok(())
@@ -163,18 +165,21 @@ fn placeholder_solver() -> Result<DefaultSolver<f64>, QpError> {
     let s = DefaultSettingsBuilder::default()
         .verbose(false)
         .build()
-        .map_err(|e| QpError::Setup(e.to_string()))?;
-    DefaultSolver::new(&p, &[0.0], &a, &[], &[], s).map_err(|e| QpError::Setup(e.to_string()))
+        .map_err(setup_error)?;
+    DefaultSolver::new(&p, &[0.0], &a, &[], &[], s).map_err(setup_error)
 }
 
 impl QpBackend for ClarabelBackend {
     fn name(&self) -> &'static str {
-        "clarabel"
+        NAME
     }
 
     fn update(&mut self, qp: &Qp) -> Result<(), QpError> {
         self.fill(qp)?;
-        let e = |e: clarabel::solver::DataUpdateError| QpError::Update(e.to_string());
+        let e = |e: clarabel::solver::DataUpdateError| QpError::Update {
+            backend: NAME,
+            what: e.to_string(),
+        };
         self.solver.update_P(&self.m.p_buf).map_err(e)?;
         self.solver.update_q(&qp.q).map_err(e)?;
         self.solver.update_A(&self.m.a_buf).map_err(e)?;
@@ -219,5 +224,14 @@ impl QpBackend for ClarabelBackend {
             objective: sol.obj_val,
             iterations: sol.iterations,
         }
+    }
+}
+
+const NAME: &str = "clarabel";
+
+fn setup_error(e: impl std::fmt::Display) -> QpError {
+    QpError::Setup {
+        backend: NAME,
+        what: e.to_string(),
     }
 }

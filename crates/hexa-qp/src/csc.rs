@@ -47,7 +47,9 @@ impl Triplets {
     pub fn check(&self) -> Result<(), QpError> {
         if self.rows.iter().any(|&r| r >= self.nrows) || self.cols.iter().any(|&c| c >= self.ncols)
         {
-            return Err(QpError::Structure("entry out of range".into()));
+            return Err(QpError::Structure {
+                what: "entry out of range".into(),
+            });
         }
         let mut seen: Vec<(usize, usize)> = self
             .cols
@@ -57,7 +59,9 @@ impl Triplets {
             .collect();
         seen.sort_unstable();
         if seen.windows(2).any(|w| w[0] == w[1]) {
-            return Err(QpError::Structure("duplicate entry".into()));
+            return Err(QpError::Structure {
+                what: "duplicate entry".into(),
+            });
         }
         Ok(())
     }
@@ -160,10 +164,13 @@ impl Gathered {
     ///
     /// # Errors
     /// [`QpError::Update`] when `qp` no longer has the set-up's structure.
-    pub fn fill(&mut self, qp: &crate::Qp) -> Result<(), QpError> {
+    pub fn fill(&mut self, backend: &'static str, qp: &crate::Qp) -> Result<(), QpError> {
         if qp.p_val.len() != self.p_buf.len() || qp.a_val.len() + qp.c_val.len() != self.a_src.len()
         {
-            return Err(QpError::Update("structure differs from set-up".into()));
+            return Err(QpError::Update {
+                backend,
+                what: "structure differs from set-up".into(),
+            });
         }
         self.p_map.gather(&qp.p_val, &mut self.p_buf);
         let na = qp.a_val.len();

@@ -84,7 +84,7 @@ impl Qp {
     /// # Errors
     /// [`QpError::Structure`] naming what is wrong.
     pub fn validate(&self) -> Result<(), QpError> {
-        let bad = |s: String| Err(QpError::Structure(s));
+        let bad = |what: String| Err(QpError::Structure { what });
         if self.p_val.len() != self.p.len()
             || self.a_val.len() != self.a.len()
             || self.c_val.len() != self.c.len()
@@ -142,22 +142,59 @@ pub struct QpResult<'a> {
 }
 
 /// Errors at set-up or update: misuse, not solver outcomes (those are [`QpStatus`]).
+/// Each says what failed and where (the backend, or the setting).
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum QpError {
-    #[error("QP structure: {0}")]
-    Structure(String),
-    #[error("QP update: {0}")]
-    Update(String),
-    #[error("QP backend set-up failed: {0}")]
-    Setup(String),
+    /// The problem's sizes, indices or values are inconsistent (any backend).
+    #[error("QP structure: {what}")]
+    Structure {
+        /// What is inconsistent.
+        what: String,
+    },
+    /// A well-formed problem the backend cannot take (a layout it does not read).
+    #[error("QP structure not supported by the {backend} backend: {what}")]
+    Unsupported {
+        /// The backend's name.
+        backend: &'static str,
+        /// What it refuses.
+        what: String,
+    },
+    /// New values do not fit the structure set up, or a value that must stay finite is not.
+    #[error("QP update ({backend}): {what}")]
+    Update {
+        /// The backend's name.
+        backend: &'static str,
+        /// What does not fit.
+        what: String,
+    },
+    /// The underlying solver refused its set-up.
+    #[error("QP backend set-up failed ({backend}): {what}")]
+    Setup {
+        /// The backend's name.
+        backend: &'static str,
+        /// The solver's own message.
+        what: String,
+    },
+    /// A setting is out of its range.
+    #[error("QP setting {field}: {reason}")]
+    Settings {
+        /// The setting's name, as the field of [`QpSettings`].
+        field: &'static str,
+        /// What is wrong, starting with the value.
+        reason: String,
+    },
 }
 
 /// Backend tolerances. Defaults (interior point): 1e-8 absolute and relative on gap and
-/// feasibility, 100 iterations.
+/// feasibility, 100 iterations. [`QpSettings::validate`] says whether a set is usable;
+/// the backends call it at set-up.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct QpSettings {
+    /// Absolute tolerance on feasibility and gap.
     pub eps_abs: f64,
+    /// Relative tolerance on feasibility and gap.
     pub eps_rel: f64,
+    /// Iteration limit: a solve that reaches it ends in [`QpStatus::MaxIterations`].
     pub max_iter: u32,
     /// OSQP only: polish the ADMM answer on its active set.
     pub polish: bool,
@@ -174,12 +211,37 @@ impl Default for QpSettings {
     }
 }
 
+/// Most iterations a setting may ask for: every solve must end in bounded time.
+pub const MAX_ITERATIONS: u32 = 1_000_000;
+
 impl QpSettings {
+    /// Tolerances positive, finite and below 1 (a relative tolerance of 1 accepts
+    /// anything); at least one and at most [`MAX_ITERATIONS`] iterations.
+    ///
+    /// # Errors
+    /// [`QpError::Settings`] naming the field.
+    pub fn validate(&self) -> Result<(), QpError> {
+        for (field, v) in [("eps_abs", self.eps_abs), ("eps_rel", self.eps_rel)] {
+            if !(v.is_finite() && v > 0.0 && v < 1.0) {
+                return Err(QpError::Settings {
+                    field,
+                    reason: format!("{v}: must be a positive number below 1"),
+                });
+            }
+        }
+        if self.max_iter == 0 || self.max_iter > MAX_ITERATIONS {
+            return Err(QpError::Settings {
+                field: "max_iter",
+                reason: format!("{}: must be between 1 and {MAX_ITERATIONS}", self.max_iter),
+            });
+        }
+        Ok(())
+    }
+
     /// For a first-order method (OSQP): 1e-4 absolute and relative, 4000 iterations, no
-    /// polishing. Measured on the figure-8 at N = 20 (`hexa-mpc bench --solver osqp
-    /// --steps 1200`): about 30 iterations, solve median ≈ 400 µs, and the same tracking
-    /// as Clarabel at 1e-8 (RMS 0.0524 m against 0.0526 m). At 1e-6 the solves take 40
-    /// iterations (≈ 530 µs); at 1e-8 with polishing as long as Clarabel.
+    /// polishing: about as accurate in closed loop as an interior point at 1e-8 on the
+    /// MPC problems of this project, at a fraction of the iterations (the README has the
+    /// measurements).
     #[must_use]
     pub fn first_order() -> Self {
         Self {
@@ -213,7 +275,12 @@ pub trait QpBackend {
     /// # Errors
     /// [`QpError::Update`] if the structure differs or a value that must stay finite is not.
     fn update(&mut self, qp: &Qp) -> Result<(), QpError>;
-    /// Hints a primal starting point (ignored by interior-point backends).
+    /// Whether [`QpBackend::warm_start`] does anything: callers skip building a starting
+    /// point for a backend that would ignore it.
+    fn uses_warm_start(&self) -> bool {
+        false
+    }
+    /// Hints a primal starting point (ignored unless [`QpBackend::uses_warm_start`]).
     fn warm_start(&mut self, _x: &[f64]) {}
     /// Solves with the current values.
     fn solve(&mut self) -> QpResult<'_>;

@@ -52,6 +52,7 @@ impl OsqpBackend {
     /// # Errors
     /// [`QpError`] on a malformed problem or an OSQP set-up failure.
     pub fn new(qp: &Qp, s: &QpSettings) -> Result<Self, QpError> {
+        s.validate()?;
         qp.validate()?;
         let n = qp.n;
         let n_eq = qp.a.nrows;
@@ -80,12 +81,15 @@ impl OsqpBackend {
             &me.u_buf,
             &settings(s),
         )
-        .map_err(|e| QpError::Setup(format!("{e:?}")))?;
+        .map_err(|e| QpError::Setup {
+            backend: NAME,
+            what: format!("{e:?}"),
+        })?;
         Ok(me)
     }
 
     fn fill(&mut self, qp: &Qp) -> Result<(), QpError> {
-        self.m.fill(qp)?;
+        self.m.fill(NAME, qp)?;
         self.l_buf[..self.n_eq].copy_from_slice(&qp.b);
         self.u_buf[..self.n_eq].copy_from_slice(&qp.b);
         for (i, (lo, hi)) in qp.lo.iter().zip(&qp.hi).enumerate() {
@@ -93,7 +97,10 @@ impl OsqpBackend {
             self.u_buf[self.n_eq + i] = hi.min(OSQP_INF);
         }
         if self.l_buf.iter().chain(&self.u_buf).any(|v| v.is_nan()) {
-            return Err(QpError::Update("NaN bound".into()));
+            return Err(QpError::Update {
+                backend: NAME,
+                what: "NaN bound".into(),
+            });
         }
         Ok(())
     }
@@ -123,12 +130,19 @@ fn placeholder() -> Result<Problem, QpError> {
         &[1.0],
         &Settings::default().verbose(false),
     )
-    .map_err(|e| QpError::Setup(format!("{e:?}")))
+    .map_err(|e| QpError::Setup {
+        backend: NAME,
+        what: format!("{e:?}"),
+    })
 }
 
 impl QpBackend for OsqpBackend {
     fn name(&self) -> &'static str {
-        "osqp"
+        NAME
+    }
+
+    fn uses_warm_start(&self) -> bool {
+        true
     }
 
     fn update(&mut self, qp: &Qp) -> Result<(), QpError> {
@@ -189,3 +203,5 @@ impl QpBackend for OsqpBackend {
         }
     }
 }
+
+const NAME: &str = "osqp";

@@ -143,12 +143,12 @@ fn misuse_is_an_error_not_a_panic() {
     bad.p_val.push(0.0);
     assert!(matches!(
         ClarabelBackend::new(&bad, &QpSettings::default()),
-        Err(QpError::Structure(_))
+        Err(QpError::Structure { .. })
     ));
     let mut b = ClarabelBackend::new(&qp, &QpSettings::default()).unwrap();
     let mut changed = qp.clone();
     changed.hi[0] = f64::INFINITY; // a side that existed at set-up must stay finite
-    assert!(matches!(b.update(&changed), Err(QpError::Update(_))));
+    assert!(matches!(b.update(&changed), Err(QpError::Update { .. })));
     let mut shorter = qp.clone();
     shorter.p_val.pop();
     shorter.p.rows.pop();

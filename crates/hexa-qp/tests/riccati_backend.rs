@@ -244,7 +244,7 @@ fn rate_bounds_through_the_augmented_state() {
         let layout = OcpLayout { horizon: n };
         assert!(matches!(
             RiccatiBackend::<NX, NU>::new(&qp, layout, &tight()),
-            Err(QpError::Structure(m)) if m.contains("rate bound")
+            Err(QpError::Unsupported { what, .. }) if what.contains("rate bound")
         ));
         let mut cl = ClarabelBackend::new(&qp, &tight()).unwrap();
         let cres = cl.solve();
@@ -309,6 +309,6 @@ fn problems_of_another_shape_are_refused() {
     two.c_val.push(-1.0);
     assert!(matches!(
         RiccatiBackend::<NX, NU>::new(&two, OcpLayout { horizon: 3 }, &tight()),
-        Err(QpError::Structure(_))
+        Err(QpError::Unsupported { .. })
     ));
 }

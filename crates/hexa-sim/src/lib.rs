@@ -1,15 +1,23 @@
-//! Closed-loop simulation of the hexacopter: problem files, the plant (the full
-//! nonlinear model with disturbances, rotor limits, failures and optional rotor lag),
-//! Dryden turbulence, time events, metrics and the per-step log.
+//! Closed-loop simulation of the hexacopter: the plant (the full nonlinear model with
+//! disturbances, rotor limits, failures and optional rotor lag), Dryden turbulence, time
+//! events, the loop in named stages with its metrics and log, and problem files that
+//! build all of it from TOML.
+//!
+//! Layers, each using only those before it: [`scenario`] and [`plant`] (the world),
+//! [`run`] (the loop), [`problem`] (a file format that builds a scenario, a reference and
+//! a controller), [`sweep`] (many problems drawn from one).
 
 pub mod plant;
 pub mod problem;
 pub mod run;
+pub mod scenario;
+mod source;
 pub mod sweep;
 pub mod turbulence;
 
-pub use problem::{load, load_vehicle, parse, Problem, ProblemError};
+pub use problem::{load, load_vehicle, parse, ControllerSettings, Problem, ProblemError};
 pub use run::{
-    build_controller, build_mpc, log_header, mpc_config, reference, run, run_with, LogRow,
-    Percentiles, RunOutput, Summary,
+    log_header, Estimator, FlightRecorder, LogRow, LoopEnd, Measurement, PassThrough, Percentiles,
+    Recorder, RunOutput, Sensors, Simulation, StepRecord, Summary, TrueState,
 };
+pub use scenario::{DisturbanceSettings, Event, EventKind, Scenario};

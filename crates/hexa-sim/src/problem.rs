@@ -1,54 +1,24 @@
-//! Problem files: the TOML schema of INTERFACE.md (serde, unknown keys refused), checked
-//! into a [`Problem`] whose every number has been validated. Errors name the file, the
-//! key and its line.
+//! Problem files: the TOML schema of INTERFACE.md (serde, unknown keys refused), read
+//! into the library's own checked types: a [`Scenario`], a trajectory and the
+//! controller's settings ([`MpcConfig`], [`Weights`], …), which build the reference and
+//! the controller. The checks live in those types; the loader adds what only it knows:
+//! the file, the key and its line, and unknown keys.
 
-use std::fmt;
 use std::path::Path;
 
-use hexa_control::{Linearisation, SolverKind, Trajectory, Waypoints, Weights};
-use hexa_model::{Integrator, State, Vehicle, VehicleParams, NU};
+use hexa_control::{
+    ConfigError, ControlError, Controller, ControllerKind, FlatnessReference, Linearisation,
+    LqrController, Mpc, MpcConfig, OpenLoopInputs, OpenLoopMixer, SolverKind, Trajectory,
+    Waypoints, Weights,
+};
+use hexa_model::{Integrator, Model, State, Vehicle, VehicleParams, NU};
 use nalgebra::Vector3;
 use serde::Deserialize;
 
-/// Longest simulated duration accepted, s (a day of flight is already absurd).
-pub const MAX_DURATION: f64 = 3600.0;
-/// Most plant steps one run may take.
-pub const MAX_PLANT_STEPS: f64 = 2.0e7;
-/// Longest MPC horizon accepted.
-pub const MAX_HORIZON: usize = 1000;
-/// Most MPC stage-steps (horizon × control steps) one run may take: about half an hour
-/// with Clarabel on this project's reference machine (~70 µs per stage-step).
-pub const MAX_STAGE_STEPS: f64 = 2.5e7;
-
-/// A problem-file error: `file:line: key: message`, one line.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ProblemError {
-    pub file: String,
-    pub key: String,
-    pub line: Option<usize>,
-    pub message: String,
-}
-
-impl fmt::Display for ProblemError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}", self.file)?;
-        if let Some(l) = self.line {
-            write!(f, ":{l}")?;
-        }
-        if !self.key.is_empty() {
-            write!(f, ": {}", self.key)?;
-        }
-        // Keep it to one line whatever the parser said.
-        let msg: String = self
-            .message
-            .split_whitespace()
-            .collect::<Vec<_>>()
-            .join(" ");
-        write!(f, ": {msg}")
-    }
-}
-
-impl std::error::Error for ProblemError {}
+use crate::run::{RunOutput, Simulation};
+use crate::scenario::{DisturbanceSettings, Event, EventKind, Scenario};
+pub use crate::source::ProblemError;
+use crate::source::{read_text, Source};
 
 // ---------------------------------------------------------------- file schema
 
@@ -67,7 +37,9 @@ struct File {
     disturbance: DisturbanceFile,
     #[serde(default)]
     events: Vec<EventFile>,
-    sweep: Option<crate::sweep::SweepFile>,
+    /// Read by [`crate::sweep::parse`]; any table is accepted here.
+    #[serde(default, rename = "sweep")]
+    _sweep: Option<serde::de::IgnoredAny>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -114,44 +86,6 @@ struct InitialFile {
     rates: [f64; 3],
 }
 
-#[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum ControllerKind {
-    #[default]
-    Mpc,
-    Lqr,
-    /// The paper's Section VI mixer with constant inputs (its Fig. 3 scenario).
-    OpenLoop,
-}
-
-impl ControllerKind {
-    #[must_use]
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Mpc => "mpc",
-            Self::Lqr => "lqr",
-            Self::OpenLoop => "open-loop",
-        }
-    }
-}
-
-#[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq, Default)]
-#[serde(rename_all = "lowercase")]
-enum SolverFile {
-    #[default]
-    Clarabel,
-    Osqp,
-    Riccati,
-}
-
-#[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq, Default)]
-#[serde(rename_all = "lowercase")]
-enum LinearisationFile {
-    Reference,
-    #[default]
-    Previous,
-}
-
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct ControllerFile {
@@ -162,9 +96,9 @@ struct ControllerFile {
     #[serde(default = "default_horizon")]
     horizon: i64,
     #[serde(default)]
-    solver: SolverFile,
+    solver: SolverKind,
     #[serde(default)]
-    linearisation: LinearisationFile,
+    linearisation: Linearisation,
     max_tilt: Option<f64>,
     max_slew: Option<f64>,
     #[serde(default)]
@@ -172,7 +106,7 @@ struct ControllerFile {
     /// The controller's own model, if it differs from the plant's (model mismatch): keys
     /// given here override the plant's `[vehicle]`.
     vehicle: Option<VehicleParams>,
-    open_loop: Option<OpenLoopFile>,
+    open_loop: Option<OpenLoopInputs>,
 }
 
 impl Default for ControllerFile {
@@ -181,8 +115,8 @@ impl Default for ControllerFile {
             kind: ControllerKind::default(),
             rate: default_rate(),
             horizon: default_horizon(),
-            solver: SolverFile::default(),
-            linearisation: LinearisationFile::default(),
+            solver: SolverKind::default(),
+            linearisation: Linearisation::default(),
             max_tilt: None,
             max_slew: None,
             weights: WeightsFile::default(),
@@ -221,20 +155,21 @@ struct WeightsFile {
     thrust: Scalars,
 }
 
+use hexa_control::weights::DEFAULT_BLOCKS;
 fn w_position() -> Scalars {
-    Scalars::One(50.0)
+    Scalars::One(DEFAULT_BLOCKS[0])
 }
 fn w_velocity() -> Scalars {
-    Scalars::One(5.0)
+    Scalars::One(DEFAULT_BLOCKS[1])
 }
 fn w_attitude() -> Scalars {
-    Scalars::One(5.0)
+    Scalars::One(DEFAULT_BLOCKS[2])
 }
 fn w_rates() -> Scalars {
-    Scalars::One(0.5)
+    Scalars::One(DEFAULT_BLOCKS[3])
 }
 fn w_thrust() -> Scalars {
-    Scalars::One(0.01)
+    Scalars::One(DEFAULT_BLOCKS[4])
 }
 
 impl Default for WeightsFile {
@@ -247,19 +182,6 @@ impl Default for WeightsFile {
             thrust: w_thrust(),
         }
     }
-}
-
-/// The paper's artificial inputs, rpm.
-#[derive(Debug, Deserialize, Clone, Copy, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct OpenLoopFile {
-    #[serde(default)]
-    pub u_p: f64,
-    #[serde(default)]
-    pub u_r: f64,
-    #[serde(default)]
-    pub u_y: f64,
-    pub u_t: f64,
 }
 
 #[derive(Debug, Deserialize, Default)]
@@ -293,153 +215,24 @@ struct EventFile {
 
 // ---------------------------------------------------------------- checked problem
 
-/// The simulation settings.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SimSettings {
-    pub duration: f64,
-    pub dt: f64,
-    pub integrator: Integrator,
-}
-
-/// The controller settings.
+/// The controller a problem asks for, in checked types.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ControllerSettings {
-    pub kind: ControllerKind,
-    pub rate: f64,
-    pub horizon: usize,
-    pub solver: SolverKind,
-    pub linearisation: Linearisation,
-    pub max_tilt: Option<f64>,
-    pub max_slew: Option<f64>,
-    pub weights: Weights,
-    pub open_loop: Option<OpenLoopFile>,
+    kind: ControllerKind,
+    /// The MPC's settings; the LQR reads its weights and period.
+    mpc: MpcConfig,
+    open_loop: Option<OpenLoopInputs>,
 }
 
-/// Disturbances from the start of the run.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct DisturbanceSettings {
-    /// Mean wind in E, m/s; known to the controller.
-    pub wind_e: Vector3<f64>,
-    /// Horizontal turbulence intensity σ_u = σ_v, m/s rms (0: off).
-    pub turbulence: f64,
-    pub seed: u64,
-    /// Constant body force (B, N) and moment (B, N m); unknown to the controller.
-    pub force_b: Vector3<f64>,
-    pub moment_b: Vector3<f64>,
-}
-
-/// A time event.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum EventKind {
-    /// Rotor index, 0-based (the file says 1..6).
-    RotorFailure(usize),
-    Wind(Vector3<f64>),
-    Force(Vector3<f64>),
-    Moment(Vector3<f64>),
-}
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Event {
-    pub at: f64,
-    pub kind: EventKind,
-}
-
-/// A checked problem.
+/// A problem file, read into checked types: a scenario, a trajectory, the controller's
+/// settings and its own model. Changed only through methods that check.
 #[derive(Debug, Clone)]
 pub struct Problem {
-    pub name: String,
-    /// The plant's vehicle.
-    pub vehicle: Vehicle,
+    scenario: Scenario,
+    trajectory: Trajectory,
     /// The vehicle the controller believes in (the plant's unless `[controller.vehicle]`).
-    pub controller_vehicle: Vehicle,
-    pub sim: SimSettings,
-    pub trajectory: Trajectory,
-    /// Explicit initial state; `None`: hovering at rest at the reference's start.
-    pub initial: Option<State>,
-    pub controller: ControllerSettings,
-    pub disturbance: DisturbanceSettings,
-    pub events: Vec<Event>,
-    /// What `hexa-mpc sweep` varies (only the seed when the file has no `[sweep]`).
-    pub sweep: crate::sweep::SweepSettings,
-}
-
-// ---------------------------------------------------------------- loading
-
-/// Where a key sits in the file, for error messages.
-struct Source<'a> {
-    file: &'a str,
-    text: &'a str,
-    doc: Option<toml_edit::Document<&'a str>>,
-}
-
-impl Source<'_> {
-    fn line_of_offset(&self, offset: usize) -> usize {
-        self.text[..offset.min(self.text.len())]
-            .matches('\n')
-            .count()
-            + 1
-    }
-
-    /// Line of `path` (segments: table keys or array indices), or of the closest parent
-    /// that exists.
-    fn line_of(&self, path: &[&str]) -> Option<usize> {
-        use toml_edit::Item;
-        #[derive(Clone, Copy)]
-        enum Node<'n> {
-            Item(&'n Item),
-            Table(&'n toml_edit::Table),
-        }
-        let doc = self.doc.as_ref()?;
-        let mut node = Node::Table(doc.as_table());
-        let mut best = None;
-        for seg in path {
-            let next = match (node, seg.parse::<usize>()) {
-                (Node::Item(Item::ArrayOfTables(a)), Ok(i)) => a.get(i).map(Node::Table),
-                (Node::Item(it), Ok(i)) => it.get(i).map(Node::Item),
-                (Node::Item(it), Err(_)) => it.get(seg).map(Node::Item),
-                (Node::Table(t), Err(_)) => t.get(seg).map(Node::Item),
-                (Node::Table(_), Ok(_)) => None,
-            };
-            let Some(n) = next else { break };
-            let span = match n {
-                Node::Item(i) => i.span(),
-                Node::Table(t) => t.span(),
-            };
-            if span.is_some() {
-                best = span;
-            }
-            node = n;
-        }
-        best.map(|s| self.line_of_offset(s.start))
-    }
-
-    fn err(&self, path: &[&str], message: impl Into<String>) -> ProblemError {
-        ProblemError {
-            file: self.file.to_string(),
-            key: path.join("."),
-            line: self.line_of(path),
-            message: message.into(),
-        }
-    }
-}
-
-/// A file's name (for messages) and its text, or an error saying why it has none.
-fn read_text(path: &Path) -> Result<(String, String), ProblemError> {
-    let file = path.display().to_string();
-    let whole_file = |message: String| ProblemError {
-        file: file.clone(),
-        key: String::new(),
-        line: None,
-        message,
-    };
-    let bytes = std::fs::read(path).map_err(|e| whole_file(format!("cannot read: {e}")))?;
-    let text = String::from_utf8(bytes).map_err(|e| {
-        whole_file(format!(
-            "not UTF-8 text (byte {})",
-            e.utf8_error().valid_up_to()
-        ))
-    })?;
-    Ok((file, text))
+    controller_vehicle: Vehicle,
+    controller: ControllerSettings,
 }
 
 /// Reads and checks a problem file.
@@ -448,11 +241,14 @@ fn read_text(path: &Path) -> Result<(String, String), ProblemError> {
 /// [`ProblemError`] naming the file, key and line of the first problem found.
 pub fn load(path: &Path) -> Result<Problem, ProblemError> {
     let (file, text) = read_text(path)?;
-    let stem = path
-        .file_stem()
+    parse(&file, &text, &stem(path))
+}
+
+/// A file's stem: a problem's default name.
+pub(crate) fn stem(path: &Path) -> String {
+    path.file_stem()
         .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    parse(&file, &text, &stem)
+        .unwrap_or_default()
 }
 
 /// Parses and checks problem text; `file` names it in errors, `stem` is the default name.
@@ -469,24 +265,6 @@ pub fn parse(file: &str, text: &str, stem: &str) -> Result<Problem, ProblemError
         src.toml_error(&inner, if path == "." { "" } else { &path })
     })?;
     check(&src, raw, stem)
-}
-
-impl Source<'_> {
-    fn toml_error(&self, e: &toml::de::Error, path: &str) -> ProblemError {
-        let line = e.span().map(|s| self.line_of_offset(s.start)).or_else(|| {
-            let segs: Vec<&str> = path
-                .split(['.', '[', ']'])
-                .filter(|s| !s.is_empty())
-                .collect();
-            self.line_of(&segs)
-        });
-        ProblemError {
-            file: self.file.to_string(),
-            key: path.to_string(),
-            line,
-            message: e.message().to_string(),
-        }
-    }
 }
 
 fn finite3(src: &Source, path: &[&str], v: [f64; 3]) -> Result<Vector3<f64>, ProblemError> {
@@ -552,12 +330,6 @@ fn expand<const N: usize>(src: &Source, key: &str, s: &Scalars) -> Result<[f64; 
             ))
         }
     };
-    if let Some(x) = v.iter().find(|x| !x.is_finite() || **x < 0.0) {
-        return Err(src.err(
-            &path,
-            format!("{x}: weights must be finite and not negative"),
-        ));
-    }
     Ok(v)
 }
 
@@ -707,119 +479,17 @@ fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
         )?,
         None => plant.clone(),
     };
-    let s = &raw.sim;
-    let duration = positive(src, &["sim", "duration"], s.duration)?;
-    if duration > MAX_DURATION {
-        return Err(src.err(
-            &["sim", "duration"],
-            format!("{duration} s is more than the limit of {MAX_DURATION} s"),
-        ));
-    }
-    let dt = positive(src, &["sim", "dt"], s.dt)?;
-    if duration / dt > MAX_PLANT_STEPS {
-        return Err(src.err(
-            &["sim", "dt"],
-            format!(
-                "{dt} s over {duration} s is {:.3e} plant steps, more than the limit of {MAX_PLANT_STEPS:.0e}",
-                duration / dt
-            ),
-        ));
-    }
     let trajectory = trajectory(src, &raw.trajectory)?;
+    let cfg = |e: ConfigError| src.config("", &e);
+    let initial = initial_state(src, raw.initial.as_ref(), &trajectory)?;
+    let s = &raw.sim;
     let c = &raw.controller;
-    let rate = positive(src, &["controller", "rate"], c.rate)?;
-    let ratio = 1.0 / (rate * dt);
-    if ratio < 1.0 - 1e-9 || (ratio - ratio.round()).abs() > 1e-6 {
-        return Err(src.err(
-            &["controller", "rate"],
-            format!("{rate} Hz: the control period 1/rate must be a whole number of plant steps (sim.dt = {dt} s)"),
-        ));
-    }
-    if c.horizon < 1 || c.horizon as usize > MAX_HORIZON {
-        return Err(src.err(
-            &["controller", "horizon"],
-            format!("{}: must be between 1 and {MAX_HORIZON}", c.horizon),
-        ));
-    }
-    let stage_steps = c.horizon as f64 * duration * rate;
-    if c.kind == ControllerKind::Mpc && stage_steps > MAX_STAGE_STEPS {
-        return Err(src.err(
-            &["controller", "horizon"],
-            format!(
-                "{} stages over {duration} s at {rate} Hz is {stage_steps:.2e} stage-steps, more than the limit of {MAX_STAGE_STEPS:.1e}",
-                c.horizon
-            ),
-        ));
-    }
-    let w = &c.weights;
-    let weights = Weights::from_blocks(
-        expand::<3>(src, "position", &w.position)?,
-        expand::<3>(src, "velocity", &w.velocity)?,
-        expand::<3>(src, "attitude", &w.attitude)?,
-        expand::<3>(src, "rates", &w.rates)?,
-        expand::<NU>(src, "thrust", &w.thrust)?,
-    );
-    if weights.r.iter().any(|&r| r <= 0.0) {
-        return Err(src.err(
-            &["controller", "weights", "thrust"],
-            "must be positive (R > 0)",
-        ));
-    }
-    if let Some(t) = c.max_tilt {
-        let t = positive(src, &["controller", "max_tilt"], t)?;
-        if t >= 1.5 {
-            return Err(src.err(
-                &["controller", "max_tilt"],
-                format!("{t} rad: must be below 1.5"),
-            ));
-        }
-    }
-    if let Some(sl) = c.max_slew {
-        positive(src, &["controller", "max_slew"], sl)?;
-    }
-    let solver = match c.solver {
-        SolverFile::Clarabel => SolverKind::Clarabel,
-        SolverFile::Osqp => SolverKind::Osqp,
-        SolverFile::Riccati => SolverKind::Riccati,
-    };
-    if c.kind == ControllerKind::OpenLoop && c.open_loop.is_none() {
-        return Err(src.err(
-            &["controller", "open_loop"],
-            "kind \"open-loop\" needs [controller.open_loop] with u_t (and u_p, u_r, u_y), rpm",
-        ));
-    }
-    if let Some(o) = &c.open_loop {
-        for (k, v) in [
-            ("u_p", o.u_p),
-            ("u_r", o.u_r),
-            ("u_y", o.u_y),
-            ("u_t", o.u_t),
-        ] {
-            finite(src, &["controller", "open_loop", k], v)?;
-        }
-    }
-    let controller = ControllerSettings {
-        kind: c.kind,
-        rate,
-        horizon: c.horizon as usize,
-        solver,
-        linearisation: match c.linearisation {
-            LinearisationFile::Reference => Linearisation::Reference,
-            LinearisationFile::Previous => Linearisation::PreviousSolution,
-        },
-        max_tilt: c.max_tilt,
-        max_slew: c.max_slew,
-        weights,
-        open_loop: c.open_loop,
-    };
+    let scenario = Scenario::new(plant, initial, s.duration)
+        .and_then(|sc| sc.with_timing(s.dt, c.rate))
+        .map_err(cfg)?
+        .with_name(name)
+        .with_integrator(s.integrator);
     let d = &raw.disturbance;
-    let turbulence = finite(src, &["disturbance", "turbulence"], d.turbulence)?;
-    if turbulence < 0.0 {
-        return Err(src.err(
-            &["disturbance", "turbulence"],
-            format!("{turbulence}: must not be negative"),
-        ));
-    }
     if d.seed < 0 {
         return Err(src.err(
             &["disturbance", "seed"],
@@ -827,27 +497,33 @@ fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
         ));
     }
     let disturbance = DisturbanceSettings {
-        wind_e: finite3(src, &["disturbance", "wind"], d.wind)?,
-        turbulence,
+        wind_e: Vector3::from(d.wind),
+        turbulence: d.turbulence,
         seed: d.seed as u64,
-        force_b: finite3(src, &["disturbance", "force"], d.force)?,
-        moment_b: finite3(src, &["disturbance", "moment"], d.moment)?,
+        force_b: Vector3::from(d.force),
+        moment_b: Vector3::from(d.moment),
     };
-    let mut events = Vec::new();
-    let mut last_at = f64::NEG_INFINITY;
-    for (i, e) in raw.events.iter().enumerate() {
+    let events = events(src, &raw.events)?;
+    let scenario = scenario
+        .with_disturbance(disturbance)
+        .and_then(|sc| sc.with_events(events))
+        .map_err(cfg)?;
+    let controller = controller_settings(src, c, &scenario)?;
+    Ok(Problem {
+        scenario,
+        trajectory,
+        controller_vehicle,
+        controller,
+    })
+}
+
+/// The events as the library types them. Each is checked by `Event::validate` under
+/// the file's index (one file event may give several library events); what only the
+/// file can get wrong (an event that says nothing, a negative rotor index) is checked here.
+fn events(src: &Source, raw: &[EventFile]) -> Result<Vec<Event>, ProblemError> {
+    let mut events: Vec<Event> = Vec::new();
+    for (i, e) in raw.iter().enumerate() {
         let idx = i.to_string();
-        let at = finite(src, &["events", &idx, "at"], e.at)?;
-        if at < 0.0 {
-            return Err(src.err(
-                &["events", &idx, "at"],
-                format!("{at}: must not be negative"),
-            ));
-        }
-        if at < last_at {
-            return Err(src.err(&["events", &idx, "at"], "events must be in time order"));
-        }
-        last_at = at;
         let mut kinds = Vec::new();
         if let Some(r) = e.rotor_failure {
             if !(1..=NU as i64).contains(&r) {
@@ -858,73 +534,108 @@ fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
             }
             kinds.push(EventKind::RotorFailure(r as usize - 1));
         }
-        if let Some(w) = e.wind {
-            kinds.push(EventKind::Wind(finite3(src, &["events", &idx, "wind"], w)?));
-        }
-        if let Some(f) = e.force {
-            kinds.push(EventKind::Force(finite3(
-                src,
-                &["events", &idx, "force"],
-                f,
-            )?));
-        }
-        if let Some(m) = e.moment {
-            kinds.push(EventKind::Moment(finite3(
-                src,
-                &["events", &idx, "moment"],
-                m,
-            )?));
-        }
+        kinds.extend(e.wind.map(|w| EventKind::Wind(Vector3::from(w))));
+        kinds.extend(e.force.map(|f| EventKind::Force(Vector3::from(f))));
+        kinds.extend(e.moment.map(|m| EventKind::Moment(Vector3::from(m))));
         if kinds.is_empty() {
             return Err(src.err(
                 &["events", &idx],
                 "says nothing happens: give rotor_failure, wind, force or moment",
             ));
         }
-        events.extend(kinds.into_iter().map(|kind| Event { at, kind }));
-    }
-    let initial = match &raw.initial {
-        None => None,
-        Some(ini) => {
-            let start = trajectory.sample(0.0);
-            let p = match ini.position {
-                Some(p) => finite3(src, &["initial", "position"], p)?,
-                None => start.pos[0],
-            };
-            let v = finite3(src, &["initial", "velocity"], ini.velocity)?;
-            let a = match ini.attitude {
-                Some(a) => finite3(src, &["initial", "attitude"], a)?,
-                None => Vector3::new(0.0, 0.0, start.yaw[0]),
-            };
-            if a[1].abs() >= 1.5 {
-                return Err(src.err(&["initial", "attitude"], "pitch must be below 1.5 rad"));
+        for kind in kinds {
+            let ev = Event { at: e.at, kind };
+            ev.validate(&format!("events.{i}"))
+                .map_err(|err| src.config("", &err))?;
+            if events.last().is_some_and(|last| ev.at < last.at) {
+                return Err(src.err(&["events", &idx, "at"], "events must be in time order"));
             }
-            let r = finite3(src, &["initial", "rates"], ini.rates)?;
-            if p.z < 0.0 {
-                return Err(src.err(&["initial", "position"], "starts below the ground (z < 0)"));
-            }
-            Some(hexa_model::state_from_parts(p, v, a, r))
+            events.push(ev);
         }
+    }
+    Ok(events)
+}
+
+/// The initial state: explicit, or hovering at rest at the reference's start.
+fn initial_state(
+    src: &Source,
+    ini: Option<&InitialFile>,
+    trajectory: &Trajectory,
+) -> Result<State, ProblemError> {
+    let start = trajectory.sample(0.0);
+    let Some(ini) = ini else {
+        return Ok(hexa_model::state_from_parts(
+            start.pos[0],
+            Vector3::zeros(),
+            Vector3::new(0.0, 0.0, start.yaw[0]),
+            Vector3::zeros(),
+        ));
     };
-    let sweep = match &raw.sweep {
-        Some(sw) => crate::sweep::check(sw, &|path, msg| src.err(path, msg))?,
-        None => crate::sweep::SweepSettings::default(),
+    let p = match ini.position {
+        Some(p) => finite3(src, &["initial", "position"], p)?,
+        None => start.pos[0],
     };
-    Ok(Problem {
-        sweep,
-        name,
-        vehicle: plant,
-        controller_vehicle,
-        sim: SimSettings {
-            duration,
-            dt,
-            integrator: s.integrator,
-        },
-        trajectory,
-        initial,
-        controller,
-        disturbance,
-        events,
+    let v = finite3(src, &["initial", "velocity"], ini.velocity)?;
+    let a = match ini.attitude {
+        Some(a) => finite3(src, &["initial", "attitude"], a)?,
+        None => Vector3::new(0.0, 0.0, start.yaw[0]),
+    };
+    let r = finite3(src, &["initial", "rates"], ini.rates)?;
+    Ok(hexa_model::state_from_parts(p, v, a, r))
+}
+
+/// The controller's settings, each checked by its own type.
+fn controller_settings(
+    src: &Source,
+    c: &ControllerFile,
+    scenario: &Scenario,
+) -> Result<ControllerSettings, ProblemError> {
+    let cfg = |e: ConfigError| src.config("controller", &e);
+    let w = &c.weights;
+    let weights = Weights::from_blocks(
+        expand::<3>(src, "position", &w.position)?,
+        expand::<3>(src, "velocity", &w.velocity)?,
+        expand::<3>(src, "attitude", &w.attitude)?,
+        expand::<3>(src, "rates", &w.rates)?,
+        expand::<NU>(src, "thrust", &w.thrust)?,
+    )
+    .map_err(cfg)?;
+    let horizon = usize::try_from(c.horizon).unwrap_or(0);
+    if horizon == 0 {
+        return Err(src.err(
+            &["controller", "horizon"],
+            format!(
+                "{}: must be between 1 and {}",
+                c.horizon,
+                hexa_control::MAX_HORIZON
+            ),
+        ));
+    }
+    let mpc = MpcConfig::new(horizon, 1.0 / scenario.control_rate(), weights)
+        .map_err(cfg)?
+        .with_solver(c.solver)
+        .with_linearisation(c.linearisation)
+        .with_max_tilt(c.max_tilt)
+        .and_then(|m| m.with_max_slew(c.max_slew))
+        .map_err(cfg)?;
+    if c.kind == ControllerKind::Mpc {
+        scenario
+            .check_stage_steps(horizon)
+            .map_err(|e| src.config("", &e))?;
+    }
+    if c.kind == ControllerKind::OpenLoop && c.open_loop.is_none() {
+        return Err(src.err(
+            &["controller", "open_loop"],
+            "kind \"open-loop\" needs [controller.open_loop] with u_t (and u_p, u_r, u_y), rpm",
+        ));
+    }
+    if let Some(o) = &c.open_loop {
+        o.validate().map_err(cfg)?;
+    }
+    Ok(ControllerSettings {
+        kind: c.kind,
+        mpc,
+        open_loop: c.open_loop,
     })
 }
 
@@ -966,23 +677,252 @@ pub fn load_vehicle(path: &Path) -> Result<Vehicle, ProblemError> {
 }
 
 impl Problem {
-    /// The state the run starts in.
+    /// The scenario: plant, timing, disturbances, events.
     #[must_use]
-    pub fn initial_state(&self) -> State {
-        self.initial.unwrap_or_else(|| {
-            let s = self.trajectory.sample(0.0);
-            hexa_model::state_from_parts(
-                s.pos[0],
-                Vector3::zeros(),
-                Vector3::new(0.0, 0.0, s.yaw[0]),
-                Vector3::zeros(),
-            )
-        })
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
     }
 
-    /// Plant steps per control step.
+    /// The problem's name (the file's stem unless it says otherwise).
     #[must_use]
-    pub fn steps_per_control(&self) -> usize {
-        (1.0 / (self.controller.rate * self.sim.dt)).round() as usize
+    pub fn name(&self) -> &str {
+        self.scenario.name()
+    }
+
+    /// The flat-output trajectory the controller tracks.
+    #[must_use]
+    pub fn trajectory(&self) -> &Trajectory {
+        &self.trajectory
+    }
+
+    /// The vehicle the controller believes in.
+    #[must_use]
+    pub fn controller_vehicle(&self) -> &Vehicle {
+        &self.controller_vehicle
+    }
+
+    /// The controller kind.
+    #[must_use]
+    pub fn controller_kind(&self) -> ControllerKind {
+        self.controller.kind
+    }
+
+    /// The MPC's settings (the LQR reads its weights and period).
+    #[must_use]
+    pub fn mpc_config(&self) -> &MpcConfig {
+        &self.controller.mpc
+    }
+
+    /// The open-loop inputs, if the file gives them.
+    #[must_use]
+    pub fn open_loop(&self) -> Option<OpenLoopInputs> {
+        self.controller.open_loop
+    }
+
+    /// The same flown by another kind of controller.
+    ///
+    /// # Errors
+    /// [`ConfigError`] for `open-loop` without inputs, or an MPC whose work over the
+    /// run is beyond the limit.
+    pub fn with_controller_kind(mut self, kind: ControllerKind) -> Result<Self, ConfigError> {
+        if kind == ControllerKind::OpenLoop && self.controller.open_loop.is_none() {
+            return Err(ConfigError::new(
+                "controller.kind",
+                format!(
+                    "open-loop: {} has no [controller.open_loop] inputs",
+                    self.name()
+                ),
+            ));
+        }
+        self.controller.kind = kind;
+        self.check_budget()?;
+        Ok(self)
+    }
+
+    /// The same with the MPC on another QP backend (at its default tolerances).
+    #[must_use]
+    pub fn with_solver(mut self, solver: SolverKind) -> Self {
+        self.controller.mpc = self.controller.mpc.clone().with_solver(solver);
+        self
+    }
+
+    /// The same with horizon N.
+    ///
+    /// # Errors
+    /// [`ConfigError`] for a horizon outside 1..=[`hexa_control::MAX_HORIZON`] or more
+    /// MPC work over the run than the limit.
+    pub fn with_horizon(mut self, horizon: usize) -> Result<Self, ConfigError> {
+        self.controller.mpc = self.controller.mpc.clone().with_horizon(horizon)?;
+        self.check_budget()?;
+        Ok(self)
+    }
+
+    /// The same with other MPC settings; the period must stay the control period.
+    ///
+    /// # Errors
+    /// [`ConfigError`] for another period, or more MPC work than the limit.
+    pub fn with_mpc_config(mut self, cfg: MpcConfig) -> Result<Self, ConfigError> {
+        if cfg.period() != self.controller.mpc.period() {
+            return Err(ConfigError::new(
+                "controller.rate",
+                format!(
+                    "the MPC's period {} s is not the control period {} s",
+                    cfg.period(),
+                    self.controller.mpc.period()
+                ),
+            ));
+        }
+        self.controller.mpc = cfg;
+        self.check_budget()?;
+        Ok(self)
+    }
+
+    /// The same with another turbulence seed.
+    #[must_use]
+    pub fn with_seed(mut self, seed: u64) -> Self {
+        self.scenario.disturbance_mut().seed = seed;
+        self
+    }
+
+    /// The same flown for `duration` s.
+    ///
+    /// # Errors
+    /// As [`Scenario::with_duration`], or more MPC work than the limit.
+    pub fn with_duration(mut self, duration: f64) -> Result<Self, ConfigError> {
+        self.scenario = self.scenario.with_duration(duration)?;
+        self.check_budget()?;
+        Ok(self)
+    }
+
+    /// The same in another scenario (its control rate must stay the problem's).
+    ///
+    /// # Errors
+    /// [`ConfigError`] for another control rate, or more MPC work than the limit.
+    pub fn with_scenario(mut self, scenario: Scenario) -> Result<Self, ConfigError> {
+        if scenario.control_rate() != self.scenario.control_rate() {
+            return Err(ConfigError::new(
+                "controller.rate",
+                format!(
+                    "{} Hz: the scenario's control rate must stay {} Hz",
+                    scenario.control_rate(),
+                    self.scenario.control_rate()
+                ),
+            ));
+        }
+        self.scenario = scenario;
+        self.check_budget()?;
+        Ok(self)
+    }
+
+    pub(crate) fn scenario_mut(&mut self) -> &mut Scenario {
+        &mut self.scenario
+    }
+
+    fn check_budget(&self) -> Result<(), ConfigError> {
+        if self.controller.kind == ControllerKind::Mpc {
+            self.scenario
+                .check_stage_steps(self.controller.mpc.horizon())?;
+        }
+        Ok(())
+    }
+
+    /// The period of a periodic reference (a lap), s.
+    #[must_use]
+    pub fn lap(&self) -> Option<f64> {
+        match &self.trajectory {
+            Trajectory::Circle { period, .. }
+            | Trajectory::Helix { period, .. }
+            | Trajectory::Figure8 { period, .. } => Some(*period),
+            _ => None,
+        }
+    }
+
+    /// The controller's model.
+    #[must_use]
+    pub fn controller_model(&self) -> Model {
+        Model::new(self.controller_vehicle.clone())
+    }
+
+    /// The reference the controller tracks: the trajectory through the flatness map of
+    /// the controller's vehicle, with the known mean wind.
+    #[must_use]
+    pub fn reference(&self) -> FlatnessReference {
+        FlatnessReference::new(
+            self.trajectory.clone(),
+            self.controller_model(),
+            self.scenario.disturbance().wind_e,
+        )
+    }
+
+    /// The MPC the problem describes (whatever its controller kind), told the mean wind.
+    ///
+    /// # Errors
+    /// [`ControlError`] for a backend that is not built in or fails to set up.
+    pub fn build_mpc(&self) -> Result<Mpc, ControlError> {
+        let mut mpc = Mpc::new(
+            self.controller_model(),
+            self.reference(),
+            self.controller.mpc.clone(),
+        )?;
+        mpc.set_wind(self.scenario.disturbance().wind_e);
+        Ok(mpc)
+    }
+
+    /// The controller the problem asks for, with the controller's own vehicle and the
+    /// known mean wind.
+    ///
+    /// # Errors
+    /// [`ControlError`] when it cannot be built.
+    pub fn build_controller(&self) -> Result<Box<dyn Controller>, ControlError> {
+        let model = self.controller_model();
+        let mut ctl: Box<dyn Controller> = match self.controller.kind {
+            ControllerKind::Lqr => {
+                let m = &self.controller.mpc;
+                Box::new(LqrController::new(
+                    &model,
+                    self.reference(),
+                    m.weights(),
+                    m.period(),
+                )?)
+            }
+            ControllerKind::Mpc => Box::new(self.build_mpc()?),
+            ControllerKind::OpenLoop => {
+                let Some(inputs) = self.controller.open_loop else {
+                    return Err(ConfigError::new(
+                        "controller.open_loop",
+                        "kind \"open-loop\" needs [controller.open_loop] inputs",
+                    )
+                    .into());
+                };
+                Box::new(OpenLoopMixer::new(&model, self.reference(), inputs)?)
+            }
+        };
+        ctl.set_wind(self.scenario.disturbance().wind_e);
+        Ok(ctl)
+    }
+
+    /// Flies the problem's controller through its scenario; `progress(done, total)` after
+    /// each control step.
+    ///
+    /// # Errors
+    /// [`ControlError`] only for a controller that cannot be built; a state leaving the
+    /// domain ends the run as diverged (in the summary), it is not an error.
+    pub fn run(&self, progress: &mut dyn FnMut(usize, usize)) -> Result<RunOutput, ControlError> {
+        let mut ctl = self.build_controller()?;
+        self.run_with(ctl.as_mut(), progress)
+    }
+
+    /// As [`Problem::run`], with a controller the caller built (tests inject faulty ones).
+    ///
+    /// # Errors
+    /// As [`Problem::run`], and the work limit for the controller's horizon.
+    pub fn run_with(
+        &self,
+        ctl: &mut dyn Controller,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<RunOutput, ControlError> {
+        Ok(Simulation::new(&self.scenario, ctl)?
+            .with_lap(self.lap())
+            .run(progress))
     }
 }

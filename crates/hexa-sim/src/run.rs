@@ -1,33 +1,131 @@
-//! The closed loop: controller at its rate with a zero-order hold on the thrusts, plant at
-//! its step, events applied at their times, metrics at every control step.
+//! The closed loop, in named stages: plant → measurement → estimate → controller →
+//! command. The controller runs at its rate with a zero-order hold on the thrusts, the
+//! plant at its step; events act at their times; a [`Recorder`] sees every control step.
+//!
+//! Today's measurement is the true state ([`TrueState`]) and today's estimate is that
+//! measurement ([`PassThrough`]): an idealisation, and the two seams where sensors and
+//! an estimator plug in.
+//!
+//! ```
+//! use hexa_control::{FlatnessReference, Mpc, MpcConfig, Trajectory, Weights};
+//! use hexa_model::{state_from_parts, Model, Vehicle};
+//! use hexa_sim::{Scenario, Simulation};
+//! use nalgebra::Vector3;
+//!
+//! let vehicle = Vehicle::default();
+//! let start = Vector3::new(0.0, 0.0, 2.0);
+//! let x0 = state_from_parts(start, Vector3::zeros(), Vector3::zeros(), Vector3::zeros());
+//! let scenario = Scenario::new(vehicle.clone(), x0, 1.0)?.with_name("hop");
+//! let model = Model::new(vehicle);
+//! let hop = Trajectory::Step { from: start, to: start + Vector3::new(0.0, 0.0, 0.5), at: 0.1, yaw: 0.0 };
+//! let reference = FlatnessReference::new(hop, model.clone(), Vector3::zeros());
+//! let mut mpc = Mpc::new(model, reference, MpcConfig::new(10, 0.02, Weights::interface_defaults())?)?;
+//! let out = Simulation::new(&scenario, &mut mpc)?.run(&mut |_, _| {});
+//! assert!(!out.summary.diverged);
+//! assert_eq!(out.summary.steps, 50);
+//! assert_eq!(out.summary.solver.as_deref(), Some("clarabel"));
+//! assert!(out.summary.final_position_error_m < 0.05);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 
 use std::time::Instant;
 
-use hexa_control::{
-    ControlError, Controller, Fallback, Flatness, LqrController, Mpc, MpcConfig, OpenLoopMixer,
-    Reference,
-};
+use hexa_control::{ConfigError, ControlOutput, Controller, Fallback};
 use hexa_model::{wrap_angle, Model, State, Thrusts, PSI, THETA, Z};
 use serde::Serialize;
 
 use crate::plant::Plant;
-use crate::problem::{ControllerKind, EventKind, Problem};
+use crate::scenario::{EventKind, Scenario};
 use crate::turbulence::Dryden;
 
 /// Pitch beyond which a run counts as diverged, rad (MODEL.md).
 pub const DIVERGED_PITCH: f64 = 1.5;
 
+/// What the controller's side learns of the plant at a control step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub struct Measurement {
+    /// When it was taken, s.
+    pub t: f64,
+    /// The full state, if the sensors give it.
+    pub state: Option<State>,
+}
+
+/// The sensors: a measurement of the plant at a control step.
+pub trait Sensors {
+    /// What the sensors read at `t` from `plant`.
+    fn measure(&mut self, t: f64, plant: &Plant) -> Measurement;
+}
+
+/// The state estimator: turns measurements and the commands sent into the state the
+/// controller flies on.
+pub trait Estimator {
+    /// The estimate after `m`, with `last_command` the thrusts held since the last
+    /// control step. `None` when it has no estimate (the run then stops as diverged).
+    fn estimate(&mut self, m: &Measurement, last_command: &Thrusts) -> Option<State>;
+}
+
+/// Ideal sensors: the true state, exactly, at once.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct TrueState;
+
+impl Sensors for TrueState {
+    fn measure(&mut self, t: f64, plant: &Plant) -> Measurement {
+        Measurement {
+            t,
+            state: Some(plant.x),
+        }
+    }
+}
+
+/// No estimator: the measured state is the estimate.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PassThrough;
+
+impl Estimator for PassThrough {
+    fn estimate(&mut self, m: &Measurement, _last_command: &Thrusts) -> Option<State> {
+        m.state
+    }
+}
+
+/// One control step as the loop saw it, handed to a [`Recorder`].
+#[derive(Debug, Clone, Copy)]
+pub struct StepRecord<'a> {
+    /// Control step index.
+    pub k: usize,
+    /// Time, s.
+    pub t: f64,
+    /// The plant's true state.
+    pub truth: &'a State,
+    /// The state the controller flew on.
+    pub estimate: &'a State,
+    /// What the controller returned.
+    pub output: &'a ControlOutput,
+    /// Wall time of the controller's step, µs.
+    pub step_us: f64,
+}
+
+/// Sees every control step of a loop.
+pub trait Recorder {
+    /// Called once per control step, after the controller and before the plant moves.
+    fn record(&mut self, step: &StepRecord<'_>);
+}
+
 /// One row of `log.csv`: one control step.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LogRow {
+    /// Time, s.
     pub t: f64,
+    /// The plant's state.
     pub x: State,
     /// Reference position (E, m) and yaw (rad).
     pub reference: [f64; 4],
     /// Commanded thrusts, N (as held over the step; the plant clips them to what the
     /// rotors can give).
     pub thrusts: Thrusts,
+    /// Time in the QP solver call, µs.
     pub solve_us: f64,
+    /// Time of the whole controller step, µs.
     pub step_us: f64,
 }
 
@@ -60,9 +158,13 @@ impl LogRow {
 /// Median and tail of a set of timings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
 pub struct Percentiles {
+    /// Median.
     pub p50: f64,
+    /// 90th percentile.
     pub p90: f64,
+    /// 99th percentile.
     pub p99: f64,
+    /// Largest.
     pub max: f64,
 }
 
@@ -88,36 +190,55 @@ impl Percentiles {
 /// How often each fallback acted.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
 pub struct FallbackCounts {
+    /// Steps flown on the previous plan, shifted.
     pub shifted_plan: usize,
+    /// Steps flown on the LQR.
     pub lqr: usize,
 }
 
 /// `summary.json`: INTERFACE.md's keys, then extras.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Summary {
+    /// The scenario's name.
     pub problem: String,
+    /// The controller that flew.
     pub controller: String,
+    /// Its QP backend, if it has one.
     pub solver: Option<String>,
+    /// Its horizon, if it has one.
     pub horizon: Option<usize>,
+    /// Control steps flown.
     pub steps: usize,
+    /// Simulated time flown, s.
     pub duration_s: f64,
+    /// RMS of the position error over the run, m.
     pub rms_position_error_m: f64,
+    /// Largest position error, m.
     pub max_position_error_m: f64,
+    /// Position error at the last control step, m.
     pub final_position_error_m: f64,
+    /// RMS of the wrapped yaw error, rad.
     pub rms_yaw_error_rad: f64,
+    /// Lowest altitude, m.
     pub min_altitude_m: f64,
+    /// QP solve times, µs.
     pub solve_us: Percentiles,
+    /// Steps whose QP gave no usable answer.
     pub qp_failures: usize,
+    /// Fraction of steps with some thrust at a limit.
     pub saturated_fraction: f64,
+    /// Whether the run stopped early.
     pub diverged: bool,
     /// Why the run stopped early, if it did.
     pub diverged_reason: Option<String>,
     /// RMS position error over the last full period of a periodic reference (the second
     /// lap of a two-lap figure-8): disturbance rejection without the start-up transient.
     pub rms_position_error_last_lap_m: Option<f64>,
+    /// Whole controller step times, µs.
     pub step_us: Percentiles,
     /// Solver iterations per step (interior-point or ADMM iterations).
     pub qp_iterations: Percentiles,
+    /// How often each fallback flew.
     pub fallbacks: FallbackCounts,
     /// Wall time of the run, s.
     pub wall_s: f64,
@@ -126,66 +247,143 @@ pub struct Summary {
 /// A run's log and summary.
 #[derive(Debug, Clone)]
 pub struct RunOutput {
+    /// One row per control step.
     pub rows: Vec<LogRow>,
+    /// The metrics.
     pub summary: Summary,
 }
 
-/// Builds the controller the problem asks for, with the controller's own vehicle and
-/// the known mean wind.
-///
-/// # Errors
-/// [`ControlError`] on a bad configuration.
-pub fn build_controller(p: &Problem) -> Result<Box<dyn Controller>, ControlError> {
-    let c = &p.controller;
-    let mut ctl: Box<dyn Controller> = match c.kind {
-        ControllerKind::Lqr => {
-            Box::new(LqrController::new(reference(p), &c.weights, 1.0 / c.rate)?)
-        }
-        ControllerKind::Mpc => Box::new(build_mpc(p)?),
-        ControllerKind::OpenLoop => {
-            let reference = reference(p);
-            let o = c.open_loop.expect("checked by the loader");
-            Box::new(OpenLoopMixer::new(reference, o.u_p, o.u_r, o.u_y, o.u_t))
-        }
-    };
-    ctl.set_wind(p.disturbance.wind_e);
-    Ok(ctl)
+/// How a loop ended.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoopEnd {
+    /// Why it stopped before the end, if it did.
+    pub diverged_reason: Option<String>,
+    /// Wall time, s.
+    pub wall_s: f64,
 }
 
-/// The reference the controller tracks: the problem's trajectory through the flatness
-/// map of the controller's vehicle, with the known mean wind.
-#[must_use]
-pub fn reference(p: &Problem) -> Reference {
-    Reference {
-        trajectory: p.trajectory.clone(),
-        flatness: Flatness::new(
-            Model::new(p.controller_vehicle.clone()),
-            p.disturbance.wind_e,
-        ),
+/// The standard recorder: the log rows and the counts behind [`Summary`].
+#[derive(Debug, Clone, Default)]
+pub struct FlightRecorder {
+    rows: Vec<LogRow>,
+    qp_failures: usize,
+    saturated: usize,
+    fallbacks: FallbackCounts,
+    solve: Vec<f64>,
+    step_times: Vec<f64>,
+    iterations: Vec<f64>,
+}
+
+impl FlightRecorder {
+    /// Room for `steps` control steps.
+    #[must_use]
+    pub fn with_capacity(steps: usize) -> Self {
+        Self {
+            rows: Vec::with_capacity(steps),
+            solve: Vec::with_capacity(steps),
+            step_times: Vec::with_capacity(steps),
+            iterations: Vec::with_capacity(steps),
+            ..Self::default()
+        }
+    }
+
+    /// The summary and log of a run of `scenario` flown by `controller`, ended as `end`;
+    /// `lap` is the reference's period, for the last-lap error.
+    #[must_use]
+    pub fn finish(
+        self,
+        scenario: &Scenario,
+        controller: &dyn Controller,
+        lap: Option<f64>,
+        end: LoopEnd,
+    ) -> RunOutput {
+        let rows = &self.rows;
+        let err = |r: &LogRow| {
+            ((r.x[0] - r.reference[0]).powi(2)
+                + (r.x[1] - r.reference[1]).powi(2)
+                + (r.x[2] - r.reference[2]).powi(2))
+            .sqrt()
+        };
+        let n = rows.len().max(1) as f64;
+        let rms = (rows.iter().map(|r| err(r).powi(2)).sum::<f64>() / n).sqrt();
+        let max = rows.iter().map(err).fold(0.0, f64::max);
+        let fin = rows.last().map(err).unwrap_or(0.0);
+        let yaw = (rows
+            .iter()
+            .map(|r| wrap_angle(r.x[PSI] - r.reference[3]).powi(2))
+            .sum::<f64>()
+            / n)
+            .sqrt();
+        let min_alt = rows.iter().map(|r| r.x[Z]).fold(f64::INFINITY, f64::min);
+        let duration = scenario.duration();
+        let last_lap = lap
+            .filter(|l| *l <= duration && end.diverged_reason.is_none())
+            .map(|l| {
+                let from = duration - l - 1e-9;
+                let tail: Vec<f64> = rows.iter().filter(|r| r.t >= from).map(err).collect();
+                (tail.iter().map(|e| e * e).sum::<f64>() / tail.len().max(1) as f64).sqrt()
+            });
+        let period = scenario.steps_per_control() as f64 * scenario.dt();
+        let summary = Summary {
+            problem: scenario.name().to_string(),
+            controller: controller.name().to_string(),
+            solver: controller.backend().map(str::to_string),
+            horizon: controller.horizon(),
+            steps: rows.len(),
+            duration_s: rows.len() as f64 * period,
+            rms_position_error_m: rms,
+            max_position_error_m: max,
+            final_position_error_m: fin,
+            rms_yaw_error_rad: yaw,
+            min_altitude_m: if min_alt.is_finite() { min_alt } else { 0.0 },
+            solve_us: Percentiles::of(&self.solve),
+            qp_failures: self.qp_failures,
+            saturated_fraction: self.saturated as f64 / n,
+            diverged: end.diverged_reason.is_some(),
+            diverged_reason: end.diverged_reason,
+            rms_position_error_last_lap_m: last_lap,
+            step_us: Percentiles::of(&self.step_times),
+            qp_iterations: Percentiles::of(&self.iterations),
+            fallbacks: self.fallbacks,
+            wall_s: end.wall_s,
+        };
+        RunOutput {
+            rows: self.rows,
+            summary,
+        }
     }
 }
 
-/// The MPC settings the problem describes.
-#[must_use]
-pub fn mpc_config(p: &Problem) -> MpcConfig {
-    let c = &p.controller;
-    let mut cfg = MpcConfig::new(c.horizon, 1.0 / c.rate, c.weights);
-    cfg.solver = c.solver;
-    cfg.qp = c.solver.default_settings();
-    cfg.linearisation = c.linearisation;
-    cfg.max_tilt = c.max_tilt;
-    cfg.max_slew = c.max_slew;
-    cfg
-}
-
-/// The MPC the problem describes (whatever its controller kind), told the mean wind.
-///
-/// # Errors
-/// [`ControlError`] on a bad configuration or an unavailable backend.
-pub fn build_mpc(p: &Problem) -> Result<Mpc, ControlError> {
-    let mut mpc = Mpc::new(reference(p), mpc_config(p))?;
-    mpc.set_wind(p.disturbance.wind_e);
-    Ok(mpc)
+impl Recorder for FlightRecorder {
+    fn record(&mut self, s: &StepRecord<'_>) {
+        let st = s.output.stats;
+        if let Some(status) = st.qp_status {
+            if !status.is_usable() {
+                self.qp_failures += 1;
+            }
+            self.solve.push(st.solve_us);
+            self.iterations.push(f64::from(st.iterations));
+        }
+        if st.qp_status.is_none() && st.fallback.is_some() {
+            self.qp_failures += 1;
+        }
+        match st.fallback {
+            Some(Fallback::ShiftedPlan) => self.fallbacks.shifted_plan += 1,
+            Some(Fallback::Lqr) => self.fallbacks.lqr += 1,
+            None => {}
+        }
+        self.saturated += usize::from(st.saturated);
+        self.step_times.push(s.step_us);
+        let r = &s.output.reference.x;
+        self.rows.push(LogRow {
+            t: s.t,
+            x: *s.truth,
+            reference: [r[0], r[1], r[2], r[PSI]],
+            thrusts: s.output.thrusts,
+            solve_us: st.solve_us,
+            step_us: s.step_us,
+        });
+    }
 }
 
 /// Why a state is outside the model's domain, if it is.
@@ -205,206 +403,155 @@ fn out_of_domain(x: &State) -> Option<String> {
     None
 }
 
-/// Flies the closed loop. `progress(done, total)` is called after each control step.
-///
-/// # Errors
-/// [`ControlError`] only for a controller that cannot be built; a state leaving the
-/// domain ends the run as diverged (in the summary), it is not an error.
-pub fn run(p: &Problem, progress: &mut dyn FnMut(usize, usize)) -> Result<RunOutput, ControlError> {
-    let mut ctl = build_controller(p)?;
-    run_with(p, ctl.as_mut(), progress)
+/// A closed loop ready to fly: a scenario, a controller and the stages between them.
+pub struct Simulation<'a> {
+    scenario: &'a Scenario,
+    controller: &'a mut dyn Controller,
+    sensors: Box<dyn Sensors + 'a>,
+    estimator: Box<dyn Estimator + 'a>,
+    lap: Option<f64>,
 }
 
-/// As [`run`], with a controller the caller built (tests inject faulty ones).
-///
-/// # Errors
-/// As [`run`].
-pub fn run_with(
-    p: &Problem,
-    ctl: &mut dyn Controller,
-    progress: &mut dyn FnMut(usize, usize),
-) -> Result<RunOutput, ControlError> {
-    let wall = Instant::now();
-    let model = Model::new(p.vehicle.clone());
-    let d = &p.disturbance;
-    let mut plant = Plant::new(
-        model,
-        p.sim.integrator,
-        p.initial_state(),
-        Dryden::new(d.turbulence, d.seed),
-    );
-    plant.mean_wind_e = d.wind_e;
-    plant.force_b = d.force_b;
-    plant.moment_b = d.moment_b;
-    let per = p.steps_per_control();
-    let period = per as f64 * p.sim.dt;
-    let total = (p.sim.duration / period).round() as usize;
-    let mut rows = Vec::with_capacity(total);
-    let mut next_event = 0;
-    let mut diverged_reason = None;
-    let mut qp_failures = 0;
-    let mut saturated = 0;
-    let mut fallbacks = FallbackCounts::default();
-    let mut solve = Vec::with_capacity(total);
-    let mut step_times = Vec::with_capacity(total);
-    let mut iterations = Vec::with_capacity(total);
-    'control: for k in 0..total {
-        // k / rate rather than k * period: exact decimals in the log (0.6, not 0.6000000000000001).
-        let t = k as f64 / p.controller.rate;
-        while next_event < p.events.len() && p.events[next_event].at <= t + 1e-9 {
-            match p.events[next_event].kind {
-                EventKind::RotorFailure(i) => {
-                    plant.healthy[i] = false;
-                    ctl.rotor_failed(i);
+impl<'a> Simulation<'a> {
+    /// `controller` flying `scenario` on the true state, told the scenario's mean wind.
+    ///
+    /// # Errors
+    /// [`ConfigError`] when the controller's horizon over the scenario's control steps
+    /// is more MPC work than [`crate::scenario::MAX_STAGE_STEPS`].
+    pub fn new(
+        scenario: &'a Scenario,
+        controller: &'a mut dyn Controller,
+    ) -> Result<Self, ConfigError> {
+        if let Some(h) = controller.horizon() {
+            scenario.check_stage_steps(h)?;
+        }
+        controller.set_wind(scenario.disturbance().wind_e);
+        Ok(Self {
+            scenario,
+            controller,
+            sensors: Box::new(TrueState),
+            estimator: Box::new(PassThrough),
+            lap: None,
+        })
+    }
+
+    /// The same with other sensors.
+    #[must_use]
+    pub fn with_sensors(mut self, sensors: impl Sensors + 'a) -> Self {
+        self.sensors = Box::new(sensors);
+        self
+    }
+
+    /// The same with another estimator.
+    #[must_use]
+    pub fn with_estimator(mut self, estimator: impl Estimator + 'a) -> Self {
+        self.estimator = Box::new(estimator);
+        self
+    }
+
+    /// The same with the reference's period, for the last-lap error of the summary.
+    #[must_use]
+    pub fn with_lap(mut self, period: Option<f64>) -> Self {
+        self.lap = period;
+        self
+    }
+
+    /// Flies the loop, recording with a [`FlightRecorder`]; `progress(done, total)` is
+    /// called after each control step. A state leaving the domain, or a controller that
+    /// stops, ends the run as diverged (in the summary): that is an outcome, not an error.
+    pub fn run(mut self, progress: &mut dyn FnMut(usize, usize)) -> RunOutput {
+        let mut rec = FlightRecorder::with_capacity(self.scenario.control_steps());
+        let end = self.fly(&mut rec, progress);
+        rec.finish(self.scenario, self.controller, self.lap, end)
+    }
+
+    /// Flies the loop, handing every control step to `recorder`.
+    pub fn fly(
+        &mut self,
+        recorder: &mut dyn Recorder,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> LoopEnd {
+        let wall = Instant::now();
+        let sc = self.scenario;
+        let d = sc.disturbance();
+        let mut plant = Plant::new(
+            Model::new(sc.vehicle().clone()),
+            sc.integrator(),
+            *sc.initial(),
+            Dryden::new(d.turbulence, d.seed),
+        );
+        plant.mean_wind_e = d.wind_e;
+        plant.force_b = d.force_b;
+        plant.moment_b = d.moment_b;
+        let per = sc.steps_per_control();
+        let dt = sc.dt();
+        let rate = sc.control_rate();
+        let total = sc.control_steps();
+        let events = sc.events();
+        let mut next_event = 0;
+        let mut diverged_reason = None;
+        let mut command = plant.thrusts;
+        'control: for k in 0..total {
+            // k / rate rather than k * period: exact decimals in the log (0.6, not 0.6000000000000001).
+            let t = k as f64 / rate;
+            while next_event < events.len() && events[next_event].at <= t + 1e-9 {
+                match events[next_event].kind {
+                    EventKind::RotorFailure(i) => {
+                        plant.healthy[i] = false;
+                        self.controller.rotor_failed(i);
+                    }
+                    EventKind::Wind(w) => plant.mean_wind_e = w,
+                    EventKind::Force(f) => plant.force_b = f,
+                    EventKind::Moment(m) => plant.moment_b = m,
                 }
-                EventKind::Wind(w) => plant.mean_wind_e = w,
-                EventKind::Force(f) => plant.force_b = f,
-                EventKind::Moment(m) => plant.moment_b = m,
-            }
-            next_event += 1;
-        }
-        if let Some(why) = out_of_domain(&plant.x) {
-            diverged_reason = Some(format!("{why} at t = {t:.3} s"));
-            break;
-        }
-        let start = Instant::now();
-        let out = match ctl.step(t, &plant.x) {
-            Ok(o) => o,
-            Err(e) => {
-                diverged_reason = Some(format!("controller stopped at t = {t:.3} s: {e}"));
-                break;
-            }
-        };
-        let step_us = start.elapsed().as_secs_f64() * 1e6;
-        let st = out.stats;
-        if let Some(s) = st.qp_status {
-            if !s.is_usable() {
-                qp_failures += 1;
-            }
-            solve.push(st.solve_us);
-            iterations.push(f64::from(st.iterations));
-        }
-        if st.qp_status.is_none() && st.fallback.is_some() {
-            qp_failures += 1;
-        }
-        match st.fallback {
-            Some(Fallback::ShiftedPlan) => fallbacks.shifted_plan += 1,
-            Some(Fallback::Lqr) => fallbacks.lqr += 1,
-            None => {}
-        }
-        saturated += usize::from(st.saturated);
-        step_times.push(step_us);
-        let r = &out.reference.x;
-        rows.push(LogRow {
-            t,
-            x: plant.x,
-            reference: [r[0], r[1], r[2], r[PSI]],
-            thrusts: out.thrusts,
-            solve_us: st.solve_us,
-            step_us,
-        });
-        for s in 0..per {
-            if let Err(e) = plant.step(&out.thrusts, p.sim.dt) {
-                diverged_reason = Some(format!(
-                    "model domain left at t = {:.3} s: {e}",
-                    t + s as f64 * p.sim.dt
-                ));
-                break 'control;
+                next_event += 1;
             }
             if let Some(why) = out_of_domain(&plant.x) {
-                diverged_reason = Some(format!(
-                    "{why} at t = {:.3} s",
-                    t + (s + 1) as f64 * p.sim.dt
-                ));
-                break 'control;
+                diverged_reason = Some(format!("{why} at t = {t:.3} s"));
+                break;
             }
+            let measurement = self.sensors.measure(t, &plant);
+            let Some(estimate) = self.estimator.estimate(&measurement, &command) else {
+                diverged_reason = Some(format!("the estimator has no state at t = {t:.3} s"));
+                break;
+            };
+            let start = Instant::now();
+            let out = match self.controller.step(t, &estimate) {
+                Ok(o) => o,
+                Err(e) => {
+                    diverged_reason = Some(format!("controller stopped at t = {t:.3} s: {e}"));
+                    break;
+                }
+            };
+            let step_us = start.elapsed().as_secs_f64() * 1e6;
+            recorder.record(&StepRecord {
+                k,
+                t,
+                truth: &plant.x,
+                estimate: &estimate,
+                output: &out,
+                step_us,
+            });
+            command = out.thrusts;
+            for s in 0..per {
+                if let Err(e) = plant.step(&command, dt) {
+                    diverged_reason = Some(format!(
+                        "model domain left at t = {:.3} s: {e}",
+                        t + s as f64 * dt
+                    ));
+                    break 'control;
+                }
+                if let Some(why) = out_of_domain(&plant.x) {
+                    diverged_reason =
+                        Some(format!("{why} at t = {:.3} s", t + (s + 1) as f64 * dt));
+                    break 'control;
+                }
+            }
+            progress(k + 1, total);
         }
-        progress(k + 1, total);
-    }
-    let summary = summarise(
-        p,
-        &iterations,
-        ctl.name(),
-        &rows,
-        qp_failures,
-        saturated,
-        fallbacks,
-        &solve,
-        &step_times,
-        diverged_reason,
-        period,
-        wall.elapsed().as_secs_f64(),
-    );
-    Ok(RunOutput { rows, summary })
-}
-
-#[allow(clippy::too_many_arguments)]
-fn summarise(
-    p: &Problem,
-    iterations: &[f64],
-    controller: &str,
-    rows: &[LogRow],
-    qp_failures: usize,
-    saturated: usize,
-    fallbacks: FallbackCounts,
-    solve: &[f64],
-    step_times: &[f64],
-    diverged_reason: Option<String>,
-    period: f64,
-    wall_s: f64,
-) -> Summary {
-    let err = |r: &LogRow| {
-        ((r.x[0] - r.reference[0]).powi(2)
-            + (r.x[1] - r.reference[1]).powi(2)
-            + (r.x[2] - r.reference[2]).powi(2))
-        .sqrt()
-    };
-    let n = rows.len().max(1) as f64;
-    let rms = (rows.iter().map(|r| err(r).powi(2)).sum::<f64>() / n).sqrt();
-    let max = rows.iter().map(err).fold(0.0, f64::max);
-    let fin = rows.last().map(err).unwrap_or(0.0);
-    let yaw = (rows
-        .iter()
-        .map(|r| wrap_angle(r.x[PSI] - r.reference[3]).powi(2))
-        .sum::<f64>()
-        / n)
-        .sqrt();
-    let min_alt = rows.iter().map(|r| r.x[Z]).fold(f64::INFINITY, f64::min);
-    let lap = match &p.trajectory {
-        hexa_control::Trajectory::Circle { period, .. }
-        | hexa_control::Trajectory::Helix { period, .. }
-        | hexa_control::Trajectory::Figure8 { period, .. } => Some(*period),
-        _ => None,
-    };
-    let last_lap = lap
-        .filter(|l| *l <= p.sim.duration && diverged_reason.is_none())
-        .map(|l| {
-            let from = p.sim.duration - l - 1e-9;
-            let tail: Vec<f64> = rows.iter().filter(|r| r.t >= from).map(err).collect();
-            (tail.iter().map(|e| e * e).sum::<f64>() / tail.len().max(1) as f64).sqrt()
-        });
-    let mpc = p.controller.kind == ControllerKind::Mpc;
-    Summary {
-        problem: p.name.clone(),
-        controller: controller.to_string(),
-        solver: mpc.then(|| p.controller.solver.name().to_string()),
-        horizon: mpc.then_some(p.controller.horizon),
-        steps: rows.len(),
-        duration_s: rows.len() as f64 * period,
-        rms_position_error_m: rms,
-        max_position_error_m: max,
-        final_position_error_m: fin,
-        rms_yaw_error_rad: yaw,
-        min_altitude_m: if min_alt.is_finite() { min_alt } else { 0.0 },
-        solve_us: Percentiles::of(solve),
-        qp_failures,
-        saturated_fraction: saturated as f64 / n,
-        diverged: diverged_reason.is_some(),
-        diverged_reason,
-        rms_position_error_last_lap_m: last_lap,
-        step_us: Percentiles::of(step_times),
-        qp_iterations: Percentiles::of(iterations),
-        fallbacks,
-        wall_s,
+        LoopEnd {
+            diverged_reason,
+            wall_s: wall.elapsed().as_secs_f64(),
+        }
     }
 }

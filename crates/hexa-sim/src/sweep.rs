@@ -3,13 +3,17 @@
 //! exactly the rows a single machine would, and joining the shards' rows gives the same
 //! aggregate.
 
+use std::path::Path;
+
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::problem::{Event, EventKind, Problem, ProblemError};
-use crate::run::{run, Percentiles};
+use crate::problem::{self, Problem};
+use crate::run::Percentiles;
+use crate::scenario::{Event, EventKind};
+use crate::source::{read_text, ProblemError, Source};
 
 /// Most runs a sweep may ask for.
 pub const MAX_RUNS: usize = 1_000_000;
@@ -17,7 +21,7 @@ pub const MAX_RUNS: usize = 1_000_000;
 /// The `[sweep]` table: uniform ranges `[lo, hi]`.
 #[derive(Debug, Deserialize, Default)]
 #[serde(deny_unknown_fields)]
-pub struct SweepFile {
+struct SweepFile {
     wind_speed: Option<[f64; 2]>,
     wind_direction: Option<[f64; 2]>,
     turbulence: Option<[f64; 2]>,
@@ -55,9 +59,56 @@ pub struct SweepSettings {
     pub seed: u64,
 }
 
+/// A problem and what its sweep varies.
+#[derive(Debug, Clone)]
+pub struct Sweep {
+    /// The problem every run starts from.
+    pub problem: Problem,
+    /// What the runs vary.
+    pub settings: SweepSettings,
+}
+
+/// The problem file's top level as far as the sweep reads it: its `[sweep]` table.
+#[derive(Debug, Deserialize)]
+struct SweepTable {
+    sweep: Option<SweepFile>,
+}
+
+/// Reads a problem file and its `[sweep]` table (only the seed varies without one).
+///
+/// # Errors
+/// [`ProblemError`] naming the file, key and line of the first problem found.
+pub fn load(path: &Path) -> Result<Sweep, ProblemError> {
+    let (file, text) = read_text(path)?;
+    parse(&file, &text, &problem::stem(path))
+}
+
+/// Parses problem text and its `[sweep]` table; arguments as [`problem::parse`].
+///
+/// # Errors
+/// As [`load`].
+pub fn parse(file: &str, text: &str, stem: &str) -> Result<Sweep, ProblemError> {
+    let problem = problem::parse(file, text, stem)?;
+    let src = Source {
+        file,
+        text,
+        doc: toml_edit::Document::parse(text).ok(),
+    };
+    let de = toml::de::Deserializer::parse(text).map_err(|e| src.toml_error(&e, ""))?;
+    let table: SweepTable = serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        src.toml_error(&e.into_inner(), &path)
+    })?;
+    let settings = match &table.sweep {
+        Some(sw) => check(sw, &|path, msg| src.err(path, msg))?,
+        None => SweepSettings::default(),
+    };
+    Ok(Sweep { problem, settings })
+}
+
 type ErrFn<'a> = dyn Fn(&[&str], String) -> ProblemError + 'a;
 
-pub(crate) fn check(f: &SweepFile, err: &ErrFn) -> Result<SweepSettings, ProblemError> {
+fn check(f: &SweepFile, err: &ErrFn) -> Result<SweepSettings, ProblemError> {
     let range = |key: &str,
                  r: Option<[f64; 2]>,
                  lo: f64,
@@ -237,77 +288,150 @@ fn draw(r: &mut ChaCha8Rng, range: Option<[f64; 2]>, default: f64) -> f64 {
     }
 }
 
-/// The problem of run `index`, and its record with the outcome still empty.
-#[must_use]
-pub fn sample(base: &Problem, index: usize) -> (Problem, RunRecord) {
-    let s = &base.sweep;
-    let mut r = rng_for(s.seed, index);
-    let mut p = base.clone();
-    let w0 = base.disturbance.wind_e;
-    let speed = draw(&mut r, s.wind_speed, w0.xy().norm());
-    let dir = draw(&mut r, s.wind_direction, w0.y.atan2(w0.x).to_degrees());
-    let (sd, cd) = dir.to_radians().sin_cos();
-    p.disturbance.wind_e = nalgebra::Vector3::new(speed * cd, speed * sd, w0.z);
-    p.disturbance.turbulence = draw(&mut r, s.turbulence, base.disturbance.turbulence);
-    p.disturbance.seed = r.random::<u32>() as u64;
-    let mass_scale = draw(&mut r, s.mass_scale, 1.0);
-    let inertia_scale = draw(&mut r, s.inertia_scale, 1.0);
-    let mut vp = base.vehicle.params.clone();
-    vp.m *= mass_scale;
-    vp.jx *= inertia_scale;
-    vp.jy *= inertia_scale;
-    vp.jz *= inertia_scale;
-    p.vehicle = hexa_model::Vehicle::new(vp)
-        .expect("scalings within the checked ranges keep the vehicle valid");
-    let (mut failed_rotor, mut failure_time) = (0, 0.0);
-    if r.random::<f64>() < s.rotor_failure_probability {
-        failure_time = draw(&mut r, Some(s.rotor_failure_time), 0.0);
-        failed_rotor = r.random_range(s.rotor_failure_index[0]..=s.rotor_failure_index[1]);
-        p.events.push(Event {
-            at: failure_time,
-            kind: EventKind::RotorFailure(failed_rotor - 1),
-        });
-        p.events.sort_by(|a, b| a.at.total_cmp(&b.at));
+impl Sweep {
+    /// The problem of run `index`, and its record with the outcome still empty; `Err`
+    /// with the message when the scaled plant is not a valid vehicle.
+    ///
+    /// # Errors
+    /// A message naming the scaling that makes the plant invalid.
+    pub fn sample(&self, index: usize) -> Result<(Problem, RunRecord), String> {
+        let (base, s) = (&self.problem, &self.settings);
+        let mut r = rng_for(s.seed, index);
+        let mut p = base.clone();
+        let d0 = *base.scenario().disturbance();
+        let w0 = d0.wind_e;
+        let speed = draw(&mut r, s.wind_speed, w0.xy().norm());
+        let dir = draw(&mut r, s.wind_direction, w0.y.atan2(w0.x).to_degrees());
+        let (sd, cd) = dir.to_radians().sin_cos();
+        let sc = p.scenario_mut();
+        let d = sc.disturbance_mut();
+        d.wind_e = nalgebra::Vector3::new(speed * cd, speed * sd, w0.z);
+        d.turbulence = draw(&mut r, s.turbulence, d0.turbulence);
+        d.seed = r.random::<u32>() as u64;
+        let d = *d;
+        let mass_scale = draw(&mut r, s.mass_scale, 1.0);
+        let inertia_scale = draw(&mut r, s.inertia_scale, 1.0);
+        let mut vp = base.scenario().vehicle().params.clone();
+        vp.m *= mass_scale;
+        vp.jx *= inertia_scale;
+        vp.jy *= inertia_scale;
+        vp.jz *= inertia_scale;
+        let plant = hexa_model::Vehicle::new(vp).map_err(|e| {
+            format!("run {index}: mass scale {mass_scale}, inertia scale {inertia_scale}: {e}")
+        })?;
+        *sc = sc.clone().with_vehicle(plant);
+        let (mut failed_rotor, mut failure_time) = (0, 0.0);
+        if r.random::<f64>() < s.rotor_failure_probability {
+            failure_time = draw(&mut r, Some(s.rotor_failure_time), 0.0);
+            failed_rotor = r.random_range(s.rotor_failure_index[0]..=s.rotor_failure_index[1]);
+            let events = sc.events_mut();
+            events.push(Event {
+                at: failure_time,
+                kind: EventKind::RotorFailure(failed_rotor - 1),
+            });
+            events.sort_by(|a, b| a.at.total_cmp(&b.at));
+        }
+        Ok((
+            p,
+            RunRecord::drawn(
+                index,
+                &d,
+                [speed, dir, mass_scale, inertia_scale],
+                failed_rotor,
+                failure_time,
+            ),
+        ))
     }
-    let rec = RunRecord {
-        index,
-        seed: p.disturbance.seed,
-        wind_speed: speed,
-        wind_direction: dir,
-        turbulence: p.disturbance.turbulence,
-        mass_scale,
-        inertia_scale,
-        failed_rotor,
-        failure_time,
-        rms_position_error_m: f64::NAN,
-        max_position_error_m: f64::NAN,
-        steps: 0,
-        diverged: false,
-        qp_failures: 0,
-        solve_us_p50: 0.0,
-        solve_us_p99: 0.0,
-    };
-    (p, rec)
+
+    /// Flies run `index`. A run that cannot be set up (its plant or its controller)
+    /// counts as diverged.
+    #[must_use]
+    pub fn fly(&self, index: usize) -> RunRecord {
+        let (p, mut rec) = match self.sample(index) {
+            Ok(drawn) => drawn,
+            Err(_) => {
+                let d = self.problem.scenario().disturbance();
+                let mut rec = RunRecord::drawn(index, d, [f64::NAN; 4], 0, 0.0);
+                rec.diverged = true;
+                return rec;
+            }
+        };
+        match p.run(&mut |_, _| {}) {
+            Ok(out) => {
+                let s = out.summary;
+                rec.rms_position_error_m = s.rms_position_error_m;
+                rec.max_position_error_m = s.max_position_error_m;
+                rec.steps = s.steps;
+                rec.diverged = s.diverged;
+                rec.qp_failures = s.qp_failures;
+                rec.solve_us_p50 = s.solve_us.p50;
+                rec.solve_us_p99 = s.solve_us.p99;
+            }
+            Err(_) => rec.diverged = true,
+        }
+        rec
+    }
+
+    /// Flies `indices` on `jobs` threads; `done()` is called after each run. Rows come
+    /// back sorted by index, whatever order the threads finished in.
+    ///
+    /// # Errors
+    /// If the thread pool cannot be built.
+    pub fn fly_all(
+        &self,
+        indices: &[usize],
+        jobs: usize,
+        done: &(dyn Fn() + Sync),
+    ) -> Result<Vec<RunRecord>, String> {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(jobs)
+            .build()
+            .map_err(|e| e.to_string())?;
+        let mut rows: Vec<RunRecord> = pool.install(|| {
+            indices
+                .par_iter()
+                .map(|&k| {
+                    let r = self.fly(k);
+                    done();
+                    r
+                })
+                .collect()
+        });
+        rows.sort_by_key(|r| r.index);
+        Ok(rows)
+    }
 }
 
-/// Flies run `index`. A controller that cannot be built counts as a diverged run.
-#[must_use]
-pub fn fly(base: &Problem, index: usize) -> RunRecord {
-    let (p, mut rec) = sample(base, index);
-    match run(&p, &mut |_, _| {}) {
-        Ok(out) => {
-            let s = out.summary;
-            rec.rms_position_error_m = s.rms_position_error_m;
-            rec.max_position_error_m = s.max_position_error_m;
-            rec.steps = s.steps;
-            rec.diverged = s.diverged;
-            rec.qp_failures = s.qp_failures;
-            rec.solve_us_p50 = s.solve_us.p50;
-            rec.solve_us_p99 = s.solve_us.p99;
+impl RunRecord {
+    /// A run's draw, the outcome still empty. `draw` is wind speed, wind direction, mass
+    /// scale, inertia scale.
+    fn drawn(
+        index: usize,
+        d: &crate::scenario::DisturbanceSettings,
+        draw: [f64; 4],
+        failed_rotor: usize,
+        failure_time: f64,
+    ) -> Self {
+        let [speed, dir, mass_scale, inertia_scale] = draw;
+        Self {
+            index,
+            seed: d.seed,
+            wind_speed: speed,
+            wind_direction: dir,
+            turbulence: d.turbulence,
+            mass_scale,
+            inertia_scale,
+            failed_rotor,
+            failure_time,
+            rms_position_error_m: f64::NAN,
+            max_position_error_m: f64::NAN,
+            steps: 0,
+            diverged: false,
+            qp_failures: 0,
+            solve_us_p50: 0.0,
+            solve_us_p99: 0.0,
         }
-        Err(_) => rec.diverged = true,
     }
-    rec
 }
 
 /// The indices of shard `i` of `n` (1-based: `1/4` … `4/4`) among `runs`.
@@ -315,35 +439,6 @@ pub fn fly(base: &Problem, index: usize) -> RunRecord {
 pub fn shard_indices(runs: usize, shard: (usize, usize)) -> Vec<usize> {
     let (i, n) = shard;
     (0..runs).filter(|k| k % n == i - 1).collect()
-}
-
-/// Flies `indices` on `jobs` threads; `done()` is called after each run. Rows come back
-/// sorted by index, whatever order the threads finished in.
-///
-/// # Errors
-/// If the thread pool cannot be built.
-pub fn fly_all(
-    base: &Problem,
-    indices: &[usize],
-    jobs: usize,
-    done: &(dyn Fn() + Sync),
-) -> Result<Vec<RunRecord>, String> {
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(jobs)
-        .build()
-        .map_err(|e| e.to_string())?;
-    let mut rows: Vec<RunRecord> = pool.install(|| {
-        indices
-            .par_iter()
-            .map(|&k| {
-                let r = fly(base, k);
-                done();
-                r
-            })
-            .collect()
-    });
-    rows.sort_by_key(|r| r.index);
-    Ok(rows)
 }
 
 /// `sweep.json`: the aggregate over all runs.

@@ -3,9 +3,9 @@
 
 use std::path::PathBuf;
 
-use hexa_sim::problem::ControllerKind;
+use hexa_control::ControllerKind;
 use hexa_sim::turbulence::{low_altitude, Dryden};
-use hexa_sim::{load, run, Problem};
+use hexa_sim::{load, Problem};
 use nalgebra::Vector3;
 
 fn problem(name: &str) -> Problem {
@@ -15,15 +15,14 @@ fn problem(name: &str) -> Problem {
 }
 
 fn fly(p: &Problem) -> hexa_sim::RunOutput {
-    run(p, &mut |_, _| {}).unwrap()
+    p.run(&mut |_, _| {}).unwrap()
 }
 
 #[test]
 fn figure8_mpc_meets_its_target_and_beats_the_lqr() {
     let p = problem("figure8");
     let mpc = fly(&p).summary;
-    let mut pl = p.clone();
-    pl.controller.kind = ControllerKind::Lqr;
+    let pl = p.clone().with_controller_kind(ControllerKind::Lqr).unwrap();
     let lqr = fly(&pl).summary;
     for s in [&mpc, &lqr] {
         assert!(!s.diverged, "{s:?}");
@@ -57,13 +56,12 @@ fn without_timing(rows: &[hexa_sim::LogRow]) -> Vec<Vec<f64>> {
 
 #[test]
 fn same_seed_same_log_other_seed_other_log() {
-    let mut p = problem("hover_wind");
-    p.sim.duration = 2.0;
+    let p = problem("hover_wind").with_duration(2.0).unwrap();
     let a = fly(&p);
     let b = fly(&p);
     assert_eq!(without_timing(&a.rows), without_timing(&b.rows));
-    p.disturbance.seed += 1;
-    let c = fly(&p);
+    let seed = p.scenario().disturbance().seed;
+    let c = fly(&p.with_seed(seed + 1));
     assert_ne!(without_timing(&a.rows), without_timing(&c.rows));
 }
 
@@ -94,7 +92,7 @@ fn paper_scenario_falls_as_the_closed_form_says() {
         .as_deref()
         .unwrap()
         .contains("hit the ground"));
-    let v = &p.vehicle;
+    let v = p.scenario().vehicle();
     let omega = 1230.0 * std::f64::consts::PI / 30.0;
     // The paper's mixer adds ±u_p to some rotors; the sum of thrusts is what matters.
     let w = hexa_model::paper_mixer(10.0, 0.0, 0.0, 1230.0);
@@ -149,8 +147,8 @@ fn dryden_turbulence_has_the_intensity_asked_for() {
 fn model_mismatch_degrades_tracking_without_losing_the_vehicle() {
     let nominal = fly(&problem("figure8")).summary;
     let p = problem("model_mismatch");
-    assert!((p.controller_vehicle.params.m - 4.8).abs() < 1e-12);
-    assert!((p.vehicle.params.m - 4.0).abs() < 1e-12);
+    assert!((p.controller_vehicle().params.m - 4.8).abs() < 1e-12);
+    assert!((p.scenario().vehicle().params.m - 4.0).abs() < 1e-12);
     let s = fly(&p).summary;
     assert!(!s.diverged, "{s:?}");
     // A heavier believed mass is a constant thrust surplus: an altitude offset the
@@ -168,8 +166,8 @@ fn controller_vehicle_overrides_only_the_keys_it_names() {
     let text = "[sim]\nduration = 1.0\n[trajectory]\nkind = \"hover\"\nposition = [0.0, 0.0, 2.0]\n\
                 [vehicle]\nm = 5.0\ndrag_area = [0.1, 0.1, 0.1]\n[controller.vehicle]\njz = 7.5e-3\n";
     let p = hexa_sim::parse("x.toml", text, "x").unwrap();
-    assert_eq!(p.controller_vehicle.params.m, 5.0);
-    assert_eq!(p.controller_vehicle.params.drag_area, [0.1; 3]);
-    assert_eq!(p.controller_vehicle.params.jz, 7.5e-3);
-    assert_eq!(p.vehicle.params.jz, 7.1e-3);
+    assert_eq!(p.controller_vehicle().params.m, 5.0);
+    assert_eq!(p.controller_vehicle().params.drag_area, [0.1; 3]);
+    assert_eq!(p.controller_vehicle().params.jz, 7.5e-3);
+    assert_eq!(p.scenario().vehicle().params.jz, 7.1e-3);
 }

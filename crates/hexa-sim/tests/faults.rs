@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use hexa_control::{Controller, Mpc};
 use hexa_qp::{ClarabelBackend, Qp, QpBackend, QpError, QpResult, QpStatus};
-use hexa_sim::{load, mpc_config, reference, run_with, Problem, Summary};
+use hexa_sim::{load, Problem, Summary};
 
 #[derive(Clone, Copy, Debug)]
 enum Fault {
@@ -31,7 +31,10 @@ impl QpBackend for Faulty {
     fn update(&mut self, qp: &Qp) -> Result<(), QpError> {
         self.step += 1;
         if (self.fails)(self.step - 1) && matches!(self.fault, Fault::UpdateError) {
-            return Err(QpError::Update("injected".into()));
+            return Err(QpError::Update {
+                backend: "faulty",
+                what: "injected".into(),
+            });
         }
         self.inner.update(qp)
     }
@@ -58,14 +61,13 @@ impl QpBackend for Faulty {
 
 fn problem() -> Problem {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../problems/figure8.toml");
-    let mut p = load(&path).unwrap();
-    p.sim.duration = 3.0;
-    p
+    load(&path).unwrap().with_duration(3.0).unwrap()
 }
 
 fn fly(fault: Fault, fails: fn(usize) -> bool) -> Summary {
     let p = problem();
-    let mut mpc = Mpc::with_backend(reference(&p), mpc_config(&p), |qp, s| {
+    let cfg = p.mpc_config().clone();
+    let mut mpc = Mpc::with_backend(p.controller_model(), p.reference(), cfg, |qp, s| {
         Ok(Box::new(Faulty {
             inner: ClarabelBackend::new(qp, s)?,
             fault,
@@ -75,8 +77,8 @@ fn fly(fault: Fault, fails: fn(usize) -> bool) -> Summary {
         }))
     })
     .unwrap();
-    mpc.set_wind(p.disturbance.wind_e);
-    run_with(&p, &mut mpc, &mut |_, _| {}).unwrap().summary
+    mpc.set_wind(p.scenario().disturbance().wind_e);
+    p.run_with(&mut mpc, &mut |_, _| {}).unwrap().summary
 }
 
 #[test]

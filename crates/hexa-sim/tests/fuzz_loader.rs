@@ -96,9 +96,10 @@ fn mutated_problem_files_never_panic() {
             match hexa_sim::parse("fuzz.toml", &text, "fuzz") {
                 Ok(p) => {
                     // Building the controller must not panic either (keep it cheap).
-                    let mut p = p;
-                    p.controller.horizon = p.controller.horizon.min(30);
-                    let _ = hexa_sim::build_controller(&p);
+                    let h = p.mpc_config().horizon().min(30);
+                    if let Ok(p) = p.with_horizon(h) {
+                        let _ = p.build_controller();
+                    }
                     Ok(())
                 }
                 Err(e) => Err(e.to_string()),

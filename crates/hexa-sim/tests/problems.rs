@@ -16,8 +16,8 @@ fn every_shipped_problem_loads_and_builds_its_controller() {
         let path = entry.unwrap().path();
         if path.extension().is_some_and(|e| e == "toml") {
             let p = load(&path).unwrap_or_else(|e| panic!("{e}"));
-            assert_eq!(p.name, path.file_stem().unwrap().to_string_lossy());
-            hexa_sim::build_controller(&p).unwrap();
+            assert_eq!(p.name(), path.file_stem().unwrap().to_string_lossy());
+            p.build_controller().unwrap();
             n += 1;
         }
     }
@@ -107,25 +107,119 @@ fn missing_and_binary_files_are_refused() {
 
 #[test]
 fn sweep_draws_depend_on_the_index_alone_and_stay_in_range() {
-    let p = load(&problems_dir().join("figure8.toml")).unwrap();
+    let sw = hexa_sim::sweep::load(&problems_dir().join("figure8.toml")).unwrap();
     for k in [0usize, 1, 17, 199] {
-        let (a, ra) = hexa_sim::sweep::sample(&p, k);
-        let (b, rb) = hexa_sim::sweep::sample(&p, k);
+        let (a, ra) = sw.sample(k).unwrap();
+        let (b, rb) = sw.sample(k).unwrap();
         assert_eq!(ra.csv_row(), rb.csv_row());
-        assert_eq!(a.disturbance, b.disturbance);
+        assert_eq!(a.scenario().disturbance(), b.scenario().disturbance());
         assert!((0.0..=4.0).contains(&ra.wind_speed));
         assert!((0.9..=1.1).contains(&ra.mass_scale));
-        assert!((a.vehicle.params.m - 4.0 * ra.mass_scale).abs() < 1e-12);
+        assert!((a.scenario().vehicle().params.m - 4.0 * ra.mass_scale).abs() < 1e-12);
         // The controller's model is not scaled: that is the point of the sweep.
-        assert_eq!(a.controller_vehicle.params.m, 4.0);
+        assert_eq!(a.controller_vehicle().params.m, 4.0);
     }
-    let (_, r0) = hexa_sim::sweep::sample(&p, 0);
-    let (_, r1) = hexa_sim::sweep::sample(&p, 1);
+    let (_, r0) = sw.sample(0).unwrap();
+    let (_, r1) = sw.sample(1).unwrap();
     assert_ne!(r0.csv_row(), r1.csv_row());
-    let e = parse("x.toml", "[sim]\nduration = 1.0\n[trajectory]\nkind = \"hover\"\nposition = [0.0, 0.0, 1.0]\n[sweep]\nmass_scale = [1.2, 0.9]\n", "x").unwrap_err();
+    let e = hexa_sim::sweep::parse("x.toml", "[sim]\nduration = 1.0\n[trajectory]\nkind = \"hover\"\nposition = [0.0, 0.0, 1.0]\n[sweep]\nmass_scale = [1.2, 0.9]\n", "x").unwrap_err();
     assert_eq!(
         (e.key.as_str(), e.line),
         ("sweep.mass_scale", Some(7)),
         "{e}"
+    );
+}
+
+#[test]
+fn overrides_go_through_the_checks_in_either_order() {
+    let p = load(&problems_dir().join("figure8.toml")).unwrap();
+    // 900 stages at 50 Hz over 3000 s is 1.35e8 stage-steps: refused whichever is set last.
+    let e = p
+        .clone()
+        .with_duration(3000.0)
+        .unwrap()
+        .with_horizon(900)
+        .unwrap_err();
+    assert_eq!(e.field, "controller.horizon");
+    assert!(e.reason.contains("stage-steps"), "{}", e.reason);
+    let e = p
+        .clone()
+        .with_horizon(900)
+        .unwrap()
+        .with_duration(3000.0)
+        .unwrap_err();
+    assert!(e.reason.contains("stage-steps"), "{}", e.reason);
+    // An LQR has no horizon to pay for; switching back to the MPC is checked again.
+    let lqr = p
+        .clone()
+        .with_controller_kind(hexa_control::ControllerKind::Lqr)
+        .unwrap()
+        .with_duration(3000.0)
+        .unwrap()
+        .with_horizon(900)
+        .unwrap();
+    assert!(lqr
+        .with_controller_kind(hexa_control::ControllerKind::Mpc)
+        .is_err());
+    for h in [0, 1001] {
+        assert_eq!(p.clone().with_horizon(h).unwrap_err().field, "horizon");
+    }
+    for d in [0.0, -1.0, f64::NAN, 3601.0] {
+        assert_eq!(
+            p.clone().with_duration(d).unwrap_err().field,
+            "sim.duration"
+        );
+    }
+    let e = p
+        .clone()
+        .with_controller_kind(hexa_control::ControllerKind::OpenLoop)
+        .unwrap_err();
+    assert_eq!(e.field, "controller.kind");
+}
+
+#[test]
+fn a_closed_loop_is_built_without_a_file_and_refuses_hours_of_work() {
+    use hexa_control::{FlatnessReference, Mpc, MpcConfig, Trajectory, Weights};
+    use hexa_model::{Model, State, Vehicle};
+    let mut x0 = State::zeros();
+    x0[2] = 3.0;
+    let sc = hexa_sim::Scenario::new(Vehicle::default(), x0, 3600.0).unwrap();
+    let model = Model::default();
+    let hover = Trajectory::Hover {
+        position: nalgebra::Vector3::new(0.0, 0.0, 3.0),
+        yaw: 0.0,
+    };
+    let r = FlatnessReference::new(hover, model.clone(), nalgebra::Vector3::zeros());
+    let cfg = MpcConfig::new(200, 0.02, Weights::interface_defaults()).unwrap();
+    let mut mpc = Mpc::new(model, r, cfg).unwrap();
+    // 200 stages × 180 000 steps = 3.6e7 stage-steps > 2.5e7.
+    let e = hexa_sim::Simulation::new(&sc, &mut mpc).err().unwrap();
+    assert_eq!(e.field, "controller.horizon");
+    let sc = sc.with_duration(0.5).unwrap();
+    let out = hexa_sim::Simulation::new(&sc, &mut mpc)
+        .unwrap()
+        .run(&mut |_, _| {});
+    assert_eq!(out.summary.steps, 25);
+    assert_eq!(out.summary.horizon, Some(200));
+    // At rest on a hover reference the loop holds it to round-off.
+    assert!(out.summary.max_position_error_m < 1e-9, "{:?}", out.summary);
+    // Bad scenarios name their setting.
+    let mut under = x0;
+    under[2] = -0.1;
+    assert_eq!(
+        hexa_sim::Scenario::new(Vehicle::default(), under, 1.0)
+            .unwrap_err()
+            .field,
+        "initial.position"
+    );
+    let e = sc.clone().with_timing(0.002, 33.0).unwrap_err();
+    assert_eq!(e.field, "controller.rate");
+    let bad = hexa_sim::Event {
+        at: 1.0,
+        kind: hexa_sim::EventKind::RotorFailure(6),
+    };
+    assert_eq!(
+        sc.with_events(vec![bad]).unwrap_err().field,
+        "events.0.rotor_failure"
     );
 }

@@ -8,12 +8,12 @@
 
 use std::path::PathBuf;
 
+use hexa_control::ControllerKind;
 use hexa_control::{ControlOutput, Controller, Inspected, Mpc, SolverKind};
 use hexa_model::{NU, NX};
 use hexa_qp::{
     kkt_residuals, ClarabelBackend, OcpLayout, Qp, QpBackend, QpSettings, QpStatus, RiccatiBackend,
 };
-use hexa_sim::problem::ControllerKind;
 
 /// What the comparison found over one problem's steps.
 #[derive(Default)]
@@ -98,7 +98,7 @@ fn check_step(mpc: &Mpc, out: &ControlOutput, horizon: usize, tally: &mut Tally)
     let mut cl = ClarabelBackend::new(&qp, &cl_s).unwrap();
     let cr = cl.solve();
     for attempts in [3, 0] {
-        let (rmove, robj, rfull, by_active_set) = if mpc.config().max_slew.is_some() {
+        let (rmove, robj, rfull, by_active_set) = if mpc.config().max_slew().is_some() {
             riccati_answer::<{ NX + NU }>(&qp, horizon, attempts, t)
         } else {
             riccati_answer::<NX>(&qp, horizon, attempts, t)
@@ -146,58 +146,69 @@ fn riccati_agrees_with_clarabel_on_every_problem() {
     files.sort();
     let mut problems = 0;
     for f in files {
-        let mut p = hexa_sim::load(&f).unwrap();
-        if p.controller.kind != ControllerKind::Mpc {
+        let p = hexa_sim::load(&f).unwrap();
+        if p.controller_kind() != ControllerKind::Mpc {
             continue;
         }
         // The first second, and for rotor_failure.toml the second after its failure.
-        let failure = p.events.iter().map(|e| e.at).fold(f64::NAN, f64::min);
+        let mut events = p.scenario().events().to_vec();
+        let failure = events.iter().map(|e| e.at).fold(f64::NAN, f64::min);
         if failure.is_finite() {
-            for e in &mut p.events {
+            for e in &mut events {
                 e.at -= failure - 0.5;
             }
         }
-        p.sim.duration = 1.0;
-        let horizon = p.controller.horizon;
-        let mut cfg = hexa_sim::mpc_config(&p);
-        cfg.solver = SolverKind::Riccati;
-        cfg.qp = ric_settings();
-        let mut flown = Mpc::new(hexa_sim::reference(&p), cfg).unwrap();
-        flown.set_wind(p.disturbance.wind_e);
+        let sc = p.scenario().clone().with_events(events).unwrap();
+        let p = p.with_scenario(sc).unwrap().with_duration(1.0).unwrap();
+        let horizon = p.mpc_config().horizon();
+        let cfg = p
+            .mpc_config()
+            .clone()
+            .with_solver(SolverKind::Riccati)
+            .with_qp_settings(ric_settings())
+            .unwrap();
+        let mut flown = Mpc::new(p.controller_model(), p.reference(), cfg).unwrap();
+        flown.set_wind(p.scenario().disturbance().wind_e);
         let mut c = Tally::default();
         let mut mpc = Inspected::new(flown, |mpc, out| check_step(mpc, out, horizon, &mut c));
-        let out = hexa_sim::run_with(&p, &mut mpc, &mut |_, _| {}).unwrap();
+        let out = p.run_with(&mut mpc, &mut |_, _| {}).unwrap();
         drop(mpc);
-        assert!(!out.summary.diverged, "{}", p.name);
+        assert!(!out.summary.diverged, "{}", p.name());
         assert!(
             c.compared * 10 >= c.steps * 8,
             "{}: only {} of {} steps compared",
-            p.name,
+            p.name(),
             c.compared,
             c.steps
         );
         assert!(
             c.worst_move < 1e-6,
             "{}: first moves differ by {:e}",
-            p.name,
+            p.name(),
             c.worst_move
         );
         assert!(
             c.worst_obj < 1e-8,
             "{}: objectives differ by {:e}",
-            p.name,
+            p.name(),
             c.worst_obj
         );
         assert!(
             c.worst_flown < 1e-6,
             "{}: the command flown differs from Clarabel's by {:e}",
-            p.name,
+            p.name(),
             c.worst_flown
         );
         eprintln!(
             "{}: {} solves ({} by the active-set step), {} compared, worst move {:.1e}, \
              worst objective {:.1e}, worst flown {:.1e}",
-            p.name, c.steps, c.active_set, c.compared, c.worst_move, c.worst_obj, c.worst_flown
+            p.name(),
+            c.steps,
+            c.active_set,
+            c.compared,
+            c.worst_move,
+            c.worst_obj,
+            c.worst_flown
         );
         problems += 1;
     }

@@ -2,7 +2,7 @@
 
 #![allow(dead_code)] // each test binary uses its own part
 
-use hexa_control::{Flatness, Reference, Trajectory};
+use hexa_control::{FlatnessReference, Trajectory};
 use hexa_model::Model;
 use nalgebra::Vector3;
 
@@ -16,9 +16,6 @@ pub fn figure8(yaw: f64) -> Trajectory {
 }
 
 /// The figure-8 through the flatness map of the Table 1 vehicle with a known mean wind.
-pub fn figure8_reference(wind: Vector3<f64>) -> Reference {
-    Reference {
-        trajectory: figure8(0.0),
-        flatness: Flatness::new(Model::default(), wind),
-    }
+pub fn figure8_reference(wind: Vector3<f64>) -> FlatnessReference {
+    FlatnessReference::new(figure8(0.0), Model::default(), wind)
 }

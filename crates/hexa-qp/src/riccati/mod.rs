@@ -95,6 +95,15 @@ struct Ineq {
     upper: bool,
 }
 
+const NAME: &str = "riccati";
+
+fn update_error(what: String) -> QpError {
+    QpError::Update {
+        backend: NAME,
+        what,
+    }
+}
+
 type Mx<const R: usize, const C: usize> = SMatrix<f64, R, C>;
 type Vx<const R: usize> = SVector<f64, R>;
 
@@ -254,9 +263,15 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
     /// [`QpError::Structure`] when `qp` is not an optimal-control problem of this layout.
     pub fn new(qp: &Qp, layout: OcpLayout, settings: &QpSettings) -> Result<Self, QpError> {
         qp.validate()?;
+        settings.validate()?;
         let n = layout.horizon;
         let nstage = NX + NU;
-        let bad = |m: String| Err(QpError::Structure(format!("riccati backend: {m}")));
+        let bad = |what: String| {
+            Err(QpError::Unsupported {
+                backend: NAME,
+                what,
+            })
+        };
         if n == 0 || qp.n != n * nstage || qp.a.nrows != n * NX {
             return bad(format!(
                 "{} variables and {} equality rows do not fit N = {n}",
@@ -509,7 +524,11 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
 
 impl<const NX: usize, const NU: usize, const NS: usize> QpBackend for RiccatiBackend<NX, NU, NS> {
     fn name(&self) -> &'static str {
-        "riccati"
+        NAME
+    }
+
+    fn uses_warm_start(&self) -> bool {
+        true
     }
 
     fn update(&mut self, qp: &Qp) -> Result<(), QpError> {
@@ -518,7 +537,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> QpBackend for RiccatiBac
             || qp.c.len() != qp.c_val.len()
             || qp.c.nrows != self.rows.len()
         {
-            return Err(QpError::Update("structure differs from set-up".into()));
+            return Err(update_error("structure differs from set-up".into()));
         }
         let n = self.n;
         for k in 0..n {
@@ -545,9 +564,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> QpBackend for RiccatiBac
                 Slot::A(k, i, j) => self.a[k][(i, j)] = -v,
                 Slot::B(k, i, j) => self.b[k][(i, j)] = -v,
                 Slot::Identity if v != 1.0 => {
-                    return Err(QpError::Update(
-                        "riccati backend: x_(k+1) must have coefficient 1".into(),
-                    ))
+                    return Err(update_error("x_(k+1) must have coefficient 1".into()))
                 }
                 _ => {}
             }
@@ -579,9 +596,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> QpBackend for RiccatiBac
             };
             let (lo, hi) = (qp.lo[row], qp.hi[row]);
             if a == 0.0 || lo.is_nan() || hi.is_nan() {
-                return Err(QpError::Update(format!(
-                    "riccati backend: bound row {row} is degenerate"
-                )));
+                return Err(update_error(format!("bound row {row} is degenerate")));
             }
             let zero_width = (hi - lo).abs() <= 1e-12 * (1.0 + hi.abs());
             self.fixing[row] = false;

@@ -1,0 +1,330 @@
+//! The controllers' settings as checked types: every choice is one enum (the problem file
+//! deserialises into it, the CLI parses it with the `clap` feature), and every value is
+//! checked where it is set, so no caller (a problem file, a CLI override, a program)
+//! can hold an unchecked configuration.
+
+use hexa_model::Discretiser;
+use hexa_qp::{QpError, QpSettings};
+use serde::Deserialize;
+use thiserror::Error;
+
+use crate::weights::Weights;
+
+/// Longest MPC horizon accepted, stages.
+pub const MAX_HORIZON: usize = 1000;
+/// Largest tilt bound accepted, rad (the simulator stops a run at 1.5 rad of pitch).
+pub const MAX_TILT_LIMIT: f64 = 1.5;
+
+/// A setting that is out of its range. `field` is the setting's name as a problem file
+/// spells it under `[controller]` (`horizon`, `weights.thrust`, `max_tilt`), so that a
+/// loader can point at the key.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error("{field}: {reason}")]
+pub struct ConfigError {
+    /// The setting, dotted for nested tables.
+    pub field: String,
+    /// What is wrong with its value, starting with the value.
+    pub reason: String,
+}
+
+impl ConfigError {
+    /// An error for `field`.
+    pub fn new(field: impl Into<String>, reason: impl Into<String>) -> Self {
+        Self {
+            field: field.into(),
+            reason: reason.into(),
+        }
+    }
+}
+
+/// Which controller flies.
+#[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "kebab-case")]
+pub enum ControllerKind {
+    /// The linear-time-varying MPC (default).
+    #[default]
+    Mpc,
+    /// The LQR about hover, on the flatness reference.
+    Lqr,
+    /// The paper's Section VI mixer with constant inputs (its Fig. 3 scenario).
+    OpenLoop,
+}
+
+impl ControllerKind {
+    /// Name as in problem files, summaries and on the command line.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Mpc => "mpc",
+            Self::Lqr => "lqr",
+            Self::OpenLoop => "open-loop",
+        }
+    }
+}
+
+/// Which QP backend solves the MPC's problem.
+#[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "lowercase")]
+pub enum SolverKind {
+    /// Clarabel's interior point (default).
+    #[default]
+    Clarabel,
+    /// OSQP's ADMM, warm-started (needs the `osqp` cargo feature).
+    Osqp,
+    /// An exact active-set step, then an interior point, both by Riccati recursions over
+    /// the stages (on the state augmented with the last thrusts when slew bounds are on).
+    Riccati,
+}
+
+impl SolverKind {
+    /// Name as in problem files, summaries and on the command line.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Clarabel => "clarabel",
+            Self::Osqp => "osqp",
+            Self::Riccati => "riccati",
+        }
+    }
+
+    /// The tolerances this backend runs with by default.
+    #[must_use]
+    pub fn default_settings(self) -> QpSettings {
+        match self {
+            Self::Clarabel => QpSettings::default(),
+            Self::Osqp => QpSettings::first_order(),
+            Self::Riccati => QpSettings {
+                eps_abs: 1e-9,
+                eps_rel: 1e-9,
+                max_iter: 60,
+                polish: false,
+            },
+        }
+    }
+
+    /// The backends this build carries.
+    #[must_use]
+    pub fn available() -> &'static [SolverKind] {
+        if cfg!(feature = "osqp") {
+            &[Self::Clarabel, Self::Osqp, Self::Riccati]
+        } else {
+            &[Self::Clarabel, Self::Riccati]
+        }
+    }
+}
+
+/// Where the dynamics are linearised along the horizon.
+///
+/// Along the reference the prediction is linearised where the vehicle is not while it
+/// catches up; the shifted plan is where it is going, hence the default (the README
+/// compares the two).
+#[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+pub enum Linearisation {
+    /// Along the flatness reference (x_ref,k, T_ref,k).
+    #[serde(rename = "reference")]
+    Reference,
+    /// Stage 0 at the measured state, later stages along the previous solution shifted
+    /// by one step (real-time-iteration style); the reference where there is none.
+    #[default]
+    #[serde(rename = "previous")]
+    PreviousSolution,
+}
+
+/// MPC settings, checked when set; see [`crate::mpc`] for the problem they define.
+///
+/// ```
+/// use hexa_control::{MpcConfig, SolverKind, Weights};
+/// let cfg = MpcConfig::new(20, 0.02, Weights::interface_defaults())?
+///     .with_solver(SolverKind::Riccati)
+///     .with_max_tilt(Some(0.35))?;
+/// assert_eq!(cfg.horizon(), 20);
+/// assert!(MpcConfig::new(0, 0.02, Weights::interface_defaults()).is_err());
+/// assert!(cfg.clone().with_max_tilt(Some(2.0)).is_err());
+/// # Ok::<(), hexa_control::ConfigError>(())
+/// ```
+#[derive(Debug, Clone, PartialEq)]
+pub struct MpcConfig {
+    horizon: usize,
+    period: f64,
+    weights: Weights,
+    solver: SolverKind,
+    linearisation: Linearisation,
+    max_tilt: Option<f64>,
+    max_slew: Option<f64>,
+    discretiser: Discretiser,
+    qp: QpSettings,
+}
+
+fn check_horizon(horizon: usize) -> Result<usize, ConfigError> {
+    if horizon == 0 || horizon > MAX_HORIZON {
+        return Err(ConfigError::new(
+            "horizon",
+            format!("{horizon}: must be between 1 and {MAX_HORIZON}"),
+        ));
+    }
+    Ok(horizon)
+}
+
+/// `v` if it is a positive finite number, else an error for `field`.
+pub(crate) fn positive(field: &str, v: f64, unit: &str) -> Result<f64, ConfigError> {
+    if !(v.is_finite() && v > 0.0) {
+        return Err(ConfigError::new(
+            field,
+            format!("{v}{unit}: must be a positive finite number"),
+        ));
+    }
+    Ok(v)
+}
+
+impl MpcConfig {
+    /// Horizon N (stages), stage length = control period (s), weights; Clarabel, the
+    /// previous-solution linearisation, no tilt or slew bound, the series ZOH.
+    ///
+    /// # Errors
+    /// [`ConfigError`] for a horizon outside 1..=[`MAX_HORIZON`] or a period that is not
+    /// a positive finite number of seconds.
+    pub fn new(horizon: usize, period: f64, weights: Weights) -> Result<Self, ConfigError> {
+        Ok(Self {
+            horizon: check_horizon(horizon)?,
+            period: positive("period", period, " s")?,
+            weights,
+            solver: SolverKind::default(),
+            linearisation: Linearisation::default(),
+            max_tilt: None,
+            max_slew: None,
+            discretiser: Discretiser::default(),
+            qp: SolverKind::default().default_settings(),
+        })
+    }
+
+    /// The same with horizon N.
+    ///
+    /// # Errors
+    /// As [`MpcConfig::new`].
+    pub fn with_horizon(mut self, horizon: usize) -> Result<Self, ConfigError> {
+        self.horizon = check_horizon(horizon)?;
+        Ok(self)
+    }
+
+    /// The same with another backend, at that backend's default tolerances.
+    #[must_use]
+    pub fn with_solver(mut self, solver: SolverKind) -> Self {
+        self.solver = solver;
+        self.qp = solver.default_settings();
+        self
+    }
+
+    /// The same with other weights (always valid: [`Weights`] checks itself).
+    #[must_use]
+    pub fn with_weights(mut self, weights: Weights) -> Self {
+        self.weights = weights;
+        self
+    }
+
+    /// The same with another linearisation.
+    #[must_use]
+    pub fn with_linearisation(mut self, linearisation: Linearisation) -> Self {
+        self.linearisation = linearisation;
+        self
+    }
+
+    /// The same with a bound on |φ| and |θ| (rad), or none.
+    ///
+    /// # Errors
+    /// [`ConfigError`] unless the bound is positive and below [`MAX_TILT_LIMIT`].
+    pub fn with_max_tilt(mut self, max_tilt: Option<f64>) -> Result<Self, ConfigError> {
+        if let Some(t) = max_tilt {
+            positive("max_tilt", t, " rad")?;
+            if t >= MAX_TILT_LIMIT {
+                return Err(ConfigError::new(
+                    "max_tilt",
+                    format!("{t} rad: must be below {MAX_TILT_LIMIT}"),
+                ));
+            }
+        }
+        self.max_tilt = max_tilt;
+        Ok(self)
+    }
+
+    /// The same with a bound on each rotor's rate of change of thrust (N/s), or none.
+    ///
+    /// # Errors
+    /// [`ConfigError`] unless the bound is a positive finite number.
+    pub fn with_max_slew(mut self, max_slew: Option<f64>) -> Result<Self, ConfigError> {
+        if let Some(s) = max_slew {
+            positive("max_slew", s, " N/s")?;
+        }
+        self.max_slew = max_slew;
+        Ok(self)
+    }
+
+    /// The same with another ZOH discretiser.
+    #[must_use]
+    pub fn with_discretiser(mut self, discretiser: Discretiser) -> Self {
+        self.discretiser = discretiser;
+        self
+    }
+
+    /// The same with other QP tolerances.
+    ///
+    /// # Errors
+    /// [`ConfigError`] naming the setting (`qp.eps_abs`, …) that [`QpSettings::validate`]
+    /// refuses.
+    pub fn with_qp_settings(mut self, qp: QpSettings) -> Result<Self, ConfigError> {
+        qp.validate().map_err(|e| match e {
+            QpError::Settings { field, reason } => ConfigError::new(format!("qp.{field}"), reason),
+            other => ConfigError::new("qp", other.to_string()),
+        })?;
+        self.qp = qp;
+        Ok(self)
+    }
+
+    /// Horizon N, stages.
+    #[must_use]
+    pub fn horizon(&self) -> usize {
+        self.horizon
+    }
+    /// Stage length = control period, s.
+    #[must_use]
+    pub fn period(&self) -> f64 {
+        self.period
+    }
+    /// The stage weights (the terminal weight comes from a DARE).
+    #[must_use]
+    pub fn weights(&self) -> &Weights {
+        &self.weights
+    }
+    /// The QP backend.
+    #[must_use]
+    pub fn solver(&self) -> SolverKind {
+        self.solver
+    }
+    /// Where the dynamics are linearised.
+    #[must_use]
+    pub fn linearisation(&self) -> Linearisation {
+        self.linearisation
+    }
+    /// Bound on |φ| and |θ|, rad.
+    #[must_use]
+    pub fn max_tilt(&self) -> Option<f64> {
+        self.max_tilt
+    }
+    /// Bound on each rotor's thrust rate of change, N/s.
+    #[must_use]
+    pub fn max_slew(&self) -> Option<f64> {
+        self.max_slew
+    }
+    /// How the ZOH is computed.
+    #[must_use]
+    pub fn discretiser(&self) -> Discretiser {
+        self.discretiser
+    }
+    /// The backend's tolerances.
+    #[must_use]
+    pub fn qp(&self) -> &QpSettings {
+        &self.qp
+    }
+}

@@ -1,0 +1,139 @@
+//! Checked settings: every setter refuses what the problem loader refuses, naming the
+//! setting as a problem file spells it.
+
+use hexa_control::*;
+use hexa_model::{State, Thrusts};
+
+fn cfg() -> MpcConfig {
+    MpcConfig::new(20, 0.02, Weights::interface_defaults()).unwrap()
+}
+
+fn field(e: ConfigError) -> String {
+    e.field
+}
+
+#[test]
+fn mpc_config_refuses_out_of_range_values_by_name() {
+    let w = Weights::interface_defaults();
+    for h in [0, MAX_HORIZON + 1] {
+        assert_eq!(field(MpcConfig::new(h, 0.02, w).unwrap_err()), "horizon");
+        assert_eq!(field(cfg().with_horizon(h).unwrap_err()), "horizon");
+    }
+    assert_eq!(
+        cfg().with_horizon(MAX_HORIZON).unwrap().horizon(),
+        MAX_HORIZON
+    );
+    for p in [0.0, -0.02, f64::NAN, f64::INFINITY] {
+        assert_eq!(field(MpcConfig::new(20, p, w).unwrap_err()), "period");
+    }
+    for t in [0.0, -0.1, 1.5, 2.0, f64::NAN] {
+        assert_eq!(field(cfg().with_max_tilt(Some(t)).unwrap_err()), "max_tilt");
+    }
+    assert_eq!(
+        cfg().with_max_tilt(Some(1.49)).unwrap().max_tilt(),
+        Some(1.49)
+    );
+    for s in [0.0, -1.0, f64::INFINITY] {
+        assert_eq!(field(cfg().with_max_slew(Some(s)).unwrap_err()), "max_slew");
+    }
+    let bad = QpSettings {
+        eps_abs: 0.0,
+        ..QpSettings::default()
+    };
+    assert_eq!(
+        field(cfg().with_qp_settings(bad).unwrap_err()),
+        "qp.eps_abs"
+    );
+    let bad = QpSettings {
+        max_iter: 0,
+        ..QpSettings::default()
+    };
+    assert_eq!(
+        field(cfg().with_qp_settings(bad).unwrap_err()),
+        "qp.max_iter"
+    );
+    // A refused change leaves nothing half-set: the value kept is the checked one.
+    let c = cfg().with_max_tilt(Some(0.3)).unwrap();
+    assert!(c.clone().with_max_tilt(Some(9.0)).is_err());
+    assert_eq!(c.max_tilt(), Some(0.3));
+}
+
+#[test]
+fn choosing_a_solver_brings_its_tolerances() {
+    for &s in SolverKind::available() {
+        let c = cfg().with_solver(s);
+        assert_eq!(c.solver(), s);
+        assert_eq!(*c.qp(), s.default_settings());
+        assert!(c.qp().validate().is_ok());
+    }
+}
+
+#[test]
+fn weights_name_the_block_and_entry_that_is_wrong() {
+    let mut q = *Weights::interface_defaults().q();
+    q[7] = f64::NAN; // theta, in the attitude block
+    let e = Weights::new(q, Thrusts::repeat(0.01)).unwrap_err();
+    assert_eq!(e.field, "weights.attitude");
+    assert!(e.reason.starts_with("entry 2 is NaN"), "{}", e.reason);
+    let e = Weights::new(
+        State::repeat(1.0),
+        Thrusts::from_fn(|i, _| if i == 4 { 0.0 } else { 1.0 }),
+    )
+    .unwrap_err();
+    assert_eq!(e.field, "weights.thrust");
+    assert!(
+        e.reason.contains("entry 5") && e.reason.contains("R > 0"),
+        "{}",
+        e.reason
+    );
+    let mut q = State::repeat(1.0);
+    q[0] = -1.0;
+    assert_eq!(
+        Weights::new(q, Thrusts::repeat(1.0)).unwrap_err().field,
+        "weights.position"
+    );
+    // Q may be singular (a zero weight), R may not.
+    assert!(Weights::new(State::zeros(), Thrusts::repeat(1e-6)).is_ok());
+}
+
+#[test]
+fn open_loop_inputs_and_lqr_periods_are_checked() {
+    let bad = OpenLoopInputs {
+        u_p: 10.0,
+        u_r: f64::NAN,
+        u_y: 0.0,
+        u_t: 1230.0,
+    };
+    assert_eq!(bad.validate().unwrap_err().field, "open_loop.u_r");
+    let m = hexa_model::Model::default();
+    let w = Weights::interface_defaults();
+    match hover_lqr(&m, &w, 0.0, Some(0.0)) {
+        Err(ControlError::Config(e)) => assert_eq!(e.field, "dt"),
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn setting_names_round_trip_through_serde() {
+    #[derive(serde::Deserialize)]
+    struct T {
+        solver: SolverKind,
+        kind: ControllerKind,
+        linearisation: Linearisation,
+    }
+    for &s in SolverKind::available() {
+        let text = format!(
+            "solver = \"{}\"\nkind = \"open-loop\"\nlinearisation = \"previous\"",
+            s.name()
+        );
+        let t: T = toml_from(&text);
+        assert_eq!(t.solver, s);
+        assert_eq!(t.kind, ControllerKind::OpenLoop);
+        assert_eq!(t.kind.name(), "open-loop");
+        assert_eq!(t.linearisation, Linearisation::PreviousSolution);
+    }
+}
+
+fn toml_from<T: serde::de::DeserializeOwned>(text: &str) -> T {
+    toml::from_str(text).unwrap()
+}
