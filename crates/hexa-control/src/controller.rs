@@ -170,7 +170,7 @@ pub trait Controller {
 #[must_use]
 pub fn state_error(x: &State, x_ref: &State) -> State {
     let mut e = x - x_ref;
-    e[hexa_model::PSI] = hexa_model::wrap_angle(e[hexa_model::PSI]);
+    e[hexa_model::layout::PSI] = hexa_model::wrap_angle(e[hexa_model::layout::PSI]);
     e
 }
 

@@ -19,7 +19,11 @@
 
 use nalgebra::{Matrix3, SMatrix, Vector3, Vector4};
 
-use hexa_model::{rotors::Allocation, Model, State, Thrusts, NU, P, PHI, U, X};
+use hexa_model::{
+    layout::{P, PHI, U, X},
+    rotors::Allocation,
+    Model, State, Thrusts, NU,
+};
 
 use crate::trajectory::FlatOutput;
 

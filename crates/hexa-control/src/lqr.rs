@@ -92,7 +92,7 @@ impl LqrController {
         weights: &Weights,
         period: f64,
     ) -> Result<Self, ControlError> {
-        let psi = reference.at(0.0).x[hexa_model::PSI];
+        let psi = reference.at(0.0).x[hexa_model::layout::PSI];
         let design = hover_lqr(model, weights, psi, Some(period))?;
         let p = &model.vehicle.params;
         let limits = ThrustLimits::new(p.t_min, p.t_max);

@@ -23,7 +23,8 @@
 use std::time::Instant;
 
 use hexa_model::{
-    DiscreteLinearisation, Disturbance, MatA, Model, State, Thrusts, NU, NX, PHI, THETA,
+    layout::{PHI, THETA},
+    DiscreteLinearisation, Disturbance, MatA, Model, State, Thrusts, NU, NX,
 };
 /// Re-exported so users of [`Mpc::qp`] need not depend on `hexa-qp` themselves.
 pub use hexa_qp::Triplets;
@@ -246,7 +247,7 @@ impl Mpc {
         make: impl FnOnce(&Qp, &QpSettings) -> Result<Box<dyn QpBackend>, ControlError>,
     ) -> Result<Self, ControlError> {
         let n = cfg.horizon();
-        let psi0 = reference.at(0.0).x[hexa_model::PSI];
+        let psi0 = reference.at(0.0).x[hexa_model::layout::PSI];
         let lqr = hover_lqr(&model, cfg.weights(), psi0, Some(cfg.period()))?;
         let p = &model.vehicle.params;
         let limits = ThrustLimits::new(p.t_min, p.t_max);

@@ -4,6 +4,7 @@ mod common;
 
 use common::figure8;
 use hexa_control::{Flatness, Trajectory, Waypoints};
+use hexa_model::layout::*;
 use hexa_model::*;
 use nalgebra::Vector3;
 

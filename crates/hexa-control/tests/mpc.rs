@@ -5,6 +5,7 @@ mod common;
 
 use common::figure8_reference;
 use hexa_control::*;
+use hexa_model::layout::*;
 use hexa_model::*;
 use hexa_qp::{kkt_residuals, ClarabelBackend, QpBackend, QpSettings};
 use nalgebra::Vector3;

@@ -27,7 +27,7 @@
 use nalgebra::SMatrix;
 
 use crate::dynamics::Jacobians;
-use crate::state::*;
+use crate::layout::*;
 
 /// `x⁺ ≈ x̄ + drift + Ad (x − x̄) + Bd (T − T̄)` over one hold period.
 #[derive(Debug, Clone, PartialEq)]

@@ -16,8 +16,8 @@
 use nalgebra::{Matrix3, SMatrix, Vector3};
 
 use crate::error::ModelError;
+use crate::layout::*;
 use crate::params::Vehicle;
-use crate::state::*;
 
 /// Below this |cos θ| the Euler-rate map is treated as singular.
 pub const GIMBAL_GUARD: f64 = 1e-6;

@@ -20,9 +20,9 @@ pub mod discretize;
 pub mod dynamics;
 pub mod error;
 pub mod integrate;
+pub mod layout;
 pub mod params;
 pub mod rotors;
-pub mod state;
 
 pub use discretize::{DiscreteLinearisation, Discretiser};
 pub use dynamics::{Disturbance, Jacobians, Model};
@@ -30,4 +30,9 @@ pub use error::ModelError;
 pub use integrate::Integrator;
 pub use params::{Vehicle, VehicleParams};
 pub use rotors::{paper_mixer, RotorLayout};
-pub use state::*;
+// The state-index constants (X, …, PSI, P, Q, R) stay in `layout`: at the crate root
+// their one-letter names would shadow the Riccati matrices of every user's code.
+pub use layout::{
+    euler, position, rates_b, state_from_parts, velocity_b, wrap_angle, MatA, MatB, State, Thrusts,
+    NU, NX, STATE_NAMES, THRUST_NAMES,
+};

@@ -3,7 +3,7 @@
 
 use nalgebra::{SMatrix, Vector4};
 
-use crate::state::{Thrusts, NU};
+use crate::layout::{Thrusts, NU};
 
 /// The 4×6 wrench-effectiveness matrix: `[ΣT, Mx, My, Mz]ᵀ = E T`.
 pub type Allocation = SMatrix<f64, 4, NU>;

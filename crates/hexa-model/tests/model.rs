@@ -1,6 +1,7 @@
 //! The model against independent references: closed-form hover and free fall, MODEL.md's
 //! moment formulas, central finite differences, fine integration, convergence orders.
 
+use hexa_model::layout::*;
 use hexa_model::*;
 use nalgebra::{Vector3, Vector4};
 use rand::{Rng, SeedableRng};

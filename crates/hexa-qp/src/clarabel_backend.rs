@@ -30,17 +30,14 @@ pub struct ClarabelBackend {
     y_in: Vec<f64>,
 }
 
-/// Fraction of the step to the cone boundary Clarabel takes (its default 0.99). On the
-/// MPC's problems 0.999 saves one interior-point iteration in six or seven (figure8.toml:
-/// 6 → 5 at N = 20, 7 → 5 at N = 80) with the same closed loops to five digits and no
-/// failure on any file in problems/ (measured with `hexa-mpc track` on each).
+/// Fraction of the step to the cone boundary Clarabel takes (its default 0.99). On
+/// well-scaled optimal-control QPs a longer step saves an interior-point iteration or two
+/// without losing robustness (the README has the measurements).
 const MAX_STEP_FRACTION: f64 = 0.999;
 
 /// Relative tolerance of Clarabel's iterative refinement of each linear solve: two orders
-/// below the QP tolerance, within Clarabel's default 1e-13 and 1e-10. At the MPC's 1e-8
-/// this is 1e-10, which on figure8.toml cuts the solve by 9 % at N = 20 and 13 % at
-/// N = 80 (refinement passes that bought digits the 1e-8 answer does not use), with the
-/// same closed loop to five digits; tight tolerances keep the default.
+/// below the QP tolerance, within Clarabel's default 1e-13 and 1e-10, so no refinement
+/// pass buys digits the answer does not use; tight tolerances keep the default.
 fn refinement_reltol(s: &QpSettings) -> f64 {
     (1e-2 * s.eps_abs.min(s.eps_rel)).clamp(1e-13, 1e-10)
 }

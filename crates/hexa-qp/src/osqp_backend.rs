@@ -33,8 +33,8 @@ fn settings(s: &QpSettings) -> Settings {
         .max_iter(s.max_iter)
         .polish(s.polish)
         .warm_start(true)
-        // Checking every 10 iterations (OSQP's default is 25) stops the ~30-iteration
-        // solves of this MPC without running on to 50.
+        // Checking every 10 iterations (OSQP's default is 25): warm-started solves of a few
+        // tens of iterations stop close to where they converge.
         .check_termination(Some(10))
 }
 

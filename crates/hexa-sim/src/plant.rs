@@ -61,9 +61,12 @@ impl Plant {
     pub fn step(&mut self, cmd: &Thrusts, dt: f64) -> Result<(), ModelError> {
         let target = self.realisable(cmd);
         let airspeed = (self.model_velocity_e() - self.mean_wind_e).norm();
-        let gust = self
-            .turbulence
-            .step(dt, self.x[hexa_model::Z], airspeed, &self.mean_wind_e);
+        let gust = self.turbulence.step(
+            dt,
+            self.x[hexa_model::layout::Z],
+            airspeed,
+            &self.mean_wind_e,
+        );
         self.wind_e = self.mean_wind_e + gust;
         let d = Disturbance {
             wind_e: self.wind_e,

@@ -31,7 +31,10 @@
 use std::time::Instant;
 
 use hexa_control::{ConfigError, ControlOutput, Controller, Fallback};
-use hexa_model::{wrap_angle, Model, State, Thrusts, PSI, THETA, Z};
+use hexa_model::{
+    layout::{PSI, THETA, Z},
+    wrap_angle, Model, State, Thrusts,
+};
 use serde::Serialize;
 
 use crate::plant::Plant;

@@ -4,7 +4,10 @@
 //! (`sim.dt`, `disturbance.wind`, `events.2.at`), so the loader can point at the key.
 
 use hexa_control::ConfigError;
-use hexa_model::{Integrator, State, Vehicle, NU, THETA, Z};
+use hexa_model::{
+    layout::{THETA, Z},
+    Integrator, State, Vehicle, NU,
+};
 use nalgebra::Vector3;
 
 /// Longest simulated duration accepted, s (a day of flight is already absurd).

@@ -2,8 +2,8 @@
 //! interior-point method (Mehrotra predictor-corrector) whose Newton systems are solved by
 //! a Riccati recursion over the stages, on fixed-size matrices.
 //!
-//! It accepts the [`Qp`] of an optimal-control problem in this layout (the one
-//! `hexa-control`'s MPC writes), with `NX` states, `NU` inputs and horizon `N`:
+//! It accepts the [`Qp`] of an optimal-control problem in this layout, with `NX` states,
+//! `NU` inputs and horizon `N`:
 //! ```text
 //! variables   z = [u_0, x_1, u_1, x_2, …, u_{N−1}, x_N]      (x_0 is data, folded into b_0)
 //! equalities  x_{k+1} − A_k x_k − B_k u_k = b_k              (rows k·NX … (k+1)·NX − 1)

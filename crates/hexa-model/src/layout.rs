@@ -1,5 +1,7 @@
 //! The state layout, pinned in one place: index constants, names and the fixed-size types.
-//! The CSV header, the JSON output and the tests all read the names from here.
+//! The CSV header, the JSON output and the tests all read the names from here. The
+//! crate root re-exports the types and names; the index constants are used as
+//! `hexa_model::layout::{Z, PSI}` so that their one-letter names stay out of the way.
 
 use nalgebra::{SMatrix, SVector, Vector3};
 
