@@ -168,8 +168,12 @@ fn check_horizon(horizon: usize) -> Result<usize, ConfigError> {
     Ok(horizon)
 }
 
-/// `v` if it is a positive finite number, else an error for `field`.
-pub(crate) fn positive(field: &str, v: f64, unit: &str) -> Result<f64, ConfigError> {
+/// `v` if it is a positive finite number, else an error for `field` that shows the value
+/// with its `unit` (`" s"`, or `""`).
+///
+/// # Errors
+/// [`ConfigError`] for `field`.
+pub fn positive(field: &str, v: f64, unit: &str) -> Result<f64, ConfigError> {
     if !(v.is_finite() && v > 0.0) {
         return Err(ConfigError::new(
             field,

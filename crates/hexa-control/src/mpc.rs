@@ -31,7 +31,6 @@ pub use hexa_qp::Triplets;
 use hexa_qp::{ClarabelBackend, OcpLayout, Qp, QpBackend, QpSettings, QpStatus, RiccatiBackend};
 use nalgebra::Vector3;
 
-use crate::config::ConfigError;
 pub use crate::config::{Linearisation, MpcConfig, SolverKind};
 use crate::controller::{
     state_error, ControlError, ControlOutput, Controller, Fallback, Reference, StepStats,
@@ -207,7 +206,7 @@ fn make_backend(
         #[cfg(feature = "osqp")]
         SolverKind::Osqp => Ok(Box::new(hexa_qp::OsqpBackend::new(qp, s)?)),
         #[cfg(not(feature = "osqp"))]
-        SolverKind::Osqp => Err(ConfigError::new(
+        SolverKind::Osqp => Err(crate::config::ConfigError::new(
             "solver",
             "\"osqp\" needs a build with the `osqp` cargo feature (cargo build --features osqp)",
         )

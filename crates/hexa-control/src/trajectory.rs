@@ -5,6 +5,33 @@ use nalgebra::{SMatrix, SVector, Vector3};
 use serde::Deserialize;
 use std::f64::consts::FRAC_PI_2;
 
+use crate::config::ConfigError;
+
+/// `v` with every entry finite, else an error for `trajectory.<key>`.
+fn finite3(key: &str, v: &Vector3<f64>) -> Result<(), ConfigError> {
+    match v.iter().position(|x| !x.is_finite()) {
+        Some(i) => Err(ConfigError::new(
+            format!("trajectory.{key}"),
+            format!("entry {} is {}: must be finite", i + 1, v[i]),
+        )),
+        None => Ok(()),
+    }
+}
+
+fn finite(key: &str, v: f64) -> Result<(), ConfigError> {
+    if !v.is_finite() {
+        return Err(ConfigError::new(
+            format!("trajectory.{key}"),
+            format!("{v}: must be finite"),
+        ));
+    }
+    Ok(())
+}
+
+fn positive(key: &str, v: f64) -> Result<(), ConfigError> {
+    crate::config::positive(&format!("trajectory.{key}"), v, "").map(|_| ())
+}
+
 /// Position and its first four derivatives (E frame, m, m/s, …, m/s⁴) and yaw with two.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct FlatOutput {
@@ -61,6 +88,81 @@ fn sin_derivs(omega: f64, t: f64, phase: f64) -> [f64; 5] {
 }
 
 impl Trajectory {
+    /// Every number finite; radii and periods positive; figure-8 sizes not negative.
+    /// (Waypoints check themselves when built.)
+    ///
+    /// # Errors
+    /// [`ConfigError`] naming the key as a `[trajectory]` table spells it.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let yaw = match self {
+            Self::Hover { position, yaw } => {
+                finite3("position", position)?;
+                *yaw
+            }
+            Self::Step { from, to, at, yaw } => {
+                finite3("from", from)?;
+                finite3("to", to)?;
+                finite("at", *at)?;
+                *yaw
+            }
+            Self::Circle {
+                center,
+                radius,
+                period,
+                yaw,
+            } => {
+                finite3("center", center)?;
+                positive("radius", *radius)?;
+                positive("period", *period)?;
+                *yaw
+            }
+            Self::Figure8 {
+                center,
+                size,
+                period,
+                yaw,
+            } => {
+                for (i, s) in size.iter().enumerate() {
+                    if !s.is_finite() || *s < 0.0 {
+                        return Err(ConfigError::new(
+                            "trajectory.size",
+                            format!("entry {} is {s}: must be finite and not negative", i + 1),
+                        ));
+                    }
+                }
+                finite3("center", center)?;
+                positive("period", *period)?;
+                *yaw
+            }
+            Self::Helix {
+                center,
+                radius,
+                period,
+                climb,
+                yaw,
+            } => {
+                finite3("center", center)?;
+                positive("radius", *radius)?;
+                positive("period", *period)?;
+                finite("climb", *climb)?;
+                *yaw
+            }
+            Self::Waypoints(w) => w.yaw,
+        };
+        finite("yaw", yaw)
+    }
+
+    /// The period of a periodic trajectory (one lap), s.
+    #[must_use]
+    pub fn period(&self) -> Option<f64> {
+        match self {
+            Self::Circle { period, .. }
+            | Self::Helix { period, .. }
+            | Self::Figure8 { period, .. } => Some(*period),
+            _ => None,
+        }
+    }
+
     /// The flat outputs at time `t`, s.
     #[must_use]
     pub fn sample(&self, t: f64) -> FlatOutput {
@@ -145,11 +247,43 @@ pub struct Waypoints {
 }
 
 impl Waypoints {
-    /// Builds the segments. `points` and `times` must have equal length ≥ 2 and strictly
-    /// increasing times (the loader checks this and names the key).
-    #[must_use]
-    pub fn new(points: Vec<Vector3<f64>>, times: Vec<f64>, yaw: f64) -> Self {
+    /// Builds the segments from at least two points with as many finite, strictly
+    /// increasing times.
+    ///
+    /// # Errors
+    /// [`ConfigError`] naming `trajectory.points`, `trajectory.times` or
+    /// `trajectory.yaw`; also when a segment's Hermite system is numerically singular
+    /// (times too close for their magnitude).
+    pub fn new(points: Vec<Vector3<f64>>, times: Vec<f64>, yaw: f64) -> Result<Self, ConfigError> {
         let n = points.len();
+        if n < 2 {
+            return Err(ConfigError::new(
+                "trajectory.points",
+                "needs at least 2 points",
+            ));
+        }
+        if times.len() != n {
+            return Err(ConfigError::new(
+                "trajectory.times",
+                format!("has {} entries for {n} points", times.len()),
+            ));
+        }
+        for (i, p) in points.iter().enumerate() {
+            finite3(&format!("points.{i}"), p)?;
+        }
+        for (i, w) in times.windows(2).enumerate() {
+            if !(w[0].is_finite() && w[1].is_finite() && w[1] > w[0]) {
+                return Err(ConfigError::new(
+                    "trajectory.times",
+                    format!(
+                        "entries {} and {} must be finite and increasing",
+                        i + 1,
+                        i + 2
+                    ),
+                ));
+            }
+        }
+        finite("yaw", yaw)?;
         let vel: Vec<Vector3<f64>> = (0..n)
             .map(|i| {
                 if i == 0 || i + 1 == n {
@@ -185,18 +319,29 @@ impl Waypoints {
                     0.0,
                     0.0,
                 ]);
-                *c = lu
-                    .solve(&rhs)
-                    .expect("Hermite system of distinct times is regular");
+                *c = match lu.solve(&rhs) {
+                    Some(c) if c.iter().all(|v| v.is_finite()) => c,
+                    _ => {
+                        return Err(ConfigError::new(
+                            "trajectory.times",
+                            format!(
+                            "entries {} and {} ({} s apart) give a numerically singular segment",
+                            i + 1,
+                            i + 2,
+                            h
+                        ),
+                        ))
+                    }
+                };
             }
             coeffs.push(axes);
         }
-        Self {
+        Ok(Self {
             points,
             times,
             yaw,
             coeffs,
-        }
+        })
     }
 
     fn sample(&self, t: f64) -> FlatOutput {

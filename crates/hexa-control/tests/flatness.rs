@@ -25,16 +25,19 @@ fn trajectories() -> Vec<Trajectory> {
             climb: 0.3,
             yaw: 0.0,
         },
-        Trajectory::Waypoints(Waypoints::new(
-            vec![
-                Vector3::new(0.0, 0.0, 3.0),
-                Vector3::new(2.0, 1.0, 4.0),
-                Vector3::new(3.0, -1.0, 3.5),
-                Vector3::new(0.0, 0.0, 3.0),
-            ],
-            vec![0.0, 3.0, 6.0, 10.0],
-            0.3,
-        )),
+        Trajectory::Waypoints(
+            Waypoints::new(
+                vec![
+                    Vector3::new(0.0, 0.0, 3.0),
+                    Vector3::new(2.0, 1.0, 4.0),
+                    Vector3::new(3.0, -1.0, 3.5),
+                    Vector3::new(0.0, 0.0, 3.0),
+                ],
+                vec![0.0, 3.0, 6.0, 10.0],
+                0.3,
+            )
+            .unwrap(),
+        ),
     ]
 }
 

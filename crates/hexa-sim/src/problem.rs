@@ -274,20 +274,6 @@ fn finite3(src: &Source, path: &[&str], v: [f64; 3]) -> Result<Vector3<f64>, Pro
     Ok(Vector3::from(v))
 }
 
-fn positive(src: &Source, path: &[&str], v: f64) -> Result<f64, ProblemError> {
-    if !v.is_finite() || v <= 0.0 {
-        return Err(src.err(path, format!("{v}: must be a positive finite number")));
-    }
-    Ok(v)
-}
-
-fn finite(src: &Source, path: &[&str], v: f64) -> Result<f64, ProblemError> {
-    if !v.is_finite() {
-        return Err(src.err(path, format!("{v}: must be finite")));
-    }
-    Ok(v)
-}
-
 fn vehicle(src: &Source, table: &str, p: VehicleParams) -> Result<Vehicle, ProblemError> {
     Vehicle::new(p).map_err(|e| match e {
         hexa_model::ModelError::BadParameter { key, value, reason } => {
@@ -376,14 +362,12 @@ fn trajectory(src: &Source, t: &TrajectoryFile) -> Result<Trajectory, ProblemErr
             format!("required for kind \"{kname}\""),
         )
     };
-    let yaw = finite(src, &["trajectory", "yaw"], t.yaw)?;
-    let v3 = |key: &str, v: Option<[f64; 3]>| -> Result<Vector3<f64>, ProblemError> {
-        finite3(src, &["trajectory", key], v.ok_or_else(|| need(key))?)
-    };
-    let pos = |key: &str, v: Option<f64>| -> Result<f64, ProblemError> {
-        positive(src, &["trajectory", key], v.ok_or_else(|| need(key))?)
-    };
-    Ok(match kind {
+    // Presence here (only the file knows a key is missing); values in the library type.
+    let yaw = t.yaw;
+    let v3 = |key: &str, v: Option<[f64; 3]>| v.map(Vector3::from).ok_or_else(|| need(key));
+    let num = |key: &str, v: Option<f64>| v.ok_or_else(|| need(key));
+    let cfg = |e: ConfigError| src.config("", &e);
+    let traj = match kind {
         K::Hover => Trajectory::Hover {
             position: v3("position", t.position)?,
             yaw,
@@ -391,75 +375,37 @@ fn trajectory(src: &Source, t: &TrajectoryFile) -> Result<Trajectory, ProblemErr
         K::Step => Trajectory::Step {
             from: v3("from", t.from)?,
             to: v3("to", t.to)?,
-            at: finite(src, &["trajectory", "at"], t.at.ok_or_else(|| need("at"))?)?,
+            at: num("at", t.at)?,
             yaw,
         },
         K::Circle => Trajectory::Circle {
             center: v3("center", t.center)?,
-            radius: pos("radius", t.radius)?,
-            period: pos("period", t.period)?,
+            radius: num("radius", t.radius)?,
+            period: num("period", t.period)?,
             yaw,
         },
-        K::Figure8 => {
-            let size = t.size.ok_or_else(|| need("size"))?;
-            for (i, s) in size.iter().enumerate() {
-                if !s.is_finite() || *s < 0.0 {
-                    return Err(src.err(
-                        &["trajectory", "size"],
-                        format!("entry {} is {s}: must be finite and not negative", i + 1),
-                    ));
-                }
-            }
-            Trajectory::Figure8 {
-                center: v3("center", t.center)?,
-                size,
-                period: pos("period", t.period)?,
-                yaw,
-            }
-        }
+        K::Figure8 => Trajectory::Figure8 {
+            center: v3("center", t.center)?,
+            size: t.size.ok_or_else(|| need("size"))?,
+            period: num("period", t.period)?,
+            yaw,
+        },
         K::Helix => Trajectory::Helix {
             center: v3("center", t.center)?,
-            radius: pos("radius", t.radius)?,
-            period: pos("period", t.period)?,
-            climb: finite(
-                src,
-                &["trajectory", "climb"],
-                t.climb.ok_or_else(|| need("climb"))?,
-            )?,
+            radius: num("radius", t.radius)?,
+            period: num("period", t.period)?,
+            climb: num("climb", t.climb)?,
             yaw,
         },
         K::Waypoints => {
             let points = t.points.clone().ok_or_else(|| need("points"))?;
             let times = t.times.clone().ok_or_else(|| need("times"))?;
-            if points.len() < 2 {
-                return Err(src.err(&["trajectory", "points"], "needs at least 2 points"));
-            }
-            if times.len() != points.len() {
-                return Err(src.err(
-                    &["trajectory", "times"],
-                    format!("has {} entries for {} points", times.len(), points.len()),
-                ));
-            }
-            let mut pts = Vec::with_capacity(points.len());
-            for (i, p) in points.iter().enumerate() {
-                let idx = i.to_string();
-                pts.push(finite3(src, &["trajectory", "points", &idx], *p)?);
-            }
-            for (i, w) in times.windows(2).enumerate() {
-                if !(w[0].is_finite() && w[1].is_finite() && w[1] > w[0]) {
-                    return Err(src.err(
-                        &["trajectory", "times"],
-                        format!(
-                            "entries {} and {} must be finite and increasing",
-                            i + 1,
-                            i + 2
-                        ),
-                    ));
-                }
-            }
-            Trajectory::Waypoints(Waypoints::new(pts, times, yaw))
+            let pts = points.into_iter().map(Vector3::from).collect();
+            Trajectory::Waypoints(Waypoints::new(pts, times, yaw).map_err(cfg)?)
         }
-    })
+    };
+    traj.validate().map_err(cfg)?;
+    Ok(traj)
 }
 
 fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
@@ -829,12 +775,7 @@ impl Problem {
     /// The period of a periodic reference (a lap), s.
     #[must_use]
     pub fn lap(&self) -> Option<f64> {
-        match &self.trajectory {
-            Trajectory::Circle { period, .. }
-            | Trajectory::Helix { period, .. }
-            | Trajectory::Figure8 { period, .. } => Some(*period),
-            _ => None,
-        }
+        self.trajectory.period()
     }
 
     /// The controller's model.

@@ -57,13 +57,7 @@ fn finite3(field: &str, v: &Vector3<f64>) -> Result<(), ConfigError> {
 }
 
 fn positive(field: &str, v: f64) -> Result<f64, ConfigError> {
-    if !(v.is_finite() && v > 0.0) {
-        return Err(ConfigError::new(
-            field,
-            format!("{v}: must be a positive finite number"),
-        ));
-    }
-    Ok(v)
+    hexa_control::config::positive(field, v, "")
 }
 
 impl DisturbanceSettings {

@@ -223,3 +223,13 @@ fn a_closed_loop_is_built_without_a_file_and_refuses_hours_of_work() {
         "events.0.rotor_failure"
     );
 }
+
+#[test]
+fn a_numerically_singular_waypoint_schedule_is_an_error_not_a_panic() {
+    // Two times 1e-300 s apart at 1e6 s: increasing in f64, but the segment's Hermite
+    // system (powers of the gap up to 7) underflows to singular.
+    let text = "[sim]\nduration = 1.0\n[trajectory]\nkind = \"waypoints\"\npoints = [[0.0, 0.0, 1.0], [1.0, 0.0, 1.0]]\ntimes = [0.0, 1e-300]\n";
+    let e = parse("w.toml", text, "w").unwrap_err();
+    assert_eq!(e.key, "trajectory.times", "{e}");
+    assert!(e.message.contains("singular"), "{e}");
+}
