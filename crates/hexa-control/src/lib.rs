@@ -20,9 +20,12 @@ pub use controller::{
 pub use flatness::{Flatness, RefPoint};
 /// Re-exported: the QP types in [`Mpc`]'s signatures, so users need not depend on
 /// `hexa-qp` themselves.
-pub use hexa_qp::{Qp, QpBackend, QpError, QpSettings, QpStatus};
+pub use hexa_qp::{
+    Flattened, OcpBackend, OcpPattern, OcpQp, Qp, QpBackend, QpError, QpSettings, QpStatus,
+    Triplets,
+};
 pub use lqr::{hover_lqr, LqrController, LqrDesign};
-pub use mpc::{Inspected, Mpc};
+pub use mpc::{Inspected, Mpc, MpcBackend, MpcQp};
 pub use open_loop::{OpenLoopInputs, OpenLoopMixer};
 pub use trajectory::{FlatOutput, Trajectory, Waypoints};
 pub use weights::Weights;

@@ -16,9 +16,10 @@
 //! DARE solution of the last stage's pair. The references come from differential
 //! flatness, so along an exact reference `e_k` is only the discretisation residual.
 //!
-//! The QP is sparse (states kept as variables, stages interleaved), so its size and the
+//! The QP is an [`OcpQp`] in stage form (states kept as variables), so its size and the
 //! solve time grow linearly in N. Its structure is built once; each step overwrites the
-//! values of `Ad_k`, `Bd_k`, `P_N`, `b` and the bounds in place.
+//! values of `Ad_k`, `Bd_k`, `P_N`, `e_k` and the bounds in place. The Riccati backend
+//! reads the stages; Clarabel and OSQP get them flattened ([`hexa_qp::Flattened`]).
 
 use std::time::Instant;
 
@@ -26,9 +27,9 @@ use hexa_model::{
     layout::{PHI, THETA},
     DiscreteLinearisation, Disturbance, MatA, Model, State, Thrusts, NU, NX,
 };
-/// Re-exported so users of [`Mpc::qp`] need not depend on `hexa-qp` themselves.
-pub use hexa_qp::Triplets;
-use hexa_qp::{ClarabelBackend, OcpLayout, Qp, QpBackend, QpSettings, QpStatus, RiccatiBackend};
+use hexa_qp::{
+    ClarabelBackend, Flattened, OcpBackend, OcpPattern, OcpQp, QpSettings, QpStatus, RiccatiBackend,
+};
 use nalgebra::Vector3;
 
 pub use crate::config::{Linearisation, MpcConfig, SolverKind};
@@ -40,33 +41,13 @@ use crate::flatness::RefPoint;
 use crate::lqr::{hover_lqr, LqrController};
 use crate::riccati;
 
-/// Index bookkeeping of the QP: where each stage's variables, entries and rows live.
-#[derive(Debug, Clone)]
-struct Layout {
-    n_stage: usize,
-    /// Structural pattern of Ad and Bd (row, col), shared by every stage.
-    ad: Vec<(usize, usize)>,
-    bd: Vec<(usize, usize)>,
-    /// Per stage: first slot of its −Ad entries (stage ≥ 1) and of its −Bd entries.
-    ad_slot: Vec<usize>,
-    bd_slot: Vec<usize>,
-    /// First P slot of the terminal block (upper triangle, column by column).
-    pn_slot: usize,
-    /// First inequality row of each constraint family.
-    thrust_row: usize,
-    tilt_row: Option<usize>,
-    slew_row: Option<usize>,
-}
+/// The MPC's QP: NX states, NU inputs per stage.
+pub type MpcQp = OcpQp<NX, NU>;
+/// A backend for the MPC's QP.
+pub type MpcBackend = dyn OcpBackend<NX, NU>;
 
-impl Layout {
-    fn u(&self, k: usize) -> usize {
-        k * self.n_stage
-    }
-    /// Column of δx_k, k ≥ 1.
-    fn x(&self, k: usize) -> usize {
-        (k - 1) * self.n_stage + NU
-    }
-}
+/// The states with bounds when a tilt bound is set: roll and pitch.
+const TILT_STATES: [usize; 2] = [PHI, THETA];
 
 /// Structural sparsity of `A` over every state the model can be in, found by OR-ing the
 /// non-zeros of Jacobians at scattered points (wind on), then closed under the matrix
@@ -124,7 +105,6 @@ fn zoh_pattern(model: &Model) -> (Vec<(usize, usize)>, Vec<(usize, usize)>) {
 /// Turns a QP solution into the absolute plan; refuses (returns false, plan untouched
 /// for the caller to discard) a solution with a non-finite entry.
 fn store_plan(
-    ly: &Layout,
     refs: &[RefPoint],
     dx0: &State,
     z: &[f64],
@@ -136,8 +116,9 @@ fn store_plan(
     }
     plan_x[0] = refs[0].x + dx0;
     for k in 0..plan_u.len() {
-        plan_u[k] = refs[k].thrusts + Thrusts::from_fn(|i, _| z[ly.u(k) + i]);
-        plan_x[k + 1] = refs[k + 1].x + State::from_fn(|i, _| z[ly.x(k + 1) + i]);
+        let (u, x) = (MpcQp::u_col(k), MpcQp::x_col(k + 1));
+        plan_u[k] = refs[k].thrusts + Thrusts::from_fn(|i, _| z[u + i]);
+        plan_x[k + 1] = refs[k + 1].x + State::from_fn(|i, _| z[x + i]);
     }
     true
 }
@@ -171,10 +152,9 @@ pub struct Mpc {
     /// LQR gain for the last fallback and the terminal cost when a stage DARE fails.
     lqr_k: nalgebra::SMatrix<f64, NU, NX>,
     hover_p: MatA,
-    layout: Layout,
-    qp: Qp,
+    qp: MpcQp,
     /// Always `Some` after `new`.
-    backend: Option<Box<dyn QpBackend>>,
+    backend: Option<Box<MpcBackend>>,
     refs: Vec<RefPoint>,
     /// The last solution, absolute, aligned with the current step after the shift at the
     /// start of a step: `plan_x[k]` ≈ state at stage k, `plan_u[k]` thrust at stage k.
@@ -190,21 +170,23 @@ pub struct Mpc {
 
 fn make_backend(
     kind: SolverKind,
-    horizon: usize,
     slew: bool,
-    qp: &Qp,
+    qp: &MpcQp,
     s: &QpSettings,
-) -> Result<Box<dyn QpBackend>, ControlError> {
-    let layout = OcpLayout { horizon };
+) -> Result<Box<MpcBackend>, ControlError> {
     match kind {
-        SolverKind::Clarabel => Ok(Box::new(ClarabelBackend::new(qp, s)?)),
+        SolverKind::Clarabel => Ok(Box::new(Flattened::new(qp, |flat| {
+            ClarabelBackend::new(flat, s)
+        })?)),
         // Slew rows couple consecutive inputs: the recursion runs on x̃ = [x; T_prev].
-        SolverKind::Riccati if slew => Ok(Box::new(RiccatiBackend::<NX, NU, { NX + NU }>::new(
-            qp, layout, s,
-        )?)),
-        SolverKind::Riccati => Ok(Box::new(RiccatiBackend::<NX, NU>::new(qp, layout, s)?)),
+        SolverKind::Riccati if slew => {
+            Ok(Box::new(RiccatiBackend::<NX, NU, { NX + NU }>::new(qp, s)?))
+        }
+        SolverKind::Riccati => Ok(Box::new(RiccatiBackend::<NX, NU>::new(qp, s)?)),
         #[cfg(feature = "osqp")]
-        SolverKind::Osqp => Ok(Box::new(hexa_qp::OsqpBackend::new(qp, s)?)),
+        SolverKind::Osqp => Ok(Box::new(Flattened::new(qp, |flat| {
+            hexa_qp::OsqpBackend::new(flat, s)
+        })?)),
         #[cfg(not(feature = "osqp"))]
         SolverKind::Osqp => Err(crate::config::ConfigError::new(
             "solver",
@@ -227,9 +209,9 @@ impl Mpc {
         reference: impl Reference + 'static,
         cfg: MpcConfig,
     ) -> Result<Self, ControlError> {
-        let (kind, horizon, slew) = (cfg.solver(), cfg.horizon(), cfg.max_slew().is_some());
+        let (kind, slew) = (cfg.solver(), cfg.max_slew().is_some());
         Self::with_backend(model, reference, cfg, |qp, s| {
-            make_backend(kind, horizon, slew, qp, s)
+            make_backend(kind, slew, qp, s)
         })
     }
 
@@ -243,7 +225,7 @@ impl Mpc {
         model: Model,
         reference: impl Reference + 'static,
         cfg: MpcConfig,
-        make: impl FnOnce(&Qp, &QpSettings) -> Result<Box<dyn QpBackend>, ControlError>,
+        make: impl FnOnce(&MpcQp, &QpSettings) -> Result<Box<MpcBackend>, ControlError>,
     ) -> Result<Self, ControlError> {
         let n = cfg.horizon();
         let psi0 = reference.at(0.0).x[hexa_model::layout::PSI];
@@ -251,94 +233,29 @@ impl Mpc {
         let p = &model.vehicle.params;
         let limits = ThrustLimits::new(p.t_min, p.t_max);
         let (ad, bd) = zoh_pattern(&model);
-        let n_stage = NU + NX;
-        let mut layout = Layout {
-            n_stage,
-            ad,
-            bd,
-            ad_slot: vec![0; n],
-            bd_slot: vec![0; n],
-            pn_slot: 0,
-            thrust_row: 0,
-            tilt_row: None,
-            slew_row: None,
+        let pattern = OcpPattern {
+            horizon: n,
+            a: ad,
+            b: bd,
+            q: (0..NX).map(|i| (i, i)).collect(),
+            r: (0..NU).map(|i| (i, i)).collect(),
+            bounded_states: if cfg.max_tilt().is_some() {
+                TILT_STATES.to_vec()
+            } else {
+                Vec::new()
+            },
+            rate: cfg.max_slew().is_some(),
         };
-        let m_in = n * NU
-            + if cfg.max_tilt().is_some() { 2 * n } else { 0 }
-            + if cfg.max_slew().is_some() { n * NU } else { 0 };
-        let mut qp = Qp::new(n * n_stage, n * NX, m_in);
-        // Dynamics rows, block k for δx_{k+1}: δx_{k+1} − Ad_k δx_k − Bd_k δu_k = e_k.
-        for k in 0..n {
-            for i in 0..NX {
-                qp.a.push(k * NX + i, layout.x(k + 1) + i);
-                qp.a_val.push(1.0);
-            }
-            if k > 0 {
-                layout.ad_slot[k] = qp.a.len();
-                for &(i, c) in &layout.ad {
-                    qp.a.push(k * NX + i, layout.x(k) + c);
-                }
-            }
-            layout.bd_slot[k] = qp.a.len();
-            for &(i, c) in &layout.bd {
-                qp.a.push(k * NX + i, layout.u(k) + c);
-            }
-            qp.a_val.resize(qp.a.len(), 0.0);
-        }
-        // Cost: R on every δu_k, Q on δx_1..δx_{N−1}, dense P_N on δx_N.
+        let mut qp = MpcQp::new(pattern)?;
+        // Costs: R on every δu_k, Q on δx_1..δx_{N−1} (constant), P_N from a DARE per step.
         let w = cfg.weights();
-        for k in 0..n {
-            for i in 0..NU {
-                let c = layout.u(k) + i;
-                qp.p.push(c, c);
-                qp.p_val.push(w.r()[i]);
-            }
-            if k + 1 < n {
-                for i in 0..NX {
-                    let c = layout.x(k + 1) + i;
-                    qp.p.push(c, c);
-                    qp.p_val.push(w.q()[i]);
-                }
+        for (k, st) in qp.stages.iter_mut().enumerate() {
+            st.r = nalgebra::SMatrix::from_diagonal(w.r());
+            if k > 0 {
+                st.q = MatA::from_diagonal(w.q());
             }
         }
-        layout.pn_slot = qp.p.len();
-        for c in 0..NX {
-            for r in 0..=c {
-                qp.p.push(layout.x(n) + r, layout.x(n) + c);
-                qp.p_val.push(lqr.P[(r, c)]);
-            }
-        }
-        // Inequalities.
-        for k in 0..n {
-            for i in 0..NU {
-                qp.c.push(layout.thrust_row + k * NU + i, layout.u(k) + i);
-                qp.c_val.push(1.0);
-            }
-        }
-        let mut row = n * NU;
-        if cfg.max_tilt().is_some() {
-            layout.tilt_row = Some(row);
-            for k in 1..=n {
-                qp.c.push(row, layout.x(k) + PHI);
-                qp.c.push(row + 1, layout.x(k) + THETA);
-                qp.c_val.extend([1.0, 1.0]);
-                row += 2;
-            }
-        }
-        if cfg.max_slew().is_some() {
-            layout.slew_row = Some(row);
-            for k in 0..n {
-                for i in 0..NU {
-                    qp.c.push(row, layout.u(k) + i);
-                    qp.c_val.push(1.0);
-                    if k > 0 {
-                        qp.c.push(row, layout.u(k - 1) + i);
-                        qp.c_val.push(-1.0);
-                    }
-                    row += 1;
-                }
-            }
-        }
+        qp.terminal.q = lqr.P;
         let hover_t = Thrusts::repeat(model.vehicle.hover_thrust());
         let mut mpc = Self {
             refs: vec![reference.at(0.0); n + 1],
@@ -347,7 +264,7 @@ impl Mpc {
             plan_age: usize::MAX,
             last_command: hover_t,
             last_terminal_dare_failed: false,
-            warm: vec![0.0; n * n_stage],
+            warm: vec![0.0; n * MpcQp::STAGE],
             lqr_k: lqr.K,
             hover_p: lqr.P,
             disturbance: Disturbance::none(),
@@ -355,7 +272,6 @@ impl Mpc {
             reference: Box::new(reference),
             model,
             limits,
-            layout,
             qp,
             backend: None,
         };
@@ -376,9 +292,10 @@ impl Mpc {
         self.reference.set_healthy(self.limits.healthy());
     }
 
-    /// The QP as last written (for export and checks).
+    /// The QP as last written, in stage form (for export and checks; `flatten()` gives
+    /// the sparse form the general backends solve).
     #[must_use]
-    pub fn qp(&self) -> &Qp {
+    pub fn qp(&self) -> &MpcQp {
         &self.qp
     }
 
@@ -466,19 +383,21 @@ impl Mpc {
         };
         let (r0, r1) = (&self.refs[k], &self.refs[k + 1]);
         let mut e = xb + d.drift + d.Ad * (r0.x - xb) + d.Bd * (r0.thrusts - tb) - r1.x;
+        let (pattern, stage) = (self.qp.pattern(), &self.qp.stages[k]);
+        let mut a = stage.a;
+        let mut b = stage.b;
         if k == 0 {
             e += d.Ad * dx0;
         } else {
-            let s = self.layout.ad_slot[k];
-            for (o, &(i, c)) in self.qp.a_val[s..].iter_mut().zip(&self.layout.ad) {
-                *o = -d.Ad[(i, c)];
+            for &(i, c) in &pattern.a {
+                a[(i, c)] = d.Ad[(i, c)];
             }
         }
-        let s = self.layout.bd_slot[k];
-        for (o, &(i, c)) in self.qp.a_val[s..].iter_mut().zip(&self.layout.bd) {
-            *o = -d.Bd[(i, c)];
+        for &(i, c) in &pattern.b {
+            b[(i, c)] = d.Bd[(i, c)];
         }
-        self.qp.b[k * NX..(k + 1) * NX].copy_from_slice(e.as_slice());
+        let stage = &mut self.qp.stages[k];
+        (stage.a, stage.b, stage.c) = (a, b, e);
         Ok(d)
     }
 
@@ -486,36 +405,40 @@ impl Mpc {
         let n = self.cfg.horizon();
         for k in 0..n {
             let tr = self.refs[k].thrusts;
-            for i in 0..NU {
-                let row = self.layout.thrust_row + k * NU + i;
-                self.qp.lo[row] = self.limits.lo[i] - tr[i];
-                self.qp.hi[row] = self.limits.hi[i] - tr[i];
-            }
+            let st = &mut self.qp.stages[k];
+            st.u_lo = self.limits.lo - tr;
+            st.u_hi = self.limits.hi - tr;
         }
-        if let (Some(r0), Some(tilt)) = (self.layout.tilt_row, self.cfg.max_tilt()) {
+        if let Some(tilt) = self.cfg.max_tilt() {
             for k in 1..=n {
                 let xr = self.refs[k].x;
-                let row = r0 + 2 * (k - 1);
-                self.qp.lo[row] = -tilt - xr[PHI];
-                self.qp.hi[row] = tilt - xr[PHI];
-                self.qp.lo[row + 1] = -tilt - xr[THETA];
-                self.qp.hi[row + 1] = tilt - xr[THETA];
+                let (lo, hi) = if k < n {
+                    let st = &mut self.qp.stages[k];
+                    (&mut st.x_lo, &mut st.x_hi)
+                } else {
+                    let t = &mut self.qp.terminal;
+                    (&mut t.x_lo, &mut t.x_hi)
+                };
+                for (j, &state) in TILT_STATES.iter().enumerate() {
+                    lo[j] = -tilt - xr[state];
+                    hi[j] = tilt - xr[state];
+                }
             }
         }
-        if let (Some(r0), Some(slew)) = (self.layout.slew_row, self.cfg.max_slew()) {
+        if let Some(slew) = self.cfg.max_slew() {
             let dmax = slew * self.cfg.period();
+            // δu_k − δu_{k−1} ∈ ±Δ − (T_ref,k − T_ref,k−1); before the horizon the last
+            // command, in deviation coordinates of stage 0.
+            self.qp.u_prev = self.last_command - self.refs[0].thrusts;
             for k in 0..n {
-                let prev = if k == 0 {
-                    self.last_command
+                let st = &mut self.qp.stages[k];
+                if k == 0 {
+                    st.du_lo = Thrusts::repeat(-dmax);
+                    st.du_hi = Thrusts::repeat(dmax);
                 } else {
-                    self.refs[k - 1].thrusts
-                };
-                // k = 0: δu_0 ∈ T_prev ± Δ − T_ref,0; k ≥ 1: δu_k − δu_{k−1} ∈ ±Δ − (T_ref,k − T_ref,k−1).
-                let offset = self.refs[k].thrusts - prev;
-                for i in 0..NU {
-                    let row = r0 + k * NU + i;
-                    self.qp.lo[row] = -dmax - offset[i];
-                    self.qp.hi[row] = dmax - offset[i];
+                    let offset = self.refs[k].thrusts - self.refs[k - 1].thrusts;
+                    st.du_lo = Thrusts::from_fn(|i, _| -dmax - offset[i]);
+                    st.du_hi = Thrusts::from_fn(|i, _| dmax - offset[i]);
                 }
             }
         }
@@ -534,13 +457,7 @@ impl Mpc {
                 self.hover_p
             }
         };
-        let mut s = self.layout.pn_slot;
-        for c in 0..NX {
-            for rr in 0..=c {
-                self.qp.p_val[s] = pn[(rr, c)];
-                s += 1;
-            }
-        }
+        self.qp.terminal.q = pn;
     }
 
     /// Builds this step's QP values in place (also used by tests and `bench --export-qp`).
@@ -567,14 +484,14 @@ impl Mpc {
 
     /// The shifted plan in QP (deviation) coordinates, for warm-starting.
     fn fill_warm_start(&mut self) {
-        let ly = &self.layout;
         for k in 0..self.cfg.horizon() {
+            let (u, x) = (MpcQp::u_col(k), MpcQp::x_col(k + 1));
             for i in 0..NU {
-                self.warm[ly.u(k) + i] = self.plan_u[k][i] - self.refs[k].thrusts[i];
+                self.warm[u + i] = self.plan_u[k][i] - self.refs[k].thrusts[i];
             }
             let dx = state_error(&self.plan_x[k + 1], &self.refs[k + 1].x);
             for i in 0..NX {
-                self.warm[ly.x(k + 1) + i] = dx[i];
+                self.warm[x + i] = dx[i];
             }
         }
     }
@@ -621,14 +538,7 @@ impl Controller for Mpc {
                 stats.iterations = res.iterations;
                 stats.objective = Some(res.objective);
                 res.status.is_usable()
-                    && store_plan(
-                        &self.layout,
-                        &self.refs,
-                        &dx0,
-                        res.x,
-                        &mut self.plan_x,
-                        &mut self.plan_u,
-                    )
+                    && store_plan(&self.refs, &dx0, res.x, &mut self.plan_x, &mut self.plan_u)
             }
         };
         let mut thrusts = if solved {

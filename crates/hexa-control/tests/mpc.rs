@@ -96,7 +96,7 @@ fn qp_solutions_satisfy_kkt_and_match_a_fresh_solver() {
         let out = mpc.step(t, &x).unwrap();
         assert!(out.stats.qp_status.unwrap().is_usable(), "step {step}");
         // Fresh solver on the very QP the in-place one just solved.
-        let qp = mpc.qp().clone();
+        let qp = mpc.qp().flatten();
         let mut fresh = ClarabelBackend::new(&qp, &tight).unwrap();
         let res = fresh.solve();
         assert!(res.status.is_usable());
@@ -190,7 +190,9 @@ fn osqp_without_the_feature_is_a_clear_error() {
 /// zero-width bound), the Riccati objective is no worse.
 #[test]
 fn riccati_backend_matches_clarabel_on_the_mpc_problems() {
-    use hexa_qp::{kkt_residuals, ClarabelBackend, OcpLayout, QpBackend, QpStatus, RiccatiBackend};
+    use hexa_qp::{
+        kkt_residuals, ClarabelBackend, OcpBackend, QpBackend, QpStatus, RiccatiBackend,
+    };
     let w = Weights::interface_defaults();
     let wind = Vector3::new(2.0, 0.0, 0.0);
     let mk = |solver: SolverKind| {
@@ -233,13 +235,12 @@ fn riccati_backend_matches_clarabel_on_the_mpc_problems() {
         let ua = a.step(t, &x).unwrap();
         let ub = b.step(t, &x).unwrap();
         assert_eq!(ub.stats.qp_status, Some(QpStatus::Solved), "step {step}");
-        let q = a.qp().clone();
         assert!(
-            &q == b.qp(),
+            a.qp() == b.qp(),
             "step {step}: the two controllers built different QPs"
         );
-        let mut ric =
-            RiccatiBackend::<NX, NU>::new(&q, OcpLayout { horizon: 20 }, &riccati_tight).unwrap();
+        let q = a.qp().flatten();
+        let mut ric = RiccatiBackend::<NX, NU>::new(a.qp(), &riccati_tight).unwrap();
         let rr = ric.solve();
         assert!(rr.status.is_usable(), "step {step}: {:?}", rr.status);
         let full = rr.status == QpStatus::Solved;

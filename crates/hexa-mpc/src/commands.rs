@@ -372,7 +372,7 @@ pub fn lqr(a: &LqrArgs) -> Result<()> {
 
 const BUILTIN_FIGURE8: &str = include_str!("../../../problems/figure8.toml");
 
-fn triplets_json(t: &hexa_control::mpc::Triplets, v: &[f64]) -> serde_json::Value {
+fn triplets_json(t: &hexa_control::Triplets, v: &[f64]) -> serde_json::Value {
     json!({ "nrows": t.nrows, "ncols": t.ncols, "rows": t.rows, "cols": t.cols, "vals": v })
 }
 
@@ -382,7 +382,7 @@ fn bound_json(v: &[f64]) -> Vec<Option<f64>> {
 
 /// Writes the QP an MPC step solved, in the `hexa-mpc-qp/1` format.
 fn export_qp(dir: &Path, k: usize, t: f64, mpc: &Mpc, out: &ControlOutput) -> Result<()> {
-    let qp = mpc.qp();
+    let qp = mpc.qp().flatten();
     let (_, plan_u) = mpc.plan();
     let v = json!({
         "format": "hexa-mpc-qp/1",

@@ -16,6 +16,7 @@
 mod clarabel_backend;
 pub mod csc;
 pub mod kkt;
+pub mod ocp;
 #[cfg(feature = "osqp")]
 mod osqp_backend;
 pub mod riccati;
@@ -23,9 +24,10 @@ pub mod riccati;
 pub use clarabel_backend::ClarabelBackend;
 pub use csc::Triplets;
 pub use kkt::{kkt_residuals, KktResiduals};
+pub use ocp::{Flattened, OcpBackend, OcpPattern, OcpQp, OcpStage, OcpTerminal};
 #[cfg(feature = "osqp")]
 pub use osqp_backend::OsqpBackend;
-pub use riccati::{OcpLayout, RiccatiBackend};
+pub use riccati::RiccatiBackend;
 
 use thiserror::Error;
 

@@ -1,4 +1,4 @@
-//! A double integrator in the MPC's QP layout against a closed form, through every backend.
+//! A double integrator as an optimal-control QP against a closed form, through every backend.
 //!
 //! `p̈ = a`, ZOH at h: `A = [[1, h], [0, 1]]`, `B = [h²/2, h]`. Cost `½ Σ a_k²` plus a
 //! terminal `½ ρ |x_N|²`, no stage cost on the state, input bounds far away. Writing the
@@ -37,41 +37,29 @@ fn closed_form(n: usize, h: f64, rho: f64, p0: f64, v0: f64) -> Vec<f64> {
         .collect()
 }
 
-/// The QP in the MPC's layout: z = [a_0, x_1, a_1, …, x_N], x_0 folded into b_0; bounds
-/// ±1e3 on every input, `a_0 ≥ a0_min` on the first.
-fn qp(n: usize, h: f64, rho: f64, p0: f64, v0: f64, a0_min: f64) -> Qp {
-    let ns = NX + NU;
-    let u = |k: usize| k * ns;
-    let x = |k: usize| (k - 1) * ns + NU;
-    let mut qp = Qp::new(n * ns, n * NX, n);
-    let (a, b) = ([[1.0, h], [0.0, 1.0]], [h * h / 2.0, h]);
-    for k in 0..n {
-        for i in 0..NX {
-            qp.a.push(k * NX + i, x(k + 1) + i);
-            qp.a_val.push(1.0);
-            if k > 0 {
-                for j in 0..NX {
-                    qp.a.push(k * NX + i, x(k) + j);
-                    qp.a_val.push(-a[i][j]);
-                }
-            }
-            qp.a.push(k * NX + i, u(k));
-            qp.a_val.push(-b[i]);
-        }
-        qp.p.push(u(k), u(k));
-        qp.p_val.push(1.0);
-        qp.c.push(k, u(k));
-        qp.c_val.push(1.0);
-        qp.lo[k] = if k == 0 { a0_min } else { -1e3 };
-        qp.hi[k] = 1e3;
+/// The QP in stage form: x_0 folded into b_0; bounds ±1e3 on every input, `a_0 ≥ a0_min`
+/// on the first.
+fn qp(n: usize, h: f64, rho: f64, p0: f64, v0: f64, a0_min: f64) -> OcpQp<NX, NU> {
+    let pattern = OcpPattern {
+        horizon: n,
+        a: vec![(0, 0), (0, 1), (1, 0), (1, 1)],
+        b: vec![(0, 0), (1, 0)],
+        q: vec![],
+        r: vec![(0, 0)],
+        bounded_states: vec![],
+        rate: false,
+    };
+    let mut qp = OcpQp::<NX, NU>::new(pattern).unwrap();
+    for (k, st) in qp.stages.iter_mut().enumerate() {
+        st.a = nalgebra::Matrix2::new(1.0, h, 0.0, 1.0);
+        st.b = nalgebra::Vector2::new(h * h / 2.0, h);
+        st.r[(0, 0)] = 1.0;
+        st.u_lo[0] = if k == 0 { a0_min } else { -1e3 };
+        st.u_hi[0] = 1e3;
     }
     // b_0 = A x_0.
-    qp.b[0] = p0 + h * v0;
-    qp.b[1] = v0;
-    for i in 0..NX {
-        qp.p.push(x(n) + i, x(n) + i);
-        qp.p_val.push(rho);
-    }
+    qp.stages[0].c = nalgebra::Vector2::new(p0 + h * v0, v0);
+    qp.terminal.q = nalgebra::Matrix2::identity() * rho;
     qp
 }
 
@@ -85,14 +73,11 @@ fn settings() -> QpSettings {
 }
 
 /// Every backend, with the relative accuracy its answers are held to.
-fn backends(qp: &Qp, n: usize) -> Vec<(Box<dyn QpBackend>, f64)> {
-    let layout = OcpLayout { horizon: n };
-    let riccati = || RiccatiBackend::<NX, NU>::new(qp, layout, &settings()).unwrap();
-    let v: Vec<(Box<dyn QpBackend>, f64)> = vec![
-        (
-            Box::new(ClarabelBackend::new(qp, &settings()).unwrap()),
-            1e-6,
-        ),
+fn backends(qp: &OcpQp<NX, NU>) -> Vec<(Box<dyn OcpBackend<NX, NU>>, f64)> {
+    let riccati = || RiccatiBackend::<NX, NU>::new(qp, &settings()).unwrap();
+    let clarabel = Flattened::new(qp, |flat| ClarabelBackend::new(flat, &settings())).unwrap();
+    let v: Vec<(Box<dyn OcpBackend<NX, NU>>, f64)> = vec![
+        (Box::new(clarabel), 1e-6),
         (Box::new(riccati()), 1e-6),
         (Box::new(riccati().with_guess_attempts(0)), 1e-6),
     ];
@@ -106,7 +91,8 @@ fn backends(qp: &Qp, n: usize) -> Vec<(Box<dyn QpBackend>, f64)> {
             max_iter: 100_000,
             polish: true,
         };
-        v.push((Box::new(OsqpBackend::new(qp, &s).unwrap()), 1e-4));
+        let osqp = Flattened::new(qp, |flat| OsqpBackend::new(flat, &s)).unwrap();
+        v.push((Box::new(osqp), 1e-4));
         v
     };
     v
@@ -123,7 +109,7 @@ fn double_integrator_matches_the_closed_form() {
         let (p0, v0) = (1.0, -0.5);
         let exact = closed_form(n, h, rho, p0, v0);
         let problem = qp(n, h, rho, p0, v0, -1e3);
-        for (mut be, tol) in backends(&problem, n) {
+        for (mut be, tol) in backends(&problem) {
             let name = be.name();
             let res = be.solve();
             assert_eq!(res.status, QpStatus::Solved, "{name} N = {n}");
@@ -146,7 +132,7 @@ fn double_integrator_with_an_active_bound_sits_on_it() {
     let exact = closed_form(n, h, rho, p0, v0);
     let a_min = exact[0] + 0.1 * exact[0].abs();
     let problem = qp(n, h, rho, p0, v0, a_min);
-    for (mut be, tol) in backends(&problem, n) {
+    for (mut be, tol) in backends(&problem) {
         let name = be.name();
         let res = be.solve();
         assert_eq!(res.status, QpStatus::Solved, "{name}");

@@ -8,78 +8,75 @@ use rand_chacha::ChaCha8Rng;
 const NX: usize = 3;
 const NU: usize = 2;
 
-/// An OCP in the MPC's layout: z = [u_0, x_1, …, u_{N−1}, x_N], random dynamics, diagonal
-/// stage costs, a dense terminal cost, input boxes (one input fixed in one stage), and a
-/// box on state component 0.
-fn ocp(r: &mut ChaCha8Rng, n: usize, fix: bool) -> Qp {
-    let ns = NX + NU;
-    let u = |k: usize| k * ns;
-    let x = |k: usize| (k - 1) * ns + NU;
-    let m_in = n * NU + n;
-    let mut qp = Qp::new(n * ns, n * NX, m_in);
+/// A random OCP: dynamics near the identity, diagonal stage costs, a dense terminal cost,
+/// linear terms everywhere, input boxes (one input fixed in one stage), and an upper
+/// bound on state component 0.
+fn ocp(r: &mut ChaCha8Rng, n: usize, fix: bool) -> OcpQp<NX, NU> {
+    let all = |rows: usize, cols: usize| -> Vec<(usize, usize)> {
+        (0..cols)
+            .flat_map(|c| (0..rows).map(move |i| (i, c)))
+            .collect()
+    };
+    let pattern = OcpPattern {
+        horizon: n,
+        a: all(NX, NX),
+        b: all(NX, NU),
+        q: (0..NX).map(|i| (i, i)).collect(),
+        r: (0..NU).map(|i| (i, i)).collect(),
+        bounded_states: vec![0],
+        rate: false,
+    };
+    let mut qp = OcpQp::<NX, NU>::new(pattern).unwrap();
+    // Drawn in the order of the flat layout's rows and columns, as this test always has.
     for k in 0..n {
         for i in 0..NX {
-            qp.a.push(k * NX + i, x(k + 1) + i);
-            qp.a_val.push(1.0);
+            let st = &mut qp.stages[k];
             if k > 0 {
                 for j in 0..NX {
-                    qp.a.push(k * NX + i, x(k) + j);
-                    qp.a_val
-                        .push(-(if i == j { 1.0 } else { 0.0 } + r.random_range(-0.3..0.3)));
+                    st.a[(i, j)] = (if i == j { 1.0 } else { 0.0 }) + r.random_range(-0.3..0.3);
                 }
             }
             for j in 0..NU {
-                qp.a.push(k * NX + i, u(k) + j);
-                qp.a_val.push(-r.random_range(-1.0..1.0));
+                st.b[(i, j)] = r.random_range(-1.0..1.0);
             }
-            qp.b[k * NX + i] = r.random_range(-1.0..1.0);
+            st.c[i] = r.random_range(-1.0..1.0);
         }
         for i in 0..NU {
-            qp.p.push(u(k) + i, u(k) + i);
-            qp.p_val.push(r.random_range(0.01..1.0));
+            qp.stages[k].r[(i, i)] = r.random_range(0.01..1.0);
         }
         if k + 1 < n {
             for i in 0..NX {
-                qp.p.push(x(k + 1) + i, x(k + 1) + i);
-                qp.p_val.push(r.random_range(0.0..10.0));
+                qp.stages[k + 1].q[(i, i)] = r.random_range(0.0..10.0);
             }
         }
     }
     // Dense terminal block LᵀL + I.
-    let l: Vec<Vec<f64>> = (0..NX)
-        .map(|_| (0..NX).map(|_| r.random_range(-1.0..1.0)).collect())
-        .collect();
-    for c in 0..NX {
-        for rr in 0..=c {
-            let v: f64 =
-                (0..NX).map(|k| l[k][rr] * l[k][c]).sum::<f64>() + if rr == c { 1.0 } else { 0.0 };
-            qp.p.push(x(n) + rr, x(n) + c);
-            qp.p_val.push(v);
+    let mut l = nalgebra::SMatrix::<f64, NX, NX>::zeros();
+    for i in 0..NX {
+        for j in 0..NX {
+            l[(i, j)] = r.random_range(-1.0..1.0);
         }
     }
-    for v in qp.q.iter_mut() {
-        *v = r.random_range(-1.0..1.0);
-    }
-    let mut row = 0;
+    qp.terminal.q = l.transpose() * l + nalgebra::SMatrix::identity();
     for k in 0..n {
-        for i in 0..NU {
-            qp.c.push(row, u(k) + i);
-            qp.c_val.push(1.0);
-            qp.lo[row] = -0.4;
-            qp.hi[row] = 0.5;
-            if fix && k == 1 && i == 0 {
-                qp.lo[row] = 0.2;
-                qp.hi[row] = 0.2;
-            }
-            row += 1;
+        qp.stages[k].rv = nalgebra::SVector::from_fn(|_, _| r.random_range(-1.0..1.0));
+        let qv = nalgebra::SVector::from_fn(|_, _| r.random_range(-1.0..1.0));
+        if k + 1 < n {
+            qp.stages[k + 1].qv = qv;
+        } else {
+            qp.terminal.qv = qv;
         }
     }
-    for k in 1..=n {
-        qp.c.push(row, x(k));
-        qp.c_val.push(2.0);
-        qp.hi[row] = 1.0; // 2 x ≤ 1, lower side absent
-        row += 1;
+    for (k, st) in qp.stages.iter_mut().enumerate() {
+        st.u_lo = nalgebra::SVector::repeat(-0.4);
+        st.u_hi = nalgebra::SVector::repeat(0.5);
+        if fix && k == 1 {
+            st.u_lo[0] = 0.2;
+            st.u_hi[0] = 0.2;
+        }
+        st.x_hi[0] = 0.5; // x_k[0] ≤ 0.5, lower side absent
     }
+    qp.terminal.x_hi[0] = 0.5;
     qp
 }
 
@@ -99,9 +96,9 @@ fn riccati_matches_clarabel_and_satisfies_kkt() {
     let mut infeasible = 0;
     for case in 0..30 {
         let n = [1, 2, 5, 10, 20][case % 5];
-        let qp = ocp(&mut r, n, case % 2 == 0);
-        let mut ric =
-            RiccatiBackend::<NX, NU>::new(&qp, OcpLayout { horizon: n }, &tight()).unwrap();
+        let ocp = ocp(&mut r, n, case % 2 == 0);
+        let qp = ocp.flatten();
+        let mut ric = RiccatiBackend::<NX, NU>::new(&ocp, &tight()).unwrap();
         let mut cl = ClarabelBackend::new(&qp, &tight()).unwrap();
         let cstatus = cl.solve().status;
         let res = ric.solve();
@@ -159,9 +156,9 @@ fn active_set_step_agrees_with_interior_point() {
     let mut worst: f64 = 0.0;
     for case in 0..40 {
         let n = [1, 3, 8, 20][case % 4];
-        let qp = ocp(&mut r, n, case % 3 == 0);
-        let layout = OcpLayout { horizon: n };
-        let mut ipm = RiccatiBackend::<NX, NU>::new(&qp, layout, &tight())
+        let ocp = ocp(&mut r, n, case % 3 == 0);
+        let qp = ocp.flatten();
+        let mut ipm = RiccatiBackend::<NX, NU>::new(&ocp, &tight())
             .unwrap()
             .with_guess_attempts(0);
         let reference = ipm.solve();
@@ -176,7 +173,7 @@ fn active_set_step_agrees_with_interior_point() {
             .map(|v| v + r.random_range(-0.3..0.3))
             .collect();
         for (warm, exact_start) in [(Some(&z_ipm), true), (Some(&wrong), false), (None, false)] {
-            let mut fast = RiccatiBackend::<NX, NU>::new(&qp, layout, &tight()).unwrap();
+            let mut fast = RiccatiBackend::<NX, NU>::new(&ocp, &tight()).unwrap();
             if let Some(z) = warm {
                 fast.warm_start(z);
             }
@@ -209,23 +206,17 @@ fn active_set_step_agrees_with_interior_point() {
     );
 }
 
-/// Appends rate bounds |u_k,i − u_{k−1},i| ≤ d (k ≥ 1), rows coupling consecutive stages.
-fn with_rate_bounds(qp: &Qp, n: usize, d: f64) -> Qp {
-    let ns = NX + NU;
-    let extra = (n - 1) * NU;
-    let mut out = qp.clone();
-    out.c.nrows += extra;
-    let mut row = qp.c.nrows;
-    for k in 1..n {
-        for i in 0..NU {
-            out.c.push(row, k * ns + i);
-            out.c_val.push(1.0);
-            out.c.push(row, (k - 1) * ns + i);
-            out.c_val.push(-1.0);
-            out.lo.push(-d);
-            out.hi.push(d);
-            row += 1;
-        }
+/// The same problem with rate rows |u_k,i − u_{k−1},i| ≤ d (k ≥ 1; the first row absent),
+/// rows coupling consecutive stages.
+fn with_rate_bounds(base: &OcpQp<NX, NU>, d: f64) -> OcpQp<NX, NU> {
+    let mut pattern = base.pattern().clone();
+    pattern.rate = true;
+    let mut out = OcpQp::<NX, NU>::new(pattern).unwrap();
+    out.stages.clone_from(&base.stages);
+    out.terminal = base.terminal.clone();
+    for st in &mut out.stages[1..] {
+        st.du_lo = nalgebra::SVector::repeat(-d);
+        st.du_hi = nalgebra::SVector::repeat(d);
     }
     out
 }
@@ -240,16 +231,16 @@ fn rate_bounds_through_the_augmented_state() {
     for case in 0..24 {
         let n = [2, 5, 12][case % 3];
         let base = ocp(&mut r, n, case % 2 == 0);
-        let qp = with_rate_bounds(&base, n, [0.05, 0.2, 1.0][case % 3]);
-        let layout = OcpLayout { horizon: n };
+        let ocp = with_rate_bounds(&base, [0.05, 0.2, 1.0][case % 3]);
+        let qp = ocp.flatten();
         assert!(matches!(
-            RiccatiBackend::<NX, NU>::new(&qp, layout, &tight()),
+            RiccatiBackend::<NX, NU>::new(&ocp, &tight()),
             Err(QpError::Unsupported { what, .. }) if what.contains("rate bound")
         ));
         let mut cl = ClarabelBackend::new(&qp, &tight()).unwrap();
         let cres = cl.solve();
         let (cz, cobj, cstatus) = (cres.x.to_vec(), cres.objective, cres.status);
-        let mut ric = RiccatiBackend::<NX, NU, { NX + NU }>::new(&qp, layout, &tight()).unwrap();
+        let mut ric = RiccatiBackend::<NX, NU, { NX + NU }>::new(&ocp, &tight()).unwrap();
         let res = ric.solve();
         if !cstatus.is_usable() {
             assert!(
@@ -270,7 +261,7 @@ fn rate_bounds_through_the_augmented_state() {
             "case {case}"
         );
         // Some rate bound active: the case tests the coupling, not just its presence.
-        let rate_rows = base.c.nrows..qp.c.nrows;
+        let rate_rows = ocp.row_offsets().1..qp.c.nrows;
         active += usize::from(res.y_in[rate_rows].iter().any(|y| y.abs() > 1e-6));
         solved += 1;
     }
@@ -291,9 +282,9 @@ fn infeasible_bounds_are_not_reported_solved() {
     let mut r = ChaCha8Rng::seed_from_u64(5);
     let mut qp = ocp(&mut r, 4, false);
     // Input bounds that cannot hold: lo > hi.
-    qp.lo[0] = 1.0;
-    qp.hi[0] = 0.5;
-    let mut ric = RiccatiBackend::<NX, NU>::new(&qp, OcpLayout { horizon: 4 }, &tight()).unwrap();
+    qp.stages[0].u_lo[0] = 1.0;
+    qp.stages[0].u_hi[0] = 0.5;
+    let mut ric = RiccatiBackend::<NX, NU>::new(&qp, &tight()).unwrap();
     let res = ric.solve();
     assert!(!res.status.is_usable(), "{:?}", res.status);
 }
@@ -302,13 +293,34 @@ fn infeasible_bounds_are_not_reported_solved() {
 fn problems_of_another_shape_are_refused() {
     let mut r = ChaCha8Rng::seed_from_u64(6);
     let qp = ocp(&mut r, 3, false);
-    assert!(RiccatiBackend::<NX, NU>::new(&qp, OcpLayout { horizon: 4 }, &tight()).is_err());
-    let mut two = qp.clone();
-    // A row coupling two inputs (like a slew bound).
-    two.c.push(0, 1);
-    two.c_val.push(-1.0);
+    let mut ric = RiccatiBackend::<NX, NU>::new(&qp, &tight()).unwrap();
+    // Updates must keep the structure set up.
+    let longer = ocp(&mut r, 4, false);
+    assert!(matches!(ric.update(&longer), Err(QpError::Update { .. })));
+    let mut flat = Flattened::new(&qp, |f| ClarabelBackend::new(f, &tight())).unwrap();
+    assert!(matches!(flat.update(&longer), Err(QpError::Update { .. })));
+    // Only NX and NX + NU are state sizes the recursion knows.
     assert!(matches!(
-        RiccatiBackend::<NX, NU>::new(&two, OcpLayout { horizon: 3 }, &tight()),
+        RiccatiBackend::<NX, NU, 4>::new(&qp, &tight()),
         Err(QpError::Unsupported { .. })
     ));
+    // A pattern naming entries outside the matrices is refused when the problem is built.
+    let mut bad = qp.pattern().clone();
+    bad.a.push((NX, 0));
+    assert!(matches!(
+        OcpQp::<NX, NU>::new(bad),
+        Err(QpError::Structure { .. })
+    ));
+}
+
+/// The flat form reports the same objective as the stage form it came from, and
+/// rewriting its values in place gives the same problem as flattening afresh.
+#[test]
+fn flattening_in_place_equals_flattening_afresh() {
+    let mut r = ChaCha8Rng::seed_from_u64(8);
+    let a = with_rate_bounds(&ocp(&mut r, 5, true), 0.3);
+    let b = with_rate_bounds(&ocp(&mut r, 5, false), 0.1);
+    let mut flat = a.flatten();
+    b.write_values(&mut flat);
+    assert_eq!(flat, b.flatten());
 }

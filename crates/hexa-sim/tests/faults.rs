@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 
 use hexa_control::{Controller, Mpc};
-use hexa_qp::{ClarabelBackend, Qp, QpBackend, QpError, QpResult, QpStatus};
+use hexa_qp::{ClarabelBackend, Flattened, Qp, QpBackend, QpError, QpResult, QpStatus};
 use hexa_sim::{load, Problem, Summary};
 
 #[derive(Clone, Copy, Debug)]
@@ -67,14 +67,16 @@ fn problem() -> Problem {
 fn fly(fault: Fault, fails: fn(usize) -> bool) -> Summary {
     let p = problem();
     let cfg = p.mpc_config().clone();
-    let mut mpc = Mpc::with_backend(p.controller_model(), p.reference(), cfg, |qp, s| {
-        Ok(Box::new(Faulty {
-            inner: ClarabelBackend::new(qp, s)?,
-            fault,
-            fails,
-            step: 0,
-            nan: Vec::new(),
-        }))
+    let mut mpc = Mpc::with_backend(p.controller_model(), p.reference(), cfg, |ocp, s| {
+        Ok(Box::new(Flattened::new(ocp, |qp| {
+            Ok(Faulty {
+                inner: ClarabelBackend::new(qp, s)?,
+                fault,
+                fails,
+                step: 0,
+                nan: Vec::new(),
+            })
+        })?))
     })
     .unwrap();
     mpc.set_wind(p.scenario().disturbance().wind_e);

@@ -9,10 +9,10 @@
 use std::path::PathBuf;
 
 use hexa_control::ControllerKind;
-use hexa_control::{ControlOutput, Controller, Inspected, Mpc, SolverKind};
+use hexa_control::{ControlOutput, Controller, Inspected, Mpc, MpcQp, SolverKind};
 use hexa_model::{NU, NX};
 use hexa_qp::{
-    kkt_residuals, ClarabelBackend, OcpLayout, Qp, QpBackend, QpSettings, QpStatus, RiccatiBackend,
+    kkt_residuals, ClarabelBackend, OcpBackend, QpBackend, QpSettings, QpStatus, RiccatiBackend,
 };
 
 /// What the comparison found over one problem's steps.
@@ -41,14 +41,14 @@ fn ric_settings() -> QpSettings {
 /// returns (first move, objective, fully solved, by the active-set step).
 /// `NS` is the backend's internal state size: NX, or NX + NU with slew bounds.
 fn riccati_answer<const NS: usize>(
-    qp: &Qp,
-    horizon: usize,
+    ocp: &MpcQp,
     attempts: u32,
     t: f64,
 ) -> (Vec<f64>, f64, bool, bool) {
-    let mut ric = RiccatiBackend::<NX, NU, NS>::new(qp, OcpLayout { horizon }, &ric_settings())
+    let mut ric = RiccatiBackend::<NX, NU, NS>::new(ocp, &ric_settings())
         .unwrap()
         .with_guess_attempts(attempts);
+    let qp = ocp.flatten();
     let rr = ric.solve();
     assert!(
         rr.status.is_usable(),
@@ -87,8 +87,8 @@ fn riccati_answer<const NS: usize>(
 
 /// Solves the QP `mpc` just solved again with Clarabel and fresh Riccati backends at
 /// tight tolerance, and compares the command flown (`out`) with Clarabel's first move.
-fn check_step(mpc: &Mpc, out: &ControlOutput, horizon: usize, tally: &mut Tally) {
-    let (qp, t) = (mpc.qp().clone(), out.t);
+fn check_step(mpc: &Mpc, out: &ControlOutput, tally: &mut Tally) {
+    let (qp, t) = (mpc.qp().flatten(), out.t);
     let cl_s = QpSettings {
         eps_abs: 1e-12,
         eps_rel: 1e-12,
@@ -99,9 +99,9 @@ fn check_step(mpc: &Mpc, out: &ControlOutput, horizon: usize, tally: &mut Tally)
     let cr = cl.solve();
     for attempts in [3, 0] {
         let (rmove, robj, rfull, by_active_set) = if mpc.config().max_slew().is_some() {
-            riccati_answer::<{ NX + NU }>(&qp, horizon, attempts, t)
+            riccati_answer::<{ NX + NU }>(mpc.qp(), attempts, t)
         } else {
-            riccati_answer::<NX>(&qp, horizon, attempts, t)
+            riccati_answer::<NX>(mpc.qp(), attempts, t)
         };
         tally.active_set += usize::from(by_active_set);
         if rfull && cr.status == QpStatus::Solved {
@@ -160,7 +160,6 @@ fn riccati_agrees_with_clarabel_on_every_problem() {
         }
         let sc = p.scenario().clone().with_events(events).unwrap();
         let p = p.with_scenario(sc).unwrap().with_duration(1.0).unwrap();
-        let horizon = p.mpc_config().horizon();
         let cfg = p
             .mpc_config()
             .clone()
@@ -170,7 +169,7 @@ fn riccati_agrees_with_clarabel_on_every_problem() {
         let mut flown = Mpc::new(p.controller_model(), p.reference(), cfg).unwrap();
         flown.set_wind(p.scenario().disturbance().wind_e);
         let mut c = Tally::default();
-        let mut mpc = Inspected::new(flown, |mpc, out| check_step(mpc, out, horizon, &mut c));
+        let mut mpc = Inspected::new(flown, |mpc, out| check_step(mpc, out, &mut c));
         let out = p.run_with(&mut mpc, &mut |_, _| {}).unwrap();
         drop(mpc);
         assert!(!out.summary.diverged, "{}", p.name());

@@ -2,24 +2,18 @@
 //! interior-point method (Mehrotra predictor-corrector) whose Newton systems are solved by
 //! a Riccati recursion over the stages, on fixed-size matrices.
 //!
-//! It accepts the [`Qp`] of an optimal-control problem in this layout, with `NX` states,
-//! `NU` inputs and horizon `N`:
-//! ```text
-//! variables   z = [u_0, x_1, u_1, x_2, …, u_{N−1}, x_N]      (x_0 is data, folded into b_0)
-//! equalities  x_{k+1} − A_k x_k − B_k u_k = b_k              (rows k·NX … (k+1)·NX − 1)
-//! cost        ½ Σ u_kᵀ R_k u_k + x_kᵀ Q_k x_k + linear terms (blocks within one stage)
-//! bounds      lo ≤ a z_i ≤ hi on single variables             (a ≠ 0)
-//! rate bounds lo ≤ a u_k,i + a' u_{k−1},i ≤ hi                (with NS = NX + NU only)
-//! ```
+//! It reads an [`OcpQp`] directly, stage by stage (no flat matrices), and reports its
+//! answer in the flat layout of [`crate::ocp`]. Stage costs may not couple a state with an
+//! input (no S_k: refused at set-up).
+//!
 //! A variable whose bounds coincide (a failed rotor) is fixed at that value and taken out
 //! of the Newton systems, rather than squeezed between two barriers.
 //!
 //! The third type parameter `NS` is the state size the recursion runs on: `NX`, or
-//! `NX + NU` for rate (slew) bounds, which couple consecutive stages: the state is then
+//! `NX + NU` for rate rows, which couple consecutive stages: the state is then
 //! augmented with the last input, `x̃_k = [x_k; u_{k−1}]` (dynamics `x̃_{k+1} = [A_k x_k +
-//! B_k u_k + b_k; u_k]`), which makes each rate bound a bound on stage k alone whose barrier
-//! couples `u_k` with `x̃_k`. The QP itself keeps its layout; other rows touching two
-//! variables are refused at set-up.
+//! B_k u_k + b_k; u_k]`), which makes each rate row a bound on stage k alone whose barrier
+//! couples `u_k` with `x̃_k`. A problem with rate rows is refused by `NS = NX`.
 //!
 //! Before the interior point runs, an exact active-set step is tried: guess which input
 //! bounds are active (those the warm start sits on; none without one), fix those inputs at
@@ -43,13 +37,8 @@ mod newton;
 
 use nalgebra::{SMatrix, SVector};
 
-use crate::{Qp, QpBackend, QpError, QpResult, QpSettings, QpStatus};
-
-/// Stage layout of the problem: horizon N (NX and NU are the backend's type parameters).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct OcpLayout {
-    pub horizon: usize,
-}
+use crate::ocp::{OcpBackend, OcpPattern, OcpQp};
+use crate::{QpError, QpResult, QpSettings, QpStatus};
 
 /// Which stage variable a QP column is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -60,25 +49,24 @@ enum Var {
     X(usize, usize),
 }
 
-/// Where a Qp value goes.
+/// Where a bound row's bounds are in the [`OcpQp`].
 #[derive(Debug, Clone, Copy)]
-enum Slot {
-    R(usize, usize, usize),
-    Q(usize, usize, usize),
-    /// −A_k[i, j] (the equality stores −A)
-    A(usize, usize, usize),
-    B(usize, usize, usize),
-    /// The coefficient of x_{k+1} in its own row: must be 1.
-    Identity,
+enum Bounds {
+    /// Stage k, input i.
+    Input(usize, usize),
+    /// x_k, bounded state number j (in pattern order).
+    State(usize, usize),
+    /// Rate row of stage k, input i.
+    Rate(usize, usize),
 }
 
-/// The variables a bound row acts on, as slots into the Qp's C values: one, or for a
-/// rate bound `a u_k,i + a' u_{k−1},i` two (the second is then the augmented state).
+/// The variables a bound row acts on: one (coefficient 1), or for a rate row
+/// `u_k,i − u_{k−1},i` two (the second, coefficient −1, is then the augmented state).
 #[derive(Debug, Clone, Copy)]
 struct Row {
     var: Var,
-    slot: usize,
-    second: Option<(Var, usize)>,
+    second: Option<Var>,
+    bounds: Bounds,
 }
 
 /// One side of a bound: `sign · (a v + a₂ v₂) ≤ h` (a₂ = 0 for a single variable).
@@ -170,11 +158,10 @@ pub struct RiccatiBackend<const NX: usize, const NU: usize, const NS: usize = NX
     n: usize,
     settings: QpSettings,
     nstage: usize,
-    p_slots: Vec<Slot>,
-    a_slots: Vec<Slot>,
-    /// Per C row, and its (first) coefficient as last written.
+    /// The structure set up, checked against every update.
+    pattern: OcpPattern,
+    /// Per flat bound row.
     rows: Vec<Row>,
-    coef: Vec<f64>,
     /// Rows whose coinciding bounds fix their input (not in `ineq`).
     fixing: Vec<bool>,
     // Problem data, per stage.
@@ -257,14 +244,15 @@ pub struct RiccatiBackend<const NX: usize, const NU: usize, const NS: usize = NX
 }
 
 impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, NS> {
-    /// Reads the stage structure of `qp` (see the module docs).
+    /// Sets up for problems of `ocp`'s structure and takes its values.
     ///
     /// # Errors
-    /// [`QpError::Structure`] when `qp` is not an optimal-control problem of this layout.
-    pub fn new(qp: &Qp, layout: OcpLayout, settings: &QpSettings) -> Result<Self, QpError> {
-        qp.validate()?;
+    /// [`QpError::Unsupported`] for rate rows with `NS = NX`, a stage cost coupling a state
+    /// with an input, or an `NS` other than `NX` and `NX + NU`; [`QpError::Settings`].
+    pub fn new(ocp: &OcpQp<NX, NU>, settings: &QpSettings) -> Result<Self, QpError> {
         settings.validate()?;
-        let n = layout.horizon;
+        let pattern = ocp.pattern().clone();
+        let n = pattern.horizon;
         let nstage = NX + NU;
         let bad = |what: String| {
             Err(QpError::Unsupported {
@@ -272,46 +260,6 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
                 what,
             })
         };
-        if n == 0 || qp.n != n * nstage || qp.a.nrows != n * NX {
-            return bad(format!(
-                "{} variables and {} equality rows do not fit N = {n}",
-                qp.n, qp.a.nrows
-            ));
-        }
-        let var = |col: usize| -> Var {
-            let (k, i) = (col / nstage, col % nstage);
-            if i < NU {
-                Var::U(k, i)
-            } else {
-                Var::X(k + 1, i - NU)
-            }
-        };
-        let mut p_slots = Vec::with_capacity(qp.p.len());
-        for (&i, &j) in qp.p.rows.iter().zip(&qp.p.cols) {
-            p_slots.push(match (var(i), var(j)) {
-                (Var::U(k, a), Var::U(l, b)) if k == l => Slot::R(k, a, b),
-                (Var::X(k, a), Var::X(l, b)) if k == l => Slot::Q(k, a, b),
-                _ => {
-                    return bad(format!(
-                        "cost entry ({i}, {j}) couples two stages or a state with an input"
-                    ))
-                }
-            });
-        }
-        let mut a_slots = Vec::with_capacity(qp.a.len());
-        for (&row, &col) in qp.a.rows.iter().zip(&qp.a.cols) {
-            let (k, i) = (row / NX, row % NX);
-            a_slots.push(match var(col) {
-                Var::X(l, j) if l == k + 1 && j == i => Slot::Identity,
-                Var::X(l, j) if l == k && k > 0 => Slot::A(k, i, j),
-                Var::U(l, j) if l == k => Slot::B(k, i, j),
-                _ => {
-                    return bad(format!(
-                        "equality entry ({row}, {col}) is not of x_(k+1) = A x_k + B u_k + b"
-                    ))
-                }
-            });
-        }
         let augmented = NS == NX + NU;
         if NS != NX && !augmented {
             return bad(format!(
@@ -319,69 +267,53 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
                 NX + NU
             ));
         }
-        let mut first: Vec<Option<(Var, usize)>> = vec![None; qp.c.nrows];
-        let mut second: Vec<Option<(Var, usize)>> = vec![None; qp.c.nrows];
-        for (slot, (&row, &col)) in qp.c.rows.iter().zip(&qp.c.cols).enumerate() {
-            match (first[row], second[row]) {
-                (None, _) => first[row] = Some((var(col), slot)),
-                (Some(_), None) => second[row] = Some((var(col), slot)),
-                _ => return bad(format!("bound row {row} touches more than two variables")),
-            }
+        if pattern.rate && !augmented {
+            return bad(
+                "a rate bound couples an input across stages: it needs the augmented backend RiccatiBackend<NX, NU, {NX + NU}>".into(),
+            );
         }
-        let mut rows = Vec::with_capacity(qp.c.nrows);
-        for (row, (f, s2)) in first.iter().zip(&second).enumerate() {
-            let Some((v1, slot1)) = *f else {
-                return bad(format!("bound row {row} has no entry"));
-            };
-            let Some((v2, slot2)) = *s2 else {
+        let mut rows = Vec::new();
+        for k in 0..n {
+            for i in 0..NU {
                 rows.push(Row {
-                    var: v1,
-                    slot: slot1,
+                    var: Var::U(k, i),
                     second: None,
+                    bounds: Bounds::Input(k, i),
                 });
-                continue;
-            };
-            // Two entries: the same input in consecutive stages (a rate bound), which the
-            // augmented state x̃_k = [x_k; u_{k−1}] turns into a bound on stage k alone.
-            let rate = match (v1, v2) {
-                (Var::U(k, i), Var::U(l, j)) if i == j && (k == l + 1 || l == k + 1) => {
-                    let ((kc, sc), sp) = if k > l {
-                        ((k, slot1), slot2)
-                    } else {
-                        ((l, slot2), slot1)
-                    };
-                    Some(Row {
-                        var: Var::U(kc, i),
-                        slot: sc,
-                        second: Some((Var::X(kc, NX + i), sp)),
-                    })
-                }
-                _ => None,
-            };
-            match rate {
-                Some(r) if augmented => rows.push(r),
-                Some(_) => {
-                    return bad(format!(
-                        "bound row {row} couples an input across stages: a rate bound needs the augmented backend RiccatiBackend<NX, NU, {{NX + NU}}>"
-                    ))
-                }
-                None => {
-                    return bad(format!(
-                        "bound row {row} couples two variables other than one input in consecutive stages"
-                    ))
+            }
+        }
+        for k in 1..=n {
+            for (j, &state) in pattern.bounded_states.iter().enumerate() {
+                rows.push(Row {
+                    var: Var::X(k, state),
+                    second: None,
+                    bounds: Bounds::State(k, j),
+                });
+            }
+        }
+        if pattern.rate {
+            for k in 0..n {
+                for i in 0..NU {
+                    // k ≥ 1: u_k,i − u_{k−1},i, with u_{k−1} the augmented part of x̃_k.
+                    rows.push(Row {
+                        var: Var::U(k, i),
+                        second: (k > 0).then_some(Var::X(k, NX + i)),
+                        bounds: Bounds::Rate(k, i),
+                    });
                 }
             }
         }
-        let m_max = 2 * qp.c.nrows;
+        let flat_n = n * nstage;
+        let flat_eq = n * NX;
+        let m_rows = rows.len();
+        let m_max = 2 * m_rows;
         let zx = || vec![Vx::<NS>::zeros(); n + 1];
         let zu = || vec![Vx::<NU>::zeros(); n];
         Self {
             n,
             settings: *settings,
             nstage,
-            p_slots,
-            a_slots,
-            coef: vec![0.0; rows.len()],
+            pattern,
             fixing: vec![false; rows.len()],
             rows,
             a: vec![Mx::zeros(); n],
@@ -436,9 +368,9 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             res_e: zx(),
             res_i: Vec::with_capacity(m_max),
             res_c: Vec::with_capacity(m_max),
-            z_out: vec![0.0; qp.n],
-            y_eq: vec![0.0; qp.a.nrows],
-            y_in: vec![0.0; qp.c.nrows],
+            z_out: vec![0.0; flat_n],
+            y_eq: vec![0.0; flat_eq],
+            y_in: vec![0.0; m_rows],
             warm: false,
             max_weight: 0.0,
             best_score: f64::INFINITY,
@@ -449,7 +381,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             best_l: Vec::with_capacity(m_max),
         }
         .with_augmentation()
-        .with_values(qp)
+        .with_values(ocp)
     }
 
     /// The augmented state's copy of the inputs, `x̃_{k+1}[NX + i] = u_k,i`: fixed, so
@@ -477,8 +409,8 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         self.by_active_set
     }
 
-    fn with_values(mut self, qp: &Qp) -> Result<Self, QpError> {
-        self.update(qp)?;
+    fn with_values(mut self, ocp: &OcpQp<NX, NU>) -> Result<Self, QpError> {
+        self.update(ocp)?;
         Ok(self)
     }
 
@@ -522,7 +454,9 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
     }
 }
 
-impl<const NX: usize, const NU: usize, const NS: usize> QpBackend for RiccatiBackend<NX, NU, NS> {
+impl<const NX: usize, const NU: usize, const NS: usize> OcpBackend<NX, NU>
+    for RiccatiBackend<NX, NU, NS>
+{
     fn name(&self) -> &'static str {
         NAME
     }
@@ -531,54 +465,57 @@ impl<const NX: usize, const NU: usize, const NS: usize> QpBackend for RiccatiBac
         true
     }
 
-    fn update(&mut self, qp: &Qp) -> Result<(), QpError> {
-        if qp.p_val.len() != self.p_slots.len()
-            || qp.a_val.len() != self.a_slots.len()
-            || qp.c.len() != qp.c_val.len()
-            || qp.c.nrows != self.rows.len()
-        {
+    fn update(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {
+        if *ocp.pattern() != self.pattern {
             return Err(update_error("structure differs from set-up".into()));
         }
         let n = self.n;
+        let p = &self.pattern;
+        // Q, R symmetric: the upper triangle is read and mirrored.
         for k in 0..n {
             self.r[k] = Mx::zeros();
+            for &(i, j) in &p.r {
+                let v = ocp.stages[k].r[(i, j)];
+                self.r[k][(i, j)] = v;
+                self.r[k][(j, i)] = v;
+            }
         }
         for k in 0..=n {
             self.q[k] = Mx::zeros();
         }
-        for (slot, &v) in self.p_slots.iter().zip(&qp.p_val) {
-            match *slot {
-                Slot::R(k, a, b) => {
-                    self.r[k][(a, b)] = v;
-                    self.r[k][(b, a)] = v;
-                }
-                Slot::Q(k, a, b) => {
-                    self.q[k][(a, b)] = v;
-                    self.q[k][(b, a)] = v;
-                }
-                _ => {}
+        for k in 1..n {
+            for &(i, j) in &p.q {
+                let v = ocp.stages[k].q[(i, j)];
+                self.q[k][(i, j)] = v;
+                self.q[k][(j, i)] = v;
             }
         }
-        for (slot, &v) in self.a_slots.iter().zip(&qp.a_val) {
-            match *slot {
-                Slot::A(k, i, j) => self.a[k][(i, j)] = -v,
-                Slot::B(k, i, j) => self.b[k][(i, j)] = -v,
-                Slot::Identity if v != 1.0 => {
-                    return Err(update_error("x_(k+1) must have coefficient 1".into()))
-                }
-                _ => {}
+        for j in 0..NX {
+            for i in 0..=j {
+                let v = ocp.terminal.q[(i, j)];
+                self.q[n][(i, j)] = v;
+                self.q[n][(j, i)] = v;
             }
         }
         for k in 0..n {
+            let st = &ocp.stages[k];
+            if k > 0 {
+                for &(i, j) in &p.a {
+                    self.a[k][(i, j)] = st.a[(i, j)];
+                }
+            }
+            for &(i, j) in &p.b {
+                self.b[k][(i, j)] = st.b[(i, j)];
+            }
             // The augmented part of x̃ (if any) has no affine term and no linear cost.
-            self.c[k]
-                .fixed_rows_mut::<NX>(0)
-                .copy_from_slice(&qp.b[k * NX..(k + 1) * NX]);
-            let base = k * self.nstage;
-            self.rv[k] = Vx::from_column_slice(&qp.q[base..base + NU]);
-            self.qv[k + 1]
-                .fixed_rows_mut::<NX>(0)
-                .copy_from_slice(&qp.q[base + NU..base + self.nstage]);
+            self.c[k].fixed_rows_mut::<NX>(0).copy_from(&st.c);
+            self.rv[k] = st.rv;
+            let qv = if k + 1 < n {
+                &ocp.stages[k + 1].qv
+            } else {
+                &ocp.terminal.qv
+            };
+            self.qv[k + 1].fixed_rows_mut::<NX>(0).copy_from(qv);
         }
         // Bounds: coinciding bounds on an input fix it; every other finite side is an
         // inequality.
@@ -588,17 +525,21 @@ impl<const NX: usize, const NU: usize, const NS: usize> QpBackend for RiccatiBac
         self.ineq.clear();
         for (row, r) in self.rows.iter().enumerate() {
             let var = r.var;
-            let a = qp.c_val[r.slot];
-            self.coef[row] = a;
+            let a = 1.0;
             let (var2, a2) = match r.second {
-                Some((v, slot)) => (v, qp.c_val[slot]),
+                Some(v) => (v, -1.0),
                 None => (var, 0.0),
             };
-            let (lo, hi) = (qp.lo[row], qp.hi[row]);
-            if a == 0.0 || lo.is_nan() || hi.is_nan() {
+            let (lo, hi) = match r.bounds {
+                Bounds::Input(k, i) => (ocp.stages[k].u_lo[i], ocp.stages[k].u_hi[i]),
+                Bounds::State(k, j) => ocp.state_bounds(k, j),
+                Bounds::Rate(k, i) => ocp.rate_bounds(k, i),
+            };
+            if lo.is_nan() || hi.is_nan() {
                 return Err(update_error(format!("bound row {row} is degenerate")));
             }
-            let zero_width = (hi - lo).abs() <= 1e-12 * (1.0 + hi.abs());
+            let zero_width =
+                lo.is_finite() && hi.is_finite() && (hi - lo).abs() <= 1e-12 * (1.0 + hi.abs());
             self.fixing[row] = false;
             if let (Var::U(stage, i), None, true) = (var, r.second, zero_width) {
                 self.fixed_qp[stage][i] = Some(0.5 * (lo + hi) / a);
@@ -669,7 +610,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> QpBackend for RiccatiBac
         for (row, r) in self.rows.iter().enumerate() {
             if let (Var::U(stage, i), true) = (r.var, self.fixing[row]) {
                 let rest = self.input_stationarity(stage, i) + self.gu[stage][i];
-                self.y_in[row] = -rest / self.coef[row];
+                self.y_in[row] = -rest;
             }
         }
         let objective = self.objective();

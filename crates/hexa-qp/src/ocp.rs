@@ -1,0 +1,501 @@
+//! Optimal-control QPs in stage form, `NX` states and `NU` inputs over horizon N:
+//! ```text
+//! minimise   Σ_{k=0}^{N−1} ( ½ u_kᵀ R_k u_k + r_kᵀ u_k ) + Σ_{k=1}^{N−1} ( ½ x_kᵀ Q_k x_k + q_kᵀ x_k )
+//!            + ½ x_Nᵀ Q_N x_N + q_Nᵀ x_N
+//! subject to x_{k+1} = A_k x_k + B_k u_k + b_k      (x_0 given: A_0 x_0 is part of b_0)
+//!            u_lo,k ≤ u_k ≤ u_hi,k                  (every input; an infinite side is absent)
+//!            x_lo,k ≤ x_k[j] ≤ x_hi,k  for j ∈ J    (k = 1..N, a fixed set J of states)
+//!            du_lo,k ≤ u_k − u_{k−1} ≤ du_hi,k       (optional rate rows; u_{−1} given)
+//! ```
+//! The structure ([`OcpPattern`]: which entries of A_k, B_k, Q_k, R_k exist, which states
+//! are bounded, whether rate rows exist) is fixed when a backend is set up; the values
+//! ([`OcpQp`]'s stages) are overwritten in place before each solve. Q_k, R_k and Q_N are
+//! symmetric and only their upper triangles are read.
+//!
+//! Structure-exploiting backends read the stages directly ([`crate::RiccatiBackend`]);
+//! general sparse backends receive the problem through one flattening ([`Flattened`]), which
+//! fixes the variable and row order every backend reports its answer in:
+//! ```text
+//! z         = [u_0, x_1, u_1, x_2, …, u_{N−1}, x_N]
+//! equality  rows k·NX … (k+1)·NX − 1:  x_{k+1} − A_k x_k − B_k u_k = b_k
+//! bounds    input rows (k-major), then state rows (k = 1..N, J in order), then rate rows
+//! ```
+
+use nalgebra::{SMatrix, SVector};
+
+use crate::{Qp, QpBackend, QpError, QpResult};
+
+/// Which entries of an optimal-control QP exist: the same for every stage.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct OcpPattern {
+    /// Horizon N, stages.
+    pub horizon: usize,
+    /// Entries `(row, col)` of A_k that may be non-zero (read for k ≥ 1).
+    pub a: Vec<(usize, usize)>,
+    /// Entries of B_k that may be non-zero.
+    pub b: Vec<(usize, usize)>,
+    /// Upper-triangle entries `(i, j)`, i ≤ j, of the stage state costs Q_k (k = 1..N−1).
+    pub q: Vec<(usize, usize)>,
+    /// Upper-triangle entries of the input costs R_k.
+    pub r: Vec<(usize, usize)>,
+    /// The states bounded at every stage k = 1..N, in row order.
+    pub bounded_states: Vec<usize>,
+    /// Whether rate rows `u_k − u_{k−1}` exist.
+    pub rate: bool,
+}
+
+impl OcpPattern {
+    /// Entries in range, upper-triangular costs, no entry twice, at least one stage.
+    ///
+    /// # Errors
+    /// [`QpError::Structure`] naming what is wrong.
+    pub fn validate<const NX: usize, const NU: usize>(&self) -> Result<(), QpError> {
+        let bad = |what: String| Err(QpError::Structure { what });
+        if self.horizon == 0 {
+            return bad("an optimal-control QP needs at least one stage".into());
+        }
+        let blocks: [(&str, &[(usize, usize)], usize, usize, bool); 4] = [
+            ("A", &self.a, NX, NX, false),
+            ("B", &self.b, NX, NU, false),
+            ("Q", &self.q, NX, NX, true),
+            ("R", &self.r, NU, NU, true),
+        ];
+        for (name, entries, rows, cols, upper) in blocks {
+            let mut seen = entries.to_vec();
+            seen.sort_unstable();
+            seen.dedup();
+            if seen.len() != entries.len() {
+                return bad(format!("{name} pattern lists an entry twice"));
+            }
+            if let Some(&(i, j)) = entries.iter().find(|&&(i, j)| i >= rows || j >= cols) {
+                return bad(format!(
+                    "{name} entry ({i}, {j}) is outside {rows} x {cols}"
+                ));
+            }
+            if upper && entries.iter().any(|&(i, j)| i > j) {
+                return bad(format!("{name} pattern must list the upper triangle only"));
+            }
+        }
+        let mut seen = self.bounded_states.clone();
+        seen.sort_unstable();
+        seen.dedup();
+        if seen.len() != self.bounded_states.len() || seen.iter().any(|&j| j >= NX) {
+            return bad("bounded states must be distinct state indices".into());
+        }
+        Ok(())
+    }
+}
+
+/// One stage's values. Stage k holds the dynamics from x_k to x_{k+1}, the cost and
+/// bounds of u_k, the cost and state bounds of x_k (unused at k = 0: x_0 is data) and the
+/// rate row of u_k.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OcpStage<const NX: usize, const NU: usize> {
+    /// A_k (unused at k = 0).
+    pub a: SMatrix<f64, NX, NX>,
+    /// B_k.
+    pub b: SMatrix<f64, NX, NU>,
+    /// b_k, the affine term (at k = 0 it includes A_0 x_0).
+    pub c: SVector<f64, NX>,
+    /// Q_k (upper triangle read; unused at k = 0).
+    pub q: SMatrix<f64, NX, NX>,
+    /// q_k (unused at k = 0).
+    pub qv: SVector<f64, NX>,
+    /// R_k (upper triangle read).
+    pub r: SMatrix<f64, NU, NU>,
+    /// r_k.
+    pub rv: SVector<f64, NU>,
+    /// Input bounds.
+    pub u_lo: SVector<f64, NU>,
+    /// Input bounds.
+    pub u_hi: SVector<f64, NU>,
+    /// Bounds of the bounded states of x_k, in [`OcpPattern::bounded_states`] order
+    /// (entries past that list unused; unused at k = 0).
+    pub x_lo: SVector<f64, NX>,
+    /// As `x_lo`.
+    pub x_hi: SVector<f64, NX>,
+    /// Rate bounds of `u_k − u_{k−1}` (with `u_{−1}` = [`OcpQp::u_prev`]).
+    pub du_lo: SVector<f64, NU>,
+    /// As `du_lo`.
+    pub du_hi: SVector<f64, NU>,
+}
+
+impl<const NX: usize, const NU: usize> Default for OcpStage<NX, NU> {
+    fn default() -> Self {
+        let inf = SVector::repeat(f64::INFINITY);
+        Self {
+            a: SMatrix::zeros(),
+            b: SMatrix::zeros(),
+            c: SVector::zeros(),
+            q: SMatrix::zeros(),
+            qv: SVector::zeros(),
+            r: SMatrix::zeros(),
+            rv: SVector::zeros(),
+            u_lo: -inf,
+            u_hi: inf,
+            x_lo: SVector::repeat(f64::NEG_INFINITY),
+            x_hi: SVector::repeat(f64::INFINITY),
+            du_lo: SVector::repeat(f64::NEG_INFINITY),
+            du_hi: SVector::repeat(f64::INFINITY),
+        }
+    }
+}
+
+/// The terminal cost and state bounds of x_N.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OcpTerminal<const NX: usize> {
+    /// Q_N, dense (upper triangle read).
+    pub q: SMatrix<f64, NX, NX>,
+    /// q_N.
+    pub qv: SVector<f64, NX>,
+    /// Bounds of the bounded states of x_N, as [`OcpStage::x_lo`].
+    pub x_lo: SVector<f64, NX>,
+    /// As `x_lo`.
+    pub x_hi: SVector<f64, NX>,
+}
+
+/// An optimal-control QP: its structure and its current values. See the module docs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OcpQp<const NX: usize, const NU: usize> {
+    pattern: OcpPattern,
+    /// Per stage k = 0..N−1.
+    pub stages: Vec<OcpStage<NX, NU>>,
+    /// The terminal stage.
+    pub terminal: OcpTerminal<NX>,
+    /// u_{−1}, the input before the horizon (for the first rate row).
+    pub u_prev: SVector<f64, NU>,
+}
+
+impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
+    /// A problem of this structure with every value zero and every bound absent.
+    ///
+    /// # Errors
+    /// As [`OcpPattern::validate`].
+    pub fn new(pattern: OcpPattern) -> Result<Self, QpError> {
+        pattern.validate::<NX, NU>()?;
+        Ok(Self {
+            stages: vec![OcpStage::default(); pattern.horizon],
+            terminal: OcpTerminal {
+                q: SMatrix::zeros(),
+                qv: SVector::zeros(),
+                x_lo: SVector::repeat(f64::NEG_INFINITY),
+                x_hi: SVector::repeat(f64::INFINITY),
+            },
+            u_prev: SVector::zeros(),
+            pattern,
+        })
+    }
+
+    /// The structure.
+    #[must_use]
+    pub fn pattern(&self) -> &OcpPattern {
+        &self.pattern
+    }
+
+    /// Horizon N.
+    #[must_use]
+    pub fn horizon(&self) -> usize {
+        self.pattern.horizon
+    }
+
+    /// Variables per stage in the flat layout (`NU + NX`).
+    pub const STAGE: usize = NX + NU;
+
+    /// Column of u_k in the flat layout.
+    #[must_use]
+    pub fn u_col(k: usize) -> usize {
+        k * Self::STAGE
+    }
+
+    /// Column of x_k (k ≥ 1) in the flat layout.
+    #[must_use]
+    pub fn x_col(k: usize) -> usize {
+        (k - 1) * Self::STAGE + NU
+    }
+
+    /// First flat bound row of the state bounds, and of the rate rows.
+    #[must_use]
+    pub fn row_offsets(&self) -> (usize, usize) {
+        let n = self.horizon();
+        let state = n * NU;
+        (state, state + n * self.pattern.bounded_states.len())
+    }
+
+    /// Bounds of x_k's bounded state number `j` (in pattern order), k = 1..N.
+    #[must_use]
+    pub fn state_bounds(&self, k: usize, j: usize) -> (f64, f64) {
+        if k == self.horizon() {
+            (self.terminal.x_lo[j], self.terminal.x_hi[j])
+        } else {
+            (self.stages[k].x_lo[j], self.stages[k].x_hi[j])
+        }
+    }
+
+    /// Bounds of rate row (k, i) as a bound on the row's terms: on `u_0,i` alone at k = 0
+    /// (shifted by u_{−1}), on `u_k,i − u_{k−1},i` after.
+    #[must_use]
+    pub fn rate_bounds(&self, k: usize, i: usize) -> (f64, f64) {
+        let s = &self.stages[k];
+        if k == 0 {
+            (s.du_lo[i] + self.u_prev[i], s.du_hi[i] + self.u_prev[i])
+        } else {
+            (s.du_lo[i], s.du_hi[i])
+        }
+    }
+
+    /// The flat sparse form of this problem (structure and values), as the module docs
+    /// lay it out. Allocates; [`Flattened`] keeps one and rewrites its values in place.
+    #[must_use]
+    pub fn flatten(&self) -> Qp {
+        let mut qp = self.flat_structure();
+        self.write_values(&mut qp);
+        qp
+    }
+
+    /// The flat structure, values zero.
+    fn flat_structure(&self) -> Qp {
+        let p = &self.pattern;
+        let n = p.horizon;
+        let (state_row, rate_row) = self.row_offsets();
+        let m_in = rate_row + if p.rate { n * NU } else { 0 };
+        let mut qp = Qp::new(n * Self::STAGE, n * NX, m_in);
+        let push = |t: &mut crate::Triplets, vals: &mut Vec<f64>, r: usize, c: usize| {
+            t.push(r, c);
+            vals.push(0.0);
+        };
+        for k in 0..n {
+            for i in 0..NX {
+                qp.a.push(k * NX + i, Self::x_col(k + 1) + i);
+                qp.a_val.push(1.0);
+            }
+            if k > 0 {
+                for &(i, c) in &p.a {
+                    push(&mut qp.a, &mut qp.a_val, k * NX + i, Self::x_col(k) + c);
+                }
+            }
+            for &(i, c) in &p.b {
+                push(&mut qp.a, &mut qp.a_val, k * NX + i, Self::u_col(k) + c);
+            }
+        }
+        for k in 0..n {
+            for &(i, j) in &p.r {
+                push(
+                    &mut qp.p,
+                    &mut qp.p_val,
+                    Self::u_col(k) + i,
+                    Self::u_col(k) + j,
+                );
+            }
+            if k + 1 < n {
+                for &(i, j) in &p.q {
+                    let c = Self::x_col(k + 1);
+                    push(&mut qp.p, &mut qp.p_val, c + i, c + j);
+                }
+            }
+        }
+        let c = Self::x_col(n);
+        for j in 0..NX {
+            for i in 0..=j {
+                push(&mut qp.p, &mut qp.p_val, c + i, c + j);
+            }
+        }
+        for k in 0..n {
+            for i in 0..NU {
+                qp.c.push(k * NU + i, Self::u_col(k) + i);
+                qp.c_val.push(1.0);
+            }
+        }
+        let mut row = state_row;
+        for k in 1..=n {
+            for &j in &p.bounded_states {
+                qp.c.push(row, Self::x_col(k) + j);
+                qp.c_val.push(1.0);
+                row += 1;
+            }
+        }
+        if p.rate {
+            for k in 0..n {
+                for i in 0..NU {
+                    qp.c.push(row, Self::u_col(k) + i);
+                    qp.c_val.push(1.0);
+                    if k > 0 {
+                        qp.c.push(row, Self::u_col(k - 1) + i);
+                        qp.c_val.push(-1.0);
+                    }
+                    row += 1;
+                }
+            }
+        }
+        qp
+    }
+
+    /// Overwrites the values of `qp` (built by [`OcpQp::flatten`] from a problem of the
+    /// same structure) with this problem's, allocating nothing.
+    pub fn write_values(&self, qp: &mut Qp) {
+        let p = &self.pattern;
+        let n = p.horizon;
+        let mut s = 0;
+        for k in 0..n {
+            let st = &self.stages[k];
+            s += NX; // the identity on x_{k+1}
+            if k > 0 {
+                for &(i, c) in &p.a {
+                    qp.a_val[s] = -st.a[(i, c)];
+                    s += 1;
+                }
+            }
+            for &(i, c) in &p.b {
+                qp.a_val[s] = -st.b[(i, c)];
+                s += 1;
+            }
+            qp.b[k * NX..(k + 1) * NX].copy_from_slice(st.c.as_slice());
+        }
+        let mut s = 0;
+        for k in 0..n {
+            for &(i, j) in &p.r {
+                qp.p_val[s] = self.stages[k].r[(i, j)];
+                s += 1;
+            }
+            if k + 1 < n {
+                for &(i, j) in &p.q {
+                    qp.p_val[s] = self.stages[k + 1].q[(i, j)];
+                    s += 1;
+                }
+            }
+        }
+        for j in 0..NX {
+            for i in 0..=j {
+                qp.p_val[s] = self.terminal.q[(i, j)];
+                s += 1;
+            }
+        }
+        for k in 0..n {
+            let u = Self::u_col(k);
+            qp.q[u..u + NU].copy_from_slice(self.stages[k].rv.as_slice());
+            let x = Self::x_col(k + 1);
+            let qv = if k + 1 < n {
+                &self.stages[k + 1].qv
+            } else {
+                &self.terminal.qv
+            };
+            qp.q[x..x + NX].copy_from_slice(qv.as_slice());
+            for i in 0..NU {
+                qp.lo[k * NU + i] = self.stages[k].u_lo[i];
+                qp.hi[k * NU + i] = self.stages[k].u_hi[i];
+            }
+        }
+        let (mut row, _) = self.row_offsets();
+        for k in 1..=n {
+            for j in 0..p.bounded_states.len() {
+                (qp.lo[row], qp.hi[row]) = self.state_bounds(k, j);
+                row += 1;
+            }
+        }
+        if p.rate {
+            for k in 0..n {
+                for i in 0..NU {
+                    (qp.lo[row], qp.hi[row]) = self.rate_bounds(k, i);
+                    row += 1;
+                }
+            }
+        }
+    }
+}
+
+/// A solver of optimal-control QPs: structure fixed at set-up, values overwritten per
+/// solve, status as a value, answers in the flat layout of the module docs.
+/// Implementations must not allocate in `update` or `solve` beyond what an underlying
+/// solver does itself.
+pub trait OcpBackend<const NX: usize, const NU: usize> {
+    /// Name as on the command line.
+    fn name(&self) -> &'static str;
+    /// Copies the values of `ocp` (same structure as at set-up) into the backend.
+    ///
+    /// # Errors
+    /// [`QpError::Update`] if the structure differs or a value that must stay finite is not.
+    fn update(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError>;
+    /// Whether [`OcpBackend::warm_start`] does anything.
+    fn uses_warm_start(&self) -> bool {
+        false
+    }
+    /// Hints a primal starting point in the flat layout.
+    fn warm_start(&mut self, _z: &[f64]) {}
+    /// Solves with the current values.
+    fn solve(&mut self) -> QpResult<'_>;
+}
+
+/// A general sparse [`QpBackend`] solving optimal-control QPs through their flat form:
+/// the flat structure is built once, each update rewrites its values in place.
+pub struct Flattened<B: QpBackend> {
+    qp: Qp,
+    backend: B,
+}
+
+impl<B: QpBackend> Flattened<B> {
+    /// Flattens `ocp` and builds the backend from the flat problem with `make`.
+    ///
+    /// # Errors
+    /// Whatever `make` returns.
+    pub fn new<const NX: usize, const NU: usize>(
+        ocp: &OcpQp<NX, NU>,
+        make: impl FnOnce(&Qp) -> Result<B, QpError>,
+    ) -> Result<Self, QpError> {
+        let qp = ocp.flatten();
+        let backend = make(&qp)?;
+        Ok(Self { qp, backend })
+    }
+
+    /// The flat problem as last written.
+    #[must_use]
+    pub fn qp(&self) -> &Qp {
+        &self.qp
+    }
+
+    /// The wrapped backend.
+    #[must_use]
+    pub fn backend(&self) -> &B {
+        &self.backend
+    }
+}
+
+impl<B: QpBackend, const NX: usize, const NU: usize> OcpBackend<NX, NU> for Flattened<B> {
+    fn name(&self) -> &'static str {
+        self.backend.name()
+    }
+
+    fn update(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {
+        if ocp.flat_len() != (self.qp.p_val.len(), self.qp.a_val.len(), self.qp.lo.len()) {
+            return Err(QpError::Update {
+                backend: self.backend.name(),
+                what: "structure differs from set-up".into(),
+            });
+        }
+        ocp.write_values(&mut self.qp);
+        self.backend.update(&self.qp)
+    }
+
+    fn uses_warm_start(&self) -> bool {
+        self.backend.uses_warm_start()
+    }
+
+    fn warm_start(&mut self, z: &[f64]) {
+        self.backend.warm_start(z);
+    }
+
+    fn solve(&mut self) -> QpResult<'_> {
+        self.backend.solve()
+    }
+}
+
+impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
+    /// Sizes of the flat form: P entries, A entries, bound rows.
+    fn flat_len(&self) -> (usize, usize, usize) {
+        let p = &self.pattern;
+        let n = p.horizon;
+        let pn = NX * (NX + 1) / 2;
+        let p_len = n * p.r.len() + (n - 1) * p.q.len() + pn;
+        let a_len = n * NX + (n - 1) * p.a.len() + n * p.b.len();
+        let (_, rate_row) = self.row_offsets();
+        (p_len, a_len, rate_row + if p.rate { n * NU } else { 0 })
+    }
+}
