@@ -40,7 +40,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             // One Newton step from a point with the fixed values and the dynamics
             // satisfied solves the equality-constrained problem exactly.
             for k in 0..n {
-                self.u[k] = Vx::from_fn(|i, _| self.fixed[k][i].unwrap_or(0.0));
+                self.it.u[k] = Vx::from_fn(|i, _| self.fixed[k][i].unwrap_or(0.0));
             }
             self.start_from_inputs();
             self.residuals();
@@ -49,17 +49,22 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             }
             self.solve_step();
             for k in 0..n {
-                self.u[k] += self.du[k];
-                self.x[k + 1] += self.dx[k + 1];
-                self.y[k] += self.dy[k];
+                self.it.u[k] += self.step.u[k];
+                self.it.x[k + 1] += self.step.x[k + 1];
+                self.it.y[k] += self.step.y[k];
             }
-            let (rd, re, _, _, dual_scale) = self.residuals();
+            let Norms {
+                dual: rd,
+                equality: re,
+                dual_scale,
+                ..
+            } = self.residuals();
             if !(rd <= tol * (1.0 + dual_scale) && re <= tol * scale) {
                 break;
             }
             let (mut changed, mut hopeless) = (false, false);
             for (j, e) in ineq.iter().enumerate() {
-                let violated = e.lhs(&self.u, &self.x) - e.h > tol * scale;
+                let violated = e.lhs(&self.it.u, &self.it.x) - e.h > tol * scale;
                 match (e.var, self.guess[j]) {
                     // Rate bounds and state bounds cannot be fixed here: the interior
                     // point's job.
@@ -67,7 +72,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
                     (Var::U(k, i), true) => {
                         // A guessed row holds with equality by construction; anything
                         // else is a conflict no guess can mend.
-                        hopeless |= (e.lhs(&self.u, &self.x) - e.h).abs() > tol * scale;
+                        hopeless |= (e.lhs(&self.it.u, &self.it.x) - e.h).abs() > tol * scale;
                         if -self.input_stationarity(k, i) / e.g < -tol * (1.0 + dual_scale) {
                             self.guess[j] = false;
                             changed = true;
@@ -94,11 +99,13 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         }
         self.ineq = ineq;
         let attempts = accepted?;
-        self.s.clear();
-        self.lam.clear();
+        self.it.s.clear();
+        self.it.lam.clear();
         for (j, e) in self.ineq.iter().enumerate() {
-            self.s.push((e.h - e.lhs(&self.u, &self.x)).max(0.0));
-            self.lam.push(match (e.var, self.guess[j]) {
+            self.it
+                .s
+                .push((e.h - e.lhs(&self.it.u, &self.it.x)).max(0.0));
+            self.it.lam.push(match (e.var, self.guess[j]) {
                 (Var::U(k, i), true) => (-self.input_stationarity(k, i) / e.g).max(0.0),
                 _ => 0.0,
             });

@@ -9,7 +9,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
     pub(super) fn initialise(&mut self) {
         let n = self.n;
         for k in 0..n {
-            self.u[k] = if self.warm {
+            self.it.u[k] = if self.warm {
                 self.warm_u[k]
             } else {
                 Vx::zeros()
@@ -18,31 +18,31 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         for k in 0..n {
             for i in 0..NU {
                 if let Some(v) = self.fixed[k][i] {
-                    self.u[k][i] = v;
+                    self.it.u[k][i] = v;
                 }
             }
         }
         // Make the dynamics hold exactly.
         self.start_from_inputs();
-        self.s.clear();
-        self.lam.clear();
+        self.it.s.clear();
+        self.it.lam.clear();
         for e in &self.ineq {
-            let slack = e.h - e.lhs(&self.u, &self.x);
-            self.s.push(slack.max(1.0));
-            self.lam.push(1.0);
+            let slack = e.h - e.lhs(&self.it.u, &self.it.x);
+            self.it.s.push(slack.max(1.0));
+            self.it.lam.push(1.0);
         }
         let m = self.ineq.len();
         for v in [
-            &mut self.ds,
-            &mut self.dlam,
+            &mut self.step.s,
+            &mut self.step.lam,
             &mut self.ds_aff,
             &mut self.dlam_aff,
-            &mut self.ri,
-            &mut self.rc,
-            &mut self.step_s,
-            &mut self.step_l,
-            &mut self.res_i,
-            &mut self.res_c,
+            &mut self.rhs.i,
+            &mut self.rhs.c,
+            &mut self.saved.s,
+            &mut self.saved.lam,
+            &mut self.refine_rhs.i,
+            &mut self.refine_rhs.c,
         ] {
             v.clear();
             v.resize(m, 0.0);
@@ -59,7 +59,13 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         let mut status = QpStatus::MaxIterations;
         let mut iterations = self.settings.max_iter;
         for it in 0..self.settings.max_iter {
-            let (rd, re, ri, mu, dual_scale) = self.residuals();
+            let Norms {
+                dual: rd,
+                equality: re,
+                inequality: ri,
+                mu,
+                dual_scale,
+            } = self.residuals();
             if ![rd, re, ri, mu].iter().all(|v| v.is_finite()) {
                 (status, iterations) = (QpStatus::NumericalError, it);
                 break;
@@ -84,18 +90,19 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             }
             // Predictor (affine scaling).
             for j in 0..self.ineq.len() {
-                self.rc[j] = self.s[j] * self.lam[j];
+                self.rhs.c[j] = self.it.s[j] * self.it.lam[j];
             }
             // Refinement pays only once barrier weights are large enough to cost accuracy.
-            let refine = self.max_weight > 1e6;
+            let refine = self.fact.max_weight > 1e6;
             self.solve_step();
             if refine {
                 self.refine();
             }
-            let a_aff = Self::max_step(&self.s, &self.ds, &self.lam, &self.dlam, 1.0);
+            let a_aff = Self::max_step(&self.it.s, &self.step.s, &self.it.lam, &self.step.lam, 1.0);
             let mut mu_aff = 0.0;
             for j in 0..self.ineq.len() {
-                mu_aff += (self.s[j] + a_aff * self.ds[j]) * (self.lam[j] + a_aff * self.dlam[j]);
+                mu_aff += (self.it.s[j] + a_aff * self.step.s[j])
+                    * (self.it.lam[j] + a_aff * self.step.lam[j]);
             }
             mu_aff /= m;
             let sigma = if mu > 0.0 {
@@ -103,26 +110,32 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             } else {
                 0.0
             };
-            self.ds_aff.copy_from_slice(&self.ds);
-            self.dlam_aff.copy_from_slice(&self.dlam);
+            self.ds_aff.copy_from_slice(&self.step.s);
+            self.dlam_aff.copy_from_slice(&self.step.lam);
             // Corrector.
             for j in 0..self.ineq.len() {
-                self.rc[j] =
-                    self.s[j] * self.lam[j] + self.ds_aff[j] * self.dlam_aff[j] - sigma * mu;
+                self.rhs.c[j] =
+                    self.it.s[j] * self.it.lam[j] + self.ds_aff[j] * self.dlam_aff[j] - sigma * mu;
             }
             self.solve_step();
             if refine {
                 self.refine();
             }
-            let alpha = Self::max_step(&self.s, &self.ds, &self.lam, &self.dlam, 0.995);
+            let alpha = Self::max_step(
+                &self.it.s,
+                &self.step.s,
+                &self.it.lam,
+                &self.step.lam,
+                0.995,
+            );
             for k in 0..self.n {
-                self.u[k] += self.du[k] * alpha;
-                self.x[k + 1] += self.dx[k + 1] * alpha;
-                self.y[k] += self.dy[k] * alpha;
+                self.it.u[k] += self.step.u[k] * alpha;
+                self.it.x[k + 1] += self.step.x[k + 1] * alpha;
+                self.it.y[k] += self.step.y[k] * alpha;
             }
             for j in 0..self.ineq.len() {
-                self.s[j] += alpha * self.ds[j];
-                self.lam[j] += alpha * self.dlam[j];
+                self.it.s[j] += alpha * self.step.s[j];
+                self.it.lam[j] += alpha * self.step.lam[j];
             }
             if alpha < 1e-10 {
                 (status, iterations) = (QpStatus::NumericalError, it + 1);
@@ -138,20 +151,20 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
 
     pub(super) fn save_best(&mut self, score: f64) {
         self.best_score = score;
-        self.best_u.copy_from_slice(&self.u);
-        self.best_x.copy_from_slice(&self.x);
-        self.best_y.copy_from_slice(&self.y);
-        self.best_s.clear();
-        self.best_s.extend_from_slice(&self.s);
-        self.best_l.clear();
-        self.best_l.extend_from_slice(&self.lam);
+        self.best.u.copy_from_slice(&self.it.u);
+        self.best.x.copy_from_slice(&self.it.x);
+        self.best.y.copy_from_slice(&self.it.y);
+        self.best.s.clear();
+        self.best.s.extend_from_slice(&self.it.s);
+        self.best.lam.clear();
+        self.best.lam.extend_from_slice(&self.it.lam);
     }
 
     pub(super) fn restore_best(&mut self) {
-        self.u.copy_from_slice(&self.best_u);
-        self.x.copy_from_slice(&self.best_x);
-        self.y.copy_from_slice(&self.best_y);
-        self.s.copy_from_slice(&self.best_s);
-        self.lam.copy_from_slice(&self.best_l);
+        self.it.u.copy_from_slice(&self.best.u);
+        self.it.x.copy_from_slice(&self.best.x);
+        self.it.y.copy_from_slice(&self.best.y);
+        self.it.s.copy_from_slice(&self.best.s);
+        self.it.lam.copy_from_slice(&self.best.lam);
     }
 }

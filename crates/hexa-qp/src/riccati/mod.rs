@@ -164,14 +164,7 @@ pub struct RiccatiBackend<const NX: usize, const NU: usize, const NS: usize = NX
     rows: Vec<Row>,
     /// Rows whose coinciding bounds fix their input (not in `ineq`).
     fixing: Vec<bool>,
-    // Problem data, per stage.
-    a: Vec<Mx<NS, NS>>,
-    b: Vec<Mx<NS, NU>>,
-    c: Vec<Vx<NS>>,
-    q: Vec<Mx<NS, NS>>,
-    r: Vec<Mx<NU, NU>>,
-    qv: Vec<Vx<NS>>,
-    rv: Vec<Vx<NU>>,
+    data: StageData<NU, NS>,
     ineq: Vec<Ineq>,
     /// Fixed inputs and their values: those the QP fixes (coinciding bounds, `fixed_qp`)
     /// and, during the active-set step, those guessed at a bound.
@@ -184,63 +177,147 @@ pub struct RiccatiBackend<const NX: usize, const NU: usize, const NS: usize = NX
     by_active_set: bool,
     /// The inputs of the warm start, if one was given for this solve.
     warm_u: Vec<Vx<NU>>,
-    // Iterate.
-    u: Vec<Vx<NU>>,
-    x: Vec<Vx<NS>>,
-    y: Vec<Vx<NS>>,
-    s: Vec<f64>,
-    lam: Vec<f64>,
-    // Newton work.
-    du: Vec<Vx<NU>>,
-    dx: Vec<Vx<NS>>,
-    dy: Vec<Vx<NS>>,
-    ds: Vec<f64>,
-    dlam: Vec<f64>,
+    /// The current iterate, the Newton step, the step kept while refining it, and the
+    /// best interior-point iterate so far (with its score, see `interior_point`).
+    it: Point<NU, NS>,
+    step: Point<NU, NS>,
+    saved: Point<NU, NS>,
+    best: Point<NU, NS>,
+    best_score: f64,
+    /// The predictor's slack and multiplier steps, for the corrector.
     ds_aff: Vec<f64>,
     dlam_aff: Vec<f64>,
-    rd_u: Vec<Vx<NU>>,
-    rd_x: Vec<Vx<NS>>,
-    re: Vec<Vx<NS>>,
-    ri: Vec<f64>,
-    rc: Vec<f64>,
+    /// The Newton system's right-hand side (the residuals at the iterate), and the
+    /// residuals a refinement leaves, swapped in as right-hand sides.
+    rhs: Residuals<NU, NS>,
+    refine_rhs: Residuals<NU, NS>,
+    /// Scratch gradients, per stage.
     gu: Vec<Vx<NU>>,
     gx: Vec<Vx<NS>>,
-    wu: Vec<Vx<NU>>,
-    wx: Vec<Vx<NS>>,
-    pm: Vec<Mx<NS, NS>>,
-    pv: Vec<Vx<NS>>,
-    kk: Vec<Mx<NU, NS>>,
-    kv: Vec<Vx<NU>>,
-    hchol: Vec<Mx<NU, NU>>,
-    gux: Vec<Mx<NU, NS>>,
-    /// Barrier coupling of u_k with x̃_k from rate bounds.
-    cross: Vec<Mx<NU, NS>>,
-    // Iterative refinement: the step before correction, and the residuals of the Newton
-    // system it leaves, swapped in as right-hand sides.
-    step_u: Vec<Vx<NU>>,
-    step_x: Vec<Vx<NS>>,
-    step_y: Vec<Vx<NS>>,
-    step_s: Vec<f64>,
-    step_l: Vec<f64>,
-    res_u: Vec<Vx<NU>>,
-    res_x: Vec<Vx<NS>>,
-    res_e: Vec<Vx<NS>>,
-    res_i: Vec<f64>,
-    res_c: Vec<f64>,
+    fact: Factorisation<NU, NS>,
     // Output in Qp order.
     z_out: Vec<f64>,
     y_eq: Vec<f64>,
     y_in: Vec<f64>,
     warm: bool,
-    /// Largest barrier weight λ/s of the current factorisation.
+}
+
+/// The problem's data per stage, at the recursion's state size `NS`: dynamics
+/// `x̃_{k+1} = a_k x̃_k + b_k u_k + c_k`, costs `½ x̃ᵀ q x̃ + qvᵀ x̃` (stages 1..N) and
+/// `½ uᵀ r u + rvᵀ u`.
+struct StageData<const NU: usize, const NS: usize> {
+    a: Vec<Mx<NS, NS>>,
+    b: Vec<Mx<NS, NU>>,
+    c: Vec<Vx<NS>>,
+    q: Vec<Mx<NS, NS>>,
+    r: Vec<Mx<NU, NU>>,
+    qv: Vec<Vx<NS>>,
+    rv: Vec<Vx<NU>>,
+}
+
+impl<const NU: usize, const NS: usize> StageData<NU, NS> {
+    fn new(n: usize) -> Self {
+        Self {
+            a: vec![Mx::zeros(); n],
+            b: vec![Mx::zeros(); n],
+            c: vec![Vx::zeros(); n],
+            q: vec![Mx::zeros(); n + 1],
+            r: vec![Mx::zeros(); n],
+            qv: vec![Vx::zeros(); n + 1],
+            rv: vec![Vx::zeros(); n],
+        }
+    }
+}
+
+/// A primal-dual point, stage by stage: inputs u_0..u_{N−1}, states x_0..x_N, equality
+/// multipliers y_0..y_N, and per inequality its slack and multiplier. One type serves the
+/// iterate, the Newton step, the step kept while refining, and the best iterate.
+#[derive(Clone)]
+struct Point<const NU: usize, const NS: usize> {
+    u: Vec<Vx<NU>>,
+    x: Vec<Vx<NS>>,
+    y: Vec<Vx<NS>>,
+    s: Vec<f64>,
+    lam: Vec<f64>,
+}
+
+impl<const NU: usize, const NS: usize> Point<NU, NS> {
+    fn new(n: usize, m_max: usize) -> Self {
+        Self {
+            u: vec![Vx::zeros(); n],
+            x: vec![Vx::zeros(); n + 1],
+            y: vec![Vx::zeros(); n + 1],
+            s: Vec::with_capacity(m_max),
+            lam: Vec::with_capacity(m_max),
+        }
+    }
+}
+
+/// Residuals of the KKT conditions, or a right-hand side of the Newton system: dual
+/// (inputs, states), dynamics, inequalities, complementarity.
+struct Residuals<const NU: usize, const NS: usize> {
+    d_u: Vec<Vx<NU>>,
+    d_x: Vec<Vx<NS>>,
+    e: Vec<Vx<NS>>,
+    i: Vec<f64>,
+    c: Vec<f64>,
+}
+
+impl<const NU: usize, const NS: usize> Residuals<NU, NS> {
+    fn new(n: usize, m_max: usize) -> Self {
+        Self {
+            d_u: vec![Vx::zeros(); n],
+            d_x: vec![Vx::zeros(); n + 1],
+            e: vec![Vx::zeros(); n + 1],
+            i: Vec::with_capacity(m_max),
+            c: Vec::with_capacity(m_max),
+        }
+    }
+}
+
+/// The Riccati recursion's workspace: the barrier weights on the diagonal (and the
+/// input–state coupling that rate bounds add), the value function `½ x̃ᵀ p x̃ + pvᵀ x̃` per
+/// stage, the feedback `u = k x̃ + kv`, and the Cholesky factor of each input Hessian.
+struct Factorisation<const NU: usize, const NS: usize> {
+    wu: Vec<Vx<NU>>,
+    wx: Vec<Vx<NS>>,
+    cross: Vec<Mx<NU, NS>>,
+    p: Vec<Mx<NS, NS>>,
+    pv: Vec<Vx<NS>>,
+    k: Vec<Mx<NU, NS>>,
+    kv: Vec<Vx<NU>>,
+    hchol: Vec<Mx<NU, NU>>,
+    gux: Vec<Mx<NU, NS>>,
+    /// Largest barrier weight λ/s.
     max_weight: f64,
-    // The best interior-point iterate so far and its score (see `interior_point`).
-    best_score: f64,
-    best_u: Vec<Vx<NU>>,
-    best_x: Vec<Vx<NS>>,
-    best_y: Vec<Vx<NS>>,
-    best_s: Vec<f64>,
-    best_l: Vec<f64>,
+}
+
+impl<const NU: usize, const NS: usize> Factorisation<NU, NS> {
+    fn new(n: usize) -> Self {
+        Self {
+            wu: vec![Vx::zeros(); n],
+            wx: vec![Vx::zeros(); n + 1],
+            cross: vec![Mx::zeros(); n],
+            p: vec![Mx::zeros(); n + 1],
+            pv: vec![Vx::zeros(); n + 1],
+            k: vec![Mx::zeros(); n],
+            kv: vec![Vx::zeros(); n],
+            hchol: vec![Mx::zeros(); n],
+            gux: vec![Mx::zeros(); n],
+            max_weight: 0.0,
+        }
+    }
+}
+
+/// The sizes of the residuals at an iterate (∞-norms), and of the terms the dual one
+/// sums, to judge it relatively.
+#[derive(Debug, Clone, Copy)]
+struct Norms {
+    dual: f64,
+    equality: f64,
+    inequality: f64,
+    mu: f64,
+    dual_scale: f64,
 }
 
 impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, NS> {
@@ -316,13 +393,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             pattern,
             fixing: vec![false; rows.len()],
             rows,
-            a: vec![Mx::zeros(); n],
-            b: vec![Mx::zeros(); n],
-            c: vec![Vx::zeros(); n],
-            q: vec![Mx::zeros(); n + 1],
-            r: vec![Mx::zeros(); n],
-            qv: zx(),
-            rv: zu(),
+            data: StageData::new(n),
             ineq: Vec::with_capacity(m_max),
             fixed: vec![[None; NU]; n],
             fixed_qp: vec![[None; NU]; n],
@@ -330,55 +401,22 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             guess_attempts: 3,
             by_active_set: false,
             warm_u: zu(),
-            u: zu(),
-            x: zx(),
-            y: zx(),
-            s: Vec::with_capacity(m_max),
-            lam: Vec::with_capacity(m_max),
-            du: zu(),
-            dx: zx(),
-            dy: zx(),
-            ds: Vec::with_capacity(m_max),
-            dlam: Vec::with_capacity(m_max),
+            it: Point::new(n, m_max),
+            step: Point::new(n, m_max),
+            saved: Point::new(n, m_max),
+            best: Point::new(n, m_max),
+            best_score: f64::INFINITY,
             ds_aff: Vec::with_capacity(m_max),
             dlam_aff: Vec::with_capacity(m_max),
-            rd_u: zu(),
-            rd_x: zx(),
-            re: zx(),
-            ri: Vec::with_capacity(m_max),
-            rc: Vec::with_capacity(m_max),
+            rhs: Residuals::new(n, m_max),
+            refine_rhs: Residuals::new(n, m_max),
             gu: zu(),
             gx: zx(),
-            wu: zu(),
-            wx: zx(),
-            pm: vec![Mx::zeros(); n + 1],
-            pv: zx(),
-            kk: vec![Mx::zeros(); n],
-            kv: zu(),
-            hchol: vec![Mx::zeros(); n],
-            gux: vec![Mx::zeros(); n],
-            cross: vec![Mx::zeros(); n],
-            step_u: zu(),
-            step_x: zx(),
-            step_y: zx(),
-            step_s: Vec::with_capacity(m_max),
-            step_l: Vec::with_capacity(m_max),
-            res_u: zu(),
-            res_x: zx(),
-            res_e: zx(),
-            res_i: Vec::with_capacity(m_max),
-            res_c: Vec::with_capacity(m_max),
+            fact: Factorisation::new(n),
             z_out: vec![0.0; flat_n],
             y_eq: vec![0.0; flat_eq],
             y_in: vec![0.0; m_rows],
             warm: false,
-            max_weight: 0.0,
-            best_score: f64::INFINITY,
-            best_u: zu(),
-            best_x: zx(),
-            best_y: zx(),
-            best_s: Vec::with_capacity(m_max),
-            best_l: Vec::with_capacity(m_max),
         }
         .with_augmentation()
         .with_values(ocp)
@@ -387,7 +425,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
     /// The augmented state's copy of the inputs, `x̃_{k+1}[NX + i] = u_k,i`: fixed, so
     /// written once (updates only write the entries the QP carries).
     fn with_augmentation(mut self) -> Self {
-        for b in &mut self.b {
+        for b in &mut self.data.b {
             for i in 0..NS - NX {
                 b[(NX + i, i)] = 1.0;
             }
@@ -417,10 +455,12 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
     fn objective(&self) -> f64 {
         let mut v = 0.0;
         for k in 0..self.n {
-            v += 0.5 * self.u[k].dot(&(self.r[k] * self.u[k])) + self.rv[k].dot(&self.u[k]);
+            v += 0.5 * self.it.u[k].dot(&(self.data.r[k] * self.it.u[k]))
+                + self.data.rv[k].dot(&self.it.u[k]);
         }
         for k in 1..=self.n {
-            v += 0.5 * self.x[k].dot(&(self.q[k] * self.x[k])) + self.qv[k].dot(&self.x[k]);
+            v += 0.5 * self.it.x[k].dot(&(self.data.q[k] * self.it.x[k]))
+                + self.data.qv[k].dot(&self.it.x[k]);
         }
         v
     }
@@ -429,7 +469,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         let tol = self.settings.eps_abs.max(1e-14);
         let mut scale = 1.0;
         for k in 0..self.n {
-            scale = f64::max(scale, self.c[k].amax());
+            scale = f64::max(scale, self.data.c[k].amax());
         }
         for e in &self.ineq {
             scale = scale.max(e.h.abs());
@@ -449,8 +489,8 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
 
     /// (R u + r − Bᵀ y)_i at stage k: what a bound multiplier on u_k,i must balance.
     fn input_stationarity(&self, k: usize, i: usize) -> f64 {
-        self.r[k].row(i).dot(&self.u[k].transpose()) + self.rv[k][i]
-            - self.b[k].column(i).dot(&self.y[k])
+        self.data.r[k].row(i).dot(&self.it.u[k].transpose()) + self.data.rv[k][i]
+            - self.data.b[k].column(i).dot(&self.it.y[k])
     }
 }
 
@@ -473,49 +513,49 @@ impl<const NX: usize, const NU: usize, const NS: usize> OcpBackend<NX, NU>
         let p = &self.pattern;
         // Q, R symmetric: the upper triangle is read and mirrored.
         for k in 0..n {
-            self.r[k] = Mx::zeros();
+            self.data.r[k] = Mx::zeros();
             for &(i, j) in &p.r {
                 let v = ocp.stages[k].r[(i, j)];
-                self.r[k][(i, j)] = v;
-                self.r[k][(j, i)] = v;
+                self.data.r[k][(i, j)] = v;
+                self.data.r[k][(j, i)] = v;
             }
         }
         for k in 0..=n {
-            self.q[k] = Mx::zeros();
+            self.data.q[k] = Mx::zeros();
         }
         for k in 1..n {
             for &(i, j) in &p.q {
                 let v = ocp.stages[k].q[(i, j)];
-                self.q[k][(i, j)] = v;
-                self.q[k][(j, i)] = v;
+                self.data.q[k][(i, j)] = v;
+                self.data.q[k][(j, i)] = v;
             }
         }
         for j in 0..NX {
             for i in 0..=j {
                 let v = ocp.terminal.q[(i, j)];
-                self.q[n][(i, j)] = v;
-                self.q[n][(j, i)] = v;
+                self.data.q[n][(i, j)] = v;
+                self.data.q[n][(j, i)] = v;
             }
         }
         for k in 0..n {
             let st = &ocp.stages[k];
             if k > 0 {
                 for &(i, j) in &p.a {
-                    self.a[k][(i, j)] = st.a[(i, j)];
+                    self.data.a[k][(i, j)] = st.a[(i, j)];
                 }
             }
             for &(i, j) in &p.b {
-                self.b[k][(i, j)] = st.b[(i, j)];
+                self.data.b[k][(i, j)] = st.b[(i, j)];
             }
             // The augmented part of x̃ (if any) has no affine term and no linear cost.
-            self.c[k].fixed_rows_mut::<NX>(0).copy_from(&st.c);
-            self.rv[k] = st.rv;
+            self.data.c[k].fixed_rows_mut::<NX>(0).copy_from(&st.c);
+            self.data.rv[k] = st.rv;
             let qv = if k + 1 < n {
                 &ocp.stages[k + 1].qv
             } else {
                 &ocp.terminal.qv
             };
-            self.qv[k + 1].fixed_rows_mut::<NX>(0).copy_from(qv);
+            self.data.qv[k + 1].fixed_rows_mut::<NX>(0).copy_from(qv);
         }
         // Bounds: coinciding bounds on an input fix it; every other finite side is an
         // inequality.
@@ -588,15 +628,15 @@ impl<const NX: usize, const NU: usize, const NS: usize> OcpBackend<NX, NU>
         let n = self.n;
         for k in 0..n {
             let base = k * self.nstage;
-            self.z_out[base..base + NU].copy_from_slice(self.u[k].as_slice());
+            self.z_out[base..base + NU].copy_from_slice(self.it.u[k].as_slice());
             self.z_out[base + NU..base + self.nstage]
-                .copy_from_slice(&self.x[k + 1].as_slice()[..NX]);
-            self.y_eq[k * NX..(k + 1) * NX].copy_from_slice(&self.y[k].as_slice()[..NX]);
+                .copy_from_slice(&self.it.x[k + 1].as_slice()[..NX]);
+            self.y_eq[k * NX..(k + 1) * NX].copy_from_slice(&self.it.y[k].as_slice()[..NX]);
         }
         self.y_in.fill(0.0);
         for (j, e) in self.ineq.iter().enumerate() {
             // Qp convention: y_in = λ_upper − λ_lower; our g carries the side's sign.
-            let l = self.lam[j];
+            let l = self.it.lam[j];
             self.y_in[e.row] += if e.upper { l } else { -l };
         }
         // A row that fixes its input: its multiplier is what the input's stationarity
@@ -605,7 +645,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> OcpBackend<NX, NU>
             self.gu[k] = Vx::zeros();
         }
         for (j, e) in self.ineq.iter().enumerate() {
-            e.scatter(&mut self.gu, &mut self.gx, self.lam[j]);
+            e.scatter(&mut self.gu, &mut self.gx, self.it.lam[j]);
         }
         for (row, r) in self.rows.iter().enumerate() {
             if let (Var::U(stage, i), true) = (r.var, self.fixing[row]) {

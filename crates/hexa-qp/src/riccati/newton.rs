@@ -5,13 +5,11 @@
 use super::*;
 
 impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, NS> {
-    /// Residuals at the current iterate; returns (dual, primal-eq, primal-ineq, μ, and the
-    /// size of the terms the dual residual sums, to judge it relatively).
     /// `A_k v` for stage k's state deviation; stage 0's state is data (folded into b_0),
     /// so nothing multiplies it.
     pub(super) fn a_mul(&self, k: usize, v: &Vx<NS>) -> Vx<NS> {
         if k > 0 {
-            self.a[k] * v
+            self.data.a[k] * v
         } else {
             Vx::zeros()
         }
@@ -21,105 +19,120 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
     /// equality multipliers: the point both stages start from.
     pub(super) fn start_from_inputs(&mut self) {
         for k in 0..self.n {
-            let ax = self.a_mul(k, &self.x[k]);
-            self.x[k + 1] = ax + self.b[k] * self.u[k] + self.c[k];
+            let ax = self.a_mul(k, &self.it.x[k]);
+            self.it.x[k + 1] = ax + self.data.b[k] * self.it.u[k] + self.data.c[k];
         }
-        for y in &mut self.y {
+        for y in &mut self.it.y {
             *y = Vx::zeros();
         }
     }
 
-    pub(super) fn residuals(&mut self) -> (f64, f64, f64, f64, f64) {
+    /// Residuals at the current iterate (into `rhs`), and their sizes.
+    pub(super) fn residuals(&mut self) -> Norms {
         let n = self.n;
         let mut dual_scale: f64 = 0.0;
         for k in 0..n {
-            let (ru, bty) = (self.r[k] * self.u[k], self.b[k].tr_mul(&self.y[k]));
+            let (ru, bty) = (
+                self.data.r[k] * self.it.u[k],
+                self.data.b[k].tr_mul(&self.it.y[k]),
+            );
             dual_scale = dual_scale
                 .max(ru.amax())
                 .max(bty.amax())
-                .max(self.rv[k].amax());
-            self.rd_u[k] = ru + self.rv[k] - bty;
-            let ax = self.a_mul(k, &self.x[k]);
-            self.re[k] = self.x[k + 1] - ax - self.b[k] * self.u[k] - self.c[k];
+                .max(self.data.rv[k].amax());
+            self.rhs.d_u[k] = ru + self.data.rv[k] - bty;
+            let ax = self.a_mul(k, &self.it.x[k]);
+            self.rhs.e[k] = self.it.x[k + 1] - ax - self.data.b[k] * self.it.u[k] - self.data.c[k];
         }
         for k in 1..=n {
-            let qx = self.q[k] * self.x[k];
+            let qx = self.data.q[k] * self.it.x[k];
             dual_scale = dual_scale
                 .max(qx.amax())
-                .max(self.y[k - 1].amax())
-                .max(self.qv[k].amax());
-            let mut v = qx + self.qv[k] + self.y[k - 1];
+                .max(self.it.y[k - 1].amax())
+                .max(self.data.qv[k].amax());
+            let mut v = qx + self.data.qv[k] + self.it.y[k - 1];
             if k < n {
-                let aty = self.a[k].tr_mul(&self.y[k]);
+                let aty = self.data.a[k].tr_mul(&self.it.y[k]);
                 dual_scale = dual_scale.max(aty.amax());
                 v -= aty;
             }
-            self.rd_x[k] = v;
+            self.rhs.d_x[k] = v;
         }
         let mut comp = 0.0;
         for (j, e) in self.ineq.iter().enumerate() {
-            self.ri[j] = e.lhs(&self.u, &self.x) + self.s[j] - e.h;
-            e.scatter(&mut self.rd_u, &mut self.rd_x, self.lam[j]);
-            comp += self.s[j] * self.lam[j];
+            self.rhs.i[j] = e.lhs(&self.it.u, &self.it.x) + self.it.s[j] - e.h;
+            e.scatter(&mut self.rhs.d_u, &mut self.rhs.d_x, self.it.lam[j]);
+            comp += self.it.s[j] * self.it.lam[j];
         }
         for k in 0..n {
             for i in 0..NU {
                 if self.fixed[k][i].is_some() {
-                    self.rd_u[k][i] = 0.0;
+                    self.rhs.d_u[k][i] = 0.0;
                 }
             }
         }
         let inf_u = |v: &[Vx<NU>]| v.iter().map(|x| x.amax()).fold(0.0, f64::max);
         let inf_x = |v: &[Vx<NS>]| v.iter().map(|x| x.amax()).fold(0.0, f64::max);
-        let rd = inf_u(&self.rd_u).max(inf_x(&self.rd_x[1..]));
-        let re = inf_x(&self.re[..n]);
-        let ri = self.ri.iter().fold(0.0, |m: f64, v| m.max(v.abs()));
+        let rd = inf_u(&self.rhs.d_u).max(inf_x(&self.rhs.d_x[1..]));
+        let re = inf_x(&self.rhs.e[..n]);
+        let ri = self.rhs.i.iter().fold(0.0, |m: f64, v| m.max(v.abs()));
         let mu = if self.ineq.is_empty() {
             0.0
         } else {
             comp / self.ineq.len() as f64
         };
-        (rd, re, ri, mu, dual_scale)
+        Norms {
+            dual: rd,
+            equality: re,
+            inequality: ri,
+            mu,
+            dual_scale,
+        }
     }
 
     /// Riccati factorisation of the Newton system with barrier weights w = λ/s.
     pub(super) fn factor(&mut self) -> Result<(), ()> {
         let n = self.n;
         for k in 0..n {
-            self.wu[k] = Vx::zeros();
+            self.fact.wu[k] = Vx::zeros();
         }
         for k in 0..=n {
-            self.wx[k] = Vx::zeros();
+            self.fact.wx[k] = Vx::zeros();
         }
         for k in 0..n {
-            self.cross[k] = Mx::zeros();
+            self.fact.cross[k] = Mx::zeros();
         }
-        self.max_weight = 0.0;
+        self.fact.max_weight = 0.0;
         for (j, e) in self.ineq.iter().enumerate() {
-            let w = self.lam[j] / self.s[j];
-            self.max_weight = self.max_weight.max(w);
-            add_at(&mut self.wu, &mut self.wx, e.var, w * e.g * e.g);
+            let w = self.it.lam[j] / self.it.s[j];
+            self.fact.max_weight = self.fact.max_weight.max(w);
+            add_at(&mut self.fact.wu, &mut self.fact.wx, e.var, w * e.g * e.g);
             if e.g2 != 0.0 {
-                add_at(&mut self.wu, &mut self.wx, e.var2, w * e.g2 * e.g2);
+                add_at(
+                    &mut self.fact.wu,
+                    &mut self.fact.wx,
+                    e.var2,
+                    w * e.g2 * e.g2,
+                );
                 // A rate bound couples u_k,i with the augmented state x̃_k[NX + i].
                 if let (Var::U(k, i), Var::X(_, c)) = (e.var, e.var2) {
-                    self.cross[k][(i, c)] += w * e.g * e.g2;
+                    self.fact.cross[k][(i, c)] += w * e.g * e.g2;
                 }
             }
         }
-        let mut p = self.q[n];
+        let mut p = self.data.q[n];
         for i in 0..NS {
-            p[(i, i)] += self.wx[n][i];
+            p[(i, i)] += self.fact.wx[n][i];
         }
-        self.pm[n] = p;
+        self.fact.p[n] = p;
         for k in (0..n).rev() {
-            let pb = self.pm[k + 1] * self.b[k];
-            let mut hu = self.r[k] + self.b[k].tr_mul(&pb);
+            let pb = self.fact.p[k + 1] * self.data.b[k];
+            let mut hu = self.data.r[k] + self.data.b[k].tr_mul(&pb);
             for i in 0..NU {
-                hu[(i, i)] += self.wu[k][i];
+                hu[(i, i)] += self.fact.wu[k][i];
             }
             let mut gux = if k > 0 {
-                pb.tr_mul(&self.a[k]) + self.cross[k]
+                pb.tr_mul(&self.data.a[k]) + self.fact.cross[k]
             } else {
                 Mx::zeros()
             };
@@ -134,38 +147,38 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             let l = hu.cholesky().ok_or(())?.l();
             let mut kgain = -gux;
             chol_solve(&l, &mut kgain);
-            self.hchol[k] = l;
-            self.kk[k] = kgain;
-            self.gux[k] = gux;
+            self.fact.hchol[k] = l;
+            self.fact.k[k] = kgain;
+            self.fact.gux[k] = gux;
             if k > 0 {
-                let pa = self.pm[k + 1] * self.a[k];
-                let mut pk = self.q[k] + self.a[k].tr_mul(&pa) + gux.tr_mul(&kgain);
+                let pa = self.fact.p[k + 1] * self.data.a[k];
+                let mut pk = self.data.q[k] + self.data.a[k].tr_mul(&pa) + gux.tr_mul(&kgain);
                 for i in 0..NS {
-                    pk[(i, i)] += self.wx[k][i];
+                    pk[(i, i)] += self.fact.wx[k][i];
                 }
-                self.pm[k] = (pk + pk.transpose()) * 0.5;
+                self.fact.p[k] = (pk + pk.transpose()) * 0.5;
             }
         }
         Ok(())
     }
 
-    /// Back-substitution for the current right-hand side (`self.rc` holds r_c); writes
+    /// Back-substitution for the current right-hand side (`self.rhs.c` holds r_c); writes
     /// the full step into du, dx, dy, dlam, ds.
     pub(super) fn solve_step(&mut self) {
         let n = self.n;
         // Gradient of the reduced problem: r_d + Gᵀ (W r_i − S⁻¹ r_c).
         for k in 0..n {
-            self.gu[k] = self.rd_u[k];
+            self.gu[k] = self.rhs.d_u[k];
         }
         for k in 1..=n {
-            self.gx[k] = self.rd_x[k];
+            self.gx[k] = self.rhs.d_x[k];
         }
         for (j, e) in self.ineq.iter().enumerate() {
-            let w = self.lam[j] / self.s[j];
+            let w = self.it.lam[j] / self.it.s[j];
             e.scatter(
                 &mut self.gu,
                 &mut self.gx,
-                w * self.ri[j] - self.rc[j] / self.s[j],
+                w * self.rhs.i[j] - self.rhs.c[j] / self.it.s[j],
             );
         }
         for k in 0..n {
@@ -176,11 +189,11 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             }
         }
         // Backward: value function gradient p_k; affine term of the step dynamics −r_e.
-        self.pv[n] = self.gx[n];
+        self.fact.pv[n] = self.gx[n];
         for k in (0..n).rev() {
-            let cbar = -self.re[k];
-            let t = self.pm[k + 1] * cbar + self.pv[k + 1];
-            let mut hu_rhs = self.gu[k] + self.b[k].tr_mul(&t);
+            let cbar = -self.rhs.e[k];
+            let t = self.fact.p[k + 1] * cbar + self.fact.pv[k + 1];
+            let mut hu_rhs = self.gu[k] + self.data.b[k].tr_mul(&t);
             for i in 0..NU {
                 if self.fixed[k][i].is_some() {
                     hu_rhs[i] = 0.0;
@@ -188,18 +201,19 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             }
             // k_k = −H_u⁻¹ h_u with H_u = L Lᵀ.
             let mut kv = -hu_rhs;
-            chol_solve(&self.hchol[k], &mut kv);
-            self.kv[k] = kv;
+            chol_solve(&self.fact.hchol[k], &mut kv);
+            self.fact.kv[k] = kv;
             if k > 0 {
-                self.pv[k] = self.gx[k] + self.a[k].tr_mul(&t) + self.gux[k].tr_mul(&kv);
+                self.fact.pv[k] =
+                    self.gx[k] + self.data.a[k].tr_mul(&t) + self.fact.gux[k].tr_mul(&kv);
             }
         }
         // Forward.
-        self.dx[0] = Vx::zeros();
+        self.step.x[0] = Vx::zeros();
         for k in 0..n {
-            self.du[k] = self.kk[k] * self.dx[k] + self.kv[k];
-            let ax = self.a_mul(k, &self.dx[k]);
-            self.dx[k + 1] = ax + self.b[k] * self.du[k] - self.re[k];
+            self.step.u[k] = self.fact.k[k] * self.step.x[k] + self.fact.kv[k];
+            let ax = self.a_mul(k, &self.step.x[k]);
+            self.step.x[k + 1] = ax + self.data.b[k] * self.step.u[k] - self.rhs.e[k];
         }
         // Multipliers and slacks of the bounds, then Gᵀ Δλ (gu and gx are free now; only
         // the state part is used).
@@ -210,20 +224,21 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             self.gx[k] = Vx::zeros();
         }
         for (j, e) in self.ineq.iter().enumerate() {
-            let w = self.lam[j] / self.s[j];
-            self.dlam[j] = w * (e.lhs(&self.du, &self.dx) + self.ri[j]) - self.rc[j] / self.s[j];
-            self.ds[j] = -(self.rc[j] + self.s[j] * self.dlam[j]) / self.lam[j];
-            e.scatter(&mut self.gu, &mut self.gx, self.dlam[j]);
+            let w = self.it.lam[j] / self.it.s[j];
+            self.step.lam[j] = w * (e.lhs(&self.step.u, &self.step.x) + self.rhs.i[j])
+                - self.rhs.c[j] / self.it.s[j];
+            self.step.s[j] = -(self.rhs.c[j] + self.it.s[j] * self.step.lam[j]) / self.it.lam[j];
+            e.scatter(&mut self.gu, &mut self.gx, self.step.lam[j]);
         }
         // Equality multipliers from the states' stationarity, run backward without the
         // barrier terms: Δy_{k−1} = A_kᵀ Δy_k − (Q_k Δx_k + r_d,x + Gᵀ Δλ). The costate form
         // −(P Δx + p) would subtract numbers carrying barrier weights of 1e10 near the end.
         for k in (1..=n).rev() {
-            let mut v = -(self.q[k] * self.dx[k] + self.rd_x[k] + self.gx[k]);
+            let mut v = -(self.data.q[k] * self.step.x[k] + self.rhs.d_x[k] + self.gx[k]);
             if k < n {
-                v += self.a[k].tr_mul(&self.dy[k]);
+                v += self.data.a[k].tr_mul(&self.step.y[k]);
             }
-            self.dy[k - 1] = v;
+            self.step.y[k - 1] = v;
         }
     }
 
@@ -237,57 +252,62 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         // Residuals of: H Δz + Eᵀ Δy + Gᵀ Δλ = −r_d, E Δz = −r_e, G Δz + Δs = −r_i,
         // Λ Δs + S Δλ = −r_c, for the step in du, dx, dy, dlam, ds.
         for k in 0..n {
-            self.res_u[k] = self.r[k] * self.du[k] - self.b[k].tr_mul(&self.dy[k]) + self.rd_u[k];
-            let ax = self.a_mul(k, &self.dx[k]);
-            self.res_e[k] = self.dx[k + 1] - ax - self.b[k] * self.du[k] + self.re[k];
+            self.refine_rhs.d_u[k] = self.data.r[k] * self.step.u[k]
+                - self.data.b[k].tr_mul(&self.step.y[k])
+                + self.rhs.d_u[k];
+            let ax = self.a_mul(k, &self.step.x[k]);
+            self.refine_rhs.e[k] =
+                self.step.x[k + 1] - ax - self.data.b[k] * self.step.u[k] + self.rhs.e[k];
         }
         for k in 1..=n {
-            let mut v = self.q[k] * self.dx[k] + self.dy[k - 1] + self.rd_x[k];
+            let mut v = self.data.q[k] * self.step.x[k] + self.step.y[k - 1] + self.rhs.d_x[k];
             if k < n {
-                v -= self.a[k].tr_mul(&self.dy[k]);
+                v -= self.data.a[k].tr_mul(&self.step.y[k]);
             }
-            self.res_x[k] = v;
+            self.refine_rhs.d_x[k] = v;
         }
         for (j, e) in self.ineq.iter().enumerate() {
-            e.scatter(&mut self.res_u, &mut self.res_x, self.dlam[j]);
-            self.res_i[j] = e.lhs(&self.du, &self.dx) + self.ds[j] + self.ri[j];
-            self.res_c[j] = self.lam[j] * self.ds[j] + self.s[j] * self.dlam[j] + self.rc[j];
+            e.scatter(
+                &mut self.refine_rhs.d_u,
+                &mut self.refine_rhs.d_x,
+                self.step.lam[j],
+            );
+            self.refine_rhs.i[j] =
+                e.lhs(&self.step.u, &self.step.x) + self.step.s[j] + self.rhs.i[j];
+            self.refine_rhs.c[j] =
+                self.it.lam[j] * self.step.s[j] + self.it.s[j] * self.step.lam[j] + self.rhs.c[j];
         }
         for k in 0..n {
             for i in 0..NU {
                 if self.fixed[k][i].is_some() {
-                    self.res_u[k][i] = 0.0;
+                    self.refine_rhs.d_u[k][i] = 0.0;
                 }
             }
         }
         // Keep the step, solve for the correction with the residuals as right-hand sides.
-        self.step_u.copy_from_slice(&self.du);
-        self.step_x.copy_from_slice(&self.dx);
-        self.step_y.copy_from_slice(&self.dy);
-        self.step_s.copy_from_slice(&self.ds);
-        self.step_l.copy_from_slice(&self.dlam);
+        self.saved.u.copy_from_slice(&self.step.u);
+        self.saved.x.copy_from_slice(&self.step.x);
+        self.saved.y.copy_from_slice(&self.step.y);
+        self.saved.s.copy_from_slice(&self.step.s);
+        self.saved.lam.copy_from_slice(&self.step.lam);
         self.swap_rhs();
         self.solve_step();
         self.swap_rhs();
         for k in 0..n {
-            self.du[k] = self.step_u[k] - self.du[k];
-            self.dy[k] = self.step_y[k] - self.dy[k];
+            self.step.u[k] = self.saved.u[k] - self.step.u[k];
+            self.step.y[k] = self.saved.y[k] - self.step.y[k];
         }
         for k in 1..=n {
-            self.dx[k] = self.step_x[k] - self.dx[k];
+            self.step.x[k] = self.saved.x[k] - self.step.x[k];
         }
         for j in 0..self.ineq.len() {
-            self.ds[j] = self.step_s[j] - self.ds[j];
-            self.dlam[j] = self.step_l[j] - self.dlam[j];
+            self.step.s[j] = self.saved.s[j] - self.step.s[j];
+            self.step.lam[j] = self.saved.lam[j] - self.step.lam[j];
         }
     }
 
     pub(super) fn swap_rhs(&mut self) {
-        std::mem::swap(&mut self.rd_u, &mut self.res_u);
-        std::mem::swap(&mut self.rd_x, &mut self.res_x);
-        std::mem::swap(&mut self.re, &mut self.res_e);
-        std::mem::swap(&mut self.ri, &mut self.res_i);
-        std::mem::swap(&mut self.rc, &mut self.res_c);
+        std::mem::swap(&mut self.rhs, &mut self.refine_rhs);
     }
 
     /// Largest step in (0, 1] keeping s and λ positive (fraction to the boundary τ).
