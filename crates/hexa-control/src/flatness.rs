@@ -30,7 +30,9 @@ use crate::trajectory::FlatOutput;
 /// One point of the model trajectory that realises a flat output.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RefPoint {
+    /// The model state.
     pub x: State,
+    /// The rotor thrusts, N.
     pub thrusts: Thrusts,
     /// `ẋ` along the reference, for checks: `f(x, T) = ẋ`.
     pub xdot: State,
@@ -66,6 +68,7 @@ pub struct Flatness {
 
 impl Flatness {
     #[must_use]
+    /// The flatness map of `model` with the mean wind `wind_e` (E, m/s), every rotor working.
     pub fn new(model: Model, wind_e: Vector3<f64>) -> Self {
         let mut f = Self {
             model,
@@ -96,6 +99,7 @@ impl Flatness {
     }
 
     #[must_use]
+    /// The model the map inverts.
     pub fn model(&self) -> &Model {
         &self.model
     }

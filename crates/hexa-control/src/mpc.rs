@@ -300,6 +300,7 @@ impl Mpc {
     }
 
     #[must_use]
+    /// The settings it was built with.
     pub fn config(&self) -> &MpcConfig {
         &self.cfg
     }

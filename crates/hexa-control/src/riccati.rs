@@ -20,12 +20,21 @@ use thiserror::Error;
 /// Why a Riccati solve gave no answer.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum RiccatiError {
+    /// R is not symmetric positive definite.
     #[error("R is not symmetric positive definite")]
     RNotPositiveDefinite,
+    /// A matrix the iteration inverts is singular.
     #[error("singular matrix in the iteration (is (A, B) stabilisable and (A, Q) detectable?)")]
     Singular,
+    /// The iteration limit was reached.
     #[error("no convergence after {iterations} iterations (relative change {change:e})")]
-    NoConvergence { iterations: usize, change: f64 },
+    NoConvergence {
+        /// Iterations taken.
+        iterations: usize,
+        /// The last relative change of the iterate.
+        change: f64,
+    },
+    /// The solution has a NaN or infinite entry.
     #[error("non-finite entry in the Riccati solution")]
     NonFinite,
 }

@@ -44,37 +44,60 @@ pub struct FlatOutput {
 /// A trajectory kind, as in a `[trajectory]` table (checked by `hexa-sim`'s loader).
 #[derive(Debug, Clone, PartialEq)]
 pub enum Trajectory {
+    /// Hold a position.
     Hover {
+        /// Where, E, m.
         position: Vector3<f64>,
+        /// Heading, rad.
         yaw: f64,
     },
     /// Position jumps from `from` to `to` at time `at`: a set-point step.
     Step {
+        /// Position before the step, E, m.
         from: Vector3<f64>,
+        /// Position after the step, E, m.
         to: Vector3<f64>,
+        /// Time of the step, s.
         at: f64,
+        /// Heading, rad.
         yaw: f64,
     },
+    /// A horizontal circle at constant speed, starting at `center + (radius, 0, 0)`.
     Circle {
+        /// Centre, E, m.
         center: Vector3<f64>,
+        /// Radius, m.
         radius: f64,
+        /// Time of one lap, s.
         period: f64,
+        /// Heading, rad.
         yaw: f64,
     },
     /// `x = cx + a sin(ωt)`, `y = cy + b sin(2ωt)`, `z = cz`.
     Figure8 {
+        /// Centre, E, m.
         center: Vector3<f64>,
+        /// Half-widths `a` (x) and `b` (y), m.
         size: [f64; 2],
+        /// Time of one lap, s.
         period: f64,
+        /// Heading, rad.
         yaw: f64,
     },
+    /// The circle, climbing at a constant rate.
     Helix {
+        /// Centre at t = 0, E, m.
         center: Vector3<f64>,
+        /// Radius, m.
         radius: f64,
+        /// Time of one turn, s.
         period: f64,
+        /// Climb rate, m/s.
         climb: f64,
+        /// Heading, rad.
         yaw: f64,
     },
+    /// Through points at given times (see [`Waypoints`]).
     Waypoints(Waypoints),
 }
 
@@ -239,8 +262,11 @@ impl Trajectory {
 /// both ends. The vehicle holds the last point after the last time.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Waypoints {
+    /// The points, E, m.
     pub points: Vec<Vector3<f64>>,
+    /// When each is reached, s (increasing).
     pub times: Vec<f64>,
+    /// Heading, rad.
     pub yaw: f64,
     /// Per segment, per axis: coefficients of `Σ c_k τ^k`, τ = t − t_i.
     coeffs: Vec<[SVector<f64, 8>; 3]>,
@@ -379,10 +405,16 @@ impl Waypoints {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum TrajectoryKind {
+    /// `kind = "hover"`.
     Hover,
+    /// `kind = "step"`.
     Step,
+    /// `kind = "circle"`.
     Circle,
+    /// `kind = "figure8"`.
     Figure8,
+    /// `kind = "helix"`.
     Helix,
+    /// `kind = "waypoints"`.
     Waypoints,
 }

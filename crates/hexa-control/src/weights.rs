@@ -87,11 +87,13 @@ impl Weights {
     }
 
     #[must_use]
+    /// `Q = diag(q)`.
     pub fn q_matrix(&self) -> MatA {
         MatA::from_diagonal(&self.q)
     }
 
     #[must_use]
+    /// `R = diag(r)`.
     pub fn r_matrix(&self) -> SMatrix<f64, NU, NU> {
         SMatrix::<f64, NU, NU>::from_diagonal(&self.r)
     }

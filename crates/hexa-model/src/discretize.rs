@@ -32,7 +32,9 @@ use crate::layout::*;
 /// `x⁺ ≈ x̄ + drift + Ad (x − x̄) + Bd (T − T̄)` over one hold period.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DiscreteLinearisation {
+    /// The discrete state matrix `e^{A h}`.
     pub Ad: MatA,
+    /// The discrete input matrix `Γ B`.
     pub Bd: MatB,
     /// `Γ f̄`: where the linearisation point itself goes in one period, minus `x̄`.
     pub drift: State,
@@ -61,7 +63,10 @@ pub enum Discretiser {
     Series(usize),
     /// Taylor series with as many terms as the bound `‖(A h)ᵏ‖ / (k+1)! < tol` asks
     /// (∞-norm, with `‖(Ah)ᵏ‖ ≤ ‖(Ah)²‖^⌊k/2⌋ ‖Ah‖^(k mod 2)`), at most 20.
-    Adaptive { tol: f64 },
+    Adaptive {
+        /// The bound on the first omitted term.
+        tol: f64,
+    },
 }
 
 impl Default for Discretiser {

@@ -44,16 +44,40 @@ impl Disturbance {
 /// `f`, `A = ∂f/∂x`, `B = ∂f/∂T` and `∂f/∂w_E` at one point.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Jacobians {
+    /// `f(x, T, d)`, the state derivative.
     pub f: State,
+    /// `∂f/∂x`.
     pub A: MatA,
+    /// `∂f/∂T`.
     pub B: MatB,
     /// `∂f/∂w_E`, 12×3.
     pub Aw: SMatrix<f64, NX, 3>,
 }
 
 /// The hexacopter's equations of motion for one vehicle.
+///
+/// ```
+/// use hexa_model::{Disturbance, Model, Thrusts};
+/// use nalgebra::Vector3;
+/// let m = Model::default();
+/// // Hover: equal thrusts m g / 6 hold the state still.
+/// let (x, t) = m.hover(Vector3::new(0.0, 0.0, 5.0), 0.3);
+/// assert!((t[0] - 4.0 * 9.81 / 6.0).abs() < 1e-2);
+/// let f0 = m.f(&x, &t, &Disturbance::none())?;
+/// assert!(f0.amax() < 1e-12);
+/// // One more newton on every rotor accelerates the vehicle upwards at 6 N / m.
+/// let dx = m.f(&x, &(t + Thrusts::repeat(1.0)), &Disturbance::none())?;
+/// assert!((dx[5] - 6.0 / m.vehicle.params.m).abs() < 1e-12);
+/// // The Jacobians agree with a finite difference of f.
+/// let j = m.jacobians(&x, &t, &Disturbance::none())?;
+/// let h = 1e-6;
+/// let dplus = m.f(&x, &(t + Thrusts::from_fn(|i, _| if i == 2 { h } else { 0.0 })), &Disturbance::none())?;
+/// assert!(((dplus[9] - f0[9]) / h - j.B[(9, 2)]).abs() < 1e-5);
+/// # Ok::<(), hexa_model::ModelError>(())
+/// ```
 #[derive(Debug, Clone, PartialEq)]
 pub struct Model {
+    /// The vehicle: parameters, rotor geometry and what follows from them.
     pub vehicle: Vehicle,
     /// `B` does not depend on the state (thrusts enter affinely): computed once.
     b: MatB,
@@ -172,6 +196,7 @@ fn check_inputs(x: &State, t: &Thrusts, d: &Disturbance) -> Result<(), ModelErro
 
 impl Model {
     #[must_use]
+    /// The model of `vehicle`.
     pub fn new(vehicle: Vehicle) -> Self {
         let p = &vehicle.params;
         let inv_j = vehicle.inertia.map(|j| 1.0 / j);

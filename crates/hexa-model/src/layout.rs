@@ -12,19 +12,27 @@ pub const NU: usize = 6;
 
 /// Position in E, m.
 pub const X: usize = 0;
+/// Position in E, m.
 pub const Y: usize = 1;
+/// Position in E (altitude, z up), m.
 pub const Z: usize = 2;
 /// Velocity in B, m/s.
 pub const U: usize = 3;
+/// Velocity in B, m/s.
 pub const V: usize = 4;
+/// Velocity in B, m/s.
 pub const W: usize = 5;
 /// Euler angles (Z-Y-X), rad.
 pub const PHI: usize = 6;
+/// Euler angle (pitch), rad.
 pub const THETA: usize = 7;
+/// Euler angle (yaw), rad.
 pub const PSI: usize = 8;
 /// Body rates, rad/s.
 pub const P: usize = 9;
+/// Body rate, rad/s.
 pub const Q: usize = 10;
+/// Body rate, rad/s.
 pub const R: usize = 11;
 
 /// The state names in MODEL.md's order, as they appear in `log.csv` and JSON.

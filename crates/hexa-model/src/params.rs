@@ -78,6 +78,7 @@ impl Default for VehicleParams {
 /// A validated vehicle: parameters plus the constants derived from them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Vehicle {
+    /// The parameters as given (checked).
     pub params: VehicleParams,
     /// `k_T = ρ C_T A R²`, N s² (thrust per squared rotor speed).
     pub k_thrust: f64,

@@ -19,6 +19,8 @@ enum RowSource {
     Lo(usize),
 }
 
+/// Clarabel's interior point behind [`QpBackend`]: equalities in a zero cone, the finite
+/// sides of the inequalities in a non-negative cone, data updated in place.
 pub struct ClarabelBackend {
     solver: DefaultSolver<f64>,
     /// P and the stacked `[A; C_hi; −C_lo]`.

@@ -6,14 +6,19 @@ use crate::QpError;
 /// A sparsity pattern as `(row, column)` pairs, in the caller's order.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub struct Triplets {
+    /// Rows of the matrix.
     pub nrows: usize,
+    /// Columns of the matrix.
     pub ncols: usize,
+    /// Row of each entry.
     pub rows: Vec<usize>,
+    /// Column of each entry.
     pub cols: Vec<usize>,
 }
 
 impl Triplets {
     #[must_use]
+    /// An empty `nrows` × `ncols` pattern.
     pub fn new(nrows: usize, ncols: usize) -> Self {
         Self {
             nrows,
@@ -31,11 +36,13 @@ impl Triplets {
     }
 
     #[must_use]
+    /// Number of entries.
     pub fn len(&self) -> usize {
         self.rows.len()
     }
 
     #[must_use]
+    /// Whether there are no entries.
     pub fn is_empty(&self) -> bool {
         self.rows.is_empty()
     }
@@ -70,9 +77,13 @@ impl Triplets {
 /// A CSC pattern and, for each stored entry, which source slot fills it.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct CscPattern {
+    /// Rows of the matrix.
     pub nrows: usize,
+    /// Columns of the matrix.
     pub ncols: usize,
+    /// Start of each column in `rowval`, and the end.
     pub colptr: Vec<usize>,
+    /// Row of each stored entry.
     pub rowval: Vec<usize>,
     /// `source[k]`: index of the caller's slot whose value goes into stored entry k.
     pub source: Vec<usize>,

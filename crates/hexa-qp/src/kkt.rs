@@ -19,6 +19,7 @@ pub struct KktResiduals {
 
 impl KktResiduals {
     #[must_use]
+    /// The largest of the four residuals.
     pub fn max(&self) -> f64 {
         self.stationarity
             .max(self.equality)

@@ -38,16 +38,23 @@ pub struct Qp {
     pub n: usize,
     /// Upper-triangular entries of P (row ≤ column), values in `p_val`.
     pub p: Triplets,
+    /// Values of the entries of `p`, in its order.
     pub p_val: Vec<f64>,
+    /// Linear cost.
     pub q: Vec<f64>,
     /// Equality rows.
     pub a: Triplets,
+    /// Values of the entries of `a`, in its order.
     pub a_val: Vec<f64>,
+    /// Right-hand side of the equalities.
     pub b: Vec<f64>,
     /// Inequality rows; a side that is infinite at set-up is left out of the problem.
     pub c: Triplets,
+    /// Values of the entries of `c`, in its order.
     pub c_val: Vec<f64>,
+    /// Lower sides of the inequalities (−∞: absent).
     pub lo: Vec<f64>,
+    /// Upper sides of the inequalities (+∞: absent).
     pub hi: Vec<f64>,
 }
 
@@ -113,12 +120,17 @@ impl Qp {
 /// usable solution.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum QpStatus {
+    /// Converged to the tolerances.
     Solved,
     /// Converged to the reduced tolerances only.
     AlmostSolved,
+    /// Stopped at the iteration limit.
     MaxIterations,
+    /// The constraints cannot all hold.
     PrimalInfeasible,
+    /// The objective is unbounded below.
     DualInfeasible,
+    /// The solver lost accuracy (a failed factorisation, a non-finite iterate).
     NumericalError,
     /// Any other outcome (time limit, insufficient progress, …).
     Other,
@@ -126,6 +138,7 @@ pub enum QpStatus {
 
 impl QpStatus {
     #[must_use]
+    /// Whether the answer may be used.
     pub fn is_usable(self) -> bool {
         matches!(self, Self::Solved | Self::AlmostSolved)
     }
@@ -135,11 +148,17 @@ impl QpStatus {
 /// next solve.
 #[derive(Debug, Clone, Copy)]
 pub struct QpResult<'a> {
+    /// How the solve ended.
     pub status: QpStatus,
+    /// The primal solution.
     pub x: &'a [f64],
+    /// Multipliers of the equalities.
     pub y_eq: &'a [f64],
+    /// Multipliers of the inequalities (> 0 on an active upper side).
     pub y_in: &'a [f64],
+    /// The objective at `x`.
     pub objective: f64,
+    /// Iterations taken.
     pub iterations: u32,
 }
 

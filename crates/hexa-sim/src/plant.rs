@@ -10,14 +10,21 @@ use crate::turbulence::Dryden;
 /// The plant's state beyond the model: what the disturbances and rotors are doing.
 #[derive(Debug, Clone)]
 pub struct Plant {
+    /// The true model (the plant's vehicle).
     pub model: Model,
+    /// How it is integrated.
     pub integrator: Integrator,
+    /// The true state.
     pub x: State,
     /// Actual rotor thrusts, N (differ from the command only with rotor lag).
     pub thrusts: Thrusts,
+    /// Which rotors work.
     pub healthy: [bool; NU],
+    /// Mean wind, E, m/s (turbulence comes on top).
     pub mean_wind_e: Vector3<f64>,
+    /// Body force, B, N.
     pub force_b: Vector3<f64>,
+    /// Body moment, B, N m.
     pub moment_b: Vector3<f64>,
     turbulence: Dryden,
     /// The last wind the vehicle felt (mean + turbulence), E, m/s.
@@ -26,6 +33,7 @@ pub struct Plant {
 
 impl Plant {
     #[must_use]
+    /// The plant at `x0`, hovering thrusts, no wind, force or moment.
     pub fn new(model: Model, integrator: Integrator, x0: State, turbulence: Dryden) -> Self {
         let hover = Thrusts::repeat(model.vehicle.hover_thrust());
         Self {

@@ -8,9 +8,13 @@ use hexa_control::ConfigError;
 /// A problem-file error: `file:line: key: message`, one line.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ProblemError {
+    /// The file, as given.
     pub file: String,
+    /// The dotted key (`controller.horizon`), empty for the whole file.
     pub key: String,
+    /// The key's line, when the file has one for it.
     pub line: Option<usize>,
+    /// What is wrong.
     pub message: String,
 }
 

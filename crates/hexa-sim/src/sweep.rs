@@ -54,8 +54,11 @@ pub struct SweepSettings {
     pub inertia_scale: Option<[f64; 2]>,
     /// With this probability a run loses one rotor, at a time and index drawn from these.
     pub rotor_failure_probability: f64,
+    /// When the failure happens, s: uniform in this range.
     pub rotor_failure_time: [f64; 2],
+    /// Which rotor fails, 1-based: uniform in this range.
     pub rotor_failure_index: [usize; 2],
+    /// Seed of the draws (run i draws from (seed, i)).
     pub seed: u64,
 }
 
@@ -162,22 +165,37 @@ fn check(f: &SweepFile, err: &ErrFn) -> Result<SweepSettings, ProblemError> {
 /// One run's draw and outcome: a row of `runs.csv`.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct RunRecord {
+    /// Run index within the sweep.
     pub index: usize,
+    /// The run's turbulence seed.
     pub seed: u64,
+    /// Mean wind speed drawn, m/s.
     pub wind_speed: f64,
+    /// Wind direction drawn, degrees.
     pub wind_direction: f64,
+    /// Turbulence intensity drawn, m/s.
     pub turbulence: f64,
+    /// Plant mass scale drawn.
     pub mass_scale: f64,
+    /// Plant inertia scale drawn.
     pub inertia_scale: f64,
     /// 1-based rotor index, 0 for none.
     pub failed_rotor: usize,
+    /// Time of the failure, s (0 for none).
     pub failure_time: f64,
+    /// RMS position error, m.
     pub rms_position_error_m: f64,
+    /// Largest position error, m.
     pub max_position_error_m: f64,
+    /// Control steps flown.
     pub steps: usize,
+    /// Whether the run stopped early.
     pub diverged: bool,
+    /// Steps whose QP gave no usable answer.
     pub qp_failures: usize,
+    /// Median QP solve time, µs.
     pub solve_us_p50: f64,
+    /// 99th percentile QP solve time, µs.
     pub solve_us_p99: f64,
 }
 
@@ -444,21 +462,30 @@ pub fn shard_indices(runs: usize, shard: (usize, usize)) -> Vec<usize> {
 /// `sweep.json`: the aggregate over all runs.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Aggregate {
+    /// The problem's name.
     pub problem: String,
+    /// Runs aggregated.
     pub runs: usize,
     /// Percentiles of the per-run RMS position error, over the runs that did not diverge.
     pub rms_position_error_m: Percentiles,
+    /// Percentiles of the per-run largest position error, over the runs that did not diverge.
     pub max_position_error_m: Percentiles,
+    /// Fraction of runs that diverged.
     pub divergence_rate: f64,
     /// Fraction of runs with at least one QP failure.
     pub qp_failure_rate: f64,
+    /// QP failures over all runs.
     pub qp_failures_total: usize,
+    /// Runs that lost a rotor.
     pub runs_with_rotor_failure: usize,
+    /// Fraction of those that diverged.
     pub divergence_rate_with_rotor_failure: Option<f64>,
     /// Percentiles over the runs of each run's median and p99 solve time, µs (measured
     /// times: they differ between machines and repetitions, unlike everything else here).
     pub solve_us_p50: Percentiles,
+    /// As `solve_us_p50`, of each run's p99.
     pub solve_us_p99: Percentiles,
+    /// Simulated time over all runs, s.
     pub simulated_s: f64,
 }
 

@@ -49,6 +49,7 @@ pub fn low_altitude(z: f64, intensity: f64) -> ([f64; 3], [f64; 3]) {
 
 impl Dryden {
     #[must_use]
+    /// Dryden turbulence of horizontal intensity `intensity` (m/s rms; 0: off), seeded.
     pub fn new(intensity: f64, seed: u64) -> Self {
         Self {
             intensity,
