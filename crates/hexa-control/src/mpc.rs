@@ -239,6 +239,7 @@ impl Mpc {
             b: bd,
             q: (0..NX).map(|i| (i, i)).collect(),
             r: (0..NU).map(|i| (i, i)).collect(),
+            s: Vec::new(),
             bounded_states: if cfg.max_tilt().is_some() {
                 TILT_STATES.to_vec()
             } else {

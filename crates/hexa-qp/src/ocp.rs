@@ -1,13 +1,13 @@
 //! Optimal-control QPs in stage form, `NX` states and `NU` inputs over horizon N:
 //! ```text
-//! minimise   Σ_{k=0}^{N−1} ( ½ u_kᵀ R_k u_k + r_kᵀ u_k ) + Σ_{k=1}^{N−1} ( ½ x_kᵀ Q_k x_k + q_kᵀ x_k )
-//!            + ½ x_Nᵀ Q_N x_N + q_Nᵀ x_N
+//! minimise   Σ_{k=0}^{N−1} ( ½ u_kᵀ R_k u_k + r_kᵀ u_k )
+//!            + Σ_{k=1}^{N−1} ( ½ x_kᵀ Q_k x_k + u_kᵀ S_k x_k + q_kᵀ x_k ) + ½ x_Nᵀ Q_N x_N + q_Nᵀ x_N
 //! subject to x_{k+1} = A_k x_k + B_k u_k + b_k      (x_0 given: A_0 x_0 is part of b_0)
 //!            u_lo,k ≤ u_k ≤ u_hi,k                  (every input; an infinite side is absent)
 //!            x_lo,k ≤ x_k[j] ≤ x_hi,k  for j ∈ J    (k = 1..N, a fixed set J of states)
 //!            du_lo,k ≤ u_k − u_{k−1} ≤ du_hi,k       (optional rate rows; u_{−1} given)
 //! ```
-//! The structure ([`OcpPattern`]: which entries of A_k, B_k, Q_k, R_k exist, which states
+//! The structure ([`OcpPattern`]: which entries of A_k, B_k, Q_k, R_k, S_k exist, which states
 //! are bounded, whether rate rows exist) is fixed when a backend is set up; the values
 //! ([`OcpQp`]'s stages) are overwritten in place before each solve. Q_k, R_k and Q_N are
 //! symmetric and only their upper triangles are read.
@@ -38,6 +38,8 @@ pub struct OcpPattern {
     pub q: Vec<(usize, usize)>,
     /// Upper-triangle entries of the input costs R_k.
     pub r: Vec<(usize, usize)>,
+    /// Entries `(input, state)` of the cross costs S_k (k = 1..N−1).
+    pub s: Vec<(usize, usize)>,
     /// The states bounded at every stage k = 1..N, in row order.
     pub bounded_states: Vec<usize>,
     /// Whether rate rows `u_k − u_{k−1}` exist.
@@ -54,11 +56,12 @@ impl OcpPattern {
         if self.horizon == 0 {
             return bad("an optimal-control QP needs at least one stage".into());
         }
-        let blocks: [(&str, &[(usize, usize)], usize, usize, bool); 4] = [
+        let blocks: [(&str, &[(usize, usize)], usize, usize, bool); 5] = [
             ("A", &self.a, NX, NX, false),
             ("B", &self.b, NX, NU, false),
             ("Q", &self.q, NX, NX, true),
             ("R", &self.r, NU, NU, true),
+            ("S", &self.s, NU, NX, false),
         ];
         for (name, entries, rows, cols, upper) in blocks {
             let mut seen = entries.to_vec();
@@ -101,6 +104,9 @@ pub struct OcpStage<const NX: usize, const NU: usize> {
     pub q: SMatrix<f64, NX, NX>,
     /// q_k (unused at k = 0).
     pub qv: SVector<f64, NX>,
+    /// S_k, the cost `u_kᵀ S_k x_k` (unused at k = 0: with x_0 known it is linear in u_0,
+    /// part of r_0).
+    pub s: SMatrix<f64, NU, NX>,
     /// R_k (upper triangle read).
     pub r: SMatrix<f64, NU, NU>,
     /// r_k.
@@ -129,6 +135,7 @@ impl<const NX: usize, const NU: usize> Default for OcpStage<NX, NU> {
             c: SVector::zeros(),
             q: SMatrix::zeros(),
             qv: SVector::zeros(),
+            s: SMatrix::zeros(),
             r: SMatrix::zeros(),
             rv: SVector::zeros(),
             u_lo: -inf,
@@ -286,6 +293,17 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
                     Self::u_col(k) + j,
                 );
             }
+            if k > 0 {
+                // x_k's columns come before u_k's: (x, u) is in the upper triangle.
+                for &(i, j) in &p.s {
+                    push(
+                        &mut qp.p,
+                        &mut qp.p_val,
+                        Self::x_col(k) + j,
+                        Self::u_col(k) + i,
+                    );
+                }
+            }
             if k + 1 < n {
                 for &(i, j) in &p.q {
                     let c = Self::x_col(k + 1);
@@ -355,6 +373,12 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
             for &(i, j) in &p.r {
                 qp.p_val[s] = self.stages[k].r[(i, j)];
                 s += 1;
+            }
+            if k > 0 {
+                for &(i, j) in &p.s {
+                    qp.p_val[s] = self.stages[k].s[(i, j)];
+                    s += 1;
+                }
             }
             if k + 1 < n {
                 for &(i, j) in &p.q {
@@ -493,7 +517,7 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
         let p = &self.pattern;
         let n = p.horizon;
         let pn = NX * (NX + 1) / 2;
-        let p_len = n * p.r.len() + (n - 1) * p.q.len() + pn;
+        let p_len = n * p.r.len() + (n - 1) * (p.q.len() + p.s.len()) + pn;
         let a_len = n * NX + (n - 1) * p.a.len() + n * p.b.len();
         let (_, rate_row) = self.row_offsets();
         (p_len, a_len, rate_row + if p.rate { n * NU } else { 0 })

@@ -46,6 +46,7 @@ fn qp(n: usize, h: f64, rho: f64, p0: f64, v0: f64, a0_min: f64) -> OcpQp<NX, NU
         b: vec![(0, 0), (1, 0)],
         q: vec![],
         r: vec![(0, 0)],
+        s: vec![],
         bounded_states: vec![],
         rate: false,
     };

@@ -23,6 +23,7 @@ fn ocp(r: &mut ChaCha8Rng, n: usize, fix: bool) -> OcpQp<NX, NU> {
         b: all(NX, NU),
         q: (0..NX).map(|i| (i, i)).collect(),
         r: (0..NU).map(|i| (i, i)).collect(),
+        s: vec![],
         bounded_states: vec![0],
         rate: false,
     };
@@ -323,4 +324,58 @@ fn flattening_in_place_equals_flattening_afresh() {
     let mut flat = a.flatten();
     b.write_values(&mut flat);
     assert_eq!(flat, b.flatten());
+}
+
+/// Cross costs u_kᵀ S_k x_k: the same random problems with a dense S_k and Q_k raised by
+/// Sᵀ R⁻¹ S (so that each stage Hessian stays positive semidefinite), through the
+/// Riccati recursion against Clarabel on the flat form and KKT residuals from the data.
+#[test]
+fn cross_costs_through_the_recursion() {
+    let mut r = ChaCha8Rng::seed_from_u64(31);
+    let (mut solved, mut worst): (usize, f64) = (0, 0.0);
+    for case in 0..20 {
+        let n = [2, 5, 12, 20][case % 4];
+        let base = ocp(&mut r, n, case % 2 == 0);
+        let mut pattern = base.pattern().clone();
+        pattern.s = (0..NX).flat_map(|j| (0..NU).map(move |i| (i, j))).collect();
+        pattern.q = (0..NX).flat_map(|j| (0..=j).map(move |i| (i, j))).collect();
+        let mut qp = OcpQp::<NX, NU>::new(pattern).unwrap();
+        qp.stages.clone_from(&base.stages);
+        qp.terminal = base.terminal.clone();
+        for st in &mut qp.stages[1..] {
+            st.s = nalgebra::SMatrix::from_fn(|_, _| r.random_range(-0.5..0.5));
+            let rinv = st.r.try_inverse().unwrap();
+            st.q += st.s.transpose() * rinv * st.s;
+        }
+        let flat = qp.flatten();
+        let mut cl = ClarabelBackend::new(&flat, &tight()).unwrap();
+        let cres = cl.solve();
+        let (cz, cobj, cstatus) = (cres.x.to_vec(), cres.objective, cres.status);
+        let mut ric = RiccatiBackend::<NX, NU>::new(&qp, &tight()).unwrap();
+        let res = ric.solve();
+        if !cstatus.is_usable() {
+            assert!(!res.status.is_usable(), "case {case}");
+            continue;
+        }
+        assert!(res.status.is_usable(), "case {case}: {:?}", res.status);
+        let kkt = kkt_residuals(&flat, res.x, res.y_eq, res.y_in);
+        assert!(kkt.max() < 1e-7, "case {case}: {kkt:?}");
+        for (a, b) in res.x.iter().zip(&cz) {
+            worst = worst.max((a - b).abs() / (1.0 + b.abs()));
+        }
+        assert!(
+            (res.objective - cobj).abs() <= 1e-8 * (1.0 + cobj.abs()),
+            "case {case}: {} vs {cobj}",
+            res.objective
+        );
+        // The objective the backend reports is the flat problem's at its answer.
+        assert!((flat.objective(res.x) - res.objective).abs() <= 1e-9 * (1.0 + cobj.abs()));
+        solved += 1;
+    }
+    assert!(solved >= 14, "only {solved} feasible cases");
+    assert!(
+        worst < 1e-6,
+        "worst relative difference from Clarabel {worst:e}"
+    );
+    eprintln!("{solved} solved with cross costs; worst difference {worst:e}");
 }

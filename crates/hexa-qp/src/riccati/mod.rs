@@ -3,8 +3,8 @@
 //! a Riccati recursion over the stages, on fixed-size matrices.
 //!
 //! It reads an [`OcpQp`] directly, stage by stage (no flat matrices), and reports its
-//! answer in the flat layout of [`crate::ocp`]. Stage costs may not couple a state with an
-//! input (no S_k: refused at set-up).
+//! answer in the flat layout of [`crate::ocp`]. A cross cost S_k enters the recursion
+//! where the input–state coupling of the stage Hessian does.
 //!
 //! A variable whose bounds coincide (a failed rotor) is fixed at that value and taken out
 //! of the Newton systems, rather than squeezed between two barriers.
@@ -160,6 +160,8 @@ pub struct RiccatiBackend<const NX: usize, const NU: usize, const NS: usize = NX
     nstage: usize,
     /// The structure set up, checked against every update.
     pattern: OcpPattern,
+    /// Whether the stage costs have cross terms S_k (the arithmetic skips them otherwise).
+    has_cross: bool,
     /// Per flat bound row.
     rows: Vec<Row>,
     /// Rows whose coinciding bounds fix their input (not in `ineq`).
@@ -203,13 +205,15 @@ pub struct RiccatiBackend<const NX: usize, const NU: usize, const NS: usize = NX
 }
 
 /// The problem's data per stage, at the recursion's state size `NS`: dynamics
-/// `x̃_{k+1} = a_k x̃_k + b_k u_k + c_k`, costs `½ x̃ᵀ q x̃ + qvᵀ x̃` (stages 1..N) and
-/// `½ uᵀ r u + rvᵀ u`.
+/// `x̃_{k+1} = a_k x̃_k + b_k u_k + c_k`, costs `½ x̃ᵀ q x̃ + uᵀ s x̃ + qvᵀ x̃` (stages 1..N)
+/// and `½ uᵀ r u + rvᵀ u`.
 struct StageData<const NU: usize, const NS: usize> {
     a: Vec<Mx<NS, NS>>,
     b: Vec<Mx<NS, NU>>,
     c: Vec<Vx<NS>>,
     q: Vec<Mx<NS, NS>>,
+    /// `u_kᵀ s_k x̃_k` (k ≥ 1).
+    s: Vec<Mx<NU, NS>>,
     r: Vec<Mx<NU, NU>>,
     qv: Vec<Vx<NS>>,
     rv: Vec<Vx<NU>>,
@@ -222,6 +226,7 @@ impl<const NU: usize, const NS: usize> StageData<NU, NS> {
             b: vec![Mx::zeros(); n],
             c: vec![Vx::zeros(); n],
             q: vec![Mx::zeros(); n + 1],
+            s: vec![Mx::zeros(); n],
             r: vec![Mx::zeros(); n],
             qv: vec![Vx::zeros(); n + 1],
             rv: vec![Vx::zeros(); n],
@@ -390,6 +395,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             n,
             settings: *settings,
             nstage,
+            has_cross: !pattern.s.is_empty(),
             pattern,
             fixing: vec![false; rows.len()],
             rows,
@@ -457,6 +463,9 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         for k in 0..self.n {
             v += 0.5 * self.it.u[k].dot(&(self.data.r[k] * self.it.u[k]))
                 + self.data.rv[k].dot(&self.it.u[k]);
+            if self.has_cross {
+                v += self.it.u[k].dot(&(self.data.s[k] * self.it.x[k]));
+            }
         }
         for k in 1..=self.n {
             v += 0.5 * self.it.x[k].dot(&(self.data.q[k] * self.it.x[k]))
@@ -489,8 +498,12 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
 
     /// (R u + r − Bᵀ y)_i at stage k: what a bound multiplier on u_k,i must balance.
     fn input_stationarity(&self, k: usize, i: usize) -> f64 {
-        self.data.r[k].row(i).dot(&self.it.u[k].transpose()) + self.data.rv[k][i]
-            - self.data.b[k].column(i).dot(&self.it.y[k])
+        let mut v = self.data.r[k].row(i).dot(&self.it.u[k].transpose()) + self.data.rv[k][i]
+            - self.data.b[k].column(i).dot(&self.it.y[k]);
+        if self.has_cross {
+            v += self.data.s[k].row(i).dot(&self.it.x[k].transpose());
+        }
+        v
     }
 }
 
@@ -528,6 +541,9 @@ impl<const NX: usize, const NU: usize, const NS: usize> OcpBackend<NX, NU>
                 let v = ocp.stages[k].q[(i, j)];
                 self.data.q[k][(i, j)] = v;
                 self.data.q[k][(j, i)] = v;
+            }
+            for &(i, j) in &p.s {
+                self.data.s[k][(i, j)] = ocp.stages[k].s[(i, j)];
             }
         }
         for j in 0..NX {

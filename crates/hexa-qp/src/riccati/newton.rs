@@ -41,6 +41,11 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
                 .max(bty.amax())
                 .max(self.data.rv[k].amax());
             self.rhs.d_u[k] = ru + self.data.rv[k] - bty;
+            if self.has_cross {
+                let sx = self.data.s[k] * self.it.x[k];
+                dual_scale = dual_scale.max(sx.amax());
+                self.rhs.d_u[k] += sx;
+            }
             let ax = self.a_mul(k, &self.it.x[k]);
             self.rhs.e[k] = self.it.x[k + 1] - ax - self.data.b[k] * self.it.u[k] - self.data.c[k];
         }
@@ -55,6 +60,11 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
                 let aty = self.data.a[k].tr_mul(&self.it.y[k]);
                 dual_scale = dual_scale.max(aty.amax());
                 v -= aty;
+                if self.has_cross {
+                    let su = self.data.s[k].tr_mul(&self.it.u[k]);
+                    dual_scale = dual_scale.max(su.amax());
+                    v += su;
+                }
             }
             self.rhs.d_x[k] = v;
         }
@@ -136,6 +146,9 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             } else {
                 Mx::zeros()
             };
+            if self.has_cross && k > 0 {
+                gux += self.data.s[k];
+            }
             for i in 0..NU {
                 if self.fixed[k][i].is_some() {
                     hu.row_mut(i).fill(0.0);
@@ -237,6 +250,9 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             let mut v = -(self.data.q[k] * self.step.x[k] + self.rhs.d_x[k] + self.gx[k]);
             if k < n {
                 v += self.data.a[k].tr_mul(&self.step.y[k]);
+                if self.has_cross {
+                    v -= self.data.s[k].tr_mul(&self.step.u[k]);
+                }
             }
             self.step.y[k - 1] = v;
         }
@@ -255,6 +271,9 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             self.refine_rhs.d_u[k] = self.data.r[k] * self.step.u[k]
                 - self.data.b[k].tr_mul(&self.step.y[k])
                 + self.rhs.d_u[k];
+            if self.has_cross {
+                self.refine_rhs.d_u[k] += self.data.s[k] * self.step.x[k];
+            }
             let ax = self.a_mul(k, &self.step.x[k]);
             self.refine_rhs.e[k] =
                 self.step.x[k + 1] - ax - self.data.b[k] * self.step.u[k] + self.rhs.e[k];
@@ -263,6 +282,9 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             let mut v = self.data.q[k] * self.step.x[k] + self.step.y[k - 1] + self.rhs.d_x[k];
             if k < n {
                 v -= self.data.a[k].tr_mul(&self.step.y[k]);
+                if self.has_cross {
+                    v += self.data.s[k].tr_mul(&self.step.u[k]);
+                }
             }
             self.refine_rhs.d_x[k] = v;
         }
