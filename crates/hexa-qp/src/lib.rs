@@ -1,13 +1,21 @@
-//! A small sparse QP interface, knowing nothing about drones:
-//! ```text
-//! minimise  ½ zᵀ P z + qᵀ z
-//! subject to  A z = b,   lo ≤ C z ≤ hi
-//! ```
-//! The structure (which entries of P, A, C exist, and which sides of each inequality are
-//! finite) is fixed when a backend is set up; the values are overwritten in place before
-//! each solve. Callers write values in the order of their own triplet lists ([`Qp`]);
-//! each backend keeps an index map into its own storage, so an update copies numbers and
-//! allocates nothing.
+//! QP solvers behind one interface, knowing nothing about drones. Two problem forms:
+//!
+//! - [`Qp`], a sparse QP
+//!   ```text
+//!   minimise  ½ zᵀ P z + qᵀ z
+//!   subject to  A z = b,   lo ≤ C z ≤ hi
+//!   ```
+//!   solved by [`QpBackend`]s ([`ClarabelBackend`], `OsqpBackend` with the `osqp`
+//!   feature);
+//! - [`OcpQp`], an optimal-control QP in stage form (see [`ocp`]), solved by
+//!   [`OcpBackend`]s: [`RiccatiBackend`] reads the stages directly, and any [`QpBackend`]
+//!   takes it through [`Flattened`].
+//!
+//! The structure (which entries exist, and which sides of each inequality are finite) is
+//! fixed when a backend is set up; the values are overwritten in place before each solve.
+//! Callers write values in the order of their own triplet lists or stages; each backend
+//! keeps an index map into its own storage, so an update copies numbers and allocates
+//! nothing.
 //!
 //! Duals follow one convention for every backend: `P z + q + Aᵀ y_eq + Cᵀ y_in = 0`, with
 //! `y_in > 0` on an active upper bound and `< 0` on an active lower bound.

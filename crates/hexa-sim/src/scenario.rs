@@ -14,8 +14,8 @@ use nalgebra::Vector3;
 pub const MAX_DURATION: f64 = 3600.0;
 /// Most plant steps one run may take.
 pub const MAX_PLANT_STEPS: f64 = 2.0e7;
-/// Most MPC stage-steps (horizon × control steps) one run may take: about half an hour
-/// with Clarabel at ~70 µs per stage-step.
+/// Most MPC stage-steps (horizon × control steps) one run may take: a run past it would
+/// take hours with an interior-point backend.
 pub const MAX_STAGE_STEPS: f64 = 2.5e7;
 
 /// Disturbances from the start of the run.
