@@ -1,6 +1,6 @@
 //! The subcommands. Each parses its arguments, calls the library and prints.
 
-use std::io::IsTerminal;
+use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
@@ -481,28 +481,40 @@ pub fn reference(a: &ReferenceArgs) -> Result<()> {
     if !(beyond.is_finite() && (0.0..=3600.0).contains(&beyond)) {
         bail!("--beyond {beyond}: must be between 0 and 3600 s");
     }
+    let span = sc.duration() + beyond;
+    let samples = (span * rate).round() + 1.0;
+    if samples > MAX_REFERENCE_SAMPLES {
+        bail!(
+            "--rate {rate} over {span} s is {samples:.3e} samples, more than the limit of {MAX_REFERENCE_SAMPLES:.0e}"
+        );
+    }
     let r = p.reference();
-    let samples = ((sc.duration() + beyond) * rate).round() as usize + 1;
-    let mut out = String::new();
+    // Streamed row by row: the output's size never sits in memory.
+    let mut out = std::io::BufWriter::new(std::io::stdout().lock());
     let mut header = vec!["t"];
     header.extend(STATE_NAMES);
     header.extend(THRUST_NAMES);
-    out.push_str(&header.join(","));
-    out.push('\n');
-    for k in 0..samples {
+    writeln!(out, "{}", header.join(","))?;
+    for k in 0..samples as usize {
         let t = k as f64 / rate;
         let pt = r.at(t);
-        let row: Vec<String> = std::iter::once(t)
+        let values = std::iter::once(t)
             .chain(pt.x.iter().copied())
-            .chain(pt.thrusts.iter().copied())
-            .map(|v| format!("{v:e}"))
-            .collect();
-        out.push_str(&row.join(","));
-        out.push('\n');
+            .chain(pt.thrusts.iter().copied());
+        for (i, v) in values.enumerate() {
+            if i > 0 {
+                out.write_all(b",")?;
+            }
+            write!(out, "{v:e}")?;
+        }
+        out.write_all(b"\n")?;
     }
-    print!("{out}");
+    out.flush()?;
     Ok(())
 }
+
+/// Most rows `reference` prints (about 400 MB of CSV).
+const MAX_REFERENCE_SAMPLES: f64 = 1e6;
 
 pub fn check(a: &CheckArgs) -> Result<()> {
     let p = hexa_sim::sweep::load(&a.problem)
