@@ -54,6 +54,14 @@ pub struct Measurement {
     pub state: Option<State>,
 }
 
+impl Measurement {
+    /// A measurement taken at `t` that gives the full state (or, with `None`, nothing).
+    #[must_use]
+    pub fn new(t: f64, state: Option<State>) -> Self {
+        Self { t, state }
+    }
+}
+
 /// The sensors: a measurement of the plant at a control step.
 pub trait Sensors {
     /// What the sensors read at `t` from `plant`.
@@ -68,16 +76,25 @@ pub trait Estimator {
     fn estimate(&mut self, m: &Measurement, last_command: &Thrusts) -> Option<State>;
 }
 
+impl<S: Sensors + ?Sized> Sensors for Box<S> {
+    fn measure(&mut self, t: f64, plant: &Plant) -> Measurement {
+        (**self).measure(t, plant)
+    }
+}
+
+impl<E: Estimator + ?Sized> Estimator for Box<E> {
+    fn estimate(&mut self, m: &Measurement, last_command: &Thrusts) -> Option<State> {
+        (**self).estimate(m, last_command)
+    }
+}
+
 /// Ideal sensors: the true state, exactly, at once.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct TrueState;
 
 impl Sensors for TrueState {
     fn measure(&mut self, t: f64, plant: &Plant) -> Measurement {
-        Measurement {
-            t,
-            state: Some(plant.x),
-        }
+        Measurement::new(t, Some(plant.x))
     }
 }
 

@@ -171,3 +171,74 @@ fn controller_vehicle_overrides_only_the_keys_it_names() {
     assert_eq!(p.controller_vehicle().params.jz, 7.5e-3);
     assert_eq!(p.scenario().vehicle().params.jz, 7.1e-3);
 }
+
+/// The loop's stages are the ones given: sensors that read the altitude 0.1 m high make
+/// the controller hold the measured altitude on the reference, so the true altitude settles
+/// 0.1 m low; an estimator that knows the offset removes it; a recorder sees every step.
+#[test]
+fn sensors_estimator_and_recorder_are_the_ones_given() {
+    use hexa_model::layout::Z;
+    use hexa_sim::{Estimator, Measurement, Recorder, Sensors, Simulation, StepRecord};
+    struct HighAltimeter;
+    impl Sensors for HighAltimeter {
+        fn measure(&mut self, t: f64, plant: &hexa_sim::plant::Plant) -> Measurement {
+            let mut x = plant.x;
+            x[Z] += 0.1;
+            Measurement::new(t, Some(x))
+        }
+    }
+    struct KnowsTheOffset;
+    impl Estimator for KnowsTheOffset {
+        fn estimate(
+            &mut self,
+            m: &Measurement,
+            _: &hexa_model::Thrusts,
+        ) -> Option<hexa_model::State> {
+            m.state.map(|mut x| {
+                x[Z] -= 0.1;
+                x
+            })
+        }
+    }
+    #[derive(Default)]
+    struct Count(usize, f64);
+    impl Recorder for Count {
+        fn record(&mut self, s: &StepRecord<'_>) {
+            self.0 += 1;
+            self.1 = s.estimate[Z] - s.truth[Z];
+        }
+    }
+    let p = problem("hover_wind").with_duration(3.0).unwrap();
+    let sc = p
+        .scenario()
+        .clone()
+        .with_disturbance(hexa_sim::DisturbanceSettings::default())
+        .unwrap();
+    let z_ref = p.trajectory().sample(3.0).pos[0].z;
+    let final_z = |sensors: Box<dyn Sensors>, est: Option<KnowsTheOffset>| {
+        let mut ctl = p.build_controller().unwrap();
+        let mut sim = Simulation::new(&sc, ctl.as_mut()).unwrap();
+        sim = sim.with_sensors(sensors);
+        if let Some(e) = est {
+            sim = sim.with_estimator(e);
+        }
+        sim.run(&mut |_, _| {}).rows.last().unwrap().x[Z]
+    };
+    let biased = final_z(Box::new(HighAltimeter), None);
+    assert!(
+        (biased - (z_ref - 0.1)).abs() < 1e-3,
+        "{biased} vs {}",
+        z_ref - 0.1
+    );
+    let corrected = final_z(Box::new(HighAltimeter), Some(KnowsTheOffset));
+    assert!((corrected - z_ref).abs() < 1e-3, "{corrected} vs {z_ref}");
+    let mut ctl = p.build_controller().unwrap();
+    let mut count = Count::default();
+    let end = Simulation::new(&sc, ctl.as_mut())
+        .unwrap()
+        .with_sensors(HighAltimeter)
+        .fly(&mut count, &mut |_, _| {});
+    assert!(end.diverged_reason.is_none());
+    assert_eq!(count.0, sc.control_steps());
+    assert!((count.1 - 0.1).abs() < 1e-12);
+}
