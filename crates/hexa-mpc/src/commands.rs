@@ -125,8 +125,12 @@ pub struct CheckArgs {
     problem: PathBuf,
 }
 
+/// A problem file, its `[sweep]` table checked too: every command refuses a file with a
+/// bad table, whether or not it sweeps.
 pub(crate) fn load(path: &Path) -> Result<Problem> {
-    hexa_sim::load(path).map_err(|e| anyhow::anyhow!("{e}"))
+    hexa_sim::sweep::load(path)
+        .map(|sw| sw.problem)
+        .map_err(|e| anyhow::anyhow!("{e}"))
 }
 
 /// A flag's value refused by the library's check: `--flag value: reason`.
@@ -517,9 +521,7 @@ pub fn reference(a: &ReferenceArgs) -> Result<()> {
 const MAX_REFERENCE_SAMPLES: f64 = 1e6;
 
 pub fn check(a: &CheckArgs) -> Result<()> {
-    let p = hexa_sim::sweep::load(&a.problem)
-        .map_err(|e| anyhow::anyhow!("{e}"))?
-        .problem;
+    let p = load(&a.problem)?;
     p.build_controller()
         .map_err(|e| anyhow::anyhow!("{}: controller: {e}", a.problem.display()))?;
     println!("ok");

@@ -281,9 +281,24 @@ fn hostile_input_gets_one_line_and_no_panic() {
         good.replace("duration = 24.0", "duration = 3000.0")
             .as_bytes(),
     );
+    let bad_sweep = file(
+        &d,
+        "bad_sweep.toml",
+        good.replace("mass_scale = [0.9, 1.1]", "mass_scale = [1.1, 0.9]")
+            .as_bytes(),
+    );
     let as_dir = d.join("a_file");
     std::fs::write(&as_dir, "x").unwrap();
     let cases: Vec<(Vec<&str>, Vec<&str>)> = vec![
+        // A bad [sweep] table is refused by every command, not only by sweep.
+        (
+            vec!["track", &bad_sweep],
+            vec!["bad_sweep.toml:40", "sweep.mass_scale"],
+        ),
+        (
+            vec!["check", &bad_sweep],
+            vec!["bad_sweep.toml:40", "sweep.mass_scale"],
+        ),
         // Overrides go through the library's checks: the work limit holds on every path.
         (
             vec!["track", &long, "--horizon", "900"],
