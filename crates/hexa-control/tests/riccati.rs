@@ -78,7 +78,8 @@ fn hover_dare_residual_and_closed_loop() {
             "DARE residual {}",
             res.amax()
         );
-        assert!((p - p.transpose()).amax() == 0.0);
+        // (dare() returns a symmetrised P, so its symmetry proves nothing: the residual
+        // above, evaluated with the full P, is the test.)
         assert!(p.symmetric_eigenvalues().min() > 0.0);
         let cl = d.Ad - d.Bd * k;
         let rho = cl

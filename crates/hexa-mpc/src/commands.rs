@@ -270,9 +270,13 @@ pub fn track(a: &TrackArgs) -> Result<()> {
     ];
     let vp = &p.scenario().vehicle().params;
     let with_solver = out.summary.solver.is_some();
-    for (tmp, fin) in plots::write_all(&dir, &out.rows, vp.t_min, vp.t_max, with_solver)? {
-        staged.push(Staged::from_paths(tmp, fin));
-    }
+    staged.extend(plots::write_all(
+        &dir,
+        &out.rows,
+        vp.t_min,
+        vp.t_max,
+        with_solver,
+    )?);
     let files = output::commit_all(staged)?;
     if !a.quiet {
         print_summary(&out.summary, &files);

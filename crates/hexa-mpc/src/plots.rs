@@ -1,10 +1,12 @@
 //! SVG plots of a run: the path against the reference, position error, attitude, the
 //! six thrusts with their limits, and solve time per step.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use anyhow::{Context, Result};
 use hexa_sim::LogRow;
+
+use crate::output::Staged;
 use plotters::prelude::*;
 
 const COLORS: [RGBColor; 6] = [
@@ -136,12 +138,12 @@ pub fn write_all(
     t_min: f64,
     t_max: f64,
     with_solver: bool,
-) -> Result<Vec<(PathBuf, PathBuf)>> {
+) -> Result<Vec<Staged>> {
+    // Staged before drawing: a chart that fails leaves no temporary behind.
     let mut out = Vec::new();
     let mut file = |name: &str| {
-        let fin = dir.join(name);
         let tmp = dir.join(format!(".{name}.tmp.svg"));
-        out.push((tmp.clone(), fin));
+        out.push(Staged::from_paths(tmp.clone(), dir.join(name)));
         tmp
     };
     let s = |name, points, dashed| Series {

@@ -540,6 +540,17 @@ fn a_closed_pipe_ends_quietly() {
     let o = child.wait_with_output().unwrap();
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(!e.contains("panicked"), "{e}");
+    // Quietly: killed by SIGPIPE as Unix tools are, or (had it printed before we closed)
+    // a success; never a panic's exit code 101 or an error's 1.
+    #[cfg(unix)]
+    {
+        use std::os::unix::process::ExitStatusExt;
+        assert!(
+            o.status.signal() == Some(13) || o.status.success(),
+            "{:?}: {e}",
+            o.status
+        );
+    }
 }
 
 /// `reference` prints the flatness reference as CSV: the documented header, the run plus
@@ -588,4 +599,31 @@ fn reference_prints_a_consistent_csv() {
         &["--rate"],
     );
     assert_one_line_error(&["reference", "problems/nope.toml"], &["nope.toml"]);
+}
+
+/// A write that fails part-way (here the rename of summary.json, onto a directory of the
+/// user's) leaves no temporary behind and touches nothing of the user's.
+#[test]
+fn a_write_that_fails_leaves_nothing_behind() {
+    let d = tmpdir("failed-write");
+    std::fs::create_dir_all(d.join("summary.json").join("keep")).unwrap();
+    let o = hexa(&[
+        "track",
+        "problems/figure8.toml",
+        "--duration",
+        "0.2",
+        "--out",
+        d.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(!o.status.success(), "succeeded");
+    assert_eq!(stderr(&o).trim_end().lines().count(), 1, "{}", stderr(&o));
+    let left: Vec<String> = std::fs::read_dir(&d)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with('.'))
+        .collect();
+    assert!(left.is_empty(), "temporaries left: {left:?}");
+    assert!(d.join("summary.json").join("keep").is_dir());
+    std::fs::remove_dir_all(&d).ok();
 }

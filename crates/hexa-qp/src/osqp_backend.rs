@@ -13,6 +13,9 @@ use crate::{Qp, QpBackend, QpError, QpResult, QpSettings, QpStatus};
 
 const OSQP_INF: f64 = 1e30;
 
+/// OSQP's ADMM behind [`QpBackend`]: equalities as rows with equal bounds, warm-started
+/// from the caller's point, matrices updated in one call (each separate update
+/// refactorises its KKT system).
 pub struct OsqpBackend {
     problem: Problem,
     /// P and the stacked `[A; C]`.

@@ -85,13 +85,19 @@ fn backends_satisfy_kkt_and_agree() {
             );
             answers.push(res.x.to_vec());
         }
-        for a in &answers[1..] {
-            let d = a
-                .iter()
-                .zip(&answers[0])
-                .map(|(x, y)| (x - y).abs())
-                .fold(0.0, f64::max);
-            assert!(d < 1e-5, "case {case}: backends differ by {d}");
+        // With one backend built in, the KKT residuals above are the independent check;
+        // with OSQP (the `osqp` feature, run by .ci/run) the two answers must also agree.
+        #[cfg(feature = "osqp")]
+        {
+            assert!(answers.len() >= 2, "only {} backends", answers.len());
+            for a in &answers[1..] {
+                let d = a
+                    .iter()
+                    .zip(&answers[0])
+                    .map(|(x, y)| (x - y).abs())
+                    .fold(0.0, f64::max);
+                assert!(d < 1e-5, "case {case}: backends differ by {d}");
+            }
         }
     }
 }

@@ -73,10 +73,28 @@ fn rotor_failure_run_finishes_in_the_air() {
     assert!(!s.diverged, "{s:?}");
     assert!(s.min_altitude_m > 4.0, "{s:?}");
     assert_eq!(s.steps, 1200);
-    // After the failure rotor 3 gives nothing: the plan respects its zero bound.
-    for r in out.rows.iter().filter(|r| r.t >= 8.0) {
-        assert!(r.thrusts[2].abs() < 1e-6, "t={} T3={}", r.t, r.thrusts[2]);
-    }
+    // After the failure rotor 3 gives nothing: the plan itself respects its zero bound
+    // (checked before the command is clipped to the limits), on every step from the QP.
+    let mut checked = 0;
+    let mut mpc = hexa_control::Inspected::new(p.build_mpc().unwrap(), |mpc, o| {
+        if o.t >= 8.0 {
+            assert!(o.stats.fallback.is_none(), "t={}: {:?}", o.t, o.stats);
+            let (_, plan_u) = mpc.plan();
+            for (k, u) in plan_u.iter().enumerate() {
+                assert!(
+                    u[2].abs() < 1e-6,
+                    "t={} stage {k}: planned T3={}",
+                    o.t,
+                    u[2]
+                );
+            }
+            checked += 1;
+        }
+    });
+    let again = p.run_with(&mut mpc, &mut |_, _| {}).unwrap();
+    drop(mpc);
+    assert_eq!(checked, 800);
+    assert_eq!(without_timing(&again.rows), without_timing(&out.rows));
 }
 
 #[test]
