@@ -24,7 +24,7 @@ pub enum ModelError {
         value: f64,
     },
     /// A vehicle parameter is out of its range.
-    #[error("vehicle.{key} = {value}: {reason}")]
+    #[error("vehicle.{key} = {}: {reason}", short(*.value))]
     BadParameter {
         /// The parameter's key, as under `[vehicle]`.
         key: &'static str,
@@ -33,4 +33,16 @@ pub enum ModelError {
         /// Why it is refused.
         reason: &'static str,
     },
+}
+
+/// A number as a person reads it: plain when moderate, in scientific notation when very
+/// large or small (`1e200`, not two hundred digits).
+#[must_use]
+pub fn short(v: f64) -> String {
+    let a = v.abs();
+    if a != 0.0 && a.is_finite() && !(1e-4..1e6).contains(&a) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
 }

@@ -176,7 +176,53 @@ impl Vehicle {
         }
         let k_thrust = p.rho * p.ct * p.a * p.r * p.r;
         let k_torque = p.rho * p.cq * p.a * p.r.powi(3);
+        // Each input finite and positive is not enough: products of extreme values
+        // overflow or underflow, and a NaN wrench map would stall every solver after it.
+        // The error names the input furthest from 1 in magnitude, the likeliest culprit.
+        let culprit = |keys: &[(&'static str, f64)]| {
+            let (key, value) = keys
+                .iter()
+                .copied()
+                .max_by(|a, b| a.1.ln().abs().total_cmp(&b.1.ln().abs()))
+                .unwrap_or(("rho", p.rho));
+            (key, value)
+        };
+        let derived = [
+            (
+                "gives k_T = rho ct A R^2 outside the floating-point range",
+                k_thrust,
+                culprit(&[("rho", p.rho), ("ct", p.ct), ("A", p.a), ("R", p.r)]),
+            ),
+            (
+                "gives k_Q = rho cq A R^3 outside the floating-point range",
+                k_torque,
+                culprit(&[("rho", p.rho), ("cq", p.cq), ("A", p.a), ("R", p.r)]),
+            ),
+            (
+                "gives a torque-to-thrust ratio k_Q / k_T outside the floating-point range",
+                k_torque / k_thrust,
+                culprit(&[("cq", p.cq), ("ct", p.ct), ("R", p.r)]),
+            ),
+            (
+                "gives a hover thrust m g / 6 outside the floating-point range",
+                p.m * p.g / 6.0,
+                culprit(&[("m", p.m), ("g", p.g)]),
+            ),
+        ];
+        for (reason, v, (key, value)) in derived {
+            // Subnormal counts as outside: digits are lost there.
+            if !(v.is_finite() && v >= f64::MIN_POSITIVE) {
+                return Err(ModelError::BadParameter { key, value, reason });
+            }
+        }
         let rotors = RotorLayout::paper_hexacopter(p.l, k_torque / k_thrust);
+        if rotors.allocation().iter().any(|v| !v.is_finite()) {
+            return Err(ModelError::BadParameter {
+                key: "l",
+                value: p.l,
+                reason: "the wrench map it gives is not finite",
+            });
+        }
         Ok(Self {
             k_thrust,
             k_torque,

@@ -424,6 +424,31 @@ fn bad_vehicle_values_are_refused_with_their_key() {
     assert_eq!((p.m, p.r), (5.0, 0.2));
 }
 
+/// Every input finite and positive, what they give not: k_T overflows (R² past the
+/// largest double), k_Q underflows, m g overflows. Each is refused naming the input
+/// furthest from 1, and the values print readably.
+#[test]
+fn derived_quantities_outside_the_floating_point_range_are_refused() {
+    let bad = [
+        ("R = 1e200", "vehicle.R = 1e200: gives k_T"),
+        ("R = 1e-200", "vehicle.R = 1e-200: gives k_T"),
+        ("cq = 1e-320", "vehicle.cq = 1e-320: gives k_Q"),
+        (
+            "m = 1e300\ng = 1e10",
+            "vehicle.m = 1e300: gives a hover thrust",
+        ),
+    ];
+    for (line, expect) in bad {
+        let p: VehicleParams = toml::from_str(line).unwrap();
+        let e = Vehicle::new(p).unwrap_err().to_string();
+        assert!(e.starts_with(expect), "{line}: {e}");
+    }
+    // Large but representable is fine, and so is the model it gives.
+    let p: VehicleParams = toml::from_str("rho = 1e100").unwrap();
+    let v = Vehicle::new(p).unwrap();
+    assert!(v.k_thrust.is_finite() && v.rotors.allocation().iter().all(|x| x.is_finite()));
+}
+
 #[test]
 fn paper_mixer_rows_and_its_roll_sign_erratum() {
     let v = Vehicle::default();

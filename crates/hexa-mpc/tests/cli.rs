@@ -13,12 +13,43 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
+/// Runs hexa-mpc; a run that has not ended after a minute is a hang: killed, and the
+/// test fails (the slowest command here, the sharded sweep, takes seconds).
 fn hexa(args: &[&str]) -> Output {
-    Command::new(exe())
+    use std::io::Read;
+    use std::process::Stdio;
+    let mut child = Command::new(exe())
         .args(args)
         .current_dir(root())
-        .output()
-        .unwrap()
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let drain = |mut r: Box<dyn Read + Send>| {
+        std::thread::spawn(move || {
+            let mut v = Vec::new();
+            r.read_to_end(&mut v).ok();
+            v
+        })
+    };
+    let out = drain(Box::new(child.stdout.take().unwrap()));
+    let err = drain(Box::new(child.stderr.take().unwrap()));
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    let status = loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            break st;
+        }
+        if std::time::Instant::now() > deadline {
+            child.kill().ok();
+            panic!("hexa-mpc {args:?} did not end within 60 s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    };
+    Output {
+        status,
+        stdout: out.join().unwrap(),
+        stderr: err.join().unwrap(),
+    }
 }
 
 fn tmpdir(tag: &str) -> PathBuf {
@@ -281,6 +312,21 @@ fn hostile_input_gets_one_line_and_no_panic() {
         good.replace("duration = 24.0", "duration = 3000.0")
             .as_bytes(),
     );
+    let huge_rotor = file(
+        &d,
+        "huge_rotor.toml",
+        format!("{good}\n[vehicle]\nR = 1e200\n").as_bytes(),
+    );
+    let heavy = file(
+        &d,
+        "heavy.toml",
+        format!(
+            "{}\n[vehicle]\nm = 1.5e307\n",
+            good.replace("mass_scale = [0.9, 1.1]", "mass_scale = [0.5, 10.0]")
+        )
+        .as_bytes(),
+    );
+    let sweep_out = d.join("sw").display().to_string();
     let bad_sweep = file(
         &d,
         "bad_sweep.toml",
@@ -290,6 +336,23 @@ fn hostile_input_gets_one_line_and_no_panic() {
     let as_dir = d.join("a_file");
     std::fs::write(&as_dir, "x").unwrap();
     let cases: Vec<(Vec<&str>, Vec<&str>)> = vec![
+        // Each number valid, what they give not: refused at once, naming the key (this was
+        // a hang: a NaN wrench map stalled an unbounded SVD).
+        (
+            vec!["check", &huge_rotor],
+            vec![
+                "huge_rotor.toml:",
+                "vehicle.R",
+                "1e200",
+                "floating-point range",
+            ],
+        ),
+        (vec!["track", &huge_rotor], vec!["vehicle.R"]),
+        // A sweep whose scalings take the plant out of range: refused when loaded.
+        (
+            vec!["sweep", &heavy, "--runs", "2", "--out", &sweep_out],
+            vec!["heavy.toml:40", "sweep.mass_scale", "mass scale 10"],
+        ),
         // A bad [sweep] table is refused by every command, not only by sweep.
         (
             vec!["track", &bad_sweep],

@@ -278,7 +278,10 @@ fn vehicle(src: &Source, table: &str, p: VehicleParams) -> Result<Vehicle, Probl
     Vehicle::new(p).map_err(|e| match e {
         hexa_model::ModelError::BadParameter { key, value, reason } => {
             let path: Vec<&str> = table.split('.').chain([key]).collect();
-            src.err(&path, format!("{value}: {reason}"))
+            src.err(
+                &path,
+                format!("{}: {reason}", hexa_model::error::short(value)),
+            )
         }
         other => src.err(&[table], other.to_string()),
     })

@@ -102,11 +102,54 @@ pub fn parse(file: &str, text: &str, stem: &str) -> Result<Sweep, ProblemError> 
         let path = e.path().to_string();
         src.toml_error(&e.into_inner(), &path)
     })?;
+    let err = |path: &[&str], msg: String| src.err(path, msg);
     let settings = match &table.sweep {
-        Some(sw) => check(sw, &|path, msg| src.err(path, msg))?,
+        Some(sw) => check(sw, &err)?,
         None => SweepSettings::default(),
     };
+    check_corners(problem.scenario().vehicle(), &settings, &err)?;
     Ok(Sweep { problem, settings })
+}
+
+/// The plant of a run: `base` with its mass and its three inertias scaled.
+fn scaled_vehicle(
+    base: &hexa_model::Vehicle,
+    mass_scale: f64,
+    inertia_scale: f64,
+) -> Result<hexa_model::Vehicle, hexa_model::ModelError> {
+    let mut vp = base.params.clone();
+    vp.m *= mass_scale;
+    vp.jx *= inertia_scale;
+    vp.jy *= inertia_scale;
+    vp.jz *= inertia_scale;
+    hexa_model::Vehicle::new(vp)
+}
+
+/// Every run's plant is a valid vehicle: checked at the corners of the scaling ranges
+/// (the scalings enter the vehicle's checks monotonically), so no run can fail to set up.
+fn check_corners(
+    base: &hexa_model::Vehicle,
+    s: &SweepSettings,
+    err: &ErrFn,
+) -> Result<(), ProblemError> {
+    let range = |r: Option<[f64; 2]>| r.unwrap_or([1.0, 1.0]);
+    for m in range(s.mass_scale) {
+        for j in range(s.inertia_scale) {
+            if let Err(e) = scaled_vehicle(base, m, j) {
+                let key = match &e {
+                    hexa_model::ModelError::BadParameter { key, .. } if key.starts_with('j') => {
+                        "inertia_scale"
+                    }
+                    _ => "mass_scale",
+                };
+                return Err(err(
+                    &["sweep", key],
+                    format!("at mass scale {m} and inertia scale {j} the plant is invalid: {e}"),
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 type ErrFn<'a> = dyn Fn(&[&str], String) -> ProblemError + 'a;
@@ -329,14 +372,10 @@ impl Sweep {
         let d = *d;
         let mass_scale = draw(&mut r, s.mass_scale, 1.0);
         let inertia_scale = draw(&mut r, s.inertia_scale, 1.0);
-        let mut vp = base.scenario().vehicle().params.clone();
-        vp.m *= mass_scale;
-        vp.jx *= inertia_scale;
-        vp.jy *= inertia_scale;
-        vp.jz *= inertia_scale;
-        let plant = hexa_model::Vehicle::new(vp).map_err(|e| {
-            format!("run {index}: mass scale {mass_scale}, inertia scale {inertia_scale}: {e}")
-        })?;
+        let plant =
+            scaled_vehicle(base.scenario().vehicle(), mass_scale, inertia_scale).map_err(|e| {
+                format!("run {index}: mass scale {mass_scale}, inertia scale {inertia_scale}: {e}")
+            })?;
         *sc = sc.clone().with_vehicle(plant);
         let (mut failed_rotor, mut failure_time) = (0, 0.0);
         if r.random::<f64>() < s.rotor_failure_probability {

@@ -233,3 +233,27 @@ fn a_numerically_singular_waypoint_schedule_is_an_error_not_a_panic() {
     assert_eq!(e.key, "trajectory.times", "{e}");
     assert!(e.message.contains("singular"), "{e}");
 }
+
+#[test]
+fn sweep_scalings_that_break_the_plant_are_refused_when_loaded() {
+    let text = std::fs::read_to_string(problems_dir().join("figure8.toml"))
+        .unwrap()
+        .replace("mass_scale = [0.9, 1.1]", "mass_scale = [0.5, 10.0]")
+        + "\n[vehicle]\nm = 1.5e307\n";
+    // The problem alone is valid (10 % heavier would still be)...
+    assert!(parse("s.toml", &text, "s").is_ok());
+    // ...but ten times heavier is not, and the sweep says so before any run.
+    let e = hexa_sim::sweep::parse("s.toml", &text, "s").unwrap_err();
+    assert_eq!(
+        (e.key.as_str(), e.line),
+        ("sweep.mass_scale", Some(40)),
+        "{e}"
+    );
+    assert!(e.message.contains("mass scale 10"), "{e}");
+    // Within range it loads, and every run samples.
+    let ok = text.replace("mass_scale = [0.5, 10.0]", "mass_scale = [0.5, 1.1]");
+    let sw = hexa_sim::sweep::parse("s.toml", &ok, "s").unwrap();
+    for k in 0..20 {
+        assert!(sw.sample(k).is_ok());
+    }
+}
