@@ -156,6 +156,7 @@ pub struct MpcConfig {
     max_slew: Option<f64>,
     discretiser: Discretiser,
     qp: QpSettings,
+    verify: bool,
 }
 
 fn check_horizon(horizon: usize) -> Result<usize, ConfigError> {
@@ -201,6 +202,7 @@ impl MpcConfig {
             max_slew: None,
             discretiser: Discretiser::default(),
             qp: SolverKind::default().default_settings(),
+            verify: false,
         })
     }
 
@@ -284,6 +286,21 @@ impl MpcConfig {
         })?;
         self.qp = qp;
         Ok(self)
+    }
+
+    /// The same, checking (`true`) every answer against KKT residuals computed from the
+    /// QP data before flying it: an answer the backend calls solved but that fails the
+    /// check is treated as a failed solve (fallback, counted).
+    #[must_use]
+    pub fn with_verify(mut self, verify: bool) -> Self {
+        self.verify = verify;
+        self
+    }
+
+    /// Whether every answer is checked before it is flown.
+    #[must_use]
+    pub fn verify(&self) -> bool {
+        self.verify
     }
 
     /// Horizon N, stages.

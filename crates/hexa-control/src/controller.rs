@@ -104,6 +104,11 @@ pub struct StepStats {
     pub fallback: Option<Fallback>,
     /// Some thrust sits at a limit (within 1e-6 N).
     pub saturated: bool,
+    /// The largest KKT residual of the answer, from the problem's data, when it was checked
+    /// (every answer with `MpcConfig::with_verify`, and every inexact one).
+    pub kkt_residual: Option<f64>,
+    /// The backend said solved, but the answer failed the KKT check (not flown).
+    pub verify_failed: bool,
 }
 
 /// One control step's result.

@@ -46,6 +46,41 @@ pub type MpcQp = OcpQp<NX, NU>;
 /// A backend for the MPC's QP.
 pub type MpcBackend = dyn OcpBackend<NX, NU>;
 
+/// How far above the backend's own tolerance a verified answer's KKT residuals may be,
+/// relative to the data's size: interior-point backends stop on scaled residuals, so the
+/// unscaled ones of their answers sit within a few orders of the tolerance.
+const VERIFY_FACTOR: f64 = 1e3;
+
+/// What checking an answer against its problem needs, allocated once.
+struct Check {
+    qp: hexa_qp::Qp,
+    kkt: hexa_qp::KktWorkspace,
+}
+
+impl Check {
+    fn new(ocp: &MpcQp) -> Self {
+        let qp = ocp.flatten();
+        let kkt = hexa_qp::KktWorkspace::new(&qp);
+        Self { qp, kkt }
+    }
+
+    /// The largest KKT residual accepted for the problem last written: the backend's
+    /// tolerance times [`VERIFY_FACTOR`] times `1 +` the size of the data.
+    fn tolerance(&self, s: &QpSettings) -> f64 {
+        let finite = |v: &f64| if v.is_finite() { v.abs() } else { 0.0 };
+        let scale = self
+            .qp
+            .b
+            .iter()
+            .chain(&self.qp.q)
+            .chain(&self.qp.lo)
+            .chain(&self.qp.hi)
+            .map(finite)
+            .fold(0.0, f64::max);
+        VERIFY_FACTOR * s.eps_abs.max(s.eps_rel) * (1.0 + scale)
+    }
+}
+
 /// The states with bounds when a tilt bound is set: roll and pitch.
 const TILT_STATES: [usize; 2] = [PHI, THETA];
 
@@ -155,6 +190,8 @@ pub struct Mpc {
     qp: MpcQp,
     /// Always `Some` after `new`.
     backend: Option<Box<MpcBackend>>,
+    /// The flat form and a workspace, to check answers against the data.
+    check: Check,
     refs: Vec<RefPoint>,
     /// The last solution, absolute, aligned with the current step after the shift at the
     /// start of a step: `plan_x[k]` ≈ state at stage k, `plan_u[k]` thrust at stage k.
@@ -273,6 +310,7 @@ impl Mpc {
             reference: Box::new(reference),
             model,
             limits,
+            check: Check::new(&qp),
             qp,
             backend: None,
         };
@@ -539,8 +577,25 @@ impl Controller for Mpc {
                 stats.qp_status = Some(res.status);
                 stats.iterations = res.iterations;
                 stats.objective = Some(res.objective);
-                res.status.is_usable()
-                    && store_plan(&self.refs, &dx0, res.x, &mut self.plan_x, &mut self.plan_u)
+                // KKT residuals from the data: for every answer when asked to verify, and
+                // always for an inexact one (so that what is flown is measured).
+                let verify = self.cfg.verify();
+                let mut accepted = res.status.is_usable();
+                if accepted && (verify || res.status == QpStatus::AlmostSolved) {
+                    self.qp.write_values(&mut self.check.qp);
+                    let kkt = self
+                        .check
+                        .kkt
+                        .residuals(&self.check.qp, res.x, res.y_eq, res.y_in);
+                    let r = kkt.max();
+                    stats.kkt_residual = Some(r);
+                    if verify && !(r <= self.check.tolerance(self.cfg.qp())) {
+                        // A "solved" answer that does not satisfy its own problem: never fly it.
+                        accepted = false;
+                        stats.verify_failed = true;
+                    }
+                }
+                accepted && store_plan(&self.refs, &dx0, res.x, &mut self.plan_x, &mut self.plan_u)
             }
         };
         let mut thrusts = if solved {
@@ -548,7 +603,8 @@ impl Controller for Mpc {
             self.plan_u[0]
         } else {
             if stats.qp_status.is_some_and(QpStatus::is_usable) {
-                // "Solved" with a non-finite plan: never fly it.
+                // "Solved" with a non-finite plan, or one that failed its verification:
+                // never fly it.
                 stats.qp_status = Some(QpStatus::NumericalError);
             }
             let (t_fb, which) = self.fallback(x);

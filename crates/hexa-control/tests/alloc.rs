@@ -75,7 +75,7 @@ fn preparing_a_step_allocates_nothing() {
 
 /// The Riccati backend allocates nothing in a whole step, on the active-set path (small
 /// offset) and through the interior point (a large offset saturates rotors), with and
-/// without slew bounds (the augmented-state backend).
+/// without slew bounds (the augmented-state backend), and with the KKT verification.
 #[test]
 fn riccati_steps_allocate_nothing() {
     let wind = Vector3::new(2.0, 0.0, 0.0);
@@ -90,7 +90,12 @@ fn riccati_steps_allocate_nothing() {
         (0.1, Some(200.0)),
         (3.0, Some(200.0)),
     ] {
-        let cfg = cfg.clone().with_max_slew(slew).unwrap();
+        // With slew bounds, also every answer checked against its KKT residuals.
+        let cfg = cfg
+            .clone()
+            .with_max_slew(slew)
+            .unwrap()
+            .with_verify(slew.is_some());
         let mut mpc = Mpc::new(Model::default(), reference.clone(), cfg).unwrap();
         mpc.set_wind(wind);
         let mut x: State = reference.at(0.0).x;

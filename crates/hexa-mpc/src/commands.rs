@@ -103,6 +103,10 @@ pub struct BenchArgs {
     /// Also write each step's QP (solver-neutral JSON, see INTERFACE.md) into DIR.
     #[arg(long)]
     export_qp: Option<PathBuf>,
+    /// Check every answer against KKT residuals from the QP data (what it costs shows in
+    /// the whole step).
+    #[arg(long)]
+    verify: bool,
     #[arg(long)]
     json: bool,
 }
@@ -206,6 +210,11 @@ fn print_summary(s: &Summary, files: &[PathBuf]) {
             "  QP solve: p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; whole step p50 {:.0} µs; qp failures {} (fallbacks: {} shifted plan, {} lqr)",
             s.solve_us.p50, s.solve_us.p99, s.solve_us.max, s.step_us.p50, s.qp_failures, s.fallbacks.shifted_plan, s.fallbacks.lqr
         );
+        let worst = s
+            .qp_worst_kkt_residual
+            .map(|r| format!(" (worst KKT residual {r:.1e})"))
+            .unwrap_or_default();
+        println!("  inexact answers flown: {}{worst}", s.qp_inexact);
     }
     println!(
         "  saturated on {:.1} % of steps",
@@ -417,6 +426,12 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
     if let Some(s) = a.solver {
         p = p.with_solver(s);
     }
+    if a.verify {
+        let cfg = p.mpc_config().clone().with_verify(true);
+        p = p
+            .with_mpc_config(cfg)
+            .map_err(|e| anyhow::anyhow!("--verify: {}", e.reason))?;
+    }
     p = with_horizon(p, a.horizon)?;
     if a.steps == 0 || a.steps > 1_000_000 {
         bail!("--steps {}: must be between 1 and 1000000", a.steps);
@@ -451,7 +466,8 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
     let v = json!({
         "problem": s.problem, "steps": s.steps, "solver": s.solver, "horizon": s.horizon,
         "solve_us": s.solve_us, "step_us": s.step_us, "qp_iterations": s.qp_iterations,
-        "qp_failures": s.qp_failures, "rms_position_error_m": s.rms_position_error_m, "diverged": s.diverged,
+        "qp_failures": s.qp_failures, "qp_inexact": s.qp_inexact, "qp_worst_kkt_residual": s.qp_worst_kkt_residual,
+        "verify": a.verify, "rms_position_error_m": s.rms_position_error_m, "diverged": s.diverged,
     });
     if a.json {
         println!("{v}");

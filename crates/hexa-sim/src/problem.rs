@@ -101,6 +101,9 @@ struct ControllerFile {
     linearisation: Linearisation,
     max_tilt: Option<f64>,
     max_slew: Option<f64>,
+    /// Check every answer against KKT residuals from the QP data before flying it.
+    #[serde(default)]
+    verify: bool,
     #[serde(default)]
     weights: WeightsFile,
     /// The controller's own model, if it differs from the plant's (model mismatch): keys
@@ -119,6 +122,7 @@ impl Default for ControllerFile {
             linearisation: Linearisation::default(),
             max_tilt: None,
             max_slew: None,
+            verify: false,
             weights: WeightsFile::default(),
             vehicle: None,
             open_loop: None,
@@ -564,6 +568,7 @@ fn controller_settings(
         .map_err(cfg)?
         .with_solver(c.solver)
         .with_linearisation(c.linearisation)
+        .with_verify(c.verify)
         .with_max_tilt(c.max_tilt)
         .and_then(|m| m.with_max_slew(c.max_slew))
         .map_err(cfg)?;

@@ -245,6 +245,12 @@ pub struct Summary {
     pub solve_us: Percentiles,
     /// Steps whose QP gave no usable answer.
     pub qp_failures: usize,
+    /// Steps that flew an answer solved to the backend's reduced tolerances only
+    /// (`AlmostSolved`, OSQP's `SolvedInaccurate`).
+    pub qp_inexact: usize,
+    /// The largest KKT residual (from the QP data) of an answer that was checked: every
+    /// inexact one, and every one with `verify` on.
+    pub qp_worst_kkt_residual: Option<f64>,
     /// Fraction of steps with some thrust at a limit.
     pub saturated_fraction: f64,
     /// Whether the run stopped early.
@@ -287,6 +293,8 @@ pub struct LoopEnd {
 pub struct FlightRecorder {
     rows: Vec<LogRow>,
     qp_failures: usize,
+    qp_inexact: usize,
+    worst_kkt: Option<f64>,
     saturated: usize,
     fallbacks: FallbackCounts,
     solve: Vec<f64>,
@@ -358,6 +366,8 @@ impl FlightRecorder {
             min_altitude_m: if min_alt.is_finite() { min_alt } else { 0.0 },
             solve_us: Percentiles::of(&self.solve),
             qp_failures: self.qp_failures,
+            qp_inexact: self.qp_inexact,
+            qp_worst_kkt_residual: self.worst_kkt,
             saturated_fraction: self.saturated as f64 / n,
             diverged: end.diverged_reason.is_some(),
             diverged_reason: end.diverged_reason,
@@ -386,6 +396,12 @@ impl Recorder for FlightRecorder {
         }
         if st.qp_status.is_none() && st.fallback.is_some() {
             self.qp_failures += 1;
+        }
+        if st.fallback.is_none() && st.qp_status == Some(hexa_control::QpStatus::AlmostSolved) {
+            self.qp_inexact += 1;
+        }
+        if let Some(r) = st.kkt_residual {
+            self.worst_kkt = Some(self.worst_kkt.map_or(r, |w: f64| w.max(r)));
         }
         match st.fallback {
             Some(Fallback::ShiftedPlan) => self.fallbacks.shifted_plan += 1,

@@ -13,6 +13,10 @@ enum Fault {
     UpdateError,
     MaxIterations,
     NanSolution,
+    /// The right answer, reported as solved to the reduced tolerances only.
+    Inexact,
+    /// "Solved", with a finite answer 0.5 away from the right one in every entry.
+    WrongSolved,
 }
 
 /// Clarabel, except on the steps `fails(k)` picks.
@@ -52,6 +56,16 @@ impl QpBackend for Faulty {
                         ..r
                     };
                 }
+                Fault::Inexact => r.status = QpStatus::AlmostSolved,
+                Fault::WrongSolved => {
+                    self.nan.clear();
+                    self.nan.extend(r.x.iter().map(|v| v + 0.5));
+                    return QpResult {
+                        status: QpStatus::Solved,
+                        x: &self.nan,
+                        ..r
+                    };
+                }
                 Fault::UpdateError => {}
             }
         }
@@ -65,8 +79,12 @@ fn problem() -> Problem {
 }
 
 fn fly(fault: Fault, fails: fn(usize) -> bool) -> Summary {
+    fly_checked(fault, fails, false)
+}
+
+fn fly_checked(fault: Fault, fails: fn(usize) -> bool, verify: bool) -> Summary {
     let p = problem();
-    let cfg = p.mpc_config().clone();
+    let cfg = p.mpc_config().clone().with_verify(verify);
     let mut mpc = Mpc::with_backend(p.controller_model(), p.reference(), cfg, |ocp, s| {
         Ok(Box::new(Flattened::new(ocp, |qp| {
             Ok(Faulty {
@@ -115,4 +133,34 @@ fn a_failure_storm_does_not_crash_the_run() {
         // Flown by the LQR fallback alone, the figure-8 is still flown.
         assert!(!s.diverged, "{fault:?}: {s:?}");
     }
+}
+
+#[test]
+fn inexact_answers_are_flown_and_counted_with_their_residual() {
+    let s = fly(Fault::Inexact, |k| (60..66).contains(&k));
+    assert_eq!(s.qp_inexact, 6, "{s:?}");
+    assert_eq!(s.qp_failures, 0);
+    assert_eq!(s.fallbacks.shifted_plan + s.fallbacks.lqr, 0);
+    // The answers are Clarabel's at 1e-8: their residuals from the data are small.
+    let r = s.qp_worst_kkt_residual.unwrap();
+    assert!(r > 0.0 && r < 1e-5, "{r}");
+    let exact = fly(Fault::Inexact, |_| false);
+    assert_eq!((exact.qp_inexact, exact.qp_worst_kkt_residual), (0, None));
+}
+
+#[test]
+fn a_wrong_solved_answer_is_flown_unless_verified() {
+    // Unchecked, a finite wrong answer is flown: nothing tells it apart.
+    let s = fly(Fault::WrongSolved, |k| (60..66).contains(&k));
+    assert_eq!(s.qp_failures, 0);
+    assert_eq!(s.fallbacks.shifted_plan, 0);
+    // Verified, each is refused, counted and replaced by the shifted plan.
+    let v = fly_checked(Fault::WrongSolved, |k| (60..66).contains(&k), true);
+    assert_eq!(v.qp_failures, 6, "{v:?}");
+    assert_eq!(v.fallbacks.shifted_plan, 6);
+    assert!(!v.diverged);
+    // The right answers pass the check (their worst residual is recorded, and small).
+    let ok = fly_checked(Fault::WrongSolved, |_| false, true);
+    assert_eq!(ok.qp_failures, 0);
+    assert!(ok.qp_worst_kkt_residual.unwrap() < 1e-5, "{ok:?}");
 }
