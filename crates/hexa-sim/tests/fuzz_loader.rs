@@ -1,10 +1,15 @@
-//! A bounded, seeded mutation fuzzer over the problem loader: the shipped problem files,
-//! mutated by byte flips, deletions, duplications and insertions of hostile tokens, must
-//! each load or give a one-line error, never panic; whatever loads must build its
-//! controller or refuse it with an error. `HEXA_FUZZ_ITERS` raises the budget.
+//! A bounded, seeded mutation fuzzer past the problem loader: the shipped problem files,
+//! mutated by byte flips, deletions, duplications and insertions of hostile tokens (every
+//! eighth mutant read from a file as raw bytes, so invalid UTF-8 reaches the loader), must
+//! each load or give a one-line error, never panic and never hang; whatever loads (its
+//! `[sweep]` table included) must build its controller or refuse it with a one-line error,
+//! fly a few control steps, and sample its sweep draws. `HEXA_FUZZ_ITERS` raises the
+//! budget.
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::PathBuf;
+use std::sync::mpsc;
+use std::time::Duration;
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -73,6 +78,41 @@ fn mutate(r: &mut ChaCha8Rng, src: &str) -> Vec<u8> {
     b
 }
 
+/// Longest a mutant may take (loading, building, flying 0.1 s at a short horizon): far
+/// above what one takes (milliseconds), so only a hang trips it.
+const HANG: Duration = Duration::from_secs(20);
+
+/// What happened to one mutant: refused with this one-line message, or accepted.
+fn try_mutant(bytes: &[u8], from_file: Option<&std::path::Path>) -> Result<(), String> {
+    let sweep = match from_file {
+        Some(path) => {
+            std::fs::write(path, bytes).unwrap();
+            hexa_sim::sweep::load(path)
+        }
+        None => hexa_sim::sweep::parse("fuzz.toml", &String::from_utf8_lossy(bytes), "fuzz"),
+    }
+    .map_err(|e| e.to_string())?;
+    for k in 0..3 {
+        // A draw that cannot be set up is an error, never a panic.
+        let _ = sweep.sample(k);
+    }
+    // Fly a few control steps at a short horizon (keep it cheap).
+    let p = sweep.problem;
+    let h = p.mpc_config().horizon().min(5);
+    let d = p.scenario().duration().min(0.1);
+    let Ok(p) = p.with_horizon(h).and_then(|p| p.with_duration(d)) else {
+        return Ok(());
+    };
+    match p.run(&mut |_, _| {}) {
+        Ok(_) => Ok(()),
+        Err(e) => {
+            let msg = e.to_string();
+            assert!(!msg.contains('\n'), "multi-line controller error: {msg}");
+            Ok(())
+        }
+    }
+}
+
 #[test]
 fn mutated_problem_files_never_panic() {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../problems");
@@ -88,33 +128,41 @@ fn mutated_problem_files_never_panic() {
         .unwrap_or(4000);
     let mut r = ChaCha8Rng::seed_from_u64(2026);
     let (mut accepted, mut refused) = (0, 0);
+    let dir = std::env::temp_dir().join(format!("hexa-fuzz-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
     for i in 0..iters {
         let src = &sources[i % sources.len()];
         let bytes = mutate(&mut r, src);
-        let outcome = catch_unwind(AssertUnwindSafe(|| {
-            let text = String::from_utf8_lossy(&bytes);
-            match hexa_sim::parse("fuzz.toml", &text, "fuzz") {
-                Ok(p) => {
-                    // Building the controller must not panic either (keep it cheap).
-                    let h = p.mpc_config().horizon().min(30);
-                    if let Ok(p) = p.with_horizon(h) {
-                        let _ = p.build_controller();
-                    }
-                    Ok(())
-                }
-                Err(e) => Err(e.to_string()),
-            }
-        }));
+        let file = (i % 8 == 0).then(|| dir.join(format!("m{i}.toml")));
+        let (tx, rx) = mpsc::channel();
+        let input = bytes.clone();
+        let path = file.clone();
+        std::thread::spawn(move || {
+            let outcome = catch_unwind(AssertUnwindSafe(|| try_mutant(&input, path.as_deref())));
+            let _ = tx.send(outcome);
+        });
+        let outcome = match rx.recv_timeout(HANG) {
+            Ok(o) => o,
+            Err(_) => panic!(
+                "no answer within {HANG:?} on input:\n{}",
+                String::from_utf8_lossy(&bytes)
+            ),
+        };
+        if let Some(f) = &file {
+            std::fs::remove_file(f).ok();
+        }
         match outcome {
             Ok(Ok(())) => accepted += 1,
             Ok(Err(msg)) => {
                 assert!(!msg.contains('\n'), "multi-line error: {msg}");
-                assert!(msg.starts_with("fuzz.toml"), "{msg}");
+                assert!(msg.contains("fuzz.toml") || msg.contains(".toml"), "{msg}");
                 refused += 1;
             }
             Err(_) => panic!("panic on input:\n{}", String::from_utf8_lossy(&bytes)),
         }
     }
+    std::fs::remove_dir_all(&dir).ok();
+    eprintln!("{iters} mutants: {accepted} accepted (flown), {refused} refused");
     // The fuzzer must exercise both paths to mean anything.
     assert!(
         accepted > 0 && refused > 0,
