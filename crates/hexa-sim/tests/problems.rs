@@ -12,7 +12,10 @@ fn problems_dir() -> PathBuf {
 #[test]
 fn every_shipped_problem_loads_and_builds_its_controller() {
     let mut n = 0;
-    for entry in std::fs::read_dir(problems_dir()).unwrap() {
+    let files = std::fs::read_dir(problems_dir())
+        .unwrap()
+        .chain(std::fs::read_dir(problems_dir().join("robustness")).unwrap());
+    for entry in files {
         let path = entry.unwrap().path();
         if path.extension().is_some_and(|e| e == "toml") {
             let p = load(&path).unwrap_or_else(|e| panic!("{e}"));
@@ -21,7 +24,7 @@ fn every_shipped_problem_loads_and_builds_its_controller() {
             n += 1;
         }
     }
-    assert!(n >= 8, "only {n} problem files");
+    assert!(n >= 18, "only {n} problem files");
 }
 
 const GOOD: &str = r#"
