@@ -379,3 +379,52 @@ fn cross_costs_through_the_recursion() {
     );
     eprintln!("{solved} solved with cross costs; worst difference {worst:e}");
 }
+
+/// A warm start that sits on a bound the optimum does not touch: the active-set step
+/// guesses that bound active, must find its multiplier of the wrong sign and drop it, so
+/// the answer is still the optimum (not the constrained point the guess would give).
+#[test]
+fn a_wrongly_guessed_bound_is_dropped() {
+    let mut r = ChaCha8Rng::seed_from_u64(41);
+    let (mut tried, mut settled) = (0, 0);
+    for case in 0..40 {
+        let n = [3, 8, 20][case % 3];
+        let qp = ocp(&mut r, n, false);
+        let mut ipm = RiccatiBackend::<NX, NU>::new(&qp, &tight())
+            .unwrap()
+            .with_guess_attempts(0);
+        let best = ipm.solve();
+        if best.status != QpStatus::Solved {
+            continue;
+        }
+        let (z, obj) = (best.x.to_vec(), best.objective);
+        // The first input comfortably inside its bounds at the optimum, moved onto its upper
+        // bound in the warm start.
+        let Some(k) = (0..n).find(|&k| (qp.stages[k].u_hi[0] - z[k * (NX + NU)]) > 0.1) else {
+            continue;
+        };
+        let mut warm = z.clone();
+        warm[k * (NX + NU)] = qp.stages[k].u_hi[0];
+        let mut fast = RiccatiBackend::<NX, NU>::new(&qp, &tight()).unwrap();
+        fast.warm_start(&warm);
+        let res = fast.solve();
+        assert_eq!(res.status, QpStatus::Solved, "case {case}");
+        assert!(
+            (res.objective - obj).abs() <= 1e-8 * (1.0 + obj.abs()),
+            "case {case}: {} against the optimum {obj}",
+            res.objective
+        );
+        let dz = (res.x[k * (NX + NU)] - z[k * (NX + NU)]).abs();
+        assert!(dz < 1e-6, "case {case}: u_{k} moved {dz} from the optimum");
+        tried += 1;
+        settled += usize::from(fast.solved_by_active_set());
+    }
+    assert!(tried >= 20, "only {tried} cases");
+    // The point of the test: the active-set step itself settles some of them (after
+    // dropping the wrong guess), rather than always handing over to the interior point.
+    assert!(
+        settled >= 5,
+        "the active-set step settled only {settled} of {tried}"
+    );
+    eprintln!("{tried} wrong warm starts, {settled} settled by the active-set step");
+}
