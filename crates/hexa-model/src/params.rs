@@ -96,6 +96,9 @@ impl Default for Vehicle {
     }
 }
 
+/// Largest condition number of the wrench map a vehicle may have.
+pub const MAX_WRENCH_CONDITION: f64 = 1e10;
+
 impl Vehicle {
     /// Validates the parameters and derives `k_T`, `k_Q` and the rotor layout.
     ///
@@ -221,6 +224,27 @@ impl Vehicle {
                 key: "l",
                 value: p.l,
                 reason: "the wrench map it gives is not finite",
+            });
+        }
+        // Conditioning: thrust, roll and pitch moments (∝ l) and yaw moment (∝ k_Q/k_T) in
+        // one map; when their scales are too far apart no controller can use the weak axes
+        // (the Table 1 vehicle: about 80). Bounded SVD: a 4 × 6 matrix of finite numbers.
+        let cond = rotors
+            .allocation()
+            .try_svd_unordered(false, false, 5.0 * f64::EPSILON, 1000)
+            .map(|svd| svd.singular_values.max() / svd.singular_values.min())
+            .unwrap_or(f64::INFINITY);
+        if !(cond <= MAX_WRENCH_CONDITION) {
+            let ratio = k_torque / k_thrust;
+            let (key, value) = if p.l.ln().abs() >= ratio.ln().abs() {
+                ("l", p.l)
+            } else {
+                ("cq", p.cq)
+            };
+            return Err(ModelError::BadParameter {
+                key,
+                value,
+                reason: "gives a wrench map too ill-conditioned to control (thrust, roll, pitch and yaw authority more than 1e10 apart)",
             });
         }
         Ok(Self {

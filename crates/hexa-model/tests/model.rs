@@ -443,6 +443,21 @@ fn derived_quantities_outside_the_floating_point_range_are_refused() {
         let e = Vehicle::new(p).unwrap_err().to_string();
         assert!(e.starts_with(expect), "{line}: {e}");
     }
+    // Finite and normal but hopeless: moment arms or yaw authority 1e-300 of the thrust.
+    for (line, key) in [
+        (
+            "l = 1e-300",
+            "vehicle.l = 1e-300: gives a wrench map too ill-conditioned",
+        ),
+        (
+            "cq = 1e-290",
+            "vehicle.cq = 1e-290: gives a wrench map too ill-conditioned",
+        ),
+    ] {
+        let p: VehicleParams = toml::from_str(line).unwrap();
+        let e = Vehicle::new(p).unwrap_err().to_string();
+        assert!(e.starts_with(key), "{line}: {e}");
+    }
     // Large but representable is fine, and so is the model it gives.
     let p: VehicleParams = toml::from_str("rho = 1e100").unwrap();
     let v = Vehicle::new(p).unwrap();
