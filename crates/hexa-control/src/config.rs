@@ -169,6 +169,31 @@ fn check_horizon(horizon: usize) -> Result<usize, ConfigError> {
     Ok(horizon)
 }
 
+/// `Ok` if `v` is finite, else an error for `field`.
+///
+/// # Errors
+/// [`ConfigError`] for `field`.
+pub fn finite(field: &str, v: f64) -> Result<(), ConfigError> {
+    if !v.is_finite() {
+        return Err(ConfigError::new(field, format!("{v}: must be finite")));
+    }
+    Ok(())
+}
+
+/// `Ok` if every entry of `v` is finite, else an error for `field` naming the entry.
+///
+/// # Errors
+/// [`ConfigError`] for `field`.
+pub fn finite3(field: &str, v: &nalgebra::Vector3<f64>) -> Result<(), ConfigError> {
+    match v.iter().position(|x| !x.is_finite()) {
+        Some(i) => Err(ConfigError::new(
+            field,
+            format!("entry {} is {}: must be finite", i + 1, v[i]),
+        )),
+        None => Ok(()),
+    }
+}
+
 /// `v` if it is a positive finite number, else an error for `field` that shows the value
 /// with its `unit` (`" s"`, or `""`).
 ///

@@ -423,21 +423,18 @@ impl Mpc {
         };
         let (r0, r1) = (&self.refs[k], &self.refs[k + 1]);
         let mut e = xb + d.drift + d.Ad * (r0.x - xb) + d.Bd * (r0.thrusts - tb) - r1.x;
-        let (pattern, stage) = (self.qp.pattern(), &self.qp.stages[k]);
-        let mut a = stage.a;
-        let mut b = stage.b;
+        let (pattern, stage) = self.qp.pattern_and_stage_mut(k);
         if k == 0 {
             e += d.Ad * dx0;
         } else {
             for &(i, c) in &pattern.a {
-                a[(i, c)] = d.Ad[(i, c)];
+                stage.a[(i, c)] = d.Ad[(i, c)];
             }
         }
         for &(i, c) in &pattern.b {
-            b[(i, c)] = d.Bd[(i, c)];
+            stage.b[(i, c)] = d.Bd[(i, c)];
         }
-        let stage = &mut self.qp.stages[k];
-        (stage.a, stage.b, stage.c) = (a, b, e);
+        stage.c = e;
         Ok(d)
     }
 

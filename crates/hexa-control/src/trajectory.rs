@@ -7,25 +7,13 @@ use std::f64::consts::FRAC_PI_2;
 
 use crate::config::ConfigError;
 
-/// `v` with every entry finite, else an error for `trajectory.<key>`.
+/// The shared checks, with the key under `trajectory`.
 fn finite3(key: &str, v: &Vector3<f64>) -> Result<(), ConfigError> {
-    match v.iter().position(|x| !x.is_finite()) {
-        Some(i) => Err(ConfigError::new(
-            format!("trajectory.{key}"),
-            format!("entry {} is {}: must be finite", i + 1, v[i]),
-        )),
-        None => Ok(()),
-    }
+    crate::config::finite3(&format!("trajectory.{key}"), v)
 }
 
 fn finite(key: &str, v: f64) -> Result<(), ConfigError> {
-    if !v.is_finite() {
-        return Err(ConfigError::new(
-            format!("trajectory.{key}"),
-            format!("{v}: must be finite"),
-        ));
-    }
-    Ok(())
+    crate::config::finite(&format!("trajectory.{key}"), v)
 }
 
 fn positive(key: &str, v: f64) -> Result<(), ConfigError> {

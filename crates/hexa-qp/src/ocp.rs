@@ -199,6 +199,11 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
         &self.pattern
     }
 
+    /// The structure and stage k's values, to write the values in place.
+    pub fn pattern_and_stage_mut(&mut self, k: usize) -> (&OcpPattern, &mut OcpStage<NX, NU>) {
+        (&self.pattern, &mut self.stages[k])
+    }
+
     /// Horizon N.
     #[must_use]
     pub fn horizon(&self) -> usize {

@@ -45,16 +45,7 @@ impl Default for DisturbanceSettings {
     }
 }
 
-/// `v` with every entry finite, else an error for `field`.
-fn finite3(field: &str, v: &Vector3<f64>) -> Result<(), ConfigError> {
-    match v.iter().position(|x| !x.is_finite()) {
-        Some(i) => Err(ConfigError::new(
-            field,
-            format!("entry {} is {}: must be finite", i + 1, v[i]),
-        )),
-        None => Ok(()),
-    }
-}
+use hexa_control::config::{finite, finite3};
 
 fn positive(field: &str, v: f64) -> Result<f64, ConfigError> {
     hexa_control::config::positive(field, v, "")
@@ -68,12 +59,7 @@ impl DisturbanceSettings {
     pub fn validate(&self) -> Result<(), ConfigError> {
         finite3("disturbance.wind", &self.wind_e)?;
         let t = self.turbulence;
-        if !t.is_finite() {
-            return Err(ConfigError::new(
-                "disturbance.turbulence",
-                format!("{t}: must be finite"),
-            ));
-        }
+        finite("disturbance.turbulence", t)?;
         if t < 0.0 {
             return Err(ConfigError::new(
                 "disturbance.turbulence",
@@ -115,12 +101,7 @@ impl Event {
     /// [`ConfigError`] naming the event's key.
     pub fn validate(&self, field: &str) -> Result<(), ConfigError> {
         let at = self.at;
-        if !at.is_finite() {
-            return Err(ConfigError::new(
-                format!("{field}.at"),
-                format!("{at}: must be finite"),
-            ));
-        }
+        finite(&format!("{field}.at"), at)?;
         if at < 0.0 {
             return Err(ConfigError::new(
                 format!("{field}.at"),
