@@ -109,6 +109,36 @@ pub struct StepStats {
     pub kkt_residual: Option<f64>,
     /// The backend said solved, but the answer failed the KKT check (not flown).
     pub verify_failed: bool,
+    /// Where the step's time went, phase by phase (zero for phases a controller lacks).
+    pub phases: PhaseTimes,
+    /// Whether the work done before the measurement settled the answer (the Riccati
+    /// backend's active-set guess held for the measured state); `None` where the
+    /// backend does all of its solve after the measurement.
+    pub prepared_held: Option<bool>,
+}
+
+/// Wall time of each phase of a real-time step, µs. The first four run in
+/// [`Controller::prepare`], before the measurement; the last two in [`Controller::step`],
+/// between the measurement and the command.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PhaseTimes {
+    /// Sampling the reference over the horizon.
+    pub reference_us: f64,
+    /// Linearising and discretising the stages (ZOH) and writing them into the QP.
+    pub linearise_us: f64,
+    /// The terminal cost.
+    pub terminal_us: f64,
+    /// The backend's preparation: taking the values, and (Riccati) the active-set
+    /// guess's factorisation, the whole backward recursion.
+    pub qp_prepare_us: f64,
+    /// The backend's answer for the measured state: a back-substitution and a forward
+    /// pass when the guess holds, else the whole solve (Clarabel and OSQP: always).
+    pub qp_feedback_us: f64,
+    /// Checking the answer's KKT residuals against the QP data.
+    pub verify_us: f64,
+    /// Whether the terminal cost was solved again this step (the MPC re-solves its DARE
+    /// only when the last stage's pair has moved).
+    pub terminal_solved: bool,
 }
 
 /// One control step's result.
@@ -140,11 +170,29 @@ pub enum ControlError {
     /// A setting out of range, or a backend this build does not carry.
     #[error(transparent)]
     Config(#[from] ConfigError),
+    /// The second phase of a real-time step was asked for without the first.
+    #[error("feedback without a prepared step: call prepare(t) first")]
+    NotPrepared,
 }
 
 /// A feedback controller: owns its workspace, allocates nothing per step.
+///
+/// A step can be split the way real-time iteration intends: [`Controller::prepare`]
+/// before the measurement arrives, then [`Controller::step`] with it, which then does only
+/// what needs the state. Calling `step` alone does both.
 pub trait Controller {
-    /// Command for the measured state `x` at time `t`, s.
+    /// Everything of the step at time `t` that does not need the measured state (for the
+    /// MPC: the reference, the linearisation along the shifted plan, the QP, and with the
+    /// Riccati backend the backward recursion). Default: nothing to prepare.
+    ///
+    /// # Errors
+    /// [`ControlError`] when the prediction and the reference leave the model's domain.
+    fn prepare(&mut self, _t: f64) -> Result<(), ControlError> {
+        Ok(())
+    }
+
+    /// Command for the measured state `x` at time `t`, s (after [`Controller::prepare`]
+    /// for the same `t`, the rest of that step; otherwise the whole step).
     ///
     /// # Errors
     /// [`ControlError`] when the state is outside the model's domain; solver failures

@@ -14,8 +14,8 @@ pub mod weights;
 
 pub use config::{ConfigError, ControllerKind, Linearisation, MpcConfig, SolverKind, MAX_HORIZON};
 pub use controller::{
-    state_error, ControlError, ControlOutput, Controller, Fallback, FlatnessReference, Reference,
-    StepStats, ThrustLimits,
+    state_error, ControlError, ControlOutput, Controller, Fallback, FlatnessReference, PhaseTimes,
+    Reference, StepStats, ThrustLimits,
 };
 pub use flatness::{Flatness, RefPoint};
 /// Re-exported: the QP types in [`Mpc`]'s signatures, so users need not depend on

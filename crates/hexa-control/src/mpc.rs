@@ -25,7 +25,7 @@ use std::time::Instant;
 
 use hexa_model::{
     layout::{PHI, THETA},
-    DiscreteLinearisation, Disturbance, MatA, Model, State, Thrusts, NU, NX,
+    DiscreteLinearisation, Disturbance, MatA, MatB, Model, State, Thrusts, NU, NX,
 };
 use hexa_qp::{
     ClarabelBackend, Flattened, OcpBackend, OcpPattern, OcpQp, QpSettings, QpStatus, RiccatiBackend,
@@ -34,8 +34,8 @@ use nalgebra::Vector3;
 
 pub use crate::config::{Linearisation, MpcConfig, SolverKind};
 use crate::controller::{
-    state_error, ControlError, ControlOutput, Controller, Fallback, Reference, StepStats,
-    ThrustLimits,
+    state_error, ControlError, ControlOutput, Controller, Fallback, PhaseTimes, Reference,
+    StepStats, ThrustLimits,
 };
 use crate::flatness::RefPoint;
 use crate::lqr::{hover_lqr, LqrController};
@@ -80,6 +80,13 @@ impl Check {
         VERIFY_FACTOR * s.eps_abs.max(s.eps_rel) * (1.0 + scale)
     }
 }
+
+/// How far (largest entry change relative to the largest entry, of Ad or Bd) the last
+/// stage's pair may move before the terminal DARE is solved again. Solving it every step
+/// cost 34 µs of a 140 µs step; with this bound it is solved on a minority of steps and
+/// every file in `problems/` flies within 0.4 % of the RMS error of solving it every step
+/// (README, "Real-time iteration"). A looser 5e-3 moved one rotor-failure file by 1.3 %.
+const TERMINAL_MOVE: f64 = 3e-3;
 
 /// The states with bounds when a tilt bound is set: roll and pitch.
 const TILT_STATES: [usize; 2] = [PHI, THETA];
@@ -201,8 +208,34 @@ pub struct Mpc {
     plan_age: usize,
     last_command: Thrusts,
     last_terminal_dare_failed: bool,
+    /// The last stage's pair the terminal cost was last solved for.
+    terminal_pair: Option<(MatA, MatB)>,
     /// Warm-start point for backends that use one, in QP coordinates.
     warm: Vec<f64>,
+    /// Stage 0's affine term is `b0_base + ad0 · δx_0`: what the measured state changes.
+    ad0: MatA,
+    b0_base: State,
+    /// The last measured state, its time and the command then sent: the start of the
+    /// next step's prediction (the command as flown, before a rotor failure clipped
+    /// `last_command`: the rotor failed at the end of that interval, not before).
+    last_measured: Option<(f64, State, Thrusts)>,
+    /// The step prepared, if any: its time, whether the backend took it, its phase times.
+    prepared: Option<Prepared>,
+    /// The plan is shifted once per step, by the first prepare after a feedback.
+    shift_due: bool,
+}
+
+/// What [`Mpc::prepare`] left for [`Mpc::feedback`].
+#[derive(Debug, Clone, Copy)]
+struct Prepared {
+    t: f64,
+    backend_ok: bool,
+    phases: PhaseTimes,
+}
+
+/// Microseconds since `start`.
+fn us_since(start: Instant) -> f64 {
+    start.elapsed().as_secs_f64() * 1e6
 }
 
 fn make_backend(
@@ -302,7 +335,13 @@ impl Mpc {
             plan_age: usize::MAX,
             last_command: hover_t,
             last_terminal_dare_failed: false,
+            terminal_pair: None,
             warm: vec![0.0; n * MpcQp::STAGE],
+            ad0: MatA::identity(),
+            b0_base: State::zeros(),
+            last_measured: None,
+            prepared: None,
+            shift_due: false,
             lqr_k: lqr.K,
             hover_p: lqr.P,
             disturbance: Disturbance::none(),
@@ -316,8 +355,7 @@ impl Mpc {
         };
         // Build the backend from a real QP (the reference's start, at rest on it) so that
         // its equilibration is scaled by representative values, not placeholders.
-        let x0 = mpc.reference.at(0.0).x;
-        mpc.prepare(0.0, &x0)?;
+        mpc.write_qp(0.0)?;
         mpc.backend = Some(make(&mpc.qp, mpc.cfg.qp())?);
         Ok(mpc)
     }
@@ -326,6 +364,7 @@ impl Mpc {
     /// The previous plan is kept as the next linearisation point; the reference is told
     /// the mean wind and the failed rotors this MPC knows of.
     pub fn set_reference(&mut self, reference: impl Reference + 'static) {
+        self.prepared = None;
         self.reference = Box::new(reference);
         self.reference.set_wind(self.disturbance.wind_e);
         self.reference.set_healthy(self.limits.healthy());
@@ -413,8 +452,9 @@ impl Mpc {
         let (mut xb, mut tb) = self.linearisation_point(k, dx0);
         let d = match self.discretise(&xb, &tb) {
             Ok(d) => d,
-            // A plan point outside the model's domain: fall back to the reference there.
-            Err(_) if k > 0 => {
+            // A plan point (or stage 0's prediction) outside the model's domain: fall back
+            // to the reference there.
+            Err(_) if (xb, tb) != (self.refs[k].x, self.refs[k].thrusts) => {
                 xb = self.refs[k].x;
                 tb = self.refs[k].thrusts;
                 self.discretise(&xb, &tb)?
@@ -425,6 +465,9 @@ impl Mpc {
         let mut e = xb + d.drift + d.Ad * (r0.x - xb) + d.Bd * (r0.thrusts - tb) - r1.x;
         let (pattern, stage) = self.qp.pattern_and_stage_mut(k);
         if k == 0 {
+            // x_0 is data: A_0 δx_0 is part of b_0, the one value the measurement changes.
+            self.b0_base = e;
+            self.ad0 = d.Ad;
             e += d.Ad * dx0;
         } else {
             for &(i, c) in &pattern.a {
@@ -481,7 +524,17 @@ impl Mpc {
         }
     }
 
-    fn write_terminal(&mut self, last: &DiscreteLinearisation) {
+    /// The terminal cost: the DARE solution of the last stage's pair, re-solved only when
+    /// that pair has moved by more than [`TERMINAL_MOVE`] since it was last solved for
+    /// (returns whether it was re-solved).
+    fn write_terminal(&mut self, last: &DiscreteLinearisation) -> bool {
+        if let Some((a, b)) = &self.terminal_pair {
+            let moved = ((last.Ad - a).amax() / a.amax()).max((last.Bd - b).amax() / b.amax());
+            if moved <= TERMINAL_MOVE {
+                return false;
+            }
+        }
+        self.terminal_pair = Some((last.Ad, last.Bd));
         let q = self.cfg.weights().q_matrix();
         let r = self.cfg.weights().r_matrix();
         let pn = match riccati::dare(&last.Ad, &last.Bd, &q, &r) {
@@ -490,33 +543,96 @@ impl Mpc {
                 p
             }
             Err(_) => {
+                self.terminal_pair = None;
                 self.last_terminal_dare_failed = true;
                 self.hover_p
             }
         };
         self.qp.terminal.q = pn;
+        true
     }
 
-    /// Builds this step's QP values in place (also used by tests and `bench --export-qp`).
-    ///
-    /// # Errors
-    /// [`ControlError::Model`] when the measured state is outside the model's domain.
-    pub fn prepare(&mut self, t: f64, x: &State) -> Result<State, ControlError> {
+    /// The state the step at `t` is expected to start from: the last measured state
+    /// carried through the model with the last command (one RK4 step), or the reference
+    /// when there is none (the first step, a gap in the calls, a prediction leaving the
+    /// model's domain).
+    fn predicted_state(&self, t: f64) -> State {
+        let h = self.cfg.period();
+        let Some((t_last, x_last, sent)) = self.last_measured else {
+            return self.refs[0].x;
+        };
+        let dt = t - t_last;
+        if !(dt > 0.0 && dt <= 2.0 * h) {
+            return self.refs[0].x;
+        }
+        let f = |x: &State| self.model.f(x, &sent, &self.disturbance);
+        match hexa_model::Integrator::Rk4.step(f, &x_last, dt) {
+            Ok(x) if x.iter().all(|v| v.is_finite()) => x,
+            _ => self.refs[0].x,
+        }
+    }
+
+    /// Builds the QP of the step at `t` in place, stage 0 from the predicted initial
+    /// state (the measurement then changes only `b_0`); returns the phase times.
+    fn write_qp(&mut self, t: f64) -> Result<PhaseTimes, ControlError> {
+        let mut phases = PhaseTimes::default();
+        let start = Instant::now();
         let n = self.cfg.horizon();
         for k in 0..=n {
             self.refs[k] = self.reference.at(t + k as f64 * self.cfg.period());
         }
-        let dx0 = state_error(x, &self.refs[0].x);
-        self.shift_plan();
+        phases.reference_us = us_since(start);
+        let start = Instant::now();
+        if std::mem::take(&mut self.shift_due) {
+            self.shift_plan();
+        }
+        let dx0 = state_error(&self.predicted_state(t), &self.refs[0].x);
         let mut last = None;
         for k in 0..n {
             last = Some(self.write_stage(k, &dx0)?);
         }
+        phases.linearise_us = us_since(start);
+        let start = Instant::now();
         if let Some(last) = last {
-            self.write_terminal(&last);
+            phases.terminal_solved = self.write_terminal(&last);
         }
         self.write_bounds();
-        Ok(dx0)
+        phases.terminal_us = us_since(start);
+        Ok(phases)
+    }
+
+    /// First phase of the step at `t`, before the measurement: the reference, the stages
+    /// linearised along the shifted plan from the predicted state, the terminal cost,
+    /// the bounds, and the backend's preparation (Riccati: the whole backward recursion
+    /// for the active-set guess). [`Mpc::feedback`] then needs only the measured state.
+    ///
+    /// # Errors
+    /// [`ControlError::Model`] when the reference leaves the model's domain.
+    pub fn prepare(&mut self, t: f64) -> Result<(), ControlError> {
+        self.prepared = None;
+        let mut phases = self.write_qp(t)?;
+        let Some(uses_warm) = self.backend.as_ref().map(|b| b.uses_warm_start()) else {
+            unreachable!("the backend is built in new")
+        };
+        let warm = uses_warm && self.plan_usable();
+        if warm {
+            self.fill_warm_start();
+        }
+        let start = Instant::now();
+        let Some(backend) = self.backend.as_mut() else {
+            unreachable!("the backend is built in new")
+        };
+        if warm {
+            backend.warm_start(&self.warm);
+        }
+        let backend_ok = backend.prepare(&self.qp).is_ok();
+        phases.qp_prepare_us = us_since(start);
+        self.prepared = Some(Prepared {
+            t,
+            backend_ok,
+            phases,
+        });
+        Ok(())
     }
 
     /// The shifted plan in QP (deviation) coordinates, for warm-starting.
@@ -544,33 +660,49 @@ impl Mpc {
     }
 }
 
-impl Controller for Mpc {
-    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
-        let dx0 = self.prepare(t, x)?;
-        let mut stats = StepStats::default();
-        let Some(uses_warm) = self.backend.as_ref().map(|b| b.uses_warm_start()) else {
-            unreachable!("the backend is built in new")
+impl Mpc {
+    /// Second phase of the prepared step: the measured state `x` into stage 0, the
+    /// backend's answer (Riccati: a back-substitution and a forward pass when the prepared
+    /// guess holds), its verification if asked for, and the command.
+    ///
+    /// # Errors
+    /// [`ControlError::NotPrepared`] without a [`Mpc::prepare`] since the last feedback;
+    /// [`ControlError::Model`] when `x` is outside the model's domain.
+    pub fn feedback(&mut self, x: &State) -> Result<ControlOutput, ControlError> {
+        let prepared = self.prepared.take().ok_or(ControlError::NotPrepared)?;
+        // The stages were linearised at the prediction: the measurement itself must be in
+        // the model's domain too.
+        self.model.f(x, &self.last_command, &self.disturbance)?;
+        let t = prepared.t;
+        let mut stats = StepStats {
+            phases: prepared.phases,
+            ..StepStats::default()
         };
-        let warm = uses_warm && self.plan_usable();
-        if warm {
-            self.fill_warm_start();
-        }
+        let dx0 = state_error(x, &self.refs[0].x);
+        let b0 = self.b0_base + self.ad0 * dx0;
+        self.qp.stages[0].c = b0;
+        self.shift_due = true;
         let Some(backend) = self.backend.as_mut() else {
             unreachable!("the backend is built in new")
         };
-        let solved = match backend.update(&self.qp) {
+        let start = Instant::now();
+        let answer = if prepared.backend_ok {
+            backend.feedback(&b0)
+        } else {
+            Err(hexa_qp::QpError::Update {
+                backend: backend.name(),
+                what: "the prepared values were refused".into(),
+            })
+        };
+        stats.phases.qp_feedback_us = us_since(start);
+        stats.solve_us = stats.phases.qp_prepare_us + stats.phases.qp_feedback_us;
+        let solved = match answer {
             // A backend that refuses the values has failed this step like a bad solve.
             Err(_) => {
                 stats.qp_status = Some(QpStatus::NumericalError);
                 false
             }
-            Ok(()) => {
-                if warm {
-                    backend.warm_start(&self.warm);
-                }
-                let start = Instant::now();
-                let res = backend.solve();
-                stats.solve_us = start.elapsed().as_secs_f64() * 1e6;
+            Ok(res) => {
                 stats.qp_status = Some(res.status);
                 stats.iterations = res.iterations;
                 stats.objective = Some(res.objective);
@@ -579,6 +711,7 @@ impl Controller for Mpc {
                 let verify = self.cfg.verify();
                 let mut accepted = res.status.is_usable();
                 if accepted && (verify || res.status == QpStatus::AlmostSolved) {
+                    let start = Instant::now();
                     self.qp.write_values(&mut self.check.qp);
                     let kkt = self
                         .check
@@ -591,10 +724,12 @@ impl Controller for Mpc {
                         accepted = false;
                         stats.verify_failed = true;
                     }
+                    stats.phases.verify_us = us_since(start);
                 }
                 accepted && store_plan(&self.refs, &dx0, res.x, &mut self.plan_x, &mut self.plan_u)
             }
         };
+        stats.prepared_held = backend.prepared_work_held();
         let mut thrusts = if solved {
             self.plan_age = 0;
             self.plan_u[0]
@@ -610,6 +745,7 @@ impl Controller for Mpc {
         };
         stats.saturated = self.limits.clip(&mut thrusts);
         self.last_command = thrusts;
+        self.last_measured = Some((t, *x, thrusts));
         Ok(ControlOutput {
             t,
             thrusts,
@@ -617,8 +753,22 @@ impl Controller for Mpc {
             stats,
         })
     }
+}
+
+impl Controller for Mpc {
+    fn prepare(&mut self, t: f64) -> Result<(), ControlError> {
+        Mpc::prepare(self, t)
+    }
+
+    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
+        if self.prepared.map(|p| p.t) != Some(t) {
+            Mpc::prepare(self, t)?;
+        }
+        self.feedback(x)
+    }
 
     fn rotor_failed(&mut self, index: usize) {
+        self.prepared = None;
         self.limits.fail(index);
         // The failed rotor gives 0 N whatever it was last commanded: the slew bound of the
         // next step starts from there (from the old command it would be infeasible).
@@ -627,6 +777,7 @@ impl Controller for Mpc {
     }
 
     fn set_wind(&mut self, wind_e: Vector3<f64>) {
+        self.prepared = None;
         self.disturbance.wind_e = wind_e;
         self.reference.set_wind(wind_e);
     }
@@ -660,6 +811,10 @@ impl<F: FnMut(&Mpc, &ControlOutput)> Inspected<F> {
 }
 
 impl<F: FnMut(&Mpc, &ControlOutput)> Controller for Inspected<F> {
+    fn prepare(&mut self, t: f64) -> Result<(), ControlError> {
+        self.mpc.prepare(t)
+    }
+
     fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
         let out = self.mpc.step(t, x)?;
         (self.inspect)(&self.mpc, &out);

@@ -53,7 +53,7 @@ fn preparing_a_step_allocates_nothing() {
     }
     let before = allocations();
     for k in 3..13 {
-        mpc.prepare(k as f64 * 0.02, &x).unwrap();
+        mpc.prepare(k as f64 * 0.02).unwrap();
     }
     let prepare_allocs = allocations() - before;
     assert_eq!(

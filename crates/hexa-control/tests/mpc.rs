@@ -295,3 +295,63 @@ fn riccati_backend_matches_clarabel_on_the_mpc_problems() {
     // KKT residuals and objective instead.
     assert!(worst < 1e-6, "first moves differ by {worst:e} relative");
 }
+
+/// The real-time split linearises stage 0 at the predicted state and lets the measurement
+/// change only b_0 = b_0,base + Ad_0 δx_0. Against the nonlinear flow (RK4, 200 sub-steps,
+/// reference thrusts held): the QP's one-step prediction from a measured state x̂ + δ must
+/// differ from the flow by the error it has at x̂ plus O(|δ|²), not O(|δ|) (which a wrong
+/// sign or a missing Ad_0 term would leave). Measured: the change is 0.20·|δ|² at
+/// |δ| = 1e-2 and 0.18·|δ|² at 3e-2; bound 0.4·|δ|² (twice that). Without the Ad_0 δx_0
+/// term it is 1e-2 at |δ| = 1e-2, 25 times the bound.
+#[test]
+fn feedback_moves_stage_zero_to_first_order_in_the_measurement() {
+    let model = Model::default();
+    let t = 0.3;
+    let h = 0.02;
+    let reference = figure8_reference(Vector3::zeros());
+    let r0 = reference.at(t);
+    let r1 = reference.at(t + h);
+    let flow = |x: &State| {
+        let mut x = *x;
+        let f = |x: &State| model.f(x, &r0.thrusts, &Disturbance::none());
+        for _ in 0..200 {
+            x = Integrator::Rk4.step(f, &x, h / 200.0).unwrap();
+        }
+        x
+    };
+    // The one-step prediction of the QP at δu_0 = 0, from a fresh MPC (no history: the
+    // prediction is the reference itself) fed x.
+    let predicted = |x: &State| {
+        let cfg = MpcConfig::new(10, h, Weights::interface_defaults()).unwrap();
+        let mut mpc = Mpc::new(model.clone(), figure8_reference(Vector3::zeros()), cfg).unwrap();
+        mpc.prepare(t).unwrap();
+        mpc.feedback(x).unwrap();
+        r1.x + mpc.qp().stages[0].c
+    };
+    let e0 = predicted(&r0.x) - flow(&r0.x);
+    let dir = State::from_fn(|i, _| ((i * 7 + 3) as f64).sin());
+    for size in [1e-2, 3e-2] {
+        let x = r0.x + dir * size;
+        let change = (predicted(&x) - flow(&x)) - e0;
+        assert!(
+            change.amax() < 0.4 * size * size,
+            "|δ| = {size}: the prediction error changed by {:e}",
+            change.amax()
+        );
+    }
+}
+
+#[test]
+fn feedback_needs_a_prepared_step() {
+    let cfg = MpcConfig::new(5, 0.02, Weights::interface_defaults()).unwrap();
+    let reference = hover_reference(0.0);
+    let x = reference.at(0.0).x;
+    let mut mpc = Mpc::new(Model::default(), reference, cfg).unwrap();
+    assert_eq!(mpc.feedback(&x).unwrap_err(), ControlError::NotPrepared);
+    mpc.prepare(0.0).unwrap();
+    assert!(mpc.feedback(&x).is_ok());
+    // One feedback per prepare: the second has nothing prepared.
+    assert_eq!(mpc.feedback(&x).unwrap_err(), ControlError::NotPrepared);
+    // step() prepares when it has to.
+    assert!(mpc.step(0.02, &x).is_ok());
+}

@@ -199,3 +199,46 @@ impl Discretiser {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The bound `‖M²‖^⌊k/2⌋ ‖M‖^(k mod 2) / (k+1)!` of the k-th term, written directly.
+    fn bound(norm1: f64, norm2: f64, k: usize) -> f64 {
+        let factorial: f64 = (1..=k + 1).map(|i| i as f64).product();
+        norm2.powi((k / 2) as i32) * norm1.powi((k % 2) as i32) / factorial
+    }
+
+    #[test]
+    fn terms_for_is_the_first_term_below_the_tolerance() {
+        for (norm1, norm2) in [
+            (0.05, 0.001),
+            (0.2, 0.03),
+            (0.5, 0.25),
+            (1.0, 0.4),
+            (2.0, 4.0),
+        ] {
+            for tol in [1e-6, 1e-10, 1e-13] {
+                let k = terms_for(norm1, norm2, tol);
+                assert!(
+                    bound(norm1, norm2, k) < tol,
+                    "{norm1} {norm2} {tol}: k = {k}"
+                );
+                assert!(
+                    k == 1 || bound(norm1, norm2, k - 1) >= tol,
+                    "{norm1} {norm2} {tol}: k = {k} is not the first"
+                );
+            }
+        }
+        // Never more than 20 terms, however large the norm.
+        assert_eq!(terms_for(1e3, 1e6, 1e-13), 20);
+    }
+
+    #[test]
+    fn norm_inf_is_the_largest_absolute_row_sum() {
+        let m = SMatrix::<f64, 2, 2>::new(1.0, -2.0, 0.5, 0.25);
+        assert_eq!(norm_inf(&m), 3.0);
+        assert_eq!(norm_inf(&(m * 2.0)), 6.0);
+    }
+}

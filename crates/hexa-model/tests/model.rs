@@ -214,6 +214,48 @@ fn analytic_jacobians_with_quadratic_drag_match_central_differences() {
     check_jacobians(&quad_drag_model(), 100);
 }
 
+/// Jx ≠ Jy ≠ Jz: the gyroscopic terms with (Jy − Jx) vanish for the default, symmetric
+/// vehicle, so only an asymmetric one checks them (mutation testing found them unchecked).
+#[test]
+fn analytic_jacobians_of_an_asymmetric_vehicle_match_central_differences() {
+    let mut p = VehicleParams::default();
+    p.jx *= 0.9;
+    p.jy *= 1.2;
+    p.drag_area = [0.05, 0.07, 0.12];
+    check_jacobians(&Model::new(Vehicle::new(p).unwrap()), 60);
+}
+
+/// At rest in still air the airspeed is exactly zero, where the quadratic drag's
+/// Jacobian has a removable singularity (`v vᵀ / |v|`): it must be finite there and equal
+/// the central differences (zero for the quadratic part), and B must be ∂f/∂T.
+#[test]
+fn jacobians_at_zero_airspeed_and_the_input_matrix() {
+    let m = quad_drag_model();
+    let (x, t) = m.hover(Vector3::new(0.0, 0.0, 5.0), 0.3);
+    let d = Disturbance::none();
+    let j = m.jacobians(&x, &t, &d).unwrap();
+    assert!(
+        j.A.iter().all(|v| v.is_finite()),
+        "A at zero airspeed: {}",
+        j.A
+    );
+    let h = 1e-6;
+    for c in 0..NX {
+        let (mut xp, mut xm) = (x, x);
+        xp[c] += h;
+        xm[c] -= h;
+        let fd = (m.f(&xp, &t, &d).unwrap() - m.f(&xm, &t, &d).unwrap()) / (2.0 * h);
+        assert!((fd - j.A.column(c)).amax() < 1e-7, "A column {c}");
+    }
+    for c in 0..NU {
+        let (mut tp, mut tm) = (t, t);
+        tp[c] += h;
+        tm[c] -= h;
+        let fd = (m.f(&x, &tp, &d).unwrap() - m.f(&x, &tm, &d).unwrap()) / (2.0 * h);
+        assert!((fd - m.b().column(c)).amax() < 1e-7, "b() column {c}");
+    }
+}
+
 #[test]
 fn domain_guard_returns_typed_errors() {
     let m = Model::default();
@@ -326,6 +368,12 @@ fn zoh_matches_fine_integration_of_the_linear_system() {
         }
         let drift = flow(State::zeros(), Thrusts::zeros(), 1.0);
         assert!((drift - exact.drift).amax() < 1e-12);
+        // predict() from another state and thrust: the linear flow of all three at once.
+        let dx = State::from_fn(|i, _| 0.01 * ((i + 1) as f64).sin());
+        let du = Thrusts::from_fn(|i, _| 0.3 * ((i + 2) as f64).cos());
+        let moved = flow(dx, du, 1.0);
+        let predicted = exact.predict(&x, &t, &(x + dx), &(t + du));
+        assert!((predicted - (x + moved)).amax() < 1e-11, "predict");
         // cd closes the affine form: x⁺ = Ad x + Bd T + cd at the linearisation point.
         let xp = exact.Ad * x + exact.Bd * t + exact.cd(&x, &t);
         assert!((xp - (x + exact.drift)).amax() < 1e-9);
@@ -364,6 +412,21 @@ fn series_zoh_is_far_below_qp_tolerance() {
     let e = Discretiser::Exact.discretise(&j, 0.05);
     let s2 = Discretiser::Series(2).discretise(&j, 0.05);
     assert!((s2.Ad - e.Ad).amax() > 1e-6);
+    // Each term counts: the error of k terms falls by at least ten with each one more
+    // (‖A h‖ ≈ 0.2 here), from the first on.
+    let err = |k: usize| {
+        let s = Discretiser::Series(k).discretise(&j, 0.05);
+        (s.Ad - e.Ad).amax().max((s.Bd - e.Bd).amax())
+    };
+    for k in 1..5 {
+        assert!(
+            err(k + 1) < 0.1 * err(k),
+            "{k} terms {:e}, {} terms {:e}",
+            err(k),
+            k + 1,
+            err(k + 1)
+        );
+    }
 }
 
 /// The series runs on the 9 × 9 block when A's position columns are zero (as this model's
@@ -395,9 +458,13 @@ fn series_zoh_with_and_without_position_dependence() {
             &Discretiser::default().discretise(&j, h),
             &Discretiser::Exact.discretise(&j, h),
         );
+        let fixed = rel(
+            &Discretiser::Series(10).discretise(&j, h),
+            &Discretiser::Exact.discretise(&j, h),
+        );
         assert!(
-            block < 1e-11 && full < 1e-11,
-            "block {block:e}, full {full:e}"
+            block < 1e-11 && full < 1e-11 && fixed < 1e-11,
+            "block {block:e}, full {full:e}, fixed-length series {fixed:e}"
         );
     }
 }
@@ -462,6 +529,53 @@ fn derived_quantities_outside_the_floating_point_range_are_refused() {
     let p: VehicleParams = toml::from_str("rho = 1e100").unwrap();
     let v = Vehicle::new(p).unwrap();
     assert!(v.k_thrust.is_finite() && v.rotors.allocation().iter().all(|x| x.is_finite()));
+}
+
+/// The mixer against the paper's printed equations (Section VI, the six ω_i rows),
+/// column by column: the rotor speeds of a unit u_p, u_r, u_y and u_T.
+#[test]
+fn paper_mixer_is_the_papers_table() {
+    let paper: [[f64; 4]; 6] = [
+        // u_p,  u_r,    u_y,  u_T
+        [1.0, 0.0, 1.0, 1.0],
+        [-1.0, 0.0, -1.0, 1.0],
+        [0.5, -0.866, -1.0, 1.0],
+        [-0.5, 0.866, 1.0, 1.0],
+        [0.5, 0.866, -1.0, 1.0],
+        [-0.5, -0.866, 1.0, 1.0],
+    ];
+    for input in 0..4 {
+        let mut u = [0.0; 4];
+        u[input] = 1.0;
+        let w = paper_mixer(u[0], u[1], u[2], u[3]);
+        for (rotor, row) in paper.iter().enumerate() {
+            assert_eq!(
+                w[rotor],
+                row[input],
+                "ω{} per unit of input {input}",
+                rotor + 1
+            );
+        }
+    }
+    // Linear: a combination is the sum of its parts.
+    let w = paper_mixer(2.0, -3.0, 0.5, 1000.0);
+    for (rotor, row) in paper.iter().enumerate() {
+        let sum = 2.0 * row[0] - 3.0 * row[1] + 0.5 * row[2] + 1000.0 * row[3];
+        assert!((w[rotor] - sum).abs() < 1e-12);
+    }
+}
+
+#[test]
+fn integrator_names_are_the_problem_file_spellings() {
+    #[derive(serde::Deserialize)]
+    struct File {
+        integrator: Integrator,
+    }
+    for i in [Integrator::Euler, Integrator::Rk2, Integrator::Rk4] {
+        let f: File = toml::from_str(&format!("integrator = \"{}\"", i.name())).unwrap();
+        assert_eq!(f.integrator, i);
+    }
+    assert_eq!(Integrator::Rk4.name(), "rk4");
 }
 
 #[test]

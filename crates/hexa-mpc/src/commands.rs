@@ -465,7 +465,12 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
     let s = &out.summary;
     let v = json!({
         "problem": s.problem, "steps": s.steps, "solver": s.solver, "horizon": s.horizon,
-        "solve_us": s.solve_us, "step_us": s.step_us, "qp_iterations": s.qp_iterations,
+        "solve_us": s.solve_us, "step_us": s.step_us, "prepare_us": s.prepare_us,
+        "feedback_us": s.feedback_us, "phases_p50_us": s.phases_p50_us,
+        "prepared_misses": s.prepared_misses,
+        "prepared_miss_fraction": s.prepared_misses as f64 / s.steps.max(1) as f64,
+        "feedback_us_missed": s.feedback_us_missed, "terminal_solves": s.terminal_solves,
+        "qp_iterations": s.qp_iterations,
         "qp_failures": s.qp_failures, "qp_inexact": s.qp_inexact, "qp_worst_kkt_residual": s.qp_worst_kkt_residual,
         "verify": a.verify, "rms_position_error_m": s.rms_position_error_m, "diverged": s.diverged,
     });
@@ -479,10 +484,30 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
             s.solver.as_deref().unwrap_or("-"),
             s.horizon.unwrap_or(0)
         );
-        for (name, pc) in [("QP solve", &s.solve_us), ("whole step", &s.step_us)] {
+        for (name, pc) in [
+            ("QP solve", &s.solve_us),
+            ("prepare", &s.prepare_us),
+            ("feedback", &s.feedback_us),
+            ("whole step", &s.step_us),
+        ] {
             println!(
                 "  {name:>10}: p50 {:>8.1} µs  p90 {:>8.1}  p99 {:>8.1}  max {:>8.1}",
                 pc.p50, pc.p90, pc.p99, pc.max
+            );
+        }
+        let ph = &s.phases_p50_us;
+        println!(
+            "  phases p50 (µs): reference {:.1}, linearise {:.1}, terminal {:.1}, qp prepare {:.1} | qp feedback {:.1}, verify {:.1}",
+            ph.reference, ph.linearise, ph.terminal, ph.qp_prepare, ph.qp_feedback, ph.verify
+        );
+        println!(
+            "  terminal cost solved on {} of {} steps",
+            s.terminal_solves, s.steps
+        );
+        if s.solver.as_deref() == Some("riccati") {
+            println!(
+                "  prepared guess missed on {} of {} steps (feedback p50 there {:.1} µs)",
+                s.prepared_misses, s.steps, s.feedback_us_missed.p50
             );
         }
         println!("  qp failures {}, diverged {}", s.qp_failures, s.diverged);

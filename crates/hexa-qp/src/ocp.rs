@@ -451,13 +451,48 @@ pub trait OcpBackend<const NX: usize, const NU: usize> {
     fn warm_start(&mut self, _z: &[f64]) {}
     /// Solves with the current values.
     fn solve(&mut self) -> QpResult<'_>;
+
+    /// First phase of a real-time step, before the initial state is known: takes the
+    /// values of `ocp` (stage 0's affine term `b_0` provisional, from a predicted initial
+    /// state) and does whatever part of the solve does not depend on `b_0`. A warm start
+    /// is given before this call. The default takes the values and does nothing else.
+    ///
+    /// # Errors
+    /// As [`OcpBackend::update`].
+    fn prepare(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {
+        self.update(ocp)
+    }
+
+    /// Second phase: solves the prepared problem with stage 0's affine term replaced by
+    /// `b0` (the only value the measured initial state changes, `A_0 x_0` being part of
+    /// it). Called once after each [`OcpBackend::prepare`].
+    ///
+    /// # Errors
+    /// What `prepare` or a backend's update refused (the step has no answer).
+    fn feedback(&mut self, b0: &SVector<f64, NX>) -> Result<QpResult<'_>, QpError>;
+
+    /// Whether the last [`OcpBackend::feedback`] was settled by the work its `prepare` did
+    /// (for the Riccati backend: the active-set guess held for the measured state); `None`
+    /// for backends that do all of the solve in `feedback`.
+    fn prepared_work_held(&self) -> Option<bool> {
+        None
+    }
 }
 
 /// A general sparse [`QpBackend`] solving optimal-control QPs through their flat form:
 /// the flat structure is built once, each update rewrites its values in place.
+///
+/// In the real-time split, `prepare` only writes the flat values; `feedback` is the whole
+/// solve (update, warm start, solve): a general backend has no part that does not depend
+/// on the initial state.
 pub struct Flattened<B: QpBackend> {
     qp: Qp,
     backend: B,
+    /// The warm start given before `prepare`, passed on after the update in `feedback`.
+    warm: Vec<f64>,
+    warm_pending: bool,
+    /// What `prepare` did: the values are written (else `feedback` reports the error).
+    prepared: Result<(), QpError>,
 }
 
 impl<B: QpBackend> Flattened<B> {
@@ -471,7 +506,13 @@ impl<B: QpBackend> Flattened<B> {
     ) -> Result<Self, QpError> {
         let qp = ocp.flatten();
         let backend = make(&qp)?;
-        Ok(Self { qp, backend })
+        Ok(Self {
+            warm: vec![0.0; qp.n],
+            warm_pending: false,
+            prepared: Ok(()),
+            qp,
+            backend,
+        })
     }
 
     /// The flat problem as last written.
@@ -493,13 +534,7 @@ impl<B: QpBackend, const NX: usize, const NU: usize> OcpBackend<NX, NU> for Flat
     }
 
     fn update(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {
-        if ocp.flat_len() != (self.qp.p_val.len(), self.qp.a_val.len(), self.qp.lo.len()) {
-            return Err(QpError::Update {
-                backend: self.backend.name(),
-                what: "structure differs from set-up".into(),
-            });
-        }
-        ocp.write_values(&mut self.qp);
+        self.write(ocp)?;
         self.backend.update(&self.qp)
     }
 
@@ -508,11 +543,55 @@ impl<B: QpBackend, const NX: usize, const NU: usize> OcpBackend<NX, NU> for Flat
     }
 
     fn warm_start(&mut self, z: &[f64]) {
-        self.backend.warm_start(z);
+        if z.len() == self.warm.len() {
+            self.warm.copy_from_slice(z);
+            self.warm_pending = true;
+        }
     }
 
     fn solve(&mut self) -> QpResult<'_> {
+        self.pass_warm_start();
         self.backend.solve()
+    }
+
+    fn prepare(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {
+        self.prepared = self.write(ocp);
+        self.prepared.clone()
+    }
+
+    fn feedback(&mut self, b0: &SVector<f64, NX>) -> Result<QpResult<'_>, QpError> {
+        let updated = std::mem::replace(&mut self.prepared, Ok(())).and_then(|()| {
+            self.qp.b[..NX].copy_from_slice(b0.as_slice());
+            self.backend.update(&self.qp)
+        });
+        if let Err(e) = updated {
+            self.warm_pending = false;
+            return Err(e);
+        }
+        self.pass_warm_start();
+        Ok(self.backend.solve())
+    }
+}
+
+impl<B: QpBackend> Flattened<B> {
+    fn write<const NX: usize, const NU: usize>(
+        &mut self,
+        ocp: &OcpQp<NX, NU>,
+    ) -> Result<(), QpError> {
+        if ocp.flat_len() != (self.qp.p_val.len(), self.qp.a_val.len(), self.qp.lo.len()) {
+            return Err(QpError::Update {
+                backend: self.backend.name(),
+                what: "structure differs from set-up".into(),
+            });
+        }
+        ocp.write_values(&mut self.qp);
+        Ok(())
+    }
+
+    fn pass_warm_start(&mut self) {
+        if std::mem::take(&mut self.warm_pending) {
+            self.backend.warm_start(&self.warm);
+        }
     }
 }
 

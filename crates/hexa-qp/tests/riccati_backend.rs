@@ -428,3 +428,98 @@ fn a_wrongly_guessed_bound_is_dropped() {
     );
     eprintln!("{tried} wrong warm starts, {settled} settled by the active-set step");
 }
+
+/// The real-time split: `prepare` on a problem with a provisional b_0, then `feedback`
+/// with another b_0, must give the answer of a fresh solve of the problem with that b_0
+/// (Clarabel, tight), whether the prepared active-set guess holds (small changes of b_0:
+/// the correction from the kept factorisation) or not (large ones: the whole solve
+/// again); with rate rows too (the augmented backend), and through `Flattened`.
+#[test]
+fn prepare_then_feedback_equals_a_fresh_solve() {
+    let mut r = ChaCha8Rng::seed_from_u64(2027);
+    let (mut held, mut missed, mut cases) = (0, 0, 0);
+    let mut worst: f64 = 0.0;
+    for case in 0..48 {
+        let n = [1, 4, 10, 20][case % 4];
+        let base = ocp(&mut r, n, case % 3 == 0);
+        let base = if case % 2 == 1 {
+            with_rate_bounds(&base, 0.3)
+        } else {
+            base
+        };
+        let mut moved = base.clone();
+        let size = [0.0, 1e-4, 1e-2, 1.0][(case / 4) % 4];
+        for i in 0..NX {
+            moved.stages[0].c[i] += size * r.random_range(-1.0..1.0);
+        }
+        let flat = moved.flatten();
+        let mut cl = ClarabelBackend::new(&flat, &tight()).unwrap();
+        let fresh = cl.solve();
+        if fresh.status != QpStatus::Solved {
+            continue;
+        }
+        cases += 1;
+        let (z_ref, obj_ref) = (fresh.x.to_vec(), fresh.objective);
+        // Warm start: the base problem's answer (as the shifted plan would be).
+        let mut one_shot = RiccatiBackend::<NX, NU, { NX + NU }>::new(&base, &tight()).unwrap();
+        let warm = one_shot.solve().x.to_vec();
+        let mut backends: Vec<Box<dyn OcpBackend<NX, NU>>> = vec![Box::new(
+            Flattened::new(&base, |q| ClarabelBackend::new(q, &tight())).unwrap(),
+        )];
+        if base.pattern().rate {
+            backends.push(Box::new(
+                RiccatiBackend::<NX, NU, { NX + NU }>::new(&base, &tight()).unwrap(),
+            ));
+        } else {
+            backends.push(Box::new(
+                RiccatiBackend::<NX, NU>::new(&base, &tight()).unwrap(),
+            ));
+        }
+        for b in &mut backends {
+            let name = b.name();
+            // What the one-call path says of the moved problem, from the same warm start.
+            b.update(&moved).unwrap();
+            b.warm_start(&warm);
+            let one_call = b.solve().status;
+            assert!(one_call.is_usable(), "case {case}, {}: {one_call:?}", name);
+            b.warm_start(&warm);
+            b.prepare(&base).unwrap();
+            let res = b.feedback(&moved.stages[0].c).unwrap();
+            // The split may settle on the prepared guess where the one call needed the
+            // interior point (whose answer at 1e-10 can be AlmostSolved), never worse.
+            assert!(
+                res.status == one_call || res.status == QpStatus::Solved,
+                "case {case}, {}: {:?}, one call {one_call:?}",
+                name,
+                res.status
+            );
+            let kkt = kkt_residuals(&flat, res.x, res.y_eq, res.y_in);
+            assert!(kkt.max() < 1e-7, "case {case}, {}: {kkt:?}", name);
+            if res.status != QpStatus::Solved {
+                continue; // reduced accuracy: the KKT bound above is what it promises
+            }
+            for (a, c) in res.x.iter().zip(&z_ref) {
+                worst = worst.max((a - c).abs() / (1.0 + c.abs()));
+            }
+            let obj = res.objective;
+            assert!(
+                (obj - obj_ref).abs() <= 1e-8 * (1.0 + obj_ref.abs()),
+                "case {case}, {}: objective {obj} vs {obj_ref}",
+                name
+            );
+            match b.prepared_work_held() {
+                Some(true) => held += 1,
+                Some(false) => missed += 1,
+                None => assert_eq!(name, "clarabel"),
+            }
+        }
+    }
+    assert!(cases >= 30, "only {cases} feasible cases");
+    // Both paths of the feedback must have been exercised for the test to mean anything.
+    assert!(held >= 8 && missed >= 3, "held {held}, missed {missed}");
+    assert!(
+        worst < 1e-6,
+        "worst relative difference from Clarabel {worst:e}"
+    );
+    eprintln!("{held} feedbacks on the prepared guess, {missed} re-solved; worst {worst:e}");
+}

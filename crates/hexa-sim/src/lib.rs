@@ -18,6 +18,6 @@ pub mod turbulence;
 pub use problem::{load, load_vehicle, parse, ControllerSettings, Problem, ProblemError};
 pub use run::{
     log_header, Estimator, FlightRecorder, LogRow, LoopEnd, Measurement, PassThrough, Percentiles,
-    Recorder, RunOutput, Sensors, Simulation, StepRecord, Summary, TrueState,
+    PhasePercentiles, Recorder, RunOutput, Sensors, Simulation, StepRecord, Summary, TrueState,
 };
 pub use scenario::{DisturbanceSettings, Event, EventKind, Scenario};

@@ -121,8 +121,13 @@ pub struct StepRecord<'a> {
     pub estimate: &'a State,
     /// What the controller returned.
     pub output: &'a ControlOutput,
-    /// Wall time of the controller's step, µs.
+    /// Wall time of the controller's step, µs: `prepare_us + feedback_us`.
     pub step_us: f64,
+    /// Wall time of [`Controller::prepare`], before the measurement, µs.
+    pub prepare_us: f64,
+    /// Wall time from the estimate to the command ([`Controller::step`] after the
+    /// prepare), µs.
+    pub feedback_us: f64,
 }
 
 /// Sees every control step of a loop.
@@ -207,6 +212,41 @@ impl Percentiles {
     }
 }
 
+/// The median of each phase of the controller's steps, µs (see
+/// [`hexa_control::PhaseTimes`]: the first four before the measurement, the last two
+/// after it).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct PhasePercentiles {
+    /// Sampling the reference.
+    pub reference: f64,
+    /// Linearisation and ZOH of the stages.
+    pub linearise: f64,
+    /// Terminal cost and bounds.
+    pub terminal: f64,
+    /// The backend's preparation (values; Riccati: the backward recursion).
+    pub qp_prepare: f64,
+    /// The backend's answer for the measured state.
+    pub qp_feedback: f64,
+    /// KKT verification.
+    pub verify: f64,
+}
+
+impl PhasePercentiles {
+    fn of(phases: &[hexa_control::PhaseTimes]) -> Self {
+        let p50 = |f: fn(&hexa_control::PhaseTimes) -> f64| {
+            Percentiles::of(&phases.iter().map(f).collect::<Vec<_>>()).p50
+        };
+        Self {
+            reference: p50(|p| p.reference_us),
+            linearise: p50(|p| p.linearise_us),
+            terminal: p50(|p| p.terminal_us),
+            qp_prepare: p50(|p| p.qp_prepare_us),
+            qp_feedback: p50(|p| p.qp_feedback_us),
+            verify: p50(|p| p.verify_us),
+        }
+    }
+}
+
 /// How often each fallback acted.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
 pub struct FallbackCounts {
@@ -260,8 +300,23 @@ pub struct Summary {
     /// RMS position error over the last full period of a periodic reference (the second
     /// lap of a two-lap figure-8): disturbance rejection without the start-up transient.
     pub rms_position_error_last_lap_m: Option<f64>,
-    /// Whole controller step times, µs.
+    /// Whole controller step times, µs: `prepare_us` + `feedback_us` of each step.
     pub step_us: Percentiles,
+    /// Time of the work before the measurement (reference, linearisation, QP, and with
+    /// the Riccati backend the backward recursion), µs.
+    pub prepare_us: Percentiles,
+    /// Time from the state estimate to the command, µs.
+    pub feedback_us: Percentiles,
+    /// Phase by phase, the p50 of each (see [`hexa_control::PhaseTimes`]).
+    pub phases_p50_us: PhasePercentiles,
+    /// Steps whose prepared work did not settle the answer (the Riccati active-set guess
+    /// failed for the measured state: the solve ran again, interior point included); 0
+    /// for backends without such work.
+    pub prepared_misses: usize,
+    /// `feedback_us` of those steps.
+    pub feedback_us_missed: Percentiles,
+    /// Steps on which the terminal cost was solved again.
+    pub terminal_solves: usize,
     /// Solver iterations per step (interior-point or ADMM iterations).
     pub qp_iterations: Percentiles,
     /// How often each fallback flew.
@@ -299,6 +354,10 @@ pub struct FlightRecorder {
     fallbacks: FallbackCounts,
     solve: Vec<f64>,
     step_times: Vec<f64>,
+    prepare_times: Vec<f64>,
+    feedback_times: Vec<f64>,
+    feedback_missed: Vec<f64>,
+    phases: Vec<hexa_control::PhaseTimes>,
     iterations: Vec<f64>,
 }
 
@@ -310,6 +369,9 @@ impl FlightRecorder {
             rows: Vec::with_capacity(steps),
             solve: Vec::with_capacity(steps),
             step_times: Vec::with_capacity(steps),
+            prepare_times: Vec::with_capacity(steps),
+            feedback_times: Vec::with_capacity(steps),
+            phases: Vec::with_capacity(steps),
             iterations: Vec::with_capacity(steps),
             ..Self::default()
         }
@@ -373,6 +435,12 @@ impl FlightRecorder {
             diverged_reason: end.diverged_reason,
             rms_position_error_last_lap_m: last_lap,
             step_us: Percentiles::of(&self.step_times),
+            prepare_us: Percentiles::of(&self.prepare_times),
+            feedback_us: Percentiles::of(&self.feedback_times),
+            phases_p50_us: PhasePercentiles::of(&self.phases),
+            prepared_misses: self.feedback_missed.len(),
+            feedback_us_missed: Percentiles::of(&self.feedback_missed),
+            terminal_solves: self.phases.iter().filter(|p| p.terminal_solved).count(),
             qp_iterations: Percentiles::of(&self.iterations),
             fallbacks: self.fallbacks,
             wall_s: end.wall_s,
@@ -410,6 +478,12 @@ impl Recorder for FlightRecorder {
         }
         self.saturated += usize::from(st.saturated);
         self.step_times.push(s.step_us);
+        self.prepare_times.push(s.prepare_us);
+        self.feedback_times.push(s.feedback_us);
+        self.phases.push(st.phases);
+        if st.prepared_held == Some(false) {
+            self.feedback_missed.push(s.feedback_us);
+        }
         let r = &s.output.reference.x;
         self.rows.push(LogRow {
             t: s.t,
@@ -546,6 +620,13 @@ impl<'a> Simulation<'a> {
                 diverged_reason = Some(format!("{why} at t = {t:.3} s"));
                 break;
             }
+            // Real-time split: what does not need the state is done before it is measured.
+            let start = Instant::now();
+            if let Err(e) = self.controller.prepare(t) {
+                diverged_reason = Some(format!("controller stopped at t = {t:.3} s: {e}"));
+                break;
+            }
+            let prepare_us = start.elapsed().as_secs_f64() * 1e6;
             let measurement = self.sensors.measure(t, &plant);
             let Some(estimate) = self.estimator.estimate(&measurement, &command) else {
                 diverged_reason = Some(format!("the estimator has no state at t = {t:.3} s"));
@@ -559,14 +640,16 @@ impl<'a> Simulation<'a> {
                     break;
                 }
             };
-            let step_us = start.elapsed().as_secs_f64() * 1e6;
+            let feedback_us = start.elapsed().as_secs_f64() * 1e6;
             recorder.record(&StepRecord {
                 k,
                 t,
                 truth: &plant.x,
                 estimate: &estimate,
                 output: &out,
-                step_us,
+                step_us: prepare_us + feedback_us,
+                prepare_us,
+                feedback_us,
             });
             command = out.thrusts;
             for s in 0..per {

@@ -53,52 +53,127 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
                 self.it.x[k + 1] += self.step.x[k + 1];
                 self.it.y[k] += self.step.y[k];
             }
-            let Norms {
-                dual: rd,
-                equality: re,
-                dual_scale,
-                ..
-            } = self.residuals();
-            if !(rd <= tol * (1.0 + dual_scale) && re <= tol * scale) {
-                break;
-            }
-            let (mut changed, mut hopeless) = (false, false);
-            for (j, e) in ineq.iter().enumerate() {
-                let violated = e.lhs(&self.it.u, &self.it.x) - e.h > tol * scale;
-                match (e.var, self.guess[j]) {
-                    // Rate bounds and state bounds cannot be fixed here: the interior
-                    // point's job.
-                    _ if e.g2 != 0.0 => hopeless |= violated,
-                    (Var::U(k, i), true) => {
-                        // A guessed row holds with equality by construction; anything
-                        // else is a conflict no guess can mend.
-                        hopeless |= (e.lhs(&self.it.u, &self.it.x) - e.h).abs() > tol * scale;
-                        if -self.input_stationarity(k, i) / e.g < -tol * (1.0 + dual_scale) {
-                            self.guess[j] = false;
-                            changed = true;
-                        }
-                    }
-                    (Var::U(k, i), false) if violated => {
-                        // An input another row already holds (or the QP fixes) cannot
-                        // take this bound too.
-                        hopeless |= self.fixed[k][i].is_some();
-                        self.guess[j] = true;
-                        changed = true;
-                    }
-                    (Var::X(..), _) => hopeless |= violated,
-                    _ => {}
+            match self.judge_guess(&ineq, tol, scale) {
+                Verdict::Holds => {
+                    accepted = Some(attempt);
+                    break;
                 }
-            }
-            if hopeless {
-                break;
-            }
-            if !changed {
-                accepted = Some(attempt);
-                break;
+                Verdict::Changed => {}
+                Verdict::Hopeless => break,
             }
         }
         self.ineq = ineq;
         let attempts = accepted?;
+        self.settle_bounds();
+        Some(attempts)
+    }
+
+    /// After an accepted guess and a change `dc` of stage 0's affine term only (the
+    /// real-time feedback): the exact solution for the new term from the factorisation
+    /// already done. The guess's problem is an equality-constrained LQ problem, so the
+    /// change of its solution is linear in `dc` and takes only the stage-0 gain and a
+    /// forward pass of the closed loop (every other stage's right-hand side is zero), and
+    /// the multipliers' change a backward pass of the states' stationarity. True if the
+    /// new point passes the bound and sign checks the guess passed.
+    pub(super) fn correct_for_initial_state(&mut self, dc: &Vx<NS>, tol: f64, scale: f64) -> bool {
+        let n = self.n;
+        // Stage 0: Δu_0 = −H_0⁻¹ B_0ᵀ P_1 Δc (fixed inputs do not move); Δx_0 = 0.
+        let mut hu_rhs = self.data.b[0].tr_mul(&(self.fact.p[1] * dc));
+        for i in 0..NU {
+            if self.fixed[0][i].is_some() {
+                hu_rhs[i] = 0.0;
+            }
+        }
+        let mut du = -hu_rhs;
+        chol_solve(&self.fact.hchol[0], &mut du);
+        self.step.u[0] = du;
+        self.step.x[1] = self.data.b[0] * du + dc;
+        for k in 1..n {
+            self.step.u[k] = self.fact.k[k] * self.step.x[k];
+            self.step.x[k + 1] = self.data.a[k] * self.step.x[k] + self.data.b[k] * self.step.u[k];
+        }
+        // Δy_{k−1} = A_kᵀ Δy_k − Q_k Δx_k (− S_kᵀ Δu_k), as in the Newton step.
+        for k in (1..=n).rev() {
+            let mut v = -(self.data.q[k] * self.step.x[k]);
+            if k < n {
+                v += self.data.a[k].tr_mul(&self.step.y[k]);
+                if self.has_cross {
+                    v -= self.data.s[k].tr_mul(&self.step.u[k]);
+                }
+            }
+            self.step.y[k - 1] = v;
+        }
+        for k in 0..n {
+            self.it.u[k] += self.step.u[k];
+            self.it.x[k + 1] += self.step.x[k + 1];
+            self.it.y[k] += self.step.y[k];
+        }
+        let ineq = std::mem::take(&mut self.ineq);
+        // The dual scale the guess was judged with stands: the data but b_0 are unchanged.
+        let holds = self.judge_bounds(&ineq, tol, scale, self.dual_scale) == Verdict::Holds;
+        self.ineq = ineq;
+        if holds {
+            self.settle_bounds();
+        }
+        holds
+    }
+
+    /// Whether the iterate, the exact solution for the fixed inputs, satisfies every KKT
+    /// condition; corrects the guess where it does not (violated bounds added, wrongly
+    /// signed ones dropped).
+    fn judge_guess(&mut self, ineq: &[Ineq], tol: f64, scale: f64) -> Verdict {
+        let Norms {
+            dual: rd,
+            equality: re,
+            dual_scale,
+            ..
+        } = self.residuals();
+        if !(rd <= tol * (1.0 + dual_scale) && re <= tol * scale) {
+            return Verdict::Hopeless;
+        }
+        self.dual_scale = dual_scale;
+        self.judge_bounds(ineq, tol, scale, dual_scale)
+    }
+
+    /// The bound and multiplier-sign part of [`Self::judge_guess`], for an iterate whose
+    /// stationarity and dynamics hold.
+    fn judge_bounds(&mut self, ineq: &[Ineq], tol: f64, scale: f64, dual_scale: f64) -> Verdict {
+        let (mut changed, mut hopeless) = (false, false);
+        for (j, e) in ineq.iter().enumerate() {
+            let violated = e.lhs(&self.it.u, &self.it.x) - e.h > tol * scale;
+            match (e.var, self.guess[j]) {
+                // Rate bounds and state bounds cannot be fixed here: the interior
+                // point's job.
+                _ if e.g2 != 0.0 => hopeless |= violated,
+                (Var::U(k, i), true) => {
+                    // A guessed row holds with equality by construction; anything
+                    // else is a conflict no guess can mend.
+                    hopeless |= (e.lhs(&self.it.u, &self.it.x) - e.h).abs() > tol * scale;
+                    if -self.input_stationarity(k, i) / e.g < -tol * (1.0 + dual_scale) {
+                        self.guess[j] = false;
+                        changed = true;
+                    }
+                }
+                (Var::U(k, i), false) if violated => {
+                    // An input another row already holds (or the QP fixes) cannot
+                    // take this bound too.
+                    hopeless |= self.fixed[k][i].is_some();
+                    self.guess[j] = true;
+                    changed = true;
+                }
+                (Var::X(..), _) => hopeless |= violated,
+                _ => {}
+            }
+        }
+        match (hopeless, changed) {
+            (true, _) => Verdict::Hopeless,
+            (false, true) => Verdict::Changed,
+            (false, false) => Verdict::Holds,
+        }
+    }
+
+    /// Slacks and multipliers of the bounds for an accepted guess.
+    fn settle_bounds(&mut self) {
         self.it.s.clear();
         self.it.lam.clear();
         for (j, e) in self.ineq.iter().enumerate() {
@@ -110,6 +185,16 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
                 _ => 0.0,
             });
         }
-        Some(attempts)
     }
+}
+
+/// What the KKT checks say of a guess.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Verdict {
+    /// Every condition holds: the guess is the active set.
+    Holds,
+    /// Some bound was added or dropped: try again.
+    Changed,
+    /// No guess of this kind can mend it (a state or rate bound, a conflict).
+    Hopeless,
 }

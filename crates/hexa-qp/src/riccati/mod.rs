@@ -202,6 +202,13 @@ pub struct RiccatiBackend<const NX: usize, const NU: usize, const NS: usize = NX
     y_eq: Vec<f64>,
     y_in: Vec<f64>,
     warm: bool,
+    /// The active-set recursions `prepare` spent on a guess that held for the provisional
+    /// stage 0 (its factorisation kept for `feedback`), if one did.
+    prepared: Option<u32>,
+    /// Whether the last `feedback` was settled by that guess.
+    prepared_held: Option<bool>,
+    /// The dual residual's scale when the last guess was accepted.
+    dual_scale: f64,
 }
 
 /// The problem's data per stage, at the recursion's state size `NS`: dynamics
@@ -423,6 +430,9 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             y_eq: vec![0.0; flat_eq],
             y_in: vec![0.0; m_rows],
             warm: false,
+            prepared: None,
+            prepared_held: None,
+            dual_scale: 0.0,
         }
         .with_augmentation()
         .with_values(ocp)
@@ -474,7 +484,9 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         v
     }
 
-    fn run(&mut self) -> (QpStatus, u32) {
+    /// The convergence tolerance, and the size of the data the primal residuals are
+    /// judged against.
+    fn tolerance_and_scale(&self) -> (f64, f64) {
         let tol = self.settings.eps_abs.max(1e-14);
         let mut scale = 1.0;
         for k in 0..self.n {
@@ -483,6 +495,11 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         for e in &self.ineq {
             scale = scale.max(e.h.abs());
         }
+        (tol, scale)
+    }
+
+    fn run(&mut self) -> (QpStatus, u32) {
+        let (tol, scale) = self.tolerance_and_scale();
         let attempt = self.active_set_step(tol, scale);
         self.by_active_set = attempt.is_some();
         let result = match attempt {
@@ -519,6 +536,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> OcpBackend<NX, NU>
     }
 
     fn update(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {
+        self.prepared = None;
         if *ocp.pattern() != self.pattern {
             return Err(update_error("structure differs from set-up".into()));
         }
@@ -640,7 +658,60 @@ impl<const NX: usize, const NU: usize, const NS: usize> OcpBackend<NX, NU>
     }
 
     fn solve(&mut self) -> QpResult<'_> {
+        self.prepared = None;
+        self.prepared_held = None;
         let (status, iterations) = self.run();
+        self.answer(status, iterations)
+    }
+
+    /// The active-set step with the provisional stage 0: with the guess accepted, its
+    /// factorisation (the whole backward recursion of the matrices) is what `feedback`
+    /// reuses.
+    fn prepare(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {
+        self.prepared = None;
+        self.update(ocp)?;
+        let (tol, scale) = self.tolerance_and_scale();
+        self.prepared = self.active_set_step(tol, scale);
+        Ok(())
+    }
+
+    /// One back-substitution and a forward pass from the new stage 0 when the prepared
+    /// guess still holds; otherwise the whole solve (guesses again, then the interior
+    /// point).
+    fn feedback(&mut self, b0: &Vx<NX>) -> Result<QpResult<'_>, QpError> {
+        if !b0.iter().all(|v| v.is_finite()) {
+            self.prepared = None;
+            return Err(update_error("stage 0's affine term is not finite".into()));
+        }
+        let mut dc = Vx::<NS>::zeros();
+        dc.fixed_rows_mut::<NX>(0)
+            .copy_from(&(b0 - self.data.c[0].fixed_rows::<NX>(0)));
+        self.data.c[0].fixed_rows_mut::<NX>(0).copy_from(b0);
+        let (tol, scale) = self.tolerance_and_scale();
+        let held = match self.prepared.take() {
+            Some(attempts) if self.correct_for_initial_state(&dc, tol, scale) => Some(attempts),
+            _ => None,
+        };
+        self.prepared_held = Some(held.is_some());
+        let (status, iterations) = match held {
+            Some(attempts) => {
+                self.by_active_set = true;
+                self.warm = false;
+                (QpStatus::Solved, attempts)
+            }
+            None => self.run(),
+        };
+        Ok(self.answer(status, iterations))
+    }
+
+    fn prepared_work_held(&self) -> Option<bool> {
+        self.prepared_held
+    }
+}
+
+impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, NS> {
+    /// The iterate in the flat layout, with the multipliers in the flat convention.
+    fn answer(&mut self, status: QpStatus, iterations: u32) -> QpResult<'_> {
         let n = self.n;
         for k in 0..n {
             let base = k * self.nstage;
