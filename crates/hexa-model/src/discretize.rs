@@ -113,6 +113,7 @@ fn position_free(a: &MatA) -> bool {
 }
 
 /// The series ZOH on the z block (module docs), `terms` as in the full series.
+#[inline(always)]
 fn series_position_free(j: &Jacobians, h: f64, terms: usize) -> DiscreteLinearisation {
     let m: MatZ = j.A.fixed_view::<NZ, NZ>(NP, NP) * h;
     let a_pz = j.A.fixed_view::<NP, NZ>(0, NP);
@@ -154,9 +155,27 @@ fn series_position_free(j: &Jacobians, h: f64, terms: usize) -> DiscreteLinearis
 }
 
 impl Discretiser {
-    /// Discretises `j` over the hold period `h`, s.
+    /// Discretises `j` over the hold period `h`, s. Compiled twice, and the AVX2 version
+    /// run where the CPU has it (as the Riccati factorisation is): the same operations in
+    /// the same order, so the same bits, in fewer instructions.
     #[must_use]
     pub fn discretise(self, j: &Jacobians, h: f64) -> DiscreteLinearisation {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, checked just above.
+            return unsafe { self.discretise_avx2(j, h) };
+        }
+        self.discretise_portable(j, h)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn discretise_avx2(self, j: &Jacobians, h: f64) -> DiscreteLinearisation {
+        self.discretise_portable(j, h)
+    }
+
+    #[inline(always)]
+    fn discretise_portable(self, j: &Jacobians, h: f64) -> DiscreteLinearisation {
         match self {
             Self::Exact => {
                 let mut m = SMatrix::<f64, NA, NA>::zeros();
@@ -233,6 +252,26 @@ mod tests {
         }
         // Never more than 20 terms, however large the norm.
         assert_eq!(terms_for(1e3, 1e6, 1e-13), 20);
+    }
+
+    /// The dispatched build (AVX2 where the CPU has it) and the portable one give the same
+    /// bits: no reordering, no fusing.
+    #[test]
+    fn the_avx2_and_portable_builds_agree_bit_for_bit() {
+        let m = crate::Model::default();
+        for k in 0..20 {
+            let v = |i: usize| ((k * 13 + i * 7) as f64 * 0.37).sin();
+            let x = State::from_fn(|i, _| v(i));
+            let t = Thrusts::from_fn(|i, _| 6.0 + v(20 + i));
+            let j = m.jacobians(&x, &t, &crate::Disturbance::none()).unwrap();
+            for d in [
+                Discretiser::default(),
+                Discretiser::Series(6),
+                Discretiser::Exact,
+            ] {
+                assert_eq!(d.discretise(&j, 0.02), d.discretise_portable(&j, 0.02));
+            }
+        }
     }
 
     #[test]

@@ -100,8 +100,27 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         }
     }
 
-    /// Riccati factorisation of the Newton system with barrier weights w = λ/s.
+    /// Riccati factorisation of the Newton system with barrier weights w = λ/s: the
+    /// solver's largest cost, compiled twice, and the AVX2 version run where the CPU has
+    /// it (a portable binary otherwise gets SSE2 only). Floating-point operations are not
+    /// reordered or fused by either build, so both give the same bits.
     pub(super) fn factor(&mut self) -> Result<(), ()> {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, checked just above.
+            return unsafe { self.factor_avx2() };
+        }
+        self.factor_portable()
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn factor_avx2(&mut self) -> Result<(), ()> {
+        self.factor_portable()
+    }
+
+    #[inline(always)]
+    fn factor_portable(&mut self) -> Result<(), ()> {
         let n = self.n;
         for k in 0..n {
             self.fact.wu[k] = Vx::zeros();
