@@ -1,6 +1,10 @@
 //! `mpc/step/<backend>/N=<horizon>`: the whole MPC step (sample the reference,
-//! linearise, discretise, terminal DARE, update the QP in place, solve) along the first
-//! 100 control steps of the figure-8 closed loop, cycled.
+//! linearise, discretise, terminal cost, update the QP in place, solve) along the first
+//! 100 control steps of the figure-8 closed loop, cycled. `mpc/prepare/…` and
+//! `mpc/feedback/…`: the two phases of the same steps, each timed alone (the real-time
+//! split: before the measurement, and from the measurement to the command).
+
+use std::time::{Duration, Instant};
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use hexa_benches::{closed_loop_states, figure8};
@@ -29,5 +33,44 @@ fn bench(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group! { name = benches; config = hexa_benches::criterion(); targets = bench }
+/// Times one phase of each step (`prepare` when `feedback_phase` is false), running both.
+fn phases(c: &mut Criterion) {
+    let states = closed_loop_states(100);
+    for (name, feedback_phase) in [("mpc/prepare", false), ("mpc/feedback", true)] {
+        let mut group = c.benchmark_group(name);
+        for &solver in SolverKind::available() {
+            for n in [20, 80] {
+                let p = figure8()
+                    .with_solver(solver)
+                    .with_horizon(n)
+                    .expect("horizon within the limits");
+                let mut mpc = p.build_mpc().expect("MPC builds");
+                let mut k = 0;
+                let id = BenchmarkId::new(solver.name(), format!("N={n}"));
+                group.bench_function(id, |b| {
+                    b.iter_custom(|iters| {
+                        let mut spent = Duration::ZERO;
+                        for _ in 0..iters {
+                            let (t, x) = states[k % states.len()];
+                            k += 1;
+                            let start = Instant::now();
+                            mpc.prepare(t).expect("prepare");
+                            let prepared = Instant::now();
+                            mpc.feedback(&x).expect("feedback");
+                            spent += if feedback_phase {
+                                prepared.elapsed()
+                            } else {
+                                prepared - start
+                            };
+                        }
+                        spent
+                    })
+                });
+            }
+        }
+        group.finish();
+    }
+}
+
+criterion_group! { name = benches; config = hexa_benches::criterion(); targets = bench, phases }
 criterion_main!(benches);

@@ -115,6 +115,9 @@ pub struct StepStats {
     /// backend's active-set guess held for the measured state); `None` where the
     /// backend does all of its solve after the measurement.
     pub prepared_held: Option<bool>,
+    /// The measured state was too far from the prediction stage 0 was linearised at, so
+    /// feedback linearised it again at the measurement (and the backend prepared again).
+    pub relinearised: bool,
 }
 
 /// Wall time of each phase of a real-time step, µs. The first four run in

@@ -81,6 +81,13 @@ impl Check {
     }
 }
 
+/// How far the measured state may be from the one stage 0 was linearised at (largest
+/// component, SI units: m, m/s, rad, rad/s) before feedback linearises stage 0 again at
+/// the measurement. Predictions are within 1e-4 on every file in `problems/` (turbulence
+/// is what the model does not foresee), except on the first step (no prediction: the
+/// reference) and at events.
+const RELINEARISE: f64 = 1e-2;
+
 /// How far (largest entry change relative to the largest entry, of Ad or Bd) the last
 /// stage's pair may move before the terminal DARE is solved again. Solving it every step
 /// cost 34 µs of a 140 µs step; with this bound it is solved on a minority of steps and
@@ -223,6 +230,8 @@ pub struct Mpc {
     prepared: Option<Prepared>,
     /// The plan is shifted once per step, by the first prepare after a feedback.
     shift_due: bool,
+    /// The state stage 0 was linearised at in the last prepare.
+    predicted: State,
 }
 
 /// What [`Mpc::prepare`] left for [`Mpc::feedback`].
@@ -342,6 +351,7 @@ impl Mpc {
             last_measured: None,
             prepared: None,
             shift_due: false,
+            predicted: State::zeros(),
             lqr_k: lqr.K,
             hover_p: lqr.P,
             disturbance: Disturbance::none(),
@@ -586,7 +596,8 @@ impl Mpc {
         if std::mem::take(&mut self.shift_due) {
             self.shift_plan();
         }
-        let dx0 = state_error(&self.predicted_state(t), &self.refs[0].x);
+        self.predicted = self.predicted_state(t);
+        let dx0 = state_error(&self.predicted, &self.refs[0].x);
         let mut last = None;
         for k in 0..n {
             last = Some(self.write_stage(k, &dx0)?);
@@ -679,14 +690,27 @@ impl Mpc {
             ..StepStats::default()
         };
         let dx0 = state_error(x, &self.refs[0].x);
+        self.shift_due = true;
+        let start = Instant::now();
+        let mut backend_ok = prepared.backend_ok;
+        let at_prediction = self.cfg.linearisation() == Linearisation::PreviousSolution;
+        if at_prediction && state_error(x, &self.predicted).amax() > RELINEARISE {
+            // A prediction far off (the first step, an event the model did not foresee):
+            // stage 0 linearised at the measurement instead, and the backend's
+            // preparation done again for it.
+            self.write_stage(0, &dx0)?;
+            stats.relinearised = true;
+            let Some(backend) = self.backend.as_mut() else {
+                unreachable!("the backend is built in new")
+            };
+            backend_ok = backend.prepare(&self.qp).is_ok();
+        }
         let b0 = self.b0_base + self.ad0 * dx0;
         self.qp.stages[0].c = b0;
-        self.shift_due = true;
         let Some(backend) = self.backend.as_mut() else {
             unreachable!("the backend is built in new")
         };
-        let start = Instant::now();
-        let answer = if prepared.backend_ok {
+        let answer = if backend_ok {
             backend.feedback(&b0)
         } else {
             Err(hexa_qp::QpError::Update {

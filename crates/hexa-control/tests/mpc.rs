@@ -300,9 +300,11 @@ fn riccati_backend_matches_clarabel_on_the_mpc_problems() {
 /// change only b_0 = b_0,base + Ad_0 δx_0. Against the nonlinear flow (RK4, 200 sub-steps,
 /// reference thrusts held): the QP's one-step prediction from a measured state x̂ + δ must
 /// differ from the flow by the error it has at x̂ plus O(|δ|²), not O(|δ|) (which a wrong
-/// sign or a missing Ad_0 term would leave). Measured: the change is 0.20·|δ|² at
-/// |δ| = 1e-2 and 0.18·|δ|² at 3e-2; bound 0.4·|δ|² (twice that). Without the Ad_0 δx_0
-/// term it is 1e-2 at |δ| = 1e-2, 25 times the bound.
+/// sign or a missing Ad_0 term would leave). Measured: the change is 0.28·|δ|² at
+/// |δ| = 2e-3 and 0.21·|δ|² at 6e-3; bound 0.4·|δ|². Without the Ad_0 δx_0 term it is
+/// ~|δ|, 10³ times the bound. A measurement farther than the relinearisation threshold is
+/// linearised at itself: measured 2.7e-6 at |δ| = 0.3, bound 1e-4, where linearising at
+/// the prediction would leave ~0.25·|δ|² = 2e-2.
 #[test]
 fn feedback_moves_stage_zero_to_first_order_in_the_measurement() {
     let model = Model::default();
@@ -330,7 +332,9 @@ fn feedback_moves_stage_zero_to_first_order_in_the_measurement() {
     };
     let e0 = predicted(&r0.x) - flow(&r0.x);
     let dir = State::from_fn(|i, _| ((i * 7 + 3) as f64).sin());
-    for size in [1e-2, 3e-2] {
+    // Below the relinearisation threshold (1e-2 in any component), so that the
+    // measurement enters through b_0 alone.
+    for size in [2e-3, 6e-3] {
         let x = r0.x + dir * size;
         let change = (predicted(&x) - flow(&x)) - e0;
         assert!(
@@ -339,6 +343,16 @@ fn feedback_moves_stage_zero_to_first_order_in_the_measurement() {
             change.amax()
         );
     }
+    // Far off (0.3 in a component): stage 0 is linearised again at the measurement, and
+    // the one-step prediction is as good as at the reference point.
+    let x = r0.x + dir * 0.3;
+    let far = predicted(&x) - flow(&x);
+    assert!(
+        far.amax() < 1e-4,
+        "{:e} (at the reference {:e})",
+        far.amax(),
+        e0.amax()
+    );
 }
 
 #[test]

@@ -215,6 +215,10 @@ fn print_summary(s: &Summary, files: &[PathBuf]) {
             .map(|r| format!(" (worst KKT residual {r:.1e})"))
             .unwrap_or_default();
         println!("  inexact answers flown: {}{worst}", s.qp_inexact);
+        println!(
+            "  real-time split: prepare p50 {:.0} µs (before the measurement), feedback p50 {:.1} µs, p99 {:.1} µs (measurement to command)",
+            s.prepare_us.p50, s.feedback_us.p50, s.feedback_us.p99
+        );
     }
     println!(
         "  saturated on {:.1} % of steps",
@@ -470,6 +474,7 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
         "prepared_misses": s.prepared_misses,
         "prepared_miss_fraction": s.prepared_misses as f64 / s.steps.max(1) as f64,
         "feedback_us_missed": s.feedback_us_missed, "terminal_solves": s.terminal_solves,
+        "relinearised_steps": s.relinearised_steps,
         "qp_iterations": s.qp_iterations,
         "qp_failures": s.qp_failures, "qp_inexact": s.qp_inexact, "qp_worst_kkt_residual": s.qp_worst_kkt_residual,
         "verify": a.verify, "rms_position_error_m": s.rms_position_error_m, "diverged": s.diverged,
@@ -501,8 +506,8 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
             ph.reference, ph.linearise, ph.terminal, ph.qp_prepare, ph.qp_feedback, ph.verify
         );
         println!(
-            "  terminal cost solved on {} of {} steps",
-            s.terminal_solves, s.steps
+            "  terminal cost solved on {} of {} steps; stage 0 linearised again at the measurement on {}",
+            s.terminal_solves, s.steps, s.relinearised_steps
         );
         if s.solver.as_deref() == Some("riccati") {
             println!(

@@ -317,6 +317,9 @@ pub struct Summary {
     pub feedback_us_missed: Percentiles,
     /// Steps on which the terminal cost was solved again.
     pub terminal_solves: usize,
+    /// Steps whose measured state was so far from the prediction that stage 0 was
+    /// linearised again at it in the feedback (the first step; events).
+    pub relinearised_steps: usize,
     /// Solver iterations per step (interior-point or ADMM iterations).
     pub qp_iterations: Percentiles,
     /// How often each fallback flew.
@@ -357,6 +360,7 @@ pub struct FlightRecorder {
     prepare_times: Vec<f64>,
     feedback_times: Vec<f64>,
     feedback_missed: Vec<f64>,
+    relinearised: usize,
     phases: Vec<hexa_control::PhaseTimes>,
     iterations: Vec<f64>,
 }
@@ -441,6 +445,7 @@ impl FlightRecorder {
             prepared_misses: self.feedback_missed.len(),
             feedback_us_missed: Percentiles::of(&self.feedback_missed),
             terminal_solves: self.phases.iter().filter(|p| p.terminal_solved).count(),
+            relinearised_steps: self.relinearised,
             qp_iterations: Percentiles::of(&self.iterations),
             fallbacks: self.fallbacks,
             wall_s: end.wall_s,
@@ -481,6 +486,7 @@ impl Recorder for FlightRecorder {
         self.prepare_times.push(s.prepare_us);
         self.feedback_times.push(s.feedback_us);
         self.phases.push(st.phases);
+        self.relinearised += usize::from(st.relinearised);
         if st.prepared_held == Some(false) {
             self.feedback_missed.push(s.feedback_us);
         }
