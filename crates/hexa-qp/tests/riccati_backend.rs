@@ -333,6 +333,7 @@ fn flattening_in_place_equals_flattening_afresh() {
 fn cross_costs_through_the_recursion() {
     let mut r = ChaCha8Rng::seed_from_u64(31);
     let (mut solved, mut worst): (usize, f64) = (0, 0.0);
+    let mut at_once = 0;
     for case in 0..20 {
         let n = [2, 5, 12, 20][case % 4];
         let base = ocp(&mut r, n, case % 2 == 0);
@@ -371,13 +372,27 @@ fn cross_costs_through_the_recursion() {
         // The objective the backend reports is the flat problem's at its answer.
         assert!((flat.objective(res.x) - res.objective).abs() <= 1e-9 * (1.0 + cobj.abs()));
         solved += 1;
+        // Warm-started at the answer, the exact active-set step settles it in one
+        // recursion whenever only input bounds are active: its single Newton step (the
+        // multipliers' recursion with the S_k terms included) must be exact.
+        let mut warm = RiccatiBackend::<NX, NU>::new(&qp, &tight()).unwrap();
+        warm.warm_start(&cz);
+        let (wstatus, witerations) = {
+            let w = warm.solve();
+            (w.status, w.iterations)
+        };
+        assert!(wstatus.is_usable(), "case {case}: warm {wstatus:?}");
+        if warm.solved_by_active_set() && witerations == 1 {
+            at_once += 1;
+        }
     }
     assert!(solved >= 14, "only {solved} feasible cases");
+    assert!(at_once * 3 >= solved, "the active-set step settled only {at_once} of {solved} at once");
     assert!(
         worst < 1e-6,
         "worst relative difference from Clarabel {worst:e}"
     );
-    eprintln!("{solved} solved with cross costs; worst difference {worst:e}");
+    eprintln!("{solved} solved with cross costs ({at_once} at once from the answer); worst difference {worst:e}");
 }
 
 /// A warm start that sits on a bound the optimum does not touch: the active-set step
