@@ -10,16 +10,22 @@ use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use hexa_benches::{closed_loop_states, figure8};
 use hexa_control::{Controller, SolverKind};
 
+/// The figure-8's MPC with this backend and horizon.
+fn mpc(solver: SolverKind, n: usize) -> hexa_control::Mpc {
+    figure8()
+        .with_solver(solver)
+        .with_horizon(n)
+        .expect("horizon within the limits")
+        .build_mpc()
+        .expect("MPC builds")
+}
+
 fn bench(c: &mut Criterion) {
     let states = closed_loop_states(100);
     let mut group = c.benchmark_group("mpc/step");
     for &solver in SolverKind::available() {
         for n in [10, 20, 40, 80] {
-            let p = figure8()
-                .with_solver(solver)
-                .with_horizon(n)
-                .expect("horizon within the limits");
-            let mut mpc = p.build_mpc().expect("MPC builds");
+            let mut mpc = mpc(solver, n);
             let mut k = 0;
             group.bench_function(BenchmarkId::new(solver.name(), format!("N={n}")), |b| {
                 b.iter(|| {
@@ -40,11 +46,7 @@ fn phases(c: &mut Criterion) {
         let mut group = c.benchmark_group(name);
         for &solver in SolverKind::available() {
             for n in [20, 80] {
-                let p = figure8()
-                    .with_solver(solver)
-                    .with_horizon(n)
-                    .expect("horizon within the limits");
-                let mut mpc = p.build_mpc().expect("MPC builds");
+                let mut mpc = mpc(solver, n);
                 let mut k = 0;
                 let id = BenchmarkId::new(solver.name(), format!("N={n}"));
                 group.bench_function(id, |b| {
