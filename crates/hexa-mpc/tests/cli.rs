@@ -243,6 +243,25 @@ fn bench_reports_percentiles_and_names_its_backends() {
         // Each step's time includes its solve's, so every order statistic does too.
         assert!(v["step_us"][k].as_f64().unwrap() >= v["solve_us"][k].as_f64().unwrap());
     }
+    // The real-time split: each step is its prepare plus its feedback, so every order
+    // statistic of either is at most the step's.
+    let o = hexa(&["bench", "--steps", "30", "--solver", "riccati", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for k in ["p50", "p90", "p99", "max"] {
+        let step = v["step_us"][k].as_f64().unwrap();
+        for phase in ["prepare_us", "feedback_us"] {
+            let t = v[phase][k].as_f64().unwrap();
+            assert!(t > 0.0 && t <= step, "{phase} {k} = {t} against step {step}");
+        }
+    }
+    // The first step has no prediction: stage 0 is linearised again at the measurement,
+    // and its terminal cost solved; the guess misses at most once per step.
+    assert_eq!(v["relinearised_steps"], 1);
+    let terminal = v["terminal_solves"].as_u64().unwrap();
+    assert!((1..=30).contains(&terminal), "{terminal}");
+    assert!(v["prepared_misses"].as_u64().unwrap() <= 30);
+    assert!(v["phases_p50_us"]["linearise"].as_f64().unwrap() > 0.0);
     let help = String::from_utf8_lossy(&hexa(&["bench", "--help"]).stdout).into_owned();
     assert!(help.contains("clarabel") && help.contains("osqp"), "{help}");
     let dir = tmpdir("export");
