@@ -1,5 +1,8 @@
 //! The Riccati interior-point backend on random optimal-control problems: against
 //! Clarabel (tight tolerance) and against KKT residuals computed from the data alone.
+//! The KKT bounds are about ten times the worst residual measured in each test (at the
+//! solvers' tolerance of 1e-10): 3.2e-11 plain, 3.5e-11 from warm starts, 8.4e-10 with
+//! rate bounds, 2.0e-9 with cross costs, 2.9e-9 through the real-time split.
 
 use hexa_qp::*;
 use rand::{Rng, SeedableRng};
@@ -120,7 +123,7 @@ fn riccati_matches_clarabel_and_satisfies_kkt() {
             res.iterations
         );
         let kkt = kkt_residuals(&qp, res.x, res.y_eq, res.y_in);
-        assert!(kkt.max() < 1e-7, "case {case}: {kkt:?}");
+        assert!(kkt.max() < 5e-10, "case {case}: {kkt:?}");
         let xr = res.x.to_vec();
         let obj = res.objective;
         let mut cl = ClarabelBackend::new(&qp, &tight()).unwrap();
@@ -181,7 +184,7 @@ fn active_set_step_agrees_with_interior_point() {
             let res = fast.solve();
             assert_eq!(res.status, QpStatus::Solved, "case {case}");
             let kkt = kkt_residuals(&qp, res.x, res.y_eq, res.y_in);
-            assert!(kkt.max() < 1e-7, "case {case}: {kkt:?}");
+            assert!(kkt.max() < 5e-10, "case {case}: {kkt:?}");
             for (a, b) in res.x.iter().zip(&z_ipm) {
                 worst = worst.max((a - b).abs() / (1.0 + b.abs()));
             }
@@ -253,7 +256,7 @@ fn rate_bounds_through_the_augmented_state() {
         }
         assert_eq!(res.status, QpStatus::Solved, "case {case} (N = {n})");
         let kkt = kkt_residuals(&qp, res.x, res.y_eq, res.y_in);
-        assert!(kkt.max() < 1e-7, "case {case}: {kkt:?}");
+        assert!(kkt.max() < 1e-8, "case {case}: {kkt:?}");
         for (a, b) in res.x.iter().zip(&cz) {
             worst = worst.max((a - b).abs() / (1.0 + b.abs()));
         }
@@ -360,7 +363,7 @@ fn cross_costs_through_the_recursion() {
         }
         assert!(res.status.is_usable(), "case {case}: {:?}", res.status);
         let kkt = kkt_residuals(&flat, res.x, res.y_eq, res.y_in);
-        assert!(kkt.max() < 1e-7, "case {case}: {kkt:?}");
+        assert!(kkt.max() < 2e-8, "case {case}: {kkt:?}");
         for (a, b) in res.x.iter().zip(&cz) {
             worst = worst.max((a - b).abs() / (1.0 + b.abs()));
         }
@@ -509,7 +512,7 @@ fn prepare_then_feedback_equals_a_fresh_solve() {
                 res.status
             );
             let kkt = kkt_residuals(&flat, res.x, res.y_eq, res.y_in);
-            assert!(kkt.max() < 1e-7, "case {case}, {}: {kkt:?}", name);
+            assert!(kkt.max() < 3e-8, "case {case}, {}: {kkt:?}", name);
             if res.status != QpStatus::Solved {
                 continue; // reduced accuracy: the KKT bound above is what it promises
             }
