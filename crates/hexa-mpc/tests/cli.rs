@@ -252,7 +252,10 @@ fn bench_reports_percentiles_and_names_its_backends() {
         let step = v["step_us"][k].as_f64().unwrap();
         for phase in ["prepare_us", "feedback_us"] {
             let t = v[phase][k].as_f64().unwrap();
-            assert!(t > 0.0 && t <= step, "{phase} {k} = {t} against step {step}");
+            assert!(
+                t > 0.0 && t <= step,
+                "{phase} {k} = {t} against step {step}"
+            );
         }
     }
     // The first step has no prediction: stage 0 is linearised again at the measurement,

@@ -390,7 +390,10 @@ fn cross_costs_through_the_recursion() {
         }
     }
     assert!(solved >= 14, "only {solved} feasible cases");
-    assert!(at_once * 3 >= solved, "the active-set step settled only {at_once} of {solved} at once");
+    assert!(
+        at_once * 3 >= solved,
+        "the active-set step settled only {at_once} of {solved} at once"
+    );
     assert!(
         worst < 1e-6,
         "worst relative difference from Clarabel {worst:e}"

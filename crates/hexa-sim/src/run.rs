@@ -310,7 +310,7 @@ pub struct Summary {
     /// Phase by phase, the p50 of each (see [`hexa_control::PhaseTimes`]).
     pub phases_p50_us: PhasePercentiles,
     /// Steps whose prepared work did not settle the answer (the Riccati active-set guess
-    /// failed for the measured state: the solve ran again, interior point included); 0
+    /// failed for the measured state: it solved again, guessing anew, then by the interior point if that fails); 0
     /// for backends without such work.
     pub prepared_misses: usize,
     /// `feedback_us` of those steps.
