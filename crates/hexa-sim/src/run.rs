@@ -310,8 +310,8 @@ pub struct Summary {
     /// Phase by phase, the p50 of each (see [`hexa_control::PhaseTimes`]).
     pub phases_p50_us: PhasePercentiles,
     /// Steps whose prepared work did not settle the answer (the Riccati active-set guess
-    /// failed for the measured state: it solved again, guessing anew, then by the interior point if that fails); 0
-    /// for backends without such work.
+    /// failed for the measured state: it solved again, guessing anew, then by the
+    /// interior point if that fails); 0 for backends without such work.
     pub prepared_misses: usize,
     /// `feedback_us` of those steps.
     pub feedback_us_missed: Percentiles,
