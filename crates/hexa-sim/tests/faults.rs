@@ -17,6 +17,10 @@ enum Fault {
     Inexact,
     /// "Solved", with a finite answer 0.5 away from the right one in every entry.
     WrongSolved,
+    /// "Solved", 1e-4 away in every entry: wrong by far more than the tolerance the
+    /// check accepts (1e3 × 1e-8 × (1 + the data's size), ~1e-4 here) but by residuals
+    /// well below 1.
+    SlightlyWrong,
 }
 
 /// Clarabel, except on the steps `fails(k)` picks.
@@ -57,9 +61,14 @@ impl QpBackend for Faulty {
                     };
                 }
                 Fault::Inexact => r.status = QpStatus::AlmostSolved,
-                Fault::WrongSolved => {
+                Fault::WrongSolved | Fault::SlightlyWrong => {
+                    let off = if matches!(self.fault, Fault::WrongSolved) {
+                        0.5
+                    } else {
+                        1e-4
+                    };
                     self.nan.clear();
-                    self.nan.extend(r.x.iter().map(|v| v + 0.5));
+                    self.nan.extend(r.x.iter().map(|v| v + off));
                     return QpResult {
                         status: QpStatus::Solved,
                         x: &self.nan,
@@ -163,4 +172,13 @@ fn a_wrong_solved_answer_is_flown_unless_verified() {
     let ok = fly_checked(Fault::WrongSolved, |_| false, true);
     assert_eq!(ok.qp_failures, 0);
     assert!(ok.qp_worst_kkt_residual.unwrap() < 1e-5, "{ok:?}");
+    // The check's threshold is the tolerance's, not merely "residuals below 1": an answer
+    // off by 1e-4 (KKT residual ~0.2, from the terminal cost) is refused too.
+    let slight = fly_checked(Fault::SlightlyWrong, |k| (60..66).contains(&k), true);
+    assert_eq!(slight.qp_failures, 6, "{slight:?}");
+    let r = slight.qp_worst_kkt_residual.unwrap();
+    assert!(
+        r > 1e-3 && r < 1.0,
+        "the slightly wrong answers' residual {r:e}"
+    );
 }
