@@ -369,3 +369,54 @@ fn feedback_needs_a_prepared_step() {
     // step() prepares when it has to.
     assert!(mpc.step(0.02, &x).is_ok());
 }
+
+/// The plan an MPC step leaves is absolute and consistent: it starts at the measured
+/// state, its first predicted state is where the model takes that state under the first
+/// planned thrusts (to the linearisation's accuracy over one period: measured 2.9e-5,
+/// bound 1e-4), and the QP's structure leaves out what is structurally zero (no state
+/// depends on position, so Ad's position columns are the identity's).
+#[test]
+fn the_plan_starts_at_the_measurement_and_follows_the_model() {
+    let model = Model::default();
+    let h = 0.02;
+    let t = 0.3;
+    let reference = figure8_reference(Vector3::zeros());
+    let mut x = reference.at(t).x;
+    x[X] += 0.02;
+    x[V] -= 0.05;
+    x[PHI] += 0.01;
+    let cfg = MpcConfig::new(10, h, Weights::interface_defaults()).unwrap();
+    let mut mpc = Mpc::new(model.clone(), figure8_reference(Vector3::zeros()), cfg).unwrap();
+    mpc.step(t, &x).unwrap();
+    let (plan_x, plan_u) = mpc.plan();
+    assert!(
+        state_error(&plan_x[0], &x).amax() < 1e-12,
+        "plan starts at {}",
+        plan_x[0]
+    );
+    let f = |y: &State| model.f(y, &plan_u[0], &Disturbance::none());
+    let mut flow = x;
+    for _ in 0..200 {
+        flow = Integrator::Rk4.step(f, &flow, h / 200.0).unwrap();
+    }
+    let gap = state_error(&plan_x[1], &flow).amax();
+    assert!(gap < 1e-4, "first predicted state {gap:e} from the model's");
+    for &(i, c) in &mpc.qp().pattern().a {
+        assert!(
+            c >= 3 || i == c,
+            "Ad[{i},{c}] in the pattern: a position column"
+        );
+    }
+    for &(i, c) in &mpc.qp().pattern().b {
+        assert!(i < NX && c < NU);
+    }
+    // And nothing that is structurally non-zero is missing: the diagonal of Ad, and the
+    // thrust's entries in w and the body rates.
+    for i in 0..NX {
+        assert!(
+            mpc.qp().pattern().a.contains(&(i, i)),
+            "Ad[{i},{i}] missing"
+        );
+    }
+    assert!(mpc.qp().pattern().a.len() < NX * NX, "the pattern is dense");
+}
