@@ -420,3 +420,126 @@ fn the_plan_starts_at_the_measurement_and_follows_the_model() {
     }
     assert!(mpc.qp().pattern().a.len() < NX * NX, "the pattern is dense");
 }
+
+/// The plan respects the bounds in absolute terms (the QP holds them in deviation
+/// coordinates, shifted by the reference): every planned thrust within the rotor limits
+/// and every planned roll and pitch within the tilt bound, on a figure-8 point whose
+/// reference is itself tilted, from states 1 m off either way that ask for more than
+/// the bounds allow.
+#[test]
+fn the_plan_keeps_thrust_and_tilt_bounds_in_absolute_terms() {
+    let model = Model::default();
+    let (t_min, t_max) = (model.vehicle.params.t_min, model.vehicle.params.t_max);
+    let tilt = 0.12;
+    let reference = figure8_reference(Vector3::zeros());
+    let t = 2.5;
+    let r = reference.at(t);
+    assert!(
+        r.x[PHI].abs().max(r.x[THETA].abs()) > 0.02,
+        "the reference must tilt"
+    );
+    // Offsets of both signs, so that both sides of each bound are reached.
+    for (solver, sign) in [
+        (SolverKind::Clarabel, 1.0),
+        (SolverKind::Clarabel, -1.0),
+        (SolverKind::Riccati, 1.0),
+        (SolverKind::Riccati, -1.0),
+    ] {
+        let mut x = r.x;
+        x[X] += sign;
+        x[Y] -= sign;
+        let cfg = MpcConfig::new(15, 0.02, Weights::interface_defaults())
+            .and_then(|c| c.with_max_tilt(Some(tilt)))
+            .unwrap()
+            .with_solver(solver);
+        let mut mpc = Mpc::new(model.clone(), figure8_reference(Vector3::zeros()), cfg).unwrap();
+        let out = mpc.step(t, &x).unwrap();
+        assert!(out.stats.fallback.is_none(), "{solver:?}: {:?}", out.stats);
+        let (plan_x, plan_u) = mpc.plan();
+        let mut tilt_reached: f64 = 0.0;
+        for (k, u) in plan_u.iter().enumerate() {
+            for &ti in u.iter() {
+                assert!(
+                    ti >= t_min - 1e-6 && ti <= t_max + 1e-6,
+                    "{solver:?} stage {k}: {u}"
+                );
+            }
+        }
+        for (k, xk) in plan_x.iter().enumerate().skip(1) {
+            for s in [PHI, THETA] {
+                tilt_reached = tilt_reached.max(xk[s].abs());
+                assert!(
+                    xk[s].abs() <= tilt + 1e-6,
+                    "{solver:?} stage {k}: tilt {}",
+                    xk[s]
+                );
+            }
+        }
+        // The bound is what limits the plan here.
+        assert!(
+            tilt_reached > tilt - 1e-3,
+            "{solver:?}: tilt reached only {tilt_reached}"
+        );
+        assert!(!mpc.terminal_dare_failed());
+    }
+}
+
+/// The plan is shifted once per step: after the next prepare, stage k holds what was
+/// stage k + 1 (the linearisation trajectory and the warm start both read it), however
+/// often prepare is called for that step.
+#[test]
+fn the_plan_shifts_by_one_stage_per_step() {
+    let cfg = MpcConfig::new(10, 0.02, Weights::interface_defaults()).unwrap();
+    let reference = figure8_reference(Vector3::zeros());
+    let x = reference.at(0.5).x;
+    let mut mpc = Mpc::new(Model::default(), figure8_reference(Vector3::zeros()), cfg).unwrap();
+    mpc.step(0.5, &x).unwrap();
+    let (before_x, before_u) = {
+        let (px, pu) = mpc.plan();
+        (px.to_vec(), pu.to_vec())
+    };
+    mpc.prepare(0.52).unwrap();
+    mpc.prepare(0.52).unwrap();
+    let (px, pu) = mpc.plan();
+    for k in 0..9 {
+        assert_eq!(pu[k], before_u[k + 1], "input stage {k}");
+        assert_eq!(px[k], before_x[k + 1], "state stage {k}");
+    }
+}
+
+/// Replanning: after `set_reference`, the MPC tracks the new reference (a hover 1 m to
+/// the east of the vehicle: the first move tilts towards it, by the sign of the roll/pitch
+/// thrust differences), without being rebuilt.
+#[test]
+fn set_reference_replans_towards_the_new_reference() {
+    let cfg = MpcConfig::new(10, 0.02, Weights::interface_defaults()).unwrap();
+    let here = hover_reference(0.0);
+    let x = here.at(0.0).x;
+    let mut mpc = Mpc::new(Model::default(), here, cfg).unwrap();
+    let still = mpc.step(0.0, &x).unwrap();
+    let east = Trajectory::Hover {
+        position: Vector3::new(1.0, 0.0, 5.0),
+        yaw: 0.0,
+    };
+    mpc.set_reference(FlatnessReference::new(
+        east,
+        Model::default(),
+        Vector3::zeros(),
+    ));
+    let moved = mpc.step(0.02, &x).unwrap();
+    assert_eq!(moved.reference.x[X], 1.0, "the reference the step reports");
+    // At hover on the set-point nothing moves; towards a point 1 m away the first move
+    // differs from hover.
+    assert!(
+        (moved.thrusts - still.thrusts).amax() > 1e-3,
+        "{} vs {}",
+        moved.thrusts,
+        still.thrusts
+    );
+    let (plan_x, _) = mpc.plan();
+    assert!(
+        plan_x.last().unwrap()[X] > 1e-3,
+        "the plan heads east: {}",
+        plan_x.last().unwrap()
+    );
+}
