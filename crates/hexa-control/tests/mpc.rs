@@ -543,3 +543,33 @@ fn set_reference_replans_towards_the_new_reference() {
         plan_x.last().unwrap()
     );
 }
+
+/// What an MPC (and an inspected one) says of itself, as summaries print it, and that the
+/// inspected one forwards the controller's events and its split.
+#[test]
+fn an_mpc_names_its_backend_and_horizon_and_inspection_forwards() {
+    let cfg = MpcConfig::new(7, 0.02, Weights::interface_defaults())
+        .unwrap()
+        .with_solver(SolverKind::Riccati);
+    let reference = hover_reference(0.0);
+    let x = reference.at(0.0).x;
+    let mpc = Mpc::new(Model::default(), reference, cfg).unwrap();
+    let mut seen = 0;
+    let mut inspected = Inspected::new(mpc, |_, _| seen += 1);
+    for c in [
+        &inspected as &dyn Controller,
+        &inspected.mpc as &dyn Controller,
+    ] {
+        assert_eq!(c.name(), "mpc");
+        assert_eq!(c.backend(), Some("riccati"));
+        assert_eq!(c.horizon(), Some(7));
+    }
+    inspected.prepare(0.0).unwrap();
+    inspected.set_wind(Vector3::new(1.0, 0.0, 0.0));
+    inspected.rotor_failed(2);
+    let out = inspected.step(0.0, &x).unwrap();
+    // The failed rotor is commanded nothing; the step was inspected once.
+    assert_eq!(out.thrusts[2], 0.0);
+    drop(inspected);
+    assert_eq!(seen, 1);
+}
