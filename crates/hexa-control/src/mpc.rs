@@ -242,6 +242,16 @@ struct Prepared {
     phases: PhaseTimes,
 }
 
+/// The backend, which `Mpc::with_backend` always builds (it is an `Option` only because
+/// it is made from the first QP the MPC writes). A function of the field, not of `self`,
+/// so that the QP can be borrowed beside it.
+fn built(backend: &mut Option<Box<MpcBackend>>) -> &mut MpcBackend {
+    match backend {
+        Some(b) => b.as_mut(),
+        None => unreachable!("the backend is built in new"),
+    }
+}
+
 /// Microseconds since `start`.
 fn us_since(start: Instant) -> f64 {
     start.elapsed().as_secs_f64() * 1e6
@@ -622,17 +632,13 @@ impl Mpc {
     pub fn prepare(&mut self, t: f64) -> Result<(), ControlError> {
         self.prepared = None;
         let mut phases = self.write_qp(t)?;
-        let Some(uses_warm) = self.backend.as_ref().map(|b| b.uses_warm_start()) else {
-            unreachable!("the backend is built in new")
-        };
+        let uses_warm = built(&mut self.backend).uses_warm_start();
         let warm = uses_warm && self.plan_usable();
         if warm {
             self.fill_warm_start();
         }
         let start = Instant::now();
-        let Some(backend) = self.backend.as_mut() else {
-            unreachable!("the backend is built in new")
-        };
+        let backend = built(&mut self.backend);
         if warm {
             backend.warm_start(&self.warm);
         }
@@ -700,16 +706,12 @@ impl Mpc {
             // preparation done again for it.
             self.write_stage(0, &dx0)?;
             stats.relinearised = true;
-            let Some(backend) = self.backend.as_mut() else {
-                unreachable!("the backend is built in new")
-            };
+            let backend = built(&mut self.backend);
             backend_ok = backend.prepare(&self.qp).is_ok();
         }
         let b0 = self.b0_base + self.ad0 * dx0;
         self.qp.stages[0].c = b0;
-        let Some(backend) = self.backend.as_mut() else {
-            unreachable!("the backend is built in new")
-        };
+        let backend = built(&mut self.backend);
         let answer = if backend_ok {
             backend.feedback(&b0)
         } else {
