@@ -1,6 +1,6 @@
 //! The seam between controllers and whoever runs them (simulator, bench, user code).
 
-use hexa_model::{Model, State, Thrusts, NU};
+use hexa_model::{Disturbance, Model, State, Thrusts, NU};
 use hexa_qp::QpStatus;
 use nalgebra::Vector3;
 use thiserror::Error;
@@ -18,6 +18,12 @@ pub trait Reference: Send {
     /// The mean wind (E, m/s) has changed; a reference that depends on it re-derives
     /// itself. Default: ignored.
     fn set_wind(&mut self, _wind_e: Vector3<f64>) {}
+
+    /// The disturbance (wind, body force and moment) has changed: an estimator's
+    /// estimate. Default: the wind alone.
+    fn set_disturbance(&mut self, d: &Disturbance) {
+        self.set_wind(d.wind_e);
+    }
 
     /// Only the rotors marked `true` work now; a reference that allocates thrusts
     /// re-allocates over them. Default: ignored.
@@ -62,6 +68,10 @@ impl Reference for FlatnessReference {
 
     fn set_wind(&mut self, wind_e: Vector3<f64>) {
         self.flatness.set_wind(wind_e);
+    }
+
+    fn set_disturbance(&mut self, d: &Disturbance) {
+        self.flatness.set_disturbance(d);
     }
 
     fn set_healthy(&mut self, healthy: [bool; NU]) {
@@ -207,6 +217,13 @@ pub trait Controller {
 
     /// The mean wind the controller assumes, E, m/s.
     fn set_wind(&mut self, wind_e: Vector3<f64>);
+
+    /// The disturbance the controller assumes from its next [`Controller::prepare`] on:
+    /// wind (E), body force and moment (B), as an estimator estimates them each step.
+    /// Default: the wind alone (for controllers that model no force or moment).
+    fn set_disturbance(&mut self, d: &Disturbance) {
+        self.set_wind(d.wind_e);
+    }
 
     /// Name as in summaries: "mpc", "lqr", "open-loop".
     fn name(&self) -> &'static str;

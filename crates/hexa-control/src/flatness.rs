@@ -22,7 +22,7 @@ use nalgebra::{Matrix3, SMatrix, Vector3, Vector4};
 use hexa_model::{
     layout::{P, PHI, U, X},
     rotors::Allocation,
-    Model, State, Thrusts, NU,
+    Disturbance, Model, State, Thrusts, NU,
 };
 
 use crate::trajectory::FlatOutput;
@@ -65,6 +65,9 @@ const SVD_MAX_ITERATIONS: usize = 1000;
 pub struct Flatness {
     model: Model,
     wind_e: Vector3<f64>,
+    /// Body force (B, N) and moment (B, N m) the feed-forward compensates.
+    force_b: Vector3<f64>,
+    moment_b: Vector3<f64>,
     /// Minimum-norm right inverse of the wrench map over the healthy rotors (6 × 4).
     alloc_pinv: SMatrix<f64, NU, 4>,
 }
@@ -76,6 +79,8 @@ impl Flatness {
         let mut f = Self {
             model,
             wind_e,
+            force_b: Vector3::zeros(),
+            moment_b: Vector3::zeros(),
             alloc_pinv: SMatrix::zeros(),
         };
         f.set_healthy([true; NU]);
@@ -107,6 +112,14 @@ impl Flatness {
         self.wind_e = wind_e;
     }
 
+    /// The whole disturbance the feed-forward compensates: the wind, and a body force
+    /// and moment (an estimator's, held constant along the reference).
+    pub fn set_disturbance(&mut self, d: &Disturbance) {
+        self.wind_e = d.wind_e;
+        self.force_b = d.force_b;
+        self.moment_b = d.moment_b;
+    }
+
     #[must_use]
     /// The model the map inverts.
     pub fn model(&self) -> &Model {
@@ -133,18 +146,22 @@ impl Flatness {
         let ddt = m * s + kt * j;
         let quad = self.model.vehicle.params.drag_area.iter().any(|&c| c > 0.0);
         let mut frame = self.frame(t, dt, ddt, psi, dpsi, ddpsi);
-        if quad {
+        if quad || self.force_b != Vector3::zeros() {
+            // What depends on the attitude (quadratic drag in B, the body force) by two
+            // fixed-point passes.
             let c = Vector3::from(self.model.vehicle.params.drag_area) * (0.5 * p.rho);
-            for _ in 0..2 {
+            let extra = |frame: &[[Vector3<f64>; 3]; 3]| {
                 let r = Matrix3::from_columns(&[frame[0][0], frame[0][1], frame[0][2]]);
                 let va_b = r.tr_mul(&va);
-                let drag_e = r * c.component_mul(&va_b) * va_b.norm();
-                let tq = t + drag_e;
-                frame = self.frame(tq, dt, ddt, psi, dpsi, ddpsi);
+                r * (c.component_mul(&va_b) * va_b.norm() - self.force_b)
+            };
+            // Each pass shrinks the error by |F_b + drag| / ΣT (a few per cent): two for
+            // the drag alone as before, six with a body force (7e-10 m/s² left, measured).
+            let passes = if self.force_b == Vector3::zeros() { 2 } else { 6 };
+            for _ in 0..passes {
+                frame = self.frame(t + extra(&frame), dt, ddt, psi, dpsi, ddpsi);
             }
-            let r = Matrix3::from_columns(&[frame[0][0], frame[0][1], frame[0][2]]);
-            let va_b = r.tr_mul(&va);
-            t += r * c.component_mul(&va_b) * va_b.norm();
+            t += extra(&frame);
         }
         let [r, dr, ddr] = frame.map(|cols| Matrix3::from_columns(&cols));
         let omega = vee(&(r.transpose() * dr));
@@ -154,8 +171,9 @@ impl Flatness {
         let vb = r.tr_mul(&v);
         let dvb = dr.tr_mul(&v) + r.tr_mul(&a);
         let jv = self.model.vehicle.inertia;
-        let moment =
-            jv.component_mul(&domega) + omega.cross(&jv.component_mul(&omega)) + p.kr * omega;
+        let moment = jv.component_mul(&domega) + omega.cross(&jv.component_mul(&omega))
+            + p.kr * omega
+            - self.moment_b;
         let thrusts = self.allocate(&Vector4::new(t.norm(), moment[0], moment[1], moment[2]));
 
         let mut x = State::zeros();

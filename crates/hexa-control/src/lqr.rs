@@ -147,6 +147,10 @@ impl Controller for LqrController {
         self.reference.set_wind(wind_e);
     }
 
+    fn set_disturbance(&mut self, d: &Disturbance) {
+        self.reference.set_disturbance(d);
+    }
+
     fn name(&self) -> &'static str {
         "lqr"
     }

@@ -808,6 +808,12 @@ impl Controller for Mpc {
         self.reference.set_wind(wind_e);
     }
 
+    fn set_disturbance(&mut self, d: &Disturbance) {
+        self.prepared = None;
+        self.disturbance = *d;
+        self.reference.set_disturbance(d);
+    }
+
     fn name(&self) -> &'static str {
         "mpc"
     }
@@ -853,6 +859,10 @@ impl<F: FnMut(&Mpc, &ControlOutput)> Controller for Inspected<F> {
 
     fn set_wind(&mut self, wind_e: Vector3<f64>) {
         self.mpc.set_wind(wind_e);
+    }
+
+    fn set_disturbance(&mut self, d: &Disturbance) {
+        self.mpc.set_disturbance(d);
     }
 
     fn name(&self) -> &'static str {

@@ -114,3 +114,49 @@ fn feed_forward_alone_flies_the_first_second_of_the_figure8() {
         "open-loop feed-forward drifted {worst} m in 1 s"
     );
 }
+
+/// With an estimated body force and moment the reference holds them off: the moment
+/// exactly (it enters the wrench linearly), the force to the fixed point's two passes
+/// (the attitude the force's direction in E depends on), and with neither the map is
+/// the plain one.
+#[test]
+fn reference_compensates_a_body_force_and_moment() {
+    let d = Disturbance {
+        wind_e: Vector3::new(1.0, 0.5, 0.0),
+        force_b: Vector3::new(0.6, -0.4, 1.5),
+        moment_b: Vector3::new(0.02, -0.01, 0.015),
+    };
+    let mut flat = Flatness::new(Model::default(), Vector3::zeros());
+    flat.set_disturbance(&d);
+    let mut worst_v: f64 = 0.0;
+    for traj in trajectories() {
+        for k in 0..40 {
+            let t = 0.2 + 0.237 * k as f64;
+            let r = flat.reference(&traj.sample(t));
+            let f = flat.model().f(&r.x, &r.thrusts, &d).unwrap();
+            let scale = 1.0 + r.xdot.amax();
+            // Position and attitude kinematics are exact whatever the force.
+            for i in (0..3).chain(6..9) {
+                assert!((f[i] - r.xdot[i]).abs() < 1e-10 * scale, "{traj:?} t={t} row {i}");
+            }
+            for i in 3..6 {
+                worst_v = worst_v.max((f[i] - r.xdot[i]).abs());
+            }
+            // Without compensation the force would show in full: 1.5 N / 4 kg.
+            let plain = Flatness::new(Model::default(), d.wind_e).reference(&traj.sample(t));
+            let fp = flat.model().f(&plain.x, &plain.thrusts, &d).unwrap();
+            assert!((fp[5] - plain.xdot[5]).abs() > 0.3, "the force must matter");
+        }
+    }
+    // Six passes of a contraction of ratio about 0.04 (2.6e-4 after two, measured).
+    assert!(worst_v < 3e-9, "velocity rows off by {worst_v:e}");
+    eprintln!("velocity rows off by at most {worst_v:e}");
+    // Hover with only a moment: the thrusts hold the moment off exactly.
+    let mut hov = Flatness::new(Model::default(), Vector3::zeros());
+    let only_moment = Disturbance { moment_b: d.moment_b, ..Disturbance::none() };
+    hov.set_disturbance(&only_moment);
+    let traj = Trajectory::Hover { position: Vector3::new(0.0, 0.0, 2.0), yaw: 0.0 };
+    let r = hov.reference(&traj.sample(1.0));
+    let f = hov.model().f(&r.x, &r.thrusts, &only_moment).unwrap();
+    assert!(f.amax() < 1e-12, "hover with a moment: {f}");
+}

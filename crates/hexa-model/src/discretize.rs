@@ -102,6 +102,8 @@ fn norm_inf<const N: usize>(m: &SMatrix<f64, N, N>) -> f64 {
 }
 
 const NA: usize = NX + NU + 1;
+/// The augmented matrix with Γ's identity columns as well.
+const NG: usize = NA + NX;
 /// Positions lead the state; z is the rest.
 const NP: usize = 3;
 const NZ: usize = NX - NP;
@@ -114,7 +116,7 @@ fn position_free(a: &MatA) -> bool {
 
 /// The series ZOH on the z block (module docs), `terms` as in the full series.
 #[inline(always)]
-fn series_position_free(j: &Jacobians, h: f64, terms: usize) -> DiscreteLinearisation {
+fn series_position_free(j: &Jacobians, h: f64, terms: usize) -> (DiscreteLinearisation, MatA) {
     let m: MatZ = j.A.fixed_view::<NZ, NZ>(NP, NP) * h;
     let a_pz = j.A.fixed_view::<NP, NZ>(0, NP);
     let eye = MatZ::identity();
@@ -147,10 +149,30 @@ fn series_position_free(j: &Jacobians, h: f64, terms: usize) -> DiscreteLinearis
         .fixed_rows_mut::<NP>(0)
         .copy_from(&(f_p * h + gamma_pz * f_z));
     drift.fixed_rows_mut::<NZ>(NP).copy_from(&(gamma_zz * f_z));
+    let mut gamma = MatA::identity() * h;
+    gamma.fixed_view_mut::<NP, NZ>(0, NP).copy_from(&gamma_pz);
+    gamma.fixed_view_mut::<NZ, NZ>(NP, NP).copy_from(&gamma_zz);
+    (
+        DiscreteLinearisation {
+            Ad: ad,
+            Bd: bd,
+            drift,
+        },
+        gamma,
+    )
+}
+
+/// The exact ZOH without Γ: the exponential of the 19 × 19 augmented matrix.
+fn exact(j: &Jacobians, h: f64) -> DiscreteLinearisation {
+    let mut m = SMatrix::<f64, NA, NA>::zeros();
+    m.fixed_view_mut::<NX, NX>(0, 0).copy_from(&(j.A * h));
+    m.fixed_view_mut::<NX, NU>(0, NX).copy_from(&(j.B * h));
+    m.fixed_view_mut::<NX, 1>(0, NX + NU).copy_from(&(j.f * h));
+    let e = m.exp();
     DiscreteLinearisation {
-        Ad: ad,
-        Bd: bd,
-        drift,
+        Ad: e.fixed_view::<NX, NX>(0, 0).into_owned(),
+        Bd: e.fixed_view::<NX, NU>(0, NX).into_owned(),
+        drift: e.fixed_view::<NX, 1>(0, NX + NU).into_owned(),
     }
 }
 
@@ -160,6 +182,16 @@ impl Discretiser {
     /// the same order, so the same bits, in fewer instructions.
     #[must_use]
     pub fn discretise(self, j: &Jacobians, h: f64) -> DiscreteLinearisation {
+        if self == Self::Exact {
+            return exact(j, h);
+        }
+        self.discretise_with_gamma(j, h).0
+    }
+
+    /// As [`Discretiser::discretise`], with `Γ = ∫₀ʰ e^{A s} ds` itself: any other input
+    /// held over the period (the estimator's disturbance columns `E`) enters as `Γ E`.
+    #[must_use]
+    pub fn discretise_with_gamma(self, j: &Jacobians, h: f64) -> (DiscreteLinearisation, MatA) {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2, checked just above.
@@ -170,24 +202,31 @@ impl Discretiser {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    fn discretise_avx2(self, j: &Jacobians, h: f64) -> DiscreteLinearisation {
+    fn discretise_avx2(self, j: &Jacobians, h: f64) -> (DiscreteLinearisation, MatA) {
         self.discretise_portable(j, h)
     }
 
     #[inline(always)]
-    fn discretise_portable(self, j: &Jacobians, h: f64) -> DiscreteLinearisation {
+    fn discretise_portable(self, j: &Jacobians, h: f64) -> (DiscreteLinearisation, MatA) {
         match self {
             Self::Exact => {
-                let mut m = SMatrix::<f64, NA, NA>::zeros();
+                // [[A, B, f̄, I], [0, 0, 0, 0]] h: the last block column of its
+                // exponential is Γ itself.
+                let mut m = SMatrix::<f64, NG, NG>::zeros();
                 m.fixed_view_mut::<NX, NX>(0, 0).copy_from(&(j.A * h));
                 m.fixed_view_mut::<NX, NU>(0, NX).copy_from(&(j.B * h));
                 m.fixed_view_mut::<NX, 1>(0, NX + NU).copy_from(&(j.f * h));
+                m.fixed_view_mut::<NX, NX>(0, NA)
+                    .copy_from(&(MatA::identity() * h));
                 let e = m.exp();
-                DiscreteLinearisation {
-                    Ad: e.fixed_view::<NX, NX>(0, 0).into_owned(),
-                    Bd: e.fixed_view::<NX, NU>(0, NX).into_owned(),
-                    drift: e.fixed_view::<NX, 1>(0, NX + NU).into_owned(),
-                }
+                (
+                    DiscreteLinearisation {
+                        Ad: e.fixed_view::<NX, NX>(0, 0).into_owned(),
+                        Bd: e.fixed_view::<NX, NU>(0, NX).into_owned(),
+                        drift: e.fixed_view::<NX, 1>(0, NX + NU).into_owned(),
+                    },
+                    e.fixed_view::<NX, NX>(0, NA).into_owned(),
+                )
             }
             Self::Series(k) if position_free(&j.A) => series_position_free(j, h, k.max(1)),
             Self::Adaptive { tol } if position_free(&j.A) => {
@@ -209,11 +248,14 @@ impl Discretiser {
                     g = eye + ah * g * (1.0 / k as f64);
                 }
                 let gamma = g * h;
-                DiscreteLinearisation {
-                    Ad: eye + j.A * gamma,
-                    Bd: gamma * j.B,
-                    drift: gamma * j.f,
-                }
+                (
+                    DiscreteLinearisation {
+                        Ad: eye + j.A * gamma,
+                        Bd: gamma * j.B,
+                        drift: gamma * j.f,
+                    },
+                    gamma,
+                )
             }
         }
     }
@@ -269,7 +311,7 @@ mod tests {
                 Discretiser::Series(6),
                 Discretiser::Exact,
             ] {
-                assert_eq!(d.discretise(&j, 0.02), d.discretise_portable(&j, 0.02));
+                assert_eq!(d.discretise(&j, 0.02), d.discretise_portable(&j, 0.02).0);
             }
         }
     }

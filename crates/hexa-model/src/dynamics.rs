@@ -277,6 +277,48 @@ impl Model {
         &self.b
     }
 
+    /// `∂f/∂(F_d, M_d)`, 12 × 6: the body force enters the velocity rows as `I / m`, the
+    /// body moment the rate rows as `J⁻¹`. Constant, like [`Model::b`]: the estimator's
+    /// disturbance columns.
+    #[must_use]
+    pub fn disturbance_matrix(&self) -> SMatrix<f64, NX, 6> {
+        let mut e = SMatrix::<f64, NX, 6>::zeros();
+        let m = self.vehicle.params.m;
+        for k in 0..3 {
+            e[(U + k, k)] = 1.0 / m;
+            e[(P + k, 3 + k)] = self.inv_j[k];
+        }
+        e
+    }
+
+    /// What an accelerometer fixed to the body reads: the specific force in B, m/s², the
+    /// non-gravitational force over the mass, `(ΣT e3 + F_drag(V − Rᵀ w_E) + F_d) / m`.
+    /// It reads zero in free fall and `+g` along z_B at hover.
+    ///
+    /// # Errors
+    /// As [`Model::f`].
+    pub fn specific_force(
+        &self,
+        x: &State,
+        t: &Thrusts,
+        d: &Disturbance,
+    ) -> Result<Vector3<f64>, ModelError> {
+        check_inputs(x, t, d)?;
+        let tr = Trig::new(x)?;
+        let r = tr.rz() * tr.ry() * tr.rx();
+        let va = velocity_b(x) - r.tr_mul(&d.wind_e);
+        let mut a = (self.drag(&va) + d.force_b) / self.vehicle.params.m;
+        a[2] += (self.b * t)[W];
+        Ok(a)
+    }
+
+    /// `∂/∂V` of [`Model::specific_force`] with no wind, 1/s: the drag Jacobian over the
+    /// mass (the only state the specific force depends on then).
+    #[must_use]
+    pub fn specific_force_velocity_jacobian(&self, x: &State) -> Matrix3<f64> {
+        self.drag_jacobian(&velocity_b(x)) / self.vehicle.params.m
+    }
+
     /// `f`, `A`, `B` and `∂f/∂w_E` at `(x, T, d)`, all analytic.
     ///
     /// # Errors

@@ -594,3 +594,100 @@ fn paper_mixer_rows_and_its_roll_sign_erratum() {
     let t = Thrusts::from_fn(|i, _| v.thrust_from_speed(omega[i] * rpm));
     assert!(v.rotors.wrench(&t)[2] > 0.0);
 }
+
+#[test]
+fn disturbance_columns_match_central_differences() {
+    let m = quad_drag_model();
+    let e = m.disturbance_matrix();
+    let mut r = rng();
+    let h = 1e-6;
+    for _ in 0..40 {
+        let (x, t, d) = random_point(&mut r, &m);
+        for c in 0..6 {
+            let (mut dp, mut dm) = (d, d);
+            if c < 3 {
+                dp.force_b[c] += h;
+                dm.force_b[c] -= h;
+            } else {
+                dp.moment_b[c - 3] += h;
+                dm.moment_b[c - 3] -= h;
+            }
+            let fd = (m.f(&x, &t, &dp).unwrap() - m.f(&x, &t, &dm).unwrap()) / (2.0 * h);
+            for row in 0..NX {
+                assert!((fd[row] - e[(row, c)]).abs() < 1e-7, "E[{row},{c}]: {} vs {}", e[(row, c)], fd[row]);
+            }
+        }
+    }
+    // Not a zero matrix by accident: 1/m on the velocity rows, 1/J on the rate rows.
+    assert_eq!(e[(W, 2)], 1.0 / m.vehicle.params.m);
+    assert_eq!(e[(R, 5)], 1.0 / m.vehicle.inertia[2]);
+}
+
+#[test]
+fn the_accelerometer_reads_zero_in_free_fall_and_g_at_hover() {
+    let m = Model::default();
+    let none = Disturbance::none();
+    // Free fall: no thrust, at rest in still air (no drag), any attitude.
+    let mut x = State::zeros();
+    x[PHI] = 0.4;
+    x[THETA] = -0.3;
+    x[Z] = 10.0;
+    let a = m.specific_force(&x, &Thrusts::zeros(), &none).unwrap();
+    assert!(a.amax() < 1e-15, "free fall reads {a}");
+    // Hover: +g along z_B, whatever the yaw.
+    let (xh, th) = m.hover(Vector3::new(1.0, 2.0, 3.0), 0.7);
+    let a = m.specific_force(&xh, &th, &none).unwrap();
+    let g = m.vehicle.params.g;
+    assert!((a - Vector3::new(0.0, 0.0, g)).amax() < 1e-12, "hover reads {a}");
+    // With motion and wind: the specific force is the velocity derivative's non-gravity
+    // part, f_V + Ω × V − g_B (a different formula, the same physics).
+    let mut r = rng();
+    let qm = quad_drag_model();
+    for _ in 0..20 {
+        let (x, t, d) = random_point(&mut r, &qm);
+        let f = qm.f(&x, &t, &d).unwrap();
+        let (sf, cf) = x[PHI].sin_cos();
+        let (st, ct) = x[THETA].sin_cos();
+        let g_b = Vector3::new(g * st, -g * sf * ct, -g * cf * ct);
+        let om = rates_b(&x);
+        let expect = f.fixed_rows::<3>(U) + om.cross(&velocity_b(&x)) - g_b;
+        let a = qm.specific_force(&x, &t, &d).unwrap();
+        assert!((a - expect).amax() < 1e-12);
+        // Its velocity Jacobian (no wind) against central differences.
+        let dnw = Disturbance { wind_e: Vector3::zeros(), ..d };
+        let jv = qm.specific_force_velocity_jacobian(&x);
+        for c in 0..3 {
+            let (mut xp, mut xm) = (x, x);
+            xp[U + c] += 1e-6;
+            xm[U + c] -= 1e-6;
+            let fd = (qm.specific_force(&xp, &t, &dnw).unwrap()
+                - qm.specific_force(&xm, &t, &dnw).unwrap())
+                / 2e-6;
+            assert!((fd - jv.column(c)).amax() < 1e-7);
+        }
+    }
+}
+
+#[test]
+fn zoh_gamma_matches_the_exact_integral() {
+    let m = quad_drag_model();
+    let mut r = rng();
+    for _ in 0..30 {
+        let (x, t, d) = random_point(&mut r, &m);
+        let j = m.jacobians(&x, &t, &d).unwrap();
+        for h in [0.002, 0.02] {
+            let (exact, g_exact) = Discretiser::Exact.discretise_with_gamma(&j, h);
+            // Γ is the integral of e^{As}: A Γ = Ad − I and Γ B = Bd.
+            assert!((j.A * g_exact - (exact.Ad - MatA::identity())).amax() < 1e-12);
+            assert!((g_exact * j.B - exact.Bd).amax() < 1e-12);
+            let (s, g) = Discretiser::default().discretise_with_gamma(&j, h);
+            assert!((g - g_exact).amax() < 1e-12 * h.max(1.0), "Γ series vs exact");
+            assert_eq!(s, Discretiser::default().discretise(&j, h));
+            // The full series (a position-dependent A would take it) gives the same Γ.
+            let mut jp = j.clone();
+            jp.A[(U, X)] = 1e-30;
+            let (_, gfull) = Discretiser::default().discretise_with_gamma(&jp, h);
+            assert!((gfull - g_exact).amax() < 1e-12);
+        }
+    }
+}

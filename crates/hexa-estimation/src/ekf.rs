@@ -1,0 +1,685 @@
+//! An extended Kalman filter on the model of MODEL.md, driven by the commanded thrusts.
+//!
+//! **State** (25): the twelve vehicle states; a body force `F_d` (B, N) and moment `M_d`
+//! (B, N m); the gyro bias, the accelerometer bias, the barometer's bias. The disturbance
+//! is a body force and moment rather than a wind because they are exactly the model's
+//! disturbance inputs (constant Jacobian columns `I/m` and `J⁻¹`, [`Model::disturbance_matrix`])
+//! and they absorb every slowly varying model error at once: wind drag at the current
+//! airspeed, a wrong mass or inertia, a payload. A wind would be seen only through the
+//! drag (`k_t / m ≈ 0.025 /s` here), and a wrong mass would map onto a vertical wind of
+//! tens of m/s. The controllers take the estimate through [`Disturbance`] (`force_b`,
+//! `moment_b`), which the MPC's prediction and the flatness reference both use.
+//!
+//! **Prediction**, once per IMU period `h`: the mean by RK4 of `f(x, T_cmd, d̂)`; the
+//! covariance by the project's ZOH of the analytic Jacobians, `Φ = e^{A h}`, with the
+//! disturbance columns `Γ E` (`Γ = ∫₀ʰ e^{As} ds`), in blocks (the biases and
+//! disturbances are random walks: identity blocks), plus the process noise `Q h`:
+//! white accelerations on the velocity and rate rows (what the model does not know) and
+//! the random walks' intensities.
+//!
+//! **Measurements**: the IMU (gyro `Ω + b_g`, accelerometer [`Model::specific_force`]
+//! `+ b_a`), position, velocity in E (`R V`), attitude, heading, barometric altitude
+//! (`z + b_baro`). Each reading is gated as a whole by a χ² test on its innovation, then
+//! fused one component at a time (the sensors' axes are independent) with the Joseph
+//! form `P⁺ = (I − k hᵀ) P (I − k hᵀ)ᵀ + r k kᵀ`, evaluated as two rank-one products, so
+//! the covariance stays symmetric positive definite whatever the gain's rounding.
+//!
+//! **Late measurements** (PX4 EKF2's scheme): the filter runs on a *delayed horizon*,
+//! the largest sensor latency behind the control step, where every reading has arrived
+//! and is fused at the time it was taken, in time order. The state handed to the
+//! controller is the fused state carried forward to the control step by the model
+//! through the commands sent since (no covariance is propagated for it; the logged σ and
+//! the NEES are those of the fused estimate, against the truth at its time).
+//! [`FusionTime::OnArrival`] fuses readings when they arrive instead, as if they had
+//! just been taken: the simple mistake the README measures against.
+
+use hexa_control::ConfigError;
+use hexa_model::{
+    layout::{P as RP, PHI, PSI, U, X, Z},
+    wrap_angle, Discretiser, Disturbance, Integrator, Model, ModelError, State, Thrusts, NX,
+};
+use nalgebra::{SMatrix, SVector, Vector3};
+
+use crate::reading::{Observation, Reading, SensorKind};
+use crate::spec::SensorSpec;
+use crate::{Estimate, Estimator, Fused};
+
+/// The filter's state dimension.
+pub const NS: usize = 25;
+/// Body force, B, N.
+pub const FORCE: usize = 12;
+/// Body moment, B, N m.
+pub const MOMENT: usize = 15;
+/// Gyro bias, rad/s.
+pub const GYRO_BIAS: usize = 18;
+/// Accelerometer bias, m/s².
+pub const ACCEL_BIAS: usize = 21;
+/// Barometer bias, m.
+pub const BARO_BIAS: usize = 24;
+/// The augmented part: disturbance and biases.
+const NA: usize = NS - NX;
+
+type VecS = SVector<f64, NS>;
+type MatS = SMatrix<f64, NS, NS>;
+
+/// When a late reading is fused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum FusionTime {
+    /// At the time it was taken (the delayed horizon; the default).
+    #[default]
+    WhenTaken,
+    /// When it arrives, as if just taken (for comparison).
+    OnArrival,
+}
+
+/// The filter's tuning: process noise and prior. The sensors' figures come from the
+/// [`SensorSpec`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EkfSettings {
+    /// White acceleration on the velocity rows, m/s²/√Hz: forces the model lacks.
+    pub velocity_noise: f64,
+    /// White angular acceleration on the rate rows, rad/s²/√Hz.
+    pub rate_noise: f64,
+    /// Random walk of the body force, N/√s.
+    pub force_walk: f64,
+    /// Random walk of the body moment, N m/√s.
+    pub moment_walk: f64,
+    /// Prior σ of position (m), velocity (m/s), attitude (rad), rates (rad/s).
+    pub initial_sigma: [f64; 4],
+    /// Prior σ of the body force (N) and moment (N m).
+    pub initial_disturbance_sigma: [f64; 2],
+    /// The χ² gate on each reading's innovation, as the normal tail it matches: a
+    /// reading is refused when its NIS exceeds the χ² quantile (of its dimension) whose
+    /// tail is that of `gate_sigma` σ (Wilson–Hilferty).
+    pub gate_sigma: f64,
+    /// When late readings are fused.
+    pub fusion: FusionTime,
+}
+
+impl Default for EkfSettings {
+    fn default() -> Self {
+        Self {
+            velocity_noise: 0.05,
+            rate_noise: 0.05,
+            force_walk: 0.5,
+            moment_walk: 0.02,
+            initial_sigma: [0.02, 0.05, 0.02, 0.02],
+            initial_disturbance_sigma: [0.5, 0.02],
+            gate_sigma: 5.0,
+            fusion: FusionTime::WhenTaken,
+        }
+    }
+}
+
+impl EkfSettings {
+    /// Checks every figure is positive and finite (fields `estimator.<key>`).
+    ///
+    /// # Errors
+    /// [`ConfigError`] for the first that is not.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let named = [
+            ("velocity_noise", self.velocity_noise),
+            ("rate_noise", self.rate_noise),
+            ("force_walk", self.force_walk),
+            ("moment_walk", self.moment_walk),
+            ("initial_sigma", self.initial_sigma.into_iter().fold(f64::INFINITY, f64::min)),
+            (
+                "initial_disturbance_sigma",
+                self.initial_disturbance_sigma.into_iter().fold(f64::INFINITY, f64::min),
+            ),
+            ("gate_sigma", self.gate_sigma),
+        ];
+        for (k, v) in named {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(ConfigError::new(
+                    format!("estimator.{k}"),
+                    format!("{v}: must be positive and finite"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What the filter did with one sensor's readings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorStats {
+    /// Which sensor.
+    pub kind: SensorKind,
+    /// Readings fused.
+    pub fused: usize,
+    /// Readings the χ² gate refused.
+    pub rejected: usize,
+    /// Readings that came later than the delayed horizon allows (dropped).
+    pub late: usize,
+    /// Sum of the NIS of the fused readings (each of `kind.dim()` degrees of freedom).
+    pub nis_sum: f64,
+}
+
+impl SensorStats {
+    /// Mean NIS per fused reading (χ² with `kind.dim()` degrees of freedom when the
+    /// filter is consistent: its mean is the dimension).
+    #[must_use]
+    pub fn mean_nis(&self) -> Option<f64> {
+        (self.fused > 0).then(|| self.nis_sum / self.fused as f64)
+    }
+}
+
+/// The χ² quantile of `k` degrees of freedom with the upper tail of `z` σ of a normal
+/// (Wilson–Hilferty: good to a few per cent from k = 1 on, better above).
+#[must_use]
+pub fn chi2_quantile(k: usize, z: f64) -> f64 {
+    let k = k as f64;
+    let c = 2.0 / (9.0 * k);
+    k * (1.0 - c + z * c.sqrt()).powi(3)
+}
+
+/// One scalar measurement row: `z ≈ pred + h·δx`, noise variance `r`.
+#[derive(Debug, Clone, Copy, Default)]
+struct Row {
+    h: [(usize, f64); 6],
+    nh: usize,
+    pred: f64,
+    z: f64,
+    r: f64,
+    angle: bool,
+}
+
+impl Row {
+    fn new(z: f64, pred: f64, r: f64, h: &[(usize, f64)]) -> Self {
+        let mut row = Self {
+            z,
+            pred,
+            r,
+            nh: h.len(),
+            ..Self::default()
+        };
+        row.h[..h.len()].copy_from_slice(h);
+        row
+    }
+    fn innovation(&self) -> f64 {
+        let d = self.z - self.pred;
+        if self.angle {
+            wrap_angle(d)
+        } else {
+            d
+        }
+    }
+    fn times(&self, p: &MatS) -> VecS {
+        let mut ph = VecS::zeros();
+        for &(i, v) in &self.h[..self.nh] {
+            ph.axpy(v, &p.column(i), 1.0);
+        }
+        ph
+    }
+    fn dot(&self, v: &VecS) -> f64 {
+        self.h[..self.nh].iter().map(|&(i, c)| c * v[i]).sum()
+    }
+}
+
+/// Most readings waiting for the delayed horizon (a second of 500 Hz IMU and slower
+/// fixes); beyond it the oldest are dropped and counted late.
+const PENDING: usize = 1024;
+/// Most commands kept for the carry-forward.
+const COMMANDS: usize = 256;
+
+/// The filter (module docs). Allocation-free after [`Ekf::new`].
+#[derive(Debug, Clone)]
+pub struct Ekf {
+    model: Model,
+    spec: SensorSpec,
+    settings: EkfSettings,
+    /// The IMU period: the prediction step, s.
+    h: f64,
+    /// The delayed horizon in IMU periods.
+    horizon: usize,
+    x: VecS,
+    p: MatS,
+    /// The fused estimate's time, s.
+    t: f64,
+    e_dist: SMatrix<f64, NX, 6>,
+    q: VecS,
+    pending: Vec<Reading>,
+    /// Commands sent, with their start times; the first is in effect at `t`.
+    commands: Vec<(f64, Thrusts)>,
+    stats: [SensorStats; 7],
+    failed: Option<ModelError>,
+}
+
+impl Ekf {
+    /// A filter for `model` with `spec`'s sensors, started at `t0` from `x0` (vehicle
+    /// states; disturbance and biases zero) with the prior of `settings` and the
+    /// thrusts `command` held until the first command is sent.
+    ///
+    /// # Errors
+    /// [`ConfigError`] when the sensors or the settings do not check.
+    pub fn new(
+        model: Model,
+        spec: SensorSpec,
+        settings: EkfSettings,
+        t0: f64,
+        x0: &State,
+        command: Thrusts,
+    ) -> Result<Self, ConfigError> {
+        settings.validate()?;
+        let Some(imu) = spec.imu else {
+            return Err(ConfigError::new("sensors.imu", "missing: the filter runs at the IMU's rate"));
+        };
+        spec.validate(1.0 / imu.rate_hz)?;
+        let h = 1.0 / imu.rate_hz;
+        let horizon = match settings.fusion {
+            FusionTime::WhenTaken => (spec.max_latency() / h - 1e-9).ceil().max(0.0) as usize,
+            FusionTime::OnArrival => 0,
+        };
+        let mut x = VecS::zeros();
+        x.fixed_rows_mut::<NX>(0).copy_from(x0);
+        let [sp, sv, sa, sr] = settings.initial_sigma;
+        let [sf, sm] = settings.initial_disturbance_sigma;
+        let baro_bias_sigma = spec.baro.map_or(1e-3, |b| b.sigma.max(1e-3) * 10.0);
+        let mut p0 = VecS::zeros();
+        let mut q = VecS::zeros();
+        for k in 0..3 {
+            p0[X + k] = sp * sp;
+            p0[U + k] = sv * sv;
+            p0[PHI + k] = sa * sa;
+            p0[RP + k] = sr * sr;
+            p0[FORCE + k] = sf * sf;
+            p0[MOMENT + k] = sm * sm;
+            p0[GYRO_BIAS + k] = imu.gyro_bias_sigma.powi(2);
+            p0[ACCEL_BIAS + k] = imu.accel_bias_sigma.powi(2);
+            q[U + k] = settings.velocity_noise.powi(2);
+            q[RP + k] = settings.rate_noise.powi(2);
+            q[FORCE + k] = settings.force_walk.powi(2);
+            q[MOMENT + k] = settings.moment_walk.powi(2);
+            q[GYRO_BIAS + k] = imu.gyro_bias_walk.powi(2);
+            q[ACCEL_BIAS + k] = imu.accel_bias_walk.powi(2);
+        }
+        p0[BARO_BIAS] = baro_bias_sigma * baro_bias_sigma;
+        q[BARO_BIAS] = spec.baro.map_or(0.0, |b| b.bias_walk.powi(2));
+        let mut commands = Vec::with_capacity(COMMANDS);
+        commands.push((f64::NEG_INFINITY, command));
+        let e_dist = model.disturbance_matrix();
+        Ok(Self {
+            model,
+            spec,
+            settings,
+            h,
+            horizon,
+            x,
+            p: MatS::from_diagonal(&p0),
+            t: t0,
+            e_dist,
+            q,
+            pending: Vec::with_capacity(PENDING),
+            commands,
+            stats: SensorKind::ALL.map(|kind| SensorStats {
+                kind,
+                fused: 0,
+                rejected: 0,
+                late: 0,
+                nis_sum: 0.0,
+            }),
+            failed: None,
+        })
+    }
+
+    /// The full 25-state estimate at [`Ekf::time`].
+    #[must_use]
+    pub fn state(&self) -> &SVector<f64, NS> {
+        &self.x
+    }
+
+    /// Its covariance.
+    #[must_use]
+    pub fn covariance(&self) -> &SMatrix<f64, NS, NS> {
+        &self.p
+    }
+
+    /// The fused estimate's time, s.
+    #[must_use]
+    pub fn time(&self) -> f64 {
+        self.t
+    }
+
+    /// The delayed horizon, s: how far the fused estimate lags the control step.
+    #[must_use]
+    pub fn horizon(&self) -> f64 {
+        self.horizon as f64 * self.h
+    }
+
+    /// The prediction step (the IMU period), s.
+    #[must_use]
+    pub fn step_length(&self) -> f64 {
+        self.h
+    }
+
+    /// The model error that stopped the filter, if one did.
+    #[must_use]
+    pub fn failure(&self) -> Option<&ModelError> {
+        self.failed.as_ref()
+    }
+
+    fn disturbance(x: &VecS) -> Disturbance {
+        Disturbance {
+            wind_e: Vector3::zeros(),
+            force_b: x.fixed_rows::<3>(FORCE).into_owned(),
+            moment_b: x.fixed_rows::<3>(MOMENT).into_owned(),
+        }
+    }
+
+    fn vehicle(x: &VecS) -> State {
+        x.fixed_rows::<NX>(0).into_owned()
+    }
+
+    /// The command in effect at `t`.
+    fn command_at(&self, t: f64) -> Thrusts {
+        let mut u = self.commands[0].1;
+        for &(t0, c) in &self.commands {
+            if t0 <= t + 1e-9 {
+                u = c;
+            } else {
+                break;
+            }
+        }
+        u
+    }
+
+    /// One prediction step of the fused estimate, `t → t + h`, with the thrusts `u`.
+    fn predict(&mut self, u: &Thrusts) -> Result<(), ModelError> {
+        let d = Self::disturbance(&self.x);
+        let x0 = Self::vehicle(&self.x);
+        let j = self.model.jacobians(&x0, u, &d)?;
+        let (lin, gamma) = Discretiser::default().discretise_with_gamma(&j, self.h);
+        let model = &self.model;
+        let x1 = Integrator::Rk4.step(|x: &State| model.f(x, u, &d), &x0, self.h)?;
+        self.x.fixed_rows_mut::<NX>(0).copy_from(&x1);
+        // Blocks: x (12) ← Φ x + G d, d the first six of the augmented part a (13).
+        let phi = lin.Ad;
+        let g = gamma * self.e_dist;
+        let pxx = self.p.fixed_view::<NX, NX>(0, 0).into_owned();
+        let pxa = self.p.fixed_view::<NX, NA>(0, NX).into_owned();
+        let pda = self.p.fixed_view::<6, NA>(NX, NX).into_owned();
+        let t_xa = phi * pxa + g * pda;
+        let pxx_new = (phi * pxx + g * pxa.fixed_columns::<6>(0).transpose()) * phi.transpose()
+            + t_xa.fixed_columns::<6>(0) * g.transpose();
+        let pxx_new = (pxx_new + pxx_new.transpose()) * 0.5;
+        self.p.fixed_view_mut::<NX, NX>(0, 0).copy_from(&pxx_new);
+        self.p.fixed_view_mut::<NX, NA>(0, NX).copy_from(&t_xa);
+        self.p.fixed_view_mut::<NA, NX>(NX, 0).copy_from(&t_xa.transpose());
+        for i in 0..NS {
+            self.p[(i, i)] += self.q[i] * self.h;
+        }
+        self.t += self.h;
+        Ok(())
+    }
+
+    /// The measurement rows of `obs` at the current estimate, `u` the thrusts the IMU
+    /// felt. Returns how many.
+    fn rows(&self, obs: &Observation, u: &Thrusts) -> ([Row; 6], usize) {
+        let mut rows = [Row::default(); 6];
+        let x = &self.x;
+        let imu = self.spec.imu.expect("checked in new");
+        let n = match *obs {
+            Observation::Imu { gyro, accel } => {
+                let rg = imu.gyro_noise_density.powi(2) * imu.rate_hz;
+                let ra = imu.accel_noise_density.powi(2) * imu.rate_hz;
+                let xv = Self::vehicle(x);
+                let d = Disturbance {
+                    moment_b: Vector3::zeros(),
+                    ..Self::disturbance(x)
+                };
+                // The model's domain was checked by the prediction just made.
+                let sf = self.model.specific_force(&xv, u, &d).unwrap_or_default();
+                let jv = self.model.specific_force_velocity_jacobian(&xv);
+                let inv_m = 1.0 / self.model.vehicle.params.m;
+                for k in 0..3 {
+                    rows[k] = Row::new(
+                        gyro[k],
+                        x[RP + k] + x[GYRO_BIAS + k],
+                        rg,
+                        &[(RP + k, 1.0), (GYRO_BIAS + k, 1.0)],
+                    );
+                    rows[3 + k] = Row::new(
+                        accel[k],
+                        sf[k] + x[ACCEL_BIAS + k],
+                        ra,
+                        &[
+                            (U, jv[(k, 0)]),
+                            (U + 1, jv[(k, 1)]),
+                            (U + 2, jv[(k, 2)]),
+                            (FORCE + k, inv_m),
+                            (ACCEL_BIAS + k, 1.0),
+                        ],
+                    );
+                }
+                6
+            }
+            Observation::Position(p) => {
+                let s = self.spec.position.expect("a position reading has a spec").sigma;
+                for k in 0..3 {
+                    rows[k] = Row::new(p[k], x[X + k], s[k] * s[k], &[(X + k, 1.0)]);
+                }
+                3
+            }
+            Observation::Attitude(a) => {
+                let s = self.spec.attitude.expect("an attitude reading has a spec").sigma;
+                for k in 0..3 {
+                    rows[k] = Row::new(a[k], x[PHI + k], s[k] * s[k], &[(PHI + k, 1.0)]);
+                    rows[k].angle = true;
+                }
+                3
+            }
+            Observation::Velocity(v) => {
+                let s = self.spec.velocity.expect("a velocity reading has a spec").sigma;
+                // ξ̇ = R V: the position rows of A are the Jacobian of the E velocity.
+                let xv = Self::vehicle(x);
+                let Ok(j) = self.model.jacobians(&xv, u, &Disturbance::none()) else {
+                    return (rows, 0);
+                };
+                for k in 0..3 {
+                    let a = |c: usize| (c, j.A[(X + k, c)]);
+                    rows[k] = Row::new(
+                        v[k],
+                        j.f[X + k],
+                        s[k] * s[k],
+                        &[a(U), a(U + 1), a(U + 2), a(PHI), a(PHI + 1), a(PSI)],
+                    );
+                }
+                3
+            }
+            Observation::Heading(psi) => {
+                let s = self.spec.heading.expect("a heading reading has a spec").sigma;
+                rows[0] = Row::new(psi, x[PSI], s * s, &[(PSI, 1.0)]);
+                rows[0].angle = true;
+                1
+            }
+            Observation::Altitude(z) => {
+                let s = self.spec.baro.expect("a baro reading has a spec").sigma;
+                rows[0] = Row::new(z, x[Z] + x[BARO_BIAS], s * s, &[(Z, 1.0), (BARO_BIAS, 1.0)]);
+                1
+            }
+            Observation::State(_) => 0,
+        };
+        (rows, n)
+    }
+
+    /// Gates and fuses one reading; `u` the thrusts over the IMU period just ended.
+    fn fuse(&mut self, obs: &Observation, u: &Thrusts) {
+        let kind = obs.kind() as usize;
+        let (rows, n) = self.rows(obs, u);
+        if n == 0 {
+            return;
+        }
+        // The whole reading's innovation covariance S = H P Hᵀ + R, for the gate.
+        let mut s = SMatrix::<f64, 6, 6>::identity();
+        let mut nu = SVector::<f64, 6>::zeros();
+        for i in 0..n {
+            let ph = rows[i].times(&self.p);
+            for j in 0..n {
+                s[(j, i)] = rows[j].dot(&ph);
+            }
+            s[(i, i)] += rows[i].r;
+            nu[i] = rows[i].innovation();
+        }
+        let Some(chol) = s.cholesky() else {
+            self.stats[kind].rejected += 1;
+            return;
+        };
+        let nis = nu.dot(&chol.solve(&nu));
+        if !(nis <= chi2_quantile(n, self.settings.gate_sigma)) {
+            self.stats[kind].rejected += 1;
+            return;
+        }
+        self.stats[kind].fused += 1;
+        self.stats[kind].nis_sum += nis;
+        for i in 0..n {
+            // Each component at the estimate the previous ones left.
+            let row = if i == 0 { rows[0] } else { self.rows(obs, u).0[i] };
+            self.joseph(&row);
+        }
+        self.p = (self.p + self.p.transpose()) * 0.5;
+    }
+
+    /// `P⁺ = (I − k hᵀ) P (I − k hᵀ)ᵀ + r k kᵀ` as two rank-one products.
+    fn joseph(&mut self, row: &Row) {
+        let ph = row.times(&self.p);
+        let s = row.dot(&ph) + row.r;
+        let k = ph / s;
+        self.x.axpy(row.innovation(), &k, 1.0);
+        // A = (I − k hᵀ) P = P − k (P h)ᵀ, P symmetric.
+        self.p.ger(-1.0, &k, &ph, 1.0);
+        // A (I − k hᵀ)ᵀ = A − (A h) kᵀ.
+        let ah = row.times(&self.p);
+        self.p.ger(-1.0, &ah, &k, 1.0);
+        self.p.ger(row.r, &k, &k, 1.0);
+    }
+
+    /// The time a reading counts at: when taken, or (on arrival) when it arrives.
+    fn due(&self, r: &Reading) -> f64 {
+        match self.settings.fusion {
+            FusionTime::WhenTaken => r.taken,
+            FusionTime::OnArrival => r.arrives,
+        }
+    }
+
+    /// Fuses every pending reading due at the current time `t` (IMU first), `u` the
+    /// thrusts of the period just ended; drops the ones already behind.
+    fn fuse_due(&mut self, u: &Thrusts) {
+        let half = 0.5 * self.h;
+        for pass in 0..2 {
+            let mut i = 0;
+            while i < self.pending.len() {
+                let r = self.pending[i];
+                let at = self.due(&r);
+                let is_imu = matches!(r.what, Observation::Imu { .. });
+                if at < self.t - half {
+                    self.stats[r.what.kind() as usize].late += 1;
+                    self.pending.swap_remove(i);
+                } else if at <= self.t + half && (is_imu == (pass == 0)) {
+                    self.pending.swap_remove(i);
+                    self.fuse(&r.what, u);
+                } else {
+                    i += 1;
+                }
+            }
+        }
+    }
+
+    /// Advances the fused estimate to `t_h`, fusing what is due on the way.
+    fn advance(&mut self, t_h: f64) -> Result<(), ModelError> {
+        let u = self.command_at(self.t - self.h);
+        self.fuse_due(&u);
+        while self.t + 0.5 * self.h < t_h {
+            let u = self.command_at(self.t);
+            self.predict(&u)?;
+            self.fuse_due(&u);
+        }
+        // Commands older than the fused time are needed no more (but the one in effect).
+        let keep_from = self
+            .commands
+            .iter()
+            .rposition(|&(t0, _)| t0 <= self.t - self.h + 1e-9)
+            .unwrap_or(0);
+        if keep_from > 0 {
+            self.commands.drain(..keep_from);
+        }
+        Ok(())
+    }
+
+    /// The fused vehicle state carried forward to `t` through the commands sent.
+    fn carried_forward(&self, t: f64) -> Result<State, ModelError> {
+        let d = Self::disturbance(&self.x);
+        let mut x = Self::vehicle(&self.x);
+        let mut at = self.t;
+        while at + 0.5 * self.h < t {
+            let u = self.command_at(at);
+            let model = &self.model;
+            x = Integrator::Rk4.step(|x: &State| model.f(x, &u, &d), &x, self.h)?;
+            at += self.h;
+        }
+        Ok(x)
+    }
+
+    fn fused(&self) -> Fused {
+        let sd = |i: usize| self.p[(i, i)].max(0.0).sqrt();
+        Fused {
+            t: self.t,
+            state: Self::vehicle(&self.x),
+            cov: self.p.fixed_view::<NX, NX>(0, 0).into_owned(),
+            disturbance: std::array::from_fn(|k| self.x[FORCE + k]),
+            disturbance_sigma: std::array::from_fn(|k| sd(FORCE + k)),
+        }
+    }
+}
+
+impl Estimator for Ekf {
+    fn reading(&mut self, r: &Reading) {
+        if self.pending.len() == self.pending.capacity() {
+            // Never expected (the horizon is at most a second): drop the oldest.
+            if let Some((i, _)) = self
+                .pending
+                .iter()
+                .enumerate()
+                .min_by(|a, b| a.1.taken.total_cmp(&b.1.taken))
+            {
+                let old = self.pending.swap_remove(i);
+                self.stats[old.what.kind() as usize].late += 1;
+            }
+        }
+        self.pending.push(*r);
+    }
+
+    fn command(&mut self, t: f64, thrusts: &Thrusts) {
+        if self.commands.len() == self.commands.capacity() {
+            self.commands.remove(0);
+        }
+        self.commands.push((t, *thrusts));
+    }
+
+    fn estimate(&mut self, t: f64) -> Option<Estimate> {
+        if self.failed.is_some() {
+            return None;
+        }
+        let t_h = t - self.horizon as f64 * self.h;
+        let result = self.advance(t_h).and_then(|()| self.carried_forward(t));
+        match result {
+            Ok(state) => Some(Estimate {
+                state,
+                disturbance: Some(Self::disturbance(&self.x)),
+                fused: Some(self.fused()),
+            }),
+            Err(e) => {
+                self.failed = Some(e);
+                None
+            }
+        }
+    }
+
+    fn sensor_stats(&self) -> Vec<SensorStats> {
+        self.stats
+            .iter()
+            .filter(|s| s.fused + s.rejected + s.late > 0)
+            .copied()
+            .collect()
+    }
+}
