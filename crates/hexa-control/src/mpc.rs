@@ -86,7 +86,7 @@ impl Check {
 /// the measurement. Predictions are within 1e-4 on every file in `problems/` (turbulence
 /// is what the model does not foresee), except on the first step (no prediction: the
 /// reference) and at events.
-const RELINEARISE: f64 = 1e-2;
+const RELINEARISE: f64 = 5e-2;
 
 /// How far (largest entry change relative to the largest entry, of Ad or Bd) the last
 /// stage's pair may move before the terminal DARE is solved again. Solving it every step

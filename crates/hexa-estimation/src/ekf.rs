@@ -94,6 +94,10 @@ pub struct EkfSettings {
     pub gate_sigma: f64,
     /// When late readings are fused.
     pub fusion: FusionTime,
+    /// The filter's rate, Hz (its prediction step): the IMU's samples of each period are
+    /// averaged into one reading, as PX4's EKF2 does. `None`: 100 Hz where the IMU rate
+    /// is a multiple of it, else the IMU rate. Every other sensor's rate must divide it.
+    pub rate_hz: Option<f64>,
 }
 
 impl Default for EkfSettings {
@@ -107,6 +111,7 @@ impl Default for EkfSettings {
             initial_disturbance_sigma: [0.5, 0.02],
             gate_sigma: 5.0,
             fusion: FusionTime::WhenTaken,
+            rate_hz: None,
         }
     }
 }
@@ -128,6 +133,7 @@ impl EkfSettings {
                 self.initial_disturbance_sigma.into_iter().fold(f64::INFINITY, f64::min),
             ),
             ("gate_sigma", self.gate_sigma),
+            ("rate", self.rate_hz.unwrap_or(1.0)),
         ];
         for (k, v) in named {
             if !(v.is_finite() && v > 0.0) {
@@ -205,6 +211,7 @@ impl Row {
             d
         }
     }
+    #[inline(always)]
     fn times(&self, p: &MatS) -> VecS {
         let mut ph = VecS::zeros();
         for &(i, v) in &self.h[..self.nh] {
@@ -215,6 +222,72 @@ impl Row {
     fn dot(&self, v: &VecS) -> f64 {
         self.h[..self.nh].iter().map(|&(i, c)| c * v[i]).sum()
     }
+}
+
+/// `A B`, column by column as sums of A's columns (the loops the compiler vectorises;
+/// nalgebra's generic product is not inlined into the AVX2 build).
+#[inline(always)]
+fn mm<const R: usize, const K: usize, const C: usize>(
+    a: &SMatrix<f64, R, K>,
+    b: &SMatrix<f64, K, C>,
+) -> SMatrix<f64, R, C> {
+    let mut out = SMatrix::<f64, R, C>::zeros();
+    let a = a.as_slice();
+    for (oc, bc) in out.as_mut_slice().chunks_exact_mut(R).zip(b.as_slice().chunks_exact(K)) {
+        for (ak, &bkj) in a.chunks_exact(R).zip(bc) {
+            for (o, &x) in oc.iter_mut().zip(ak) {
+                *o += x * bkj;
+            }
+        }
+    }
+    out
+}
+
+/// `A Bᵀ`, the same way.
+#[inline(always)]
+fn mm_bt<const R: usize, const K: usize, const C: usize>(
+    a: &SMatrix<f64, R, K>,
+    b: &SMatrix<f64, C, K>,
+) -> SMatrix<f64, R, C> {
+    let mut out = SMatrix::<f64, R, C>::zeros();
+    let a = a.as_slice();
+    for (j, oc) in out.as_mut_slice().chunks_exact_mut(R).enumerate() {
+        for (k, ak) in a.chunks_exact(R).enumerate() {
+            let bjk = b[(j, k)];
+            for (o, &x) in oc.iter_mut().zip(ak) {
+                *o += x * bjk;
+            }
+        }
+    }
+    out
+}
+
+/// `P ← P − a bᵀ`, column by column (the loops the compiler vectorises).
+#[inline(always)]
+fn rank_one_down(p: &mut MatS, a: &VecS, b: &VecS) {
+    let a: &[f64; NS] = a.as_slice().try_into().expect("NS entries");
+    for (col, &c) in p.as_mut_slice().chunks_exact_mut(NS).zip(b.as_slice()) {
+        for (pij, ai) in col.iter_mut().zip(a) {
+            *pij -= ai * c;
+        }
+    }
+}
+
+/// `P ← (P + Pᵀ) / 2` in place.
+#[inline(always)]
+fn symmetrise(p: &mut MatS) {
+    for j in 0..NS {
+        for i in 0..j {
+            let m = 0.5 * (p[(i, j)] + p[(j, i)]);
+            p[(i, j)] = m;
+            p[(j, i)] = m;
+        }
+    }
+}
+
+/// Whether `n` is a whole number ≥ 1 (to 1e-9).
+fn whole(n: f64) -> bool {
+    (n - n.round()).abs() < 1e-9 && n.round() >= 1.0
 }
 
 /// Most readings waiting for the delayed horizon (a second of 500 Hz IMU and slower
@@ -239,6 +312,11 @@ pub struct Ekf {
     t: f64,
     e_dist: SMatrix<f64, NX, 6>,
     q: VecS,
+    /// Start minus end value of the rates and the specific force over the last period,
+    /// as predicted (for the averaged IMU reading).
+    imu_change_back: [Vector3<f64>; 2],
+    /// The IMU samples of the current period, summed: gyro, accelerometer, count.
+    imu_sum: (Vector3<f64>, Vector3<f64>, u32),
     pending: Vec<Reading>,
     /// Commands sent, with their start times; the first is in effect at `t`.
     commands: Vec<(f64, Thrusts)>,
@@ -266,7 +344,22 @@ impl Ekf {
             return Err(ConfigError::new("sensors.imu", "missing: the filter runs at the IMU's rate"));
         };
         spec.validate(1.0 / imu.rate_hz)?;
-        let h = 1.0 / imu.rate_hz;
+        let rate = settings.rate_hz.unwrap_or(if whole(imu.rate_hz / 100.0) { 100.0 } else { imu.rate_hz });
+        if !whole(imu.rate_hz / rate) {
+            return Err(ConfigError::new(
+                "estimator.rate",
+                format!("{rate} Hz: must divide the IMU rate ({} Hz)", imu.rate_hz),
+            ));
+        }
+        for (name, r) in spec.fix_rates() {
+            if !whole(rate / r) {
+                return Err(ConfigError::new(
+                    "estimator.rate",
+                    format!("{rate} Hz: the {name} rate ({r} Hz) must divide it"),
+                ));
+            }
+        }
+        let h = 1.0 / rate;
         let horizon = match settings.fusion {
             FusionTime::WhenTaken => (spec.max_latency() / h - 1e-9).ceil().max(0.0) as usize,
             FusionTime::OnArrival => 0,
@@ -310,6 +403,8 @@ impl Ekf {
             t: t0,
             e_dist,
             q,
+            imu_sum: (Vector3::zeros(), Vector3::zeros(), 0),
+            imu_change_back: [Vector3::zeros(); 2],
             pending: Vec::with_capacity(PENDING),
             commands,
             stats: SensorKind::ALL.map(|kind| SensorStats {
@@ -385,6 +480,7 @@ impl Ekf {
     }
 
     /// One prediction step of the fused estimate, `t → t + h`, with the thrusts `u`.
+    #[inline(always)]
     fn predict(&mut self, u: &Thrusts) -> Result<(), ModelError> {
         let d = Self::disturbance(&self.x);
         let x0 = Self::vehicle(&self.x);
@@ -393,16 +489,31 @@ impl Ekf {
         let model = &self.model;
         let x1 = Integrator::Rk4.step(|x: &State| model.f(x, u, &d), &x0, self.h)?;
         self.x.fixed_rows_mut::<NX>(0).copy_from(&x1);
+        // The IMU's reading is the mean of n samples at the ends of the n sub-periods;
+        // rates and specific force change almost linearly over one period at constant
+        // thrusts, so that mean is the end's value plus (n − 1)/(2n) of the predicted
+        // change back to the start (0 for one sample).
+        let d_sf = Disturbance { moment_b: Vector3::zeros(), ..d };
+        let sf0 = model.specific_force(&x0, u, &d_sf)?;
+        let sf1 = model.specific_force(&x1, u, &d_sf)?;
+        self.imu_change_back = [hexa_model::rates_b(&x0) - hexa_model::rates_b(&x1), sf0 - sf1];
         // Blocks: x (12) ← Φ x + G d, d the first six of the augmented part a (13).
         let phi = lin.Ad;
-        let g = gamma * self.e_dist;
+        // G = Γ E: E has one entry per column (1/m on the velocity rows, 1/J on the rates').
+        let mut g = SMatrix::<f64, NX, 6>::zeros();
+        for c in 0..6 {
+            let (row, scale) = if c < 3 { (U + c, self.e_dist[(U + c, c)]) } else { (RP + c - 3, self.e_dist[(RP + c - 3, c)]) };
+            g.set_column(c, &(gamma.column(row) * scale));
+        }
         let pxx = self.p.fixed_view::<NX, NX>(0, 0).into_owned();
         let pxa = self.p.fixed_view::<NX, NA>(0, NX).into_owned();
         let pda = self.p.fixed_view::<6, NA>(NX, NX).into_owned();
-        let t_xa = phi * pxa + g * pda;
-        let pxx_new = (phi * pxx + g * pxa.fixed_columns::<6>(0).transpose()) * phi.transpose()
-            + t_xa.fixed_columns::<6>(0) * g.transpose();
-        let pxx_new = (pxx_new + pxx_new.transpose()) * 0.5;
+        let mut t_xa = mm(&phi, &pxa);
+        t_xa += mm(&g, &pda);
+        let mut m = mm(&phi, &pxx);
+        m += mm_bt(&g, &pxa.fixed_columns::<6>(0).into_owned());
+        let mut pxx_new = mm_bt(&m, &phi);
+        pxx_new += mm_bt(&t_xa.fixed_columns::<6>(0).into_owned(), &g);
         self.p.fixed_view_mut::<NX, NX>(0, 0).copy_from(&pxx_new);
         self.p.fixed_view_mut::<NX, NA>(0, NX).copy_from(&t_xa);
         self.p.fixed_view_mut::<NA, NX>(NX, 0).copy_from(&t_xa.transpose());
@@ -420,9 +531,11 @@ impl Ekf {
         let x = &self.x;
         let imu = self.spec.imu.expect("checked in new");
         let n = match *obs {
-            Observation::Imu { gyro, accel } => {
-                let rg = imu.gyro_noise_density.powi(2) * imu.rate_hz;
-                let ra = imu.accel_noise_density.powi(2) * imu.rate_hz;
+            Observation::Imu { gyro, accel, samples } => {
+                // The mean of n samples: variance density² f / n.
+                let n = f64::from(samples.max(1));
+                let rg = imu.gyro_noise_density.powi(2) * imu.rate_hz / n;
+                let ra = imu.accel_noise_density.powi(2) * imu.rate_hz / n;
                 let xv = Self::vehicle(x);
                 let d = Disturbance {
                     moment_b: Vector3::zeros(),
@@ -433,15 +546,17 @@ impl Ekf {
                 let jv = self.model.specific_force_velocity_jacobian(&xv);
                 let inv_m = 1.0 / self.model.vehicle.params.m;
                 for k in 0..3 {
+                    let back = (n - 1.0) / (2.0 * n);
+                    let [dg, da] = self.imu_change_back.map(|v| v * back);
                     rows[k] = Row::new(
                         gyro[k],
-                        x[RP + k] + x[GYRO_BIAS + k],
+                        x[RP + k] + x[GYRO_BIAS + k] + dg[k],
                         rg,
                         &[(RP + k, 1.0), (GYRO_BIAS + k, 1.0)],
                     );
                     rows[3 + k] = Row::new(
                         accel[k],
-                        sf[k] + x[ACCEL_BIAS + k],
+                        sf[k] + x[ACCEL_BIAS + k] + da[k],
                         ra,
                         &[
                             (U, jv[(k, 0)]),
@@ -504,6 +619,7 @@ impl Ekf {
     }
 
     /// Gates and fuses one reading; `u` the thrusts over the IMU period just ended.
+    #[inline(always)]
     fn fuse(&mut self, obs: &Observation, u: &Thrusts) {
         let kind = obs.kind() as usize;
         let (rows, n) = self.rows(obs, u);
@@ -532,26 +648,28 @@ impl Ekf {
         }
         self.stats[kind].fused += 1;
         self.stats[kind].nis_sum += nis;
-        for i in 0..n {
-            // Each component at the estimate the previous ones left.
-            let row = if i == 0 { rows[0] } else { self.rows(obs, u).0[i] };
+        // One component at a time (the axes' noises are independent), each predicted at
+        // the estimate the previous ones left, to first order about the reading's point.
+        let before = self.x;
+        for row in &rows[..n] {
+            let mut row = *row;
+            row.pred += row.dot(&(self.x - before));
             self.joseph(&row);
         }
-        self.p = (self.p + self.p.transpose()) * 0.5;
+        symmetrise(&mut self.p);
     }
 
-    /// `P⁺ = (I − k hᵀ) P (I − k hᵀ)ᵀ + r k kᵀ` as two rank-one products.
+    /// `P⁺ = (I − k hᵀ) P (I − k hᵀ)ᵀ + r k kᵀ`, as two rank-one products on P in place:
+    /// `A = P − k (P h)ᵀ` (P symmetric), then `A − (A h − r k) kᵀ`.
+    #[inline(always)]
     fn joseph(&mut self, row: &Row) {
         let ph = row.times(&self.p);
         let s = row.dot(&ph) + row.r;
         let k = ph / s;
         self.x.axpy(row.innovation(), &k, 1.0);
-        // A = (I − k hᵀ) P = P − k (P h)ᵀ, P symmetric.
-        self.p.ger(-1.0, &k, &ph, 1.0);
-        // A (I − k hᵀ)ᵀ = A − (A h) kᵀ.
-        let ah = row.times(&self.p);
-        self.p.ger(-1.0, &ah, &k, 1.0);
-        self.p.ger(row.r, &k, &k, 1.0);
+        rank_one_down(&mut self.p, &k, &ph);
+        let w = row.times(&self.p) - k * row.r;
+        rank_one_down(&mut self.p, &w, &k);
     }
 
     /// The time a reading counts at: when taken, or (on arrival) when it arrives.
@@ -564,6 +682,7 @@ impl Ekf {
 
     /// Fuses every pending reading due at the current time `t` (IMU first), `u` the
     /// thrusts of the period just ended; drops the ones already behind.
+    #[inline(always)]
     fn fuse_due(&mut self, u: &Thrusts) {
         let half = 0.5 * self.h;
         for pass in 0..2 {
@@ -585,8 +704,26 @@ impl Ekf {
         }
     }
 
-    /// Advances the fused estimate to `t_h`, fusing what is due on the way.
+    /// Advances the fused estimate to `t_h`, fusing what is due on the way. Compiled a
+    /// second time with AVX2 and chosen at run time, as the Riccati factorisation and
+    /// the ZOH are: the same operations in the same order, in fewer instructions.
     fn advance(&mut self, t_h: f64) -> Result<(), ModelError> {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, checked just above.
+            return unsafe { self.advance_avx2(t_h) };
+        }
+        self.advance_portable(t_h)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn advance_avx2(&mut self, t_h: f64) -> Result<(), ModelError> {
+        self.advance_portable(t_h)
+    }
+
+    #[inline(always)]
+    fn advance_portable(&mut self, t_h: f64) -> Result<(), ModelError> {
         let u = self.command_at(self.t - self.h);
         self.fuse_due(&u);
         while self.t + 0.5 * self.h < t_h {
@@ -632,8 +769,8 @@ impl Ekf {
     }
 }
 
-impl Estimator for Ekf {
-    fn reading(&mut self, r: &Reading) {
+impl Ekf {
+    fn queue(&mut self, r: &Reading) {
         if self.pending.len() == self.pending.capacity() {
             // Never expected (the horizon is at most a second): drop the oldest.
             if let Some((i, _)) = self
@@ -647,6 +784,31 @@ impl Estimator for Ekf {
             }
         }
         self.pending.push(*r);
+    }
+}
+
+impl Estimator for Ekf {
+    fn reading(&mut self, r: &Reading) {
+        if let Observation::Imu { gyro, accel, samples } = r.what {
+            // Summed until the filter's period ends, then queued as their mean (at the
+            // period's end: the filter compares it with the specific force there).
+            let n = samples.max(1);
+            self.imu_sum.0 += gyro * f64::from(n);
+            self.imu_sum.1 += accel * f64::from(n);
+            self.imu_sum.2 += n;
+            let k = r.taken / self.h;
+            if (k - k.round()).abs() < 1e-6 {
+                let (g, a, n) = self.imu_sum;
+                let mean = f64::from(n).recip();
+                self.imu_sum = (Vector3::zeros(), Vector3::zeros(), 0);
+                self.queue(&Reading {
+                    what: Observation::Imu { gyro: g * mean, accel: a * mean, samples: n },
+                    ..*r
+                });
+            }
+            return;
+        }
+        self.queue(r);
     }
 
     fn command(&mut self, t: f64, thrusts: &Thrusts) {
@@ -673,6 +835,10 @@ impl Estimator for Ekf {
                 None
             }
         }
+    }
+
+    fn estimates_disturbance(&self) -> bool {
+        true
     }
 
     fn sensor_stats(&self) -> Vec<SensorStats> {

@@ -61,6 +61,11 @@ pub trait Estimator {
     fn sensor_stats(&self) -> Vec<SensorStats> {
         Vec::new()
     }
+    /// Whether its estimates carry a disturbance (then the controller assumes that, not
+    /// a wind it was told).
+    fn estimates_disturbance(&self) -> bool {
+        false
+    }
 }
 
 impl<E: Estimator + ?Sized> Estimator for Box<E> {
@@ -75,6 +80,9 @@ impl<E: Estimator + ?Sized> Estimator for Box<E> {
     }
     fn sensor_stats(&self) -> Vec<SensorStats> {
         (**self).sensor_stats()
+    }
+    fn estimates_disturbance(&self) -> bool {
+        (**self).estimates_disturbance()
     }
 }
 

@@ -13,6 +13,9 @@ pub enum Observation {
         gyro: Vector3<f64>,
         /// Specific force plus bias and noise, m/s².
         accel: Vector3<f64>,
+        /// How many IMU samples this is the mean of (1 from the sensor; the filter
+        /// averages the samples of each of its periods).
+        samples: u32,
     },
     /// Position in E, m.
     Position(Vector3<f64>),

@@ -158,6 +158,21 @@ impl SensorSpec {
         }
     }
 
+    /// The rates of the sensors other than the IMU, Hz, with their names.
+    #[must_use]
+    pub fn fix_rates(&self) -> Vec<(&'static str, f64)> {
+        [
+            ("position", self.position.map(|s| s.rate_hz)),
+            ("velocity", self.velocity.map(|s| s.rate_hz)),
+            ("attitude", self.attitude.map(|s| s.rate_hz)),
+            ("heading", self.heading.map(|s| s.rate_hz)),
+            ("baro", self.baro.map(|s| s.rate_hz)),
+        ]
+        .into_iter()
+        .filter_map(|(n, r)| r.map(|r| (n, r)))
+        .collect()
+    }
+
     /// The largest latency of any sensor, s.
     #[must_use]
     pub fn max_latency(&self) -> f64 {

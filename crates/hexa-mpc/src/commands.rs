@@ -174,7 +174,11 @@ pub(crate) fn progress_bar(total: usize, unit: &str, quiet: bool) -> indicatif::
 }
 
 fn log_csv(out: &RunOutput) -> String {
-    let mut s = hexa_sim::log_header().join(",");
+    let mut header = hexa_sim::log_header();
+    if out.rows.first().is_some_and(|r| r.estimate.is_some()) {
+        header.extend(hexa_sim::estimate_header());
+    }
+    let mut s = header.join(",");
     s.push('\n');
     for r in &out.rows {
         let vals: Vec<String> = r.values().iter().map(|v| format!("{v}")).collect();

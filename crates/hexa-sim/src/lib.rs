@@ -7,17 +7,23 @@
 //! [`run`] (the loop), [`problem`] (a file format that builds a scenario, a reference and
 //! a controller), [`sweep`] (many problems drawn from one).
 
+mod estimation_file;
 pub mod plant;
 pub mod problem;
 pub mod run;
 pub mod scenario;
+pub mod sensors;
 mod source;
 pub mod sweep;
 pub mod turbulence;
 
+pub use estimation_file::{EstimationSettings, EstimatorKind};
 pub use problem::{load, load_vehicle, parse, ControllerSettings, Problem, ProblemError};
+pub use hexa_estimation::{Estimate, Estimator, PassThrough, Reading};
 pub use run::{
-    log_header, Estimator, FlightRecorder, LogRow, LoopEnd, Measurement, PassThrough, Percentiles,
-    PhasePercentiles, Recorder, RunOutput, Sensors, Simulation, StepRecord, Summary, TrueState,
+    estimate_header, log_header, EstimateRow, EstimationRecord, EstimationSummary, FlightRecorder,
+    LogRow, LoopEnd, Percentiles, PhasePercentiles, Recorder, RunOutput, SensorSummary,
+    Simulation, StepRecord, Summary,
 };
+pub use sensors::{Sensors, SimulatedSensors, TrueState};
 pub use scenario::{DisturbanceSettings, Event, EventKind, Scenario};

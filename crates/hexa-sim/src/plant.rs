@@ -111,6 +111,46 @@ impl Plant {
         Ok(())
     }
 
+    /// What an accelerometer reads now: the specific force in B of the thrusts on the
+    /// rotors, the drag at the wind last felt and the body force ([`Model::specific_force`]).
+    ///
+    /// # Errors
+    /// [`ModelError`] outside the model's domain.
+    pub fn specific_force(&self) -> Result<Vector3<f64>, ModelError> {
+        self.model.specific_force(&self.x, &self.thrusts, &self.disturbance())
+    }
+
+    /// What the body feels now beyond the commands: the wind last felt, force, moment.
+    #[must_use]
+    pub fn disturbance(&self) -> Disturbance {
+        Disturbance {
+            wind_e: self.wind_e,
+            force_b: self.force_b,
+            moment_b: self.moment_b,
+        }
+    }
+
+    /// The disturbance as the estimator models it: a body force (B, N) and moment (B,
+    /// N m) that act as the wind, force and moment do now, with the wind's drag
+    /// expressed as the force it adds at the current velocity.
+    ///
+    /// # Errors
+    /// [`ModelError`] outside the model's domain.
+    pub fn equivalent_disturbance(&self) -> Result<[f64; 6], ModelError> {
+        let with = self.specific_force()?;
+        let without = self
+            .model
+            .specific_force(&self.x, &self.thrusts, &Disturbance::none())?;
+        let f = (with - without) * self.model.vehicle.params.m;
+        Ok([f[0], f[1], f[2], self.moment_b[0], self.moment_b[1], self.moment_b[2]])
+    }
+
+    /// Velocity in E, m/s.
+    #[must_use]
+    pub fn velocity_e(&self) -> Vector3<f64> {
+        self.model_velocity_e()
+    }
+
     fn model_velocity_e(&self) -> Vector3<f64> {
         hexa_model::dynamics::rotation(&hexa_model::euler(&self.x))
             * hexa_model::velocity_b(&self.x)

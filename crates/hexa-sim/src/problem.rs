@@ -15,7 +15,10 @@ use hexa_model::{Integrator, Model, State, Vehicle, VehicleParams, NU};
 use nalgebra::Vector3;
 use serde::Deserialize;
 
+use crate::estimation_file::{EstimationSettings, EstimatorFile, EstimatorKind, SensorsFile};
 use crate::run::{RunOutput, Simulation};
+use crate::sensors::SimulatedSensors;
+use hexa_estimation::{Ekf, SensorKind};
 use crate::scenario::{DisturbanceSettings, Event, EventKind, Scenario};
 pub use crate::source::ProblemError;
 use crate::source::{read_text, Source};
@@ -37,6 +40,8 @@ struct File {
     disturbance: DisturbanceFile,
     #[serde(default)]
     events: Vec<EventFile>,
+    sensors: Option<SensorsFile>,
+    estimator: Option<EstimatorFile>,
     /// Read by [`crate::sweep::parse`]; any table is accepted here.
     #[serde(default, rename = "sweep")]
     _sweep: Option<serde::de::IgnoredAny>,
@@ -139,7 +144,7 @@ fn default_horizon() -> i64 {
 
 #[derive(Debug, Deserialize, Clone)]
 #[serde(untagged)]
-enum Scalars {
+pub(crate) enum Scalars {
     One(f64),
     Many(Vec<f64>),
 }
@@ -215,6 +220,8 @@ struct EventFile {
     wind: Option<[f64; 3]>,
     force: Option<[f64; 3]>,
     moment: Option<[f64; 3]>,
+    sensor_outage: Option<String>,
+    sensor_resume: Option<String>,
 }
 
 // ---------------------------------------------------------------- checked problem
@@ -237,6 +244,8 @@ pub struct Problem {
     /// The vehicle the controller believes in (the plant's unless `[controller.vehicle]`).
     controller_vehicle: Vehicle,
     controller: ControllerSettings,
+    /// Sensors and estimator; `None`: the ideal measurement of the true state.
+    estimation: Option<EstimationSettings>,
 }
 
 /// Reads and checks a problem file.
@@ -312,13 +321,21 @@ fn overlay_vehicle(src: &Source, plant: &VehicleParams) -> Result<VehicleParams,
 }
 
 fn expand<const N: usize>(src: &Source, key: &str, s: &Scalars) -> Result<[f64; N], ProblemError> {
-    let path = ["controller", "weights", key];
+    expand_at(src, &["controller", "weights", key], s)
+}
+
+/// One number for every entry, or `N` numbers; `path` names the key in errors.
+pub(crate) fn expand_at<const N: usize>(
+    src: &Source,
+    path: &[&str],
+    s: &Scalars,
+) -> Result<[f64; N], ProblemError> {
     let v: [f64; N] = match s {
         Scalars::One(x) => [*x; N],
         Scalars::Many(v) if v.len() == N => std::array::from_fn(|i| v[i]),
         Scalars::Many(v) => {
             return Err(src.err(
-                &path,
+                path,
                 format!("has {} entries: give one number or {N}", v.len()),
             ))
         }
@@ -462,11 +479,31 @@ fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
         .and_then(|sc| sc.with_events(events))
         .map_err(cfg)?;
     let controller = controller_settings(src, c, &scenario)?;
+    let estimation = crate::estimation_file::settings(
+        src,
+        raw.sensors.as_ref(),
+        raw.estimator.as_ref(),
+        s.dt,
+        d.seed as u64,
+    )?;
+    if estimation.is_none() {
+        if let Some(i) = raw
+            .events
+            .iter()
+            .position(|e| e.sensor_outage.is_some() || e.sensor_resume.is_some())
+        {
+            return Err(src.err(
+                &["events", &i.to_string()],
+                "a sensor outage needs [sensors]",
+            ));
+        }
+    }
     Ok(Problem {
         scenario,
         trajectory,
         controller_vehicle,
         controller,
+        estimation,
     })
 }
 
@@ -490,10 +527,31 @@ fn events(src: &Source, raw: &[EventFile]) -> Result<Vec<Event>, ProblemError> {
         kinds.extend(e.wind.map(|w| EventKind::Wind(Vector3::from(w))));
         kinds.extend(e.force.map(|f| EventKind::Force(Vector3::from(f))));
         kinds.extend(e.moment.map(|m| EventKind::Moment(Vector3::from(m))));
+        for (key, name, resume) in [
+            ("sensor_outage", &e.sensor_outage, false),
+            ("sensor_resume", &e.sensor_resume, true),
+        ] {
+            let Some(name) = name else { continue };
+            let kind = SensorKind::from_name(name)
+                .filter(|k| *k != SensorKind::State)
+                .ok_or_else(|| {
+                    src.err(
+                        &["events", &idx, key],
+                        format!(
+                            "{name:?}: not a sensor (imu, position, velocity, attitude, heading, baro)"
+                        ),
+                    )
+                })?;
+            kinds.push(if resume {
+                EventKind::SensorResume(kind)
+            } else {
+                EventKind::SensorOutage(kind)
+            });
+        }
         if kinds.is_empty() {
             return Err(src.err(
                 &["events", &idx],
-                "says nothing happens: give rotor_failure, wind, force or moment",
+                "says nothing happens: give rotor_failure, wind, force, moment, sensor_outage or sensor_resume",
             ));
         }
         for kind in kinds {
@@ -731,11 +789,33 @@ impl Problem {
         Ok(self)
     }
 
-    /// The same with another turbulence seed.
+    /// The same with another turbulence seed (and sensor seed, with sensors).
     #[must_use]
     pub fn with_seed(mut self, seed: u64) -> Self {
         self.scenario.disturbance_mut().seed = seed;
+        if let Some(e) = &mut self.estimation {
+            e.seed = seed;
+        }
         self
+    }
+
+    /// The sensors and estimator, if the problem has them.
+    #[must_use]
+    pub fn estimation(&self) -> Option<&EstimationSettings> {
+        self.estimation.as_ref()
+    }
+
+    /// The same with other sensors and estimator (`None`: the ideal measurement).
+    ///
+    /// # Errors
+    /// [`ConfigError`] when the sensors do not check against the plant step.
+    pub fn with_estimation(mut self, e: Option<EstimationSettings>) -> Result<Self, ConfigError> {
+        if let Some(e) = &e {
+            e.spec.validate(self.scenario.dt())?;
+            e.ekf.validate()?;
+        }
+        self.estimation = e;
+        Ok(self)
     }
 
     /// The same flown for `duration` s.
@@ -870,8 +950,20 @@ impl Problem {
         ctl: &mut dyn Controller,
         progress: &mut dyn FnMut(usize, usize),
     ) -> Result<RunOutput, ControlError> {
-        Ok(Simulation::new(&self.scenario, ctl)?
-            .with_lap(self.lap())
-            .run(progress))
+        let sim = Simulation::new(&self.scenario, ctl)?.with_lap(self.lap());
+        let Some(e) = &self.estimation else {
+            return Ok(sim.run(progress));
+        };
+        let sim = sim.with_sensors(SimulatedSensors::new(e.spec, e.seed));
+        Ok(match e.kind {
+            EstimatorKind::Truth => sim.run(progress),
+            EstimatorKind::Ekf => {
+                let model = self.controller_model();
+                let x0 = e.initial_estimate(self.scenario.initial());
+                let hover = model.hover(Vector3::zeros(), 0.0).1;
+                let ekf = Ekf::new(model, e.spec, e.ekf, 0.0, &x0, hover)?;
+                sim.with_estimator(ekf).run(progress)
+            }
+        })
     }
 }

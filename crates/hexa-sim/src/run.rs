@@ -2,9 +2,12 @@
 //! command. The controller runs at its rate with a zero-order hold on the thrusts, the
 //! plant at its step; events act at their times; a [`Recorder`] sees every control step.
 //!
-//! Today's measurement is the true state ([`TrueState`]) and today's estimate is that
-//! measurement ([`PassThrough`]): an idealisation, and the two seams where sensors and
-//! an estimator plug in.
+//! Sensors ([`Sensors`]) are sampled after every plant step and their readings reach
+//! the estimator ([`Estimator`]) when their latency has passed; at each control step the
+//! estimator gives the state the controller flies on and, if it estimates one, the
+//! disturbance the controller assumes from its next step on. Without sensors the loop
+//! measures the true state exactly ([`TrueState`]) and flies on it ([`PassThrough`]),
+//! told the mean wind: an idealisation.
 //!
 //! ```
 //! use hexa_control::{FlatnessReference, Mpc, MpcConfig, Trajectory, Weights};
@@ -30,83 +33,23 @@
 
 use std::time::Instant;
 
+use std::collections::VecDeque;
+
 use hexa_control::{ConfigError, ControlOutput, Controller, Fallback};
+use hexa_estimation::{Estimate, Estimator, Fused, PassThrough, Reading, SensorStats};
 use hexa_model::{
-    layout::{PSI, THETA, Z},
+    layout::{PHI, PSI, THETA, U, Z},
     wrap_angle, Model, State, Thrusts,
 };
 use serde::Serialize;
 
 use crate::plant::Plant;
 use crate::scenario::{EventKind, Scenario};
+use crate::sensors::{Sensors, TrueState};
 use crate::turbulence::Dryden;
 
 /// Pitch beyond which a run counts as diverged, rad (MODEL.md).
 pub const DIVERGED_PITCH: f64 = 1.5;
-
-/// What the controller's side learns of the plant at a control step.
-#[derive(Debug, Clone, Copy, PartialEq)]
-#[non_exhaustive]
-pub struct Measurement {
-    /// When it was taken, s.
-    pub t: f64,
-    /// The full state, if the sensors give it.
-    pub state: Option<State>,
-}
-
-impl Measurement {
-    /// A measurement taken at `t` that gives the full state (or, with `None`, nothing).
-    #[must_use]
-    pub fn new(t: f64, state: Option<State>) -> Self {
-        Self { t, state }
-    }
-}
-
-/// The sensors: a measurement of the plant at a control step.
-pub trait Sensors {
-    /// What the sensors read at `t` from `plant`.
-    fn measure(&mut self, t: f64, plant: &Plant) -> Measurement;
-}
-
-/// The state estimator: turns measurements and the commands sent into the state the
-/// controller flies on.
-pub trait Estimator {
-    /// The estimate after `m`, with `last_command` the thrusts held since the last
-    /// control step. `None` when it has no estimate (the run then stops as diverged).
-    fn estimate(&mut self, m: &Measurement, last_command: &Thrusts) -> Option<State>;
-}
-
-impl<S: Sensors + ?Sized> Sensors for Box<S> {
-    fn measure(&mut self, t: f64, plant: &Plant) -> Measurement {
-        (**self).measure(t, plant)
-    }
-}
-
-impl<E: Estimator + ?Sized> Estimator for Box<E> {
-    fn estimate(&mut self, m: &Measurement, last_command: &Thrusts) -> Option<State> {
-        (**self).estimate(m, last_command)
-    }
-}
-
-/// Ideal sensors: the true state, exactly, at once.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct TrueState;
-
-impl Sensors for TrueState {
-    fn measure(&mut self, t: f64, plant: &Plant) -> Measurement {
-        Measurement::new(t, Some(plant.x))
-    }
-}
-
-/// No estimator: the measured state is the estimate.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct PassThrough;
-
-impl Estimator for PassThrough {
-    fn estimate(&mut self, m: &Measurement, _last_command: &Thrusts) -> Option<State> {
-        m.state
-    }
-}
 
 /// One control step as the loop saw it, handed to a [`Recorder`].
 #[derive(Debug, Clone, Copy)]
@@ -128,6 +71,20 @@ pub struct StepRecord<'a> {
     /// Wall time from the estimate to the command ([`Controller::step`] after the
     /// prepare), µs.
     pub feedback_us: f64,
+    /// What the estimator gave, when it is more than the measured state.
+    pub estimation: Option<EstimationRecord<'a>>,
+}
+
+/// An estimator's step, for the recorder.
+#[derive(Debug, Clone, Copy)]
+pub struct EstimationRecord<'a> {
+    /// The estimate flown on, with its fused part.
+    pub estimate: &'a Estimate,
+    /// The fused estimate, and the plant's state and equivalent disturbance (body force,
+    /// body moment) at its time, if the loop still had them.
+    pub fused_truth: Option<(&'a Fused, &'a State, [f64; 6])>,
+    /// Wall time of the estimator's step, µs.
+    pub estimate_us: f64,
 }
 
 /// Sees every control step of a loop.
@@ -152,6 +109,19 @@ pub struct LogRow {
     pub solve_us: f64,
     /// Time of the whole controller step, µs.
     pub step_us: f64,
+    /// The estimate, when an estimator flew.
+    pub estimate: Option<EstimateRow>,
+}
+
+/// The estimator's columns of a log row.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EstimateRow {
+    /// The state the controller flew on.
+    pub x: State,
+    /// Body force (B, N) and moment (B, N m) estimates.
+    pub disturbance: [f64; 6],
+    /// Standard deviations of position (m) and attitude (rad) of the fused estimate.
+    pub sigma: [f64; 6],
 }
 
 /// The log's column names, in order: INTERFACE.md's, then `step_us`.
@@ -165,17 +135,35 @@ pub fn log_header() -> Vec<&'static str> {
     h
 }
 
+/// The columns an estimator adds after [`log_header`]'s: the estimated states
+/// (`x_est` … `r_est`), disturbance (`Fx_est` … `Mz_est`) and the σ of position and
+/// attitude (`sigma_x` … `sigma_psi`).
+#[must_use]
+pub fn estimate_header() -> Vec<&'static str> {
+    vec![
+        "x_est", "y_est", "z_est", "u_est", "v_est", "w_est", "phi_est", "theta_est", "psi_est",
+        "p_est", "q_est", "r_est", "Fx_est", "Fy_est", "Fz_est", "Mx_est", "My_est", "Mz_est",
+        "sigma_x", "sigma_y", "sigma_z", "sigma_phi", "sigma_theta", "sigma_psi",
+    ]
+}
+
 impl LogRow {
-    /// The row's values in [`log_header`] order.
+    /// The row's values in [`log_header`] order, then [`estimate_header`]'s if it has
+    /// an estimate.
     #[must_use]
     pub fn values(&self) -> Vec<f64> {
-        let mut v = Vec::with_capacity(27);
+        let mut v = Vec::with_capacity(51);
         v.push(self.t);
         v.extend(self.x.iter());
         v.extend(self.reference);
         v.extend(self.thrusts.iter());
         v.push(self.solve_us);
         v.push(self.step_us);
+        if let Some(e) = &self.estimate {
+            v.extend(e.x.iter());
+            v.extend(e.disturbance);
+            v.extend(e.sigma);
+        }
         v
     }
 }
@@ -324,8 +312,125 @@ pub struct Summary {
     pub qp_iterations: Percentiles,
     /// How often each fallback flew.
     pub fallbacks: FallbackCounts,
+    /// The estimator's figures, when one flew (absent with the ideal measurement).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub estimation: Option<EstimationSummary>,
     /// Wall time of the run, s.
     pub wall_s: f64,
+}
+
+/// How well the state and disturbance were estimated.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EstimationSummary {
+    /// How far the fused estimate lags the control step (the delayed horizon), s.
+    pub horizon_s: f64,
+    /// RMS of the position error of the state flown on, m.
+    pub rms_position_error_m: f64,
+    /// RMS of its body-velocity error, m/s.
+    pub rms_velocity_error_m_s: f64,
+    /// RMS of its attitude error (Euler angles, yaw wrapped), rad.
+    pub rms_attitude_error_rad: f64,
+    /// RMS of the fused body-force error against the plant's equivalent force, N.
+    pub rms_force_error_n: f64,
+    /// RMS of the fused body-moment error, N m.
+    pub rms_moment_error_nm: f64,
+    /// Mean NEES of the fused twelve vehicle states against the truth at its time
+    /// (χ² of 12 degrees of freedom when consistent: mean 12).
+    pub mean_nees: f64,
+    /// Its degrees of freedom.
+    pub nees_dof: usize,
+    /// Per sensor: readings fused, refused by the gate, too late, and the mean NIS.
+    pub sensors: Vec<SensorSummary>,
+    /// Wall time of the estimator's work per control step, µs.
+    pub estimate_us: Percentiles,
+}
+
+/// One sensor's line of [`EstimationSummary`].
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SensorSummary {
+    /// The sensor.
+    pub sensor: String,
+    /// Readings fused.
+    pub fused: usize,
+    /// Readings refused by the χ² gate.
+    pub rejected: usize,
+    /// Readings too late for the delayed horizon.
+    pub late: usize,
+    /// Mean NIS of the fused readings.
+    pub mean_nis: Option<f64>,
+    /// Degrees of freedom of each reading's NIS.
+    pub nis_dof: usize,
+}
+
+impl SensorSummary {
+    fn of(s: &SensorStats) -> Self {
+        Self {
+            sensor: s.kind.name().to_string(),
+            fused: s.fused,
+            rejected: s.rejected,
+            late: s.late,
+            mean_nis: s.mean_nis(),
+            nis_dof: s.kind.dim(),
+        }
+    }
+}
+
+/// Running sums of the estimation errors.
+#[derive(Debug, Clone, Default)]
+struct EstimationSums {
+    steps: usize,
+    horizon_s: f64,
+    position: f64,
+    velocity: f64,
+    attitude: f64,
+    fused: usize,
+    force: f64,
+    moment: f64,
+    nees: f64,
+    nees_count: usize,
+    times: Vec<f64>,
+}
+
+impl EstimationSums {
+    fn add(&mut self, t: f64, truth: &State, e: &EstimationRecord<'_>) {
+        let mut err = e.estimate.state - truth;
+        err[PSI] = wrap_angle(err[PSI]);
+        let n2 = |i: usize| err.fixed_rows::<3>(i).norm_squared();
+        self.steps += 1;
+        self.position += n2(0);
+        self.velocity += n2(U);
+        self.attitude += n2(PHI);
+        self.times.push(e.estimate_us);
+        if let Some((fused, x_true, d_true)) = e.fused_truth {
+            self.horizon_s = self.horizon_s.max(t - fused.t);
+            self.fused += 1;
+            let d = fused.disturbance;
+            self.force += (0..3).map(|k| (d[k] - d_true[k]).powi(2)).sum::<f64>();
+            self.moment += (3..6).map(|k| (d[k] - d_true[k]).powi(2)).sum::<f64>();
+            let mut ef = fused.state - x_true;
+            ef[PSI] = wrap_angle(ef[PSI]);
+            if let Some(ch) = fused.cov.cholesky() {
+                self.nees += ef.dot(&ch.solve(&ef));
+                self.nees_count += 1;
+            }
+        }
+    }
+
+    fn summary(&self, sensors: &[SensorStats]) -> EstimationSummary {
+        let rms = |s: f64, n: usize| (s / n.max(1) as f64).sqrt();
+        EstimationSummary {
+            horizon_s: self.horizon_s,
+            rms_position_error_m: rms(self.position, self.steps),
+            rms_velocity_error_m_s: rms(self.velocity, self.steps),
+            rms_attitude_error_rad: rms(self.attitude, self.steps),
+            rms_force_error_n: rms(self.force, self.fused),
+            rms_moment_error_nm: rms(self.moment, self.fused),
+            mean_nees: self.nees / self.nees_count.max(1) as f64,
+            nees_dof: hexa_model::NX,
+            sensors: sensors.iter().map(SensorSummary::of).collect(),
+            estimate_us: Percentiles::of(&self.times),
+        }
+    }
 }
 
 /// A run's log and summary.
@@ -363,6 +468,8 @@ pub struct FlightRecorder {
     relinearised: usize,
     phases: Vec<hexa_control::PhaseTimes>,
     iterations: Vec<f64>,
+    estimation: Option<EstimationSums>,
+    sensors: Vec<SensorStats>,
 }
 
 impl FlightRecorder {
@@ -379,6 +486,11 @@ impl FlightRecorder {
             iterations: Vec::with_capacity(steps),
             ..Self::default()
         }
+    }
+
+    /// The estimator's own counts, for the summary (call before [`FlightRecorder::finish`]).
+    pub fn set_sensor_stats(&mut self, stats: Vec<SensorStats>) {
+        self.sensors = stats;
     }
 
     /// The summary and log of a run of `scenario` flown by `controller`, ended as `end`;
@@ -448,6 +560,7 @@ impl FlightRecorder {
             relinearised_steps: self.relinearised,
             qp_iterations: Percentiles::of(&self.iterations),
             fallbacks: self.fallbacks,
+            estimation: self.estimation.as_ref().map(|e| e.summary(&self.sensors)),
             wall_s: end.wall_s,
         };
         RunOutput {
@@ -490,6 +603,27 @@ impl Recorder for FlightRecorder {
         if st.prepared_held == Some(false) {
             self.feedback_missed.push(s.feedback_us);
         }
+        let estimate = s.estimation.map(|e| {
+            self.estimation
+                .get_or_insert_with(|| EstimationSums {
+                    times: Vec::with_capacity(self.rows.capacity()),
+                    ..EstimationSums::default()
+                })
+                .add(s.t, s.truth, &e);
+            let est = e.estimate;
+            let (disturbance, sigma) = match &est.fused {
+                Some(f) => {
+                    let sd = |i: usize| f.cov[(i, i)].max(0.0).sqrt();
+                    (f.disturbance, [sd(0), sd(1), sd(2), sd(PHI), sd(PHI + 1), sd(PSI)])
+                }
+                None => ([0.0; 6], [0.0; 6]),
+            };
+            EstimateRow {
+                x: est.state,
+                disturbance,
+                sigma,
+            }
+        });
         let r = &s.output.reference.x;
         self.rows.push(LogRow {
             t: s.t,
@@ -498,6 +632,7 @@ impl Recorder for FlightRecorder {
             thrusts: s.output.thrusts,
             solve_us: st.solve_us,
             step_us: s.step_us,
+            estimate,
         });
     }
 }
@@ -525,7 +660,44 @@ pub struct Simulation<'a> {
     controller: &'a mut dyn Controller,
     sensors: Box<dyn Sensors + 'a>,
     estimator: Box<dyn Estimator + 'a>,
+    /// Whether the estimator is more than the measured state (then the loop keeps the
+    /// recent truth for its consistency figures).
+    estimating: bool,
     lap: Option<f64>,
+}
+
+/// The plant at one past instant, for judging a delayed estimate.
+#[derive(Debug, Clone, Copy)]
+struct Past {
+    t: f64,
+    x: State,
+    disturbance: [f64; 6],
+}
+
+/// How much past the loop keeps for delayed estimates, s.
+const TRUTH_KEPT_S: f64 = 1.0;
+
+/// The readings `sensors` take at `t`, put on their way (bounded: a few thousand
+/// readings are in flight at most, within a second of latency).
+fn sample(sensors: &mut dyn Sensors, t: f64, plant: &Plant, in_flight: &mut Vec<Reading>) {
+    sensors.sample(t, plant, &mut |r| {
+        if in_flight.len() < in_flight.capacity() {
+            in_flight.push(r);
+        }
+    });
+}
+
+/// Hands `estimator` the readings that have arrived by `t`, in the order taken.
+fn deliver(estimator: &mut dyn Estimator, t: f64, in_flight: &mut Vec<Reading>) {
+    let mut i = 0;
+    while i < in_flight.len() {
+        if in_flight[i].arrives <= t + 1e-9 {
+            estimator.reading(&in_flight[i]);
+            in_flight.remove(i);
+        } else {
+            i += 1;
+        }
+    }
 }
 
 impl<'a> Simulation<'a> {
@@ -546,7 +718,8 @@ impl<'a> Simulation<'a> {
             scenario,
             controller,
             sensors: Box::new(TrueState),
-            estimator: Box::new(PassThrough),
+            estimator: Box::new(PassThrough::default()),
+            estimating: false,
             lap: None,
         })
     }
@@ -558,10 +731,15 @@ impl<'a> Simulation<'a> {
         self
     }
 
-    /// The same with another estimator.
+    /// The same with an estimator: the controller flies on its estimate, and where it
+    /// estimates a disturbance, assumes that in place of the mean wind it was told.
     #[must_use]
     pub fn with_estimator(mut self, estimator: impl Estimator + 'a) -> Self {
+        if estimator.estimates_disturbance() {
+            self.controller.set_disturbance(&hexa_model::Disturbance::none());
+        }
         self.estimator = Box::new(estimator);
+        self.estimating = true;
         self
     }
 
@@ -578,6 +756,7 @@ impl<'a> Simulation<'a> {
     pub fn run(mut self, progress: &mut dyn FnMut(usize, usize)) -> RunOutput {
         let mut rec = FlightRecorder::with_capacity(self.scenario.control_steps());
         let end = self.fly(&mut rec, progress);
+        rec.set_sensor_stats(self.estimator.sensor_stats());
         rec.finish(self.scenario, self.controller, self.lap, end)
     }
 
@@ -606,7 +785,27 @@ impl<'a> Simulation<'a> {
         let events = sc.events();
         let mut next_event = 0;
         let mut diverged_reason = None;
-        let mut command = plant.thrusts;
+        // Readings on their way (taken, not yet arrived), and the recent truth.
+        let mut in_flight: Vec<Reading> = Vec::with_capacity(4096);
+        let kept = if self.estimating {
+            (TRUTH_KEPT_S / dt).ceil() as usize + 2
+        } else {
+            0
+        };
+        let mut past: VecDeque<Past> = VecDeque::with_capacity(kept);
+        let remember = |t: f64, plant: &Plant, past: &mut VecDeque<Past>| {
+            if kept == 0 {
+                return;
+            }
+            if past.len() == kept {
+                past.pop_front();
+            }
+            let disturbance = plant.equivalent_disturbance().unwrap_or([f64::NAN; 6]);
+            past.push_back(Past { t, x: plant.x, disturbance });
+        };
+        sample(self.sensors.as_mut(), 0.0, &plant, &mut in_flight);
+        deliver(self.estimator.as_mut(), 0.0, &mut in_flight);
+        remember(0.0, &plant, &mut past);
         'control: for k in 0..total {
             // k / rate rather than k * period: exact decimals in the log (0.6, not 0.6000000000000001).
             let t = k as f64 / rate;
@@ -619,6 +818,8 @@ impl<'a> Simulation<'a> {
                     EventKind::Wind(w) => plant.mean_wind_e = w,
                     EventKind::Force(f) => plant.force_b = f,
                     EventKind::Moment(m) => plant.moment_b = m,
+                    EventKind::SensorOutage(s) => self.sensors.set_available(s, false),
+                    EventKind::SensorResume(s) => self.sensors.set_available(s, true),
                 }
                 next_event += 1;
             }
@@ -633,13 +834,14 @@ impl<'a> Simulation<'a> {
                 break;
             }
             let prepare_us = start.elapsed().as_secs_f64() * 1e6;
-            let measurement = self.sensors.measure(t, &plant);
-            let Some(estimate) = self.estimator.estimate(&measurement, &command) else {
+            let start = Instant::now();
+            let Some(estimate) = self.estimator.estimate(t) else {
                 diverged_reason = Some(format!("the estimator has no state at t = {t:.3} s"));
                 break;
             };
+            let estimate_us = start.elapsed().as_secs_f64() * 1e6;
             let start = Instant::now();
-            let out = match self.controller.step(t, &estimate) {
+            let out = match self.controller.step(t, &estimate.state) {
                 Ok(o) => o,
                 Err(e) => {
                     diverged_reason = Some(format!("controller stopped at t = {t:.3} s: {e}"));
@@ -647,17 +849,34 @@ impl<'a> Simulation<'a> {
                 }
             };
             let feedback_us = start.elapsed().as_secs_f64() * 1e6;
+            let fused_truth = estimate.fused.as_ref().and_then(|f| {
+                past.iter()
+                    .rev()
+                    .find(|p| (p.t - f.t).abs() < 0.5 * dt)
+                    .map(|p| (f, &p.x, p.disturbance))
+            });
             recorder.record(&StepRecord {
                 k,
                 t,
                 truth: &plant.x,
-                estimate: &estimate,
+                estimate: &estimate.state,
                 output: &out,
                 step_us: prepare_us + feedback_us,
                 prepare_us,
                 feedback_us,
+                estimation: self.estimating.then_some(EstimationRecord {
+                    estimate: &estimate,
+                    fused_truth,
+                    estimate_us,
+                }),
             });
-            command = out.thrusts;
+            let command = out.thrusts;
+            self.estimator.command(t, &command);
+            // What the estimator found holds from the controller's next step on: its
+            // prepared work for this one stays valid.
+            if let Some(d) = &estimate.disturbance {
+                self.controller.set_disturbance(d);
+            }
             for s in 0..per {
                 if let Err(e) = plant.step(&command, dt) {
                     diverged_reason = Some(format!(
@@ -666,11 +885,14 @@ impl<'a> Simulation<'a> {
                     ));
                     break 'control;
                 }
+                let ts = (k * per + s + 1) as f64 * dt;
                 if let Some(why) = out_of_domain(&plant.x) {
-                    diverged_reason =
-                        Some(format!("{why} at t = {:.3} s", t + (s + 1) as f64 * dt));
+                    diverged_reason = Some(format!("{why} at t = {ts:.3} s"));
                     break 'control;
                 }
+                sample(self.sensors.as_mut(), ts, &plant, &mut in_flight);
+                deliver(self.estimator.as_mut(), ts, &mut in_flight);
+                remember(ts, &plant, &mut past);
             }
             progress(k + 1, total);
         }

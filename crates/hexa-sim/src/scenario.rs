@@ -8,6 +8,7 @@ use hexa_model::{
     layout::{THETA, Z},
     Integrator, State, Vehicle, NU,
 };
+use hexa_estimation::SensorKind;
 use nalgebra::Vector3;
 
 /// Longest simulated duration accepted, s (a day of flight is already absurd).
@@ -82,6 +83,10 @@ pub enum EventKind {
     Force(Vector3<f64>),
     /// The body moment becomes this, B, N m.
     Moment(Vector3<f64>),
+    /// A sensor stops giving readings.
+    SensorOutage(SensorKind),
+    /// A sensor gives readings again.
+    SensorResume(SensorKind),
 }
 
 /// A time event.
@@ -117,6 +122,7 @@ impl Event {
             EventKind::Wind(w) => finite3(&format!("{field}.wind"), &w),
             EventKind::Force(f) => finite3(&format!("{field}.force"), &f),
             EventKind::Moment(m) => finite3(&format!("{field}.moment"), &m),
+            EventKind::SensorOutage(_) | EventKind::SensorResume(_) => Ok(()),
         }
     }
 }

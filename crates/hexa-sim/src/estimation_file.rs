@@ -1,0 +1,256 @@
+//! The `[sensors]` and `[estimator]` tables of a problem file: a preset or sensor tables
+//! (a table's keys override the preset's), and the EKF's tuning. Read into the library's
+//! [`SensorSpec`] and [`EkfSettings`], which check themselves.
+
+use hexa_estimation::{EkfSettings, FixSpec, FusionTime, ImuSpec, ScalarSpec, SensorSpec};
+use nalgebra::Vector3;
+use serde::Deserialize;
+
+use crate::problem::{expand_at, Scalars};
+use crate::source::{ProblemError, Source};
+
+#[derive(Debug, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct SensorsFile {
+    preset: Option<String>,
+    seed: Option<i64>,
+    imu: Option<ImuFile>,
+    position: Option<FixFile>,
+    velocity: Option<FixFile>,
+    attitude: Option<FixFile>,
+    heading: Option<ScalarFile>,
+    baro: Option<ScalarFile>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ImuFile {
+    rate: Option<f64>,
+    gyro_noise_density: Option<f64>,
+    gyro_bias_walk: Option<f64>,
+    gyro_bias: Option<[f64; 3]>,
+    gyro_bias_sigma: Option<f64>,
+    accel_noise_density: Option<f64>,
+    accel_bias_walk: Option<f64>,
+    accel_bias: Option<[f64; 3]>,
+    accel_bias_sigma: Option<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FixFile {
+    enabled: Option<bool>,
+    rate: Option<f64>,
+    sigma: Option<Scalars>,
+    latency: Option<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ScalarFile {
+    enabled: Option<bool>,
+    rate: Option<f64>,
+    sigma: Option<f64>,
+    latency: Option<f64>,
+    bias_walk: Option<f64>,
+}
+
+#[derive(Debug, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct EstimatorFile {
+    kind: Option<String>,
+    velocity_noise: Option<f64>,
+    rate_noise: Option<f64>,
+    force_walk: Option<f64>,
+    moment_walk: Option<f64>,
+    initial_sigma: Option<[f64; 4]>,
+    initial_disturbance_sigma: Option<[f64; 2]>,
+    gate_sigma: Option<f64>,
+    fusion: Option<String>,
+    rate: Option<f64>,
+}
+
+/// What flies on the sensors.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EstimatorKind {
+    /// The extended Kalman filter (the default with sensors).
+    Ekf,
+    /// The true state, the sensors simulated but unused: the idealisation, for comparison.
+    Truth,
+}
+
+/// A problem's sensors and estimator, checked.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EstimationSettings {
+    /// The sensors.
+    pub spec: SensorSpec,
+    /// Seed of their errors (and of the filter's initial error).
+    pub seed: u64,
+    /// Which estimator.
+    pub kind: EstimatorKind,
+    /// The EKF's tuning.
+    pub ekf: EkfSettings,
+}
+
+fn need<T>(src: &Source, path: &[&str], v: Option<T>) -> Result<T, ProblemError> {
+    v.ok_or_else(|| src.err(path, "missing: there is no preset to take it from"))
+}
+
+fn fix(
+    src: &Source,
+    name: &str,
+    base: Option<FixSpec>,
+    file: Option<&FixFile>,
+) -> Result<Option<FixSpec>, ProblemError> {
+    let Some(f) = file else { return Ok(base) };
+    if f.enabled == Some(false) {
+        return Ok(None);
+    }
+    let key = |k: &'static str| ["sensors", name, k];
+    let sigma = match &f.sigma {
+        Some(s) => Vector3::from(expand_at::<3>(src, &key("sigma"), s)?),
+        None => need(src, &key("sigma"), base.map(|b| b.sigma))?,
+    };
+    Ok(Some(FixSpec {
+        rate_hz: need(src, &key("rate"), f.rate.or(base.map(|b| b.rate_hz)))?,
+        sigma,
+        latency_s: f.latency.or(base.map(|b| b.latency_s)).unwrap_or(0.0),
+    }))
+}
+
+fn scalar(
+    src: &Source,
+    name: &str,
+    base: Option<ScalarSpec>,
+    file: Option<&ScalarFile>,
+) -> Result<Option<ScalarSpec>, ProblemError> {
+    let Some(f) = file else { return Ok(base) };
+    if f.enabled == Some(false) {
+        return Ok(None);
+    }
+    let key = |k: &'static str| ["sensors", name, k];
+    Ok(Some(ScalarSpec {
+        rate_hz: need(src, &key("rate"), f.rate.or(base.map(|b| b.rate_hz)))?,
+        sigma: need(src, &key("sigma"), f.sigma.or(base.map(|b| b.sigma)))?,
+        latency_s: f.latency.or(base.map(|b| b.latency_s)).unwrap_or(0.0),
+        bias_walk: f.bias_walk.or(base.map(|b| b.bias_walk)).unwrap_or(0.0),
+    }))
+}
+
+fn imu(base: Option<ImuSpec>, file: Option<&ImuFile>, plant_rate: f64) -> Option<ImuSpec> {
+    let Some(f) = file else { return base };
+    // An IMU table without a preset starts from the MEMS figures at the plant rate.
+    let b = base.unwrap_or_else(|| hexa_estimation::spec::mems_imu(plant_rate));
+    Some(ImuSpec {
+        rate_hz: f.rate.unwrap_or(b.rate_hz),
+        gyro_noise_density: f.gyro_noise_density.unwrap_or(b.gyro_noise_density),
+        gyro_bias_walk: f.gyro_bias_walk.unwrap_or(b.gyro_bias_walk),
+        gyro_bias: f.gyro_bias.map_or(b.gyro_bias, Vector3::from),
+        gyro_bias_sigma: f.gyro_bias_sigma.unwrap_or(b.gyro_bias_sigma),
+        accel_noise_density: f.accel_noise_density.unwrap_or(b.accel_noise_density),
+        accel_bias_walk: f.accel_bias_walk.unwrap_or(b.accel_bias_walk),
+        accel_bias: f.accel_bias.map_or(b.accel_bias, Vector3::from),
+        accel_bias_sigma: f.accel_bias_sigma.unwrap_or(b.accel_bias_sigma),
+    })
+}
+
+/// The checked settings, or `None` without a `[sensors]` table (the ideal measurement).
+pub(crate) fn settings(
+    src: &Source,
+    sensors: Option<&SensorsFile>,
+    estimator: Option<&EstimatorFile>,
+    dt: f64,
+    default_seed: u64,
+) -> Result<Option<EstimationSettings>, ProblemError> {
+    let Some(s) = sensors else {
+        if estimator.is_some() {
+            return Err(src.err(&["estimator"], "an estimator needs [sensors] to estimate from"));
+        }
+        return Ok(None);
+    };
+    let plant_rate = 1.0 / dt;
+    let base = match s.preset.as_deref() {
+        None => SensorSpec::default(),
+        Some(name) => SensorSpec::preset(name, plant_rate).ok_or_else(|| {
+            src.err(
+                &["sensors", "preset"],
+                format!("{name:?}: unknown preset (\"mocap\" or \"gnss_imu\")"),
+            )
+        })?,
+    };
+    let spec = SensorSpec {
+        imu: imu(base.imu, s.imu.as_ref(), plant_rate),
+        position: fix(src, "position", base.position, s.position.as_ref())?,
+        velocity: fix(src, "velocity", base.velocity, s.velocity.as_ref())?,
+        attitude: fix(src, "attitude", base.attitude, s.attitude.as_ref())?,
+        heading: scalar(src, "heading", base.heading, s.heading.as_ref())?,
+        baro: scalar(src, "baro", base.baro, s.baro.as_ref())?,
+    };
+    spec.validate(dt).map_err(|e| src.config("", &e))?;
+    let seed = match s.seed {
+        Some(v) if v < 0 => {
+            return Err(src.err(&["sensors", "seed"], format!("{v}: must not be negative")))
+        }
+        Some(v) => v as u64,
+        None => default_seed,
+    };
+    let none = EstimatorFile::default();
+    let e = estimator.unwrap_or(&none);
+    let kind = match e.kind.as_deref() {
+        None | Some("ekf") => EstimatorKind::Ekf,
+        Some("truth") => EstimatorKind::Truth,
+        Some(k) => {
+            return Err(src.err(
+                &["estimator", "kind"],
+                format!("{k:?}: unknown estimator (\"ekf\" or \"truth\")"),
+            ))
+        }
+    };
+    let d = EkfSettings::default();
+    let fusion = match e.fusion.as_deref() {
+        None | Some("when_taken") => FusionTime::WhenTaken,
+        Some("on_arrival") => FusionTime::OnArrival,
+        Some(f) => {
+            return Err(src.err(
+                &["estimator", "fusion"],
+                format!("{f:?}: \"when_taken\" or \"on_arrival\""),
+            ))
+        }
+    };
+    let ekf = EkfSettings {
+        velocity_noise: e.velocity_noise.unwrap_or(d.velocity_noise),
+        rate_noise: e.rate_noise.unwrap_or(d.rate_noise),
+        force_walk: e.force_walk.unwrap_or(d.force_walk),
+        moment_walk: e.moment_walk.unwrap_or(d.moment_walk),
+        initial_sigma: e.initial_sigma.unwrap_or(d.initial_sigma),
+        initial_disturbance_sigma: e.initial_disturbance_sigma.unwrap_or(d.initial_disturbance_sigma),
+        gate_sigma: e.gate_sigma.unwrap_or(d.gate_sigma),
+        fusion,
+        rate_hz: e.rate,
+    };
+    ekf.validate().map_err(|e| src.config("", &e))?;
+    Ok(Some(EstimationSettings {
+        spec,
+        seed,
+        kind,
+        ekf,
+    }))
+}
+
+impl EstimationSettings {
+    /// Where the filter starts: the true initial state off by a draw from the filter's
+    /// prior (seeded), so that its first covariance tells the truth about its error.
+    #[must_use]
+    pub fn initial_estimate(&self, truth: &hexa_model::State) -> hexa_model::State {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, StandardNormal};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.seed ^ 0x1e57_0000_0000);
+        let sigma = self.ekf.initial_sigma;
+        let mut x = *truth;
+        for (i, v) in x.iter_mut().enumerate() {
+            let n: f64 = StandardNormal.sample(&mut rng);
+            *v += sigma[i / 3] * n;
+        }
+        x
+    }
+}
