@@ -1,0 +1,61 @@
+//! The filter allocates nothing once built: readings, commands and estimates of a
+//! minute of RTK-and-IMU flight, counted by a global allocator wrapper (per thread).
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+use hexa_estimation::{Ekf, EkfSettings, Estimator, Observation, Reading, SensorSpec};
+use hexa_model::{layout::X, Disturbance, Model};
+use nalgebra::Vector3;
+
+struct Counting;
+thread_local! {
+    static ALLOCS: Cell<usize> = const { Cell::new(0) };
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        ALLOCS.with(|c| c.set(c.get() + 1));
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        unsafe { System.dealloc(p, l) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn a_minute_of_filtering_allocates_nothing() {
+    let model = Model::default();
+    let spec = SensorSpec::gnss_imu(500.0);
+    let (x, th) = model.hover(Vector3::new(0.0, 0.0, 4.0), 0.3);
+    let sf = model.specific_force(&x, &th, &Disturbance::none()).unwrap();
+    let mut ekf = Ekf::new(model, spec, EkfSettings::default(), 0.0, &x, th).unwrap();
+    let position = x.fixed_rows::<3>(X).into_owned();
+    // In flight: readings whose latency has not passed (a fixed ring, as the loop's).
+    let mut in_flight = [None::<Reading>; 64];
+    let before = ALLOCS.with(Cell::get);
+    let mut estimates = 0;
+    for k in 1..=30_000usize {
+        let t = k as f64 * 0.002;
+        ekf.reading(&Reading { taken: t, arrives: t, what: Observation::Imu { gyro: Vector3::zeros(), accel: sf, samples: 1 } });
+        if k % 50 == 0 {
+            let slot = (k / 50) % in_flight.len();
+            in_flight[slot] = Some(Reading { taken: t, arrives: t + 0.05, what: Observation::Position(position) });
+        }
+        for r in in_flight.iter_mut() {
+            if r.is_some_and(|r| r.arrives <= t + 1e-9) {
+                ekf.reading(&r.take().unwrap());
+            }
+        }
+        if k % 10 == 0 {
+            ekf.command(t, &th);
+            estimates += usize::from(ekf.estimate(t).is_some());
+        }
+    }
+    let allocated = ALLOCS.with(Cell::get) - before;
+    assert_eq!(estimates, 3000);
+    assert_eq!(allocated, 0, "{allocated} allocations in a minute of filtering");
+}
