@@ -189,6 +189,9 @@ struct Row {
     z: f64,
     r: f64,
     angle: bool,
+    /// The covariance of the measurement's error with one state, `(index, value)`
+    /// (value 0: none): the averaged IMU's error shares the process noise of its period.
+    cross: (usize, f64),
 }
 
 impl Row {
@@ -221,6 +224,14 @@ impl Row {
     }
     fn dot(&self, v: &VecS) -> f64 {
         self.h[..self.nh].iter().map(|&(i, c)| c * v[i]).sum()
+    }
+    /// The coefficient of state `i`.
+    fn at(&self, i: usize) -> f64 {
+        self.h[..self.nh].iter().filter(|e| e.0 == i).map(|e| e.1).sum()
+    }
+    /// `hᵀ m` of another row's cross-covariance `m`.
+    fn cross_with(&self, other: &Row) -> f64 {
+        other.cross.1 * self.at(other.cross.0)
     }
 }
 
@@ -285,6 +296,35 @@ fn symmetrise(p: &mut MatS) {
     }
 }
 
+/// The filter's rate for these sensors and settings, Hz (see [`EkfSettings::rate_hz`]).
+///
+/// # Errors
+/// [`ConfigError`] (`sensors.imu`, `estimator.rate`) without an IMU, or for a rate that
+/// does not divide the IMU's or that another sensor's rate does not divide.
+pub fn filter_rate(spec: &SensorSpec, settings: &EkfSettings) -> Result<f64, ConfigError> {
+    let Some(imu) = spec.imu else {
+        return Err(ConfigError::new("sensors.imu", "missing: the filter runs at the IMU's rate"));
+    };
+    let rate = settings
+        .rate_hz
+        .unwrap_or(if whole(imu.rate_hz / 100.0) { 100.0 } else { imu.rate_hz });
+    if !whole(imu.rate_hz / rate) {
+        return Err(ConfigError::new(
+            "estimator.rate",
+            format!("{rate} Hz: must divide the IMU rate ({} Hz)", imu.rate_hz),
+        ));
+    }
+    for (name, r) in spec.fix_rates() {
+        if !whole(rate / r) {
+            return Err(ConfigError::new(
+                "estimator.rate",
+                format!("{rate} Hz: the {name} rate ({r} Hz) must divide it"),
+            ));
+        }
+    }
+    Ok(rate)
+}
+
 /// Whether `n` is a whole number ≥ 1 (to 1e-9).
 fn whole(n: f64) -> bool {
     (n - n.round()).abs() < 1e-9 && n.round() >= 1.0
@@ -315,6 +355,8 @@ pub struct Ekf {
     /// Start minus end value of the rates and the specific force over the last period,
     /// as predicted (for the averaged IMU reading).
     imu_change_back: [Vector3<f64>; 2],
+    /// `∂Ω̇/∂Ω` over the last period.
+    rate_dynamics: nalgebra::Matrix3<f64>,
     /// The IMU samples of the current period, summed: gyro, accelerometer, count.
     imu_sum: (Vector3<f64>, Vector3<f64>, u32),
     pending: Vec<Reading>,
@@ -344,21 +386,7 @@ impl Ekf {
             return Err(ConfigError::new("sensors.imu", "missing: the filter runs at the IMU's rate"));
         };
         spec.validate(1.0 / imu.rate_hz)?;
-        let rate = settings.rate_hz.unwrap_or(if whole(imu.rate_hz / 100.0) { 100.0 } else { imu.rate_hz });
-        if !whole(imu.rate_hz / rate) {
-            return Err(ConfigError::new(
-                "estimator.rate",
-                format!("{rate} Hz: must divide the IMU rate ({} Hz)", imu.rate_hz),
-            ));
-        }
-        for (name, r) in spec.fix_rates() {
-            if !whole(rate / r) {
-                return Err(ConfigError::new(
-                    "estimator.rate",
-                    format!("{rate} Hz: the {name} rate ({r} Hz) must divide it"),
-                ));
-            }
-        }
+        let rate = filter_rate(&spec, &settings)?;
         let h = 1.0 / rate;
         let horizon = match settings.fusion {
             FusionTime::WhenTaken => (spec.max_latency() / h - 1e-9).ceil().max(0.0) as usize,
@@ -405,6 +433,7 @@ impl Ekf {
             q,
             imu_sum: (Vector3::zeros(), Vector3::zeros(), 0),
             imu_change_back: [Vector3::zeros(); 2],
+            rate_dynamics: nalgebra::Matrix3::zeros(),
             pending: Vec::with_capacity(PENDING),
             commands,
             stats: SensorKind::ALL.map(|kind| SensorStats {
@@ -497,6 +526,9 @@ impl Ekf {
         let sf0 = model.specific_force(&x0, u, &d_sf)?;
         let sf1 = model.specific_force(&x1, u, &d_sf)?;
         self.imu_change_back = [hexa_model::rates_b(&x0) - hexa_model::rates_b(&x1), sf0 - sf1];
+        // The rates' change depends on the state through Ω̇ = A_ΩΩ Ω + J⁻¹ M_d: the
+        // averaged gyro's row carries it (a moment error shows in the mean of the rates).
+        self.rate_dynamics = j.A.fixed_view::<3, 3>(RP, RP).into_owned();
         // Blocks: x (12) ← Φ x + G d, d the first six of the augmented part a (13).
         let phi = lin.Ad;
         // G = Γ E: E has one entry per column (1/m on the velocity rows, 1/J on the rates').
@@ -547,17 +579,29 @@ impl Ekf {
                 let inv_m = 1.0 / self.model.vehicle.params.m;
                 for k in 0..3 {
                     let back = (n - 1.0) / (2.0 * n);
+                    let c_var = (n - 1.0) * (2.0 * n - 1.0) / (6.0 * n * n);
                     let [dg, da] = self.imu_change_back.map(|v| v * back);
+                    // Ω_mean = Ω_end − back·h·Ω̇: its Jacobian in the rates and the moment.
+                    let c = -back * self.h;
+                    let ad = &self.rate_dynamics;
+                    let inv_j = self.model.inverse_inertia()[k];
+                    let on = |j: usize| (RP + j, f64::from(u8::from(j == k)) + c * ad[(k, j)]);
+                    // The rates' white noise within the period: the mean's error shares
+                    // `back·q h` with the end's rate and adds `c_var·q h` of its own.
+                    let q_rate = self.q[RP + k] * self.h;
                     rows[k] = Row::new(
                         gyro[k],
                         x[RP + k] + x[GYRO_BIAS + k] + dg[k],
-                        rg,
-                        &[(RP + k, 1.0), (GYRO_BIAS + k, 1.0)],
+                        rg + c_var * q_rate,
+                        &[on(0), on(1), on(2), (GYRO_BIAS + k, 1.0), (MOMENT + k, c * inv_j)],
                     );
+                    rows[k].cross = (RP + k, -back * q_rate);
+                    // The same for the body force's walk, seen as F/m.
+                    let q_force = self.q[FORCE + k] * self.h;
                     rows[3 + k] = Row::new(
                         accel[k],
                         sf[k] + x[ACCEL_BIAS + k] + da[k],
-                        ra,
+                        ra + c_var * q_force * inv_m * inv_m,
                         &[
                             (U, jv[(k, 0)]),
                             (U + 1, jv[(k, 1)]),
@@ -566,6 +610,7 @@ impl Ekf {
                             (ACCEL_BIAS + k, 1.0),
                         ],
                     );
+                    rows[3 + k].cross = (FORCE + k, -back * q_force * inv_m);
                 }
                 6
             }
@@ -632,7 +677,7 @@ impl Ekf {
         for i in 0..n {
             let ph = rows[i].times(&self.p);
             for j in 0..n {
-                s[(j, i)] = rows[j].dot(&ph);
+                s[(j, i)] = rows[j].dot(&ph) + rows[j].cross_with(&rows[i]) + rows[i].cross_with(&rows[j]);
             }
             s[(i, i)] += rows[i].r;
             nu[i] = rows[i].innovation();
@@ -659,17 +704,29 @@ impl Ekf {
         symmetrise(&mut self.p);
     }
 
-    /// `P⁺ = (I − k hᵀ) P (I − k hᵀ)ᵀ + r k kᵀ`, as two rank-one products on P in place:
-    /// `A = P − k (P h)ᵀ` (P symmetric), then `A − (A h − r k) kᵀ`.
+    /// The Joseph form with a measurement error correlated with the state (`m`, the
+    /// row's cross-covariance; zero for all but the averaged IMU):
+    /// `P⁺ = (I − k hᵀ) P (I − k hᵀ)ᵀ + r k kᵀ − g kᵀ − k gᵀ`, `g = (I − k hᵀ) m`,
+    /// `k = (P h + m) / (hᵀ P h + r + 2 hᵀ m)`, as rank-one products on P in place:
+    /// `A = P − k (P h)ᵀ` (P symmetric), then `A − (A h − r k + g) kᵀ − k gᵀ`.
     #[inline(always)]
     fn joseph(&mut self, row: &Row) {
         let ph = row.times(&self.p);
-        let s = row.dot(&ph) + row.r;
-        let k = ph / s;
+        let (ci, cm) = row.cross;
+        let hm = cm * row.at(ci);
+        let mut phm = ph;
+        phm[ci] += cm;
+        let s = row.dot(&ph) + row.r + 2.0 * hm;
+        let k = phm / s;
         self.x.axpy(row.innovation(), &k, 1.0);
         rank_one_down(&mut self.p, &k, &ph);
-        let w = row.times(&self.p) - k * row.r;
+        let mut g = -k * hm;
+        g[ci] += cm;
+        let w = row.times(&self.p) - k * row.r + g;
         rank_one_down(&mut self.p, &w, &k);
+        if cm != 0.0 {
+            rank_one_down(&mut self.p, &k, &g);
+        }
     }
 
     /// The time a reading counts at: when taken, or (on arrival) when it arrives.

@@ -229,6 +229,7 @@ pub(crate) fn settings(
         rate_hz: e.rate,
     };
     ekf.validate().map_err(|e| src.config("", &e))?;
+    hexa_estimation::ekf::filter_rate(&spec, &ekf).map_err(|e| src.config("", &e))?;
     Ok(Some(EstimationSettings {
         spec,
         seed,

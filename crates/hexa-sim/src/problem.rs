@@ -813,6 +813,7 @@ impl Problem {
         if let Some(e) = &e {
             e.spec.validate(self.scenario.dt())?;
             e.ekf.validate()?;
+            hexa_estimation::ekf::filter_rate(&e.spec, &e.ekf)?;
         }
         self.estimation = e;
         Ok(self)

@@ -78,6 +78,13 @@ impl SimulatedSensors {
         }
     }
 
+    /// The same with the barometer's bias starting at `bias` (m) rather than zero.
+    #[must_use]
+    pub fn with_baro_bias(mut self, bias: f64) -> Self {
+        self.baro_bias = bias;
+        self
+    }
+
     /// The true IMU biases now: gyro (rad/s), accelerometer (m/s²), and the barometer's
     /// (m).
     #[must_use]

@@ -72,6 +72,18 @@ fn bad_cases() -> Vec<(
         ("empty file", String::new(), "", None, "missing field `sim`"),
         ("open-loop without inputs", format!("{GOOD}\n[controller]\nkind = \"open-loop\"\n"), "controller.open_loop", Some(11), "needs [controller.open_loop]"),
         ("start underground", format!("{GOOD}\n[initial]\nposition = [0.0, 0.0, -1.0]\n"), "initial.position", Some(12), "below the ground"),
+        ("unknown sensor preset", format!("{GOOD}\n[sensors]\npreset = \"vicon\"\n"), "sensors.preset", Some(12), "unknown preset"),
+        ("misspelt sensor key", format!("{GOOD}\n[sensors]\npreset = \"mocap\"\n[sensors.position]\nsigmas = 0.1\n"), "sensors.position.sigmas", Some(14), "unknown field `sigmas`"),
+        ("sensor rate not dividing the IMU's", format!("{GOOD}\n[sensors]\npreset = \"mocap\"\n[sensors.position]\nrate = 300.0\n"), "sensors.position.rate", Some(14), "must divide the IMU rate"),
+        ("latency not whole IMU periods", format!("{GOOD}\n[sensors]\npreset = \"gnss_imu\"\n[sensors.baro]\nlatency = 0.003\n"), "sensors.baro.latency", Some(14), "whole number of IMU periods"),
+        ("sensor table without a preset, incomplete", format!("{GOOD}\n[sensors.imu]\n[sensors.position]\nrate = 10.0\n"), "sensors.position.sigma", Some(12), "missing"),
+        ("no IMU", format!("{GOOD}\n[sensors.position]\nrate = 10.0\nsigma = 0.01\n"), "sensors.imu", None, "IMU"),
+        ("negative noise", format!("{GOOD}\n[sensors]\npreset = \"mocap\"\n[sensors.attitude]\nsigma = [0.001, -0.001, 0.001]\n"), "sensors.attitude.sigma", Some(14), "positive"),
+        ("unknown estimator", format!("{GOOD}\n[sensors]\npreset = \"mocap\"\n[estimator]\nkind = \"ukf\"\n"), "estimator.kind", Some(14), "unknown estimator"),
+        ("estimator without sensors", format!("{GOOD}\n[estimator]\nkind = \"ekf\"\n"), "estimator", Some(11), "needs [sensors]"),
+        ("estimator rate not dividing", format!("{GOOD}\n[sensors]\npreset = \"mocap\"\n[estimator]\nrate = 300.0\n"), "estimator.rate", Some(14), "divide the IMU rate"),
+        ("outage of a sensor that is not one", format!("{GOOD}\n[sensors]\npreset = \"mocap\"\n[[events]]\nat = 1.0\nsensor_outage = \"gps\"\n"), "events.0.sensor_outage", Some(15), "not a sensor"),
+        ("outage without sensors", format!("{GOOD}\n[[events]]\nat = 1.0\nsensor_outage = \"position\"\n"), "events.0", Some(11), "needs [sensors]"),
     ]
 }
 
