@@ -196,26 +196,28 @@ fn controller_vehicle_overrides_only_the_keys_it_names() {
 #[test]
 fn sensors_estimator_and_recorder_are_the_ones_given() {
     use hexa_model::layout::Z;
-    use hexa_sim::{Estimator, Measurement, Recorder, Sensors, Simulation, StepRecord};
+    use hexa_estimation::{Estimate, Observation};
+    use hexa_sim::{Estimator, Reading, Recorder, Sensors, Simulation, StepRecord};
     struct HighAltimeter;
     impl Sensors for HighAltimeter {
-        fn measure(&mut self, t: f64, plant: &hexa_sim::plant::Plant) -> Measurement {
+        fn sample(&mut self, t: f64, plant: &hexa_sim::plant::Plant, out: &mut dyn FnMut(Reading)) {
             let mut x = plant.x;
             x[Z] += 0.1;
-            Measurement::new(t, Some(x))
+            out(Reading { taken: t, arrives: t, what: Observation::State(x) });
         }
     }
-    struct KnowsTheOffset;
+    #[derive(Default)]
+    struct KnowsTheOffset(Option<hexa_model::State>);
     impl Estimator for KnowsTheOffset {
-        fn estimate(
-            &mut self,
-            m: &Measurement,
-            _: &hexa_model::Thrusts,
-        ) -> Option<hexa_model::State> {
-            m.state.map(|mut x| {
+        fn reading(&mut self, r: &Reading) {
+            if let Observation::State(mut x) = r.what {
                 x[Z] -= 0.1;
-                x
-            })
+                self.0 = Some(x);
+            }
+        }
+        fn command(&mut self, _: f64, _: &hexa_model::Thrusts) {}
+        fn estimate(&mut self, _: f64) -> Option<Estimate> {
+            self.0.map(|state| Estimate { state, disturbance: None, fused: None })
         }
     }
     #[derive(Default)]
@@ -248,7 +250,7 @@ fn sensors_estimator_and_recorder_are_the_ones_given() {
         "{biased} vs {}",
         z_ref - 0.1
     );
-    let corrected = final_z(Box::new(HighAltimeter), Some(KnowsTheOffset));
+    let corrected = final_z(Box::new(HighAltimeter), Some(KnowsTheOffset::default()));
     assert!((corrected - z_ref).abs() < 1e-3, "{corrected} vs {z_ref}");
     let mut ctl = p.build_controller().unwrap();
     let mut count = Count::default();
