@@ -818,6 +818,7 @@ impl Ekf {
         let sd = |i: usize| self.p[(i, i)].max(0.0).sqrt();
         Fused {
             t: self.t,
+            period: self.h,
             state: Self::vehicle(&self.x),
             cov: self.p.fixed_view::<NX, NX>(0, 0).into_owned(),
             disturbance: std::array::from_fn(|k| self.x[FORCE + k]),

@@ -38,6 +38,8 @@ pub struct Estimate {
 pub struct Fused {
     /// Its time, s.
     pub t: f64,
+    /// The filter's period (prediction step), s.
+    pub period: f64,
     /// The twelve vehicle states.
     pub state: State,
     /// Their covariance.

@@ -228,6 +228,9 @@ fn print_summary(s: &Summary, files: &[PathBuf]) {
         "  saturated on {:.1} % of steps",
         100.0 * s.saturated_fraction
     );
+    if let Some(e) = &s.estimation {
+        print_estimation(e);
+    }
     match &s.diverged_reason {
         Some(why) => println!("  DIVERGED: {why}"),
         None => println!("  diverged: no"),
@@ -244,6 +247,36 @@ fn print_summary(s: &Summary, files: &[PathBuf]) {
             .collect();
         println!("  wrote {dir}/: {}", names.join(", "));
     }
+}
+
+fn print_estimation(e: &hexa_sim::EstimationSummary) {
+    println!(
+        "  estimation (EKF, fused {:.0} ms behind): error rms position {:.4} m, velocity {:.4} m/s, attitude {:.4} rad, force {:.3} N, moment {:.4} N m",
+        e.horizon_s * 1e3,
+        e.rms_position_error_m,
+        e.rms_velocity_error_m_s,
+        e.rms_attitude_error_rad,
+        e.rms_force_error_n,
+        e.rms_moment_error_nm
+    );
+    let sensors: Vec<String> = e
+        .sensors
+        .iter()
+        .map(|x| {
+            let nis = x.mean_nis.map_or("-".into(), |n| format!("{n:.2}"));
+            format!("{} {nis}/{} ({} refused, {} late)", x.sensor, x.nis_dof, x.rejected, x.late)
+        })
+        .collect();
+    println!(
+        "  consistency: mean NEES {:.1} of {}; mean NIS {}",
+        e.mean_nees,
+        e.nees_dof,
+        sensors.join(", ")
+    );
+    println!(
+        "  estimator: p50 {:.1} µs per control step ({:.1} per filter period), step with it p50 {:.0} µs",
+        e.estimate_us.p50, e.estimate_us_per_period_p50, e.step_with_estimate_us.p50
+    );
 }
 
 pub fn track(a: &TrackArgs) -> Result<()> {
@@ -482,6 +515,9 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
         "qp_iterations": s.qp_iterations,
         "qp_failures": s.qp_failures, "qp_inexact": s.qp_inexact, "qp_worst_kkt_residual": s.qp_worst_kkt_residual,
         "verify": a.verify, "rms_position_error_m": s.rms_position_error_m, "diverged": s.diverged,
+        "estimate_us": s.estimation.as_ref().map(|e| e.estimate_us),
+        "estimate_us_per_period_p50": s.estimation.as_ref().map(|e| e.estimate_us_per_period_p50),
+        "step_with_estimate_us": s.estimation.as_ref().map(|e| e.step_with_estimate_us),
     });
     if a.json {
         println!("{v}");
@@ -517,6 +553,18 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
             println!(
                 "  prepared guess missed on {} of {} steps (feedback p50 there {:.1} µs)",
                 s.prepared_misses, s.steps, s.feedback_us_missed.p50
+            );
+        }
+        if let Some(e) = &s.estimation {
+            for (name, pc) in [("estimator", &e.estimate_us), ("with it", &e.step_with_estimate_us)] {
+                println!(
+                    "  {name:>10}: p50 {:>8.1} µs  p90 {:>8.1}  p99 {:>8.1}  max {:>8.1}",
+                    pc.p50, pc.p90, pc.p99, pc.max
+                );
+            }
+            println!(
+                "  estimator per filter period (prediction, fusion): p50 {:.1} µs",
+                e.estimate_us_per_period_p50
             );
         }
         println!("  qp failures {}, diverged {}", s.qp_failures, s.diverged);

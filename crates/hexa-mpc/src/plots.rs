@@ -126,6 +126,123 @@ fn chart(
     Ok(())
 }
 
+/// One panel of a band chart: a solid line, an optional dashed one, and a ±3σ band
+/// (dashed grey) about `centre`.
+struct Panel<'a> {
+    name: &'a str,
+    line: Vec<(f64, f64)>,
+    other: Option<Vec<(f64, f64)>>,
+    centre: Vec<(f64, f64)>,
+    sigma: Vec<(f64, f64)>,
+}
+
+/// Panels stacked in a grid of `cols` columns, each with its own axes.
+fn band_chart(path: &Path, title: &str, ylabel: &str, panels: &[Panel], cols: usize) -> Result<()> {
+    let rows_n = panels.len().div_ceil(cols);
+    let root = SVGBackend::new(path, (900, 220 * rows_n as u32 + 40)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let root = root.titled(title, ("sans-serif", 22))?;
+    let areas = root.split_evenly((rows_n, cols));
+    for (area, p) in areas.iter().zip(panels) {
+        let band = |sign: f64| -> Vec<(f64, f64)> {
+            p.centre.iter().zip(&p.sigma).map(|(c, s)| (c.0, c.1 + sign * 3.0 * s.1)).collect()
+        };
+        let (up, down) = (band(1.0), band(-1.0));
+        let mut all = vec![
+            Series { name: "", points: p.line.clone(), dashed: false },
+            Series { name: "", points: up.clone(), dashed: false },
+            Series { name: "", points: down.clone(), dashed: false },
+        ];
+        if let Some(o) = &p.other {
+            all.push(Series { name: "", points: o.clone(), dashed: false });
+        }
+        let (x0, x1, y0, y1) = bounds(&all, &[]);
+        let mut ch = ChartBuilder::on(area)
+            .caption(p.name, ("sans-serif", 16))
+            .margin(8)
+            .x_label_area_size(28)
+            .y_label_area_size(64)
+            .build_cartesian_2d(x0..x1, y0..y1)?;
+        ch.configure_mesh().x_desc("t (s)").y_desc(ylabel).light_line_style(WHITE.mix(0.0)).draw()?;
+        let grey = ShapeStyle::from(&BLACK.mix(0.45)).stroke_width(1);
+        let finite = |v: &Vec<(f64, f64)>| v.iter().copied().filter(|q| q.0.is_finite() && q.1.is_finite()).collect::<Vec<_>>();
+        ch.draw_series(DashedLineSeries::new(finite(&up), 4, 3, grey))?;
+        ch.draw_series(DashedLineSeries::new(finite(&down), 4, 3, grey))?;
+        ch.draw_series(LineSeries::new(finite(&p.line), ShapeStyle::from(&COLORS[0]).stroke_width(2)))?;
+        if let Some(o) = &p.other {
+            ch.draw_series(DashedLineSeries::new(finite(o), 6, 4, ShapeStyle::from(&COLORS[1]).stroke_width(2)))?;
+        }
+    }
+    root.present().with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
+
+/// The estimator's plots: position and attitude errors of the state flown on with the
+/// fused estimate's ±3σ, and the disturbance estimate against the plant's equivalent
+/// force and moment with its ±3σ.
+fn estimation_charts(file: &mut dyn FnMut(&str) -> std::path::PathBuf, rows: &[LogRow]) -> Result<()> {
+    let est: Vec<(f64, hexa_sim::EstimateRow)> = rows.iter().filter_map(|r| r.estimate.map(|e| (r.t, e))).collect();
+    if est.is_empty() {
+        return Ok(());
+    }
+    let truth = |i: usize| -> Vec<(f64, f64)> {
+        rows.iter().filter(|r| r.estimate.is_some()).map(|r| (r.t, r.x[i])).collect()
+    };
+    let errors = |names: [&'static str; 3], first: usize, sig: usize| -> Vec<Panel<'static>> {
+        (0..3)
+            .map(|k| {
+                let tr = truth(first + k);
+                let line = est
+                    .iter()
+                    .zip(&tr)
+                    .map(|((t, e), (_, x))| {
+                        let d = e.x[first + k] - x;
+                        (*t, if first + k == hexa_model::layout::PSI { hexa_model::wrap_angle(d) } else { d })
+                    })
+                    .collect();
+                Panel {
+                    name: names[k],
+                    line,
+                    other: None,
+                    centre: est.iter().map(|(t, _)| (*t, 0.0)).collect(),
+                    sigma: est.iter().map(|(t, e)| (*t, e.sigma[sig + k])).collect(),
+                }
+            })
+            .collect()
+    };
+    band_chart(
+        &file("estimation_position.svg"),
+        "Position estimate − truth, with the filter's ±3σ",
+        "error (m)",
+        &errors(["x", "y", "z"], 0, 0),
+        1,
+    )?;
+    band_chart(
+        &file("estimation_attitude.svg"),
+        "Attitude estimate − truth, with the filter's ±3σ",
+        "error (rad)",
+        &errors(["phi", "theta", "psi"], hexa_model::layout::PHI, 3),
+        1,
+    )?;
+    let names = ["Fx (N)", "Fy (N)", "Fz (N)", "Mx (N m)", "My (N m)", "Mz (N m)"];
+    let dist: Vec<Panel> = (0..6)
+        .map(|k| Panel {
+            name: names[k],
+            line: est.iter().map(|(t, e)| (*t, e.disturbance[k])).collect(),
+            other: Some(est.iter().map(|(t, e)| (*t, e.disturbance_truth[k])).collect()),
+            centre: est.iter().map(|(t, e)| (*t, e.disturbance[k])).collect(),
+            sigma: est.iter().map(|(t, e)| (*t, e.disturbance_sigma[k])).collect(),
+        })
+        .collect();
+    band_chart(
+        &file("estimation_disturbance.svg"),
+        "Body force and moment: estimate (solid, ±3σ) and the plant's equivalent (dashed)",
+        "",
+        &dist,
+        2,
+    )
+}
+
 fn col(rows: &[LogRow], f: impl Fn(&LogRow) -> f64) -> Vec<(f64, f64)> {
     rows.iter().map(|r| (r.t, f(r))).collect()
 }
@@ -238,5 +355,6 @@ pub fn write_all(
             false,
         )?;
     }
+    estimation_charts(&mut file, rows)?;
     Ok(out)
 }

@@ -122,6 +122,11 @@ pub struct EstimateRow {
     pub disturbance: [f64; 6],
     /// Standard deviations of position (m) and attitude (rad) of the fused estimate.
     pub sigma: [f64; 6],
+    /// Standard deviations of the force and moment estimates.
+    pub disturbance_sigma: [f64; 6],
+    /// The plant's equivalent body force and moment at the fused estimate's time (NaN
+    /// where the loop no longer had it).
+    pub disturbance_truth: [f64; 6],
 }
 
 /// The log's column names, in order: INTERFACE.md's, then `step_us`.
@@ -136,14 +141,17 @@ pub fn log_header() -> Vec<&'static str> {
 }
 
 /// The columns an estimator adds after [`log_header`]'s: the estimated states
-/// (`x_est` … `r_est`), disturbance (`Fx_est` … `Mz_est`) and the σ of position and
-/// attitude (`sigma_x` … `sigma_psi`).
+/// (`x_est` … `r_est`), disturbance (`Fx_est` … `Mz_est`), the σ of position and
+/// attitude (`sigma_x` … `sigma_psi`) and of the disturbance (`sigma_Fx` … `sigma_Mz`),
+/// and the plant's equivalent disturbance at the fused time (`Fx_true` … `Mz_true`).
 #[must_use]
 pub fn estimate_header() -> Vec<&'static str> {
     vec![
         "x_est", "y_est", "z_est", "u_est", "v_est", "w_est", "phi_est", "theta_est", "psi_est",
         "p_est", "q_est", "r_est", "Fx_est", "Fy_est", "Fz_est", "Mx_est", "My_est", "Mz_est",
         "sigma_x", "sigma_y", "sigma_z", "sigma_phi", "sigma_theta", "sigma_psi",
+        "sigma_Fx", "sigma_Fy", "sigma_Fz", "sigma_Mx", "sigma_My", "sigma_Mz",
+        "Fx_true", "Fy_true", "Fz_true", "Mx_true", "My_true", "Mz_true",
     ]
 }
 
@@ -152,7 +160,7 @@ impl LogRow {
     /// an estimate.
     #[must_use]
     pub fn values(&self) -> Vec<f64> {
-        let mut v = Vec::with_capacity(51);
+        let mut v = Vec::with_capacity(63);
         v.push(self.t);
         v.extend(self.x.iter());
         v.extend(self.reference);
@@ -163,6 +171,8 @@ impl LogRow {
             v.extend(e.x.iter());
             v.extend(e.disturbance);
             v.extend(e.sigma);
+            v.extend(e.disturbance_sigma);
+            v.extend(e.disturbance_truth);
         }
         v
     }
@@ -343,6 +353,12 @@ pub struct EstimationSummary {
     pub sensors: Vec<SensorSummary>,
     /// Wall time of the estimator's work per control step, µs.
     pub estimate_us: Percentiles,
+    /// The estimator's work per filter period (prediction and the fusion of its
+    /// readings, one averaged IMU reading among them), µs: `estimate_us` over the periods
+    /// of a control step.
+    pub estimate_us_per_period_p50: f64,
+    /// The whole step with the estimator: prepare, estimate, feedback, µs.
+    pub step_with_estimate_us: Percentiles,
 }
 
 /// One sensor's line of [`EstimationSummary`].
@@ -378,6 +394,9 @@ impl SensorSummary {
 /// Running sums of the estimation errors.
 #[derive(Debug, Clone, Default)]
 struct EstimationSums {
+    /// Filter periods per control step (from the fused times' spacing).
+    periods_per_step: f64,
+    last_fused_t: Option<f64>,
     steps: usize,
     horizon_s: f64,
     position: f64,
@@ -389,10 +408,12 @@ struct EstimationSums {
     nees: f64,
     nees_count: usize,
     times: Vec<f64>,
+    loop_times: Vec<f64>,
 }
 
 impl EstimationSums {
-    fn add(&mut self, t: f64, truth: &State, e: &EstimationRecord<'_>) {
+    fn add(&mut self, t: f64, step_us: f64, truth: &State, e: &EstimationRecord<'_>) {
+        self.loop_times.push(step_us + e.estimate_us);
         let mut err = e.estimate.state - truth;
         err[PSI] = wrap_angle(err[PSI]);
         let n2 = |i: usize| err.fixed_rows::<3>(i).norm_squared();
@@ -403,6 +424,10 @@ impl EstimationSums {
         self.times.push(e.estimate_us);
         if let Some((fused, x_true, d_true)) = e.fused_truth {
             self.horizon_s = self.horizon_s.max(t - fused.t);
+            if let Some(last) = self.last_fused_t {
+                self.periods_per_step = self.periods_per_step.max((fused.t - last) / fused.period);
+            }
+            self.last_fused_t = Some(fused.t);
             self.fused += 1;
             let d = fused.disturbance;
             self.force += (0..3).map(|k| (d[k] - d_true[k]).powi(2)).sum::<f64>();
@@ -429,6 +454,8 @@ impl EstimationSums {
             nees_dof: hexa_model::NX,
             sensors: sensors.iter().map(SensorSummary::of).collect(),
             estimate_us: Percentiles::of(&self.times),
+            estimate_us_per_period_p50: Percentiles::of(&self.times).p50 / self.periods_per_step.max(1.0),
+            step_with_estimate_us: Percentiles::of(&self.loop_times),
         }
     }
 }
@@ -607,21 +634,25 @@ impl Recorder for FlightRecorder {
             self.estimation
                 .get_or_insert_with(|| EstimationSums {
                     times: Vec::with_capacity(self.rows.capacity()),
+                    loop_times: Vec::with_capacity(self.rows.capacity()),
                     ..EstimationSums::default()
                 })
-                .add(s.t, s.truth, &e);
+                .add(s.t, s.step_us, s.truth, &e);
             let est = e.estimate;
-            let (disturbance, sigma) = match &est.fused {
+            let (disturbance, sigma, disturbance_sigma) = match &est.fused {
                 Some(f) => {
                     let sd = |i: usize| f.cov[(i, i)].max(0.0).sqrt();
-                    (f.disturbance, [sd(0), sd(1), sd(2), sd(PHI), sd(PHI + 1), sd(PSI)])
+                    let sigma = [sd(0), sd(1), sd(2), sd(PHI), sd(PHI + 1), sd(PSI)];
+                    (f.disturbance, sigma, f.disturbance_sigma)
                 }
-                None => ([0.0; 6], [0.0; 6]),
+                None => ([0.0; 6], [0.0; 6], [0.0; 6]),
             };
             EstimateRow {
                 x: est.state,
                 disturbance,
                 sigma,
+                disturbance_sigma,
+                disturbance_truth: e.fused_truth.map_or([f64::NAN; 6], |f| f.2),
             }
         });
         let r = &s.output.reference.x;
