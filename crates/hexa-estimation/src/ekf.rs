@@ -101,10 +101,13 @@ pub struct EkfSettings {
 }
 
 impl Default for EkfSettings {
+    /// Sized for the gusts and model errors of the files in `problems/` (README,
+    /// "Sensors and estimation": on them the filter is conservative, NEES 7–9 of 12, and
+    /// the tracking is insensitive to halving or doubling these).
     fn default() -> Self {
         Self {
-            velocity_noise: 0.05,
-            rate_noise: 0.05,
+            velocity_noise: 0.02,
+            rate_noise: 0.02,
             force_walk: 0.5,
             moment_walk: 0.02,
             initial_sigma: [0.02, 0.05, 0.02, 0.02],
