@@ -161,6 +161,11 @@ pub struct SensorStats {
     pub rejected: usize,
     /// Readings that came later than the delayed horizon allows (dropped).
     pub late: usize,
+    /// Readings fused although the gate would refuse them, after [`GATE_PATIENCE`]
+    /// refusals in a row (counted in `fused` too).
+    pub forced: usize,
+    /// Refusals since the last reading fused.
+    pub refused_in_a_row: usize,
     /// Sum of the NIS of the fused readings (each of `kind.dim()` degrees of freedom).
     pub nis_sum: f64,
 }
@@ -333,6 +338,9 @@ fn whole(n: f64) -> bool {
     (n - n.round()).abs() < 1e-9 && n.round() >= 1.0
 }
 
+/// Readings of one sensor the gate refuses in a row before it takes them anyway.
+pub const GATE_PATIENCE: usize = 10;
+
 /// Most readings waiting for the delayed horizon (a second of 500 Hz IMU and slower
 /// fixes); beyond it the oldest are dropped and counted late.
 const PENDING: usize = 1024;
@@ -444,6 +452,8 @@ impl Ekf {
                 fused: 0,
                 rejected: 0,
                 late: 0,
+                forced: 0,
+                refused_in_a_row: 0,
                 nis_sum: 0.0,
             }),
             failed: None,
@@ -690,18 +700,34 @@ impl Ekf {
             return;
         };
         let nis = nu.dot(&chol.solve(&nu));
-        if !(nis <= chi2_quantile(n, self.settings.gate_sigma)) {
-            self.stats[kind].rejected += 1;
+        let gate = chi2_quantile(n, self.settings.gate_sigma);
+        let st = &mut self.stats[kind];
+        // Noise inflation of a forced reading (1: none).
+        let mut inflate = 1.0;
+        if nis <= gate {
+            st.refused_in_a_row = 0;
+        } else if !nis.is_finite() || st.refused_in_a_row < GATE_PATIENCE {
+            st.rejected += 1;
+            st.refused_in_a_row += 1;
             return;
+        } else {
+            // A sensor refused this long is not an outlier: the filter is what is wrong
+            // (a model error its prior did not allow for). Its readings are fused until
+            // one passes the gate again, with their noise inflated by NIS / gate so that
+            // no single one moves the estimate further than a reading at the gate would;
+            // counted.
+            st.forced += 1;
+            inflate = nis / gate;
         }
-        self.stats[kind].fused += 1;
-        self.stats[kind].nis_sum += nis;
+        st.fused += 1;
+        st.nis_sum += nis;
         // One component at a time (the axes' noises are independent), each predicted at
         // the estimate the previous ones left, to first order about the reading's point.
         let before = self.x;
         for row in &rows[..n] {
             let mut row = *row;
             row.pred += row.dot(&(self.x - before));
+            row.r *= inflate;
             self.joseph(&row);
         }
         symmetrise(&mut self.p);

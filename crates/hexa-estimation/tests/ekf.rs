@@ -248,3 +248,36 @@ fn rates_that_do_not_fit_are_refused_by_name() {
     assert!(e.reason.contains("baro"), "{}", e.reason);
     assert!(Ekf::new(model.clone(), SensorSpec::default(), EkfSettings::default(), 0.0, &x, t).is_err());
 }
+
+/// A sensor the gate refuses ten times running is taken anyway (a model error, not an
+/// outlier): with the IMU exact, position fixes that jump 0.3 m and stay there are
+/// refused ten times, then fused with their noise inflated; the estimate follows them
+/// without a kick to the attitude (without the patience it would never take one again).
+#[test]
+fn a_sensor_refused_ten_times_running_is_taken_anyway() {
+    use hexa_estimation::{ekf::GATE_PATIENCE, SensorKind};
+    let model = Model::default();
+    let mut spec = SensorSpec::gnss_imu(500.0);
+    spec.velocity = None;
+    let (xh, th) = model.hover(Vector3::new(1.0, 2.0, 3.0), 0.0);
+    let mut ekf = Ekf::new(model.clone(), spec, EkfSettings::default(), 0.0, &xh, th).unwrap();
+    let sf = model.specific_force(&xh, &th, &Disturbance::none()).unwrap();
+    let t = feed(&mut ekf, &spec, &xh, sf, 0.0, 2.0);
+    assert_eq!(stats(&ekf, SensorKind::Position).rejected, 0);
+    let mut moved = xh;
+    moved[X + 1] += 0.3;
+    // The position sensor now says y + 0.3 m; the IMU still says "at rest".
+    let mut fed = SensorSpec { heading: None, baro: None, ..spec };
+    fed.imu = spec.imu;
+    let t = feed(&mut ekf, &fed, &moved, sf, t, 3.0);
+    let s = stats(&ekf, SensorKind::Position);
+    assert!(s.rejected >= GATE_PATIENCE, "refused until the patience ran out: {s:?}");
+    assert!(s.forced >= 1, "then taken: {s:?}");
+    // Not locked out: fixes get in again (11 of the 30), and the estimate has moved most of
+    // the way (measured: 0.27 of 0.3 m after 3 s; the IMU, saying "at rest", holds it).
+    assert!(s.fused >= 19 + 10, "{s:?}");
+    assert!(ekf.state()[X + 1] - xh[X + 1] > 0.25, "the estimate follows: y = {}", ekf.state()[X + 1]);
+    assert!(ekf.state()[PHI].abs() < 0.05, "no kick to the roll: {}", ekf.state()[PHI]);
+    let _ = t;
+    eprintln!("{s:?}; y error {:.4} m", ekf.state()[X + 1] - moved[X + 1]);
+}

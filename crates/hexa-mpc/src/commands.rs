@@ -264,7 +264,8 @@ fn print_estimation(e: &hexa_sim::EstimationSummary) {
         .iter()
         .map(|x| {
             let nis = x.mean_nis.map_or("-".into(), |n| format!("{n:.2}"));
-            format!("{} {nis}/{} ({} refused, {} late)", x.sensor, x.nis_dof, x.rejected, x.late)
+            let forced = if x.forced > 0 { format!(", {} forced", x.forced) } else { String::new() };
+            format!("{} {nis}/{} ({} refused, {} late{forced})", x.sensor, x.nis_dof, x.rejected, x.late)
         })
         .collect();
     println!(

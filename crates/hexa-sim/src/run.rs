@@ -372,6 +372,8 @@ pub struct SensorSummary {
     pub rejected: usize,
     /// Readings too late for the delayed horizon.
     pub late: usize,
+    /// Readings fused although the gate refused them, after ten refusals in a row.
+    pub forced: usize,
     /// Mean NIS of the fused readings.
     pub mean_nis: Option<f64>,
     /// Degrees of freedom of each reading's NIS.
@@ -385,6 +387,7 @@ impl SensorSummary {
             fused: s.fused,
             rejected: s.rejected,
             late: s.late,
+            forced: s.forced,
             mean_nis: s.mean_nis(),
             nis_dof: s.kind.dim(),
         }
