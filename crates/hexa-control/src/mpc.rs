@@ -85,7 +85,8 @@ impl Check {
 /// component, SI units: m, m/s, rad, rad/s) before feedback linearises stage 0 again at
 /// the measurement. Predictions are within 1e-4 on every file in `problems/` (turbulence
 /// is what the model does not foresee), except on the first step (no prediction: the
-/// reference) and at events.
+/// reference) and at events; an estimate moves by a few 1e-2 between steps (its
+/// corrections), which 1e-2 took for a wrong prediction on most steps.
 const RELINEARISE: f64 = 5e-2;
 
 /// How far (largest entry change relative to the largest entry, of Ad or Bd) the last
