@@ -14,6 +14,24 @@ TABLE1 = dict(m=4.0, g=9.806, l=0.36, rho=1.293, R=0.15, A=0.071, jx=3.8e-3, jy=
 
 def build(params=None):
     """Returns a CasADi Function (x[12], T[6], wind[3], force[3], moment[3]) -> (f, A, B)."""
+    x, T, wind, Fd, Md, f, _, p = _expressions(params)
+    A = ca.jacobian(f, x)
+    B = ca.jacobian(f, T)
+    return ca.Function("model", [x, T, wind, Fd, Md], [f, A, B]), p
+
+
+def build_estimation(params=None):
+    """Returns a CasADi Function (x, T, wind, force, moment) -> (E, a, dA/dV): the
+    disturbance columns E = df/d(F_d, M_d) (12 x 6), the accelerometer's specific force
+    in B (the non-gravitational force over the mass: thrust, drag, body force) and its
+    Jacobian in the body velocity (3 x 3)."""
+    x, T, wind, Fd, Md, f, a, p = _expressions(params)
+    E = ca.jacobian(f, ca.vertcat(Fd, Md))
+    dA = ca.jacobian(a, x[3:6])
+    return ca.Function("estimation", [x, T, wind, Fd, Md], [E, a, dA]), p
+
+
+def _expressions(params):
     p = dict(TABLE1)
     p.update(params or {})
     x = ca.SX.sym("x", 12)
@@ -64,6 +82,10 @@ def build(params=None):
     xi_dot = Rm @ V
     sigma_dot = S @ ca.vertcat(pp, q, r)
     f = ca.vertcat(xi_dot, udot, vdot, wdot, sigma_dot, pdot, qdot, rdot)
-    A = ca.jacobian(f, x)
-    B = ca.jacobian(f, T)
-    return ca.Function("model", [x, T, wind, Fd, Md], [f, A, B]), p
+    # The accelerometer: the same forces without gravity and the Coriolis term.
+    a = ca.vertcat(
+        -(kt / m) * ua + Fd[0] / m - quad[0],
+        -(kt / m) * va + Fd[1] / m - quad[1],
+        sumT / m - (kt / m) * wa + Fd[2] / m - quad[2],
+    )
+    return x, T, wind, Fd, Md, f, a, p

@@ -381,7 +381,15 @@ pub fn linearize(a: &LinearizeArgs) -> Result<()> {
         .jacobians(&x, &t, &d)
         .map_err(|e| anyhow::anyhow!("--state/--thrust: {e}"))?;
     if a.json {
-        let v = json!({ "f": j.f.as_slice(), "A": rows(&j.A), "B": rows(&j.B) });
+        let sf = model
+            .specific_force(&x, &t, &d)
+            .map_err(|e| anyhow::anyhow!("--state/--thrust: {e}"))?;
+        let v = json!({
+            "f": j.f.as_slice(), "A": rows(&j.A), "B": rows(&j.B),
+            "E": rows(&model.disturbance_matrix()),
+            "specific_force": sf.as_slice(),
+            "specific_force_dv": rows(&model.specific_force_velocity_jacobian(&x)),
+        });
         println!("{v}");
     } else {
         let names: Vec<String> = STATE_NAMES.iter().map(|n| format!("d{n}/dt")).collect();
