@@ -236,6 +236,10 @@ pub struct RunRecord {
     pub diverged: bool,
     /// Steps whose QP gave no usable answer.
     pub qp_failures: usize,
+    /// RMS position error of the estimate flown on, m (NaN without an estimator).
+    pub estimation_rms_position_m: f64,
+    /// Mean NEES of the fused vehicle states (of 12; NaN without an estimator).
+    pub mean_nees: f64,
     /// Median QP solve time, µs.
     pub solve_us_p50: f64,
     /// 99th percentile QP solve time, µs.
@@ -243,7 +247,7 @@ pub struct RunRecord {
 }
 
 /// The `runs.csv` columns, in order.
-pub const RUN_COLUMNS: [&str; 16] = [
+pub const RUN_COLUMNS: [&str; 18] = [
     "index",
     "seed",
     "wind_speed",
@@ -258,6 +262,8 @@ pub const RUN_COLUMNS: [&str; 16] = [
     "steps",
     "diverged",
     "qp_failures",
+    "estimation_rms_position_m",
+    "mean_nees",
     "solve_us_p50",
     "solve_us_p99",
 ];
@@ -268,7 +274,7 @@ impl RunRecord {
     #[must_use]
     pub fn csv_row(&self) -> String {
         format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             self.index,
             self.seed,
             self.wind_speed,
@@ -283,6 +289,8 @@ impl RunRecord {
             self.steps,
             self.diverged,
             self.qp_failures,
+            self.estimation_rms_position_m,
+            self.mean_nees,
             self.solve_us_p50,
             self.solve_us_p99
         )
@@ -328,8 +336,10 @@ impl RunRecord {
                 .parse()
                 .map_err(|_| format!("column diverged: {:?}", f[12]))?,
             qp_failures: int(13)?,
-            solve_us_p50: num(14)?,
-            solve_us_p99: num(15)?,
+            estimation_rms_position_m: num(14)?,
+            mean_nees: num(15)?,
+            solve_us_p50: num(16)?,
+            solve_us_p99: num(17)?,
         })
     }
 }
@@ -377,6 +387,10 @@ impl Sweep {
                 format!("run {index}: mass scale {mass_scale}, inertia scale {inertia_scale}: {e}")
             })?;
         *sc = sc.clone().with_vehicle(plant);
+        // The sensors' errors are drawn anew with the turbulence (the same seed, a
+        // different stream inside the sensors).
+        p = p.with_seed(d.seed);
+        let sc = p.scenario_mut();
         let (mut failed_rotor, mut failure_time) = (0, 0.0);
         if r.random::<f64>() < s.rotor_failure_probability {
             failure_time = draw(&mut r, Some(s.rotor_failure_time), 0.0);
@@ -423,6 +437,10 @@ impl Sweep {
                 rec.qp_failures = s.qp_failures;
                 rec.solve_us_p50 = s.solve_us.p50;
                 rec.solve_us_p99 = s.solve_us.p99;
+                if let Some(e) = &s.estimation {
+                    rec.estimation_rms_position_m = e.rms_position_error_m;
+                    rec.mean_nees = e.mean_nees;
+                }
             }
             Err(_) => rec.diverged = true,
         }
@@ -487,6 +505,8 @@ impl RunRecord {
             qp_failures: 0,
             solve_us_p50: 0.0,
             solve_us_p99: 0.0,
+            estimation_rms_position_m: f64::NAN,
+            mean_nees: f64::NAN,
         }
     }
 }
