@@ -496,7 +496,7 @@ impl Ekf {
         self.failed.as_ref()
     }
 
-    fn disturbance(x: &VecS) -> Disturbance {
+    fn disturbance_of(x: &VecS) -> Disturbance {
         Disturbance {
             wind_e: Vector3::zeros(),
             force_b: x.fixed_rows::<3>(FORCE).into_owned(),
@@ -524,7 +524,7 @@ impl Ekf {
     /// One prediction step of the fused estimate, `t → t + h`, with the thrusts `u`.
     #[inline(always)]
     fn predict(&mut self, u: &Thrusts) -> Result<(), ModelError> {
-        let d = Self::disturbance(&self.x);
+        let d = Self::disturbance_of(&self.x);
         let x0 = Self::vehicle(&self.x);
         let j = self.model.jacobians(&x0, u, &d)?;
         let (lin, gamma) = Discretiser::default().discretise_with_gamma(&j, self.h);
@@ -584,7 +584,7 @@ impl Ekf {
                 let xv = Self::vehicle(x);
                 let d = Disturbance {
                     moment_b: Vector3::zeros(),
-                    ..Self::disturbance(x)
+                    ..Self::disturbance_of(x)
                 };
                 // The model's domain was checked by the prediction just made.
                 let sf = self.model.specific_force(&xv, u, &d).unwrap_or_default();
@@ -831,7 +831,7 @@ impl Ekf {
 
     /// The fused vehicle state carried forward to `t` through the commands sent.
     fn carried_forward(&self, t: f64) -> Result<State, ModelError> {
-        let d = Self::disturbance(&self.x);
+        let d = Self::disturbance_of(&self.x);
         let mut x = Self::vehicle(&self.x);
         let mut at = self.t;
         while at + 0.5 * self.h < t {
@@ -914,7 +914,7 @@ impl Estimator for Ekf {
         match result {
             Ok(state) => Some(Estimate {
                 state,
-                disturbance: Some(Self::disturbance(&self.x)),
+                disturbance: Some(Self::disturbance_of(&self.x)),
                 fused: Some(self.fused()),
             }),
             Err(e) => {
@@ -924,8 +924,8 @@ impl Estimator for Ekf {
         }
     }
 
-    fn estimates_disturbance(&self) -> bool {
-        true
+    fn disturbance(&self) -> Option<Disturbance> {
+        Some(Self::disturbance_of(&self.x))
     }
 
     fn sensor_stats(&self) -> Vec<SensorStats> {

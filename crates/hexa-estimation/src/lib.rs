@@ -7,14 +7,18 @@
 //! - [`ekf`]: an extended Kalman filter on MODEL.md's twelve states driven by the
 //!   commanded thrusts, augmented with a body force and moment, the IMU's biases and the
 //!   barometer's, fusing late measurements at the time they were taken;
+//! - [`observer`]: a disturbance observer on the measured state, for offset-free control
+//!   with the ideal measurement;
 //! - [`Estimator`]: the seam the closed loop calls, with [`PassThrough`] for the ideal
 //!   measurement of the full state.
 
 pub mod ekf;
+pub mod observer;
 pub mod reading;
 pub mod spec;
 
 pub use ekf::{Ekf, EkfSettings, FusionTime, SensorStats, NS};
+pub use observer::DisturbanceObserver;
 pub use reading::{Observation, Reading, SensorKind};
 pub use spec::{FixSpec, ImuSpec, ScalarSpec, SensorSpec};
 
@@ -63,10 +67,11 @@ pub trait Estimator {
     fn sensor_stats(&self) -> Vec<SensorStats> {
         Vec::new()
     }
-    /// Whether its estimates carry a disturbance (then the controller assumes that, not
-    /// a wind it was told).
-    fn estimates_disturbance(&self) -> bool {
-        false
+    /// The disturbance it estimates now (before any reading: its prior), `None` for an
+    /// estimator that estimates none. The loop sets it on the controller when it starts,
+    /// so that not even the first step flies on what the controller was told instead.
+    fn disturbance(&self) -> Option<Disturbance> {
+        None
     }
 }
 
@@ -83,8 +88,8 @@ impl<E: Estimator + ?Sized> Estimator for Box<E> {
     fn sensor_stats(&self) -> Vec<SensorStats> {
         (**self).sensor_stats()
     }
-    fn estimates_disturbance(&self) -> bool {
-        (**self).estimates_disturbance()
+    fn disturbance(&self) -> Option<Disturbance> {
+        (**self).disturbance()
     }
 }
 

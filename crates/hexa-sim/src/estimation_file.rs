@@ -68,6 +68,7 @@ pub(crate) struct EstimatorFile {
     gate_sigma: Option<f64>,
     fusion: Option<String>,
     rate: Option<f64>,
+    time_constant: Option<f64>,
 }
 
 /// What flies on the sensors.
@@ -77,6 +78,9 @@ pub enum EstimatorKind {
     Ekf,
     /// The true state, the sensors simulated but unused: the idealisation, for comparison.
     Truth,
+    /// The true state and a disturbance observer on it (offset-free control with the
+    /// ideal measurement; no `[sensors]`).
+    Observer,
 }
 
 /// A problem's sensors and estimator, checked.
@@ -90,7 +94,13 @@ pub struct EstimationSettings {
     pub kind: EstimatorKind,
     /// The EKF's tuning.
     pub ekf: EkfSettings,
+    /// The observer's time constant, s.
+    pub time_constant: f64,
 }
+
+/// The observer's default time constant, s: a step of the disturbance is learnt in about
+/// a second, slower than the MPC's closed loop so that the two do not fight.
+pub const OBSERVER_TIME_CONSTANT: f64 = 0.3;
 
 fn need<T>(src: &Source, path: &[&str], v: Option<T>) -> Result<T, ProblemError> {
     v.ok_or_else(|| src.err(path, "missing: there is no preset to take it from"))
@@ -162,11 +172,41 @@ pub(crate) fn settings(
     dt: f64,
     default_seed: u64,
 ) -> Result<Option<EstimationSettings>, ProblemError> {
-    let Some(s) = sensors else {
-        if estimator.is_some() {
-            return Err(src.err(&["estimator"], "an estimator needs [sensors] to estimate from"));
+    let kind_of = |e: &EstimatorFile| -> Result<EstimatorKind, ProblemError> {
+        match e.kind.as_deref() {
+            None | Some("ekf") => Ok(EstimatorKind::Ekf),
+            Some("truth") => Ok(EstimatorKind::Truth),
+            Some("observer") => Ok(EstimatorKind::Observer),
+            Some(k) => Err(src.err(
+                &["estimator", "kind"],
+                format!("{k:?}: unknown estimator (\"ekf\", \"truth\" or \"observer\")"),
+            )),
         }
-        return Ok(None);
+    };
+    let time_constant = estimator
+        .and_then(|e| e.time_constant)
+        .unwrap_or(OBSERVER_TIME_CONSTANT);
+    if !(time_constant.is_finite() && time_constant > 0.0) {
+        return Err(src.err(
+            &["estimator", "time_constant"],
+            format!("{time_constant}: must be positive and finite"),
+        ));
+    }
+    let Some(s) = sensors else {
+        return match estimator {
+            None => Ok(None),
+            Some(e) if kind_of(e)? == EstimatorKind::Observer => Ok(Some(EstimationSettings {
+                spec: SensorSpec::default(),
+                seed: default_seed,
+                kind: EstimatorKind::Observer,
+                ekf: EkfSettings::default(),
+                time_constant,
+            })),
+            Some(_) => Err(src.err(
+                &["estimator"],
+                "an estimator needs [sensors] to estimate from (or kind = \"observer\", on the true state)",
+            )),
+        };
     };
     let plant_rate = 1.0 / dt;
     let base = match s.preset.as_deref() {
@@ -196,16 +236,13 @@ pub(crate) fn settings(
     };
     let none = EstimatorFile::default();
     let e = estimator.unwrap_or(&none);
-    let kind = match e.kind.as_deref() {
-        None | Some("ekf") => EstimatorKind::Ekf,
-        Some("truth") => EstimatorKind::Truth,
-        Some(k) => {
-            return Err(src.err(
-                &["estimator", "kind"],
-                format!("{k:?}: unknown estimator (\"ekf\" or \"truth\")"),
-            ))
-        }
-    };
+    let kind = kind_of(e)?;
+    if kind == EstimatorKind::Observer {
+        return Err(src.err(
+            &["estimator", "kind"],
+            "\"observer\" flies on the true state: it takes no [sensors] (the EKF estimates the disturbance from them)",
+        ));
+    }
     let d = EkfSettings::default();
     let fusion = match e.fusion.as_deref() {
         None | Some("when_taken") => FusionTime::WhenTaken,
@@ -235,6 +272,7 @@ pub(crate) fn settings(
         seed,
         kind,
         ekf,
+        time_constant,
     }))
 }
 

@@ -18,7 +18,7 @@ use serde::Deserialize;
 use crate::estimation_file::{EstimationSettings, EstimatorFile, EstimatorKind, SensorsFile};
 use crate::run::{RunOutput, Simulation};
 use crate::sensors::SimulatedSensors;
-use hexa_estimation::{Ekf, SensorKind};
+use hexa_estimation::{DisturbanceObserver, Ekf, SensorKind};
 use crate::scenario::{DisturbanceSettings, Event, EventKind, Scenario};
 pub use crate::source::ProblemError;
 use crate::source::{read_text, Source};
@@ -486,7 +486,7 @@ fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
         s.dt,
         d.seed as u64,
     )?;
-    if estimation.is_none() {
+    if estimation.as_ref().is_none_or(|e| e.kind == EstimatorKind::Observer) {
         if let Some(i) = raw
             .events
             .iter()
@@ -810,7 +810,7 @@ impl Problem {
     /// # Errors
     /// [`ConfigError`] when the sensors do not check against the plant step.
     pub fn with_estimation(mut self, e: Option<EstimationSettings>) -> Result<Self, ConfigError> {
-        if let Some(e) = &e {
+        if let Some(e) = e.as_ref().filter(|e| e.kind != EstimatorKind::Observer) {
             e.spec.validate(self.scenario.dt())?;
             e.ekf.validate()?;
             hexa_estimation::ekf::filter_rate(&e.spec, &e.ekf)?;
@@ -955,9 +955,19 @@ impl Problem {
         let Some(e) = &self.estimation else {
             return Ok(sim.run(progress));
         };
+        if e.kind == EstimatorKind::Observer {
+            let hover = self.controller_model().hover(Vector3::zeros(), 0.0).1;
+            let observer = DisturbanceObserver::new(
+                self.controller_model(),
+                self.scenario.disturbance().wind_e,
+                e.time_constant,
+                hover,
+            )?;
+            return Ok(sim.with_estimator(observer).run(progress));
+        }
         let sim = sim.with_sensors(SimulatedSensors::new(e.spec, e.seed));
         Ok(match e.kind {
-            EstimatorKind::Truth => sim.run(progress),
+            EstimatorKind::Truth | EstimatorKind::Observer => sim.run(progress),
             EstimatorKind::Ekf => {
                 let model = self.controller_model();
                 let x0 = e.initial_estimate(self.scenario.initial());

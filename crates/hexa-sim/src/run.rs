@@ -769,8 +769,8 @@ impl<'a> Simulation<'a> {
     /// estimates a disturbance, assumes that in place of the mean wind it was told.
     #[must_use]
     pub fn with_estimator(mut self, estimator: impl Estimator + 'a) -> Self {
-        if estimator.estimates_disturbance() {
-            self.controller.set_disturbance(&hexa_model::Disturbance::none());
+        if let Some(d) = estimator.disturbance() {
+            self.controller.set_disturbance(&d);
         }
         self.estimator = Box::new(estimator);
         self.estimating = true;
