@@ -239,6 +239,33 @@ pub trait Controller {
     }
 }
 
+impl<C: Controller + ?Sized> Controller for Box<C> {
+    fn prepare(&mut self, t: f64) -> Result<(), ControlError> {
+        (**self).prepare(t)
+    }
+    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
+        (**self).step(t, x)
+    }
+    fn rotor_failed(&mut self, index: usize) {
+        (**self).rotor_failed(index);
+    }
+    fn set_wind(&mut self, wind_e: Vector3<f64>) {
+        (**self).set_wind(wind_e);
+    }
+    fn set_disturbance(&mut self, d: &Disturbance) {
+        (**self).set_disturbance(d);
+    }
+    fn name(&self) -> &'static str {
+        (**self).name()
+    }
+    fn backend(&self) -> Option<&'static str> {
+        (**self).backend()
+    }
+    fn horizon(&self) -> Option<usize> {
+        (**self).horizon()
+    }
+}
+
 /// State error `x − x_ref` with the yaw error wrapped to (−π, π].
 #[must_use]
 pub fn state_error(x: &State, x_ref: &State) -> State {

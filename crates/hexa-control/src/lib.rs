@@ -4,6 +4,7 @@
 
 pub mod config;
 pub mod controller;
+pub mod delay;
 pub mod flatness;
 pub mod lqr;
 pub mod mpc;
@@ -17,6 +18,7 @@ pub use controller::{
     state_error, ControlError, ControlOutput, Controller, Fallback, FlatnessReference, PhaseTimes,
     Reference, StepStats, ThrustLimits,
 };
+pub use delay::DelayCompensated;
 pub use flatness::{Flatness, RefPoint};
 /// Re-exported: the QP types in [`Mpc`]'s signatures, so users need not depend on
 /// `hexa-qp` themselves.

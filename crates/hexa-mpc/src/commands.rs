@@ -331,6 +331,11 @@ pub fn track(a: &TrackArgs) -> Result<()> {
     let files = output::commit_all(staged)?;
     if !a.quiet {
         print_summary(&out.summary, &files);
+        let (delay, compensated) = p.delay();
+        if delay > 0.0 {
+            let how = if compensated { "compensated" } else { "not compensated" };
+            println!("  delay: commands act {:.0} ms after they are computed ({how})", delay * 1e3);
+        }
     }
     Ok(())
 }
@@ -524,6 +529,7 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
         "qp_iterations": s.qp_iterations,
         "qp_failures": s.qp_failures, "qp_inexact": s.qp_inexact, "qp_worst_kkt_residual": s.qp_worst_kkt_residual,
         "verify": a.verify, "rms_position_error_m": s.rms_position_error_m, "diverged": s.diverged,
+        "delay_s": p.delay().0, "delay_compensation": p.delay().1,
         "estimate_us": s.estimation.as_ref().map(|e| e.estimate_us),
         "estimate_us_per_period_p50": s.estimation.as_ref().map(|e| e.estimate_us_per_period_p50),
         "step_with_estimate_us": s.estimation.as_ref().map(|e| e.step_with_estimate_us),

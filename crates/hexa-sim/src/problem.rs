@@ -106,6 +106,12 @@ struct ControllerFile {
     linearisation: Linearisation,
     max_tilt: Option<f64>,
     max_slew: Option<f64>,
+    /// Seconds from computing a command to its acting (a multiple of the plant step).
+    #[serde(default)]
+    delay: f64,
+    /// Whether the controller plans for the state at the time its command acts.
+    #[serde(default = "default_true")]
+    delay_compensation: bool,
     /// Check every answer against KKT residuals from the QP data before flying it.
     #[serde(default)]
     verify: bool,
@@ -127,12 +133,18 @@ impl Default for ControllerFile {
             linearisation: Linearisation::default(),
             max_tilt: None,
             max_slew: None,
+            delay: 0.0,
+            delay_compensation: true,
             verify: false,
             weights: WeightsFile::default(),
             vehicle: None,
             open_loop: None,
         }
     }
+}
+
+fn default_true() -> bool {
+    true
 }
 
 fn default_rate() -> f64 {
@@ -230,6 +242,10 @@ struct EventFile {
 #[derive(Debug, Clone, PartialEq)]
 pub struct ControllerSettings {
     kind: ControllerKind,
+    /// Seconds from computing a command to its acting.
+    delay: f64,
+    /// Whether the controller compensates the delay.
+    delay_compensation: bool,
     /// The MPC's settings; the LQR reads its weights and period.
     mpc: MpcConfig,
     open_loop: Option<OpenLoopInputs>,
@@ -644,8 +660,18 @@ fn controller_settings(
     if let Some(o) = &c.open_loop {
         o.validate().map_err(cfg)?;
     }
+    let delay = c.delay;
+    let steps = delay / scenario.dt();
+    if !(delay.is_finite() && (0.0..=1.0).contains(&delay)) || (steps - steps.round()).abs() > 1e-6 {
+        return Err(src.err(
+            &["controller", "delay"],
+            format!("{delay} s: must be a whole number of plant steps ({} s), at most 1 s", scenario.dt()),
+        ));
+    }
     Ok(ControllerSettings {
         kind: c.kind,
+        delay,
+        delay_compensation: c.delay_compensation,
         mpc,
         open_loop: c.open_loop,
     })
@@ -938,8 +964,29 @@ impl Problem {
     /// [`ControlError`] only for a controller that cannot be built; a state leaving the
     /// domain ends the run as diverged (in the summary), it is not an error.
     pub fn run(&self, progress: &mut dyn FnMut(usize, usize)) -> Result<RunOutput, ControlError> {
-        let mut ctl = self.build_controller()?;
+        let ctl = self.build_controller()?;
+        let delay = self.controller.delay;
+        if delay > 0.0 && self.controller.delay_compensation {
+            let hover = self.controller_model().hover(Vector3::zeros(), 0.0).1;
+            let mut wrapped = hexa_control::DelayCompensated::new(
+                ctl,
+                Box::new(self.reference()),
+                self.controller_model(),
+                delay,
+                hover,
+            )?;
+            wrapped.set_wind(self.scenario.disturbance().wind_e);
+            return self.run_with(&mut wrapped, progress);
+        }
+        let mut ctl = ctl;
         self.run_with(ctl.as_mut(), progress)
+    }
+
+    /// Seconds from computing a command to its acting, and whether the controller
+    /// compensates it.
+    #[must_use]
+    pub fn delay(&self) -> (f64, bool) {
+        (self.controller.delay, self.controller.delay_compensation)
     }
 
     /// As [`Problem::run`], with a controller the caller built (tests inject faulty ones).
@@ -951,7 +998,9 @@ impl Problem {
         ctl: &mut dyn Controller,
         progress: &mut dyn FnMut(usize, usize),
     ) -> Result<RunOutput, ControlError> {
-        let sim = Simulation::new(&self.scenario, ctl)?.with_lap(self.lap());
+        let sim = Simulation::new(&self.scenario, ctl)?
+            .with_lap(self.lap())
+            .with_delay(self.controller.delay)?;
         let Some(e) = &self.estimation else {
             return Ok(sim.run(progress));
         };

@@ -698,6 +698,8 @@ pub struct Simulation<'a> {
     /// recent truth for its consistency figures).
     estimating: bool,
     lap: Option<f64>,
+    /// Seconds from computing a command to its acting.
+    delay: f64,
 }
 
 /// The plant at one past instant, for judging a delayed estimate.
@@ -755,6 +757,7 @@ impl<'a> Simulation<'a> {
             estimator: Box::new(PassThrough::default()),
             estimating: false,
             lap: None,
+            delay: 0.0,
         })
     }
 
@@ -775,6 +778,25 @@ impl<'a> Simulation<'a> {
         self.estimator = Box::new(estimator);
         self.estimating = true;
         self
+    }
+
+    /// The same with commands that act `delay` s after they are computed (computation
+    /// and transport; a whole number of plant steps). The controller is not told: wrap
+    /// it in a [`hexa_control::DelayCompensated`] to plan for it.
+    ///
+    /// # Errors
+    /// [`ConfigError`] (`controller.delay`) for a delay that is not a whole number of
+    /// plant steps between 0 and 1 s.
+    pub fn with_delay(mut self, delay: f64) -> Result<Self, ConfigError> {
+        let steps = delay / self.scenario.dt();
+        if !(delay.is_finite() && (0.0..=1.0).contains(&delay)) || (steps - steps.round()).abs() > 1e-6 {
+            return Err(ConfigError::new(
+                "controller.delay",
+                format!("{delay} s: must be a whole number of plant steps ({} s), at most 1 s", self.scenario.dt()),
+            ));
+        }
+        self.delay = delay;
+        Ok(self)
     }
 
     /// The same with the reference's period, for the last-lap error of the summary.
@@ -827,6 +849,11 @@ impl<'a> Simulation<'a> {
             0
         };
         let mut past: VecDeque<Past> = VecDeque::with_capacity(kept);
+        // Commands computed, with the time each starts to act (the delay later); the first
+        // is acting.
+        let mut acting: VecDeque<(f64, Thrusts)> =
+            VecDeque::with_capacity((self.delay * rate).ceil() as usize + 2);
+        acting.push_back((f64::NEG_INFINITY, plant.thrusts));
         let remember = |t: f64, plant: &Plant, past: &mut VecDeque<Past>| {
             if kept == 0 {
                 return;
@@ -905,14 +932,22 @@ impl<'a> Simulation<'a> {
                 }),
             });
             let command = out.thrusts;
-            self.estimator.command(t, &command);
+            self.estimator.command(t + self.delay, &command);
+            if acting.len() == acting.capacity() {
+                acting.pop_front();
+            }
+            acting.push_back((t + self.delay, command));
             // What the estimator found holds from the controller's next step on: its
             // prepared work for this one stays valid.
             if let Some(d) = &estimate.disturbance {
                 self.controller.set_disturbance(d);
             }
             for s in 0..per {
-                if let Err(e) = plant.step(&command, dt) {
+                let step_start = (k * per + s) as f64 * dt;
+                while acting.len() > 1 && acting[1].0 <= step_start + 1e-9 {
+                    acting.pop_front();
+                }
+                if let Err(e) = plant.step(&acting[0].1, dt) {
                     diverged_reason = Some(format!(
                         "model domain left at t = {:.3} s: {e}",
                         t + s as f64 * dt
