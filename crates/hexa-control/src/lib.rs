@@ -6,6 +6,7 @@ pub mod config;
 pub mod controller;
 pub mod delay;
 pub mod flatness;
+pub mod lag;
 pub mod lqr;
 pub mod mpc;
 pub mod open_loop;
@@ -20,6 +21,7 @@ pub use controller::{
 };
 pub use delay::DelayCompensated;
 pub use flatness::{Flatness, RefPoint};
+pub use lag::LagCompensated;
 /// Re-exported: the QP types in [`Mpc`]'s signatures, so users need not depend on
 /// `hexa-qp` themselves.
 pub use hexa_qp::{

@@ -11,7 +11,7 @@ use hexa_control::{
     LqrController, Mpc, MpcConfig, OpenLoopInputs, OpenLoopMixer, SolverKind, Trajectory,
     Waypoints, Weights,
 };
-use hexa_model::{Integrator, Model, State, Vehicle, VehicleParams, NU};
+use hexa_model::{Integrator, Model, State, Thrusts, Vehicle, VehicleParams, NU};
 use nalgebra::Vector3;
 use serde::Deserialize;
 
@@ -112,6 +112,9 @@ struct ControllerFile {
     /// Whether the controller plans for the state at the time its command acts.
     #[serde(default = "default_true")]
     delay_compensation: bool,
+    /// Whether the commands are prefiltered for the rotor lag of the controller's vehicle.
+    #[serde(default)]
+    lag_compensation: bool,
     /// Check every answer against KKT residuals from the QP data before flying it.
     #[serde(default)]
     verify: bool,
@@ -135,6 +138,7 @@ impl Default for ControllerFile {
             max_slew: None,
             delay: 0.0,
             delay_compensation: true,
+            lag_compensation: false,
             verify: false,
             weights: WeightsFile::default(),
             vehicle: None,
@@ -246,6 +250,8 @@ pub struct ControllerSettings {
     delay: f64,
     /// Whether the controller compensates the delay.
     delay_compensation: bool,
+    /// Whether the commands are prefiltered for the controller vehicle's rotor lag.
+    lag_compensation: bool,
     /// The MPC's settings; the LQR reads its weights and period.
     mpc: MpcConfig,
     open_loop: Option<OpenLoopInputs>,
@@ -495,6 +501,12 @@ fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
         .and_then(|sc| sc.with_events(events))
         .map_err(cfg)?;
     let controller = controller_settings(src, c, &scenario)?;
+    if c.lag_compensation && controller_vehicle.params.motor_tau <= 0.0 {
+        return Err(src.err(
+            &["controller", "lag_compensation"],
+            "the controller's vehicle has no rotor lag to compensate (vehicle.motor_tau = 0)",
+        ));
+    }
     let estimation = crate::estimation_file::settings(
         src,
         raw.sensors.as_ref(),
@@ -672,6 +684,7 @@ fn controller_settings(
         kind: c.kind,
         delay,
         delay_compensation: c.delay_compensation,
+        lag_compensation: c.lag_compensation,
         mpc,
         open_loop: c.open_loop,
     })
@@ -964,7 +977,20 @@ impl Problem {
     /// [`ControlError`] only for a controller that cannot be built; a state leaving the
     /// domain ends the run as diverged (in the summary), it is not an error.
     pub fn run(&self, progress: &mut dyn FnMut(usize, usize)) -> Result<RunOutput, ControlError> {
-        let ctl = self.build_controller()?;
+        let mut ctl = self.build_controller()?;
+        if self.controller.lag_compensation {
+            let v = &self.controller_vehicle;
+            let hover = Thrusts::repeat(v.hover_thrust());
+            let wrapped = hexa_control::LagCompensated::new(
+                ctl,
+                v.params.motor_tau,
+                self.controller.mpc.period(),
+                v.params.t_min,
+                v.params.t_max,
+                hover,
+            )?;
+            ctl = Box::new(wrapped);
+        }
         let delay = self.controller.delay;
         if delay > 0.0 && self.controller.delay_compensation {
             let hover = self.controller_model().hover(Vector3::zeros(), 0.0).1;

@@ -47,3 +47,28 @@ fn delays_that_are_not_whole_plant_steps_are_refused() {
         assert!(e.to_string().contains("whole number of plant steps"), "{e}");
     }
 }
+
+/// A 50 ms rotor lag the controller knows: with the prefilter both controllers fly the
+/// figure-8 (last lap 0.23 and 0.25 mm measured; asked 1 mm); without it both hit the
+/// ground (`problems/robustness/lag_50ms.toml`). A controller without a lag to
+/// compensate is refused by name.
+#[test]
+fn a_known_rotor_lag_is_compensated_by_the_prefilter() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../problems");
+    let text = std::fs::read_to_string(dir.join("figure8_lag_compensated.toml")).unwrap();
+    let with = hexa_sim::parse("lag.toml", &text, "lag").unwrap().with_solver(SolverKind::Riccati);
+    let without = hexa_sim::parse("lag.toml", &text.replace("lag_compensation = true", "lag_compensation = false"), "lag")
+        .unwrap()
+        .with_solver(SolverKind::Riccati);
+    for kind in [ControllerKind::Mpc, ControllerKind::Lqr] {
+        let s = with.clone().with_controller_kind(kind).unwrap().run(&mut |_, _| {}).unwrap().summary;
+        assert!(!s.diverged, "{kind:?}: {:?}", s.diverged_reason);
+        let lap = s.rms_position_error_last_lap_m.unwrap();
+        eprintln!("{kind:?} with a 50 ms lag, prefiltered: rms {:.4} m, last lap {:.2} mm", s.rms_position_error_m, lap * 1e3);
+        assert!(lap < 1e-3);
+        let s = without.clone().with_controller_kind(kind).unwrap().run(&mut |_, _| {}).unwrap().summary;
+        assert!(s.diverged, "{kind:?} without the prefilter should not fly");
+    }
+    let e = hexa_sim::parse("lag.toml", &text.replace("motor_tau = 0.05", "motor_tau = 0.0"), "lag").unwrap_err();
+    assert_eq!(e.key, "controller.lag_compensation", "{e}");
+}

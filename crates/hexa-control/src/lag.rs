@@ -1,0 +1,104 @@
+//! Rotor lag known to the controller, compensated by a prefilter: each rotor's thrust
+//! follows its command through `Ṫ = (u − T)/τ`, so a command held over a control period
+//! h gives, on average over that period, `u + (T₀ − u) a` with `a = (τ/h)(1 − e^{−h/τ})`.
+//! [`LagCompensated`] sends `u = (T_des − a T₀)/(1 − a)`, clipped to the rotor limits, so
+//! that the thrust the controller asked for is the period's mean, and tracks `T₀` by
+//! running the lag on the commands it sent (no measurement of the rotors). A prefilter
+//! rather than the rotor thrusts as six more states: the controllers keep their twelve,
+//! and any controller can be wrapped.
+
+use hexa_model::{Disturbance, State, Thrusts};
+use nalgebra::Vector3;
+
+use crate::config::ConfigError;
+use crate::controller::{ControlError, ControlOutput, Controller, ThrustLimits};
+
+/// A controller whose commands are prefiltered for a first-order rotor lag (module docs).
+pub struct LagCompensated<C: Controller> {
+    /// The controller that plans.
+    pub inner: C,
+    /// `a` of the module docs.
+    mean_of_start: f64,
+    /// `e^{−h/τ}`.
+    decay: f64,
+    limits: ThrustLimits,
+    /// The rotors' thrusts as the lag model has them, N.
+    actual: Thrusts,
+}
+
+impl<C: Controller> LagCompensated<C> {
+    /// `inner` at the control period `h` (s), for rotors of time constant `tau` (s)
+    /// between `t_min` and `t_max` (N), starting at the thrusts `actual`.
+    ///
+    /// # Errors
+    /// [`ConfigError`] (`vehicle.motor_tau`, `controller.rate`) for a lag or period that
+    /// is not positive and finite.
+    pub fn new(
+        inner: C,
+        tau: f64,
+        h: f64,
+        t_min: f64,
+        t_max: f64,
+        actual: Thrusts,
+    ) -> Result<Self, ConfigError> {
+        if !(tau.is_finite() && tau > 0.0) {
+            return Err(ConfigError::new(
+                "vehicle.motor_tau",
+                format!("{tau} s: lag compensation needs a positive rotor time constant"),
+            ));
+        }
+        if !(h.is_finite() && h > 0.0) {
+            return Err(ConfigError::new("controller.rate", format!("period {h} s: must be positive")));
+        }
+        let decay = (-h / tau).exp();
+        Ok(Self {
+            inner,
+            mean_of_start: tau / h * (1.0 - decay),
+            decay,
+            limits: ThrustLimits::new(t_min, t_max),
+            actual,
+        })
+    }
+}
+
+impl<C: Controller> Controller for LagCompensated<C> {
+    fn prepare(&mut self, t: f64) -> Result<(), ControlError> {
+        self.inner.prepare(t)
+    }
+
+    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
+        let mut out = self.inner.step(t, x)?;
+        let a = self.mean_of_start;
+        let mut u = (out.thrusts - self.actual * a) / (1.0 - a);
+        out.stats.saturated |= self.limits.clip(&mut u);
+        self.actual = u + (self.actual - u) * self.decay;
+        out.thrusts = u;
+        Ok(out)
+    }
+
+    fn rotor_failed(&mut self, index: usize) {
+        self.limits.fail(index);
+        self.actual[index] = 0.0;
+        self.inner.rotor_failed(index);
+    }
+
+    fn set_wind(&mut self, wind_e: Vector3<f64>) {
+        self.inner.set_wind(wind_e);
+    }
+
+    fn set_disturbance(&mut self, d: &Disturbance) {
+        self.inner.set_disturbance(d);
+    }
+
+    fn name(&self) -> &'static str {
+        self.inner.name()
+    }
+
+    fn backend(&self) -> Option<&'static str> {
+        self.inner.backend()
+    }
+
+    fn horizon(&self) -> Option<usize> {
+        self.inner.horizon()
+    }
+}
