@@ -266,6 +266,25 @@ impl<C: Controller + ?Sized> Controller for Box<C> {
     }
 }
 
+/// The [`Controller`] methods a wrapper passes through unchanged (what flies: its
+/// name, backend and horizon) to the wrapped controller in `self.$field`.
+macro_rules! forward_identity {
+    ($field:ident) => {
+        fn name(&self) -> &'static str {
+            self.$field.name()
+        }
+
+        fn backend(&self) -> Option<&'static str> {
+            self.$field.backend()
+        }
+
+        fn horizon(&self) -> Option<usize> {
+            self.$field.horizon()
+        }
+    };
+}
+pub(crate) use forward_identity;
+
 /// State error `x − x_ref` with the yaw error wrapped to (−π, π].
 #[must_use]
 pub fn state_error(x: &State, x_ref: &State) -> State {

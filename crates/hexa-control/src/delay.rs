@@ -13,7 +13,7 @@ use hexa_model::{Disturbance, Integrator, Model, State, Thrusts};
 use nalgebra::Vector3;
 
 use crate::config::ConfigError;
-use crate::controller::{ControlError, ControlOutput, Controller, Reference};
+use crate::controller::{forward_identity, ControlError, ControlOutput, Controller, Reference};
 
 /// Most commands in flight (a delay of many control periods is refused before this).
 const IN_FLIGHT: usize = 64;
@@ -135,15 +135,5 @@ impl<C: Controller> Controller for DelayCompensated<C> {
         self.inner.set_disturbance(d);
     }
 
-    fn name(&self) -> &'static str {
-        self.inner.name()
-    }
-
-    fn backend(&self) -> Option<&'static str> {
-        self.inner.backend()
-    }
-
-    fn horizon(&self) -> Option<usize> {
-        self.inner.horizon()
-    }
+    forward_identity!(inner);
 }

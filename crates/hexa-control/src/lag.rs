@@ -11,7 +11,7 @@ use hexa_model::{Disturbance, State, Thrusts};
 use nalgebra::Vector3;
 
 use crate::config::ConfigError;
-use crate::controller::{ControlError, ControlOutput, Controller, ThrustLimits};
+use crate::controller::{forward_identity, ControlError, ControlOutput, Controller, ThrustLimits};
 
 /// A controller whose commands are prefiltered for a first-order rotor lag (module docs).
 pub struct LagCompensated<C: Controller> {
@@ -90,15 +90,5 @@ impl<C: Controller> Controller for LagCompensated<C> {
         self.inner.set_disturbance(d);
     }
 
-    fn name(&self) -> &'static str {
-        self.inner.name()
-    }
-
-    fn backend(&self) -> Option<&'static str> {
-        self.inner.backend()
-    }
-
-    fn horizon(&self) -> Option<usize> {
-        self.inner.horizon()
-    }
+    forward_identity!(inner);
 }

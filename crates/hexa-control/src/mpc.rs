@@ -866,15 +866,5 @@ impl<F: FnMut(&Mpc, &ControlOutput)> Controller for Inspected<F> {
         self.mpc.set_disturbance(d);
     }
 
-    fn name(&self) -> &'static str {
-        self.mpc.name()
-    }
-
-    fn backend(&self) -> Option<&'static str> {
-        self.mpc.backend()
-    }
-
-    fn horizon(&self) -> Option<usize> {
-        self.mpc.horizon()
-    }
+    crate::controller::forward_identity!(mpc);
 }
