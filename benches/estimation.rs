@@ -15,9 +15,15 @@ type Steps = Vec<(f64, Vec<Reading>, Thrusts)>;
 
 fn record(spec: SensorSpec) -> Steps {
     let model = Model::default();
-    let traj = Trajectory::Figure8 { center: Vector3::new(0.0, 0.0, 5.0), size: [3.0, 1.5], period: 12.0, yaw: 0.0 };
+    let traj = Trajectory::Figure8 {
+        center: Vector3::new(0.0, 0.0, 5.0),
+        size: [3.0, 1.5],
+        period: 12.0,
+        yaw: 0.0,
+    };
     let reference = FlatnessReference::new(traj.clone(), model.clone(), Vector3::zeros());
-    let mut lqr = LqrController::new(&model, reference, &Weights::interface_defaults(), 0.02).expect("LQR");
+    let mut lqr =
+        LqrController::new(&model, reference, &Weights::interface_defaults(), 0.02).expect("LQR");
     let x0 = model.hover(traj.sample(0.0).pos[0], 0.0).0;
     let mut plant = Plant::new(model, Integrator::Rk4, x0, Dryden::new(0.2, 1));
     let mut sensors = SimulatedSensors::new(spec, 1);
@@ -54,7 +60,10 @@ fn record(spec: SensorSpec) -> Steps {
 
 fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("estimation/control_step");
-    for (name, spec) in [("mocap", SensorSpec::mocap(500.0)), ("gnss_imu", SensorSpec::gnss_imu(500.0))] {
+    for (name, spec) in [
+        ("mocap", SensorSpec::mocap(500.0)),
+        ("gnss_imu", SensorSpec::gnss_imu(500.0)),
+    ] {
         let steps = record(spec);
         let model = Model::default();
         let (x0, hover) = model.hover(Vector3::new(0.0, 0.0, 5.0), 0.0);

@@ -157,7 +157,11 @@ impl Flatness {
             };
             // Each pass shrinks the error by |F_b + drag| / ΣT (a few per cent): two for
             // the drag alone as before, six with a body force (7e-10 m/s² left, measured).
-            let passes = if self.force_b == Vector3::zeros() { 2 } else { 6 };
+            let passes = if self.force_b == Vector3::zeros() {
+                2
+            } else {
+                6
+            };
             for _ in 0..passes {
                 frame = self.frame(t + extra(&frame), dt, ddt, psi, dpsi, ddpsi);
             }
@@ -171,9 +175,9 @@ impl Flatness {
         let vb = r.tr_mul(&v);
         let dvb = dr.tr_mul(&v) + r.tr_mul(&a);
         let jv = self.model.vehicle.inertia;
-        let moment = jv.component_mul(&domega) + omega.cross(&jv.component_mul(&omega))
-            + p.kr * omega
-            - self.moment_b;
+        let moment =
+            jv.component_mul(&domega) + omega.cross(&jv.component_mul(&omega)) + p.kr * omega
+                - self.moment_b;
         let thrusts = self.allocate(&Vector4::new(t.norm(), moment[0], moment[1], moment[2]));
 
         let mut x = State::zeros();

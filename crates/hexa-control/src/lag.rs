@@ -48,7 +48,10 @@ impl<C: Controller> LagCompensated<C> {
             ));
         }
         if !(h.is_finite() && h > 0.0) {
-            return Err(ConfigError::new("controller.rate", format!("period {h} s: must be positive")));
+            return Err(ConfigError::new(
+                "controller.rate",
+                format!("period {h} s: must be positive"),
+            ));
         }
         let decay = (-h / tau).exp();
         Ok(Self {

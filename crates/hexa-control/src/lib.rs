@@ -21,13 +21,13 @@ pub use controller::{
 };
 pub use delay::DelayCompensated;
 pub use flatness::{Flatness, RefPoint};
-pub use lag::LagCompensated;
 /// Re-exported: the QP types in [`Mpc`]'s signatures, so users need not depend on
 /// `hexa-qp` themselves.
 pub use hexa_qp::{
     Flattened, OcpBackend, OcpPattern, OcpQp, Qp, QpBackend, QpError, QpSettings, QpStatus,
     Triplets,
 };
+pub use lag::LagCompensated;
 pub use lqr::{hover_lqr, LqrController, LqrDesign};
 pub use mpc::{Inspected, Mpc, MpcBackend, MpcQp};
 pub use open_loop::{OpenLoopInputs, OpenLoopMixer};

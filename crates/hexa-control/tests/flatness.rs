@@ -137,7 +137,10 @@ fn reference_compensates_a_body_force_and_moment() {
             let scale = 1.0 + r.xdot.amax();
             // Position and attitude kinematics are exact whatever the force.
             for i in (0..3).chain(6..9) {
-                assert!((f[i] - r.xdot[i]).abs() < 1e-10 * scale, "{traj:?} t={t} row {i}");
+                assert!(
+                    (f[i] - r.xdot[i]).abs() < 1e-10 * scale,
+                    "{traj:?} t={t} row {i}"
+                );
             }
             for i in 3..6 {
                 worst_v = worst_v.max((f[i] - r.xdot[i]).abs());
@@ -153,9 +156,15 @@ fn reference_compensates_a_body_force_and_moment() {
     eprintln!("velocity rows off by at most {worst_v:e}");
     // Hover with only a moment: the thrusts hold the moment off exactly.
     let mut hov = Flatness::new(Model::default(), Vector3::zeros());
-    let only_moment = Disturbance { moment_b: d.moment_b, ..Disturbance::none() };
+    let only_moment = Disturbance {
+        moment_b: d.moment_b,
+        ..Disturbance::none()
+    };
     hov.set_disturbance(&only_moment);
-    let traj = Trajectory::Hover { position: Vector3::new(0.0, 0.0, 2.0), yaw: 0.0 };
+    let traj = Trajectory::Hover {
+        position: Vector3::new(0.0, 0.0, 2.0),
+        yaw: 0.0,
+    };
     let r = hov.reference(&traj.sample(1.0));
     let f = hov.model().f(&r.x, &r.thrusts, &only_moment).unwrap();
     assert!(f.amax() < 1e-12, "hover with a moment: {f}");

@@ -130,10 +130,15 @@ impl EkfSettings {
             ("rate_noise", self.rate_noise),
             ("force_walk", self.force_walk),
             ("moment_walk", self.moment_walk),
-            ("initial_sigma", self.initial_sigma.into_iter().fold(f64::INFINITY, f64::min)),
+            (
+                "initial_sigma",
+                self.initial_sigma.into_iter().fold(f64::INFINITY, f64::min),
+            ),
             (
                 "initial_disturbance_sigma",
-                self.initial_disturbance_sigma.into_iter().fold(f64::INFINITY, f64::min),
+                self.initial_disturbance_sigma
+                    .into_iter()
+                    .fold(f64::INFINITY, f64::min),
             ),
             ("gate_sigma", self.gate_sigma),
             ("rate", self.rate_hz.unwrap_or(1.0)),
@@ -235,7 +240,11 @@ impl Row {
     }
     /// The coefficient of state `i`.
     fn at(&self, i: usize) -> f64 {
-        self.h[..self.nh].iter().filter(|e| e.0 == i).map(|e| e.1).sum()
+        self.h[..self.nh]
+            .iter()
+            .filter(|e| e.0 == i)
+            .map(|e| e.1)
+            .sum()
     }
     /// `hᵀ m` of another row's cross-covariance `m`.
     fn cross_with(&self, other: &Row) -> f64 {
@@ -252,7 +261,11 @@ fn mm<const R: usize, const K: usize, const C: usize>(
 ) -> SMatrix<f64, R, C> {
     let mut out = SMatrix::<f64, R, C>::zeros();
     let a = a.as_slice();
-    for (oc, bc) in out.as_mut_slice().chunks_exact_mut(R).zip(b.as_slice().chunks_exact(K)) {
+    for (oc, bc) in out
+        .as_mut_slice()
+        .chunks_exact_mut(R)
+        .zip(b.as_slice().chunks_exact(K))
+    {
         for (ak, &bkj) in a.chunks_exact(R).zip(bc) {
             for (o, &x) in oc.iter_mut().zip(ak) {
                 *o += x * bkj;
@@ -311,11 +324,16 @@ fn symmetrise(p: &mut MatS) {
 /// does not divide the IMU's or that another sensor's rate does not divide.
 pub fn filter_rate(spec: &SensorSpec, settings: &EkfSettings) -> Result<f64, ConfigError> {
     let Some(imu) = spec.imu else {
-        return Err(ConfigError::new("sensors.imu", "missing: the filter runs at the IMU's rate"));
+        return Err(ConfigError::new(
+            "sensors.imu",
+            "missing: the filter runs at the IMU's rate",
+        ));
     };
-    let rate = settings
-        .rate_hz
-        .unwrap_or(if whole(imu.rate_hz / 100.0) { 100.0 } else { imu.rate_hz });
+    let rate = settings.rate_hz.unwrap_or(if whole(imu.rate_hz / 100.0) {
+        100.0
+    } else {
+        imu.rate_hz
+    });
     if !whole(imu.rate_hz / rate) {
         return Err(ConfigError::new(
             "estimator.rate",
@@ -394,7 +412,10 @@ impl Ekf {
     ) -> Result<Self, ConfigError> {
         settings.validate()?;
         let Some(imu) = spec.imu else {
-            return Err(ConfigError::new("sensors.imu", "missing: the filter runs at the IMU's rate"));
+            return Err(ConfigError::new(
+                "sensors.imu",
+                "missing: the filter runs at the IMU's rate",
+            ));
         };
         spec.validate(1.0 / imu.rate_hz)?;
         let rate = filter_rate(&spec, &settings)?;
@@ -535,10 +556,16 @@ impl Ekf {
         // rates and specific force change almost linearly over one period at constant
         // thrusts, so that mean is the end's value plus (n − 1)/(2n) of the predicted
         // change back to the start (0 for one sample).
-        let d_sf = Disturbance { moment_b: Vector3::zeros(), ..d };
+        let d_sf = Disturbance {
+            moment_b: Vector3::zeros(),
+            ..d
+        };
         let sf0 = model.specific_force(&x0, u, &d_sf)?;
         let sf1 = model.specific_force(&x1, u, &d_sf)?;
-        self.imu_change_back = [hexa_model::rates_b(&x0) - hexa_model::rates_b(&x1), sf0 - sf1];
+        self.imu_change_back = [
+            hexa_model::rates_b(&x0) - hexa_model::rates_b(&x1),
+            sf0 - sf1,
+        ];
         // The rates' change depends on the state through Ω̇ = A_ΩΩ Ω + J⁻¹ M_d: the
         // averaged gyro's row carries it (a moment error shows in the mean of the rates).
         self.rate_dynamics = j.A.fixed_view::<3, 3>(RP, RP).into_owned();
@@ -547,7 +574,11 @@ impl Ekf {
         // G = Γ E: E has one entry per column (1/m on the velocity rows, 1/J on the rates').
         let mut g = SMatrix::<f64, NX, 6>::zeros();
         for c in 0..6 {
-            let (row, scale) = if c < 3 { (U + c, self.e_dist[(U + c, c)]) } else { (RP + c - 3, self.e_dist[(RP + c - 3, c)]) };
+            let (row, scale) = if c < 3 {
+                (U + c, self.e_dist[(U + c, c)])
+            } else {
+                (RP + c - 3, self.e_dist[(RP + c - 3, c)])
+            };
             g.set_column(c, &(gamma.column(row) * scale));
         }
         let pxx = self.p.fixed_view::<NX, NX>(0, 0).into_owned();
@@ -561,7 +592,9 @@ impl Ekf {
         pxx_new += mm_bt(&t_xa.fixed_columns::<6>(0).into_owned(), &g);
         self.p.fixed_view_mut::<NX, NX>(0, 0).copy_from(&pxx_new);
         self.p.fixed_view_mut::<NX, NA>(0, NX).copy_from(&t_xa);
-        self.p.fixed_view_mut::<NA, NX>(NX, 0).copy_from(&t_xa.transpose());
+        self.p
+            .fixed_view_mut::<NA, NX>(NX, 0)
+            .copy_from(&t_xa.transpose());
         for i in 0..NS {
             self.p[(i, i)] += self.q[i] * self.h;
         }
@@ -576,7 +609,11 @@ impl Ekf {
         let x = &self.x;
         let imu = self.spec.imu.expect("checked in new");
         let n = match *obs {
-            Observation::Imu { gyro, accel, samples } => {
+            Observation::Imu {
+                gyro,
+                accel,
+                samples,
+            } => {
                 // The mean of n samples: variance density² f / n.
                 let n = f64::from(samples.max(1));
                 let rg = imu.gyro_noise_density.powi(2) * imu.rate_hz / n;
@@ -606,7 +643,13 @@ impl Ekf {
                         gyro[k],
                         x[RP + k] + x[GYRO_BIAS + k] + dg[k],
                         rg + c_var * q_rate,
-                        &[on(0), on(1), on(2), (GYRO_BIAS + k, 1.0), (MOMENT + k, c * inv_j)],
+                        &[
+                            on(0),
+                            on(1),
+                            on(2),
+                            (GYRO_BIAS + k, 1.0),
+                            (MOMENT + k, c * inv_j),
+                        ],
                     );
                     rows[k].cross = (RP + k, -back * q_rate);
                     // The same for the body force's walk, seen as F/m.
@@ -628,14 +671,22 @@ impl Ekf {
                 6
             }
             Observation::Position(p) => {
-                let s = self.spec.position.expect("a position reading has a spec").sigma;
+                let s = self
+                    .spec
+                    .position
+                    .expect("a position reading has a spec")
+                    .sigma;
                 for k in 0..3 {
                     rows[k] = Row::new(p[k], x[X + k], s[k] * s[k], &[(X + k, 1.0)]);
                 }
                 3
             }
             Observation::Attitude(a) => {
-                let s = self.spec.attitude.expect("an attitude reading has a spec").sigma;
+                let s = self
+                    .spec
+                    .attitude
+                    .expect("an attitude reading has a spec")
+                    .sigma;
                 for k in 0..3 {
                     rows[k] = Row::new(a[k], x[PHI + k], s[k] * s[k], &[(PHI + k, 1.0)]);
                     rows[k].angle = true;
@@ -643,7 +694,11 @@ impl Ekf {
                 3
             }
             Observation::Velocity(v) => {
-                let s = self.spec.velocity.expect("a velocity reading has a spec").sigma;
+                let s = self
+                    .spec
+                    .velocity
+                    .expect("a velocity reading has a spec")
+                    .sigma;
                 // ξ̇ = R V: the position rows of A are the Jacobian of the E velocity.
                 let xv = Self::vehicle(x);
                 let Ok(j) = self.model.jacobians(&xv, u, &Disturbance::none()) else {
@@ -661,7 +716,11 @@ impl Ekf {
                 3
             }
             Observation::Heading(psi) => {
-                let s = self.spec.heading.expect("a heading reading has a spec").sigma;
+                let s = self
+                    .spec
+                    .heading
+                    .expect("a heading reading has a spec")
+                    .sigma;
                 rows[0] = Row::new(psi, x[PSI], s * s, &[(PSI, 1.0)]);
                 rows[0].angle = true;
                 1
@@ -690,7 +749,8 @@ impl Ekf {
         for i in 0..n {
             let ph = rows[i].times(&self.p);
             for j in 0..n {
-                s[(j, i)] = rows[j].dot(&ph) + rows[j].cross_with(&rows[i]) + rows[i].cross_with(&rows[j]);
+                s[(j, i)] =
+                    rows[j].dot(&ph) + rows[j].cross_with(&rows[i]) + rows[i].cross_with(&rows[j]);
             }
             s[(i, i)] += rows[i].r;
             nu[i] = rows[i].innovation();
@@ -876,7 +936,12 @@ impl Ekf {
 
 impl Estimator for Ekf {
     fn reading(&mut self, r: &Reading) {
-        if let Observation::Imu { gyro, accel, samples } = r.what {
+        if let Observation::Imu {
+            gyro,
+            accel,
+            samples,
+        } = r.what
+        {
             // Summed until the filter's period ends, then queued as their mean (at the
             // period's end: the filter compares it with the specific force there).
             let n = samples.max(1);
@@ -889,7 +954,11 @@ impl Estimator for Ekf {
                 let mean = f64::from(n).recip();
                 self.imu_sum = (Vector3::zeros(), Vector3::zeros(), 0);
                 self.queue(&Reading {
-                    what: Observation::Imu { gyro: g * mean, accel: a * mean, samples: n },
+                    what: Observation::Imu {
+                        gyro: g * mean,
+                        accel: a * mean,
+                        samples: n,
+                    },
                     ..*r
                 });
             }

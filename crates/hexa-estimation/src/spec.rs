@@ -202,7 +202,12 @@ impl SensorSpec {
             ));
         };
         let plant_rate = 1.0 / dt;
-        check_rate("sensors.imu.rate", imu.rate_hz, plant_rate, "the plant rate")?;
+        check_rate(
+            "sensors.imu.rate",
+            imu.rate_hz,
+            plant_rate,
+            "the plant rate",
+        )?;
         for (key, v) in [
             ("gyro_noise_density", imu.gyro_noise_density),
             ("accel_noise_density", imu.accel_noise_density),
@@ -219,7 +224,10 @@ impl SensorSpec {
         }
         for (key, b) in [("gyro_bias", imu.gyro_bias), ("accel_bias", imu.accel_bias)] {
             if let Some(v) = b.iter().find(|v| !v.is_finite()) {
-                return Err(ConfigError::new(format!("sensors.imu.{key}"), format!("{v}: must be finite")));
+                return Err(ConfigError::new(
+                    format!("sensors.imu.{key}"),
+                    format!("{v}: must be finite"),
+                ));
             }
         }
         let imu_period = 1.0 / imu.rate_hz;
@@ -230,7 +238,12 @@ impl SensorSpec {
         ];
         for (name, f) in fixes {
             let Some(f) = f else { continue };
-            check_rate(&format!("sensors.{name}.rate"), f.rate_hz, imu.rate_hz, "the IMU rate")?;
+            check_rate(
+                &format!("sensors.{name}.rate"),
+                f.rate_hz,
+                imu.rate_hz,
+                "the IMU rate",
+            )?;
             for v in f.sigma.iter() {
                 positive(&format!("sensors.{name}.sigma"), *v)?;
             }
@@ -238,7 +251,12 @@ impl SensorSpec {
         }
         for (name, s) in [("heading", self.heading), ("baro", self.baro)] {
             let Some(s) = s else { continue };
-            check_rate(&format!("sensors.{name}.rate"), s.rate_hz, imu.rate_hz, "the IMU rate")?;
+            check_rate(
+                &format!("sensors.{name}.rate"),
+                s.rate_hz,
+                imu.rate_hz,
+                "the IMU rate",
+            )?;
             positive(&format!("sensors.{name}.sigma"), s.sigma)?;
             non_negative(&format!("sensors.{name}.bias_walk"), s.bias_walk)?;
             check_latency(&format!("sensors.{name}.latency"), s.latency_s, imu_period)?;
@@ -251,7 +269,10 @@ fn positive(field: &str, v: f64) -> Result<(), ConfigError> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(ConfigError::new(field, format!("{v}: must be positive and finite")))
+        Err(ConfigError::new(
+            field,
+            format!("{v}: must be positive and finite"),
+        ))
     }
 }
 
@@ -259,7 +280,10 @@ fn non_negative(field: &str, v: f64) -> Result<(), ConfigError> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
     } else {
-        Err(ConfigError::new(field, format!("{v}: must be zero or positive, and finite")))
+        Err(ConfigError::new(
+            field,
+            format!("{v}: must be zero or positive, and finite"),
+        ))
     }
 }
 

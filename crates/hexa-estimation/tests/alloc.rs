@@ -40,10 +40,22 @@ fn a_minute_of_filtering_allocates_nothing() {
     let mut estimates = 0;
     for k in 1..=30_000usize {
         let t = k as f64 * 0.002;
-        ekf.reading(&Reading { taken: t, arrives: t, what: Observation::Imu { gyro: Vector3::zeros(), accel: sf, samples: 1 } });
+        ekf.reading(&Reading {
+            taken: t,
+            arrives: t,
+            what: Observation::Imu {
+                gyro: Vector3::zeros(),
+                accel: sf,
+                samples: 1,
+            },
+        });
         if k % 50 == 0 {
             let slot = (k / 50) % in_flight.len();
-            in_flight[slot] = Some(Reading { taken: t, arrives: t + 0.05, what: Observation::Position(position) });
+            in_flight[slot] = Some(Reading {
+                taken: t,
+                arrives: t + 0.05,
+                what: Observation::Position(position),
+            });
         }
         for r in in_flight.iter_mut() {
             if r.is_some_and(|r| r.arrives <= t + 1e-9) {
@@ -57,5 +69,8 @@ fn a_minute_of_filtering_allocates_nothing() {
     }
     let allocated = ALLOCS.with(Cell::get) - before;
     assert_eq!(estimates, 3000);
-    assert_eq!(allocated, 0, "{allocated} allocations in a minute of filtering");
+    assert_eq!(
+        allocated, 0,
+        "{allocated} allocations in a minute of filtering"
+    );
 }

@@ -20,7 +20,8 @@ use nalgebra::{DMatrix, Vector3};
 fn pbh_rank(phi: &DMatrix<f64>, h: &DMatrix<f64>) -> (usize, f64) {
     let n = phi.nrows();
     let mut m = DMatrix::zeros(n + h.nrows(), n);
-    m.view_mut((0, 0), (n, n)).copy_from(&(DMatrix::identity(n, n) - phi));
+    m.view_mut((0, 0), (n, n))
+        .copy_from(&(DMatrix::identity(n, n) - phi));
     m.view_mut((n, 0), (h.nrows(), n)).copy_from(h);
     let sv = m.singular_values();
     let largest = sv.max();
@@ -35,7 +36,8 @@ fn augmented_phi(model: &Model) -> DMatrix<f64> {
     let (lin, gamma) = Discretiser::Exact.discretise_with_gamma(&j, 0.01);
     let mut phi = DMatrix::identity(NS, NS);
     phi.view_mut((0, 0), (12, 12)).copy_from(&lin.Ad);
-    phi.view_mut((0, FORCE), (12, 6)).copy_from(&(gamma * model.disturbance_matrix()));
+    phi.view_mut((0, FORCE), (12, 6))
+        .copy_from(&(gamma * model.disturbance_matrix()));
     phi
 }
 
@@ -47,7 +49,13 @@ fn rows(model: &Model, spec: &SensorSpec) -> DMatrix<f64> {
     if spec.imu.is_some() {
         for k in 0..3 {
             r.push(vec![(P + k, 1.0), (GYRO_BIAS + k, 1.0)]);
-            r.push(vec![(U, jv[(k, 0)]), (U + 1, jv[(k, 1)]), (U + 2, jv[(k, 2)]), (FORCE + k, inv_m), (ACCEL_BIAS + k, 1.0)]);
+            r.push(vec![
+                (U, jv[(k, 0)]),
+                (U + 1, jv[(k, 1)]),
+                (U + 2, jv[(k, 2)]),
+                (FORCE + k, inv_m),
+                (ACCEL_BIAS + k, 1.0),
+            ]);
         }
     }
     if spec.position.is_some() {
@@ -103,7 +111,11 @@ fn the_ekfs_states_are_detectable_with_each_preset_and_not_without_a_position() 
     // Motion capture: every mode but the baro's bias, which exists in the state without
     // a baro (neither driven nor seen: it stays at its prior).
     let (rank, ratio) = pbh_rank(&phi, &rows(&model, &SensorSpec::mocap(500.0)));
-    assert_eq!(rank, NS - 1, "mocap: smallest/largest singular value {ratio:e}");
+    assert_eq!(
+        rank,
+        NS - 1,
+        "mocap: smallest/largest singular value {ratio:e}"
+    );
     // RTK GNSS at hover: two modes short, a tilt (roll or pitch) with the horizontal body
     // force that cancels its push and the accelerometer bias that hides that force: they
     // change neither the motion nor any reading. Harmless to the prediction the
@@ -114,7 +126,8 @@ fn the_ekfs_states_are_detectable_with_each_preset_and_not_without_a_position() 
     assert_eq!(rank, NS - 2, "gnss_imu");
     let n = phi.nrows();
     let mut m = DMatrix::zeros(n + h.nrows(), n);
-    m.view_mut((0, 0), (n, n)).copy_from(&(DMatrix::identity(n, n) - &phi));
+    m.view_mut((0, 0), (n, n))
+        .copy_from(&(DMatrix::identity(n, n) - &phi));
     m.view_mut((n, 0), (h.nrows(), n)).copy_from(&h);
     let svd = m.svd(false, true);
     let vt = svd.v_t.unwrap();
@@ -126,7 +139,10 @@ fn the_ekfs_states_are_detectable_with_each_preset_and_not_without_a_position() 
             .iter()
             .map(|&c| v[c] * v[c])
             .sum();
-        assert!(inside > 1.0 - 1e-6, "the hidden mode is tilt, force and bias: {v}");
+        assert!(
+            inside > 1.0 - 1e-6,
+            "the hidden mode is tilt, force and bias: {v}"
+        );
     }
     // Without a position fix three more: x and y are integrators nothing sees, and the
     // baro sees z only together with its own bias.

@@ -51,14 +51,28 @@ fn steady_state_covariance_is_the_filter_dare_solution() {
     let mut ekf = Ekf::new(model.clone(), spec, settings, 0.0, &xh, th).unwrap();
     let h = ekf.step_length();
     assert_eq!(h, 0.01);
-    let sf = model.specific_force(&xh, &th, &Disturbance::none()).unwrap();
+    let sf = model
+        .specific_force(&xh, &th, &Disturbance::none())
+        .unwrap();
     let steps = 80000;
     for k in 1..=steps {
         let t = k as f64 * h;
-        let reading = |what| Reading { taken: t, arrives: t, what };
-        ekf.reading(&reading(Observation::Imu { gyro: Vector3::zeros(), accel: sf, samples: 1 }));
-        ekf.reading(&reading(Observation::Position(xh.fixed_rows::<3>(X).into_owned())));
-        ekf.reading(&reading(Observation::Attitude(xh.fixed_rows::<3>(PHI).into_owned())));
+        let reading = |what| Reading {
+            taken: t,
+            arrives: t,
+            what,
+        };
+        ekf.reading(&reading(Observation::Imu {
+            gyro: Vector3::zeros(),
+            accel: sf,
+            samples: 1,
+        }));
+        ekf.reading(&reading(Observation::Position(
+            xh.fixed_rows::<3>(X).into_owned(),
+        )));
+        ekf.reading(&reading(Observation::Attitude(
+            xh.fixed_rows::<3>(PHI).into_owned(),
+        )));
         ekf.reading(&reading(Observation::Altitude(xh[Z])));
         ekf.estimate(t).unwrap();
     }
@@ -124,7 +138,10 @@ fn steady_state_covariance_is_the_filter_dare_solution() {
     // Not trivially: the first steps are far from it.
     let fresh = Ekf::new(model, spec, settings, 0.0, &xh, th).unwrap();
     let first = (fresh.covariance() - posterior).amax();
-    assert!(first > 1e-4, "the prior is not already the steady state ({first:e})");
+    assert!(
+        first > 1e-4,
+        "the prior is not already the steady state ({first:e})"
+    );
 }
 
 /// A hover filter with the RTK preset, fed the exact readings of a vehicle at rest
@@ -134,14 +151,23 @@ fn hover_filter(seconds: f64) -> (Ekf, hexa_model::State, f64) {
     let spec = SensorSpec::gnss_imu(500.0);
     let (xh, th) = model.hover(Vector3::new(1.0, 2.0, 3.0), 0.0);
     let mut ekf = Ekf::new(model.clone(), spec, EkfSettings::default(), 0.0, &xh, th).unwrap();
-    let sf = model.specific_force(&xh, &th, &Disturbance::none()).unwrap();
+    let sf = model
+        .specific_force(&xh, &th, &Disturbance::none())
+        .unwrap();
     let t = feed(&mut ekf, &spec, &xh, sf, 0.0, seconds);
     (ekf, xh, t)
 }
 
 /// Feeds exact readings of the state `x` (specific force `sf`) from `t0` for `seconds`,
 /// each arriving after its latency, and asks for an estimate at every 20 ms.
-fn feed(ekf: &mut Ekf, spec: &SensorSpec, x: &hexa_model::State, sf: Vector3<f64>, t0: f64, seconds: f64) -> f64 {
+fn feed(
+    ekf: &mut Ekf,
+    spec: &SensorSpec,
+    x: &hexa_model::State,
+    sf: Vector3<f64>,
+    t0: f64,
+    seconds: f64,
+) -> f64 {
     let dt = 0.002;
     let steps = (seconds / dt).round() as usize;
     let mut in_flight: Vec<Reading> = Vec::new();
@@ -149,16 +175,35 @@ fn feed(ekf: &mut Ekf, spec: &SensorSpec, x: &hexa_model::State, sf: Vector3<f64
     for k in 1..=steps {
         t = t0 + k as f64 * dt;
         let due = |rate: f64| ((t * rate) - (t * rate).round()).abs() < 1e-6;
-        let mut take = |latency: f64, what| in_flight.push(Reading { taken: t, arrives: t + latency, what });
-        take(0.0, Observation::Imu { gyro: Vector3::zeros(), accel: sf, samples: 1 });
+        let mut take = |latency: f64, what| {
+            in_flight.push(Reading {
+                taken: t,
+                arrives: t + latency,
+                what,
+            })
+        };
+        take(
+            0.0,
+            Observation::Imu {
+                gyro: Vector3::zeros(),
+                accel: sf,
+                samples: 1,
+            },
+        );
         if let Some(p) = spec.position {
             if due(p.rate_hz) {
-                take(p.latency_s, Observation::Position(x.fixed_rows::<3>(X).into_owned()));
+                take(
+                    p.latency_s,
+                    Observation::Position(x.fixed_rows::<3>(X).into_owned()),
+                );
             }
         }
         if let Some(h) = spec.heading {
             if due(h.rate_hz) {
-                take(h.latency_s, Observation::Heading(x[hexa_model::layout::PSI]));
+                take(
+                    h.latency_s,
+                    Observation::Heading(x[hexa_model::layout::PSI]),
+                );
             }
         }
         if let Some(b) = spec.baro {
@@ -182,7 +227,10 @@ fn feed(ekf: &mut Ekf, spec: &SensorSpec, x: &hexa_model::State, sf: Vector3<f64
 }
 
 fn stats(ekf: &Ekf, kind: hexa_estimation::SensorKind) -> hexa_estimation::SensorStats {
-    ekf.sensor_stats().into_iter().find(|s| s.kind == kind).expect("the sensor was seen")
+    ekf.sensor_stats()
+        .into_iter()
+        .find(|s| s.kind == kind)
+        .expect("the sensor was seen")
 }
 
 #[test]
@@ -198,21 +246,35 @@ fn the_gate_refuses_an_outlier_and_nothing_else() {
     let t1 = t + 0.1;
     let mut off = xh.fixed_rows::<3>(X).into_owned();
     off[0] += 1.0;
-    ekf.reading(&Reading { taken: t1, arrives: t1, what: Observation::Position(off) });
+    ekf.reading(&Reading {
+        taken: t1,
+        arrives: t1,
+        what: Observation::Position(off),
+    });
     ekf.estimate(t1 + 0.06).unwrap();
     let after_outlier = stats(&ekf, SensorKind::Position);
     assert_eq!(after_outlier.rejected, 1);
-    assert!((ekf.state()[X] - before[X]).abs() < 1e-9, "the outlier moved x");
+    assert!(
+        (ekf.state()[X] - before[X]).abs() < 1e-9,
+        "the outlier moved x"
+    );
     // One 3 σ off is fused (the gate is 5 σ).
     let sigma = SensorSpec::gnss_imu(500.0).position.unwrap().sigma[0];
     let t2 = t1 + 0.1;
     let mut near = xh.fixed_rows::<3>(X).into_owned();
     near[0] += 3.0 * sigma;
-    ekf.reading(&Reading { taken: t2, arrives: t2, what: Observation::Position(near) });
+    ekf.reading(&Reading {
+        taken: t2,
+        arrives: t2,
+        what: Observation::Position(near),
+    });
     ekf.estimate(t2 + 0.06).unwrap();
     let s = stats(&ekf, SensorKind::Position);
     assert_eq!((s.fused, s.rejected), (after_outlier.fused + 1, 1));
-    assert!(ekf.state()[X] > before[X] + 1e-4, "a 3 σ fix pulls the estimate");
+    assert!(
+        ekf.state()[X] > before[X] + 1e-4,
+        "a 3 σ fix pulls the estimate"
+    );
 }
 
 #[test]
@@ -222,14 +284,21 @@ fn readings_later_than_the_horizon_are_counted_and_dropped() {
     // The RTK preset's largest latency is 50 ms: the horizon is 50 ms behind.
     assert!((ekf.horizon() - 0.05).abs() < 1e-12);
     let old = t - 0.2;
-    ekf.reading(&Reading { taken: old, arrives: t, what: Observation::Position(xh.fixed_rows::<3>(X).into_owned()) });
+    ekf.reading(&Reading {
+        taken: old,
+        arrives: t,
+        what: Observation::Position(xh.fixed_rows::<3>(X).into_owned()),
+    });
     ekf.estimate(t + 0.02).unwrap();
     assert_eq!(stats(&ekf, SensorKind::Position).late, 1);
     // 500 Hz IMU samples are averaged in fives into the 100 Hz filter's readings.
     assert_eq!(ekf.step_length(), 0.01);
     let imu = stats(&ekf, SensorKind::Imu);
     let expected = ((t + 0.02 - 0.05) / 0.01).round() as usize;
-    assert_eq!(imu.fused, expected, "one IMU reading per filter period up to the horizon");
+    assert_eq!(
+        imu.fused, expected,
+        "one IMU reading per filter period up to the horizon"
+    );
 }
 
 #[test]
@@ -238,7 +307,10 @@ fn rates_that_do_not_fit_are_refused_by_name() {
     let spec = SensorSpec::gnss_imu(500.0);
     let (x, t) = model.hover(Vector3::zeros(), 0.0);
     let bad = |rate| {
-        let s = EkfSettings { rate_hz: Some(rate), ..EkfSettings::default() };
+        let s = EkfSettings {
+            rate_hz: Some(rate),
+            ..EkfSettings::default()
+        };
         Ekf::new(model.clone(), spec, s, 0.0, &x, t).unwrap_err()
     };
     let e = bad(300.0);
@@ -246,7 +318,15 @@ fn rates_that_do_not_fit_are_refused_by_name() {
     assert!(e.reason.contains("divide the IMU rate"), "{}", e.reason);
     let e = bad(20.0); // the baro's 50 Hz does not divide it
     assert!(e.reason.contains("baro"), "{}", e.reason);
-    assert!(Ekf::new(model.clone(), SensorSpec::default(), EkfSettings::default(), 0.0, &x, t).is_err());
+    assert!(Ekf::new(
+        model.clone(),
+        SensorSpec::default(),
+        EkfSettings::default(),
+        0.0,
+        &x,
+        t
+    )
+    .is_err());
 }
 
 /// A sensor the gate refuses ten times running is taken anyway (a model error, not an
@@ -261,23 +341,40 @@ fn a_sensor_refused_ten_times_running_is_taken_anyway() {
     spec.velocity = None;
     let (xh, th) = model.hover(Vector3::new(1.0, 2.0, 3.0), 0.0);
     let mut ekf = Ekf::new(model.clone(), spec, EkfSettings::default(), 0.0, &xh, th).unwrap();
-    let sf = model.specific_force(&xh, &th, &Disturbance::none()).unwrap();
+    let sf = model
+        .specific_force(&xh, &th, &Disturbance::none())
+        .unwrap();
     let t = feed(&mut ekf, &spec, &xh, sf, 0.0, 2.0);
     assert_eq!(stats(&ekf, SensorKind::Position).rejected, 0);
     let mut moved = xh;
     moved[X + 1] += 0.3;
     // The position sensor now says y + 0.3 m; the IMU still says "at rest".
-    let mut fed = SensorSpec { heading: None, baro: None, ..spec };
+    let mut fed = SensorSpec {
+        heading: None,
+        baro: None,
+        ..spec
+    };
     fed.imu = spec.imu;
     let t = feed(&mut ekf, &fed, &moved, sf, t, 3.0);
     let s = stats(&ekf, SensorKind::Position);
-    assert!(s.rejected >= GATE_PATIENCE, "refused until the patience ran out: {s:?}");
+    assert!(
+        s.rejected >= GATE_PATIENCE,
+        "refused until the patience ran out: {s:?}"
+    );
     assert!(s.forced >= 1, "then taken: {s:?}");
     // Not locked out: fixes get in again (11 of the 30), and the estimate has moved most of
     // the way (measured: 0.27 of 0.3 m after 3 s; the IMU, saying "at rest", holds it).
     assert!(s.fused >= 19 + 10, "{s:?}");
-    assert!(ekf.state()[X + 1] - xh[X + 1] > 0.25, "the estimate follows: y = {}", ekf.state()[X + 1]);
-    assert!(ekf.state()[PHI].abs() < 0.05, "no kick to the roll: {}", ekf.state()[PHI]);
+    assert!(
+        ekf.state()[X + 1] - xh[X + 1] > 0.25,
+        "the estimate follows: y = {}",
+        ekf.state()[X + 1]
+    );
+    assert!(
+        ekf.state()[PHI].abs() < 0.05,
+        "no kick to the roll: {}",
+        ekf.state()[PHI]
+    );
     let _ = t;
     eprintln!("{s:?}; y error {:.4} m", ekf.state()[X + 1] - moved[X + 1]);
 }

@@ -614,7 +614,12 @@ fn disturbance_columns_match_central_differences() {
             }
             let fd = (m.f(&x, &t, &dp).unwrap() - m.f(&x, &t, &dm).unwrap()) / (2.0 * h);
             for row in 0..NX {
-                assert!((fd[row] - e[(row, c)]).abs() < 1e-7, "E[{row},{c}]: {} vs {}", e[(row, c)], fd[row]);
+                assert!(
+                    (fd[row] - e[(row, c)]).abs() < 1e-7,
+                    "E[{row},{c}]: {} vs {}",
+                    e[(row, c)],
+                    fd[row]
+                );
             }
         }
     }
@@ -638,7 +643,10 @@ fn the_accelerometer_reads_zero_in_free_fall_and_g_at_hover() {
     let (xh, th) = m.hover(Vector3::new(1.0, 2.0, 3.0), 0.7);
     let a = m.specific_force(&xh, &th, &none).unwrap();
     let g = m.vehicle.params.g;
-    assert!((a - Vector3::new(0.0, 0.0, g)).amax() < 1e-12, "hover reads {a}");
+    assert!(
+        (a - Vector3::new(0.0, 0.0, g)).amax() < 1e-12,
+        "hover reads {a}"
+    );
     // With motion and wind: the specific force is the velocity derivative's non-gravity
     // part, f_V + Ω × V − g_B (a different formula, the same physics).
     let mut r = rng();
@@ -654,7 +662,10 @@ fn the_accelerometer_reads_zero_in_free_fall_and_g_at_hover() {
         let a = qm.specific_force(&x, &t, &d).unwrap();
         assert!((a - expect).amax() < 1e-12);
         // Its velocity Jacobian (no wind) against central differences.
-        let dnw = Disturbance { wind_e: Vector3::zeros(), ..d };
+        let dnw = Disturbance {
+            wind_e: Vector3::zeros(),
+            ..d
+        };
         let jv = qm.specific_force_velocity_jacobian(&x);
         for c in 0..3 {
             let (mut xp, mut xm) = (x, x);
@@ -681,7 +692,10 @@ fn zoh_gamma_matches_the_exact_integral() {
             assert!((j.A * g_exact - (exact.Ad - MatA::identity())).amax() < 1e-12);
             assert!((g_exact * j.B - exact.Bd).amax() < 1e-12);
             let (s, g) = Discretiser::default().discretise_with_gamma(&j, h);
-            assert!((g - g_exact).amax() < 1e-12 * h.max(1.0), "Γ series vs exact");
+            assert!(
+                (g - g_exact).amax() < 1e-12 * h.max(1.0),
+                "Γ series vs exact"
+            );
             assert_eq!(s, Discretiser::default().discretise(&j, h));
             // The full series (a position-dependent A would take it) gives the same Γ.
             let mut jp = j.clone();

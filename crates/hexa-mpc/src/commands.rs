@@ -264,8 +264,15 @@ fn print_estimation(e: &hexa_sim::EstimationSummary) {
         .iter()
         .map(|x| {
             let nis = x.mean_nis.map_or("-".into(), |n| format!("{n:.2}"));
-            let forced = if x.forced > 0 { format!(", {} forced", x.forced) } else { String::new() };
-            format!("{} {nis}/{} ({} refused, {} late{forced})", x.sensor, x.nis_dof, x.rejected, x.late)
+            let forced = if x.forced > 0 {
+                format!(", {} forced", x.forced)
+            } else {
+                String::new()
+            };
+            format!(
+                "{} {nis}/{} ({} refused, {} late{forced})",
+                x.sensor, x.nis_dof, x.rejected, x.late
+            )
         })
         .collect();
     println!(
@@ -333,8 +340,15 @@ pub fn track(a: &TrackArgs) -> Result<()> {
         print_summary(&out.summary, &files);
         let (delay, compensated) = p.delay();
         if delay > 0.0 {
-            let how = if compensated { "compensated" } else { "not compensated" };
-            println!("  delay: commands act {:.0} ms after they are computed ({how})", delay * 1e3);
+            let how = if compensated {
+                "compensated"
+            } else {
+                "not compensated"
+            };
+            println!(
+                "  delay: commands act {:.0} ms after they are computed ({how})",
+                delay * 1e3
+            );
         }
     }
     Ok(())
@@ -571,7 +585,10 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
             );
         }
         if let Some(e) = &s.estimation {
-            for (name, pc) in [("estimator", &e.estimate_us), ("with it", &e.step_with_estimate_us)] {
+            for (name, pc) in [
+                ("estimator", &e.estimate_us),
+                ("with it", &e.step_with_estimate_us),
+            ] {
                 println!(
                     "  {name:>10}: p50 {:>8.1} µs  p90 {:>8.1}  p99 {:>8.1}  max {:>8.1}",
                     pc.p50, pc.p90, pc.p99, pc.max

@@ -145,16 +145,36 @@ fn band_chart(path: &Path, title: &str, ylabel: &str, panels: &[Panel], cols: us
     let areas = root.split_evenly((rows_n, cols));
     for (area, p) in areas.iter().zip(panels) {
         let band = |sign: f64| -> Vec<(f64, f64)> {
-            p.centre.iter().zip(&p.sigma).map(|(c, s)| (c.0, c.1 + sign * 3.0 * s.1)).collect()
+            p.centre
+                .iter()
+                .zip(&p.sigma)
+                .map(|(c, s)| (c.0, c.1 + sign * 3.0 * s.1))
+                .collect()
         };
         let (up, down) = (band(1.0), band(-1.0));
         let mut all = vec![
-            Series { name: "", points: p.line.clone(), dashed: false },
-            Series { name: "", points: up.clone(), dashed: false },
-            Series { name: "", points: down.clone(), dashed: false },
+            Series {
+                name: "",
+                points: p.line.clone(),
+                dashed: false,
+            },
+            Series {
+                name: "",
+                points: up.clone(),
+                dashed: false,
+            },
+            Series {
+                name: "",
+                points: down.clone(),
+                dashed: false,
+            },
         ];
         if let Some(o) = &p.other {
-            all.push(Series { name: "", points: o.clone(), dashed: false });
+            all.push(Series {
+                name: "",
+                points: o.clone(),
+                dashed: false,
+            });
         }
         let (x0, x1, y0, y1) = bounds(&all, &[]);
         let mut ch = ChartBuilder::on(area)
@@ -163,30 +183,57 @@ fn band_chart(path: &Path, title: &str, ylabel: &str, panels: &[Panel], cols: us
             .x_label_area_size(28)
             .y_label_area_size(64)
             .build_cartesian_2d(x0..x1, y0..y1)?;
-        ch.configure_mesh().x_desc("t (s)").y_desc(ylabel).light_line_style(WHITE.mix(0.0)).draw()?;
+        ch.configure_mesh()
+            .x_desc("t (s)")
+            .y_desc(ylabel)
+            .light_line_style(WHITE.mix(0.0))
+            .draw()?;
         let grey = ShapeStyle::from(&BLACK.mix(0.45)).stroke_width(1);
-        let finite = |v: &Vec<(f64, f64)>| v.iter().copied().filter(|q| q.0.is_finite() && q.1.is_finite()).collect::<Vec<_>>();
+        let finite = |v: &Vec<(f64, f64)>| {
+            v.iter()
+                .copied()
+                .filter(|q| q.0.is_finite() && q.1.is_finite())
+                .collect::<Vec<_>>()
+        };
         ch.draw_series(DashedLineSeries::new(finite(&up), 4, 3, grey))?;
         ch.draw_series(DashedLineSeries::new(finite(&down), 4, 3, grey))?;
-        ch.draw_series(LineSeries::new(finite(&p.line), ShapeStyle::from(&COLORS[0]).stroke_width(2)))?;
+        ch.draw_series(LineSeries::new(
+            finite(&p.line),
+            ShapeStyle::from(&COLORS[0]).stroke_width(2),
+        ))?;
         if let Some(o) = &p.other {
-            ch.draw_series(DashedLineSeries::new(finite(o), 6, 4, ShapeStyle::from(&COLORS[1]).stroke_width(2)))?;
+            ch.draw_series(DashedLineSeries::new(
+                finite(o),
+                6,
+                4,
+                ShapeStyle::from(&COLORS[1]).stroke_width(2),
+            ))?;
         }
     }
-    root.present().with_context(|| format!("writing {}", path.display()))?;
+    root.present()
+        .with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }
 
 /// The estimator's plots: position and attitude errors of the state flown on with the
 /// fused estimate's ±3σ, and the disturbance estimate against the plant's equivalent
 /// force and moment with its ±3σ.
-fn estimation_charts(file: &mut dyn FnMut(&str) -> std::path::PathBuf, rows: &[LogRow]) -> Result<()> {
-    let est: Vec<(f64, hexa_sim::EstimateRow)> = rows.iter().filter_map(|r| r.estimate.map(|e| (r.t, e))).collect();
+fn estimation_charts(
+    file: &mut dyn FnMut(&str) -> std::path::PathBuf,
+    rows: &[LogRow],
+) -> Result<()> {
+    let est: Vec<(f64, hexa_sim::EstimateRow)> = rows
+        .iter()
+        .filter_map(|r| r.estimate.map(|e| (r.t, e)))
+        .collect();
     if est.is_empty() {
         return Ok(());
     }
     let truth = |i: usize| -> Vec<(f64, f64)> {
-        rows.iter().filter(|r| r.estimate.is_some()).map(|r| (r.t, r.x[i])).collect()
+        rows.iter()
+            .filter(|r| r.estimate.is_some())
+            .map(|r| (r.t, r.x[i]))
+            .collect()
     };
     let errors = |names: [&'static str; 3], first: usize, sig: usize| -> Vec<Panel<'static>> {
         (0..3)
@@ -197,7 +244,14 @@ fn estimation_charts(file: &mut dyn FnMut(&str) -> std::path::PathBuf, rows: &[L
                     .zip(&tr)
                     .map(|((t, e), (_, x))| {
                         let d = e.x[first + k] - x;
-                        (*t, if first + k == hexa_model::layout::PSI { hexa_model::wrap_angle(d) } else { d })
+                        (
+                            *t,
+                            if first + k == hexa_model::layout::PSI {
+                                hexa_model::wrap_angle(d)
+                            } else {
+                                d
+                            },
+                        )
                     })
                     .collect();
                 Panel {
@@ -224,14 +278,23 @@ fn estimation_charts(file: &mut dyn FnMut(&str) -> std::path::PathBuf, rows: &[L
         &errors(["phi", "theta", "psi"], hexa_model::layout::PHI, 3),
         1,
     )?;
-    let names = ["Fx (N)", "Fy (N)", "Fz (N)", "Mx (N m)", "My (N m)", "Mz (N m)"];
+    let names = [
+        "Fx (N)", "Fy (N)", "Fz (N)", "Mx (N m)", "My (N m)", "Mz (N m)",
+    ];
     let dist: Vec<Panel> = (0..6)
         .map(|k| Panel {
             name: names[k],
             line: est.iter().map(|(t, e)| (*t, e.disturbance[k])).collect(),
-            other: Some(est.iter().map(|(t, e)| (*t, e.disturbance_truth[k])).collect()),
+            other: Some(
+                est.iter()
+                    .map(|(t, e)| (*t, e.disturbance_truth[k]))
+                    .collect(),
+            ),
             centre: est.iter().map(|(t, e)| (*t, e.disturbance[k])).collect(),
-            sigma: est.iter().map(|(t, e)| (*t, e.disturbance_sigma[k])).collect(),
+            sigma: est
+                .iter()
+                .map(|(t, e)| (*t, e.disturbance_sigma[k]))
+                .collect(),
         })
         .collect();
     band_chart(

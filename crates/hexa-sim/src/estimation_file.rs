@@ -260,7 +260,9 @@ pub(crate) fn settings(
         force_walk: e.force_walk.unwrap_or(d.force_walk),
         moment_walk: e.moment_walk.unwrap_or(d.moment_walk),
         initial_sigma: e.initial_sigma.unwrap_or(d.initial_sigma),
-        initial_disturbance_sigma: e.initial_disturbance_sigma.unwrap_or(d.initial_disturbance_sigma),
+        initial_disturbance_sigma: e
+            .initial_disturbance_sigma
+            .unwrap_or(d.initial_disturbance_sigma),
         gate_sigma: e.gate_sigma.unwrap_or(d.gate_sigma),
         fusion,
         rate_hz: e.rate,

@@ -18,12 +18,12 @@ pub mod sweep;
 pub mod turbulence;
 
 pub use estimation_file::{EstimationSettings, EstimatorKind};
-pub use problem::{load, load_vehicle, parse, ControllerSettings, Problem, ProblemError};
 pub use hexa_estimation::{Estimate, Estimator, PassThrough, Reading};
+pub use problem::{load, load_vehicle, parse, ControllerSettings, Problem, ProblemError};
 pub use run::{
     estimate_header, log_header, EstimateRow, EstimationRecord, EstimationSummary, FlightRecorder,
-    LogRow, LoopEnd, Percentiles, PhasePercentiles, Recorder, RunOutput, SensorSummary,
-    Simulation, StepRecord, Summary,
+    LogRow, LoopEnd, Percentiles, PhasePercentiles, Recorder, RunOutput, SensorSummary, Simulation,
+    StepRecord, Summary,
 };
-pub use sensors::{Sensors, SimulatedSensors, TrueState};
 pub use scenario::{DisturbanceSettings, Event, EventKind, Scenario};
+pub use sensors::{Sensors, SimulatedSensors, TrueState};

@@ -117,7 +117,8 @@ impl Plant {
     /// # Errors
     /// [`ModelError`] outside the model's domain.
     pub fn specific_force(&self) -> Result<Vector3<f64>, ModelError> {
-        self.model.specific_force(&self.x, &self.thrusts, &self.disturbance())
+        self.model
+            .specific_force(&self.x, &self.thrusts, &self.disturbance())
     }
 
     /// What the body feels now beyond the commands: the wind last felt, force, moment.
@@ -142,7 +143,14 @@ impl Plant {
             .model
             .specific_force(&self.x, &self.thrusts, &Disturbance::none())?;
         let f = (with - without) * self.model.vehicle.params.m;
-        Ok([f[0], f[1], f[2], self.moment_b[0], self.moment_b[1], self.moment_b[2]])
+        Ok([
+            f[0],
+            f[1],
+            f[2],
+            self.moment_b[0],
+            self.moment_b[1],
+            self.moment_b[2],
+        ])
     }
 
     /// Velocity in E, m/s.

@@ -17,11 +17,11 @@ use serde::Deserialize;
 
 use crate::estimation_file::{EstimationSettings, EstimatorFile, EstimatorKind, SensorsFile};
 use crate::run::{RunOutput, Simulation};
-use crate::sensors::SimulatedSensors;
-use hexa_estimation::{DisturbanceObserver, Ekf, SensorKind};
 use crate::scenario::{DisturbanceSettings, Event, EventKind, Scenario};
+use crate::sensors::SimulatedSensors;
 pub use crate::source::ProblemError;
 use crate::source::{read_text, Source};
+use hexa_estimation::{DisturbanceObserver, Ekf, SensorKind};
 
 // ---------------------------------------------------------------- file schema
 
@@ -514,7 +514,10 @@ fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
         s.dt,
         d.seed as u64,
     )?;
-    if estimation.as_ref().is_none_or(|e| e.kind == EstimatorKind::Observer) {
+    if estimation
+        .as_ref()
+        .is_none_or(|e| e.kind == EstimatorKind::Observer)
+    {
         if let Some(i) = raw
             .events
             .iter()
@@ -674,10 +677,14 @@ fn controller_settings(
     }
     let delay = c.delay;
     let steps = delay / scenario.dt();
-    if !(delay.is_finite() && (0.0..=1.0).contains(&delay)) || (steps - steps.round()).abs() > 1e-6 {
+    if !(delay.is_finite() && (0.0..=1.0).contains(&delay)) || (steps - steps.round()).abs() > 1e-6
+    {
         return Err(src.err(
             &["controller", "delay"],
-            format!("{delay} s: must be a whole number of plant steps ({} s), at most 1 s", scenario.dt()),
+            format!(
+                "{delay} s: must be a whole number of plant steps ({} s), at most 1 s",
+                scenario.dt()
+            ),
         ));
     }
     Ok(ControllerSettings {

@@ -147,11 +147,42 @@ pub fn log_header() -> Vec<&'static str> {
 #[must_use]
 pub fn estimate_header() -> Vec<&'static str> {
     vec![
-        "x_est", "y_est", "z_est", "u_est", "v_est", "w_est", "phi_est", "theta_est", "psi_est",
-        "p_est", "q_est", "r_est", "Fx_est", "Fy_est", "Fz_est", "Mx_est", "My_est", "Mz_est",
-        "sigma_x", "sigma_y", "sigma_z", "sigma_phi", "sigma_theta", "sigma_psi",
-        "sigma_Fx", "sigma_Fy", "sigma_Fz", "sigma_Mx", "sigma_My", "sigma_Mz",
-        "Fx_true", "Fy_true", "Fz_true", "Mx_true", "My_true", "Mz_true",
+        "x_est",
+        "y_est",
+        "z_est",
+        "u_est",
+        "v_est",
+        "w_est",
+        "phi_est",
+        "theta_est",
+        "psi_est",
+        "p_est",
+        "q_est",
+        "r_est",
+        "Fx_est",
+        "Fy_est",
+        "Fz_est",
+        "Mx_est",
+        "My_est",
+        "Mz_est",
+        "sigma_x",
+        "sigma_y",
+        "sigma_z",
+        "sigma_phi",
+        "sigma_theta",
+        "sigma_psi",
+        "sigma_Fx",
+        "sigma_Fy",
+        "sigma_Fz",
+        "sigma_Mx",
+        "sigma_My",
+        "sigma_Mz",
+        "Fx_true",
+        "Fy_true",
+        "Fz_true",
+        "Mx_true",
+        "My_true",
+        "Mz_true",
     ]
 }
 
@@ -457,7 +488,8 @@ impl EstimationSums {
             nees_dof: hexa_model::NX,
             sensors: sensors.iter().map(SensorSummary::of).collect(),
             estimate_us: Percentiles::of(&self.times),
-            estimate_us_per_period_p50: Percentiles::of(&self.times).p50 / self.periods_per_step.max(1.0),
+            estimate_us_per_period_p50: Percentiles::of(&self.times).p50
+                / self.periods_per_step.max(1.0),
             step_with_estimate_us: Percentiles::of(&self.loop_times),
         }
     }
@@ -789,10 +821,15 @@ impl<'a> Simulation<'a> {
     /// plant steps between 0 and 1 s.
     pub fn with_delay(mut self, delay: f64) -> Result<Self, ConfigError> {
         let steps = delay / self.scenario.dt();
-        if !(delay.is_finite() && (0.0..=1.0).contains(&delay)) || (steps - steps.round()).abs() > 1e-6 {
+        if !(delay.is_finite() && (0.0..=1.0).contains(&delay))
+            || (steps - steps.round()).abs() > 1e-6
+        {
             return Err(ConfigError::new(
                 "controller.delay",
-                format!("{delay} s: must be a whole number of plant steps ({} s), at most 1 s", self.scenario.dt()),
+                format!(
+                    "{delay} s: must be a whole number of plant steps ({} s), at most 1 s",
+                    self.scenario.dt()
+                ),
             ));
         }
         self.delay = delay;
@@ -862,7 +899,11 @@ impl<'a> Simulation<'a> {
                 past.pop_front();
             }
             let disturbance = plant.equivalent_disturbance().unwrap_or([f64::NAN; 6]);
-            past.push_back(Past { t, x: plant.x, disturbance });
+            past.push_back(Past {
+                t,
+                x: plant.x,
+                disturbance,
+            });
         };
         sample(self.sensors.as_mut(), 0.0, &plant, &mut in_flight);
         deliver(self.estimator.as_mut(), 0.0, &mut in_flight);

@@ -4,11 +4,11 @@
 //! (`sim.dt`, `disturbance.wind`, `events.2.at`), so the loader can point at the key.
 
 use hexa_control::ConfigError;
+use hexa_estimation::SensorKind;
 use hexa_model::{
     layout::{THETA, Z},
     Integrator, State, Vehicle, NU,
 };
-use hexa_estimation::SensorKind;
 use nalgebra::Vector3;
 
 /// Longest simulated duration accepted, s (a day of flight is already absurd).

@@ -131,8 +131,18 @@ impl Sensors for SimulatedSensors {
                 let sa = Vector3::repeat(imu.accel_noise_density * imu.rate_hz.sqrt());
                 let gyro = rates_b(x) + self.gyro_bias + self.noise3(&sg);
                 // The plant's state is in the model's domain here (the loop checks it).
-                let accel = plant.specific_force().unwrap_or_default() + self.accel_bias + self.noise3(&sa);
-                self.emit(out, t, 0.0, Observation::Imu { gyro, accel, samples: 1 });
+                let accel =
+                    plant.specific_force().unwrap_or_default() + self.accel_bias + self.noise3(&sa);
+                self.emit(
+                    out,
+                    t,
+                    0.0,
+                    Observation::Imu {
+                        gyro,
+                        accel,
+                        samples: 1,
+                    },
+                );
             }
         }
         if let Some(s) = self.spec.position {

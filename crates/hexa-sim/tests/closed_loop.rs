@@ -195,15 +195,19 @@ fn controller_vehicle_overrides_only_the_keys_it_names() {
 /// 0.1 m low; an estimator that knows the offset removes it; a recorder sees every step.
 #[test]
 fn sensors_estimator_and_recorder_are_the_ones_given() {
-    use hexa_model::layout::Z;
     use hexa_estimation::{Estimate, Observation};
+    use hexa_model::layout::Z;
     use hexa_sim::{Estimator, Reading, Recorder, Sensors, Simulation, StepRecord};
     struct HighAltimeter;
     impl Sensors for HighAltimeter {
         fn sample(&mut self, t: f64, plant: &hexa_sim::plant::Plant, out: &mut dyn FnMut(Reading)) {
             let mut x = plant.x;
             x[Z] += 0.1;
-            out(Reading { taken: t, arrives: t, what: Observation::State(x) });
+            out(Reading {
+                taken: t,
+                arrives: t,
+                what: Observation::State(x),
+            });
         }
     }
     #[derive(Default)]
@@ -217,7 +221,11 @@ fn sensors_estimator_and_recorder_are_the_ones_given() {
         }
         fn command(&mut self, _: f64, _: &hexa_model::Thrusts) {}
         fn estimate(&mut self, _: f64) -> Option<Estimate> {
-            self.0.map(|state| Estimate { state, disturbance: None, fused: None })
+            self.0.map(|state| Estimate {
+                state,
+                disturbance: None,
+                fused: None,
+            })
         }
     }
     #[derive(Default)]

@@ -10,29 +10,49 @@ use hexa_sim::Problem;
 
 fn problem() -> Problem {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../problems");
-    hexa_sim::load(&dir.join("figure8_delay.toml")).unwrap().with_solver(SolverKind::Riccati)
+    hexa_sim::load(&dir.join("figure8_delay.toml"))
+        .unwrap()
+        .with_solver(SolverKind::Riccati)
 }
 
 fn parse_with(compensation: bool) -> Problem {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../problems");
-    let text = std::fs::read_to_string(dir.join("figure8_delay.toml")).unwrap().replace(
-        "delay = 0.02",
-        &format!("delay = 0.02\ndelay_compensation = {compensation}"),
-    );
-    hexa_sim::parse("figure8_delay.toml", &text, "figure8_delay").unwrap().with_solver(SolverKind::Riccati)
+    let text = std::fs::read_to_string(dir.join("figure8_delay.toml"))
+        .unwrap()
+        .replace(
+            "delay = 0.02",
+            &format!("delay = 0.02\ndelay_compensation = {compensation}"),
+        );
+    hexa_sim::parse("figure8_delay.toml", &text, "figure8_delay")
+        .unwrap()
+        .with_solver(SolverKind::Riccati)
 }
 
 #[test]
 fn a_compensated_delay_flies_and_an_uncompensated_one_crashes() {
     assert_eq!(problem().delay(), (0.02, true));
     for kind in [ControllerKind::Mpc, ControllerKind::Lqr] {
-        let s = problem().with_controller_kind(kind).unwrap().run(&mut |_, _| {}).unwrap().summary;
+        let s = problem()
+            .with_controller_kind(kind)
+            .unwrap()
+            .run(&mut |_, _| {})
+            .unwrap()
+            .summary;
         assert!(!s.diverged, "{kind:?}: {:?}", s.diverged_reason);
         let lap = s.rms_position_error_last_lap_m.unwrap();
-        eprintln!("{kind:?} with a 20 ms delay, compensated: rms {:.4} m, last lap {:.2} mm", s.rms_position_error_m, lap * 1e3);
+        eprintln!(
+            "{kind:?} with a 20 ms delay, compensated: rms {:.4} m, last lap {:.2} mm",
+            s.rms_position_error_m,
+            lap * 1e3
+        );
         // Measured 0.25 and 0.27 mm (no delay: 0.23); asked 1 mm.
         assert!(lap < 1e-3);
-        let s = parse_with(false).with_controller_kind(kind).unwrap().run(&mut |_, _| {}).unwrap().summary;
+        let s = parse_with(false)
+            .with_controller_kind(kind)
+            .unwrap()
+            .run(&mut |_, _| {})
+            .unwrap()
+            .summary;
         assert!(s.diverged, "{kind:?} uncompensated should not fly: {s:?}");
     }
 }
@@ -42,7 +62,12 @@ fn delays_that_are_not_whole_plant_steps_are_refused() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../problems");
     let text = std::fs::read_to_string(dir.join("figure8_delay.toml")).unwrap();
     for bad in ["0.003", "-0.002", "2.0"] {
-        let e = hexa_sim::parse("d.toml", &text.replace("delay = 0.02", &format!("delay = {bad}")), "d").unwrap_err();
+        let e = hexa_sim::parse(
+            "d.toml",
+            &text.replace("delay = 0.02", &format!("delay = {bad}")),
+            "d",
+        )
+        .unwrap_err();
         assert_eq!(e.key, "controller.delay", "{bad}: {e}");
         assert!(e.to_string().contains("whole number of plant steps"), "{e}");
     }
@@ -56,19 +81,46 @@ fn delays_that_are_not_whole_plant_steps_are_refused() {
 fn a_known_rotor_lag_is_compensated_by_the_prefilter() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../problems");
     let text = std::fs::read_to_string(dir.join("figure8_lag_compensated.toml")).unwrap();
-    let with = hexa_sim::parse("lag.toml", &text, "lag").unwrap().with_solver(SolverKind::Riccati);
-    let without = hexa_sim::parse("lag.toml", &text.replace("lag_compensation = true", "lag_compensation = false"), "lag")
+    let with = hexa_sim::parse("lag.toml", &text, "lag")
         .unwrap()
         .with_solver(SolverKind::Riccati);
+    let without = hexa_sim::parse(
+        "lag.toml",
+        &text.replace("lag_compensation = true", "lag_compensation = false"),
+        "lag",
+    )
+    .unwrap()
+    .with_solver(SolverKind::Riccati);
     for kind in [ControllerKind::Mpc, ControllerKind::Lqr] {
-        let s = with.clone().with_controller_kind(kind).unwrap().run(&mut |_, _| {}).unwrap().summary;
+        let s = with
+            .clone()
+            .with_controller_kind(kind)
+            .unwrap()
+            .run(&mut |_, _| {})
+            .unwrap()
+            .summary;
         assert!(!s.diverged, "{kind:?}: {:?}", s.diverged_reason);
         let lap = s.rms_position_error_last_lap_m.unwrap();
-        eprintln!("{kind:?} with a 50 ms lag, prefiltered: rms {:.4} m, last lap {:.2} mm", s.rms_position_error_m, lap * 1e3);
+        eprintln!(
+            "{kind:?} with a 50 ms lag, prefiltered: rms {:.4} m, last lap {:.2} mm",
+            s.rms_position_error_m,
+            lap * 1e3
+        );
         assert!(lap < 1e-3);
-        let s = without.clone().with_controller_kind(kind).unwrap().run(&mut |_, _| {}).unwrap().summary;
+        let s = without
+            .clone()
+            .with_controller_kind(kind)
+            .unwrap()
+            .run(&mut |_, _| {})
+            .unwrap()
+            .summary;
         assert!(s.diverged, "{kind:?} without the prefilter should not fly");
     }
-    let e = hexa_sim::parse("lag.toml", &text.replace("motor_tau = 0.05", "motor_tau = 0.0"), "lag").unwrap_err();
+    let e = hexa_sim::parse(
+        "lag.toml",
+        &text.replace("motor_tau = 0.05", "motor_tau = 0.0"),
+        "lag",
+    )
+    .unwrap_err();
     assert_eq!(e.key, "controller.lag_compensation", "{e}");
 }

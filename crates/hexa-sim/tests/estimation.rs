@@ -6,9 +6,7 @@
 use std::collections::VecDeque;
 
 use hexa_control::{Controller, FlatnessReference, LqrController, Trajectory, Weights};
-use hexa_estimation::{
-    ekf::NS, Ekf, EkfSettings, Estimator, Reading, SensorKind, SensorSpec,
-};
+use hexa_estimation::{ekf::NS, Ekf, EkfSettings, Estimator, Reading, SensorKind, SensorSpec};
 use hexa_model::{Integrator, Model};
 use hexa_sim::{plant::Plant, turbulence::Dryden, Sensors, SimulatedSensors};
 use nalgebra::{SVector, Vector3};
@@ -37,7 +35,12 @@ struct Past {
 
 /// Per control step, the NEES of the full 25-state fused estimate against the truth at
 /// its time, of one run; and the filter's sensor statistics at the end.
-fn run(spec: SensorSpec, trajectory: &Trajectory, seed: u64, seconds: f64) -> (Vec<f64>, Vec<hexa_estimation::SensorStats>) {
+fn run(
+    spec: SensorSpec,
+    trajectory: &Trajectory,
+    seed: u64,
+    seconds: f64,
+) -> (Vec<f64>, Vec<hexa_estimation::SensorStats>) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut n = || -> f64 { StandardNormal.sample(&mut rng) };
     let model = Model::default();
@@ -62,23 +65,25 @@ fn run(spec: SensorSpec, trajectory: &Trajectory, seed: u64, seconds: f64) -> (V
     }
     let mut ekf = Ekf::new(model.clone(), spec, st, 0.0, &x_est, hover).unwrap();
     let reference = FlatnessReference::new(trajectory.clone(), model.clone(), Vector3::zeros());
-    let mut lqr = LqrController::new(&model, reference, &Weights::interface_defaults(), 0.02).unwrap();
+    let mut lqr =
+        LqrController::new(&model, reference, &Weights::interface_defaults(), 0.02).unwrap();
     let dt = 0.002;
     let inertia = model.vehicle.inertia;
     let mut in_flight: Vec<Reading> = Vec::new();
     let mut past: VecDeque<Past> = VecDeque::new();
     let mut nees = Vec::new();
-    let truth = |plant: &Plant, force: &Vector3<f64>, moment: &Vector3<f64>, sensors: &SimulatedSensors| {
-        let (bg, ba, bb) = sensors.biases();
-        let mut v = SVector::<f64, NS>::zeros();
-        v.fixed_rows_mut::<12>(0).copy_from(&plant.x);
-        v.fixed_rows_mut::<3>(12).copy_from(force);
-        v.fixed_rows_mut::<3>(15).copy_from(moment);
-        v.fixed_rows_mut::<3>(18).copy_from(&bg);
-        v.fixed_rows_mut::<3>(21).copy_from(&ba);
-        v[24] = bb;
-        v
-    };
+    let truth =
+        |plant: &Plant, force: &Vector3<f64>, moment: &Vector3<f64>, sensors: &SimulatedSensors| {
+            let (bg, ba, bb) = sensors.biases();
+            let mut v = SVector::<f64, NS>::zeros();
+            v.fixed_rows_mut::<12>(0).copy_from(&plant.x);
+            v.fixed_rows_mut::<3>(12).copy_from(force);
+            v.fixed_rows_mut::<3>(15).copy_from(moment);
+            v.fixed_rows_mut::<3>(18).copy_from(&bg);
+            v.fixed_rows_mut::<3>(21).copy_from(&ba);
+            v[24] = bb;
+            v
+        };
     let steps = (seconds / dt).round() as usize;
     let mut command = hover;
     let deliver = |t: f64, in_flight: &mut Vec<Reading>, ekf: &mut Ekf| {
@@ -93,13 +98,19 @@ fn run(spec: SensorSpec, trajectory: &Trajectory, seed: u64, seconds: f64) -> (V
     };
     sensors.sample(0.0, &plant, &mut |r| in_flight.push(r));
     deliver(0.0, &mut in_flight, &mut ekf);
-    past.push_back(Past { t: 0.0, truth: truth(&plant, &force, &moment, &sensors) });
+    past.push_back(Past {
+        t: 0.0,
+        truth: truth(&plant, &force, &moment, &sensors),
+    });
     for k in 0..steps {
         let t = k as f64 * dt;
         if k % 10 == 0 {
             let est = ekf.estimate(t).expect("the filter has an estimate");
             let fused_t = ekf.time();
-            let then = past.iter().find(|p| (p.t - fused_t).abs() < 0.5 * dt).expect("truth kept");
+            let then = past
+                .iter()
+                .find(|p| (p.t - fused_t).abs() < 0.5 * dt)
+                .expect("truth kept");
             let mut e = ekf.state() - then.truth;
             e[hexa_model::layout::PSI] = hexa_model::wrap_angle(e[hexa_model::layout::PSI]);
             let ch = ekf.covariance().cholesky().expect("P positive definite");
@@ -110,14 +121,18 @@ fn run(spec: SensorSpec, trajectory: &Trajectory, seed: u64, seconds: f64) -> (V
         // The truth's noise, as the filter models it.
         force += Vector3::new(n(), n(), n()) * (st.force_walk * dt.sqrt());
         moment += Vector3::new(n(), n(), n()) * (st.moment_walk * dt.sqrt());
-        let white = Vector3::new(n(), n(), n()).component_mul(&inertia) * (st.rate_noise / dt.sqrt());
+        let white =
+            Vector3::new(n(), n(), n()).component_mul(&inertia) * (st.rate_noise / dt.sqrt());
         plant.force_b = force;
         plant.moment_b = moment + white;
         plant.step(&command, dt).unwrap();
         let ts = (k + 1) as f64 * dt;
         sensors.sample(ts, &plant, &mut |r| in_flight.push(r));
         deliver(ts, &mut in_flight, &mut ekf);
-        past.push_back(Past { t: ts, truth: truth(&plant, &force, &moment, &sensors) });
+        past.push_back(Past {
+            t: ts,
+            truth: truth(&plant, &force, &moment, &sensors),
+        });
         if past.len() > 200 {
             past.pop_front();
         }
@@ -136,7 +151,9 @@ fn chi2_mean_bounds(n: usize, m: usize) -> (f64, f64) {
 fn consistency(spec: fn(f64) -> SensorSpec, trajectory: Trajectory, what: &str) {
     let runs = 100;
     let seconds = 4.0;
-    let results: Vec<_> = (0..runs).map(|r| run(spec(500.0), &trajectory, 1000 + r, seconds)).collect();
+    let results: Vec<_> = (0..runs)
+        .map(|r| run(spec(500.0), &trajectory, 1000 + r, seconds))
+        .collect();
     let steps = results[0].0.len();
     let (lo, hi) = chi2_mean_bounds(NS, runs as usize);
     let mut inside = 0;
@@ -147,7 +164,10 @@ fn consistency(spec: fn(f64) -> SensorSpec, trajectory: Trajectory, what: &str) 
         inside += usize::from(mean >= lo && mean <= hi);
     }
     let fraction = inside as f64 / steps as f64;
-    eprintln!("{what}: mean NEES {overall:.2} (n = {NS}), {:.0} % of steps inside [{lo:.2}, {hi:.2}]", fraction * 100.0);
+    eprintln!(
+        "{what}: mean NEES {overall:.2} (n = {NS}), {:.0} % of steps inside [{lo:.2}, {hi:.2}]",
+        fraction * 100.0
+    );
     for kind in SensorKind::ALL {
         let (mut sum, mut count) = (0.0, 0);
         let mut rejected = 0;
@@ -163,27 +183,49 @@ fn consistency(spec: fn(f64) -> SensorSpec, trajectory: Trajectory, what: &str) 
         }
         let mean = sum / count as f64;
         let dof = kind.dim() as f64;
-        eprintln!("{what}: {} mean NIS {mean:.3} (dof {dof}), {count} readings, {rejected} refused", kind.name());
+        eprintln!(
+            "{what}: {} mean NIS {mean:.3} (dof {dof}), {count} readings, {rejected} refused",
+            kind.name()
+        );
         // Thousands of readings: the 95 % interval of their mean is within 2 % of the
         // dimension. Measured: the fixes within 1 %, the IMU 3.5 % low (the one
         // approximation, five samples averaged into each 100 Hz reading); asked: 5 %, which
         // a sensor σ mis-set by 3 % fails.
-        assert!((mean / dof - 1.0).abs() < 0.05, "{what}: {} NIS {mean} for {dof} dof", kind.name());
+        assert!(
+            (mean / dof - 1.0).abs() < 0.05,
+            "{what}: {} NIS {mean} for {dof} dof",
+            kind.name()
+        );
     }
     // Measured (100 runs): mean NEES 23.5–24.5 of 25, the RTK cases inside the per-step
     // 95 % bounds on 90 % of the steps, motion capture 6 % conservative (the averaged IMU
     // again) and inside on 40 %. Asked: the mean within 8 % of n and 35 % of the steps
     // inside; a filter whose process noise is off by a factor of two fails both.
-    assert!(fraction >= 0.35, "{what}: only {:.0} % of steps inside the NEES bounds", fraction * 100.0);
-    assert!((overall / NS as f64 - 1.0).abs() < 0.08, "{what}: mean NEES {overall}");
+    assert!(
+        fraction >= 0.35,
+        "{what}: only {:.0} % of steps inside the NEES bounds",
+        fraction * 100.0
+    );
+    assert!(
+        (overall / NS as f64 - 1.0).abs() < 0.08,
+        "{what}: mean NEES {overall}"
+    );
 }
 
 fn figure8() -> Trajectory {
-    Trajectory::Figure8 { center: Vector3::new(0.0, 0.0, 5.0), size: [3.0, 1.5], period: 12.0, yaw: 0.0 }
+    Trajectory::Figure8 {
+        center: Vector3::new(0.0, 0.0, 5.0),
+        size: [3.0, 1.5],
+        period: 12.0,
+        yaw: 0.0,
+    }
 }
 
 fn hover() -> Trajectory {
-    Trajectory::Hover { position: Vector3::new(0.0, 0.0, 5.0), yaw: 0.3 }
+    Trajectory::Hover {
+        position: Vector3::new(0.0, 0.0, 5.0),
+        yaw: 0.3,
+    }
 }
 
 #[test]
@@ -215,8 +257,10 @@ fn the_accelerometer_reads_the_motion_minus_gravity_on_the_figure8() {
     p.drag_area = [0.1, 0.1, 0.15];
     let model = Model::new(hexa_model::Vehicle::new(p).unwrap());
     let traj = figure8();
-    let reference = FlatnessReference::new(traj.clone(), model.clone(), Vector3::new(2.0, 0.0, 0.0));
-    let mut lqr = LqrController::new(&model, reference, &Weights::interface_defaults(), 0.02).unwrap();
+    let reference =
+        FlatnessReference::new(traj.clone(), model.clone(), Vector3::new(2.0, 0.0, 0.0));
+    let mut lqr =
+        LqrController::new(&model, reference, &Weights::interface_defaults(), 0.02).unwrap();
     let x0 = model.hover(traj.sample(0.0).pos[0], 0.0).0;
     let mut plant = Plant::new(model.clone(), Integrator::Rk4, x0, Dryden::new(0.0, 1));
     plant.mean_wind_e = Vector3::new(2.0, 0.0, 0.0);
@@ -304,7 +348,12 @@ fn late_fixes_fused_when_taken_match_no_latency_and_beat_fusing_on_arrival() {
         "position estimation error rms: latency 0 {:.4} m, 50 ms fused when taken {:.4} m, on arrival {:.4} m",
         none.rms_position_error_m, taken.rms_position_error_m, arrival.rms_position_error_m
     );
-    assert!(none.horizon_s < 0.03 && (taken.horizon_s - 0.05).abs() < 0.011, "{} {}", none.horizon_s, taken.horizon_s);
+    assert!(
+        none.horizon_s < 0.03 && (taken.horizon_s - 0.05).abs() < 0.011,
+        "{} {}",
+        none.horizon_s,
+        taken.horizon_s
+    );
     assert!(taken.rms_position_error_m < 1.3 * none.rms_position_error_m);
     assert!(arrival.rms_position_error_m > 2.0 * taken.rms_position_error_m);
 }
@@ -315,8 +364,14 @@ fn late_fixes_fused_when_taken_match_no_latency_and_beat_fusing_on_arrival() {
 #[test]
 fn a_gnss_outage_grows_the_position_sigma_and_the_fixes_that_return_shrink_it() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../problems");
-    let with = hexa_sim::load(&dir.join("figure8_gnss_outage.toml")).unwrap().run(&mut |_, _| {}).unwrap();
-    let without = hexa_sim::load(&dir.join("figure8_gnss.toml")).unwrap().run(&mut |_, _| {}).unwrap();
+    let with = hexa_sim::load(&dir.join("figure8_gnss_outage.toml"))
+        .unwrap()
+        .run(&mut |_, _| {})
+        .unwrap();
+    let without = hexa_sim::load(&dir.join("figure8_gnss.toml"))
+        .unwrap()
+        .run(&mut |_, _| {})
+        .unwrap();
     assert!(!with.summary.diverged);
     let sigma_at = |t: f64| {
         let r = with.rows.iter().find(|r| (r.t - t).abs() < 1e-9).unwrap();
@@ -328,7 +383,15 @@ fn a_gnss_outage_grows_the_position_sigma_and_the_fixes_that_return_shrink_it() 
     assert!(end > 5.0 * before, "σ grows: {before} → {end}");
     assert!(after < 2.0 * before, "σ shrinks again: {after}");
     let fused = |o: &hexa_sim::RunOutput, s: &str| {
-        o.summary.estimation.as_ref().unwrap().sensors.iter().find(|x| x.sensor == s).unwrap().fused
+        o.summary
+            .estimation
+            .as_ref()
+            .unwrap()
+            .sensors
+            .iter()
+            .find(|x| x.sensor == s)
+            .unwrap()
+            .fused
     };
     assert_eq!(fused(&without, "position") - fused(&with, "position"), 30);
     assert_eq!(fused(&without, "velocity") - fused(&with, "velocity"), 30);

@@ -26,11 +26,16 @@ fn fly(p: &Problem) -> Vec<LogRow> {
 }
 
 fn at(rows: &[LogRow], t: f64) -> &LogRow {
-    rows.iter().min_by(|a, b| (a.t - t).abs().total_cmp(&(b.t - t).abs())).unwrap()
+    rows.iter()
+        .min_by(|a, b| (a.t - t).abs().total_cmp(&(b.t - t).abs()))
+        .unwrap()
 }
 
 fn position_error(r: &LogRow) -> f64 {
-    (0..3).map(|i| (r.x[i] - r.reference[i]).powi(2)).sum::<f64>().sqrt()
+    (0..3)
+        .map(|i| (r.x[i] - r.reference[i]).powi(2))
+        .sum::<f64>()
+        .sqrt()
 }
 
 /// 2 N and 0.02 N m from t = 2 s: 3 s later within 1 mm and 1 mrad (the issue's
@@ -41,11 +46,19 @@ fn a_constant_unknown_force_and_moment_leave_no_offset() {
     let rows = fly(&p);
     let r = at(&rows, 5.0);
     let yaw = hexa_model::wrap_angle(r.x[hexa_model::layout::PSI] - r.reference[3]);
-    eprintln!("3 s after: position {:.4} mm, yaw {:.4} mrad", position_error(r) * 1e3, yaw * 1e3);
+    eprintln!(
+        "3 s after: position {:.4} mm, yaw {:.4} mrad",
+        position_error(r) * 1e3,
+        yaw * 1e3
+    );
     assert!(position_error(r) < 3e-4 && yaw.abs() < 1.5e-4);
     let plain = fly(&without_observer(p));
     let r = at(&plain, 5.0);
-    assert!(position_error(r) > 0.05, "without the observer the force leaves {} m", position_error(r));
+    assert!(
+        position_error(r) > 0.05,
+        "without the observer the force leaves {} m",
+        position_error(r)
+    );
 }
 
 /// The controller believes +20 % mass, −30 % inertia: last lap ≤ 5 mm with the MPC and
@@ -53,11 +66,22 @@ fn a_constant_unknown_force_and_moment_leave_no_offset() {
 #[test]
 fn a_wrong_model_leaves_no_offset() {
     let p = problem("model_mismatch_offset_free");
-    let last_lap = |p: &Problem| p.run(&mut |_, _| {}).unwrap().summary.rms_position_error_last_lap_m.unwrap();
+    let last_lap = |p: &Problem| {
+        p.run(&mut |_, _| {})
+            .unwrap()
+            .summary
+            .rms_position_error_last_lap_m
+            .unwrap()
+    };
     let mpc = last_lap(&p);
     let lqr = last_lap(&p.clone().with_controller_kind(ControllerKind::Lqr).unwrap());
     let plain = last_lap(&without_observer(p));
-    eprintln!("last lap: MPC {:.2} mm, LQR {:.2} mm, MPC without the observer {:.1} mm", mpc * 1e3, lqr * 1e3, plain * 1e3);
+    eprintln!(
+        "last lap: MPC {:.2} mm, LQR {:.2} mm, MPC without the observer {:.1} mm",
+        mpc * 1e3,
+        lqr * 1e3,
+        plain * 1e3
+    );
     assert!(mpc < 2e-3 && lqr < 6e-3);
     assert!(plain > 0.04);
 }
@@ -68,13 +92,19 @@ fn a_wrong_model_leaves_no_offset() {
 fn an_unannounced_gust_leaves_no_offset() {
     let offset = |rows: &[LogRow]| {
         let tail: Vec<&LogRow> = rows.iter().filter(|r| r.t >= 7.0).collect();
-        let mean = |i: usize| tail.iter().map(|r| r.x[i] - r.reference[i]).sum::<f64>() / tail.len() as f64;
+        let mean = |i: usize| {
+            tail.iter().map(|r| r.x[i] - r.reference[i]).sum::<f64>() / tail.len() as f64
+        };
         (mean(0).powi(2) + mean(1).powi(2) + mean(2).powi(2)).sqrt()
     };
     let p = problem("hover_wind_offset_free");
     let with = offset(&fly(&p));
     let plain = offset(&fly(&without_observer(p)));
-    eprintln!("offset after the gust: {:.2} mm with the observer, {:.1} mm without", with * 1e3, plain * 1e3);
+    eprintln!(
+        "offset after the gust: {:.2} mm with the observer, {:.1} mm without",
+        with * 1e3,
+        plain * 1e3
+    );
     assert!(with < 2.5e-3);
     assert!(plain > 0.02);
 }
