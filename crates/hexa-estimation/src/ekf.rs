@@ -41,7 +41,7 @@ use hexa_model::{
 use nalgebra::{SMatrix, SVector, Vector3};
 
 use crate::reading::{Observation, Reading, SensorKind};
-use crate::spec::SensorSpec;
+use crate::spec::{whole, SensorSpec};
 use crate::{Estimate, Estimator, Fused};
 
 /// The filter's state dimension.
@@ -351,11 +351,6 @@ pub fn filter_rate(spec: &SensorSpec, settings: &EkfSettings) -> Result<f64, Con
     Ok(rate)
 }
 
-/// Whether `n` is a whole number ≥ 1 (to 1e-9).
-fn whole(n: f64) -> bool {
-    (n - n.round()).abs() < 1e-9 && n.round() >= 1.0
-}
-
 /// Readings of one sensor the gate refuses in a row before it takes them anyway.
 pub const GATE_PATIENCE: usize = 10;
 
@@ -411,14 +406,11 @@ impl Ekf {
         command: Thrusts,
     ) -> Result<Self, ConfigError> {
         settings.validate()?;
-        let Some(imu) = spec.imu else {
-            return Err(ConfigError::new(
-                "sensors.imu",
-                "missing: the filter runs at the IMU's rate",
-            ));
-        };
-        spec.validate(1.0 / imu.rate_hz)?;
         let rate = filter_rate(&spec, &settings)?;
+        let imu = spec
+            .imu
+            .expect("filter_rate refuses sensors without an IMU");
+        spec.validate(1.0 / imu.rate_hz)?;
         let h = 1.0 / rate;
         let horizon = match settings.fusion {
             FusionTime::WhenTaken => (spec.max_latency() / h - 1e-9).ceil().max(0.0) as usize,

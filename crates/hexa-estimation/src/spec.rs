@@ -288,7 +288,7 @@ fn non_negative(field: &str, v: f64) -> Result<(), ConfigError> {
 }
 
 /// Whether `n` is a whole number to 1e-9.
-fn whole(n: f64) -> bool {
+pub(crate) fn whole(n: f64) -> bool {
     (n - n.round()).abs() < 1e-9 && n.round() >= 1.0
 }
 

@@ -676,17 +676,9 @@ fn controller_settings(
         o.validate().map_err(cfg)?;
     }
     let delay = c.delay;
-    let steps = delay / scenario.dt();
-    if !(delay.is_finite() && (0.0..=1.0).contains(&delay)) || (steps - steps.round()).abs() > 1e-6
-    {
-        return Err(src.err(
-            &["controller", "delay"],
-            format!(
-                "{delay} s: must be a whole number of plant steps ({} s), at most 1 s",
-                scenario.dt()
-            ),
-        ));
-    }
+    scenario
+        .check_delay(delay)
+        .map_err(|e| src.config("", &e))?;
     Ok(ControllerSettings {
         kind: c.kind,
         delay,
@@ -945,13 +937,13 @@ impl Problem {
     }
 
     /// The controller the problem asks for, with the controller's own vehicle and the
-    /// known mean wind.
+    /// known mean wind, wrapped for the rotor lag and the delay where the file asks.
     ///
     /// # Errors
     /// [`ControlError`] when it cannot be built.
     pub fn build_controller(&self) -> Result<Box<dyn Controller>, ControlError> {
         let model = self.controller_model();
-        let mut ctl: Box<dyn Controller> = match self.controller.kind {
+        let ctl: Box<dyn Controller> = match self.controller.kind {
             ControllerKind::Lqr => {
                 let m = &self.controller.mpc;
                 Box::new(LqrController::new(
@@ -973,6 +965,7 @@ impl Problem {
                 Box::new(OpenLoopMixer::new(&model, self.reference(), inputs)?)
             }
         };
+        let mut ctl = self.wrapped(ctl)?;
         ctl.set_wind(self.scenario.disturbance().wind_e);
         Ok(ctl)
     }
@@ -985,34 +978,36 @@ impl Problem {
     /// domain ends the run as diverged (in the summary), it is not an error.
     pub fn run(&self, progress: &mut dyn FnMut(usize, usize)) -> Result<RunOutput, ControlError> {
         let mut ctl = self.build_controller()?;
+        self.run_with(ctl.as_mut(), progress)
+    }
+
+    /// `ctl` wrapped as the file asks: the rotor-lag prefilter, then the delay
+    /// compensation (outermost: it plans for when the prefiltered command acts).
+    fn wrapped(&self, ctl: Box<dyn Controller>) -> Result<Box<dyn Controller>, ControlError> {
+        let mut ctl = ctl;
+        let v = &self.controller_vehicle;
+        let hover = Thrusts::repeat(v.hover_thrust());
         if self.controller.lag_compensation {
-            let v = &self.controller_vehicle;
-            let hover = Thrusts::repeat(v.hover_thrust());
-            let wrapped = hexa_control::LagCompensated::new(
+            ctl = Box::new(hexa_control::LagCompensated::new(
                 ctl,
                 v.params.motor_tau,
                 self.controller.mpc.period(),
                 v.params.t_min,
                 v.params.t_max,
                 hover,
-            )?;
-            ctl = Box::new(wrapped);
+            )?);
         }
         let delay = self.controller.delay;
         if delay > 0.0 && self.controller.delay_compensation {
-            let hover = self.controller_model().hover(Vector3::zeros(), 0.0).1;
-            let mut wrapped = hexa_control::DelayCompensated::new(
+            ctl = Box::new(hexa_control::DelayCompensated::new(
                 ctl,
                 Box::new(self.reference()),
                 self.controller_model(),
                 delay,
                 hover,
-            )?;
-            wrapped.set_wind(self.scenario.disturbance().wind_e);
-            return self.run_with(&mut wrapped, progress);
+            )?);
         }
-        let mut ctl = ctl;
-        self.run_with(ctl.as_mut(), progress)
+        Ok(ctl)
     }
 
     /// Seconds from computing a command to its acting, and whether the controller

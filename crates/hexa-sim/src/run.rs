@@ -820,18 +820,7 @@ impl<'a> Simulation<'a> {
     /// [`ConfigError`] (`controller.delay`) for a delay that is not a whole number of
     /// plant steps between 0 and 1 s.
     pub fn with_delay(mut self, delay: f64) -> Result<Self, ConfigError> {
-        let steps = delay / self.scenario.dt();
-        if !(delay.is_finite() && (0.0..=1.0).contains(&delay))
-            || (steps - steps.round()).abs() > 1e-6
-        {
-            return Err(ConfigError::new(
-                "controller.delay",
-                format!(
-                    "{delay} s: must be a whole number of plant steps ({} s), at most 1 s",
-                    self.scenario.dt()
-                ),
-            ));
-        }
+        self.scenario.check_delay(delay)?;
         self.delay = delay;
         Ok(self)
     }

@@ -372,6 +372,27 @@ impl Scenario {
         Ok(())
     }
 
+    /// Checks a command delay (`controller.delay`): a whole number of plant steps between
+    /// 0 and 1 s.
+    ///
+    /// # Errors
+    /// [`ConfigError`] naming `controller.delay`.
+    pub fn check_delay(&self, delay: f64) -> Result<(), ConfigError> {
+        let steps = delay / self.dt();
+        if !(delay.is_finite() && (0.0..=1.0).contains(&delay))
+            || (steps - steps.round()).abs() > 1e-6
+        {
+            return Err(ConfigError::new(
+                "controller.delay",
+                format!(
+                    "{delay} s: must be a whole number of plant steps ({} s), at most 1 s",
+                    self.dt()
+                ),
+            ));
+        }
+        Ok(())
+    }
+
     pub(crate) fn disturbance_mut(&mut self) -> &mut DisturbanceSettings {
         &mut self.disturbance
     }
