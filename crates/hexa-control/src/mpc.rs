@@ -336,6 +336,7 @@ impl Mpc {
                 Vec::new()
             },
             rate: cfg.max_slew().is_some(),
+            soft_states: vec![],
         };
         let mut qp = MpcQp::new(pattern)?;
         // Costs: R on every δu_k, Q on δx_1..δx_{N−1} (constant), P_N from a DARE per step.

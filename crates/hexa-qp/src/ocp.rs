@@ -7,6 +7,14 @@
 //!            x_lo,k ≤ x_k[j] ≤ x_hi,k  for j ∈ J    (k = 1..N, a fixed set J of states)
 //!            du_lo,k ≤ u_k − u_{k−1} ≤ du_hi,k       (optional rate rows; u_{−1} given)
 //! ```
+//! A bounded state may be *soft* ([`OcpPattern::soft_states`]): each side of its bound at
+//! each stage gets its own slack σ ≥ 0, `x_lo − σ_lo ≤ x_k[j] ≤ x_hi + σ_hi`, priced
+//! `ρ₁ σ + ½ ρ₂ σ²` (per stage and bound: [`OcpStage::slack_linear`],
+//! [`OcpStage::slack_quadratic`]). The L1 term makes the penalty exact: when the hard
+//! problem is feasible and ρ₁ exceeds the largest multiplier of its soft bounds
+//! (‖λ*‖_∞, the dual norm of the L1 norm), the soft problem has the hard one's solution
+//! with every slack zero (Fletcher; Kerrigan & Maciejowski, 2000). A soft problem is
+//! feasible whenever its input and rate bounds can hold.
 //! The structure ([`OcpPattern`]: which entries of A_k, B_k, Q_k, R_k, S_k exist, which states
 //! are bounded, whether rate rows exist) is fixed when a backend is set up; the values
 //! ([`OcpQp`]'s stages) are overwritten in place before each solve. Q_k, R_k and Q_N are
@@ -18,8 +26,14 @@
 //! ```text
 //! z         = [u_0, x_1, u_1, x_2, …, u_{N−1}, x_N]
 //! equality  rows k·NX … (k+1)·NX − 1:  x_{k+1} − A_k x_k − B_k u_k = b_k
-//! bounds    input rows (k-major), then state rows (k = 1..N, J in order), then rate rows
+//! bounds    input rows (k-major), then state rows (k = 1..N, J in order), then rate rows,
+//!           then one row σ ≥ 0 per slack
 //! ```
+//! With soft states, z ends with the slacks, `[σ_lo, σ_hi]` per soft bound in state-row
+//! order (k = 1..N, soft states of J in order), and a soft state's row reads
+//! `x_lo ≤ x_k[j] + σ_lo − σ_hi ≤ x_hi`. (That one row holds both sides: with positive
+//! prices at most one slack of a pair is non-zero at a solution, so it is the two-sided
+//! soft bound; backends that keep the sides apart report their answer in this form.)
 
 use nalgebra::{SMatrix, SVector};
 
@@ -44,6 +58,8 @@ pub struct OcpPattern {
     pub bounded_states: Vec<usize>,
     /// Whether rate rows `u_k − u_{k−1}` exist.
     pub rate: bool,
+    /// The bounded states whose bounds are soft (a subset of `bounded_states`).
+    pub soft_states: Vec<usize>,
 }
 
 impl OcpPattern {
@@ -85,7 +101,37 @@ impl OcpPattern {
         if seen.len() != self.bounded_states.len() || seen.iter().any(|&j| j >= NX) {
             return bad("bounded states must be distinct state indices".into());
         }
+        let mut soft = self.soft_states.clone();
+        soft.sort_unstable();
+        soft.dedup();
+        if soft.len() != self.soft_states.len()
+            || soft.iter().any(|j| !self.bounded_states.contains(j))
+        {
+            return bad("soft states must be distinct bounded states".into());
+        }
         Ok(())
+    }
+
+    /// Soft bounds per stage: the soft states.
+    #[must_use]
+    pub fn soft_per_stage(&self) -> usize {
+        self.soft_states.len()
+    }
+
+    /// Which soft bound of its stage bounded state number `j` (in `bounded_states` order)
+    /// is, if its bound is soft.
+    #[must_use]
+    pub fn soft_slot(&self, j: usize) -> Option<usize> {
+        let state = *self.bounded_states.get(j)?;
+        if !self.soft_states.contains(&state) {
+            return None;
+        }
+        Some(
+            self.bounded_states[..j]
+                .iter()
+                .filter(|s| self.soft_states.contains(s))
+                .count(),
+        )
     }
 }
 
@@ -124,6 +170,11 @@ pub struct OcpStage<const NX: usize, const NU: usize> {
     pub du_lo: SVector<f64, NU>,
     /// As `du_lo`.
     pub du_hi: SVector<f64, NU>,
+    /// ρ₁, the price per unit of a soft bound's slack (either side), in `x_lo` order
+    /// (read for soft states only; unused at k = 0).
+    pub slack_linear: SVector<f64, NX>,
+    /// ρ₂, the quadratic price `½ ρ₂ σ²`, as `slack_linear`.
+    pub slack_quadratic: SVector<f64, NX>,
 }
 
 impl<const NX: usize, const NU: usize> Default for OcpStage<NX, NU> {
@@ -144,6 +195,8 @@ impl<const NX: usize, const NU: usize> Default for OcpStage<NX, NU> {
             x_hi: SVector::repeat(f64::INFINITY),
             du_lo: SVector::repeat(f64::NEG_INFINITY),
             du_hi: SVector::repeat(f64::INFINITY),
+            slack_linear: SVector::zeros(),
+            slack_quadratic: SVector::zeros(),
         }
     }
 }
@@ -159,6 +212,10 @@ pub struct OcpTerminal<const NX: usize> {
     pub x_lo: SVector<f64, NX>,
     /// As `x_lo`.
     pub x_hi: SVector<f64, NX>,
+    /// Slack prices of x_N's soft bounds, as [`OcpStage::slack_linear`].
+    pub slack_linear: SVector<f64, NX>,
+    /// As [`OcpStage::slack_quadratic`].
+    pub slack_quadratic: SVector<f64, NX>,
 }
 
 /// An optimal-control QP: its structure and its current values. See the module docs.
@@ -187,6 +244,8 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
                 qv: SVector::zeros(),
                 x_lo: SVector::repeat(f64::NEG_INFINITY),
                 x_hi: SVector::repeat(f64::INFINITY),
+                slack_linear: SVector::zeros(),
+                slack_quadratic: SVector::zeros(),
             },
             u_prev: SVector::zeros(),
             pattern,
@@ -233,6 +292,60 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
         (state, state + n * self.pattern.bounded_states.len())
     }
 
+    /// Soft bounds over the horizon (each with two slacks).
+    #[must_use]
+    pub fn soft_bounds(&self) -> usize {
+        self.horizon() * self.pattern.soft_per_stage()
+    }
+
+    /// Variables in the flat layout: the stages, then two slacks per soft bound.
+    #[must_use]
+    pub fn flat_vars(&self) -> usize {
+        self.horizon() * Self::STAGE + 2 * self.soft_bounds()
+    }
+
+    /// First flat bound row of the slack rows `σ ≥ 0` (after the rate rows).
+    #[must_use]
+    pub fn slack_row(&self) -> usize {
+        let (_, rate) = self.row_offsets();
+        rate + if self.pattern.rate {
+            self.horizon() * NU
+        } else {
+            0
+        }
+    }
+
+    /// The soft bound of x_k's bounded state number `j`, numbered over the horizon in
+    /// state-row order (its slacks are `σ_lo`, `σ_hi` at columns [`OcpQp::slack_col`]),
+    /// if its bound is soft.
+    #[must_use]
+    pub fn soft_index(&self, k: usize, j: usize) -> Option<usize> {
+        let slot = self.pattern.soft_slot(j)?;
+        Some((k - 1) * self.pattern.soft_per_stage() + slot)
+    }
+
+    /// Column of soft bound `i`'s lower (`upper = false`) or upper slack.
+    #[must_use]
+    pub fn slack_col(&self, i: usize, upper: bool) -> usize {
+        self.horizon() * Self::STAGE + 2 * i + usize::from(upper)
+    }
+
+    /// Prices (ρ₁, ρ₂) of x_k's bounded state number `j`'s slacks, k = 1..N.
+    #[must_use]
+    pub fn slack_prices(&self, k: usize, j: usize) -> (f64, f64) {
+        if k == self.horizon() {
+            (
+                self.terminal.slack_linear[j],
+                self.terminal.slack_quadratic[j],
+            )
+        } else {
+            (
+                self.stages[k].slack_linear[j],
+                self.stages[k].slack_quadratic[j],
+            )
+        }
+    }
+
     /// Bounds of x_k's bounded state number `j` (in pattern order), k = 1..N.
     #[must_use]
     pub fn state_bounds(&self, k: usize, j: usize) -> (f64, f64) {
@@ -268,9 +381,9 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
     fn flat_structure(&self) -> Qp {
         let p = &self.pattern;
         let n = p.horizon;
-        let (state_row, rate_row) = self.row_offsets();
-        let m_in = rate_row + if p.rate { n * NU } else { 0 };
-        let mut qp = Qp::new(n * Self::STAGE, n * NX, m_in);
+        let (state_row, _) = self.row_offsets();
+        let m_in = self.slack_row() + 2 * self.soft_bounds();
+        let mut qp = Qp::new(self.flat_vars(), n * NX, m_in);
         let push = |t: &mut crate::Triplets, vals: &mut Vec<f64>, r: usize, c: usize| {
             t.push(r, c);
             vals.push(0.0);
@@ -322,6 +435,9 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
                 push(&mut qp.p, &mut qp.p_val, c + i, c + j);
             }
         }
+        for col in n * Self::STAGE..self.flat_vars() {
+            push(&mut qp.p, &mut qp.p_val, col, col);
+        }
         for k in 0..n {
             for i in 0..NU {
                 qp.c.push(k * NU + i, Self::u_col(k) + i);
@@ -330,9 +446,15 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
         }
         let mut row = state_row;
         for k in 1..=n {
-            for &j in &p.bounded_states {
-                qp.c.push(row, Self::x_col(k) + j);
+            for (j, &state) in p.bounded_states.iter().enumerate() {
+                qp.c.push(row, Self::x_col(k) + state);
                 qp.c_val.push(1.0);
+                if let Some(i) = self.soft_index(k, j) {
+                    for (upper, v) in [(false, 1.0), (true, -1.0)] {
+                        qp.c.push(row, self.slack_col(i, upper));
+                        qp.c_val.push(v);
+                    }
+                }
                 row += 1;
             }
         }
@@ -348,6 +470,12 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
                     row += 1;
                 }
             }
+        }
+        for col in n * Self::STAGE..self.flat_vars() {
+            qp.c.push(row, col);
+            qp.c_val.push(1.0);
+            qp.lo[row] = 0.0;
+            row += 1;
         }
         qp
     }
@@ -398,6 +526,19 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
                 s += 1;
             }
         }
+        for k in 1..=n {
+            for j in 0..p.bounded_states.len() {
+                if let Some(i) = self.soft_index(k, j) {
+                    let (linear, quadratic) = self.slack_prices(k, j);
+                    for upper in [false, true] {
+                        let col = self.slack_col(i, upper);
+                        qp.p_val[s] = quadratic;
+                        qp.q[col] = linear;
+                        s += 1;
+                    }
+                }
+            }
+        }
         for k in 0..n {
             let u = Self::u_col(k);
             qp.q[u..u + NU].copy_from_slice(self.stages[k].rv.as_slice());
@@ -427,6 +568,9 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
                     row += 1;
                 }
             }
+        }
+        for row in self.slack_row()..qp.lo.len() {
+            (qp.lo[row], qp.hi[row]) = (0.0, f64::INFINITY);
         }
     }
 }
@@ -601,9 +745,9 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
         let p = &self.pattern;
         let n = p.horizon;
         let pn = NX * (NX + 1) / 2;
-        let p_len = n * p.r.len() + (n - 1) * (p.q.len() + p.s.len()) + pn;
+        let slacks = 2 * self.soft_bounds();
+        let p_len = n * p.r.len() + (n - 1) * (p.q.len() + p.s.len()) + pn + slacks;
         let a_len = n * NX + (n - 1) * p.a.len() + n * p.b.len();
-        let (_, rate_row) = self.row_offsets();
-        (p_len, a_len, rate_row + if p.rate { n * NU } else { 0 })
+        (p_len, a_len, self.slack_row() + slacks)
     }
 }

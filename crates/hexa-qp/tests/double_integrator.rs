@@ -49,6 +49,7 @@ fn qp(n: usize, h: f64, rho: f64, p0: f64, v0: f64, a0_min: f64) -> OcpQp<NX, NU
         s: vec![],
         bounded_states: vec![],
         rate: false,
+        soft_states: vec![],
     };
     let mut qp = OcpQp::<NX, NU>::new(pattern).unwrap();
     for (k, st) in qp.stages.iter_mut().enumerate() {

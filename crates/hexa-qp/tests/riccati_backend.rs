@@ -29,6 +29,7 @@ fn ocp(r: &mut ChaCha8Rng, n: usize, fix: bool) -> OcpQp<NX, NU> {
         s: vec![],
         bounded_states: vec![0],
         rate: false,
+        soft_states: vec![],
     };
     let mut qp = OcpQp::<NX, NU>::new(pattern).unwrap();
     // Drawn in the order of the flat layout's rows and columns, as this test always has.
@@ -543,4 +544,205 @@ fn prepare_then_feedback_equals_a_fresh_solve() {
         "worst relative difference from Clarabel {worst:e}"
     );
     eprintln!("{held} feedbacks on the prepared guess, {missed} re-solved; worst {worst:e}");
+}
+
+/// `base` with its state bound two-sided, |x_k[0]| ≤ `bound`.
+fn two_sided(base: &OcpQp<NX, NU>, bound: f64) -> OcpQp<NX, NU> {
+    let mut out = base.clone();
+    for st in &mut out.stages {
+        st.x_lo[0] = -bound;
+        st.x_hi[0] = bound;
+    }
+    out.terminal.x_lo[0] = -bound;
+    out.terminal.x_hi[0] = bound;
+    out
+}
+
+/// `hard` with its state bound soft, both sides priced `linear σ + ½ quadratic σ²`.
+fn softened(hard: &OcpQp<NX, NU>, linear: f64, quadratic: f64) -> OcpQp<NX, NU> {
+    let mut pattern = hard.pattern().clone();
+    pattern.soft_states = pattern.bounded_states.clone();
+    let mut out = OcpQp::<NX, NU>::new(pattern).unwrap();
+    out.stages.clone_from(&hard.stages);
+    out.terminal = hard.terminal.clone();
+    for st in &mut out.stages {
+        st.slack_linear[0] = linear;
+        st.slack_quadratic[0] = quadratic;
+    }
+    out.terminal.slack_linear[0] = linear;
+    out.terminal.slack_quadratic[0] = quadratic;
+    out
+}
+
+/// A solve of `ocp` by Clarabel and by the Riccati backend (rate rows: the augmented
+/// one), both at 1e-10: (Clarabel's answer and objective, the Riccati answer, objective
+/// and flat KKT residual), or `None` if Clarabel finds no solution (then the Riccati
+/// backend must not claim one either).
+fn both(ocp: &OcpQp<NX, NU>) -> Option<(Vec<f64>, f64, Vec<f64>, f64, f64)> {
+    let qp = ocp.flatten();
+    let mut cl = ClarabelBackend::new(&qp, &tight()).unwrap();
+    let cres = cl.solve();
+    let (cz, cobj, cstatus) = (cres.x.to_vec(), cres.objective, cres.status);
+    let (status, z, obj, kkt) = if ocp.pattern().rate {
+        let mut ric = RiccatiBackend::<NX, NU, { NX + NU }>::new(ocp, &tight()).unwrap();
+        let res = ric.solve();
+        let kkt = kkt_residuals(&qp, res.x, res.y_eq, res.y_in).max();
+        (res.status, res.x.to_vec(), res.objective, kkt)
+    } else {
+        let mut ric = RiccatiBackend::<NX, NU>::new(ocp, &tight()).unwrap();
+        let res = ric.solve();
+        let kkt = kkt_residuals(&qp, res.x, res.y_eq, res.y_in).max();
+        (res.status, res.x.to_vec(), res.objective, kkt)
+    };
+    if !cstatus.is_usable() {
+        assert!(
+            !status.is_usable(),
+            "Clarabel {cstatus:?}, riccati {status:?}"
+        );
+        return None;
+    }
+    assert!(status.is_usable(), "{status:?}");
+    Some((cz, cobj, z, obj, kkt))
+}
+
+/// Largest relative difference of two answers.
+fn rel_diff(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(a, b)| (a - b).abs() / (1.0 + b.abs()))
+        .fold(0.0, f64::max)
+}
+
+/// The exact-penalty bound, on random problems whose hard state bound is feasible and
+/// active: with ρ₁ 10 % above the largest multiplier of the hard bounds (‖λ*‖_∞) the soft
+/// problem's answer is the hard one and every slack is zero; with ρ₁ at half of it some
+/// slack is positive and the answer differs (the bound is tight, so the test can fail).
+/// On both, the Riccati backend agrees with Clarabel (answer 1e-6 relative, objective
+/// 1e-8; measured 4.9e-9) and satisfies the flat problem's KKT conditions (measured worst
+/// 5.7e-10; bound 2e-9). With and without rate rows.
+#[test]
+fn soft_bounds_are_exact_above_the_largest_multiplier() {
+    let mut r = ChaCha8Rng::seed_from_u64(31);
+    let (mut cases, mut worst, mut worst_kkt): (usize, f64, f64) = (0, 0.0, 0.0);
+    for case in 0..80 {
+        let n = [2, 5, 10, 20][case % 4];
+        let mut hard = two_sided(&ocp(&mut r, n, case % 3 == 0), 0.3);
+        if case % 2 == 1 {
+            hard = with_rate_bounds(&hard, 0.3);
+        }
+        let qp = hard.flatten();
+        let mut cl = ClarabelBackend::new(&qp, &tight()).unwrap();
+        let res = cl.solve();
+        if !res.status.is_usable() {
+            continue;
+        }
+        let (state_row, rate_row) = hard.row_offsets();
+        let lambda = res.y_in[state_row..rate_row]
+            .iter()
+            .fold(0.0, |m: f64, y| m.max(y.abs()));
+        if lambda < 1e-3 {
+            continue; // the state bound inactive: nothing to test
+        }
+        let z_hard = res.x.to_vec();
+        cases += 1;
+        let nz = z_hard.len();
+        for (factor, exact) in [(1.1, true), (0.5, false)] {
+            let soft = softened(&hard, factor * lambda, 1e-3);
+            let (cz, cobj, z, obj, kkt) = both(&soft).expect("a soft problem is feasible");
+            worst = worst.max(rel_diff(&z, &cz));
+            worst_kkt = worst_kkt.max(kkt);
+            assert!(kkt < 2e-9, "case {case}: KKT residual {kkt:e}");
+            assert!(
+                (obj - cobj).abs() <= 1e-8 * (1.0 + cobj.abs()),
+                "case {case}: objective {obj} vs {cobj}"
+            );
+            let slack = z[nz..].iter().fold(0.0, |m: f64, s| m.max(*s));
+            if exact {
+                assert!(slack < 1e-8, "case {case}: slack {slack:e} above the bound");
+                let d = rel_diff(&z[..nz], &z_hard);
+                assert!(d < 1e-6, "case {case}: soft differs from hard by {d:e}");
+            } else {
+                assert!(
+                    slack > 1e-6,
+                    "case {case}: no slack below the bound ({slack:e})"
+                );
+            }
+        }
+    }
+    assert!(cases >= 12, "only {cases} cases with an active state bound");
+    assert!(worst < 1e-6, "worst difference from Clarabel {worst:e}");
+    eprintln!("{cases} cases; worst difference {worst:e}, worst KKT {worst_kkt:e}");
+}
+
+/// A state bound no input can meet (|x_k[0]| ≤ 0.01 with the dynamics' offsets of up to
+/// 1): infeasible hard, solved soft by both backends alike, with positive slacks that
+/// are the violations.
+#[test]
+fn soft_bounds_make_an_unreachable_bound_feasible() {
+    let mut r = ChaCha8Rng::seed_from_u64(37);
+    let mut infeasible_hard = 0;
+    for case in 0..12 {
+        let n = [3, 10, 20][case % 3];
+        let hard = two_sided(&ocp(&mut r, n, false), 0.01);
+        let hard = if case % 2 == 1 {
+            with_rate_bounds(&hard, 0.05)
+        } else {
+            hard
+        };
+        infeasible_hard += usize::from(both(&hard).is_none());
+        let soft = softened(&hard, 10.0, 1.0);
+        let (cz, cobj, z, obj, kkt) = both(&soft).expect("a soft problem is feasible");
+        // Unscaled residuals of answers the backend judges relative to the data (ρ₁ = 10
+        // and the multipliers it balances): without rate rows, worst 4.4e-9 (others
+        // below 4e-12); with them one case of six ends "almost solved" (its input dual
+        // residual stalls just above 1e-10 relative, as barrier weights reach 1e17) at
+        // 3.4e-8, the others below 7e-12.
+        let bound = if hard.pattern().rate { 2e-7 } else { 2e-8 };
+        assert!(kkt < bound, "case {case}: KKT residual {kkt:e}");
+        assert!(rel_diff(&z, &cz) < 1e-6, "case {case}");
+        assert!(
+            (obj - cobj).abs() <= 1e-8 * (1.0 + cobj.abs()),
+            "case {case}"
+        );
+        // Each slack is the violation of its side: x + σ_lo − σ_hi within the bound.
+        let nz = OcpQp::<NX, NU>::STAGE * n;
+        let mut violated = 0;
+        for k in 1..=n {
+            let i = soft.soft_index(k, 0).unwrap();
+            let (lo, hi) = (soft.slack_col(i, false), soft.slack_col(i, true));
+            let x = z[OcpQp::<NX, NU>::x_col(k)];
+            assert!(z[lo] >= -1e-9 && z[hi] >= -1e-9);
+            assert!(
+                (x + z[lo] - z[hi]).abs() <= 0.01 + 1e-8,
+                "case {case} stage {k}"
+            );
+            assert!(z[lo].min(z[hi]) < 1e-8, "case {case}: both sides slack");
+            violated += usize::from(x.abs() > 0.01 + 1e-6);
+        }
+        assert!(violated > 0 && z.len() == nz + 2 * n, "case {case}");
+    }
+    assert!(
+        infeasible_hard >= 6,
+        "only {infeasible_hard} of 12 infeasible hard"
+    );
+}
+
+/// Bad slack prices are refused at update with the row named.
+#[test]
+fn negative_or_missing_slack_prices_are_refused() {
+    let mut r = ChaCha8Rng::seed_from_u64(41);
+    let hard = two_sided(&ocp(&mut r, 3, false), 0.3);
+    for (l1, l2) in [
+        (-1.0, 0.0),
+        (0.0, 0.0),
+        (f64::NAN, 1.0),
+        (1.0, f64::INFINITY),
+    ] {
+        let soft = softened(&hard, l1, l2);
+        let err = RiccatiBackend::<NX, NU>::new(&soft, &tight()).err();
+        assert!(
+            matches!(&err, Some(QpError::Update { what, .. }) if what.contains("slack prices")),
+            "({l1}, {l2}): {err:?}"
+        );
+    }
 }

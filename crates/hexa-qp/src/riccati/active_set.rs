@@ -173,17 +173,19 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
     }
 
     /// Slacks and multipliers of the bounds for an accepted guess.
+    /// Every soft side's slack is zero (the guess holds only where no state bound is
+    /// violated), so `σ ≥ 0` is active with ν = ρ₁ (σ's stationarity with λ = 0).
     fn settle_bounds(&mut self) {
-        self.it.s.clear();
-        self.it.lam.clear();
+        self.it.reset_bounds(self.ineq.len());
         for (j, e) in self.ineq.iter().enumerate() {
-            self.it
-                .s
-                .push((e.h - e.lhs(&self.it.u, &self.it.x)).max(0.0));
-            self.it.lam.push(match (e.var, self.guess[j]) {
+            self.it.s[j] = (e.h - e.lhs(&self.it.u, &self.it.x)).max(0.0);
+            self.it.lam[j] = match (e.var, self.guess[j]) {
                 (Var::U(k, i), true) => (-self.input_stationarity(k, i) / e.g).max(0.0),
                 _ => 0.0,
-            });
+            };
+            if let Some(soft) = e.soft {
+                self.it.nu[j] = soft.linear;
+            }
         }
     }
 }

@@ -24,34 +24,36 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         }
         // Make the dynamics hold exactly.
         self.start_from_inputs();
-        self.it.s.clear();
-        self.it.lam.clear();
-        for e in &self.ineq {
-            let slack = e.h - e.lhs(&self.it.u, &self.it.x);
-            self.it.s.push(slack.max(1.0));
-            self.it.lam.push(1.0);
-        }
         let m = self.ineq.len();
-        for v in [
-            &mut self.step.s,
-            &mut self.step.lam,
-            &mut self.ds_aff,
-            &mut self.dlam_aff,
-            &mut self.rhs.i,
-            &mut self.rhs.c,
-            &mut self.saved.s,
-            &mut self.saved.lam,
-            &mut self.refine_rhs.i,
-            &mut self.refine_rhs.c,
-        ] {
-            v.clear();
-            v.resize(m, 0.0);
+        self.it.reset_bounds(m);
+        for (j, e) in self.ineq.iter().enumerate() {
+            // A soft side starts with its slack σ = 1 (and `σ ≥ 0`'s slack t = σ).
+            let sig = if e.soft.is_some() { 1.0 } else { 0.0 };
+            let slack = e.h - e.lhs(&self.it.u, &self.it.x) + sig;
+            self.it.s[j] = slack.max(1.0);
+            self.it.lam[j] = 1.0;
+            if e.soft.is_some() {
+                (self.it.sig[j], self.it.t[j], self.it.nu[j]) = (sig, sig, 1.0);
+            }
         }
+        self.step.reset_bounds(m);
+        self.saved.reset_bounds(m);
+        self.rhs.reset_bounds(m);
+        self.refine_rhs.reset_bounds(m);
+        for v in [&mut self.ds_aff, &mut self.dlam_aff] {
+            v.clear();
+            v.resize(2 * m, 0.0);
+        }
+    }
+
+    /// Complementarity pairs: one per inequality, and one more per soft side (`σ ≥ 0`).
+    pub(super) fn pairs(&self) -> usize {
+        self.ineq.len() + self.ineq.iter().filter(|e| e.soft.is_some()).count()
     }
 
     pub(super) fn interior_point(&mut self, tol: f64, scale: f64) -> (QpStatus, u32) {
         self.initialise();
-        let m = self.ineq.len().max(1) as f64;
+        let m = self.pairs().max(1) as f64;
         // The best iterate so far, by its worst residual in units of its tolerance: near
         // the end, barrier weights of 1e12 and more can make the last iterates worse than
         // an earlier one, which is then the answer (at reduced accuracy, if within 1e3).
@@ -91,6 +93,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             // Predictor (affine scaling).
             for j in 0..self.ineq.len() {
                 self.rhs.c[j] = self.it.s[j] * self.it.lam[j];
+                self.rhs.c_t[j] = self.it.t[j] * self.it.nu[j];
             }
             // Refinement pays only once barrier weights are large enough to cost accuracy.
             let refine = self.fact.max_weight > 1e6;
@@ -98,11 +101,13 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             if refine {
                 self.refine();
             }
-            let a_aff = Self::max_step(&self.it.s, &self.step.s, &self.it.lam, &self.step.lam, 1.0);
+            let a_aff = self.max_step(1.0);
             let mut mu_aff = 0.0;
             for j in 0..self.ineq.len() {
                 mu_aff += (self.it.s[j] + a_aff * self.step.s[j])
-                    * (self.it.lam[j] + a_aff * self.step.lam[j]);
+                    * (self.it.lam[j] + a_aff * self.step.lam[j])
+                    + (self.it.t[j] + a_aff * self.step.t[j])
+                        * (self.it.nu[j] + a_aff * self.step.nu[j]);
             }
             mu_aff /= m;
             let sigma = if mu > 0.0 {
@@ -110,24 +115,25 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             } else {
                 0.0
             };
-            self.ds_aff.copy_from_slice(&self.step.s);
-            self.dlam_aff.copy_from_slice(&self.step.lam);
+            let m_ineq = self.ineq.len();
+            self.ds_aff[..m_ineq].copy_from_slice(&self.step.s);
+            self.ds_aff[m_ineq..].copy_from_slice(&self.step.t);
+            self.dlam_aff[..m_ineq].copy_from_slice(&self.step.lam);
+            self.dlam_aff[m_ineq..].copy_from_slice(&self.step.nu);
             // Corrector.
-            for j in 0..self.ineq.len() {
+            for (j, e) in self.ineq.iter().enumerate() {
                 self.rhs.c[j] =
                     self.it.s[j] * self.it.lam[j] + self.ds_aff[j] * self.dlam_aff[j] - sigma * mu;
+                if e.soft.is_some() {
+                    let (dt, dnu) = (self.ds_aff[m_ineq + j], self.dlam_aff[m_ineq + j]);
+                    self.rhs.c_t[j] = self.it.t[j] * self.it.nu[j] + dt * dnu - sigma * mu;
+                }
             }
             self.solve_step();
             if refine {
                 self.refine();
             }
-            let alpha = Self::max_step(
-                &self.it.s,
-                &self.step.s,
-                &self.it.lam,
-                &self.step.lam,
-                0.995,
-            );
+            let alpha = self.max_step(0.995);
             for k in 0..self.n {
                 self.it.u[k] += self.step.u[k] * alpha;
                 self.it.x[k + 1] += self.step.x[k + 1] * alpha;
@@ -136,6 +142,9 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             for j in 0..self.ineq.len() {
                 self.it.s[j] += alpha * self.step.s[j];
                 self.it.lam[j] += alpha * self.step.lam[j];
+                self.it.sig[j] += alpha * self.step.sig[j];
+                self.it.t[j] += alpha * self.step.t[j];
+                self.it.nu[j] += alpha * self.step.nu[j];
             }
             if alpha < 1e-10 {
                 (status, iterations) = (QpStatus::NumericalError, it + 1);
@@ -151,20 +160,10 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
 
     pub(super) fn save_best(&mut self, score: f64) {
         self.best_score = score;
-        self.best.u.copy_from_slice(&self.it.u);
-        self.best.x.copy_from_slice(&self.it.x);
-        self.best.y.copy_from_slice(&self.it.y);
-        self.best.s.clear();
-        self.best.s.extend_from_slice(&self.it.s);
-        self.best.lam.clear();
-        self.best.lam.extend_from_slice(&self.it.lam);
+        self.best.copy_from(&self.it);
     }
 
     pub(super) fn restore_best(&mut self) {
-        self.it.u.copy_from_slice(&self.best.u);
-        self.it.x.copy_from_slice(&self.best.x);
-        self.it.y.copy_from_slice(&self.best.y);
-        self.it.s.copy_from_slice(&self.best.s);
-        self.it.lam.copy_from_slice(&self.best.lam);
+        self.it.copy_from(&self.best);
     }
 }

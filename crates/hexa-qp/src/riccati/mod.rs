@@ -24,6 +24,14 @@
 //! point solves from the warm start. In MPC the active set changes rarely from one step to
 //! the next, so most steps cost one recursion instead of five or more iterations.
 //!
+//! A soft bound's side keeps its slack σ ≥ 0 and the price `ρ₁ σ + ½ ρ₂ σ²` inside the
+//! stage: each iteration eliminates σ with the side's own slack and multiplier, so the
+//! side enters the recursion as a hard one does, a barrier weight on its state's diagonal
+//! (`W (ρ₂ + V) / (ρ₂ + W + V)`, W and V the weights of the side and of σ ≥ 0) and a term
+//! of the gradient: the cost per iteration stays linear in N. The active-set step treats
+//! soft bounds as hard ones (a solution with every slack zero is the hard solution); a
+//! violated soft bound is the interior point's.
+//!
 //! Each iteration eliminates slacks and multipliers, leaving an equality-constrained LQ
 //! problem with the barrier Hessian on the diagonal; the Riccati factorisation is done once
 //! per iteration and its back-substitution twice (predictor and corrector). Cost per
@@ -67,6 +75,8 @@ struct Row {
     var: Var,
     second: Option<Var>,
     bounds: Bounds,
+    /// The soft bound this state row is ([`OcpQp::soft_index`]), if it is soft.
+    soft: Option<usize>,
 }
 
 /// One side of a bound: `sign · (a v + a₂ v₂) ≤ h` (a₂ = 0 for a single variable).
@@ -81,6 +91,16 @@ struct Ineq {
     /// C row, and whether this is its upper (+) or lower (−) side.
     row: usize,
     upper: bool,
+    /// For a soft side: its slack's flat column and prices, `sign · (…) − σ ≤ h`.
+    soft: Option<Soft>,
+}
+
+/// A soft side's slack σ: its column in the flat layout and its price `ρ₁ σ + ½ ρ₂ σ²`.
+#[derive(Debug, Clone, Copy)]
+struct Soft {
+    col: usize,
+    linear: f64,
+    quadratic: f64,
 }
 
 const NAME: &str = "riccati";
@@ -166,6 +186,8 @@ pub struct RiccatiBackend<const NX: usize, const NU: usize, const NS: usize = NX
     rows: Vec<Row>,
     /// Rows whose coinciding bounds fix their input (not in `ineq`).
     fixing: Vec<bool>,
+    /// Slack prices (ρ₁, ρ₂) of x_k's bounded state j at `k · |J| + j` (soft ones).
+    slack_prices: Vec<(f64, f64)>,
     data: StageData<NU, NS>,
     ineq: Vec<Ineq>,
     /// Fixed inputs and their values: those the QP fixes (coinciding bounds, `fixed_qp`)
@@ -242,8 +264,10 @@ impl<const NU: usize, const NS: usize> StageData<NU, NS> {
 }
 
 /// A primal-dual point, stage by stage: inputs u_0..u_{N−1}, states x_0..x_N, equality
-/// multipliers y_0..y_N, and per inequality its slack and multiplier. One type serves the
-/// iterate, the Newton step, the step kept while refining, and the best iterate.
+/// multipliers y_0..y_N, per inequality its slack and multiplier, and per soft side its
+/// slack variable σ with the slack `t` and multiplier `nu` of `σ ≥ 0` (zero for a hard
+/// side). One type serves the iterate, the Newton step, the step kept while refining, and
+/// the best iterate.
 #[derive(Clone)]
 struct Point<const NU: usize, const NS: usize> {
     u: Vec<Vx<NU>>,
@@ -251,6 +275,9 @@ struct Point<const NU: usize, const NS: usize> {
     y: Vec<Vx<NS>>,
     s: Vec<f64>,
     lam: Vec<f64>,
+    sig: Vec<f64>,
+    t: Vec<f64>,
+    nu: Vec<f64>,
 }
 
 impl<const NU: usize, const NS: usize> Point<NU, NS> {
@@ -261,18 +288,56 @@ impl<const NU: usize, const NS: usize> Point<NU, NS> {
             y: vec![Vx::zeros(); n + 1],
             s: Vec::with_capacity(m_max),
             lam: Vec::with_capacity(m_max),
+            sig: Vec::with_capacity(m_max),
+            t: Vec::with_capacity(m_max),
+            nu: Vec::with_capacity(m_max),
+        }
+    }
+
+    /// The per-inequality parts, each `m` long and zero.
+    fn reset_bounds(&mut self, m: usize) {
+        for v in [
+            &mut self.s,
+            &mut self.lam,
+            &mut self.sig,
+            &mut self.t,
+            &mut self.nu,
+        ] {
+            v.clear();
+            v.resize(m, 0.0);
+        }
+    }
+
+    /// Copies `other` into `self` (same sizes up to the per-inequality parts).
+    fn copy_from(&mut self, other: &Self) {
+        self.u.copy_from_slice(&other.u);
+        self.x.copy_from_slice(&other.x);
+        self.y.copy_from_slice(&other.y);
+        for (to, from) in [
+            (&mut self.s, &other.s),
+            (&mut self.lam, &other.lam),
+            (&mut self.sig, &other.sig),
+            (&mut self.t, &other.t),
+            (&mut self.nu, &other.nu),
+        ] {
+            to.clear();
+            to.extend_from_slice(from);
         }
     }
 }
 
 /// Residuals of the KKT conditions, or a right-hand side of the Newton system: dual
-/// (inputs, states), dynamics, inequalities, complementarity.
+/// (inputs, states), dynamics, inequalities, complementarity, and per soft side the dual
+/// residual of σ, the residual of `σ ≥ 0` and its complementarity.
 struct Residuals<const NU: usize, const NS: usize> {
     d_u: Vec<Vx<NU>>,
     d_x: Vec<Vx<NS>>,
     e: Vec<Vx<NS>>,
     i: Vec<f64>,
     c: Vec<f64>,
+    d_sig: Vec<f64>,
+    t: Vec<f64>,
+    c_t: Vec<f64>,
 }
 
 impl<const NU: usize, const NS: usize> Residuals<NU, NS> {
@@ -283,6 +348,23 @@ impl<const NU: usize, const NS: usize> Residuals<NU, NS> {
             e: vec![Vx::zeros(); n + 1],
             i: Vec::with_capacity(m_max),
             c: Vec::with_capacity(m_max),
+            d_sig: Vec::with_capacity(m_max),
+            t: Vec::with_capacity(m_max),
+            c_t: Vec::with_capacity(m_max),
+        }
+    }
+
+    /// The per-inequality parts, each `m` long and zero.
+    fn reset_bounds(&mut self, m: usize) {
+        for v in [
+            &mut self.i,
+            &mut self.c,
+            &mut self.d_sig,
+            &mut self.t,
+            &mut self.c_t,
+        ] {
+            v.clear();
+            v.resize(m, 0.0);
         }
     }
 }
@@ -368,6 +450,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
                     var: Var::U(k, i),
                     second: None,
                     bounds: Bounds::Input(k, i),
+                    soft: None,
                 });
             }
         }
@@ -377,6 +460,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
                     var: Var::X(k, state),
                     second: None,
                     bounds: Bounds::State(k, j),
+                    soft: ocp.soft_index(k, j),
                 });
             }
         }
@@ -388,14 +472,16 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
                         var: Var::U(k, i),
                         second: (k > 0).then_some(Var::X(k, NX + i)),
                         bounds: Bounds::Rate(k, i),
+                        soft: None,
                     });
                 }
             }
         }
-        let flat_n = n * nstage;
+        let flat_n = ocp.flat_vars();
         let flat_eq = n * NX;
-        let m_rows = rows.len();
-        let m_max = 2 * m_rows;
+        let m_rows = ocp.slack_row() + 2 * ocp.soft_bounds();
+        let m_max = 2 * rows.len();
+        let nb = pattern.bounded_states.len();
         let zx = || vec![Vx::<NS>::zeros(); n + 1];
         let zu = || vec![Vx::<NU>::zeros(); n];
         Self {
@@ -405,6 +491,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             has_cross: !pattern.s.is_empty(),
             pattern,
             fixing: vec![false; rows.len()],
+            slack_prices: vec![(0.0, 0.0); (n + 1) * nb],
             rows,
             data: StageData::new(n),
             ineq: Vec::with_capacity(m_max),
@@ -480,6 +567,12 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         for k in 1..=self.n {
             v += 0.5 * self.it.x[k].dot(&(self.data.q[k] * self.it.x[k]))
                 + self.data.qv[k].dot(&self.it.x[k]);
+        }
+        for (j, e) in self.ineq.iter().enumerate() {
+            if let Some(soft) = e.soft {
+                let sig = self.it.sig[j];
+                v += soft.linear * sig + 0.5 * soft.quadratic * sig * sig;
+            }
         }
         v
     }
@@ -597,6 +690,8 @@ impl<const NX: usize, const NU: usize, const NS: usize> OcpBackend<NX, NU>
             *f = [None; NU];
         }
         self.ineq.clear();
+        let nb = self.pattern.bounded_states.len();
+        let slack_prices = &mut self.slack_prices;
         for (row, r) in self.rows.iter().enumerate() {
             let var = r.var;
             let a = 1.0;
@@ -612,6 +707,24 @@ impl<const NX: usize, const NU: usize, const NS: usize> OcpBackend<NX, NU>
             if lo.is_nan() || hi.is_nan() {
                 return Err(update_error(format!("bound row {row} is degenerate")));
             }
+            let mut soft = |upper: bool| -> Result<Option<Soft>, QpError> {
+                let (Some(i), Bounds::State(k, j)) = (r.soft, r.bounds) else {
+                    return Ok(None);
+                };
+                let (linear, quadratic) = ocp.slack_prices(k, j);
+                slack_prices[k * nb + j] = (linear, quadratic);
+                let ok = |v: f64| v.is_finite() && v >= 0.0;
+                if !(ok(linear) && ok(quadratic) && linear + quadratic > 0.0) {
+                    return Err(update_error(format!(
+                        "soft bound row {row}: slack prices ({linear}, {quadratic}) must be finite, non-negative and not both zero"
+                    )));
+                }
+                Ok(Some(Soft {
+                    col: ocp.slack_col(i, upper),
+                    linear,
+                    quadratic,
+                }))
+            };
             let zero_width =
                 lo.is_finite() && hi.is_finite() && (hi - lo).abs() <= 1e-12 * (1.0 + hi.abs());
             self.fixing[row] = false;
@@ -629,6 +742,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> OcpBackend<NX, NU>
                     h: hi,
                     row,
                     upper: true,
+                    soft: soft(true)?,
                 });
             }
             if lo.is_finite() {
@@ -640,6 +754,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> OcpBackend<NX, NU>
                     h: -lo,
                     row,
                     upper: false,
+                    soft: soft(false)?,
                 });
             }
         }
@@ -720,11 +835,32 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
                 .copy_from_slice(&self.it.x[k + 1].as_slice()[..NX]);
             self.y_eq[k * NX..(k + 1) * NX].copy_from_slice(&self.it.y[k].as_slice()[..NX]);
         }
+        self.z_out[n * self.nstage..].fill(0.0);
         self.y_in.fill(0.0);
         for (j, e) in self.ineq.iter().enumerate() {
             // Qp convention: y_in = λ_upper − λ_lower; our g carries the side's sign.
             let l = self.it.lam[j];
             self.y_in[e.row] += if e.upper { l } else { -l };
+            if let Some(soft) = e.soft {
+                self.z_out[soft.col] = self.it.sig[j];
+            }
+        }
+        // The flat form's slack rows σ ≥ 0: their multipliers are what each slack's
+        // stationarity, ρ₁ + ρ₂ σ ∓ y_row + y = 0 (σ_lo enters its row with +1, σ_hi
+        // with −1), leaves over. Both slacks of a soft row exist there, even where one
+        // side is absent here.
+        let slack_row = self.y_in.len() - (self.z_out.len() - n * self.nstage);
+        for (row, r) in self.rows.iter().enumerate() {
+            let (Some(i), Bounds::State(k, j)) = (r.soft, r.bounds) else {
+                continue;
+            };
+            let (linear, quadratic) = self.slack_prices[k * self.pattern.bounded_states.len() + j];
+            for (upper, sign) in [(false, 1.0), (true, -1.0)] {
+                let col = n * self.nstage + 2 * i + usize::from(upper);
+                let sig = self.z_out[col];
+                self.y_in[slack_row + 2 * i + usize::from(upper)] =
+                    -(linear + quadratic * sig + sign * self.y_in[row]);
+            }
         }
         // A row that fixes its input: its multiplier is what the input's stationarity
         // leaves over after the other bounds on it (gu, gx are free here).

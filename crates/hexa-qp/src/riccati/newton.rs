@@ -4,6 +4,20 @@
 
 use super::*;
 
+/// How one inequality enters the reduced Newton system (its slack and multiplier, and a
+/// soft side's σ with the slack and multiplier of `σ ≥ 0`, eliminated): its barrier
+/// weight on the diagonal, and the coefficient its row scatters into the gradient; for a
+/// soft side also what recovering Δσ takes (see [`RiccatiBackend::reduced`]).
+struct Reduced {
+    w: f64,
+    phi: f64,
+    /// The side's own weight λ/s.
+    w_side: f64,
+    /// `psi − r_σ` and `d` of σ's Newton row (`d = 0`: a hard side).
+    rest: f64,
+    d: f64,
+}
+
 impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, NS> {
     /// `A_k v` for stage k's state deviation; stage 0's state is data (folded into b_0),
     /// so nothing multiplies it.
@@ -69,10 +83,26 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             self.rhs.d_x[k] = v;
         }
         let mut comp = 0.0;
+        let (mut rd_sig, mut ri_t): (f64, f64) = (0.0, 0.0);
         for (j, e) in self.ineq.iter().enumerate() {
-            self.rhs.i[j] = e.lhs(&self.it.u, &self.it.x) + self.it.s[j] - e.h;
+            let lhs = e.lhs(&self.it.u, &self.it.x) - self.it.sig[j];
+            self.rhs.i[j] = lhs + self.it.s[j] - e.h;
             e.scatter(&mut self.rhs.d_u, &mut self.rhs.d_x, self.it.lam[j]);
             comp += self.it.s[j] * self.it.lam[j];
+            if let Some(soft) = e.soft {
+                let (sig, lam, nu) = (self.it.sig[j], self.it.lam[j], self.it.nu[j]);
+                let d = soft.quadratic * sig + soft.linear - lam - nu;
+                self.rhs.d_sig[j] = d;
+                self.rhs.t[j] = self.it.t[j] - sig;
+                rd_sig = rd_sig.max(d.abs());
+                ri_t = ri_t.max(self.rhs.t[j].abs());
+                dual_scale = dual_scale
+                    .max(soft.quadratic * sig)
+                    .max(soft.linear)
+                    .max(lam)
+                    .max(nu);
+                comp += self.it.t[j] * nu;
+            }
         }
         for k in 0..n {
             for i in 0..NU {
@@ -83,13 +113,15 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         }
         let inf_u = |v: &[Vx<NU>]| v.iter().map(|x| x.amax()).fold(0.0, f64::max);
         let inf_x = |v: &[Vx<NS>]| v.iter().map(|x| x.amax()).fold(0.0, f64::max);
-        let rd = inf_u(&self.rhs.d_u).max(inf_x(&self.rhs.d_x[1..]));
+        let rd = inf_u(&self.rhs.d_u)
+            .max(inf_x(&self.rhs.d_x[1..]))
+            .max(rd_sig);
         let re = inf_x(&self.rhs.e[..n]);
-        let ri = self.rhs.i.iter().fold(0.0, |m: f64, v| m.max(v.abs()));
+        let ri = self.rhs.i.iter().fold(ri_t, |m: f64, v| m.max(v.abs()));
         let mu = if self.ineq.is_empty() {
             0.0
         } else {
-            comp / self.ineq.len() as f64
+            comp / self.pairs() as f64
         };
         Norms {
             dual: rd,
@@ -133,7 +165,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         }
         self.fact.max_weight = 0.0;
         for (j, e) in self.ineq.iter().enumerate() {
-            let w = self.it.lam[j] / self.it.s[j];
+            let w = self.reduced(j, e).w;
             self.fact.max_weight = self.fact.max_weight.max(w);
             add_at(&mut self.fact.wu, &mut self.fact.wx, e.var, w * e.g * e.g);
             if e.g2 != 0.0 {
@@ -206,12 +238,8 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             self.gx[k] = self.rhs.d_x[k];
         }
         for (j, e) in self.ineq.iter().enumerate() {
-            let w = self.it.lam[j] / self.it.s[j];
-            e.scatter(
-                &mut self.gu,
-                &mut self.gx,
-                w * self.rhs.i[j] - self.rhs.c[j] / self.it.s[j],
-            );
+            let phi = self.reduced(j, e).phi;
+            e.scatter(&mut self.gu, &mut self.gx, phi);
         }
         for k in 0..n {
             for i in 0..NU {
@@ -256,10 +284,24 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             self.gx[k] = Vx::zeros();
         }
         for (j, e) in self.ineq.iter().enumerate() {
-            let w = self.it.lam[j] / self.it.s[j];
-            self.step.lam[j] = w * (e.lhs(&self.step.u, &self.step.x) + self.rhs.i[j])
-                - self.rhs.c[j] / self.it.s[j];
-            self.step.s[j] = -(self.rhs.c[j] + self.it.s[j] * self.step.lam[j]) / self.it.lam[j];
+            // Δλ = W (GΔz − Δσ + r_i) − r_c/s, the sum formed before the weight (of up to
+            // 1e17 near the end) multiplies it.
+            let red = self.reduced(j, e);
+            let gdz = e.lhs(&self.step.u, &self.step.x);
+            let (s, lam) = (self.it.s[j], self.it.lam[j]);
+            let hard = red.w_side * (gdz + self.rhs.i[j]) - self.rhs.c[j] / s;
+            self.step.lam[j] = if e.soft.is_some() {
+                let dsig = (hard + red.rest) / red.d;
+                let (t, nu) = (self.it.t[j], self.it.nu[j]);
+                let dnu = nu / t * (self.rhs.t[j] - dsig) - self.rhs.c_t[j] / t;
+                self.step.sig[j] = dsig;
+                self.step.nu[j] = dnu;
+                self.step.t[j] = -(self.rhs.c_t[j] + t * dnu) / nu;
+                hard - red.w_side * dsig
+            } else {
+                hard
+            };
+            self.step.s[j] = -(self.rhs.c[j] + s * self.step.lam[j]) / lam;
             e.scatter(&mut self.gu, &mut self.gx, self.step.lam[j]);
         }
         // Equality multipliers from the states' stationarity, run backward without the
@@ -313,10 +355,15 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
                 &mut self.refine_rhs.d_x,
                 self.step.lam[j],
             );
-            self.refine_rhs.i[j] =
-                e.lhs(&self.step.u, &self.step.x) + self.step.s[j] + self.rhs.i[j];
-            self.refine_rhs.c[j] =
-                self.it.lam[j] * self.step.s[j] + self.it.s[j] * self.step.lam[j] + self.rhs.c[j];
+            let (step, it, rhs) = (&self.step, &self.it, &self.rhs);
+            self.refine_rhs.i[j] = e.lhs(&step.u, &step.x) - step.sig[j] + step.s[j] + rhs.i[j];
+            self.refine_rhs.c[j] = it.lam[j] * step.s[j] + it.s[j] * step.lam[j] + rhs.c[j];
+            if let Some(soft) = e.soft {
+                self.refine_rhs.d_sig[j] =
+                    soft.quadratic * step.sig[j] - step.lam[j] - step.nu[j] + rhs.d_sig[j];
+                self.refine_rhs.t[j] = step.t[j] - step.sig[j] + rhs.t[j];
+                self.refine_rhs.c_t[j] = it.nu[j] * step.t[j] + it.t[j] * step.nu[j] + rhs.c_t[j];
+            }
         }
         for k in 0..n {
             for i in 0..NU {
@@ -326,11 +373,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             }
         }
         // Keep the step, solve for the correction with the residuals as right-hand sides.
-        self.saved.u.copy_from_slice(&self.step.u);
-        self.saved.x.copy_from_slice(&self.step.x);
-        self.saved.y.copy_from_slice(&self.step.y);
-        self.saved.s.copy_from_slice(&self.step.s);
-        self.saved.lam.copy_from_slice(&self.step.lam);
+        self.saved.copy_from(&self.step);
         self.swap_rhs();
         self.solve_step();
         self.swap_rhs();
@@ -344,6 +387,42 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         for j in 0..self.ineq.len() {
             self.step.s[j] = self.saved.s[j] - self.step.s[j];
             self.step.lam[j] = self.saved.lam[j] - self.step.lam[j];
+            self.step.sig[j] = self.saved.sig[j] - self.step.sig[j];
+            self.step.t[j] = self.saved.t[j] - self.step.t[j];
+            self.step.nu[j] = self.saved.nu[j] - self.step.nu[j];
+        }
+    }
+
+    /// Inequality `j`'s place in the reduced system at the current iterate and
+    /// right-hand side (see [`Reduced`]). A hard side: `w = W = λ/s`, `phi = W r_i −
+    /// r_c/s`, and after the solve `Δλ = W (GΔz + r_i) − r_c/s`. A soft side
+    /// `G z − σ ≤ h` with `σ ≥ 0` (weight V = ν/t, `psi = V r_t − r_ct/t`) and σ's dual
+    /// residual `r_σ = ρ₂ σ + ρ₁ − λ − ν`: σ's Newton row is
+    /// `d Δσ = phi + W GΔz + psi − r_σ`, `d = ρ₂ + W + V`, and Δλ loses `W Δσ`;
+    /// substituted, `w = W (ρ₂ + V) / d` and `phi − W (phi + psi − r_σ) / d`.
+    fn reduced(&self, j: usize, e: &Ineq) -> Reduced {
+        let (s, lam) = (self.it.s[j], self.it.lam[j]);
+        let w = lam / s;
+        let phi = w * self.rhs.i[j] - self.rhs.c[j] / s;
+        let Some(soft) = e.soft else {
+            return Reduced {
+                w,
+                phi,
+                w_side: w,
+                rest: 0.0,
+                d: 0.0,
+            };
+        };
+        let (t, nu) = (self.it.t[j], self.it.nu[j]);
+        let v = nu / t;
+        let rest = v * self.rhs.t[j] - self.rhs.c_t[j] / t - self.rhs.d_sig[j];
+        let d = soft.quadratic + w + v;
+        Reduced {
+            w: w * (soft.quadratic + v) / d,
+            phi: phi - w * (phi + rest) / d,
+            w_side: w,
+            rest,
+            d,
         }
     }
 
@@ -351,15 +430,22 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         std::mem::swap(&mut self.rhs, &mut self.refine_rhs);
     }
 
-    /// Largest step in (0, 1] keeping s and λ positive (fraction to the boundary τ).
-    pub(super) fn max_step(s: &[f64], ds: &[f64], lam: &[f64], dlam: &[f64], tau: f64) -> f64 {
+    /// Largest step in (0, 1] keeping the slacks and multipliers positive (fraction to
+    /// the boundary τ): s and λ of every inequality, t and ν of every soft side's `σ ≥ 0`
+    /// (zero, with zero steps, for a hard side).
+    pub(super) fn max_step(&self, tau: f64) -> f64 {
+        let (it, step) = (&self.it, &self.step);
         let mut a: f64 = 1.0;
-        for j in 0..s.len() {
-            if ds[j] < 0.0 {
-                a = a.min(-tau * s[j] / ds[j]);
-            }
-            if dlam[j] < 0.0 {
-                a = a.min(-tau * lam[j] / dlam[j]);
+        for (v, dv) in [
+            (&it.s, &step.s),
+            (&it.lam, &step.lam),
+            (&it.t, &step.t),
+            (&it.nu, &step.nu),
+        ] {
+            for (v, dv) in v.iter().zip(dv.iter()) {
+                if *dv < 0.0 {
+                    a = a.min(-tau * v / dv);
+                }
             }
         }
         a
