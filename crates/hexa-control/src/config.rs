@@ -153,10 +153,70 @@ pub struct MpcConfig {
     solver: SolverKind,
     linearisation: Linearisation,
     max_tilt: Option<f64>,
+    soft_tilt: Option<SlackPenalty>,
     max_slew: Option<f64>,
     discretiser: Discretiser,
     qp: QpSettings,
     verify: bool,
+}
+
+/// The price of violating a soft bound: `linear σ + ½ quadratic σ²` for a violation σ
+/// (in the bound's unit: rad for tilt) on each side of the bound at each stage, in the
+/// MPC's cost units (those of its weights).
+///
+/// The linear term makes the penalty exact: wherever the hard bound can hold and
+/// `linear` exceeds the largest multiplier the hard bound has (its shadow price,
+/// cost per unit of bound), the soft MPC flies exactly the hard one's plan; only where
+/// the hard problem is infeasible (or would pay more than `linear` per unit) does it
+/// violate the bound, by as little as that costs. The quadratic term keeps the slack's
+/// price strictly convex, so the violation is unique.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SlackPenalty {
+    /// Price per unit of violation, per side and stage.
+    #[serde(default = "SlackPenalty::default_linear")]
+    pub linear: f64,
+    /// Quadratic price, `½ quadratic σ²`.
+    #[serde(default = "SlackPenalty::default_quadratic")]
+    pub quadratic: f64,
+}
+
+impl SlackPenalty {
+    fn default_linear() -> f64 {
+        Self::default().linear
+    }
+
+    fn default_quadratic() -> f64 {
+        Self::default().quadratic
+    }
+
+    /// Both prices finite, `linear` positive, `quadratic` non-negative.
+    ///
+    /// # Errors
+    /// [`ConfigError`] for `slack.linear` or `slack.quadratic`.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        positive("slack.linear", self.linear, "")?;
+        if !(self.quadratic.is_finite() && self.quadratic >= 0.0) {
+            return Err(ConfigError::new(
+                "slack.quadratic",
+                format!("{}: must be a non-negative finite number", self.quadratic),
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl Default for SlackPenalty {
+    /// For the tilt bound with the default weights: `linear` 1e4 per rad, 17 times the
+    /// largest tilt multiplier measured on the files in `problems/` where the hard bound
+    /// holds (6.0e2 per rad, `slew_limited.toml`; README, "Soft state bounds");
+    /// `quadratic` 1e3 per rad².
+    fn default() -> Self {
+        Self {
+            linear: 1e4,
+            quadratic: 1e3,
+        }
+    }
 }
 
 fn check_horizon(horizon: usize) -> Result<usize, ConfigError> {
@@ -224,6 +284,7 @@ impl MpcConfig {
             solver: SolverKind::default(),
             linearisation: Linearisation::default(),
             max_tilt: None,
+            soft_tilt: None,
             max_slew: None,
             discretiser: Discretiser::default(),
             qp: SolverKind::default().default_settings(),
@@ -277,6 +338,19 @@ impl MpcConfig {
             }
         }
         self.max_tilt = max_tilt;
+        Ok(self)
+    }
+
+    /// The same with the tilt bound soft (priced by `penalty`) or hard (`None`, the
+    /// default). Only a tilt bound that is set is softened.
+    ///
+    /// # Errors
+    /// [`ConfigError`] as [`SlackPenalty::validate`].
+    pub fn with_soft_tilt(mut self, penalty: Option<SlackPenalty>) -> Result<Self, ConfigError> {
+        if let Some(p) = &penalty {
+            p.validate()?;
+        }
+        self.soft_tilt = penalty;
         Ok(self)
     }
 
@@ -357,6 +431,11 @@ impl MpcConfig {
     #[must_use]
     pub fn max_tilt(&self) -> Option<f64> {
         self.max_tilt
+    }
+    /// The price of violating the tilt bound, if it is soft.
+    #[must_use]
+    pub fn soft_tilt(&self) -> Option<SlackPenalty> {
+        self.soft_tilt.filter(|_| self.max_tilt.is_some())
     }
     /// Bound on each rotor's thrust rate of change, N/s.
     #[must_use]

@@ -128,6 +128,9 @@ pub struct StepStats {
     /// The measured state was too far from the prediction stage 0 was linearised at, so
     /// feedback linearised it again at the measurement (and the backend prepared again).
     pub relinearised: bool,
+    /// The largest slack of the answer flown, in its bound's unit (rad for tilt): how far
+    /// the plan violates a soft bound; `None` without soft bounds or without an answer.
+    pub max_slack: Option<f64>,
 }
 
 /// Wall time of each phase of a real-time step, µs. The first four run in

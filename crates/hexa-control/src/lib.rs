@@ -14,7 +14,9 @@ pub mod riccati;
 pub mod trajectory;
 pub mod weights;
 
-pub use config::{ConfigError, ControllerKind, Linearisation, MpcConfig, SolverKind, MAX_HORIZON};
+pub use config::{
+    ConfigError, ControllerKind, Linearisation, MpcConfig, SlackPenalty, SolverKind, MAX_HORIZON,
+};
 pub use controller::{
     state_error, ControlError, ControlOutput, Controller, Fallback, FlatnessReference, PhaseTimes,
     Reference, StepStats, ThrustLimits,

@@ -6,7 +6,9 @@
 //! over       δu_0 … δu_{N−1},  δx_1 … δx_N         (δx = x − x_ref, δu = T − T_ref)
 //! subject to δx_{k+1} = Ad_k δx_k + Bd_k δu_k + e_k,   δx_0 = x − x_ref(t) (yaw wrapped)
 //!            T_min ≤ T_ref,k + δu_k ≤ T_max,i          (a failed rotor: both bounds 0)
-//!            |φ|, |θ| ≤ tilt_max                        (optional)
+//!            |φ|, |θ| ≤ tilt_max                        (optional; optionally soft:
+//!                                                        ≤ tilt_max + σ, σ ≥ 0 priced
+//!                                                        ρ₁ σ + ½ ρ₂ σ² per side, stage)
 //!            |T_k − T_{k−1}| ≤ slew_max h               (optional; T_{−1} = last command,
 //!                                                        within the current limits)
 //! ```
@@ -336,7 +338,11 @@ impl Mpc {
                 Vec::new()
             },
             rate: cfg.max_slew().is_some(),
-            soft_states: vec![],
+            soft_states: if cfg.soft_tilt().is_some() {
+                TILT_STATES.to_vec()
+            } else {
+                Vec::new()
+            },
         };
         let mut qp = MpcQp::new(pattern)?;
         // Costs: R on every δu_k, Q on δx_1..δx_{N−1} (constant), P_N from a DARE per step.
@@ -357,7 +363,7 @@ impl Mpc {
             last_command: hover_t,
             last_terminal_dare_failed: false,
             terminal_pair: None,
-            warm: vec![0.0; n * MpcQp::STAGE],
+            warm: vec![0.0; qp.flat_vars()],
             ad0: MatA::identity(),
             b0_base: State::zeros(),
             last_measured: None,
@@ -524,6 +530,18 @@ impl Mpc {
                 for (j, &state) in TILT_STATES.iter().enumerate() {
                     lo[j] = -tilt - xr[state];
                     hi[j] = tilt - xr[state];
+                }
+            }
+            if let Some(p) = self.cfg.soft_tilt() {
+                let (stages, terminal) = (&mut self.qp.stages[1..], &mut self.qp.terminal);
+                let prices = stages
+                    .iter_mut()
+                    .map(|s| (&mut s.slack_linear, &mut s.slack_quadratic))
+                    .chain([(&mut terminal.slack_linear, &mut terminal.slack_quadratic)]);
+                for (linear, quadratic) in prices {
+                    for j in 0..TILT_STATES.len() {
+                        (linear[j], quadratic[j]) = (p.linear, p.quadratic);
+                    }
                 }
             }
         }
@@ -753,6 +771,10 @@ impl Mpc {
                         stats.verify_failed = true;
                     }
                     stats.phases.verify_us = us_since(start);
+                }
+                if accepted && self.qp.soft_bounds() > 0 {
+                    let slacks = &res.x[self.cfg.horizon() * MpcQp::STAGE..];
+                    stats.max_slack = Some(slacks.iter().fold(0.0, |m: f64, s| m.max(*s)));
                 }
                 accepted && store_plan(&self.refs, &dx0, res.x, &mut self.plan_x, &mut self.plan_u)
             }

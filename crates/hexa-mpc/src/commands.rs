@@ -228,6 +228,12 @@ fn print_summary(s: &Summary, files: &[PathBuf]) {
         "  saturated on {:.1} % of steps",
         100.0 * s.saturated_fraction
     );
+    if let Some(slack) = s.max_slack {
+        println!(
+            "  soft bounds: slack active on {} of {} steps, largest planned violation {slack:.4}; largest tilt flown {:.4} rad",
+            s.slack_active_steps, s.steps, s.max_tilt_rad
+        );
+    }
     if let Some(e) = &s.estimation {
         print_estimation(e);
     }

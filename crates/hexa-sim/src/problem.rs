@@ -8,8 +8,8 @@ use std::path::Path;
 
 use hexa_control::{
     ConfigError, ControlError, Controller, ControllerKind, FlatnessReference, Linearisation,
-    LqrController, Mpc, MpcConfig, OpenLoopInputs, OpenLoopMixer, SolverKind, Trajectory,
-    Waypoints, Weights,
+    LqrController, Mpc, MpcConfig, OpenLoopInputs, OpenLoopMixer, SlackPenalty, SolverKind,
+    Trajectory, Waypoints, Weights,
 };
 use hexa_model::{Integrator, Model, State, Thrusts, Vehicle, VehicleParams, NU};
 use nalgebra::Vector3;
@@ -105,6 +105,10 @@ struct ControllerFile {
     #[serde(default)]
     linearisation: Linearisation,
     max_tilt: Option<f64>,
+    /// Which state bounds are soft (`["tilt"]`), priced by `slack`.
+    #[serde(default)]
+    soft: Vec<SoftBound>,
+    slack: Option<SlackPenalty>,
     max_slew: Option<f64>,
     /// Seconds from computing a command to its acting (a multiple of the plant step).
     #[serde(default)]
@@ -135,6 +139,8 @@ impl Default for ControllerFile {
             solver: SolverKind::default(),
             linearisation: Linearisation::default(),
             max_tilt: None,
+            soft: Vec::new(),
+            slack: None,
             max_slew: None,
             delay: 0.0,
             delay_compensation: true,
@@ -145,6 +151,14 @@ impl Default for ControllerFile {
             open_loop: None,
         }
     }
+}
+
+/// A state bound a problem file can make soft.
+#[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+enum SoftBound {
+    /// `max_tilt`.
+    Tilt,
 }
 
 fn default_true() -> bool {
@@ -660,6 +674,22 @@ fn controller_settings(
         .with_verify(c.verify)
         .with_max_tilt(c.max_tilt)
         .and_then(|m| m.with_max_slew(c.max_slew))
+        .map_err(cfg)?;
+    let soft_tilt = c.soft.contains(&SoftBound::Tilt);
+    if soft_tilt && c.max_tilt.is_none() {
+        return Err(src.err(
+            &["controller", "soft"],
+            "\"tilt\" is soft only with a tilt bound: set max_tilt",
+        ));
+    }
+    if c.slack.is_some() && c.soft.is_empty() {
+        return Err(src.err(
+            &["controller", "slack"],
+            "prices slack of soft bounds, and none is soft: set soft = [\"tilt\"]",
+        ));
+    }
+    let mpc = mpc
+        .with_soft_tilt(soft_tilt.then(|| c.slack.unwrap_or_default()))
         .map_err(cfg)?;
     if c.kind == ControllerKind::Mpc {
         scenario

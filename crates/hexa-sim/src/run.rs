@@ -322,6 +322,14 @@ pub struct Summary {
     pub qp_worst_kkt_residual: Option<f64>,
     /// Fraction of steps with some thrust at a limit.
     pub saturated_fraction: f64,
+    /// Largest roll or pitch flown (true state), rad.
+    pub max_tilt_rad: f64,
+    /// Steps whose answer flown violates a soft bound somewhere in its plan (a slack
+    /// above [`SLACK_ACTIVE`]).
+    pub slack_active_steps: usize,
+    /// The largest planned violation of a soft bound (slack) over the run, in its unit
+    /// (rad for tilt); `None` without soft bounds.
+    pub max_slack: Option<f64>,
     /// Whether the run stopped early.
     pub diverged: bool,
     /// Why the run stopped early, if it did.
@@ -513,6 +521,10 @@ pub struct LoopEnd {
     pub wall_s: f64,
 }
 
+/// A slack above this (in its bound's unit: 1e-6 rad for tilt) counts as a violation:
+/// three orders above the interior points' answers for an inactive soft bound.
+pub const SLACK_ACTIVE: f64 = 1e-6;
+
 /// The standard recorder: the log rows and the counts behind [`Summary`].
 #[derive(Debug, Clone, Default)]
 pub struct FlightRecorder {
@@ -528,6 +540,8 @@ pub struct FlightRecorder {
     feedback_times: Vec<f64>,
     feedback_missed: Vec<f64>,
     relinearised: usize,
+    slack_active: usize,
+    max_slack: Option<f64>,
     phases: Vec<hexa_control::PhaseTimes>,
     iterations: Vec<f64>,
     estimation: Option<EstimationSums>,
@@ -609,6 +623,12 @@ impl FlightRecorder {
             qp_inexact: self.qp_inexact,
             qp_worst_kkt_residual: self.worst_kkt,
             saturated_fraction: self.saturated as f64 / n,
+            max_tilt_rad: rows
+                .iter()
+                .map(|r| r.x[PHI].abs().max(r.x[THETA].abs()))
+                .fold(0.0, f64::max),
+            slack_active_steps: self.slack_active,
+            max_slack: self.max_slack,
             diverged: end.diverged_reason.is_some(),
             diverged_reason: end.diverged_reason,
             rms_position_error_last_lap_m: last_lap,
@@ -662,6 +682,10 @@ impl Recorder for FlightRecorder {
         self.feedback_times.push(s.feedback_us);
         self.phases.push(st.phases);
         self.relinearised += usize::from(st.relinearised);
+        if let Some(slack) = st.max_slack {
+            self.slack_active += usize::from(slack > SLACK_ACTIVE);
+            self.max_slack = Some(self.max_slack.map_or(slack, |m: f64| m.max(slack)));
+        }
         if st.prepared_held == Some(false) {
             self.feedback_missed.push(s.feedback_us);
         }

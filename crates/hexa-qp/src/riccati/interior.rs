@@ -27,13 +27,21 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         let m = self.ineq.len();
         self.it.reset_bounds(m);
         for (j, e) in self.ineq.iter().enumerate() {
-            // A soft side starts with its slack σ = 1 (and `σ ≥ 0`'s slack t = σ).
-            let sig = if e.soft.is_some() { 1.0 } else { 0.0 };
+            // A soft side starts at ν = ρ₁ (σ's stationarity with λ = 0: an inactive side,
+            // the common case) and σ = t = ρ₁^(−1/2), so that t ν = √ρ₁ is not far from
+            // the sides' s λ ≥ 1 (measured on slew_failure_soft_tilt.toml: 13 iterations
+            // p50 against 19 from σ = ν = 1).
+            let price = e.soft.map_or(1.0, |soft| soft.linear.max(1.0));
+            let sig = if e.soft.is_some() {
+                price.sqrt().recip()
+            } else {
+                0.0
+            };
             let slack = e.h - e.lhs(&self.it.u, &self.it.x) + sig;
             self.it.s[j] = slack.max(1.0);
             self.it.lam[j] = 1.0;
             if e.soft.is_some() {
-                (self.it.sig[j], self.it.t[j], self.it.nu[j]) = (sig, sig, 1.0);
+                (self.it.sig[j], self.it.t[j], self.it.nu[j]) = (sig, sig, price);
             }
         }
         self.step.reset_bounds(m);
