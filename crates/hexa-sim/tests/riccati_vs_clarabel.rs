@@ -114,7 +114,12 @@ fn check_step(mpc: &Mpc, out: &ControlOutput, tally: &mut Tally) {
                 .worst_obj
                 .max((robj - cr.objective).abs() / (1.0 + cr.objective.abs()));
             tally.compared += 1;
-        } else if cr.status != QpStatus::Solved {
+        } else if cr.status == QpStatus::AlmostSolved {
+            // Clarabel short of its tolerance: its point is near-optimal, so the
+            // (KKT-checked) Riccati answer must not cost more. A Clarabel that stopped
+            // without an answer (at 1e-12 it can lose progress on the soft QPs after a
+            // failure, priced 1e4 per rad) has no point to compare: the Riccati answer's
+            // own KKT residuals, checked above, are what holds.
             assert!(
                 robj <= cr.objective + 1e-8 * robj.abs(),
                 "t = {t}: {robj} vs {:?} {}",
