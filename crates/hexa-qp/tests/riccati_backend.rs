@@ -746,3 +746,30 @@ fn negative_or_missing_slack_prices_are_refused() {
         );
     }
 }
+
+/// OSQP (polished, 1e-9) on the soft problems of the two tests above, through the flat
+/// form's slack variables: the answer Clarabel gives, within 1e-6 relative (measured
+/// 2.0e-8).
+#[cfg(feature = "osqp")]
+#[test]
+fn osqp_solves_soft_bounds_through_the_flat_form() {
+    let mut r = ChaCha8Rng::seed_from_u64(43);
+    let mut worst: f64 = 0.0;
+    for case in 0..12 {
+        let n = [3, 10, 20][case % 3];
+        let mut hard = two_sided(&ocp(&mut r, n, false), [0.01, 0.3][case % 2]);
+        if case % 4 >= 2 {
+            hard = with_rate_bounds(&hard, 0.2);
+        }
+        let soft = softened(&hard, 10.0, 1.0);
+        let qp = soft.flatten();
+        let mut cl = ClarabelBackend::new(&qp, &tight()).unwrap();
+        let cz = cl.solve().x.to_vec();
+        let mut os = OsqpBackend::new(&qp, &QpSettings::first_order_accurate()).unwrap();
+        let res = os.solve();
+        assert!(res.status.is_usable(), "case {case}: {:?}", res.status);
+        worst = worst.max(rel_diff(res.x, &cz));
+    }
+    assert!(worst < 1e-6, "OSQP differs from Clarabel by {worst:e}");
+    eprintln!("OSQP on soft bounds: worst difference from Clarabel {worst:e}");
+}
