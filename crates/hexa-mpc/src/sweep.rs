@@ -25,9 +25,13 @@ pub struct SweepArgs {
     /// Threads [default: all cores].
     #[arg(long)]
     jobs: Option<usize>,
-    /// Run only shard i of n (1-based), e.g. 2/4.
+    /// Run only shard i of n (1-based), e.g. 2/4 [default: from SLURM_ARRAY_TASK_ID,
+    /// SLURM_ARRAY_TASK_MIN and SLURM_ARRAY_TASK_COUNT in a Slurm array job, else 1/1].
     #[arg(long, value_parser = parse_shard)]
     shard: Option<(usize, usize)>,
+    /// Skip the sweep (shard) if its output directory already holds its complete output.
+    #[arg(long, conflicts_with = "merge")]
+    resume: bool,
     /// Output directory [default: out/<name>/sweep, or .../sweep-shard-i-of-n].
     #[arg(long)]
     out: Option<PathBuf>,
@@ -54,6 +58,56 @@ fn parse_shard(s: &str) -> Result<(usize, usize), String> {
         return Err(format!("{s:?}: need 1 <= i <= n"));
     }
     Ok((i, n))
+}
+
+/// The shard of a Slurm array task: task ids `SLURM_ARRAY_TASK_MIN` .. (min + count − 1)
+/// are shards 1 .. count; `None` outside an array job.
+fn slurm_shard(var: impl Fn(&str) -> Option<String>) -> Result<Option<(usize, usize)>> {
+    let (Some(id), Some(count)) = (var("SLURM_ARRAY_TASK_ID"), var("SLURM_ARRAY_TASK_COUNT"))
+    else {
+        return Ok(None);
+    };
+    let min = var("SLURM_ARRAY_TASK_MIN").unwrap_or_else(|| "0".into());
+    let num = |name: &str, v: &str| -> Result<usize> {
+        v.trim()
+            .parse()
+            .with_context(|| format!("{name}={v:?}: not a whole number"))
+    };
+    let (id, count, min) = (
+        num("SLURM_ARRAY_TASK_ID", &id)?,
+        num("SLURM_ARRAY_TASK_COUNT", &count)?,
+        num("SLURM_ARRAY_TASK_MIN", &min)?,
+    );
+    if count == 0 || id < min || id - min >= count {
+        bail!(
+            "SLURM_ARRAY_TASK_ID={id} with SLURM_ARRAY_TASK_MIN={min}, SLURM_ARRAY_TASK_COUNT={count}: the task is not one of the array's (give --shard)"
+        );
+    }
+    Ok(Some((id - min + 1, count)))
+}
+
+/// Whether `dir` holds the complete output of this shard of this sweep: its `shard.json`
+/// says so and its `runs.csv` has every run of the shard.
+fn complete(dir: &Path, problem: &str, runs: usize, shard: (usize, usize)) -> bool {
+    let info: Option<ShardInfo> = std::fs::read_to_string(dir.join("shard.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok());
+    let Some(info) = info else { return false };
+    if info.problem != problem || info.runs_requested != runs || info.shard != shard {
+        return false;
+    }
+    let want = sweep::shard_indices(runs, shard);
+    let Ok(csv) = std::fs::read_to_string(dir.join("runs.csv")) else {
+        return false;
+    };
+    let mut lines = csv.lines();
+    if lines.next() != Some(RUN_COLUMNS.join(",").as_str()) {
+        return false;
+    }
+    let got: Option<Vec<usize>> = lines
+        .map(|l| RunRecord::parse_csv_row(l).ok().map(|r| r.index))
+        .collect();
+    got == Some(want)
 }
 
 /// What a sweep directory says about itself (`shard.json`), for merging.
@@ -160,7 +214,10 @@ pub fn sweep(a: &SweepArgs) -> Result<()> {
     if jobs == 0 || jobs > 1024 {
         bail!("--jobs {jobs}: must be between 1 and 1024");
     }
-    let shard = a.shard.unwrap_or((1, 1));
+    let shard = match a.shard {
+        Some(s) => s,
+        None => slurm_shard(|k| std::env::var(k).ok())?.unwrap_or((1, 1)),
+    };
     let indices = sweep::shard_indices(runs, shard);
     let dir = a.out.clone().unwrap_or_else(|| {
         let base = PathBuf::from("out").join(p.name());
@@ -170,6 +227,18 @@ pub fn sweep(a: &SweepArgs) -> Result<()> {
             base.join(format!("sweep-shard-{}-of-{}", shard.0, shard.1))
         }
     });
+    if a.resume && complete(&dir, p.name(), runs, shard) {
+        if !a.quiet {
+            println!(
+                "{}: shard {}/{} already complete in {}/ (--resume): nothing to do",
+                p.name(),
+                shard.0,
+                shard.1,
+                dir.display()
+            );
+        }
+        return Ok(());
+    }
     output::prepare_dir(&dir)?;
     let bar = progress_bar(indices.len(), "runs", a.quiet);
     let start = std::time::Instant::now();

@@ -16,9 +16,24 @@ fn root() -> PathBuf {
 /// Runs hexa-mpc; a run that has not ended after a minute is a hang: killed, and the
 /// test fails (the slowest command here, the sharded sweep, takes seconds).
 fn hexa(args: &[&str]) -> Output {
+    hexa_with(args, &[])
+}
+
+/// As [`hexa`], with environment variables `env` set (and the Slurm array's unset, so
+/// that a test run inside a Slurm job sees only what it sets).
+fn hexa_with(args: &[&str], env: &[(&str, &str)]) -> Output {
     use std::io::Read;
     use std::process::Stdio;
-    let mut child = Command::new(exe())
+    let mut cmd = Command::new(exe());
+    for k in [
+        "SLURM_ARRAY_TASK_ID",
+        "SLURM_ARRAY_TASK_MIN",
+        "SLURM_ARRAY_TASK_COUNT",
+    ] {
+        cmd.env_remove(k);
+    }
+    let mut child = cmd
+        .envs(env.iter().copied())
         .args(args)
         .current_dir(root())
         .stdout(Stdio::piped())
@@ -710,5 +725,67 @@ fn a_write_that_fails_leaves_nothing_behind() {
         .collect();
     assert!(left.is_empty(), "temporaries left: {left:?}");
     assert!(d.join("summary.json").join("keep").is_dir());
+    std::fs::remove_dir_all(&d).ok();
+}
+
+/// In a Slurm array job, `sweep` without `--shard` runs the task's shard (task ids
+/// SLURM_ARRAY_TASK_MIN .. MIN + COUNT − 1 are shards 1 .. COUNT); `--resume` skips a
+/// shard whose complete output is there (its files untouched) and runs one that is not;
+/// a task id outside the array is a one-line error.
+#[test]
+fn slurm_array_variables_choose_the_shard_and_resume_skips_finished_ones() {
+    let d = tmpdir("slurm");
+    let good = std::fs::read_to_string(root().join("problems/figure8.toml")).unwrap();
+    let short = file(
+        &d,
+        "short.toml",
+        good.replace("duration = 24.0", "duration = 0.5").as_bytes(),
+    );
+    let out = |i: usize| d.join(format!("s{i}")).to_str().unwrap().to_string();
+    let task = |id: &str, resume: bool| {
+        let o = out(id.parse::<usize>().unwrap() - 3);
+        let mut args = vec!["sweep", short.as_str(), "--runs", "7", "--jobs", "1", "--out"];
+        args.push(&o);
+        if resume {
+            args.push("--resume");
+        }
+        let env = [
+            ("SLURM_ARRAY_TASK_ID", id),
+            ("SLURM_ARRAY_TASK_MIN", "4"),
+            ("SLURM_ARRAY_TASK_COUNT", "3"),
+        ];
+        let r = hexa_with(&args, &env);
+        assert!(r.status.success(), "{args:?}: {}", stderr(&r));
+        String::from_utf8_lossy(&r.stdout).into_owned()
+    };
+    // Task 5 of the array 4..6 is shard 2/3: runs 1 and 4 of 7.
+    task("5", false);
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("s2/shard.json")).unwrap()).unwrap();
+    assert_eq!(info["shard"], serde_json::json!([2, 3]));
+    let csv = std::fs::read_to_string(d.join("s2/runs.csv")).unwrap();
+    let indices: Vec<&str> = csv.lines().skip(1).map(|l| l.split(',').next().unwrap()).collect();
+    assert_eq!(indices, ["1", "4"]);
+    // Resumed: shard 2 is complete (left untouched), shards 1 and 3 are run.
+    let before = std::fs::metadata(d.join("s2/runs.csv")).unwrap().modified().unwrap();
+    for id in ["4", "5", "6"] {
+        let said = task(id, true);
+        assert_eq!(said.contains("already complete"), id == "5", "task {id}: {said}");
+    }
+    let after = std::fs::metadata(d.join("s2/runs.csv")).unwrap().modified().unwrap();
+    assert_eq!(before, after);
+    let merged = d.join("merged").to_str().unwrap().to_string();
+    let o = hexa(&["sweep", "--merge", &out(1), &out(2), &out(3), "--out", &merged, "--quiet"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // A shard whose output is incomplete is run again by --resume.
+    std::fs::write(d.join("s3/runs.csv"), csv.lines().next().unwrap()).unwrap();
+    assert!(!task("6", true).contains("already complete"));
+    let o = hexa_with(
+        &["sweep", &short, "--runs", "7", "--out", &out(9)],
+        &[("SLURM_ARRAY_TASK_ID", "9"), ("SLURM_ARRAY_TASK_COUNT", "3"), ("SLURM_ARRAY_TASK_MIN", "4")],
+    );
+    let e = stderr(&o);
+    assert!(!o.status.success() && e.trim_end().lines().count() == 1, "{e}");
+    assert!(e.contains("SLURM_ARRAY_TASK_ID=9"), "{e}");
     std::fs::remove_dir_all(&d).ok();
 }

@@ -1,0 +1,323 @@
+"""hexa-mpc from Python: the hexacopter model, LQR, the LTV-MPC and closed-loop
+simulation, NumPy arrays in and out. SI units throughout: m, m/s, rad, rad/s, N, s.
+
+A thin layer over the Rust library (``hexa_mpc._core``): every value goes through the same
+checks as a problem file, and every error the library reports is a ``ValueError`` with the
+one-line message the ``hexa-mpc`` command prints.
+
+State order (12): x, y, z (position in E, m), u, v, w (velocity in B, m/s), phi, theta, psi
+(Euler angles, rad), p, q, r (body rates, rad/s). Inputs (6): rotor thrusts T1..T6, N.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from . import _core
+
+__version__ = _core.__version__
+
+__all__ = [
+    "Model",
+    "Mpc",
+    "Problem",
+    "TrackResult",
+    "SweepResult",
+    "lqr",
+    "dare",
+    "track",
+    "sweep",
+    "merge",
+    "STATE_NAMES",
+    "THRUST_NAMES",
+]
+
+STATE_NAMES = ("x", "y", "z", "u", "v", "w", "phi", "theta", "psi", "p", "q", "r")
+THRUST_NAMES = ("T1", "T2", "T3", "T4", "T5", "T6")
+
+
+def _arr(a: Any) -> np.ndarray:
+    """A float64 C-contiguous view (no copy when `a` already is one)."""
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def _opt(a: Any) -> Optional[np.ndarray]:
+    return None if a is None else _arr(a)
+
+
+class Model:
+    """The vehicle model of MODEL.md. ``Model(m=4.4, ...)``: keyword arguments are the keys
+    of a problem file's ``[vehicle]`` table (defaults: Table 1 of the paper)."""
+
+    def __init__(self, **vehicle: Any) -> None:
+        self._m = _core.Model(json.dumps(vehicle) if vehicle else None)
+
+    @property
+    def params(self) -> Dict[str, Any]:
+        """Every vehicle parameter, as the problem file spells it."""
+        return json.loads(self._m.params_json())
+
+    def f(self, x, thrusts, wind=None, force=None, moment=None) -> np.ndarray:
+        """State derivative f(x, T, d) (12,): wind in E (m/s), body force (N) and moment
+        (N m) in B."""
+        return self._m.f(_arr(x), _arr(thrusts), _opt(wind), _opt(force), _opt(moment))
+
+    def jacobians(self, x, thrusts, wind=None, force=None, moment=None):
+        """Analytic (A, B, Aw, E): df/dx (12×12), df/dT (12×6), df/d(wind) (12×3),
+        df/d(body force, body moment) (12×6)."""
+        return self._m.jacobians(_arr(x), _arr(thrusts), _opt(wind), _opt(force), _opt(moment))
+
+    def discretise(self, x, thrusts, dt: float, wind=None):
+        """Zero-order hold over dt (s) of the linearisation at (x, T): (Ad, Bd, drift)."""
+        return self._m.discretise(_arr(x), _arr(thrusts), float(dt), _opt(wind))
+
+    def hover(self, position=None, yaw: float = 0.0):
+        """(x, thrusts) of hover at `position` (m, E) with heading `yaw` (rad)."""
+        return self._m.hover(_opt(position), float(yaw))
+
+    def wrench(self, thrusts) -> np.ndarray:
+        """Total thrust (N) and roll, pitch, yaw moments (N m) of six rotor thrusts."""
+        return self._m.wrench(_arr(thrusts))
+
+
+def lqr(model: Model, q, r, dt: Optional[float] = None, yaw: float = 0.0):
+    """(K, P) of the LQR about hover (T = T_hover − K δx); `q` (12) and `r` (6) are the
+    diagonal weights; discrete for the ZOH at `dt` (s) if given, continuous otherwise."""
+    return _core.lqr(model._m, _arr(q), _arr(r), None if dt is None else float(dt), float(yaw))
+
+
+def dare(a, b, q, r) -> np.ndarray:
+    """Stabilising solution P of the discrete algebraic Riccati equation."""
+    return _core.dare(_arr(a), _arr(b), _arr(q), _arr(r))
+
+
+class Problem:
+    """A problem: what a problem file holds (INTERFACE.md; the README lists every key)."""
+
+    def __init__(self, native: "_core.Problem") -> None:
+        self._p = native
+
+    @classmethod
+    def load(cls, path: "os.PathLike[str] | str") -> "Problem":
+        return cls(_core.Problem.load(os.fspath(path)))
+
+    @classmethod
+    def from_toml(cls, text: str, name: str = "problem") -> "Problem":
+        return cls(_core.Problem.from_toml(text, name))
+
+    @classmethod
+    def from_dict(cls, tables: Dict[str, Any], name: str = "problem") -> "Problem":
+        """The tables of a problem file as nested dicts (``{"trajectory": {...}, ...}``)."""
+        return cls(_core.Problem.from_json(json.dumps(tables, default=_jsonable), name))
+
+    @property
+    def name(self) -> str:
+        return self._p.name
+
+    @property
+    def duration(self) -> float:
+        """Simulated duration, s."""
+        return self._p.duration
+
+    def with_solver(self, solver: str) -> "Problem":
+        return Problem(self._p.with_solver(solver))
+
+    def with_horizon(self, horizon: int) -> "Problem":
+        return Problem(self._p.with_horizon(int(horizon)))
+
+    def with_duration(self, duration: float) -> "Problem":
+        return Problem(self._p.with_duration(float(duration)))
+
+    def with_weights(self, q, r) -> "Problem":
+        """The controller's diagonal stage weights: `q` (12), `r` (6)."""
+        return Problem(self._p.with_weights(_arr(q), _arr(r)))
+
+    def __repr__(self) -> str:
+        return f"Problem({self.name!r}, {self.duration} s)"
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, np.generic):
+        return v.item()
+    raise TypeError(f"{type(v).__name__} is not a problem-file value")
+
+
+class Mpc:
+    """The LTV-MPC a problem's ``[controller]`` describes, stepped from Python.
+
+    ``Mpc(problem)``, or ``Mpc.for_reference(reference, horizon=20, period=0.02, ...)``.
+    """
+
+    def __init__(self, problem: Problem) -> None:
+        self._c = _core.Mpc(problem._p)
+
+    @classmethod
+    def for_reference(
+        cls,
+        reference: Dict[str, Any],
+        horizon: int = 20,
+        period: float = 0.02,
+        weights: Optional[Dict[str, Any]] = None,
+        solver: str = "clarabel",
+        model: Optional[Model] = None,
+        **controller: Any,
+    ) -> "Mpc":
+        """An MPC tracking `reference` (a ``[trajectory]`` table: ``{"kind": "figure8",
+        ...}``, or ``{"kind": "waypoints", "points": [[x, y, z], ...], "times": [...]}``
+        for sampled positions), `period` (s) per stage, `weights` as
+        ``[controller.weights]``; other keyword arguments are ``[controller]`` keys."""
+        tables: Dict[str, Any] = {
+            "sim": {"duration": max(1.0, 2 * horizon * period), "dt": _plant_step(period)},
+            "trajectory": dict(reference),
+            "controller": {
+                "kind": "mpc",
+                "rate": 1.0 / period,
+                "horizon": horizon,
+                "solver": solver,
+                **controller,
+            },
+        }
+        if weights is not None:
+            tables["controller"]["weights"] = weights
+        if model is not None:
+            tables["vehicle"] = model.params
+        return cls(Problem.from_dict(tables, name="mpc"))
+
+    def step(self, t: float, x) -> "MpcStep":
+        """One control step at time t (s) from state x (12): the command and the plan."""
+        thrusts, plan_x, plan_u, stats = self._c.step(float(t), _arr(x))
+        return MpcStep(thrusts, plan_x, plan_u, json.loads(stats))
+
+    @property
+    def horizon(self) -> int:
+        return self._c.horizon
+
+    @property
+    def backend(self) -> Optional[str]:
+        return self._c.backend
+
+
+def _plant_step(period: float) -> float:
+    """The largest plant step ≤ 2 ms that divides the control period."""
+    k = max(1, int(np.ceil(period / 0.002 - 1e-9)))
+    return period / k
+
+
+@dataclass(frozen=True)
+class MpcStep:
+    """What one MPC step returns: `thrusts` (6, N), the plan's states (N+1 × 12) and
+    thrusts (N × 6), and the step's statistics (QP status, iterations, solve time, µs)."""
+
+    thrusts: np.ndarray
+    plan_states: np.ndarray
+    plan_thrusts: np.ndarray
+    stats: Dict[str, Any]
+
+
+class TrackResult:
+    """A closed-loop flight: `summary` (the keys of ``summary.json``) and `log` (column →
+    array, the columns of ``log.csv``)."""
+
+    def __init__(self, summary: Dict[str, Any], columns: List[str], data: np.ndarray) -> None:
+        self.summary = summary
+        self.columns = columns
+        self.data = data
+        self.log = {c: data[:, i] for i, c in enumerate(columns)}
+
+    def to_pandas(self):
+        import pandas as pd
+
+        return pd.DataFrame(self.data, columns=self.columns)
+
+    def to_polars(self):
+        import polars as pl
+
+        return pl.DataFrame({c: self.log[c] for c in self.columns})
+
+    def __repr__(self) -> str:
+        s = self.summary
+        return f"TrackResult({s['problem']!r}, rms {s['rms_position_error_m']:.4f} m, {s['steps']} steps)"
+
+
+def _problem(p: "Problem | os.PathLike[str] | str") -> Problem:
+    return p if isinstance(p, Problem) else Problem.load(p)
+
+
+def track(problem: "Problem | os.PathLike[str] | str") -> TrackResult:
+    """Flies the closed loop on the nonlinear plant, as ``hexa-mpc track`` does. Releases
+    the GIL while it flies."""
+    summary, columns, data = _core.track(_problem(problem)._p)
+    return TrackResult(json.loads(summary), list(columns), data)
+
+
+class SweepResult:
+    """Rows of a sweep (or of one shard): `rows` are the lines of ``runs.csv`` (header
+    first), `table` column → array."""
+
+    def __init__(self, problem: str, control_period: float, rows: List[str]) -> None:
+        self.problem = problem
+        self.control_period = control_period
+        self.rows = rows
+        header = rows[0].split(",")
+        values = [r.split(",") for r in rows[1:]]
+        self.table = {
+            c: np.array([_cell(v[i]) for v in values], dtype=float) for i, c in enumerate(header)
+        }
+
+    def csv(self) -> str:
+        return "\n".join(self.rows) + "\n"
+
+    def aggregate(self) -> Dict[str, Any]:
+        """``sweep.json`` of these rows."""
+        return json.loads(_core.aggregate_rows(self.problem, self.control_period, self.rows))
+
+
+def _cell(s: str) -> float:
+    if s in ("true", "false"):
+        return float(s == "true")
+    return float(s) if s else float("nan")
+
+
+def sweep(
+    problem: "Problem | os.PathLike[str] | str",
+    runs: int,
+    shard: Tuple[int, int] = (1, 1),
+    jobs: Optional[int] = None,
+) -> SweepResult:
+    """Shard `shard` = (i, n) (1-based) of a `runs`-run Monte Carlo sweep over the
+    problem's ``[sweep]`` ranges: the same rows ``hexa-mpc sweep --shard i/n`` writes.
+    Releases the GIL while it flies."""
+    p = _problem(problem)
+    rows = _core.sweep_rows(p._p, int(runs), (int(shard[0]), int(shard[1])), jobs)
+    period = _control_period(p)
+    return SweepResult(p.name, period, list(rows))
+
+
+def _control_period(p: Problem) -> float:
+    return p._p.control_period
+
+
+def merge(parts: Iterable[SweepResult], runs: Optional[int] = None) -> SweepResult:
+    """The shards of one sweep joined, rows sorted by run index; refuses a run given twice
+    and, with `runs`, a missing one."""
+    parts = list(parts)
+    if not parts:
+        raise ValueError("merge: no shards given")
+    first = parts[0]
+    for p in parts[1:]:
+        if p.problem != first.problem or p.control_period != first.control_period:
+            raise ValueError(f"merge: a shard of {p.problem!r} among shards of {first.problem!r}")
+    body = [r for p in parts for r in p.rows[1:]]
+    body.sort(key=lambda r: int(r.split(",", 1)[0]))
+    merged = SweepResult(first.problem, first.control_period, [first.rows[0]] + body)
+    merged.aggregate()  # refuses duplicates
+    if runs is not None and len(body) != runs:
+        raise ValueError(f"merge: {len(body)} of {runs} runs present: give every shard")
+    return merged

@@ -1,0 +1,26 @@
+"""Shared fixtures: the repository root, the CLI the bindings are compared with, and the
+validation folder's independent CasADi model."""
+import os
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "validation"))
+
+
+@pytest.fixture(scope="session")
+def root():
+    return ROOT
+
+
+@pytest.fixture(scope="session")
+def cli():
+    """The release CLI (`HEXA_MPC_RELEASE`, else built once here)."""
+    exe = os.environ.get("HEXA_MPC_RELEASE")
+    if not exe:
+        subprocess.run(["cargo", "build", "--release", "-q", "-p", "hexa-mpc"], cwd=ROOT, check=True)
+        exe = str(ROOT / "target" / "release" / "hexa-mpc")
+    return exe

@@ -1,0 +1,136 @@
+"""The model, LQR and DARE bindings against the Rust results they wrap (the CLI's JSON,
+bit for bit) and against independent references: CasADi's model (validation/hexamodel.py)
+and python-control's LQR, at the validation's tolerances."""
+import json
+import subprocess
+
+import numpy as np
+import pytest
+
+import hexa_mpc as h
+
+Q = [50] * 3 + [5] * 3 + [5] * 3 + [0.5] * 3
+R = [0.01] * 6
+
+
+def state(seed):
+    r = np.random.default_rng(seed)
+    x = r.uniform(-1, 1, 12)
+    x[6:8] *= 0.5
+    return x, r.uniform(3, 9, 6), r.uniform(-3, 3, 3)
+
+
+def test_jacobians_equal_the_cli_bit_for_bit(cli):
+    m = h.Model()
+    for seed in range(3):
+        x, t, wind = state(seed)
+        args = ["linearize", "--json"] + [f"--state={','.join(map(repr, x.tolist()))}", f"--thrust={','.join(map(repr, t.tolist()))}", f"--wind={','.join(map(repr, wind.tolist()))}"]
+        ref = json.loads(subprocess.run([cli, *args], capture_output=True, text=True, check=True).stdout)
+        a, b, _, e = m.jacobians(x, t, wind=wind)
+        assert np.array_equal(m.f(x, t, wind=wind), np.array(ref["f"]))
+        assert np.array_equal(a, np.array(ref["A"]))
+        assert np.array_equal(b, np.array(ref["B"]))
+        assert np.array_equal(e, np.array(ref["E"]))
+
+
+def test_jacobians_match_casadi():
+    from hexamodel import build
+
+    model, _ = build()
+    m = h.Model()
+    worst = 0.0
+    for seed in range(5):
+        x, t, wind = state(seed)
+        f, a, b = (np.array(v) for v in model(x, t, wind, np.zeros(3), np.zeros(3)))
+        ours = m.jacobians(x, t, wind=wind)
+        for mine, theirs in [(m.f(x, t, wind=wind), f.ravel()), (ours[0], a), (ours[1], b)]:
+            worst = max(worst, np.max(np.abs(mine - theirs) / (1 + np.abs(theirs))))
+    # The validation's bound for the same comparison (measured there: 1.8e-12).
+    assert worst < 1e-9, worst
+
+
+def test_jacobians_match_finite_differences():
+    m = h.Model()
+    x, t, wind = state(7)
+    a, b, aw, _ = m.jacobians(x, t, wind=wind)
+    eps = 1e-6
+    for i in range(12):
+        d = np.zeros(12)
+        d[i] = eps
+        fd = (m.f(x + d, t, wind=wind) - m.f(x - d, t, wind=wind)) / (2 * eps)
+        assert np.allclose(a[:, i], fd, rtol=1e-6, atol=1e-7), i
+    for i in range(3):
+        d = np.zeros(3)
+        d[i] = eps
+        fd = (m.f(x, t, wind=wind + d) - m.f(x, t, wind=wind - d)) / (2 * eps)
+        assert np.allclose(aw[:, i], fd, rtol=1e-6, atol=1e-7), i
+
+
+def test_hover_is_an_equilibrium_and_the_wrench_balances_weight():
+    m = h.Model(m=4.4)
+    x, t = m.hover([1.0, 2.0, 3.0], yaw=0.3)
+    assert np.abs(m.f(x, t)).max() < 1e-12
+    assert m.wrench(t)[0] == pytest.approx(4.4 * m.params["g"], rel=1e-12)
+
+
+def test_lqr_matches_python_control():
+    import control
+
+    m = h.Model()
+    x, t = m.hover()
+    for dt in [0.02, None]:
+        k, p = h.lqr(m, Q, R, dt=dt)
+        if dt is None:
+            a, b, _, _ = m.jacobians(x, t)
+            k_ref, p_ref, _ = control.lqr(a, b, np.diag(Q), np.diag(R))
+        else:
+            ad, bd, _ = m.discretise(x, t, dt)
+            k_ref, p_ref, _ = control.dlqr(ad, bd, np.diag(Q), np.diag(R))
+        # The validation's tolerance: 1e-6 relative, floor 1e-9 x the largest entry.
+        for mine, ref in [(k, k_ref), (p, p_ref)]:
+            assert np.allclose(mine, ref, rtol=1e-6, atol=1e-9 * np.abs(ref).max())
+
+
+def test_dare_against_the_riccati_equation():
+    r = np.random.default_rng(3)
+    a = np.eye(4) + 0.1 * r.standard_normal((4, 4))
+    b = r.standard_normal((4, 2))
+    q, rr = np.eye(4), np.eye(2)
+    p = h.dare(a, b, q, rr)
+    res = a.T @ p @ a - p - a.T @ p @ b @ np.linalg.solve(rr + b.T @ p @ b, b.T @ p @ a) + q
+    assert np.abs(res).max() < 1e-10 * np.abs(p).max()
+
+
+@pytest.mark.parametrize(
+    "call, message",
+    [
+        (lambda m: m.f(np.zeros(3), np.ones(6)), "x: expected shape [12], got [3]"),
+        (lambda m: m.f(np.zeros((12, 1)), np.ones(6)), "x: expected shape [12], got [12, 1]"),
+        (lambda m: m.f(np.zeros(12), [1, 2, 3, np.nan, 5, 6]), "thrusts: entry 3 is NaN: must be finite"),
+        (lambda m: m.f(np.zeros(12), ["a"] * 6), "could not convert string to float"),
+        (lambda m: m.discretise(np.zeros(12), np.ones(6), -1.0), "dt: -1 s: must be a positive finite number"),
+        (lambda m: h.lqr(m, [1] * 12, [0] * 6), "weights.thrust"),
+        (lambda m: h.Model(m=-1.0), "vehicle:"),
+        (lambda m: h.Model(mass=4.0), "unknown field `mass`"),
+    ],
+)
+def test_bad_arrays_and_parameters_are_value_errors(call, message):
+    with pytest.raises(ValueError, match=None) as e:
+        call(h.Model())
+    assert message in str(e.value), str(e.value)
+
+
+def test_integer_and_float32_arrays_are_taken():
+    m = h.Model()
+    x, t = m.hover()
+    assert np.array_equal(m.f(x.astype(np.float32), t), m.f(x, t))
+    assert np.array_equal(m.f(np.zeros(12, dtype=int), t), m.f(np.zeros(12), t))
+
+
+def test_a_rust_panic_is_a_python_exception():
+    from hexa_mpc import _core
+
+    with pytest.raises(BaseException) as e:
+        _core._panic_for_test()
+    assert type(e.value).__name__ == "PanicException"
+    assert "hexa_mpc test panic" in str(e.value)

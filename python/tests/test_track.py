@@ -1,0 +1,99 @@
+"""Problems and `track` against the CLI: the same summary to the last digit except the
+measured times, the same log, the same one-line errors; the GIL released while flying."""
+import json
+import tomllib
+import subprocess
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import hexa_mpc as h
+
+# Keys that hold measured times (they differ between any two runs).
+TIMED = {"solve_us", "step_us", "prepare_us", "feedback_us", "phases_p50_us", "feedback_us_missed", "wall_s"}
+
+
+def untimed(summary):
+    return {k: v for k, v in summary.items() if k not in TIMED}
+
+
+def test_track_gives_the_cli_summary_and_log(cli, root, tmp_path):
+    problem = root / "problems" / "figure8.toml"
+    subprocess.run([cli, "track", str(problem), "--out", str(tmp_path), "--quiet"], check=True)
+    cli_summary = json.loads((tmp_path / "summary.json").read_text())
+    result = h.track(problem)
+    assert untimed(result.summary) == untimed(cli_summary)
+    assert set(result.summary) == set(cli_summary)
+    log = np.genfromtxt(tmp_path / "log.csv", delimiter=",", names=True)
+    assert result.columns == list(log.dtype.names)
+    for c in result.columns:
+        if c not in ("solve_us", "step_us"):
+            # log.csv prints shortest round-trip decimals: the same doubles.
+            assert np.array_equal(result.log[c], log[c]), c
+
+
+def test_problems_from_text_and_dicts_fly_as_files(root):
+    text = (root / "problems" / "hover_wind.toml").read_text()
+    a = h.track(h.Problem.from_toml(text, name="hover_wind").with_duration(2.0))
+    import tomllib
+
+    b = h.track(h.Problem.from_dict(tomllib.loads(text), name="hover_wind").with_duration(2.0))
+    assert untimed(a.summary) == untimed(b.summary)
+    assert a.summary["steps"] == 100
+
+
+def test_problem_errors_name_file_key_and_line(cli, root, tmp_path):
+    bad = tmp_path / "bad.toml"
+    text = (root / "problems" / "figure8.toml").read_text().replace("horizon = 20", "horizon = -3")
+    bad.write_text(text)
+    line = text.splitlines().index("horizon = -3") + 1
+    cli_err = subprocess.run([cli, "track", str(bad)], capture_output=True, text=True)
+    assert cli_err.returncode != 0
+    with pytest.raises(ValueError) as e:
+        h.Problem.load(bad)
+    message = str(e.value)
+    assert "bad.toml" in message and "controller.horizon" in message and f":{line}:" in message, message
+    assert message in cli_err.stderr, (message, cli_err.stderr)
+    with pytest.raises(ValueError, match="controller.horizon"):
+        h.Problem.from_dict({**tomllib.loads(text.replace("horizon = -3", "horizon = 20")), "controller": {"horizon": 0}})
+    with pytest.raises(ValueError, match="solver"):
+        h.Problem.load(root / "problems" / "figure8.toml").with_solver("cplex")
+
+
+def test_mpc_steps_from_python_like_the_closed_loop(root):
+    mpc = h.Mpc.for_reference({"kind": "hover", "position": [0.0, 0.0, 2.0]}, horizon=10, period=0.02, solver="riccati")
+    x = np.zeros(12)
+    x[2] = 1.9  # 10 cm low: every rotor above the hover thrust
+    step = mpc.step(0.0, x)
+    hover = h.Model().hover()[1]
+    assert (step.thrusts > hover).all()
+    assert step.plan_states.shape == (11, 12) and step.plan_thrusts.shape == (10, 6)
+    assert step.stats["qp_status"] == "Solved" and mpc.backend == "riccati"
+    with pytest.raises(ValueError, match="x: expected shape"):
+        mpc.step(0.02, np.zeros(3))
+
+
+def test_track_releases_the_gil(root):
+    problem = h.Problem.load(root / "problems" / "figure8.toml").with_duration(6.0)
+    h.track(problem)  # warm up
+    start = time.perf_counter()
+    h.track(problem)
+    one = time.perf_counter() - start
+    threads = [threading.Thread(target=h.track, args=(problem,)) for _ in range(2)]
+    start = time.perf_counter()
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    two = time.perf_counter() - start
+    # Holding the GIL, two calls would take 2x one; released, on 2 cores about 1x.
+    assert two < 1.6 * one, (one, two)
+
+
+def test_track_result_to_pandas_when_installed(root):
+    pd = pytest.importorskip("pandas")
+    r = h.track(h.Problem.load(root / "problems" / "figure8.toml").with_duration(1.0))
+    df = r.to_pandas()
+    assert isinstance(df, pd.DataFrame) and list(df.columns) == r.columns
