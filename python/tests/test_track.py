@@ -78,18 +78,29 @@ def test_mpc_steps_from_python_like_the_closed_loop(root):
 def test_track_releases_the_gil(root):
     problem = h.Problem.load(root / "problems" / "figure8.toml").with_duration(6.0)
     h.track(problem)  # warm up
-    start = time.perf_counter()
-    h.track(problem)
-    one = time.perf_counter() - start
-    threads = [threading.Thread(target=h.track, args=(problem,)) for _ in range(2)]
-    start = time.perf_counter()
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    two = time.perf_counter() - start
-    # Holding the GIL, two calls would take 2x one; released, on 2 cores about 1x.
-    assert two < 1.6 * one, (one, two)
+
+    def serial():
+        h.track(problem)
+        h.track(problem)
+
+    def threaded():
+        threads = [threading.Thread(target=h.track, args=(problem,)) for _ in range(2)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+
+    # Alternating rounds, the quickest of each: the machine is shared. Holding the GIL,
+    # two threads would take as long as two calls in a row; released, on 2 cores about
+    # half as long (measured 0.54).
+    times = {serial: [], threaded: []}
+    for _ in range(3):
+        for f in (serial, threaded):
+            start = time.perf_counter()
+            f()
+            times[f].append(time.perf_counter() - start)
+    ratio = min(times[threaded]) / min(times[serial])
+    assert ratio < 0.8, (ratio, times)
 
 
 def test_track_result_to_pandas_when_installed(root):

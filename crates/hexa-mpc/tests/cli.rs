@@ -744,7 +744,15 @@ fn slurm_array_variables_choose_the_shard_and_resume_skips_finished_ones() {
     let out = |i: usize| d.join(format!("s{i}")).to_str().unwrap().to_string();
     let task = |id: &str, resume: bool| {
         let o = out(id.parse::<usize>().unwrap() - 3);
-        let mut args = vec!["sweep", short.as_str(), "--runs", "7", "--jobs", "1", "--out"];
+        let mut args = vec![
+            "sweep",
+            short.as_str(),
+            "--runs",
+            "7",
+            "--jobs",
+            "1",
+            "--out",
+        ];
         args.push(&o);
         if resume {
             args.push("--resume");
@@ -764,28 +772,58 @@ fn slurm_array_variables_choose_the_shard_and_resume_skips_finished_ones() {
         serde_json::from_str(&std::fs::read_to_string(d.join("s2/shard.json")).unwrap()).unwrap();
     assert_eq!(info["shard"], serde_json::json!([2, 3]));
     let csv = std::fs::read_to_string(d.join("s2/runs.csv")).unwrap();
-    let indices: Vec<&str> = csv.lines().skip(1).map(|l| l.split(',').next().unwrap()).collect();
+    let indices: Vec<&str> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap())
+        .collect();
     assert_eq!(indices, ["1", "4"]);
     // Resumed: shard 2 is complete (left untouched), shards 1 and 3 are run.
-    let before = std::fs::metadata(d.join("s2/runs.csv")).unwrap().modified().unwrap();
+    let before = std::fs::metadata(d.join("s2/runs.csv"))
+        .unwrap()
+        .modified()
+        .unwrap();
     for id in ["4", "5", "6"] {
         let said = task(id, true);
-        assert_eq!(said.contains("already complete"), id == "5", "task {id}: {said}");
+        assert_eq!(
+            said.contains("already complete"),
+            id == "5",
+            "task {id}: {said}"
+        );
     }
-    let after = std::fs::metadata(d.join("s2/runs.csv")).unwrap().modified().unwrap();
+    let after = std::fs::metadata(d.join("s2/runs.csv"))
+        .unwrap()
+        .modified()
+        .unwrap();
     assert_eq!(before, after);
     let merged = d.join("merged").to_str().unwrap().to_string();
-    let o = hexa(&["sweep", "--merge", &out(1), &out(2), &out(3), "--out", &merged, "--quiet"]);
+    let o = hexa(&[
+        "sweep",
+        "--merge",
+        &out(1),
+        &out(2),
+        &out(3),
+        "--out",
+        &merged,
+        "--quiet",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     // A shard whose output is incomplete is run again by --resume.
     std::fs::write(d.join("s3/runs.csv"), csv.lines().next().unwrap()).unwrap();
     assert!(!task("6", true).contains("already complete"));
     let o = hexa_with(
         &["sweep", &short, "--runs", "7", "--out", &out(9)],
-        &[("SLURM_ARRAY_TASK_ID", "9"), ("SLURM_ARRAY_TASK_COUNT", "3"), ("SLURM_ARRAY_TASK_MIN", "4")],
+        &[
+            ("SLURM_ARRAY_TASK_ID", "9"),
+            ("SLURM_ARRAY_TASK_COUNT", "3"),
+            ("SLURM_ARRAY_TASK_MIN", "4"),
+        ],
     );
     let e = stderr(&o);
-    assert!(!o.status.success() && e.trim_end().lines().count() == 1, "{e}");
+    assert!(
+        !o.status.success() && e.trim_end().lines().count() == 1,
+        "{e}"
+    );
     assert!(e.contains("SLURM_ARRAY_TASK_ID=9"), "{e}");
     std::fs::remove_dir_all(&d).ok();
 }

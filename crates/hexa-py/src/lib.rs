@@ -43,7 +43,10 @@ fn entries(name: &str, a: &PyReadonlyArrayDyn<'_, f64>, shape: &[usize]) -> PyRe
     Ok(v)
 }
 
-fn vector<const N: usize>(name: &str, a: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<SVector<f64, N>> {
+fn vector<const N: usize>(
+    name: &str,
+    a: &PyReadonlyArrayDyn<'_, f64>,
+) -> PyResult<SVector<f64, N>> {
     Ok(SVector::from_column_slice(&entries(name, a, &[N])?))
 }
 
@@ -51,8 +54,17 @@ fn optional3(name: &str, a: Option<&PyReadonlyArrayDyn<'_, f64>>) -> PyResult<Ve
     a.map_or(Ok(Vector3::zeros()), |a| vector::<3>(name, a))
 }
 
-fn square(name: &str, a: &PyReadonlyArrayDyn<'_, f64>, rows: usize, cols: usize) -> PyResult<DMatrix<f64>> {
-    Ok(DMatrix::from_row_slice(rows, cols, &entries(name, a, &[rows, cols])?))
+fn square(
+    name: &str,
+    a: &PyReadonlyArrayDyn<'_, f64>,
+    rows: usize,
+    cols: usize,
+) -> PyResult<DMatrix<f64>> {
+    Ok(DMatrix::from_row_slice(
+        rows,
+        cols,
+        &entries(name, a, &[rows, cols])?,
+    ))
 }
 
 fn out1<'py, const N: usize>(py: Python<'py>, v: &SVector<f64, N>) -> Arr1<'py> {
@@ -104,8 +116,7 @@ impl PyModel {
         force: Option<PyReadonlyArrayDyn<'py, f64>>,
         moment: Option<PyReadonlyArrayDyn<'py, f64>>,
     ) -> PyResult<Arr1<'py>> {
-        let (x, t) = (vector::<NX>("x", &x)?, vector::<NU>("thrusts", &thrusts)?);
-        let d = disturbance(wind.as_ref(), force.as_ref(), moment.as_ref())?;
+        let (x, t, d) = point(&x, &thrusts, wind.as_ref(), force.as_ref(), moment.as_ref())?;
         let f = self.model.f(&x, &t, &d).map_err(value_error)?;
         Ok(out1(py, &f))
     }
@@ -122,11 +133,15 @@ impl PyModel {
         force: Option<PyReadonlyArrayDyn<'py, f64>>,
         moment: Option<PyReadonlyArrayDyn<'py, f64>>,
     ) -> PyResult<(Arr2<'py>, Arr2<'py>, Arr2<'py>, Arr2<'py>)> {
-        let (x, t) = (vector::<NX>("x", &x)?, vector::<NU>("thrusts", &thrusts)?);
-        let d = disturbance(wind.as_ref(), force.as_ref(), moment.as_ref())?;
+        let (x, t, d) = point(&x, &thrusts, wind.as_ref(), force.as_ref(), moment.as_ref())?;
         let j = self.model.jacobians(&x, &t, &d).map_err(value_error)?;
         let e = self.model.disturbance_matrix();
-        Ok((out2(py, &j.A), out2(py, &j.B), out2(py, &j.Aw), out2(py, &e)))
+        Ok((
+            out2(py, &j.A),
+            out2(py, &j.B),
+            out2(py, &j.Aw),
+            out2(py, &e),
+        ))
     }
 
     /// (Ad, Bd, drift): the zero-order hold over `dt` of the Jacobians at (x, thrusts).
@@ -140,10 +155,11 @@ impl PyModel {
         wind: Option<PyReadonlyArrayDyn<'py, f64>>,
     ) -> PyResult<(Arr2<'py>, Arr2<'py>, Arr1<'py>)> {
         if !(dt.is_finite() && dt > 0.0) {
-            return Err(value_error(format!("dt: {dt} s: must be a positive finite number")));
+            return Err(value_error(format!(
+                "dt: {dt} s: must be a positive finite number"
+            )));
         }
-        let (x, t) = (vector::<NX>("x", &x)?, vector::<NU>("thrusts", &thrusts)?);
-        let d = disturbance(wind.as_ref(), None, None)?;
+        let (x, t, d) = point(&x, &thrusts, wind.as_ref(), None, None)?;
         let j = self.model.jacobians(&x, &t, &d).map_err(value_error)?;
         let z = hexa_model::Discretiser::default().discretise(&j, dt);
         Ok((out2(py, &z.Ad), out2(py, &z.Bd), out1(py, &z.drift)))
@@ -166,22 +182,32 @@ impl PyModel {
     }
 
     /// (thrust, roll, pitch, yaw moment) of six rotor thrusts.
-    fn wrench<'py>(&self, py: Python<'py>, thrusts: PyReadonlyArrayDyn<'py, f64>) -> PyResult<Arr1<'py>> {
+    fn wrench<'py>(
+        &self,
+        py: Python<'py>,
+        thrusts: PyReadonlyArrayDyn<'py, f64>,
+    ) -> PyResult<Arr1<'py>> {
         let t = vector::<NU>("thrusts", &thrusts)?;
         Ok(out1(py, &self.model.vehicle.rotors.wrench(&t)))
     }
 }
 
-fn disturbance(
-    wind: Option<&PyReadonlyArrayDyn<'_, f64>>,
-    force: Option<&PyReadonlyArrayDyn<'_, f64>>,
-    moment: Option<&PyReadonlyArrayDyn<'_, f64>>,
-) -> PyResult<Disturbance> {
-    Ok(Disturbance {
+type Arg<'a, 'py> = &'a PyReadonlyArrayDyn<'py, f64>;
+
+/// A state, thrusts and disturbance (wind in E, force and moment in B; absent: zero).
+fn point(
+    x: Arg<'_, '_>,
+    thrusts: Arg<'_, '_>,
+    wind: Option<Arg<'_, '_>>,
+    force: Option<Arg<'_, '_>>,
+    moment: Option<Arg<'_, '_>>,
+) -> PyResult<(State, Thrusts, Disturbance)> {
+    let d = Disturbance {
         wind_e: optional3("wind", wind)?,
         force_b: optional3("force", force)?,
         moment_b: optional3("moment", moment)?,
-    })
+    };
+    Ok((vector::<NX>("x", x)?, vector::<NU>("thrusts", thrusts)?, d))
 }
 
 /// (K, P): the LQR about hover with state weights `q` (12) and thrust weights `r` (6);
@@ -281,7 +307,11 @@ impl PyProblem {
             .iter()
             .copied()
             .find(|k| k.name() == solver)
-            .ok_or_else(|| value_error(format!("solver: {solver:?}: not a backend this build carries")))?;
+            .ok_or_else(|| {
+                value_error(format!(
+                    "solver: {solver:?}: not a backend this build carries"
+                ))
+            })?;
         self.map(|p| Ok(p.with_solver(kind)))
     }
 
@@ -295,8 +325,13 @@ impl PyProblem {
     }
 
     /// The same problem with the MPC's (and LQR's) stage weights: `q` (12), `r` (6).
-    fn with_weights(&self, q: PyReadonlyArrayDyn<'_, f64>, r: PyReadonlyArrayDyn<'_, f64>) -> PyResult<Self> {
-        let w = Weights::new(vector::<NX>("q", &q)?, vector::<NU>("r", &r)?).map_err(value_error)?;
+    fn with_weights(
+        &self,
+        q: PyReadonlyArrayDyn<'_, f64>,
+        r: PyReadonlyArrayDyn<'_, f64>,
+    ) -> PyResult<Self> {
+        let w =
+            Weights::new(vector::<NX>("q", &q)?, vector::<NU>("r", &r)?).map_err(value_error)?;
         self.map(|p| {
             let cfg = p.mpc_config().clone().with_weights(w);
             p.with_mpc_config(cfg)
@@ -324,7 +359,10 @@ fn track<'py>(py: Python<'py>, problem: &PyProblem) -> PyResult<(String, Vec<Str
         .allow_threads(|| p.run(&mut |_, _| {}))
         .map_err(|e| value_error(format!("{}: {e}", p.name())))?;
     let summary = serde_json::to_string_pretty(&out.summary).map_err(value_error)?;
-    let mut header: Vec<String> = hexa_sim::log_header().iter().map(|s| s.to_string()).collect();
+    let mut header: Vec<String> = hexa_sim::log_header()
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
     if out.rows.first().is_some_and(|r| r.estimate.is_some()) {
         header.extend(hexa_sim::estimate_header().iter().map(|s| s.to_string()));
     }
@@ -350,7 +388,9 @@ fn sweep_rows(
     jobs: Option<usize>,
 ) -> PyResult<Vec<String>> {
     if runs == 0 || runs > MAX_RUNS {
-        return Err(value_error(format!("runs: {runs}: must be between 1 and {MAX_RUNS}")));
+        return Err(value_error(format!(
+            "runs: {runs}: must be between 1 and {MAX_RUNS}"
+        )));
     }
     let (i, n) = shard;
     if n == 0 || i == 0 || i > n {
@@ -358,7 +398,9 @@ fn sweep_rows(
     }
     let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     if jobs == 0 || jobs > 1024 {
-        return Err(value_error(format!("jobs: {jobs}: must be between 1 and 1024")));
+        return Err(value_error(format!(
+            "jobs: {jobs}: must be between 1 and 1024"
+        )));
     }
     let indices = sweep::shard_indices(runs, shard);
     let rows = py
@@ -376,7 +418,10 @@ fn aggregate_rows(problem: &str, control_period: f64, lines: Vec<String>) -> PyR
     let header = RUN_COLUMNS.join(",");
     let mut rows = Vec::new();
     for (n, line) in lines.iter().enumerate().filter(|(_, l)| **l != header) {
-        rows.push(RunRecord::parse_csv_row(line).map_err(|e| value_error(format!("row {}: {e}", n + 1)))?);
+        rows.push(
+            RunRecord::parse_csv_row(line)
+                .map_err(|e| value_error(format!("row {}: {e}", n + 1)))?,
+        );
     }
     rows.sort_by_key(|r| r.index);
     if let Some(w) = rows.windows(2).find(|w| w[0].index == w[1].index) {
