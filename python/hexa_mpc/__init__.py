@@ -80,6 +80,11 @@ class Model:
         """(x, thrusts) of hover at `position` (m, E) with heading `yaw` (rad)."""
         return self._m.hover(_opt(position), float(yaw))
 
+    def wrench_map(self) -> np.ndarray:
+        """The 4 × 6 map from rotor thrusts (N) to total thrust (N) and roll, pitch, yaw
+        moments (N m)."""
+        return self._m.wrench_map()
+
     def wrench(self, thrusts) -> np.ndarray:
         """Total thrust (N) and roll, pitch, yaw moments (N m) of six rotor thrusts."""
         return self._m.wrench(_arr(thrusts))

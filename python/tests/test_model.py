@@ -71,6 +71,9 @@ def test_hover_is_an_equilibrium_and_the_wrench_balances_weight():
     x, t = m.hover([1.0, 2.0, 3.0], yaw=0.3)
     assert np.abs(m.f(x, t)).max() < 1e-12
     assert m.wrench(t)[0] == pytest.approx(4.4 * m.params["g"], rel=1e-12)
+    r = np.random.default_rng(1).uniform(0, 10, 6)
+    assert np.allclose(m.wrench_map() @ r, m.wrench(r), rtol=1e-14, atol=1e-14)
+    assert np.allclose(m.wrench_map()[0], 1.0)  # total thrust: the sum
 
 
 def test_lqr_matches_python_control():

@@ -108,3 +108,17 @@ def test_track_result_to_pandas_when_installed(root):
     r = h.track(h.Problem.load(root / "problems" / "figure8.toml").with_duration(1.0))
     df = r.to_pandas()
     assert isinstance(df, pd.DataFrame) and list(df.columns) == r.columns
+
+
+def test_an_mpc_on_sampled_positions_and_headings():
+    ref = {"kind": "waypoints", "points": [[0, 0, 2], [1, 0, 2], [1, 1, 2.5]], "times": [0, 2, 4], "headings": [0, 0.8, 1.6]}
+    mpc = h.Mpc.for_reference(ref, horizon=20, period=0.05, solver="riccati")
+    x = np.zeros(12)
+    x[2] = 2.0
+    step = mpc.step(1.0, x)
+    # The plan turns towards the reference's heading (0.4 rad at 1 s, rising).
+    assert step.plan_states[-1, 8] > 0.3, step.plan_states[:, 8]
+    with pytest.raises(ValueError, match="trajectory.headings"):
+        h.Mpc.for_reference({**ref, "headings": [0, 1]})
+    with pytest.raises(ValueError, match="not both"):
+        h.Mpc.for_reference({**ref, "yaw": 0.2})

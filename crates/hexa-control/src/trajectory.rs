@@ -158,7 +158,7 @@ impl Trajectory {
                 finite("climb", *climb)?;
                 *yaw
             }
-            Self::Waypoints(w) => w.yaw,
+            Self::Waypoints(w) => w.headings[0],
         };
         finite("yaw", yaw)
     }
@@ -247,17 +247,19 @@ impl Trajectory {
 /// Waypoints joined by degree-7 polynomial segments per axis: C³ (position to jerk
 /// continuous), through each point at its time, with velocity at interior points from
 /// the neighbouring chords (Catmull-Rom), acceleration and jerk zero there, and rest at
-/// both ends. The vehicle holds the last point after the last time.
+/// both ends. The vehicle holds the last point after the last time. The heading is one
+/// more such axis: constant, or through a heading per point (rad, unwrapped: the
+/// segments turn by the differences given, never modulo 2π).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Waypoints {
     /// The points, E, m.
     pub points: Vec<Vector3<f64>>,
     /// When each is reached, s (increasing).
     pub times: Vec<f64>,
-    /// Heading, rad.
-    pub yaw: f64,
-    /// Per segment, per axis: coefficients of `Σ c_k τ^k`, τ = t − t_i.
-    coeffs: Vec<[SVector<f64, 8>; 3]>,
+    /// Heading at each point, rad.
+    pub headings: Vec<f64>,
+    /// Per segment, per axis (x, y, z, heading): coefficients of `Σ c_k τ^k`, τ = t − t_i.
+    coeffs: Vec<[SVector<f64, 8>; 4]>,
 }
 
 impl Waypoints {
@@ -269,6 +271,21 @@ impl Waypoints {
     /// `trajectory.yaw`; also when a segment's Hermite system is numerically singular
     /// (times too close for their magnitude).
     pub fn new(points: Vec<Vector3<f64>>, times: Vec<f64>, yaw: f64) -> Result<Self, ConfigError> {
+        finite("yaw", yaw)?;
+        let headings = vec![yaw; points.len()];
+        Self::with_headings(points, times, headings)
+    }
+
+    /// As [`Waypoints::new`], with a heading per point (rad, unwrapped).
+    ///
+    /// # Errors
+    /// As [`Waypoints::new`]; `trajectory.headings` for a list of another length or a
+    /// value that is not finite.
+    pub fn with_headings(
+        points: Vec<Vector3<f64>>,
+        times: Vec<f64>,
+        headings: Vec<f64>,
+    ) -> Result<Self, ConfigError> {
         let n = points.len();
         if n < 2 {
             return Err(ConfigError::new(
@@ -297,14 +314,32 @@ impl Waypoints {
                 ));
             }
         }
-        finite("yaw", yaw)?;
-        let vel: Vec<Vector3<f64>> = (0..n)
+        if headings.len() != n {
+            return Err(ConfigError::new(
+                "trajectory.headings",
+                format!("has {} entries for {n} points", headings.len()),
+            ));
+        }
+        for (i, h) in headings.iter().enumerate() {
+            finite(&format!("trajectory.headings.{i}"), *h)?;
+        }
+        // The four axes: x, y, z, heading.
+        let value = |i: usize, ax: usize| {
+            if ax < 3 {
+                points[i][ax]
+            } else {
+                headings[i]
+            }
+        };
+        let vel: Vec<[f64; 4]> = (0..n)
             .map(|i| {
-                if i == 0 || i + 1 == n {
-                    Vector3::zeros()
-                } else {
-                    (points[i + 1] - points[i - 1]) / (times[i + 1] - times[i - 1])
-                }
+                std::array::from_fn(|ax| {
+                    if i == 0 || i + 1 == n {
+                        0.0
+                    } else {
+                        (value(i + 1, ax) - value(i - 1, ax)) / (times[i + 1] - times[i - 1])
+                    }
+                })
             })
             .collect();
         let mut coeffs = Vec::with_capacity(n.saturating_sub(1));
@@ -321,14 +356,14 @@ impl Waypoints {
                 }
             }
             let lu = m.lu();
-            let mut axes = [SVector::<f64, 8>::zeros(); 3];
+            let mut axes = [SVector::<f64, 8>::zeros(); 4];
             for (ax, c) in axes.iter_mut().enumerate() {
                 let rhs = SVector::<f64, 8>::from_column_slice(&[
-                    points[i][ax],
+                    value(i, ax),
                     vel[i][ax],
                     0.0,
                     0.0,
-                    points[i + 1][ax],
+                    value(i + 1, ax),
                     vel[i + 1][ax],
                     0.0,
                     0.0,
@@ -353,36 +388,36 @@ impl Waypoints {
         Ok(Self {
             points,
             times,
-            yaw,
+            headings,
             coeffs,
         })
     }
 
     fn sample(&self, t: f64) -> FlatOutput {
-        let mut out = FlatOutput {
-            yaw: [self.yaw, 0.0, 0.0],
-            ..FlatOutput::default()
-        };
+        let mut out = FlatOutput::default();
         let last = self.times.len() - 1;
-        if t <= self.times[0] {
-            out.pos[0] = self.points[0];
-            return out;
-        }
-        if t >= self.times[last] {
-            out.pos[0] = self.points[last];
+        if t <= self.times[0] || t >= self.times[last] {
+            let i = if t <= self.times[0] { 0 } else { last };
+            out.pos[0] = self.points[i];
+            out.yaw = [self.headings[i], 0.0, 0.0];
             return out;
         }
         let seg = self.times.partition_point(|&ti| ti <= t) - 1;
         let tau = t - self.times[seg];
-        for ax in 0..3 {
+        for ax in 0..4 {
             let c = &self.coeffs[seg][ax];
-            for d in 0..5 {
+            let derivatives = if ax < 3 { 5 } else { 3 };
+            for d in 0..derivatives {
                 let mut v = 0.0;
                 for k in d..8 {
                     let falling: f64 = ((k - d + 1)..=k).map(|j| j as f64).product();
                     v += c[k] * falling * tau.powi((k - d) as i32);
                 }
-                out.pos[d][ax] = v;
+                if ax < 3 {
+                    out.pos[d][ax] = v;
+                } else {
+                    out.yaw[d] = v;
+                }
             }
         }
         out

@@ -38,7 +38,60 @@ fn trajectories() -> Vec<Trajectory> {
             )
             .unwrap(),
         ),
+        waypoints_with_headings(),
     ]
+}
+
+/// Waypoints with a heading each, turning by more than 2π in all (unwrapped).
+fn waypoints_with_headings() -> Trajectory {
+    Trajectory::Waypoints(
+        Waypoints::with_headings(
+            vec![
+                Vector3::new(0.0, 0.0, 3.0),
+                Vector3::new(2.0, 1.0, 4.0),
+                Vector3::new(3.0, -1.0, 3.5),
+                Vector3::new(0.0, 0.0, 3.0),
+            ],
+            vec![0.0, 3.0, 6.0, 10.0],
+            vec![0.0, 1.5, 4.0, 7.0],
+        )
+        .unwrap(),
+    )
+}
+
+/// The heading passes through each point's at its time, its rate and acceleration are
+/// the central differences of the heading sampled (independent of the polynomial's own
+/// derivatives), and a list of the wrong length is refused by name.
+#[test]
+fn waypoint_headings_are_met_and_smooth() {
+    let traj = waypoints_with_headings();
+    for (t, h) in [(0.0, 0.0), (3.0, 1.5), (6.0, 4.0), (10.0, 7.0), (12.0, 7.0)] {
+        assert!((traj.sample(t).yaw[0] - h).abs() < 1e-12, "t = {t}");
+    }
+    let e = 1e-4;
+    for k in 0..30 {
+        let t = 0.13 + 0.31 * k as f64;
+        let (m, c, p) = (traj.sample(t - e), traj.sample(t), traj.sample(t + e));
+        let rate = (p.yaw[0] - m.yaw[0]) / (2.0 * e);
+        let acc = (p.yaw[0] - 2.0 * c.yaw[0] + m.yaw[0]) / (e * e);
+        assert!(
+            (rate - c.yaw[1]).abs() < 1e-6,
+            "t = {t}: {rate} vs {}",
+            c.yaw[1]
+        );
+        assert!(
+            (acc - c.yaw[2]).abs() < 1e-3,
+            "t = {t}: {acc} vs {}",
+            c.yaw[2]
+        );
+    }
+    let err = Waypoints::with_headings(
+        vec![Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0)],
+        vec![0.0, 1.0],
+        vec![0.0],
+    )
+    .unwrap_err();
+    assert_eq!(err.field, "trajectory.headings");
 }
 
 #[test]

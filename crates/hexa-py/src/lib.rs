@@ -181,6 +181,11 @@ impl PyModel {
         Ok((out1(py, &x), out1(py, &t)))
     }
 
+    /// The wrench map (4 × 6): (thrust, roll, pitch, yaw moment) = M · thrusts.
+    fn wrench_map<'py>(&self, py: Python<'py>) -> Arr2<'py> {
+        out2(py, self.model.vehicle.rotors.allocation())
+    }
+
     /// (thrust, roll, pitch, yaw moment) of six rotor thrusts.
     fn wrench<'py>(
         &self,

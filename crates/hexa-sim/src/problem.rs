@@ -78,6 +78,8 @@ struct TrajectoryFile {
     at: Option<f64>,
     points: Option<Vec<[f64; 3]>>,
     times: Option<Vec<f64>>,
+    /// Waypoints: a heading per point (rad, unwrapped) instead of one `yaw`.
+    headings: Option<Vec<f64>>,
 }
 
 #[derive(Debug, Deserialize, Default)]
@@ -390,7 +392,7 @@ fn trajectory(src: &Source, t: &TrajectoryFile) -> Result<Trajectory, ProblemErr
         K::Circle => &["center", "radius", "period"],
         K::Figure8 => &["center", "size", "period"],
         K::Helix => &["center", "radius", "period", "climb"],
-        K::Waypoints => &["points", "times"],
+        K::Waypoints => &["points", "times", "headings"],
     };
     let given = [
         ("center", t.center.is_some()),
@@ -404,6 +406,7 @@ fn trajectory(src: &Source, t: &TrajectoryFile) -> Result<Trajectory, ProblemErr
         ("at", t.at.is_some()),
         ("points", t.points.is_some()),
         ("times", t.times.is_some()),
+        ("headings", t.headings.is_some()),
     ];
     for (key, present) in given {
         if present && !used.contains(&key) {
@@ -461,7 +464,17 @@ fn trajectory(src: &Source, t: &TrajectoryFile) -> Result<Trajectory, ProblemErr
             let points = t.points.clone().ok_or_else(|| need("points"))?;
             let times = t.times.clone().ok_or_else(|| need("times"))?;
             let pts = points.into_iter().map(Vector3::from).collect();
-            Trajectory::Waypoints(Waypoints::new(pts, times, yaw).map_err(cfg)?)
+            let w = match &t.headings {
+                Some(_) if yaw != 0.0 => {
+                    return Err(src.err(
+                        &["trajectory", "headings"],
+                        "give either headings (one per point) or yaw (one for all), not both",
+                    ));
+                }
+                Some(h) => Waypoints::with_headings(pts, times, h.clone()),
+                None => Waypoints::new(pts, times, yaw),
+            };
+            Trajectory::Waypoints(w.map_err(cfg)?)
         }
     };
     traj.validate().map_err(cfg)?;
