@@ -29,7 +29,7 @@ pub use hexa_qp::{
     Flattened, OcpBackend, OcpPattern, OcpQp, Qp, QpBackend, QpError, QpSettings, QpStatus,
     Triplets,
 };
-pub use lag::LagCompensated;
+pub use lag::{followable_slew, LagCompensated};
 pub use lqr::{hover_lqr, LqrController, LqrDesign};
 pub use mpc::{Inspected, Mpc, MpcBackend, MpcQp};
 pub use open_loop::{OpenLoopInputs, OpenLoopMixer};

@@ -527,12 +527,28 @@ fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
         .with_disturbance(disturbance)
         .and_then(|sc| sc.with_events(events))
         .map_err(cfg)?;
-    let controller = controller_settings(src, c, &scenario)?;
+    let mut controller = controller_settings(src, c, &scenario)?;
     if c.lag_compensation && controller_vehicle.params.motor_tau <= 0.0 {
         return Err(src.err(
             &["controller", "lag_compensation"],
             "the controller's vehicle has no rotor lag to compensate (vehicle.motor_tau = 0)",
         ));
+    }
+    if c.lag_compensation && c.max_slew.is_none() {
+        // The MPC plans no faster thrust changes than the prefilter can deliver.
+        let v = &controller_vehicle.params;
+        let slew = hexa_control::followable_slew(
+            v.motor_tau,
+            controller.mpc.period(),
+            v.t_min,
+            v.t_max,
+            controller_vehicle.hover_thrust(),
+        );
+        controller.mpc = controller
+            .mpc
+            .clone()
+            .with_max_slew(slew)
+            .map_err(|e| src.config("controller", &e))?;
     }
     let estimation = crate::estimation_file::settings(
         src,

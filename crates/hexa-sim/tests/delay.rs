@@ -74,7 +74,8 @@ fn delays_that_are_not_whole_plant_steps_are_refused() {
 }
 
 /// A 50 ms rotor lag the controller knows: with the prefilter both controllers fly the
-/// figure-8 (last lap 0.23 and 0.25 mm measured; asked 1 mm); without it both hit the
+/// figure-8 (last lap 0.23 and 0.25 mm measured, RMS 0.0497 and 0.0852 m; asked 1 mm);
+/// without it both hit the
 /// ground (`problems/robustness/lag_50ms.toml`). A controller without a lag to
 /// compensate is refused by name.
 #[test]
@@ -123,4 +124,42 @@ fn a_known_rotor_lag_is_compensated_by_the_prefilter() {
     )
     .unwrap_err();
     assert_eq!(e.key, "controller.lag_compensation", "{e}");
+}
+
+/// With the lag known, the MPC bounds its thrust rate to what the prefilter can deliver
+/// from hover (`hexa_control::followable_slew`: 56.8 N/s for this vehicle, τ = 50 ms,
+/// h = 20 ms). The
+/// two draws of the file's 200-run sweep that hit the ground without the bound (runs 141
+/// and 172: plant inertia −20 % and −14 %, the catch-up's commands saturating and the
+/// loop ringing) fly with it (measured RMS 0.051 and 0.050 m; asked ≤ 0.08), and still
+/// hit the ground with it taken away, so the bound is what carries them.
+#[test]
+fn the_lag_bounds_the_thrust_rate_the_mpc_plans() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../problems");
+    let sw = hexa_sim::sweep::load(&dir.join("figure8_lag_compensated.toml")).unwrap();
+    let slew = sw.problem.mpc_config().max_slew().unwrap();
+    let v = sw.problem.controller_vehicle();
+    let (tau, h) = (v.params.motor_tau, 0.02);
+    let a = tau / h * (1.0 - (-h / tau).exp());
+    let t_hover = v.hover_thrust();
+    let room = (t_hover - v.params.t_min).min(v.params.t_max - t_hover);
+    assert!((slew - (1.0 - a) * room / h).abs() < 1e-9, "{slew}");
+    for k in [141, 172] {
+        let (p, _) = sw.sample(k).unwrap();
+        let s = p.run(&mut |_, _| {}).unwrap().summary;
+        assert!(!s.diverged, "run {k}: {:?}", s.diverged_reason);
+        assert!(
+            s.rms_position_error_m <= 0.08,
+            "run {k}: {}",
+            s.rms_position_error_m
+        );
+        let cfg = p.mpc_config().clone().with_max_slew(None).unwrap();
+        let unbounded = p
+            .with_mpc_config(cfg)
+            .unwrap()
+            .run(&mut |_, _| {})
+            .unwrap()
+            .summary;
+        assert!(unbounded.diverged, "run {k} flies without the bound too");
+    }
 }
