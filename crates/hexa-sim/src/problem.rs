@@ -1041,8 +1041,16 @@ impl Problem {
     }
 
     /// `ctl` wrapped as the file asks: the rotor-lag prefilter, then the delay
-    /// compensation (outermost: it plans for when the prefiltered command acts).
-    fn wrapped(&self, ctl: Box<dyn Controller>) -> Result<Box<dyn Controller>, ControlError> {
+    /// compensation (outermost: it plans for when the prefiltered command acts). For a
+    /// controller built outside the file (an inspected MPC, another backend) that should
+    /// fly as the file's would.
+    ///
+    /// # Errors
+    /// [`ControlError`] when a wrapper refuses the file's lag or delay.
+    pub fn wrapped<'a>(
+        &self,
+        ctl: Box<dyn Controller + 'a>,
+    ) -> Result<Box<dyn Controller + 'a>, ControlError> {
         let mut ctl = ctl;
         let v = &self.controller_vehicle;
         let hover = Thrusts::repeat(v.hover_thrust());

@@ -174,9 +174,11 @@ fn riccati_agrees_with_clarabel_on_every_problem() {
         let mut flown = Mpc::new(p.controller_model(), p.reference(), cfg).unwrap();
         flown.set_wind(p.scenario().disturbance().wind_e);
         let mut c = Tally::default();
-        let mut mpc = Inspected::new(flown, |mpc, out| check_step(mpc, out, &mut c));
-        let out = p.run_with(&mut mpc, &mut |_, _| {}).unwrap();
-        drop(mpc);
+        // Flown as the file describes: with its lag prefilter and delay compensation.
+        let inspected = Inspected::new(flown, |mpc, out| check_step(mpc, out, &mut c));
+        let mut ctl = p.wrapped(Box::new(inspected)).unwrap();
+        let out = p.run_with(ctl.as_mut(), &mut |_, _| {}).unwrap();
+        drop(ctl);
         assert!(!out.summary.diverged, "{}", p.name());
         assert!(
             c.compared * 10 >= c.steps * 8,
