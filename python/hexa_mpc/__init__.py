@@ -155,13 +155,31 @@ def _jsonable(v: Any) -> Any:
 
 
 class Mpc:
-    """The LTV-MPC a problem's ``[controller]`` describes, stepped from Python.
+    """The LTV-MPC, stepped from Python.
 
-    ``Mpc(problem)``, or ``Mpc.for_reference(reference, horizon=20, period=0.02, ...)``.
+    ``Mpc(model, reference, horizon=20, period=0.02, weights=None, solver="clarabel")``
+    (see `for_reference`), or ``Mpc(problem)``: the MPC a problem's ``[controller]``
+    describes.
     """
 
-    def __init__(self, problem: Problem) -> None:
-        self._c = _core.Mpc(problem._p)
+    def __init__(
+        self,
+        model: "Model | Problem",
+        reference: Optional[Dict[str, Any]] = None,
+        horizon: int = 20,
+        period: float = 0.02,
+        weights: Optional[Dict[str, Any]] = None,
+        solver: str = "clarabel",
+        **controller: Any,
+    ) -> None:
+        if isinstance(model, Problem):
+            if reference is not None:
+                raise ValueError("Mpc(problem): the problem holds the reference already")
+            self._c = _core.Mpc(model._p)
+            return
+        if reference is None:
+            raise ValueError("Mpc(model, reference, ...): a reference ([trajectory] dict) is needed")
+        self._c = Mpc.for_reference(reference, horizon, period, weights, solver, model, **controller)._c
 
     @classmethod
     def for_reference(

@@ -122,3 +122,15 @@ def test_an_mpc_on_sampled_positions_and_headings():
         h.Mpc.for_reference({**ref, "headings": [0, 1]})
     with pytest.raises(ValueError, match="not both"):
         h.Mpc.for_reference({**ref, "yaw": 0.2})
+
+
+def test_mpc_from_a_model_and_a_reference():
+    model = h.Model(m=4.4)
+    mpc = h.Mpc(model, {"kind": "hover", "position": [0.0, 0.0, 2.0]}, horizon=10, period=0.02, solver="riccati")
+    x = np.zeros(12)
+    x[2] = 2.0
+    step = mpc.step(0.0, x)
+    # At rest on the reference: the hover thrust of the heavier vehicle, to the solver's tolerance.
+    assert np.allclose(step.thrusts, model.hover()[1], atol=1e-6)
+    with pytest.raises(ValueError, match="reference"):
+        h.Mpc(model)
