@@ -8,6 +8,15 @@ use hexa_model::layout::*;
 use hexa_model::*;
 use nalgebra::Vector3;
 
+/// The waypoint trajectories' points (E, m) and times (s).
+const POINTS: [[f64; 3]; 4] = [
+    [0.0, 0.0, 3.0],
+    [2.0, 1.0, 4.0],
+    [3.0, -1.0, 3.5],
+    [0.0, 0.0, 3.0],
+];
+const TIMES: [f64; 4] = [0.0, 3.0, 6.0, 10.0];
+
 fn trajectories() -> Vec<Trajectory> {
     vec![
         figure8(0.0),
@@ -26,17 +35,7 @@ fn trajectories() -> Vec<Trajectory> {
             yaw: 0.0,
         },
         Trajectory::Waypoints(
-            Waypoints::new(
-                vec![
-                    Vector3::new(0.0, 0.0, 3.0),
-                    Vector3::new(2.0, 1.0, 4.0),
-                    Vector3::new(3.0, -1.0, 3.5),
-                    Vector3::new(0.0, 0.0, 3.0),
-                ],
-                vec![0.0, 3.0, 6.0, 10.0],
-                0.3,
-            )
-            .unwrap(),
+            Waypoints::new(POINTS.map(Vector3::from).to_vec(), TIMES.to_vec(), 0.3).unwrap(),
         ),
         waypoints_with_headings(),
     ]
@@ -44,18 +43,9 @@ fn trajectories() -> Vec<Trajectory> {
 
 /// Waypoints with a heading each, turning by more than 2π in all (unwrapped).
 fn waypoints_with_headings() -> Trajectory {
+    let points = POINTS.map(Vector3::from).to_vec();
     Trajectory::Waypoints(
-        Waypoints::with_headings(
-            vec![
-                Vector3::new(0.0, 0.0, 3.0),
-                Vector3::new(2.0, 1.0, 4.0),
-                Vector3::new(3.0, -1.0, 3.5),
-                Vector3::new(0.0, 0.0, 3.0),
-            ],
-            vec![0.0, 3.0, 6.0, 10.0],
-            vec![0.0, 1.5, 4.0, 7.0],
-        )
-        .unwrap(),
+        Waypoints::with_headings(points, TIMES.to_vec(), vec![0.0, 1.5, 4.0, 7.0]).unwrap(),
     )
 }
 

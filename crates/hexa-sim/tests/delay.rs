@@ -28,33 +28,37 @@ fn parse_with(compensation: bool) -> Problem {
         .with_solver(SolverKind::Riccati)
 }
 
-#[test]
-fn a_compensated_delay_flies_and_an_uncompensated_one_crashes() {
-    assert_eq!(problem().delay(), (0.02, true));
+/// Both controllers, flown on `with` and on `without` the compensation named by `what`:
+/// with it each flies the figure-8 to a last lap under 1 mm; without it each crashes.
+fn flies_only_with(with: &Problem, without: &Problem, what: &str) {
     for kind in [ControllerKind::Mpc, ControllerKind::Lqr] {
-        let s = problem()
-            .with_controller_kind(kind)
-            .unwrap()
-            .run(&mut |_, _| {})
-            .unwrap()
-            .summary;
-        assert!(!s.diverged, "{kind:?}: {:?}", s.diverged_reason);
+        let fly = |p: &Problem| {
+            p.clone()
+                .with_controller_kind(kind)
+                .unwrap()
+                .run(&mut |_, _| {})
+                .unwrap()
+                .summary
+        };
+        let s = fly(with);
+        assert!(!s.diverged, "{kind:?}, {what}: {:?}", s.diverged_reason);
         let lap = s.rms_position_error_last_lap_m.unwrap();
         eprintln!(
-            "{kind:?} with a 20 ms delay, compensated: rms {:.4} m, last lap {:.2} mm",
+            "{kind:?} with {what}: rms {:.4} m, last lap {:.2} mm",
             s.rms_position_error_m,
             lap * 1e3
         );
-        // Measured 0.25 and 0.27 mm (no delay: 0.23); asked 1 mm.
         assert!(lap < 1e-3);
-        let s = parse_with(false)
-            .with_controller_kind(kind)
-            .unwrap()
-            .run(&mut |_, _| {})
-            .unwrap()
-            .summary;
-        assert!(s.diverged, "{kind:?} uncompensated should not fly: {s:?}");
+        let s = fly(without);
+        assert!(s.diverged, "{kind:?} without {what} should not fly: {s:?}");
     }
+}
+
+#[test]
+fn a_compensated_delay_flies_and_an_uncompensated_one_crashes() {
+    assert_eq!(problem().delay(), (0.02, true));
+    // Measured last laps 0.25 and 0.27 mm (no delay: 0.23); asked 1 mm.
+    flies_only_with(&problem(), &parse_with(false), "a 20 ms delay, compensated");
 }
 
 #[test]
@@ -92,31 +96,7 @@ fn a_known_rotor_lag_is_compensated_by_the_prefilter() {
     )
     .unwrap()
     .with_solver(SolverKind::Riccati);
-    for kind in [ControllerKind::Mpc, ControllerKind::Lqr] {
-        let s = with
-            .clone()
-            .with_controller_kind(kind)
-            .unwrap()
-            .run(&mut |_, _| {})
-            .unwrap()
-            .summary;
-        assert!(!s.diverged, "{kind:?}: {:?}", s.diverged_reason);
-        let lap = s.rms_position_error_last_lap_m.unwrap();
-        eprintln!(
-            "{kind:?} with a 50 ms lag, prefiltered: rms {:.4} m, last lap {:.2} mm",
-            s.rms_position_error_m,
-            lap * 1e3
-        );
-        assert!(lap < 1e-3);
-        let s = without
-            .clone()
-            .with_controller_kind(kind)
-            .unwrap()
-            .run(&mut |_, _| {})
-            .unwrap()
-            .summary;
-        assert!(s.diverged, "{kind:?} without the prefilter should not fly");
-    }
+    flies_only_with(&with, &without, "a 50 ms lag, prefiltered");
     let e = hexa_sim::parse(
         "lag.toml",
         &text.replace("motor_tau = 0.05", "motor_tau = 0.0"),
