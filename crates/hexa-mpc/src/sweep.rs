@@ -307,10 +307,8 @@ fn merge(dirs: &[PathBuf], out: Option<&Path>, quiet: bool) -> Result<()> {
         first.get_or_insert(info);
     }
     let info = first.expect("clap gives at least one directory");
-    rows.sort_by_key(|r| r.index);
-    if let Some(w) = rows.windows(2).find(|w| w[0].index == w[1].index) {
-        bail!("--merge: run {} appears in more than one shard", w[0].index);
-    }
+    let rows = sweep::join_rows(rows)
+        .map_err(|k| anyhow::anyhow!("--merge: run {k} appears in more than one shard"))?;
     let missing = info.runs_requested - rows.len().min(info.runs_requested);
     if rows.len() != info.runs_requested || rows.iter().enumerate().any(|(k, r)| r.index != k) {
         bail!(

@@ -428,10 +428,7 @@ fn aggregate_rows(problem: &str, control_period: f64, lines: Vec<String>) -> PyR
                 .map_err(|e| value_error(format!("row {}: {e}", n + 1)))?,
         );
     }
-    rows.sort_by_key(|r| r.index);
-    if let Some(w) = rows.windows(2).find(|w| w[0].index == w[1].index) {
-        return Err(value_error(format!("run {} appears twice", w[0].index)));
-    }
+    let rows = sweep::join_rows(rows).map_err(|k| value_error(format!("run {k} appears twice")))?;
     let agg = sweep::aggregate(problem, &rows, control_period);
     serde_json::to_string_pretty(&agg).map_err(value_error)
 }

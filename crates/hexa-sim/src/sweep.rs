@@ -511,6 +511,19 @@ impl RunRecord {
     }
 }
 
+/// Rows of one sweep's shards joined, sorted by run index; `Err(index)` for a run that
+/// appears twice.
+///
+/// # Errors
+/// The index of the first run given twice.
+pub fn join_rows(mut rows: Vec<RunRecord>) -> Result<Vec<RunRecord>, usize> {
+    rows.sort_by_key(|r| r.index);
+    match rows.windows(2).find(|w| w[0].index == w[1].index) {
+        Some(w) => Err(w[0].index),
+        None => Ok(rows),
+    }
+}
+
 /// The indices of shard `i` of `n` (1-based: `1/4` … `4/4`) among `runs`.
 #[must_use]
 pub fn shard_indices(runs: usize, shard: (usize, usize)) -> Vec<usize> {
