@@ -152,6 +152,7 @@ pub struct MpcConfig {
     weights: Weights,
     solver: SolverKind,
     linearisation: Linearisation,
+    linearisation_reuse: f64,
     max_tilt: Option<f64>,
     soft_tilt: Option<SlackPenalty>,
     max_slew: Option<f64>,
@@ -254,6 +255,9 @@ pub fn finite3(field: &str, v: &nalgebra::Vector3<f64>) -> Result<(), ConfigErro
     }
 }
 
+/// The default of [`MpcConfig::with_linearisation_reuse`] (README, "Real-time iteration").
+pub const DEFAULT_LINEARISATION_REUSE: f64 = 1e-3;
+
 /// `v` if it is a positive finite number, else an error for `field` that shows the value
 /// with its `unit` (`" s"`, or `""`).
 ///
@@ -283,6 +287,7 @@ impl MpcConfig {
             weights,
             solver: SolverKind::default(),
             linearisation: Linearisation::default(),
+            linearisation_reuse: DEFAULT_LINEARISATION_REUSE,
             max_tilt: None,
             soft_tilt: None,
             max_slew: None,
@@ -321,6 +326,24 @@ impl MpcConfig {
     pub fn with_linearisation(mut self, linearisation: Linearisation) -> Self {
         self.linearisation = linearisation;
         self
+    }
+
+    /// The same with another bound on how far (largest non-position state component,
+    /// SI units) a stage's linearisation point may move before its linearisation is
+    /// computed again; 0 computes every stage on every step ([`crate::mpc`], "Kept
+    /// linearisations").
+    ///
+    /// # Errors
+    /// [`ConfigError`] unless the bound is a non-negative finite number.
+    pub fn with_linearisation_reuse(mut self, bound: f64) -> Result<Self, ConfigError> {
+        if !(bound.is_finite() && bound >= 0.0) {
+            return Err(ConfigError::new(
+                "linearisation_reuse",
+                format!("{bound}: must be a non-negative finite number"),
+            ));
+        }
+        self.linearisation_reuse = bound;
+        Ok(self)
     }
 
     /// The same with a bound on |φ| and |θ| (rad), or none.
@@ -426,6 +449,11 @@ impl MpcConfig {
     #[must_use]
     pub fn linearisation(&self) -> Linearisation {
         self.linearisation
+    }
+    /// How far a stage's linearisation point may move before it is linearised again.
+    #[must_use]
+    pub fn linearisation_reuse(&self) -> f64 {
+        self.linearisation_reuse
     }
     /// Bound on |φ| and |θ|, rad.
     #[must_use]

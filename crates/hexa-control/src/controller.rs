@@ -155,6 +155,9 @@ pub struct PhaseTimes {
     /// Whether the terminal cost was solved again this step (the MPC re-solves its DARE
     /// only when the last stage's pair has moved).
     pub terminal_solved: bool,
+    /// Stages whose linearisation and ZOH were computed this step (the others kept
+    /// theirs: their points had not moved).
+    pub stages_linearised: usize,
 }
 
 /// One control step's result.

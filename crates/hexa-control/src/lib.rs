@@ -15,7 +15,8 @@ pub mod trajectory;
 pub mod weights;
 
 pub use config::{
-    ConfigError, ControllerKind, Linearisation, MpcConfig, SlackPenalty, SolverKind, MAX_HORIZON,
+    ConfigError, ControllerKind, Linearisation, MpcConfig, SlackPenalty, SolverKind,
+    DEFAULT_LINEARISATION_REUSE, MAX_HORIZON,
 };
 pub use controller::{
     state_error, ControlError, ControlOutput, Controller, Fallback, FlatnessReference, PhaseTimes,

@@ -154,6 +154,102 @@ fn zoh_pattern(model: &Model) -> (Vec<(usize, usize)>, Vec<(usize, usize)>) {
     (ad, bd)
 }
 
+/// How far a linearisation point has moved, for reuse: the largest change of a
+/// non-position state. Nothing in the dynamics depends on position (MODEL.md; A's
+/// position columns are zero), and the thrusts enter affinely with a constant B, so a
+/// linearisation about another thrust is the same affine model: only these states
+/// change Ad, Bd and Γ.
+fn moved(a: &State, b: &State) -> f64 {
+    (a - b).rows(3, NX - 3).amax()
+}
+
+/// The body force and moment of a disturbance, `[F_d; M_d]`: what `f` is affine in with
+/// constant Jacobians ([`Model::disturbance_matrix`]).
+fn load(d: &Disturbance) -> nalgebra::Vector6<f64> {
+    let mut v = nalgebra::Vector6::zeros();
+    v.fixed_rows_mut::<3>(0).copy_from(&d.force_b);
+    v.fixed_rows_mut::<3>(3).copy_from(&d.moment_b);
+    v
+}
+
+/// A stage's linearisation as computed, kept for the steps after (module docs, "Kept
+/// linearisations").
+#[derive(Clone)]
+struct Kept {
+    /// Whether the slot holds one.
+    valid: bool,
+    /// The point it was computed at.
+    x: State,
+    t: Thrusts,
+    /// The body load its drift is for.
+    load: nalgebra::Vector6<f64>,
+    d: DiscreteLinearisation,
+    /// `Γ E`: how the drift moves with the load.
+    gamma_e: nalgebra::SMatrix<f64, NX, 6>,
+}
+
+/// The kept linearisations, one slot per stage, in a ring that turns with the plan.
+struct KeptStages {
+    slots: Vec<Kept>,
+    /// The slot of stage 0.
+    head: usize,
+    /// The wind they were computed in (A depends on it).
+    wind: Vector3<f64>,
+}
+
+impl KeptStages {
+    fn new(n: usize, model: &Model) -> Self {
+        let (x, t) = model.hover(Vector3::zeros(), 0.0);
+        let empty = Kept {
+            valid: false,
+            x,
+            t,
+            load: nalgebra::Vector6::zeros(),
+            d: DiscreteLinearisation {
+                Ad: MatA::identity(),
+                Bd: MatB::zeros(),
+                drift: State::zeros(),
+            },
+            gamma_e: nalgebra::SMatrix::zeros(),
+        };
+        Self {
+            slots: vec![empty; n],
+            head: 0,
+            wind: Vector3::zeros(),
+        }
+    }
+
+    fn slot(&self, k: usize) -> usize {
+        (self.head + k) % self.slots.len()
+    }
+
+    fn stage(&self, k: usize) -> &Kept {
+        &self.slots[self.slot(k)]
+    }
+
+    fn stage_mut(&mut self, k: usize) -> &mut Kept {
+        let i = self.slot(k);
+        &mut self.slots[i]
+    }
+
+    /// Stage k + 1 becomes stage k; the new last stage has none.
+    fn shift(&mut self) {
+        self.head = self.slot(1);
+        let n = self.slots.len();
+        self.stage_mut(n - 1).valid = false;
+    }
+
+    /// Forgets them all when the wind changes (the Jacobians depend on it).
+    fn set_wind(&mut self, wind: Vector3<f64>) {
+        if wind != self.wind {
+            self.wind = wind;
+            for s in &mut self.slots {
+                s.valid = false;
+            }
+        }
+    }
+}
+
 /// Turns a QP solution into the absolute plan; refuses (returns false, plan untouched
 /// for the caller to discard) a solution with a non-finite entry.
 fn store_plan(
@@ -210,6 +306,9 @@ pub struct Mpc {
     /// The flat form and a workspace, to check answers against the data.
     check: Check,
     refs: Vec<RefPoint>,
+    /// The time each of `refs` was sampled at (NaN: to be sampled), turned with them: a
+    /// step's horizon shares all but its last sample with the one before.
+    ref_times: Vec<f64>,
     /// The last solution, absolute, aligned with the current step after the shift at the
     /// start of a step: `plan_x[k]` ≈ state at stage k, `plan_u[k]` thrust at stage k.
     plan_x: Vec<State>,
@@ -235,6 +334,12 @@ pub struct Mpc {
     shift_due: bool,
     /// The state stage 0 was linearised at in the last prepare.
     predicted: State,
+    /// Each stage's last linearisation, shifted with the plan.
+    kept: KeptStages,
+    /// `∂f/∂(F_d, M_d)`, constant.
+    e_load: nalgebra::SMatrix<f64, NX, 6>,
+    /// Stages linearised in the last prepare (and feedback).
+    linearised: usize,
 }
 
 /// What [`Mpc::prepare`] left for [`Mpc::feedback`].
@@ -357,6 +462,7 @@ impl Mpc {
         let hover_t = Thrusts::repeat(model.vehicle.hover_thrust());
         let mut mpc = Self {
             refs: vec![reference.at(0.0); n + 1],
+            ref_times: vec![f64::NAN; n + 1],
             plan_x: vec![State::zeros(); n + 1],
             plan_u: vec![hover_t; n],
             plan_age: usize::MAX,
@@ -370,6 +476,9 @@ impl Mpc {
             prepared: None,
             shift_due: false,
             predicted: State::zeros(),
+            kept: KeptStages::new(n, &model),
+            e_load: model.disturbance_matrix(),
+            linearised: 0,
             lqr_k: lqr.K,
             hover_p: lqr.P,
             disturbance: Disturbance::none(),
@@ -393,6 +502,7 @@ impl Mpc {
     /// the mean wind and the failed rotors this MPC knows of.
     pub fn set_reference(&mut self, reference: impl Reference + 'static) {
         self.prepared = None;
+        self.forget_reference();
         self.reference = Box::new(reference);
         self.reference.set_wind(self.disturbance.wind_e);
         self.reference.set_healthy(self.limits.healthy());
@@ -421,6 +531,11 @@ impl Mpc {
     #[must_use]
     pub fn terminal_dare_failed(&self) -> bool {
         self.last_terminal_dare_failed
+    }
+
+    /// The reference changed: every sample is taken again at the next step.
+    fn forget_reference(&mut self) {
+        self.ref_times.fill(f64::NAN);
     }
 
     fn plan_usable(&self) -> bool {
@@ -466,29 +581,59 @@ impl Mpc {
         &self,
         x_bar: &State,
         t_bar: &Thrusts,
-    ) -> Result<DiscreteLinearisation, ControlError> {
+    ) -> Result<(DiscreteLinearisation, MatA), ControlError> {
         let j = self.model.jacobians(x_bar, t_bar, &self.disturbance)?;
-        Ok(self.cfg.discretiser().discretise(&j, self.cfg.period()))
+        Ok(self
+            .cfg
+            .discretiser()
+            .discretise_with_gamma(&j, self.cfg.period()))
     }
 
-    /// Writes stage k's dynamics into the QP; returns its discretisation's (Ad, Bd).
-    fn write_stage(
-        &mut self,
-        k: usize,
-        dx0: &State,
-    ) -> Result<DiscreteLinearisation, ControlError> {
-        let (mut xb, mut tb) = self.linearisation_point(k, dx0);
-        let d = match self.discretise(&xb, &tb) {
-            Ok(d) => d,
+    /// Makes stage k's kept slot hold a linearisation for the stage's point: the one kept
+    /// if the point has moved by at most the reuse bound since it was computed, else a
+    /// new one (module docs, "Kept linearisations").
+    fn linearise_stage(&mut self, k: usize, dx0: &State) -> Result<(), ControlError> {
+        let (xb, tb) = self.linearisation_point(k, dx0);
+        let load_now = load(&self.disturbance);
+        let bound = self.cfg.linearisation_reuse();
+        let kept = self.kept.stage_mut(k);
+        if kept.valid && bound > 0.0 && moved(&kept.x, &xb) <= bound {
+            if kept.load != load_now {
+                // f is affine in the load with constant Jacobians: only the drift moves.
+                kept.d.drift += kept.gamma_e * (load_now - kept.load);
+                kept.load = load_now;
+            }
+            return Ok(());
+        }
+        let r = &self.refs[k];
+        let (xb, tb, (d, gamma)) = match self.discretise(&xb, &tb) {
+            Ok(lin) => (xb, tb, lin),
             // A plan point (or stage 0's prediction) outside the model's domain: fall back
             // to the reference there.
-            Err(_) if (xb, tb) != (self.refs[k].x, self.refs[k].thrusts) => {
-                xb = self.refs[k].x;
-                tb = self.refs[k].thrusts;
-                self.discretise(&xb, &tb)?
+            Err(_) if (xb, tb) != (r.x, r.thrusts) => {
+                let (xr, tr) = (r.x, r.thrusts);
+                (xr, tr, self.discretise(&xr, &tr)?)
             }
             Err(e) => return Err(e),
         };
+        self.linearised += 1;
+        *self.kept.stage_mut(k) = Kept {
+            valid: true,
+            x: xb,
+            t: tb,
+            load: load_now,
+            gamma_e: gamma * self.e_load,
+            d,
+        };
+        Ok(())
+    }
+
+    /// Writes stage k's dynamics into the QP from its linearisation.
+    fn write_stage(&mut self, k: usize, dx0: &State) -> Result<(), ControlError> {
+        self.linearise_stage(k, dx0)?;
+        let Kept {
+            x: xb, t: tb, d, ..
+        } = self.kept.stage(k);
         let (r0, r1) = (&self.refs[k], &self.refs[k + 1]);
         let mut e = xb + d.drift + d.Ad * (r0.x - xb) + d.Bd * (r0.thrusts - tb) - r1.x;
         let (pattern, stage) = self.qp.pattern_and_stage_mut(k);
@@ -506,7 +651,7 @@ impl Mpc {
             stage.b[(i, c)] = d.Bd[(i, c)];
         }
         stage.c = e;
-        Ok(d)
+        Ok(())
     }
 
     fn write_bounds(&mut self) {
@@ -567,17 +712,19 @@ impl Mpc {
     /// The terminal cost: the DARE solution of the last stage's pair, re-solved only when
     /// that pair has moved by more than [`TERMINAL_MOVE`] since it was last solved for
     /// (returns whether it was re-solved).
-    fn write_terminal(&mut self, last: &DiscreteLinearisation) -> bool {
+    fn write_terminal(&mut self) -> bool {
+        let last = &self.kept.stage(self.cfg.horizon() - 1).d;
+        let (ad, bd) = (last.Ad, last.Bd);
         if let Some((a, b)) = &self.terminal_pair {
-            let moved = ((last.Ad - a).amax() / a.amax()).max((last.Bd - b).amax() / b.amax());
+            let moved = ((ad - a).amax() / a.amax()).max((bd - b).amax() / b.amax());
             if moved <= TERMINAL_MOVE {
                 return false;
             }
         }
-        self.terminal_pair = Some((last.Ad, last.Bd));
+        self.terminal_pair = Some((ad, bd));
         let q = self.cfg.weights().q_matrix();
         let r = self.cfg.weights().r_matrix();
-        let pn = match riccati::dare(&last.Ad, &last.Bd, &q, &r) {
+        let pn = match riccati::dare(&ad, &bd, &q, &r) {
             Ok(p) => {
                 self.last_terminal_dare_failed = false;
                 p
@@ -618,25 +765,38 @@ impl Mpc {
         let mut phases = PhaseTimes::default();
         let start = Instant::now();
         let n = self.cfg.horizon();
+        let shift = std::mem::take(&mut self.shift_due);
+        if shift {
+            self.refs.rotate_left(1);
+            self.ref_times.rotate_left(1);
+            self.ref_times[n] = f64::NAN;
+        }
+        let h = self.cfg.period();
         for k in 0..=n {
-            self.refs[k] = self.reference.at(t + k as f64 * self.cfg.period());
+            // Times of two steps' common samples agree to rounding (t + k h, t' + (k−1) h):
+            // the reference does not move in 1e-9 of a period.
+            let tk = t + k as f64 * h;
+            if !((self.ref_times[k] - tk).abs() <= 1e-9 * h) {
+                self.refs[k] = self.reference.at(tk);
+                self.ref_times[k] = tk;
+            }
         }
         phases.reference_us = us_since(start);
         let start = Instant::now();
-        if std::mem::take(&mut self.shift_due) {
+        if shift {
             self.shift_plan();
+            self.kept.shift();
         }
         self.predicted = self.predicted_state(t);
         let dx0 = state_error(&self.predicted, &self.refs[0].x);
-        let mut last = None;
+        self.linearised = 0;
         for k in 0..n {
-            last = Some(self.write_stage(k, &dx0)?);
+            self.write_stage(k, &dx0)?;
         }
         phases.linearise_us = us_since(start);
+        phases.stages_linearised = self.linearised;
         let start = Instant::now();
-        if let Some(last) = last {
-            phases.terminal_solved = self.write_terminal(&last);
-        }
+        phases.terminal_solved = self.write_terminal();
         self.write_bounds();
         phases.terminal_us = us_since(start);
         Ok(phases)
@@ -724,7 +884,9 @@ impl Mpc {
             // A prediction far off (the first step, an event the model did not foresee):
             // stage 0 linearised at the measurement instead, and the backend's
             // preparation done again for it.
+            let before = self.linearised;
             self.write_stage(0, &dx0)?;
+            stats.phases.stages_linearised += self.linearised - before;
             stats.relinearised = true;
             let backend = built(&mut self.backend);
             backend_ok = backend.prepare(&self.qp).is_ok();
@@ -824,18 +986,23 @@ impl Controller for Mpc {
         // next step starts from there (from the old command it would be infeasible).
         self.limits.clip(&mut self.last_command);
         self.reference.set_healthy(self.limits.healthy());
+        self.forget_reference();
     }
 
     fn set_wind(&mut self, wind_e: Vector3<f64>) {
         self.prepared = None;
         self.disturbance.wind_e = wind_e;
+        self.kept.set_wind(wind_e);
         self.reference.set_wind(wind_e);
+        self.forget_reference();
     }
 
     fn set_disturbance(&mut self, d: &Disturbance) {
         self.prepared = None;
         self.disturbance = *d;
+        self.kept.set_wind(d.wind_e);
         self.reference.set_disturbance(d);
+        self.forget_reference();
     }
 
     fn name(&self) -> &'static str {

@@ -546,6 +546,7 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
         "prepared_miss_fraction": s.prepared_misses as f64 / s.steps.max(1) as f64,
         "feedback_us_missed": s.feedback_us_missed, "terminal_solves": s.terminal_solves,
         "relinearised_steps": s.relinearised_steps,
+        "stages_linearised_per_step": s.stages_linearised as f64 / s.steps.max(1) as f64,
         "qp_iterations": s.qp_iterations,
         "qp_failures": s.qp_failures, "qp_inexact": s.qp_inexact, "qp_worst_kkt_residual": s.qp_worst_kkt_residual,
         "verify": a.verify, "rms_position_error_m": s.rms_position_error_m, "diverged": s.diverged,
@@ -581,8 +582,12 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
             ph.reference, ph.linearise, ph.terminal, ph.qp_prepare, ph.qp_feedback, ph.verify
         );
         println!(
-            "  terminal cost solved on {} of {} steps; stage 0 linearised again at the measurement on {}",
-            s.terminal_solves, s.steps, s.relinearised_steps
+            "  terminal cost solved on {} of {} steps; stage 0 linearised again at the measurement on {}; {:.2} of {} stages linearised per step",
+            s.terminal_solves,
+            s.steps,
+            s.relinearised_steps,
+            s.stages_linearised as f64 / s.steps.max(1) as f64,
+            s.horizon.unwrap_or(0)
         );
         if s.solver.as_deref() == Some("riccati") {
             println!(

@@ -106,6 +106,9 @@ struct ControllerFile {
     solver: SolverKind,
     #[serde(default)]
     linearisation: Linearisation,
+    /// How far a stage's linearisation point may move before it is linearised again.
+    #[serde(default = "default_linearisation_reuse")]
+    linearisation_reuse: f64,
     max_tilt: Option<f64>,
     /// Which state bounds are soft (`["tilt"]`), priced by `slack`.
     #[serde(default)]
@@ -140,6 +143,7 @@ impl Default for ControllerFile {
             horizon: default_horizon(),
             solver: SolverKind::default(),
             linearisation: Linearisation::default(),
+            linearisation_reuse: default_linearisation_reuse(),
             max_tilt: None,
             soft: Vec::new(),
             slack: None,
@@ -165,6 +169,10 @@ enum SoftBound {
 
 fn default_true() -> bool {
     true
+}
+
+fn default_linearisation_reuse() -> f64 {
+    hexa_control::DEFAULT_LINEARISATION_REUSE
 }
 
 fn default_rate() -> f64 {
@@ -701,7 +709,8 @@ fn controller_settings(
         .with_solver(c.solver)
         .with_linearisation(c.linearisation)
         .with_verify(c.verify)
-        .with_max_tilt(c.max_tilt)
+        .with_linearisation_reuse(c.linearisation_reuse)
+        .and_then(|m| m.with_max_tilt(c.max_tilt))
         .and_then(|m| m.with_max_slew(c.max_slew))
         .map_err(cfg)?;
     let soft_tilt = c.soft.contains(&SoftBound::Tilt);

@@ -354,6 +354,9 @@ pub struct Summary {
     pub feedback_us_missed: Percentiles,
     /// Steps on which the terminal cost was solved again.
     pub terminal_solves: usize,
+    /// Stage linearisations and ZOHs computed over the flight (of N per step: the others
+    /// were kept, their points not having moved; see `linearisation_reuse`).
+    pub stages_linearised: usize,
     /// Steps whose measured state was so far from the prediction that stage 0 was
     /// linearised again at it in the feedback (the first step; events).
     pub relinearised_steps: usize,
@@ -639,6 +642,7 @@ impl FlightRecorder {
             prepared_misses: self.feedback_missed.len(),
             feedback_us_missed: Percentiles::of(&self.feedback_missed),
             terminal_solves: self.phases.iter().filter(|p| p.terminal_solved).count(),
+            stages_linearised: self.phases.iter().map(|p| p.stages_linearised).sum(),
             relinearised_steps: self.relinearised,
             qp_iterations: Percentiles::of(&self.iterations),
             fallbacks: self.fallbacks,

@@ -137,6 +137,84 @@ fn chol_solve<const N: usize, const C: usize>(l: &Mx<N, N>, b: &mut Mx<N, C>) {
     }
 }
 
+/// The structural non-zeros of a matrix, column by column: the rows of column j are
+/// `rows[start[j]..start[j + 1]]`, ascending.
+#[derive(Debug, Clone)]
+struct Columns {
+    start: Vec<usize>,
+    rows: Vec<usize>,
+}
+
+impl Columns {
+    /// From (row, column) positions, in any order, repeats allowed, columns below `ncols`.
+    fn new(ncols: usize, nz: impl Iterator<Item = (usize, usize)>) -> Self {
+        let mut v: Vec<_> = nz.collect();
+        v.sort_unstable_by_key(|&(i, j)| (j, i));
+        v.dedup();
+        let mut start = vec![0; ncols + 1];
+        for &(_, j) in &v {
+            start[j + 1] += 1;
+        }
+        for j in 0..ncols {
+            start[j + 1] += start[j];
+        }
+        Self {
+            start,
+            rows: v.into_iter().map(|(i, _)| i).collect(),
+        }
+    }
+
+    fn of(&self, j: usize) -> &[usize] {
+        &self.rows[self.start[j]..self.start[j + 1]]
+    }
+}
+
+/// `out = m · s` for an `s` whose non-zeros are at most at `nz`: each column of `out`
+/// sums m's columns scaled by that column's entries, in order, in registers, over m's
+/// rows at a fixed length the compiler vectorises. Skipping `s`'s structural zeros
+/// changes no bit of a finite result.
+#[inline(always)]
+fn mul_sparse<const R: usize, const K: usize, const C: usize>(
+    m: &Mx<R, K>,
+    s: &Mx<K, C>,
+    nz: &Columns,
+    out: &mut Mx<R, C>,
+) {
+    let (m, s, o) = (m.as_slice(), s.as_slice(), out.as_mut_slice());
+    for j in 0..C {
+        let mut acc = [0.0; R];
+        for &k in nz.of(j) {
+            let v = s[j * K + k];
+            let src: &[f64; R] = m[k * R..k * R + R].try_into().expect("column of m");
+            for i in 0..R {
+                acc[i] += src[i] * v;
+            }
+        }
+        o[j * R..j * R + R].copy_from_slice(&acc);
+    }
+}
+
+/// `out += m · s`, dense, in the same column-by-column form as [`mul_sparse`].
+#[inline(always)]
+fn mul_add<const R: usize, const K: usize, const C: usize>(
+    m: &Mx<R, K>,
+    s: &Mx<K, C>,
+    out: &mut Mx<R, C>,
+) {
+    let (m, s, o) = (m.as_slice(), s.as_slice(), out.as_mut_slice());
+    for j in 0..C {
+        let mut acc: [f64; R] = o[j * R..j * R + R].try_into().expect("column of out");
+        for k in 0..K {
+            let v = s[j * K + k];
+            let src: &[f64; R] = m[k * R..k * R + R].try_into().expect("column of m");
+            for i in 0..R {
+                acc[i] += src[i] * v;
+            }
+        }
+        o[j * R..j * R + R].copy_from_slice(&acc);
+    }
+}
+
 /// The entry of `var` in a per-stage (inputs, states) pair.
 fn at<const NU: usize, const NS: usize>(u: &[Vx<NU>], x: &[Vx<NS>], var: Var) -> f64 {
     match var {
@@ -180,6 +258,10 @@ pub struct RiccatiBackend<const NX: usize, const NU: usize, const NS: usize = NX
     nstage: usize,
     /// The structure set up, checked against every update.
     pattern: OcpPattern,
+    /// The structural non-zeros of A_k and B_k at the recursion's state size, as (row,
+    /// column) sorted by column: what the factorisation multiplies by.
+    a_nz: Columns,
+    b_nz: Columns,
     /// Whether the stage costs have cross terms S_k (the arithmetic skips them otherwise).
     has_cross: bool,
     /// Per flat bound row.
@@ -489,6 +571,15 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             settings: *settings,
             nstage,
             has_cross: !pattern.s.is_empty(),
+            a_nz: Columns::new(NS, pattern.a.iter().copied()),
+            b_nz: Columns::new(
+                NU,
+                pattern
+                    .b
+                    .iter()
+                    .copied()
+                    .chain((0..NS - NX).map(|i| (NX + i, i))),
+            ),
             pattern,
             fixing: vec![false; rows.len()],
             slack_prices: vec![(0.0, 0.0); (n + 1) * nb],

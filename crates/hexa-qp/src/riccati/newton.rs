@@ -186,19 +186,31 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             p[(i, i)] += self.fact.wx[n][i];
         }
         self.fact.p[n] = p;
+        // Workspaces on the stack, written in place: P B, P A, Aᵀ P A, H and G.
+        let mut pb = Mx::<NS, NU>::zeros();
+        let mut pa = Mx::<NS, NS>::zeros();
+        let mut apa = Mx::<NS, NS>::zeros();
+        let mut hu = Mx::<NU, NU>::zeros();
+        let mut gux = Mx::<NU, NS>::zeros();
         for k in (0..n).rev() {
-            let pb = self.fact.p[k + 1] * self.data.b[k];
-            let mut hu = self.data.r[k] + self.data.b[k].tr_mul(&pb);
+            let (p1, a, b) = (&self.fact.p[k + 1], &self.data.a[k], &self.data.b[k]);
+            mul_sparse(p1, b, &self.b_nz, &mut pb);
+            let pbt = pb.transpose();
+            // H = R + Bᵀ P B = R + (P B)ᵀ B.
+            mul_sparse(&pbt, b, &self.b_nz, &mut hu);
+            hu += self.data.r[k];
             for i in 0..NU {
                 hu[(i, i)] += self.fact.wu[k][i];
             }
-            let mut gux = if k > 0 {
-                pb.tr_mul(&self.data.a[k]) + self.fact.cross[k]
+            // G = Bᵀ P A = (P B)ᵀ A (stage 0's state is data: none).
+            if k > 0 {
+                mul_sparse(&pbt, a, &self.a_nz, &mut gux);
+                gux += self.fact.cross[k];
+                if self.has_cross {
+                    gux += self.data.s[k];
+                }
             } else {
-                Mx::zeros()
-            };
-            if self.has_cross && k > 0 {
-                gux += self.data.s[k];
+                gux.fill(0.0);
             }
             for i in 0..NU {
                 if self.fixed[k][i].is_some() {
@@ -209,18 +221,31 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
                 }
             }
             let l = hu.cholesky().ok_or(())?.l();
-            let mut kgain = -gux;
-            chol_solve(&l, &mut kgain);
+            let kgain = &mut self.fact.k[k];
+            kgain.copy_from(&gux);
+            kgain.neg_mut();
+            chol_solve(&l, kgain);
             self.fact.hchol[k] = l;
-            self.fact.k[k] = kgain;
-            self.fact.gux[k] = gux;
+            self.fact.gux[k].copy_from(&gux);
             if k > 0 {
-                let pa = self.fact.p[k + 1] * self.data.a[k];
-                let mut pk = self.data.q[k] + self.data.a[k].tr_mul(&pa) + gux.tr_mul(&kgain);
+                // P_k = Q + Aᵀ P A + Gᵀ K. Aᵀ (P A) by nalgebra's dot products, whose eight
+                // partial sums lose less to the barrier weights' cancellations than the
+                // sequential sums of `mul_sparse`: with those, one random rate-bounded QP in
+                // 24 (`rate_bounds_through_the_augmented_state`) stalled at a KKT residual
+                // of 4e-9 instead of reaching 1.3e-9.
+                mul_sparse(p1, a, &self.a_nz, &mut pa);
+                a.tr_mul_to(&pa, &mut apa);
+                apa += self.data.q[k];
+                mul_add(&gux.transpose(), &self.fact.k[k], &mut apa);
                 for i in 0..NS {
-                    pk[(i, i)] += self.fact.wx[k][i];
+                    apa[(i, i)] += self.fact.wx[k][i];
                 }
-                self.fact.p[k] = (pk + pk.transpose()) * 0.5;
+                let pk = &mut self.fact.p[k];
+                for j in 0..NS {
+                    for i in 0..NS {
+                        pk[(i, j)] = (apa[(i, j)] + apa[(j, i)]) * 0.5;
+                    }
+                }
             }
         }
         Ok(())
