@@ -36,6 +36,19 @@ fn mpc_config_refuses_out_of_range_values_by_name() {
     for s in [0.0, -1.0, f64::INFINITY] {
         assert_eq!(field(cfg().with_max_slew(Some(s)).unwrap_err()), "max_slew");
     }
+    for b in [-1e-3, f64::NAN, f64::INFINITY] {
+        assert_eq!(
+            field(cfg().with_linearisation_reuse(b).unwrap_err()),
+            "linearisation_reuse"
+        );
+    }
+    assert_eq!(
+        cfg()
+            .with_linearisation_reuse(0.0)
+            .unwrap()
+            .linearisation_reuse(),
+        0.0
+    );
     let bad = QpSettings {
         eps_abs: 0.0,
         ..QpSettings::default()

@@ -705,3 +705,43 @@ fn zoh_gamma_matches_the_exact_integral() {
         }
     }
 }
+
+/// What a kept linearisation (hexa-control, `linearisation_reuse`) relies on: about a
+/// state x̄, the ZOH model does not depend on the thrust or the body load it was taken
+/// at. Ad, Bd and Γ are the same bits, and the model about (x̄, T̄₁) with its drift
+/// carried by `Γ E ΔF` to the load F₂ predicts what a fresh one about (x̄, T̄₂) under F₂
+/// does, at any (x, T) (f is affine in both, with the constant B and E). Random points,
+/// wind on: within 1e-12 relative to the predicted state (measured: printed).
+#[test]
+fn the_zoh_model_about_a_state_is_the_same_at_any_thrust_and_load() {
+    let m = Model::default();
+    let mut r = rng();
+    let d = Discretiser::default();
+    let h = 0.02;
+    let e = m.disturbance_matrix();
+    let load = |d: &Disturbance| {
+        nalgebra::Vector6::new(
+            d.force_b.x,
+            d.force_b.y,
+            d.force_b.z,
+            d.moment_b.x,
+            d.moment_b.y,
+            d.moment_b.z,
+        )
+    };
+    let mut worst: f64 = 0.0;
+    for _ in 0..200 {
+        let (xb, t1, d1) = random_point(&mut r, &m);
+        let (x, t2, mut d2) = random_point(&mut r, &m);
+        let (_, t, _) = random_point(&mut r, &m);
+        d2.wind_e = d1.wind_e;
+        let (l1, g1) = d.discretise_with_gamma(&m.jacobians(&xb, &t1, &d1).unwrap(), h);
+        let (l2, g2) = d.discretise_with_gamma(&m.jacobians(&xb, &t2, &d2).unwrap(), h);
+        assert_eq!((&l1.Ad, &l1.Bd, &g1), (&l2.Ad, &l2.Bd, &g2));
+        let kept = l1.predict(&xb, &t1, &x, &t) + g1 * e * (load(&d2) - load(&d1));
+        let fresh = l2.predict(&xb, &t2, &x, &t);
+        worst = worst.max((kept - fresh).amax() / (1.0 + fresh.amax()));
+    }
+    eprintln!("kept vs fresh ZOH model: worst {worst:.1e} relative");
+    assert!(worst < 1e-12, "worst {worst:e}");
+}

@@ -26,6 +26,8 @@ struct Tally {
     steps: usize,
     /// Steps the fresh backend solved by its active-set step.
     active_set: usize,
+    /// Soft steps compared with the hard QP's answer (all slacks zero).
+    hard_references: usize,
 }
 
 fn ric_settings() -> QpSettings {
@@ -96,7 +98,28 @@ fn check_step(mpc: &Mpc, out: &ControlOutput, tally: &mut Tally) {
         ..QpSettings::default()
     };
     let mut cl = ClarabelBackend::new(&qp, &cl_s).unwrap();
-    let cr = cl.solve();
+    let mut cr = cl.solve();
+    // A soft QP whose slacks are all zero is the hard QP (the penalty is exact), and the
+    // hard QP is the sharper reference: soft, every slack row carries a multiplier near
+    // the price (1e4), so a relative tolerance on the dual leaves the first move less
+    // determined (1.5e-6 apart at 1e-11 / 1e-12 on one step of the soft file, against
+    // 3e-8 from the hard QP).
+    let ocp = mpc.qp();
+    let slacks = &cr.x[ocp.horizon() * MpcQp::STAGE..];
+    let hard_qp;
+    let mut hard_cl;
+    if ocp.soft_bounds() > 0 && cr.status == QpStatus::Solved && slacks.iter().all(|s| *s < 1e-9) {
+        let mut pattern = ocp.pattern().clone();
+        pattern.soft_states.clear();
+        let mut hard = MpcQp::new(pattern).unwrap();
+        hard.stages.clone_from(&ocp.stages);
+        hard.terminal = ocp.terminal.clone();
+        hard.u_prev = ocp.u_prev;
+        hard_qp = hard.flatten();
+        hard_cl = ClarabelBackend::new(&hard_qp, &cl_s).unwrap();
+        cr = hard_cl.solve();
+        tally.hard_references += 1;
+    }
     for attempts in [3, 0] {
         let (rmove, robj, rfull, by_active_set) = if mpc.config().max_slew().is_some() {
             riccati_answer::<{ NX + NU }>(mpc.qp(), attempts, t)
@@ -207,14 +230,19 @@ fn riccati_agrees_with_clarabel_on_every_problem() {
         );
         eprintln!(
             "{}: {} solves ({} by the active-set step), {} compared, worst move {:.1e}, \
-             worst objective {:.1e}, worst flown {:.1e}",
+             worst objective {:.1e}, worst flown {:.1e}{}",
             p.name(),
             c.steps,
             c.active_set,
             c.compared,
             c.worst_move,
             c.worst_obj,
-            c.worst_flown
+            c.worst_flown,
+            if c.hard_references > 0 {
+                format!(" ({} soft steps against the hard QP)", c.hard_references)
+            } else {
+                String::new()
+            }
         );
         problems += 1;
     }

@@ -194,27 +194,6 @@ fn mul_sparse<const R: usize, const K: usize, const C: usize>(
     }
 }
 
-/// `out += m · s`, dense, in the same column-by-column form as [`mul_sparse`].
-#[inline(always)]
-fn mul_add<const R: usize, const K: usize, const C: usize>(
-    m: &Mx<R, K>,
-    s: &Mx<K, C>,
-    out: &mut Mx<R, C>,
-) {
-    let (m, s, o) = (m.as_slice(), s.as_slice(), out.as_mut_slice());
-    for j in 0..C {
-        let mut acc: [f64; R] = o[j * R..j * R + R].try_into().expect("column of out");
-        for k in 0..K {
-            let v = s[j * K + k];
-            let src: &[f64; R] = m[k * R..k * R + R].try_into().expect("column of m");
-            for i in 0..R {
-                acc[i] += src[i] * v;
-            }
-        }
-        o[j * R..j * R + R].copy_from_slice(&acc);
-    }
-}
-
 /// The entry of `var` in a per-stage (inputs, states) pair.
 fn at<const NU: usize, const NS: usize>(u: &[Vx<NU>], x: &[Vx<NS>], var: Var) -> f64 {
     match var {

@@ -186,25 +186,28 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             p[(i, i)] += self.fact.wx[n][i];
         }
         self.fact.p[n] = p;
-        // Workspaces on the stack, written in place: P B, P A, Aᵀ P A, H and G.
+        // Workspaces on the stack, written in place. The products by B and A (P B, P A)
+        // skip their structural zeros; those by a transpose stay nalgebra's dot products,
+        // which are faster here and whose eight partial sums lose less to the barrier
+        // weights' cancellations.
         let mut pb = Mx::<NS, NU>::zeros();
         let mut pa = Mx::<NS, NS>::zeros();
         let mut apa = Mx::<NS, NS>::zeros();
         let mut hu = Mx::<NU, NU>::zeros();
         let mut gux = Mx::<NU, NS>::zeros();
+        let mut gk = Mx::<NS, NS>::zeros();
         for k in (0..n).rev() {
             let (p1, a, b) = (&self.fact.p[k + 1], &self.data.a[k], &self.data.b[k]);
             mul_sparse(p1, b, &self.b_nz, &mut pb);
-            let pbt = pb.transpose();
-            // H = R + Bᵀ P B = R + (P B)ᵀ B.
-            mul_sparse(&pbt, b, &self.b_nz, &mut hu);
+            // H = R + Bᵀ (P B).
+            b.tr_mul_to(&pb, &mut hu);
             hu += self.data.r[k];
             for i in 0..NU {
                 hu[(i, i)] += self.fact.wu[k][i];
             }
-            // G = Bᵀ P A = (P B)ᵀ A (stage 0's state is data: none).
+            // G = (P B)ᵀ A (stage 0's state is data: none).
             if k > 0 {
-                mul_sparse(&pbt, a, &self.a_nz, &mut gux);
+                pb.tr_mul_to(a, &mut gux);
                 gux += self.fact.cross[k];
                 if self.has_cross {
                     gux += self.data.s[k];
@@ -228,15 +231,15 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             self.fact.hchol[k] = l;
             self.fact.gux[k].copy_from(&gux);
             if k > 0 {
-                // P_k = Q + Aᵀ P A + Gᵀ K. Aᵀ (P A) by nalgebra's dot products, whose eight
-                // partial sums lose less to the barrier weights' cancellations than the
-                // sequential sums of `mul_sparse`: with those, one random rate-bounded QP in
-                // 24 (`rate_bounds_through_the_augmented_state`) stalled at a KKT residual
-                // of 4e-9 instead of reaching 1.3e-9.
+                // P_k = Q + Aᵀ P A + Gᵀ K. (With Aᵀ (P A) summed sequentially as in
+                // `mul_sparse`, one random rate-bounded QP in 24 of
+                // `rate_bounds_through_the_augmented_state` stalled at a KKT residual of
+                // 4e-9 instead of reaching 1.3e-9.)
                 mul_sparse(p1, a, &self.a_nz, &mut pa);
                 a.tr_mul_to(&pa, &mut apa);
                 apa += self.data.q[k];
-                mul_add(&gux.transpose(), &self.fact.k[k], &mut apa);
+                gux.tr_mul_to(&self.fact.k[k], &mut gk);
+                apa += gk;
                 for i in 0..NS {
                     apa[(i, i)] += self.fact.wx[k][i];
                 }
