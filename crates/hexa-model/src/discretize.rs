@@ -114,23 +114,52 @@ fn position_free(a: &MatA) -> bool {
     a.fixed_columns::<NP>(0).iter().all(|&v| v == 0.0)
 }
 
+/// Whether M is block upper-triangular in (velocity, attitude, rates): rates do not
+/// depend on velocity or attitude, attitude does not depend on velocity. MODEL.md's
+/// equations give that structure (the attitude kinematics read attitude and rates, the
+/// rate equations rates alone); a Jacobian without it takes the dense products.
+fn block_upper(m: &MatZ) -> bool {
+    [(1, 0), (2, 0), (2, 1)]
+        .iter()
+        .all(|&(i, j)| m.fixed_view::<3, 3>(3 * i, 3 * j).iter().all(|&v| v == 0.0))
+}
+
+/// `a b` for 9 × 9 matrices block upper-triangular in 3 × 3 blocks (so is the product):
+/// 10 block products instead of 27.
+#[inline(always)]
+fn mul_block_upper(a: &MatZ, b: &MatZ) -> MatZ {
+    let mut c = MatZ::zeros();
+    for i in 0..3 {
+        for j in i..3 {
+            let mut s = a.fixed_view::<3, 3>(3 * i, 3 * i) * b.fixed_view::<3, 3>(3 * i, 3 * j);
+            for k in i + 1..=j {
+                s += a.fixed_view::<3, 3>(3 * i, 3 * k) * b.fixed_view::<3, 3>(3 * k, 3 * j);
+            }
+            c.fixed_view_mut::<3, 3>(3 * i, 3 * j).copy_from(&s);
+        }
+    }
+    c
+}
+
 /// The series ZOH on the z block (module docs), `terms` as in the full series.
 #[inline(always)]
 fn series_position_free(j: &Jacobians, h: f64, terms: usize) -> (DiscreteLinearisation, MatA) {
     let m: MatZ = j.A.fixed_view::<NZ, NZ>(NP, NP) * h;
     let a_pz = j.A.fixed_view::<NP, NZ>(0, NP);
     let eye = MatZ::identity();
+    let upper = block_upper(&m);
+    let mul = |a: &MatZ, b: &MatZ| if upper { mul_block_upper(a, b) } else { a * b };
     // φ₂ with terms − 1 terms by Horner: ½ (I + M/3 (I + M/4 (… (I + M/terms)))).
     let phi2 = if terms < 2 {
         MatZ::zeros()
     } else {
         let mut g = eye;
         for k in (3..=terms).rev() {
-            g = eye + m * g * (1.0 / k as f64);
+            g = eye + mul(&m, &g) * (1.0 / k as f64);
         }
         g * 0.5
     };
-    let phi1 = eye + m * phi2;
+    let phi1 = eye + mul(&m, &phi2);
     let gamma_zz = phi1 * h;
     let gamma_pz = a_pz * phi2 * (h * h);
     let (b_p, b_z) = (j.B.fixed_rows::<NP>(0), j.B.fixed_rows::<NZ>(NP));
@@ -139,7 +168,7 @@ fn series_position_free(j: &Jacobians, h: f64, terms: usize) -> (DiscreteLineari
     ad.fixed_view_mut::<NP, NZ>(0, NP)
         .copy_from(&(a_pz * phi1 * h));
     ad.fixed_view_mut::<NZ, NZ>(NP, NP)
-        .copy_from(&(eye + m * phi1));
+        .copy_from(&(eye + mul(&m, &phi1)));
     let mut bd = MatB::zeros();
     bd.fixed_rows_mut::<NP>(0)
         .copy_from(&(b_p * h + gamma_pz * b_z));
@@ -231,7 +260,12 @@ impl Discretiser {
             Self::Series(k) if position_free(&j.A) => series_position_free(j, h, k.max(1)),
             Self::Adaptive { tol } if position_free(&j.A) => {
                 let m: MatZ = j.A.fixed_view::<NZ, NZ>(NP, NP) * h;
-                let terms = terms_for(norm_inf(&m), norm_inf(&(m * m)), tol);
+                let m2 = if block_upper(&m) {
+                    mul_block_upper(&m, &m)
+                } else {
+                    m * m
+                };
+                let terms = terms_for(norm_inf(&m), norm_inf(&m2), tol);
                 series_position_free(j, h, terms)
             }
             Self::Series(_) | Self::Adaptive { .. } => {

@@ -745,3 +745,22 @@ fn the_zoh_model_about_a_state_is_the_same_at_any_thrust_and_load() {
     eprintln!("kept vs fresh ZOH model: worst {worst:.1e} relative");
     assert!(worst < 1e-12, "worst {worst:e}");
 }
+
+/// The series ZOH multiplies block upper-triangular (velocity, attitude, rates) blocks
+/// of A h as such: MODEL.md's rates do not depend on velocity or attitude, nor its
+/// attitude kinematics on velocity. Checked at random points, wind, load and quadratic
+/// drag on, so that the fast path is the one flown.
+#[test]
+fn a_is_block_upper_triangular_in_velocity_attitude_and_rates() {
+    let mut r = rng();
+    for m in [Model::default(), quad_drag_model()] {
+        for _ in 0..100 {
+            let (x, t, d) = random_point(&mut r, &m);
+            let a = m.jacobians(&x, &t, &d).unwrap().A;
+            for (rows, cols) in [(PHI, U), (P, U), (P, PHI)] {
+                let block = a.fixed_view::<3, 3>(rows, cols);
+                assert!(block.iter().all(|&v| v == 0.0), "{block}");
+            }
+        }
+    }
+}
