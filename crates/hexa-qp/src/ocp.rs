@@ -252,6 +252,16 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
         })
     }
 
+    /// The same problem with its soft bounds hard (no slacks). Where the soft problem's
+    /// answer has every slack zero, it is this one's answer (the penalty is exact), and
+    /// this one is better scaled for checking it: no multiplier near the slack price.
+    #[must_use]
+    pub fn with_hard_bounds(&self) -> Self {
+        let mut hard = self.clone();
+        hard.pattern.soft_states.clear();
+        hard
+    }
+
     /// The structure.
     #[must_use]
     pub fn pattern(&self) -> &OcpPattern {

@@ -109,13 +109,7 @@ fn check_step(mpc: &Mpc, out: &ControlOutput, tally: &mut Tally) {
     let hard_qp;
     let mut hard_cl;
     if ocp.soft_bounds() > 0 && cr.status == QpStatus::Solved && slacks.iter().all(|s| *s < 1e-9) {
-        let mut pattern = ocp.pattern().clone();
-        pattern.soft_states.clear();
-        let mut hard = MpcQp::new(pattern).unwrap();
-        hard.stages.clone_from(&ocp.stages);
-        hard.terminal = ocp.terminal.clone();
-        hard.u_prev = ocp.u_prev;
-        hard_qp = hard.flatten();
+        hard_qp = ocp.with_hard_bounds().flatten();
         hard_cl = ClarabelBackend::new(&hard_qp, &cl_s).unwrap();
         cr = hard_cl.solve();
         tally.hard_references += 1;

@@ -136,13 +136,17 @@ fn a_soft_tilt_bound_rides_out_the_slew_limited_rotor_failure() {
 /// `riccati_vs_clarabel.rs` (at 1e-10 the first moves after the failure, weakly
 /// determined with the yaw authority one-sided, differ by up to 4e-5); first moves within 1e-6
 /// relative and objectives within 1e-8 where both reach full accuracy, including the
-/// steps with active slacks.
+/// steps with active slacks. A step whose slacks are all zero is checked against the
+/// hard QP's answer (the penalty is exact there, and the hard QP is better scaled).
+/// Measured: 9.0e-7, at 8.78 s, where Clarabel takes 13 iterations on the hard QP and the
+/// Riccati answers for the soft and the hard QP agree with each other to 1e-7: the margin
+/// is Clarabel's on that QP, not the Riccati backend's.
 #[test]
 fn riccati_agrees_with_clarabel_with_active_slacks() {
     let p = problem("slew_failure_soft_tilt.toml")
         .with_duration(9.0)
         .unwrap();
-    let (mut compared, mut with_slack) = (0, 0);
+    let (mut compared, mut with_slack, mut against_hard) = (0, 0, 0);
     let (mut worst_move, mut worst_obj): (f64, f64) = (0.0, 0.0);
     let cfg = p.mpc_config().clone().with_solver(SolverKind::Riccati);
     let flown = Mpc::new(p.controller_model(), p.reference(), cfg).unwrap();
@@ -153,7 +157,20 @@ fn riccati_agrees_with_clarabel_with_active_slacks() {
         let ocp: &MpcQp = mpc.qp();
         let qp = ocp.flatten();
         let mut cl = ClarabelBackend::new(&qp, &at(1e-12)).unwrap();
-        let cr = cl.solve();
+        let mut cr = cl.solve();
+        let soft_slacks_zero = cr.x[ocp.horizon() * MpcQp::STAGE..]
+            .iter()
+            .all(|s| *s < 1e-9);
+        // Every slack zero: the hard QP's answer, the sharper reference (as in
+        // riccati_vs_clarabel.rs; soft, one such step of the failure was 5.3e-6 apart).
+        let hard_qp;
+        let mut hard_cl;
+        let hard = cr.status == QpStatus::Solved && soft_slacks_zero;
+        if hard {
+            hard_qp = ocp.with_hard_bounds().flatten();
+            hard_cl = ClarabelBackend::new(&hard_qp, &at(1e-12)).unwrap();
+            cr = hard_cl.solve();
+        }
         let mut ric = RiccatiBackend::<NX, NU, { NX + NU }>::new(ocp, &at(1e-11)).unwrap();
         let rr = ric.solve();
         if cr.status != QpStatus::Solved || rr.status != QpStatus::Solved {
@@ -164,8 +181,11 @@ fn riccati_agrees_with_clarabel_with_active_slacks() {
         }
         worst_obj = worst_obj.max((rr.objective - cr.objective).abs() / (1.0 + cr.objective.abs()));
         compared += 1;
-        let slacks = &cr.x[ocp.horizon() * MpcQp::STAGE..];
-        with_slack += usize::from(slacks.iter().any(|s| *s > 1e-6));
+        against_hard += usize::from(hard);
+        if !soft_slacks_zero {
+            let slacks = &cr.x[ocp.horizon() * MpcQp::STAGE..];
+            with_slack += usize::from(slacks.iter().any(|s| *s > 1e-6));
+        }
     });
     let out = p.run_with(&mut mpc, &mut |_, _| {}).unwrap();
     drop(mpc);
@@ -178,6 +198,7 @@ fn riccati_agrees_with_clarabel_with_active_slacks() {
     assert!(worst_move < 1e-6, "first moves differ by {worst_move:e}");
     assert!(worst_obj < 1e-8, "objectives differ by {worst_obj:e}");
     eprintln!(
-        "{compared} QPs compared ({with_slack} with active slacks): worst move {worst_move:.1e}, objective {worst_obj:.1e}"
+        "{compared} QPs compared ({with_slack} with active slacks, {against_hard} without \
+         against the hard QP): worst move {worst_move:.1e}, objective {worst_obj:.1e}"
     );
 }
