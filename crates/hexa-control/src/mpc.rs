@@ -18,6 +18,19 @@
 //! DARE solution of the last stage's pair. The references come from differential
 //! flatness, so along an exact reference `e_k` is only the discretisation residual.
 //!
+//! # Kept linearisations
+//!
+//! Real-time iteration linearises stage k + 1 of one step and stage k of the next at
+//! nearly the same point: the plan shifted by one step. Each stage keeps its
+//! linearisation and ZOH in a ring that turns with the plan, and computes them again only
+//! when its point has moved by more than [`MpcConfig::linearisation_reuse`] (default
+//! 1e-3: largest change of a non-position state, SI units; nothing depends on position)
+//! since they were computed. The thrust and the body load need no bound: f is affine in
+//! both with constant Jacobians, so the model about another thrust is the same affine
+//! model, and a new load estimate moves the drift by exactly `Γ E ΔF`. The state alone
+//! carries the approximation, second order in the distance moved. A new last stage, a
+//! jump of the plan or a change of wind is computed afresh.
+//!
 //! The QP is an [`OcpQp`] in stage form (states kept as variables), so its size and the
 //! solve time grow linearly in N. Its structure is built once; each step overwrites the
 //! values of `Ad_k`, `Bd_k`, `P_N`, `e_k` and the bounds in place. The Riccati backend
@@ -193,17 +206,14 @@ struct KeptStages {
     slots: Vec<Kept>,
     /// The slot of stage 0.
     head: usize,
-    /// The wind they were computed in (A depends on it).
-    wind: Vector3<f64>,
 }
 
 impl KeptStages {
-    fn new(n: usize, model: &Model) -> Self {
-        let (x, t) = model.hover(Vector3::zeros(), 0.0);
+    fn new(n: usize) -> Self {
         let empty = Kept {
             valid: false,
-            x,
-            t,
+            x: State::zeros(),
+            t: Thrusts::zeros(),
             load: nalgebra::Vector6::zeros(),
             d: DiscreteLinearisation {
                 Ad: MatA::identity(),
@@ -215,7 +225,6 @@ impl KeptStages {
         Self {
             slots: vec![empty; n],
             head: 0,
-            wind: Vector3::zeros(),
         }
     }
 
@@ -239,13 +248,10 @@ impl KeptStages {
         self.stage_mut(n - 1).valid = false;
     }
 
-    /// Forgets them all when the wind changes (the Jacobians depend on it).
-    fn set_wind(&mut self, wind: Vector3<f64>) {
-        if wind != self.wind {
-            self.wind = wind;
-            for s in &mut self.slots {
-                s.valid = false;
-            }
+    /// Forgets them all (the wind changed: the Jacobians depend on it).
+    fn forget(&mut self) {
+        for s in &mut self.slots {
+            s.valid = false;
         }
     }
 }
@@ -476,7 +482,7 @@ impl Mpc {
             prepared: None,
             shift_due: false,
             predicted: State::zeros(),
-            kept: KeptStages::new(n, &model),
+            kept: KeptStages::new(n),
             e_load: model.disturbance_matrix(),
             linearised: 0,
             lqr_k: lqr.K,
@@ -991,16 +997,20 @@ impl Controller for Mpc {
 
     fn set_wind(&mut self, wind_e: Vector3<f64>) {
         self.prepared = None;
+        if wind_e != self.disturbance.wind_e {
+            self.kept.forget();
+        }
         self.disturbance.wind_e = wind_e;
-        self.kept.set_wind(wind_e);
         self.reference.set_wind(wind_e);
         self.forget_reference();
     }
 
     fn set_disturbance(&mut self, d: &Disturbance) {
         self.prepared = None;
+        if d.wind_e != self.disturbance.wind_e {
+            self.kept.forget();
+        }
         self.disturbance = *d;
-        self.kept.set_wind(d.wind_e);
         self.reference.set_disturbance(d);
         self.forget_reference();
     }
