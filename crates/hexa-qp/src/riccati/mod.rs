@@ -45,6 +45,7 @@ mod newton;
 
 use nalgebra::{SMatrix, SVector};
 
+use crate::csc::CscPattern;
 use crate::ocp::{OcpBackend, OcpPattern, OcpQp};
 use crate::{QpError, QpResult, QpSettings, QpStatus};
 
@@ -137,36 +138,9 @@ fn chol_solve<const N: usize, const C: usize>(l: &Mx<N, N>, b: &mut Mx<N, C>) {
     }
 }
 
-/// The structural non-zeros of a matrix, column by column: the rows of column j are
-/// `rows[start[j]..start[j + 1]]`, ascending.
-#[derive(Debug, Clone)]
-struct Columns {
-    start: Vec<usize>,
-    rows: Vec<usize>,
-}
-
-impl Columns {
-    /// From (row, column) positions, in any order, repeats allowed, columns below `ncols`.
-    fn new(ncols: usize, nz: impl Iterator<Item = (usize, usize)>) -> Self {
-        let mut v: Vec<_> = nz.collect();
-        v.sort_unstable_by_key(|&(i, j)| (j, i));
-        v.dedup();
-        let mut start = vec![0; ncols + 1];
-        for &(_, j) in &v {
-            start[j + 1] += 1;
-        }
-        for j in 0..ncols {
-            start[j + 1] += start[j];
-        }
-        Self {
-            start,
-            rows: v.into_iter().map(|(i, _)| i).collect(),
-        }
-    }
-
-    fn of(&self, j: usize) -> &[usize] {
-        &self.rows[self.start[j]..self.start[j + 1]]
-    }
+/// The CSC structure of the (row, column) positions given (each once).
+fn structure(nrows: usize, ncols: usize, nz: impl Iterator<Item = (usize, usize)>) -> CscPattern {
+    CscPattern::from_entries(nrows, ncols, nz.map(|(i, j)| (i, j, 0)).collect())
 }
 
 /// `out = m · s` for an `s` whose non-zeros are at most at `nz`: each column of `out`
@@ -177,13 +151,13 @@ impl Columns {
 fn mul_sparse<const R: usize, const K: usize, const C: usize>(
     m: &Mx<R, K>,
     s: &Mx<K, C>,
-    nz: &Columns,
+    nz: &CscPattern,
     out: &mut Mx<R, C>,
 ) {
     let (m, s, o) = (m.as_slice(), s.as_slice(), out.as_mut_slice());
     for j in 0..C {
         let mut acc = [0.0; R];
-        for &k in nz.of(j) {
+        for &k in &nz.rowval[nz.colptr[j]..nz.colptr[j + 1]] {
             let v = s[j * K + k];
             let src: &[f64; R] = m[k * R..k * R + R].try_into().expect("column of m");
             for i in 0..R {
@@ -237,10 +211,10 @@ pub struct RiccatiBackend<const NX: usize, const NU: usize, const NS: usize = NX
     nstage: usize,
     /// The structure set up, checked against every update.
     pattern: OcpPattern,
-    /// The structural non-zeros of A_k and B_k at the recursion's state size, as (row,
-    /// column) sorted by column: what the factorisation multiplies by.
-    a_nz: Columns,
-    b_nz: Columns,
+    /// The structural non-zeros of A_k and B_k at the recursion's state size, column by
+    /// column: what the factorisation multiplies by.
+    a_nz: CscPattern,
+    b_nz: CscPattern,
     /// Whether the stage costs have cross terms S_k (the arithmetic skips them otherwise).
     has_cross: bool,
     /// Per flat bound row.
@@ -550,9 +524,11 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             settings: *settings,
             nstage,
             has_cross: !pattern.s.is_empty(),
-            a_nz: Columns::new(NS, pattern.a.iter().copied()),
-            b_nz: Columns::new(
+            a_nz: structure(NS, NS, pattern.a.iter().copied()),
+            b_nz: structure(
+                NS,
                 NU,
+                // The augmented state's copy of the inputs (`with_augmentation`).
                 pattern
                     .b
                     .iter()
