@@ -141,14 +141,24 @@ fn mul_block_upper(a: &MatZ, b: &MatZ) -> MatZ {
     c
 }
 
-/// The series ZOH on the z block (module docs), `terms` as in the full series.
+/// The series ZOH on the z block (module docs), with as many terms as the full series
+/// would take for `series` (a [`Discretiser::Series`] or [`Discretiser::Adaptive`]).
 #[inline(always)]
-fn series_position_free(j: &Jacobians, h: f64, terms: usize) -> (DiscreteLinearisation, MatA) {
+fn series_position_free(
+    j: &Jacobians,
+    h: f64,
+    series: Discretiser,
+) -> (DiscreteLinearisation, MatA) {
     let m: MatZ = j.A.fixed_view::<NZ, NZ>(NP, NP) * h;
     let a_pz = j.A.fixed_view::<NP, NZ>(0, NP);
     let eye = MatZ::identity();
     let upper = block_upper(&m);
     let mul = |a: &MatZ, b: &MatZ| if upper { mul_block_upper(a, b) } else { a * b };
+    let terms = match series {
+        Discretiser::Series(k) => k.max(1),
+        Discretiser::Adaptive { tol } => terms_for(norm_inf(&m), norm_inf(&mul(&m, &m)), tol),
+        Discretiser::Exact => unreachable!("the exact ZOH takes no series"),
+    };
     // φ₂ with terms − 1 terms by Horner: ½ (I + M/3 (I + M/4 (… (I + M/terms)))).
     let phi2 = if terms < 2 {
         MatZ::zeros()
@@ -257,16 +267,8 @@ impl Discretiser {
                     e.fixed_view::<NX, NX>(0, NA).into_owned(),
                 )
             }
-            Self::Series(k) if position_free(&j.A) => series_position_free(j, h, k.max(1)),
-            Self::Adaptive { tol } if position_free(&j.A) => {
-                let m: MatZ = j.A.fixed_view::<NZ, NZ>(NP, NP) * h;
-                let m2 = if block_upper(&m) {
-                    mul_block_upper(&m, &m)
-                } else {
-                    m * m
-                };
-                let terms = terms_for(norm_inf(&m), norm_inf(&m2), tol);
-                series_position_free(j, h, terms)
+            Self::Series(_) | Self::Adaptive { .. } if position_free(&j.A) => {
+                series_position_free(j, h, self)
             }
             Self::Series(_) | Self::Adaptive { .. } => {
                 let ah = j.A * h;
