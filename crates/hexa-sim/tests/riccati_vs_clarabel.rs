@@ -6,14 +6,14 @@
 //! answer passes KKT residuals computed from the data; the command the closed loop flew
 //! is Clarabel's first move.
 
+mod common;
+
 use std::path::PathBuf;
 
 use hexa_control::ControllerKind;
 use hexa_control::{ControlOutput, Controller, Inspected, Mpc, MpcQp, SolverKind};
 use hexa_model::{NU, NX};
-use hexa_qp::{
-    kkt_residuals, ClarabelBackend, OcpBackend, QpBackend, QpSettings, QpStatus, RiccatiBackend,
-};
+use hexa_qp::{kkt_residuals, OcpBackend, QpSettings, QpStatus, RiccatiBackend};
 
 /// What the comparison found over one problem's steps.
 #[derive(Default)]
@@ -90,30 +90,15 @@ fn riccati_answer<const NS: usize>(
 /// Solves the QP `mpc` just solved again with Clarabel and fresh Riccati backends at
 /// tight tolerance, and compares the command flown (`out`) with Clarabel's first move.
 fn check_step(mpc: &Mpc, out: &ControlOutput, tally: &mut Tally) {
-    let (qp, t) = (mpc.qp().flatten(), out.t);
+    let t = out.t;
     let cl_s = QpSettings {
         eps_abs: 1e-12,
         eps_rel: 1e-12,
         max_iter: 200,
         ..QpSettings::default()
     };
-    let mut cl = ClarabelBackend::new(&qp, &cl_s).unwrap();
-    let mut cr = cl.solve();
-    // A soft QP whose slacks are all zero is the hard QP (the penalty is exact), and the
-    // hard QP is the sharper reference: soft, every slack row carries a multiplier near
-    // the price (1e4), so a relative tolerance on the dual leaves the first move less
-    // determined (1.5e-6 apart at 1e-11 / 1e-12 on one step of the soft file, against
-    // 3e-8 from the hard QP).
-    let ocp = mpc.qp();
-    let slacks = &cr.x[ocp.horizon() * MpcQp::STAGE..];
-    let hard_qp;
-    let mut hard_cl;
-    if ocp.soft_bounds() > 0 && cr.status == QpStatus::Solved && slacks.iter().all(|s| *s < 1e-9) {
-        hard_qp = ocp.with_hard_bounds().flatten();
-        hard_cl = ClarabelBackend::new(&hard_qp, &cl_s).unwrap();
-        cr = hard_cl.solve();
-        tally.hard_references += 1;
-    }
+    let cr = common::clarabel_reference(mpc.qp(), &cl_s);
+    tally.hard_references += usize::from(cr.hard);
     for attempts in [3, 0] {
         let (rmove, robj, rfull, by_active_set) = if mpc.config().max_slew().is_some() {
             riccati_answer::<{ NX + NU }>(mpc.qp(), attempts, t)

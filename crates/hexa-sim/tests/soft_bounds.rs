@@ -8,6 +8,8 @@
 //!   the bound exceeded only while the failure needs it, and the Riccati backend agrees
 //!   with Clarabel on the QPs with active slacks.
 
+mod common;
+
 use std::path::PathBuf;
 
 use hexa_control::{Inspected, Mpc, MpcQp, SlackPenalty, SolverKind};
@@ -155,22 +157,8 @@ fn riccati_agrees_with_clarabel_with_active_slacks() {
             return;
         }
         let ocp: &MpcQp = mpc.qp();
-        let qp = ocp.flatten();
-        let mut cl = ClarabelBackend::new(&qp, &at(1e-12)).unwrap();
-        let mut cr = cl.solve();
-        let soft_slacks_zero = cr.x[ocp.horizon() * MpcQp::STAGE..]
-            .iter()
-            .all(|s| *s < 1e-9);
-        // Every slack zero: the hard QP's answer, the sharper reference (as in
-        // riccati_vs_clarabel.rs; soft, one such step of the failure was 5.3e-6 apart).
-        let hard_qp;
-        let mut hard_cl;
-        let hard = cr.status == QpStatus::Solved && soft_slacks_zero;
-        if hard {
-            hard_qp = ocp.with_hard_bounds().flatten();
-            hard_cl = ClarabelBackend::new(&hard_qp, &at(1e-12)).unwrap();
-            cr = hard_cl.solve();
-        }
+        // Every slack zero: the hard QP's answer, the sharper reference.
+        let cr = common::clarabel_reference(ocp, &at(1e-12));
         let mut ric = RiccatiBackend::<NX, NU, { NX + NU }>::new(ocp, &at(1e-11)).unwrap();
         let rr = ric.solve();
         if cr.status != QpStatus::Solved || rr.status != QpStatus::Solved {
@@ -181,8 +169,8 @@ fn riccati_agrees_with_clarabel_with_active_slacks() {
         }
         worst_obj = worst_obj.max((rr.objective - cr.objective).abs() / (1.0 + cr.objective.abs()));
         compared += 1;
-        against_hard += usize::from(hard);
-        if !soft_slacks_zero {
+        against_hard += usize::from(cr.hard);
+        if !cr.hard {
             let slacks = &cr.x[ocp.horizon() * MpcQp::STAGE..];
             with_slack += usize::from(slacks.iter().any(|s| *s > 1e-6));
         }
