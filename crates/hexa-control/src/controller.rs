@@ -152,6 +152,19 @@ pub struct PhaseTimes {
     pub qp_feedback_us: f64,
     /// Checking the answer's KKT residuals against the QP data.
     pub verify_us: f64,
+    /// Inside the backend's preparation: taking the values (on a step whose stage 0 is
+    /// linearised again at the measurement, the second preparation's too).
+    pub qp_update_us: f64,
+    /// Inside the backend's preparation: Riccati's backward recursion for the active-set
+    /// guess (as `qp_update_us` on a step prepared twice).
+    pub qp_backward_us: f64,
+    /// Inside the backend's answer: Riccati's forward pass from the measured state with
+    /// the prepared guess, and its checks.
+    pub qp_forward_us: f64,
+    /// Inside the backend's answer: the iterative solve, when there is one (Riccati: the
+    /// interior point after a failed guess; Clarabel: always, with its update; OSQP:
+    /// ADMM, always, with its update and refactorisation).
+    pub qp_solve_us: f64,
     /// Whether the terminal cost was solved again this step (the MPC re-solves its DARE
     /// only when the last stage's pair has moved).
     pub terminal_solved: bool,

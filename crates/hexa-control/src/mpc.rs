@@ -825,11 +825,17 @@ impl Mpc {
         }
         let start = Instant::now();
         let backend = built(&mut self.backend);
+        // What the backend did before this step (set-up, a step that stopped on an
+        // error) is not this step's.
+        backend.take_times();
         if warm {
             backend.warm_start(&self.warm);
         }
         let backend_ok = backend.prepare(&self.qp).is_ok();
         phases.qp_prepare_us = us_since(start);
+        let inside = backend.take_times();
+        phases.qp_update_us = inside.update_us;
+        phases.qp_backward_us = inside.backward_us;
         self.prepared = Some(Prepared {
             t,
             backend_ok,
@@ -948,6 +954,12 @@ impl Mpc {
             }
         };
         stats.prepared_held = backend.prepared_work_held();
+        let inside = built(&mut self.backend).take_times();
+        let ph = &mut stats.phases;
+        ph.qp_update_us += inside.update_us;
+        ph.qp_backward_us += inside.backward_us;
+        ph.qp_forward_us = inside.forward_us;
+        ph.qp_solve_us = inside.solve_us;
         let mut thrusts = if solved {
             self.plan_age = 0;
             self.plan_u[0]

@@ -573,3 +573,80 @@ fn an_mpc_names_its_backend_and_horizon_and_inspection_forwards() {
     drop(inspected);
     assert_eq!(seen, 1);
 }
+
+/// The backend's parts of each step (`PhaseTimes::qp_update_us` … `qp_solve_us`) are
+/// where they are said to be: inside the two `qp_` phases that time them from outside
+/// (never more than those), and each only where the backend does that work. Riccati: a
+/// backward recursion in every preparation, and either a forward pass (the guess held)
+/// or an iterative solve (it did not) in the feedback. Clarabel: no recursion, no forward
+/// pass, and the whole solve in the feedback. Along the figure-8's catch-up from 2 m
+/// off under an unmodelled push, so that both Riccati cases occur.
+#[test]
+fn the_backend_phases_add_up_inside_the_steps() {
+    let h = 0.02;
+    for solver in [SolverKind::Riccati, SolverKind::Clarabel] {
+        let cfg = MpcConfig::new(20, h, Weights::interface_defaults())
+            .unwrap()
+            .with_solver(solver);
+        let reference = figure8_reference(Vector3::zeros());
+        let mut x = reference.at(0.0).x;
+        x[X] += 2.0;
+        let model = Model::default();
+        let mut mpc = Mpc::new(model.clone(), reference, cfg).unwrap();
+        let (mut held, mut missed) = (0, 0);
+        for k in 0..40 {
+            let t = k as f64 * h;
+            let out = mpc.step(t, &x).unwrap();
+            let p = out.stats.phases;
+            let inside_prepare = p.qp_update_us + p.qp_backward_us;
+            let inside_feedback = p.qp_forward_us + p.qp_solve_us;
+            // A step prepared twice (stage 0 linearised again at the measurement) counts
+            // its second preparation in the feedback's time.
+            let outside = p.qp_prepare_us + p.qp_feedback_us;
+            assert!(
+                p.qp_update_us > 0.0 && inside_prepare + inside_feedback <= outside,
+                "{solver:?} step {k}: {p:?}"
+            );
+            if !out.stats.relinearised {
+                assert!(
+                    inside_prepare <= p.qp_prepare_us,
+                    "{solver:?} step {k}: {p:?}"
+                );
+                assert!(
+                    inside_feedback <= p.qp_feedback_us,
+                    "{solver:?} step {k}: {p:?}"
+                );
+            }
+            match (solver, out.stats.prepared_held) {
+                (SolverKind::Riccati, Some(true)) => {
+                    held += 1;
+                    assert!(
+                        p.qp_backward_us > 0.0 && p.qp_forward_us > 0.0 && p.qp_solve_us == 0.0,
+                        "step {k}: {p:?}"
+                    );
+                }
+                (SolverKind::Riccati, Some(false)) => {
+                    missed += 1;
+                    assert!(p.qp_solve_us > 0.0, "step {k}: {p:?}");
+                }
+                (SolverKind::Clarabel, None) => assert!(
+                    p.qp_backward_us == 0.0 && p.qp_forward_us == 0.0 && p.qp_solve_us > 0.0,
+                    "step {k}: {p:?}"
+                ),
+                other => panic!("step {k}: {other:?}"),
+            }
+            // The plant: the model with a body force the MPC does not know of.
+            let push = Disturbance {
+                force_b: Vector3::new(2.0, 0.0, -3.0),
+                ..Disturbance::none()
+            };
+            let f = |x: &State| model.f(x, &out.thrusts, &push);
+            for _ in 0..10 {
+                x = Integrator::Rk4.step(f, &x, h / 10.0).unwrap();
+            }
+        }
+        if solver == SolverKind::Riccati {
+            assert!(held > 0 && missed > 0, "held {held}, missed {missed}");
+        }
+    }
+}

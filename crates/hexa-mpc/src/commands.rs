@@ -582,6 +582,10 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
             ph.reference, ph.linearise, ph.terminal, ph.qp_prepare, ph.qp_feedback, ph.verify
         );
         println!(
+            "  inside the backend p50 (µs): update {:.1}, backward {:.1} | forward {:.1}, iterative solve {:.1}",
+            ph.qp_update, ph.qp_backward, ph.qp_forward, ph.qp_solve
+        );
+        println!(
             "  terminal cost solved on {} of {} steps; stage 0 linearised again at the measurement on {}; {:.2} of {} stages linearised per step",
             s.terminal_solves,
             s.steps,

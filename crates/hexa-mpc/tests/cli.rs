@@ -280,6 +280,12 @@ fn bench_reports_percentiles_and_names_its_backends() {
     assert!((1..=30).contains(&terminal), "{terminal}");
     assert!(v["prepared_misses"].as_u64().unwrap() <= 30);
     assert!(v["phases_p50_us"]["linearise"].as_f64().unwrap() > 0.0);
+    // Inside the backend: Riccati prepares by its backward recursion and answers by a
+    // forward pass where the guess holds (most steps: no iterative solve at the median).
+    let ph = &v["phases_p50_us"];
+    for part in ["qp_update", "qp_backward", "qp_forward"] {
+        assert!(ph[part].as_f64().unwrap() > 0.0, "{part}: {ph}");
+    }
     let help = String::from_utf8_lossy(&hexa(&["bench", "--help"]).stdout).into_owned();
     assert!(help.contains("clarabel") && help.contains("osqp"), "{help}");
     let dir = tmpdir("export");

@@ -32,7 +32,7 @@ pub mod riccati;
 pub use clarabel_backend::ClarabelBackend;
 pub use csc::Triplets;
 pub use kkt::{kkt_residuals, KktResiduals, KktWorkspace};
-pub use ocp::{Flattened, OcpBackend, OcpPattern, OcpQp, OcpStage, OcpTerminal};
+pub use ocp::{BackendTimes, Flattened, OcpBackend, OcpPattern, OcpQp, OcpStage, OcpTerminal};
 #[cfg(feature = "osqp")]
 pub use osqp_backend::OsqpBackend;
 pub use riccati::RiccatiBackend;

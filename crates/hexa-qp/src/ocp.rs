@@ -35,6 +35,8 @@
 //! prices at most one slack of a pair is non-zero at a solution, so it is the two-sided
 //! soft bound; backends that keep the sides apart report their answer in this form.)
 
+use std::time::Instant;
+
 use nalgebra::{SMatrix, SVector};
 
 use crate::{Qp, QpBackend, QpError, QpResult};
@@ -585,6 +587,31 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
     }
 }
 
+/// Where a backend's time went since [`OcpBackend::take_times`] was last called, µs: the
+/// parts of the real-time step inside the backend. Parts a backend does not have stay 0.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct BackendTimes {
+    /// Taking the values (`update`, and `prepare`'s share of it).
+    pub update_us: f64,
+    /// Riccati, in `prepare`: the active-set guess's factorisation and solve, that is the
+    /// whole backward recursion.
+    pub backward_us: f64,
+    /// Riccati, in `feedback`: the correction for the measured state (stage-0 gain, a
+    /// forward pass, the guess's checks) when the guess prepared holds.
+    pub forward_us: f64,
+    /// The iterative solve: the interior point (Riccati when the prepared guess fails,
+    /// after its new guesses; Clarabel always) or ADMM (OSQP), with the flat backends'
+    /// own update of the values. In `solve`, or `feedback`.
+    pub solve_us: f64,
+}
+
+impl BackendTimes {
+    /// Microseconds since `start`.
+    pub(crate) fn since(start: std::time::Instant) -> f64 {
+        start.elapsed().as_secs_f64() * 1e6
+    }
+}
+
 /// A solver of optimal-control QPs: structure fixed at set-up, values overwritten per
 /// solve, status as a value, answers in the flat layout of the module docs.
 /// Implementations must not allocate in `update` or `solve` beyond what an underlying
@@ -631,6 +658,10 @@ pub trait OcpBackend<const NX: usize, const NU: usize> {
     fn prepared_work_held(&self) -> Option<bool> {
         None
     }
+
+    /// Where the time went since the last call (the parts of [`BackendTimes`]), and starts
+    /// counting again.
+    fn take_times(&mut self) -> BackendTimes;
 }
 
 /// A general sparse [`QpBackend`] solving optimal-control QPs through their flat form:
@@ -647,6 +678,7 @@ pub struct Flattened<B: QpBackend> {
     warm_pending: bool,
     /// What `prepare` did: the values are written (else `feedback` reports the error).
     prepared: Result<(), QpError>,
+    times: BackendTimes,
 }
 
 impl<B: QpBackend> Flattened<B> {
@@ -664,6 +696,7 @@ impl<B: QpBackend> Flattened<B> {
             warm: vec![0.0; qp.n],
             warm_pending: false,
             prepared: Ok(()),
+            times: BackendTimes::default(),
             qp,
             backend,
         })
@@ -688,8 +721,10 @@ impl<B: QpBackend, const NX: usize, const NU: usize> OcpBackend<NX, NU> for Flat
     }
 
     fn update(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {
-        self.write(ocp)?;
-        self.backend.update(&self.qp)
+        let start = Instant::now();
+        let done = self.write(ocp).and_then(|()| self.backend.update(&self.qp));
+        self.times.update_us += BackendTimes::since(start);
+        done
     }
 
     fn uses_warm_start(&self) -> bool {
@@ -704,16 +739,22 @@ impl<B: QpBackend, const NX: usize, const NU: usize> OcpBackend<NX, NU> for Flat
     }
 
     fn solve(&mut self) -> QpResult<'_> {
+        let start = Instant::now();
         self.pass_warm_start();
-        self.backend.solve()
+        let result = self.backend.solve();
+        self.times.solve_us += BackendTimes::since(start);
+        result
     }
 
     fn prepare(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {
+        let start = Instant::now();
         self.prepared = self.write(ocp);
+        self.times.update_us += BackendTimes::since(start);
         self.prepared.clone()
     }
 
     fn feedback(&mut self, b0: &SVector<f64, NX>) -> Result<QpResult<'_>, QpError> {
+        let start = Instant::now();
         let updated = std::mem::replace(&mut self.prepared, Ok(())).and_then(|()| {
             self.qp.b[..NX].copy_from_slice(b0.as_slice());
             self.backend.update(&self.qp)
@@ -723,7 +764,13 @@ impl<B: QpBackend, const NX: usize, const NU: usize> OcpBackend<NX, NU> for Flat
             return Err(e);
         }
         self.pass_warm_start();
-        Ok(self.backend.solve())
+        let result = self.backend.solve();
+        self.times.solve_us += BackendTimes::since(start);
+        Ok(result)
+    }
+
+    fn take_times(&mut self) -> BackendTimes {
+        std::mem::take(&mut self.times)
     }
 }
 

@@ -242,8 +242,9 @@ impl Percentiles {
 }
 
 /// The median of each phase of the controller's steps, µs (see
-/// [`hexa_control::PhaseTimes`]: the first four before the measurement, the last two
-/// after it).
+/// [`hexa_control::PhaseTimes`]: reference, linearise, terminal and `qp_prepare` before
+/// the measurement, `qp_feedback` and verify after it; the last four are parts of the
+/// two `qp_` phases).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
 pub struct PhasePercentiles {
     /// Sampling the reference.
@@ -258,6 +259,15 @@ pub struct PhasePercentiles {
     pub qp_feedback: f64,
     /// KKT verification.
     pub verify: f64,
+    /// Inside `qp_prepare`: the backend taking the values.
+    pub qp_update: f64,
+    /// Inside `qp_prepare`: Riccati's backward recursion for the active-set guess.
+    pub qp_backward: f64,
+    /// Inside `qp_feedback`: Riccati's forward pass from the measured state.
+    pub qp_forward: f64,
+    /// Inside `qp_feedback`: the iterative solve (interior point or ADMM), where there is
+    /// one; its median is 0 where the prepared guess holds on most steps.
+    pub qp_solve: f64,
 }
 
 impl PhasePercentiles {
@@ -272,6 +282,10 @@ impl PhasePercentiles {
             qp_prepare: p50(|p| p.qp_prepare_us),
             qp_feedback: p50(|p| p.qp_feedback_us),
             verify: p50(|p| p.verify_us),
+            qp_update: p50(|p| p.qp_update_us),
+            qp_backward: p50(|p| p.qp_backward_us),
+            qp_forward: p50(|p| p.qp_forward_us),
+            qp_solve: p50(|p| p.qp_solve_us),
         }
     }
 }

@@ -43,10 +43,12 @@ mod active_set;
 mod interior;
 mod newton;
 
+use std::time::Instant;
+
 use nalgebra::{SMatrix, SVector};
 
 use crate::csc::CscPattern;
-use crate::ocp::{OcpBackend, OcpPattern, OcpQp};
+use crate::ocp::{BackendTimes, OcpBackend, OcpPattern, OcpQp};
 use crate::{QpError, QpResult, QpSettings, QpStatus};
 
 /// Which stage variable a QP column is.
@@ -264,6 +266,7 @@ pub struct RiccatiBackend<const NX: usize, const NU: usize, const NS: usize = NX
     prepared: Option<u32>,
     /// Whether the last `feedback` was settled by that guess.
     prepared_held: Option<bool>,
+    times: BackendTimes,
     /// The dual residual's scale when the last guess was accepted.
     dual_scale: f64,
 }
@@ -565,6 +568,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             warm: false,
             prepared: None,
             prepared_held: None,
+            times: BackendTimes::default(),
             dual_scale: 0.0,
         }
         .with_augmentation()
@@ -675,6 +679,93 @@ impl<const NX: usize, const NU: usize, const NS: usize> OcpBackend<NX, NU>
     }
 
     fn update(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {
+        let start = Instant::now();
+        let done = self.take_values(ocp);
+        self.times.update_us += BackendTimes::since(start);
+        done
+    }
+
+    fn warm_start(&mut self, z: &[f64]) {
+        if z.len() != self.z_out.len() || z.iter().any(|v| !v.is_finite()) {
+            return;
+        }
+        for k in 0..self.n {
+            let base = k * self.nstage;
+            self.warm_u[k] = Vx::from_column_slice(&z[base..base + NU]);
+        }
+        self.warm = true;
+    }
+
+    fn solve(&mut self) -> QpResult<'_> {
+        let start = Instant::now();
+        self.prepared = None;
+        self.prepared_held = None;
+        let (status, iterations) = self.run();
+        self.times.solve_us += BackendTimes::since(start);
+        self.answer(status, iterations)
+    }
+
+    /// The active-set step with the provisional stage 0: with the guess accepted, its
+    /// factorisation (the whole backward recursion of the matrices) is what `feedback`
+    /// reuses.
+    fn prepare(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {
+        self.prepared = None;
+        self.update(ocp)?;
+        let start = Instant::now();
+        let (tol, scale) = self.tolerance_and_scale();
+        self.prepared = self.active_set_step(tol, scale);
+        self.times.backward_us += BackendTimes::since(start);
+        Ok(())
+    }
+
+    /// One back-substitution and a forward pass from the new stage 0 when the prepared
+    /// guess still holds; otherwise the whole solve (guesses again, then the interior
+    /// point).
+    fn feedback(&mut self, b0: &Vx<NX>) -> Result<QpResult<'_>, QpError> {
+        if !b0.iter().all(|v| v.is_finite()) {
+            self.prepared = None;
+            return Err(update_error("stage 0's affine term is not finite".into()));
+        }
+        let start = Instant::now();
+        let mut dc = Vx::<NS>::zeros();
+        dc.fixed_rows_mut::<NX>(0)
+            .copy_from(&(b0 - self.data.c[0].fixed_rows::<NX>(0)));
+        self.data.c[0].fixed_rows_mut::<NX>(0).copy_from(b0);
+        let (tol, scale) = self.tolerance_and_scale();
+        let held = match self.prepared.take() {
+            Some(attempts) if self.correct_for_initial_state(&dc, tol, scale) => Some(attempts),
+            _ => None,
+        };
+        self.times.forward_us += BackendTimes::since(start);
+        self.prepared_held = Some(held.is_some());
+        let (status, iterations) = match held {
+            Some(attempts) => {
+                self.by_active_set = true;
+                self.warm = false;
+                (QpStatus::Solved, attempts)
+            }
+            None => {
+                let start = Instant::now();
+                let run = self.run();
+                self.times.solve_us += BackendTimes::since(start);
+                run
+            }
+        };
+        Ok(self.answer(status, iterations))
+    }
+
+    fn prepared_work_held(&self) -> Option<bool> {
+        self.prepared_held
+    }
+
+    fn take_times(&mut self) -> BackendTimes {
+        std::mem::take(&mut self.times)
+    }
+}
+
+impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, NS> {
+    /// [`OcpBackend::update`]: the values of `ocp` into the backend's stages and rows.
+    fn take_values(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {
         self.prepared = None;
         if *ocp.pattern() != self.pattern {
             return Err(update_error("structure differs from set-up".into()));
@@ -805,68 +896,6 @@ impl<const NX: usize, const NU: usize, const NS: usize> OcpBackend<NX, NU>
             }
         }
         Ok(())
-    }
-
-    fn warm_start(&mut self, z: &[f64]) {
-        if z.len() != self.z_out.len() || z.iter().any(|v| !v.is_finite()) {
-            return;
-        }
-        for k in 0..self.n {
-            let base = k * self.nstage;
-            self.warm_u[k] = Vx::from_column_slice(&z[base..base + NU]);
-        }
-        self.warm = true;
-    }
-
-    fn solve(&mut self) -> QpResult<'_> {
-        self.prepared = None;
-        self.prepared_held = None;
-        let (status, iterations) = self.run();
-        self.answer(status, iterations)
-    }
-
-    /// The active-set step with the provisional stage 0: with the guess accepted, its
-    /// factorisation (the whole backward recursion of the matrices) is what `feedback`
-    /// reuses.
-    fn prepare(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {
-        self.prepared = None;
-        self.update(ocp)?;
-        let (tol, scale) = self.tolerance_and_scale();
-        self.prepared = self.active_set_step(tol, scale);
-        Ok(())
-    }
-
-    /// One back-substitution and a forward pass from the new stage 0 when the prepared
-    /// guess still holds; otherwise the whole solve (guesses again, then the interior
-    /// point).
-    fn feedback(&mut self, b0: &Vx<NX>) -> Result<QpResult<'_>, QpError> {
-        if !b0.iter().all(|v| v.is_finite()) {
-            self.prepared = None;
-            return Err(update_error("stage 0's affine term is not finite".into()));
-        }
-        let mut dc = Vx::<NS>::zeros();
-        dc.fixed_rows_mut::<NX>(0)
-            .copy_from(&(b0 - self.data.c[0].fixed_rows::<NX>(0)));
-        self.data.c[0].fixed_rows_mut::<NX>(0).copy_from(b0);
-        let (tol, scale) = self.tolerance_and_scale();
-        let held = match self.prepared.take() {
-            Some(attempts) if self.correct_for_initial_state(&dc, tol, scale) => Some(attempts),
-            _ => None,
-        };
-        self.prepared_held = Some(held.is_some());
-        let (status, iterations) = match held {
-            Some(attempts) => {
-                self.by_active_set = true;
-                self.warm = false;
-                (QpStatus::Solved, attempts)
-            }
-            None => self.run(),
-        };
-        Ok(self.answer(status, iterations))
-    }
-
-    fn prepared_work_held(&self) -> Option<bool> {
-        self.prepared_held
     }
 }
 
