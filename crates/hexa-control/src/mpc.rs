@@ -24,7 +24,7 @@
 //! nearly the same point: the plan shifted by one step. Each stage keeps its
 //! linearisation and ZOH in a ring that turns with the plan, and computes them again only
 //! when its point has moved by more than [`MpcConfig::linearisation_reuse`] (default
-//! 1e-3: largest change of a non-position state, SI units; nothing depends on position)
+//! 3e-3: largest change of a non-position state, SI units; nothing depends on position)
 //! since they were computed. The thrust and the body load need no bound: f is affine in
 //! both with constant Jacobians, so the model about another thrust is the same affine
 //! model, and a new load estimate moves the drift by exactly `Γ E ΔF`. The state alone

@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use hexa_control::SolverKind;
+use hexa_control::{SolverKind, DEFAULT_LINEARISATION_REUSE};
 use hexa_sim::{load, Problem};
 
 fn problem(name: &str) -> Problem {
@@ -35,27 +35,28 @@ fn fly(p: &Problem) -> (f64, f64) {
 }
 
 /// Against linearising every stage on every step (bound 0), with the default bound
-/// (1e-3): the figure-8, a rotor failure (the plan jumps), two offset-free files (the
-/// estimated load changes on every step: kept stages carry it into their drift exactly)
-/// and a 20 % mass mismatch. The largest RMS change is 2.6e-6 relative (printed); the
-/// test asks for 1e-5 (the issue allows 1 %).
+/// ([`DEFAULT_LINEARISATION_REUSE`], 3e-3): the figure-8, a rotor failure (the plan
+/// jumps), two offset-free files (the estimated load changes on every step: kept stages
+/// carry it into their drift exactly) and a 20 % mass mismatch. The largest RMS change
+/// is 5.9e-6 relative (printed; 2.6e-6 at 1e-3: the change grows as the square of the
+/// bound); the test asks for 1e-5 (the issue allows 1 %).
 #[test]
 fn kept_linearisations_fly_as_fresh_ones_for_a_fraction_of_the_work() {
     let mut worst: f64 = 0.0;
-    // With the share of the stages each may linearise per step (measured: 0.082, 0.35,
-    // 0.46, 0.55). Under a 20 % mass mismatch the plan is corrected by ~4e-2 m/s on every
-    // step and nothing is kept (measured 1.0): no saving there, and no harm.
+    // With the share of the stages each may linearise per step (measured: 0.070, 0.18,
+    // 0.21, 0.28). Under a 20 % mass mismatch the plan is corrected by ~4e-2 m/s on every
+    // step and little is kept (measured 0.93): little saving there, and no harm.
     for (name, share) in [
-        ("figure8", Some(0.12)),
-        ("rotor_failure", Some(0.45)),
-        ("model_mismatch_offset_free", Some(0.6)),
-        ("hover_wind_offset_free", Some(0.7)),
+        ("figure8", Some(0.09)),
+        ("rotor_failure", Some(0.24)),
+        ("model_mismatch_offset_free", Some(0.28)),
+        ("hover_wind_offset_free", Some(0.36)),
         ("robustness/mass_plus20", None),
     ] {
         let p = problem(name).with_solver(SolverKind::Riccati);
         let n = p.mpc_config().horizon() as f64;
         let (rms_fresh, per_step_fresh) = fly(&with_reuse(&p, 0.0));
-        let (rms_kept, per_step_kept) = fly(&with_reuse(&p, 1e-3));
+        let (rms_kept, per_step_kept) = fly(&with_reuse(&p, DEFAULT_LINEARISATION_REUSE));
         let change = (rms_kept - rms_fresh).abs() / rms_fresh;
         worst = worst.max(change);
         eprintln!(

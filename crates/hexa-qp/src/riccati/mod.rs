@@ -140,6 +140,46 @@ fn chol_solve<const N: usize, const C: usize>(l: &Mx<N, N>, b: &mut Mx<N, C>) {
     }
 }
 
+/// Flat `(source, destination)` offsets of a pattern's entries, for the update's copies.
+struct PatternOffsets {
+    a: Vec<(usize, usize)>,
+    b: Vec<(usize, usize)>,
+    q: Vec<(usize, usize)>,
+    r: Vec<(usize, usize)>,
+    s: Vec<(usize, usize)>,
+}
+
+impl PatternOffsets {
+    fn new<const NX: usize, const NU: usize, const NS: usize>(p: &OcpPattern) -> Self {
+        // From a matrix of `from` rows to one of `to` rows, column-major.
+        let at = |from: usize, to: usize, symmetric: bool, entries: &[(usize, usize)]| {
+            let mut v = Vec::with_capacity(2 * entries.len());
+            for &(i, j) in entries {
+                v.push((i + j * from, i + j * to));
+                if symmetric && i != j {
+                    v.push((i + j * from, j + i * to));
+                }
+            }
+            v
+        };
+        Self {
+            a: at(NX, NS, false, &p.a),
+            b: at(NX, NS, false, &p.b),
+            q: at(NX, NS, true, &p.q),
+            r: at(NU, NU, true, &p.r),
+            s: at(NU, NU, false, &p.s),
+        }
+    }
+}
+
+/// `dst[d] = src[s]` at each offset pair.
+#[inline(always)]
+fn copy_at(src: &[f64], dst: &mut [f64], at: &[(usize, usize)]) {
+    for &(s, d) in at {
+        dst[d] = src[s];
+    }
+}
+
 /// The CSC structure of the (row, column) positions given (each once).
 fn structure(nrows: usize, ncols: usize, nz: impl Iterator<Item = (usize, usize)>) -> CscPattern {
     CscPattern::from_entries(nrows, ncols, nz.map(|(i, j)| (i, j, 0)).collect())
@@ -167,6 +207,40 @@ fn mul_sparse<const R: usize, const K: usize, const C: usize>(
             }
         }
         o[j * R..j * R + R].copy_from_slice(&acc);
+    }
+}
+
+/// `out = xᵀ · y`: x transposed once into rows, then each column of `out` summed as in
+/// [`mul_sparse`] (columns of xᵀ scaled by y's entries, at a fixed length the compiler
+/// vectorises), in four partial sums over `k mod 4` added pairwise at the end. The
+/// blocked sums keep the accuracy of the dot products they replace (eight partial sums:
+/// a sequential sum lost enough to the barrier weights' cancellations to stall one
+/// rate-bounded QP), at a fraction of their instructions.
+#[inline(always)]
+fn tr_mul_blocked<const R: usize, const K: usize, const C: usize>(
+    x: &Mx<K, R>,
+    y: &Mx<K, C>,
+    out: &mut Mx<R, C>,
+) {
+    let mut xt = [[0.0; R]; K];
+    for (i, col) in x.as_slice().chunks_exact(K).enumerate() {
+        for (k, v) in col.iter().enumerate() {
+            xt[k][i] = *v;
+        }
+    }
+    let (y, o) = (y.as_slice(), out.as_mut_slice());
+    for j in 0..C {
+        let mut acc = [[0.0; R]; 4];
+        for k in 0..K {
+            let v = y[j * K + k];
+            let a = &mut acc[k % 4];
+            for i in 0..R {
+                a[i] += xt[k][i] * v;
+            }
+        }
+        for i in 0..R {
+            o[j * R + i] = (acc[0][i] + acc[1][i]) + (acc[2][i] + acc[3][i]);
+        }
     }
 }
 
@@ -217,6 +291,10 @@ pub struct RiccatiBackend<const NX: usize, const NU: usize, const NS: usize = NX
     /// column: what the factorisation multiplies by.
     a_nz: CscPattern,
     b_nz: CscPattern,
+    /// Where `update` reads and writes each entry of the pattern: offsets into the
+    /// column-major values of the QP's matrices and of the recursion's (a symmetric
+    /// cost's entry twice, for both triangles).
+    copy: PatternOffsets,
     /// Whether the stage costs have cross terms S_k (the arithmetic skips them otherwise).
     has_cross: bool,
     /// Per flat bound row.
@@ -538,6 +616,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
                     .copied()
                     .chain((0..NS - NX).map(|i| (NX + i, i))),
             ),
+            copy: PatternOffsets::new::<NX, NU, NS>(&pattern),
             pattern,
             fixing: vec![false; rows.len()],
             slack_prices: vec![(0.0, 0.0); (n + 1) * nb],
@@ -771,28 +850,19 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             return Err(update_error("structure differs from set-up".into()));
         }
         let n = self.n;
-        let p = &self.pattern;
+        let c = &self.copy;
         // Q, R symmetric: the upper triangle is read and mirrored.
         for k in 0..n {
             self.data.r[k] = Mx::zeros();
-            for &(i, j) in &p.r {
-                let v = ocp.stages[k].r[(i, j)];
-                self.data.r[k][(i, j)] = v;
-                self.data.r[k][(j, i)] = v;
-            }
+            copy_at(ocp.stages[k].r.as_slice(), self.data.r[k].as_mut_slice(), &c.r);
         }
         for k in 0..=n {
             self.data.q[k] = Mx::zeros();
         }
         for k in 1..n {
-            for &(i, j) in &p.q {
-                let v = ocp.stages[k].q[(i, j)];
-                self.data.q[k][(i, j)] = v;
-                self.data.q[k][(j, i)] = v;
-            }
-            for &(i, j) in &p.s {
-                self.data.s[k][(i, j)] = ocp.stages[k].s[(i, j)];
-            }
+            let st = &ocp.stages[k];
+            copy_at(st.q.as_slice(), self.data.q[k].as_mut_slice(), &c.q);
+            copy_at(st.s.as_slice(), self.data.s[k].as_mut_slice(), &c.s);
         }
         for j in 0..NX {
             for i in 0..=j {
@@ -804,13 +874,9 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         for k in 0..n {
             let st = &ocp.stages[k];
             if k > 0 {
-                for &(i, j) in &p.a {
-                    self.data.a[k][(i, j)] = st.a[(i, j)];
-                }
+                copy_at(st.a.as_slice(), self.data.a[k].as_mut_slice(), &c.a);
             }
-            for &(i, j) in &p.b {
-                self.data.b[k][(i, j)] = st.b[(i, j)];
-            }
+            copy_at(st.b.as_slice(), self.data.b[k].as_mut_slice(), &c.b);
             // The augmented part of x̃ (if any) has no affine term and no linear cost.
             self.data.c[k].fixed_rows_mut::<NX>(0).copy_from(&st.c);
             self.data.rv[k] = st.rv;

@@ -200,14 +200,14 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             let (p1, a, b) = (&self.fact.p[k + 1], &self.data.a[k], &self.data.b[k]);
             mul_sparse(p1, b, &self.b_nz, &mut pb);
             // H = R + Bᵀ (P B).
-            b.tr_mul_to(&pb, &mut hu);
+            tr_mul_blocked(b, &pb, &mut hu);
             hu += self.data.r[k];
             for i in 0..NU {
                 hu[(i, i)] += self.fact.wu[k][i];
             }
             // G = (P B)ᵀ A (stage 0's state is data: none).
             if k > 0 {
-                pb.tr_mul_to(a, &mut gux);
+                tr_mul_blocked(&pb, a, &mut gux);
                 gux += self.fact.cross[k];
                 if self.has_cross {
                     gux += self.data.s[k];
@@ -236,9 +236,9 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
                 // `rate_bounds_through_the_augmented_state` stalled at a KKT residual of
                 // 4e-9 instead of reaching 1.3e-9.)
                 mul_sparse(p1, a, &self.a_nz, &mut pa);
-                a.tr_mul_to(&pa, &mut apa);
+                tr_mul_blocked(a, &pa, &mut apa);
                 apa += self.data.q[k];
-                gux.tr_mul_to(&self.fact.k[k], &mut gk);
+                tr_mul_blocked(&gux, &self.fact.k[k], &mut gk);
                 apa += gk;
                 for i in 0..NS {
                     apa[(i, i)] += self.fact.wx[k][i];
