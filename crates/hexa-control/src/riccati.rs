@@ -79,7 +79,15 @@ where
         let winv_a = lu.solve(&ak).ok_or(RiccatiError::Singular)?;
         let at = ak.transpose();
         let h_next = &h + &at * (&h * &winv_a);
-        let change = (&h_next - &h).abs().max() / h_next.abs().max().max(f64::MIN_POSITIVE);
+        // Largest entries by a fold over the contiguous values (nalgebra's matrix iterator
+        // took a fifth of each iteration here).
+        let (hn, hv) = (h_next.as_slice(), h.as_slice());
+        let step = hn
+            .iter()
+            .zip(hv)
+            .fold(0.0, |m: f64, (a, b)| m.max((a - b).abs()));
+        let size = hn.iter().fold(0.0, |m: f64, a| m.max(a.abs()));
+        let change = step / size.max(f64::MIN_POSITIVE);
         h = h_next;
         if !change.is_finite() {
             return Err(RiccatiError::NonFinite);

@@ -854,7 +854,11 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         // Q, R symmetric: the upper triangle is read and mirrored.
         for k in 0..n {
             self.data.r[k] = Mx::zeros();
-            copy_at(ocp.stages[k].r.as_slice(), self.data.r[k].as_mut_slice(), &c.r);
+            copy_at(
+                ocp.stages[k].r.as_slice(),
+                self.data.r[k].as_mut_slice(),
+                &c.r,
+            );
         }
         for k in 0..=n {
             self.data.q[k] = Mx::zeros();
