@@ -212,10 +212,9 @@ fn mul_sparse<const R: usize, const K: usize, const C: usize>(
 
 /// `out = xᵀ · y`: x transposed once into rows, then each column of `out` summed as in
 /// [`mul_sparse`] (columns of xᵀ scaled by y's entries, at a fixed length the compiler
-/// vectorises), in four partial sums over `k mod 4` added pairwise at the end. The
-/// blocked sums keep the accuracy of the dot products they replace (eight partial sums:
-/// a sequential sum lost enough to the barrier weights' cancellations to stall one
-/// rate-bounded QP), at a fraction of their instructions.
+/// vectorises), in four partial sums over `k mod 4` added pairwise at the end: a
+/// fraction of the dot products' instructions. (A sequential sum lost enough to the
+/// barrier weights' cancellations to stall one rate-bounded QP.)
 #[inline(always)]
 fn tr_mul_blocked<const R: usize, const K: usize, const C: usize>(
     x: &Mx<K, R>,
@@ -241,6 +240,22 @@ fn tr_mul_blocked<const R: usize, const K: usize, const C: usize>(
         for i in 0..R {
             o[j * R + i] = (acc[0][i] + acc[1][i]) + (acc[2][i] + acc[3][i]);
         }
+    }
+}
+
+/// `out = xᵀ · y` by [`tr_mul_blocked`] or by nalgebra's dot products (see the
+/// factorisation for which, when).
+#[inline(always)]
+fn tr_mul_to<const R: usize, const K: usize, const C: usize>(
+    blocked: bool,
+    x: &Mx<K, R>,
+    y: &Mx<K, C>,
+    out: &mut Mx<R, C>,
+) {
+    if blocked {
+        tr_mul_blocked(x, y, out);
+    } else {
+        x.tr_mul_to(y, out);
     }
 }
 

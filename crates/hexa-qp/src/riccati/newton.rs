@@ -187,9 +187,14 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         }
         self.fact.p[n] = p;
         // Workspaces on the stack, written in place. The products by B and A (P B, P A)
-        // skip their structural zeros; those by a transpose stay nalgebra's dot products,
-        // which are faster here and whose eight partial sums lose less to the barrier
-        // weights' cancellations.
+        // skip their structural zeros. Those by a transpose: with no barrier weight on
+        // the diagonal (the active-set step, nearly every factorisation) there is nothing
+        // for the sums to cancel, and the blocked kernel takes 28 % fewer instructions;
+        // with them (the interior point, weights up to 1e17 near its end) they stay
+        // nalgebra's dot products, whose rounding its stopping tests were settled with
+        // (with the blocked kernel there, one soft QP of `riccati_vs_clarabel` ended at
+        // a complementarity of 2.8e-6 instead of below 1e-6).
+        let blocked = self.fact.max_weight == 0.0;
         let mut pb = Mx::<NS, NU>::zeros();
         let mut pa = Mx::<NS, NS>::zeros();
         let mut apa = Mx::<NS, NS>::zeros();
@@ -200,14 +205,14 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             let (p1, a, b) = (&self.fact.p[k + 1], &self.data.a[k], &self.data.b[k]);
             mul_sparse(p1, b, &self.b_nz, &mut pb);
             // H = R + Bᵀ (P B).
-            tr_mul_blocked(b, &pb, &mut hu);
+            tr_mul_to(blocked, b, &pb, &mut hu);
             hu += self.data.r[k];
             for i in 0..NU {
                 hu[(i, i)] += self.fact.wu[k][i];
             }
             // G = (P B)ᵀ A (stage 0's state is data: none).
             if k > 0 {
-                tr_mul_blocked(&pb, a, &mut gux);
+                tr_mul_to(blocked, &pb, a, &mut gux);
                 gux += self.fact.cross[k];
                 if self.has_cross {
                     gux += self.data.s[k];
@@ -236,9 +241,9 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
                 // `rate_bounds_through_the_augmented_state` stalled at a KKT residual of
                 // 4e-9 instead of reaching 1.3e-9.)
                 mul_sparse(p1, a, &self.a_nz, &mut pa);
-                tr_mul_blocked(a, &pa, &mut apa);
+                tr_mul_to(blocked, a, &pa, &mut apa);
                 apa += self.data.q[k];
-                tr_mul_blocked(&gux, &self.fact.k[k], &mut gk);
+                tr_mul_to(blocked, &gux, &self.fact.k[k], &mut gk);
                 apa += gk;
                 for i in 0..NS {
                     apa[(i, i)] += self.fact.wx[k][i];
