@@ -1047,3 +1047,44 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Entries of mixed signs and magnitudes from a fixed sequence.
+    fn filled<const R: usize, const C: usize>(seed: f64) -> Mx<R, C> {
+        Mx::from_fn(|i, j| {
+            ((i * 7 + j * 13) as f64 + seed).sin() * 10f64.powi((i + j) as i32 % 5 - 2)
+        })
+    }
+
+    /// The blocked kernel is a product by the transpose: against nalgebra's (dot products)
+    /// at the recursion's four shapes, to a few units of rounding of the terms' sizes
+    /// (measured 4.4e-16 of |x|ᵀ |y|; bound 1e-14, for the 18 × 18 of the rate-bounded
+    /// backend too).
+    #[test]
+    fn the_blocked_kernel_is_the_product_by_the_transpose() {
+        fn check<const R: usize, const K: usize, const C: usize>(seed: f64) {
+            let (x, y) = (filled::<K, R>(seed), filled::<K, C>(seed + 0.5));
+            let mut out = Mx::<R, C>::zeros();
+            tr_mul_blocked(&x, &y, &mut out);
+            let reference = x.tr_mul(&y);
+            // The size of the terms each entry sums: |x|ᵀ |y|.
+            let scale = x.abs().tr_mul(&y.abs());
+            for (i, (o, r)) in out.iter().zip(reference.iter()).enumerate() {
+                assert!(
+                    (o - r).abs() <= 1e-14 * scale[i],
+                    "{R}x{K}ᵀ·{K}x{C} entry {i}: {o} against {r}"
+                );
+            }
+        }
+        for seed in [0.0, 1.3, 2.9] {
+            check::<6, 12, 6>(seed);
+            check::<6, 12, 12>(seed);
+            check::<12, 12, 12>(seed);
+            check::<12, 6, 12>(seed);
+            check::<18, 18, 18>(seed);
+        }
+    }
+}
