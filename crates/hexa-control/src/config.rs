@@ -258,9 +258,9 @@ pub fn finite3(field: &str, v: &nalgebra::Vector3<f64>) -> Result<(), ConfigErro
 /// The default of [`MpcConfig::with_linearisation_reuse`] (README, "Kept
 /// linearisations"). The closed loops' change against linearising every stage grows as
 /// the square of the bound (the kept model's error is second order in the distance
-/// moved): at 3e-3 every file checked and every draw of a 20-run sweep stays within
-/// 3.5e-5 of its RMS, and the sweep's stages under model mismatch are kept twice as often
-/// as at 1e-3.
+/// moved): at 3e-3 the files of the `kept_linearisations` test stay within 5.9e-6 of
+/// their RMS and the first 20 draws of the figure-8's sweep within 3.5e-5, and under model
+/// mismatch about twice as many stages are kept as at 1e-3.
 pub const DEFAULT_LINEARISATION_REUSE: f64 = 3e-3;
 
 /// `v` if it is a positive finite number, else an error for `field` that shows the value
