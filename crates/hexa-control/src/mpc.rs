@@ -344,8 +344,6 @@ pub struct Mpc {
     kept: KeptStages,
     /// `∂f/∂(F_d, M_d)`, constant.
     e_load: nalgebra::SMatrix<f64, NX, 6>,
-    /// Stages linearised in the last prepare (and feedback).
-    linearised: usize,
 }
 
 /// What [`Mpc::prepare`] left for [`Mpc::feedback`].
@@ -484,7 +482,6 @@ impl Mpc {
             predicted: State::zeros(),
             kept: KeptStages::new(n),
             e_load: model.disturbance_matrix(),
-            linearised: 0,
             lqr_k: lqr.K,
             hover_p: lqr.P,
             disturbance: Disturbance::none(),
@@ -597,8 +594,8 @@ impl Mpc {
 
     /// Makes stage k's kept slot hold a linearisation for the stage's point: the one kept
     /// if the point has moved by at most the reuse bound since it was computed, else a
-    /// new one (module docs, "Kept linearisations").
-    fn linearise_stage(&mut self, k: usize, dx0: &State) -> Result<(), ControlError> {
+    /// new one (module docs, "Kept linearisations"). Returns whether it computed one.
+    fn linearise_stage(&mut self, k: usize, dx0: &State) -> Result<bool, ControlError> {
         let (xb, tb) = self.linearisation_point(k, dx0);
         let load_now = load(&self.disturbance);
         let bound = self.cfg.linearisation_reuse();
@@ -609,7 +606,7 @@ impl Mpc {
                 kept.d.drift += kept.gamma_e * (load_now - kept.load);
                 kept.load = load_now;
             }
-            return Ok(());
+            return Ok(false);
         }
         let r = &self.refs[k];
         let (xb, tb, (d, gamma)) = match self.discretise(&xb, &tb) {
@@ -622,7 +619,6 @@ impl Mpc {
             }
             Err(e) => return Err(e),
         };
-        self.linearised += 1;
         *self.kept.stage_mut(k) = Kept {
             valid: true,
             x: xb,
@@ -631,12 +627,13 @@ impl Mpc {
             gamma_e: gamma * self.e_load,
             d,
         };
-        Ok(())
+        Ok(true)
     }
 
-    /// Writes stage k's dynamics into the QP from its linearisation.
-    fn write_stage(&mut self, k: usize, dx0: &State) -> Result<(), ControlError> {
-        self.linearise_stage(k, dx0)?;
+    /// Writes stage k's dynamics into the QP from its linearisation; returns whether that
+    /// was computed afresh.
+    fn write_stage(&mut self, k: usize, dx0: &State) -> Result<bool, ControlError> {
+        let fresh = self.linearise_stage(k, dx0)?;
         let Kept {
             x: xb, t: tb, d, ..
         } = self.kept.stage(k);
@@ -657,7 +654,7 @@ impl Mpc {
             stage.b[(i, c)] = d.Bd[(i, c)];
         }
         stage.c = e;
-        Ok(())
+        Ok(fresh)
     }
 
     fn write_bounds(&mut self) {
@@ -795,12 +792,10 @@ impl Mpc {
         }
         self.predicted = self.predicted_state(t);
         let dx0 = state_error(&self.predicted, &self.refs[0].x);
-        self.linearised = 0;
         for k in 0..n {
-            self.write_stage(k, &dx0)?;
+            phases.stages_linearised += usize::from(self.write_stage(k, &dx0)?);
         }
         phases.linearise_us = us_since(start);
-        phases.stages_linearised = self.linearised;
         let start = Instant::now();
         phases.terminal_solved = self.write_terminal();
         self.write_bounds();
@@ -896,9 +891,7 @@ impl Mpc {
             // A prediction far off (the first step, an event the model did not foresee):
             // stage 0 linearised at the measurement instead, and the backend's
             // preparation done again for it.
-            let before = self.linearised;
-            self.write_stage(0, &dx0)?;
-            stats.phases.stages_linearised += self.linearised - before;
+            stats.phases.stages_linearised += usize::from(self.write_stage(0, &dx0)?);
             stats.relinearised = true;
             let backend = built(&mut self.backend);
             backend_ok = backend.prepare(&self.qp).is_ok();
