@@ -717,17 +717,16 @@ impl Mpc {
     /// (returns whether it was re-solved).
     fn write_terminal(&mut self) -> bool {
         let last = &self.kept.stage(self.cfg.horizon() - 1).d;
-        let (ad, bd) = (last.Ad, last.Bd);
         if let Some((a, b)) = &self.terminal_pair {
-            let moved = ((ad - a).amax() / a.amax()).max((bd - b).amax() / b.amax());
+            let moved = ((last.Ad - a).amax() / a.amax()).max((last.Bd - b).amax() / b.amax());
             if moved <= TERMINAL_MOVE {
                 return false;
             }
         }
-        self.terminal_pair = Some((ad, bd));
+        self.terminal_pair = Some((last.Ad, last.Bd));
         let q = self.cfg.weights().q_matrix();
         let r = self.cfg.weights().r_matrix();
-        let pn = match riccati::dare(&ad, &bd, &q, &r) {
+        let pn = match riccati::dare(&last.Ad, &last.Bd, &q, &r) {
             Ok(p) => {
                 self.last_terminal_dare_failed = false;
                 p
