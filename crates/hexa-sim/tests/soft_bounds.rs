@@ -140,9 +140,10 @@ fn a_soft_tilt_bound_rides_out_the_slew_limited_rotor_failure() {
 /// relative and objectives within 1e-8 where both reach full accuracy, including the
 /// steps with active slacks. A step whose slacks are all zero is checked against the
 /// hard QP's answer (the penalty is exact there, and the hard QP is better scaled).
-/// Measured: 9.0e-7, at 8.78 s, where Clarabel takes 13 iterations on the hard QP and the
-/// Riccati answers for the soft and the hard QP agree with each other to 1e-7: the margin
-/// is Clarabel's on that QP, not the Riccati backend's.
+/// Measured: 8.2e-7, at 8.78 s against the hard QP (9.0e-7 there before session 8's
+/// kernels and reuse bound, when Clarabel took 13 iterations on it and the Riccati answers
+/// for the soft and the hard QP agreed with each other to 1e-7: the margin was Clarabel's
+/// on that QP, not the Riccati backend's).
 #[test]
 fn riccati_agrees_with_clarabel_with_active_slacks() {
     let p = problem("slew_failure_soft_tilt.toml")

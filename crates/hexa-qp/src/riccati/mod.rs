@@ -213,8 +213,9 @@ fn mul_sparse<const R: usize, const K: usize, const C: usize>(
 /// `out = xᵀ · y`: x transposed once into rows, then each column of `out` summed as in
 /// [`mul_sparse`] (columns of xᵀ scaled by y's entries, at a fixed length the compiler
 /// vectorises), in four partial sums over `k mod 4` added pairwise at the end: a
-/// fraction of the dot products' instructions. (A sequential sum lost enough to the
-/// barrier weights' cancellations to stall one rate-bounded QP.)
+/// fraction of the dot products' instructions. (A sequential sum, as `mul_sparse`'s,
+/// stalled one random rate-bounded QP of `rate_bounds_through_the_augmented_state` at a
+/// KKT residual of 4e-9 instead of 1.3e-9 when it ran in the interior point.)
 #[inline(always)]
 fn tr_mul_blocked<const R: usize, const K: usize, const C: usize>(
     x: &Mx<K, R>,

@@ -236,10 +236,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             self.fact.hchol[k] = l;
             self.fact.gux[k].copy_from(&gux);
             if k > 0 {
-                // P_k = Q + Aᵀ P A + Gᵀ K. (With Aᵀ (P A) summed sequentially as in
-                // `mul_sparse`, one random rate-bounded QP in 24 of
-                // `rate_bounds_through_the_augmented_state` stalled at a KKT residual of
-                // 4e-9 instead of reaching 1.3e-9.)
+                // P_k = Q + Aᵀ P A + Gᵀ K.
                 mul_sparse(p1, a, &self.a_nz, &mut pa);
                 tr_mul_to(blocked, a, &pa, &mut apa);
                 apa += self.data.q[k];

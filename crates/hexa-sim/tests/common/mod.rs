@@ -17,7 +17,7 @@ pub struct Reference {
 /// exact) and the sharper reference: soft, every slack row carries a multiplier near the
 /// price (1e4), so a relative tolerance on the dual leaves the first move less determined
 /// (5.3e-6 from the Riccati answer on one step of the soft file's failure, against 9.0e-7
-/// from the hard QP).
+/// from the hard QP, in session 7; 8.2e-7 from the hard QP now).
 pub fn clarabel_reference(ocp: &MpcQp, settings: &QpSettings) -> Reference {
     let solve = |qp: &hexa_qp::Qp, hard: bool| {
         let mut cl = ClarabelBackend::new(qp, settings).unwrap();
