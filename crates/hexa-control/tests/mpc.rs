@@ -18,6 +18,18 @@ fn hover_reference(psi: f64) -> FlatnessReference {
     FlatnessReference::new(hover, Model::default(), Vector3::zeros())
 }
 
+/// The plant over one 20 ms control period: `model` under `d` with the thrusts `u` held,
+/// ten RK4 steps of 2 ms.
+fn plant_period(model: &Model, d: &Disturbance, x: &State, u: &Thrusts) -> State {
+    let mut x = *x;
+    for _ in 0..10 {
+        x = Integrator::Rk4
+            .step(|x: &State| model.f(x, u, d), &x, 0.002)
+            .unwrap();
+    }
+    x
+}
+
 #[test]
 fn unconstrained_mpc_first_move_equals_lqr_at_hover() {
     let w = Weights::interface_defaults();
@@ -116,11 +128,7 @@ fn qp_solutions_satisfy_kkt_and_match_a_fresh_solver() {
             );
         }
         let u = out.thrusts;
-        for _ in 0..10 {
-            x = Integrator::Rk4
-                .step(|x: &State| model.f(x, &u, &d), &x, 0.002)
-                .unwrap();
-        }
+        x = plant_period(&model, &d, &x, &u);
     }
 }
 
@@ -161,11 +169,7 @@ fn clarabel_and_osqp_agree_along_the_figure8() {
         let diff = (ua.thrusts - ub.thrusts).amax();
         assert!(diff < 1e-4, "step {step}: first moves differ by {diff} N");
         let u = ua.thrusts;
-        for _ in 0..10 {
-            x = Integrator::Rk4
-                .step(|x: &State| model.f(x, &u, &d), &x, 0.002)
-                .unwrap();
-        }
+        x = plant_period(&model, &d, &x, &u);
     }
 }
 
@@ -279,11 +283,7 @@ fn riccati_backend_matches_clarabel_on_the_mpc_problems() {
             ub.stats
         );
         let u = ua.thrusts;
-        for _ in 0..10 {
-            x = Integrator::Rk4
-                .step(|x: &State| model.f(x, &u, &d), &x, 0.002)
-                .unwrap();
-        }
+        x = plant_period(&model, &d, &x, &u);
     }
     assert!(
         compared >= 30,
@@ -640,10 +640,7 @@ fn the_backend_phases_add_up_inside_the_steps() {
                 force_b: Vector3::new(2.0, 0.0, -3.0),
                 ..Disturbance::none()
             };
-            let f = |x: &State| model.f(x, &out.thrusts, &push);
-            for _ in 0..10 {
-                x = Integrator::Rk4.step(f, &x, h / 10.0).unwrap();
-            }
+            x = plant_period(&model, &push, &x, &out.thrusts);
         }
         if solver == SolverKind::Riccati {
             assert!(held > 0 && missed > 0, "held {held}, missed {missed}");
