@@ -6,6 +6,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
     /// The exact active-set step of the module docs. Returns the number of recursions
     /// spent if a guess passed every KKT check (iterate, slacks and multipliers set), or
     /// `None` to hand over to the interior point.
+    #[inline(always)]
     pub(super) fn active_set_step(&mut self, tol: f64, scale: f64) -> Option<u32> {
         if self.guess_attempts == 0 {
             return None;
@@ -75,6 +76,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
     /// forward pass of the closed loop (every other stage's right-hand side is zero), and
     /// the multipliers' change a backward pass of the states' stationarity. True if the
     /// new point passes the bound and sign checks the guess passed.
+    #[inline(always)]
     pub(super) fn correct_for_initial_state(&mut self, dc: &Vx<NS>, tol: f64, scale: f64) -> bool {
         let n = self.n;
         // Stage 0: Δu_0 = −H_0⁻¹ B_0ᵀ P_1 Δc (fixed inputs do not move); Δx_0 = 0.
@@ -121,6 +123,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
     /// Whether the iterate, the exact solution for the fixed inputs, satisfies every KKT
     /// condition; corrects the guess where it does not (violated bounds added, wrongly
     /// signed ones dropped).
+    #[inline(always)]
     fn judge_guess(&mut self, ineq: &[Ineq], tol: f64, scale: f64) -> Verdict {
         let Norms {
             dual: rd,
@@ -137,6 +140,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
 
     /// The bound and multiplier-sign part of [`Self::judge_guess`], for an iterate whose
     /// stationarity and dynamics hold.
+    #[inline(always)]
     fn judge_bounds(&mut self, ineq: &[Ineq], tol: f64, scale: f64, dual_scale: f64) -> Verdict {
         let (mut changed, mut hopeless) = (false, false);
         for (j, e) in ineq.iter().enumerate() {
@@ -175,6 +179,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
     /// Slacks and multipliers of the bounds for an accepted guess.
     /// Every soft side's slack is zero (the guess holds only where no state bound is
     /// violated), so `σ ≥ 0` is active with ν = ρ₁ (σ's stationarity with λ = 0).
+    #[inline(always)]
     fn settle_bounds(&mut self) {
         self.it.reset_bounds(self.ineq.len());
         for (j, e) in self.ineq.iter().enumerate() {

@@ -121,6 +121,7 @@ type Vx<const R: usize> = SVector<f64, R>;
 /// Solves `L Lᵀ X = B` in place for a lower-triangular `L` with a positive diagonal (a
 /// Cholesky factor). Written out for the small fixed sizes here, where nalgebra's generic
 /// triangular solves cost more in bookkeeping than in arithmetic.
+#[inline(always)]
 fn chol_solve<const N: usize, const C: usize>(l: &Mx<N, N>, b: &mut Mx<N, C>) {
     for c in 0..C {
         for i in 0..N {
@@ -139,6 +140,33 @@ fn chol_solve<const N: usize, const C: usize>(l: &Mx<N, N>, b: &mut Mx<N, C>) {
         }
     }
 }
+
+/// Defines `$name`, which runs `$body` compiled for AVX2 where the CPU has it (through
+/// the `#[target_feature]` twin `$twin`), else as built. A portable binary is built for
+/// SSE2 only; the stage loops run at twice its vector width with AVX2. Only what is
+/// inlined into the twin is compiled for AVX2, so the functions of the hot path are
+/// `#[inline(always)]`. Neither build reorders or fuses floating-point operations, so
+/// both give the same bits.
+macro_rules! with_avx2 {
+    ($(#[$doc:meta])* $vis:vis fn $name:ident / $twin:ident => $body:ident ($($arg:ident: $ty:ty),*) -> $ret:ty) => {
+        $(#[$doc])*
+        $vis fn $name(&mut self, $($arg: $ty),*) -> $ret {
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2, checked just above.
+                return unsafe { self.$twin($($arg),*) };
+            }
+            self.$body($($arg),*)
+        }
+
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        fn $twin(&mut self, $($arg: $ty),*) -> $ret {
+            self.$body($($arg),*)
+        }
+    };
+}
+pub(super) use with_avx2;
 
 /// Flat `(source, destination)` offsets of a pattern's entries, for the update's copies.
 struct PatternOffsets {
@@ -261,6 +289,7 @@ fn tr_mul_to<const R: usize, const K: usize, const C: usize>(
 }
 
 /// The entry of `var` in a per-stage (inputs, states) pair.
+#[inline(always)]
 fn at<const NU: usize, const NS: usize>(u: &[Vx<NU>], x: &[Vx<NS>], var: Var) -> f64 {
     match var {
         Var::U(k, i) => u[k][i],
@@ -269,6 +298,7 @@ fn at<const NU: usize, const NS: usize>(u: &[Vx<NU>], x: &[Vx<NS>], var: Var) ->
 }
 
 /// Adds `v` to the entry of `var` in a per-stage (inputs, states) pair.
+#[inline(always)]
 fn add_at<const NU: usize, const NS: usize>(u: &mut [Vx<NU>], x: &mut [Vx<NS>], var: Var, v: f64) {
     match var {
         Var::U(k, i) => u[k][i] += v,
@@ -278,11 +308,13 @@ fn add_at<const NU: usize, const NS: usize>(u: &mut [Vx<NU>], x: &mut [Vx<NS>], 
 
 impl Ineq {
     /// `sign · (a v + a₂ v₂)` at (u, x).
+    #[inline(always)]
     fn lhs<const NU: usize, const NS: usize>(&self, u: &[Vx<NU>], x: &[Vx<NS>]) -> f64 {
         self.g * at(u, x, self.var) + self.g2 * at(u, x, self.var2)
     }
 
     /// Adds `v` times the row's coefficients into a per-stage (inputs, states) pair.
+    #[inline(always)]
     fn scatter<const NU: usize, const NS: usize>(
         &self,
         u: &mut [Vx<NU>],
@@ -700,6 +732,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         Ok(self)
     }
 
+    #[inline(always)]
     fn objective(&self) -> f64 {
         let mut v = 0.0;
         for k in 0..self.n {
@@ -724,6 +757,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
 
     /// The convergence tolerance, and the size of the data the primal residuals are
     /// judged against.
+    #[inline(always)]
     fn tolerance_and_scale(&self) -> (f64, f64) {
         let tol = self.settings.eps_abs.max(1e-14);
         let mut scale = 1.0;
@@ -752,6 +786,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
     }
 
     /// (R u + r − Bᵀ y)_i at stage k: what a bound multiplier on u_k,i must balance.
+    #[inline(always)]
     fn input_stationarity(&self, k: usize, i: usize) -> f64 {
         let mut v = self.data.r[k].row(i).dot(&self.it.u[k].transpose()) + self.data.rv[k][i]
             - self.data.b[k].column(i).dot(&self.it.y[k]);
@@ -773,6 +808,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> OcpBackend<NX, NU>
         true
     }
 
+    #[inline(always)]
     fn update(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {
         let start = Instant::now();
         let done = self.take_values(ocp);
@@ -804,6 +840,33 @@ impl<const NX: usize, const NU: usize, const NS: usize> OcpBackend<NX, NU>
     /// factorisation (the whole backward recursion of the matrices) is what `feedback`
     /// reuses.
     fn prepare(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {
+        self.prepare_dispatch(ocp)
+    }
+
+    /// One back-substitution and a forward pass from the new stage 0 when the prepared
+    /// guess still holds; otherwise the whole solve (guesses again, then the interior
+    /// point).
+    fn feedback(&mut self, b0: &Vx<NX>) -> Result<QpResult<'_>, QpError> {
+        self.feedback_dispatch(b0)
+    }
+
+    fn prepared_work_held(&self) -> Option<bool> {
+        self.prepared_held
+    }
+
+    fn take_times(&mut self) -> BackendTimes {
+        std::mem::take(&mut self.times)
+    }
+}
+
+/// The real-time split's two halves, compiled for AVX2 where the CPU has it with
+/// everything the active-set step and the feedback call ([`with_avx2`]).
+impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, NS> {
+    with_avx2!(fn prepare_dispatch / prepare_avx2 => prepare_portable(ocp: &OcpQp<NX, NU>) -> Result<(), QpError>);
+    with_avx2!(fn feedback_dispatch / feedback_avx2 => feedback_portable(b0: &Vx<NX>) -> Result<QpResult<'_>, QpError>);
+
+    #[inline(always)]
+    fn prepare_portable(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {
         self.prepared = None;
         self.update(ocp)?;
         let start = Instant::now();
@@ -813,10 +876,8 @@ impl<const NX: usize, const NU: usize, const NS: usize> OcpBackend<NX, NU>
         Ok(())
     }
 
-    /// One back-substitution and a forward pass from the new stage 0 when the prepared
-    /// guess still holds; otherwise the whole solve (guesses again, then the interior
-    /// point).
-    fn feedback(&mut self, b0: &Vx<NX>) -> Result<QpResult<'_>, QpError> {
+    #[inline(always)]
+    fn feedback_portable(&mut self, b0: &Vx<NX>) -> Result<QpResult<'_>, QpError> {
         if !b0.iter().all(|v| v.is_finite()) {
             self.prepared = None;
             return Err(update_error("stage 0's affine term is not finite".into()));
@@ -848,18 +909,11 @@ impl<const NX: usize, const NU: usize, const NS: usize> OcpBackend<NX, NU>
         };
         Ok(self.answer(status, iterations))
     }
-
-    fn prepared_work_held(&self) -> Option<bool> {
-        self.prepared_held
-    }
-
-    fn take_times(&mut self) -> BackendTimes {
-        std::mem::take(&mut self.times)
-    }
 }
 
 impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, NS> {
     /// [`OcpBackend::update`]: the values of `ocp` into the backend's stages and rows.
+    #[inline(always)]
     fn take_values(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {
         self.prepared = None;
         if *ocp.pattern() != self.pattern {
@@ -987,6 +1041,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
 
 impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, NS> {
     /// The iterate in the flat layout, with the multipliers in the flat convention.
+    #[inline(always)]
     fn answer(&mut self, status: QpStatus, iterations: u32) -> QpResult<'_> {
         let n = self.n;
         for k in 0..n {
@@ -1058,6 +1113,77 @@ mod tests {
         Mx::from_fn(|i, j| {
             ((i * 7 + j * 13) as f64 + seed).sin() * 10f64.powi((i + j) as i32 % 5 - 2)
         })
+    }
+
+    /// A dense 6-stage problem with input bounds, most of them active at its solution,
+    /// and a bounded state.
+    fn bounded_ocp() -> OcpQp<4, 2> {
+        let all = |rows: usize, cols: usize| -> Vec<(usize, usize)> {
+            (0..cols)
+                .flat_map(|c| (0..rows).map(move |i| (i, c)))
+                .collect()
+        };
+        let pattern = OcpPattern {
+            horizon: 6,
+            a: all(4, 4),
+            b: all(4, 2),
+            q: (0..4).map(|i| (i, i)).collect(),
+            r: (0..2).map(|i| (i, i)).collect(),
+            s: vec![],
+            bounded_states: vec![0],
+            rate: false,
+            soft_states: vec![],
+        };
+        let mut qp = OcpQp::<4, 2>::new(pattern).expect("valid pattern");
+        for (k, st) in qp.stages.iter_mut().enumerate() {
+            let seed = k as f64;
+            st.a = Mx::identity() + filled::<4, 4>(seed) * 0.03;
+            st.b = filled::<4, 2>(seed + 0.25) * 0.1;
+            st.c = filled::<4, 1>(seed + 0.5) * 0.3;
+            st.q = Mx::identity();
+            st.r = Mx::identity() * 0.1;
+            st.u_lo = Vx::repeat(-0.3);
+            st.u_hi = Vx::repeat(0.3);
+            st.x_hi[0] = 2.0;
+        }
+        qp.terminal.q = Mx::identity() * 10.0;
+        qp
+    }
+
+    /// The split's AVX2 build gives the bits of its portable build (the same operations in
+    /// the same order at another vector width): prepare and feedback on one QP, the answer
+    /// compared exactly. (On a CPU without AVX2 both run the portable build.)
+    #[test]
+    fn the_avx2_build_gives_the_portable_bits() {
+        let qp = bounded_ocp();
+        let settings = QpSettings::default();
+        let mut dispatched = RiccatiBackend::<4, 2>::new(&qp, &settings).expect("set up");
+        let mut portable = RiccatiBackend::<4, 2>::new(&qp, &settings).expect("set up");
+        // The measurement moves stage 0's affine term a little from the prepared one.
+        let b0 = qp.stages[0].c + Vx::<4>::from_column_slice(&[0.02, -0.01, 0.01, 0.0]);
+        // Warm-started from a first solve (the interior point: 9 of 12 inputs sit on a
+        // bound), as the MPC's next step is.
+        let first = dispatched.solve().x.to_vec();
+        dispatched.warm_start(&first);
+        portable.warm_start(&first);
+        dispatched.prepare(&qp).expect("prepared");
+        portable.prepare_portable(&qp).expect("prepared");
+        let a = dispatched.feedback(&b0).expect("answered");
+        let (a_status, a_x, a_y) = (a.status, a.x.to_vec(), a.y_in.to_vec());
+        let b = portable.feedback_portable(&b0).expect("answered");
+        assert_eq!(a_status, QpStatus::Solved);
+        assert_eq!(b.status, a_status);
+        assert!(
+            dispatched.solved_by_active_set(),
+            "the guess should hold here"
+        );
+        assert!(
+            a_y.iter().any(|&y| y != 0.0),
+            "no bound active: nothing tested"
+        );
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&a_x), bits(b.x));
+        assert_eq!(bits(&a_y), bits(b.y_in));
     }
 
     /// The blocked kernel is a product by the transpose: against nalgebra's (dot products)

@@ -21,6 +21,7 @@ struct Reduced {
 impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, NS> {
     /// `A_k v` for stage k's state deviation; stage 0's state is data (folded into b_0),
     /// so nothing multiplies it.
+    #[inline(always)]
     pub(super) fn a_mul(&self, k: usize, v: &Vx<NS>) -> Vx<NS> {
         if k > 0 {
             self.data.a[k] * v
@@ -31,6 +32,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
 
     /// The states by a forward pass of the dynamics from the current inputs, and zero
     /// equality multipliers: the point both stages start from.
+    #[inline(always)]
     pub(super) fn start_from_inputs(&mut self) {
         for k in 0..self.n {
             let ax = self.a_mul(k, &self.it.x[k]);
@@ -42,6 +44,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
     }
 
     /// Residuals at the current iterate (into `rhs`), and their sizes.
+    #[inline(always)]
     pub(super) fn residuals(&mut self) -> Norms {
         let n = self.n;
         let mut dual_scale: f64 = 0.0;
@@ -132,24 +135,12 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         }
     }
 
-    /// Riccati factorisation of the Newton system with barrier weights w = λ/s: the
-    /// solver's largest cost, compiled twice, and the AVX2 version run where the CPU has
-    /// it (a portable binary otherwise gets SSE2 only). Floating-point operations are not
-    /// reordered or fused by either build, so both give the same bits.
-    pub(super) fn factor(&mut self) -> Result<(), ()> {
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has AVX2, checked just above.
-            return unsafe { self.factor_avx2() };
-        }
-        self.factor_portable()
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn factor_avx2(&mut self) -> Result<(), ()> {
-        self.factor_portable()
-    }
+    with_avx2!(
+        /// Riccati factorisation of the Newton system with barrier weights w = λ/s: the
+        /// solver's largest cost, compiled for AVX2 where the CPU has it (the active-set
+        /// step that calls it is compiled so already, the interior point is not).
+        pub(super) fn factor / factor_avx2 => factor_portable() -> Result<(), ()>
+    );
 
     #[inline(always)]
     fn factor_portable(&mut self) -> Result<(), ()> {
@@ -258,6 +249,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
 
     /// Back-substitution for the current right-hand side (`self.rhs.c` holds r_c); writes
     /// the full step into du, dx, dy, dlam, ds.
+    #[inline(always)]
     pub(super) fn solve_step(&mut self) {
         let n = self.n;
         // Gradient of the reduced problem: r_d + Gᵀ (W r_i − S⁻¹ r_c).
@@ -430,6 +422,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
     /// residual `r_σ = ρ₂ σ + ρ₁ − λ − ν`: σ's Newton row is
     /// `d Δσ = phi + W GΔz + psi − r_σ`, `d = ρ₂ + W + V`, and Δλ loses `W Δσ`;
     /// substituted, `w = W (ρ₂ + V) / d` and `phi − W (phi + psi − r_σ) / d`.
+    #[inline(always)]
     fn reduced(&self, j: usize, e: &Ineq) -> Reduced {
         let (s, lam) = (self.it.s[j], self.it.lam[j]);
         let w = lam / s;
