@@ -129,6 +129,11 @@ class Problem:
         """Simulated duration, s."""
         return self._p.duration
 
+    @property
+    def control_period(self) -> float:
+        """The controller's period, s (1 / its rate)."""
+        return self._p.control_period
+
     def with_solver(self, solver: str) -> "Problem":
         return Problem(self._p.with_solver(solver))
 
@@ -214,9 +219,22 @@ class Mpc:
         return cls(Problem.from_dict(tables, name="mpc"))
 
     def step(self, t: float, x) -> "MpcStep":
-        """One control step at time t (s) from state x (12): the command and the plan."""
-        thrusts, plan_x, plan_u, stats = self._c.step(float(t), _arr(x))
-        return MpcStep(thrusts, plan_x, plan_u, json.loads(stats))
+        """One control step at time t (s) from state x (12): the command and the plan.
+        The same as ``prepare(t)`` then ``feedback(x)``."""
+        return MpcStep._of(self._c.step(float(t), _arr(x)))
+
+    def prepare(self, t: float) -> None:
+        """The real-time step's first half at time t (s), before the state is measured:
+        the stages linearised along the shifted plan from the predicted state, and the
+        backend's preparation (Riccati: the whole backward recursion). Most of the step's
+        work; run it while waiting for the measurement."""
+        self._c.prepare(float(t))
+
+    def feedback(self, x) -> "MpcStep":
+        """The second half, from the measured state x (12) to the command (Riccati: a
+        forward pass and the checks when the prepared guess holds, ``stats
+        ["prepared_held"]``). A ValueError without a ``prepare`` since the last one."""
+        return MpcStep._of(self._c.feedback(_arr(x)))
 
     @property
     def horizon(self) -> int:
@@ -236,12 +254,19 @@ def _plant_step(period: float) -> float:
 @dataclass(frozen=True)
 class MpcStep:
     """What one MPC step returns: `thrusts` (6, N), the plan's states (N+1 × 12) and
-    thrusts (N × 6), and the step's statistics (QP status, iterations, solve time, µs)."""
+    thrusts (N × 6), and the step's statistics (QP status, iterations, solve time, µs;
+    whether the prepared work held for the measured state, and whether stage 0 had to be
+    linearised again at it)."""
 
     thrusts: np.ndarray
     plan_states: np.ndarray
     plan_thrusts: np.ndarray
     stats: Dict[str, Any]
+
+    @classmethod
+    def _of(cls, answer) -> "MpcStep":
+        thrusts, plan_x, plan_u, stats = answer
+        return cls(thrusts, plan_x, plan_u, json.loads(stats))
 
 
 class TrackResult:

@@ -134,3 +134,49 @@ def test_mpc_from_a_model_and_a_reference():
     assert np.allclose(step.thrusts, model.hover()[1], atol=1e-6)
     with pytest.raises(ValueError, match="reference"):
         h.Mpc(model)
+
+
+def _rk4(model, x, thrusts, dt, substeps=10):
+    h_ = dt / substeps
+    for _ in range(substeps):
+        k1 = model.f(x, thrusts)
+        k2 = model.f(x + 0.5 * h_ * k1, thrusts)
+        k3 = model.f(x + 0.5 * h_ * k2, thrusts)
+        k4 = model.f(x + h_ * k3, thrusts)
+        x = x + h_ / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
+def test_prepare_then_feedback_is_the_step(root):
+    """The real-time split from Python: `prepare(t)` before the measurement, then
+    `feedback(x)`, commands and plans exactly what `step(t, x)` does on a closed loop
+    (50 steps of the figure-8 with the Riccati backend, the plant an RK4 of the model),
+    and the prepared work holds for the measured state once the catch-up is over."""
+    problem = h.Problem.load(root / "problems" / "figure8.toml").with_solver("riccati")
+    whole, split = h.Mpc(problem), h.Mpc(problem)
+    model = h.Model()
+    x = np.zeros(12)
+    x[:3] = [0.0, 0.0, 4.9]  # 10 cm below the figure-8's start
+    period = problem.control_period
+    held = []
+    for k in range(50):
+        t = k * period
+        a = whole.step(t, x)
+        split.prepare(t)
+        b = split.feedback(x)
+        assert np.array_equal(a.thrusts, b.thrusts), k
+        assert np.array_equal(a.plan_states, b.plan_states), k
+        assert np.array_equal(a.plan_thrusts, b.plan_thrusts), k
+        assert b.stats["qp_status"] == "Solved", (k, b.stats)
+        held.append(b.stats["prepared_held"])
+        x = _rk4(model, x, a.thrusts, period)
+    # Measured: it fails on steps 1-3 only, the catch-up from 10 cm low (solved by the
+    # interior point instead), as on 3 of 1200 steps of `hexa-mpc bench`.
+    assert all(held[10:]) and sum(held) >= 45, held
+    with pytest.raises(ValueError, match="call prepare"):
+        split.feedback(x)
+    with pytest.raises(ValueError, match="t: NaN s: must be finite"):
+        split.prepare(float("nan"))
+    split.prepare(50 * period)
+    with pytest.raises(ValueError, match="x: expected shape"):
+        split.feedback(np.zeros(3))

@@ -8,7 +8,7 @@
 //! element by element into Python objects) and go out as new arrays. Long calls
 //! (`track`, `sweep_rows`) release the GIL.
 
-use hexa_control::{Controller, Mpc, Weights};
+use hexa_control::{ControlOutput, Controller, Mpc, Weights};
 use hexa_model::{Disturbance, Model, State, Thrusts, Vehicle, VehicleParams, NU, NX};
 use hexa_sim::sweep::{self, RunRecord, Sweep, MAX_RUNS, RUN_COLUMNS};
 use nalgebra::{DMatrix, SMatrix, SVector, Vector3};
@@ -452,7 +452,8 @@ impl PyMpc {
     }
 
     /// One control step at time `t` (s) from state `x`: (thrusts (6), the plan's states
-    /// (N+1 × 12), the plan's thrusts (N × 6), the step's statistics as JSON).
+    /// (N+1 × 12), the plan's thrusts (N × 6), the step's statistics as JSON). The same
+    /// as `prepare(t)` then `feedback(x)`.
     #[allow(clippy::type_complexity)]
     fn step<'py>(
         &mut self,
@@ -460,11 +461,50 @@ impl PyMpc {
         t: f64,
         x: PyReadonlyArrayDyn<'py, f64>,
     ) -> PyResult<(Arr1<'py>, Arr2<'py>, Arr2<'py>, String)> {
-        if !t.is_finite() {
-            return Err(value_error(format!("t: {t} s: must be finite")));
-        }
+        let t = finite_time(t)?;
         let x: State = vector::<NX>("x", &x)?;
         let out = self.mpc.step(t, &x).map_err(value_error)?;
+        Ok(self.answer(py, &out))
+    }
+
+    /// The real-time step's first half at `t` (s), before the state is measured: the
+    /// stages linearised along the shifted plan from the predicted state, and the
+    /// backend's preparation (Riccati: the whole backward recursion).
+    fn prepare(&mut self, t: f64) -> PyResult<()> {
+        let t = finite_time(t)?;
+        self.mpc.prepare(t).map_err(value_error)
+    }
+
+    /// The second half, from the measured state `x` to the command: as `step` returns.
+    #[allow(clippy::type_complexity)]
+    fn feedback<'py>(
+        &mut self,
+        py: Python<'py>,
+        x: PyReadonlyArrayDyn<'py, f64>,
+    ) -> PyResult<(Arr1<'py>, Arr2<'py>, Arr2<'py>, String)> {
+        let x: State = vector::<NX>("x", &x)?;
+        let out = self.mpc.feedback(&x).map_err(value_error)?;
+        Ok(self.answer(py, &out))
+    }
+
+    #[getter]
+    fn horizon(&self) -> usize {
+        self.mpc.config().horizon()
+    }
+
+    #[getter]
+    fn backend(&self) -> Option<&'static str> {
+        Controller::backend(&self.mpc)
+    }
+}
+
+impl PyMpc {
+    /// What `step` and `feedback` return: the command, the plan, and the statistics.
+    fn answer<'py>(
+        &self,
+        py: Python<'py>,
+        out: &ControlOutput,
+    ) -> (Arr1<'py>, Arr2<'py>, Arr2<'py>, String) {
         let (px, pu) = self.mpc.plan();
         let plan_x = Array2::from_shape_fn((px.len(), NX), |(k, i)| px[k][i]);
         let plan_u = Array2::from_shape_fn((pu.len(), NU), |(k, i)| pu[k][i]);
@@ -477,24 +517,25 @@ impl PyMpc {
             "fallback": s.fallback.map(|f| format!("{f:?}")),
             "saturated": s.saturated,
             "max_slack": s.max_slack,
+            "prepared_held": s.prepared_held,
+            "relinearised": s.relinearised,
         });
         let thrusts: Thrusts = out.thrusts;
-        Ok((
+        (
             out1(py, &thrusts),
             plan_x.into_pyarray(py),
             plan_u.into_pyarray(py),
             stats.to_string(),
-        ))
+        )
     }
+}
 
-    #[getter]
-    fn horizon(&self) -> usize {
-        self.mpc.config().horizon()
-    }
-
-    #[getter]
-    fn backend(&self) -> Option<&'static str> {
-        Controller::backend(&self.mpc)
+/// A step's time `t` (s), refused unless finite.
+fn finite_time(t: f64) -> PyResult<f64> {
+    if t.is_finite() {
+        Ok(t)
+    } else {
+        Err(value_error(format!("t: {t} s: must be finite")))
     }
 }
 
