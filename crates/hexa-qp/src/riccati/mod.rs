@@ -1184,6 +1184,42 @@ mod tests {
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&a_x), bits(b.x));
         assert_eq!(bits(&a_y), bits(b.y_in));
+
+        // The factorisation runs its AVX2 build inside both halves above; its portable
+        // build against it here, on the active-set step's system (no barrier weights:
+        // the blocked kernel) and on an interior-point one (weights λ/s on the diagonal:
+        // nalgebra's dot products).
+        let factors = |be: &RiccatiBackend<4, 2>| {
+            let f = &be.fact;
+            let mut v = Vec::new();
+            for k in 0..be.n {
+                v.extend(f.k[k].iter().chain(f.hchol[k].iter()).map(|x| x.to_bits()));
+            }
+            for p in &f.p {
+                v.extend(p.iter().map(|x| x.to_bits()));
+            }
+            v
+        };
+        for weighted in [true, false] {
+            for be in [&mut dispatched, &mut portable] {
+                if weighted {
+                    be.rhs.reset_bounds(be.ineq.len());
+                    for (j, (s, lam)) in be.it.s.iter_mut().zip(&mut be.it.lam).enumerate() {
+                        (*s, *lam) = (0.1 + 0.01 * j as f64, 0.5);
+                    }
+                } else {
+                    be.ineq.clear();
+                }
+            }
+            dispatched.factor().expect("factored");
+            portable.factor_portable().expect("factored");
+            assert_eq!(dispatched.fact.max_weight > 0.0, weighted);
+            assert_eq!(
+                factors(&dispatched),
+                factors(&portable),
+                "weighted: {weighted}"
+            );
+        }
     }
 
     /// The blocked kernel is a product by the transpose: against nalgebra's (dot products)

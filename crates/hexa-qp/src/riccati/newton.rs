@@ -143,7 +143,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
     );
 
     #[inline(always)]
-    fn factor_portable(&mut self) -> Result<(), ()> {
+    pub(super) fn factor_portable(&mut self) -> Result<(), ()> {
         let n = self.n;
         for k in 0..n {
             self.fact.wu[k] = Vx::zeros();
