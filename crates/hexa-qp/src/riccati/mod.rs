@@ -166,7 +166,7 @@ macro_rules! with_avx2 {
         }
     };
 }
-pub(super) use with_avx2;
+use with_avx2;
 
 /// Flat `(source, destination)` offsets of a pattern's entries, for the update's copies.
 struct PatternOffsets {
@@ -770,7 +770,9 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         (tol, scale)
     }
 
+    /// The whole solve (guesses, then the interior point), timed as the iterative solve.
     fn run(&mut self) -> (QpStatus, u32) {
+        let start = Instant::now();
         let (tol, scale) = self.tolerance_and_scale();
         let attempt = self.active_set_step(tol, scale);
         self.by_active_set = attempt.is_some();
@@ -782,6 +784,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             }
         };
         self.warm = false;
+        self.times.solve_us += BackendTimes::since(start);
         result
     }
 
@@ -828,11 +831,9 @@ impl<const NX: usize, const NU: usize, const NS: usize> OcpBackend<NX, NU>
     }
 
     fn solve(&mut self) -> QpResult<'_> {
-        let start = Instant::now();
         self.prepared = None;
         self.prepared_held = None;
         let (status, iterations) = self.run();
-        self.times.solve_us += BackendTimes::since(start);
         self.answer(status, iterations)
     }
 
@@ -900,12 +901,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
                 self.warm = false;
                 (QpStatus::Solved, attempts)
             }
-            None => {
-                let start = Instant::now();
-                let run = self.run();
-                self.times.solve_us += BackendTimes::since(start);
-                run
-            }
+            None => self.run(),
         };
         Ok(self.answer(status, iterations))
     }
