@@ -79,7 +79,7 @@ fn bench(c: &mut Criterion) {
                 }
                 let (t, readings, u) = &steps[k];
                 for r in readings {
-                    ekf.reading(r);
+                    ekf.reading(r).expect("a reading of the EKF's sensors");
                 }
                 let e = ekf.estimate(*t);
                 ekf.command(*t, u);

@@ -6,7 +6,6 @@
 use hexa_model::Discretiser;
 use hexa_qp::{QpError, QpSettings};
 use serde::Deserialize;
-use thiserror::Error;
 
 use crate::weights::Weights;
 
@@ -15,27 +14,7 @@ pub const MAX_HORIZON: usize = 1000;
 /// Largest tilt bound accepted, rad (the simulator stops a run at 1.5 rad of pitch).
 pub const MAX_TILT_LIMIT: f64 = 1.5;
 
-/// A setting that is out of its range. `field` is the setting's name as a problem file
-/// spells it under `[controller]` (`horizon`, `weights.thrust`, `max_tilt`), so that a
-/// loader can point at the key.
-#[derive(Debug, Clone, PartialEq, Eq, Error)]
-#[error("{field}: {reason}")]
-pub struct ConfigError {
-    /// The setting, dotted for nested tables.
-    pub field: String,
-    /// What is wrong with its value, starting with the value.
-    pub reason: String,
-}
-
-impl ConfigError {
-    /// An error for `field`.
-    pub fn new(field: impl Into<String>, reason: impl Into<String>) -> Self {
-        Self {
-            field: field.into(),
-            reason: reason.into(),
-        }
-    }
-}
+pub use hexa_model::ConfigError;
 
 /// Which controller flies.
 #[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq, Default)]

@@ -2,12 +2,15 @@
 //! follows its command through `Ṫ = (u − T)/τ`, so a command held over a control period
 //! h gives, on average over that period, `u + (T₀ − u) a` with `a = (τ/h)(1 − e^{−h/τ})`.
 //! [`LagCompensated`] sends `u = (T_des − a T₀)/(1 − a)`, clipped to the rotor limits, so
-//! that the thrust the controller asked for is the period's mean, and tracks `T₀` by
-//! running the lag on the commands it sent (no measurement of the rotors). A prefilter
-//! rather than the rotor thrusts as six more states: the controllers keep their twelve,
-//! and any controller can be wrapped.
+//! that the thrust the controller asked for is the period's mean, and reads `T₀` from an
+//! actuation [`Timeline`] of the commands it sent (no measurement of the rotors). A
+//! prefilter rather than the rotor thrusts as six more states: the controllers keep their
+//! twelve, and any controller can be wrapped.
+//!
+//! What it returns is the command sent, not a thrust: whoever predicts with it (the delay
+//! compensation, an estimator) reads the rotors' thrust from a timeline with the same lag.
 
-use hexa_model::{Disturbance, State, Thrusts};
+use hexa_model::{Actuator, Disturbance, State, Thrusts, Timeline, NU};
 use nalgebra::Vector3;
 
 use crate::config::ConfigError;
@@ -36,11 +39,12 @@ pub struct LagCompensated<C: Controller> {
     pub inner: C,
     /// `a` of the module docs.
     mean_of_start: f64,
-    /// `e^{−h/τ}`.
-    decay: f64,
     limits: ThrustLimits,
-    /// The rotors' thrusts as the lag model has them, N.
-    actual: Thrusts,
+    /// The commands sent, in the time the inner controller is asked for, and the
+    /// rotors' thrusts they give.
+    actuation: Timeline,
+    /// Rotors that failed since the last step (they count from it).
+    failed: [bool; NU],
 }
 
 impl<C: Controller> LagCompensated<C> {
@@ -71,12 +75,14 @@ impl<C: Controller> LagCompensated<C> {
             ));
         }
         let decay = (-h / tau).exp();
+        let actuator = Actuator::immediate(t_min, t_max, 1.0 / h).with_lag(tau);
+        actuator.validate()?;
         Ok(Self {
             inner,
             mean_of_start: tau / h * (1.0 - decay),
-            decay,
             limits: ThrustLimits::new(t_min, t_max),
-            actual,
+            actuation: Timeline::new(actuator, actual, 0.0),
+            failed: [false; NU],
         })
     }
 }
@@ -88,17 +94,26 @@ impl<C: Controller> Controller for LagCompensated<C> {
 
     fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
         let mut out = self.inner.step(t, x)?;
+        self.actuation.forget_before(t);
+        for (i, failed) in std::mem::take(&mut self.failed).into_iter().enumerate() {
+            if failed {
+                self.actuation.fail(t, i);
+            }
+        }
         let a = self.mean_of_start;
-        let mut u = (out.thrusts - self.actual * a) / (1.0 - a);
+        let start = self.actuation.thrust_at(t);
+        let mut u = (out.thrusts - start * a) / (1.0 - a);
         out.stats.saturated |= self.limits.clip(&mut u);
-        self.actual = u + (self.actual - u) * self.decay;
+        self.actuation.send(t, &u);
         out.thrusts = u;
         Ok(out)
     }
 
     fn rotor_failed(&mut self, index: usize) {
         self.limits.fail(index);
-        self.actual[index] = 0.0;
+        if index < NU {
+            self.failed[index] = true;
+        }
         self.inner.rotor_failed(index);
     }
 

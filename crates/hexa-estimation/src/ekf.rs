@@ -33,16 +33,16 @@
 //! [`FusionTime::OnArrival`] fuses readings when they arrive instead, as if they had
 //! just been taken: the simple mistake the README measures against.
 
-use hexa_control::ConfigError;
 use hexa_model::{
     layout::{P as RP, PHI, PSI, U, X, Z},
-    wrap_angle, Discretiser, Disturbance, Integrator, Model, ModelError, State, Thrusts, NX,
+    wrap_angle, Actuator, ConfigError, Discretiser, Disturbance, Model, ModelError, State, Thrusts,
+    Timeline, NX,
 };
 use nalgebra::{SMatrix, SVector, Vector3};
 
 use crate::reading::{Observation, Reading, SensorKind};
 use crate::spec::{whole, SensorSpec};
-use crate::{Estimate, Estimator, Fused};
+use crate::{Estimate, Estimator, Fused, ReadingError};
 
 /// The filter's state dimension.
 pub const NS: usize = 25;
@@ -354,12 +354,6 @@ pub fn filter_rate(spec: &SensorSpec, settings: &EkfSettings) -> Result<f64, Con
 /// Readings of one sensor the gate refuses in a row before it takes them anyway.
 pub const GATE_PATIENCE: usize = 10;
 
-/// Most readings waiting for the delayed horizon (a second of 500 Hz IMU and slower
-/// fixes); beyond it the oldest are dropped and counted late.
-const PENDING: usize = 1024;
-/// Most commands kept for the carry-forward.
-const COMMANDS: usize = 256;
-
 /// The filter (module docs). Allocation-free after [`Ekf::new`].
 #[derive(Debug, Clone)]
 pub struct Ekf {
@@ -376,16 +370,20 @@ pub struct Ekf {
     t: f64,
     e_dist: SMatrix<f64, NX, 6>,
     q: VecS,
-    /// Start minus end value of the rates and the specific force over the last period,
-    /// as predicted (for the averaged IMU reading).
-    imu_change_back: [Vector3<f64>; 2],
+    /// The predicted mean of the IMU samples of the last period minus its end value:
+    /// rates and specific force (for the averaged IMU reading).
+    imu_mean_offset: [Vector3<f64>; 2],
     /// `∂Ω̇/∂Ω` over the last period.
     rate_dynamics: nalgebra::Matrix3<f64>,
-    /// The IMU samples of the current period, summed: gyro, accelerometer, count.
-    imu_sum: (Vector3<f64>, Vector3<f64>, u32),
+    /// The IMU samples of the current period, summed: gyro, accelerometer, count, and
+    /// the period's index (samples of an earlier, unfinished period are dropped).
+    imu_sum: (Vector3<f64>, Vector3<f64>, u32, i64),
+    /// IMU samples in one filter period.
+    imu_per_period: u32,
+    /// Readings waiting for the delayed horizon, sized for the latencies and rates.
     pending: Vec<Reading>,
-    /// Commands sent, with their start times; the first is in effect at `t`.
-    commands: Vec<(f64, Thrusts)>,
+    /// The thrust that acts, from the commands sent: the prediction's input.
+    actuation: Timeline,
     stats: [SensorStats; 7],
     failed: Option<ModelError>,
 }
@@ -441,9 +439,15 @@ impl Ekf {
         }
         p0[BARO_BIAS] = baro_bias_sigma * baro_bias_sigma;
         q[BARO_BIAS] = spec.baro.map_or(0.0, |b| b.bias_walk.powi(2));
-        let mut commands = Vec::with_capacity(COMMANDS);
-        commands.push((f64::NEG_INFINITY, command));
         let e_dist = model.disturbance_matrix();
+        let p_lim = &model.vehicle.params;
+        // Without a word on the actuation: commands act as sent, without lag.
+        let actuator = Actuator::immediate(p_lim.t_min, p_lim.t_max, rate);
+        let looked_back = Self::looked_back(horizon, h);
+        // Every reading waiting within the horizon: the filter's IMU means and each fix.
+        let window = spec.max_latency() + (horizon + 2) as f64 * h;
+        let readings_per_s = rate + spec.fix_rates().iter().map(|r| r.1).sum::<f64>();
+        let pending = (readings_per_s * window).ceil() as usize + 8;
         Ok(Self {
             model,
             spec,
@@ -455,11 +459,12 @@ impl Ekf {
             t: t0,
             e_dist,
             q,
-            imu_sum: (Vector3::zeros(), Vector3::zeros(), 0),
-            imu_change_back: [Vector3::zeros(); 2],
+            imu_sum: (Vector3::zeros(), Vector3::zeros(), 0, i64::MIN),
+            imu_per_period: (imu.rate_hz * h).round().max(1.0) as u32,
+            imu_mean_offset: [Vector3::zeros(); 2],
             rate_dynamics: nalgebra::Matrix3::zeros(),
-            pending: Vec::with_capacity(PENDING),
-            commands,
+            pending: Vec::with_capacity(pending),
+            actuation: Timeline::new(actuator, command, looked_back),
             stats: SensorKind::ALL.map(|kind| SensorStats {
                 kind,
                 fused: 0,
@@ -471,6 +476,25 @@ impl Ekf {
             }),
             failed: None,
         })
+    }
+
+    /// The same filter for commands that act as `actuator` says (delay, rotor lag,
+    /// limits, at its rate): its predictions integrate the thrust that acted over each
+    /// interval, whatever the control rate and the delay.
+    ///
+    /// # Errors
+    /// [`ConfigError`] for an actuator out of range.
+    pub fn with_actuator(mut self, actuator: Actuator) -> Result<Self, ConfigError> {
+        actuator.validate()?;
+        let initial = self.actuation.thrust_at(self.t);
+        self.actuation = Timeline::new(actuator, initial, Self::looked_back(self.horizon, self.h));
+        Ok(self)
+    }
+
+    /// How far back from the control step the filter reads the actuation: the delayed
+    /// horizon and the period before it, s.
+    fn looked_back(horizon: usize, h: f64) -> f64 {
+        (horizon + 2) as f64 * h
     }
 
     /// The full 25-state estimate at [`Ekf::time`].
@@ -521,43 +545,62 @@ impl Ekf {
         x.fixed_rows::<NX>(0).into_owned()
     }
 
-    /// The command in effect at `t`.
-    fn command_at(&self, t: f64) -> Thrusts {
-        let mut u = self.commands[0].1;
-        for &(t0, c) in &self.commands {
-            if t0 <= t + 1e-9 {
-                u = c;
-            } else {
-                break;
-            }
-        }
-        u
-    }
-
-    /// One prediction step of the fused estimate, `t → t + h`, with the thrusts `u`.
+    /// One prediction step of the fused estimate, `t → t + h`, through the thrust that
+    /// acted over it (piecewise across every change inside); the covariance by the
+    /// Jacobians at the thrust of the period's middle.
     #[inline(always)]
-    fn predict(&mut self, u: &Thrusts) -> Result<(), ModelError> {
+    fn predict(&mut self) -> Result<(), ModelError> {
         let d = Self::disturbance_of(&self.x);
         let x0 = Self::vehicle(&self.x);
+        let (t0, t1) = (self.t, self.t + self.h);
+        let u = &self.actuation.thrust_at(t0 + 0.5 * self.h);
         let j = self.model.jacobians(&x0, u, &d)?;
         let (lin, gamma) = Discretiser::default().discretise_with_gamma(&j, self.h);
         let model = &self.model;
-        let x1 = Integrator::Rk4.step(|x: &State| model.f(x, u, &d), &x0, self.h)?;
-        self.x.fixed_rows_mut::<NX>(0).copy_from(&x1);
-        // The IMU's reading is the mean of n samples at the ends of the n sub-periods;
-        // rates and specific force change almost linearly over one period at constant
-        // thrusts, so that mean is the end's value plus (n − 1)/(2n) of the predicted
-        // change back to the start (0 for one sample).
+        // The IMU's reading is the mean of n samples at the ends of the n sub-periods,
+        // each feeling the thrust that acted just before it.
         let d_sf = Disturbance {
             moment_b: Vector3::zeros(),
             ..d
         };
-        let sf0 = model.specific_force(&x0, u, &d_sf)?;
-        let sf1 = model.specific_force(&x1, u, &d_sf)?;
-        self.imu_change_back = [
-            hexa_model::rates_b(&x0) - hexa_model::rates_b(&x1),
-            sf0 - sf1,
-        ];
+        let n = self.imu_per_period;
+        let x1 = if self.actuation.actuator().tau > 0.0
+            || self.actuation.next_change(t0, t1).is_some()
+        {
+            // The thrust changes inside the period: the rates' and the specific force's
+            // course has kinks and jumps, so the samples are predicted one by one.
+            let hs = self.h / f64::from(n);
+            let (mut x, mut gyro, mut accel) = (x0, Vector3::zeros(), Vector3::zeros());
+            for j in 0..n {
+                let (a, b) = (t0 + f64::from(j) * hs, t0 + f64::from(j + 1) * hs);
+                x = self.actuation.integrate(model, &x, &d, a, b, hs)?;
+                gyro += hexa_model::rates_b(&x);
+                accel += model.specific_force(&x, &self.actuation.thrust_before(b), &d_sf)?;
+            }
+            let end = &self.actuation.thrust_before(t1);
+            let inv_n = f64::from(n).recip();
+            self.imu_mean_offset = [
+                gyro * inv_n - hexa_model::rates_b(&x),
+                accel * inv_n - model.specific_force(&x, end, &d_sf)?,
+            ];
+            x
+        } else {
+            // At constant thrust the rates and the specific force change almost linearly
+            // over one period, so the mean is the end's value plus (n − 1)/(2n) of the
+            // predicted change back to the start (0 for one sample).
+            let x1 = self.actuation.integrate(model, &x0, &d, t0, t1, self.h)?;
+            let u = &self.actuation.thrust_before(t1);
+            let sf0 = model.specific_force(&x0, u, &d_sf)?;
+            let sf1 = model.specific_force(&x1, u, &d_sf)?;
+            let nf = f64::from(n);
+            let back = (nf - 1.0) / (2.0 * nf);
+            self.imu_mean_offset = [
+                (hexa_model::rates_b(&x0) - hexa_model::rates_b(&x1)) * back,
+                (sf0 - sf1) * back,
+            ];
+            x1
+        };
+        self.x.fixed_rows_mut::<NX>(0).copy_from(&x1);
         // The rates' change depends on the state through Ω̇ = A_ΩΩ Ω + J⁻¹ M_d: the
         // averaged gyro's row carries it (a moment error shows in the mean of the rates).
         self.rate_dynamics = j.A.fixed_view::<3, 3>(RP, RP).into_owned();
@@ -594,9 +637,10 @@ impl Ekf {
         Ok(())
     }
 
-    /// The measurement rows of `obs` at the current estimate, `u` the thrusts the IMU
-    /// felt. Returns how many.
-    fn rows(&self, obs: &Observation, u: &Thrusts) -> ([Row; 6], usize) {
+    /// The measurement rows of `obs` at the current estimate, for the filter period that
+    /// ends now. Returns how many.
+    fn rows(&self, obs: &Observation) -> ([Row; 6], usize) {
+        let u = &self.actuation.thrust_before(self.t);
         let mut rows = [Row::default(); 6];
         let x = &self.x;
         let imu = self.spec.imu.expect("checked in new");
@@ -622,7 +666,8 @@ impl Ekf {
                 for k in 0..3 {
                     let back = (n - 1.0) / (2.0 * n);
                     let c_var = (n - 1.0) * (2.0 * n - 1.0) / (6.0 * n * n);
-                    let [dg, da] = self.imu_change_back.map(|v| v * back);
+                    // The predicted mean's offset from the period's end (see `predict`).
+                    let [dg, da] = self.imu_mean_offset;
                     // Ω_mean = Ω_end − back·h·Ω̇: its Jacobian in the rates and the moment.
                     let c = -back * self.h;
                     let ad = &self.rate_dynamics;
@@ -666,7 +711,7 @@ impl Ekf {
                 let s = self
                     .spec
                     .position
-                    .expect("a position reading has a spec")
+                    .expect("reading() refuses a position reading without a spec")
                     .sigma;
                 for k in 0..3 {
                     rows[k] = Row::new(p[k], x[X + k], s[k] * s[k], &[(X + k, 1.0)]);
@@ -689,7 +734,7 @@ impl Ekf {
                 let s = self
                     .spec
                     .velocity
-                    .expect("a velocity reading has a spec")
+                    .expect("reading() refuses a velocity reading without a spec")
                     .sigma;
                 // ξ̇ = R V: the position rows of A are the Jacobian of the E velocity.
                 let xv = Self::vehicle(x);
@@ -711,14 +756,18 @@ impl Ekf {
                 let s = self
                     .spec
                     .heading
-                    .expect("a heading reading has a spec")
+                    .expect("reading() refuses a heading reading without a spec")
                     .sigma;
                 rows[0] = Row::new(psi, x[PSI], s * s, &[(PSI, 1.0)]);
                 rows[0].angle = true;
                 1
             }
             Observation::Altitude(z) => {
-                let s = self.spec.baro.expect("a baro reading has a spec").sigma;
+                let s = self
+                    .spec
+                    .baro
+                    .expect("reading() refuses a baro reading without a spec")
+                    .sigma;
                 rows[0] = Row::new(z, x[Z] + x[BARO_BIAS], s * s, &[(Z, 1.0), (BARO_BIAS, 1.0)]);
                 1
             }
@@ -727,11 +776,11 @@ impl Ekf {
         (rows, n)
     }
 
-    /// Gates and fuses one reading; `u` the thrusts over the IMU period just ended.
+    /// Gates and fuses one reading, at the end of the filter period just ended.
     #[inline(always)]
-    fn fuse(&mut self, obs: &Observation, u: &Thrusts) {
+    fn fuse(&mut self, obs: &Observation) {
         let kind = obs.kind() as usize;
-        let (rows, n) = self.rows(obs, u);
+        let (rows, n) = self.rows(obs);
         if n == 0 {
             return;
         }
@@ -818,10 +867,10 @@ impl Ekf {
         }
     }
 
-    /// Fuses every pending reading due at the current time `t` (IMU first), `u` the
-    /// thrusts of the period just ended; drops the ones already behind.
+    /// Fuses every pending reading due at the current time `t` (IMU first); drops the
+    /// ones already behind.
     #[inline(always)]
-    fn fuse_due(&mut self, u: &Thrusts) {
+    fn fuse_due(&mut self) {
         let half = 0.5 * self.h;
         for pass in 0..2 {
             let mut i = 0;
@@ -834,7 +883,7 @@ impl Ekf {
                     self.pending.swap_remove(i);
                 } else if at <= self.t + half && (is_imu == (pass == 0)) {
                     self.pending.swap_remove(i);
-                    self.fuse(&r.what, u);
+                    self.fuse(&r.what);
                 } else {
                     i += 1;
                 }
@@ -842,7 +891,8 @@ impl Ekf {
         }
     }
 
-    /// Advances the fused estimate to `t_h`, fusing what is due on the way. Compiled a
+    /// Advances the fused estimate by whole periods up to `t_h`, fusing what is due on the
+    /// way. Compiled a
     /// second time with AVX2 and chosen at run time, as the Riccati factorisation and
     /// the ZOH are: the same operations in the same order, in fewer instructions.
     fn advance(&mut self, t_h: f64) -> Result<(), ModelError> {
@@ -862,37 +912,24 @@ impl Ekf {
 
     #[inline(always)]
     fn advance_portable(&mut self, t_h: f64) -> Result<(), ModelError> {
-        let u = self.command_at(self.t - self.h);
-        self.fuse_due(&u);
-        while self.t + 0.5 * self.h < t_h {
-            let u = self.command_at(self.t);
-            self.predict(&u)?;
-            self.fuse_due(&u);
+        self.fuse_due();
+        // Whole periods only up to `t_h`: every reading taken by then has arrived.
+        while self.t + self.h <= t_h + 1e-9 {
+            self.predict()?;
+            self.fuse_due();
         }
-        // Commands older than the fused time are needed no more (but the one in effect).
-        let keep_from = self
-            .commands
-            .iter()
-            .rposition(|&(t0, _)| t0 <= self.t - self.h + 1e-9)
-            .unwrap_or(0);
-        if keep_from > 0 {
-            self.commands.drain(..keep_from);
-        }
+        // What acted before the period that ended at the fused time is needed no more.
+        self.actuation.forget_before(self.t - self.h);
         Ok(())
     }
 
-    /// The fused vehicle state carried forward to `t` through the commands sent.
+    /// The fused vehicle state carried forward to exactly `t` through the thrust that
+    /// acts meanwhile (steps of at most one period, broken at every change).
     fn carried_forward(&self, t: f64) -> Result<State, ModelError> {
         let d = Self::disturbance_of(&self.x);
-        let mut x = Self::vehicle(&self.x);
-        let mut at = self.t;
-        while at + 0.5 * self.h < t {
-            let u = self.command_at(at);
-            let model = &self.model;
-            x = Integrator::Rk4.step(|x: &State| model.f(x, &u, &d), &x, self.h)?;
-            at += self.h;
-        }
-        Ok(x)
+        let x = Self::vehicle(&self.x);
+        self.actuation
+            .integrate(&self.model, &x, &d, self.t, t, self.h)
     }
 
     fn fused(&self) -> Fused {
@@ -909,25 +946,37 @@ impl Ekf {
 }
 
 impl Ekf {
+    /// Keeps `r` until the delayed horizon reaches it. The queue is sized in
+    /// [`Ekf::new`] for every reading the sensors' rates and latencies put in it, so it
+    /// never allocates at those rates; readings beyond them make it grow, none is dropped.
     fn queue(&mut self, r: &Reading) {
-        if self.pending.len() == self.pending.capacity() {
-            // Never expected (the horizon is at most a second): drop the oldest.
-            if let Some((i, _)) = self
-                .pending
-                .iter()
-                .enumerate()
-                .min_by(|a, b| a.1.taken.total_cmp(&b.1.taken))
-            {
-                let old = self.pending.swap_remove(i);
-                self.stats[old.what.kind() as usize].late += 1;
-            }
-        }
         self.pending.push(*r);
+    }
+
+    /// Whether the filter's sensors include the one that gives `kind`.
+    fn has_sensor(&self, kind: SensorKind) -> bool {
+        let s = &self.spec;
+        match kind {
+            SensorKind::Imu => s.imu.is_some(),
+            SensorKind::Position => s.position.is_some(),
+            SensorKind::Velocity => s.velocity.is_some(),
+            SensorKind::Attitude => s.attitude.is_some(),
+            SensorKind::Heading => s.heading.is_some(),
+            SensorKind::Baro => s.baro.is_some(),
+            SensorKind::State => false,
+        }
     }
 }
 
 impl Estimator for Ekf {
-    fn reading(&mut self, r: &Reading) {
+    fn reading(&mut self, r: &Reading) -> Result<(), ReadingError> {
+        let kind = r.what.kind();
+        if !self.has_sensor(kind) {
+            return Err(ReadingError::UnknownSensor(kind));
+        }
+        if !(r.taken.is_finite() && r.arrives.is_finite()) {
+            return Err(ReadingError::NonFiniteTime(kind));
+        }
         if let Observation::Imu {
             gyro,
             accel,
@@ -937,33 +986,44 @@ impl Estimator for Ekf {
             // Summed until the filter's period ends, then queued as their mean (at the
             // period's end: the filter compares it with the specific force there).
             let n = samples.max(1);
+            // The period this sample ends or lies in: (period − 1) h < taken ≤ period h.
+            let k = r.taken / self.h;
+            let period = (k - 1e-6).ceil() as i64;
+            if period != self.imu_sum.3 {
+                // A period left unfinished (an outage) is not averaged with this one.
+                self.imu_sum = (Vector3::zeros(), Vector3::zeros(), 0, period);
+            }
             self.imu_sum.0 += gyro * f64::from(n);
             self.imu_sum.1 += accel * f64::from(n);
             self.imu_sum.2 += n;
-            let k = r.taken / self.h;
             if (k - k.round()).abs() < 1e-6 {
-                let (g, a, n) = self.imu_sum;
-                let mean = f64::from(n).recip();
-                self.imu_sum = (Vector3::zeros(), Vector3::zeros(), 0);
-                self.queue(&Reading {
-                    what: Observation::Imu {
-                        gyro: g * mean,
-                        accel: a * mean,
-                        samples: n,
-                    },
-                    ..*r
-                });
+                let (g, a, n, _) = self.imu_sum;
+                self.imu_sum = (Vector3::zeros(), Vector3::zeros(), 0, period + 1);
+                // Only a whole period's mean is the one the prediction models.
+                if n == self.imu_per_period {
+                    let mean = f64::from(n).recip();
+                    self.queue(&Reading {
+                        what: Observation::Imu {
+                            gyro: g * mean,
+                            accel: a * mean,
+                            samples: n,
+                        },
+                        ..*r
+                    });
+                }
             }
-            return;
+            return Ok(());
         }
         self.queue(r);
+        Ok(())
     }
 
     fn command(&mut self, t: f64, thrusts: &Thrusts) {
-        if self.commands.len() == self.commands.capacity() {
-            self.commands.remove(0);
-        }
-        self.commands.push((t, *thrusts));
+        self.actuation.send(t, thrusts);
+    }
+
+    fn rotor_failed(&mut self, t: f64, index: usize) {
+        self.actuation.fail(t, index);
     }
 
     fn estimate(&mut self, t: f64) -> Option<Estimate> {

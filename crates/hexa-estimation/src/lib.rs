@@ -23,6 +23,18 @@ pub use reading::{Observation, Reading, SensorKind};
 pub use spec::{FixSpec, ImuSpec, ScalarSpec, SensorSpec};
 
 use hexa_model::{Disturbance, MatA, State, Thrusts};
+use thiserror::Error;
+
+/// A reading an estimator cannot take.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
+pub enum ReadingError {
+    /// From a sensor the estimator was not set up with.
+    #[error("a {} reading, but the estimator has no {} sensor in its specification", .0.name(), .0.name())]
+    UnknownSensor(SensorKind),
+    /// Stamped with a time that is not finite.
+    #[error("a {} reading stamped with a non-finite time", .0.name())]
+    NonFiniteTime(SensorKind),
+}
 
 /// What an estimator gives the controller at a control step.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -58,9 +70,17 @@ pub struct Fused {
 /// out at each control step. Allocation-free per call in the implementations here.
 pub trait Estimator {
     /// A reading has arrived (at `r.arrives`, not before).
-    fn reading(&mut self, r: &Reading);
-    /// The controller sent `thrusts` at `t`: they act from `t` on.
+    ///
+    /// # Errors
+    /// [`ReadingError`] for a reading the estimator cannot take (a sensor it does not
+    /// have): it is not used.
+    fn reading(&mut self, r: &Reading) -> Result<(), ReadingError>;
+    /// The controller sent `thrusts` at `t`. When they act, and what the rotors then
+    /// give, is the estimator's actuation model's to say (its [`hexa_model::Timeline`]).
     fn command(&mut self, t: f64, thrusts: &Thrusts);
+    /// Rotor `index` has failed at `t`: it gives nothing from then on. Default: ignored
+    /// (an estimator without an actuation model).
+    fn rotor_failed(&mut self, _t: f64, _index: usize) {}
     /// The estimate for the control step at `t`; `None` when it has none yet.
     fn estimate(&mut self, t: f64) -> Option<Estimate>;
     /// What it did with each sensor's readings, for the summary.
@@ -76,11 +96,14 @@ pub trait Estimator {
 }
 
 impl<E: Estimator + ?Sized> Estimator for Box<E> {
-    fn reading(&mut self, r: &Reading) {
-        (**self).reading(r);
+    fn reading(&mut self, r: &Reading) -> Result<(), ReadingError> {
+        (**self).reading(r)
     }
     fn command(&mut self, t: f64, thrusts: &Thrusts) {
         (**self).command(t, thrusts);
+    }
+    fn rotor_failed(&mut self, t: f64, index: usize) {
+        (**self).rotor_failed(t, index);
     }
     fn estimate(&mut self, t: f64) -> Option<Estimate> {
         (**self).estimate(t)
@@ -100,9 +123,13 @@ pub struct PassThrough {
 }
 
 impl Estimator for PassThrough {
-    fn reading(&mut self, r: &Reading) {
-        if let Observation::State(x) = r.what {
-            self.last = Some(x);
+    fn reading(&mut self, r: &Reading) -> Result<(), ReadingError> {
+        match r.what {
+            Observation::State(x) => {
+                self.last = Some(x);
+                Ok(())
+            }
+            other => Err(ReadingError::UnknownSensor(other.kind())),
         }
     }
     fn command(&mut self, _t: f64, _thrusts: &Thrusts) {}

@@ -3,7 +3,8 @@
 //! unknown.
 //!
 //! Between two readings of the state, `h` apart, the model predicts the next state from
-//! the last one with the thrusts sent and the disturbance estimated so far (RK4). The
+//! the last one through the thrust that acted meanwhile (its [`Timeline`]: delay and lag
+//! included) and the disturbance estimated so far (RK4). The
 //! body force enters only the velocity rows and the moment only the rate rows, each
 //! through one diagonal entry (`h/m`, `h/J`, to first order in h), so the six components
 //! decouple: each is a first-order observer on its own residual,
@@ -13,15 +14,14 @@
 //! the motion). Simpler than running the EKF on exact measurements, and what it needs:
 //! no covariance, one RK4 step per reading.
 
-use hexa_control::ConfigError;
 use hexa_model::{
     layout::{P, U},
-    Disturbance, Integrator, Model, State, Thrusts,
+    Actuator, ConfigError, Disturbance, Model, State, Thrusts, Timeline,
 };
 use nalgebra::Vector3;
 
 use crate::reading::{Observation, Reading};
-use crate::{Estimate, Estimator};
+use crate::{Estimate, Estimator, ReadingError};
 
 /// The observer (module docs). Allocation-free.
 #[derive(Debug, Clone)]
@@ -33,7 +33,7 @@ pub struct DisturbanceObserver {
     force: Vector3<f64>,
     moment: Vector3<f64>,
     last: Option<(f64, State)>,
-    command: Thrusts,
+    actuation: Timeline,
 }
 
 impl DisturbanceObserver {
@@ -56,14 +56,33 @@ impl DisturbanceObserver {
             ));
         }
         Ok(Self {
-            model,
             time_constant,
             wind_e,
             force: Vector3::zeros(),
             moment: Vector3::zeros(),
             last: None,
-            command,
+            actuation: Timeline::new(Self::default_actuator(&model), command, 0.0),
+            model,
         })
+    }
+
+    /// Commands acting as sent, without lag, within the model's limits.
+    fn default_actuator(model: &Model) -> Actuator {
+        let p = &model.vehicle.params;
+        Actuator::immediate(p.t_min, p.t_max, 1.0)
+    }
+
+    /// The same observer for commands that act as `actuator` says (delay, rotor lag,
+    /// limits): it predicts through the thrust that acted between two readings.
+    ///
+    /// # Errors
+    /// [`ConfigError`] for an actuator out of range.
+    pub fn with_actuator(mut self, actuator: Actuator) -> Result<Self, ConfigError> {
+        actuator.validate()?;
+        let now = self.last.map_or(f64::NEG_INFINITY, |l| l.0);
+        let initial = self.actuation.thrust_at(now);
+        self.actuation = Timeline::new(actuator, initial, 0.0);
+        Ok(self)
     }
 
     fn current(&self) -> Disturbance {
@@ -76,17 +95,19 @@ impl DisturbanceObserver {
 }
 
 impl Estimator for DisturbanceObserver {
-    fn reading(&mut self, r: &Reading) {
+    fn reading(&mut self, r: &Reading) -> Result<(), ReadingError> {
         let Observation::State(x) = r.what else {
-            return;
+            return Err(ReadingError::UnknownSensor(r.what.kind()));
         };
         if let Some((t0, x0)) = self.last {
             let h = r.taken - t0;
             if h > 0.0 {
                 let d = self.current();
-                let (model, u) = (&self.model, self.command);
                 // A state outside the model's domain teaches nothing: skipped.
-                if let Ok(pred) = Integrator::Rk4.step(|x: &State| model.f(x, &u, &d), &x0, h) {
+                let pred = self
+                    .actuation
+                    .integrate(&self.model, &x0, &d, t0, r.taken, h);
+                if let Ok(pred) = pred {
                     let gain = (h / self.time_constant).min(1.0);
                     let m = self.model.vehicle.params.m;
                     let inv_j = self.model.inverse_inertia();
@@ -98,10 +119,16 @@ impl Estimator for DisturbanceObserver {
             }
         }
         self.last = Some((r.taken, x));
+        self.actuation.forget_before(r.taken);
+        Ok(())
     }
 
-    fn command(&mut self, _t: f64, thrusts: &Thrusts) {
-        self.command = *thrusts;
+    fn command(&mut self, t: f64, thrusts: &Thrusts) {
+        self.actuation.send(t, thrusts);
+    }
+
+    fn rotor_failed(&mut self, t: f64, index: usize) {
+        self.actuation.fail(t, index);
     }
 
     fn estimate(&mut self, _t: f64) -> Option<Estimate> {

@@ -6,7 +6,7 @@
 //! sample's standard deviation is `n √f`. A bias random walk of intensity `q`
 //! (unit/√s) moves by `q √Δt` in `Δt`.
 
-use hexa_control::ConfigError;
+use hexa_model::ConfigError;
 use nalgebra::Vector3;
 
 /// Gyroscope and accelerometer.

@@ -48,7 +48,8 @@ fn a_minute_of_filtering_allocates_nothing() {
                 accel: sf,
                 samples: 1,
             },
-        });
+        })
+        .unwrap();
         if k % 50 == 0 {
             let slot = (k / 50) % in_flight.len();
             in_flight[slot] = Some(Reading {
@@ -59,7 +60,7 @@ fn a_minute_of_filtering_allocates_nothing() {
         }
         for r in in_flight.iter_mut() {
             if r.is_some_and(|r| r.arrives <= t + 1e-9) {
-                ekf.reading(&r.take().unwrap());
+                ekf.reading(&r.take().unwrap()).unwrap();
             }
         }
         if k % 10 == 0 {

@@ -66,14 +66,17 @@ fn steady_state_covariance_is_the_filter_dare_solution() {
             gyro: Vector3::zeros(),
             accel: sf,
             samples: 1,
-        }));
+        }))
+        .unwrap();
         ekf.reading(&reading(Observation::Position(
             xh.fixed_rows::<3>(X).into_owned(),
-        )));
+        )))
+        .unwrap();
         ekf.reading(&reading(Observation::Attitude(
             xh.fixed_rows::<3>(PHI).into_owned(),
-        )));
-        ekf.reading(&reading(Observation::Altitude(xh[Z])));
+        )))
+        .unwrap();
+        ekf.reading(&reading(Observation::Altitude(xh[Z]))).unwrap();
         ekf.estimate(t).unwrap();
     }
     // The estimate did not move: the linearisation is the hover one throughout.
@@ -213,7 +216,7 @@ fn feed(
         }
         in_flight.retain(|r| {
             if r.arrives <= t + 1e-9 {
-                ekf.reading(r);
+                ekf.reading(r).unwrap();
                 false
             } else {
                 true
@@ -250,7 +253,8 @@ fn the_gate_refuses_an_outlier_and_nothing_else() {
         taken: t1,
         arrives: t1,
         what: Observation::Position(off),
-    });
+    })
+    .unwrap();
     ekf.estimate(t1 + 0.06).unwrap();
     let after_outlier = stats(&ekf, SensorKind::Position);
     assert_eq!(after_outlier.rejected, 1);
@@ -267,7 +271,8 @@ fn the_gate_refuses_an_outlier_and_nothing_else() {
         taken: t2,
         arrives: t2,
         what: Observation::Position(near),
-    });
+    })
+    .unwrap();
     ekf.estimate(t2 + 0.06).unwrap();
     let s = stats(&ekf, SensorKind::Position);
     assert_eq!((s.fused, s.rejected), (after_outlier.fused + 1, 1));
@@ -288,7 +293,8 @@ fn readings_later_than_the_horizon_are_counted_and_dropped() {
         taken: old,
         arrives: t,
         what: Observation::Position(xh.fixed_rows::<3>(X).into_owned()),
-    });
+    })
+    .unwrap();
     ekf.estimate(t + 0.02).unwrap();
     assert_eq!(stats(&ekf, SensorKind::Position).late, 1);
     // 500 Hz IMU samples are averaged in fives into the 100 Hz filter's readings.

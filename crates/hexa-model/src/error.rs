@@ -35,6 +35,28 @@ pub enum ModelError {
     },
 }
 
+/// A setting that is out of its range. `field` is the setting's name as a problem file
+/// spells it (`controller.delay`, `estimator.rate`, `horizon`), so that a loader can
+/// point at the key.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error("{field}: {reason}")]
+pub struct ConfigError {
+    /// The setting, dotted for nested tables.
+    pub field: String,
+    /// What is wrong with its value, starting with the value.
+    pub reason: String,
+}
+
+impl ConfigError {
+    /// An error for `field`.
+    pub fn new(field: impl Into<String>, reason: impl Into<String>) -> Self {
+        Self {
+            field: field.into(),
+            reason: reason.into(),
+        }
+    }
+}
+
 /// A number as a person reads it: plain when moderate, in scientific notation when very
 /// large or small (`1e200`, not two hundred digits).
 #[must_use]

@@ -16,6 +16,7 @@
 //! ```
 #![allow(non_snake_case)]
 
+pub mod actuation;
 pub mod discretize;
 pub mod dynamics;
 pub mod error;
@@ -24,9 +25,10 @@ pub mod layout;
 pub mod params;
 pub mod rotors;
 
+pub use actuation::{Actuator, Timeline};
 pub use discretize::{DiscreteLinearisation, Discretiser};
 pub use dynamics::{Disturbance, Jacobians, Model};
-pub use error::ModelError;
+pub use error::{ConfigError, ModelError};
 pub use integrate::Integrator;
 pub use params::{Vehicle, VehicleParams};
 pub use rotors::{paper_mixer, RotorLayout};

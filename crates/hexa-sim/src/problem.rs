@@ -11,7 +11,7 @@ use hexa_control::{
     LqrController, Mpc, MpcConfig, OpenLoopInputs, OpenLoopMixer, SlackPenalty, SolverKind,
     Trajectory, Waypoints, Weights,
 };
-use hexa_model::{Integrator, Model, State, Thrusts, Vehicle, VehicleParams, NU};
+use hexa_model::{Actuator, Integrator, Model, State, Thrusts, Vehicle, VehicleParams, NU};
 use nalgebra::Vector3;
 use serde::Deserialize;
 
@@ -1079,11 +1079,29 @@ impl Problem {
                 ctl,
                 Box::new(self.reference()),
                 self.controller_model(),
-                delay,
+                self.actuator(),
                 hover,
             )?);
         }
         Ok(ctl)
+    }
+
+    /// How the controller's side knows its commands to act: after the file's delay,
+    /// through the controller vehicle's rotor lag when it compensates it (an
+    /// uncompensated lag is a model error it does not know of), within its thrust limits,
+    /// at the control rate. The delay predictor, the lag prefilter and the estimators all
+    /// read the thrust that acts from a timeline of this actuator.
+    #[must_use]
+    pub fn actuator(&self) -> Actuator {
+        let p = &self.controller_vehicle.params;
+        let tau = if self.controller.lag_compensation {
+            p.motor_tau
+        } else {
+            0.0
+        };
+        Actuator::immediate(p.t_min, p.t_max, self.scenario.control_rate())
+            .with_delay(self.controller.delay)
+            .with_lag(tau)
     }
 
     /// Seconds from computing a command to its acting, and whether the controller
@@ -1115,7 +1133,8 @@ impl Problem {
                 self.scenario.disturbance().wind_e,
                 e.time_constant,
                 hover,
-            )?;
+            )?
+            .with_actuator(self.actuator())?;
             return Ok(sim.with_estimator(observer).run(progress));
         }
         let sim = sim.with_sensors(SimulatedSensors::new(e.spec, e.seed));
@@ -1125,7 +1144,8 @@ impl Problem {
                 let model = self.controller_model();
                 let x0 = e.initial_estimate(self.scenario.initial());
                 let hover = model.hover(Vector3::zeros(), 0.0).1;
-                let ekf = Ekf::new(model, e.spec, e.ekf, 0.0, &x0, hover)?;
+                let ekf = Ekf::new(model, e.spec, e.ekf, 0.0, &x0, hover)?
+                    .with_actuator(self.actuator())?;
                 sim.with_estimator(ekf).run(progress)
             }
         })

@@ -36,10 +36,12 @@ use std::time::Instant;
 use std::collections::VecDeque;
 
 use hexa_control::{ConfigError, ControlOutput, Controller, Fallback};
-use hexa_estimation::{Estimate, Estimator, Fused, PassThrough, Reading, SensorStats};
+use hexa_estimation::{
+    Estimate, Estimator, Fused, PassThrough, Reading, ReadingError, SensorStats,
+};
 use hexa_model::{
     layout::{PHI, PSI, THETA, U, Z},
-    wrap_angle, Model, State, Thrusts,
+    wrap_angle, Actuator, Model, State, Thrusts, Timeline,
 };
 use serde::Serialize;
 
@@ -787,27 +789,28 @@ struct Past {
 /// How much past the loop keeps for delayed estimates, s.
 const TRUTH_KEPT_S: f64 = 1.0;
 
-/// The readings `sensors` take at `t`, put on their way (bounded: a few thousand
-/// readings are in flight at most, within a second of latency).
+/// The readings `sensors` take at `t`, put on their way (none is dropped: the queue
+/// starts with room for a second of fast sensors and grows past it if it must).
 fn sample(sensors: &mut dyn Sensors, t: f64, plant: &Plant, in_flight: &mut Vec<Reading>) {
-    sensors.sample(t, plant, &mut |r| {
-        if in_flight.len() < in_flight.capacity() {
-            in_flight.push(r);
-        }
-    });
+    sensors.sample(t, plant, &mut |r| in_flight.push(r));
 }
 
 /// Hands `estimator` the readings that have arrived by `t`, in the order taken.
-fn deliver(estimator: &mut dyn Estimator, t: f64, in_flight: &mut Vec<Reading>) {
+fn deliver(
+    estimator: &mut dyn Estimator,
+    t: f64,
+    in_flight: &mut Vec<Reading>,
+) -> Result<(), ReadingError> {
     let mut i = 0;
     while i < in_flight.len() {
         if in_flight[i].arrives <= t + 1e-9 {
-            estimator.reading(&in_flight[i]);
-            in_flight.remove(i);
+            let r = in_flight.remove(i);
+            estimator.reading(&r)?;
         } else {
             i += 1;
         }
     }
+    Ok(())
 }
 
 impl<'a> Simulation<'a> {
@@ -917,11 +920,11 @@ impl<'a> Simulation<'a> {
             0
         };
         let mut past: VecDeque<Past> = VecDeque::with_capacity(kept);
-        // Commands computed, with the time each starts to act (the delay later); the first
-        // is acting.
-        let mut acting: VecDeque<(f64, Thrusts)> =
-            VecDeque::with_capacity((self.delay * rate).ceil() as usize + 2);
-        acting.push_back((f64::NEG_INFINITY, plant.thrusts));
+        // The commands sent and when each acts (the delay later). The plant integrates its
+        // own rotors' lag, so this timeline has none: what it gives is what they follow.
+        let p = &sc.vehicle().params;
+        let actuator = Actuator::immediate(p.t_min, p.t_max, rate).with_delay(self.delay);
+        let mut acting = Timeline::new(actuator, plant.thrusts, 0.0);
         let remember = |t: f64, plant: &Plant, past: &mut VecDeque<Past>| {
             if kept == 0 {
                 return;
@@ -936,8 +939,16 @@ impl<'a> Simulation<'a> {
                 disturbance,
             });
         };
+        let refused = |t: f64, e: ReadingError| {
+            format!("the estimator refused a reading at t = {t:.3} s: {e}")
+        };
         sample(self.sensors.as_mut(), 0.0, &plant, &mut in_flight);
-        deliver(self.estimator.as_mut(), 0.0, &mut in_flight);
+        if let Err(e) = deliver(self.estimator.as_mut(), 0.0, &mut in_flight) {
+            return LoopEnd {
+                diverged_reason: Some(refused(0.0, e)),
+                wall_s: wall.elapsed().as_secs_f64(),
+            };
+        }
         remember(0.0, &plant, &mut past);
         'control: for k in 0..total {
             // k / rate rather than k * period: exact decimals in the log (0.6, not 0.6000000000000001).
@@ -946,7 +957,9 @@ impl<'a> Simulation<'a> {
                 match events[next_event].kind {
                     EventKind::RotorFailure(i) => {
                         plant.healthy[i] = false;
+                        acting.fail(t, i);
                         self.controller.rotor_failed(i);
+                        self.estimator.rotor_failed(t, i);
                     }
                     EventKind::Wind(w) => plant.mean_wind_e = w,
                     EventKind::Force(f) => plant.force_b = f,
@@ -1004,11 +1017,9 @@ impl<'a> Simulation<'a> {
                 }),
             });
             let command = out.thrusts;
-            self.estimator.command(t + self.delay, &command);
-            if acting.len() == acting.capacity() {
-                acting.pop_front();
-            }
-            acting.push_back((t + self.delay, command));
+            self.estimator.command(t, &command);
+            acting.forget_before(t);
+            acting.send(t, &command);
             // What the estimator found holds from the controller's next step on: its
             // prepared work for this one stays valid.
             if let Some(d) = &estimate.disturbance {
@@ -1016,10 +1027,7 @@ impl<'a> Simulation<'a> {
             }
             for s in 0..per {
                 let step_start = (k * per + s) as f64 * dt;
-                while acting.len() > 1 && acting[1].0 <= step_start + 1e-9 {
-                    acting.pop_front();
-                }
-                if let Err(e) = plant.step(&acting[0].1, dt) {
+                if let Err(e) = plant.step(&acting.target_at(step_start), dt) {
                     diverged_reason = Some(format!(
                         "model domain left at t = {:.3} s: {e}",
                         t + s as f64 * dt
@@ -1032,7 +1040,10 @@ impl<'a> Simulation<'a> {
                     break 'control;
                 }
                 sample(self.sensors.as_mut(), ts, &plant, &mut in_flight);
-                deliver(self.estimator.as_mut(), ts, &mut in_flight);
+                if let Err(e) = deliver(self.estimator.as_mut(), ts, &mut in_flight) {
+                    diverged_reason = Some(refused(ts, e));
+                    break 'control;
+                }
                 remember(ts, &plant, &mut past);
             }
             progress(k + 1, total);

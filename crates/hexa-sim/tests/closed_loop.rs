@@ -213,11 +213,12 @@ fn sensors_estimator_and_recorder_are_the_ones_given() {
     #[derive(Default)]
     struct KnowsTheOffset(Option<hexa_model::State>);
     impl Estimator for KnowsTheOffset {
-        fn reading(&mut self, r: &Reading) {
+        fn reading(&mut self, r: &Reading) -> Result<(), hexa_estimation::ReadingError> {
             if let Observation::State(mut x) = r.what {
                 x[Z] -= 0.1;
                 self.0 = Some(x);
             }
+            Ok(())
         }
         fn command(&mut self, _: f64, _: &hexa_model::Thrusts) {}
         fn estimate(&mut self, _: f64) -> Option<Estimate> {

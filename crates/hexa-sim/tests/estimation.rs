@@ -89,7 +89,7 @@ fn run(
     let deliver = |t: f64, in_flight: &mut Vec<Reading>, ekf: &mut Ekf| {
         in_flight.retain(|r| {
             if r.arrives <= t + 1e-9 {
-                ekf.reading(r);
+                ekf.reading(r).unwrap();
                 false
             } else {
                 true
