@@ -118,7 +118,7 @@ class Problem:
     @classmethod
     def from_dict(cls, tables: Dict[str, Any], name: str = "problem") -> "Problem":
         """The tables of a problem file as nested dicts (``{"trajectory": {...}, ...}``)."""
-        return cls(_core.Problem.from_json(json.dumps(tables, default=_jsonable), name))
+        return cls(_core.Problem.from_json(json.dumps(_plain(tables, "")), name))
 
     @property
     def name(self) -> str:
@@ -151,12 +151,25 @@ class Problem:
         return f"Problem({self.name!r}, {self.duration} s)"
 
 
-def _jsonable(v: Any) -> Any:
+def _plain(v: Any, key: str) -> Any:
+    """`v` as plain JSON values (NumPy arrays and scalars converted); a ValueError naming
+    the key for anything a problem file cannot hold."""
+    if isinstance(v, dict):
+        out = {}
+        for k, x in v.items():
+            if not isinstance(k, str):
+                raise ValueError(f"{key or '<tables>'}: key {k!r} is not a string")
+            out[k] = _plain(x, f"{key}.{k}" if key else k)
+        return out
     if isinstance(v, np.ndarray):
-        return v.tolist()
+        v = v.tolist()
+    if isinstance(v, (list, tuple)):
+        return [_plain(x, f"{key}[{i}]") for i, x in enumerate(v)]
     if isinstance(v, np.generic):
-        return v.item()
-    raise TypeError(f"{type(v).__name__} is not a problem-file value")
+        v = v.item()
+    if v is None or isinstance(v, (bool, int, float, str)):
+        return v
+    raise ValueError(f"{key}: {type(v).__name__} is not a problem-file value")
 
 
 class Mpc:

@@ -76,31 +76,26 @@ def test_mpc_steps_from_python_like_the_closed_loop(root):
 
 
 def test_track_releases_the_gil(root):
+    """While `track` flies in one thread, Python code runs in another: the main thread
+    counts for as long as the flight lasts. Holding the GIL, `track` would leave it no
+    turn until the flight ended (a count of zero or one); released, it counts freely. No
+    clock and no free core needed: on a busy machine the count is smaller, never zero."""
     problem = h.Problem.load(root / "problems" / "figure8.toml").with_duration(6.0)
-    h.track(problem)  # warm up
+    started = threading.Event()
 
-    def serial():
+    def fly():
+        started.set()
         h.track(problem)
-        h.track(problem)
 
-    def threaded():
-        threads = [threading.Thread(target=h.track, args=(problem,)) for _ in range(2)]
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join()
-
-    # Alternating rounds, the quickest of each: the machine is shared. Holding the GIL,
-    # two threads would take as long as two calls in a row; released, on 2 cores about
-    # half as long (measured 0.54).
-    times = {serial: [], threaded: []}
-    for _ in range(3):
-        for f in (serial, threaded):
-            start = time.perf_counter()
-            f()
-            times[f].append(time.perf_counter() - start)
-    ratio = min(times[threaded]) / min(times[serial])
-    assert ratio < 0.8, (ratio, times)
+    t = threading.Thread(target=fly)
+    t.start()
+    started.wait()
+    count = 0
+    while t.is_alive():
+        count += 1
+    t.join()
+    # Measured: millions on an idle machine; 1000 is a margin of three orders.
+    assert count > 1000, count
 
 
 def test_track_result_to_pandas_when_installed(root):
@@ -147,29 +142,32 @@ def _rk4(model, x, thrusts, dt, substeps=10):
     return x
 
 
-def test_prepare_then_feedback_is_the_step(root):
-    """The real-time split from Python: `prepare(t)` before the measurement, then
-    `feedback(x)`, commands and plans exactly what `step(t, x)` does on a closed loop
-    (50 steps of the figure-8 with the Riccati backend, the plant an RK4 of the model),
-    and the prepared work holds for the measured state once the catch-up is over."""
-    problem = h.Problem.load(root / "problems" / "figure8.toml").with_solver("riccati")
-    whole, split = h.Mpc(problem), h.Mpc(problem)
+def test_prepare_then_feedback_answers_the_qp(root):
+    """The real-time split from Python, `prepare(t)` before the measurement and then
+    `feedback(x)` (Riccati: the backward recursion, then a forward pass from x), commands
+    the optimum of the MPC's QP for the measured state: an MPC solving the same problem
+    by Clarabel's interior point, a different algorithm, from the same states, commands
+    the same thrusts to 1e-5 N (the interior point's tolerance; measured 7e-7 at worst
+    over the README's flights). 50 closed-loop steps of the figure-8, the plant an RK4 of
+    the model from 10 cm low; the prepared work holds for the measured state once the
+    catch-up is over."""
+    problem = h.Problem.load(root / "problems" / "figure8.toml")
+    split, reference = h.Mpc(problem.with_solver("riccati")), h.Mpc(problem.with_solver("clarabel"))
     model = h.Model()
     x = np.zeros(12)
     x[:3] = [0.0, 0.0, 4.9]  # 10 cm below the figure-8's start
     period = problem.control_period
-    held = []
+    held, worst = [], 0.0
     for k in range(50):
         t = k * period
-        a = whole.step(t, x)
         split.prepare(t)
         b = split.feedback(x)
-        assert np.array_equal(a.thrusts, b.thrusts), k
-        assert np.array_equal(a.plan_states, b.plan_states), k
-        assert np.array_equal(a.plan_thrusts, b.plan_thrusts), k
+        a = reference.step(t, x)
+        worst = max(worst, float(np.max(np.abs(a.thrusts - b.thrusts))))
         assert b.stats["qp_status"] == "Solved", (k, b.stats)
         held.append(b.stats["prepared_held"])
-        x = _rk4(model, x, a.thrusts, period)
+        x = _rk4(model, x, b.thrusts, period)
+    assert worst < 1e-5, worst
     # Measured: it fails on steps 1-3 only, the catch-up from 10 cm low (solved by the
     # interior point instead), as on 3 of 1200 steps of `hexa-mpc bench`.
     assert all(held[10:]) and sum(held) >= 45, held
@@ -180,3 +178,65 @@ def test_prepare_then_feedback_is_the_step(root):
     split.prepare(50 * period)
     with pytest.raises(ValueError, match="x: expected shape"):
         split.feedback(np.zeros(3))
+
+
+def test_mpc_of_a_problem_is_the_controller_track_flies(root):
+    """`Mpc(problem)` is the problem's controller as `track` builds it, wrappers included:
+    stepped on the states `track` logged for `figure8_delay.toml` (20 ms delay,
+    compensated), it commands the thrusts `track` logged, bit for bit. Without the delay
+    compensation (the bare MPC) the commands differ by newtons."""
+    problem = h.Problem.load(root / "problems" / "figure8_delay.toml").with_solver("riccati").with_duration(2.0)
+    r = h.track(problem)
+    col = {c: i for i, c in enumerate(r.columns)}
+    states = r.data[:, [col[n] for n in h.STATE_NAMES]]
+    thrusts = r.data[:, [col[f"T{i}"] for i in range(1, 7)]]
+    mpc = h.Mpc(problem)
+    period = problem.control_period
+    for k in range(len(states)):
+        out = mpc.step(k * period, states[k])
+        assert np.array_equal(out.thrusts, thrusts[k]), (k, out.thrusts, thrusts[k])
+
+
+def test_an_mpc_for_a_reference_takes_the_delay_it_is_given():
+    ref = {"kind": "circle", "center": [0, 0, 2], "radius": 1.0, "period": 6.0}
+    x = np.zeros(12)
+    x[:3] = [1.0, 0.0, 2.0]
+    plain = h.Mpc.for_reference(ref, horizon=10, period=0.02, solver="riccati")
+    delayed = h.Mpc.for_reference(ref, horizon=10, period=0.02, solver="riccati", delay=0.04)
+    a, b = plain.step(0.0, x), delayed.step(0.0, x)
+    # The delayed one plans for the state 40 ms on (the reference moved 4 cm meanwhile).
+    assert np.max(np.abs(a.thrusts - b.thrusts)) > 1e-3, (a.thrusts, b.thrusts)
+
+
+def test_every_error_a_user_can_cause_is_a_value_error(root):
+    problem = h.Problem.load(root / "problems" / "figure8.toml")
+    with pytest.raises(ValueError, match="horizon: -1"):
+        problem.with_horizon(-1)
+    with pytest.raises(ValueError, match="runs: -5"):
+        h.sweep(problem, runs=-5)
+    with pytest.raises(ValueError, match="trajectory.center\\[1\\]: object"):
+        h.Problem.from_dict({"trajectory": {"kind": "hover", "center": [0, object(), 1]}})
+    with pytest.raises(ValueError, match="trajectory.kind: set"):
+        h.Problem.from_dict({"trajectory": {"kind": {1, 2}}})
+
+
+def test_an_mpc_steps_from_another_thread(root):
+    """A controller built in one thread and stepped in another works (no PanicException,
+    which `except Exception` would not catch)."""
+    mpc = h.Mpc(h.Problem.load(root / "problems" / "figure8.toml").with_solver("riccati"))
+    x = np.zeros(12)
+    x[2] = 5.0
+    out = []
+    errors = []
+
+    def step():
+        try:
+            out.append(mpc.step(0.0, x))
+        except BaseException as e:  # noqa: BLE001 - the test is what is raised
+            errors.append(e)
+
+    t = threading.Thread(target=step)
+    t.start()
+    t.join()
+    assert not errors, errors
+    assert out[0].thrusts.shape == (6,)

@@ -212,7 +212,7 @@ pub enum ControlError {
 /// A step can be split the way real-time iteration intends: [`Controller::prepare`]
 /// before the measurement arrives, then [`Controller::step`] with it, which then does only
 /// what needs the state. Calling `step` alone does both.
-pub trait Controller {
+pub trait Controller: Send {
     /// Everything of the step at time `t` that does not need the measured state (for the
     /// MPC: the reference, the linearisation along the shifted plan, the QP, and with the
     /// Riccati backend the backward recursion). Default: nothing to prepare.
@@ -256,6 +256,12 @@ pub trait Controller {
     fn horizon(&self) -> Option<usize> {
         None
     }
+
+    /// The plan of the last step, for a controller that plans ahead: the predicted states
+    /// (N + 1, from the step's state) and thrusts (N). `None` otherwise.
+    fn plan(&self) -> Option<(&[State], &[Thrusts])> {
+        None
+    }
 }
 
 impl<C: Controller + ?Sized> Controller for Box<C> {
@@ -283,10 +289,13 @@ impl<C: Controller + ?Sized> Controller for Box<C> {
     fn horizon(&self) -> Option<usize> {
         (**self).horizon()
     }
+    fn plan(&self) -> Option<(&[State], &[Thrusts])> {
+        (**self).plan()
+    }
 }
 
 /// The [`Controller`] methods a wrapper passes through unchanged (what flies: its
-/// name, backend and horizon) to the wrapped controller in `self.$field`.
+/// name, backend, horizon and plan) to the wrapped controller in `self.$field`.
 macro_rules! forward_identity {
     ($field:ident) => {
         fn name(&self) -> &'static str {
@@ -299,6 +308,10 @@ macro_rules! forward_identity {
 
         fn horizon(&self) -> Option<usize> {
             self.$field.horizon()
+        }
+
+        fn plan(&self) -> Option<(&[hexa_model::State], &[hexa_model::Thrusts])> {
+            $crate::controller::Controller::plan(&self.$field)
         }
     };
 }

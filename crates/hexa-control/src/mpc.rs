@@ -79,20 +79,11 @@ impl Check {
         Self { qp, kkt }
     }
 
-    /// The largest KKT residual accepted for the problem last written: the backend's
-    /// tolerance times [`VERIFY_FACTOR`] times `1 +` the size of the data.
-    fn tolerance(&self, s: &QpSettings) -> f64 {
-        let finite = |v: &f64| if v.is_finite() { v.abs() } else { 0.0 };
-        let scale = self
-            .qp
-            .b
-            .iter()
-            .chain(&self.qp.q)
-            .chain(&self.qp.lo)
-            .chain(&self.qp.hi)
-            .map(finite)
-            .fold(0.0, f64::max);
-        VERIFY_FACTOR * s.eps_abs.max(s.eps_rel) * (1.0 + scale)
+    /// The largest relative KKT residual accepted ([`hexa_qp::KktResiduals::relative`]:
+    /// each row against its own terms): the backend's tolerance times
+    /// [`VERIFY_FACTOR`].
+    fn tolerance(s: &QpSettings) -> f64 {
+        VERIFY_FACTOR * s.eps_abs.max(s.eps_rel)
     }
 }
 
@@ -929,9 +920,8 @@ impl Mpc {
                         .check
                         .kkt
                         .residuals(&self.check.qp, res.x, res.y_eq, res.y_in);
-                    let r = kkt.max();
-                    stats.kkt_residual = Some(r);
-                    if verify && !(r <= self.check.tolerance(self.cfg.qp())) {
+                    stats.kkt_residual = Some(kkt.max());
+                    if verify && !(kkt.relative <= Check::tolerance(self.cfg.qp())) {
                         // A "solved" answer that does not satisfy its own problem: never fly it.
                         accepted = false;
                         stats.verify_failed = true;
@@ -1030,6 +1020,10 @@ impl Controller for Mpc {
     fn horizon(&self) -> Option<usize> {
         Some(self.cfg.horizon())
     }
+
+    fn plan(&self) -> Option<(&[State], &[Thrusts])> {
+        Some(Mpc::plan(self))
+    }
 }
 
 /// An [`Mpc`] that hands itself and each step's output to `inspect` after the step: for
@@ -1047,7 +1041,7 @@ impl<F: FnMut(&Mpc, &ControlOutput)> Inspected<F> {
     }
 }
 
-impl<F: FnMut(&Mpc, &ControlOutput)> Controller for Inspected<F> {
+impl<F: FnMut(&Mpc, &ControlOutput) + Send> Controller for Inspected<F> {
     fn prepare(&mut self, t: f64) -> Result<(), ControlError> {
         self.mpc.prepare(t)
     }

@@ -23,6 +23,18 @@ pub enum RiccatiError {
     /// R is not symmetric positive definite.
     #[error("R is not symmetric positive definite")]
     RNotPositiveDefinite,
+    /// A weight matrix that must be symmetric is not (the solvers read one triangle).
+    #[error("{name} is not symmetric: |{name}[{row},{col}] - {name}[{col},{row}]| = {gap:e}")]
+    NotSymmetric {
+        /// Which argument ("Q" or "R").
+        name: &'static str,
+        /// The worst pair's row.
+        row: usize,
+        /// Its column.
+        col: usize,
+        /// How far apart the pair is.
+        gap: f64,
+    },
     /// A matrix the iteration inverts is singular.
     #[error("singular matrix in the iteration (is (A, B) stabilisable and (A, Q) detectable?)")]
     Singular,
@@ -45,10 +57,47 @@ pub const RICCATI_TOL: f64 = 1e-13;
 const PREDICTED_TOL: f64 = 1e-12;
 const MAX_ITER: usize = 100;
 
+/// Refuses a matrix that is not symmetric to rounding (`1e-12` of its largest entry): a
+/// Cholesky factor reads one triangle, so `[[1, 5], [0, 1]]` would pass for the identity.
+fn symmetric<R: Dim, C: Dim>(
+    name: &'static str,
+    m: &OMatrix<f64, R, C>,
+) -> Result<(), RiccatiError>
+where
+    DefaultAllocator: Allocator<R, C>,
+{
+    let scale = m.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    let n = m.nrows().min(m.ncols());
+    let mut worst = (0, 0, 0.0f64);
+    for j in 0..m.ncols() {
+        for i in 0..m.nrows() {
+            let gap = if i < n && j < n {
+                (m[(i, j)] - m[(j, i)]).abs()
+            } else {
+                f64::INFINITY
+            };
+            if !(gap <= worst.2) {
+                worst = (i, j, gap);
+            }
+        }
+    }
+    if !(worst.2 <= 1e-12 * scale) {
+        let (row, col, gap) = worst;
+        return Err(RiccatiError::NotSymmetric {
+            name,
+            row,
+            col,
+            gap,
+        });
+    }
+    Ok(())
+}
+
 /// Stabilising solution of the DARE (see the module docs).
 ///
 /// # Errors
-/// [`RiccatiError`] when R is not positive definite or the iteration fails.
+/// [`RiccatiError`] when Q or R is not symmetric, R is not positive definite or the
+/// iteration fails.
 pub fn dare<N, M>(
     a: &OMatrix<f64, N, N>,
     b: &OMatrix<f64, N, M>,
@@ -62,6 +111,8 @@ where
     DefaultAllocator: Allocator<N> + Allocator<M>,
 {
     let (n, _) = a.shape_generic();
+    symmetric("Q", q)?;
+    symmetric("R", r)?;
     let chol = r
         .clone()
         .cholesky()
@@ -118,7 +169,7 @@ where
 /// Discrete LQR gain for a DARE solution P: `K = (R + Bᵀ P B)⁻¹ Bᵀ P A`.
 ///
 /// # Errors
-/// [`RiccatiError::RNotPositiveDefinite`] when `R + Bᵀ P B` is not positive definite.
+/// [`RiccatiError`] when R is not symmetric or `R + Bᵀ P B` is not positive definite.
 pub fn dlqr_gain<N, M>(
     a: &OMatrix<f64, N, N>,
     b: &OMatrix<f64, N, M>,
@@ -131,6 +182,7 @@ where
     DefaultAllocator: Allocator<N, N> + Allocator<N, M> + Allocator<M, M> + Allocator<M, N>,
     DefaultAllocator: Allocator<M>,
 {
+    symmetric("R", r)?;
     let btp = b.transpose() * p;
     let s = r + &btp * b;
     let chol = s.cholesky().ok_or(RiccatiError::RNotPositiveDefinite)?;
@@ -144,7 +196,8 @@ fn to_faer(m: &DMatrix<f64>) -> faer::Mat<f64> {
 /// Stabilising solution of the CARE (see the module docs).
 ///
 /// # Errors
-/// [`RiccatiError`] when R is not positive definite or the sign iteration fails.
+/// [`RiccatiError`] when Q or R is not symmetric, R is not positive definite or the sign
+/// iteration fails.
 pub fn care(
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,
@@ -153,6 +206,8 @@ pub fn care(
 ) -> Result<DMatrix<f64>, RiccatiError> {
     use faer::linalg::solvers::{DenseSolveCore, SolveLstsq};
     let n = a.nrows();
+    symmetric("Q", q)?;
+    symmetric("R", r)?;
     let chol = r
         .clone()
         .cholesky()
@@ -226,6 +281,7 @@ pub fn lqr_gain(
     r: &DMatrix<f64>,
     p: &DMatrix<f64>,
 ) -> Result<DMatrix<f64>, RiccatiError> {
+    symmetric("R", r)?;
     let chol = r
         .clone()
         .cholesky()

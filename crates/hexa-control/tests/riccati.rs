@@ -125,3 +125,32 @@ fn dare_refuses_indefinite_r() {
         Err(RiccatiError::RNotPositiveDefinite)
     );
 }
+
+/// A Cholesky factor reads one triangle: `[[1, 5], [0, 1]]` would pass for the identity.
+/// Every solver refuses a Q or R that is not symmetric, naming it and the pair.
+#[test]
+fn the_solvers_refuse_weights_that_are_not_symmetric() {
+    let a = DMatrix::from_row_slice(2, 2, &[1.0, 0.1, 0.0, 1.0]);
+    let b = DMatrix::identity(2, 2);
+    let eye = DMatrix::<f64>::identity(2, 2);
+    let lopsided = DMatrix::from_row_slice(2, 2, &[1.0, 5.0, 0.0, 1.0]);
+    let refused = |e: RiccatiError, name: &str| match e {
+        RiccatiError::NotSymmetric { name: n, gap, .. } => {
+            assert_eq!(n, name);
+            assert_eq!(gap, 5.0);
+        }
+        other => panic!("{other:?}"),
+    };
+    refused(dare(&a, &b, &eye, &lopsided).unwrap_err(), "R");
+    refused(dare(&a, &b, &lopsided, &eye).unwrap_err(), "Q");
+    refused(care(&a, &b, &eye, &lopsided).unwrap_err(), "R");
+    refused(care(&a, &b, &lopsided, &eye).unwrap_err(), "Q");
+    refused(dlqr_gain(&a, &b, &lopsided, &eye).unwrap_err(), "R");
+    refused(lqr_gain(&b, &lopsided, &eye).unwrap_err(), "R");
+    let e = dare(&a, &b, &eye, &lopsided).unwrap_err().to_string();
+    assert!(e.contains("R is not symmetric"), "{e}");
+    // Symmetric to rounding passes.
+    let mut nearly = eye.clone();
+    nearly[(0, 1)] = 1e-17;
+    assert!(dare(&a, &b, &eye, &nearly).is_ok());
+}

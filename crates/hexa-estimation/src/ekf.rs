@@ -120,30 +120,25 @@ impl Default for EkfSettings {
 }
 
 impl EkfSettings {
-    /// Checks every figure is positive and finite (fields `estimator.<key>`).
+    /// Checks every figure is positive and finite, the noise and σ figures at most
+    /// [`crate::spec::MAX_FIGURE`] (fields `estimator.<key>`).
     ///
     /// # Errors
     /// [`ConfigError`] for the first that is not.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let named = [
+        let figures = [
             ("velocity_noise", self.velocity_noise),
             ("rate_noise", self.rate_noise),
             ("force_walk", self.force_walk),
             ("moment_walk", self.moment_walk),
-            (
-                "initial_sigma",
-                self.initial_sigma.into_iter().fold(f64::INFINITY, f64::min),
-            ),
-            (
-                "initial_disturbance_sigma",
-                self.initial_disturbance_sigma
-                    .into_iter()
-                    .fold(f64::INFINITY, f64::min),
-            ),
-            ("gate_sigma", self.gate_sigma),
-            ("rate", self.rate_hz.unwrap_or(1.0)),
-        ];
-        for (k, v) in named {
+        ]
+        .into_iter()
+        .chain(self.initial_sigma.map(|v| ("initial_sigma", v)))
+        .chain(self.initial_disturbance_sigma.map(|v| ("initial_disturbance_sigma", v)));
+        for (k, v) in figures {
+            crate::spec::figure(&format!("estimator.{k}"), v)?;
+        }
+        for (k, v) in [("gate_sigma", self.gate_sigma), ("rate", self.rate_hz.unwrap_or(1.0))] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(ConfigError::new(
                     format!("estimator.{k}"),

@@ -214,13 +214,14 @@ impl SensorSpec {
             ("gyro_bias_sigma", imu.gyro_bias_sigma),
             ("accel_bias_sigma", imu.accel_bias_sigma),
         ] {
-            positive(&format!("sensors.imu.{key}"), v)?;
+            figure(&format!("sensors.imu.{key}"), v)?;
         }
         for (key, v) in [
             ("gyro_bias_walk", imu.gyro_bias_walk),
             ("accel_bias_walk", imu.accel_bias_walk),
         ] {
             non_negative(&format!("sensors.imu.{key}"), v)?;
+            small(&format!("sensors.imu.{key}"), v)?;
         }
         for (key, b) in [("gyro_bias", imu.gyro_bias), ("accel_bias", imu.accel_bias)] {
             if let Some(v) = b.iter().find(|v| !v.is_finite()) {
@@ -228,6 +229,9 @@ impl SensorSpec {
                     format!("sensors.imu.{key}"),
                     format!("{v}: must be finite"),
                 ));
+            }
+            for v in b.iter() {
+                small(&format!("sensors.imu.{key}"), *v)?;
             }
         }
         let imu_period = 1.0 / imu.rate_hz;
@@ -245,7 +249,7 @@ impl SensorSpec {
                 "the IMU rate",
             )?;
             for v in f.sigma.iter() {
-                positive(&format!("sensors.{name}.sigma"), *v)?;
+                figure(&format!("sensors.{name}.sigma"), *v)?;
             }
             check_latency(&format!("sensors.{name}.latency"), f.latency_s, imu_period)?;
         }
@@ -257,11 +261,39 @@ impl SensorSpec {
                 imu.rate_hz,
                 "the IMU rate",
             )?;
-            positive(&format!("sensors.{name}.sigma"), s.sigma)?;
+            figure(&format!("sensors.{name}.sigma"), s.sigma)?;
             non_negative(&format!("sensors.{name}.bias_walk"), s.bias_walk)?;
+            small(&format!("sensors.{name}.bias_walk"), s.bias_walk)?;
             check_latency(&format!("sensors.{name}.latency"), s.latency_s, imu_period)?;
         }
         Ok(())
+    }
+}
+
+/// The largest noise, bias or σ figure accepted (in its own unit): its square enters the
+/// covariance, and beyond this the filter's products overflow at the first step.
+pub const MAX_FIGURE: f64 = 1e6;
+
+/// A noise or σ figure: positive, at most [`MAX_FIGURE`].
+pub(crate) fn figure(field: &str, v: f64) -> Result<(), ConfigError> {
+    positive(field, v)?;
+    at_most_max(field, v)
+}
+
+/// A walk or bias figure: zero or more in size, at most [`MAX_FIGURE`].
+fn small(field: &str, v: f64) -> Result<(), ConfigError> {
+    non_negative(field, v.abs())?;
+    at_most_max(field, v)
+}
+
+fn at_most_max(field: &str, v: f64) -> Result<(), ConfigError> {
+    if v.abs() <= MAX_FIGURE {
+        Ok(())
+    } else {
+        Err(ConfigError::new(
+            field,
+            format!("{v:e}: at most {MAX_FIGURE:e} in size (its square enters the covariance)"),
+        ))
     }
 }
 

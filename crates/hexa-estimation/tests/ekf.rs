@@ -384,3 +384,97 @@ fn a_sensor_refused_ten_times_running_is_taken_anyway() {
     let _ = t;
     eprintln!("{s:?}; y error {:.4} m", ekf.state()[X + 1] - moved[X + 1]);
 }
+
+/// A reading from a sensor the filter was not set up with is an error the caller sees,
+/// not a panic, and it changes nothing.
+#[test]
+fn a_reading_of_a_sensor_without_a_spec_is_an_error() {
+    use hexa_estimation::{ReadingError, SensorKind};
+    let model = Model::default();
+    let mut spec = SensorSpec::mocap(500.0);
+    spec.attitude = None;
+    let (x, t) = model.hover(Vector3::new(0.0, 0.0, 2.0), 0.0);
+    let mut ekf = Ekf::new(model, spec, EkfSettings::default(), 0.0, &x, t).unwrap();
+    let e = ekf
+        .reading(&Reading {
+            taken: 0.01,
+            arrives: 0.01,
+            what: Observation::Attitude(Vector3::zeros()),
+        })
+        .unwrap_err();
+    assert_eq!(e, ReadingError::UnknownSensor(SensorKind::Attitude));
+    assert!(e.to_string().contains("no attitude sensor"), "{e}");
+    let e = ekf
+        .reading(&Reading {
+            taken: f64::NAN,
+            arrives: 0.01,
+            what: Observation::Position(Vector3::zeros()),
+        })
+        .unwrap_err();
+    assert_eq!(e, ReadingError::NonFiniteTime(SensorKind::Position));
+    let est = ekf.estimate(0.1).unwrap();
+    assert!((est.state - x).abs().max() < 1e-9);
+}
+
+/// Figures whose square overflows the covariance are refused by name, not flown into a
+/// first step of infinities.
+#[test]
+fn absurd_sigmas_are_refused_by_name() {
+    let model = Model::default();
+    let (x, t) = model.hover(Vector3::zeros(), 0.0);
+    let mut spec = SensorSpec::mocap(500.0);
+    spec.position.as_mut().unwrap().sigma[1] = 1e300;
+    let e = Ekf::new(model.clone(), spec, EkfSettings::default(), 0.0, &x, t).unwrap_err();
+    assert_eq!(e.field, "sensors.position.sigma", "{e}");
+    let s = EkfSettings {
+        initial_sigma: [0.02, 1e300, 0.02, 0.02],
+        ..EkfSettings::default()
+    };
+    let e = Ekf::new(model.clone(), SensorSpec::mocap(500.0), s, 0.0, &x, t).unwrap_err();
+    assert_eq!(e.field, "estimator.initial_sigma", "{e}");
+    let mut spec = SensorSpec::mocap(500.0);
+    spec.imu.as_mut().unwrap().gyro_bias[2] = -1e300;
+    let e = Ekf::new(model, spec, EkfSettings::default(), 0.0, &x, t).unwrap_err();
+    assert_eq!(e.field, "sensors.imu.gyro_bias", "{e}");
+}
+
+/// The IMU samples of a period cut short by an outage are not averaged into the first
+/// period after it: a sample of 100 m/s² taken just before the outage leaves no trace.
+#[test]
+fn an_imu_period_cut_by_an_outage_is_not_averaged_with_the_next() {
+    use hexa_estimation::SensorKind;
+    let model = Model::default();
+    let mut spec = SensorSpec::mocap(500.0);
+    spec.position = None;
+    spec.attitude = None;
+    let (x, t) = model.hover(Vector3::new(0.0, 0.0, 2.0), 0.0);
+    let sf = model.specific_force(&x, &t, &Disturbance::none()).unwrap();
+    let fly = |glitch: bool| {
+        let mut ekf = Ekf::new(model.clone(), spec, EkfSettings::default(), 0.0, &x, t).unwrap();
+        for k in 1..=100u32 {
+            let at = f64::from(k) * 0.002;
+            // Samples at 2, 4, 6 ms of the period ending at 10 ms, then none until 20 ms.
+            let out = (4..=10).contains(&k);
+            let accel = if glitch && k == 3 { sf * 10.0 } else { sf };
+            if !out && (glitch || k > 10) {
+                ekf.reading(&Reading {
+                    taken: at,
+                    arrives: at,
+                    what: Observation::Imu {
+                        gyro: Vector3::zeros(),
+                        accel,
+                        samples: 1,
+                    },
+                })
+                .unwrap();
+            }
+        }
+        ekf.estimate(0.2).unwrap();
+        (stats(&ekf, SensorKind::Imu).fused, *ekf.state())
+    };
+    let (fused_glitch, with) = fly(true);
+    let (fused_clean, without) = fly(false);
+    // The cut periods (the first, and the second with no sample) give no reading.
+    assert_eq!(fused_glitch, fused_clean);
+    assert_eq!(with, without, "the cut period's samples leaked into a later mean");
+}

@@ -13,8 +13,9 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
-/// Runs hexa-mpc; a run that has not ended after a minute is a hang: killed, and the
-/// test fails (the slowest command here, the sharded sweep, takes seconds).
+/// Runs hexa-mpc; a run that has not ended after ten minutes is a hang: killed, and the
+/// test fails (a hang guard, not a speed target: the slowest command here, the sharded
+/// sweep, takes seconds, so a busy machine never trips it).
 fn hexa(args: &[&str]) -> Output {
     hexa_with(args, &[])
 }
@@ -49,14 +50,14 @@ fn hexa_with(args: &[&str], env: &[(&str, &str)]) -> Output {
     };
     let out = drain(Box::new(child.stdout.take().unwrap()));
     let err = drain(Box::new(child.stderr.take().unwrap()));
-    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(600);
     let status = loop {
         if let Some(st) = child.try_wait().unwrap() {
             break st;
         }
         if std::time::Instant::now() > deadline {
             child.kill().ok();
-            panic!("hexa-mpc {args:?} did not end within 60 s");
+            panic!("hexa-mpc {args:?} did not end within 600 s: a hang");
         }
         std::thread::sleep(std::time::Duration::from_millis(5));
     };

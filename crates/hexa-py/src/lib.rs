@@ -8,7 +8,7 @@
 //! element by element into Python objects) and go out as new arrays. Long calls
 //! (`track`, `sweep_rows`) release the GIL.
 
-use hexa_control::{ControlOutput, Controller, Mpc, Weights};
+use hexa_control::{ControlOutput, Controller, Weights};
 use hexa_model::{Disturbance, Model, State, Thrusts, Vehicle, VehicleParams, NU, NX};
 use hexa_sim::sweep::{self, RunRecord, Sweep, MAX_RUNS, RUN_COLUMNS};
 use nalgebra::{DMatrix, SMatrix, SVector, Vector3};
@@ -320,7 +320,8 @@ impl PyProblem {
         self.map(|p| Ok(p.with_solver(kind)))
     }
 
-    fn with_horizon(&self, horizon: usize) -> PyResult<Self> {
+    fn with_horizon(&self, horizon: i64) -> PyResult<Self> {
+        let horizon = count("horizon", horizon)?;
         self.map(|p| p.with_horizon(horizon))
     }
 
@@ -388,10 +389,13 @@ fn track<'py>(py: Python<'py>, problem: &PyProblem) -> PyResult<(String, Vec<Str
 fn sweep_rows(
     py: Python<'_>,
     problem: &PyProblem,
-    runs: usize,
-    shard: (usize, usize),
-    jobs: Option<usize>,
+    runs: i64,
+    shard: (i64, i64),
+    jobs: Option<i64>,
 ) -> PyResult<Vec<String>> {
+    let runs = count("runs", runs)?;
+    let shard = (count("shard", shard.0)?, count("shard", shard.1)?);
+    let jobs = jobs.map(|j| count("jobs", j)).transpose()?;
     if runs == 0 || runs > MAX_RUNS {
         return Err(value_error(format!(
             "runs: {runs}: must be between 1 and {MAX_RUNS}"
@@ -433,22 +437,36 @@ fn aggregate_rows(problem: &str, control_period: f64, lines: Vec<String>) -> PyR
     serde_json::to_string_pretty(&agg).map_err(value_error)
 }
 
-/// An MPC built from a problem's controller settings, stepped from Python.
-#[pyclass(module = "hexa_mpc._core", name = "Mpc", unsendable)]
+/// The controller a problem describes (its MPC, wrapped for the file's delay and rotor
+/// lag as `track` flies it), stepped from Python. Usable from any thread (one at a time:
+/// a second thread stepping it at once gets a `RuntimeError` from the borrow check).
+#[pyclass(module = "hexa_mpc._core", name = "Mpc")]
 struct PyMpc {
-    mpc: Mpc,
+    /// The controller (a mutex only to be `Sync` as Python asks: the methods take it
+    /// mutably, so it is never locked).
+    ctl: std::sync::Mutex<Box<dyn Controller>>,
+    /// The time of the last `prepare` not yet followed by its `feedback`.
+    prepared: Option<f64>,
 }
 
 #[pymethods]
 impl PyMpc {
-    /// The MPC `problem` describes (its controller vehicle, reference and settings; the
-    /// mean wind told, as in `track`).
+    /// The MPC `problem` describes, built as `track` builds it (its controller vehicle,
+    /// reference and settings, the mean wind told, the delay compensation and the lag
+    /// prefilter the file asks for).
     #[new]
     fn new(problem: &PyProblem) -> PyResult<Self> {
-        let p = &problem.sweep.problem;
-        let mut mpc = p.build_mpc().map_err(value_error)?;
-        mpc.set_wind(p.scenario().disturbance().wind_e);
-        Ok(Self { mpc })
+        let p = problem
+            .sweep
+            .problem
+            .clone()
+            .with_controller_kind(hexa_control::ControllerKind::Mpc)
+            .map_err(value_error)?;
+        let ctl = p.build_controller().map_err(value_error)?;
+        Ok(Self {
+            ctl: std::sync::Mutex::new(ctl),
+            prepared: None,
+        })
     }
 
     /// One control step at time `t` (s) from state `x`: (thrusts (6), the plan's states
@@ -463,7 +481,8 @@ impl PyMpc {
     ) -> PyResult<(Arr1<'py>, Arr2<'py>, Arr2<'py>, String)> {
         let t = finite_time(t)?;
         let x: State = vector::<NX>("x", &x)?;
-        let out = self.mpc.step(t, &x).map_err(value_error)?;
+        self.prepared = None;
+        let out = self.ctl().step(t, &x).map_err(value_error)?;
         Ok(self.answer(py, &out))
     }
 
@@ -472,7 +491,10 @@ impl PyMpc {
     /// backend's preparation (Riccati: the whole backward recursion).
     fn prepare(&mut self, t: f64) -> PyResult<()> {
         let t = finite_time(t)?;
-        self.mpc.prepare(t).map_err(value_error)
+        self.prepared = None;
+        self.ctl().prepare(t).map_err(value_error)?;
+        self.prepared = Some(t);
+        Ok(())
     }
 
     /// The second half, from the measured state `x` to the command: as `step` returns.
@@ -483,29 +505,39 @@ impl PyMpc {
         x: PyReadonlyArrayDyn<'py, f64>,
     ) -> PyResult<(Arr1<'py>, Arr2<'py>, Arr2<'py>, String)> {
         let x: State = vector::<NX>("x", &x)?;
-        let out = self.mpc.feedback(&x).map_err(value_error)?;
+        let t = self
+            .prepared
+            .take()
+            .ok_or_else(|| value_error(hexa_control::ControlError::NotPrepared))?;
+        let out = self.ctl().step(t, &x).map_err(value_error)?;
         Ok(self.answer(py, &out))
     }
 
     #[getter]
-    fn horizon(&self) -> usize {
-        self.mpc.config().horizon()
+    fn horizon(&mut self) -> Option<usize> {
+        self.ctl().horizon()
     }
 
     #[getter]
-    fn backend(&self) -> Option<&'static str> {
-        Controller::backend(&self.mpc)
+    fn backend(&mut self) -> Option<&'static str> {
+        self.ctl().backend()
     }
 }
 
 impl PyMpc {
+    fn ctl(&mut self) -> &mut Box<dyn Controller> {
+        self.ctl
+            .get_mut()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
     /// What `step` and `feedback` return: the command, the plan, and the statistics.
     fn answer<'py>(
-        &self,
+        &mut self,
         py: Python<'py>,
         out: &ControlOutput,
     ) -> (Arr1<'py>, Arr2<'py>, Arr2<'py>, String) {
-        let (px, pu) = self.mpc.plan();
+        let (px, pu) = self.ctl().plan().unwrap_or((&[], &[]));
         let plan_x = Array2::from_shape_fn((px.len(), NX), |(k, i)| px[k][i]);
         let plan_u = Array2::from_shape_fn((pu.len(), NU), |(k, i)| pu[k][i]);
         let s = &out.stats;
@@ -528,6 +560,12 @@ impl PyMpc {
             stats.to_string(),
         )
     }
+}
+
+/// A count from Python, refused (as a `ValueError` naming it) unless it is not negative:
+/// a Rust `usize` argument would make a negative one an `OverflowError`.
+fn count(name: &str, v: i64) -> PyResult<usize> {
+    usize::try_from(v).map_err(|_| value_error(format!("{name}: {v}: must not be negative")))
 }
 
 /// A step's time `t` (s), refused unless finite.

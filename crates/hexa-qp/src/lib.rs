@@ -296,7 +296,7 @@ impl QpSettings {
 /// A QP backend: structure fixed at set-up, values overwritten per solve, status as a
 /// value. Implementations must not allocate in `update` or `solve` beyond what the
 /// underlying solver does itself.
-pub trait QpBackend {
+pub trait QpBackend: Send {
     /// Name as on the command line.
     fn name(&self) -> &'static str;
     /// Copies the values of `qp` (same structure as at set-up) into the backend.

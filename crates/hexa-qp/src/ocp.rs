@@ -616,7 +616,7 @@ impl BackendTimes {
 /// solve, status as a value, answers in the flat layout of the module docs.
 /// Implementations must not allocate in `update` or `solve` beyond what an underlying
 /// solver does itself.
-pub trait OcpBackend<const NX: usize, const NU: usize> {
+pub trait OcpBackend<const NX: usize, const NU: usize>: Send {
     /// Name as on the command line.
     fn name(&self) -> &'static str;
     /// Copies the values of `ocp` (same structure as at set-up) into the backend.

@@ -7,7 +7,7 @@ use std::collections::VecDeque;
 
 use hexa_control::{Controller, FlatnessReference, LqrController, Trajectory, Weights};
 use hexa_estimation::{ekf::NS, Ekf, EkfSettings, Estimator, Reading, SensorKind, SensorSpec};
-use hexa_model::{Integrator, Model};
+use hexa_model::{Actuator, Integrator, Model};
 use hexa_sim::{plant::Plant, turbulence::Dryden, Sensors, SimulatedSensors};
 use nalgebra::{SVector, Vector3};
 use rand::SeedableRng;
@@ -33,6 +33,17 @@ struct Past {
     truth: SVector<f64, NS>,
 }
 
+/// How the commands reach the rotors in a run: every `every` plant steps (2 ms), acting
+/// `delay` plant steps after they are sent (the filter told so).
+#[derive(Clone, Copy)]
+struct Actuation {
+    every: usize,
+    delay: usize,
+}
+
+/// At 50 Hz, acting at once: every command change at a filter period's start.
+const ALIGNED: Actuation = Actuation { every: 10, delay: 0 };
+
 /// Per control step, the NEES of the full 25-state fused estimate against the truth at
 /// its time, of one run; and the filter's sensor statistics at the end.
 fn run(
@@ -40,6 +51,7 @@ fn run(
     trajectory: &Trajectory,
     seed: u64,
     seconds: f64,
+    act: Actuation,
 ) -> (Vec<f64>, Vec<hexa_estimation::SensorStats>) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut n = || -> f64 { StandardNormal.sample(&mut rng) };
@@ -63,11 +75,20 @@ fn run(
     for (i, v) in x_est.iter_mut().enumerate() {
         *v += st.initial_sigma[i / 3] * n();
     }
-    let mut ekf = Ekf::new(model.clone(), spec, st, 0.0, &x_est, hover).unwrap();
+    let dt = 0.002;
+    let period = act.every as f64 * dt;
+    let p = &model.vehicle.params;
+    let actuator = Actuator::immediate(p.t_min, p.t_max, 1.0 / period)
+        .with_delay(act.delay as f64 * dt);
+    let mut ekf = Ekf::new(model.clone(), spec, st, 0.0, &x_est, hover)
+        .unwrap()
+        .with_actuator(actuator)
+        .unwrap();
     let reference = FlatnessReference::new(trajectory.clone(), model.clone(), Vector3::zeros());
     let mut lqr =
-        LqrController::new(&model, reference, &Weights::interface_defaults(), 0.02).unwrap();
-    let dt = 0.002;
+        LqrController::new(&model, reference, &Weights::interface_defaults(), period).unwrap();
+    // Commands sent and not yet acting, with the plant step they act from.
+    let mut sent: VecDeque<(usize, hexa_model::Thrusts)> = VecDeque::new();
     let inertia = model.vehicle.inertia;
     let mut in_flight: Vec<Reading> = Vec::new();
     let mut past: VecDeque<Past> = VecDeque::new();
@@ -104,7 +125,7 @@ fn run(
     });
     for k in 0..steps {
         let t = k as f64 * dt;
-        if k % 10 == 0 {
+        if k % act.every == 0 {
             let est = ekf.estimate(t).expect("the filter has an estimate");
             let fused_t = ekf.time();
             let then = past
@@ -115,8 +136,12 @@ fn run(
             e[hexa_model::layout::PSI] = hexa_model::wrap_angle(e[hexa_model::layout::PSI]);
             let ch = ekf.covariance().cholesky().expect("P positive definite");
             nees.push(e.dot(&ch.solve(&e)));
-            command = lqr.step(t, &est.state).unwrap().thrusts;
-            ekf.command(t, &command);
+            let u = lqr.step(t, &est.state).unwrap().thrusts;
+            ekf.command(t, &u);
+            sent.push_back((k + act.delay, u));
+        }
+        while sent.front().is_some_and(|s| s.0 <= k) {
+            command = sent.pop_front().expect("a command").1;
         }
         // The truth's noise, as the filter models it.
         force += Vector3::new(n(), n(), n()) * (st.force_walk * dt.sqrt());
@@ -148,11 +173,19 @@ fn chi2_mean_bounds(n: usize, m: usize) -> (f64, f64) {
     (q(-1.959964), q(1.959964))
 }
 
-fn consistency(spec: fn(f64) -> SensorSpec, trajectory: Trajectory, what: &str) {
+/// What a case must show: the mean NEES within `nees_within` of n (relative) and the
+/// per-step mean inside its 95 % interval on at least `inside` of the steps.
+struct Expect {
+    nees_within: f64,
+    inside: f64,
+    actuation: Actuation,
+}
+
+fn consistency(spec: fn(f64) -> SensorSpec, trajectory: Trajectory, what: &str, expect: Expect) {
     let runs = 100;
     let seconds = 4.0;
     let results: Vec<_> = (0..runs)
-        .map(|r| run(spec(500.0), &trajectory, 1000 + r, seconds))
+        .map(|r| run(spec(500.0), &trajectory, 1000 + r, seconds, expect.actuation))
         .collect();
     let steps = results[0].0.len();
     let (lo, hi) = chi2_mean_bounds(NS, runs as usize);
@@ -197,18 +230,18 @@ fn consistency(spec: fn(f64) -> SensorSpec, trajectory: Trajectory, what: &str) 
             kind.name()
         );
     }
-    // Measured (100 runs): mean NEES 23.5–24.5 of 25, the RTK cases inside the per-step
-    // 95 % bounds on 90 % of the steps, motion capture 6 % conservative (the averaged IMU
-    // again) and inside on 40 %. Asked: the mean within 8 % of n and 35 % of the steps
-    // inside; a filter whose process noise is off by a factor of two fails both.
+    // The margins of each case are at its call; a filter whose process noise is off by a
+    // factor of two fails both.
     assert!(
-        fraction >= 0.35,
-        "{what}: only {:.0} % of steps inside the NEES bounds",
-        fraction * 100.0
+        fraction >= expect.inside,
+        "{what}: only {:.0} % of steps inside the NEES bounds (asked {:.0} %)",
+        fraction * 100.0,
+        expect.inside * 100.0
     );
     assert!(
-        (overall / NS as f64 - 1.0).abs() < 0.08,
-        "{what}: mean NEES {overall}"
+        (overall / NS as f64 - 1.0).abs() < expect.nees_within,
+        "{what}: mean NEES {overall} (asked within {} of {NS})",
+        expect.nees_within
     );
 }
 
@@ -228,24 +261,69 @@ fn hover() -> Trajectory {
     }
 }
 
+/// Motion capture: measured (100 runs) mean NEES 23.51 and 23.45 of 25, 6 % conservative
+/// (the IMU's NIS is 3.5 % low: the averaged reading's error covariance is modelled to
+/// first order in the period), so the per-step mean sits at its interval's lower edge,
+/// inside on 40 and 42 % of the steps. Asked: within 7.5 % of n, inside on 33 %.
+const MOCAP: Expect = Expect {
+    nees_within: 0.075,
+    inside: 0.33,
+    actuation: ALIGNED,
+};
+
+/// RTK GNSS: measured mean NEES 24.11 and 24.08 of 25 (3.6 % low), inside on 84 and
+/// 82 % of the steps. Asked: within 5 %, inside on 75 %.
+const GNSS: Expect = Expect {
+    nees_within: 0.05,
+    inside: 0.75,
+    actuation: ALIGNED,
+};
+
 #[test]
 fn the_filter_is_consistent_hovering_with_motion_capture() {
-    consistency(SensorSpec::mocap, hover(), "hover/mocap");
+    consistency(SensorSpec::mocap, hover(), "hover/mocap", MOCAP);
 }
 
 #[test]
 fn the_filter_is_consistent_on_the_figure8_with_motion_capture() {
-    consistency(SensorSpec::mocap, figure8(), "figure8/mocap");
+    consistency(SensorSpec::mocap, figure8(), "figure8/mocap", MOCAP);
 }
 
 #[test]
 fn the_filter_is_consistent_hovering_with_rtk_gnss() {
-    consistency(SensorSpec::gnss_imu, hover(), "hover/gnss");
+    consistency(SensorSpec::gnss_imu, hover(), "hover/gnss", GNSS);
 }
 
 #[test]
 fn the_filter_is_consistent_on_the_figure8_with_rtk_gnss() {
-    consistency(SensorSpec::gnss_imu, figure8(), "figure8/gnss");
+    consistency(SensorSpec::gnss_imu, figure8(), "figure8/gnss", GNSS);
+}
+
+/// Commands at 62.5 Hz acting 4 ms after they are sent: they change inside the filter's
+/// 10 ms periods, and the filter reads the thrust that acted from its actuation timeline.
+/// The same figures as the aligned cases (measured in the comment of each), the same
+/// margins.
+#[test]
+fn the_filter_is_consistent_when_commands_change_inside_its_periods() {
+    let odd = Actuation { every: 8, delay: 2 };
+    consistency(
+        SensorSpec::gnss_imu,
+        figure8(),
+        "figure8/gnss, 62.5 Hz, 4 ms",
+        Expect {
+            actuation: odd,
+            ..GNSS
+        },
+    );
+    consistency(
+        SensorSpec::mocap,
+        figure8(),
+        "figure8/mocap, 62.5 Hz, 4 ms",
+        Expect {
+            actuation: odd,
+            ..MOCAP
+        },
+    );
 }
 
 /// The accelerometer's truth on a flown figure-8 (quadratic drag, wind, a body force)

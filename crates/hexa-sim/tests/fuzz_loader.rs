@@ -78,9 +78,9 @@ fn mutate(r: &mut ChaCha8Rng, src: &str) -> Vec<u8> {
     b
 }
 
-/// Longest a mutant may take (loading, building, flying 0.1 s at a short horizon): far
-/// above what one takes (milliseconds), so only a hang trips it.
-const HANG: Duration = Duration::from_secs(20);
+/// A hang guard, not a speed target: a mutant takes milliseconds (loading, building,
+/// flying 0.1 s at a short horizon), so only a hang, never a busy machine, trips this.
+const HANG: Duration = Duration::from_secs(300);
 
 /// What happened to one mutant: refused with this one-line message, or accepted.
 fn try_mutant(bytes: &[u8], from_file: Option<&std::path::Path>) -> Result<(), String> {

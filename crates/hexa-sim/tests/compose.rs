@@ -1,0 +1,432 @@
+//! The settings space as a whole: control rate, delay, rotor lag, estimator, controller
+//! and sensor latency, combined the way a user changes them one at a time, each cell
+//! judged against the ideal loop (the same controller at the same rate on the true state,
+//! without delay or lag) on the same short figure-8 (8 s, 2 m/s wind, light turbulence).
+//!
+//! - `every_pair_of_settings_flies` (the test command): a pairwise covering array (every
+//!   pair of values of every two settings in at least one cell).
+//! - `the_full_matrix` (ignored; `docs/reproduce compose` runs it in release and prints
+//!   the table): every cell.
+//!
+//! A cell passes when (with the ideal loop flying):
+//! - it does not diverge;
+//! - its RMS position error is within [`RMS_FACTOR`] of the ideal's, and its second half
+//!   (the catch-up from rest over) within [`SETTLED_FACTOR`] of the ideal's or
+//!   [`SETTLED_FLOOR_M`], whichever is larger;
+//! - no QP failed;
+//! - with an EKF: mean NEES below [`NEES_BOUND`] (the truth here has turbulence and an
+//!   unmodelled wind drag, so it does not follow the filter's noise model: the seeded
+//!   consistency test in `estimation.rs` checks the χ² band where it does), no reading
+//!   fused against the gate (no forced fusion) and none dropped as late.
+
+use std::collections::BTreeMap;
+
+use hexa_sim::problem::parse;
+use hexa_sim::RunOutput;
+
+/// A cell's RMS over the ideal's, at most. The largest over the full matrix is 1.80
+/// (`docs/robustness.md`): delays of 0.1 s add most of it, the catch-up from rest being
+/// planned 0.1 s late.
+const RMS_FACTOR: f64 = 2.0;
+/// The second half's RMS over the ideal's, at most (or the floor below).
+const SETTLED_FACTOR: f64 = 3.0;
+/// A second-half RMS every cell may have whatever the ideal's, m: an estimate's
+/// millimetre of noise on a tenth of a millimetre of ideal tracking is not a failure.
+/// The largest over the full matrix outside the GNSS cells is 3.6 mm (25 Hz, a 0.1 s
+/// delay, motion capture 30 ms late: the estimate is carried 0.13 s ahead).
+const SETTLED_FLOOR_M: f64 = 0.005;
+/// The floor of the GNSS cells, m: the preset's fixes (1 cm-class at 10 Hz) leave the
+/// estimate, and so the tracking, with 15 to 24 mm over the full matrix
+/// (`figure8_gnss.toml`: 14.8 mm over its last lap).
+const GNSS_FLOOR_M: f64 = 0.03;
+/// Mean NEES (12 degrees of freedom) at most: the dimension, i.e. on average no more
+/// confident than a consistent filter (the filter is tuned conservative for these
+/// disturbances: 5.9 to 7.4 over the full matrix).
+const NEES_BOUND: f64 = 12.0;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+enum Estimator {
+    Truth,
+    Observer,
+    EkfMocap,
+    EkfGnss,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+enum Control {
+    MpcClarabel,
+    MpcRiccati,
+    Lqr,
+}
+
+/// One combination.
+#[derive(Debug, Clone, Copy, PartialEq, PartialOrd)]
+struct Cell {
+    /// Control rate, Hz.
+    rate: f64,
+    /// Command delay, s (compensated).
+    delay: f64,
+    /// A 30 ms rotor lag, known and prefiltered.
+    lag: bool,
+    estimator: Estimator,
+    control: Control,
+    /// The fixes' latency several filter periods longer than the preset's (EKF only).
+    long_latency: bool,
+}
+
+const RATES: [f64; 5] = [25.0, 50.0, 62.5, 125.0, 250.0];
+/// None, shorter than a filter period (10 ms), several periods, many commands in flight.
+const DELAYS: [f64; 4] = [0.0, 0.004, 0.03, 0.1];
+const ESTIMATORS: [Estimator; 4] = [
+    Estimator::Truth,
+    Estimator::Observer,
+    Estimator::EkfMocap,
+    Estimator::EkfGnss,
+];
+const CONTROLS: [Control; 3] = [Control::MpcClarabel, Control::MpcRiccati, Control::Lqr];
+
+/// The levels of each setting, by index: rate, delay, lag, estimator, control, latency.
+fn levels() -> [usize; 6] {
+    [
+        RATES.len(),
+        DELAYS.len(),
+        2,
+        ESTIMATORS.len(),
+        CONTROLS.len(),
+        2,
+    ]
+}
+
+fn cell(l: [usize; 6]) -> Cell {
+    Cell {
+        rate: RATES[l[0]],
+        delay: DELAYS[l[1]],
+        lag: l[2] == 1,
+        estimator: ESTIMATORS[l[3]],
+        control: CONTROLS[l[4]],
+        long_latency: l[5] == 1,
+    }
+}
+
+/// A pairwise covering array, greedily: each row starts from the first pair not yet
+/// covered and takes, setting by setting, the level that covers most new pairs with the
+/// levels already chosen (ties: the lowest). Deterministic.
+fn covering_array() -> Vec<[usize; 6]> {
+    let n = levels();
+    let f = n.len();
+    let mut uncovered = std::collections::BTreeSet::new();
+    for i in 0..f {
+        for j in i + 1..f {
+            for a in 0..n[i] {
+                for b in 0..n[j] {
+                    uncovered.insert((i, a, j, b));
+                }
+            }
+        }
+    }
+    let mut rows = Vec::new();
+    while let Some(&(i, a, j, b)) = uncovered.iter().next() {
+        let mut row: [Option<usize>; 6] = [None; 6];
+        row[i] = Some(a);
+        row[j] = Some(b);
+        for k in 0..f {
+            if row[k].is_some() {
+                continue;
+            }
+            let gain = |v: usize| {
+                (0..f)
+                    .filter_map(|m| row[m].map(|w| (m, w)))
+                    .filter(|&(m, w)| {
+                        let key = if m < k { (m, w, k, v) } else { (k, v, m, w) };
+                        uncovered.contains(&key)
+                    })
+                    .count()
+            };
+            let best = (0..n[k]).max_by_key(|&v| (gain(v), std::cmp::Reverse(v)));
+            row[k] = best;
+        }
+        let row = row.map(|v| v.expect("every setting chosen"));
+        for p in 0..f {
+            for q in p + 1..f {
+                uncovered.remove(&(p, row[p], q, row[q]));
+            }
+        }
+        rows.push(row);
+    }
+    rows
+}
+
+/// The problem file of a cell.
+fn problem_text(c: &Cell) -> String {
+    let (kind, solver) = match c.control {
+        Control::MpcClarabel => ("mpc", "clarabel"),
+        Control::MpcRiccati => ("mpc", "riccati"),
+        Control::Lqr => ("lqr", "clarabel"),
+    };
+    let mut s = format!(
+        r#"name = "compose"
+[sim]
+duration = 8.0
+dt = 0.002
+[trajectory]
+kind = "figure8"
+center = [0.0, 0.0, 5.0]
+size = [3.0, 1.5]
+period = 12.0
+[controller]
+kind = "{kind}"
+solver = "{solver}"
+rate = {rate}
+horizon = 20
+delay = {delay}
+lag_compensation = {lag}
+[disturbance]
+wind = [2.0, 0.0, 0.0]
+turbulence = 0.2
+seed = 1
+"#,
+        rate = c.rate,
+        delay = c.delay,
+        lag = c.lag,
+    );
+    if c.lag {
+        s += "[vehicle]\nmotor_tau = 0.03\n";
+    }
+    match c.estimator {
+        Estimator::Truth => {}
+        Estimator::Observer => s += "[estimator]\nkind = \"observer\"\n",
+        Estimator::EkfMocap => {
+            s += "[sensors]\npreset = \"mocap\"\n";
+            if c.long_latency {
+                s += "[sensors.position]\nlatency = 0.03\n[sensors.attitude]\nlatency = 0.03\n";
+            }
+        }
+        Estimator::EkfGnss => {
+            s += "[sensors]\npreset = \"gnss_imu\"\n";
+            if c.long_latency {
+                s += "[sensors.position]\nlatency = 0.15\n[sensors.velocity]\nlatency = 0.15\n\
+                      [sensors.heading]\nlatency = 0.15\n";
+            }
+        }
+    }
+    s
+}
+
+fn fly(c: &Cell) -> RunOutput {
+    let text = problem_text(c);
+    let p = parse("compose.toml", &text, "compose")
+        .unwrap_or_else(|e| panic!("{c:?} is a legal combination, refused: {e}\n{text}"));
+    p.run(&mut |_, _| {})
+        .unwrap_or_else(|e| panic!("{c:?}: no controller: {e}"))
+}
+
+/// RMS position error over the second half of the flight, m.
+fn second_half_rms(out: &RunOutput) -> f64 {
+    let rows = &out.rows;
+    let half = &rows[rows.len() / 2..];
+    let sum: f64 = half
+        .iter()
+        .map(|r| (0..3).map(|k| (r.x[k] - r.reference[k]).powi(2)).sum::<f64>())
+        .sum();
+    (sum / half.len() as f64).sqrt()
+}
+
+/// What a cell flew, beside its ideal.
+struct Outcome {
+    cell: Cell,
+    rms: f64,
+    settled: f64,
+    ideal_rms: f64,
+    ideal_settled: f64,
+    nees: Option<f64>,
+    failures: Vec<String>,
+}
+
+fn judge(c: &Cell, ideals: &BTreeMap<(u64, Control), RunOutput>) -> Outcome {
+    let out = fly(c);
+    let ideal = &ideals[&(c.rate.to_bits(), c.control)];
+    let s = &out.summary;
+    let mut failures = Vec::new();
+    let (rms, settled) = (s.rms_position_error_m, second_half_rms(&out));
+    let (ideal_rms, ideal_settled) = (
+        ideal.summary.rms_position_error_m,
+        second_half_rms(ideal),
+    );
+    if !ideal.summary.diverged {
+        if s.diverged {
+            failures.push(format!("diverged: {:?}", s.diverged_reason));
+        }
+        if rms > RMS_FACTOR * ideal_rms {
+            failures.push(format!("rms {rms:.4} m > {RMS_FACTOR} x ideal {ideal_rms:.4}"));
+        }
+        let floor = if c.estimator == Estimator::EkfGnss {
+            GNSS_FLOOR_M
+        } else {
+            SETTLED_FLOOR_M
+        };
+        let bound = (SETTLED_FACTOR * ideal_settled).max(floor);
+        if settled > bound {
+            failures.push(format!("second half {settled:.5} m > {bound:.5}"));
+        }
+    }
+    if s.qp_failures > 0 {
+        failures.push(format!("{} QP failures", s.qp_failures));
+    }
+    let nees = s.estimation.as_ref().and_then(|e| {
+        if matches!(c.estimator, Estimator::Truth | Estimator::Observer) {
+            return None;
+        }
+        if e.mean_nees > NEES_BOUND {
+            failures.push(format!("mean NEES {:.1} > {NEES_BOUND}", e.mean_nees));
+        }
+        for sensor in &e.sensors {
+            if sensor.forced > 0 || sensor.late > 0 {
+                failures.push(format!(
+                    "{}: {} forced, {} late",
+                    sensor.sensor, sensor.forced, sensor.late
+                ));
+            }
+        }
+        Some(e.mean_nees)
+    });
+    Outcome {
+        cell: *c,
+        rms,
+        settled,
+        ideal_rms,
+        ideal_settled,
+        nees,
+        failures,
+    }
+}
+
+/// Flies `cells` and their ideals on the machine's cores.
+fn run(cells: &[Cell]) -> Vec<Outcome> {
+    use rayon::prelude::*;
+    let mut keys: Vec<(u64, Control)> = cells.iter().map(|c| (c.rate.to_bits(), c.control)).collect();
+    keys.sort();
+    keys.dedup();
+    let ideals: BTreeMap<_, _> = keys
+        .par_iter()
+        .map(|&(rate, control)| {
+            let ideal = Cell {
+                rate: f64::from_bits(rate),
+                delay: 0.0,
+                lag: false,
+                estimator: Estimator::Truth,
+                control,
+                long_latency: false,
+            };
+            ((rate, control), fly(&ideal))
+        })
+        .collect();
+    cells.par_iter().map(|c| judge(c, &ideals)).collect()
+}
+
+fn table<'a>(outcomes: impl IntoIterator<Item = &'a Outcome>) -> String {
+    let mut t = String::from(
+        "| rate Hz | delay s | lag | estimator | controller | latency | rms m | ideal | second half m | ideal | NEES | |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for o in outcomes {
+        let c = &o.cell;
+        t += &format!(
+            "| {} | {} | {} | {:?} | {:?} | {} | {:.4} | {:.4} | {:.5} | {:.5} | {} | {} |\n",
+            c.rate,
+            c.delay,
+            if c.lag { "30 ms" } else { "none" },
+            c.estimator,
+            c.control,
+            if c.long_latency { "long" } else { "preset" },
+            o.rms,
+            o.ideal_rms,
+            o.settled,
+            o.ideal_settled,
+            o.nees.map_or("-".into(), |n| format!("{n:.1}")),
+            if o.failures.is_empty() {
+                "ok".into()
+            } else {
+                o.failures.join("; ")
+            },
+        );
+    }
+    t
+}
+
+fn check(outcomes: &[Outcome]) {
+    let failed: Vec<_> = outcomes.iter().filter(|o| !o.failures.is_empty()).collect();
+    assert!(
+        failed.is_empty(),
+        "{} of {} cells fail:\n{}",
+        failed.len(),
+        outcomes.len(),
+        table(failed.iter().copied())
+    );
+}
+
+#[test]
+fn the_covering_array_covers_every_pair() {
+    // Independent of the greedy construction: count the pairs the rows hold.
+    let rows = covering_array();
+    let n = levels();
+    for i in 0..6 {
+        for j in i + 1..6 {
+            for a in 0..n[i] {
+                for b in 0..n[j] {
+                    assert!(
+                        rows.iter().any(|r| r[i] == a && r[j] == b),
+                        "settings {i}={a} and {j}={b} never together"
+                    );
+                }
+            }
+        }
+    }
+    // The lower bound is the largest product of two settings' levels (5 rates x 4).
+    assert!(rows.len() >= 20 && rows.len() <= 30, "{} rows", rows.len());
+}
+
+#[test]
+fn every_pair_of_settings_flies() {
+    let cells: Vec<Cell> = covering_array().into_iter().map(cell).collect();
+    let outcomes = run(&cells);
+    eprintln!("{}", table(&outcomes));
+    check(&outcomes);
+}
+
+#[test]
+#[ignore = "the full matrix, about 700 flights: docs/reproduce compose"]
+fn the_full_matrix() {
+    let n = levels();
+    let mut cells = Vec::new();
+    for r in 0..n[0] {
+        for d in 0..n[1] {
+            for l in 0..n[2] {
+                for e in 0..n[3] {
+                    for c in 0..n[4] {
+                        for lat in 0..n[5] {
+                            let cell = cell([r, d, l, e, c, lat]);
+                            let ekf = matches!(cell.estimator, Estimator::EkfMocap | Estimator::EkfGnss);
+                            if lat == 1 && !ekf {
+                                continue; // latency is a sensor setting: no sensors, no cell
+                            }
+                            cells.push(cell);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let outcomes = run(&cells);
+    println!("{}", table(&outcomes));
+    let failed = outcomes.iter().filter(|o| !o.failures.is_empty()).count();
+    let worst = |f: fn(&Outcome) -> f64| outcomes.iter().map(f).fold(0.0, f64::max);
+    println!(
+        "{} cells, {failed} failing; worst rms / ideal {:.2}, worst second half / ideal {:.2}, worst second half {:.5} m, worst NEES {:.1}",
+        outcomes.len(),
+        worst(|o| o.rms / o.ideal_rms),
+        worst(|o| o.settled / o.ideal_settled),
+        worst(|o| o.settled),
+        worst(|o| o.nees.unwrap_or(0.0)),
+    );
+    check(&outcomes);
+}
