@@ -1,4 +1,5 @@
 """Shared helpers: find the CLI, call it, compare arrays with stated tolerances."""
+import functools
 import json
 import os
 import subprocess
@@ -8,10 +9,30 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 
+def target_dir():
+    """Where cargo builds: `target/` in the repository unless CARGO_TARGET_DIR or a
+    cargo config says otherwise, so it is asked, never assumed."""
+    out = subprocess.run(
+        ["cargo", "metadata", "--format-version", "1", "--no-deps"],
+        cwd=ROOT, capture_output=True, text=True, check=True,
+    )
+    return Path(json.loads(out.stdout)["target_directory"])
+
+
+@functools.lru_cache(maxsize=None)
+def release_cli():
+    """The release CLI: `HEXA_MPC_RELEASE`, else built here (`cargo build --release`)."""
+    exe = os.environ.get("HEXA_MPC_RELEASE")
+    if not exe:
+        subprocess.run(["cargo", "build", "--release", "-q", "-p", "hexa-mpc"], cwd=ROOT, check=True)
+        exe = str(target_dir() / "release" / "hexa-mpc")
+    return exe
+
+
 def cli():
-    exe = os.environ.get("HEXA_MPC", str(ROOT / "target" / "debug" / "hexa-mpc"))
+    exe = os.environ.get("HEXA_MPC") or str(target_dir() / "release" / "hexa-mpc")
     if not Path(exe).exists():
-        sys.exit(f"validation: {exe} not found (build it with `cargo build -p hexa-mpc`, or set HEXA_MPC)")
+        sys.exit(f"validation: {exe} not found (build it with `cargo build --release -p hexa-mpc`, or set HEXA_MPC)")
     return exe
 
 

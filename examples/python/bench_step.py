@@ -9,6 +9,7 @@ import argparse
 import json
 import os
 import statistics
+import sys
 import subprocess
 import time
 
@@ -36,7 +37,10 @@ def main():
     ap.add_argument("--solver", default="riccati")
     ap.add_argument("--rounds", type=int, default=5)
     a = ap.parse_args()
-    exe = os.environ.get("HEXA_MPC_RELEASE", os.path.join(ROOT, "target", "release", "hexa-mpc"))
+    sys.path.insert(0, os.path.join(ROOT, "validation"))
+    import common
+
+    exe = common.release_cli()
     problem = hexa_mpc.Problem.load(a.problem).with_solver(a.solver)
     r = hexa_mpc.track(problem)
     # The states at the control instants (the log has one row per control step).

@@ -18,9 +18,7 @@ def root():
 
 @pytest.fixture(scope="session")
 def cli():
-    """The release CLI (`HEXA_MPC_RELEASE`, else built once here)."""
-    exe = os.environ.get("HEXA_MPC_RELEASE")
-    if not exe:
-        subprocess.run(["cargo", "build", "--release", "-q", "-p", "hexa-mpc"], cwd=ROOT, check=True)
-        exe = str(ROOT / "target" / "release" / "hexa-mpc")
-    return exe
+    """The release CLI (`HEXA_MPC_RELEASE`, else built once here, where cargo builds)."""
+    import common
+
+    return common.release_cli()

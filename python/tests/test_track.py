@@ -147,10 +147,12 @@ def test_prepare_then_feedback_answers_the_qp(root):
     `feedback(x)` (Riccati: the backward recursion, then a forward pass from x), commands
     the optimum of the MPC's QP for the measured state: an MPC solving the same problem
     by Clarabel's interior point, a different algorithm, from the same states, commands
-    the same thrusts to 1e-5 N (the interior point's tolerance; measured 7e-7 at worst
-    over the README's flights). 50 closed-loop steps of the figure-8, the plant an RK4 of
-    the model from 10 cm low; the prepared work holds for the measured state once the
-    catch-up is over."""
+    the same thrusts to 5e-4 N (measured 1.5e-4: each MPC linearises along its own
+    shifted plan, kept within `linearisation_reuse`, so their QPs differ slightly; on the
+    same QPs the two agree to 7e-7). A stale or wrong prepared answer is off by tenths of
+    a newton. 50 closed-loop steps of the figure-8, the plant an RK4 of the model from
+    10 cm low; the prepared work holds for the measured state once the catch-up is
+    over."""
     problem = h.Problem.load(root / "problems" / "figure8.toml")
     split, reference = h.Mpc(problem.with_solver("riccati")), h.Mpc(problem.with_solver("clarabel"))
     model = h.Model()
@@ -167,7 +169,7 @@ def test_prepare_then_feedback_answers_the_qp(root):
         assert b.stats["qp_status"] == "Solved", (k, b.stats)
         held.append(b.stats["prepared_held"])
         x = _rk4(model, x, b.thrusts, period)
-    assert worst < 1e-5, worst
+    assert worst < 5e-4, worst
     # Measured: it fails on steps 1-3 only, the catch-up from 10 cm low (solved by the
     # interior point instead), as on 3 of 1200 steps of `hexa-mpc bench`.
     assert all(held[10:]) and sum(held) >= 45, held
@@ -191,9 +193,10 @@ def test_mpc_of_a_problem_is_the_controller_track_flies(root):
     states = r.data[:, [col[n] for n in h.STATE_NAMES]]
     thrusts = r.data[:, [col[f"T{i}"] for i in range(1, 7)]]
     mpc = h.Mpc(problem)
-    period = problem.control_period
+    rate = 1.0 / problem.control_period
     for k in range(len(states)):
-        out = mpc.step(k * period, states[k])
+        # k / rate, as the loop counts time (k * period differs in the last bit).
+        out = mpc.step(k / rate, states[k])
         assert np.array_equal(out.thrusts, thrusts[k]), (k, out.thrusts, thrusts[k])
 
 

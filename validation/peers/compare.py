@@ -27,11 +27,12 @@ import numpy as np
 import scipy.sparse as sp
 
 ROOT = Path(__file__).resolve().parents[2]
-EXE = ROOT / "target" / "release" / "hexa-mpc"
+sys.path.insert(0, str(ROOT / "validation"))
+import common  # noqa: E402
 
 
 def bench(problem, steps, solver, export=None):
-    args = [str(EXE), "bench", str(problem), "--steps", str(steps), "--solver", solver, "--json"]
+    args = [common.release_cli(), "bench", str(problem), "--steps", str(steps), "--solver", solver, "--json"]
     if export:
         args += ["--export-qp", str(export)]
     out = subprocess.run(args, capture_output=True, text=True)

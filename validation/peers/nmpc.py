@@ -31,8 +31,8 @@ import numpy as np
 import scipy.linalg as sla
 
 ROOT = Path(__file__).resolve().parents[2]
-EXE = ROOT / "target" / "release" / "hexa-mpc"
 sys.path.insert(0, str(ROOT / "validation"))
+import common  # noqa: E402
 import hexamodel  # noqa: E402
 
 
@@ -51,7 +51,7 @@ def variant(text, t_max):
 
 
 def hexa(args):
-    out = subprocess.run([str(EXE), *args], capture_output=True, text=True)
+    out = subprocess.run([common.release_cli(), *args], capture_output=True, text=True)
     if out.returncode != 0:
         sys.exit(f"nmpc: hexa-mpc {' '.join(args)}: {out.stderr.strip()}")
     return out.stdout

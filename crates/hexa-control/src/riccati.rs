@@ -59,10 +59,7 @@ const MAX_ITER: usize = 100;
 
 /// Refuses a matrix that is not symmetric to rounding (`1e-12` of its largest entry): a
 /// Cholesky factor reads one triangle, so `[[1, 5], [0, 1]]` would pass for the identity.
-fn symmetric<R: Dim, C: Dim>(
-    name: &'static str,
-    m: &OMatrix<f64, R, C>,
-) -> Result<(), RiccatiError>
+fn symmetric<R: Dim, C: Dim>(name: &'static str, m: &OMatrix<f64, R, C>) -> Result<(), RiccatiError>
 where
     DefaultAllocator: Allocator<R, C>,
 {

@@ -124,3 +124,41 @@ fn riccati_steps_allocate_nothing() {
         );
     }
 }
+
+/// The wrappers read and write their actuation timelines in place: a Riccati MPC behind
+/// the lag prefilter (30 ms) and the delay compensation (0.1 s, five commands in flight)
+/// allocates nothing per step, a rotor failure included.
+#[test]
+fn delay_and_lag_compensation_allocate_nothing() {
+    let wind = Vector3::new(2.0, 0.0, 0.0);
+    let reference = common::figure8_reference(wind);
+    let model = Model::default();
+    let cfg = MpcConfig::new(20, 0.02, Weights::interface_defaults())
+        .unwrap()
+        .with_solver(SolverKind::Riccati);
+    let mpc = Mpc::new(model.clone(), reference.clone(), cfg).unwrap();
+    let p = &model.vehicle.params;
+    let hover = hexa_model::Thrusts::repeat(model.vehicle.hover_thrust());
+    let lagged = LagCompensated::new(mpc, 0.03, 0.02, p.t_min, p.t_max, hover).unwrap();
+    let actuator = hexa_model::Actuator::immediate(p.t_min, p.t_max, 50.0)
+        .with_delay(0.1)
+        .with_lag(0.03);
+    let mut ctl =
+        DelayCompensated::new(lagged, Box::new(reference.clone()), model, actuator, hover).unwrap();
+    ctl.set_wind(wind);
+    let mut x: State = reference.at(0.0).x;
+    x[0] += 0.05;
+    for k in 0..10 {
+        ctl.step(k as f64 * 0.02, &x).unwrap();
+    }
+    let before = allocations();
+    for k in 10..40 {
+        if k == 25 {
+            ctl.rotor_failed(2);
+        }
+        ctl.prepare(k as f64 * 0.02).unwrap();
+        ctl.step(k as f64 * 0.02, &x).unwrap();
+    }
+    let allocs = allocations() - before;
+    assert_eq!(allocs, 0, "{allocs} allocations in 30 steps");
+}

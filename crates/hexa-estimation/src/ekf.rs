@@ -134,11 +134,17 @@ impl EkfSettings {
         ]
         .into_iter()
         .chain(self.initial_sigma.map(|v| ("initial_sigma", v)))
-        .chain(self.initial_disturbance_sigma.map(|v| ("initial_disturbance_sigma", v)));
+        .chain(
+            self.initial_disturbance_sigma
+                .map(|v| ("initial_disturbance_sigma", v)),
+        );
         for (k, v) in figures {
             crate::spec::figure(&format!("estimator.{k}"), v)?;
         }
-        for (k, v) in [("gate_sigma", self.gate_sigma), ("rate", self.rate_hz.unwrap_or(1.0))] {
+        for (k, v) in [
+            ("gate_sigma", self.gate_sigma),
+            ("rate", self.rate_hz.unwrap_or(1.0)),
+        ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(ConfigError::new(
                     format!("estimator.{k}"),

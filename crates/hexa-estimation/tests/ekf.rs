@@ -476,5 +476,8 @@ fn an_imu_period_cut_by_an_outage_is_not_averaged_with_the_next() {
     let (fused_clean, without) = fly(false);
     // The cut periods (the first, and the second with no sample) give no reading.
     assert_eq!(fused_glitch, fused_clean);
-    assert_eq!(with, without, "the cut period's samples leaked into a later mean");
+    assert_eq!(
+        with, without,
+        "the cut period's samples leaked into a later mean"
+    );
 }

@@ -25,7 +25,7 @@ use hexa_sim::problem::parse;
 use hexa_sim::RunOutput;
 
 /// A cell's RMS over the ideal's, at most. The largest over the full matrix is 1.80
-/// (`docs/robustness.md`): delays of 0.1 s add most of it, the catch-up from rest being
+/// (`docs/combinations.md`): delays of 0.1 s add most of it, the catch-up from rest being
 /// planned 0.1 s late.
 const RMS_FACTOR: f64 = 2.0;
 /// The second half's RMS over the ideal's, at most (or the floor below).
@@ -226,7 +226,11 @@ fn second_half_rms(out: &RunOutput) -> f64 {
     let half = &rows[rows.len() / 2..];
     let sum: f64 = half
         .iter()
-        .map(|r| (0..3).map(|k| (r.x[k] - r.reference[k]).powi(2)).sum::<f64>())
+        .map(|r| {
+            (0..3)
+                .map(|k| (r.x[k] - r.reference[k]).powi(2))
+                .sum::<f64>()
+        })
         .sum();
     (sum / half.len() as f64).sqrt()
 }
@@ -248,16 +252,15 @@ fn judge(c: &Cell, ideals: &BTreeMap<(u64, Control), RunOutput>) -> Outcome {
     let s = &out.summary;
     let mut failures = Vec::new();
     let (rms, settled) = (s.rms_position_error_m, second_half_rms(&out));
-    let (ideal_rms, ideal_settled) = (
-        ideal.summary.rms_position_error_m,
-        second_half_rms(ideal),
-    );
+    let (ideal_rms, ideal_settled) = (ideal.summary.rms_position_error_m, second_half_rms(ideal));
     if !ideal.summary.diverged {
         if s.diverged {
             failures.push(format!("diverged: {:?}", s.diverged_reason));
         }
         if rms > RMS_FACTOR * ideal_rms {
-            failures.push(format!("rms {rms:.4} m > {RMS_FACTOR} x ideal {ideal_rms:.4}"));
+            failures.push(format!(
+                "rms {rms:.4} m > {RMS_FACTOR} x ideal {ideal_rms:.4}"
+            ));
         }
         let floor = if c.estimator == Estimator::EkfGnss {
             GNSS_FLOOR_M
@@ -303,7 +306,10 @@ fn judge(c: &Cell, ideals: &BTreeMap<(u64, Control), RunOutput>) -> Outcome {
 /// Flies `cells` and their ideals on the machine's cores.
 fn run(cells: &[Cell]) -> Vec<Outcome> {
     use rayon::prelude::*;
-    let mut keys: Vec<(u64, Control)> = cells.iter().map(|c| (c.rate.to_bits(), c.control)).collect();
+    let mut keys: Vec<(u64, Control)> = cells
+        .iter()
+        .map(|c| (c.rate.to_bits(), c.control))
+        .collect();
     keys.sort();
     keys.dedup();
     let ideals: BTreeMap<_, _> = keys
@@ -405,7 +411,8 @@ fn the_full_matrix() {
                     for c in 0..n[4] {
                         for lat in 0..n[5] {
                             let cell = cell([r, d, l, e, c, lat]);
-                            let ekf = matches!(cell.estimator, Estimator::EkfMocap | Estimator::EkfGnss);
+                            let ekf =
+                                matches!(cell.estimator, Estimator::EkfMocap | Estimator::EkfGnss);
                             if lat == 1 && !ekf {
                                 continue; // latency is a sensor setting: no sensors, no cell
                             }
@@ -429,4 +436,50 @@ fn the_full_matrix() {
         worst(|o| o.nees.unwrap_or(0.0)),
     );
     check(&outcomes);
+}
+
+/// Beyond the matrix, the one combination known to diverge: the LQR with a 0.3 s delay,
+/// starting at rest on the moving figure-8. Its first commands are planned for where the
+/// reference will be 0.3 s on (half a metre away); unconstrained, it saturates the rotors
+/// and tumbles. It is the catch-up, not the delay: started on the reference's velocity it
+/// flies (measured RMS 7.2 mm over these 8 s), and the MPC, whose constraints plan the
+/// catch-up, flies it from rest (measured 0.23 m). Asked: diverged; under 1 cm; no
+/// divergence.
+#[test]
+fn an_lqr_with_a_long_delay_diverges_only_on_the_catch_up_from_rest() {
+    let lqr = Cell {
+        rate: 50.0,
+        delay: 0.3,
+        lag: false,
+        estimator: Estimator::Truth,
+        control: Control::Lqr,
+        long_latency: false,
+    };
+    let fly_text = |text: &str| {
+        parse("compose.toml", text, "compose")
+            .unwrap()
+            .run(&mut |_, _| {})
+            .unwrap()
+            .summary
+    };
+    let from_rest = fly_text(&problem_text(&lqr));
+    assert!(from_rest.diverged, "{from_rest:?}");
+    // The figure-8's velocity at t = 0 (1.5708 m/s along x and y), yaw 0: body = world.
+    let moving = problem_text(&lqr) + "[initial]\nvelocity = [1.5708, 1.5708, 0.0]\n";
+    let s = fly_text(&moving);
+    eprintln!(
+        "LQR, 0.3 s delay, started moving: rms {:.4} m",
+        s.rms_position_error_m
+    );
+    assert!(!s.diverged && s.rms_position_error_m < 0.01, "{s:?}");
+    let mpc = Cell {
+        control: Control::MpcRiccati,
+        ..lqr
+    };
+    let s = fly_text(&problem_text(&mpc));
+    eprintln!(
+        "MPC, 0.3 s delay, from rest: rms {:.4} m",
+        s.rms_position_error_m
+    );
+    assert!(!s.diverged, "{s:?}");
 }

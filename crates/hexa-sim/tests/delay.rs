@@ -63,8 +63,14 @@ fn flies_only_with(with: &Problem, without: &Problem, ideal: &Problem, what: &st
             s.rms_position_error_m,
             lap * 1e3
         );
-        assert!(rms <= margin.rms, "{kind:?}, {what}: rms {rms} of the ideal's");
-        assert!(lap_ratio <= margin.last_lap, "{kind:?}, {what}: last lap {lap_ratio} of the ideal's");
+        assert!(
+            rms <= margin.rms,
+            "{kind:?}, {what}: rms {rms} of the ideal's"
+        );
+        assert!(
+            lap_ratio <= margin.last_lap,
+            "{kind:?}, {what}: last lap {lap_ratio} of the ideal's"
+        );
         let s = fly(without);
         assert!(s.diverged, "{kind:?} without {what} should not fly: {s:?}");
     }
@@ -169,8 +175,22 @@ fn the_lag_bounds_the_thrust_rate_the_mpc_plans() {
     assert!((slew - (1.0 - a) * room / h).abs() < 1e-9, "{slew}");
     // (wind speed m/s, direction deg, turbulence m/s, seed, mass scale, inertia scale)
     let plants = [
-        (3.6119933374858757, 106.16123019202996, 0.2536240759868468, 3078106044u64, 0.936182810965609, 0.8000093301160875),
-        (1.6431375313462953, 105.88189726252511, 0.09771668541216816, 426794782, 0.9994964781786486, 0.8586697932986824),
+        (
+            3.6119933374858757,
+            106.16123019202996,
+            0.2536240759868468,
+            3078106044u64,
+            0.936182810965609,
+            0.8000093301160875,
+        ),
+        (
+            1.6431375313462953,
+            105.88189726252511,
+            0.09771668541216816,
+            426794782,
+            0.9994964781786486,
+            0.8586697932986824,
+        ),
     ];
     for (k, (speed, dir_deg, turbulence, seed, mass, inertia)) in plants.into_iter().enumerate() {
         let (s_dir, c_dir) = f64::to_radians(dir_deg).sin_cos();
@@ -189,12 +209,23 @@ fn the_lag_bounds_the_thrust_rate_the_mpc_plans() {
         );
         let text = text
             .replace("[vehicle]\nmotor_tau = 0.05\n", &plant)
-            .replace("wind = [2.0, 0.0, 0.0]", &format!("wind = [{}, {}, 0.0]", speed * c_dir, speed * s_dir))
+            .replace(
+                "wind = [2.0, 0.0, 0.0]",
+                &format!("wind = [{}, {}, 0.0]", speed * c_dir, speed * s_dir),
+            )
             .replace("turbulence = 0.2", &format!("turbulence = {turbulence}"))
             .replace("seed = 1\n\n[sweep]", &format!("seed = {seed}\n\n[sweep]"));
         let p = hexa_sim::parse("lag.toml", &text, "lag").unwrap();
-        assert_eq!(p.scenario().vehicle().params.jx, d.jx * inertia, "the plant is not the draw's");
-        assert_eq!(p.scenario().disturbance().seed, seed, "the turbulence is not the draw's");
+        assert_eq!(
+            p.scenario().vehicle().params.jx,
+            d.jx * inertia,
+            "the plant is not the draw's"
+        );
+        assert_eq!(
+            p.scenario().disturbance().seed,
+            seed,
+            "the turbulence is not the draw's"
+        );
         let s = p.run(&mut |_, _| {}).unwrap().summary;
         assert!(!s.diverged, "plant {k}: {:?}", s.diverged_reason);
         assert!(

@@ -42,7 +42,10 @@ struct Actuation {
 }
 
 /// At 50 Hz, acting at once: every command change at a filter period's start.
-const ALIGNED: Actuation = Actuation { every: 10, delay: 0 };
+const ALIGNED: Actuation = Actuation {
+    every: 10,
+    delay: 0,
+};
 
 /// Per control step, the NEES of the full 25-state fused estimate against the truth at
 /// its time, of one run; and the filter's sensor statistics at the end.
@@ -78,8 +81,8 @@ fn run(
     let dt = 0.002;
     let period = act.every as f64 * dt;
     let p = &model.vehicle.params;
-    let actuator = Actuator::immediate(p.t_min, p.t_max, 1.0 / period)
-        .with_delay(act.delay as f64 * dt);
+    let actuator =
+        Actuator::immediate(p.t_min, p.t_max, 1.0 / period).with_delay(act.delay as f64 * dt);
     let mut ekf = Ekf::new(model.clone(), spec, st, 0.0, &x_est, hover)
         .unwrap()
         .with_actuator(actuator)
@@ -185,7 +188,15 @@ fn consistency(spec: fn(f64) -> SensorSpec, trajectory: Trajectory, what: &str, 
     let runs = 100;
     let seconds = 4.0;
     let results: Vec<_> = (0..runs)
-        .map(|r| run(spec(500.0), &trajectory, 1000 + r, seconds, expect.actuation))
+        .map(|r| {
+            run(
+                spec(500.0),
+                &trajectory,
+                1000 + r,
+                seconds,
+                expect.actuation,
+            )
+        })
         .collect();
     let steps = results[0].0.len();
     let (lo, hi) = chi2_mean_bounds(NS, runs as usize);

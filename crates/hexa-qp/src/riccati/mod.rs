@@ -371,7 +371,9 @@ pub struct RiccatiBackend<const NX: usize, const NU: usize, const NS: usize = NX
     saved: Point<NU, NS>,
     best: Point<NU, NS>,
     best_score: f64,
-    /// The predictor's slack and multiplier steps, for the corrector.
+    /// The predictor's slack and multiplier steps, for the corrector: one per
+    /// complementarity pair (an inequality, and a soft side's slack), so room for twice
+    /// the inequalities.
     ds_aff: Vec<f64>,
     dlam_aff: Vec<f64>,
     /// The Newton system's right-hand side (the residuals at the iterate), and the
@@ -682,8 +684,8 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             saved: Point::new(n, m_max),
             best: Point::new(n, m_max),
             best_score: f64::INFINITY,
-            ds_aff: Vec::with_capacity(m_max),
-            dlam_aff: Vec::with_capacity(m_max),
+            ds_aff: Vec::with_capacity(2 * m_max),
+            dlam_aff: Vec::with_capacity(2 * m_max),
             rhs: Residuals::new(n, m_max),
             refine_rhs: Residuals::new(n, m_max),
             gu: zu(),
