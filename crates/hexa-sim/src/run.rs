@@ -786,8 +786,9 @@ struct Past {
     disturbance: [f64; 6],
 }
 
-/// How much past the loop keeps for delayed estimates, s.
-const TRUTH_KEPT_S: f64 = 1.0;
+/// How much past the loop keeps for delayed estimates, s: a latency is at most 1 s, and
+/// the delayed horizon rounds it up to a whole filter period.
+const TRUTH_KEPT_S: f64 = 1.1;
 
 /// The readings `sensors` take at `t`, put on their way (none is dropped: the queue
 /// starts with room for a second of fast sensors and grows past it if it must).
