@@ -21,7 +21,8 @@ def target_dir():
 
 @functools.lru_cache(maxsize=None)
 def release_cli():
-    """The release CLI: `HEXA_MPC_RELEASE`, else built here (`cargo build --release`)."""
+    """The release CLI, for timing: `HEXA_MPC_RELEASE`, else built here (`cargo build
+    --release`)."""
     exe = os.environ.get("HEXA_MPC_RELEASE")
     if not exe:
         subprocess.run(["cargo", "build", "--release", "-q", "-p", "hexa-mpc"], cwd=ROOT, check=True)
@@ -29,10 +30,19 @@ def release_cli():
     return exe
 
 
+@functools.lru_cache(maxsize=None)
 def cli():
-    exe = os.environ.get("HEXA_MPC") or str(target_dir() / "release" / "hexa-mpc")
+    """The CLI the checks compare with: `HEXA_MPC`, else the dev profile's build (the
+    profile `cargo test` builds with: optimised, debug assertions on), built here if it
+    is not yet."""
+    exe = os.environ.get("HEXA_MPC")
+    if not exe:
+        # Every binary of the workspace: features unify as in `cargo test --workspace`,
+        # whose build this reuses.
+        subprocess.run(["cargo", "build", "-q", "--workspace", "--bins"], cwd=ROOT, check=True)
+        exe = str(target_dir() / "debug" / "hexa-mpc")
     if not Path(exe).exists():
-        sys.exit(f"validation: {exe} not found (build it with `cargo build --release -p hexa-mpc`, or set HEXA_MPC)")
+        sys.exit(f"validation: {exe} not found (build it with `cargo build -p hexa-mpc`, or set HEXA_MPC)")
     return exe
 
 

@@ -18,7 +18,8 @@ def root():
 
 @pytest.fixture(scope="session")
 def cli():
-    """The release CLI (`HEXA_MPC_RELEASE`, else built once here, where cargo builds)."""
+    """The CLI the bindings are compared with (`HEXA_MPC`, else the dev profile's build,
+    made once here where cargo builds: the same code as the package's)."""
     import common
 
-    return common.release_cli()
+    return common.cli()

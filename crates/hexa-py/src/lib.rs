@@ -514,8 +514,9 @@ impl PyMpc {
     }
 
     #[getter]
-    fn horizon(&mut self) -> Option<usize> {
-        self.ctl().horizon()
+    fn horizon(&mut self) -> usize {
+        // Built as an MPC (`new`): it has a horizon.
+        self.ctl().horizon().unwrap_or_default()
     }
 
     #[getter]
