@@ -2,6 +2,7 @@
 //! reference, and the linear-time-varying MPC.
 #![allow(non_snake_case)]
 
+pub mod authority;
 pub mod config;
 pub mod controller;
 pub mod delay;
@@ -14,6 +15,7 @@ pub mod riccati;
 pub mod trajectory;
 pub mod weights;
 
+pub use authority::{hover_authority, HoverAuthority};
 pub use config::{
     ConfigError, ControllerKind, Linearisation, MpcConfig, SlackPenalty, SolverKind,
     DEFAULT_LINEARISATION_REUSE, MAX_HORIZON,

@@ -96,7 +96,9 @@ fn every_problem_checks_ok_and_flies_briefly() {
         let path = f.to_str().unwrap();
         let o = hexa(&["check", path]);
         assert!(o.status.success(), "{path}: {}", stderr(&o));
-        assert_eq!(String::from_utf8_lossy(&o.stdout).trim(), "ok");
+        let said = String::from_utf8_lossy(&o.stdout);
+        assert_eq!(said.lines().next(), Some("ok"), "{path}: {said}");
+        assert!(said.contains("thrust-to-weight"), "{path}: {said}");
         let dir = out.join(f.file_stem().unwrap());
         let o = hexa(&[
             "track",
@@ -833,4 +835,47 @@ fn slurm_array_variables_choose_the_shard_and_resume_skips_finished_ones() {
     );
     assert!(e.contains("SLURM_ARRAY_TASK_ID=9"), "{e}");
     std::fs::remove_dir_all(&d).ok();
+}
+
+/// `check` knows physics: the default hexacopter's thrust-to-weight (6 × 13 N against
+/// 4 kg × 9.806 m/s²: 1.99) and what each single failure leaves (1.33 × weight, every
+/// moment balanced: an independent vertex enumeration in hexa-control's tests agrees); a
+/// vehicle too heavy for its rotors is refused by the key, one line, non-zero exit; one
+/// with little margin is warned about.
+#[test]
+fn check_reports_the_thrust_to_weight_and_refuses_a_vehicle_that_cannot_hover() {
+    let dir = tmpdir("physics");
+    let o = hexa(&["check", "problems/figure8.toml"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let said = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(
+        said.contains("thrust-to-weight 1.99 (78.0 N of rotor thrust against 39.2 N)"),
+        "{said}"
+    );
+    assert!(
+        said.contains("failure of rotors 1, 2, 3, 4, 5, 6: holds altitude, every moment balanced (at most 1.33 x weight)"),
+        "{said}"
+    );
+    assert!(!said.contains("warning"), "{said}");
+    let text = std::fs::read_to_string(root().join("problems/figure8.toml")).unwrap();
+    let heavy = dir.join("heavy.toml");
+    std::fs::write(&heavy, format!("{text}\n[vehicle]\nm = 6.5\nt_max = 9.0\n")).unwrap();
+    let o = hexa(&["check", heavy.to_str().unwrap()]);
+    assert!(!o.status.success());
+    let err = stderr(&o);
+    assert!(
+        err.contains("heavy.toml: vehicle.t_max") && err.contains("cannot hover"),
+        "{err}"
+    );
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    let marginal = dir.join("marginal.toml");
+    std::fs::write(&marginal, format!("{text}\n[vehicle]\nm = 6.0\n")).unwrap();
+    let o = hexa(&["check", marginal.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let said = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(
+        said.contains("warning: thrust-to-weight 1.33 is below 1.41"),
+        "{said}"
+    );
+    assert!(said.contains("cannot hold altitude"), "{said}");
 }

@@ -1,0 +1,135 @@
+//! The hover authority's linear programmes against an enumeration of their vertices: the
+//! optimum of a linear programme over {box, moments zero} sits at a vertex, where every
+//! rotor but as many as there are balanced moments is at a limit; solving for the rest
+//! at every such choice and keeping the feasible best is independent of Clarabel.
+
+use hexa_control::hover_authority;
+use hexa_model::{Model, Vehicle, VehicleParams, NU};
+use nalgebra::{DMatrix, DVector};
+
+/// The best `Σ T / weight` over the vertices, `None` if no vertex is feasible.
+fn by_vertices(model: &Model, failed: [bool; NU], moments: &[usize]) -> Option<f64> {
+    let w = model.vehicle.rotors.allocation();
+    let p = &model.vehicle.params;
+    let limits = |j: usize| {
+        if failed[j] {
+            (0.0, 0.0)
+        } else {
+            (p.t_min, p.t_max)
+        }
+    };
+    let m = moments.len();
+    let mut best: Option<f64> = None;
+    // Each rotor: 0 at its lower limit, 1 at its upper, 2 free (exactly m free).
+    for code in 0..3usize.pow(NU as u32) {
+        let state: Vec<usize> = (0..NU).map(|j| code / 3usize.pow(j as u32) % 3).collect();
+        let free: Vec<usize> = (0..NU).filter(|&j| state[j] == 2).collect();
+        if free.len() != m {
+            continue;
+        }
+        let mut t = [0.0; NU];
+        for j in 0..NU {
+            let (lo, hi) = limits(j);
+            t[j] = if state[j] == 1 { hi } else { lo };
+        }
+        // Σ_free w[k, j] T_j = −Σ_fixed w[k, j] T_j for each balanced moment k.
+        let a = DMatrix::from_fn(m, m, |r, c| w[(moments[r], free[c])]);
+        let b = DVector::from_fn(m, |r, _| {
+            -(0..NU)
+                .filter(|j| state[*j] != 2)
+                .map(|j| w[(moments[r], j)] * t[j])
+                .sum::<f64>()
+        });
+        let Some(x) = a.lu().solve(&b) else { continue };
+        for (c, &j) in free.iter().enumerate() {
+            t[j] = x[c];
+        }
+        let inside = (0..NU).all(|j| {
+            let (lo, hi) = limits(j);
+            t[j] >= lo - 1e-9 && t[j] <= hi + 1e-9
+        });
+        if inside {
+            let r = t.iter().sum::<f64>() / (p.m * p.g);
+            best = Some(best.map_or(r, |b: f64| b.max(r)));
+        }
+    }
+    best
+}
+
+fn close(a: Option<f64>, b: Option<f64>) -> bool {
+    match (a, b) {
+        (Some(a), Some(b)) => (a - b).abs() < 1e-6,
+        (None, None) => true,
+        _ => false,
+    }
+}
+
+#[test]
+fn the_healthy_hexacopter_has_six_rotors_at_full_thrust() {
+    let model = Model::default();
+    let a = hover_authority(&model, [false; NU]).unwrap();
+    let p = &model.vehicle.params;
+    let closed = 6.0 * p.t_max / (p.m * p.g);
+    assert!(
+        (a.balanced.unwrap() - closed).abs() < 1e-6,
+        "{a:?} vs {closed}"
+    );
+    assert!((a.yaw_free.unwrap() - closed).abs() < 1e-6, "{a:?}");
+    assert!(a.holds());
+}
+
+#[test]
+fn every_single_failure_agrees_with_the_vertex_enumeration() {
+    for params in [
+        VehicleParams::default(),
+        VehicleParams {
+            t_min: 0.5,
+            ..VehicleParams::default()
+        },
+        VehicleParams {
+            m: 6.5,
+            t_max: 9.0,
+            ..VehicleParams::default()
+        },
+    ] {
+        let model = Model::new(Vehicle::new(params).unwrap());
+        for i in 0..NU {
+            let mut failed = [false; NU];
+            failed[i] = true;
+            let a = hover_authority(&model, failed).unwrap();
+            let balanced = by_vertices(&model, failed, &[1, 2, 3]);
+            let yaw_free = by_vertices(&model, failed, &[1, 2]);
+            assert!(
+                close(a.balanced, balanced),
+                "rotor {i}: {a:?} vs {balanced:?}"
+            );
+            assert!(
+                close(a.yaw_free, yaw_free),
+                "rotor {i}: {a:?} vs {yaw_free:?}"
+            );
+            eprintln!(
+                "t_min {} t_max {}, rotor {} failed: {a:?}",
+                model.vehicle.params.t_min,
+                model.vehicle.params.t_max,
+                i + 1
+            );
+        }
+    }
+}
+
+#[test]
+fn a_vehicle_too_heavy_for_its_rotors_cannot_hover() {
+    let params = VehicleParams {
+        m: 6.5,
+        t_max: 9.0,
+        ..VehicleParams::default()
+    };
+    let model = Model::new(Vehicle::new(params).unwrap());
+    let a = hover_authority(&model, [false; NU]).unwrap();
+    // 54 N against 63.7 N.
+    assert!(
+        (a.balanced.unwrap() - 54.0 / (6.5 * 9.806)).abs() < 1e-6,
+        "{a:?}"
+    );
+    assert!(!a.holds() && !a.holds_spinning());
+}
