@@ -40,6 +40,9 @@ pub struct TrackArgs {
     /// Print nothing but errors.
     #[arg(long)]
     quiet: bool,
+    /// Write over an output directory that holds another problem file's results.
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(Args)]
@@ -293,6 +296,9 @@ fn print_estimation(e: &hexa_sim::EstimationSummary) {
     );
 }
 
+/// What `track` writes that a run of another problem file must not replace unasked.
+const TRACK_OUTPUTS: [&str; 2] = ["summary.json", "log.csv"];
+
 pub fn track(a: &TrackArgs) -> Result<()> {
     let mut p = load(&a.problem)?;
     if let Some(c) = a.controller {
@@ -320,7 +326,7 @@ pub fn track(a: &TrackArgs) -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out").join(p.name()));
-    output::prepare_dir(&dir)?;
+    let marker = output::claim_dir(&dir, &a.problem, a.force, &TRACK_OUTPUTS)?;
     let total = p.scenario().control_steps();
     let bar = progress_bar(total, "control steps", a.quiet);
     let out = p
@@ -331,6 +337,7 @@ pub fn track(a: &TrackArgs) -> Result<()> {
     let mut staged = vec![
         Staged::write(&dir, "summary.json", (summary + "\n").as_bytes())?,
         Staged::write(&dir, "log.csv", log_csv(&out).as_bytes())?,
+        marker,
     ];
     let vp = &p.scenario().vehicle().params;
     let with_solver = out.summary.solver.is_some();
@@ -341,7 +348,8 @@ pub fn track(a: &TrackArgs) -> Result<()> {
         vp.t_max,
         with_solver,
     )?);
-    let files = output::commit_all(staged)?;
+    let mut files = output::commit_all(staged)?;
+    files.retain(|f| !f.ends_with(output::SOURCE));
     if !a.quiet {
         print_summary(&out.summary, &files);
         let (delay, compensated) = p.delay();

@@ -18,6 +18,46 @@ pub fn prepare_dir(dir: &Path) -> Result<()> {
     Ok(())
 }
 
+/// The file in an output directory naming the problem file whose results it holds.
+pub const SOURCE: &str = ".hexa-mpc-source";
+
+/// The problem file as the marker names it: its canonical path.
+fn source_of(problem: &Path) -> String {
+    fs::canonicalize(problem)
+        .unwrap_or_else(|_| problem.to_path_buf())
+        .display()
+        .to_string()
+}
+
+/// Refuses to write `problem`'s results into `dir` when it holds another problem file's
+/// (its marker names another file, or it has results of ours and no marker), unless
+/// `force`: a copied file keeps its `name` key, and so its default `out/<name>/`, and would
+/// silently replace the original's results. Returns the marker to write with the outputs.
+pub fn claim_dir(dir: &Path, problem: &Path, force: bool, ours: &[&str]) -> Result<Staged> {
+    prepare_dir(dir)?;
+    let source = source_of(problem);
+    if !force {
+        match fs::read_to_string(dir.join(SOURCE)) {
+            Ok(other) if other.trim() != source => bail!(
+                "--out {}: holds the results of {}, not of {}: give another --out, or --force to replace them",
+                dir.display(),
+                other.trim(),
+                source
+            ),
+            Ok(_) => {}
+            Err(_) => {
+                if let Some(f) = ours.iter().find(|f| dir.join(f).exists()) {
+                    bail!(
+                        "--out {}: holds a {f} that no run of {source} wrote: give another --out, or --force to replace it",
+                        dir.display()
+                    );
+                }
+            }
+        }
+    }
+    Staged::write(dir, SOURCE, (source + "\n").as_bytes())
+}
+
 /// A file being written under a temporary name. Dropped before [`Staged::commit`] (a
 /// failed write, a failed rename of it or of any file staged with it), it removes its
 /// temporary: a failed run leaves nothing behind.

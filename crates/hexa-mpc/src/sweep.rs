@@ -40,6 +40,9 @@ pub struct SweepArgs {
     merge: Option<Vec<PathBuf>>,
     #[arg(long)]
     quiet: bool,
+    /// Write over an output directory that holds another problem file's results.
+    #[arg(long, conflicts_with = "merge")]
+    force: bool,
 }
 
 fn parse_shard(s: &str) -> Result<(usize, usize), String> {
@@ -135,9 +138,10 @@ fn write(
     info: &ShardInfo,
     rows: &[RunRecord],
     agg: &Aggregate,
+    marker: Option<Staged>,
 ) -> Result<Vec<PathBuf>> {
     output::prepare_dir(dir)?;
-    let staged = vec![
+    let mut staged = vec![
         Staged::write(dir, "runs.csv", runs_csv(rows).as_bytes())?,
         Staged::write(
             dir,
@@ -150,8 +154,14 @@ fn write(
             (serde_json::to_string_pretty(info)? + "\n").as_bytes(),
         )?,
     ];
-    output::commit_all(staged)
+    staged.extend(marker);
+    let mut files = output::commit_all(staged)?;
+    files.retain(|f| !f.ends_with(output::SOURCE));
+    Ok(files)
 }
+
+/// What a sweep writes that a sweep of another problem file must not replace unasked.
+const SWEEP_OUTPUTS: [&str; 3] = ["runs.csv", "sweep.json", "shard.json"];
 
 fn print(agg: &Aggregate, wall_s: f64, files: &[PathBuf]) {
     let r = &agg.rms_position_error_m;
@@ -239,7 +249,7 @@ pub fn sweep(a: &SweepArgs) -> Result<()> {
         }
         return Ok(());
     }
-    output::prepare_dir(&dir)?;
+    let marker = output::claim_dir(&dir, path, a.force, &SWEEP_OUTPUTS)?;
     let bar = progress_bar(indices.len(), "runs", a.quiet);
     let start = std::time::Instant::now();
     let rows = sw
@@ -256,7 +266,7 @@ pub fn sweep(a: &SweepArgs) -> Result<()> {
         control_period_s: period,
         wall_s,
     };
-    let files = write(&dir, &info, &rows, &agg)?;
+    let files = write(&dir, &info, &rows, &agg, Some(marker))?;
     if !a.quiet {
         print(&agg, wall_s, &files);
     }
@@ -331,7 +341,7 @@ fn merge(dirs: &[PathBuf], out: Option<&Path>, quiet: bool) -> Result<()> {
         wall_s: 0.0,
         ..info
     };
-    let files = write(&dir, &merged, &rows, &agg)?;
+    let files = write(&dir, &merged, &rows, &agg, None)?;
     if !quiet {
         print(&agg, 0.0, &files);
     }

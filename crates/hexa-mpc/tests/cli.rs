@@ -879,3 +879,100 @@ fn check_reports_the_thrust_to_weight_and_refuses_a_vehicle_that_cannot_hover() 
     );
     assert!(said.contains("cannot hold altitude"), "{said}");
 }
+
+/// A copied problem file keeps its `name`, and so its default `out/<name>/`: its results
+/// must not replace the original's without a word. `track` and `sweep` refuse a directory
+/// holding another problem file's results (saying whose), and `--force` replaces them.
+#[test]
+fn results_of_another_problem_file_are_not_overwritten_unasked() {
+    let dir = tmpdir("overwrite");
+    let copy = dir.join("copy.toml");
+    std::fs::copy(root().join("problems/step.toml"), &copy).unwrap();
+    let out = dir.join("out");
+    let out = out.to_str().unwrap();
+    let o = hexa(&[
+        "track",
+        "problems/step.toml",
+        "--out",
+        out,
+        "--quiet",
+        "--duration",
+        "0.2",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let before = std::fs::read(dir.join("out/summary.json")).unwrap();
+    let o = hexa(&[
+        "track",
+        copy.to_str().unwrap(),
+        "--out",
+        out,
+        "--quiet",
+        "--duration",
+        "0.3",
+    ]);
+    assert!(!o.status.success());
+    let err = stderr(&o);
+    assert!(
+        err.contains("holds the results of") && err.contains("problems/step.toml"),
+        "{err}"
+    );
+    assert!(err.contains("--force"), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert_eq!(
+        std::fs::read(dir.join("out/summary.json")).unwrap(),
+        before,
+        "overwritten"
+    );
+    // The same file again is fine; --force replaces the other's.
+    let o = hexa(&[
+        "track",
+        "problems/step.toml",
+        "--out",
+        out,
+        "--quiet",
+        "--duration",
+        "0.2",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = hexa(&[
+        "track",
+        copy.to_str().unwrap(),
+        "--out",
+        out,
+        "--quiet",
+        "--duration",
+        "0.3",
+        "--force",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_ne!(std::fs::read(dir.join("out/summary.json")).unwrap(), before);
+    // A sweep into a directory of track's results of another file is refused too.
+    let o = hexa(&[
+        "sweep",
+        "problems/step.toml",
+        "--runs",
+        "1",
+        "--out",
+        out,
+        "--quiet",
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("holds the results of"),
+        "{}",
+        stderr(&o)
+    );
+    // Results of ours without a marker (an unknown run) are not replaced either.
+    let bare = dir.join("bare");
+    std::fs::create_dir_all(&bare).unwrap();
+    std::fs::write(bare.join("log.csv"), "t\n").unwrap();
+    let o = hexa(&[
+        "track",
+        "problems/step.toml",
+        "--out",
+        bare.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("holds a log.csv"), "{}", stderr(&o));
+}
