@@ -26,6 +26,20 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+/// An IMU sample taken and arriving at `t` that reads no rotation and the specific
+/// force `sf`.
+fn imu_at_rest(t: f64, sf: Vector3<f64>) -> Reading {
+    Reading {
+        taken: t,
+        arrives: t,
+        what: Observation::Imu {
+            gyro: Vector3::zeros(),
+            accel: sf,
+            samples: 1,
+        },
+    }
+}
+
 #[test]
 fn a_minute_of_filtering_allocates_nothing() {
     let model = Model::default();
@@ -40,16 +54,7 @@ fn a_minute_of_filtering_allocates_nothing() {
     let mut estimates = 0;
     for k in 1..=30_000usize {
         let t = k as f64 * 0.002;
-        ekf.reading(&Reading {
-            taken: t,
-            arrives: t,
-            what: Observation::Imu {
-                gyro: Vector3::zeros(),
-                accel: sf,
-                samples: 1,
-            },
-        })
-        .unwrap();
+        ekf.reading(&imu_at_rest(t, sf)).unwrap();
         if k % 50 == 0 {
             let slot = (k / 50) % in_flight.len();
             in_flight[slot] = Some(Reading {
@@ -98,16 +103,7 @@ fn filtering_through_a_delay_and_a_lag_allocates_nothing() {
     let mut estimates = 0;
     for k in 1..=30_000usize {
         let t = k as f64 * 0.002;
-        ekf.reading(&Reading {
-            taken: t,
-            arrives: t,
-            what: Observation::Imu {
-                gyro: Vector3::zeros(),
-                accel: sf,
-                samples: 1,
-            },
-        })
-        .unwrap();
+        ekf.reading(&imu_at_rest(t, sf)).unwrap();
         if k % 5 == 0 {
             ekf.reading(&Reading {
                 taken: t - 0.004,

@@ -890,26 +890,16 @@ fn results_of_another_problem_file_are_not_overwritten_unasked() {
     std::fs::copy(root().join("problems/step.toml"), &copy).unwrap();
     let out = dir.join("out");
     let out = out.to_str().unwrap();
-    let o = hexa(&[
-        "track",
-        "problems/step.toml",
-        "--out",
-        out,
-        "--quiet",
-        "--duration",
-        "0.2",
-    ]);
+    let copy = copy.to_str().unwrap();
+    let track = |file: &str, extra: &[&str]| {
+        let mut args = vec!["track", file, "--out", out, "--quiet", "--duration", "0.2"];
+        args.extend(extra);
+        hexa(&args)
+    };
+    let o = track("problems/step.toml", &[]);
     assert!(o.status.success(), "{}", stderr(&o));
     let before = std::fs::read(dir.join("out/summary.json")).unwrap();
-    let o = hexa(&[
-        "track",
-        copy.to_str().unwrap(),
-        "--out",
-        out,
-        "--quiet",
-        "--duration",
-        "0.3",
-    ]);
+    let o = track(copy, &["--seed", "7"]);
     assert!(!o.status.success());
     let err = stderr(&o);
     assert!(
@@ -924,28 +914,12 @@ fn results_of_another_problem_file_are_not_overwritten_unasked() {
         "overwritten"
     );
     // The same file again is fine; --force replaces the other's.
-    let o = hexa(&[
-        "track",
-        "problems/step.toml",
-        "--out",
-        out,
-        "--quiet",
-        "--duration",
-        "0.2",
-    ]);
+    let o = track("problems/step.toml", &[]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let o = hexa(&[
-        "track",
-        copy.to_str().unwrap(),
-        "--out",
-        out,
-        "--quiet",
-        "--duration",
-        "0.3",
-        "--force",
-    ]);
+    let o = track(copy, &["--seed", "7", "--force"]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert_ne!(std::fs::read(dir.join("out/summary.json")).unwrap(), before);
+    let after = std::fs::read_to_string(dir.join("out/.hexa-mpc-source")).unwrap();
+    assert!(after.contains("copy.toml"), "{after}");
     // A sweep into a directory of track's results of another file is refused too.
     let o = hexa(&[
         "sweep",
