@@ -11,6 +11,8 @@
 # Run i of the sweep depends on ([sweep] seed, i) alone, so the merged result is the one a
 # single machine gives. --resume skips a shard whose complete output is already there:
 # resubmitting the array after a partial failure reruns only the shards that are missing.
+# --allow-divergence: a diverged run is one of the sweep's results, so its shard exits 0
+# (without it, 3) and the merge's afterok dependency holds.
 #SBATCH --job-name=hexa-sweep
 #SBATCH --array=1-16
 #SBATCH --cpus-per-task=2
@@ -18,4 +20,4 @@
 #SBATCH --output=slurm-%A_%a.out
 
 set -euo pipefail
-hexa-mpc sweep problems/figure8.toml --runs 2000 --jobs "${SLURM_CPUS_PER_TASK:-1}" --resume --quiet
+hexa-mpc sweep problems/figure8.toml --runs 2000 --jobs "${SLURM_CPUS_PER_TASK:-1}" --resume --allow-divergence --quiet

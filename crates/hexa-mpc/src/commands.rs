@@ -17,6 +17,8 @@ use crate::output::{self, Staged};
 use crate::plots;
 use crate::vectors::{self, Numbers};
 
+/// Exit status: 0 when the flight ends as planned; 3 when it diverged (its outputs are
+/// written all the same); 1 on bad input or an error.
 #[derive(Args)]
 pub struct TrackArgs {
     /// Problem file (TOML).
@@ -364,6 +366,19 @@ pub fn track(a: &TrackArgs) -> Result<()> {
                 delay * 1e3
             );
         }
+    }
+    if out.summary.diverged {
+        return Err(output::Diverged(format!(
+            "{}: {} (outputs written to {}/; exit status {})",
+            p.name(),
+            out.summary
+                .diverged_reason
+                .as_deref()
+                .unwrap_or("the run stopped early"),
+            dir.display(),
+            output::DIVERGED_EXIT
+        ))
+        .into());
     }
     Ok(())
 }

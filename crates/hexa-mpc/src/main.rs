@@ -87,6 +87,10 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if e.downcast_ref::<output::Diverged>().is_some() => {
+            eprintln!("diverged: {e}");
+            ExitCode::from(output::DIVERGED_EXIT)
+        }
         Err(e) => {
             let msg = format!("{e:#}");
             eprintln!(

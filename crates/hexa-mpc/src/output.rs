@@ -18,6 +18,23 @@ pub fn prepare_dir(dir: &Path) -> Result<()> {
     Ok(())
 }
 
+/// A command whose flight (or some run of whose sweep) diverged: its outputs are written,
+/// and it exits with [`DIVERGED_EXIT`], not with bad input's 1.
+#[derive(Debug)]
+pub struct Diverged(pub String);
+
+impl std::fmt::Display for Diverged {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Diverged {}
+
+/// The exit status of a run that diverged (0: success; 1: bad input or an error; 2: bad
+/// arguments).
+pub const DIVERGED_EXIT: u8 = 3;
+
 /// The file in an output directory naming the problem file whose results it holds.
 pub const SOURCE: &str = ".hexa-mpc-source";
 

@@ -43,6 +43,10 @@ pub struct SweepArgs {
     /// Write over an output directory that holds another problem file's results.
     #[arg(long, conflicts_with = "merge")]
     force: bool,
+    /// Exit 0 even when runs diverged (by default a sweep with a diverged run exits 3,
+    /// after writing its outputs).
+    #[arg(long, conflicts_with = "merge")]
+    allow_divergence: bool,
 }
 
 fn parse_shard(s: &str) -> Result<(usize, usize), String> {
@@ -269,6 +273,17 @@ pub fn sweep(a: &SweepArgs) -> Result<()> {
     let files = write(&dir, &info, &rows, &agg, Some(marker))?;
     if !a.quiet {
         print(&agg, wall_s, &files);
+    }
+    let diverged = rows.iter().filter(|r| r.diverged).count();
+    if diverged > 0 && !a.allow_divergence {
+        return Err(output::Diverged(format!(
+            "{}: {diverged} of {} runs diverged (outputs written to {}/; exit status {}; --allow-divergence exits 0)",
+            p.name(),
+            rows.len(),
+            dir.display(),
+            output::DIVERGED_EXIT
+        ))
+        .into());
     }
     Ok(())
 }

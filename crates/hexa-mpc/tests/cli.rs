@@ -950,3 +950,69 @@ fn results_of_another_problem_file_are_not_overwritten_unasked() {
     assert!(!o.status.success());
     assert!(stderr(&o).contains("holds a log.csv"), "{}", stderr(&o));
 }
+
+/// A diverged flight is signalled: `track` writes its outputs and exits 3 (bad input is
+/// 1, bad arguments 2), saying why on one line; a sweep with a diverged run exits 3 too,
+/// and 0 with `--allow-divergence`.
+#[test]
+fn a_diverged_flight_exits_three_after_writing_its_outputs() {
+    let dir = tmpdir("diverged");
+    let out = dir.join("fig3");
+    let o = hexa(&[
+        "track",
+        "problems/paper_fig3.toml",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.starts_with("diverged: paper_fig3: hit the ground"),
+        "{err}"
+    );
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    let summary = std::fs::read_to_string(out.join("summary.json")).unwrap();
+    assert!(summary.contains("\"diverged\": true"), "{summary}");
+    assert!(out.join("log.csv").exists());
+    let sweep = dir.join("sweep");
+    let sweep = sweep.to_str().unwrap();
+    let o = hexa(&[
+        "sweep",
+        "problems/paper_fig3.toml",
+        "--runs",
+        "2",
+        "--out",
+        sweep,
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("2 of 2 runs diverged"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(dir.join("sweep/runs.csv").exists());
+    let o = hexa(&[
+        "sweep",
+        "problems/paper_fig3.toml",
+        "--runs",
+        "2",
+        "--out",
+        sweep,
+        "--quiet",
+        "--allow-divergence",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // A flight that does not diverge exits 0.
+    let o = hexa(&[
+        "track",
+        "problems/step.toml",
+        "--out",
+        dir.join("step").to_str().unwrap(),
+        "--quiet",
+        "--duration",
+        "0.5",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+}
