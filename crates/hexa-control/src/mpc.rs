@@ -521,6 +521,14 @@ impl Mpc {
         (&self.plan_x, &self.plan_u)
     }
 
+    /// The rotors give `thrusts` before the first step (hover is assumed otherwise): the
+    /// last command its slew bounds and its prediction to the first stage start from.
+    pub fn set_acting(&mut self, thrusts: &Thrusts) {
+        self.prepared = None;
+        self.last_command = *thrusts;
+        self.limits.clip(&mut self.last_command);
+    }
+
     /// Whether the last step's terminal DARE failed (hover P used instead).
     #[must_use]
     pub fn terminal_dare_failed(&self) -> bool {

@@ -8,8 +8,8 @@ use std::path::Path;
 
 use hexa_control::{
     ConfigError, ControlError, Controller, ControllerKind, FlatnessReference, Linearisation,
-    LqrController, Mpc, MpcConfig, OpenLoopInputs, OpenLoopMixer, SlackPenalty, SolverKind,
-    Trajectory, Waypoints, Weights,
+    LqrController, Mpc, MpcConfig, OpenLoopInputs, OpenLoopMixer, Reference, SlackPenalty,
+    SolverKind, Trajectory, Waypoints, Weights,
 };
 use hexa_model::{Actuator, Integrator, Model, State, Thrusts, Vehicle, VehicleParams, NU};
 use nalgebra::Vector3;
@@ -85,6 +85,8 @@ struct TrajectoryFile {
 #[derive(Debug, Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 struct InitialFile {
+    /// "reference": the reference's state and thrusts at t0 (no other key then).
+    from: Option<String>,
     position: Option<[f64; 3]>,
     #[serde(default)]
     velocity: [f64; 3],
@@ -292,6 +294,9 @@ pub struct Problem {
     controller: ControllerSettings,
     /// Sensors and estimator; `None`: the ideal measurement of the true state.
     estimation: Option<EstimationSettings>,
+    /// Whether the run starts on the reference (`[initial] from = "reference"`): its
+    /// thrusts act at the start, and the controller's side is told so.
+    on_reference: bool,
 }
 
 /// Reads and checks a problem file.
@@ -509,13 +514,34 @@ fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
     let trajectory = trajectory(src, &raw.trajectory)?;
     let cfg = |e: ConfigError| src.config("", &e);
     let initial = initial_state(src, raw.initial.as_ref(), &trajectory)?;
+    // Starting on the reference: its state and thrusts at t0, as the controller's
+    // reference has them (its vehicle, the known wind).
+    let on_reference = match raw.initial.as_ref().and_then(|i| i.from.as_deref()) {
+        None => None,
+        Some("reference") => {
+            let model = Model::new(controller_vehicle.clone());
+            let r = FlatnessReference::new(trajectory.clone(), model, Vector3::from(raw.disturbance.wind))
+                .at(0.0);
+            Some((r.x, r.thrusts))
+        }
+        Some(other) => {
+            return Err(src.err(
+                &["initial", "from"],
+                format!("{other:?}: \"reference\" is the one start it names (leave it out to start hovering at rest)"),
+            ))
+        }
+    };
+    let initial = on_reference.map_or(initial, |r| r.0);
     let s = &raw.sim;
     let c = &raw.controller;
-    let scenario = Scenario::new(plant, initial, s.duration)
+    let mut scenario = Scenario::new(plant, initial, s.duration)
         .and_then(|sc| sc.with_timing(s.dt, c.rate))
         .map_err(cfg)?
         .with_name(name)
         .with_integrator(s.integrator);
+    if let Some((_, thrusts)) = on_reference {
+        scenario = scenario.with_initial_thrusts(thrusts);
+    }
     let d = &raw.disturbance;
     if d.seed < 0 {
         return Err(src.err(
@@ -586,6 +612,7 @@ fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
         controller_vehicle,
         controller,
         estimation,
+        on_reference: on_reference.is_some(),
     })
 }
 
@@ -656,6 +683,20 @@ fn initial_state(
     trajectory: &Trajectory,
 ) -> Result<State, ProblemError> {
     let start = trajectory.sample(0.0);
+    if let Some(ini) = ini.filter(|i| i.from.is_some()) {
+        let given = [
+            ("position", ini.position.is_some()),
+            ("velocity", ini.velocity != [0.0; 3]),
+            ("attitude", ini.attitude.is_some()),
+            ("rates", ini.rates != [0.0; 3]),
+        ];
+        if let Some((key, _)) = given.iter().find(|g| g.1) {
+            return Err(src.err(
+                &["initial", key],
+                "with from = \"reference\" the start is the reference's: leave this out",
+            ));
+        }
+    }
     let Some(ini) = ini else {
         return Ok(hexa_model::state_from_parts(
             start.pos[0],
@@ -1001,6 +1042,9 @@ impl Problem {
             self.controller.mpc.clone(),
         )?;
         mpc.set_wind(self.scenario.disturbance().wind_e);
+        if self.on_reference {
+            mpc.set_acting(&self.initial_thrusts());
+        }
         Ok(mpc)
     }
 
@@ -1062,7 +1106,7 @@ impl Problem {
     ) -> Result<Box<dyn Controller + 'a>, ControlError> {
         let mut ctl = ctl;
         let v = &self.controller_vehicle;
-        let hover = Thrusts::repeat(v.hover_thrust());
+        let hover = self.initial_thrusts();
         if self.controller.lag_compensation {
             ctl = Box::new(hexa_control::LagCompensated::new(
                 ctl,
@@ -1084,6 +1128,17 @@ impl Problem {
             )?);
         }
         Ok(ctl)
+    }
+
+    /// The thrusts the controller's side knows to act at the start: the reference's when
+    /// the run starts on it, else its own vehicle's hover thrust.
+    #[must_use]
+    pub fn initial_thrusts(&self) -> Thrusts {
+        if self.on_reference {
+            self.scenario.initial_thrusts()
+        } else {
+            Thrusts::repeat(self.controller_vehicle.hover_thrust())
+        }
     }
 
     /// How the controller's side knows its commands to act: after the file's delay,
@@ -1127,12 +1182,11 @@ impl Problem {
             return Ok(sim.run(progress));
         };
         if e.kind == EstimatorKind::Observer {
-            let hover = self.controller_model().hover(Vector3::zeros(), 0.0).1;
             let observer = DisturbanceObserver::new(
                 self.controller_model(),
                 self.scenario.disturbance().wind_e,
                 e.time_constant,
-                hover,
+                self.initial_thrusts(),
             )?
             .with_actuator(self.actuator())?;
             return Ok(sim.with_estimator(observer).run(progress));
@@ -1143,8 +1197,7 @@ impl Problem {
             EstimatorKind::Ekf => {
                 let model = self.controller_model();
                 let x0 = e.initial_estimate(self.scenario.initial());
-                let hover = model.hover(Vector3::zeros(), 0.0).1;
-                let ekf = Ekf::new(model, e.spec, e.ekf, 0.0, &x0, hover)?
+                let ekf = Ekf::new(model, e.spec, e.ekf, 0.0, &x0, self.initial_thrusts())?
                     .with_actuator(self.actuator())?;
                 sim.with_estimator(ekf).run(progress)
             }

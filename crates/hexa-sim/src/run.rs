@@ -903,6 +903,7 @@ impl<'a> Simulation<'a> {
             *sc.initial(),
             Dryden::new(d.turbulence, d.seed),
         );
+        plant.thrusts = sc.initial_thrusts();
         plant.mean_wind_e = d.wind_e;
         plant.force_b = d.force_b;
         plant.moment_b = d.moment_b;

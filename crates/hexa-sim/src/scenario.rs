@@ -7,7 +7,7 @@ use hexa_control::ConfigError;
 use hexa_estimation::SensorKind;
 use hexa_model::{
     layout::{THETA, Z},
-    Integrator, State, Vehicle, NU,
+    Integrator, State, Thrusts, Vehicle, NU,
 };
 use nalgebra::Vector3;
 
@@ -144,6 +144,8 @@ pub struct Scenario {
     name: String,
     vehicle: Vehicle,
     initial: State,
+    /// The rotors' thrusts at the start; `None`: hovering.
+    initial_thrusts: Option<Thrusts>,
     duration: f64,
     dt: f64,
     integrator: Integrator,
@@ -182,6 +184,7 @@ impl Scenario {
             name: "scenario".into(),
             vehicle,
             initial,
+            initial_thrusts: None,
             duration: 0.0,
             dt: 0.002,
             integrator: Integrator::default(),
@@ -292,6 +295,21 @@ impl Scenario {
     pub fn with_vehicle(mut self, vehicle: Vehicle) -> Self {
         self.vehicle = vehicle;
         self
+    }
+
+    /// The same with the rotors giving `thrusts` at the start (clipped to the plant's
+    /// limits as every command is) instead of the hover thrust.
+    #[must_use]
+    pub fn with_initial_thrusts(mut self, thrusts: Thrusts) -> Self {
+        self.initial_thrusts = Some(thrusts);
+        self
+    }
+
+    /// The rotors' thrusts at the start: as set, else each rotor's share of the weight.
+    #[must_use]
+    pub fn initial_thrusts(&self) -> Thrusts {
+        self.initial_thrusts
+            .unwrap_or_else(|| Thrusts::repeat(self.vehicle.hover_thrust()))
     }
 
     /// Name.
