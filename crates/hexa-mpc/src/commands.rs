@@ -206,8 +206,12 @@ fn print_summary(s: &Summary, files: &[PathBuf]) {
         .rms_position_error_last_lap_m
         .map(|e| format!(", last lap rms {e:.4} m"))
         .unwrap_or_default();
+    let settled = s
+        .rms_position_error_second_half_m
+        .map(|e| format!(" (second half {e:.4} m)"))
+        .unwrap_or_default();
     println!(
-        "  position error: rms {:.4} m, max {:.4} m, final {:.4} m{lap}",
+        "  position error: rms {:.4} m{settled}, max {:.4} m, final {:.4} m{lap}",
         s.rms_position_error_m, s.max_position_error_m, s.final_position_error_m
     );
     println!(

@@ -306,6 +306,44 @@ fn estimation_charts(
     )
 }
 
+/// The size of the position error on a logarithmic axis, so that the settled error
+/// (tenths of a millimetre) shows beside the catch-up from the start (decimetres).
+fn log_error_chart(path: &Path, points: &[(f64, f64)]) -> Result<()> {
+    let root = SVGBackend::new(path, (900, 560)).into_drawing_area();
+    root.fill(&WHITE)?;
+    // An exact zero (the first step, started where the reference starts) has no place on
+    // a log axis: left out.
+    let floor = 1e-9;
+    let pts: Vec<(f64, f64)> = points
+        .iter()
+        .copied()
+        .filter(|p| p.0.is_finite() && p.1.is_finite() && p.1 > 0.0)
+        .collect();
+    let (t0, t1) = pts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |b, p| {
+        (b.0.min(p.0), b.1.max(p.0))
+    });
+    let (t0, t1) = if t1 > t0 { (t0, t1) } else { (0.0, 1.0) };
+    let hi = pts.iter().map(|p| p.1).fold(floor * 10.0, f64::max) * 2.0;
+    let lo = pts.iter().map(|p| p.1).fold(hi / 10.0, f64::min) / 2.0;
+    let mut ch = ChartBuilder::on(&root)
+        .caption("Position error |e| (log scale)", ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(72)
+        .build_cartesian_2d(t0..t1, (lo..hi).log_scale())?;
+    ch.configure_mesh()
+        .x_desc("t (s)")
+        .y_desc("|e| (m)")
+        .y_label_formatter(&|v| format!("{v:.0e}"))
+        .light_line_style(WHITE.mix(0.0))
+        .draw()?;
+    let style = ShapeStyle::from(&COLORS[0]).stroke_width(2);
+    ch.draw_series(LineSeries::new(pts, style))?;
+    root.present()
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
+
 fn col(rows: &[LogRow], f: impl Fn(&LogRow) -> f64) -> Vec<(f64, f64)> {
     rows.iter().map(|r| (r.t, f(r))).collect()
 }
@@ -373,6 +411,12 @@ pub fn write_all(
         ],
         &[],
         false,
+    )?;
+    log_error_chart(
+        &file("position_error_log.svg"),
+        &col(rows, |r| {
+            (err(r, 0).powi(2) + err(r, 1).powi(2) + err(r, 2).powi(2)).sqrt()
+        }),
     )?;
     chart(
         &file("attitude.svg"),

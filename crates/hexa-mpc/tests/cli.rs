@@ -115,6 +115,7 @@ fn every_problem_checks_ok_and_flies_briefly() {
             "path.svg",
             "thrusts.svg",
             "position_error.svg",
+            "position_error_log.svg",
             "attitude.svg",
         ] {
             assert!(dir.join(name).is_file(), "{path}: no {name}");

@@ -353,6 +353,9 @@ pub struct Summary {
     /// RMS position error over the last full period of a periodic reference (the second
     /// lap of a two-lap figure-8): disturbance rejection without the start-up transient.
     pub rms_position_error_last_lap_m: Option<f64>,
+    /// RMS position error over the second half of the run, m: the settled figure, the
+    /// catch-up from the start over (`None` for a run that stopped early).
+    pub rms_position_error_second_half_m: Option<f64>,
     /// Whole controller step times, µs: `prepare_us` + `feedback_us` of each step.
     pub step_us: Percentiles,
     /// Time of the work before the measurement (reference, linearisation, QP, and with
@@ -624,6 +627,12 @@ impl FlightRecorder {
                 let tail: Vec<f64> = rows.iter().filter(|r| r.t >= from).map(err).collect();
                 (tail.iter().map(|e| e * e).sum::<f64>() / tail.len().max(1) as f64).sqrt()
             });
+        // The settled figure: the second half of a run that flew to its end, where the
+        // catch-up from the start is over.
+        let second_half = end.diverged_reason.is_none().then(|| {
+            let half = &rows[rows.len() / 2..];
+            (half.iter().map(|r| err(r).powi(2)).sum::<f64>() / half.len().max(1) as f64).sqrt()
+        });
         let period = scenario.steps_per_control() as f64 * scenario.dt();
         let summary = Summary {
             problem: scenario.name().to_string(),
@@ -651,6 +660,7 @@ impl FlightRecorder {
             diverged: end.diverged_reason.is_some(),
             diverged_reason: end.diverged_reason,
             rms_position_error_last_lap_m: last_lap,
+            rms_position_error_second_half_m: second_half,
             step_us: Percentiles::of(&self.step_times),
             prepare_us: Percentiles::of(&self.prepare_times),
             feedback_us: Percentiles::of(&self.feedback_times),
