@@ -978,15 +978,20 @@ fn a_diverged_flight_exits_three_after_writing_its_outputs() {
     assert!(out.join("log.csv").exists());
     let sweep = dir.join("sweep");
     let sweep = sweep.to_str().unwrap();
-    let o = hexa(&[
-        "sweep",
-        "problems/paper_fig3.toml",
-        "--runs",
-        "2",
-        "--out",
-        sweep,
-        "--quiet",
-    ]);
+    let sweep_fig3 = |extra: &[&str]| {
+        let mut args = vec![
+            "sweep",
+            "problems/paper_fig3.toml",
+            "--runs",
+            "2",
+            "--out",
+            sweep,
+            "--quiet",
+        ];
+        args.extend(extra);
+        hexa(&args)
+    };
+    let o = sweep_fig3(&[]);
     assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
     assert!(
         stderr(&o).contains("2 of 2 runs diverged"),
@@ -994,16 +999,7 @@ fn a_diverged_flight_exits_three_after_writing_its_outputs() {
         stderr(&o)
     );
     assert!(dir.join("sweep/runs.csv").exists());
-    let o = hexa(&[
-        "sweep",
-        "problems/paper_fig3.toml",
-        "--runs",
-        "2",
-        "--out",
-        sweep,
-        "--quiet",
-        "--allow-divergence",
-    ]);
+    let o = sweep_fig3(&["--allow-divergence"]);
     assert!(o.status.success(), "{}", stderr(&o));
     // A flight that does not diverge exits 0.
     let o = hexa(&[
