@@ -159,12 +159,6 @@ impl Timeline {
         &self.actuator
     }
 
-    /// The rotors that have failed.
-    #[must_use]
-    pub fn failed(&self) -> [bool; NU] {
-        self.failed
-    }
-
     /// What the rotors can give of `command`: within the limits, nothing from a failed one.
     fn realisable(&self, command: &Thrusts) -> Thrusts {
         let a = &self.actuator;
