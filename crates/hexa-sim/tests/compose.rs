@@ -1,5 +1,5 @@
-//! The settings space as a whole: control rate, delay, rotor lag, estimator, controller
-//! and sensor latency, combined the way a user changes them one at a time, each cell
+//! The settings space as a whole: control rate, delay, rotor lag, estimator, controller,
+//! sensor latency and the start (at rest, or on the reference), combined the way a user changes them one at a time, each cell
 //! judged against the ideal loop (the same controller at the same rate on the true state,
 //! without delay or lag) on the same short figure-8 (8 s, 2 m/s wind, light turbulence).
 //!
@@ -72,7 +72,12 @@ struct Cell {
     control: Control,
     /// The fixes' latency several filter periods longer than the preset's (EKF only).
     long_latency: bool,
+    /// Started on the reference (`[initial] from = "reference"`) instead of at rest.
+    on_reference: bool,
 }
+
+/// How many settings a cell combines.
+const F: usize = 7;
 
 const RATES: [f64; 5] = [25.0, 50.0, 62.5, 125.0, 250.0];
 /// None, shorter than a filter period (10 ms), several periods, many commands in flight.
@@ -85,8 +90,9 @@ const ESTIMATORS: [Estimator; 4] = [
 ];
 const CONTROLS: [Control; 3] = [Control::MpcClarabel, Control::MpcRiccati, Control::Lqr];
 
-/// The levels of each setting, by index: rate, delay, lag, estimator, control, latency.
-fn levels() -> [usize; 6] {
+/// The levels of each setting, by index: rate, delay, lag, estimator, control, latency,
+/// start.
+fn levels() -> [usize; F] {
     [
         RATES.len(),
         DELAYS.len(),
@@ -94,10 +100,11 @@ fn levels() -> [usize; 6] {
         ESTIMATORS.len(),
         CONTROLS.len(),
         2,
+        2,
     ]
 }
 
-fn cell(l: [usize; 6]) -> Cell {
+fn cell(l: [usize; F]) -> Cell {
     Cell {
         rate: RATES[l[0]],
         delay: DELAYS[l[1]],
@@ -105,13 +112,14 @@ fn cell(l: [usize; 6]) -> Cell {
         estimator: ESTIMATORS[l[3]],
         control: CONTROLS[l[4]],
         long_latency: l[5] == 1,
+        on_reference: l[6] == 1,
     }
 }
 
 /// A pairwise covering array, greedily: each row starts from the first pair not yet
 /// covered and takes, setting by setting, the level that covers most new pairs with the
 /// levels already chosen (ties: the lowest). Deterministic.
-fn covering_array() -> Vec<[usize; 6]> {
+fn covering_array() -> Vec<[usize; F]> {
     let n = levels();
     let f = n.len();
     let mut uncovered = std::collections::BTreeSet::new();
@@ -126,7 +134,7 @@ fn covering_array() -> Vec<[usize; 6]> {
     }
     let mut rows = Vec::new();
     while let Some(&(i, a, j, b)) = uncovered.iter().next() {
-        let mut row: [Option<usize>; 6] = [None; 6];
+        let mut row: [Option<usize>; F] = [None; F];
         row[i] = Some(a);
         row[j] = Some(b);
         for k in 0..f {
@@ -192,6 +200,9 @@ seed = 1
     if c.lag {
         s += "[vehicle]\nmotor_tau = 0.03\n";
     }
+    if c.on_reference {
+        s += "[initial]\nfrom = \"reference\"\n";
+    }
     match c.estimator {
         Estimator::Truth => {}
         Estimator::Observer => s += "[estimator]\nkind = \"observer\"\n",
@@ -246,9 +257,9 @@ struct Outcome {
     failures: Vec<String>,
 }
 
-fn judge(c: &Cell, ideals: &BTreeMap<(u64, Control), RunOutput>) -> Outcome {
+fn judge(c: &Cell, ideals: &BTreeMap<(u64, Control, bool), RunOutput>) -> Outcome {
     let out = fly(c);
-    let ideal = &ideals[&(c.rate.to_bits(), c.control)];
+    let ideal = &ideals[&(c.rate.to_bits(), c.control, c.on_reference)];
     let s = &out.summary;
     let mut failures = Vec::new();
     let (rms, settled) = (s.rms_position_error_m, second_half_rms(&out));
@@ -257,16 +268,18 @@ fn judge(c: &Cell, ideals: &BTreeMap<(u64, Control), RunOutput>) -> Outcome {
         if s.diverged {
             failures.push(format!("diverged: {:?}", s.diverged_reason));
         }
-        if rms > RMS_FACTOR * ideal_rms {
-            failures.push(format!(
-                "rms {rms:.4} m > {RMS_FACTOR} x ideal {ideal_rms:.4}"
-            ));
-        }
         let floor = if c.estimator == Estimator::EkfGnss {
             GNSS_FLOOR_M
         } else {
             SETTLED_FLOOR_M
         };
+        // Started on the reference the ideal's RMS is a fraction of a millimetre: an
+        // estimate's noise there is held to the floor, as over the second half.
+        if rms > (RMS_FACTOR * ideal_rms).max(floor) {
+            failures.push(format!(
+                "rms {rms:.4} m > {RMS_FACTOR} x ideal {ideal_rms:.4}"
+            ));
+        }
         let bound = (SETTLED_FACTOR * ideal_settled).max(floor);
         if settled > bound {
             failures.push(format!("second half {settled:.5} m > {bound:.5}"));
@@ -306,15 +319,15 @@ fn judge(c: &Cell, ideals: &BTreeMap<(u64, Control), RunOutput>) -> Outcome {
 /// Flies `cells` and their ideals on the machine's cores.
 fn run(cells: &[Cell]) -> Vec<Outcome> {
     use rayon::prelude::*;
-    let mut keys: Vec<(u64, Control)> = cells
+    let mut keys: Vec<(u64, Control, bool)> = cells
         .iter()
-        .map(|c| (c.rate.to_bits(), c.control))
+        .map(|c| (c.rate.to_bits(), c.control, c.on_reference))
         .collect();
     keys.sort();
     keys.dedup();
     let ideals: BTreeMap<_, _> = keys
         .par_iter()
-        .map(|&(rate, control)| {
+        .map(|&(rate, control, on_reference)| {
             let ideal = Cell {
                 rate: f64::from_bits(rate),
                 delay: 0.0,
@@ -322,8 +335,9 @@ fn run(cells: &[Cell]) -> Vec<Outcome> {
                 estimator: Estimator::Truth,
                 control,
                 long_latency: false,
+                on_reference,
             };
-            ((rate, control), fly(&ideal))
+            ((rate, control, on_reference), fly(&ideal))
         })
         .collect();
     cells.par_iter().map(|c| judge(c, &ideals)).collect()
@@ -337,12 +351,17 @@ fn table<'a>(outcomes: impl IntoIterator<Item = &'a Outcome>) -> String {
     for o in outcomes {
         let c = &o.cell;
         t += &format!(
-            "| {} | {} | {} | {:?} | {:?} | {} | {:.4} | {:.4} | {:.5} | {:.5} | {} | {} |\n",
+            "| {} | {} | {} | {:?} | {:?}{} | {} | {:.4} | {:.4} | {:.5} | {:.5} | {} | {} |\n",
             c.rate,
             c.delay,
             if c.lag { "30 ms" } else { "none" },
             c.estimator,
             c.control,
+            if c.on_reference {
+                ", from the reference"
+            } else {
+                ""
+            },
             if c.long_latency { "long" } else { "preset" },
             o.rms,
             o.ideal_rms,
@@ -375,8 +394,8 @@ fn the_covering_array_covers_every_pair() {
     // Independent of the greedy construction: count the pairs the rows hold.
     let rows = covering_array();
     let n = levels();
-    for i in 0..6 {
-        for j in i + 1..6 {
+    for i in 0..F {
+        for j in i + 1..F {
             for a in 0..n[i] {
                 for b in 0..n[j] {
                     assert!(
@@ -410,7 +429,9 @@ fn the_full_matrix() {
                 for e in 0..n[3] {
                     for c in 0..n[4] {
                         for lat in 0..n[5] {
-                            let cell = cell([r, d, l, e, c, lat]);
+                            // From rest: the start is crossed with every pair of
+                            // the others in the covering array.
+                            let cell = cell([r, d, l, e, c, lat, 0]);
                             let ekf =
                                 matches!(cell.estimator, Estimator::EkfMocap | Estimator::EkfGnss);
                             if lat == 1 && !ekf {
@@ -454,6 +475,7 @@ fn an_lqr_with_a_long_delay_diverges_only_on_the_catch_up_from_rest() {
         estimator: Estimator::Truth,
         control: Control::Lqr,
         long_latency: false,
+        on_reference: false,
     };
     let fly_text = |text: &str| {
         parse("compose.toml", text, "compose")
