@@ -30,8 +30,6 @@ pub struct DelayCompensated<C: Controller> {
     disturbance: Disturbance,
     /// The commands sent and what they do; sized for every command in flight.
     actuation: Timeline,
-    /// Rotors that failed since the last step (told without a time: they count from it).
-    failed: [bool; hexa_model::NU],
 }
 
 impl<C: Controller> DelayCompensated<C> {
@@ -57,7 +55,6 @@ impl<C: Controller> DelayCompensated<C> {
             delay: actuator.delay,
             disturbance: Disturbance::none(),
             actuation: Timeline::new(actuator, acting, 0.0),
-            failed: [false; hexa_model::NU],
         })
     }
 
@@ -92,12 +89,7 @@ impl<C: Controller> Controller for DelayCompensated<C> {
 
     fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
         // Commands that acted before t are done with, but the one acting now.
-        self.actuation.forget_before(t);
-        for (i, failed) in std::mem::take(&mut self.failed).into_iter().enumerate() {
-            if failed {
-                self.actuation.fail(t, i);
-            }
-        }
+        self.actuation.step_to(t);
         let ahead = self.predict(t, x)?;
         let mut out = self.inner.step(t + self.delay, &ahead)?;
         self.actuation.send(t, &out.thrusts);
@@ -106,9 +98,7 @@ impl<C: Controller> Controller for DelayCompensated<C> {
     }
 
     fn rotor_failed(&mut self, index: usize) {
-        if index < hexa_model::NU {
-            self.failed[index] = true;
-        }
+        self.actuation.fail_at_next_step(index);
         self.inner.rotor_failed(index);
     }
 

@@ -10,7 +10,7 @@
 //! What it returns is the command sent, not a thrust: whoever predicts with it (the delay
 //! compensation, an estimator) reads the rotors' thrust from a timeline with the same lag.
 
-use hexa_model::{Actuator, Disturbance, State, Thrusts, Timeline, NU};
+use hexa_model::{Actuator, Disturbance, State, Thrusts, Timeline};
 use nalgebra::Vector3;
 
 use crate::config::ConfigError;
@@ -43,8 +43,6 @@ pub struct LagCompensated<C: Controller> {
     /// The commands sent, in the time the inner controller is asked for, and the
     /// rotors' thrusts they give.
     actuation: Timeline,
-    /// Rotors that failed since the last step (they count from it).
-    failed: [bool; NU],
 }
 
 impl<C: Controller> LagCompensated<C> {
@@ -82,7 +80,6 @@ impl<C: Controller> LagCompensated<C> {
             mean_of_start: tau / h * (1.0 - decay),
             limits: ThrustLimits::new(t_min, t_max),
             actuation: Timeline::new(actuator, actual, 0.0),
-            failed: [false; NU],
         })
     }
 }
@@ -94,12 +91,7 @@ impl<C: Controller> Controller for LagCompensated<C> {
 
     fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
         let mut out = self.inner.step(t, x)?;
-        self.actuation.forget_before(t);
-        for (i, failed) in std::mem::take(&mut self.failed).into_iter().enumerate() {
-            if failed {
-                self.actuation.fail(t, i);
-            }
-        }
+        self.actuation.step_to(t);
         let a = self.mean_of_start;
         let start = self.actuation.thrust_at(t);
         let mut u = (out.thrusts - start * a) / (1.0 - a);
@@ -111,9 +103,7 @@ impl<C: Controller> Controller for LagCompensated<C> {
 
     fn rotor_failed(&mut self, index: usize) {
         self.limits.fail(index);
-        if index < NU {
-            self.failed[index] = true;
-        }
+        self.actuation.fail_at_next_step(index);
         self.inner.rotor_failed(index);
     }
 

@@ -131,6 +131,8 @@ pub struct Timeline {
     actuator: Actuator,
     /// Rotors that have failed.
     failed: [bool; NU],
+    /// Rotors reported failed without a time, to fail at the next [`Timeline::step_to`].
+    failing: [bool; NU],
     /// In time order; the first acts at or before every time still asked about.
     pieces: VecDeque<Piece>,
 }
@@ -149,6 +151,7 @@ impl Timeline {
         Self {
             actuator,
             failed: [false; NU],
+            failing: [false; NU],
             pieces,
         }
     }
@@ -277,6 +280,25 @@ impl Timeline {
         self.insert(t, |u| u[index] = 0.0, true);
     }
 
+    /// Rotor `index` has failed, told without a time (a controller learns it between two
+    /// steps): it gives nothing from the next [`Timeline::step_to`] on.
+    pub fn fail_at_next_step(&mut self, index: usize) {
+        if index < NU {
+            self.failing[index] = true;
+        }
+    }
+
+    /// A step at `t` begins: forgets what acted wholly before it, and fails from `t` the
+    /// rotors [`Timeline::fail_at_next_step`] was told of.
+    pub fn step_to(&mut self, t: f64) {
+        self.forget_before(t);
+        for (i, failing) in std::mem::take(&mut self.failing).into_iter().enumerate() {
+            if failing {
+                self.fail(t, i);
+            }
+        }
+    }
+
     /// Forgets what acted wholly before `t` (the piece acting at `t` stays).
     pub fn forget_before(&mut self, t: f64) {
         while self.pieces.len() > 1 && self.pieces[1].from <= t + SAME_TIME {
@@ -397,6 +419,19 @@ mod tests {
         tl.send(0.04, &Thrusts::repeat(7.0));
         assert_eq!(tl.thrust_at(0.09)[2], 0.0);
         assert_eq!(tl.thrust_at(0.09)[1], 7.0);
+    }
+
+    #[test]
+    fn a_failure_told_without_a_time_counts_from_the_next_step() {
+        let mut tl = Timeline::new(actuator().with_delay(0.04), Thrusts::repeat(6.0), 0.0);
+        tl.send(0.0, &Thrusts::repeat(8.0));
+        tl.fail_at_next_step(4);
+        assert_eq!(tl.thrust_at(0.05)[4], 8.0, "failed before the step began");
+        tl.step_to(0.02);
+        assert_eq!(tl.thrust_at(0.019)[4], 6.0);
+        assert_eq!(tl.thrust_at(0.02)[4], 0.0);
+        assert_eq!(tl.thrust_at(0.05)[4], 0.0, "the command in flight too");
+        assert_eq!(tl.thrust_at(0.05)[3], 8.0);
     }
 
     #[test]
