@@ -5,7 +5,8 @@
 
 use hexa_model::Discretiser;
 use hexa_qp::{QpError, QpSettings};
-use serde::Deserialize;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
 use crate::weights::Weights;
 
@@ -17,7 +18,7 @@ pub const MAX_TILT_LIMIT: f64 = 1.5;
 pub use hexa_model::ConfigError;
 
 /// Which controller flies.
-#[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Deserialize, Serialize, JsonSchema, Clone, Copy, PartialEq, Eq, Default)]
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum ControllerKind {
@@ -43,7 +44,7 @@ impl ControllerKind {
 }
 
 /// Which QP backend solves the MPC's problem.
-#[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Deserialize, Serialize, JsonSchema, Clone, Copy, PartialEq, Eq, Default)]
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum SolverKind {
@@ -99,7 +100,7 @@ impl SolverKind {
 /// Along the reference the prediction is linearised where the vehicle is not while it
 /// catches up; the shifted plan is where it is going, hence the default (the README
 /// compares the two).
-#[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Deserialize, Serialize, JsonSchema, Clone, Copy, PartialEq, Eq, Default)]
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Linearisation {
     /// Along the flatness reference (x_ref,k, T_ref,k).
@@ -150,7 +151,7 @@ pub struct MpcConfig {
 /// the hard problem is infeasible (or would pay more than `linear` per unit) does it
 /// violate the bound, by as little as that costs. The quadratic term keeps the slack's
 /// price strictly convex, so the violation is unique.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SlackPenalty {
     /// Price per unit of violation, per side and stage.

@@ -3,6 +3,7 @@
 
 use hexa_model::{paper_mixer, Model, Thrusts};
 use nalgebra::Vector3;
+use schemars::JsonSchema;
 use serde::Deserialize;
 
 use crate::config::ConfigError;
@@ -12,7 +13,7 @@ use crate::controller::{
 
 /// The paper's artificial inputs (pitch, roll, yaw, collective), rpm; as
 /// `[controller.open_loop]` of a problem file writes them.
-#[derive(Debug, Deserialize, Clone, Copy, PartialEq)]
+#[derive(Debug, Deserialize, JsonSchema, Clone, Copy, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct OpenLoopInputs {
     /// Pitch input, rpm.

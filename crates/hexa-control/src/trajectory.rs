@@ -2,6 +2,7 @@
 //! derivatives up to snap, so the flatness map can turn them into full model trajectories.
 
 use nalgebra::{SMatrix, SVector, Vector3};
+use schemars::JsonSchema;
 use serde::Deserialize;
 use std::f64::consts::FRAC_PI_2;
 
@@ -425,19 +426,19 @@ impl Waypoints {
 }
 
 /// How a trajectory names itself in files and summaries.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum TrajectoryKind {
-    /// `kind = "hover"`.
+    /// Hold `position`.
     Hover,
-    /// `kind = "step"`.
+    /// A set-point step: `from` until time `at`, then `to`.
     Step,
-    /// `kind = "circle"`.
+    /// A circle of `radius` about `center` in `period` s.
     Circle,
-    /// `kind = "figure8"`.
+    /// A figure-8 of half-widths `size` about `center` in `period` s.
     Figure8,
-    /// `kind = "helix"`.
+    /// A circle of `radius` about `center` in `period` s, climbing at `climb` m/s.
     Helix,
-    /// `kind = "waypoints"`.
+    /// Through `points` at `times`, heading `yaw` or one of `headings` per point.
     Waypoints,
 }

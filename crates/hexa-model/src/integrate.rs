@@ -2,10 +2,11 @@
 //! can carry extra states (rotor lag) beside the model's twelve.
 
 use nalgebra::SVector;
-use serde::Deserialize;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
 /// The plant's integration scheme.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, JsonSchema, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum Integrator {
     /// Explicit Euler, order 1.

@@ -2,6 +2,7 @@
 //! TOML table, validated into a [`Vehicle`] that carries the derived constants.
 
 use nalgebra::{Matrix3, Vector3};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::error::ModelError;
@@ -9,7 +10,7 @@ use crate::rotors::RotorLayout;
 
 /// The user-facing parameter set, as in a `[vehicle]` table. SI units throughout.
 /// Unknown keys are rejected.
-#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, JsonSchema, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct VehicleParams {
     /// Mass, kg (Table 1: 4).

@@ -40,6 +40,8 @@ enum Command {
     Reference(commands::ReferenceArgs),
     /// Monte Carlo over seeds and the file's [sweep] ranges, in parallel; shard and merge.
     Sweep(sweep::SweepArgs),
+    /// Print the JSON Schema of problem files (or, with --markdown, the key reference).
+    Schema(commands::SchemaArgs),
 }
 
 /// Rust ignores SIGPIPE, so printing into a closed pipe (`hexa-mpc linearize … | head`)
@@ -84,6 +86,7 @@ fn main() -> ExitCode {
         Command::Check(a) => commands::check(&a),
         Command::Reference(a) => commands::reference(&a),
         Command::Sweep(a) => sweep::sweep(&a),
+        Command::Schema(a) => commands::schema(&a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -4,71 +4,153 @@
 
 use hexa_estimation::{EkfSettings, FixSpec, FusionTime, ImuSpec, ScalarSpec, SensorSpec};
 use nalgebra::Vector3;
+use schemars::JsonSchema;
 use serde::Deserialize;
 
 use crate::problem::{expand_at, Scalars};
 use crate::source::{ProblemError, Source};
 
-#[derive(Debug, Deserialize, Default)]
+#[derive(Debug, Deserialize, JsonSchema, Default)]
 #[serde(deny_unknown_fields)]
 pub(crate) struct SensorsFile {
+    /// A sensor suite to start from: `mocap` (pose at 100 Hz, 1 mm, 0.1°, 4 ms) or
+    /// `gnss_imu` (RTK GNSS, heading, barometer); a table's keys override the preset's.
+    #[schemars(extend("enum" = ["mocap", "gnss_imu"]))]
     preset: Option<String>,
+    /// Seed of the sensors' errors; ≥ 0. Default: `[disturbance] seed`.
     seed: Option<i64>,
+    /// The IMU (gyroscope and accelerometer), at a rate dividing the plant rate.
     imu: Option<ImuFile>,
+    /// Position fixes (E frame).
     position: Option<FixFile>,
+    /// Velocity fixes (E frame).
     velocity: Option<FixFile>,
+    /// Attitude fixes (φ, θ, ψ).
     attitude: Option<FixFile>,
+    /// Heading fixes (ψ alone).
     heading: Option<ScalarFile>,
+    /// Barometric altitude.
     baro: Option<ScalarFile>,
 }
 
-#[derive(Debug, Deserialize)]
+/// A key left out takes the preset's value; without a preset, that of a MEMS IMU of the
+/// BMI088 class at the plant rate.
+#[derive(Debug, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 struct ImuFile {
+    /// Sample rate, Hz; must divide the plant rate. Default: the preset's, else the
+    /// plant rate.
     rate: Option<f64>,
+    /// Gyroscope white noise, rad/s/√Hz; ≥ 0.
     gyro_noise_density: Option<f64>,
+    /// Gyroscope bias random walk, rad/s/√s; ≥ 0.
     gyro_bias_walk: Option<f64>,
+    /// Gyroscope bias at the start [x, y, z], rad/s.
     gyro_bias: Option<[f64; 3]>,
+    /// The filter's prior σ of the gyroscope bias, rad/s; > 0.
     gyro_bias_sigma: Option<f64>,
+    /// Accelerometer white noise, m/s²/√Hz; ≥ 0.
     accel_noise_density: Option<f64>,
+    /// Accelerometer bias random walk, m/s²/√s; ≥ 0.
     accel_bias_walk: Option<f64>,
+    /// Accelerometer bias at the start [x, y, z], m/s².
     accel_bias: Option<[f64; 3]>,
+    /// The filter's prior σ of the accelerometer bias, m/s²; > 0.
     accel_bias_sigma: Option<f64>,
 }
 
-#[derive(Debug, Deserialize)]
+/// A key left out takes the preset's value; without a preset every key but `enabled`
+/// must be given.
+#[derive(Debug, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 struct FixFile {
+    /// Whether the sensor reads (a preset's sensor can be switched off).
     enabled: Option<bool>,
+    /// Rate, Hz; must divide the IMU rate.
     rate: Option<f64>,
+    /// Noise σ: one number or three (m, m/s or rad); > 0.
     sigma: Option<Scalars>,
+    /// Time from taking a reading to its arrival, s; ≥ 0, whole IMU periods.
     latency: Option<f64>,
 }
 
-#[derive(Debug, Deserialize)]
+/// A key left out takes the preset's value; without a preset every key but `enabled`
+/// must be given.
+#[derive(Debug, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 struct ScalarFile {
+    /// Whether the sensor reads.
     enabled: Option<bool>,
+    /// Rate, Hz; must divide the IMU rate.
     rate: Option<f64>,
+    /// Noise σ (rad for the heading, m for the barometer); > 0.
     sigma: Option<f64>,
+    /// Time from taking a reading to its arrival, s; ≥ 0, whole IMU periods.
     latency: Option<f64>,
+    /// Bias random walk (per √s); ≥ 0.
     bias_walk: Option<f64>,
 }
 
-#[derive(Debug, Deserialize, Default)]
+#[derive(Debug, Deserialize, JsonSchema, Default)]
 #[serde(deny_unknown_fields)]
+#[schemars(transform = estimator_defaults)]
 pub(crate) struct EstimatorFile {
+    /// What the controller flies on: `ekf` (the extended Kalman filter, default with
+    /// `[sensors]`), `truth` (the true state; the sensors simulated but unused) or
+    /// `observer` (the true state and a disturbance observer; no `[sensors]`).
+    #[schemars(extend("enum" = ["ekf", "truth", "observer"]))]
     kind: Option<String>,
+    /// EKF: white acceleration on the velocity rows, m/s²/√Hz; > 0.
     velocity_noise: Option<f64>,
+    /// EKF: white angular acceleration on the rate rows, rad/s²/√Hz; > 0.
     rate_noise: Option<f64>,
+    /// EKF: random walk of the estimated body force, N/√s; > 0.
     force_walk: Option<f64>,
+    /// EKF: random walk of the estimated body moment, N m/√s; > 0.
     moment_walk: Option<f64>,
+    /// EKF: prior σ of position (m), velocity (m/s), attitude (rad), rates (rad/s).
     initial_sigma: Option<[f64; 4]>,
+    /// EKF: prior σ of the body force (N) and moment (N m).
     initial_disturbance_sigma: Option<[f64; 2]>,
+    /// EKF: innovation gate, as the normal tail it matches, σ; > 0.
     gate_sigma: Option<f64>,
+    /// EKF: when late readings are fused: `when_taken` (at the time they were taken,
+    /// replaying the readings since) or `on_arrival`.
+    #[schemars(extend("enum" = ["when_taken", "on_arrival"]))]
     fusion: Option<String>,
+    /// EKF rate, Hz (its prediction step; the IMU samples of a period are averaged).
+    /// Default: 100 where the IMU rate is a multiple of it, else the IMU rate.
     rate: Option<f64>,
+    /// Observer: time constant of the disturbance estimate, s; > 0.
     time_constant: Option<f64>,
+}
+
+/// The schema's defaults of `[estimator]`: those of [`EkfSettings`] and the observer's,
+/// read from them so that the reference cannot drift from the code.
+fn estimator_defaults(schema: &mut schemars::Schema) {
+    let d = EkfSettings::default();
+    let defaults = serde_json::json!({
+        "velocity_noise": d.velocity_noise,
+        "rate_noise": d.rate_noise,
+        "force_walk": d.force_walk,
+        "moment_walk": d.moment_walk,
+        "initial_sigma": d.initial_sigma,
+        "initial_disturbance_sigma": d.initial_disturbance_sigma,
+        "gate_sigma": d.gate_sigma,
+        "fusion": match d.fusion {
+            FusionTime::WhenTaken => "when_taken",
+            FusionTime::OnArrival => "on_arrival",
+        },
+        "time_constant": OBSERVER_TIME_CONSTANT,
+    });
+    let Some(props) = schema.get_mut("properties").and_then(|p| p.as_object_mut()) else {
+        return;
+    };
+    for (key, value) in defaults.as_object().into_iter().flatten() {
+        if let Some(p) = props.get_mut(key).and_then(|p| p.as_object_mut()) {
+            p.insert("default".into(), value.clone());
+        }
+    }
 }
 
 /// What flies on the sensors.

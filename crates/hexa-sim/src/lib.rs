@@ -12,6 +12,7 @@ pub mod plant;
 pub mod problem;
 pub mod run;
 pub mod scenario;
+pub mod schema;
 pub mod sensors;
 mod source;
 pub mod sweep;

@@ -13,7 +13,8 @@ use hexa_control::{
 };
 use hexa_model::{Actuator, Integrator, Model, State, Thrusts, Vehicle, VehicleParams, NU};
 use nalgebra::Vector3;
-use serde::Deserialize;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
 use crate::estimation_file::{EstimationSettings, EstimatorFile, EstimatorKind, SensorsFile};
 use crate::run::{RunOutput, Simulation};
@@ -25,34 +26,54 @@ use hexa_estimation::{DisturbanceObserver, Ekf, SensorKind};
 
 // ---------------------------------------------------------------- file schema
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
-struct File {
+pub(crate) struct File {
+    /// The problem's name: the default output directory `out/<name>/` and the name in
+    /// summaries. Default: the file's stem.
     name: Option<String>,
+    /// The plant's vehicle: overrides of the default hexacopter's parameters.
     #[serde(default)]
     vehicle: VehicleParams,
+    /// The plant simulation: duration, step and integrator.
     sim: SimFile,
+    /// The reference the controller tracks.
     trajectory: TrajectoryFile,
+    /// The state the run starts in. Default: hovering at rest at the reference's start
+    /// position and heading.
     initial: Option<InitialFile>,
+    /// The controller that flies.
     #[serde(default)]
     controller: ControllerFile,
+    /// The disturbances acting from the start: mean wind, turbulence, body force and
+    /// moment.
     #[serde(default)]
     disturbance: DisturbanceFile,
+    /// Changes during the flight, in time order: rotor failures, wind, force and moment
+    /// steps, sensor outages.
     #[serde(default)]
     events: Vec<EventFile>,
+    /// Simulated sensors; with them the controller flies on an estimate. Absent: the
+    /// controller reads the true state.
     sensors: Option<SensorsFile>,
+    /// The estimator on the sensors (or a disturbance observer on the true state).
     estimator: Option<EstimatorFile>,
-    /// Read by [`crate::sweep::parse`]; any table is accepted here.
+    /// Monte Carlo ranges for `hexa-mpc sweep` (other commands check it and fly without it).
     #[serde(default, rename = "sweep")]
+    #[schemars(with = "Option<crate::sweep::SweepFile>")]
     _sweep: Option<serde::de::IgnoredAny>,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 struct SimFile {
+    /// Length of the flight, s; > 0, at most 3600.
     duration: f64,
+    /// Plant integration step, s; > 0, and the control period must be a whole number of
+    /// steps.
     #[serde(default = "default_dt")]
     dt: f64,
+    /// The plant's integration scheme.
     #[serde(default)]
     integrator: Integrator,
 }
@@ -61,61 +82,90 @@ fn default_dt() -> f64 {
     0.002
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 struct TrajectoryFile {
+    /// The trajectory's shape; each kind reads only its own keys, any other key is an
+    /// error.
     kind: hexa_control::trajectory::TrajectoryKind,
+    /// `figure8`, `circle`, `helix`: centre [x, y, z], m, E frame (z up).
     center: Option<[f64; 3]>,
+    /// `figure8`: half-widths [a, b], m: x = cx + a sin(wt), y = cy + b sin(2wt).
     size: Option<[f64; 2]>,
+    /// `figure8`, `circle`, `helix`: seconds per lap; > 0.
     period: Option<f64>,
+    /// Heading held along the trajectory, rad (every kind but `waypoints` with
+    /// `headings`).
     #[serde(default)]
     yaw: f64,
+    /// `circle`, `helix`: radius, m; > 0.
     radius: Option<f64>,
+    /// `helix`: climb rate, m/s.
     climb: Option<f64>,
+    /// `hover`: the point held [x, y, z], m.
     position: Option<[f64; 3]>,
+    /// `step`: the start point [x, y, z], m.
     from: Option<[f64; 3]>,
+    /// `step`: the end point [x, y, z], m.
     to: Option<[f64; 3]>,
+    /// `step`: time of the step, s; ≥ 0.
     at: Option<f64>,
+    /// `waypoints`: the points [[x, y, z], ...], m, at least two.
     points: Option<Vec<[f64; 3]>>,
+    /// `waypoints`: the time of each point, s, increasing from 0.
     times: Option<Vec<f64>>,
     /// Waypoints: a heading per point (rad, unwrapped) instead of one `yaw`.
     headings: Option<Vec<f64>>,
 }
 
-#[derive(Debug, Deserialize, Default)]
+#[derive(Debug, Deserialize, JsonSchema, Default)]
 #[serde(deny_unknown_fields)]
 struct InitialFile {
     /// "reference": the reference's state and thrusts at t0 (no other key then).
+    #[schemars(extend("enum" = ["reference"]))]
     from: Option<String>,
+    /// Start position [x, y, z], m, E frame. Default: the reference's start.
     position: Option<[f64; 3]>,
+    /// Start velocity [u, v, w], m/s, body frame.
     #[serde(default)]
     velocity: [f64; 3],
+    /// Start attitude [φ, θ, ψ], rad (Z-Y-X Euler angles). Default: level, at the
+    /// reference's heading.
     attitude: Option<[f64; 3]>,
+    /// Start body rates [p, q, r], rad/s.
     #[serde(default)]
     rates: [f64; 3],
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 struct ControllerFile {
+    /// Which controller flies.
     #[serde(default)]
     kind: ControllerKind,
+    /// Control rate, Hz; > 0, and its period a whole number of plant steps.
     #[serde(default = "default_rate")]
     rate: f64,
+    /// MPC horizon, stages; 1 to 1000.
     #[serde(default = "default_horizon")]
     horizon: i64,
+    /// The MPC's QP backend.
     #[serde(default)]
     solver: SolverKind,
+    /// Where the MPC linearises the model along the horizon.
     #[serde(default)]
     linearisation: Linearisation,
     /// How far a stage's linearisation point may move before it is linearised again.
     #[serde(default = "default_linearisation_reuse")]
     linearisation_reuse: f64,
+    /// Bound on roll and pitch, rad; > 0, at most 1.5. Absent: no bound.
     max_tilt: Option<f64>,
     /// Which state bounds are soft (`["tilt"]`), priced by `slack`.
     #[serde(default)]
     soft: Vec<SoftBound>,
+    /// Prices of violating the soft bounds named in `soft`.
     slack: Option<SlackPenalty>,
+    /// Bound on each rotor's thrust rate, N/s; > 0. Absent: no bound.
     max_slew: Option<f64>,
     /// Seconds from computing a command to its acting (a multiple of the plant step).
     #[serde(default)]
@@ -129,11 +179,13 @@ struct ControllerFile {
     /// Check every answer against KKT residuals from the QP data before flying it.
     #[serde(default)]
     verify: bool,
+    /// The MPC's and LQR's quadratic weights.
     #[serde(default)]
     weights: WeightsFile,
     /// The controller's own model, if it differs from the plant's (model mismatch): keys
     /// given here override the plant's `[vehicle]`.
     vehicle: Option<VehicleParams>,
+    /// The paper's constant mixer inputs, for `kind = "open-loop"`.
     open_loop: Option<OpenLoopInputs>,
 }
 
@@ -162,7 +214,7 @@ impl Default for ControllerFile {
 }
 
 /// A state bound a problem file can make soft.
-#[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Deserialize, JsonSchema, Clone, Copy, PartialEq, Eq)]
 #[serde(rename_all = "lowercase")]
 enum SoftBound {
     /// `max_tilt`.
@@ -184,24 +236,29 @@ fn default_horizon() -> i64 {
     20
 }
 
-#[derive(Debug, Deserialize, Clone)]
+#[derive(Debug, Deserialize, Serialize, JsonSchema, Clone)]
 #[serde(untagged)]
 pub(crate) enum Scalars {
     One(f64),
     Many(Vec<f64>),
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 struct WeightsFile {
+    /// Weight on the position error (one number, or three: x, y, z).
     #[serde(default = "w_position")]
     position: Scalars,
+    /// Weight on the body-velocity error (one number or three).
     #[serde(default = "w_velocity")]
     velocity: Scalars,
+    /// Weight on the attitude error (one number or three: φ, θ, ψ).
     #[serde(default = "w_attitude")]
     attitude: Scalars,
+    /// Weight on the body-rate error (one number or three).
     #[serde(default = "w_rates")]
     rates: Scalars,
+    /// Weight on each rotor's deviation from the reference thrust (one number or six).
     #[serde(default = "w_thrust")]
     thrust: Scalars,
 }
@@ -235,17 +292,23 @@ impl Default for WeightsFile {
     }
 }
 
-#[derive(Debug, Deserialize, Default)]
+#[derive(Debug, Deserialize, JsonSchema, Default)]
 #[serde(deny_unknown_fields)]
 struct DisturbanceFile {
+    /// Mean wind [x, y, z], m/s, E frame; enters through the drag.
     #[serde(default)]
     wind: [f64; 3],
+    /// Dryden turbulence intensity σ_u = σ_v, m/s; ≥ 0 (0: off).
     #[serde(default)]
     turbulence: f64,
+    /// Seed of the turbulence (and of the sensors' errors unless `[sensors] seed`); ≥
+    /// 0.
     #[serde(default = "default_seed")]
     seed: i64,
+    /// Constant body force [x, y, z], N, body frame.
     #[serde(default)]
     force: [f64; 3],
+    /// Constant body moment [x, y, z], N m, body frame.
     #[serde(default)]
     moment: [f64; 3],
 }
@@ -254,15 +317,25 @@ fn default_seed() -> i64 {
     1
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 struct EventFile {
+    /// Time of the event, s; ≥ 0, events in time order.
     at: f64,
+    /// Rotor index 1–6 that gives no thrust from then on; the controller is told at
+    /// once.
     rotor_failure: Option<i64>,
+    /// The mean wind from then on [x, y, z], m/s, E frame.
     wind: Option<[f64; 3]>,
+    /// The body force from then on [x, y, z], N.
     force: Option<[f64; 3]>,
+    /// The body moment from then on [x, y, z], N m.
     moment: Option<[f64; 3]>,
+    /// A sensor that stops reading from then on.
+    #[schemars(extend("enum" = ["imu", "position", "velocity", "attitude", "heading", "baro"]))]
     sensor_outage: Option<String>,
+    /// A sensor that reads again after an outage.
+    #[schemars(extend("enum" = ["imu", "position", "velocity", "attitude", "heading", "baro"]))]
     sensor_resume: Option<String>,
 }
 

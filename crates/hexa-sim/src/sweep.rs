@@ -8,6 +8,7 @@ use std::path::Path;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::problem::{self, Problem};
@@ -19,18 +20,28 @@ use crate::source::{read_text, ProblemError, Source};
 pub const MAX_RUNS: usize = 1_000_000;
 
 /// The `[sweep]` table: uniform ranges `[lo, hi]`.
-#[derive(Debug, Deserialize, Default)]
+#[derive(Debug, Deserialize, JsonSchema, Default)]
 #[serde(deny_unknown_fields)]
-struct SweepFile {
+pub(crate) struct SweepFile {
+    /// Mean horizontal wind speed range [lo, hi], m/s; ≥ 0.
     wind_speed: Option<[f64; 2]>,
+    /// Direction the wind blows towards, range [lo, hi], degrees from +x towards +y.
     wind_direction: Option<[f64; 2]>,
+    /// Turbulence intensity range [lo, hi], m/s; ≥ 0.
     turbulence: Option<[f64; 2]>,
+    /// Multiplier of the plant's mass, range [lo, hi]; > 0 (the controller keeps its
+    /// model).
     mass_scale: Option<[f64; 2]>,
+    /// Multiplier of the plant's three inertias, range [lo, hi]; > 0.
     inertia_scale: Option<[f64; 2]>,
+    /// When the drawn rotor failure happens, range [lo, hi], s.
     rotor_failure_time: Option<[f64; 2]>,
+    /// Which rotor fails, range [lo, hi], 1–6.
     rotor_failure_index: Option<[i64; 2]>,
+    /// Probability that a run loses one rotor; 0 to 1.
     #[serde(default)]
     rotor_failure_probability: f64,
+    /// Seed of the draws: run i draws from (seed, i); ≥ 0.
     #[serde(default = "default_seed")]
     seed: i64,
 }
@@ -72,7 +83,7 @@ pub struct Sweep {
 }
 
 /// The problem file's top level as far as the sweep reads it: its `[sweep]` table.
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, JsonSchema)]
 struct SweepTable {
     sweep: Option<SweepFile>,
 }
