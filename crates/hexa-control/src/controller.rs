@@ -112,8 +112,11 @@ pub struct StepStats {
     pub iterations: u32,
     /// Set when the command did not come from this step's optimisation.
     pub fallback: Option<Fallback>,
-    /// Some thrust sits at a limit (within 1e-6 N).
+    /// Some working rotor's thrust sits at a limit (within 1e-6 N), planned or clipped.
     pub saturated: bool,
+    /// The rotors whose command was clipped: beyond a limit, cut to it ([`Clip::cut`]).
+    /// An MPC plans within the limits, so this is what no plan asked for.
+    pub clipped: [bool; NU],
     /// The largest KKT residual of the answer, from the problem's data, when it was checked
     /// (every answer with `MpcConfig::with_verify`, and every inexact one).
     pub kkt_residual: Option<f64>,
@@ -131,6 +134,16 @@ pub struct StepStats {
     /// The largest slack of the answer flown, in its bound's unit (rad for tilt): how far
     /// the plan violates a soft bound; `None` without soft bounds or without an answer.
     pub max_slack: Option<f64>,
+}
+
+impl StepStats {
+    /// Takes in what a clip of the command did.
+    pub fn note(&mut self, clip: Clip) {
+        self.saturated |= clip.at_limit;
+        for (c, cut) in self.clipped.iter_mut().zip(clip.cut) {
+            *c |= cut;
+        }
+    }
 }
 
 /// Wall time of each phase of a real-time step, µs. The first four run in
@@ -356,17 +369,35 @@ impl ThrustLimits {
         std::array::from_fn(|i| self.hi[i] > 0.0)
     }
 
-    /// Clips to the limits; returns whether any working rotor's thrust was at or beyond
-    /// one (a failed rotor, pinned at zero, does not count).
-    pub fn clip(&self, t: &mut Thrusts) -> bool {
-        let mut sat = false;
+    /// Clips to the limits, saying what that did.
+    pub fn clip(&self, t: &mut Thrusts) -> Clip {
+        let mut c = Clip::default();
         for i in 0..NU {
             let working = self.hi[i] > self.lo[i];
             if working && (t[i] <= self.lo[i] + 1e-6 || t[i] >= self.hi[i] - 1e-6) {
-                sat = true;
+                c.at_limit = true;
             }
-            t[i] = t[i].clamp(self.lo[i], self.hi[i]);
+            let clipped = t[i].clamp(self.lo[i], self.hi[i]);
+            c.cut[i] = working && (clipped - t[i]).abs() > CLIP_TOLERANCE;
+            t[i] = clipped;
         }
-        sat
+        c
     }
+}
+
+/// How far beyond a limit a command must lie to count as clipped, N: far below what
+/// matters to a flight, above the feasibility tolerance of every QP backend (a plan at
+/// its bound comes back within 1e-6 N of it from the interior points, 1e-4 N from OSQP).
+pub const CLIP_TOLERANCE: f64 = 1e-3;
+
+/// What clipping a command to the rotors' limits did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Clip {
+    /// Some working rotor's thrust is at a limit (within 1e-6 N), as planned or cut to it.
+    /// A failed rotor, pinned at zero, does not count.
+    pub at_limit: bool,
+    /// The working rotors whose command lay beyond a limit by more than
+    /// [`CLIP_TOLERANCE`] and was cut to it: what the controller asked for and did not
+    /// get (a failed rotor's command is set to zero, not counted).
+    pub cut: [bool; NU],
 }

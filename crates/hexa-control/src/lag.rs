@@ -95,7 +95,7 @@ impl<C: Controller> Controller for LagCompensated<C> {
         let a = self.mean_of_start;
         let start = self.actuation.thrust_at(t);
         let mut u = (out.thrusts - start * a) / (1.0 - a);
-        out.stats.saturated |= self.limits.clip(&mut u);
+        out.stats.note(self.limits.clip(&mut u));
         self.actuation.send(t, &u);
         out.thrusts = u;
         Ok(out)

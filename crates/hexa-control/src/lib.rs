@@ -21,8 +21,8 @@ pub use config::{
     DEFAULT_LINEARISATION_REUSE, MAX_HORIZON,
 };
 pub use controller::{
-    state_error, ControlError, ControlOutput, Controller, Fallback, FlatnessReference, PhaseTimes,
-    Reference, StepStats, ThrustLimits,
+    state_error, Clip, ControlError, ControlOutput, Controller, Fallback, FlatnessReference,
+    PhaseTimes, Reference, StepStats, ThrustLimits, CLIP_TOLERANCE,
 };
 pub use delay::DelayCompensated;
 pub use flatness::{Flatness, RefPoint};

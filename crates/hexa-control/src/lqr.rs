@@ -109,32 +109,29 @@ impl LqrController {
         &self.design
     }
 
-    /// The clipped LQR command for a reference point (shared with the MPC's fallback).
-    pub(crate) fn command(
+    /// The LQR law about a reference point, before the limits (shared with the MPC's
+    /// fallback, which clips it as it clips every command).
+    pub(crate) fn law(
         k: &SMatrix<f64, NU, NX>,
-        limits: &ThrustLimits,
         x: &State,
         x_ref: &State,
         t_ref: &Thrusts,
-    ) -> (Thrusts, bool) {
-        let mut t = t_ref - k * state_error(x, x_ref);
-        let sat = limits.clip(&mut t);
-        (t, sat)
+    ) -> Thrusts {
+        t_ref - k * state_error(x, x_ref)
     }
 }
 
 impl Controller for LqrController {
     fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
         let r = self.reference.at(t);
-        let (thrusts, saturated) = Self::command(&self.design.K, &self.limits, x, &r.x, &r.thrusts);
+        let mut thrusts = Self::law(&self.design.K, x, &r.x, &r.thrusts);
+        let mut stats = StepStats::default();
+        stats.note(self.limits.clip(&mut thrusts));
         Ok(ControlOutput {
             t,
             thrusts,
             reference: r,
-            stats: StepStats {
-                saturated,
-                ..StepStats::default()
-            },
+            stats,
         })
     }
 

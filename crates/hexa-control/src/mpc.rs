@@ -856,8 +856,10 @@ impl Mpc {
             (self.plan_u[0], Fallback::ShiftedPlan)
         } else {
             let r = &self.refs[0];
-            let (t, _) = LqrController::command(&self.lqr_k, &self.limits, x, &r.x, &r.thrusts);
-            (t, Fallback::Lqr)
+            (
+                LqrController::law(&self.lqr_k, x, &r.x, &r.thrusts),
+                Fallback::Lqr,
+            )
         }
     }
 }
@@ -963,7 +965,7 @@ impl Mpc {
             stats.fallback = Some(which);
             t_fb
         };
-        stats.saturated = self.limits.clip(&mut thrusts);
+        stats.note(self.limits.clip(&mut thrusts));
         self.last_command = thrusts;
         self.last_measured = Some((t, *x, thrusts));
         Ok(ControlOutput {

@@ -94,15 +94,13 @@ impl OpenLoopMixer {
 impl Controller for OpenLoopMixer {
     fn step(&mut self, t: f64, _x: &hexa_model::State) -> Result<ControlOutput, ControlError> {
         let mut thrusts = self.thrusts;
-        let saturated = self.limits.clip(&mut thrusts);
+        let mut stats = StepStats::default();
+        stats.note(self.limits.clip(&mut thrusts));
         Ok(ControlOutput {
             t,
             thrusts,
             reference: self.reference.at(t),
-            stats: StepStats {
-                saturated,
-                ..StepStats::default()
-            },
+            stats,
         })
     }
 

@@ -1050,6 +1050,10 @@ impl Estimator for Ekf {
         Some(Self::disturbance_of(&self.x))
     }
 
+    fn model(&self) -> Option<&Model> {
+        Some(&self.model)
+    }
+
     fn sensor_stats(&self) -> Vec<SensorStats> {
         self.stats
             .iter()

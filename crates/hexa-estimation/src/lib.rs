@@ -22,7 +22,7 @@ pub use observer::DisturbanceObserver;
 pub use reading::{Observation, Reading, SensorKind};
 pub use spec::{FixSpec, ImuSpec, ScalarSpec, SensorSpec};
 
-use hexa_model::{Disturbance, MatA, State, Thrusts};
+use hexa_model::{Disturbance, MatA, Model, State, Thrusts};
 use thiserror::Error;
 
 /// A reading an estimator cannot take.
@@ -93,6 +93,13 @@ pub trait Estimator {
     fn disturbance(&self) -> Option<Disturbance> {
         None
     }
+    /// The model its disturbance estimate completes: the body force and moment it
+    /// estimates are what this model, with the wind it was told, lacks to move as the
+    /// vehicle does (wind, loads, and its own errors of mass, inertia or drag). `None`
+    /// for an estimator that estimates none.
+    fn model(&self) -> Option<&Model> {
+        None
+    }
 }
 
 impl<E: Estimator + ?Sized> Estimator for Box<E> {
@@ -113,6 +120,9 @@ impl<E: Estimator + ?Sized> Estimator for Box<E> {
     }
     fn disturbance(&self) -> Option<Disturbance> {
         (**self).disturbance()
+    }
+    fn model(&self) -> Option<&Model> {
+        (**self).model()
     }
 }
 

@@ -142,4 +142,8 @@ impl Estimator for DisturbanceObserver {
     fn disturbance(&self) -> Option<Disturbance> {
         Some(self.current())
     }
+
+    fn model(&self) -> Option<&Model> {
+        Some(&self.model)
+    }
 }

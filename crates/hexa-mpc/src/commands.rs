@@ -203,10 +203,12 @@ fn log_csv(out: &RunOutput) -> String {
     if out.rows.first().is_some_and(|r| r.estimate.is_some()) {
         header.extend(hexa_sim::estimate_header());
     }
+    header.extend(hexa_sim::run::FLAG_HEADER);
     let mut s = header.join(",");
     s.push('\n');
     for r in &out.rows {
-        let vals: Vec<String> = r.values().iter().map(|v| format!("{v}")).collect();
+        let mut vals: Vec<String> = r.values().iter().map(|v| format!("{v}")).collect();
+        vals.extend(r.flags());
         s.push_str(&vals.join(","));
         s.push('\n');
     }
@@ -254,9 +256,18 @@ fn print_summary(s: &Summary, files: &[PathBuf]) {
         );
     }
     println!(
-        "  saturated on {:.1} % of steps",
-        100.0 * s.saturated_fraction
+        "  commands clipped to the rotors' limits on {:.1} % of steps; a rotor at a limit on {:.1} %",
+        100.0 * s.saturated_fraction,
+        100.0 * s.at_limit_fraction
     );
+    if !s.events.is_empty() {
+        let events: Vec<String> = s
+            .events
+            .iter()
+            .map(|e| format!("{} at {} s", e.what, e.at))
+            .collect();
+        println!("  events: {}", events.join("; "));
+    }
     if let Some(slack) = s.max_slack {
         println!(
             "  soft bounds: slack active on {} of {} steps, largest planned violation {slack:.4}; largest tilt flown {:.4} rad",
@@ -285,14 +296,24 @@ fn print_summary(s: &Summary, files: &[PathBuf]) {
 }
 
 fn print_estimation(e: &hexa_sim::EstimationSummary) {
+    let (Some(force), Some(moment), Some(nees)) =
+        (e.rms_force_error_n, e.rms_moment_error_nm, e.mean_nees)
+    else {
+        // The disturbance observer: the true state, and no fused estimate to judge.
+        println!(
+            "  estimation: disturbance observer on the true state; estimator p50 {:.1} µs per control step",
+            e.estimate_us.p50
+        );
+        return;
+    };
     println!(
-        "  estimation (EKF, fused {:.0} ms behind): error rms position {:.4} m, velocity {:.4} m/s, attitude {:.4} rad, force {:.3} N, moment {:.4} N m",
+        "  estimation (EKF, fused {:.0} ms behind): error rms position {:.4} m, velocity {:.4} m/s, attitude {:.4} rad; against the disturbance its model lacks, force {:.3} N, moment {:.4} N m",
         e.horizon_s * 1e3,
         e.rms_position_error_m,
         e.rms_velocity_error_m_s,
         e.rms_attitude_error_rad,
-        e.rms_force_error_n,
-        e.rms_moment_error_nm
+        force,
+        moment
     );
     let sensors: Vec<String> = e
         .sensors
@@ -312,7 +333,7 @@ fn print_estimation(e: &hexa_sim::EstimationSummary) {
         .collect();
     println!(
         "  consistency: mean NEES {:.1} of {}; mean NIS {}",
-        e.mean_nees,
+        nees,
         e.nees_dof,
         sensors.join(", ")
     );

@@ -145,6 +145,16 @@ fn every_problem_checks_ok_and_flies_briefly() {
         let log = std::fs::read_to_string(dir.join("log.csv")).unwrap();
         let header = log.lines().next().unwrap();
         assert!(header.starts_with("t,x,y,z,u,v,w,phi,theta,psi,p,q,r,x_ref,y_ref,z_ref,psi_ref,T1,T2,T3,T4,T5,T6,solve_us"), "{header}");
+        assert!(
+            header.ends_with(",qp_status,flown,rotors,clipped"),
+            "{header}"
+        );
+        let columns = header.split(',').count();
+        for line in log.lines().skip(1) {
+            assert_eq!(line.split(',').count(), columns, "{path}: {line}");
+        }
+        assert!(s["events"].is_array(), "{path}: summary.json lacks events");
+        assert!(s["at_limit_fraction"].is_number(), "{path}");
     }
     std::fs::remove_dir_all(&out).ok();
 }

@@ -145,6 +145,21 @@ pub enum QpStatus {
 }
 
 impl QpStatus {
+    /// Name as in logs: `solved`, `almost_solved`, `max_iterations`, `primal_infeasible`,
+    /// `dual_infeasible`, `numerical_error`, `other`.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Solved => "solved",
+            Self::AlmostSolved => "almost_solved",
+            Self::MaxIterations => "max_iterations",
+            Self::PrimalInfeasible => "primal_infeasible",
+            Self::DualInfeasible => "dual_infeasible",
+            Self::NumericalError => "numerical_error",
+            Self::Other => "other",
+        }
+    }
+
     #[must_use]
     /// Whether the answer may be used.
     pub fn is_usable(self) -> bool {

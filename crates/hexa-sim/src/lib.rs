@@ -22,9 +22,9 @@ pub use estimation_file::{EstimationSettings, EstimatorKind};
 pub use hexa_estimation::{Estimate, Estimator, PassThrough, Reading};
 pub use problem::{load, load_vehicle, parse, ControllerSettings, Problem, ProblemError};
 pub use run::{
-    estimate_header, log_header, EstimateRow, EstimationRecord, EstimationSummary, FlightRecorder,
-    LogRow, LoopEnd, Percentiles, PhasePercentiles, Recorder, RunOutput, SensorSummary, Simulation,
-    StepRecord, Summary,
+    estimate_header, log_header, EstimateRow, EstimationRecord, EstimationSummary, EventRecord,
+    FlightRecorder, LogRow, LoopEnd, Percentiles, PhasePercentiles, Recorder, RunOutput,
+    SensorSummary, Simulation, StepRecord, Summary,
 };
 pub use scenario::{DisturbanceSettings, Event, EventKind, Scenario};
 pub use sensors::{Sensors, SimulatedSensors, TrueState};

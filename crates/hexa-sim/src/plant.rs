@@ -2,6 +2,7 @@
 //! limits applied physically (a failed rotor gives no thrust), optional first-order rotor
 //! lag, mean wind plus Dryden turbulence, and constant body force and moment.
 
+use hexa_model::layout::{P, U};
 use hexa_model::{Disturbance, Integrator, Model, ModelError, State, Thrusts, NU, NX};
 use nalgebra::{SVector, Vector3};
 
@@ -131,25 +132,38 @@ impl Plant {
         }
     }
 
-    /// The disturbance as the estimator models it: a body force (B, N) and moment (B,
-    /// N m) that act as the wind, force and moment do now, with the wind's drag
-    /// expressed as the force it adds at the current velocity.
+    /// The lumped disturbance an estimator built on `model` is meant to estimate: the
+    /// body force (B, N) and moment (B, N m) that make `model`, with the mean wind
+    /// `wind_e` it was told, accelerate as the plant does now at the plant's state and the
+    /// thrusts its rotors give. It holds the wind and loads the model was not told and
+    /// the model's own errors: a model 10 % heavier than the plant needs
+    /// `F_z = (m_model − m_plant) g` in hover.
     ///
     /// # Errors
     /// [`ModelError`] outside the model's domain.
-    pub fn equivalent_disturbance(&self) -> Result<[f64; 6], ModelError> {
-        let with = self.specific_force()?;
-        let without = self
-            .model
-            .specific_force(&self.x, &self.thrusts, &Disturbance::none())?;
-        let f = (with - without) * self.model.vehicle.params.m;
+    pub fn lumped_disturbance(
+        &self,
+        model: &Model,
+        wind_e: &Vector3<f64>,
+    ) -> Result<[f64; 6], ModelError> {
+        let truth = self.model.f(&self.x, &self.thrusts, &self.disturbance())?;
+        let told = Disturbance {
+            wind_e: *wind_e,
+            ..Disturbance::none()
+        };
+        let believed = model.f(&self.x, &self.thrusts, &told)?;
+        // The force enters the body-velocity rows as F/m and the moment the rate rows
+        // as M/J (diagonal inertia): the shortfall in acceleration, scaled back.
+        let p = &model.vehicle.params;
+        let dv = truth.fixed_rows::<3>(U) - believed.fixed_rows::<3>(U);
+        let dw = truth.fixed_rows::<3>(P) - believed.fixed_rows::<3>(P);
         Ok([
-            f[0],
-            f[1],
-            f[2],
-            self.moment_b[0],
-            self.moment_b[1],
-            self.moment_b[2],
+            p.m * dv[0],
+            p.m * dv[1],
+            p.m * dv[2],
+            p.jx * dw[0],
+            p.jy * dw[1],
+            p.jz * dw[2],
         ])
     }
 

@@ -35,13 +35,13 @@ use std::time::Instant;
 
 use std::collections::VecDeque;
 
-use hexa_control::{ConfigError, ControlOutput, Controller, Fallback};
+use hexa_control::{ConfigError, ControlOutput, Controller, Fallback, QpStatus};
 use hexa_estimation::{
     Estimate, Estimator, Fused, PassThrough, Reading, ReadingError, SensorStats,
 };
 use hexa_model::{
     layout::{PHI, PSI, THETA, U, Z},
-    wrap_angle, Actuator, Model, State, Thrusts, Timeline,
+    wrap_angle, Actuator, Model, State, Thrusts, Timeline, NU,
 };
 use serde::Serialize;
 
@@ -75,6 +75,8 @@ pub struct StepRecord<'a> {
     pub feedback_us: f64,
     /// What the estimator gave, when it is more than the measured state.
     pub estimation: Option<EstimationRecord<'a>>,
+    /// Which of the plant's rotors work.
+    pub working: [bool; NU],
 }
 
 /// An estimator's step, for the recorder.
@@ -113,6 +115,14 @@ pub struct LogRow {
     pub step_us: f64,
     /// The estimate, when an estimator flew.
     pub estimate: Option<EstimateRow>,
+    /// The QP's outcome, if the controller solved one.
+    pub qp_status: Option<QpStatus>,
+    /// The fallback flown instead of this step's answer, if one was.
+    pub fallback: Option<Fallback>,
+    /// Which of the plant's rotors work.
+    pub working: [bool; NU],
+    /// Which commands were clipped to the rotors' limits ([`hexa_control::Clip::cut`]).
+    pub clipped: [bool; NU],
 }
 
 /// The estimator's columns of a log row.
@@ -126,8 +136,8 @@ pub struct EstimateRow {
     pub sigma: [f64; 6],
     /// Standard deviations of the force and moment estimates.
     pub disturbance_sigma: [f64; 6],
-    /// The plant's equivalent body force and moment at the fused estimate's time (NaN
-    /// where the loop no longer had it).
+    /// The lumped body force and moment the estimator's model lacks at the fused
+    /// estimate's time ([`Plant::lumped_disturbance`]; NaN where the loop no longer had it).
     pub disturbance_truth: [f64; 6],
 }
 
@@ -188,7 +198,37 @@ pub fn estimate_header() -> Vec<&'static str> {
     ]
 }
 
+/// The columns that end every log row, after the numbers: what happened at the step, as
+/// words ([`LogRow::flags`]).
+pub const FLAG_HEADER: [&str; 4] = ["qp_status", "flown", "rotors", "clipped"];
+
+/// Rotors as the digits of those set (`"12456"`), `-` for none.
+fn rotor_digits(set: &[bool; NU]) -> String {
+    let s: String = (0..NU)
+        .filter(|&i| set[i])
+        .map(|i| char::from_digit(i as u32 + 1, 10).unwrap_or('?'))
+        .collect();
+    if s.is_empty() {
+        "-".into()
+    } else {
+        s
+    }
+}
+
 impl LogRow {
+    /// The step's [`FLAG_HEADER`] columns: the QP's status (`solved`, `almost_solved`,
+    /// `max_iterations`, …; `-` without a QP), what flew (`plan`, or the fallback:
+    /// `shifted-plan`, `lqr`), the working rotors and the clipped ones as digits.
+    #[must_use]
+    pub fn flags(&self) -> [String; 4] {
+        [
+            self.qp_status.map_or("-", QpStatus::name).to_string(),
+            self.fallback.map_or("plan", Fallback::name).to_string(),
+            rotor_digits(&self.working),
+            rotor_digits(&self.clipped),
+        ]
+    }
+
     /// The row's values in [`log_header`] order, then [`estimate_header`]'s if it has
     /// an estimate.
     #[must_use]
@@ -336,8 +376,14 @@ pub struct Summary {
     /// The largest KKT residual (from the QP data) of an answer that was checked: every
     /// inexact one, and every one with `verify` on.
     pub qp_worst_kkt_residual: Option<f64>,
-    /// Fraction of steps with some thrust at a limit.
+    /// Fraction of steps whose command was clipped: some rotor asked for more (or less)
+    /// than it can give and was cut to its limit. A plan at a limit, as an MPC makes
+    /// one, is not clipped; nor is a failed rotor held at zero.
     pub saturated_fraction: f64,
+    /// Fraction of steps with some working rotor at a limit, planned or clipped.
+    pub at_limit_fraction: f64,
+    /// The events of the run that happened before it ended, in time order.
+    pub events: Vec<EventRecord>,
     /// Largest roll or pitch flown (true state), rad.
     pub max_tilt_rad: f64,
     /// Steps whose answer flown violates a soft bound somewhere in its plan (a slack
@@ -390,6 +436,15 @@ pub struct Summary {
     pub wall_s: f64,
 }
 
+/// An event that happened, as the summary names it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EventRecord {
+    /// When, s.
+    pub at: f64,
+    /// What, in words ([`crate::EventKind::describe`]).
+    pub what: String,
+}
+
 /// How well the state and disturbance were estimated.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct EstimationSummary {
@@ -401,13 +456,16 @@ pub struct EstimationSummary {
     pub rms_velocity_error_m_s: f64,
     /// RMS of its attitude error (Euler angles, yaw wrapped), rad.
     pub rms_attitude_error_rad: f64,
-    /// RMS of the fused body-force error against the plant's equivalent force, N.
-    pub rms_force_error_n: f64,
-    /// RMS of the fused body-moment error, N m.
-    pub rms_moment_error_nm: f64,
+    /// RMS of the fused body-force error against the lumped force the estimator's model
+    /// lacks (see [`Plant::lumped_disturbance`]), N; `None` for an estimator without a
+    /// fused estimate (the disturbance observer).
+    pub rms_force_error_n: Option<f64>,
+    /// RMS of the fused body-moment error, N m, likewise.
+    pub rms_moment_error_nm: Option<f64>,
     /// Mean NEES of the fused twelve vehicle states against the truth at its time
-    /// (χ² of 12 degrees of freedom when consistent: mean 12).
-    pub mean_nees: f64,
+    /// (χ² of 12 degrees of freedom when consistent: mean 12); `None` without a fused
+    /// estimate and its covariance.
+    pub mean_nees: Option<f64>,
     /// Its degrees of freedom.
     pub nees_dof: usize,
     /// Per sensor: readings fused, refused by the gate, too late, and the mean NIS.
@@ -512,9 +570,9 @@ impl EstimationSums {
             rms_position_error_m: rms(self.position, self.steps),
             rms_velocity_error_m_s: rms(self.velocity, self.steps),
             rms_attitude_error_rad: rms(self.attitude, self.steps),
-            rms_force_error_n: rms(self.force, self.fused),
-            rms_moment_error_nm: rms(self.moment, self.fused),
-            mean_nees: self.nees / self.nees_count.max(1) as f64,
+            rms_force_error_n: (self.fused > 0).then(|| rms(self.force, self.fused)),
+            rms_moment_error_nm: (self.fused > 0).then(|| rms(self.moment, self.fused)),
+            mean_nees: (self.nees_count > 0).then(|| self.nees / self.nees_count as f64),
             nees_dof: hexa_model::NX,
             sensors: sensors.iter().map(SensorSummary::of).collect(),
             estimate_us: Percentiles::of(&self.times),
@@ -554,7 +612,8 @@ pub struct FlightRecorder {
     qp_failures: usize,
     qp_inexact: usize,
     worst_kkt: Option<f64>,
-    saturated: usize,
+    clipped: usize,
+    at_limit: usize,
     fallbacks: FallbackCounts,
     solve: Vec<f64>,
     step_times: Vec<f64>,
@@ -650,7 +709,17 @@ impl FlightRecorder {
             qp_failures: self.qp_failures,
             qp_inexact: self.qp_inexact,
             qp_worst_kkt_residual: self.worst_kkt,
-            saturated_fraction: self.saturated as f64 / n,
+            saturated_fraction: self.clipped as f64 / n,
+            at_limit_fraction: self.at_limit as f64 / n,
+            events: scenario
+                .events()
+                .iter()
+                .filter(|e| rows.last().is_some_and(|r| e.at <= r.t + 1e-9))
+                .map(|e| EventRecord {
+                    at: e.at,
+                    what: e.kind.describe(),
+                })
+                .collect(),
             max_tilt_rad: rows
                 .iter()
                 .map(|r| r.x[PHI].abs().max(r.x[THETA].abs()))
@@ -706,7 +775,8 @@ impl Recorder for FlightRecorder {
             Some(Fallback::Lqr) => self.fallbacks.lqr += 1,
             None => {}
         }
-        self.saturated += usize::from(st.saturated);
+        self.clipped += usize::from(st.clipped.iter().any(|&c| c));
+        self.at_limit += usize::from(st.saturated);
         self.step_times.push(s.step_us);
         self.prepare_times.push(s.prepare_us);
         self.feedback_times.push(s.feedback_us);
@@ -753,6 +823,10 @@ impl Recorder for FlightRecorder {
             solve_us: st.solve_us,
             step_us: s.step_us,
             estimate,
+            qp_status: st.qp_status,
+            fallback: st.fallback,
+            working: s.working,
+            clipped: st.clipped,
         });
     }
 }
@@ -932,6 +1006,14 @@ impl<'a> Simulation<'a> {
             0
         };
         let mut past: VecDeque<Past> = VecDeque::with_capacity(kept);
+        // The estimate's disturbance is judged against what the estimator's own model
+        // lacks (with the wind it was told), not against the plant's loads alone: a mass
+        // error it estimates correctly is then no error.
+        let judge = self.estimator.model().unwrap_or(&plant.model).clone();
+        let told_wind = self
+            .estimator
+            .disturbance()
+            .map_or_else(nalgebra::Vector3::zeros, |d| d.wind_e);
         // The commands sent and when each acts (the delay later). The plant integrates its
         // own rotors' lag, so this timeline has none: what it gives is what they follow.
         let p = &sc.vehicle().params;
@@ -944,7 +1026,9 @@ impl<'a> Simulation<'a> {
             if past.len() == kept {
                 past.pop_front();
             }
-            let disturbance = plant.equivalent_disturbance().unwrap_or([f64::NAN; 6]);
+            let disturbance = plant
+                .lumped_disturbance(&judge, &told_wind)
+                .unwrap_or([f64::NAN; 6]);
             past.push_back(Past {
                 t,
                 x: plant.x,
@@ -1027,6 +1111,7 @@ impl<'a> Simulation<'a> {
                     fused_truth,
                     estimate_us,
                 }),
+                working: plant.healthy,
             });
             let command = out.thrusts;
             self.estimator.command(t, &command);

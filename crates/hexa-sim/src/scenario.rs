@@ -89,6 +89,23 @@ pub enum EventKind {
     SensorResume(SensorKind),
 }
 
+impl EventKind {
+    /// The event in words, as the summary reports it: `rotor 3 failed`, `wind [2, 0, 0]
+    /// m/s`, `position outage`.
+    #[must_use]
+    pub fn describe(&self) -> String {
+        let v = |x: &Vector3<f64>| format!("[{}, {}, {}]", x[0], x[1], x[2]);
+        match self {
+            Self::RotorFailure(i) => format!("rotor {} failed", i + 1),
+            Self::Wind(w) => format!("mean wind {} m/s", v(w)),
+            Self::Force(f) => format!("body force {} N", v(f)),
+            Self::Moment(m) => format!("body moment {} N m", v(m)),
+            Self::SensorOutage(s) => format!("{} outage", s.name()),
+            Self::SensorResume(s) => format!("{} resumed", s.name()),
+        }
+    }
+}
+
 /// A time event.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Event {

@@ -450,7 +450,7 @@ impl Sweep {
                 rec.solve_us_p99 = s.solve_us.p99;
                 if let Some(e) = &s.estimation {
                     rec.estimation_rms_position_m = e.rms_position_error_m;
-                    rec.mean_nees = e.mean_nees;
+                    rec.mean_nees = e.mean_nees.unwrap_or(f64::NAN);
                 }
             }
             Err(_) => rec.diverged = true,

@@ -292,8 +292,10 @@ fn judge(c: &Cell, ideals: &BTreeMap<(u64, Control, bool), RunOutput>) -> Outcom
         if matches!(c.estimator, Estimator::Truth | Estimator::Observer) {
             return None;
         }
-        if e.mean_nees > NEES_BOUND {
-            failures.push(format!("mean NEES {:.1} > {NEES_BOUND}", e.mean_nees));
+        match e.mean_nees {
+            Some(nees) if nees <= NEES_BOUND => {}
+            Some(nees) => failures.push(format!("mean NEES {nees:.1} > {NEES_BOUND}")),
+            None => failures.push("no NEES from the EKF".into()),
         }
         for sensor in &e.sensors {
             if sensor.forced > 0 || sensor.late > 0 {
@@ -303,7 +305,7 @@ fn judge(c: &Cell, ideals: &BTreeMap<(u64, Control, bool), RunOutput>) -> Outcom
                 ));
             }
         }
-        Some(e.mean_nees)
+        e.mean_nees
     });
     Outcome {
         cell: *c,

@@ -486,3 +486,55 @@ fn a_gnss_outage_grows_the_position_sigma_and_the_fixes_that_return_shrink_it() 
     assert_eq!(fused(&without, "velocity") - fused(&with, "velocity"), 30);
     assert_eq!(fused(&without, "baro"), fused(&with, "baro"));
 }
+
+/// The estimator's force is judged against what its own model lacks: a controller that
+/// believes the vehicle 20 % heavier needs `F_z = (m_model − m_plant) g` in hover, the
+/// closed form, and the EKF finds it. Judged against the plant's loads alone (none here)
+/// the same correct estimate would read as an 8 N error.
+#[test]
+fn a_mass_error_is_a_disturbance_the_filter_estimates_not_an_error() {
+    let text = r#"
+[sim]
+duration = 6.0
+[trajectory]
+kind = "hover"
+position = [0.0, 0.0, 5.0]
+[controller]
+solver = "riccati"
+[controller.vehicle]
+m = 4.8
+[sensors]
+preset = "mocap"
+"#;
+    let p = hexa_sim::parse("heavy.toml", text, "heavy").unwrap();
+    let out = p.run(&mut |_, _| {}).unwrap();
+    assert!(!out.summary.diverged, "{:?}", out.summary.diverged_reason);
+    let expected = (4.8 - 4.0) * 9.806;
+    let settled: Vec<_> = out.rows.iter().filter(|r| r.t >= 4.0).collect();
+    assert!(!settled.is_empty());
+    let mean = |f: &dyn Fn(&hexa_sim::EstimateRow) -> f64| {
+        settled
+            .iter()
+            .map(|r| f(r.estimate.as_ref().unwrap()))
+            .sum::<f64>()
+            / settled.len() as f64
+    };
+    // The lumped force follows the thrust, which the controller moves by ±2 % against the
+    // sensors' noise; on average over the last 2 s it is the closed form (seen: 1.1e-3 N
+    // off; 1e-2 N allowed).
+    let lumped = mean(&|e| e.disturbance_truth[2]);
+    assert!(
+        (lumped - expected).abs() < 1e-2,
+        "mean lumped F_z {lumped} N, closed form {expected} N"
+    );
+    // The filter finds it (seen: 0.036 N below, 0.5 %; 1 % allowed), and follows it step
+    // by step (seen: rms 0.05 N; 0.1 N allowed), where against the plant's loads alone
+    // (zero) the same estimate would be 7.8 N wrong.
+    let estimated = mean(&|e| e.disturbance[2]);
+    assert!(
+        (estimated - expected).abs() < 0.01 * expected,
+        "mean estimated F_z {estimated} N, closed form {expected} N"
+    );
+    let rms = mean(&|e| (e.disturbance[2] - e.disturbance_truth[2]).powi(2)).sqrt();
+    assert!(rms < 0.1, "rms of estimated − lumped F_z {rms} N");
+}
