@@ -1,6 +1,6 @@
 """Cross-checks `hexa-mpc linearize` (f, analytic A, B; the estimator's disturbance
 columns E and the accelerometer's specific force with its velocity Jacobian) against
-CasADi's automatic differentiation of MODEL.md, at hover and at 50 seeded random points
+CasADi's automatic differentiation of docs/model.md, at hover and at 50 seeded random points
 with wind, force and moment, then at 12 points with the optional quadratic drag on.
 
 Tolerance: 1e-9 relative per entry, 1e-12 absolute near zero.

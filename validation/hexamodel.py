@@ -1,6 +1,6 @@
-"""MODEL.md rebuilt in CasADi symbolics, independently of the Rust code.
+"""docs/model.md rebuilt in CasADi symbolics, independently of the Rust code.
 
-Everything here is written from MODEL.md's equations as printed (component by
+Everything here is written from docs/model.md's equations as printed (component by
 component), so a transcription error on either side shows up as a mismatch.
 """
 import math
@@ -50,7 +50,7 @@ def _expressions(params):
     cf, sf = ca.cos(ph), ca.sin(ph)
     ct, st = ca.cos(th), ca.sin(th)
     cs, ss = ca.cos(ps), ca.sin(ps)
-    # R = Rz(psi) Ry(theta) Rx(phi), as MODEL.md prints it.
+    # R = Rz(psi) Ry(theta) Rx(phi), as docs/model.md prints it.
     Rm = ca.vertcat(
         ca.horzcat(cs * ct, cs * st * sf - ss * cf, cs * st * cf + ss * sf),
         ca.horzcat(ss * ct, ss * st * sf + cs * cf, ss * st * cf - cs * sf),
@@ -59,7 +59,7 @@ def _expressions(params):
     V = ca.vertcat(u, v, w)
     Va = V - Rm.T @ wind
     ua, va, wa = Va[0], Va[1], Va[2]
-    # Optional quadratic drag (MODEL.md's extensions), zero for Table 1.
+    # Optional quadratic drag (docs/model.md's extensions), zero for Table 1.
     c = [0.5 * p["rho"] * a for a in p["drag_area"]]
     nVa = ca.sqrt(ua ** 2 + va ** 2 + wa ** 2 + 1e-300)
     quad = [c[0] * nVa * ua / m, c[1] * nVa * va / m, c[2] * nVa * wa / m]

@@ -1,4 +1,4 @@
-"""What the hexacopter can still do after one rotor fails, from MODEL.md's wrench map
+"""What the hexacopter can still do after one rotor fails, from docs/model.md's wrench map
 alone (independent of the Rust code): for each failed rotor, whether hover is possible
 (total thrust m g, zero roll and pitch moments) within 0 <= Ti <= T_max, and the range of
 yaw moment Mz it can then produce (two linear programs). Also the rank of the remaining

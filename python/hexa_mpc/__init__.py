@@ -51,7 +51,7 @@ def _opt(a: Any) -> Optional[np.ndarray]:
 
 
 class Model:
-    """The vehicle model of MODEL.md. ``Model(m=4.4, ...)``: keyword arguments are the keys
+    """The vehicle model of docs/model.md. ``Model(m=4.4, ...)``: keyword arguments are the keys
     of a problem file's ``[vehicle]`` table (defaults: Table 1 of the paper)."""
 
     def __init__(self, **vehicle: Any) -> None:
@@ -102,7 +102,7 @@ def dare(a, b, q, r) -> np.ndarray:
 
 
 class Problem:
-    """A problem: what a problem file holds (INTERFACE.md; the README lists every key)."""
+    """A problem: what a problem file holds (docs/problem-files.md lists every key)."""
 
     def __init__(self, native: "_core.Problem") -> None:
         self._p = native

@@ -2,7 +2,7 @@
 
 Both fly the same closed loop: the problem file's trajectory, horizon, rate, weights,
 thrust limits and mean wind, from rest at the reference's start, on the full nonlinear
-model (MODEL.md, rebuilt in CasADi by validation/hexamodel.py) integrated by RK4 at the
+model (docs/model.md, rebuilt in CasADi by validation/hexamodel.py) integrated by RK4 at the
 file's plant step. Turbulence is switched off for both, since the Dryden generator of
 hexa-sim is not rebuilt here: the comparison is of the controllers alone.
 

@@ -1,4 +1,4 @@
-//! Feed-forward by differential flatness of MODEL.md's model.
+//! Feed-forward by differential flatness of docs/model.md's model.
 //!
 //! In E the translational dynamics read `m ξ̈ = ΣT · R e3 − k_t (ξ̇ − w_E) − m g e3`
 //! (the body-frame form with `Ω × V` is the same equation seen from B). So from the flat

@@ -159,7 +159,7 @@ fn zoh_pattern(model: &Model) -> (Vec<(usize, usize)>, Vec<(usize, usize)>) {
 }
 
 /// How far a linearisation point has moved, for reuse: the largest change of a
-/// non-position state. Nothing in the dynamics depends on position (MODEL.md; A's
+/// non-position state. Nothing in the dynamics depends on position (docs/model.md; A's
 /// position columns are zero), and the thrusts enter affinely with a constant B, so a
 /// linearisation about another thrust is the same affine model: only these states
 /// change Ad, Bd and Γ.

@@ -98,7 +98,7 @@ impl Weights {
         SMatrix::<f64, NU, NU>::from_diagonal(&self.r)
     }
 
-    /// The INTERFACE.md defaults: position 50, velocity 5, attitude 5, rates 0.5,
+    /// The default weights: position 50, velocity 5, attitude 5, rates 0.5,
     /// thrust 0.01.
     #[must_use]
     pub fn interface_defaults() -> Self {
@@ -114,7 +114,7 @@ impl Weights {
     }
 }
 
-/// The INTERFACE.md default of each weight block: position, velocity, attitude, rates,
+/// The default of each weight block: position, velocity, attitude, rates,
 /// thrust (the one place these numbers are written).
 pub const DEFAULT_BLOCKS: [f64; 5] = [50.0, 5.0, 5.0, 0.5, 0.01];
 

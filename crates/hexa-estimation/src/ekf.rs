@@ -1,4 +1,4 @@
-//! An extended Kalman filter on the model of MODEL.md, driven by the commanded thrusts.
+//! An extended Kalman filter on the model of docs/model.md, driven by the commanded thrusts.
 //!
 //! **State** (25): the twelve vehicle states; a body force `F_d` (B, N) and moment `M_d`
 //! (B, N m); the gyro bias, the accelerometer bias, the barometer's bias. The disturbance

@@ -4,7 +4,7 @@
 //!   two datasheet-typical presets;
 //! - [`reading`]: what a sensor hands over, stamped with when it was taken and when it
 //!   arrives;
-//! - [`ekf`]: an extended Kalman filter on MODEL.md's twelve states driven by the
+//! - [`ekf`]: an extended Kalman filter on docs/model.md's twelve states driven by the
 //!   commanded thrusts, augmented with a body force and moment, the IMU's biases and the
 //!   barometer's, fusing late measurements at the time they were taken;
 //! - [`observer`]: a disturbance observer on the measured state, for offset-free control

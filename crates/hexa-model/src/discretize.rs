@@ -115,7 +115,7 @@ fn position_free(a: &MatA) -> bool {
 }
 
 /// Whether M is block upper-triangular in (velocity, attitude, rates): rates do not
-/// depend on velocity or attitude, attitude does not depend on velocity. MODEL.md's
+/// depend on velocity or attitude, attitude does not depend on velocity. docs/model.md's
 /// equations give that structure (the attitude kinematics read attitude and rates, the
 /// rate equations rates alone); a Jacobian without it takes the dense products.
 fn block_upper(m: &MatZ) -> bool {

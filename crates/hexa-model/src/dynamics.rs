@@ -1,4 +1,4 @@
-//! `ẋ = f(x, T, d)` of MODEL.md and its analytic Jacobians.
+//! `ẋ = f(x, T, d)` of docs/model.md and its analytic Jacobians.
 //!
 //! Everything here is fixed-size and allocation-free: one evaluation of `f` and one of
 //! `(A, B)` sit in the MPC's per-step hot path N times.

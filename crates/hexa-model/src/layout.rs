@@ -35,7 +35,7 @@ pub const Q: usize = 10;
 /// Body rate, rad/s.
 pub const R: usize = 11;
 
-/// The state names in MODEL.md's order, as they appear in `log.csv` and JSON.
+/// The state names in docs/model.md's order, as they appear in `log.csv` and JSON.
 pub const STATE_NAMES: [&str; NX] = [
     "x", "y", "z", "u", "v", "w", "phi", "theta", "psi", "p", "q", "r",
 ];

@@ -1,4 +1,4 @@
-//! The hexacopter model of `shared/MODEL.md`: a rigid body driven by six rotor thrusts,
+//! The hexacopter model of `docs/model.md`: a rigid body driven by six rotor thrusts,
 //! with linear (and optionally quadratic) aerodynamic drag on the air-relative velocity,
 //! body-frame disturbance forces and moments, and analytic Jacobians.
 //!

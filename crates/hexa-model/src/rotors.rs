@@ -42,7 +42,7 @@ impl RotorLayout {
         }
     }
 
-    /// The paper's numbering (MODEL.md's rotor table): by angle from +x_B the rotors run
+    /// The paper's numbering (docs/model.md's rotor table): by angle from +x_B the rotors run
     /// 2, 6, 3, 1, 5, 4.
     #[must_use]
     pub fn paper_hexacopter(l: f64, torque_per_thrust: f64) -> Self {
@@ -80,7 +80,7 @@ impl RotorLayout {
 
 /// The paper's Section VI mixer, kept only to replay its Fig. 3 scenario: rotor speeds
 /// from the artificial inputs `U = [u_p u_r u_y u_T]`, in whatever unit they are given
-/// (the paper uses rpm). MODEL.md's errata: its roll rows give a *negative* Mx for a
+/// (the paper uses rpm). docs/model.md's errata: its roll rows give a *negative* Mx for a
 /// positive u_r under the moment equations; the toolkit's own allocation never uses it.
 #[must_use]
 pub fn paper_mixer(u_p: f64, u_r: f64, u_y: f64, u_t: f64) -> [f64; NU] {

@@ -1,4 +1,4 @@
-//! The model against independent references: closed-form hover and free fall, MODEL.md's
+//! The model against independent references: closed-form hover and free fall, docs/model.md's
 //! moment formulas, central finite differences, fine integration, convergence orders.
 
 use hexa_model::layout::*;
@@ -91,7 +91,7 @@ fn rotor_table_gives_model_md_moments() {
 
 #[test]
 fn equations_match_model_md_componentwise() {
-    // Written out as MODEL.md prints them, independently of the block form in dynamics.rs.
+    // Written out as docs/model.md prints them, independently of the block form in dynamics.rs.
     let m = Model::default();
     let p = &m.vehicle.params;
     let mut r = rng();
@@ -589,7 +589,7 @@ fn paper_mixer_rows_and_its_roll_sign_erratum() {
     let omega = paper_mixer(0.0, 50.0, 0.0, 4000.0);
     let t = Thrusts::from_fn(|i, _| v.thrust_from_speed(omega[i] * rpm));
     assert!(v.rotors.wrench(&t)[1] < 0.0);
-    // A positive u_p pitches nose-up by MODEL.md's My (rotors 1, 3, 5 speed up).
+    // A positive u_p pitches nose-up by docs/model.md's My (rotors 1, 3, 5 speed up).
     let omega = paper_mixer(50.0, 0.0, 0.0, 4000.0);
     let t = Thrusts::from_fn(|i, _| v.thrust_from_speed(omega[i] * rpm));
     assert!(v.rotors.wrench(&t)[2] > 0.0);
@@ -747,7 +747,7 @@ fn the_zoh_model_about_a_state_is_the_same_at_any_thrust_and_load() {
 }
 
 /// The series ZOH multiplies block upper-triangular (velocity, attitude, rates) blocks
-/// of A h as such: MODEL.md's rates do not depend on velocity or attitude, nor its
+/// of A h as such: docs/model.md's rates do not depend on velocity or attitude, nor its
 /// attitude kinematics on velocity. Checked at random points, wind, load and quadratic
 /// drag on, so that the fast path is the one flown.
 #[test]

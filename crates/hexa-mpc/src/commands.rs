@@ -105,7 +105,7 @@ pub struct BenchArgs {
     /// MPC horizon (overrides the problem's).
     #[arg(long)]
     horizon: Option<usize>,
-    /// Also write each step's QP (solver-neutral JSON, see INTERFACE.md) into DIR.
+    /// Also write each step's QP (solver-neutral JSON, docs/cli.md) into DIR.
     #[arg(long)]
     export_qp: Option<PathBuf>,
     /// Check every answer against KKT residuals from the QP data (what it costs shows in

@@ -1,4 +1,4 @@
-//! `hexa-mpc`: parses, calls the library crates, prints. See INTERFACE.md.
+//! `hexa-mpc`: parses, calls the library crates, prints. See docs/cli.md.
 // The doc comments of the argument structs are clap's `--help` text, written for a
 // terminal (`out/<name>/`, `[sweep]`), not rustdoc markup.
 #![allow(rustdoc::invalid_html_tags, rustdoc::broken_intra_doc_links)]

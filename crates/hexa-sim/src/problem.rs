@@ -1,4 +1,4 @@
-//! Problem files: the TOML schema of INTERFACE.md (serde, unknown keys refused), read
+//! Problem files: the TOML format of docs/problem-files.md (serde, unknown keys refused), read
 //! into the library's own checked types: a [`Scenario`], a trajectory and the
 //! controller's settings ([`MpcConfig`], [`Weights`], …), which build the reference and
 //! the controller. The checks live in those types; the loader adds what only it knows:

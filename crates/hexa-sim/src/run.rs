@@ -50,7 +50,7 @@ use crate::scenario::{EventKind, Scenario};
 use crate::sensors::{Sensors, TrueState};
 use crate::turbulence::Dryden;
 
-/// Pitch beyond which a run counts as diverged, rad (MODEL.md).
+/// Pitch beyond which a run counts as diverged, rad (docs/model.md).
 pub const DIVERGED_PITCH: f64 = 1.5;
 
 /// One control step as the loop saw it, handed to a [`Recorder`].
@@ -141,7 +141,7 @@ pub struct EstimateRow {
     pub disturbance_truth: [f64; 6],
 }
 
-/// The log's column names, in order: INTERFACE.md's, then `step_us`.
+/// The log's column names, in order: t, the states, the reference, the thrusts, `solve_us`, `step_us`.
 #[must_use]
 pub fn log_header() -> Vec<&'static str> {
     let mut h = vec!["t"];
@@ -341,7 +341,7 @@ pub struct FallbackCounts {
     pub lqr: usize,
 }
 
-/// `summary.json`: INTERFACE.md's keys, then extras.
+/// `summary.json`: the keys of docs/cli.md.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Summary {
     /// The scenario's name.

@@ -1,4 +1,4 @@
-//! Shared test set-up: the INTERFACE.md figure-8 (3 m × 1.5 m, 12 s laps, 5 m up).
+//! Shared test set-up: the reference figure-8 (3 m × 1.5 m, 12 s laps, 5 m up).
 
 #![allow(dead_code)] // each test binary uses its own part
 
