@@ -387,6 +387,8 @@ pub fn track(a: &TrackArgs) -> Result<()> {
         marker,
     ];
     let vp = &p.scenario().vehicle().params;
+    let page = crate::report::html(&out.rows, &out.summary, vp.t_min, vp.t_max);
+    staged.push(Staged::write(&dir, "report.html", page.as_bytes())?);
     let with_solver = out.summary.solver.is_some();
     staged.extend(plots::write_all(
         &dir,

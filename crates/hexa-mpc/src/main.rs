@@ -6,6 +6,7 @@
 mod commands;
 mod output;
 mod plots;
+mod report;
 mod sweep;
 mod vectors;
 

@@ -112,6 +112,7 @@ fn every_problem_checks_ok_and_flies_briefly() {
         for name in [
             "summary.json",
             "log.csv",
+            "report.html",
             "path.svg",
             "thrusts.svg",
             "position_error.svg",
