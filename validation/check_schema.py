@@ -22,7 +22,7 @@ def main() -> int:
     schema = json.loads((ROOT / "docs" / "problem-file.schema.json").read_text())
     jsonschema.Draft202012Validator.check_schema(schema)
     validator = jsonschema.Draft202012Validator(schema)
-    files = sorted((ROOT / "problems").glob("*.toml"))
+    files = sorted((ROOT / "problems").rglob("*.toml"))
     bad = 0
     for path in files:
         errors = list(validator.iter_errors(tomllib.loads(path.read_text())))
