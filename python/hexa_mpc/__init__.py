@@ -284,18 +284,28 @@ class MpcStep:
 
 class TrackResult:
     """A closed-loop flight: `summary` (the keys of ``summary.json``) and `log` (column →
-    array, the columns of ``log.csv``)."""
+    array, the columns of ``log.csv``: float64 arrays, then the word columns ``qp_status``,
+    ``flown``, ``rotors``, ``clipped`` as string arrays). `data` holds the numeric columns
+    alone, as one steps × columns array."""
 
-    def __init__(self, summary: Dict[str, Any], columns: List[str], data: np.ndarray) -> None:
+    def __init__(
+        self,
+        summary: Dict[str, Any],
+        columns: List[str],
+        data: np.ndarray,
+        flags: "List[Tuple[str, List[str]]]" = (),
+    ) -> None:
         self.summary = summary
-        self.columns = columns
         self.data = data
         self.log = {c: data[:, i] for i, c in enumerate(columns)}
+        for name, values in flags:
+            self.log[name] = np.array(values, dtype=str)
+        self.columns = list(columns) + [name for name, _ in flags]
 
     def to_pandas(self):
         import pandas as pd
 
-        return pd.DataFrame(self.data, columns=self.columns)
+        return pd.DataFrame({c: self.log[c] for c in self.columns})
 
     def to_polars(self):
         import polars as pl
@@ -314,8 +324,8 @@ def _problem(p: "Problem | os.PathLike[str] | str") -> Problem:
 def track(problem: "Problem | os.PathLike[str] | str") -> TrackResult:
     """Flies the closed loop on the nonlinear plant, as ``hexa-mpc track`` does. Releases
     the GIL while it flies."""
-    summary, columns, data = _core.track(_problem(problem)._p)
-    return TrackResult(json.loads(summary), list(columns), data)
+    summary, columns, data, flags = _core.track(_problem(problem)._p)
+    return TrackResult(json.loads(summary), list(columns), data, list(flags))
 
 
 class SweepResult:

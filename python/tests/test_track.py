@@ -26,12 +26,15 @@ def test_track_gives_the_cli_summary_and_log(cli, root, tmp_path):
     result = h.track(problem)
     assert untimed(result.summary) == untimed(cli_summary)
     assert set(result.summary) == set(cli_summary)
-    log = np.genfromtxt(tmp_path / "log.csv", delimiter=",", names=True)
+    log = np.genfromtxt(tmp_path / "log.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
     assert result.columns == list(log.dtype.names)
     for c in result.columns:
         if c not in ("solve_us", "step_us"):
-            # log.csv prints shortest round-trip decimals: the same doubles.
+            # log.csv prints shortest round-trip decimals: the same doubles; the word
+            # columns are the same words.
             assert np.array_equal(result.log[c], log[c]), c
+    assert set(result.log["qp_status"]) == {"solved"}
+    assert set(result.log["rotors"]) == {"123456"}
 
 
 def test_problems_from_text_and_dicts_fly_as_files(root):

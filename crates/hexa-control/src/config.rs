@@ -29,6 +29,9 @@ pub enum ControllerKind {
     Lqr,
     /// The paper's Section VI mixer with constant inputs (its Fig. 3 scenario).
     OpenLoop,
+    /// The geometric tracking controller on SE(3) of Lee, Leok and McClamroch, on the
+    /// flatness reference: a baseline.
+    Se3,
 }
 
 impl ControllerKind {
@@ -39,6 +42,7 @@ impl ControllerKind {
             Self::Mpc => "mpc",
             Self::Lqr => "lqr",
             Self::OpenLoop => "open-loop",
+            Self::Se3 => "se3",
         }
     }
 }

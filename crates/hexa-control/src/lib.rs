@@ -2,6 +2,7 @@
 //! reference, and the linear-time-varying MPC.
 #![allow(non_snake_case)]
 
+pub mod allocation;
 pub mod authority;
 pub mod config;
 pub mod controller;
@@ -12,9 +13,11 @@ pub mod lqr;
 pub mod mpc;
 pub mod open_loop;
 pub mod riccati;
+pub mod se3;
 pub mod trajectory;
 pub mod weights;
 
+pub use allocation::{Priorities, PrioritisedAllocation};
 pub use authority::{hover_authority, HoverAuthority};
 pub use config::{
     ConfigError, ControllerKind, Linearisation, MpcConfig, SlackPenalty, SolverKind,
@@ -36,5 +39,6 @@ pub use lag::{followable_slew, LagCompensated};
 pub use lqr::{hover_lqr, LqrController, LqrDesign};
 pub use mpc::{Inspected, Mpc, MpcBackend, MpcQp};
 pub use open_loop::{OpenLoopInputs, OpenLoopMixer};
+pub use se3::{Se3Controller, Se3Gains};
 pub use trajectory::{FlatOutput, Trajectory, Waypoints};
 pub use weights::Weights;

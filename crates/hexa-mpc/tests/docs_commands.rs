@@ -24,7 +24,11 @@ struct Block {
 
 fn blocks(page: &Path) -> Vec<Block> {
     let text = std::fs::read_to_string(page).unwrap();
-    let name = page.strip_prefix(root()).unwrap_or(page).display().to_string();
+    let name = page
+        .strip_prefix(root())
+        .unwrap_or(page)
+        .display()
+        .to_string();
     let mut out = Vec::new();
     let mut open: Option<Block> = None;
     for (i, line) in text.lines().enumerate() {
@@ -102,7 +106,9 @@ fn every_shell_block_of_the_docs_says_whether_it_runs_and_the_runnable_ones_run(
     let mut ran = 0;
     for page in pages() {
         for b in blocks(&page) {
-            let Some(status) = expected_status(&b) else { continue };
+            let Some(status) = expected_status(&b) else {
+                continue;
+            };
             let expected = match status {
                 Ok(Some(s)) => s,
                 Ok(None) => continue,
@@ -137,7 +143,10 @@ fn every_shell_block_of_the_docs_says_whether_it_runs_and_the_runnable_ones_run(
                     "{}:{}: exit status {got}, expected {expected}: {}",
                     b.page,
                     b.line,
-                    String::from_utf8_lossy(&o.stderr).lines().last().unwrap_or("")
+                    String::from_utf8_lossy(&o.stderr)
+                        .lines()
+                        .last()
+                        .unwrap_or("")
                 ));
             }
         }

@@ -356,10 +356,18 @@ impl PyProblem {
     }
 }
 
+/// The log's word columns (`qp_status`, `flown`, `rotors`, `clipped`), by name: one
+/// string per step each.
+type Flags = Vec<(String, Vec<String>)>;
+
 /// Flies `problem`'s closed loop (the GIL released): (summary as the JSON of
-/// `summary.json`, the log's column names, the log as a steps × columns array).
+/// `summary.json`, the log's numeric column names, those columns as a steps × columns
+/// array, and the word columns that end `log.csv`).
 #[pyfunction]
-fn track<'py>(py: Python<'py>, problem: &PyProblem) -> PyResult<(String, Vec<String>, Arr2<'py>)> {
+fn track<'py>(
+    py: Python<'py>,
+    problem: &PyProblem,
+) -> PyResult<(String, Vec<String>, Arr2<'py>, Flags)> {
     let p = &problem.sweep.problem;
     let out = py
         .allow_threads(|| p.run(&mut |_, _| {}))
@@ -379,7 +387,15 @@ fn track<'py>(py: Python<'py>, problem: &PyProblem) -> PyResult<(String, Vec<Str
             log[(i, j)] = v;
         }
     }
-    Ok((summary, header, log.into_pyarray(py)))
+    let flags = hexa_sim::run::FLAG_HEADER
+        .iter()
+        .enumerate()
+        .map(|(j, name)| {
+            let column = out.rows.iter().map(|r| r.flags()[j].clone()).collect();
+            (name.to_string(), column)
+        })
+        .collect();
+    Ok((summary, header, log.into_pyarray(py), flags))
 }
 
 /// Runs `shard` (i, n) of a `runs`-run sweep on `jobs` threads, the GIL released: the

@@ -8,8 +8,8 @@ use std::path::Path;
 
 use hexa_control::{
     ConfigError, ControlError, Controller, ControllerKind, FlatnessReference, Linearisation,
-    LqrController, Mpc, MpcConfig, OpenLoopInputs, OpenLoopMixer, Reference, SlackPenalty,
-    SolverKind, Trajectory, Waypoints, Weights,
+    LqrController, Mpc, MpcConfig, OpenLoopInputs, OpenLoopMixer, Reference, Se3Controller,
+    Se3Gains, SlackPenalty, SolverKind, Trajectory, Waypoints, Weights,
 };
 use hexa_model::{Actuator, Integrator, Model, State, Thrusts, Vehicle, VehicleParams, NU};
 use nalgebra::Vector3;
@@ -187,6 +187,8 @@ struct ControllerFile {
     vehicle: Option<VehicleParams>,
     /// The paper's constant mixer inputs, for `kind = "open-loop"`.
     open_loop: Option<OpenLoopInputs>,
+    /// The SE(3) controller's bandwidths, for `kind = "se3"`.
+    se3: Option<Se3Gains>,
 }
 
 impl Default for ControllerFile {
@@ -209,6 +211,7 @@ impl Default for ControllerFile {
             weights: WeightsFile::default(),
             vehicle: None,
             open_loop: None,
+            se3: None,
         }
     }
 }
@@ -354,6 +357,8 @@ pub struct ControllerSettings {
     /// The MPC's settings; the LQR reads its weights and period.
     mpc: MpcConfig,
     open_loop: Option<OpenLoopInputs>,
+    /// The SE(3) controller's gains (its defaults unless `[controller.se3]`).
+    se3: Se3Gains,
 }
 
 /// A problem file, read into checked types: a scenario, a trajectory, the controller's
@@ -857,6 +862,14 @@ fn controller_settings(
     if let Some(o) = &c.open_loop {
         o.validate().map_err(cfg)?;
     }
+    if c.se3.is_some() && c.kind != ControllerKind::Se3 {
+        return Err(src.err(
+            &["controller", "se3"],
+            "gains of the SE(3) controller, which does not fly: set kind = \"se3\" (or --controller se3)",
+        ));
+    }
+    let se3 = c.se3.unwrap_or_default();
+    se3.validate().map_err(cfg)?;
     let delay = c.delay;
     scenario
         .check_delay(delay)
@@ -868,6 +881,7 @@ fn controller_settings(
         lag_compensation: c.lag_compensation,
         mpc,
         open_loop: c.open_loop,
+        se3,
     })
 }
 
@@ -1149,6 +1163,11 @@ impl Problem {
                 };
                 Box::new(OpenLoopMixer::new(&model, self.reference(), inputs)?)
             }
+            ControllerKind::Se3 => Box::new(Se3Controller::new(
+                model,
+                self.reference(),
+                self.controller.se3,
+            )?),
         };
         let mut ctl = self.wrapped(ctl)?;
         ctl.set_wind(self.scenario.disturbance().wind_e);
