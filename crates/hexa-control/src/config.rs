@@ -32,6 +32,9 @@ pub enum ControllerKind {
     /// The geometric tracking controller on SE(3) of Lee, Leok and McClamroch, on the
     /// flatness reference: a baseline.
     Se3,
+    /// A PX4-style cascade (position, velocity, attitude, rates), on the flatness
+    /// reference: a baseline.
+    Cascade,
 }
 
 impl ControllerKind {
@@ -43,6 +46,7 @@ impl ControllerKind {
             Self::Lqr => "lqr",
             Self::OpenLoop => "open-loop",
             Self::Se3 => "se3",
+            Self::Cascade => "cascade",
         }
     }
 }

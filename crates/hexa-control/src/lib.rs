@@ -4,6 +4,7 @@
 
 pub mod allocation;
 pub mod authority;
+pub mod cascade;
 pub mod config;
 pub mod controller;
 pub mod delay;
@@ -19,6 +20,7 @@ pub mod weights;
 
 pub use allocation::{Priorities, PrioritisedAllocation};
 pub use authority::{hover_authority, HoverAuthority};
+pub use cascade::{CascadeController, CascadeGains};
 pub use config::{
     ConfigError, ControllerKind, Linearisation, MpcConfig, SlackPenalty, SolverKind,
     DEFAULT_LINEARISATION_REUSE, MAX_HORIZON,

@@ -207,4 +207,3 @@ fn after_a_rotor_failure_the_allocation_gives_the_wrench_without_it() {
         "{w} {pr:?}"
     );
 }
-

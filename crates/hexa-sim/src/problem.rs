@@ -7,9 +7,9 @@
 use std::path::Path;
 
 use hexa_control::{
-    ConfigError, ControlError, Controller, ControllerKind, FlatnessReference, Linearisation,
-    LqrController, Mpc, MpcConfig, OpenLoopInputs, OpenLoopMixer, Reference, Se3Controller,
-    Se3Gains, SlackPenalty, SolverKind, Trajectory, Waypoints, Weights,
+    CascadeController, CascadeGains, ConfigError, ControlError, Controller, ControllerKind,
+    FlatnessReference, Linearisation, LqrController, Mpc, MpcConfig, OpenLoopInputs, OpenLoopMixer,
+    Reference, Se3Controller, Se3Gains, SlackPenalty, SolverKind, Trajectory, Waypoints, Weights,
 };
 use hexa_model::{Actuator, Integrator, Model, State, Thrusts, Vehicle, VehicleParams, NU};
 use nalgebra::Vector3;
@@ -189,6 +189,8 @@ struct ControllerFile {
     open_loop: Option<OpenLoopInputs>,
     /// The SE(3) controller's bandwidths, for `kind = "se3"`.
     se3: Option<Se3Gains>,
+    /// The PX4-style cascade's gains, for `kind = "cascade"`.
+    cascade: Option<CascadeGains>,
 }
 
 impl Default for ControllerFile {
@@ -212,6 +214,7 @@ impl Default for ControllerFile {
             vehicle: None,
             open_loop: None,
             se3: None,
+            cascade: None,
         }
     }
 }
@@ -359,6 +362,8 @@ pub struct ControllerSettings {
     open_loop: Option<OpenLoopInputs>,
     /// The SE(3) controller's gains (its defaults unless `[controller.se3]`).
     se3: Se3Gains,
+    /// The cascade's gains (PX4's defaults unless `[controller.cascade]`).
+    cascade: CascadeGains,
 }
 
 /// A problem file, read into checked types: a scenario, a trajectory, the controller's
@@ -870,6 +875,14 @@ fn controller_settings(
     }
     let se3 = c.se3.unwrap_or_default();
     se3.validate().map_err(cfg)?;
+    if c.cascade.is_some() && c.kind != ControllerKind::Cascade {
+        return Err(src.err(
+            &["controller", "cascade"],
+            "gains of the cascade, which does not fly: set kind = \"cascade\" (or --controller cascade)",
+        ));
+    }
+    let cascade = c.cascade.unwrap_or_default();
+    cascade.validate().map_err(cfg)?;
     let delay = c.delay;
     scenario
         .check_delay(delay)
@@ -882,6 +895,7 @@ fn controller_settings(
         mpc,
         open_loop: c.open_loop,
         se3,
+        cascade,
     })
 }
 
@@ -1167,6 +1181,12 @@ impl Problem {
                 model,
                 self.reference(),
                 self.controller.se3,
+            )?),
+            ControllerKind::Cascade => Box::new(CascadeController::new(
+                model,
+                self.reference(),
+                self.controller.cascade,
+                self.controller.mpc.period(),
             )?),
         };
         let mut ctl = self.wrapped(ctl)?;
