@@ -13,10 +13,22 @@ use nalgebra::{SMatrix, Vector4};
 
 use hexa_model::{rotors::Allocation, Model, Thrusts, NU};
 
-use crate::controller::ThrustLimits;
+use crate::controller::{StepStats, ThrustLimits};
 
 /// Most sweeps of the SVD behind the inverse (a 4 × 6 matrix converges in a few dozen).
 const SVD_MAX_ITERATIONS: usize = 1000;
+
+/// `E⁺` of a wrench map (failed rotors' columns zeroed), by SVD: with a failed rotor `E`
+/// may lose rank (yaw authority), where `EEᵀ` is singular, and the pseudo-inverse then
+/// gives the least-squares wrench. The SVD's iterations are bounded: a vehicle checks its
+/// wrench map finite, but should an SVD still not converge the inverse is NaN, which the
+/// model refuses downstream with a typed error, rather than a loop that never ends.
+#[must_use]
+pub fn pseudo_inverse(e: &Allocation) -> SMatrix<f64, NU, 4> {
+    e.try_svd_unordered(true, true, 5.0 * f64::EPSILON, SVD_MAX_ITERATIONS)
+        .and_then(|svd| svd.pseudo_inverse(1e-12).ok())
+        .unwrap_or_else(|| SMatrix::repeat(f64::NAN))
+}
 
 /// Bisection steps for the roll-pitch scale: 2⁻⁴⁰ of the moment, far below any rounding
 /// that matters.
@@ -124,12 +136,7 @@ impl PrioritisedAllocation {
                 e.column_mut(i).fill(0.0);
             }
         }
-        // The pseudo-inverse, as the flatness map's: with a failed rotor the map may lose
-        // yaw authority, and the least-squares wrench is then what it can give.
-        self.inverse = e
-            .try_svd_unordered(true, true, 5.0 * f64::EPSILON, SVD_MAX_ITERATIONS)
-            .and_then(|svd| svd.pseudo_inverse(1e-12).ok())
-            .unwrap_or_else(|| SMatrix::repeat(f64::NAN));
+        self.inverse = pseudo_inverse(&e);
         // The null space: I − E⁺E over the working rotors, orthonormalised column by
         // column (Gram-Schmidt keeps the columns that add a new direction).
         let healthy = self.limits.healthy();
@@ -215,6 +222,19 @@ impl PrioritisedAllocation {
     #[must_use]
     pub fn wrench(&self, t: &Thrusts) -> Vector4<f64> {
         self.wrench_map * t
+    }
+
+    /// The thrusts for `wrench` ([`PrioritisedAllocation::allocate`]) and the step's
+    /// statistics: clipped where the minimum-norm thrusts lay beyond a limit (what the
+    /// controller asked of the rotors), at a limit where the thrusts flown are.
+    #[must_use]
+    pub fn command(&self, wrench: &Vector4<f64>) -> (Thrusts, StepStats) {
+        let (thrusts, _) = self.allocate(wrench);
+        let mut asked = self.unconstrained(wrench);
+        let mut stats = StepStats::default();
+        stats.note(self.limits.clip(&mut asked));
+        stats.saturated |= self.limits.clip(&mut thrusts.clone()).at_limit;
+        (thrusts, stats)
     }
 
     /// The minimum-norm thrusts for `wrench` over the working rotors, limits ignored:

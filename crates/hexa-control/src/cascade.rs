@@ -41,7 +41,7 @@ use hexa_model::{
 
 use crate::allocation::PrioritisedAllocation;
 use crate::config::ConfigError;
-use crate::controller::{ControlError, ControlOutput, Controller, Reference, StepStats};
+use crate::controller::{ControlError, ControlOutput, Controller, Reference};
 
 /// The cascade's gains, as a problem file's `[controller.cascade]` gives them. The
 /// defaults are PX4's multicopter defaults, but for the rate loop's P: an eighth of the
@@ -367,11 +367,7 @@ impl<R: Reference> Controller for CascadeController<R> {
         let moment = self.model.vehicle.inertia.component_mul(&alpha) - self.moment_d;
         // 6. Allocation with priorities.
         let wrench = Vector4::new(collective, moment.x, moment.y, moment.z);
-        let (thrusts, _) = self.allocation.allocate(&wrench);
-        let mut asked = self.allocation.unconstrained(&wrench);
-        let mut stats = StepStats::default();
-        stats.note(self.allocation.limits().clip(&mut asked));
-        stats.saturated |= self.allocation.limits().clip(&mut thrusts.clone()).at_limit;
+        let (thrusts, stats) = self.allocation.command(&wrench);
         Ok(ControlOutput {
             t,
             thrusts,

@@ -57,9 +57,6 @@ fn vee(m: &Matrix3<f64>) -> Vector3<f64> {
     ) * 0.5
 }
 
-/// Most sweeps of the allocation's SVD (a 4 × 6 matrix converges in a few dozen).
-const SVD_MAX_ITERATIONS: usize = 1000;
-
 /// The flatness map for one vehicle, a known mean wind and a set of healthy rotors.
 #[derive(Debug, Clone)]
 pub struct Flatness {
@@ -96,15 +93,7 @@ impl Flatness {
                 e.column_mut(i).fill(0.0);
             }
         }
-        // E⁺ by SVD: with a failed rotor E may lose rank (yaw authority), where EEᵀ is
-        // singular; the pseudo-inverse then gives the least-squares wrench. The SVD's
-        // iterations are bounded: a vehicle checks its wrench map finite, but should an SVD
-        // still not converge, the allocation is NaN and every reference point with it, which
-        // the model refuses with a typed error, rather than a loop that never ends.
-        self.alloc_pinv = e
-            .try_svd_unordered(true, true, 5.0 * f64::EPSILON, SVD_MAX_ITERATIONS)
-            .and_then(|svd| svd.pseudo_inverse(1e-12).ok())
-            .unwrap_or_else(|| SMatrix::repeat(f64::NAN));
+        self.alloc_pinv = crate::allocation::pseudo_inverse(&e);
     }
 
     /// The mean wind the feed-forward compensates, E, m/s.

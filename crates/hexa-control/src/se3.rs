@@ -34,7 +34,7 @@ use hexa_model::{
 
 use crate::allocation::PrioritisedAllocation;
 use crate::config::ConfigError;
-use crate::controller::{ControlError, ControlOutput, Controller, Reference, StepStats};
+use crate::controller::{ControlError, ControlOutput, Controller, Reference};
 
 /// The SE(3) controller's bandwidths, as a problem file's `[controller.se3]` gives them.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize, JsonSchema)]
@@ -216,12 +216,7 @@ impl<R: Reference> Controller for Se3Controller<R> {
                 value: wrench[index],
             }));
         }
-        let (thrusts, _) = self.allocation.allocate(&wrench);
-        // What the law asked of the rotors before the priorities: clipped if beyond them.
-        let mut asked = self.allocation.unconstrained(&wrench);
-        let mut stats = StepStats::default();
-        stats.note(self.allocation.limits().clip(&mut asked));
-        stats.saturated |= self.allocation.limits().clip(&mut thrusts.clone()).at_limit;
+        let (thrusts, stats) = self.allocation.command(&wrench);
         Ok(ControlOutput {
             t,
             thrusts,

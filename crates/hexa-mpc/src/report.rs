@@ -43,7 +43,7 @@ fn thinned(rows: &[LogRow]) -> Vec<&LogRow> {
     let stride = rows.len().div_ceil(MAX_SAMPLES).max(1);
     let mut out: Vec<&LogRow> = rows.iter().step_by(stride).collect();
     if let Some(last) = rows.last() {
-        if rows.len() > 1 && (rows.len() - 1) % stride != 0 {
+        if rows.len() > 1 && !(rows.len() - 1).is_multiple_of(stride) {
             out.push(last);
         }
     }
