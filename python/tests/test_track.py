@@ -1,5 +1,6 @@
 """Problems and `track` against the CLI: the same summary to the last digit except the
 measured times, the same log, the same one-line errors; the GIL released while flying."""
+import csv
 import json
 import tomllib
 import subprocess
@@ -26,12 +27,16 @@ def test_track_gives_the_cli_summary_and_log(cli, root, tmp_path):
     result = h.track(problem)
     assert untimed(result.summary) == untimed(cli_summary)
     assert set(result.summary) == set(cli_summary)
-    log = np.genfromtxt(tmp_path / "log.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
+    log = np.genfromtxt(tmp_path / "log.csv", delimiter=",", names=True)
     assert result.columns == list(log.dtype.names)
+    with open(tmp_path / "log.csv", newline="") as f:
+        words = list(csv.DictReader(f))
     for c in result.columns:
-        if c not in ("solve_us", "step_us"):
-            # log.csv prints shortest round-trip decimals: the same doubles; the word
-            # columns are the same words.
+        if c in ("qp_status", "flown", "rotors", "clipped"):
+            # The word columns: the same words, row by row.
+            assert list(result.log[c]) == [row[c] for row in words], c
+        elif c not in ("solve_us", "step_us"):
+            # log.csv prints shortest round-trip decimals: the same doubles.
             assert np.array_equal(result.log[c], log[c]), c
     assert set(result.log["qp_status"]) == {"solved"}
     assert set(result.log["rotors"]) == {"123456"}

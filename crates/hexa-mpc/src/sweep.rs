@@ -25,6 +25,10 @@ pub struct SweepArgs {
     /// Threads [default: all cores].
     #[arg(long)]
     jobs: Option<usize>,
+    /// Fly every run with this controller instead of the file's (its output directory
+    /// defaults to out/<name>/sweep-<controller>).
+    #[arg(long, value_enum, conflicts_with = "merge")]
+    controller: Option<hexa_control::ControllerKind>,
     /// Run only shard i of n (1-based), e.g. 2/4 [default: from SLURM_ARRAY_TASK_ID,
     /// SLURM_ARRAY_TASK_MIN and SLURM_ARRAY_TASK_COUNT in a Slurm array job, else 1/1].
     #[arg(long, value_parser = parse_shard)]
@@ -216,7 +220,13 @@ pub fn sweep(a: &SweepArgs) -> Result<()> {
         .problem
         .as_deref()
         .expect("clap requires it without --merge");
-    let sw = hexa_sim::sweep::load(path).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut sw = hexa_sim::sweep::load(path).map_err(|e| anyhow::anyhow!("{e}"))?;
+    if let Some(c) = a.controller {
+        sw.problem = sw
+            .problem
+            .with_controller_kind(c)
+            .map_err(|e| anyhow::anyhow!("--controller {}: {}", c.name(), e.reason))?;
+    }
     let p = &sw.problem;
     let runs = a.runs.expect("clap requires it without --merge");
     if runs == 0 || runs > MAX_RUNS {
@@ -235,10 +245,13 @@ pub fn sweep(a: &SweepArgs) -> Result<()> {
     let indices = sweep::shard_indices(runs, shard);
     let dir = a.out.clone().unwrap_or_else(|| {
         let base = PathBuf::from("out").join(p.name());
+        let stem = a
+            .controller
+            .map_or_else(|| "sweep".to_string(), |c| format!("sweep-{}", c.name()));
         if shard == (1, 1) {
-            base.join("sweep")
+            base.join(&stem)
         } else {
-            base.join(format!("sweep-shard-{}-of-{}", shard.0, shard.1))
+            base.join(format!("{stem}-shard-{}-of-{}", shard.0, shard.1))
         }
     });
     if a.resume && complete(&dir, p.name(), runs, shard) {

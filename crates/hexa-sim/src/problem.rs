@@ -187,9 +187,11 @@ struct ControllerFile {
     vehicle: Option<VehicleParams>,
     /// The paper's constant mixer inputs, for `kind = "open-loop"`.
     open_loop: Option<OpenLoopInputs>,
-    /// The SE(3) controller's bandwidths, for `kind = "se3"`.
+    /// The SE(3) controller's bandwidths, flown when `kind = "se3"` (or `--controller
+    /// se3`): a file may hold the gains of several controllers to switch between.
     se3: Option<Se3Gains>,
-    /// The PX4-style cascade's gains, for `kind = "cascade"`.
+    /// The PX4-style cascade's gains, flown when `kind = "cascade"` (or `--controller
+    /// cascade`).
     cascade: Option<CascadeGains>,
 }
 
@@ -867,20 +869,8 @@ fn controller_settings(
     if let Some(o) = &c.open_loop {
         o.validate().map_err(cfg)?;
     }
-    if c.se3.is_some() && c.kind != ControllerKind::Se3 {
-        return Err(src.err(
-            &["controller", "se3"],
-            "gains of the SE(3) controller, which does not fly: set kind = \"se3\" (or --controller se3)",
-        ));
-    }
     let se3 = c.se3.unwrap_or_default();
     se3.validate().map_err(cfg)?;
-    if c.cascade.is_some() && c.kind != ControllerKind::Cascade {
-        return Err(src.err(
-            &["controller", "cascade"],
-            "gains of the cascade, which does not fly: set kind = \"cascade\" (or --controller cascade)",
-        ));
-    }
     let cascade = c.cascade.unwrap_or_default();
     cascade.validate().map_err(cfg)?;
     let delay = c.delay;
