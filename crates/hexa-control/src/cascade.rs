@@ -156,7 +156,6 @@ pub struct CascadeController<R: Reference> {
     period: f64,
     rate_p: f64,
     allocation: PrioritisedAllocation,
-    healthy: [bool; hexa_model::NU],
     force_d: Vector3<f64>,
     moment_d: Vector3<f64>,
     /// The velocity loop's integral (E) and the last velocity (for its D term).
@@ -203,7 +202,6 @@ impl<R: Reference> CascadeController<R> {
             reference,
             gains,
             period,
-            healthy: [true; hexa_model::NU],
             force_d: Vector3::zeros(),
             moment_d: Vector3::zeros(),
             velocity_integral: Vector3::zeros(),
@@ -318,7 +316,13 @@ impl<R: Reference> Controller for CascadeController<R> {
             saturated[0] = true;
             saturated[1] = true;
         }
-        let working = self.healthy.iter().filter(|h| **h).count() as f64;
+        let working = self
+            .allocation
+            .limits()
+            .healthy()
+            .iter()
+            .filter(|h| **h)
+            .count() as f64;
         let most = working * p.t_max;
         if force.norm() > most {
             force *= most / force.norm();
@@ -378,8 +382,8 @@ impl<R: Reference> Controller for CascadeController<R> {
 
     fn rotor_failed(&mut self, index: usize) {
         self.allocation.fail(index);
-        self.healthy[index] = false;
-        self.reference.set_healthy(self.healthy);
+        self.reference
+            .set_healthy(self.allocation.limits().healthy());
     }
 
     fn set_wind(&mut self, wind_e: Vector3<f64>) {

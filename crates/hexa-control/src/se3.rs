@@ -29,7 +29,7 @@ use serde::{Deserialize, Serialize};
 use hexa_model::{
     dynamics::rotation,
     layout::{euler, rates_b, velocity_b, P, X},
-    Disturbance, Model, State, NU,
+    Disturbance, Model, State,
 };
 
 use crate::allocation::PrioritisedAllocation;
@@ -104,7 +104,7 @@ fn vee(m: &Matrix3<f64>) -> Vector3<f64> {
 
 /// The wrench `[f, M]` of the law for the state `x` and the reference point `r` (state,
 /// thrusts, state derivative), with the gains as matrices and `moment_d` the estimated
-/// body moment. Public within the crate for the tests' independent transcription.
+/// body moment.
 pub(crate) struct Law {
     pub k_x: f64,
     pub k_v: f64,
@@ -169,7 +169,6 @@ pub struct Se3Controller<R: Reference> {
     reference: R,
     law: Law,
     allocation: PrioritisedAllocation,
-    healthy: [bool; NU],
     moment_d: Vector3<f64>,
 }
 
@@ -185,7 +184,6 @@ impl<R: Reference> Se3Controller<R> {
             allocation: PrioritisedAllocation::new(&model),
             model,
             reference,
-            healthy: [true; NU],
             moment_d: Vector3::zeros(),
         })
     }
@@ -227,8 +225,8 @@ impl<R: Reference> Controller for Se3Controller<R> {
 
     fn rotor_failed(&mut self, index: usize) {
         self.allocation.fail(index);
-        self.healthy[index] = false;
-        self.reference.set_healthy(self.healthy);
+        self.reference
+            .set_healthy(self.allocation.limits().healthy());
     }
 
     fn set_wind(&mut self, wind_e: Vector3<f64>) {
