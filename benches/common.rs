@@ -5,6 +5,9 @@ use hexa_model::State;
 use hexa_sim::Problem;
 
 /// The shipped figure-8 problem.
+///
+/// # Panics
+/// If the shipped file does not load (a test catches that first).
 #[must_use]
 pub fn figure8() -> Problem {
     let text = include_str!("../problems/figure8.toml");
@@ -13,6 +16,9 @@ pub fn figure8() -> Problem {
 
 /// `(t, x)` at each control step of `steps` steps of the figure-8 flown by the MPC
 /// (seed 1): the catch-up from rest and the start of the lap.
+///
+/// # Panics
+/// If the figure-8 does not fly.
 #[must_use]
 pub fn closed_loop_states(steps: usize) -> Vec<(f64, State)> {
     let p = figure8();

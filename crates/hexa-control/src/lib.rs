@@ -41,6 +41,6 @@ pub use lag::{followable_slew, LagCompensated};
 pub use lqr::{hover_lqr, LqrController, LqrDesign};
 pub use mpc::{Inspected, Mpc, MpcBackend, MpcQp};
 pub use open_loop::{OpenLoopInputs, OpenLoopMixer};
-pub use se3::{Se3Controller, Se3Gains};
+pub use se3::{Se3Controller, Se3Gains, Se3Settings};
 pub use trajectory::{FlatOutput, Trajectory, Waypoints};
 pub use weights::Weights;

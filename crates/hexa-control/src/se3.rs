@@ -36,9 +36,8 @@ use crate::allocation::PrioritisedAllocation;
 use crate::config::ConfigError;
 use crate::controller::{ControlError, ControlOutput, Controller, Reference};
 
-/// The SE(3) controller's bandwidths, as a problem file's `[controller.se3]` gives them.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize, JsonSchema)]
-#[serde(deny_unknown_fields, default)]
+/// The SE(3) controller's bandwidths.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Se3Gains {
     /// Bandwidth of the position loop, rad/s (`K_x = m ω_x²`, `K_v = 2 ζ m ω_x`).
     pub position_bandwidth: f64,
@@ -48,20 +47,75 @@ pub struct Se3Gains {
     pub damping: f64,
 }
 
+/// The attitude bandwidth the default rule starts from, rad/s: a sixth of the Nyquist
+/// rate of a 50 Hz loop.
+pub const SE3_ATTITUDE_BANDWIDTH: f64 = 26.0;
+/// The position loop is this many times slower than the attitude loop by default: the
+/// time-scale separation the law's stability argument rests on.
+pub const SE3_LOOP_SEPARATION: f64 = 5.0;
+/// The default damping ratio of both loops.
+pub const SE3_DAMPING: f64 = 0.8;
+
 impl Default for Se3Gains {
-    /// The attitude loop at a sixth of the Nyquist rate of a 50 Hz controller (26 rad/s),
-    /// the position loop five times slower, both damped at 0.8: the time-scale separation
-    /// the law's stability argument needs, with margin for the sample-and-hold.
+    /// The rule of [`Se3Gains::for_loop`] for a 50 Hz loop on rotors without lag: 26 and
+    /// 5.2 rad/s, damped at 0.8.
     fn default() -> Self {
-        Self {
-            position_bandwidth: 5.2,
-            attitude_bandwidth: 26.0,
-            damping: 0.8,
+        Self::for_loop(0.02, 0.0)
+    }
+}
+
+/// The bandwidths a file gives; a key left out follows the default rule, at the
+/// controller's rate and its vehicle's rotor lag (`Se3Gains::for_loop`).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize, Serialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Se3Settings {
+    /// Bandwidth of the position loop, rad/s. Default: the attitude bandwidth / 5.
+    pub position_bandwidth: Option<f64>,
+    /// Bandwidth of the attitude loop, rad/s. Default: 26 rad/s, lowered to a sixth of
+    /// the control loop's Nyquist rate (π × rate / 6) and to the rotors' bandwidth
+    /// (1 / `motor_tau` of the controller's vehicle) where those are lower.
+    pub attitude_bandwidth: Option<f64>,
+    /// Damping ratio of both loops. Default 0.8.
+    pub damping: Option<f64>,
+}
+
+impl Se3Settings {
+    /// The gains for a loop of period `period` (s) on rotors of time constant `motor_tau`
+    /// (s, 0 for none): those given, the default rule for the rest.
+    #[must_use]
+    pub fn gains(&self, period: f64, motor_tau: f64) -> Se3Gains {
+        let rule = Se3Gains::for_loop(period, motor_tau);
+        let attitude_bandwidth = self.attitude_bandwidth.unwrap_or(rule.attitude_bandwidth);
+        Se3Gains {
+            position_bandwidth: self
+                .position_bandwidth
+                .unwrap_or(attitude_bandwidth / SE3_LOOP_SEPARATION),
+            attitude_bandwidth,
+            damping: self.damping.unwrap_or(rule.damping),
         }
     }
 }
 
 impl Se3Gains {
+    /// The default rule: the attitude loop at [`SE3_ATTITUDE_BANDWIDTH`], lowered to a
+    /// sixth of the loop's Nyquist rate `π / (6 period)` and to the rotors' bandwidth
+    /// `1 / motor_tau` where those are lower (a loop sampled too slowly, or rotors too slow
+    /// to follow it, rings: at 25 Hz behind a 30 ms lag 26 rad/s diverges), the position
+    /// loop [`SE3_LOOP_SEPARATION`] times slower, both damped at [`SE3_DAMPING`].
+    #[must_use]
+    pub fn for_loop(period: f64, motor_tau: f64) -> Self {
+        let nyquist = std::f64::consts::PI / period;
+        let mut attitude_bandwidth = SE3_ATTITUDE_BANDWIDTH.min(nyquist / 6.0);
+        if motor_tau > 0.0 {
+            attitude_bandwidth = attitude_bandwidth.min(1.0 / motor_tau);
+        }
+        Self {
+            position_bandwidth: attitude_bandwidth / SE3_LOOP_SEPARATION,
+            attitude_bandwidth,
+            damping: SE3_DAMPING,
+        }
+    }
+
     /// Each a positive finite number, the attitude loop faster than the position loop.
     ///
     /// # Errors

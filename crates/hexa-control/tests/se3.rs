@@ -207,3 +207,56 @@ fn after_a_rotor_failure_the_allocation_gives_the_wrench_without_it() {
         "{w} {pr:?}"
     );
 }
+
+#[test]
+fn the_default_bandwidths_follow_the_loop_rate_and_the_rotor_lag() {
+    use hexa_control::Se3Settings;
+    use std::f64::consts::PI;
+    let rule = Se3Settings::default();
+    // (period s, motor_tau s, attitude bandwidth rad/s): 26 rad/s where the loop and the
+    // rotors allow it, else π/(6 h), else 1/τ.
+    for (h, tau, attitude) in [
+        (0.02, 0.0, 26.0),
+        (0.02, 0.03, 26.0),
+        (0.004, 0.0, 26.0),
+        (0.04, 0.0, PI / 0.24),
+        (0.04, 0.03, PI / 0.24),
+        (0.004, 0.05, 20.0),
+        (0.008, 0.045, 1.0 / 0.045),
+    ] {
+        let g = rule.gains(h, tau);
+        assert!(
+            (g.attitude_bandwidth - attitude).abs() < 1e-12,
+            "h {h}, tau {tau}: {g:?}"
+        );
+        assert!((g.position_bandwidth - attitude / 5.0).abs() < 1e-12, "{g:?}");
+        assert_eq!(g.damping, 0.8);
+        g.validate().unwrap();
+    }
+    // The 50 Hz default is the documented one, bit for bit.
+    assert_eq!(
+        Se3Gains::default(),
+        Se3Gains {
+            position_bandwidth: 5.2,
+            attitude_bandwidth: 26.0,
+            damping: 0.8
+        }
+    );
+    // What a file gives stands; the position loop follows a given attitude bandwidth.
+    let given = Se3Settings {
+        attitude_bandwidth: Some(40.0),
+        ..Se3Settings::default()
+    }
+    .gains(0.04, 0.03);
+    assert_eq!((given.attitude_bandwidth, given.position_bandwidth), (40.0, 8.0));
+    let all = Se3Settings {
+        position_bandwidth: Some(3.0),
+        attitude_bandwidth: Some(30.0),
+        damping: Some(1.0),
+    }
+    .gains(0.04, 0.03);
+    assert_eq!(
+        (all.position_bandwidth, all.attitude_bandwidth, all.damping),
+        (3.0, 30.0, 1.0)
+    );
+}

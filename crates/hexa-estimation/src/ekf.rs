@@ -396,6 +396,9 @@ impl Ekf {
     ///
     /// # Errors
     /// [`ConfigError`] when the sensors or the settings do not check.
+    ///
+    /// # Panics
+    /// Never: sensors without an IMU are refused as an error first.
     pub fn new(
         model: Model,
         spec: SensorSpec,

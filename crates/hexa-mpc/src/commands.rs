@@ -159,7 +159,7 @@ pub struct CheckArgs {
 pub(crate) fn load(path: &Path) -> Result<Problem> {
     hexa_sim::sweep::load(path)
         .map(|sw| sw.problem)
-        .map_err(|e| anyhow::anyhow!("{e}"))
+        .map_err(anyhow::Error::from)
 }
 
 /// A flag's value refused by the library's check: `--flag value: reason`.
@@ -179,7 +179,7 @@ fn with_horizon(p: Problem, h: Option<usize>) -> Result<Problem> {
 fn vehicle(path: Option<&Path>) -> Result<Vehicle> {
     match path {
         None => Ok(Vehicle::default()),
-        Some(p) => hexa_sim::load_vehicle(p).map_err(|e| anyhow::anyhow!("{e}")),
+        Some(p) => hexa_sim::load_vehicle(p).map_err(anyhow::Error::from),
     }
 }
 
@@ -420,8 +420,8 @@ pub fn track(a: &TrackArgs) -> Result<()> {
             p.name(),
             out.summary
                 .diverged_reason
-                .as_deref()
-                .unwrap_or("the run stopped early"),
+                .as_ref()
+                .map_or_else(|| "the run stopped early".into(), ToString::to_string),
             dir.display(),
             output::DIVERGED_EXIT
         ))
@@ -474,11 +474,11 @@ pub fn linearize(a: &LinearizeArgs) -> Result<()> {
     let model = Model::new(vehicle(a.vehicle.as_deref())?);
     let j = model
         .jacobians(&x, &t, &d)
-        .map_err(|e| anyhow::anyhow!("--state/--thrust: {e}"))?;
+        .context("--state/--thrust")?;
     if a.json {
         let sf = model
             .specific_force(&x, &t, &d)
-            .map_err(|e| anyhow::anyhow!("--state/--thrust: {e}"))?;
+            .context("--state/--thrust")?;
         let v = json!({
             "f": j.f.as_slice(), "A": rows(&j.A), "B": rows(&j.B),
             "E": rows(&model.disturbance_matrix()),
@@ -516,7 +516,7 @@ pub fn lqr(a: &LqrArgs) -> Result<()> {
     })?;
     let model = Model::new(vehicle(a.vehicle.as_deref())?);
     let design =
-        hexa_control::hover_lqr(&model, &w, 0.0, a.dt).map_err(|e| anyhow::anyhow!("LQR: {e}"))?;
+        hexa_control::hover_lqr(&model, &w, 0.0, a.dt).context("LQR")?;
     if a.json {
         println!("{}", json!({ "K": rows(&design.K), "P": rows(&design.P) }));
     } else {
@@ -565,7 +565,7 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
     let mut p = match &a.problem {
         Some(path) => load(path)?,
         None => hexa_sim::parse("<built-in figure8>", BUILTIN_FIGURE8, "figure8")
-            .map_err(|e| anyhow::anyhow!("{e}"))?,
+            .map_err(anyhow::Error::from)?,
     };
     // Solver and horizon first: the run's length is checked against the horizon last.
     if let Some(s) = a.solver {
@@ -742,7 +742,7 @@ const MAX_REFERENCE_SAMPLES: f64 = 1e6;
 pub fn check(a: &CheckArgs) -> Result<()> {
     let p = load(&a.problem)?;
     p.build_controller()
-        .map_err(|e| anyhow::anyhow!("{}: controller: {e}", a.problem.display()))?;
+        .with_context(|| format!("{}: controller", a.problem.display()))?;
     let lines = physics(&a.problem, p.scenario().vehicle())?;
     println!("ok");
     for l in lines {
@@ -765,7 +765,7 @@ fn physics(file: &Path, vehicle: &Vehicle) -> Result<Vec<String>> {
     let weight = p.m * p.g;
     let authority = |failed| {
         hexa_control::hover_authority(&model, failed)
-            .map_err(|e| anyhow::anyhow!("{}: hover authority: {e}", file.display()))
+            .with_context(|| format!("{}: hover authority", file.display()))
     };
     let healthy = authority([false; NU])?;
     let Some(ratio) = healthy.balanced.filter(|r| *r >= 1.0) else {

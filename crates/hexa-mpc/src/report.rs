@@ -122,7 +122,9 @@ fn data(rows: &[LogRow], s: &Summary, t_min: f64, t_max: f64) -> Value {
         ],
         [
             "diverged",
-            s.diverged_reason.clone().unwrap_or_else(|| "no".into())
+            s.diverged_reason
+                .as_ref()
+                .map_or_else(|| "no".into(), ToString::to_string)
         ],
     ]);
     json!({

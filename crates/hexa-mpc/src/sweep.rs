@@ -220,7 +220,7 @@ pub fn sweep(a: &SweepArgs) -> Result<()> {
         .problem
         .as_deref()
         .expect("clap requires it without --merge");
-    let mut sw = hexa_sim::sweep::load(path).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut sw = hexa_sim::sweep::load(path).map_err(anyhow::Error::from)?;
     if let Some(c) = a.controller {
         sw.problem = sw
             .problem

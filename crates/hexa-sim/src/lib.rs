@@ -7,7 +7,6 @@
 //! [`run`] (the loop), [`problem`] (a file format that builds a scenario, a reference and
 //! a controller), [`sweep`] (many problems drawn from one).
 
-mod estimation_file;
 pub mod plant;
 pub mod problem;
 pub mod run;
@@ -18,13 +17,13 @@ mod source;
 pub mod sweep;
 pub mod turbulence;
 
-pub use estimation_file::{EstimationSettings, EstimatorKind};
 pub use hexa_estimation::{Estimate, Estimator, PassThrough, Reading};
 pub use problem::{load, load_vehicle, parse, ControllerSettings, Problem, ProblemError};
+pub use problem::{EstimationSettings, EstimatorKind};
 pub use run::{
-    estimate_header, log_header, EstimateRow, EstimationRecord, EstimationSummary, EventRecord,
-    FlightRecorder, LogRow, LoopEnd, Percentiles, PhasePercentiles, Recorder, RunOutput,
-    SensorSummary, Simulation, StepRecord, Summary,
+    estimate_header, log_header, Envelope, EstimateRow, EstimationRecord, EstimationSummary,
+    EventRecord, ExitReason, FlightRecorder, LogRow, LoopEnd, Percentiles, PhasePercentiles,
+    Recorder, RunOutput, SensorSummary, Simulation, StepRecord, Summary,
 };
 pub use scenario::{DisturbanceSettings, Event, EventKind, Scenario};
 pub use sensors::{Sensors, SimulatedSensors, TrueState};

@@ -12,6 +12,9 @@ use serde_json::{Map, Value};
 use crate::problem::File;
 
 /// The JSON Schema (draft 2020-12) of problem files.
+///
+/// # Panics
+/// Never: a schemars schema always serialises to JSON.
 #[must_use]
 pub fn file_schema() -> Value {
     let mut schema = schemars::schema_for!(File);

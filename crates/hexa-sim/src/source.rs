@@ -147,3 +147,30 @@ impl Source<'_> {
         self.err(&path, e.reason.clone())
     }
 }
+
+/// One number for every entry, or one per entry (weights, sensor noise).
+#[derive(Debug, serde::Deserialize, serde::Serialize, schemars::JsonSchema, Clone)]
+#[serde(untagged)]
+pub(crate) enum Scalars {
+    One(f64),
+    Many(Vec<f64>),
+}
+
+/// One number for every entry, or `N` numbers; `path` names the key in errors.
+pub(crate) fn expand_at<const N: usize>(
+    src: &Source,
+    path: &[&str],
+    s: &Scalars,
+) -> Result<[f64; N], ProblemError> {
+    let v: [f64; N] = match s {
+        Scalars::One(x) => [*x; N],
+        Scalars::Many(v) if v.len() == N => std::array::from_fn(|i| v[i]),
+        Scalars::Many(v) => {
+            return Err(src.err(
+                path,
+                format!("has {} entries: give one number or {N}", v.len()),
+            ))
+        }
+    };
+    Ok(v)
+}

@@ -122,3 +122,43 @@ force = [1.5, -1.0, 0.5]
         "the SE(3) tracker has no integrator"
     );
 }
+
+/// The default rule's reason: at 25 Hz behind a 30 ms rotor lag, prefiltered, the SE(3)
+/// tracker at a fixed 26 rad/s hit the ground at 2.1 s; at the rule's π × 25 / 6 =
+/// 13.1 rad/s it flies the short figure-8 (measured: RMS 0.13 m, second half 0.3 mm).
+#[test]
+fn the_se3_tracker_s_default_gains_fly_a_slow_loop_behind_a_rotor_lag() {
+    let text = r#"
+[sim]
+duration = 8.0
+dt = 0.002
+[trajectory]
+kind = "figure8"
+center = [0.0, 0.0, 5.0]
+size = [3.0, 1.5]
+period = 12.0
+[controller]
+kind = "se3"
+rate = 25.0
+lag_compensation = true
+[vehicle]
+motor_tau = 0.03
+[disturbance]
+wind = [2.0, 0.0, 0.0]
+turbulence = 0.2
+seed = 1
+"#;
+    let p = parse("slow.toml", text, "slow").unwrap();
+    let out = p.run(&mut |_, _| {}).unwrap();
+    let s = &out.summary;
+    assert!(!s.diverged, "{:?}", s.diverged_reason);
+    // 0.13 m measured; the start from rest dominates it.
+    assert!(s.rms_position_error_m < 0.2, "{s:?}");
+    let fixed = text.to_owned() + "[controller.se3]\nattitude_bandwidth = 26.0\n";
+    let s = parse("slow.toml", &fixed, "slow")
+        .unwrap()
+        .run(&mut |_, _| {})
+        .unwrap()
+        .summary;
+    assert!(s.diverged, "26 rad/s at 25 Hz behind the lag flew: {s:?}");
+}

@@ -105,11 +105,17 @@ fn paper_scenario_falls_as_the_closed_form_says() {
     let out = fly(&p);
     let s = &out.summary;
     assert!(s.diverged);
-    assert!(s
-        .diverged_reason
-        .as_deref()
-        .unwrap()
-        .contains("hit the ground"));
+    assert!(
+        matches!(
+            s.diverged_reason,
+            Some(hexa_sim::ExitReason::Envelope {
+                limit: hexa_sim::Envelope::Ground(_),
+                ..
+            })
+        ),
+        "{:?}",
+        s.diverged_reason
+    );
     let v = p.scenario().vehicle();
     let omega = 1230.0 * std::f64::consts::PI / 30.0;
     // The paper's mixer adds ±u_p to some rotors; the sum of thrusts is what matters.
@@ -267,7 +273,7 @@ fn sensors_estimator_and_recorder_are_the_ones_given() {
         .unwrap()
         .with_sensors(HighAltimeter)
         .fly(&mut count, &mut |_, _| {});
-    assert!(end.diverged_reason.is_none());
+    assert!(end.exit.is_none());
     assert_eq!(count.0, sc.control_steps());
     assert!((count.1 - 0.1).abs() < 1e-12);
 }

@@ -1,4 +1,5 @@
-//! The settings space as a whole: control rate, delay, rotor lag, estimator, controller,
+//! The settings space as a whole: control rate, delay, rotor lag, estimator, controller
+//! (the MPC on two backends, the LQR, and the two baselines with their default gains),
 //! sensor latency and the start (at rest, or on the reference), combined the way a user changes them one at a time, each cell
 //! judged against the ideal loop (the same controller at the same rate on the true state,
 //! without delay or lag) on the same short figure-8 (8 s, 2 m/s wind, light turbulence).
@@ -24,10 +25,13 @@ use std::collections::BTreeMap;
 use hexa_sim::problem::parse;
 use hexa_sim::RunOutput;
 
-/// A cell's RMS over the ideal's, at most. The largest over the full matrix is 1.80
-/// (`docs/combinations.md`): delays of 0.1 s add most of it, the catch-up from rest being
-/// planned 0.1 s late.
-const RMS_FACTOR: f64 = 2.0;
+/// A cell's RMS over the ideal's, at most. The largest over the full matrix is 2.10
+/// (`docs/combinations.md`): the SE(3) tracker with a 0.1 s delay and the lag prefilter.
+/// A delay adds a cost of its own to the catch-up from rest (no command acts for its
+/// first 0.1 s, while the reference moves 0.22 m away), about 0.05 m of RMS for every
+/// controller, and the SE(3) tracker's ideal is the tightest (0.05 m against the MPC's
+/// 0.08-0.10 m, whose worst cell is at 1.80).
+const RMS_FACTOR: f64 = 2.5;
 /// The second half's RMS over the ideal's, at most (or the floor below).
 const SETTLED_FACTOR: f64 = 3.0;
 /// A second-half RMS every cell may have whatever the ideal's, m: an estimate's
@@ -57,6 +61,10 @@ enum Control {
     MpcClarabel,
     MpcRiccati,
     Lqr,
+    /// The geometric SE(3) tracker, its default gains.
+    Se3,
+    /// The PX4-style cascade, its default gains.
+    Cascade,
 }
 
 /// One combination.
@@ -88,7 +96,13 @@ const ESTIMATORS: [Estimator; 4] = [
     Estimator::EkfMocap,
     Estimator::EkfGnss,
 ];
-const CONTROLS: [Control; 3] = [Control::MpcClarabel, Control::MpcRiccati, Control::Lqr];
+const CONTROLS: [Control; 5] = [
+    Control::MpcClarabel,
+    Control::MpcRiccati,
+    Control::Lqr,
+    Control::Se3,
+    Control::Cascade,
+];
 
 /// The levels of each setting, by index: rate, delay, lag, estimator, control, latency,
 /// start.
@@ -170,6 +184,8 @@ fn problem_text(c: &Cell) -> String {
         Control::MpcClarabel => ("mpc", "clarabel"),
         Control::MpcRiccati => ("mpc", "riccati"),
         Control::Lqr => ("lqr", "clarabel"),
+        Control::Se3 => ("se3", "clarabel"),
+        Control::Cascade => ("cascade", "clarabel"),
     };
     let mut s = format!(
         r#"name = "compose"
@@ -408,8 +424,9 @@ fn the_covering_array_covers_every_pair() {
             }
         }
     }
-    // The lower bound is the largest product of two settings' levels (5 rates x 4).
-    assert!(rows.len() >= 20 && rows.len() <= 30, "{} rows", rows.len());
+    // The lower bound is the largest product of two settings' levels (5 rates x 5
+    // controllers); greedy construction is allowed 40 % above it.
+    assert!(rows.len() >= 25 && rows.len() <= 35, "{} rows", rows.len());
 }
 
 #[test]
@@ -421,7 +438,7 @@ fn every_pair_of_settings_flies() {
 }
 
 #[test]
-#[ignore = "the full matrix, about 700 flights: docs/reproduce compose"]
+#[ignore = "the full matrix, 1200 flights: docs/reproduce compose"]
 fn the_full_matrix() {
     let n = levels();
     let mut cells = Vec::new();

@@ -7,8 +7,7 @@ use nalgebra::Vector3;
 use schemars::JsonSchema;
 use serde::Deserialize;
 
-use crate::problem::{expand_at, Scalars};
-use crate::source::{ProblemError, Source};
+use crate::source::{expand_at, ProblemError, Scalars, Source};
 
 #[derive(Debug, Deserialize, JsonSchema, Default)]
 #[serde(deny_unknown_fields)]

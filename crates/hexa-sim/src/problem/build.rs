@@ -1,0 +1,218 @@
+//! What a checked problem builds: the controller's model and reference, the controller
+//! with its wrappers, the estimator, and the loop that flies them.
+
+use hexa_control::{
+    CascadeController, ConfigError, ControlError, Controller, ControllerKind, FlatnessReference,
+    LqrController, Mpc, OpenLoopMixer, Se3Controller,
+};
+use hexa_estimation::{DisturbanceObserver, Ekf};
+use hexa_model::{Actuator, Model, Thrusts};
+
+use super::{EstimatorKind, Problem};
+use crate::run::{RunOutput, Simulation};
+use crate::sensors::SimulatedSensors;
+
+impl Problem {
+    /// The controller's model.
+    #[must_use]
+    pub fn controller_model(&self) -> Model {
+        Model::new(self.controller_vehicle.clone())
+    }
+
+    /// The reference the controller tracks: the trajectory through the flatness map of
+    /// the controller's vehicle, with the known mean wind.
+    #[must_use]
+    pub fn reference(&self) -> FlatnessReference {
+        FlatnessReference::new(
+            self.trajectory.clone(),
+            self.controller_model(),
+            self.scenario.disturbance().wind_e,
+        )
+    }
+
+    /// The MPC the problem describes (whatever its controller kind), told the mean wind.
+    ///
+    /// # Errors
+    /// [`ControlError`] for a backend that is not built in or fails to set up.
+    pub fn build_mpc(&self) -> Result<Mpc, ControlError> {
+        let mut mpc = Mpc::new(
+            self.controller_model(),
+            self.reference(),
+            self.controller.mpc.clone(),
+        )?;
+        mpc.set_wind(self.scenario.disturbance().wind_e);
+        if self.on_reference {
+            mpc.set_acting(&self.initial_thrusts());
+        }
+        Ok(mpc)
+    }
+
+    /// The controller the problem asks for, with the controller's own vehicle and the
+    /// known mean wind, wrapped for the rotor lag and the delay where the file asks.
+    ///
+    /// # Errors
+    /// [`ControlError`] when it cannot be built.
+    pub fn build_controller(&self) -> Result<Box<dyn Controller>, ControlError> {
+        let model = self.controller_model();
+        let ctl: Box<dyn Controller> = match self.controller.kind {
+            ControllerKind::Lqr => {
+                let m = &self.controller.mpc;
+                Box::new(LqrController::new(
+                    &model,
+                    self.reference(),
+                    m.weights(),
+                    m.period(),
+                )?)
+            }
+            ControllerKind::Mpc => Box::new(self.build_mpc()?),
+            ControllerKind::OpenLoop => {
+                let Some(inputs) = self.controller.open_loop else {
+                    return Err(ConfigError::new(
+                        "controller.open_loop",
+                        "kind \"open-loop\" needs [controller.open_loop] inputs",
+                    )
+                    .into());
+                };
+                Box::new(OpenLoopMixer::new(&model, self.reference(), inputs)?)
+            }
+            ControllerKind::Se3 => {
+                let gains = self.controller.se3.gains(
+                    self.controller.mpc.period(),
+                    self.controller_vehicle.params.motor_tau,
+                );
+                Box::new(Se3Controller::new(model, self.reference(), gains)?)
+            }
+            ControllerKind::Cascade => Box::new(CascadeController::new(
+                model,
+                self.reference(),
+                self.controller.cascade,
+                self.controller.mpc.period(),
+            )?),
+        };
+        let mut ctl = self.wrapped(ctl)?;
+        ctl.set_wind(self.scenario.disturbance().wind_e);
+        Ok(ctl)
+    }
+
+    /// Flies the problem's controller through its scenario; `progress(done, total)` after
+    /// each control step.
+    ///
+    /// # Errors
+    /// [`ControlError`] only for a controller that cannot be built; a state leaving the
+    /// domain ends the run as diverged (in the summary), it is not an error.
+    pub fn run(&self, progress: &mut dyn FnMut(usize, usize)) -> Result<RunOutput, ControlError> {
+        let mut ctl = self.build_controller()?;
+        self.run_with(ctl.as_mut(), progress)
+    }
+
+    /// `ctl` wrapped as the file asks: the rotor-lag prefilter, then the delay
+    /// compensation (outermost: it plans for when the prefiltered command acts). For a
+    /// controller built outside the file (an inspected MPC, another backend) that should
+    /// fly as the file's would.
+    ///
+    /// # Errors
+    /// [`ControlError`] when a wrapper refuses the file's lag or delay.
+    pub fn wrapped<'a>(
+        &self,
+        ctl: Box<dyn Controller + 'a>,
+    ) -> Result<Box<dyn Controller + 'a>, ControlError> {
+        let mut ctl = ctl;
+        let v = &self.controller_vehicle;
+        let hover = self.initial_thrusts();
+        if self.controller.lag_compensation {
+            ctl = Box::new(hexa_control::LagCompensated::new(
+                ctl,
+                v.params.motor_tau,
+                self.controller.mpc.period(),
+                v.params.t_min,
+                v.params.t_max,
+                hover,
+            )?);
+        }
+        let delay = self.controller.delay;
+        if delay > 0.0 && self.controller.delay_compensation {
+            ctl = Box::new(hexa_control::DelayCompensated::new(
+                ctl,
+                Box::new(self.reference()),
+                self.controller_model(),
+                self.actuator(),
+                hover,
+            )?);
+        }
+        Ok(ctl)
+    }
+
+    /// The thrusts the controller's side knows to act at the start: the reference's when
+    /// the run starts on it, else its own vehicle's hover thrust.
+    #[must_use]
+    pub fn initial_thrusts(&self) -> Thrusts {
+        if self.on_reference {
+            self.scenario.initial_thrusts()
+        } else {
+            Thrusts::repeat(self.controller_vehicle.hover_thrust())
+        }
+    }
+
+    /// How the controller's side knows its commands to act: after the file's delay,
+    /// through the controller vehicle's rotor lag when it compensates it (an
+    /// uncompensated lag is a model error it does not know of), within its thrust limits,
+    /// at the control rate. The delay predictor, the lag prefilter and the estimators all
+    /// read the thrust that acts from a timeline of this actuator.
+    #[must_use]
+    pub fn actuator(&self) -> Actuator {
+        let p = &self.controller_vehicle.params;
+        let tau = if self.controller.lag_compensation {
+            p.motor_tau
+        } else {
+            0.0
+        };
+        Actuator::immediate(p.t_min, p.t_max, self.scenario.control_rate())
+            .with_delay(self.controller.delay)
+            .with_lag(tau)
+    }
+
+    /// Seconds from computing a command to its acting, and whether the controller
+    /// compensates it.
+    #[must_use]
+    pub fn delay(&self) -> (f64, bool) {
+        (self.controller.delay, self.controller.delay_compensation)
+    }
+
+    /// As [`Problem::run`], with a controller the caller built (tests inject faulty ones).
+    ///
+    /// # Errors
+    /// As [`Problem::run`], and the work limit for the controller's horizon.
+    pub fn run_with(
+        &self,
+        ctl: &mut dyn Controller,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<RunOutput, ControlError> {
+        let sim = Simulation::new(&self.scenario, ctl)?
+            .with_lap(self.lap())
+            .with_delay(self.controller.delay)?;
+        let Some(e) = &self.estimation else {
+            return Ok(sim.run(progress));
+        };
+        if e.kind == EstimatorKind::Observer {
+            let observer = DisturbanceObserver::new(
+                self.controller_model(),
+                self.scenario.disturbance().wind_e,
+                e.time_constant,
+                self.initial_thrusts(),
+            )?
+            .with_actuator(self.actuator())?;
+            return Ok(sim.with_estimator(observer).run(progress));
+        }
+        let sim = sim.with_sensors(SimulatedSensors::new(e.spec, e.seed));
+        Ok(match e.kind {
+            EstimatorKind::Truth | EstimatorKind::Observer => sim.run(progress),
+            EstimatorKind::Ekf => {
+                let model = self.controller_model();
+                let x0 = e.initial_estimate(self.scenario.initial());
+                let ekf = Ekf::new(model, e.spec, e.ekf, 0.0, &x0, self.initial_thrusts())?
+                    .with_actuator(self.actuator())?;
+                sim.with_estimator(ekf).run(progress)
+            }
+        })
+    }
+}
