@@ -198,7 +198,7 @@ impl SlackPenalty {
 impl Default for SlackPenalty {
     /// For the tilt bound with the default weights: `linear` 1e4 per rad, 17 times the
     /// largest tilt multiplier measured on the files in `problems/` where the hard bound
-    /// holds (6.0e2 per rad, `slew_limited.toml`; README, "Soft state bounds");
+    /// holds (6.0e2 per rad, `slew_limited.toml`; docs/controllers.md, "Soft state bounds");
     /// `quadratic` 1e3 per rad².
     fn default() -> Self {
         Self {
@@ -243,7 +243,7 @@ pub fn finite3(field: &str, v: &nalgebra::Vector3<f64>) -> Result<(), ConfigErro
     }
 }
 
-/// The default of [`MpcConfig::with_linearisation_reuse`] (README, "Kept
+/// The default of [`MpcConfig::with_linearisation_reuse`] (docs/performance.md, "Kept
 /// linearisations"). The closed loops' change against linearising every stage grows as
 /// the square of the bound (the kept model's error is second order in the distance
 /// moved): at 3e-3 the files of the `kept_linearisations` test stay within 5.9e-6 of

@@ -229,7 +229,10 @@ fn the_default_bandwidths_follow_the_loop_rate_and_the_rotor_lag() {
             (g.attitude_bandwidth - attitude).abs() < 1e-12,
             "h {h}, tau {tau}: {g:?}"
         );
-        assert!((g.position_bandwidth - attitude / 5.0).abs() < 1e-12, "{g:?}");
+        assert!(
+            (g.position_bandwidth - attitude / 5.0).abs() < 1e-12,
+            "{g:?}"
+        );
         assert_eq!(g.damping, 0.8);
         g.validate().unwrap();
     }
@@ -248,7 +251,10 @@ fn the_default_bandwidths_follow_the_loop_rate_and_the_rotor_lag() {
         ..Se3Settings::default()
     }
     .gains(0.04, 0.03);
-    assert_eq!((given.attitude_bandwidth, given.position_bandwidth), (40.0, 8.0));
+    assert_eq!(
+        (given.attitude_bandwidth, given.position_bandwidth),
+        (40.0, 8.0)
+    );
     let all = Se3Settings {
         position_bandwidth: Some(3.0),
         attitude_bandwidth: Some(30.0),

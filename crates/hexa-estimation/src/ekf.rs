@@ -101,9 +101,9 @@ pub struct EkfSettings {
 }
 
 impl Default for EkfSettings {
-    /// Sized for the gusts and model errors of the files in `problems/` (README,
-    /// "Sensors and estimation": on them the filter is conservative, NEES 7–9 of 12, and
-    /// the tracking is insensitive to halving or doubling these).
+    /// Sized for the gusts and model errors of the files in `problems/`: on them the
+    /// filter is conservative, NEES 7–9 of 12, and the tracking is insensitive to halving
+    /// or doubling these (docs/estimation.md).
     fn default() -> Self {
         Self {
             velocity_noise: 0.02,

@@ -75,7 +75,7 @@ pub struct SensorSpec {
     pub baro: Option<ScalarSpec>,
 }
 
-/// A MEMS IMU of the BMI088 class at `rate_hz` (README: figures and sources): gyro
+/// A MEMS IMU of the BMI088 class at `rate_hz` (docs/estimation.md: figures and sources): gyro
 /// 0.014 °/s/√Hz, accelerometer 175 µg/√Hz, biases of a few mrad/s and tens of mg,
 /// slow bias walks.
 #[must_use]

@@ -1,0 +1,98 @@
+//! The last solution as an absolute plan: what the next step linearises along, warm-starts
+//! from, and falls back to.
+
+use hexa_model::{State, Thrusts, NU, NX};
+
+use super::MpcQp;
+use crate::controller::{state_error, Fallback};
+use crate::flatness::RefPoint;
+use crate::lqr::LqrController;
+
+/// The last solution, absolute, aligned with the current step after the shift at the
+/// start of a step: `x[k]` ≈ state at stage k, `u[k]` thrust at stage k.
+pub(super) struct Plan {
+    pub(super) x: Vec<State>,
+    pub(super) u: Vec<Thrusts>,
+    /// Steps since the plan was computed; the plan is usable while this is < N
+    /// (`usize::MAX`: there has been none).
+    age: usize,
+}
+
+impl Plan {
+    /// No plan yet, over `n` stages, hovering at `hover`.
+    pub(super) fn new(n: usize, hover: Thrusts) -> Self {
+        Self {
+            x: vec![State::zeros(); n + 1],
+            u: vec![hover; n],
+            age: usize::MAX,
+        }
+    }
+
+    /// Whether some stage of it is still ahead.
+    pub(super) fn usable(&self) -> bool {
+        self.age < self.u.len()
+    }
+
+    /// Shifts the plan by one step: stage k now holds what was stage k + 1.
+    pub(super) fn shift(&mut self) {
+        if self.age == usize::MAX {
+            return;
+        }
+        let n = self.u.len();
+        self.x.rotate_left(1);
+        self.x[n] = self.x[n - 1];
+        self.u.rotate_left(1);
+        self.u[n - 1] = self.u[n.saturating_sub(2)];
+        self.age = self.age.saturating_add(1);
+    }
+
+    /// Takes a QP solution `z` (deviations from `refs`, stage 0 from `dx0`) as the plan;
+    /// refuses (returns false, the plan then half-written and to be discarded by the
+    /// caller's fallback) a solution with a non-finite entry.
+    pub(super) fn store(&mut self, refs: &[RefPoint], dx0: &State, z: &[f64]) -> bool {
+        if z.iter().any(|v| !v.is_finite()) {
+            return false;
+        }
+        self.x[0] = refs[0].x + dx0;
+        for k in 0..self.u.len() {
+            let (u, x) = (MpcQp::u_col(k), MpcQp::x_col(k + 1));
+            self.u[k] = refs[k].thrusts + Thrusts::from_fn(|i, _| z[u + i]);
+            self.x[k + 1] = refs[k + 1].x + State::from_fn(|i, _| z[x + i]);
+        }
+        true
+    }
+
+    /// The plan was just solved for and flown.
+    pub(super) fn flown(&mut self) {
+        self.age = 0;
+    }
+
+    /// The plan in QP (deviation) coordinates about `refs`, for warm-starting.
+    pub(super) fn warm_start(&self, refs: &[RefPoint], warm: &mut [f64]) {
+        for k in 0..self.u.len() {
+            let (u, x) = (MpcQp::u_col(k), MpcQp::x_col(k + 1));
+            for i in 0..NU {
+                warm[u + i] = self.u[k][i] - refs[k].thrusts[i];
+            }
+            let dx = state_error(&self.x[k + 1], &refs[k + 1].x);
+            for i in 0..NX {
+                warm[x + i] = dx[i];
+            }
+        }
+    }
+
+    /// What flies when the QP gives no answer: the plan's next thrust while it lasts,
+    /// else the hover LQR `k` about `r` at `x`.
+    pub(super) fn fallback(
+        &self,
+        k: &nalgebra::SMatrix<f64, NU, NX>,
+        x: &State,
+        r: &RefPoint,
+    ) -> (Thrusts, Fallback) {
+        if self.usable() {
+            (self.u[0], Fallback::ShiftedPlan)
+        } else {
+            (LqrController::law(k, x, &r.x, &r.thrusts), Fallback::Lqr)
+        }
+    }
+}

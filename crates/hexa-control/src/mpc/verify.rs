@@ -1,0 +1,66 @@
+//! Checking an answer against the QP it answers, from the data (not the backend's word).
+
+use std::time::Instant;
+
+use hexa_qp::{QpResult, QpSettings, QpStatus};
+
+use super::{us_since, MpcQp};
+use crate::config::MpcConfig;
+use crate::controller::StepStats;
+
+/// How far above the backend's own tolerance a verified answer's KKT residuals may be,
+/// relative to the data's size: interior-point backends stop on scaled residuals, so the
+/// unscaled ones of their answers sit within a few orders of the tolerance.
+const VERIFY_FACTOR: f64 = 1e3;
+
+/// What checking an answer against its problem needs, allocated once.
+pub(super) struct Check {
+    pub(super) qp: hexa_qp::Qp,
+    pub(super) kkt: hexa_qp::KktWorkspace,
+}
+
+impl Check {
+    pub(super) fn new(ocp: &MpcQp) -> Self {
+        let qp = ocp.flatten();
+        let kkt = hexa_qp::KktWorkspace::new(&qp);
+        Self { qp, kkt }
+    }
+
+    /// The largest relative KKT residual accepted ([`hexa_qp::KktResiduals::relative`]:
+    /// each row against its own terms): the backend's tolerance times
+    /// [`VERIFY_FACTOR`].
+    pub(super) fn tolerance(s: &QpSettings) -> f64 {
+        VERIFY_FACTOR * s.eps_abs.max(s.eps_rel)
+    }
+}
+
+impl Check {
+    /// Whether a usable answer `res` of `ocp` may be flown. Its KKT residuals are
+    /// computed from the data for every answer when `cfg` asks to verify, and always for
+    /// an inexact one (so that what is flown is measured), into `stats`; with `verify` on,
+    /// an answer that does not satisfy its own problem is refused.
+    pub(super) fn accepts(
+        &mut self,
+        ocp: &MpcQp,
+        cfg: &MpcConfig,
+        res: &QpResult<'_>,
+        stats: &mut StepStats,
+    ) -> bool {
+        let verify = cfg.verify();
+        if !(verify || res.status == QpStatus::AlmostSolved) {
+            return true;
+        }
+        let start = Instant::now();
+        ocp.write_values(&mut self.qp);
+        let kkt = self.kkt.residuals(&self.qp, res.x, res.y_eq, res.y_in);
+        stats.kkt_residual = Some(kkt.max());
+        let mut accepted = true;
+        if verify && !(kkt.relative <= Self::tolerance(cfg.qp())) {
+            // A "solved" answer that does not satisfy its own problem: never fly it.
+            accepted = false;
+            stats.verify_failed = true;
+        }
+        stats.phases.verify_us = us_since(start);
+        accepted
+    }
+}
