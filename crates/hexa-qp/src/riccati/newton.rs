@@ -18,6 +18,40 @@ struct Reduced {
     d: f64,
 }
 
+/// The Riccati recursion's workspace: the barrier weights on the diagonal (and the
+/// input–state coupling that rate bounds add), the value function `½ x̃ᵀ p x̃ + pvᵀ x̃` per
+/// stage, the feedback `u = k x̃ + kv`, and the Cholesky factor of each input Hessian.
+pub(super) struct Factorisation<const NU: usize, const NS: usize> {
+    pub(super) wu: Vec<Vx<NU>>,
+    pub(super) wx: Vec<Vx<NS>>,
+    pub(super) cross: Vec<Mx<NU, NS>>,
+    pub(super) p: Vec<Mx<NS, NS>>,
+    pub(super) pv: Vec<Vx<NS>>,
+    pub(super) k: Vec<Mx<NU, NS>>,
+    pub(super) kv: Vec<Vx<NU>>,
+    pub(super) hchol: Vec<Mx<NU, NU>>,
+    pub(super) gux: Vec<Mx<NU, NS>>,
+    /// Largest barrier weight λ/s.
+    pub(super) max_weight: f64,
+}
+
+impl<const NU: usize, const NS: usize> Factorisation<NU, NS> {
+    pub(super) fn new(n: usize) -> Self {
+        Self {
+            wu: vec![Vx::zeros(); n],
+            wx: vec![Vx::zeros(); n + 1],
+            cross: vec![Mx::zeros(); n],
+            p: vec![Mx::zeros(); n + 1],
+            pv: vec![Vx::zeros(); n + 1],
+            k: vec![Mx::zeros(); n],
+            kv: vec![Vx::zeros(); n],
+            hchol: vec![Mx::zeros(); n],
+            gux: vec![Mx::zeros(); n],
+            max_weight: 0.0,
+        }
+    }
+}
+
 impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, NS> {
     /// `A_k v` for stage k's state deviation; stage 0's state is data (folded into b_0),
     /// so nothing multiplies it.

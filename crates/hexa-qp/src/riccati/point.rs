@@ -1,0 +1,121 @@
+//! The interior point's vectors: a primal-dual point, the KKT residuals (or a Newton
+//! right-hand side), and their norms.
+
+use super::Vx;
+
+/// A primal-dual point, stage by stage: inputs u_0..u_{N−1}, states x_0..x_N, equality
+/// multipliers y_0..y_N, per inequality its slack and multiplier, and per soft side its
+/// slack variable σ with the slack `t` and multiplier `nu` of `σ ≥ 0` (zero for a hard
+/// side). One type serves the iterate, the Newton step, the step kept while refining, and
+/// the best iterate.
+#[derive(Clone)]
+pub(super) struct Point<const NU: usize, const NS: usize> {
+    pub(super) u: Vec<Vx<NU>>,
+    pub(super) x: Vec<Vx<NS>>,
+    pub(super) y: Vec<Vx<NS>>,
+    pub(super) s: Vec<f64>,
+    pub(super) lam: Vec<f64>,
+    pub(super) sig: Vec<f64>,
+    pub(super) t: Vec<f64>,
+    pub(super) nu: Vec<f64>,
+}
+
+impl<const NU: usize, const NS: usize> Point<NU, NS> {
+    pub(super) fn new(n: usize, m_max: usize) -> Self {
+        Self {
+            u: vec![Vx::zeros(); n],
+            x: vec![Vx::zeros(); n + 1],
+            y: vec![Vx::zeros(); n + 1],
+            s: Vec::with_capacity(m_max),
+            lam: Vec::with_capacity(m_max),
+            sig: Vec::with_capacity(m_max),
+            t: Vec::with_capacity(m_max),
+            nu: Vec::with_capacity(m_max),
+        }
+    }
+
+    /// The per-inequality parts, each `m` long and zero.
+    pub(super) fn reset_bounds(&mut self, m: usize) {
+        for v in [
+            &mut self.s,
+            &mut self.lam,
+            &mut self.sig,
+            &mut self.t,
+            &mut self.nu,
+        ] {
+            v.clear();
+            v.resize(m, 0.0);
+        }
+    }
+
+    /// Copies `other` into `self` (same sizes up to the per-inequality parts).
+    pub(super) fn copy_from(&mut self, other: &Self) {
+        self.u.copy_from_slice(&other.u);
+        self.x.copy_from_slice(&other.x);
+        self.y.copy_from_slice(&other.y);
+        for (to, from) in [
+            (&mut self.s, &other.s),
+            (&mut self.lam, &other.lam),
+            (&mut self.sig, &other.sig),
+            (&mut self.t, &other.t),
+            (&mut self.nu, &other.nu),
+        ] {
+            to.clear();
+            to.extend_from_slice(from);
+        }
+    }
+}
+
+/// Residuals of the KKT conditions, or a right-hand side of the Newton system: dual
+/// (inputs, states), dynamics, inequalities, complementarity, and per soft side the dual
+/// residual of σ, the residual of `σ ≥ 0` and its complementarity.
+pub(super) struct Residuals<const NU: usize, const NS: usize> {
+    pub(super) d_u: Vec<Vx<NU>>,
+    pub(super) d_x: Vec<Vx<NS>>,
+    pub(super) e: Vec<Vx<NS>>,
+    pub(super) i: Vec<f64>,
+    pub(super) c: Vec<f64>,
+    pub(super) d_sig: Vec<f64>,
+    pub(super) t: Vec<f64>,
+    pub(super) c_t: Vec<f64>,
+}
+
+impl<const NU: usize, const NS: usize> Residuals<NU, NS> {
+    pub(super) fn new(n: usize, m_max: usize) -> Self {
+        Self {
+            d_u: vec![Vx::zeros(); n],
+            d_x: vec![Vx::zeros(); n + 1],
+            e: vec![Vx::zeros(); n + 1],
+            i: Vec::with_capacity(m_max),
+            c: Vec::with_capacity(m_max),
+            d_sig: Vec::with_capacity(m_max),
+            t: Vec::with_capacity(m_max),
+            c_t: Vec::with_capacity(m_max),
+        }
+    }
+
+    /// The per-inequality parts, each `m` long and zero.
+    pub(super) fn reset_bounds(&mut self, m: usize) {
+        for v in [
+            &mut self.i,
+            &mut self.c,
+            &mut self.d_sig,
+            &mut self.t,
+            &mut self.c_t,
+        ] {
+            v.clear();
+            v.resize(m, 0.0);
+        }
+    }
+}
+
+/// The sizes of the residuals at an iterate (∞-norms), and of the terms the dual one
+/// sums, to judge it relatively.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Norms {
+    pub(super) dual: f64,
+    pub(super) equality: f64,
+    pub(super) inequality: f64,
+    pub(super) mu: f64,
+    pub(super) dual_scale: f64,
+}
