@@ -106,7 +106,7 @@ impl SolverKind {
 /// Where the dynamics are linearised along the horizon.
 ///
 /// Along the reference the prediction is linearised where the vehicle is not while it
-/// catches up; the shifted plan is where it is going, hence the default (the README
+/// catches up; the shifted plan is where it is going, hence the default (docs/controllers.md
 /// compares the two).
 #[derive(Debug, Deserialize, Serialize, JsonSchema, Clone, Copy, PartialEq, Eq, Default)]
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]

@@ -472,9 +472,7 @@ pub fn linearize(a: &LinearizeArgs) -> Result<()> {
         moment_b: v3("--moment", &a.moment)?,
     };
     let model = Model::new(vehicle(a.vehicle.as_deref())?);
-    let j = model
-        .jacobians(&x, &t, &d)
-        .context("--state/--thrust")?;
+    let j = model.jacobians(&x, &t, &d).context("--state/--thrust")?;
     if a.json {
         let sf = model
             .specific_force(&x, &t, &d)
@@ -515,8 +513,7 @@ pub fn lqr(a: &LqrArgs) -> Result<()> {
         anyhow::anyhow!("{flag}: {}", e.reason)
     })?;
     let model = Model::new(vehicle(a.vehicle.as_deref())?);
-    let design =
-        hexa_control::hover_lqr(&model, &w, 0.0, a.dt).context("LQR")?;
+    let design = hexa_control::hover_lqr(&model, &w, 0.0, a.dt).context("LQR")?;
     if a.json {
         println!("{}", json!({ "K": rows(&design.K), "P": rows(&design.P) }));
     } else {

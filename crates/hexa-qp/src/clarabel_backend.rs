@@ -34,7 +34,7 @@ pub struct ClarabelBackend {
 
 /// Fraction of the step to the cone boundary Clarabel takes (its default 0.99). On
 /// well-scaled optimal-control QPs a longer step saves an interior-point iteration or two
-/// without losing robustness (the README has the measurements).
+/// without losing robustness (docs/controllers.md, "LQR and MPC").
 const MAX_STEP_FRACTION: f64 = 0.999;
 
 /// Relative tolerance of Clarabel's iterative refinement of each linear solve: two orders

@@ -284,7 +284,7 @@ impl QpSettings {
 
     /// For a first-order method (OSQP): 1e-4 absolute and relative, 4000 iterations, no
     /// polishing: about as accurate in closed loop as an interior point at 1e-8 on the
-    /// MPC problems of this project, at a fraction of the iterations (the README has the
+    /// MPC problems of this project, at a fraction of the iterations (docs/performance.md has the
     /// measurements).
     #[must_use]
     pub fn first_order() -> Self {
