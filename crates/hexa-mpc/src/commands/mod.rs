@@ -1,0 +1,71 @@
+//! The subcommands. Each parses its arguments, calls the library and prints.
+
+use std::io::IsTerminal;
+use std::path::Path;
+
+use anyhow::Result;
+use hexa_control::ConfigError;
+use hexa_model::Vehicle;
+use hexa_sim::Problem;
+
+mod bench;
+mod check;
+mod model;
+mod reference;
+mod schema;
+mod track;
+
+pub use bench::{bench, BenchArgs};
+pub use check::{check, CheckArgs};
+pub use model::{linearize, lqr, LinearizeArgs, LqrArgs};
+pub use reference::{reference, ReferenceArgs};
+pub use schema::{schema, SchemaArgs};
+pub use track::{track, TrackArgs};
+
+/// A problem file, its `[sweep]` table checked too: every command refuses a file with a
+/// bad table, whether or not it sweeps.
+pub(crate) fn load(path: &Path) -> Result<Problem> {
+    hexa_sim::sweep::load(path)
+        .map(|sw| sw.problem)
+        .map_err(anyhow::Error::from)
+}
+
+/// A flag's value refused by the library's check: `--flag value: reason`.
+pub(super) fn flag_error(
+    flag: &str,
+    value: impl std::fmt::Display,
+    e: &ConfigError,
+) -> anyhow::Error {
+    anyhow::anyhow!("{flag} {value}: {}", e.reason)
+}
+
+pub(super) fn with_horizon(p: Problem, h: Option<usize>) -> Result<Problem> {
+    match h {
+        Some(h) => p
+            .with_horizon(h)
+            .map_err(|e| flag_error("--horizon", h, &e)),
+        None => Ok(p),
+    }
+}
+
+pub(super) fn vehicle(path: Option<&Path>) -> Result<Vehicle> {
+    match path {
+        None => Ok(Vehicle::default()),
+        Some(p) => hexa_sim::load_vehicle(p).map_err(anyhow::Error::from),
+    }
+}
+
+pub(crate) fn progress_bar(total: usize, unit: &str, quiet: bool) -> indicatif::ProgressBar {
+    if quiet || !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(total as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(&format!(
+            "{{spinner}} flying [{{bar:30}}] {{pos}}/{{len}} {unit}, {{eta}} left"
+        ))
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    bar
+}
