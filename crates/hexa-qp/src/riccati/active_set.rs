@@ -49,11 +49,8 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
                 break;
             }
             self.solve_step();
-            for k in 0..n {
-                self.it.u[k] += self.step.u[k];
-                self.it.x[k + 1] += self.step.x[k + 1];
-                self.it.y[k] += self.step.y[k];
-            }
+            // The exact step (length 1) on the stage variables; the bounds are set after.
+            self.it.add_scaled(1.0, &self.step, 0);
             match self.judge_guess(&ineq, tol, scale) {
                 Verdict::Holds => {
                     accepted = Some(attempt);
@@ -105,11 +102,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             }
             self.step.y[k - 1] = v;
         }
-        for k in 0..n {
-            self.it.u[k] += self.step.u[k];
-            self.it.x[k + 1] += self.step.x[k + 1];
-            self.it.y[k] += self.step.y[k];
-        }
+        self.it.add_scaled(1.0, &self.step, 0);
         let ineq = std::mem::take(&mut self.ineq);
         // The dual scale the guess was judged with stands: the data but b_0 are unchanged.
         let holds = self.judge_bounds(&ineq, tol, scale, self.dual_scale) == Verdict::Holds;

@@ -142,18 +142,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
                 self.refine();
             }
             let alpha = self.max_step(0.995);
-            for k in 0..self.n {
-                self.it.u[k] += self.step.u[k] * alpha;
-                self.it.x[k + 1] += self.step.x[k + 1] * alpha;
-                self.it.y[k] += self.step.y[k] * alpha;
-            }
-            for j in 0..self.ineq.len() {
-                self.it.s[j] += alpha * self.step.s[j];
-                self.it.lam[j] += alpha * self.step.lam[j];
-                self.it.sig[j] += alpha * self.step.sig[j];
-                self.it.t[j] += alpha * self.step.t[j];
-                self.it.nu[j] += alpha * self.step.nu[j];
-            }
+            self.it.add_scaled(alpha, &self.step, self.ineq.len());
             if alpha < 1e-10 {
                 (status, iterations) = (QpStatus::NumericalError, it + 1);
                 break;

@@ -48,6 +48,25 @@ impl<const NU: usize, const NS: usize> Point<NU, NS> {
         }
     }
 
+    /// `self += alpha · step` on the stage variables (inputs u_0..u_{N−1}, states
+    /// x_1..x_N, multipliers y_0..y_{N−1}: x_0 and y_N are data) and on the first
+    /// `bounds` entries of each per-inequality part.
+    #[inline(always)]
+    pub(super) fn add_scaled(&mut self, alpha: f64, step: &Self, bounds: usize) {
+        for k in 0..self.u.len() {
+            self.u[k] += step.u[k] * alpha;
+            self.x[k + 1] += step.x[k + 1] * alpha;
+            self.y[k] += step.y[k] * alpha;
+        }
+        for j in 0..bounds {
+            self.s[j] += alpha * step.s[j];
+            self.lam[j] += alpha * step.lam[j];
+            self.sig[j] += alpha * step.sig[j];
+            self.t[j] += alpha * step.t[j];
+            self.nu[j] += alpha * step.nu[j];
+        }
+    }
+
     /// Copies `other` into `self` (same sizes up to the per-inequality parts).
     pub(super) fn copy_from(&mut self, other: &Self) {
         self.u.copy_from_slice(&other.u);
