@@ -2,7 +2,7 @@
 
 use super::*;
 
-impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, NS> {
+impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, NR> {
     /// The exact active-set step of the module docs. Returns the number of recursions
     /// spent if a guess passed every KKT check (iterate, slacks and multipliers set), or
     /// `None` to hand over to the interior point.
@@ -74,7 +74,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
     /// the multipliers' change a backward pass of the states' stationarity. True if the
     /// new point passes the bound and sign checks the guess passed.
     #[inline(always)]
-    pub(super) fn correct_for_initial_state(&mut self, dc: &Vx<NS>, tol: f64, scale: f64) -> bool {
+    pub(super) fn correct_for_initial_state(&mut self, dc: &Vx<NR>, tol: f64, scale: f64) -> bool {
         let n = self.n;
         // Stage 0: Δu_0 = −H_0⁻¹ B_0ᵀ P_1 Δc (fixed inputs do not move); Δx_0 = 0.
         let mut hu_rhs = self.data.b[0].tr_mul(&(self.fact.p[1] * dc));

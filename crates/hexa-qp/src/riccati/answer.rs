@@ -2,7 +2,7 @@
 
 use super::*;
 
-impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, NS> {
+impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, NR> {
     /// The iterate in the flat layout, with the multipliers in the flat convention.
     #[inline(always)]
     pub(super) fn answer(&mut self, status: QpStatus, iterations: u32) -> QpResult<'_> {

@@ -2,22 +2,22 @@
 
 use super::*;
 
-/// The problem's data per stage, at the recursion's state size `NS`: dynamics
+/// The problem's data per stage, at the recursion's state size `NR`: dynamics
 /// `x̃_{k+1} = a_k x̃_k + b_k u_k + c_k`, costs `½ x̃ᵀ q x̃ + uᵀ s x̃ + qvᵀ x̃` (stages 1..N)
 /// and `½ uᵀ r u + rvᵀ u`.
-pub(super) struct StageData<const NU: usize, const NS: usize> {
-    pub(super) a: Vec<Mx<NS, NS>>,
-    pub(super) b: Vec<Mx<NS, NU>>,
-    pub(super) c: Vec<Vx<NS>>,
-    pub(super) q: Vec<Mx<NS, NS>>,
+pub(super) struct StageData<const NU: usize, const NR: usize> {
+    pub(super) a: Vec<Mx<NR, NR>>,
+    pub(super) b: Vec<Mx<NR, NU>>,
+    pub(super) c: Vec<Vx<NR>>,
+    pub(super) q: Vec<Mx<NR, NR>>,
     /// `u_kᵀ s_k x̃_k` (k ≥ 1).
-    pub(super) s: Vec<Mx<NU, NS>>,
+    pub(super) s: Vec<Mx<NU, NR>>,
     pub(super) r: Vec<Mx<NU, NU>>,
-    pub(super) qv: Vec<Vx<NS>>,
+    pub(super) qv: Vec<Vx<NR>>,
     pub(super) rv: Vec<Vx<NU>>,
 }
 
-impl<const NU: usize, const NS: usize> StageData<NU, NS> {
+impl<const NU: usize, const NR: usize> StageData<NU, NR> {
     pub(super) fn new(n: usize) -> Self {
         Self {
             a: vec![Mx::zeros(); n],
@@ -32,7 +32,7 @@ impl<const NU: usize, const NS: usize> StageData<NU, NS> {
     }
 }
 
-impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, NS> {
+impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, NR> {
     /// [`OcpBackend::update`]: the values of `ocp` into the backend's stages and rows.
     #[inline(always)]
     pub(super) fn take_values(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {

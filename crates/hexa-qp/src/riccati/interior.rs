@@ -3,7 +3,7 @@
 
 use super::*;
 
-impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, NS> {
+impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, NR> {
     /// Initial point: the equality-constrained minimiser (no bounds) or the warm start,
     /// with fixed inputs at their values and slacks pushed inside.
     pub(super) fn initialise(&mut self) {

@@ -65,7 +65,7 @@ pub(super) struct PatternOffsets {
 }
 
 impl PatternOffsets {
-    pub(super) fn new<const NX: usize, const NU: usize, const NS: usize>(p: &OcpPattern) -> Self {
+    pub(super) fn new<const NX: usize, const NU: usize, const NR: usize>(p: &OcpPattern) -> Self {
         // From a matrix of `from` rows to one of `to` rows, column-major.
         let at = |from: usize, to: usize, symmetric: bool, entries: &[(usize, usize)]| {
             let mut v = Vec::with_capacity(2 * entries.len());
@@ -78,9 +78,9 @@ impl PatternOffsets {
             v
         };
         Self {
-            a: at(NX, NS, false, &p.a),
-            b: at(NX, NS, false, &p.b),
-            q: at(NX, NS, true, &p.q),
+            a: at(NX, NR, false, &p.a),
+            b: at(NX, NR, false, &p.b),
+            q: at(NX, NR, true, &p.q),
             r: at(NU, NU, true, &p.r),
             s: at(NU, NU, false, &p.s),
         }

@@ -9,11 +9,11 @@
 //! A variable whose bounds coincide (a failed rotor) is fixed at that value and taken out
 //! of the Newton systems, rather than squeezed between two barriers.
 //!
-//! The third type parameter `NS` is the state size the recursion runs on: `NX`, or
+//! The third type parameter `NR` is the state size the recursion runs on: `NX`, or
 //! `NX + NU` for rate rows, which couple consecutive stages: the state is then
 //! augmented with the last input, `x̃_k = [x_k; u_{k−1}]` (dynamics `x̃_{k+1} = [A_k x_k +
 //! B_k u_k + b_k; u_k]`), which makes each rate row a bound on stage k alone whose barrier
-//! couples `u_k` with `x̃_k`. A problem with rate rows is refused by `NS = NX`.
+//! couples `u_k` with `x̃_k`. A problem with rate rows is refused by `NR = NX`.
 //!
 //! Before the interior point runs, an exact active-set step is tried: guess which input
 //! bounds are active (those the warm start sits on; none without one), fix those inputs at
@@ -86,7 +86,7 @@ type Mx<const R: usize, const C: usize> = SMatrix<f64, R, C>;
 type Vx<const R: usize> = SVector<f64, R>;
 
 /// The Riccati-structured interior-point backend.
-pub struct RiccatiBackend<const NX: usize, const NU: usize, const NS: usize = NX> {
+pub struct RiccatiBackend<const NX: usize, const NU: usize, const NR: usize = NX> {
     n: usize,
     settings: QpSettings,
     nstage: usize,
@@ -108,7 +108,7 @@ pub struct RiccatiBackend<const NX: usize, const NU: usize, const NS: usize = NX
     fixing: Vec<bool>,
     /// Slack prices (ρ₁, ρ₂) of x_k's bounded state j at `k · |J| + j` (soft ones).
     slack_prices: Vec<(f64, f64)>,
-    data: StageData<NU, NS>,
+    data: StageData<NU, NR>,
     ineq: Vec<Ineq>,
     /// Fixed inputs and their values: those the QP fixes (coinciding bounds, `fixed_qp`)
     /// and, during the active-set step, those guessed at a bound.
@@ -123,10 +123,10 @@ pub struct RiccatiBackend<const NX: usize, const NU: usize, const NS: usize = NX
     warm_u: Vec<Vx<NU>>,
     /// The current iterate, the Newton step, the step kept while refining it, and the
     /// best interior-point iterate so far (with its score, see `interior_point`).
-    it: Point<NU, NS>,
-    step: Point<NU, NS>,
-    saved: Point<NU, NS>,
-    best: Point<NU, NS>,
+    it: Point<NU, NR>,
+    step: Point<NU, NR>,
+    saved: Point<NU, NR>,
+    best: Point<NU, NR>,
     best_score: f64,
     /// The predictor's slack and multiplier steps, for the corrector: one per
     /// complementarity pair (an inequality, and a soft side's slack), so room for twice
@@ -135,12 +135,12 @@ pub struct RiccatiBackend<const NX: usize, const NU: usize, const NS: usize = NX
     dlam_aff: Vec<f64>,
     /// The Newton system's right-hand side (the residuals at the iterate), and the
     /// residuals a refinement leaves, swapped in as right-hand sides.
-    rhs: Residuals<NU, NS>,
-    refine_rhs: Residuals<NU, NS>,
+    rhs: Residuals<NU, NR>,
+    refine_rhs: Residuals<NU, NR>,
     /// Scratch gradients, per stage.
     gu: Vec<Vx<NU>>,
-    gx: Vec<Vx<NS>>,
-    fact: Factorisation<NU, NS>,
+    gx: Vec<Vx<NR>>,
+    fact: Factorisation<NU, NR>,
     // Output in Qp order.
     z_out: Vec<f64>,
     y_eq: Vec<f64>,
@@ -156,12 +156,12 @@ pub struct RiccatiBackend<const NX: usize, const NU: usize, const NS: usize = NX
     dual_scale: f64,
 }
 
-impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, NS> {
+impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, NR> {
     /// Sets up for problems of `ocp`'s structure and takes its values.
     ///
     /// # Errors
-    /// [`QpError::Unsupported`] for rate rows with `NS = NX`, a stage cost coupling a state
-    /// with an input, or an `NS` other than `NX` and `NX + NU`; [`QpError::Settings`].
+    /// [`QpError::Unsupported`] for rate rows with `NR = NX`, a stage cost coupling a state
+    /// with an input, or an `NR` other than `NX` and `NX + NU`; [`QpError::Settings`].
     pub fn new(ocp: &OcpQp<NX, NU>, settings: &QpSettings) -> Result<Self, QpError> {
         settings.validate()?;
         let pattern = ocp.pattern().clone();
@@ -173,10 +173,10 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
                 what,
             })
         };
-        let augmented = NS == NX + NU;
-        if NS != NX && !augmented {
+        let augmented = NR == NX + NU;
+        if NR != NX && !augmented {
             return bad(format!(
-                "internal state size {NS} is neither {NX} nor {}",
+                "internal state size {NR} is neither {NX} nor {}",
                 NX + NU
             ));
         }
@@ -224,25 +224,25 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         let m_rows = ocp.slack_row() + 2 * ocp.soft_bounds();
         let m_max = 2 * rows.len();
         let nb = pattern.bounded_states.len();
-        let zx = || vec![Vx::<NS>::zeros(); n + 1];
+        let zx = || vec![Vx::<NR>::zeros(); n + 1];
         let zu = || vec![Vx::<NU>::zeros(); n];
         Self {
             n,
             settings: *settings,
             nstage,
             has_cross: !pattern.s.is_empty(),
-            a_nz: structure(NS, NS, pattern.a.iter().copied()),
+            a_nz: structure(NR, NR, pattern.a.iter().copied()),
             b_nz: structure(
-                NS,
+                NR,
                 NU,
                 // The augmented state's copy of the inputs (`with_augmentation`).
                 pattern
                     .b
                     .iter()
                     .copied()
-                    .chain((0..NS - NX).map(|i| (NX + i, i))),
+                    .chain((0..NR - NX).map(|i| (NX + i, i))),
             ),
-            copy: PatternOffsets::new::<NX, NU, NS>(&pattern),
+            copy: PatternOffsets::new::<NX, NU, NR>(&pattern),
             pattern,
             fixing: vec![false; rows.len()],
             slack_prices: vec![(0.0, 0.0); (n + 1) * nb],
@@ -284,7 +284,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
     /// written once (updates only write the entries the QP carries).
     fn with_augmentation(mut self) -> Self {
         for b in &mut self.data.b {
-            for i in 0..NS - NX {
+            for i in 0..NR - NX {
                 b[(NX + i, i)] = 1.0;
             }
         }
@@ -378,8 +378,8 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
     }
 }
 
-impl<const NX: usize, const NU: usize, const NS: usize> OcpBackend<NX, NU>
-    for RiccatiBackend<NX, NU, NS>
+impl<const NX: usize, const NU: usize, const NR: usize> OcpBackend<NX, NU>
+    for RiccatiBackend<NX, NU, NR>
 {
     fn name(&self) -> &'static str {
         NAME
@@ -440,7 +440,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> OcpBackend<NX, NU>
 
 /// The real-time split's two halves, compiled for AVX2 where the CPU has it with
 /// everything the active-set step and the feedback call ([`with_avx2`]).
-impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, NS> {
+impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, NR> {
     with_avx2!(fn prepare_dispatch / prepare_avx2 => prepare_portable(ocp: &OcpQp<NX, NU>) -> Result<(), QpError>);
     with_avx2!(fn feedback_dispatch / feedback_avx2 => feedback_portable(b0: &Vx<NX>) -> Result<QpResult<'_>, QpError>);
 
@@ -462,7 +462,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             return Err(update_error("stage 0's affine term is not finite".into()));
         }
         let start = Instant::now();
-        let mut dc = Vx::<NS>::zeros();
+        let mut dc = Vx::<NR>::zeros();
         dc.fixed_rows_mut::<NX>(0)
             .copy_from(&(b0 - self.data.c[0].fixed_rows::<NX>(0)));
         self.data.c[0].fixed_rows_mut::<NX>(0).copy_from(b0);

@@ -21,21 +21,21 @@ struct Reduced {
 /// The Riccati recursion's workspace: the barrier weights on the diagonal (and the
 /// input–state coupling that rate bounds add), the value function `½ x̃ᵀ p x̃ + pvᵀ x̃` per
 /// stage, the feedback `u = k x̃ + kv`, and the Cholesky factor of each input Hessian.
-pub(super) struct Factorisation<const NU: usize, const NS: usize> {
+pub(super) struct Factorisation<const NU: usize, const NR: usize> {
     pub(super) wu: Vec<Vx<NU>>,
-    pub(super) wx: Vec<Vx<NS>>,
-    pub(super) cross: Vec<Mx<NU, NS>>,
-    pub(super) p: Vec<Mx<NS, NS>>,
-    pub(super) pv: Vec<Vx<NS>>,
-    pub(super) k: Vec<Mx<NU, NS>>,
+    pub(super) wx: Vec<Vx<NR>>,
+    pub(super) cross: Vec<Mx<NU, NR>>,
+    pub(super) p: Vec<Mx<NR, NR>>,
+    pub(super) pv: Vec<Vx<NR>>,
+    pub(super) k: Vec<Mx<NU, NR>>,
     pub(super) kv: Vec<Vx<NU>>,
     pub(super) hchol: Vec<Mx<NU, NU>>,
-    pub(super) gux: Vec<Mx<NU, NS>>,
+    pub(super) gux: Vec<Mx<NU, NR>>,
     /// Largest barrier weight λ/s.
     pub(super) max_weight: f64,
 }
 
-impl<const NU: usize, const NS: usize> Factorisation<NU, NS> {
+impl<const NU: usize, const NR: usize> Factorisation<NU, NR> {
     pub(super) fn new(n: usize) -> Self {
         Self {
             wu: vec![Vx::zeros(); n],
@@ -52,11 +52,11 @@ impl<const NU: usize, const NS: usize> Factorisation<NU, NS> {
     }
 }
 
-impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, NS> {
+impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, NR> {
     /// `A_k v` for stage k's state deviation; stage 0's state is data (folded into b_0),
     /// so nothing multiplies it.
     #[inline(always)]
-    pub(super) fn a_mul(&self, k: usize, v: &Vx<NS>) -> Vx<NS> {
+    pub(super) fn a_mul(&self, k: usize, v: &Vx<NR>) -> Vx<NR> {
         if k > 0 {
             self.data.a[k] * v
         } else {
@@ -149,7 +149,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             }
         }
         let inf_u = |v: &[Vx<NU>]| v.iter().map(|x| x.amax()).fold(0.0, f64::max);
-        let inf_x = |v: &[Vx<NS>]| v.iter().map(|x| x.amax()).fold(0.0, f64::max);
+        let inf_x = |v: &[Vx<NR>]| v.iter().map(|x| x.amax()).fold(0.0, f64::max);
         let rd = inf_u(&self.rhs.d_u)
             .max(inf_x(&self.rhs.d_x[1..]))
             .max(rd_sig);
@@ -207,7 +207,7 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
             }
         }
         let mut p = self.data.q[n];
-        for i in 0..NS {
+        for i in 0..NR {
             p[(i, i)] += self.fact.wx[n][i];
         }
         self.fact.p[n] = p;
@@ -220,12 +220,12 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
         // (with the blocked kernel there, one soft QP of `riccati_vs_clarabel` ended at
         // a complementarity of 2.8e-6 instead of below 1e-6).
         let blocked = self.fact.max_weight == 0.0;
-        let mut pb = Mx::<NS, NU>::zeros();
-        let mut pa = Mx::<NS, NS>::zeros();
-        let mut apa = Mx::<NS, NS>::zeros();
+        let mut pb = Mx::<NR, NU>::zeros();
+        let mut pa = Mx::<NR, NR>::zeros();
+        let mut apa = Mx::<NR, NR>::zeros();
         let mut hu = Mx::<NU, NU>::zeros();
-        let mut gux = Mx::<NU, NS>::zeros();
-        let mut gk = Mx::<NS, NS>::zeros();
+        let mut gux = Mx::<NU, NR>::zeros();
+        let mut gk = Mx::<NR, NR>::zeros();
         for k in (0..n).rev() {
             let (p1, a, b) = (&self.fact.p[k + 1], &self.data.a[k], &self.data.b[k]);
             mul_sparse(p1, b, &self.b_nz, &mut pb);
@@ -267,12 +267,12 @@ impl<const NX: usize, const NU: usize, const NS: usize> RiccatiBackend<NX, NU, N
                 apa += self.data.q[k];
                 tr_mul_to(blocked, &gux, &self.fact.k[k], &mut gk);
                 apa += gk;
-                for i in 0..NS {
+                for i in 0..NR {
                     apa[(i, i)] += self.fact.wx[k][i];
                 }
                 let pk = &mut self.fact.p[k];
-                for j in 0..NS {
-                    for i in 0..NS {
+                for j in 0..NR {
+                    for i in 0..NR {
                         pk[(i, j)] = (apa[(i, j)] + apa[(j, i)]) * 0.5;
                     }
                 }

@@ -9,10 +9,10 @@ use super::Vx;
 /// side). One type serves the iterate, the Newton step, the step kept while refining, and
 /// the best iterate.
 #[derive(Clone)]
-pub(super) struct Point<const NU: usize, const NS: usize> {
+pub(super) struct Point<const NU: usize, const NR: usize> {
     pub(super) u: Vec<Vx<NU>>,
-    pub(super) x: Vec<Vx<NS>>,
-    pub(super) y: Vec<Vx<NS>>,
+    pub(super) x: Vec<Vx<NR>>,
+    pub(super) y: Vec<Vx<NR>>,
     pub(super) s: Vec<f64>,
     pub(super) lam: Vec<f64>,
     pub(super) sig: Vec<f64>,
@@ -20,7 +20,7 @@ pub(super) struct Point<const NU: usize, const NS: usize> {
     pub(super) nu: Vec<f64>,
 }
 
-impl<const NU: usize, const NS: usize> Point<NU, NS> {
+impl<const NU: usize, const NR: usize> Point<NU, NR> {
     pub(super) fn new(n: usize, m_max: usize) -> Self {
         Self {
             u: vec![Vx::zeros(); n],
@@ -88,10 +88,10 @@ impl<const NU: usize, const NS: usize> Point<NU, NS> {
 /// Residuals of the KKT conditions, or a right-hand side of the Newton system: dual
 /// (inputs, states), dynamics, inequalities, complementarity, and per soft side the dual
 /// residual of σ, the residual of `σ ≥ 0` and its complementarity.
-pub(super) struct Residuals<const NU: usize, const NS: usize> {
+pub(super) struct Residuals<const NU: usize, const NR: usize> {
     pub(super) d_u: Vec<Vx<NU>>,
-    pub(super) d_x: Vec<Vx<NS>>,
-    pub(super) e: Vec<Vx<NS>>,
+    pub(super) d_x: Vec<Vx<NR>>,
+    pub(super) e: Vec<Vx<NR>>,
     pub(super) i: Vec<f64>,
     pub(super) c: Vec<f64>,
     pub(super) d_sig: Vec<f64>,
@@ -99,7 +99,7 @@ pub(super) struct Residuals<const NU: usize, const NS: usize> {
     pub(super) c_t: Vec<f64>,
 }
 
-impl<const NU: usize, const NS: usize> Residuals<NU, NS> {
+impl<const NU: usize, const NR: usize> Residuals<NU, NR> {
     pub(super) fn new(n: usize, m_max: usize) -> Self {
         Self {
             d_u: vec![Vx::zeros(); n],

@@ -59,7 +59,7 @@ pub(super) struct Soft {
 
 /// The entry of `var` in a per-stage (inputs, states) pair.
 #[inline(always)]
-pub(super) fn at<const NU: usize, const NS: usize>(u: &[Vx<NU>], x: &[Vx<NS>], var: Var) -> f64 {
+pub(super) fn at<const NU: usize, const NR: usize>(u: &[Vx<NU>], x: &[Vx<NR>], var: Var) -> f64 {
     match var {
         Var::U(k, i) => u[k][i],
         Var::X(k, i) => x[k][i],
@@ -68,9 +68,9 @@ pub(super) fn at<const NU: usize, const NS: usize>(u: &[Vx<NU>], x: &[Vx<NS>], v
 
 /// Adds `v` to the entry of `var` in a per-stage (inputs, states) pair.
 #[inline(always)]
-pub(super) fn add_at<const NU: usize, const NS: usize>(
+pub(super) fn add_at<const NU: usize, const NR: usize>(
     u: &mut [Vx<NU>],
-    x: &mut [Vx<NS>],
+    x: &mut [Vx<NR>],
     var: Var,
     v: f64,
 ) {
@@ -83,16 +83,16 @@ pub(super) fn add_at<const NU: usize, const NS: usize>(
 impl Ineq {
     /// `sign · (a v + a₂ v₂)` at (u, x).
     #[inline(always)]
-    pub(super) fn lhs<const NU: usize, const NS: usize>(&self, u: &[Vx<NU>], x: &[Vx<NS>]) -> f64 {
+    pub(super) fn lhs<const NU: usize, const NR: usize>(&self, u: &[Vx<NU>], x: &[Vx<NR>]) -> f64 {
         self.g * at(u, x, self.var) + self.g2 * at(u, x, self.var2)
     }
 
     /// Adds `v` times the row's coefficients into a per-stage (inputs, states) pair.
     #[inline(always)]
-    pub(super) fn scatter<const NU: usize, const NS: usize>(
+    pub(super) fn scatter<const NU: usize, const NR: usize>(
         &self,
         u: &mut [Vx<NU>],
-        x: &mut [Vx<NS>],
+        x: &mut [Vx<NR>],
         v: f64,
     ) {
         add_at(u, x, self.var, self.g * v);
