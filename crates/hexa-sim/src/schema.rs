@@ -95,7 +95,7 @@ complete keys and see these descriptions while writing a file.
 /// default and meaning (units and ranges are in the meaning).
 ///
 /// # Panics
-/// If the schema has a top-level key [`TOP_LEVEL`] does not order (a test renders it).
+/// If the schema has a top-level key `TOP_LEVEL` does not order (a test renders it).
 #[must_use]
 pub fn key_reference() -> String {
     let schema = file_schema();

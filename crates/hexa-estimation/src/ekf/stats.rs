@@ -13,7 +13,7 @@ pub struct SensorStats {
     pub rejected: usize,
     /// Readings that came later than the delayed horizon allows (dropped).
     pub late: usize,
-    /// Readings fused although the gate would refuse them, after [`GATE_PATIENCE`]
+    /// Readings fused although the gate would refuse them, after [`GATE_PATIENCE`](super::GATE_PATIENCE)
     /// refusals in a row (counted in `fused` too).
     pub forced: usize,
     /// Refusals since the last reading fused.

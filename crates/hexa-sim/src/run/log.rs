@@ -20,9 +20,9 @@ pub struct StepRecord<'a> {
     pub output: &'a ControlOutput,
     /// Wall time of the controller's step, µs: `prepare_us + feedback_us`.
     pub step_us: f64,
-    /// Wall time of [`Controller::prepare`], before the measurement, µs.
+    /// Wall time of [`Controller::prepare`](hexa_control::Controller::prepare), before the measurement, µs.
     pub prepare_us: f64,
-    /// Wall time from the estimate to the command ([`Controller::step`] after the
+    /// Wall time from the estimate to the command ([`Controller::step`](hexa_control::Controller::step) after the
     /// prepare), µs.
     pub feedback_us: f64,
     /// What the estimator gave, when it is more than the measured state.
@@ -89,7 +89,7 @@ pub struct EstimateRow {
     /// Standard deviations of the force and moment estimates.
     pub disturbance_sigma: [f64; 6],
     /// The lumped body force and moment the estimator's model lacks at the fused
-    /// estimate's time ([`Plant::lumped_disturbance`]; NaN where the loop no longer had it).
+    /// estimate's time ([`Plant::lumped_disturbance`](crate::plant::Plant::lumped_disturbance); NaN where the loop no longer had it).
     pub disturbance_truth: [f64; 6],
 }
 

@@ -146,7 +146,7 @@ pub struct Summary {
     /// Largest roll or pitch flown (true state), rad.
     pub max_tilt_rad: f64,
     /// Steps whose answer flown violates a soft bound somewhere in its plan (a slack
-    /// above [`SLACK_ACTIVE`]).
+    /// above [`SLACK_ACTIVE`](super::SLACK_ACTIVE)).
     pub slack_active_steps: usize,
     /// The largest planned violation of a soft bound (slack) over the run, in its unit
     /// (rad for tilt); `None` without soft bounds.
@@ -216,7 +216,7 @@ pub struct EstimationSummary {
     /// RMS of its attitude error (Euler angles, yaw wrapped), rad.
     pub rms_attitude_error_rad: f64,
     /// RMS of the fused body-force error against the lumped force the estimator's model
-    /// lacks (see [`Plant::lumped_disturbance`]), N; `None` for an estimator without a
+    /// lacks (see [`Plant::lumped_disturbance`](crate::plant::Plant::lumped_disturbance)), N; `None` for an estimator without a
     /// fused estimate (the disturbance observer).
     pub rms_force_error_n: Option<f64>,
     /// RMS of the fused body-moment error, N m, likewise.

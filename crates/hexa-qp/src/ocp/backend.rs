@@ -1,0 +1,217 @@
+//! The interface of an optimal-control QP backend, and any flat backend behind it.
+
+use std::time::Instant;
+
+use nalgebra::SVector;
+
+use super::OcpQp;
+use crate::{Qp, QpBackend, QpError, QpResult};
+
+/// Where a backend's time went since [`OcpBackend::take_times`] was last called, µs: the
+/// parts of the real-time step inside the backend. Parts a backend does not have stay 0.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct BackendTimes {
+    /// Taking the values (`update`, and `prepare`'s share of it).
+    pub update_us: f64,
+    /// Riccati, in `prepare`: the active-set guess's factorisation and solve, that is the
+    /// whole backward recursion.
+    pub backward_us: f64,
+    /// Riccati, in `feedback`: the correction for the measured state (stage-0 gain, a
+    /// forward pass, the guess's checks) when the guess prepared holds.
+    pub forward_us: f64,
+    /// The iterative solve: the interior point (Riccati when the prepared guess fails,
+    /// after its new guesses; Clarabel always) or ADMM (OSQP), with the flat backends'
+    /// own update of the values. In `solve`, or `feedback`.
+    pub solve_us: f64,
+}
+
+impl BackendTimes {
+    /// Microseconds since `start`.
+    pub(crate) fn since(start: std::time::Instant) -> f64 {
+        start.elapsed().as_secs_f64() * 1e6
+    }
+}
+
+/// A solver of optimal-control QPs: structure fixed at set-up, values overwritten per
+/// solve, status as a value, answers in the flat layout of the module docs.
+/// Implementations must not allocate in `update` or `solve` beyond what an underlying
+/// solver does itself.
+pub trait OcpBackend<const NX: usize, const NU: usize>: Send {
+    /// Name as on the command line.
+    fn name(&self) -> &'static str;
+    /// Copies the values of `ocp` (same structure as at set-up) into the backend.
+    ///
+    /// # Errors
+    /// [`QpError::Update`] if the structure differs or a value that must stay finite is not.
+    fn update(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError>;
+    /// Whether [`OcpBackend::warm_start`] does anything.
+    fn uses_warm_start(&self) -> bool {
+        false
+    }
+    /// Hints a primal starting point in the flat layout.
+    fn warm_start(&mut self, _z: &[f64]) {}
+    /// Solves with the current values.
+    fn solve(&mut self) -> QpResult<'_>;
+
+    /// First phase of a real-time step, before the initial state is known: takes the
+    /// values of `ocp` (stage 0's affine term `b_0` provisional, from a predicted initial
+    /// state) and does whatever part of the solve does not depend on `b_0`. A warm start
+    /// is given before this call. The default takes the values and does nothing else.
+    ///
+    /// # Errors
+    /// As [`OcpBackend::update`].
+    fn prepare(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {
+        self.update(ocp)
+    }
+
+    /// Second phase: solves the prepared problem with stage 0's affine term replaced by
+    /// `b0` (the only value the measured initial state changes, `A_0 x_0` being part of
+    /// it). Called once after each [`OcpBackend::prepare`].
+    ///
+    /// # Errors
+    /// What `prepare` or a backend's update refused (the step has no answer).
+    fn feedback(&mut self, b0: &SVector<f64, NX>) -> Result<QpResult<'_>, QpError>;
+
+    /// Whether the last [`OcpBackend::feedback`] was settled by the work its `prepare` did
+    /// (for the Riccati backend: the active-set guess held for the measured state); `None`
+    /// for backends that do all of the solve in `feedback`.
+    fn prepared_work_held(&self) -> Option<bool> {
+        None
+    }
+
+    /// Where the time went since the last call (the parts of [`BackendTimes`]), and starts
+    /// counting again.
+    fn take_times(&mut self) -> BackendTimes;
+}
+
+/// A general sparse [`QpBackend`] solving optimal-control QPs through their flat form:
+/// the flat structure is built once, each update rewrites its values in place.
+///
+/// In the real-time split, `prepare` only writes the flat values; `feedback` is the whole
+/// solve (update, warm start, solve): a general backend has no part that does not depend
+/// on the initial state.
+pub struct Flattened<B: QpBackend> {
+    qp: Qp,
+    backend: B,
+    /// The warm start given before `prepare`, passed on after the update in `feedback`.
+    warm: Vec<f64>,
+    warm_pending: bool,
+    /// What `prepare` did: the values are written (else `feedback` reports the error).
+    prepared: Result<(), QpError>,
+    times: BackendTimes,
+}
+
+impl<B: QpBackend> Flattened<B> {
+    /// Flattens `ocp` and builds the backend from the flat problem with `make`.
+    ///
+    /// # Errors
+    /// Whatever `make` returns.
+    pub fn new<const NX: usize, const NU: usize>(
+        ocp: &OcpQp<NX, NU>,
+        make: impl FnOnce(&Qp) -> Result<B, QpError>,
+    ) -> Result<Self, QpError> {
+        let qp = ocp.flatten();
+        let backend = make(&qp)?;
+        Ok(Self {
+            warm: vec![0.0; qp.n],
+            warm_pending: false,
+            prepared: Ok(()),
+            times: BackendTimes::default(),
+            qp,
+            backend,
+        })
+    }
+
+    /// The flat problem as last written.
+    #[must_use]
+    pub fn qp(&self) -> &Qp {
+        &self.qp
+    }
+
+    /// The wrapped backend.
+    #[must_use]
+    pub fn backend(&self) -> &B {
+        &self.backend
+    }
+}
+
+impl<B: QpBackend, const NX: usize, const NU: usize> OcpBackend<NX, NU> for Flattened<B> {
+    fn name(&self) -> &'static str {
+        self.backend.name()
+    }
+
+    fn update(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {
+        let start = Instant::now();
+        let done = self.write(ocp).and_then(|()| self.backend.update(&self.qp));
+        self.times.update_us += BackendTimes::since(start);
+        done
+    }
+
+    fn uses_warm_start(&self) -> bool {
+        self.backend.uses_warm_start()
+    }
+
+    fn warm_start(&mut self, z: &[f64]) {
+        if z.len() == self.warm.len() {
+            self.warm.copy_from_slice(z);
+            self.warm_pending = true;
+        }
+    }
+
+    fn solve(&mut self) -> QpResult<'_> {
+        let start = Instant::now();
+        self.pass_warm_start();
+        let result = self.backend.solve();
+        self.times.solve_us += BackendTimes::since(start);
+        result
+    }
+
+    fn prepare(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {
+        let start = Instant::now();
+        self.prepared = self.write(ocp);
+        self.times.update_us += BackendTimes::since(start);
+        self.prepared.clone()
+    }
+
+    fn feedback(&mut self, b0: &SVector<f64, NX>) -> Result<QpResult<'_>, QpError> {
+        let start = Instant::now();
+        let updated = std::mem::replace(&mut self.prepared, Ok(())).and_then(|()| {
+            self.qp.b[..NX].copy_from_slice(b0.as_slice());
+            self.backend.update(&self.qp)
+        });
+        if let Err(e) = updated {
+            self.warm_pending = false;
+            return Err(e);
+        }
+        self.pass_warm_start();
+        let result = self.backend.solve();
+        self.times.solve_us += BackendTimes::since(start);
+        Ok(result)
+    }
+
+    fn take_times(&mut self) -> BackendTimes {
+        std::mem::take(&mut self.times)
+    }
+}
+
+impl<B: QpBackend> Flattened<B> {
+    fn write<const NX: usize, const NU: usize>(
+        &mut self,
+        ocp: &OcpQp<NX, NU>,
+    ) -> Result<(), QpError> {
+        if ocp.flat_len() != (self.qp.p_val.len(), self.qp.a_val.len(), self.qp.lo.len()) {
+            return Err(QpError::Update {
+                backend: self.backend.name(),
+                what: "structure differs from set-up".into(),
+            });
+        }
+        ocp.write_values(&mut self.qp);
+        Ok(())
+    }
+
+    fn pass_warm_start(&mut self) {
+        if std::mem::take(&mut self.warm_pending) {
+            self.backend.warm_start(&self.warm);
+        }
+    }
+}

@@ -1,0 +1,385 @@
+//! Optimal-control QPs in stage form, `NX` states and `NU` inputs over horizon N:
+//! ```text
+//! minimise   Σ_{k=0}^{N−1} ( ½ u_kᵀ R_k u_k + r_kᵀ u_k )
+//!            + Σ_{k=1}^{N−1} ( ½ x_kᵀ Q_k x_k + u_kᵀ S_k x_k + q_kᵀ x_k ) + ½ x_Nᵀ Q_N x_N + q_Nᵀ x_N
+//! subject to x_{k+1} = A_k x_k + B_k u_k + b_k      (x_0 given: A_0 x_0 is part of b_0)
+//!            u_lo,k ≤ u_k ≤ u_hi,k                  (every input; an infinite side is absent)
+//!            x_lo,k ≤ x_k[j] ≤ x_hi,k  for j ∈ J    (k = 1..N, a fixed set J of states)
+//!            du_lo,k ≤ u_k − u_{k−1} ≤ du_hi,k       (optional rate rows; u_{−1} given)
+//! ```
+//! A bounded state may be *soft* ([`OcpPattern::soft_states`]): each side of its bound at
+//! each stage gets its own slack σ ≥ 0, `x_lo − σ_lo ≤ x_k[j] ≤ x_hi + σ_hi`, priced
+//! `ρ₁ σ + ½ ρ₂ σ²` (per stage and bound: [`OcpStage::slack_linear`],
+//! [`OcpStage::slack_quadratic`]). The L1 term makes the penalty exact: when the hard
+//! problem is feasible and ρ₁ exceeds the largest multiplier of its soft bounds
+//! (‖λ*‖_∞, the dual norm of the L1 norm), the soft problem has the hard one's solution
+//! with every slack zero (Fletcher; Kerrigan & Maciejowski, 2000). A soft problem is
+//! feasible whenever its input and rate bounds can hold.
+//! The structure ([`OcpPattern`]: which entries of A_k, B_k, Q_k, R_k, S_k exist, which states
+//! are bounded, whether rate rows exist) is fixed when a backend is set up; the values
+//! ([`OcpQp`]'s stages) are overwritten in place before each solve. Q_k, R_k and Q_N are
+//! symmetric and only their upper triangles are read.
+//!
+//! Structure-exploiting backends read the stages directly ([`crate::RiccatiBackend`]);
+//! general sparse backends receive the problem through one flattening ([`Flattened`]), which
+//! fixes the variable and row order every backend reports its answer in:
+//! ```text
+//! z         = [u_0, x_1, u_1, x_2, …, u_{N−1}, x_N]
+//! equality  rows k·NX … (k+1)·NX − 1:  x_{k+1} − A_k x_k − B_k u_k = b_k
+//! bounds    input rows (k-major), then state rows (k = 1..N, J in order), then rate rows,
+//!           then one row σ ≥ 0 per slack
+//! ```
+//! With soft states, z ends with the slacks, `[σ_lo, σ_hi]` per soft bound in state-row
+//! order (k = 1..N, soft states of J in order), and a soft state's row reads
+//! `x_lo ≤ x_k[j] + σ_lo − σ_hi ≤ x_hi`. (That one row holds both sides: with positive
+//! prices at most one slack of a pair is non-zero at a solution, so it is the two-sided
+//! soft bound; backends that keep the sides apart report their answer in this form.)
+
+mod backend;
+mod flatten;
+
+pub use backend::{BackendTimes, Flattened, OcpBackend};
+
+use nalgebra::{SMatrix, SVector};
+
+use crate::QpError;
+
+/// Which entries of an optimal-control QP exist: the same for every stage.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct OcpPattern {
+    /// Horizon N, stages.
+    pub horizon: usize,
+    /// Entries `(row, col)` of A_k that may be non-zero (read for k ≥ 1).
+    pub a: Vec<(usize, usize)>,
+    /// Entries of B_k that may be non-zero.
+    pub b: Vec<(usize, usize)>,
+    /// Upper-triangle entries `(i, j)`, i ≤ j, of the stage state costs Q_k (k = 1..N−1).
+    pub q: Vec<(usize, usize)>,
+    /// Upper-triangle entries of the input costs R_k.
+    pub r: Vec<(usize, usize)>,
+    /// Entries `(input, state)` of the cross costs S_k (k = 1..N−1).
+    pub s: Vec<(usize, usize)>,
+    /// The states bounded at every stage k = 1..N, in row order.
+    pub bounded_states: Vec<usize>,
+    /// Whether rate rows `u_k − u_{k−1}` exist.
+    pub rate: bool,
+    /// The bounded states whose bounds are soft (a subset of `bounded_states`).
+    pub soft_states: Vec<usize>,
+}
+
+impl OcpPattern {
+    /// Entries in range, upper-triangular costs, no entry twice, at least one stage.
+    ///
+    /// # Errors
+    /// [`QpError::Structure`] naming what is wrong.
+    pub fn validate<const NX: usize, const NU: usize>(&self) -> Result<(), QpError> {
+        let bad = |what: String| Err(QpError::Structure { what });
+        if self.horizon == 0 {
+            return bad("an optimal-control QP needs at least one stage".into());
+        }
+        let blocks: [(&str, &[(usize, usize)], usize, usize, bool); 5] = [
+            ("A", &self.a, NX, NX, false),
+            ("B", &self.b, NX, NU, false),
+            ("Q", &self.q, NX, NX, true),
+            ("R", &self.r, NU, NU, true),
+            ("S", &self.s, NU, NX, false),
+        ];
+        for (name, entries, rows, cols, upper) in blocks {
+            let mut seen = entries.to_vec();
+            seen.sort_unstable();
+            seen.dedup();
+            if seen.len() != entries.len() {
+                return bad(format!("{name} pattern lists an entry twice"));
+            }
+            if let Some(&(i, j)) = entries.iter().find(|&&(i, j)| i >= rows || j >= cols) {
+                return bad(format!(
+                    "{name} entry ({i}, {j}) is outside {rows} x {cols}"
+                ));
+            }
+            if upper && entries.iter().any(|&(i, j)| i > j) {
+                return bad(format!("{name} pattern must list the upper triangle only"));
+            }
+        }
+        let mut seen = self.bounded_states.clone();
+        seen.sort_unstable();
+        seen.dedup();
+        if seen.len() != self.bounded_states.len() || seen.iter().any(|&j| j >= NX) {
+            return bad("bounded states must be distinct state indices".into());
+        }
+        let mut soft = self.soft_states.clone();
+        soft.sort_unstable();
+        soft.dedup();
+        if soft.len() != self.soft_states.len()
+            || soft.iter().any(|j| !self.bounded_states.contains(j))
+        {
+            return bad("soft states must be distinct bounded states".into());
+        }
+        Ok(())
+    }
+
+    /// Soft bounds per stage: the soft states.
+    #[must_use]
+    pub fn soft_per_stage(&self) -> usize {
+        self.soft_states.len()
+    }
+
+    /// Which soft bound of its stage bounded state number `j` (in `bounded_states` order)
+    /// is, if its bound is soft.
+    #[must_use]
+    pub fn soft_slot(&self, j: usize) -> Option<usize> {
+        let state = *self.bounded_states.get(j)?;
+        if !self.soft_states.contains(&state) {
+            return None;
+        }
+        Some(
+            self.bounded_states[..j]
+                .iter()
+                .filter(|s| self.soft_states.contains(s))
+                .count(),
+        )
+    }
+}
+
+/// One stage's values. Stage k holds the dynamics from x_k to x_{k+1}, the cost and
+/// bounds of u_k, the cost and state bounds of x_k (unused at k = 0: x_0 is data) and the
+/// rate row of u_k.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OcpStage<const NX: usize, const NU: usize> {
+    /// A_k (unused at k = 0).
+    pub a: SMatrix<f64, NX, NX>,
+    /// B_k.
+    pub b: SMatrix<f64, NX, NU>,
+    /// b_k, the affine term (at k = 0 it includes A_0 x_0).
+    pub c: SVector<f64, NX>,
+    /// Q_k (upper triangle read; unused at k = 0).
+    pub q: SMatrix<f64, NX, NX>,
+    /// q_k (unused at k = 0).
+    pub qv: SVector<f64, NX>,
+    /// S_k, the cost `u_kᵀ S_k x_k` (unused at k = 0: with x_0 known it is linear in u_0,
+    /// part of r_0).
+    pub s: SMatrix<f64, NU, NX>,
+    /// R_k (upper triangle read).
+    pub r: SMatrix<f64, NU, NU>,
+    /// r_k.
+    pub rv: SVector<f64, NU>,
+    /// Input bounds.
+    pub u_lo: SVector<f64, NU>,
+    /// Input bounds.
+    pub u_hi: SVector<f64, NU>,
+    /// Bounds of the bounded states of x_k, in [`OcpPattern::bounded_states`] order
+    /// (entries past that list unused; unused at k = 0).
+    pub x_lo: SVector<f64, NX>,
+    /// As `x_lo`.
+    pub x_hi: SVector<f64, NX>,
+    /// Rate bounds of `u_k − u_{k−1}` (with `u_{−1}` = [`OcpQp::u_prev`]).
+    pub du_lo: SVector<f64, NU>,
+    /// As `du_lo`.
+    pub du_hi: SVector<f64, NU>,
+    /// ρ₁, the price per unit of a soft bound's slack (either side), in `x_lo` order
+    /// (read for soft states only; unused at k = 0).
+    pub slack_linear: SVector<f64, NX>,
+    /// ρ₂, the quadratic price `½ ρ₂ σ²`, as `slack_linear`.
+    pub slack_quadratic: SVector<f64, NX>,
+}
+
+impl<const NX: usize, const NU: usize> Default for OcpStage<NX, NU> {
+    fn default() -> Self {
+        let inf = SVector::repeat(f64::INFINITY);
+        Self {
+            a: SMatrix::zeros(),
+            b: SMatrix::zeros(),
+            c: SVector::zeros(),
+            q: SMatrix::zeros(),
+            qv: SVector::zeros(),
+            s: SMatrix::zeros(),
+            r: SMatrix::zeros(),
+            rv: SVector::zeros(),
+            u_lo: -inf,
+            u_hi: inf,
+            x_lo: SVector::repeat(f64::NEG_INFINITY),
+            x_hi: SVector::repeat(f64::INFINITY),
+            du_lo: SVector::repeat(f64::NEG_INFINITY),
+            du_hi: SVector::repeat(f64::INFINITY),
+            slack_linear: SVector::zeros(),
+            slack_quadratic: SVector::zeros(),
+        }
+    }
+}
+
+/// The terminal cost and state bounds of x_N.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OcpTerminal<const NX: usize> {
+    /// Q_N, dense (upper triangle read).
+    pub q: SMatrix<f64, NX, NX>,
+    /// q_N.
+    pub qv: SVector<f64, NX>,
+    /// Bounds of the bounded states of x_N, as [`OcpStage::x_lo`].
+    pub x_lo: SVector<f64, NX>,
+    /// As `x_lo`.
+    pub x_hi: SVector<f64, NX>,
+    /// Slack prices of x_N's soft bounds, as [`OcpStage::slack_linear`].
+    pub slack_linear: SVector<f64, NX>,
+    /// As [`OcpStage::slack_quadratic`].
+    pub slack_quadratic: SVector<f64, NX>,
+}
+
+/// An optimal-control QP: its structure and its current values. See the module docs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OcpQp<const NX: usize, const NU: usize> {
+    pattern: OcpPattern,
+    /// Per stage k = 0..N−1.
+    pub stages: Vec<OcpStage<NX, NU>>,
+    /// The terminal stage.
+    pub terminal: OcpTerminal<NX>,
+    /// u_{−1}, the input before the horizon (for the first rate row).
+    pub u_prev: SVector<f64, NU>,
+}
+
+impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
+    /// A problem of this structure with every value zero and every bound absent.
+    ///
+    /// # Errors
+    /// As [`OcpPattern::validate`].
+    pub fn new(pattern: OcpPattern) -> Result<Self, QpError> {
+        pattern.validate::<NX, NU>()?;
+        Ok(Self {
+            stages: vec![OcpStage::default(); pattern.horizon],
+            terminal: OcpTerminal {
+                q: SMatrix::zeros(),
+                qv: SVector::zeros(),
+                x_lo: SVector::repeat(f64::NEG_INFINITY),
+                x_hi: SVector::repeat(f64::INFINITY),
+                slack_linear: SVector::zeros(),
+                slack_quadratic: SVector::zeros(),
+            },
+            u_prev: SVector::zeros(),
+            pattern,
+        })
+    }
+
+    /// The same problem with its soft bounds hard (no slacks). Where the soft problem's
+    /// answer has every slack zero, it is this one's answer (the penalty is exact), and
+    /// this one is better scaled for checking it: no multiplier near the slack price.
+    #[must_use]
+    pub fn with_hard_bounds(&self) -> Self {
+        let mut hard = self.clone();
+        hard.pattern.soft_states.clear();
+        hard
+    }
+
+    /// The structure.
+    #[must_use]
+    pub fn pattern(&self) -> &OcpPattern {
+        &self.pattern
+    }
+
+    /// The structure and stage k's values, to write the values in place.
+    pub fn pattern_and_stage_mut(&mut self, k: usize) -> (&OcpPattern, &mut OcpStage<NX, NU>) {
+        (&self.pattern, &mut self.stages[k])
+    }
+
+    /// Horizon N.
+    #[must_use]
+    pub fn horizon(&self) -> usize {
+        self.pattern.horizon
+    }
+
+    /// Variables per stage in the flat layout (`NU + NX`).
+    pub const STAGE: usize = NX + NU;
+
+    /// Column of u_k in the flat layout.
+    #[must_use]
+    pub fn u_col(k: usize) -> usize {
+        k * Self::STAGE
+    }
+
+    /// Column of x_k (k ≥ 1) in the flat layout.
+    #[must_use]
+    pub fn x_col(k: usize) -> usize {
+        (k - 1) * Self::STAGE + NU
+    }
+
+    /// First flat bound row of the state bounds, and of the rate rows.
+    #[must_use]
+    pub fn row_offsets(&self) -> (usize, usize) {
+        let n = self.horizon();
+        let state = n * NU;
+        (state, state + n * self.pattern.bounded_states.len())
+    }
+
+    /// Soft bounds over the horizon (each with two slacks).
+    #[must_use]
+    pub fn soft_bounds(&self) -> usize {
+        self.horizon() * self.pattern.soft_per_stage()
+    }
+
+    /// Variables in the flat layout: the stages, then two slacks per soft bound.
+    #[must_use]
+    pub fn flat_vars(&self) -> usize {
+        self.horizon() * Self::STAGE + 2 * self.soft_bounds()
+    }
+
+    /// First flat bound row of the slack rows `σ ≥ 0` (after the rate rows).
+    #[must_use]
+    pub fn slack_row(&self) -> usize {
+        let (_, rate) = self.row_offsets();
+        rate + if self.pattern.rate {
+            self.horizon() * NU
+        } else {
+            0
+        }
+    }
+
+    /// The soft bound of x_k's bounded state number `j`, numbered over the horizon in
+    /// state-row order (its slacks are `σ_lo`, `σ_hi` at columns [`OcpQp::slack_col`]),
+    /// if its bound is soft.
+    #[must_use]
+    pub fn soft_index(&self, k: usize, j: usize) -> Option<usize> {
+        let slot = self.pattern.soft_slot(j)?;
+        Some((k - 1) * self.pattern.soft_per_stage() + slot)
+    }
+
+    /// Column of soft bound `i`'s lower (`upper = false`) or upper slack.
+    #[must_use]
+    pub fn slack_col(&self, i: usize, upper: bool) -> usize {
+        self.horizon() * Self::STAGE + 2 * i + usize::from(upper)
+    }
+
+    /// Prices (ρ₁, ρ₂) of x_k's bounded state number `j`'s slacks, k = 1..N.
+    #[must_use]
+    pub fn slack_prices(&self, k: usize, j: usize) -> (f64, f64) {
+        if k == self.horizon() {
+            (
+                self.terminal.slack_linear[j],
+                self.terminal.slack_quadratic[j],
+            )
+        } else {
+            (
+                self.stages[k].slack_linear[j],
+                self.stages[k].slack_quadratic[j],
+            )
+        }
+    }
+
+    /// Bounds of x_k's bounded state number `j` (in pattern order), k = 1..N.
+    #[must_use]
+    pub fn state_bounds(&self, k: usize, j: usize) -> (f64, f64) {
+        if k == self.horizon() {
+            (self.terminal.x_lo[j], self.terminal.x_hi[j])
+        } else {
+            (self.stages[k].x_lo[j], self.stages[k].x_hi[j])
+        }
+    }
+
+    /// Bounds of rate row (k, i) as a bound on the row's terms: on `u_0,i` alone at k = 0
+    /// (shifted by u_{−1}), on `u_k,i − u_{k−1},i` after.
+    #[must_use]
+    pub fn rate_bounds(&self, k: usize, i: usize) -> (f64, f64) {
+        let s = &self.stages[k];
+        if k == 0 {
+            (s.du_lo[i] + self.u_prev[i], s.du_hi[i] + self.u_prev[i])
+        } else {
+            (s.du_lo[i], s.du_hi[i])
+        }
+    }
+}
