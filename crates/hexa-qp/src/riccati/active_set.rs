@@ -8,40 +8,40 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
     /// `None` to hand over to the interior point.
     #[inline(always)]
     pub(super) fn active_set_step(&mut self, tol: f64, scale: f64) -> Option<u32> {
-        if self.guess_attempts == 0 {
+        if self.active.attempts == 0 {
             return None;
         }
         let n = self.n;
-        self.guess.clear();
+        self.active.guess.clear();
         for e in &self.ineq {
             let on = match e.var {
                 Var::U(k, i) if self.warm && e.g2 == 0.0 => {
-                    (e.g * self.warm_u[k][i] - e.h).abs() <= 1e-6 * (1.0 + e.h.abs())
+                    (e.g * self.active.warm_u[k][i] - e.h).abs() <= 1e-6 * (1.0 + e.h.abs())
                 }
                 _ => false,
             };
-            self.guess.push(on);
+            self.active.guess.push(on);
         }
         // The bounds leave the Newton system while the guessed ones are fixed inputs.
         let ineq = std::mem::take(&mut self.ineq);
         let mut accepted = None;
-        for attempt in 1..=self.guess_attempts {
-            self.fixed.copy_from_slice(&self.fixed_qp);
-            for (e, on) in ineq.iter().zip(self.guess.iter_mut()) {
+        for attempt in 1..=self.active.attempts {
+            self.active.fixed.copy_from_slice(&self.active.fixed_qp);
+            for (e, on) in ineq.iter().zip(self.active.guess.iter_mut()) {
                 if let (Var::U(k, i), true) = (e.var, *on) {
                     // One guessed row per input (a thrust bound and a slew bound on u_0
                     // can coincide); a second is dropped and checked like any other.
-                    if self.fixed[k][i].is_some() {
+                    if self.active.fixed[k][i].is_some() {
                         *on = false;
                     } else {
-                        self.fixed[k][i] = Some(e.h / e.g);
+                        self.active.fixed[k][i] = Some(e.h / e.g);
                     }
                 }
             }
             // One Newton step from a point with the fixed values and the dynamics
             // satisfied solves the equality-constrained problem exactly.
             for k in 0..n {
-                self.it.u[k] = Vx::from_fn(|i, _| self.fixed[k][i].unwrap_or(0.0));
+                self.it.u[k] = Vx::from_fn(|i, _| self.active.fixed[k][i].unwrap_or(0.0));
             }
             self.start_from_inputs();
             self.residuals();
@@ -79,7 +79,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         // Stage 0: Δu_0 = −H_0⁻¹ B_0ᵀ P_1 Δc (fixed inputs do not move); Δx_0 = 0.
         let mut hu_rhs = self.data.b[0].tr_mul(&(self.fact.p[1] * dc));
         for i in 0..NU {
-            if self.fixed[0][i].is_some() {
+            if self.active.fixed[0][i].is_some() {
                 hu_rhs[i] = 0.0;
             }
         }
@@ -96,7 +96,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             let mut v = -(self.data.q[k] * self.step.x[k]);
             if k < n {
                 v += self.data.a[k].tr_mul(&self.step.y[k]);
-                if self.has_cross {
+                if self.shape.has_cross {
                     v -= self.data.s[k].tr_mul(&self.step.u[k]);
                 }
             }
@@ -105,7 +105,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         self.it.add_scaled(1.0, &self.step, 0);
         let ineq = std::mem::take(&mut self.ineq);
         // The dual scale the guess was judged with stands: the data but b_0 are unchanged.
-        let holds = self.judge_bounds(&ineq, tol, scale, self.dual_scale) == Verdict::Holds;
+        let holds = self.judge_bounds(&ineq, tol, scale, self.active.dual_scale) == Verdict::Holds;
         self.ineq = ineq;
         if holds {
             self.settle_bounds();
@@ -127,7 +127,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         if !(rd <= tol * (1.0 + dual_scale) && re <= tol * scale) {
             return Verdict::Hopeless;
         }
-        self.dual_scale = dual_scale;
+        self.active.dual_scale = dual_scale;
         self.judge_bounds(ineq, tol, scale, dual_scale)
     }
 
@@ -138,7 +138,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         let (mut changed, mut hopeless) = (false, false);
         for (j, e) in ineq.iter().enumerate() {
             let violated = e.lhs(&self.it.u, &self.it.x) - e.h > tol * scale;
-            match (e.var, self.guess[j]) {
+            match (e.var, self.active.guess[j]) {
                 // Rate bounds and state bounds cannot be fixed here: the interior
                 // point's job.
                 _ if e.g2 != 0.0 => hopeless |= violated,
@@ -147,15 +147,15 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                     // else is a conflict no guess can mend.
                     hopeless |= (e.lhs(&self.it.u, &self.it.x) - e.h).abs() > tol * scale;
                     if -self.input_stationarity(k, i) / e.g < -tol * (1.0 + dual_scale) {
-                        self.guess[j] = false;
+                        self.active.guess[j] = false;
                         changed = true;
                     }
                 }
                 (Var::U(k, i), false) if violated => {
                     // An input another row already holds (or the QP fixes) cannot
                     // take this bound too.
-                    hopeless |= self.fixed[k][i].is_some();
-                    self.guess[j] = true;
+                    hopeless |= self.active.fixed[k][i].is_some();
+                    self.active.guess[j] = true;
                     changed = true;
                 }
                 (Var::X(..), _) => hopeless |= violated,
@@ -177,7 +177,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         self.it.reset_bounds(self.ineq.len());
         for (j, e) in self.ineq.iter().enumerate() {
             self.it.s[j] = (e.h - e.lhs(&self.it.u, &self.it.x)).max(0.0);
-            self.it.lam[j] = match (e.var, self.guess[j]) {
+            self.it.lam[j] = match (e.var, self.active.guess[j]) {
                 (Var::U(k, i), true) => (-self.input_stationarity(k, i) / e.g).max(0.0),
                 _ => 0.0,
             };

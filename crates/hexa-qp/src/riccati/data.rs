@@ -36,12 +36,12 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
     /// [`OcpBackend::update`]: the values of `ocp` into the backend's stages and rows.
     #[inline(always)]
     pub(super) fn take_values(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {
-        self.prepared = None;
-        if *ocp.pattern() != self.pattern {
+        self.active.prepared = None;
+        if *ocp.pattern() != self.shape.pattern {
             return Err(update_error("structure differs from set-up".into()));
         }
         let n = self.n;
-        let c = &self.copy;
+        let c = &self.shape.copy;
         // Q, R symmetric: the upper triangle is read and mirrored.
         for k in 0..n {
             self.data.r[k] = Mx::zeros();
@@ -84,13 +84,13 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         }
         // Bounds: coinciding bounds on an input fix it; every other finite side is an
         // inequality.
-        for f in &mut self.fixed_qp {
+        for f in &mut self.active.fixed_qp {
             *f = [None; NU];
         }
         self.ineq.clear();
-        let nb = self.pattern.bounded_states.len();
-        let slack_prices = &mut self.slack_prices;
-        for (row, r) in self.rows.iter().enumerate() {
+        let nb = self.shape.pattern.bounded_states.len();
+        let slack_prices = &mut self.shape.slack_prices;
+        for (row, r) in self.shape.rows.iter().enumerate() {
             let var = r.var;
             let a = 1.0;
             let (var2, a2) = match r.second {
@@ -125,10 +125,10 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             };
             let zero_width =
                 lo.is_finite() && hi.is_finite() && (hi - lo).abs() <= 1e-12 * (1.0 + hi.abs());
-            self.fixing[row] = false;
+            self.shape.fixing[row] = false;
             if let (Var::U(stage, i), None, true) = (var, r.second, zero_width) {
-                self.fixed_qp[stage][i] = Some(0.5 * (lo + hi) / a);
-                self.fixing[row] = true;
+                self.active.fixed_qp[stage][i] = Some(0.5 * (lo + hi) / a);
+                self.shape.fixing[row] = true;
                 continue;
             }
             if hi.is_finite() {

@@ -10,14 +10,14 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         let n = self.n;
         for k in 0..n {
             self.it.u[k] = if self.warm {
-                self.warm_u[k]
+                self.active.warm_u[k]
             } else {
                 Vx::zeros()
             };
         }
         for k in 0..n {
             for i in 0..NU {
-                if let Some(v) = self.fixed[k][i] {
+                if let Some(v) = self.active.fixed[k][i] {
                     self.it.u[k][i] = v;
                 }
             }
@@ -45,10 +45,10 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             }
         }
         self.step.reset_bounds(m);
-        self.saved.reset_bounds(m);
+        self.ip.saved.reset_bounds(m);
         self.rhs.reset_bounds(m);
-        self.refine_rhs.reset_bounds(m);
-        for v in [&mut self.ds_aff, &mut self.dlam_aff] {
+        self.ip.refine_rhs.reset_bounds(m);
+        for v in [&mut self.ip.ds_aff, &mut self.ip.dlam_aff] {
             v.clear();
             v.resize(2 * m, 0.0);
         }
@@ -65,7 +65,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         // The best iterate so far, by its worst residual in units of its tolerance: near
         // the end, barrier weights of 1e12 and more can make the last iterates worse than
         // an earlier one, which is then the answer (at reduced accuracy, if within 1e3).
-        self.best_score = f64::INFINITY;
+        self.ip.best_score = f64::INFINITY;
         let mut status = QpStatus::MaxIterations;
         let mut iterations = self.settings.max_iter;
         for it in 0..self.settings.max_iter {
@@ -91,7 +91,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             if score <= 1.0 {
                 return (QpStatus::Solved, it);
             }
-            if score < self.best_score {
+            if score < self.ip.best_score {
                 self.save_best(score);
             }
             if self.factor().is_err() {
@@ -124,16 +124,17 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 0.0
             };
             let m_ineq = self.ineq.len();
-            self.ds_aff[..m_ineq].copy_from_slice(&self.step.s);
-            self.ds_aff[m_ineq..].copy_from_slice(&self.step.t);
-            self.dlam_aff[..m_ineq].copy_from_slice(&self.step.lam);
-            self.dlam_aff[m_ineq..].copy_from_slice(&self.step.nu);
+            self.ip.ds_aff[..m_ineq].copy_from_slice(&self.step.s);
+            self.ip.ds_aff[m_ineq..].copy_from_slice(&self.step.t);
+            self.ip.dlam_aff[..m_ineq].copy_from_slice(&self.step.lam);
+            self.ip.dlam_aff[m_ineq..].copy_from_slice(&self.step.nu);
             // Corrector.
             for (j, e) in self.ineq.iter().enumerate() {
-                self.rhs.c[j] =
-                    self.it.s[j] * self.it.lam[j] + self.ds_aff[j] * self.dlam_aff[j] - sigma * mu;
+                self.rhs.c[j] = self.it.s[j] * self.it.lam[j]
+                    + self.ip.ds_aff[j] * self.ip.dlam_aff[j]
+                    - sigma * mu;
                 if e.soft.is_some() {
-                    let (dt, dnu) = (self.ds_aff[m_ineq + j], self.dlam_aff[m_ineq + j]);
+                    let (dt, dnu) = (self.ip.ds_aff[m_ineq + j], self.ip.dlam_aff[m_ineq + j]);
                     self.rhs.c_t[j] = self.it.t[j] * self.it.nu[j] + dt * dnu - sigma * mu;
                 }
             }
@@ -148,7 +149,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 break;
             }
         }
-        if self.best_score <= 1e3 {
+        if self.ip.best_score <= 1e3 {
             self.restore_best();
             status = QpStatus::AlmostSolved;
         }
@@ -156,11 +157,11 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
     }
 
     pub(super) fn save_best(&mut self, score: f64) {
-        self.best_score = score;
-        self.best.copy_from(&self.it);
+        self.ip.best_score = score;
+        self.ip.best.copy_from(&self.it);
     }
 
     pub(super) fn restore_best(&mut self) {
-        self.it.copy_from(&self.best);
+        self.it.copy_from(&self.ip.best);
     }
 }

@@ -89,8 +89,36 @@ type Vx<const R: usize> = SVector<f64, R>;
 pub struct RiccatiBackend<const NX: usize, const NU: usize, const NR: usize = NX> {
     n: usize,
     settings: QpSettings,
+    /// The structure set up, fixed for the backend's life.
+    shape: Shape,
+    data: StageData<NU, NR>,
+    /// Each finite side of each bound row, with its current values.
+    ineq: Vec<Ineq>,
+    /// The active-set step's guess and what it keeps between the two phases.
+    active: ActiveSet<NU>,
+    /// The current iterate and the Newton step.
+    it: Point<NU, NR>,
+    step: Point<NU, NR>,
+    /// The Newton system's right-hand side (the residuals at the iterate).
+    rhs: Residuals<NU, NR>,
+    /// What the interior point keeps across its iterations.
+    ip: InteriorWork<NU, NR>,
+    /// Scratch gradients, per stage.
+    gu: Vec<Vx<NU>>,
+    gx: Vec<Vx<NR>>,
+    fact: Factorisation<NU, NR>,
+    /// The answer in the flat layout.
+    out: FlatAnswer,
+    /// Whether a warm start was given for this solve.
+    warm: bool,
+    times: BackendTimes,
+}
+
+/// The structure a backend is set up for.
+struct Shape {
+    /// Variables per stage, NX + NU.
     nstage: usize,
-    /// The structure set up, checked against every update.
+    /// The pattern set up, checked against every update.
     pattern: OcpPattern,
     /// The structural non-zeros of A_k and B_k at the recursion's state size, column by
     /// column: what the factorisation multiplies by.
@@ -108,23 +136,35 @@ pub struct RiccatiBackend<const NX: usize, const NU: usize, const NR: usize = NX
     fixing: Vec<bool>,
     /// Slack prices (ρ₁, ρ₂) of x_k's bounded state j at `k · |J| + j` (soft ones).
     slack_prices: Vec<(f64, f64)>,
-    data: StageData<NU, NR>,
-    ineq: Vec<Ineq>,
+}
+
+/// The active-set step's state.
+struct ActiveSet<const NU: usize> {
     /// Fixed inputs and their values: those the QP fixes (coinciding bounds, `fixed_qp`)
     /// and, during the active-set step, those guessed at a bound.
     fixed: Vec<[Option<f64>; NU]>,
     fixed_qp: Vec<[Option<f64>; NU]>,
-    /// Active-set guess per input bound (same order as `ineq`), and how many guesses to
-    /// try before the interior point.
+    /// The guess per input bound (same order as `ineq`), and how many guesses to try
+    /// before the interior point.
     guess: Vec<bool>,
-    guess_attempts: u32,
-    by_active_set: bool,
+    attempts: u32,
+    /// Whether the last solve was settled by the active-set step.
+    solved: bool,
     /// The inputs of the warm start, if one was given for this solve.
     warm_u: Vec<Vx<NU>>,
-    /// The current iterate, the Newton step, the step kept while refining it, and the
-    /// best interior-point iterate so far (with its score, see `interior_point`).
-    it: Point<NU, NR>,
-    step: Point<NU, NR>,
+    /// The dual residual's scale when the last guess was accepted.
+    dual_scale: f64,
+    /// The recursions `prepare` spent on a guess that held for the provisional stage 0
+    /// (its factorisation kept for `feedback`), if one did.
+    prepared: Option<u32>,
+    /// Whether the last `feedback` was settled by that guess.
+    prepared_held: Option<bool>,
+}
+
+/// What the interior point keeps across its iterations.
+struct InteriorWork<const NU: usize, const NR: usize> {
+    /// The step kept while refining it, and the best iterate so far (with its score,
+    /// see `interior_point`).
     saved: Point<NU, NR>,
     best: Point<NU, NR>,
     best_score: f64,
@@ -133,27 +173,15 @@ pub struct RiccatiBackend<const NX: usize, const NU: usize, const NR: usize = NX
     /// the inequalities.
     ds_aff: Vec<f64>,
     dlam_aff: Vec<f64>,
-    /// The Newton system's right-hand side (the residuals at the iterate), and the
-    /// residuals a refinement leaves, swapped in as right-hand sides.
-    rhs: Residuals<NU, NR>,
+    /// The residuals a refinement leaves, swapped in as right-hand sides.
     refine_rhs: Residuals<NU, NR>,
-    /// Scratch gradients, per stage.
-    gu: Vec<Vx<NU>>,
-    gx: Vec<Vx<NR>>,
-    fact: Factorisation<NU, NR>,
-    // Output in Qp order.
-    z_out: Vec<f64>,
+}
+
+/// The answer in the flat layout of [`crate::ocp`].
+struct FlatAnswer {
+    z: Vec<f64>,
     y_eq: Vec<f64>,
     y_in: Vec<f64>,
-    warm: bool,
-    /// The active-set recursions `prepare` spent on a guess that held for the provisional
-    /// stage 0 (its factorisation kept for `feedback`), if one did.
-    prepared: Option<u32>,
-    /// Whether the last `feedback` was settled by that guess.
-    prepared_held: Option<bool>,
-    times: BackendTimes,
-    /// The dual residual's scale when the last guess was accepted.
-    dual_scale: f64,
 }
 
 impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, NR> {
@@ -229,52 +257,60 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         Self {
             n,
             settings: *settings,
-            nstage,
-            has_cross: !pattern.s.is_empty(),
-            a_nz: structure(NR, NR, pattern.a.iter().copied()),
-            b_nz: structure(
-                NR,
-                NU,
-                // The augmented state's copy of the inputs (`with_augmentation`).
-                pattern
-                    .b
-                    .iter()
-                    .copied()
-                    .chain((0..NR - NX).map(|i| (NX + i, i))),
-            ),
-            copy: PatternOffsets::new::<NX, NU, NR>(&pattern),
-            pattern,
-            fixing: vec![false; rows.len()],
-            slack_prices: vec![(0.0, 0.0); (n + 1) * nb],
-            rows,
+            shape: Shape {
+                nstage,
+                has_cross: !pattern.s.is_empty(),
+                a_nz: structure(NR, NR, pattern.a.iter().copied()),
+                b_nz: structure(
+                    NR,
+                    NU,
+                    // The augmented state's copy of the inputs (`with_augmentation`).
+                    pattern
+                        .b
+                        .iter()
+                        .copied()
+                        .chain((0..NR - NX).map(|i| (NX + i, i))),
+                ),
+                copy: PatternOffsets::new::<NX, NU, NR>(&pattern),
+                pattern,
+                fixing: vec![false; rows.len()],
+                slack_prices: vec![(0.0, 0.0); (n + 1) * nb],
+                rows,
+            },
             data: StageData::new(n),
             ineq: Vec::with_capacity(m_max),
-            fixed: vec![[None; NU]; n],
-            fixed_qp: vec![[None; NU]; n],
-            guess: Vec::with_capacity(m_max),
-            guess_attempts: 3,
-            by_active_set: false,
-            warm_u: zu(),
+            active: ActiveSet {
+                fixed: vec![[None; NU]; n],
+                fixed_qp: vec![[None; NU]; n],
+                guess: Vec::with_capacity(m_max),
+                attempts: 3,
+                solved: false,
+                warm_u: zu(),
+                dual_scale: 0.0,
+                prepared: None,
+                prepared_held: None,
+            },
             it: Point::new(n, m_max),
             step: Point::new(n, m_max),
-            saved: Point::new(n, m_max),
-            best: Point::new(n, m_max),
-            best_score: f64::INFINITY,
-            ds_aff: Vec::with_capacity(2 * m_max),
-            dlam_aff: Vec::with_capacity(2 * m_max),
             rhs: Residuals::new(n, m_max),
-            refine_rhs: Residuals::new(n, m_max),
+            ip: InteriorWork {
+                saved: Point::new(n, m_max),
+                best: Point::new(n, m_max),
+                best_score: f64::INFINITY,
+                ds_aff: Vec::with_capacity(2 * m_max),
+                dlam_aff: Vec::with_capacity(2 * m_max),
+                refine_rhs: Residuals::new(n, m_max),
+            },
             gu: zu(),
             gx: zx(),
             fact: Factorisation::new(n),
-            z_out: vec![0.0; flat_n],
-            y_eq: vec![0.0; flat_eq],
-            y_in: vec![0.0; m_rows],
+            out: FlatAnswer {
+                z: vec![0.0; flat_n],
+                y_eq: vec![0.0; flat_eq],
+                y_in: vec![0.0; m_rows],
+            },
             warm: false,
-            prepared: None,
-            prepared_held: None,
             times: BackendTimes::default(),
-            dual_scale: 0.0,
         }
         .with_augmentation()
         .with_values(ocp)
@@ -295,14 +331,14 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
     /// the interior point alone).
     #[must_use]
     pub fn with_guess_attempts(mut self, attempts: u32) -> Self {
-        self.guess_attempts = attempts;
+        self.active.attempts = attempts;
         self
     }
 
     /// Whether the last solve was settled by the active-set step (else the interior point).
     #[must_use]
     pub fn solved_by_active_set(&self) -> bool {
-        self.by_active_set
+        self.active.solved
     }
 
     fn with_values(mut self, ocp: &OcpQp<NX, NU>) -> Result<Self, QpError> {
@@ -316,7 +352,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         for k in 0..self.n {
             v += 0.5 * self.it.u[k].dot(&(self.data.r[k] * self.it.u[k]))
                 + self.data.rv[k].dot(&self.it.u[k]);
-            if self.has_cross {
+            if self.shape.has_cross {
                 v += self.it.u[k].dot(&(self.data.s[k] * self.it.x[k]));
             }
         }
@@ -353,11 +389,11 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         let start = Instant::now();
         let (tol, scale) = self.tolerance_and_scale();
         let attempt = self.active_set_step(tol, scale);
-        self.by_active_set = attempt.is_some();
+        self.active.solved = attempt.is_some();
         let result = match attempt {
             Some(attempts) => (QpStatus::Solved, attempts),
             None => {
-                self.fixed.copy_from_slice(&self.fixed_qp);
+                self.active.fixed.copy_from_slice(&self.active.fixed_qp);
                 self.interior_point(tol, scale)
             }
         };
@@ -371,7 +407,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
     fn input_stationarity(&self, k: usize, i: usize) -> f64 {
         let mut v = self.data.r[k].row(i).dot(&self.it.u[k].transpose()) + self.data.rv[k][i]
             - self.data.b[k].column(i).dot(&self.it.y[k]);
-        if self.has_cross {
+        if self.shape.has_cross {
             v += self.data.s[k].row(i).dot(&self.it.x[k].transpose());
         }
         v
@@ -398,19 +434,19 @@ impl<const NX: usize, const NU: usize, const NR: usize> OcpBackend<NX, NU>
     }
 
     fn warm_start(&mut self, z: &[f64]) {
-        if z.len() != self.z_out.len() || z.iter().any(|v| !v.is_finite()) {
+        if z.len() != self.out.z.len() || z.iter().any(|v| !v.is_finite()) {
             return;
         }
         for k in 0..self.n {
-            let base = k * self.nstage;
-            self.warm_u[k] = Vx::from_column_slice(&z[base..base + NU]);
+            let base = k * self.shape.nstage;
+            self.active.warm_u[k] = Vx::from_column_slice(&z[base..base + NU]);
         }
         self.warm = true;
     }
 
     fn solve(&mut self) -> QpResult<'_> {
-        self.prepared = None;
-        self.prepared_held = None;
+        self.active.prepared = None;
+        self.active.prepared_held = None;
         let (status, iterations) = self.run();
         self.answer(status, iterations)
     }
@@ -430,7 +466,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> OcpBackend<NX, NU>
     }
 
     fn prepared_work_held(&self) -> Option<bool> {
-        self.prepared_held
+        self.active.prepared_held
     }
 
     fn take_times(&mut self) -> BackendTimes {
@@ -446,11 +482,11 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
 
     #[inline(always)]
     fn prepare_portable(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {
-        self.prepared = None;
+        self.active.prepared = None;
         self.update(ocp)?;
         let start = Instant::now();
         let (tol, scale) = self.tolerance_and_scale();
-        self.prepared = self.active_set_step(tol, scale);
+        self.active.prepared = self.active_set_step(tol, scale);
         self.times.backward_us += BackendTimes::since(start);
         Ok(())
     }
@@ -458,7 +494,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
     #[inline(always)]
     fn feedback_portable(&mut self, b0: &Vx<NX>) -> Result<QpResult<'_>, QpError> {
         if !b0.iter().all(|v| v.is_finite()) {
-            self.prepared = None;
+            self.active.prepared = None;
             return Err(update_error("stage 0's affine term is not finite".into()));
         }
         let start = Instant::now();
@@ -467,15 +503,15 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             .copy_from(&(b0 - self.data.c[0].fixed_rows::<NX>(0)));
         self.data.c[0].fixed_rows_mut::<NX>(0).copy_from(b0);
         let (tol, scale) = self.tolerance_and_scale();
-        let held = match self.prepared.take() {
+        let held = match self.active.prepared.take() {
             Some(attempts) if self.correct_for_initial_state(&dc, tol, scale) => Some(attempts),
             _ => None,
         };
         self.times.forward_us += BackendTimes::since(start);
-        self.prepared_held = Some(held.is_some());
+        self.active.prepared_held = Some(held.is_some());
         let (status, iterations) = match held {
             Some(attempts) => {
-                self.by_active_set = true;
+                self.active.solved = true;
                 self.warm = false;
                 (QpStatus::Solved, attempts)
             }

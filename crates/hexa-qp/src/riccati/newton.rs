@@ -92,7 +92,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 .max(bty.amax())
                 .max(self.data.rv[k].amax());
             self.rhs.d_u[k] = ru + self.data.rv[k] - bty;
-            if self.has_cross {
+            if self.shape.has_cross {
                 let sx = self.data.s[k] * self.it.x[k];
                 dual_scale = dual_scale.max(sx.amax());
                 self.rhs.d_u[k] += sx;
@@ -111,7 +111,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 let aty = self.data.a[k].tr_mul(&self.it.y[k]);
                 dual_scale = dual_scale.max(aty.amax());
                 v -= aty;
-                if self.has_cross {
+                if self.shape.has_cross {
                     let su = self.data.s[k].tr_mul(&self.it.u[k]);
                     dual_scale = dual_scale.max(su.amax());
                     v += su;
@@ -143,7 +143,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         }
         for k in 0..n {
             for i in 0..NU {
-                if self.fixed[k][i].is_some() {
+                if self.active.fixed[k][i].is_some() {
                     self.rhs.d_u[k][i] = 0.0;
                 }
             }
@@ -228,7 +228,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         let mut gk = Mx::<NR, NR>::zeros();
         for k in (0..n).rev() {
             let (p1, a, b) = (&self.fact.p[k + 1], &self.data.a[k], &self.data.b[k]);
-            mul_sparse(p1, b, &self.b_nz, &mut pb);
+            mul_sparse(p1, b, &self.shape.b_nz, &mut pb);
             // H = R + Bᵀ (P B).
             tr_mul_to(blocked, b, &pb, &mut hu);
             hu += self.data.r[k];
@@ -239,14 +239,14 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             if k > 0 {
                 tr_mul_to(blocked, &pb, a, &mut gux);
                 gux += self.fact.cross[k];
-                if self.has_cross {
+                if self.shape.has_cross {
                     gux += self.data.s[k];
                 }
             } else {
                 gux.fill(0.0);
             }
             for i in 0..NU {
-                if self.fixed[k][i].is_some() {
+                if self.active.fixed[k][i].is_some() {
                     hu.row_mut(i).fill(0.0);
                     hu.column_mut(i).fill(0.0);
                     hu[(i, i)] = 1.0;
@@ -262,7 +262,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             self.fact.gux[k].copy_from(&gux);
             if k > 0 {
                 // P_k = Q + Aᵀ P A + Gᵀ K.
-                mul_sparse(p1, a, &self.a_nz, &mut pa);
+                mul_sparse(p1, a, &self.shape.a_nz, &mut pa);
                 tr_mul_to(blocked, a, &pa, &mut apa);
                 apa += self.data.q[k];
                 tr_mul_to(blocked, &gux, &self.fact.k[k], &mut gk);
@@ -299,7 +299,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         }
         for k in 0..n {
             for i in 0..NU {
-                if self.fixed[k][i].is_some() {
+                if self.active.fixed[k][i].is_some() {
                     self.gu[k][i] = 0.0;
                 }
             }
@@ -311,7 +311,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             let t = self.fact.p[k + 1] * cbar + self.fact.pv[k + 1];
             let mut hu_rhs = self.gu[k] + self.data.b[k].tr_mul(&t);
             for i in 0..NU {
-                if self.fixed[k][i].is_some() {
+                if self.active.fixed[k][i].is_some() {
                     hu_rhs[i] = 0.0;
                 }
             }
@@ -367,7 +367,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             let mut v = -(self.data.q[k] * self.step.x[k] + self.rhs.d_x[k] + self.gx[k]);
             if k < n {
                 v += self.data.a[k].tr_mul(&self.step.y[k]);
-                if self.has_cross {
+                if self.shape.has_cross {
                     v -= self.data.s[k].tr_mul(&self.step.u[k]);
                 }
             }
@@ -385,67 +385,68 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         // Residuals of: H Δz + Eᵀ Δy + Gᵀ Δλ = −r_d, E Δz = −r_e, G Δz + Δs = −r_i,
         // Λ Δs + S Δλ = −r_c, for the step in du, dx, dy, dlam, ds.
         for k in 0..n {
-            self.refine_rhs.d_u[k] = self.data.r[k] * self.step.u[k]
+            self.ip.refine_rhs.d_u[k] = self.data.r[k] * self.step.u[k]
                 - self.data.b[k].tr_mul(&self.step.y[k])
                 + self.rhs.d_u[k];
-            if self.has_cross {
-                self.refine_rhs.d_u[k] += self.data.s[k] * self.step.x[k];
+            if self.shape.has_cross {
+                self.ip.refine_rhs.d_u[k] += self.data.s[k] * self.step.x[k];
             }
             let ax = self.a_mul(k, &self.step.x[k]);
-            self.refine_rhs.e[k] =
+            self.ip.refine_rhs.e[k] =
                 self.step.x[k + 1] - ax - self.data.b[k] * self.step.u[k] + self.rhs.e[k];
         }
         for k in 1..=n {
             let mut v = self.data.q[k] * self.step.x[k] + self.step.y[k - 1] + self.rhs.d_x[k];
             if k < n {
                 v -= self.data.a[k].tr_mul(&self.step.y[k]);
-                if self.has_cross {
+                if self.shape.has_cross {
                     v += self.data.s[k].tr_mul(&self.step.u[k]);
                 }
             }
-            self.refine_rhs.d_x[k] = v;
+            self.ip.refine_rhs.d_x[k] = v;
         }
         for (j, e) in self.ineq.iter().enumerate() {
             e.scatter(
-                &mut self.refine_rhs.d_u,
-                &mut self.refine_rhs.d_x,
+                &mut self.ip.refine_rhs.d_u,
+                &mut self.ip.refine_rhs.d_x,
                 self.step.lam[j],
             );
             let (step, it, rhs) = (&self.step, &self.it, &self.rhs);
-            self.refine_rhs.i[j] = e.lhs(&step.u, &step.x) - step.sig[j] + step.s[j] + rhs.i[j];
-            self.refine_rhs.c[j] = it.lam[j] * step.s[j] + it.s[j] * step.lam[j] + rhs.c[j];
+            self.ip.refine_rhs.i[j] = e.lhs(&step.u, &step.x) - step.sig[j] + step.s[j] + rhs.i[j];
+            self.ip.refine_rhs.c[j] = it.lam[j] * step.s[j] + it.s[j] * step.lam[j] + rhs.c[j];
             if let Some(soft) = e.soft {
-                self.refine_rhs.d_sig[j] =
+                self.ip.refine_rhs.d_sig[j] =
                     soft.quadratic * step.sig[j] - step.lam[j] - step.nu[j] + rhs.d_sig[j];
-                self.refine_rhs.t[j] = step.t[j] - step.sig[j] + rhs.t[j];
-                self.refine_rhs.c_t[j] = it.nu[j] * step.t[j] + it.t[j] * step.nu[j] + rhs.c_t[j];
+                self.ip.refine_rhs.t[j] = step.t[j] - step.sig[j] + rhs.t[j];
+                self.ip.refine_rhs.c_t[j] =
+                    it.nu[j] * step.t[j] + it.t[j] * step.nu[j] + rhs.c_t[j];
             }
         }
         for k in 0..n {
             for i in 0..NU {
-                if self.fixed[k][i].is_some() {
-                    self.refine_rhs.d_u[k][i] = 0.0;
+                if self.active.fixed[k][i].is_some() {
+                    self.ip.refine_rhs.d_u[k][i] = 0.0;
                 }
             }
         }
         // Keep the step, solve for the correction with the residuals as right-hand sides.
-        self.saved.copy_from(&self.step);
+        self.ip.saved.copy_from(&self.step);
         self.swap_rhs();
         self.solve_step();
         self.swap_rhs();
         for k in 0..n {
-            self.step.u[k] = self.saved.u[k] - self.step.u[k];
-            self.step.y[k] = self.saved.y[k] - self.step.y[k];
+            self.step.u[k] = self.ip.saved.u[k] - self.step.u[k];
+            self.step.y[k] = self.ip.saved.y[k] - self.step.y[k];
         }
         for k in 1..=n {
-            self.step.x[k] = self.saved.x[k] - self.step.x[k];
+            self.step.x[k] = self.ip.saved.x[k] - self.step.x[k];
         }
         for j in 0..self.ineq.len() {
-            self.step.s[j] = self.saved.s[j] - self.step.s[j];
-            self.step.lam[j] = self.saved.lam[j] - self.step.lam[j];
-            self.step.sig[j] = self.saved.sig[j] - self.step.sig[j];
-            self.step.t[j] = self.saved.t[j] - self.step.t[j];
-            self.step.nu[j] = self.saved.nu[j] - self.step.nu[j];
+            self.step.s[j] = self.ip.saved.s[j] - self.step.s[j];
+            self.step.lam[j] = self.ip.saved.lam[j] - self.step.lam[j];
+            self.step.sig[j] = self.ip.saved.sig[j] - self.step.sig[j];
+            self.step.t[j] = self.ip.saved.t[j] - self.step.t[j];
+            self.step.nu[j] = self.ip.saved.nu[j] - self.step.nu[j];
         }
     }
 
@@ -484,7 +485,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
     }
 
     pub(super) fn swap_rhs(&mut self) {
-        std::mem::swap(&mut self.rhs, &mut self.refine_rhs);
+        std::mem::swap(&mut self.rhs, &mut self.ip.refine_rhs);
     }
 
     /// Largest step in (0, 1] keeping the slacks and multipliers positive (fraction to
