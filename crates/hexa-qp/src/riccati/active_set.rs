@@ -84,7 +84,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             }
         }
         let mut du = -hu_rhs;
-        chol_solve(&self.fact.hchol[0], &mut du);
+        self.fact.hchol[0].solve(&mut du);
         self.step.u[0] = du;
         self.step.x[1] = self.data.b[0] * du + dc;
         for k in 1..n {

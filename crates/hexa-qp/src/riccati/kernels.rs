@@ -5,25 +5,50 @@ use super::Mx;
 use crate::csc::CscPattern;
 use crate::ocp::OcpPattern;
 
-/// Solves `L Lᵀ X = B` in place for a lower-triangular `L` with a positive diagonal (a
-/// Cholesky factor). Written out for the small fixed sizes here, where nalgebra's generic
-/// triangular solves cost more in bookkeeping than in arithmetic.
-#[inline(always)]
-pub(super) fn chol_solve<const N: usize, const C: usize>(l: &Mx<N, N>, b: &mut Mx<N, C>) {
-    for c in 0..C {
-        for i in 0..N {
-            let mut v = b[(i, c)];
-            for j in 0..i {
-                v -= l[(i, j)] * b[(j, c)];
+/// The Cholesky factor `L` (lower triangular, positive diagonal) of a small symmetric
+/// positive-definite matrix `H = L Lᵀ`, which owns its storage and solves with it.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Cholesky<const N: usize>(Mx<N, N>);
+
+impl<const N: usize> Cholesky<N> {
+    /// No factor yet (zeros: solving with it gives no number).
+    pub(super) fn unset() -> Self {
+        Self(Mx::zeros())
+    }
+
+    /// `h`'s factor (nalgebra's factorisation), or `None` where `h` is not positive
+    /// definite.
+    #[inline(always)]
+    pub(super) fn of(h: Mx<N, N>) -> Option<Self> {
+        Some(Self(h.cholesky()?.l()))
+    }
+
+    /// The factor `L`.
+    #[cfg(test)]
+    pub(super) fn l(&self) -> &Mx<N, N> {
+        &self.0
+    }
+
+    /// Solves `H X = B` in place. Written out for the small fixed sizes here, where
+    /// nalgebra's generic triangular solves cost more in bookkeeping than in arithmetic.
+    #[inline(always)]
+    pub(super) fn solve<const C: usize>(&self, b: &mut Mx<N, C>) {
+        let l = &self.0;
+        for c in 0..C {
+            for i in 0..N {
+                let mut v = b[(i, c)];
+                for j in 0..i {
+                    v -= l[(i, j)] * b[(j, c)];
+                }
+                b[(i, c)] = v / l[(i, i)];
             }
-            b[(i, c)] = v / l[(i, i)];
-        }
-        for i in (0..N).rev() {
-            let mut v = b[(i, c)];
-            for j in i + 1..N {
-                v -= l[(j, i)] * b[(j, c)];
+            for i in (0..N).rev() {
+                let mut v = b[(i, c)];
+                for j in i + 1..N {
+                    v -= l[(j, i)] * b[(j, c)];
+                }
+                b[(i, c)] = v / l[(i, i)];
             }
-            b[(i, c)] = v / l[(i, i)];
         }
     }
 }

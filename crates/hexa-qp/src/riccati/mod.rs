@@ -68,7 +68,7 @@ use crate::ocp::{BackendTimes, OcpBackend, OcpPattern, OcpQp};
 use crate::{QpError, QpResult, QpSettings, QpStatus};
 
 use data::StageData;
-use kernels::{chol_solve, copy_at, mul_sparse, structure, tr_mul_to, with_avx2, PatternOffsets};
+use kernels::{copy_at, mul_sparse, structure, tr_mul_to, with_avx2, Cholesky, PatternOffsets};
 use newton::Factorisation;
 use point::{Norms, Point, Residuals};
 use rows::{add_at, Bounds, Ineq, Row, Soft, Var};
@@ -611,7 +611,12 @@ mod tests {
             let f = &be.fact;
             let mut v = Vec::new();
             for k in 0..be.n {
-                v.extend(f.k[k].iter().chain(f.hchol[k].iter()).map(|x| x.to_bits()));
+                v.extend(
+                    f.k[k]
+                        .iter()
+                        .chain(f.hchol[k].l().iter())
+                        .map(|x| x.to_bits()),
+                );
             }
             for p in &f.p {
                 v.extend(p.iter().map(|x| x.to_bits()));

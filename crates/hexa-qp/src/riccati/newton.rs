@@ -29,7 +29,7 @@ pub(super) struct Factorisation<const NU: usize, const NR: usize> {
     pub(super) pv: Vec<Vx<NR>>,
     pub(super) k: Vec<Mx<NU, NR>>,
     pub(super) kv: Vec<Vx<NU>>,
-    pub(super) hchol: Vec<Mx<NU, NU>>,
+    pub(super) hchol: Vec<Cholesky<NU>>,
     pub(super) gux: Vec<Mx<NU, NR>>,
     /// Largest barrier weight λ/s.
     pub(super) max_weight: f64,
@@ -45,7 +45,7 @@ impl<const NU: usize, const NR: usize> Factorisation<NU, NR> {
             pv: vec![Vx::zeros(); n + 1],
             k: vec![Mx::zeros(); n],
             kv: vec![Vx::zeros(); n],
-            hchol: vec![Mx::zeros(); n],
+            hchol: vec![Cholesky::unset(); n],
             gux: vec![Mx::zeros(); n],
             max_weight: 0.0,
         }
@@ -253,11 +253,11 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                     gux.row_mut(i).fill(0.0);
                 }
             }
-            let l = hu.cholesky().ok_or(())?.l();
+            let l = Cholesky::of(hu).ok_or(())?;
             let kgain = &mut self.fact.k[k];
             kgain.copy_from(&gux);
             kgain.neg_mut();
-            chol_solve(&l, kgain);
+            l.solve(kgain);
             self.fact.hchol[k] = l;
             self.fact.gux[k].copy_from(&gux);
             if k > 0 {
@@ -317,7 +317,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             }
             // k_k = −H_u⁻¹ h_u with H_u = L Lᵀ.
             let mut kv = -hu_rhs;
-            chol_solve(&self.fact.hchol[k], &mut kv);
+            self.fact.hchol[k].solve(&mut kv);
             self.fact.kv[k] = kv;
             if k > 0 {
                 self.fact.pv[k] =
