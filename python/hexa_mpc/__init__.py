@@ -137,6 +137,12 @@ class Problem:
     def with_solver(self, solver: str) -> "Problem":
         return Problem(self._p.with_solver(solver))
 
+    def with_controller(self, controller: str) -> "Problem":
+        """The same problem flown by another controller: ``"mpc"``, ``"lqr"``, ``"se3"``
+        (the geometric SE(3) tracker), ``"cascade"`` (the PX4-style cascade) or
+        ``"open-loop"``, with the gains of its ``[controller.<kind>]`` table."""
+        return Problem(self._p.with_controller(controller))
+
     def with_horizon(self, horizon: int) -> "Problem":
         return Problem(self._p.with_horizon(int(horizon)))
 

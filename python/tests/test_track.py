@@ -251,3 +251,19 @@ def test_an_mpc_steps_from_another_thread(root):
     t.join()
     assert not errors, errors
     assert out[0].thrusts.shape == (6,)
+
+
+def test_the_baselines_fly_from_python(root):
+    # The SE(3) tracker and the PX4-style cascade, chosen from Python, fly the figure-8.
+    problem = h.Problem.load(root / "problems" / "figure8.toml").with_duration(4.0)
+    # From rest on the moving figure-8, 4 s, the catch-up is most of the RMS: measured
+    # 0.072 m for the SE(3) tracker and 0.53 m for the cascade (PX4's default gains; the
+    # MPC 0.12 m). Bounds about 1.3x those.
+    for kind, bound in [("se3", 0.1), ("cascade", 0.7)]:
+        result = h.track(problem.with_controller(kind))
+        s = result.summary
+        assert s["controller"] == kind and not s["diverged"], s
+        assert s["rms_position_error_m"] < bound, s
+        assert (result.log["flown"] == "plan").all()
+    with pytest.raises(ValueError, match="controller"):
+        problem.with_controller("pid")

@@ -320,6 +320,21 @@ impl PyProblem {
         self.map(|p| Ok(p.with_solver(kind)))
     }
 
+    /// The same problem flown by another controller ("mpc", "lqr", "se3", "cascade",
+    /// "open-loop").
+    fn with_controller(&self, controller: &str) -> PyResult<Self> {
+        use hexa_control::ControllerKind as K;
+        let kind = [K::Mpc, K::Lqr, K::Se3, K::Cascade, K::OpenLoop]
+            .into_iter()
+            .find(|k| k.name() == controller)
+            .ok_or_else(|| {
+                value_error(format!(
+                    "controller: {controller:?}: not one of mpc, lqr, se3, cascade, open-loop"
+                ))
+            })?;
+        self.map(|p| p.with_controller_kind(kind))
+    }
+
     fn with_horizon(&self, horizon: i64) -> PyResult<Self> {
         let horizon = count("horizon", horizon)?;
         self.map(|p| p.with_horizon(horizon))
