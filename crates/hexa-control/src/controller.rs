@@ -1,7 +1,7 @@
 //! The seam between controllers and whoever runs them (simulator, bench, user code).
 
 use hexa_model::{Disturbance, Model, State, Thrusts, NU};
-use hexa_qp::QpStatus;
+use hexa_qp::{BackendReport, QpStatus};
 use nalgebra::Vector3;
 use thiserror::Error;
 
@@ -124,10 +124,6 @@ pub struct StepStats {
     pub verify_failed: bool,
     /// Where the step's time went, phase by phase (zero for phases a controller lacks).
     pub phases: PhaseTimes,
-    /// Whether the work done before the measurement settled the answer (the Riccati
-    /// backend's active-set guess held for the measured state); `None` where the
-    /// backend does all of its solve after the measurement.
-    pub prepared_held: Option<bool>,
     /// The measured state was too far from the prediction stage 0 was linearised at, so
     /// feedback linearised it again at the measurement (and the backend prepared again).
     pub relinearised: bool,
@@ -165,19 +161,10 @@ pub struct PhaseTimes {
     pub qp_feedback_us: f64,
     /// Checking the answer's KKT residuals against the QP data.
     pub verify_us: f64,
-    /// Inside the backend's preparation: taking the values (on a step whose stage 0 is
-    /// linearised again at the measurement, the second preparation's too).
-    pub qp_update_us: f64,
-    /// Inside the backend's preparation: Riccati's backward recursion for the active-set
-    /// guess (as `qp_update_us` on a step prepared twice).
-    pub qp_backward_us: f64,
-    /// Inside the backend's answer: Riccati's forward pass from the measured state with
-    /// the prepared guess, and its checks.
-    pub qp_forward_us: f64,
-    /// Inside the backend's answer: the iterative solve, when there is one (Riccati: the
-    /// interior point after a failed guess; Clarabel: always, with its update; OSQP:
-    /// ADMM, always, with its update and refactorisation).
-    pub qp_solve_us: f64,
+    /// What the QP backend reports of its part of the two phases, in its own terms
+    /// (its phases' time; for the Riccati backend whether the prepared work held for the
+    /// measured state); `None` for a controller without a backend.
+    pub backend: Option<BackendReport>,
     /// Whether the terminal cost was solved again this step (the MPC re-solves its DARE
     /// only when the last stage's pair has moved).
     pub terminal_solved: bool,

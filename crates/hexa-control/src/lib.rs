@@ -34,8 +34,8 @@ pub use flatness::{Flatness, RefPoint};
 /// Re-exported: the QP types in [`Mpc`]'s signatures, so users need not depend on
 /// `hexa-qp` themselves.
 pub use hexa_qp::{
-    Flattened, OcpBackend, OcpPattern, OcpQp, Qp, QpBackend, QpError, QpSettings, QpStatus,
-    Triplets,
+    BackendReport, FlatReport, Flattened, OcpBackend, OcpPattern, OcpQp, Qp, QpBackend, QpError,
+    QpSettings, QpStatus, RiccatiReport, Triplets,
 };
 pub use lag::{followable_slew, LagCompensated};
 pub use lqr::{hover_lqr, LqrController, LqrDesign};

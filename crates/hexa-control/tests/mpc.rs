@@ -574,7 +574,7 @@ fn an_mpc_names_its_backend_and_horizon_and_inspection_forwards() {
     assert_eq!(seen, 1);
 }
 
-/// The backend's parts of each step (`PhaseTimes::qp_update_us` … `qp_solve_us`) are
+/// The backend's parts of each step (its `BackendReport`: update, backward, forward, solve) are
 /// where they are said to be: inside the two `qp_` phases that time them from outside
 /// (never more than those), and each only where the backend does that work. Riccati: a
 /// backward recursion in every preparation, and either a forward pass (the guess held)
@@ -598,13 +598,25 @@ fn the_backend_phases_add_up_inside_the_steps() {
             let t = k as f64 * h;
             let out = mpc.step(t, &x).unwrap();
             let p = out.stats.phases;
-            let inside_prepare = p.qp_update_us + p.qp_backward_us;
-            let inside_feedback = p.qp_forward_us + p.qp_solve_us;
+            // Each backend reports its own phases: Riccati's four and its verdict on the
+            // prepared guess, a flat backend's update and solve.
+            let (update, backward, forward, solve, held_now) = match p.backend {
+                Some(BackendReport::Riccati(r)) => (
+                    r.update_us,
+                    r.backward_us,
+                    r.forward_us,
+                    r.solve_us,
+                    r.prepared_held,
+                ),
+                Some(BackendReport::Flat(f)) => (f.update_us, 0.0, 0.0, f.solve_us, None),
+                None => panic!("{solver:?} step {k}: no backend report"),
+            };
+            let (inside_prepare, inside_feedback) = (update + backward, forward + solve);
             // A step prepared twice (stage 0 linearised again at the measurement) counts
             // its second preparation in the feedback's time.
             let outside = p.qp_prepare_us + p.qp_feedback_us;
             assert!(
-                p.qp_update_us > 0.0 && inside_prepare + inside_feedback <= outside,
+                update > 0.0 && inside_prepare + inside_feedback <= outside,
                 "{solver:?} step {k}: {p:?}"
             );
             if !out.stats.relinearised {
@@ -617,22 +629,21 @@ fn the_backend_phases_add_up_inside_the_steps() {
                     "{solver:?} step {k}: {p:?}"
                 );
             }
-            match (solver, out.stats.prepared_held) {
-                (SolverKind::Riccati, Some(true)) => {
+            match (solver, p.backend, held_now) {
+                (SolverKind::Riccati, _, Some(true)) => {
                     held += 1;
                     assert!(
-                        p.qp_backward_us > 0.0 && p.qp_forward_us > 0.0 && p.qp_solve_us == 0.0,
+                        backward > 0.0 && forward > 0.0 && solve == 0.0,
                         "step {k}: {p:?}"
                     );
                 }
-                (SolverKind::Riccati, Some(false)) => {
+                (SolverKind::Riccati, _, Some(false)) => {
                     missed += 1;
-                    assert!(p.qp_solve_us > 0.0, "step {k}: {p:?}");
+                    assert!(solve > 0.0, "step {k}: {p:?}");
                 }
-                (SolverKind::Clarabel, None) => assert!(
-                    p.qp_backward_us == 0.0 && p.qp_forward_us == 0.0 && p.qp_solve_us > 0.0,
-                    "step {k}: {p:?}"
-                ),
+                (SolverKind::Clarabel, Some(BackendReport::Flat(_)), None) => {
+                    assert!(solve > 0.0, "step {k}: {p:?}");
+                }
                 other => panic!("step {k}: {other:?}"),
             }
             // The plant: the model with a body force the MPC does not know of.

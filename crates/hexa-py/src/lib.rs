@@ -581,7 +581,7 @@ impl PyMpc {
             "fallback": s.fallback.map(|f| format!("{f:?}")),
             "saturated": s.saturated,
             "max_slack": s.max_slack,
-            "prepared_held": s.prepared_held,
+            "prepared_held": s.phases.backend.and_then(|b| b.prepared_held()),
             "relinearised": s.relinearised,
         });
         let thrusts: Thrusts = out.thrusts;

@@ -35,7 +35,10 @@ pub use clarabel_backend::ClarabelBackend;
 pub use csc::Triplets;
 pub use flat::{Qp, QpBackend};
 pub use kkt::{kkt_residuals, KktResiduals, KktWorkspace};
-pub use ocp::{BackendTimes, Flattened, OcpBackend, OcpPattern, OcpQp, OcpStage, OcpTerminal};
+pub use ocp::{
+    BackendReport, FlatReport, Flattened, OcpBackend, OcpPattern, OcpQp, OcpStage, OcpTerminal,
+    RiccatiReport,
+};
 #[cfg(feature = "osqp")]
 pub use osqp_backend::OsqpBackend;
 pub use riccati::RiccatiBackend;

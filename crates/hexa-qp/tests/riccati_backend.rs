@@ -529,10 +529,13 @@ fn prepare_then_feedback_equals_a_fresh_solve() {
                 "case {case}, {}: objective {obj} vs {obj_ref}",
                 name
             );
-            match b.prepared_work_held() {
-                Some(true) => held += 1,
-                Some(false) => missed += 1,
-                None => assert_eq!(name, "clarabel"),
+            match b.take_report() {
+                Some(hexa_qp::BackendReport::Riccati(r)) => match r.prepared_held {
+                    Some(true) => held += 1,
+                    Some(false) => missed += 1,
+                    None => panic!("case {case}: the Riccati backend's feedback left no verdict"),
+                },
+                _ => assert_eq!(name, "clarabel"),
             }
         }
     }

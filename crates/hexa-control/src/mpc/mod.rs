@@ -290,15 +290,13 @@ impl Mpc {
         let start = Instant::now();
         // What the backend did before this step (set-up, a step that stopped on an
         // error) is not this step's.
-        self.backend.take_times();
+        self.backend.take_report();
         if warm {
             self.backend.warm_start(&self.warm);
         }
         let backend_ok = self.backend.prepare(&self.tr.qp).is_ok();
         phases.qp_prepare_us = us_since(start);
-        let inside = self.backend.take_times();
-        phases.qp_update_us = inside.update_us;
-        phases.qp_backward_us = inside.backward_us;
+        phases.backend = self.backend.take_report();
         self.prepared = Some(Prepared {
             t,
             backend_ok,
@@ -364,13 +362,12 @@ impl Mpc {
                 accepted && self.plan.store(&self.tr.refs, &dx0, res.x)
             }
         };
-        stats.prepared_held = self.backend.prepared_work_held();
-        let inside = self.backend.take_times();
+        let answered = self.backend.take_report();
         let ph = &mut stats.phases;
-        ph.qp_update_us += inside.update_us;
-        ph.qp_backward_us += inside.backward_us;
-        ph.qp_forward_us = inside.forward_us;
-        ph.qp_solve_us = inside.solve_us;
+        ph.backend = match (ph.backend, answered) {
+            (Some(prepared), Some(answered)) => Some(prepared.then(answered)),
+            (prepared, answered) => answered.or(prepared),
+        };
         let mut thrusts = if solved {
             self.plan.flown();
             self.plan.u[0]

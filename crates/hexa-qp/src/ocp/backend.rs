@@ -7,29 +7,80 @@ use nalgebra::SVector;
 use super::OcpQp;
 use crate::{Qp, QpBackend, QpError, QpResult};
 
-/// Where a backend's time went since [`OcpBackend::take_times`] was last called, µs: the
-/// parts of the real-time step inside the backend. Parts a backend does not have stay 0.
+/// What a backend did since its report was last taken ([`OcpBackend::take_report`]), in
+/// its own terms: each backend's phases are its own, and a caller that wants one looks
+/// for it in the backend's variant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum BackendReport {
+    /// A general QP backend behind [`Flattened`] (Clarabel, OSQP).
+    Flat(FlatReport),
+    /// The Riccati backend ([`crate::RiccatiBackend`]).
+    Riccati(RiccatiReport),
+}
+
+/// A flat backend's time, µs.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct BackendTimes {
-    /// Taking the values (`update`, and `prepare`'s share of it).
+pub struct FlatReport {
+    /// Writing the stages into the flat form and the backend taking them.
     pub update_us: f64,
-    /// Riccati, in `prepare`: the active-set guess's factorisation and solve, that is the
-    /// whole backward recursion.
-    pub backward_us: f64,
-    /// Riccati, in `feedback`: the correction for the measured state (stage-0 gain, a
-    /// forward pass, the guess's checks) when the guess prepared holds.
-    pub forward_us: f64,
-    /// The iterative solve: the interior point (Riccati when the prepared guess fails,
-    /// after its new guesses; Clarabel always) or ADMM (OSQP), with the flat backends'
-    /// own update of the values. In `solve`, or `feedback`.
+    /// The solver's run (Clarabel's interior point, OSQP's ADMM with its own update).
     pub solve_us: f64,
 }
 
-impl BackendTimes {
-    /// Microseconds since `start`.
-    pub(crate) fn since(start: std::time::Instant) -> f64 {
-        start.elapsed().as_secs_f64() * 1e6
+/// The Riccati backend's phases, µs, and whether its prepared work held.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RiccatiReport {
+    /// Taking the values (`update`, and `prepare`'s share of it).
+    pub update_us: f64,
+    /// In `prepare`: the active-set guess's factorisation and solve, that is the whole
+    /// backward recursion.
+    pub backward_us: f64,
+    /// In `feedback`: the correction for the measured state (stage-0 gain, a forward
+    /// pass, the guess's checks) when the prepared guess holds.
+    pub forward_us: f64,
+    /// The interior point (when the prepared guess fails, after its new guesses), or a
+    /// whole `solve`.
+    pub solve_us: f64,
+    /// Whether the last `feedback` was settled by the work its `prepare` did (the
+    /// active-set guess held for the measured state); `None` before any.
+    pub prepared_held: Option<bool>,
+}
+
+impl BackendReport {
+    /// Whether the work prepared before the measurement settled the answer, for a backend
+    /// that prepares any (the Riccati backend's active-set guess); `None` otherwise.
+    #[must_use]
+    pub fn prepared_held(&self) -> Option<bool> {
+        match self {
+            Self::Riccati(r) => r.prepared_held,
+            Self::Flat(_) => None,
+        }
     }
+
+    /// This report followed by `later`'s (the same backend): times added, the rest
+    /// `later`'s. A report of another backend's replaces this one.
+    #[must_use]
+    pub fn then(self, later: Self) -> Self {
+        match (self, later) {
+            (Self::Flat(a), Self::Flat(b)) => Self::Flat(FlatReport {
+                update_us: a.update_us + b.update_us,
+                solve_us: a.solve_us + b.solve_us,
+            }),
+            (Self::Riccati(a), Self::Riccati(b)) => Self::Riccati(RiccatiReport {
+                update_us: a.update_us + b.update_us,
+                backward_us: a.backward_us + b.backward_us,
+                forward_us: a.forward_us + b.forward_us,
+                solve_us: a.solve_us + b.solve_us,
+                prepared_held: b.prepared_held,
+            }),
+            (_, b) => b,
+        }
+    }
+}
+
+/// Microseconds since `start`.
+pub(crate) fn us_since(start: Instant) -> f64 {
+    start.elapsed().as_secs_f64() * 1e6
 }
 
 /// A solver of optimal-control QPs: structure fixed at set-up, values overwritten per
@@ -72,16 +123,11 @@ pub trait OcpBackend<const NX: usize, const NU: usize>: Send {
     /// What `prepare` or a backend's update refused (the step has no answer).
     fn feedback(&mut self, b0: &SVector<f64, NX>) -> Result<QpResult<'_>, QpError>;
 
-    /// Whether the last [`OcpBackend::feedback`] was settled by the work its `prepare` did
-    /// (for the Riccati backend: the active-set guess held for the measured state); `None`
-    /// for backends that do all of the solve in `feedback`.
-    fn prepared_work_held(&self) -> Option<bool> {
+    /// What the backend did since this was last called (its phases' time, and what else
+    /// it reports), and starts again; `None` for a backend that reports nothing.
+    fn take_report(&mut self) -> Option<BackendReport> {
         None
     }
-
-    /// Where the time went since the last call (the parts of [`BackendTimes`]), and starts
-    /// counting again.
-    fn take_times(&mut self) -> BackendTimes;
 }
 
 /// A general sparse [`QpBackend`] solving optimal-control QPs through their flat form:
@@ -98,7 +144,7 @@ pub struct Flattened<B: QpBackend> {
     warm_pending: bool,
     /// What `prepare` did: the values are written (else `feedback` reports the error).
     prepared: Result<(), QpError>,
-    times: BackendTimes,
+    times: FlatReport,
 }
 
 impl<B: QpBackend> Flattened<B> {
@@ -116,7 +162,7 @@ impl<B: QpBackend> Flattened<B> {
             warm: vec![0.0; qp.n],
             warm_pending: false,
             prepared: Ok(()),
-            times: BackendTimes::default(),
+            times: FlatReport::default(),
             qp,
             backend,
         })
@@ -143,7 +189,7 @@ impl<B: QpBackend, const NX: usize, const NU: usize> OcpBackend<NX, NU> for Flat
     fn update(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {
         let start = Instant::now();
         let done = self.write(ocp).and_then(|()| self.backend.update(&self.qp));
-        self.times.update_us += BackendTimes::since(start);
+        self.times.update_us += us_since(start);
         done
     }
 
@@ -162,14 +208,14 @@ impl<B: QpBackend, const NX: usize, const NU: usize> OcpBackend<NX, NU> for Flat
         let start = Instant::now();
         self.pass_warm_start();
         let result = self.backend.solve();
-        self.times.solve_us += BackendTimes::since(start);
+        self.times.solve_us += us_since(start);
         result
     }
 
     fn prepare(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {
         let start = Instant::now();
         self.prepared = self.write(ocp);
-        self.times.update_us += BackendTimes::since(start);
+        self.times.update_us += us_since(start);
         self.prepared.clone()
     }
 
@@ -185,12 +231,12 @@ impl<B: QpBackend, const NX: usize, const NU: usize> OcpBackend<NX, NU> for Flat
         }
         self.pass_warm_start();
         let result = self.backend.solve();
-        self.times.solve_us += BackendTimes::since(start);
+        self.times.solve_us += us_since(start);
         Ok(result)
     }
 
-    fn take_times(&mut self) -> BackendTimes {
-        std::mem::take(&mut self.times)
+    fn take_report(&mut self) -> Option<BackendReport> {
+        Some(BackendReport::Flat(std::mem::take(&mut self.times)))
     }
 }
 

@@ -38,7 +38,8 @@
 mod backend;
 mod flatten;
 
-pub use backend::{BackendTimes, Flattened, OcpBackend};
+pub(crate) use backend::us_since;
+pub use backend::{BackendReport, FlatReport, Flattened, OcpBackend, RiccatiReport};
 
 use nalgebra::{SMatrix, SVector};
 

@@ -64,7 +64,7 @@ use std::time::Instant;
 use nalgebra::{SMatrix, SVector};
 
 use crate::csc::CscPattern;
-use crate::ocp::{BackendTimes, OcpBackend, OcpPattern, OcpQp};
+use crate::ocp::{us_since, BackendReport, OcpBackend, OcpPattern, OcpQp, RiccatiReport};
 use crate::{QpError, QpResult, QpSettings, QpStatus};
 
 use data::StageData;
@@ -111,7 +111,7 @@ pub struct RiccatiBackend<const NX: usize, const NU: usize, const NR: usize = NX
     out: FlatAnswer,
     /// Whether a warm start was given for this solve.
     warm: bool,
-    times: BackendTimes,
+    times: RiccatiReport,
 }
 
 /// The structure a backend is set up for.
@@ -310,7 +310,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 y_in: vec![0.0; m_rows],
             },
             warm: false,
-            times: BackendTimes::default(),
+            times: RiccatiReport::default(),
         }
         .with_augmentation()
         .with_values(ocp)
@@ -398,7 +398,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             }
         };
         self.warm = false;
-        self.times.solve_us += BackendTimes::since(start);
+        self.times.solve_us += us_since(start);
         result
     }
 
@@ -429,7 +429,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> OcpBackend<NX, NU>
     fn update(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {
         let start = Instant::now();
         let done = self.take_values(ocp);
-        self.times.update_us += BackendTimes::since(start);
+        self.times.update_us += us_since(start);
         done
     }
 
@@ -465,12 +465,10 @@ impl<const NX: usize, const NU: usize, const NR: usize> OcpBackend<NX, NU>
         self.feedback_dispatch(b0)
     }
 
-    fn prepared_work_held(&self) -> Option<bool> {
-        self.active.prepared_held
-    }
-
-    fn take_times(&mut self) -> BackendTimes {
-        std::mem::take(&mut self.times)
+    fn take_report(&mut self) -> Option<BackendReport> {
+        let mut report = std::mem::take(&mut self.times);
+        report.prepared_held = self.active.prepared_held;
+        Some(BackendReport::Riccati(report))
     }
 }
 
@@ -487,7 +485,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         let start = Instant::now();
         let (tol, scale) = self.tolerance_and_scale();
         self.active.prepared = self.active_set_step(tol, scale);
-        self.times.backward_us += BackendTimes::since(start);
+        self.times.backward_us += us_since(start);
         Ok(())
     }
 
@@ -507,7 +505,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             Some(attempts) if self.correct_for_initial_state(&dc, tol, scale) => Some(attempts),
             _ => None,
         };
-        self.times.forward_us += BackendTimes::since(start);
+        self.times.forward_us += us_since(start);
         self.active.prepared_held = Some(held.is_some());
         let (status, iterations) = match held {
             Some(attempts) => {

@@ -215,7 +215,7 @@ impl Recorder for FlightRecorder {
             self.slack_active += usize::from(slack > SLACK_ACTIVE);
             self.max_slack = Some(self.max_slack.map_or(slack, |m: f64| m.max(slack)));
         }
-        if st.prepared_held == Some(false) {
+        if st.phases.backend.and_then(|b| b.prepared_held()) == Some(false) {
             self.feedback_missed.push(s.feedback_us);
         }
         let estimate = s.estimation.map(|e| {

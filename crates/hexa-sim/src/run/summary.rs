@@ -1,5 +1,6 @@
 //! `summary.json`: the run's metrics, and the sums they are made from.
 
+use hexa_control::BackendReport;
 use hexa_estimation::SensorStats;
 use hexa_model::{
     layout::{PHI, PSI, U},
@@ -83,11 +84,22 @@ impl PhasePercentiles {
             qp_prepare: p50(|p| p.qp_prepare_us),
             qp_feedback: p50(|p| p.qp_feedback_us),
             verify: p50(|p| p.verify_us),
-            qp_update: p50(|p| p.qp_update_us),
-            qp_backward: p50(|p| p.qp_backward_us),
-            qp_forward: p50(|p| p.qp_forward_us),
-            qp_solve: p50(|p| p.qp_solve_us),
+            qp_update: p50(|p| backend_phases(p.backend)[0]),
+            qp_backward: p50(|p| backend_phases(p.backend)[1]),
+            qp_forward: p50(|p| backend_phases(p.backend)[2]),
+            qp_solve: p50(|p| backend_phases(p.backend)[3]),
         }
+    }
+}
+
+/// The backend's phases as the summary names them (`qp_update`, `qp_backward`,
+/// `qp_forward`, `qp_solve`) from its report: a flat backend has the first and the last;
+/// no backend, none.
+fn backend_phases(report: Option<BackendReport>) -> [f64; 4] {
+    match report {
+        Some(BackendReport::Riccati(r)) => [r.update_us, r.backward_us, r.forward_us, r.solve_us],
+        Some(BackendReport::Flat(f)) => [f.update_us, 0.0, 0.0, f.solve_us],
+        None => [0.0; 4],
     }
 }
 
