@@ -38,6 +38,15 @@ pub enum ControllerKind {
 }
 
 impl ControllerKind {
+    /// Every kind, in the order the docs list them.
+    pub const ALL: [Self; 5] = [
+        Self::Mpc,
+        Self::Lqr,
+        Self::OpenLoop,
+        Self::Se3,
+        Self::Cascade,
+    ];
+
     /// Name as in problem files, summaries and on the command line.
     #[must_use]
     pub fn name(self) -> &'static str {

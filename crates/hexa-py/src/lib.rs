@@ -323,13 +323,15 @@ impl PyProblem {
     /// The same problem flown by another controller ("mpc", "lqr", "se3", "cascade",
     /// "open-loop").
     fn with_controller(&self, controller: &str) -> PyResult<Self> {
-        use hexa_control::ControllerKind as K;
-        let kind = [K::Mpc, K::Lqr, K::Se3, K::Cascade, K::OpenLoop]
+        use hexa_control::ControllerKind;
+        let kind = ControllerKind::ALL
             .into_iter()
             .find(|k| k.name() == controller)
             .ok_or_else(|| {
+                let names: Vec<_> = ControllerKind::ALL.iter().map(|k| k.name()).collect();
                 value_error(format!(
-                    "controller: {controller:?}: not one of mpc, lqr, se3, cascade, open-loop"
+                    "controller: {controller:?}: not one of {}",
+                    names.join(", ")
                 ))
             })?;
         self.map(|p| p.with_controller_kind(kind))

@@ -151,6 +151,11 @@ seed = 1
     let p = parse("slow.toml", text, "slow").unwrap();
     let out = p.run(&mut |_, _| {}).unwrap();
     let s = &out.summary;
+    eprintln!(
+        "SE(3), 25 Hz behind a 30 ms lag, default gains: rms {:.3} m, second half {:.4} m",
+        s.rms_position_error_m,
+        s.rms_position_error_second_half_m.unwrap_or(f64::NAN)
+    );
     assert!(!s.diverged, "{:?}", s.diverged_reason);
     // 0.13 m measured; the start from rest dominates it.
     assert!(s.rms_position_error_m < 0.2, "{s:?}");

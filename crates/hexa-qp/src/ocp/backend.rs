@@ -41,8 +41,9 @@ pub struct RiccatiReport {
     /// The interior point (when the prepared guess fails, after its new guesses), or a
     /// whole `solve`.
     pub solve_us: f64,
-    /// Whether the last `feedback` was settled by the work its `prepare` did (the
-    /// active-set guess held for the measured state); `None` before any.
+    /// Whether the `feedback` since the last report was settled by the work its
+    /// `prepare` did (the active-set guess held for the measured state); `None` if there
+    /// was none.
     pub prepared_held: Option<bool>,
 }
 

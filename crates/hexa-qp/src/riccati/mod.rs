@@ -157,8 +157,6 @@ struct ActiveSet<const NU: usize> {
     /// The recursions `prepare` spent on a guess that held for the provisional stage 0
     /// (its factorisation kept for `feedback`), if one did.
     prepared: Option<u32>,
-    /// Whether the last `feedback` was settled by that guess.
-    prepared_held: Option<bool>,
 }
 
 /// What the interior point keeps across its iterations.
@@ -288,7 +286,6 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 warm_u: zu(),
                 dual_scale: 0.0,
                 prepared: None,
-                prepared_held: None,
             },
             it: Point::new(n, m_max),
             step: Point::new(n, m_max),
@@ -446,7 +443,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> OcpBackend<NX, NU>
 
     fn solve(&mut self) -> QpResult<'_> {
         self.active.prepared = None;
-        self.active.prepared_held = None;
+        self.times.prepared_held = None;
         let (status, iterations) = self.run();
         self.answer(status, iterations)
     }
@@ -466,9 +463,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> OcpBackend<NX, NU>
     }
 
     fn take_report(&mut self) -> Option<BackendReport> {
-        let mut report = std::mem::take(&mut self.times);
-        report.prepared_held = self.active.prepared_held;
-        Some(BackendReport::Riccati(report))
+        Some(BackendReport::Riccati(std::mem::take(&mut self.times)))
     }
 }
 
@@ -506,7 +501,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             _ => None,
         };
         self.times.forward_us += us_since(start);
-        self.active.prepared_held = Some(held.is_some());
+        self.times.prepared_held = Some(held.is_some());
         let (status, iterations) = match held {
             Some(attempts) => {
                 self.active.solved = true;

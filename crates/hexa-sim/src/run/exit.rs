@@ -77,20 +77,6 @@ impl Envelope {
     }
 }
 
-impl ExitReason {
-    /// When the run stopped, s.
-    #[must_use]
-    pub fn t(&self) -> f64 {
-        match self {
-            Self::Envelope { t, .. }
-            | Self::Model { t, .. }
-            | Self::Controller { t, .. }
-            | Self::NoEstimate { t }
-            | Self::Reading { t, .. } => *t,
-        }
-    }
-}
-
 impl fmt::Display for Envelope {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {

@@ -192,7 +192,8 @@ impl<'a> Simulation<'a> {
         let wall = Instant::now();
         let mut world = World::new(self);
         let total = self.scenario.control_steps();
-        let exit = world.start(self).and_then(|()| {
+        // The initial instant's readings, then the control steps.
+        let exit = world.sense(self, 0.0).and_then(|()| {
             (0..total).try_for_each(|k| {
                 let t = world.control_step(self, k, recorder)?;
                 world.hold(self, k, t)?;
@@ -265,11 +266,6 @@ impl World {
             judge,
             told_wind,
         }
-    }
-
-    /// The readings of the initial instant, taken and delivered.
-    fn start(&mut self, sim: &mut Simulation<'_>) -> Result<(), ExitReason> {
-        self.sense(sim, 0.0)
     }
 
     /// Samples the sensors at `t`, delivers what has arrived, and remembers the truth.
