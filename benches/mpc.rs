@@ -89,7 +89,7 @@ fn backend_phases(c: &mut Criterion) {
             mpc.step(t, &x).expect("step");
         }
         let qp = mpc.qp().clone();
-        let b0 = qp.stages[0].c;
+        let b0 = qp.inputs[0].c;
         let mut backend = RiccatiBackend::<{ hexa_model::NX }, { hexa_model::NU }>::new(
             &qp,
             &QpSettings::default(),

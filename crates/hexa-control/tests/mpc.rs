@@ -328,7 +328,7 @@ fn feedback_moves_stage_zero_to_first_order_in_the_measurement() {
         let mut mpc = Mpc::new(model.clone(), figure8_reference(Vector3::zeros()), cfg).unwrap();
         mpc.prepare(t).unwrap();
         mpc.feedback(x).unwrap();
-        r1.x + mpc.qp().stages[0].c
+        r1.x + mpc.qp().inputs[0].c
     };
     let e0 = predicted(&r0.x) - flow(&r0.x);
     let dir = State::from_fn(|i, _| ((i * 7 + 3) as f64).sin());

@@ -36,8 +36,8 @@ pub use csc::Triplets;
 pub use flat::{Qp, QpBackend};
 pub use kkt::{kkt_residuals, KktResiduals, KktWorkspace};
 pub use ocp::{
-    BackendReport, FlatReport, Flattened, OcpBackend, OcpPattern, OcpQp, OcpStage, OcpTerminal,
-    RiccatiReport,
+    BackendReport, FlatReport, Flattened, InputStage, OcpBackend, OcpPattern, OcpQp, RiccatiReport,
+    StateBound, StateStage,
 };
 #[cfg(feature = "osqp")]
 pub use osqp_backend::OsqpBackend;

@@ -52,7 +52,7 @@ fn qp(n: usize, h: f64, rho: f64, p0: f64, v0: f64, a0_min: f64) -> OcpQp<NX, NU
         soft_states: vec![],
     };
     let mut qp = OcpQp::<NX, NU>::new(pattern).unwrap();
-    for (k, st) in qp.stages.iter_mut().enumerate() {
+    for (k, st) in qp.inputs.iter_mut().enumerate() {
         st.a = nalgebra::Matrix2::new(1.0, h, 0.0, 1.0);
         st.b = nalgebra::Vector2::new(h * h / 2.0, h);
         st.r[(0, 0)] = 1.0;
@@ -60,8 +60,9 @@ fn qp(n: usize, h: f64, rho: f64, p0: f64, v0: f64, a0_min: f64) -> OcpQp<NX, NU
         st.u_hi[0] = 1e3;
     }
     // b_0 = A x_0.
-    qp.stages[0].c = nalgebra::Vector2::new(p0 + h * v0, v0);
-    qp.terminal.q = nalgebra::Matrix2::identity() * rho;
+    qp.inputs[0].c = nalgebra::Vector2::new(p0 + h * v0, v0);
+    let n = qp.horizon();
+    qp.state_mut(n).q = nalgebra::Matrix2::identity() * rho;
     qp
 }
 

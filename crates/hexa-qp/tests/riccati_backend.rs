@@ -35,7 +35,7 @@ fn ocp(r: &mut ChaCha8Rng, n: usize, fix: bool) -> OcpQp<NX, NU> {
     // Drawn in the order of the flat layout's rows and columns, as this test always has.
     for k in 0..n {
         for i in 0..NX {
-            let st = &mut qp.stages[k];
+            let st = &mut qp.inputs[k];
             if k > 0 {
                 for j in 0..NX {
                     st.a[(i, j)] = (if i == j { 1.0 } else { 0.0 }) + r.random_range(-0.3..0.3);
@@ -47,11 +47,11 @@ fn ocp(r: &mut ChaCha8Rng, n: usize, fix: bool) -> OcpQp<NX, NU> {
             st.c[i] = r.random_range(-1.0..1.0);
         }
         for i in 0..NU {
-            qp.stages[k].r[(i, i)] = r.random_range(0.01..1.0);
+            qp.inputs[k].r[(i, i)] = r.random_range(0.01..1.0);
         }
         if k + 1 < n {
             for i in 0..NX {
-                qp.stages[k + 1].q[(i, i)] = r.random_range(0.0..10.0);
+                qp.state_mut(k + 1).q[(i, i)] = r.random_range(0.0..10.0);
             }
         }
     }
@@ -62,26 +62,22 @@ fn ocp(r: &mut ChaCha8Rng, n: usize, fix: bool) -> OcpQp<NX, NU> {
             l[(i, j)] = r.random_range(-1.0..1.0);
         }
     }
-    qp.terminal.q = l.transpose() * l + nalgebra::SMatrix::identity();
+    qp.state_mut(n).q = l.transpose() * l + nalgebra::SMatrix::identity();
     for k in 0..n {
-        qp.stages[k].rv = nalgebra::SVector::from_fn(|_, _| r.random_range(-1.0..1.0));
-        let qv = nalgebra::SVector::from_fn(|_, _| r.random_range(-1.0..1.0));
-        if k + 1 < n {
-            qp.stages[k + 1].qv = qv;
-        } else {
-            qp.terminal.qv = qv;
-        }
+        qp.inputs[k].rv = nalgebra::SVector::from_fn(|_, _| r.random_range(-1.0..1.0));
+        qp.state_mut(k + 1).qv = nalgebra::SVector::from_fn(|_, _| r.random_range(-1.0..1.0));
     }
-    for (k, st) in qp.stages.iter_mut().enumerate() {
+    for (k, st) in qp.inputs.iter_mut().enumerate() {
         st.u_lo = nalgebra::SVector::repeat(-0.4);
         st.u_hi = nalgebra::SVector::repeat(0.5);
         if fix && k == 1 {
             st.u_lo[0] = 0.2;
             st.u_hi[0] = 0.2;
         }
-        st.x_hi[0] = 0.5; // x_k[0] ≤ 0.5, lower side absent
     }
-    qp.terminal.x_hi[0] = 0.5;
+    for k in 1..=n {
+        qp.state_mut(k).bounds[0].hi = 0.5; // x_k[0] ≤ 0.5, lower side absent
+    }
     qp
 }
 
@@ -216,10 +212,8 @@ fn active_set_step_agrees_with_interior_point() {
 fn with_rate_bounds(base: &OcpQp<NX, NU>, d: f64) -> OcpQp<NX, NU> {
     let mut pattern = base.pattern().clone();
     pattern.rate = true;
-    let mut out = OcpQp::<NX, NU>::new(pattern).unwrap();
-    out.stages.clone_from(&base.stages);
-    out.terminal = base.terminal.clone();
-    for st in &mut out.stages[1..] {
+    let mut out = base.with_pattern(pattern).unwrap();
+    for st in &mut out.inputs[1..] {
         st.du_lo = nalgebra::SVector::repeat(-d);
         st.du_hi = nalgebra::SVector::repeat(d);
     }
@@ -287,8 +281,8 @@ fn infeasible_bounds_are_not_reported_solved() {
     let mut r = ChaCha8Rng::seed_from_u64(5);
     let mut qp = ocp(&mut r, 4, false);
     // Input bounds that cannot hold: lo > hi.
-    qp.stages[0].u_lo[0] = 1.0;
-    qp.stages[0].u_hi[0] = 0.5;
+    qp.inputs[0].u_lo[0] = 1.0;
+    qp.inputs[0].u_hi[0] = 0.5;
     let mut ric = RiccatiBackend::<NX, NU>::new(&qp, &tight()).unwrap();
     let res = ric.solve();
     assert!(!res.status.is_usable(), "{:?}", res.status);
@@ -344,13 +338,12 @@ fn cross_costs_through_the_recursion() {
         let mut pattern = base.pattern().clone();
         pattern.s = (0..NX).flat_map(|j| (0..NU).map(move |i| (i, j))).collect();
         pattern.q = (0..NX).flat_map(|j| (0..=j).map(move |i| (i, j))).collect();
-        let mut qp = OcpQp::<NX, NU>::new(pattern).unwrap();
-        qp.stages.clone_from(&base.stages);
-        qp.terminal = base.terminal.clone();
-        for st in &mut qp.stages[1..] {
+        let mut qp = base.with_pattern(pattern).unwrap();
+        for k in 1..n {
+            let st = &mut qp.inputs[k];
             st.s = nalgebra::SMatrix::from_fn(|_, _| r.random_range(-0.5..0.5));
-            let rinv = st.r.try_inverse().unwrap();
-            st.q += st.s.transpose() * rinv * st.s;
+            let convex = st.s.transpose() * st.r.try_inverse().unwrap() * st.s;
+            qp.state_mut(k).q += convex;
         }
         let flat = qp.flatten();
         let mut cl = ClarabelBackend::new(&flat, &tight()).unwrap();
@@ -422,11 +415,11 @@ fn a_wrongly_guessed_bound_is_dropped() {
         let (z, obj) = (best.x.to_vec(), best.objective);
         // The first input comfortably inside its bounds at the optimum, moved onto its upper
         // bound in the warm start.
-        let Some(k) = (0..n).find(|&k| (qp.stages[k].u_hi[0] - z[k * (NX + NU)]) > 0.1) else {
+        let Some(k) = (0..n).find(|&k| (qp.inputs[k].u_hi[0] - z[k * (NX + NU)]) > 0.1) else {
             continue;
         };
         let mut warm = z.clone();
-        warm[k * (NX + NU)] = qp.stages[k].u_hi[0];
+        warm[k * (NX + NU)] = qp.inputs[k].u_hi[0];
         let mut fast = RiccatiBackend::<NX, NU>::new(&qp, &tight()).unwrap();
         fast.warm_start(&warm);
         let res = fast.solve();
@@ -472,7 +465,7 @@ fn prepare_then_feedback_equals_a_fresh_solve() {
         let mut moved = base.clone();
         let size = [0.0, 1e-4, 1e-2, 1.0][(case / 4) % 4];
         for i in 0..NX {
-            moved.stages[0].c[i] += size * r.random_range(-1.0..1.0);
+            moved.inputs[0].c[i] += size * r.random_range(-1.0..1.0);
         }
         let flat = moved.flatten();
         let mut cl = ClarabelBackend::new(&flat, &tight()).unwrap();
@@ -506,7 +499,7 @@ fn prepare_then_feedback_equals_a_fresh_solve() {
             assert!(one_call.is_usable(), "case {case}, {}: {one_call:?}", name);
             b.warm_start(&warm);
             b.prepare(&base).unwrap();
-            let res = b.feedback(&moved.stages[0].c).unwrap();
+            let res = b.feedback(&moved.inputs[0].c).unwrap();
             // The split may settle on the prepared guess where the one call needed the
             // interior point (whose answer at 1e-10 can be AlmostSolved), never worse.
             assert!(
@@ -552,12 +545,10 @@ fn prepare_then_feedback_equals_a_fresh_solve() {
 /// `base` with its state bound two-sided, |x_k[0]| ≤ `bound`.
 fn two_sided(base: &OcpQp<NX, NU>, bound: f64) -> OcpQp<NX, NU> {
     let mut out = base.clone();
-    for st in &mut out.stages {
-        st.x_lo[0] = -bound;
-        st.x_hi[0] = bound;
+    for k in 1..=out.horizon() {
+        let b = &mut out.state_mut(k).bounds[0];
+        (b.lo, b.hi) = (-bound, bound);
     }
-    out.terminal.x_lo[0] = -bound;
-    out.terminal.x_hi[0] = bound;
     out
 }
 
@@ -565,15 +556,11 @@ fn two_sided(base: &OcpQp<NX, NU>, bound: f64) -> OcpQp<NX, NU> {
 fn softened(hard: &OcpQp<NX, NU>, linear: f64, quadratic: f64) -> OcpQp<NX, NU> {
     let mut pattern = hard.pattern().clone();
     pattern.soft_states = pattern.bounded_states.clone();
-    let mut out = OcpQp::<NX, NU>::new(pattern).unwrap();
-    out.stages.clone_from(&hard.stages);
-    out.terminal = hard.terminal.clone();
-    for st in &mut out.stages {
-        st.slack_linear[0] = linear;
-        st.slack_quadratic[0] = quadratic;
+    let mut out = hard.with_pattern(pattern).unwrap();
+    for k in 1..=out.horizon() {
+        let b = &mut out.state_mut(k).bounds[0];
+        (b.slack_linear, b.slack_quadratic) = (linear, quadratic);
     }
-    out.terminal.slack_linear[0] = linear;
-    out.terminal.slack_quadratic[0] = quadratic;
     out
 }
 

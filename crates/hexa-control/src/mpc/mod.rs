@@ -330,7 +330,7 @@ impl Mpc {
         let start = Instant::now();
         let backend_ok = self.relinearise_if_off(x, &dx0, prepared.backend_ok, &mut stats)?;
         let b0 = self.tr.b0_base + self.tr.ad0 * dx0;
-        self.tr.qp.stages[0].c = b0;
+        self.tr.qp.inputs[0].c = b0;
         let answer = if backend_ok {
             self.backend.feedback(&b0)
         } else {

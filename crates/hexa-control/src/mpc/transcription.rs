@@ -169,13 +169,13 @@ impl Transcription {
         let mut qp = MpcQp::new(pattern)?;
         // Costs: R on every δu_k, Q on δx_1..δx_{N−1} (constant), P_N from a DARE per step.
         let w = cfg.weights();
-        for (k, st) in qp.stages.iter_mut().enumerate() {
+        for st in &mut qp.inputs {
             st.r = nalgebra::SMatrix::from_diagonal(w.r());
-            if k > 0 {
-                st.q = MatA::from_diagonal(w.q());
-            }
         }
-        qp.terminal.q = hover_p;
+        for k in 1..n {
+            qp.state_mut(k).q = MatA::from_diagonal(w.q());
+        }
+        qp.state_mut(n).q = hover_p;
         Ok(Self {
             refs: vec![reference.at(0.0); n + 1],
             ref_times: vec![f64::NAN; n + 1],
@@ -309,7 +309,7 @@ impl Transcription {
         } = self.kept.stage(k);
         let (r0, r1) = (&self.refs[k], &self.refs[k + 1]);
         let mut e = xb + d.drift + d.Ad * (r0.x - xb) + d.Bd * (r0.thrusts - tb) - r1.x;
-        let (pattern, stage) = self.qp.pattern_and_stage_mut(k);
+        let (pattern, stage) = self.qp.pattern_and_input_mut(k);
         if k == 0 {
             // x_0 is data: A_0 δx_0 is part of b_0, the one value the measurement changes.
             self.b0_base = e;
@@ -333,34 +333,19 @@ impl Transcription {
         let n = self.cfg.horizon();
         for k in 0..n {
             let tr = self.refs[k].thrusts;
-            let st = &mut self.qp.stages[k];
+            let st = &mut self.qp.inputs[k];
             st.u_lo = self.limits.lo - tr;
             st.u_hi = self.limits.hi - tr;
         }
         if let Some(tilt) = self.cfg.max_tilt() {
             for k in 1..=n {
                 let xr = self.refs[k].x;
-                let (lo, hi) = if k < n {
-                    let st = &mut self.qp.stages[k];
-                    (&mut st.x_lo, &mut st.x_hi)
-                } else {
-                    let t = &mut self.qp.terminal;
-                    (&mut t.x_lo, &mut t.x_hi)
-                };
-                for (j, &state) in TILT_STATES.iter().enumerate() {
-                    lo[j] = -tilt - xr[state];
-                    hi[j] = tilt - xr[state];
-                }
-            }
-            if let Some(p) = self.cfg.soft_tilt() {
-                let (stages, terminal) = (&mut self.qp.stages[1..], &mut self.qp.terminal);
-                let prices = stages
-                    .iter_mut()
-                    .map(|s| (&mut s.slack_linear, &mut s.slack_quadratic))
-                    .chain([(&mut terminal.slack_linear, &mut terminal.slack_quadratic)]);
-                for (linear, quadratic) in prices {
-                    for j in 0..TILT_STATES.len() {
-                        (linear[j], quadratic[j]) = (p.linear, p.quadratic);
+                let prices = self.cfg.soft_tilt();
+                let bounds = &mut self.qp.state_mut(k).bounds;
+                for (bound, &state) in bounds.iter_mut().zip(&TILT_STATES) {
+                    (bound.lo, bound.hi) = (-tilt - xr[state], tilt - xr[state]);
+                    if let Some(p) = prices {
+                        (bound.slack_linear, bound.slack_quadratic) = (p.linear, p.quadratic);
                     }
                 }
             }
@@ -371,7 +356,7 @@ impl Transcription {
             // command, in deviation coordinates of stage 0.
             self.qp.u_prev = last_command - self.refs[0].thrusts;
             for k in 0..n {
-                let st = &mut self.qp.stages[k];
+                let st = &mut self.qp.inputs[k];
                 if k == 0 {
                     st.du_lo = Thrusts::repeat(-dmax);
                     st.du_hi = Thrusts::repeat(dmax);
@@ -409,7 +394,8 @@ impl Transcription {
                 self.hover_p
             }
         };
-        self.qp.terminal.q = pn;
+        let n = self.qp.horizon();
+        self.qp.state_mut(n).q = pn;
         true
     }
 

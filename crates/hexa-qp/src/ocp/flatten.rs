@@ -58,16 +58,8 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
                     );
                 }
             }
-            if k + 1 < n {
-                for &(i, j) in &p.q {
-                    let c = Self::x_col(k + 1);
-                    push(&mut qp.p, &mut qp.p_val, c + i, c + j);
-                }
-            }
-        }
-        let c = Self::x_col(n);
-        for j in 0..NX {
-            for i in 0..=j {
+            let c = Self::x_col(k + 1);
+            for &(i, j) in self.state_cost_entries(k + 1) {
                 push(&mut qp.p, &mut qp.p_val, c + i, c + j);
             }
         }
@@ -122,8 +114,7 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
         let p = &self.pattern;
         let n = p.horizon;
         let mut s = 0;
-        for k in 0..n {
-            let st = &self.stages[k];
+        for (k, st) in self.inputs.iter().enumerate() {
             s += NX; // the identity on x_{k+1}
             if k > 0 {
                 for &(i, c) in &p.a {
@@ -138,62 +129,47 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
             qp.b[k * NX..(k + 1) * NX].copy_from_slice(st.c.as_slice());
         }
         let mut s = 0;
-        for k in 0..n {
+        for (k, st) in self.inputs.iter().enumerate() {
             for &(i, j) in &p.r {
-                qp.p_val[s] = self.stages[k].r[(i, j)];
+                qp.p_val[s] = st.r[(i, j)];
                 s += 1;
             }
             if k > 0 {
                 for &(i, j) in &p.s {
-                    qp.p_val[s] = self.stages[k].s[(i, j)];
+                    qp.p_val[s] = st.s[(i, j)];
                     s += 1;
                 }
             }
-            if k + 1 < n {
-                for &(i, j) in &p.q {
-                    qp.p_val[s] = self.stages[k + 1].q[(i, j)];
-                    s += 1;
-                }
-            }
-        }
-        for j in 0..NX {
-            for i in 0..=j {
-                qp.p_val[s] = self.terminal.q[(i, j)];
+            let next = self.state(k + 1);
+            for &(i, j) in self.state_cost_entries(k + 1) {
+                qp.p_val[s] = next.q[(i, j)];
                 s += 1;
             }
         }
         for k in 1..=n {
-            for j in 0..p.bounded_states.len() {
+            for (j, bound) in self.state(k).bounds.iter().enumerate() {
                 if let Some(i) = self.soft_index(k, j) {
-                    let (linear, quadratic) = self.slack_prices(k, j);
                     for upper in [false, true] {
                         let col = self.slack_col(i, upper);
-                        qp.p_val[s] = quadratic;
-                        qp.q[col] = linear;
+                        qp.p_val[s] = bound.slack_quadratic;
+                        qp.q[col] = bound.slack_linear;
                         s += 1;
                     }
                 }
             }
         }
-        for k in 0..n {
+        for (k, st) in self.inputs.iter().enumerate() {
             let u = Self::u_col(k);
-            qp.q[u..u + NU].copy_from_slice(self.stages[k].rv.as_slice());
+            qp.q[u..u + NU].copy_from_slice(st.rv.as_slice());
             let x = Self::x_col(k + 1);
-            let qv = if k + 1 < n {
-                &self.stages[k + 1].qv
-            } else {
-                &self.terminal.qv
-            };
-            qp.q[x..x + NX].copy_from_slice(qv.as_slice());
-            for i in 0..NU {
-                qp.lo[k * NU + i] = self.stages[k].u_lo[i];
-                qp.hi[k * NU + i] = self.stages[k].u_hi[i];
-            }
+            qp.q[x..x + NX].copy_from_slice(self.state(k + 1).qv.as_slice());
+            qp.lo[k * NU..(k + 1) * NU].copy_from_slice(st.u_lo.as_slice());
+            qp.hi[k * NU..(k + 1) * NU].copy_from_slice(st.u_hi.as_slice());
         }
         let (mut row, _) = self.row_offsets();
         for k in 1..=n {
-            for j in 0..p.bounded_states.len() {
-                (qp.lo[row], qp.hi[row]) = self.state_bounds(k, j);
+            for bound in &self.state(k).bounds {
+                (qp.lo[row], qp.hi[row]) = (bound.lo, bound.hi);
                 row += 1;
             }
         }

@@ -9,16 +9,19 @@
 //! ```
 //! A bounded state may be *soft* ([`OcpPattern::soft_states`]): each side of its bound at
 //! each stage gets its own slack σ ≥ 0, `x_lo − σ_lo ≤ x_k[j] ≤ x_hi + σ_hi`, priced
-//! `ρ₁ σ + ½ ρ₂ σ²` (per stage and bound: [`OcpStage::slack_linear`],
-//! [`OcpStage::slack_quadratic`]). The L1 term makes the penalty exact: when the hard
+//! `ρ₁ σ + ½ ρ₂ σ²` (per stage and bound: [`StateBound::slack_linear`],
+//! [`StateBound::slack_quadratic`]). The L1 term makes the penalty exact: when the hard
 //! problem is feasible and ρ₁ exceeds the largest multiplier of its soft bounds
 //! (‖λ*‖_∞, the dual norm of the L1 norm), the soft problem has the hard one's solution
 //! with every slack zero (Fletcher; Kerrigan & Maciejowski, 2000). A soft problem is
 //! feasible whenever its input and rate bounds can hold.
 //! The structure ([`OcpPattern`]: which entries of A_k, B_k, Q_k, R_k, S_k exist, which states
 //! are bounded, whether rate rows exist) is fixed when a backend is set up; the values
-//! ([`OcpQp`]'s stages) are overwritten in place before each solve. Q_k, R_k and Q_N are
-//! symmetric and only their upper triangles are read.
+//! are overwritten in place before each solve, in two kinds of stage numbered as the
+//! variables are: input stages k = 0..N−1 ([`InputStage`]: u_k's cost and bounds, the
+//! step to x_{k+1}) and state stages k = 1..N ([`StateStage`], [`OcpQp::state`]: x_k's
+//! cost and bounds, the terminal being stage N). Q_k, R_k and Q_N are symmetric and only
+//! their upper triangles are read.
 //!
 //! Structure-exploiting backends read the stages directly ([`crate::RiccatiBackend`]);
 //! general sparse backends receive the problem through one flattening ([`Flattened`]), which
@@ -141,23 +144,19 @@ impl OcpPattern {
     }
 }
 
-/// One stage's values. Stage k holds the dynamics from x_k to x_{k+1}, the cost and
-/// bounds of u_k, the cost and state bounds of x_k (unused at k = 0: x_0 is data) and the
-/// rate row of u_k.
+/// Input stage k = 0..N−1: what u_k enters, its bounds, and the step to x_{k+1}.
+///
+/// x_0 is data, not a variable: at k = 0, A_0 x_0 is part of b_0 and S_0 x_0 of r_0, so
+/// `a` and `s` are read for k ≥ 1 only.
 #[derive(Debug, Clone, PartialEq)]
-pub struct OcpStage<const NX: usize, const NU: usize> {
-    /// A_k (unused at k = 0).
+pub struct InputStage<const NX: usize, const NU: usize> {
+    /// A_k (read for k ≥ 1).
     pub a: SMatrix<f64, NX, NX>,
     /// B_k.
     pub b: SMatrix<f64, NX, NU>,
     /// b_k, the affine term (at k = 0 it includes A_0 x_0).
     pub c: SVector<f64, NX>,
-    /// Q_k (upper triangle read; unused at k = 0).
-    pub q: SMatrix<f64, NX, NX>,
-    /// q_k (unused at k = 0).
-    pub qv: SVector<f64, NX>,
-    /// S_k, the cost `u_kᵀ S_k x_k` (unused at k = 0: with x_0 known it is linear in u_0,
-    /// part of r_0).
+    /// S_k, the cost `u_kᵀ S_k x_k` (read for k ≥ 1).
     pub s: SMatrix<f64, NU, NX>,
     /// R_k (upper triangle read).
     pub r: SMatrix<f64, NU, NU>,
@@ -167,71 +166,77 @@ pub struct OcpStage<const NX: usize, const NU: usize> {
     pub u_lo: SVector<f64, NU>,
     /// Input bounds.
     pub u_hi: SVector<f64, NU>,
-    /// Bounds of the bounded states of x_k, in [`OcpPattern::bounded_states`] order
-    /// (entries past that list unused; unused at k = 0).
-    pub x_lo: SVector<f64, NX>,
-    /// As `x_lo`.
-    pub x_hi: SVector<f64, NX>,
     /// Rate bounds of `u_k − u_{k−1}` (with `u_{−1}` = [`OcpQp::u_prev`]).
     pub du_lo: SVector<f64, NU>,
     /// As `du_lo`.
     pub du_hi: SVector<f64, NU>,
-    /// ρ₁, the price per unit of a soft bound's slack (either side), in `x_lo` order
-    /// (read for soft states only; unused at k = 0).
-    pub slack_linear: SVector<f64, NX>,
-    /// ρ₂, the quadratic price `½ ρ₂ σ²`, as `slack_linear`.
-    pub slack_quadratic: SVector<f64, NX>,
 }
 
-impl<const NX: usize, const NU: usize> Default for OcpStage<NX, NU> {
+impl<const NX: usize, const NU: usize> Default for InputStage<NX, NU> {
     fn default() -> Self {
         let inf = SVector::repeat(f64::INFINITY);
         Self {
             a: SMatrix::zeros(),
             b: SMatrix::zeros(),
             c: SVector::zeros(),
-            q: SMatrix::zeros(),
-            qv: SVector::zeros(),
             s: SMatrix::zeros(),
             r: SMatrix::zeros(),
             rv: SVector::zeros(),
             u_lo: -inf,
             u_hi: inf,
-            x_lo: SVector::repeat(f64::NEG_INFINITY),
-            x_hi: SVector::repeat(f64::INFINITY),
-            du_lo: SVector::repeat(f64::NEG_INFINITY),
-            du_hi: SVector::repeat(f64::INFINITY),
-            slack_linear: SVector::zeros(),
-            slack_quadratic: SVector::zeros(),
+            du_lo: -inf,
+            du_hi: inf,
         }
     }
 }
 
-/// The terminal cost and state bounds of x_N.
+/// State stage k = 1..N: x_k's cost and bounds. The terminal cost is stage N's, whose Q_N
+/// is dense; Q_k for k < N has the pattern's entries.
 #[derive(Debug, Clone, PartialEq)]
-pub struct OcpTerminal<const NX: usize> {
-    /// Q_N, dense (upper triangle read).
+pub struct StateStage<const NX: usize> {
+    /// Q_k (upper triangle read).
     pub q: SMatrix<f64, NX, NX>,
-    /// q_N.
+    /// q_k.
     pub qv: SVector<f64, NX>,
-    /// Bounds of the bounded states of x_N, as [`OcpStage::x_lo`].
-    pub x_lo: SVector<f64, NX>,
-    /// As `x_lo`.
-    pub x_hi: SVector<f64, NX>,
-    /// Slack prices of x_N's soft bounds, as [`OcpStage::slack_linear`].
-    pub slack_linear: SVector<f64, NX>,
-    /// As [`OcpStage::slack_quadratic`].
-    pub slack_quadratic: SVector<f64, NX>,
+    /// One bound per bounded state, in [`OcpPattern::bounded_states`] order.
+    pub bounds: Vec<StateBound>,
+}
+
+/// The bound of one bounded state at one stage, and its slack prices if it is soft.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StateBound {
+    /// Lower bound (−∞ for none).
+    pub lo: f64,
+    /// Upper bound (+∞ for none).
+    pub hi: f64,
+    /// ρ₁, the price per unit of either side's slack (read for soft states only).
+    pub slack_linear: f64,
+    /// ρ₂, the quadratic price `½ ρ₂ σ²` (read for soft states only).
+    pub slack_quadratic: f64,
+}
+
+impl Default for StateBound {
+    fn default() -> Self {
+        Self {
+            lo: f64::NEG_INFINITY,
+            hi: f64::INFINITY,
+            slack_linear: 0.0,
+            slack_quadratic: 0.0,
+        }
+    }
 }
 
 /// An optimal-control QP: its structure and its current values. See the module docs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct OcpQp<const NX: usize, const NU: usize> {
     pattern: OcpPattern,
-    /// Per stage k = 0..N−1.
-    pub stages: Vec<OcpStage<NX, NU>>,
-    /// The terminal stage.
-    pub terminal: OcpTerminal<NX>,
+    /// The upper triangle, column by column: the entries of the dense Q_N.
+    dense_upper: Vec<(usize, usize)>,
+    /// Input stages k = 0..N−1, at index k.
+    pub inputs: Vec<InputStage<NX, NU>>,
+    /// State stages k = 1..N, at index k − 1: reached through [`OcpQp::state`] so that
+    /// every reader numbers them by k.
+    states: Vec<StateStage<NX>>,
     /// u_{−1}, the input before the horizon (for the first rate row).
     pub u_prev: SVector<f64, NU>,
 }
@@ -243,16 +248,15 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
     /// As [`OcpPattern::validate`].
     pub fn new(pattern: OcpPattern) -> Result<Self, QpError> {
         pattern.validate::<NX, NU>()?;
+        let state = StateStage {
+            q: SMatrix::zeros(),
+            qv: SVector::zeros(),
+            bounds: vec![StateBound::default(); pattern.bounded_states.len()],
+        };
         Ok(Self {
-            stages: vec![OcpStage::default(); pattern.horizon],
-            terminal: OcpTerminal {
-                q: SMatrix::zeros(),
-                qv: SVector::zeros(),
-                x_lo: SVector::repeat(f64::NEG_INFINITY),
-                x_hi: SVector::repeat(f64::INFINITY),
-                slack_linear: SVector::zeros(),
-                slack_quadratic: SVector::zeros(),
-            },
+            dense_upper: (0..NX).flat_map(|j| (0..=j).map(move |i| (i, j))).collect(),
+            inputs: vec![InputStage::default(); pattern.horizon],
+            states: vec![state; pattern.horizon],
             u_prev: SVector::zeros(),
             pattern,
         })
@@ -268,15 +272,67 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
         hard
     }
 
+    /// The same values under another structure: entries the new pattern lacks are not
+    /// read, entries it adds are zero until written.
+    ///
+    /// # Errors
+    /// As [`OcpPattern::validate`], and [`QpError::Structure`] if the horizon or the
+    /// bounded states differ (the values would not fit).
+    pub fn with_pattern(&self, pattern: OcpPattern) -> Result<Self, QpError> {
+        pattern.validate::<NX, NU>()?;
+        if pattern.horizon != self.pattern.horizon
+            || pattern.bounded_states != self.pattern.bounded_states
+        {
+            return Err(QpError::Structure {
+                what:
+                    "another structure for these values needs the same horizon and bounded states"
+                        .into(),
+            });
+        }
+        let mut out = self.clone();
+        out.pattern = pattern;
+        Ok(out)
+    }
+
     /// The structure.
     #[must_use]
     pub fn pattern(&self) -> &OcpPattern {
         &self.pattern
     }
 
-    /// The structure and stage k's values, to write the values in place.
-    pub fn pattern_and_stage_mut(&mut self, k: usize) -> (&OcpPattern, &mut OcpStage<NX, NU>) {
-        (&self.pattern, &mut self.stages[k])
+    /// The structure and input stage k's values, to write the values in place.
+    pub fn pattern_and_input_mut(&mut self, k: usize) -> (&OcpPattern, &mut InputStage<NX, NU>) {
+        (&self.pattern, &mut self.inputs[k])
+    }
+
+    /// State stage k, k = 1..N (k = N: the terminal cost and bounds).
+    ///
+    /// # Panics
+    /// If k is 0 (x_0 is data) or past N.
+    #[must_use]
+    pub fn state(&self, k: usize) -> &StateStage<NX> {
+        assert!(k >= 1, "x_0 is data: state stages are k = 1..N");
+        &self.states[k - 1]
+    }
+
+    /// State stage k, to write its values in place.
+    ///
+    /// # Panics
+    /// As [`OcpQp::state`].
+    pub fn state_mut(&mut self, k: usize) -> &mut StateStage<NX> {
+        assert!(k >= 1, "x_0 is data: state stages are k = 1..N");
+        &mut self.states[k - 1]
+    }
+
+    /// The entries of Q_k read, k = 1..N: the pattern's, and the whole upper triangle for
+    /// the terminal Q_N.
+    #[must_use]
+    pub fn state_cost_entries(&self, k: usize) -> &[(usize, usize)] {
+        if k == self.horizon() {
+            &self.dense_upper
+        } else {
+            &self.pattern.q
+        }
     }
 
     /// Horizon N.
@@ -346,37 +402,11 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
         self.horizon() * Self::STAGE + 2 * i + usize::from(upper)
     }
 
-    /// Prices (ρ₁, ρ₂) of x_k's bounded state number `j`'s slacks, k = 1..N.
-    #[must_use]
-    pub fn slack_prices(&self, k: usize, j: usize) -> (f64, f64) {
-        if k == self.horizon() {
-            (
-                self.terminal.slack_linear[j],
-                self.terminal.slack_quadratic[j],
-            )
-        } else {
-            (
-                self.stages[k].slack_linear[j],
-                self.stages[k].slack_quadratic[j],
-            )
-        }
-    }
-
-    /// Bounds of x_k's bounded state number `j` (in pattern order), k = 1..N.
-    #[must_use]
-    pub fn state_bounds(&self, k: usize, j: usize) -> (f64, f64) {
-        if k == self.horizon() {
-            (self.terminal.x_lo[j], self.terminal.x_hi[j])
-        } else {
-            (self.stages[k].x_lo[j], self.stages[k].x_hi[j])
-        }
-    }
-
     /// Bounds of rate row (k, i) as a bound on the row's terms: on `u_0,i` alone at k = 0
     /// (shifted by u_{−1}), on `u_k,i − u_{k−1},i` after.
     #[must_use]
     pub fn rate_bounds(&self, k: usize, i: usize) -> (f64, f64) {
-        let s = &self.stages[k];
+        let s = &self.inputs[k];
         if k == 0 {
             (s.du_lo[i] + self.u_prev[i], s.du_hi[i] + self.u_prev[i])
         } else {

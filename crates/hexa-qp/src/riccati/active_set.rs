@@ -1,6 +1,8 @@
 //! The exact active-set step tried before the interior point (see the module docs).
 
-use super::*;
+use super::point::Norms;
+use super::rows::{Ineq, Var};
+use super::{RiccatiBackend, Vx};
 
 impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, NR> {
     /// The exact active-set step of the module docs. Returns the number of recursions

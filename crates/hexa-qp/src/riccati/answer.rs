@@ -1,6 +1,8 @@
 //! The answer in the flat layout of [`crate::ocp`], multipliers in its convention.
 
-use super::*;
+use super::rows::{Bounds, Var};
+use super::{RiccatiBackend, Vx};
+use crate::{QpResult, QpStatus};
 
 impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, NR> {
     /// The iterate in the flat layout, with the multipliers in the flat convention.

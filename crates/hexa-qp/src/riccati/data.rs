@@ -1,6 +1,10 @@
 //! The problem's data at the recursion's state size, and reading an [`OcpQp`] into it.
 
-use super::*;
+use super::kernels::copy_at;
+use super::rows::{Bounds, Ineq, Soft, Var};
+use super::{update_error, Mx, RiccatiBackend, Vx};
+use crate::ocp::OcpQp;
+use crate::QpError;
 
 /// The problem's data per stage, at the recursion's state size `NR`: dynamics
 /// `x̃_{k+1} = a_k x̃_k + b_k u_k + c_k`, costs `½ x̃ᵀ q x̃ + uᵀ s x̃ + qvᵀ x̃` (stages 1..N)
@@ -46,7 +50,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         for k in 0..n {
             self.data.r[k] = Mx::zeros();
             copy_at(
-                ocp.stages[k].r.as_slice(),
+                ocp.inputs[k].r.as_slice(),
                 self.data.r[k].as_mut_slice(),
                 &c.r,
             );
@@ -55,19 +59,20 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             self.data.q[k] = Mx::zeros();
         }
         for k in 1..n {
-            let st = &ocp.stages[k];
-            copy_at(st.q.as_slice(), self.data.q[k].as_mut_slice(), &c.q);
-            copy_at(st.s.as_slice(), self.data.s[k].as_mut_slice(), &c.s);
+            let q = &ocp.state(k).q;
+            copy_at(q.as_slice(), self.data.q[k].as_mut_slice(), &c.q);
+            let s = &ocp.inputs[k].s;
+            copy_at(s.as_slice(), self.data.s[k].as_mut_slice(), &c.s);
         }
+        let terminal = &ocp.state(n).q;
         for j in 0..NX {
             for i in 0..=j {
-                let v = ocp.terminal.q[(i, j)];
+                let v = terminal[(i, j)];
                 self.data.q[n][(i, j)] = v;
                 self.data.q[n][(j, i)] = v;
             }
         }
-        for k in 0..n {
-            let st = &ocp.stages[k];
+        for (k, st) in ocp.inputs.iter().enumerate() {
             if k > 0 {
                 copy_at(st.a.as_slice(), self.data.a[k].as_mut_slice(), &c.a);
             }
@@ -75,12 +80,9 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             // The augmented part of x̃ (if any) has no affine term and no linear cost.
             self.data.c[k].fixed_rows_mut::<NX>(0).copy_from(&st.c);
             self.data.rv[k] = st.rv;
-            let qv = if k + 1 < n {
-                &ocp.stages[k + 1].qv
-            } else {
-                &ocp.terminal.qv
-            };
-            self.data.qv[k + 1].fixed_rows_mut::<NX>(0).copy_from(qv);
+            self.data.qv[k + 1]
+                .fixed_rows_mut::<NX>(0)
+                .copy_from(&ocp.state(k + 1).qv);
         }
         // Bounds: coinciding bounds on an input fix it; every other finite side is an
         // inequality.
@@ -98,8 +100,11 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 None => (var, 0.0),
             };
             let (lo, hi) = match r.bounds {
-                Bounds::Input(k, i) => (ocp.stages[k].u_lo[i], ocp.stages[k].u_hi[i]),
-                Bounds::State(k, j) => ocp.state_bounds(k, j),
+                Bounds::Input(k, i) => (ocp.inputs[k].u_lo[i], ocp.inputs[k].u_hi[i]),
+                Bounds::State(k, j) => {
+                    let b = &ocp.state(k).bounds[j];
+                    (b.lo, b.hi)
+                }
                 Bounds::Rate(k, i) => ocp.rate_bounds(k, i),
             };
             if lo.is_nan() || hi.is_nan() {
@@ -109,7 +114,8 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 let (Some(i), Bounds::State(k, j)) = (r.soft, r.bounds) else {
                     return Ok(None);
                 };
-                let (linear, quadratic) = ocp.slack_prices(k, j);
+                let b = &ocp.state(k).bounds[j];
+                let (linear, quadratic) = (b.slack_linear, b.slack_quadratic);
                 slack_prices[k * nb + j] = (linear, quadratic);
                 let ok = |v: f64| v.is_finite() && v >= 0.0;
                 if !(ok(linear) && ok(quadratic) && linear + quadratic > 0.0) {

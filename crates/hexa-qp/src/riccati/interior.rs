@@ -1,7 +1,9 @@
 //! The interior point: Mehrotra predictor-corrector steps on the Newton system of
 //! `newton`, from the warm start, keeping the best iterate.
 
-use super::*;
+use super::point::Norms;
+use super::{RiccatiBackend, Vx};
+use crate::QpStatus;
 
 impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, NR> {
     /// Initial point: the equality-constrained minimiser (no bounds) or the warm start,

@@ -68,10 +68,10 @@ use crate::ocp::{us_since, BackendReport, OcpBackend, OcpPattern, OcpQp, Riccati
 use crate::{QpError, QpResult, QpSettings, QpStatus};
 
 use data::StageData;
-use kernels::{copy_at, mul_sparse, structure, tr_mul_to, with_avx2, Cholesky, PatternOffsets};
+use kernels::{structure, with_avx2, PatternOffsets};
 use newton::Factorisation;
-use point::{Norms, Point, Residuals};
-use rows::{add_at, Bounds, Ineq, Row, Soft, Var};
+use point::{Point, Residuals};
+use rows::{Bounds, Ineq, Row, Var};
 
 const NAME: &str = "riccati";
 
@@ -546,18 +546,25 @@ mod tests {
             soft_states: vec![],
         };
         let mut qp = OcpQp::<4, 2>::new(pattern).expect("valid pattern");
-        for (k, st) in qp.stages.iter_mut().enumerate() {
+        for (k, st) in qp.inputs.iter_mut().enumerate() {
             let seed = k as f64;
             st.a = Mx::identity() + filled::<4, 4>(seed) * 0.03;
             st.b = filled::<4, 2>(seed + 0.25) * 0.1;
             st.c = filled::<4, 1>(seed + 0.5) * 0.3;
-            st.q = Mx::identity();
             st.r = Mx::identity() * 0.1;
             st.u_lo = Vx::repeat(-0.3);
             st.u_hi = Vx::repeat(0.3);
-            st.x_hi[0] = 2.0;
         }
-        qp.terminal.q = Mx::identity() * 10.0;
+        let n = qp.horizon();
+        for k in 1..=n {
+            let st = qp.state_mut(k);
+            st.q = if k < n {
+                Mx::identity()
+            } else {
+                Mx::identity() * 10.0
+            };
+            st.bounds[0].hi = 2.0;
+        }
         qp
     }
 
@@ -571,7 +578,7 @@ mod tests {
         let mut dispatched = RiccatiBackend::<4, 2>::new(&qp, &settings).expect("set up");
         let mut portable = RiccatiBackend::<4, 2>::new(&qp, &settings).expect("set up");
         // The measurement moves stage 0's affine term a little from the prepared one.
-        let b0 = qp.stages[0].c + Vx::<4>::from_column_slice(&[0.02, -0.01, 0.01, 0.0]);
+        let b0 = qp.inputs[0].c + Vx::<4>::from_column_slice(&[0.02, -0.01, 0.01, 0.0]);
         // Warm-started from a first solve (the interior point: 9 of 12 inputs sit on a
         // bound), as the MPC's next step is.
         let first = dispatched.solve().x.to_vec();

@@ -2,7 +2,10 @@
 //! factorisation with the barrier weights on the diagonal (zero in the active-set step),
 //! back-substitution for a right-hand side, and one step of iterative refinement.
 
-use super::*;
+use super::kernels::{mul_sparse, tr_mul_to, with_avx2, Cholesky};
+use super::point::Norms;
+use super::rows::{add_at, Ineq, Var};
+use super::{Mx, RiccatiBackend, Vx};
 
 /// How one inequality enters the reduced Newton system (its slack and multiplier, and a
 /// soft side's σ with the slack and multiplier of `σ ≥ 0`, eliminated): its barrier
