@@ -1,5 +1,6 @@
 //! The exact active-set step tried before the interior point (see the module docs).
 
+use super::newton::System;
 use super::point::Norms;
 use super::rows::{Ineq, Var};
 use super::{RiccatiBackend, Vx};
@@ -24,7 +25,8 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             };
             self.active.guess.push(on);
         }
-        // The bounds leave the Newton system while the guessed ones are fixed inputs.
+        // The bounds are not in the Newton system (`&[]`): the guessed ones are fixed
+        // inputs, and the rest are checked after.
         let ineq = std::mem::take(&mut self.ineq);
         let mut accepted = None;
         for attempt in 1..=self.active.attempts {
@@ -45,12 +47,13 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             for k in 0..n {
                 self.it.u[k] = Vx::from_fn(|i, _| self.active.fixed[k][i].unwrap_or(0.0));
             }
-            self.start_from_inputs();
-            self.residuals();
-            if self.factor().is_err() {
+            let sys = System::of(&self.data, &[], &self.active.fixed, &self.shape);
+            sys.roll_out(&mut self.it);
+            sys.residuals(&self.it, &mut self.rhs);
+            if self.newton.factor(&sys, &self.it).is_err() {
                 break;
             }
-            self.solve_step();
+            self.newton.solve(&sys, &self.it, &self.rhs, &mut self.step);
             // The exact step (length 1) on the stage variables; the bounds are set after.
             self.it.add_scaled(1.0, &self.step, 0);
             match self.judge_guess(&ineq, tol, scale) {
@@ -79,18 +82,18 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
     pub(super) fn correct_for_initial_state(&mut self, dc: &Vx<NR>, tol: f64, scale: f64) -> bool {
         let n = self.n;
         // Stage 0: Δu_0 = −H_0⁻¹ B_0ᵀ P_1 Δc (fixed inputs do not move); Δx_0 = 0.
-        let mut hu_rhs = self.data.b[0].tr_mul(&(self.fact.p[1] * dc));
+        let mut hu_rhs = self.data.b[0].tr_mul(&(self.newton.fact.p[1] * dc));
         for i in 0..NU {
             if self.active.fixed[0][i].is_some() {
                 hu_rhs[i] = 0.0;
             }
         }
         let mut du = -hu_rhs;
-        self.fact.hchol[0].solve(&mut du);
+        self.newton.fact.hchol[0].solve(&mut du);
         self.step.u[0] = du;
         self.step.x[1] = self.data.b[0] * du + dc;
         for k in 1..n {
-            self.step.u[k] = self.fact.k[k] * self.step.x[k];
+            self.step.u[k] = self.newton.fact.k[k] * self.step.x[k];
             self.step.x[k + 1] = self.data.a[k] * self.step.x[k] + self.data.b[k] * self.step.u[k];
         }
         // Δy_{k−1} = A_kᵀ Δy_k − Q_k Δx_k (− S_kᵀ Δu_k), as in the Newton step.
@@ -125,7 +128,8 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             equality: re,
             dual_scale,
             ..
-        } = self.residuals();
+        } = System::of(&self.data, &[], &self.active.fixed, &self.shape)
+            .residuals(&self.it, &mut self.rhs);
         if !(rd <= tol * (1.0 + dual_scale) && re <= tol * scale) {
             return Verdict::Hopeless;
         }

@@ -46,15 +46,16 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         }
         // A row that fixes its input: its multiplier is what the input's stationarity
         // leaves over after the other bounds on it (gu, gx are free here).
-        for k in 0..n {
-            self.gu[k] = Vx::zeros();
+        let (gu, gx) = (&mut self.newton.gu, &mut self.newton.gx);
+        for g in gu.iter_mut() {
+            *g = Vx::zeros();
         }
         for (j, e) in self.ineq.iter().enumerate() {
-            e.scatter(&mut self.gu, &mut self.gx, self.it.lam[j]);
+            e.scatter(gu, gx, self.it.lam[j]);
         }
         for (row, r) in self.shape.rows.iter().enumerate() {
             if let (Var::U(stage, i), true) = (r.var, self.shape.fixing[row]) {
-                let rest = self.input_stationarity(stage, i) + self.gu[stage][i];
+                let rest = self.input_stationarity(stage, i) + self.newton.gu[stage][i];
                 self.out.y_in[row] = -rest;
             }
         }

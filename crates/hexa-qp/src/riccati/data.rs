@@ -22,6 +22,17 @@ pub(super) struct StageData<const NU: usize, const NR: usize> {
 }
 
 impl<const NU: usize, const NR: usize> StageData<NU, NR> {
+    /// `A_k v` for stage k's state deviation; stage 0's state is data (folded into b_0),
+    /// so nothing multiplies it.
+    #[inline(always)]
+    pub(super) fn a_mul(&self, k: usize, v: &Vx<NR>) -> Vx<NR> {
+        if k > 0 {
+            self.a[k] * v
+        } else {
+            Vx::zeros()
+        }
+    }
+
     pub(super) fn new(n: usize) -> Self {
         Self {
             a: vec![Mx::zeros(); n],

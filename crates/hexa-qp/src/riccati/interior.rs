@@ -1,6 +1,7 @@
 //! The interior point: Mehrotra predictor-corrector steps on the Newton system of
 //! `newton`, from the warm start, keeping the best iterate.
 
+use super::newton::System;
 use super::point::Norms;
 use super::{RiccatiBackend, Vx};
 use crate::QpStatus;
@@ -25,7 +26,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             }
         }
         // Make the dynamics hold exactly.
-        self.start_from_inputs();
+        System::of(&self.data, &self.ineq, &self.active.fixed, &self.shape).roll_out(&mut self.it);
         let m = self.ineq.len();
         self.it.reset_bounds(m);
         for (j, e) in self.ineq.iter().enumerate() {
@@ -47,23 +48,18 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             }
         }
         self.step.reset_bounds(m);
-        self.ip.saved.reset_bounds(m);
         self.rhs.reset_bounds(m);
-        self.ip.refine_rhs.reset_bounds(m);
+        self.newton.reset_bounds(m);
         for v in [&mut self.ip.ds_aff, &mut self.ip.dlam_aff] {
             v.clear();
             v.resize(2 * m, 0.0);
         }
     }
 
-    /// Complementarity pairs: one per inequality, and one more per soft side (`σ ≥ 0`).
-    pub(super) fn pairs(&self) -> usize {
-        self.ineq.len() + self.ineq.iter().filter(|e| e.soft.is_some()).count()
-    }
-
     pub(super) fn interior_point(&mut self, tol: f64, scale: f64) -> (QpStatus, u32) {
         self.initialise();
-        let m = self.pairs().max(1) as f64;
+        let sys = System::of(&self.data, &self.ineq, &self.active.fixed, &self.shape);
+        let m = sys.pairs().max(1) as f64;
         // The best iterate so far, by its worst residual in units of its tolerance: near
         // the end, barrier weights of 1e12 and more can make the last iterates worse than
         // an earlier one, which is then the answer (at reduced accuracy, if within 1e3).
@@ -77,7 +73,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 inequality: ri,
                 mu,
                 dual_scale,
-            } = self.residuals();
+            } = sys.residuals(&self.it, &mut self.rhs);
             if ![rd, re, ri, mu].iter().all(|v| v.is_finite()) {
                 (status, iterations) = (QpStatus::NumericalError, it);
                 break;
@@ -94,9 +90,10 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 return (QpStatus::Solved, it);
             }
             if score < self.ip.best_score {
-                self.save_best(score);
+                self.ip.best_score = score;
+                self.ip.best.copy_from(&self.it);
             }
-            if self.factor().is_err() {
+            if self.newton.factor(&sys, &self.it).is_err() {
                 (status, iterations) = (QpStatus::NumericalError, it);
                 break;
             }
@@ -106,12 +103,13 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 self.rhs.c_t[j] = self.it.t[j] * self.it.nu[j];
             }
             // Refinement pays only once barrier weights are large enough to cost accuracy.
-            let refine = self.fact.max_weight > 1e6;
-            self.solve_step();
+            let refine = self.newton.fact.max_weight > 1e6;
+            self.newton.solve(&sys, &self.it, &self.rhs, &mut self.step);
             if refine {
-                self.refine();
+                self.newton
+                    .refine(&sys, &self.it, &mut self.rhs, &mut self.step);
             }
-            let a_aff = self.max_step(1.0);
+            let a_aff = self.it.max_step(&self.step, 1.0);
             let mut mu_aff = 0.0;
             for j in 0..self.ineq.len() {
                 mu_aff += (self.it.s[j] + a_aff * self.step.s[j])
@@ -140,11 +138,12 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                     self.rhs.c_t[j] = self.it.t[j] * self.it.nu[j] + dt * dnu - sigma * mu;
                 }
             }
-            self.solve_step();
+            self.newton.solve(&sys, &self.it, &self.rhs, &mut self.step);
             if refine {
-                self.refine();
+                self.newton
+                    .refine(&sys, &self.it, &mut self.rhs, &mut self.step);
             }
-            let alpha = self.max_step(0.995);
+            let alpha = self.it.max_step(&self.step, 0.995);
             self.it.add_scaled(alpha, &self.step, self.ineq.len());
             if alpha < 1e-10 {
                 (status, iterations) = (QpStatus::NumericalError, it + 1);
@@ -152,18 +151,9 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             }
         }
         if self.ip.best_score <= 1e3 {
-            self.restore_best();
+            self.it.copy_from(&self.ip.best);
             status = QpStatus::AlmostSolved;
         }
         (status, iterations)
-    }
-
-    pub(super) fn save_best(&mut self, score: f64) {
-        self.ip.best_score = score;
-        self.ip.best.copy_from(&self.it);
-    }
-
-    pub(super) fn restore_best(&mut self) {
-        self.it.copy_from(&self.ip.best);
     }
 }

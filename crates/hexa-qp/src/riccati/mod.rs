@@ -43,10 +43,14 @@
 //!
 //! - `rows`: the inequality rows (which stage variable a bound acts on, each side);
 //! - `data`: the problem's stages at the recursion's state size, read from an [`OcpQp`];
-//! - `point`: a primal-dual point, the KKT residuals and their norms;
+//! - `point`: a primal-dual point (its update, its longest step inside the bounds), the
+//!   KKT residuals and their norms;
 //! - `kernels`: the fixed-size dense kernels and the AVX2 dispatch;
-//! - `newton`: the factorisation and the Newton step;
-//! - `active_set`, `interior`: the two ways a solve ends;
+//! - `newton`: the Newton system (what it is formed from, borrowed; the residuals) and
+//!   its solver (the factorisation, the step, a refinement), each given the point and
+//!   right-hand side it works on;
+//! - `active_set`, `interior`: the two ways a solve ends, the solver's algorithm over the
+//!   pieces above;
 //! - `answer`: the answer in the flat layout;
 //! - this module: [`RiccatiBackend`], its set-up and its [`OcpBackend`] face.
 
@@ -69,7 +73,7 @@ use crate::{QpError, QpResult, QpSettings, QpStatus};
 
 use data::StageData;
 use kernels::{structure, with_avx2, PatternOffsets};
-use newton::Factorisation;
+use newton::Newton;
 use point::{Point, Residuals};
 use rows::{Bounds, Ineq, Row, Var};
 
@@ -103,10 +107,8 @@ pub struct RiccatiBackend<const NX: usize, const NU: usize, const NR: usize = NX
     rhs: Residuals<NU, NR>,
     /// What the interior point keeps across its iterations.
     ip: InteriorWork<NU, NR>,
-    /// Scratch gradients, per stage.
-    gu: Vec<Vx<NU>>,
-    gx: Vec<Vx<NR>>,
-    fact: Factorisation<NU, NR>,
+    /// The Newton system's factorisation and the solver's storage for it.
+    newton: Newton<NU, NR>,
     /// The answer in the flat layout.
     out: FlatAnswer,
     /// Whether a warm start was given for this solve.
@@ -161,9 +163,7 @@ struct ActiveSet<const NU: usize> {
 
 /// What the interior point keeps across its iterations.
 struct InteriorWork<const NU: usize, const NR: usize> {
-    /// The step kept while refining it, and the best iterate so far (with its score,
-    /// see `interior_point`).
-    saved: Point<NU, NR>,
+    /// The best iterate so far, with its score (see `interior_point`).
     best: Point<NU, NR>,
     best_score: f64,
     /// The predictor's slack and multiplier steps, for the corrector: one per
@@ -171,8 +171,6 @@ struct InteriorWork<const NU: usize, const NR: usize> {
     /// the inequalities.
     ds_aff: Vec<f64>,
     dlam_aff: Vec<f64>,
-    /// The residuals a refinement leaves, swapped in as right-hand sides.
-    refine_rhs: Residuals<NU, NR>,
 }
 
 /// The answer in the flat layout of [`crate::ocp`].
@@ -250,7 +248,6 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         let m_rows = ocp.slack_row() + 2 * ocp.soft_bounds();
         let m_max = 2 * rows.len();
         let nb = pattern.bounded_states.len();
-        let zx = || vec![Vx::<NR>::zeros(); n + 1];
         let zu = || vec![Vx::<NU>::zeros(); n];
         Self {
             n,
@@ -291,16 +288,12 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             step: Point::new(n, m_max),
             rhs: Residuals::new(n, m_max),
             ip: InteriorWork {
-                saved: Point::new(n, m_max),
                 best: Point::new(n, m_max),
                 best_score: f64::INFINITY,
                 ds_aff: Vec::with_capacity(2 * m_max),
                 dlam_aff: Vec::with_capacity(2 * m_max),
-                refine_rhs: Residuals::new(n, m_max),
             },
-            gu: zu(),
-            gx: zx(),
-            fact: Factorisation::new(n),
+            newton: Newton::new(n, m_max),
             out: FlatAnswer {
                 z: vec![0.0; flat_n],
                 y_eq: vec![0.0; flat_eq],
@@ -517,6 +510,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
 #[cfg(test)]
 mod tests {
     use super::kernels::tr_mul_blocked;
+    use super::newton::System;
     use super::*;
 
     /// Entries of mixed signs and magnitudes from a fixed sequence.
@@ -608,7 +602,7 @@ mod tests {
         // the blocked kernel) and on an interior-point one (weights λ/s on the diagonal:
         // nalgebra's dot products).
         let factors = |be: &RiccatiBackend<4, 2>| {
-            let f = &be.fact;
+            let f = &be.newton.fact;
             let mut v = Vec::new();
             for k in 0..be.n {
                 v.extend(
@@ -634,9 +628,16 @@ mod tests {
                     be.ineq.clear();
                 }
             }
-            dispatched.factor().expect("factored");
-            portable.factor_portable().expect("factored");
-            assert_eq!(dispatched.fact.max_weight > 0.0, weighted);
+            for (be, dispatch) in [(&mut dispatched, true), (&mut portable, false)] {
+                let sys = System::of(&be.data, &be.ineq, &be.active.fixed, &be.shape);
+                let factored = if dispatch {
+                    be.newton.factor(&sys, &be.it)
+                } else {
+                    be.newton.factor_portable(&sys, &be.it)
+                };
+                factored.expect("factored");
+            }
+            assert_eq!(dispatched.newton.fact.max_weight > 0.0, weighted);
             assert_eq!(
                 factors(&dispatched),
                 factors(&portable),

@@ -1,18 +1,21 @@
-//! The Newton system both stages solve: residuals at the iterate, the Riccati
-//! factorisation with the barrier weights on the diagonal (zero in the active-set step),
-//! back-substitution for a right-hand side, and one step of iterative refinement.
+//! The Newton system both ways of solving use (the active-set step, the interior point):
+//! [`System`], what it is formed from, with the residuals at an iterate; [`Newton`], the
+//! Riccati factorisation with the barrier weights on the diagonal (none in the active-set
+//! step), back-substitution for a right-hand side, and one step of iterative refinement.
+//! Each takes what it reads and writes as arguments: the solver's iterate, step and
+//! right-hand side stay the solver's.
 
+use super::data::StageData;
 use super::kernels::{mul_sparse, tr_mul_to, with_avx2, Cholesky};
-use super::point::Norms;
+use super::point::{Norms, Point, Residuals};
 use super::rows::{add_at, Ineq, Var};
-use super::{Mx, RiccatiBackend, Vx};
+use super::{Mx, Shape, Vx};
 
-/// How one inequality enters the reduced Newton system (its slack and multiplier, and a
-/// soft side's σ with the slack and multiplier of `σ ≥ 0`, eliminated): its barrier
-/// weight on the diagonal, and the coefficient its row scatters into the gradient; for a
-/// soft side also what recovering Δσ takes (see [`RiccatiBackend::reduced`]).
+/// How one inequality enters the reduced Newton system's right-hand side (its slack and
+/// multiplier, and a soft side's σ with the slack and multiplier of `σ ≥ 0`, eliminated):
+/// the coefficient its row scatters into the gradient, and for a soft side what recovering
+/// Δσ takes (see [`reduced`]). Its weight on the diagonal is [`weight`].
 struct Reduced {
-    w: f64,
     phi: f64,
     /// The side's own weight λ/s.
     w_side: f64,
@@ -55,109 +58,129 @@ impl<const NU: usize, const NR: usize> Factorisation<NU, NR> {
     }
 }
 
-impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, NR> {
-    /// `A_k v` for stage k's state deviation; stage 0's state is data (folded into b_0),
-    /// so nothing multiplies it.
-    #[inline(always)]
-    pub(super) fn a_mul(&self, k: usize, v: &Vx<NR>) -> Vx<NR> {
-        if k > 0 {
-            self.data.a[k] * v
-        } else {
-            Vx::zeros()
+/// What one Newton system is formed from, borrowed for the call: the stages, the
+/// inequality sides in the system (none in the active-set step, where the guessed ones are
+/// fixed inputs), the inputs held fixed, and the structure set up.
+#[derive(Clone, Copy)]
+pub(super) struct System<'a, const NU: usize, const NR: usize> {
+    pub(super) data: &'a StageData<NU, NR>,
+    pub(super) ineq: &'a [Ineq],
+    pub(super) fixed: &'a [[Option<f64>; NU]],
+    pub(super) shape: &'a Shape,
+}
+
+impl<'a, const NU: usize, const NR: usize> System<'a, NU, NR> {
+    pub(super) fn of(
+        data: &'a StageData<NU, NR>,
+        ineq: &'a [Ineq],
+        fixed: &'a [[Option<f64>; NU]],
+        shape: &'a Shape,
+    ) -> Self {
+        Self {
+            data,
+            ineq,
+            fixed,
+            shape,
         }
     }
 
-    /// The states by a forward pass of the dynamics from the current inputs, and zero
-    /// equality multipliers: the point both stages start from.
+    /// Horizon N.
     #[inline(always)]
-    pub(super) fn start_from_inputs(&mut self) {
-        for k in 0..self.n {
-            let ax = self.a_mul(k, &self.it.x[k]);
-            self.it.x[k + 1] = ax + self.data.b[k] * self.it.u[k] + self.data.c[k];
+    pub(super) fn stages(&self) -> usize {
+        self.data.b.len()
+    }
+
+    /// Complementarity pairs: one per inequality, and one more per soft side (`σ ≥ 0`).
+    pub(super) fn pairs(&self) -> usize {
+        self.ineq.len() + self.ineq.iter().filter(|e| e.soft.is_some()).count()
+    }
+
+    /// The states of `it` by a forward pass of the dynamics from its inputs, and zero
+    /// equality multipliers: the point both ways of solving start from.
+    #[inline(always)]
+    pub(super) fn roll_out(&self, it: &mut Point<NU, NR>) {
+        for k in 0..self.stages() {
+            let ax = self.data.a_mul(k, &it.x[k]);
+            it.x[k + 1] = ax + self.data.b[k] * it.u[k] + self.data.c[k];
         }
-        for y in &mut self.it.y {
+        for y in &mut it.y {
             *y = Vx::zeros();
         }
     }
 
-    /// Residuals at the current iterate (into `rhs`), and their sizes.
+    /// Residuals at `it` (into `rhs`), and their sizes.
     #[inline(always)]
-    pub(super) fn residuals(&mut self) -> Norms {
-        let n = self.n;
+    pub(super) fn residuals(&self, it: &Point<NU, NR>, rhs: &mut Residuals<NU, NR>) -> Norms {
+        let n = self.stages();
         let mut dual_scale: f64 = 0.0;
         for k in 0..n {
-            let (ru, bty) = (
-                self.data.r[k] * self.it.u[k],
-                self.data.b[k].tr_mul(&self.it.y[k]),
-            );
+            let (ru, bty) = (self.data.r[k] * it.u[k], self.data.b[k].tr_mul(&it.y[k]));
             dual_scale = dual_scale
                 .max(ru.amax())
                 .max(bty.amax())
                 .max(self.data.rv[k].amax());
-            self.rhs.d_u[k] = ru + self.data.rv[k] - bty;
+            rhs.d_u[k] = ru + self.data.rv[k] - bty;
             if self.shape.has_cross {
-                let sx = self.data.s[k] * self.it.x[k];
+                let sx = self.data.s[k] * it.x[k];
                 dual_scale = dual_scale.max(sx.amax());
-                self.rhs.d_u[k] += sx;
+                rhs.d_u[k] += sx;
             }
-            let ax = self.a_mul(k, &self.it.x[k]);
-            self.rhs.e[k] = self.it.x[k + 1] - ax - self.data.b[k] * self.it.u[k] - self.data.c[k];
+            let ax = self.data.a_mul(k, &it.x[k]);
+            rhs.e[k] = it.x[k + 1] - ax - self.data.b[k] * it.u[k] - self.data.c[k];
         }
         for k in 1..=n {
-            let qx = self.data.q[k] * self.it.x[k];
+            let qx = self.data.q[k] * it.x[k];
             dual_scale = dual_scale
                 .max(qx.amax())
-                .max(self.it.y[k - 1].amax())
+                .max(it.y[k - 1].amax())
                 .max(self.data.qv[k].amax());
-            let mut v = qx + self.data.qv[k] + self.it.y[k - 1];
+            let mut v = qx + self.data.qv[k] + it.y[k - 1];
             if k < n {
-                let aty = self.data.a[k].tr_mul(&self.it.y[k]);
+                let aty = self.data.a[k].tr_mul(&it.y[k]);
                 dual_scale = dual_scale.max(aty.amax());
                 v -= aty;
                 if self.shape.has_cross {
-                    let su = self.data.s[k].tr_mul(&self.it.u[k]);
+                    let su = self.data.s[k].tr_mul(&it.u[k]);
                     dual_scale = dual_scale.max(su.amax());
                     v += su;
                 }
             }
-            self.rhs.d_x[k] = v;
+            rhs.d_x[k] = v;
         }
         let mut comp = 0.0;
         let (mut rd_sig, mut ri_t): (f64, f64) = (0.0, 0.0);
         for (j, e) in self.ineq.iter().enumerate() {
-            let lhs = e.lhs(&self.it.u, &self.it.x) - self.it.sig[j];
-            self.rhs.i[j] = lhs + self.it.s[j] - e.h;
-            e.scatter(&mut self.rhs.d_u, &mut self.rhs.d_x, self.it.lam[j]);
-            comp += self.it.s[j] * self.it.lam[j];
+            let lhs = e.lhs(&it.u, &it.x) - it.sig[j];
+            rhs.i[j] = lhs + it.s[j] - e.h;
+            e.scatter(&mut rhs.d_u, &mut rhs.d_x, it.lam[j]);
+            comp += it.s[j] * it.lam[j];
             if let Some(soft) = e.soft {
-                let (sig, lam, nu) = (self.it.sig[j], self.it.lam[j], self.it.nu[j]);
+                let (sig, lam, nu) = (it.sig[j], it.lam[j], it.nu[j]);
                 let d = soft.quadratic * sig + soft.linear - lam - nu;
-                self.rhs.d_sig[j] = d;
-                self.rhs.t[j] = self.it.t[j] - sig;
+                rhs.d_sig[j] = d;
+                rhs.t[j] = it.t[j] - sig;
                 rd_sig = rd_sig.max(d.abs());
-                ri_t = ri_t.max(self.rhs.t[j].abs());
+                ri_t = ri_t.max(rhs.t[j].abs());
                 dual_scale = dual_scale
                     .max(soft.quadratic * sig)
                     .max(soft.linear)
                     .max(lam)
                     .max(nu);
-                comp += self.it.t[j] * nu;
+                comp += it.t[j] * nu;
             }
         }
         for k in 0..n {
             for i in 0..NU {
-                if self.active.fixed[k][i].is_some() {
-                    self.rhs.d_u[k][i] = 0.0;
+                if self.fixed[k][i].is_some() {
+                    rhs.d_u[k][i] = 0.0;
                 }
             }
         }
         let inf_u = |v: &[Vx<NU>]| v.iter().map(|x| x.amax()).fold(0.0, f64::max);
         let inf_x = |v: &[Vx<NR>]| v.iter().map(|x| x.amax()).fold(0.0, f64::max);
-        let rd = inf_u(&self.rhs.d_u)
-            .max(inf_x(&self.rhs.d_x[1..]))
-            .max(rd_sig);
-        let re = inf_x(&self.rhs.e[..n]);
-        let ri = self.rhs.i.iter().fold(ri_t, |m: f64, v| m.max(v.abs()));
+        let rd = inf_u(&rhs.d_u).max(inf_x(&rhs.d_x[1..])).max(rd_sig);
+        let re = inf_x(&rhs.e[..n]);
+        let ri = rhs.i.iter().fold(ri_t, |m: f64, v| m.max(v.abs()));
         let mu = if self.ineq.is_empty() {
             0.0
         } else {
@@ -171,17 +194,51 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             dual_scale,
         }
     }
+}
+
+/// The Newton solver's own storage: the factorisation, the reduced problem's gradients,
+/// and what a refinement keeps (the step it corrects, the residuals it leaves).
+pub(super) struct Newton<const NU: usize, const NR: usize> {
+    pub(super) fact: Factorisation<NU, NR>,
+    /// The reduced problem's gradients per stage; free between solves (the answer's
+    /// multipliers use them as scratch).
+    pub(super) gu: Vec<Vx<NU>>,
+    pub(super) gx: Vec<Vx<NR>>,
+    saved: Point<NU, NR>,
+    refine_rhs: Residuals<NU, NR>,
+}
+
+impl<const NU: usize, const NR: usize> Newton<NU, NR> {
+    pub(super) fn new(n: usize, m_max: usize) -> Self {
+        Self {
+            fact: Factorisation::new(n),
+            gu: vec![Vx::zeros(); n],
+            gx: vec![Vx::zeros(); n + 1],
+            saved: Point::new(n, m_max),
+            refine_rhs: Residuals::new(n, m_max),
+        }
+    }
+
+    /// The per-inequality parts of what a refinement keeps, each `m` long and zero.
+    pub(super) fn reset_bounds(&mut self, m: usize) {
+        self.saved.reset_bounds(m);
+        self.refine_rhs.reset_bounds(m);
+    }
 
     with_avx2!(
         /// Riccati factorisation of the Newton system with barrier weights w = λ/s: the
         /// solver's largest cost, compiled for AVX2 where the CPU has it (the active-set
         /// step that calls it is compiled so already, the interior point is not).
-        pub(super) fn factor / factor_avx2 => factor_portable() -> Result<(), ()>
+        pub(super) fn factor / factor_avx2 => factor_portable(sys: &System<'_, NU, NR>, it: &Point<NU, NR>) -> Result<(), ()>
     );
 
     #[inline(always)]
-    pub(super) fn factor_portable(&mut self) -> Result<(), ()> {
-        let n = self.n;
+    pub(super) fn factor_portable(
+        &mut self,
+        sys: &System<'_, NU, NR>,
+        it: &Point<NU, NR>,
+    ) -> Result<(), ()> {
+        let n = sys.stages();
         for k in 0..n {
             self.fact.wu[k] = Vx::zeros();
         }
@@ -192,8 +249,8 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             self.fact.cross[k] = Mx::zeros();
         }
         self.fact.max_weight = 0.0;
-        for (j, e) in self.ineq.iter().enumerate() {
-            let w = self.reduced(j, e).w;
+        for (j, e) in sys.ineq.iter().enumerate() {
+            let w = weight(it, j, e);
             self.fact.max_weight = self.fact.max_weight.max(w);
             add_at(&mut self.fact.wu, &mut self.fact.wx, e.var, w * e.g * e.g);
             if e.g2 != 0.0 {
@@ -209,7 +266,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 }
             }
         }
-        let mut p = self.data.q[n];
+        let mut p = sys.data.q[n];
         for i in 0..NR {
             p[(i, i)] += self.fact.wx[n][i];
         }
@@ -230,11 +287,11 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         let mut gux = Mx::<NU, NR>::zeros();
         let mut gk = Mx::<NR, NR>::zeros();
         for k in (0..n).rev() {
-            let (p1, a, b) = (&self.fact.p[k + 1], &self.data.a[k], &self.data.b[k]);
-            mul_sparse(p1, b, &self.shape.b_nz, &mut pb);
+            let (p1, a, b) = (&self.fact.p[k + 1], &sys.data.a[k], &sys.data.b[k]);
+            mul_sparse(p1, b, &sys.shape.b_nz, &mut pb);
             // H = R + Bᵀ (P B).
             tr_mul_to(blocked, b, &pb, &mut hu);
-            hu += self.data.r[k];
+            hu += sys.data.r[k];
             for i in 0..NU {
                 hu[(i, i)] += self.fact.wu[k][i];
             }
@@ -242,14 +299,14 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             if k > 0 {
                 tr_mul_to(blocked, &pb, a, &mut gux);
                 gux += self.fact.cross[k];
-                if self.shape.has_cross {
-                    gux += self.data.s[k];
+                if sys.shape.has_cross {
+                    gux += sys.data.s[k];
                 }
             } else {
                 gux.fill(0.0);
             }
             for i in 0..NU {
-                if self.active.fixed[k][i].is_some() {
+                if sys.fixed[k][i].is_some() {
                     hu.row_mut(i).fill(0.0);
                     hu.column_mut(i).fill(0.0);
                     hu[(i, i)] = 1.0;
@@ -265,9 +322,9 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             self.fact.gux[k].copy_from(&gux);
             if k > 0 {
                 // P_k = Q + Aᵀ P A + Gᵀ K.
-                mul_sparse(p1, a, &self.shape.a_nz, &mut pa);
+                mul_sparse(p1, a, &sys.shape.a_nz, &mut pa);
                 tr_mul_to(blocked, a, &pa, &mut apa);
-                apa += self.data.q[k];
+                apa += sys.data.q[k];
                 tr_mul_to(blocked, &gux, &self.fact.k[k], &mut gk);
                 apa += gk;
                 for i in 0..NR {
@@ -284,25 +341,31 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         Ok(())
     }
 
-    /// Back-substitution for the current right-hand side (`self.rhs.c` holds r_c); writes
-    /// the full step into du, dx, dy, dlam, ds.
+    /// Back-substitution for the right-hand side `rhs` (`rhs.c` holds r_c) with the last
+    /// factorisation: the full step into `step`.
     #[inline(always)]
-    pub(super) fn solve_step(&mut self) {
-        let n = self.n;
+    pub(super) fn solve(
+        &mut self,
+        sys: &System<'_, NU, NR>,
+        it: &Point<NU, NR>,
+        rhs: &Residuals<NU, NR>,
+        step: &mut Point<NU, NR>,
+    ) {
+        let n = sys.stages();
         // Gradient of the reduced problem: r_d + Gᵀ (W r_i − S⁻¹ r_c).
         for k in 0..n {
-            self.gu[k] = self.rhs.d_u[k];
+            self.gu[k] = rhs.d_u[k];
         }
         for k in 1..=n {
-            self.gx[k] = self.rhs.d_x[k];
+            self.gx[k] = rhs.d_x[k];
         }
-        for (j, e) in self.ineq.iter().enumerate() {
-            let phi = self.reduced(j, e).phi;
+        for (j, e) in sys.ineq.iter().enumerate() {
+            let phi = reduced(it, rhs, j, e).phi;
             e.scatter(&mut self.gu, &mut self.gx, phi);
         }
         for k in 0..n {
             for i in 0..NU {
-                if self.active.fixed[k][i].is_some() {
+                if sys.fixed[k][i].is_some() {
                     self.gu[k][i] = 0.0;
                 }
             }
@@ -310,11 +373,11 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         // Backward: value function gradient p_k; affine term of the step dynamics −r_e.
         self.fact.pv[n] = self.gx[n];
         for k in (0..n).rev() {
-            let cbar = -self.rhs.e[k];
+            let cbar = -rhs.e[k];
             let t = self.fact.p[k + 1] * cbar + self.fact.pv[k + 1];
-            let mut hu_rhs = self.gu[k] + self.data.b[k].tr_mul(&t);
+            let mut hu_rhs = self.gu[k] + sys.data.b[k].tr_mul(&t);
             for i in 0..NU {
-                if self.active.fixed[k][i].is_some() {
+                if sys.fixed[k][i].is_some() {
                     hu_rhs[i] = 0.0;
                 }
             }
@@ -324,15 +387,15 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             self.fact.kv[k] = kv;
             if k > 0 {
                 self.fact.pv[k] =
-                    self.gx[k] + self.data.a[k].tr_mul(&t) + self.fact.gux[k].tr_mul(&kv);
+                    self.gx[k] + sys.data.a[k].tr_mul(&t) + self.fact.gux[k].tr_mul(&kv);
             }
         }
         // Forward.
-        self.step.x[0] = Vx::zeros();
+        step.x[0] = Vx::zeros();
         for k in 0..n {
-            self.step.u[k] = self.fact.k[k] * self.step.x[k] + self.fact.kv[k];
-            let ax = self.a_mul(k, &self.step.x[k]);
-            self.step.x[k + 1] = ax + self.data.b[k] * self.step.u[k] - self.rhs.e[k];
+            step.u[k] = self.fact.k[k] * step.x[k] + self.fact.kv[k];
+            let ax = sys.data.a_mul(k, &step.x[k]);
+            step.x[k + 1] = ax + sys.data.b[k] * step.u[k] - rhs.e[k];
         }
         // Multipliers and slacks of the bounds, then Gᵀ Δλ (gu and gx are free now; only
         // the state part is used).
@@ -342,39 +405,39 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         for k in 1..=n {
             self.gx[k] = Vx::zeros();
         }
-        for (j, e) in self.ineq.iter().enumerate() {
+        for (j, e) in sys.ineq.iter().enumerate() {
             // Δλ = W (GΔz − Δσ + r_i) − r_c/s, the sum formed before the weight (of up to
             // 1e17 near the end) multiplies it.
-            let red = self.reduced(j, e);
-            let gdz = e.lhs(&self.step.u, &self.step.x);
-            let (s, lam) = (self.it.s[j], self.it.lam[j]);
-            let hard = red.w_side * (gdz + self.rhs.i[j]) - self.rhs.c[j] / s;
-            self.step.lam[j] = if e.soft.is_some() {
+            let red = reduced(it, rhs, j, e);
+            let gdz = e.lhs(&step.u, &step.x);
+            let (s, lam) = (it.s[j], it.lam[j]);
+            let hard = red.w_side * (gdz + rhs.i[j]) - rhs.c[j] / s;
+            step.lam[j] = if e.soft.is_some() {
                 let dsig = (hard + red.rest) / red.d;
-                let (t, nu) = (self.it.t[j], self.it.nu[j]);
-                let dnu = nu / t * (self.rhs.t[j] - dsig) - self.rhs.c_t[j] / t;
-                self.step.sig[j] = dsig;
-                self.step.nu[j] = dnu;
-                self.step.t[j] = -(self.rhs.c_t[j] + t * dnu) / nu;
+                let (t, nu) = (it.t[j], it.nu[j]);
+                let dnu = nu / t * (rhs.t[j] - dsig) - rhs.c_t[j] / t;
+                step.sig[j] = dsig;
+                step.nu[j] = dnu;
+                step.t[j] = -(rhs.c_t[j] + t * dnu) / nu;
                 hard - red.w_side * dsig
             } else {
                 hard
             };
-            self.step.s[j] = -(self.rhs.c[j] + s * self.step.lam[j]) / lam;
-            e.scatter(&mut self.gu, &mut self.gx, self.step.lam[j]);
+            step.s[j] = -(rhs.c[j] + s * step.lam[j]) / lam;
+            e.scatter(&mut self.gu, &mut self.gx, step.lam[j]);
         }
         // Equality multipliers from the states' stationarity, run backward without the
         // barrier terms: Δy_{k−1} = A_kᵀ Δy_k − (Q_k Δx_k + r_d,x + Gᵀ Δλ). The costate form
         // −(P Δx + p) would subtract numbers carrying barrier weights of 1e10 near the end.
         for k in (1..=n).rev() {
-            let mut v = -(self.data.q[k] * self.step.x[k] + self.rhs.d_x[k] + self.gx[k]);
+            let mut v = -(sys.data.q[k] * step.x[k] + rhs.d_x[k] + self.gx[k]);
             if k < n {
-                v += self.data.a[k].tr_mul(&self.step.y[k]);
-                if self.shape.has_cross {
-                    v -= self.data.s[k].tr_mul(&self.step.u[k]);
+                v += sys.data.a[k].tr_mul(&step.y[k]);
+                if sys.shape.has_cross {
+                    v -= sys.data.s[k].tr_mul(&step.u[k]);
                 }
             }
-            self.step.y[k - 1] = v;
+            step.y[k - 1] = v;
         }
     }
 
@@ -383,132 +446,124 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
     /// factorisation and subtracted. Near the end the barrier weights reach 1e10 and the
     /// reduced solve alone leaves residuals of ~1e-8; one refinement takes them to
     /// round-off.
-    pub(super) fn refine(&mut self) {
-        let n = self.n;
+    pub(super) fn refine(
+        &mut self,
+        sys: &System<'_, NU, NR>,
+        it: &Point<NU, NR>,
+        rhs: &mut Residuals<NU, NR>,
+        step: &mut Point<NU, NR>,
+    ) {
+        let n = sys.stages();
         // Residuals of: H Δz + Eᵀ Δy + Gᵀ Δλ = −r_d, E Δz = −r_e, G Δz + Δs = −r_i,
         // Λ Δs + S Δλ = −r_c, for the step in du, dx, dy, dlam, ds.
         for k in 0..n {
-            self.ip.refine_rhs.d_u[k] = self.data.r[k] * self.step.u[k]
-                - self.data.b[k].tr_mul(&self.step.y[k])
-                + self.rhs.d_u[k];
-            if self.shape.has_cross {
-                self.ip.refine_rhs.d_u[k] += self.data.s[k] * self.step.x[k];
+            self.refine_rhs.d_u[k] =
+                sys.data.r[k] * step.u[k] - sys.data.b[k].tr_mul(&step.y[k]) + rhs.d_u[k];
+            if sys.shape.has_cross {
+                self.refine_rhs.d_u[k] += sys.data.s[k] * step.x[k];
             }
-            let ax = self.a_mul(k, &self.step.x[k]);
-            self.ip.refine_rhs.e[k] =
-                self.step.x[k + 1] - ax - self.data.b[k] * self.step.u[k] + self.rhs.e[k];
+            let ax = sys.data.a_mul(k, &step.x[k]);
+            self.refine_rhs.e[k] = step.x[k + 1] - ax - sys.data.b[k] * step.u[k] + rhs.e[k];
         }
         for k in 1..=n {
-            let mut v = self.data.q[k] * self.step.x[k] + self.step.y[k - 1] + self.rhs.d_x[k];
+            let mut v = sys.data.q[k] * step.x[k] + step.y[k - 1] + rhs.d_x[k];
             if k < n {
-                v -= self.data.a[k].tr_mul(&self.step.y[k]);
-                if self.shape.has_cross {
-                    v += self.data.s[k].tr_mul(&self.step.u[k]);
+                v -= sys.data.a[k].tr_mul(&step.y[k]);
+                if sys.shape.has_cross {
+                    v += sys.data.s[k].tr_mul(&step.u[k]);
                 }
             }
-            self.ip.refine_rhs.d_x[k] = v;
+            self.refine_rhs.d_x[k] = v;
         }
-        for (j, e) in self.ineq.iter().enumerate() {
+        for (j, e) in sys.ineq.iter().enumerate() {
             e.scatter(
-                &mut self.ip.refine_rhs.d_u,
-                &mut self.ip.refine_rhs.d_x,
-                self.step.lam[j],
+                &mut self.refine_rhs.d_u,
+                &mut self.refine_rhs.d_x,
+                step.lam[j],
             );
-            let (step, it, rhs) = (&self.step, &self.it, &self.rhs);
-            self.ip.refine_rhs.i[j] = e.lhs(&step.u, &step.x) - step.sig[j] + step.s[j] + rhs.i[j];
-            self.ip.refine_rhs.c[j] = it.lam[j] * step.s[j] + it.s[j] * step.lam[j] + rhs.c[j];
+            self.refine_rhs.i[j] = e.lhs(&step.u, &step.x) - step.sig[j] + step.s[j] + rhs.i[j];
+            self.refine_rhs.c[j] = it.lam[j] * step.s[j] + it.s[j] * step.lam[j] + rhs.c[j];
             if let Some(soft) = e.soft {
-                self.ip.refine_rhs.d_sig[j] =
+                self.refine_rhs.d_sig[j] =
                     soft.quadratic * step.sig[j] - step.lam[j] - step.nu[j] + rhs.d_sig[j];
-                self.ip.refine_rhs.t[j] = step.t[j] - step.sig[j] + rhs.t[j];
-                self.ip.refine_rhs.c_t[j] =
-                    it.nu[j] * step.t[j] + it.t[j] * step.nu[j] + rhs.c_t[j];
+                self.refine_rhs.t[j] = step.t[j] - step.sig[j] + rhs.t[j];
+                self.refine_rhs.c_t[j] = it.nu[j] * step.t[j] + it.t[j] * step.nu[j] + rhs.c_t[j];
             }
         }
         for k in 0..n {
             for i in 0..NU {
-                if self.active.fixed[k][i].is_some() {
-                    self.ip.refine_rhs.d_u[k][i] = 0.0;
+                if sys.fixed[k][i].is_some() {
+                    self.refine_rhs.d_u[k][i] = 0.0;
                 }
             }
         }
         // Keep the step, solve for the correction with the residuals as right-hand sides.
-        self.ip.saved.copy_from(&self.step);
-        self.swap_rhs();
-        self.solve_step();
-        self.swap_rhs();
+        self.saved.copy_from(step);
+        std::mem::swap(rhs, &mut self.refine_rhs);
+        self.solve(sys, it, rhs, step);
+        std::mem::swap(rhs, &mut self.refine_rhs);
         for k in 0..n {
-            self.step.u[k] = self.ip.saved.u[k] - self.step.u[k];
-            self.step.y[k] = self.ip.saved.y[k] - self.step.y[k];
+            step.u[k] = self.saved.u[k] - step.u[k];
+            step.y[k] = self.saved.y[k] - step.y[k];
         }
         for k in 1..=n {
-            self.step.x[k] = self.ip.saved.x[k] - self.step.x[k];
+            step.x[k] = self.saved.x[k] - step.x[k];
         }
-        for j in 0..self.ineq.len() {
-            self.step.s[j] = self.ip.saved.s[j] - self.step.s[j];
-            self.step.lam[j] = self.ip.saved.lam[j] - self.step.lam[j];
-            self.step.sig[j] = self.ip.saved.sig[j] - self.step.sig[j];
-            self.step.t[j] = self.ip.saved.t[j] - self.step.t[j];
-            self.step.nu[j] = self.ip.saved.nu[j] - self.step.nu[j];
+        for j in 0..sys.ineq.len() {
+            step.s[j] = self.saved.s[j] - step.s[j];
+            step.lam[j] = self.saved.lam[j] - step.lam[j];
+            step.sig[j] = self.saved.sig[j] - step.sig[j];
+            step.t[j] = self.saved.t[j] - step.t[j];
+            step.nu[j] = self.saved.nu[j] - step.nu[j];
         }
     }
+}
 
-    /// Inequality `j`'s place in the reduced system at the current iterate and
-    /// right-hand side (see [`Reduced`]). A hard side: `w = W = λ/s`, `phi = W r_i −
-    /// r_c/s`, and after the solve `Δλ = W (GΔz + r_i) − r_c/s`. A soft side
-    /// `G z − σ ≤ h` with `σ ≥ 0` (weight V = ν/t, `psi = V r_t − r_ct/t`) and σ's dual
-    /// residual `r_σ = ρ₂ σ + ρ₁ − λ − ν`: σ's Newton row is
-    /// `d Δσ = phi + W GΔz + psi − r_σ`, `d = ρ₂ + W + V`, and Δλ loses `W Δσ`;
-    /// substituted, `w = W (ρ₂ + V) / d` and `phi − W (phi + psi − r_σ) / d`.
-    #[inline(always)]
-    fn reduced(&self, j: usize, e: &Ineq) -> Reduced {
-        let (s, lam) = (self.it.s[j], self.it.lam[j]);
-        let w = lam / s;
-        let phi = w * self.rhs.i[j] - self.rhs.c[j] / s;
-        let Some(soft) = e.soft else {
-            return Reduced {
-                w,
-                phi,
-                w_side: w,
-                rest: 0.0,
-                d: 0.0,
-            };
-        };
-        let (t, nu) = (self.it.t[j], self.it.nu[j]);
-        let v = nu / t;
-        let rest = v * self.rhs.t[j] - self.rhs.c_t[j] / t - self.rhs.d_sig[j];
-        let d = soft.quadratic + w + v;
-        Reduced {
-            w: w * (soft.quadratic + v) / d,
-            phi: phi - w * (phi + rest) / d,
+/// Inequality `j`'s barrier weight on the diagonal of the reduced system at `it` (see
+/// [`reduced`]).
+#[inline(always)]
+fn weight<const NU: usize, const NR: usize>(it: &Point<NU, NR>, j: usize, e: &Ineq) -> f64 {
+    let w = it.lam[j] / it.s[j];
+    let Some(soft) = e.soft else {
+        return w;
+    };
+    let v = it.nu[j] / it.t[j];
+    w * (soft.quadratic + v) / (soft.quadratic + w + v)
+}
+
+/// Inequality `j`'s place in the reduced system at the current iterate and
+/// right-hand side (see [`Reduced`]). A hard side: `w = W = λ/s`, `phi = W r_i −
+/// r_c/s`, and after the solve `Δλ = W (GΔz + r_i) − r_c/s`. A soft side
+/// `G z − σ ≤ h` with `σ ≥ 0` (weight V = ν/t, `psi = V r_t − r_ct/t`) and σ's dual
+/// residual `r_σ = ρ₂ σ + ρ₁ − λ − ν`: σ's Newton row is
+/// `d Δσ = phi + W GΔz + psi − r_σ`, `d = ρ₂ + W + V`, and Δλ loses `W Δσ`;
+/// substituted, `w = W (ρ₂ + V) / d` and `phi − W (phi + psi − r_σ) / d`.
+#[inline(always)]
+fn reduced<const NU: usize, const NR: usize>(
+    it: &Point<NU, NR>,
+    rhs: &Residuals<NU, NR>,
+    j: usize,
+    e: &Ineq,
+) -> Reduced {
+    let (s, lam) = (it.s[j], it.lam[j]);
+    let w = lam / s;
+    let phi = w * rhs.i[j] - rhs.c[j] / s;
+    let Some(soft) = e.soft else {
+        return Reduced {
+            phi,
             w_side: w,
-            rest,
-            d,
-        }
-    }
-
-    pub(super) fn swap_rhs(&mut self) {
-        std::mem::swap(&mut self.rhs, &mut self.ip.refine_rhs);
-    }
-
-    /// Largest step in (0, 1] keeping the slacks and multipliers positive (fraction to
-    /// the boundary τ): s and λ of every inequality, t and ν of every soft side's `σ ≥ 0`
-    /// (zero, with zero steps, for a hard side).
-    pub(super) fn max_step(&self, tau: f64) -> f64 {
-        let (it, step) = (&self.it, &self.step);
-        let mut a: f64 = 1.0;
-        for (v, dv) in [
-            (&it.s, &step.s),
-            (&it.lam, &step.lam),
-            (&it.t, &step.t),
-            (&it.nu, &step.nu),
-        ] {
-            for (v, dv) in v.iter().zip(dv.iter()) {
-                if *dv < 0.0 {
-                    a = a.min(-tau * v / dv);
-                }
-            }
-        }
-        a
+            rest: 0.0,
+            d: 0.0,
+        };
+    };
+    let (t, nu) = (it.t[j], it.nu[j]);
+    let v = nu / t;
+    let rest = v * rhs.t[j] - rhs.c_t[j] / t - rhs.d_sig[j];
+    let d = soft.quadratic + w + v;
+    Reduced {
+        phi: phi - w * (phi + rest) / d,
+        w_side: w,
+        rest,
+        d,
     }
 }

@@ -67,6 +67,27 @@ impl<const NU: usize, const NR: usize> Point<NU, NR> {
         }
     }
 
+    /// Largest step along `step` in (0, 1] keeping the slacks and multipliers positive (fraction to
+    /// the boundary τ): s and λ of every inequality, t and ν of every soft side's `σ ≥ 0`
+    /// (zero, with zero steps, for a hard side).
+    pub(super) fn max_step(&self, step: &Self, tau: f64) -> f64 {
+        let it = self;
+        let mut a: f64 = 1.0;
+        for (v, dv) in [
+            (&it.s, &step.s),
+            (&it.lam, &step.lam),
+            (&it.t, &step.t),
+            (&it.nu, &step.nu),
+        ] {
+            for (v, dv) in v.iter().zip(dv.iter()) {
+                if *dv < 0.0 {
+                    a = a.min(-tau * v / dv);
+                }
+            }
+        }
+        a
+    }
+
     /// Copies `other` into `self` (same sizes up to the per-inequality parts).
     pub(super) fn copy_from(&mut self, other: &Self) {
         self.u.copy_from_slice(&other.u);
