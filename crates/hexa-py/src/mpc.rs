@@ -1,0 +1,137 @@
+//! `Mpc`: the controller a problem describes, stepped from Python.
+
+use hexa_control::{ControlOutput, Controller};
+use hexa_model::{State, Thrusts, NU, NX};
+use numpy::ndarray::Array2;
+use numpy::{IntoPyArray, PyReadonlyArrayDyn};
+use pyo3::prelude::*;
+
+use crate::args::{finite_time, out1, vector, Arr1, Arr2};
+use crate::problem::PyProblem;
+use crate::value_error;
+
+/// The controller a problem describes (its MPC, wrapped for the file's delay and rotor
+/// lag as `track` flies it), stepped from Python. Usable from any thread (one at a time:
+/// a second thread stepping it at once gets a `RuntimeError` from the borrow check).
+#[pyclass(module = "hexa_mpc._core", name = "Mpc")]
+pub(crate) struct PyMpc {
+    /// The controller (a mutex only to be `Sync` as Python asks: the methods take it
+    /// mutably, so it is never locked).
+    ctl: std::sync::Mutex<Box<dyn Controller>>,
+    /// The time of the last `prepare` not yet followed by its `feedback`.
+    prepared: Option<f64>,
+}
+
+#[pymethods]
+impl PyMpc {
+    /// The MPC `problem` describes, built as `track` builds it (its controller vehicle,
+    /// reference and settings, the mean wind told, the delay compensation and the lag
+    /// prefilter the file asks for).
+    #[new]
+    fn new(problem: &PyProblem) -> PyResult<Self> {
+        let p = problem
+            .sweep
+            .problem
+            .clone()
+            .with_controller_kind(hexa_control::ControllerKind::Mpc)
+            .map_err(value_error)?;
+        let ctl = p.build_controller().map_err(value_error)?;
+        Ok(Self {
+            ctl: std::sync::Mutex::new(ctl),
+            prepared: None,
+        })
+    }
+
+    /// One control step at time `t` (s) from state `x`: (thrusts (6), the plan's states
+    /// (N+1 × 12), the plan's thrusts (N × 6), the step's statistics as JSON). The same
+    /// as `prepare(t)` then `feedback(x)`.
+    #[allow(clippy::type_complexity)]
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        t: f64,
+        x: PyReadonlyArrayDyn<'py, f64>,
+    ) -> PyResult<(Arr1<'py>, Arr2<'py>, Arr2<'py>, String)> {
+        let t = finite_time(t)?;
+        let x: State = vector::<NX>("x", &x)?;
+        self.prepared = None;
+        let out = self.ctl().step(t, &x).map_err(value_error)?;
+        Ok(self.answer(py, &out))
+    }
+
+    /// The real-time step's first half at `t` (s), before the state is measured: the
+    /// stages linearised along the shifted plan from the predicted state, and the
+    /// backend's preparation (Riccati: the whole backward recursion).
+    fn prepare(&mut self, t: f64) -> PyResult<()> {
+        let t = finite_time(t)?;
+        self.prepared = None;
+        self.ctl().prepare(t).map_err(value_error)?;
+        self.prepared = Some(t);
+        Ok(())
+    }
+
+    /// The second half, from the measured state `x` to the command: as `step` returns.
+    #[allow(clippy::type_complexity)]
+    fn feedback<'py>(
+        &mut self,
+        py: Python<'py>,
+        x: PyReadonlyArrayDyn<'py, f64>,
+    ) -> PyResult<(Arr1<'py>, Arr2<'py>, Arr2<'py>, String)> {
+        let x: State = vector::<NX>("x", &x)?;
+        let t = self
+            .prepared
+            .take()
+            .ok_or_else(|| value_error(hexa_control::ControlError::NotPrepared))?;
+        let out = self.ctl().step(t, &x).map_err(value_error)?;
+        Ok(self.answer(py, &out))
+    }
+
+    #[getter]
+    fn horizon(&mut self) -> usize {
+        // Built as an MPC (`new`): it has a horizon.
+        self.ctl().horizon().unwrap_or_default()
+    }
+
+    #[getter]
+    fn backend(&mut self) -> Option<&'static str> {
+        self.ctl().backend()
+    }
+}
+
+impl PyMpc {
+    fn ctl(&mut self) -> &mut Box<dyn Controller> {
+        self.ctl
+            .get_mut()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// What `step` and `feedback` return: the command, the plan, and the statistics.
+    fn answer<'py>(
+        &mut self,
+        py: Python<'py>,
+        out: &ControlOutput,
+    ) -> (Arr1<'py>, Arr2<'py>, Arr2<'py>, String) {
+        let (px, pu) = self.ctl().plan().unwrap_or((&[], &[]));
+        let plan_x = Array2::from_shape_fn((px.len(), NX), |(k, i)| px[k][i]);
+        let plan_u = Array2::from_shape_fn((pu.len(), NU), |(k, i)| pu[k][i]);
+        let s = &out.stats;
+        let stats = serde_json::json!({
+            "qp_status": s.qp_status.map(|q| format!("{q:?}")),
+            "iterations": s.iterations,
+            "objective": s.objective,
+            "solve_us": s.solve_us,
+            "fallback": s.fallback.map(|f| format!("{f:?}")),
+            "saturated": s.saturated,
+            "max_slack": s.max_slack,
+            "prepared_held": s.phases.backend.and_then(|b| b.prepared_held()),
+            "relinearised": s.relinearised,
+        });
+        let thrusts: Thrusts = out.thrusts;
+        (
+            out1(py, &thrusts),
+            plan_x.into_pyarray(py),
+            plan_u.into_pyarray(py),
+            stats.to_string(),
+        )
+    }
+}
