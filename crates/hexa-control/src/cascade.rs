@@ -40,8 +40,8 @@ use hexa_model::{
 };
 
 use crate::allocation::PrioritisedAllocation;
-use crate::config::ConfigError;
 use crate::controller::{ControlError, ControlOutput, Controller, Reference};
+use hexa_model::ConfigError;
 
 /// The cascade's gains, as a problem file's `[controller.cascade]` gives them. The
 /// defaults are PX4's multicopter defaults, but for the rate loop's P: an eighth of the

@@ -5,9 +5,9 @@ use hexa_qp::{BackendReport, QpStatus};
 use nalgebra::Vector3;
 use thiserror::Error;
 
-use crate::config::ConfigError;
 use crate::flatness::{Flatness, RefPoint};
 use crate::trajectory::Trajectory;
+use hexa_model::ConfigError;
 
 /// What a controller tracks: states and thrusts of the model along time. Sampled at
 /// every stage of every step, so `at` should not allocate.

@@ -12,8 +12,8 @@
 use hexa_model::{Actuator, Disturbance, Model, State, Thrusts, Timeline};
 use nalgebra::Vector3;
 
-use crate::config::ConfigError;
 use crate::controller::{forward_identity, ControlError, ControlOutput, Controller, Reference};
+use hexa_model::ConfigError;
 
 /// Longest prediction sub-step, s.
 const SUBSTEP: f64 = 0.002;

@@ -93,7 +93,7 @@ impl Flatness {
                 e.column_mut(i).fill(0.0);
             }
         }
-        self.alloc_pinv = crate::allocation::pseudo_inverse(&e);
+        self.alloc_pinv = hexa_model::rotors::pseudo_inverse(&e);
     }
 
     /// The mean wind the feed-forward compensates, E, m/s.

@@ -13,8 +13,8 @@
 use hexa_model::{Actuator, Disturbance, State, Thrusts, Timeline};
 use nalgebra::Vector3;
 
-use crate::config::ConfigError;
 use crate::controller::{forward_identity, ControlError, ControlOutput, Controller, ThrustLimits};
+use hexa_model::ConfigError;
 
 /// The thrust rate (N/s) the prefilter can always deliver from hover: over one period h it
 /// moves the period's mean thrust by `(1 − a)(u − T₀)` at most, with u within the rotor

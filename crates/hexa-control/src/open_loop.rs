@@ -6,10 +6,10 @@ use nalgebra::Vector3;
 use schemars::JsonSchema;
 use serde::Deserialize;
 
-use crate::config::ConfigError;
 use crate::controller::{
     ControlError, ControlOutput, Controller, Reference, StepStats, ThrustLimits,
 };
+use hexa_model::ConfigError;
 
 /// The paper's artificial inputs (pitch, roll, yaw, collective), rpm; as
 /// `[controller.open_loop]` of a problem file writes them.

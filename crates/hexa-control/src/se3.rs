@@ -33,8 +33,8 @@ use hexa_model::{
 };
 
 use crate::allocation::PrioritisedAllocation;
-use crate::config::ConfigError;
 use crate::controller::{ControlError, ControlOutput, Controller, Reference};
+use hexa_model::ConfigError;
 
 /// The SE(3) controller's bandwidths.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]

@@ -6,7 +6,7 @@ use schemars::JsonSchema;
 use serde::Deserialize;
 use std::f64::consts::FRAC_PI_2;
 
-use crate::config::ConfigError;
+use hexa_model::ConfigError;
 
 /// The shared checks, with the key under `trajectory`.
 fn finite3(key: &str, v: &Vector3<f64>) -> Result<(), ConfigError> {

@@ -3,7 +3,7 @@
 use hexa_model::{MatA, State, Thrusts, NU, NX};
 use nalgebra::SMatrix;
 
-use crate::config::ConfigError;
+use hexa_model::ConfigError;
 
 /// Diagonal weights `Q = diag(q)` ≥ 0 and `R = diag(r)` > 0, checked when built.
 ///

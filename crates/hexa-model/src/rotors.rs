@@ -8,6 +8,21 @@ use crate::layout::{Thrusts, NU};
 /// The 4×6 wrench-effectiveness matrix: `[ΣT, Mx, My, Mz]ᵀ = E T`.
 pub type Allocation = SMatrix<f64, 4, NU>;
 
+/// Most sweeps of the SVD behind the inverse (a 4 × 6 matrix converges in a few dozen).
+const SVD_MAX_ITERATIONS: usize = 1000;
+
+/// `E⁺` of a wrench map (failed rotors' columns zeroed), by SVD: with a failed rotor `E`
+/// may lose rank (yaw authority), where `EEᵀ` is singular, and the pseudo-inverse then
+/// gives the least-squares wrench. The SVD's iterations are bounded: a vehicle checks its
+/// wrench map finite, but should an SVD still not converge the inverse is NaN, which the
+/// model refuses downstream with a typed error, rather than a loop that never ends.
+#[must_use]
+pub fn pseudo_inverse(e: &Allocation) -> SMatrix<f64, NU, 4> {
+    e.try_svd_unordered(true, true, 5.0 * f64::EPSILON, SVD_MAX_ITERATIONS)
+        .and_then(|svd| svd.pseudo_inverse(1e-12).ok())
+        .unwrap_or_else(|| SMatrix::repeat(f64::NAN))
+}
+
 /// Where the rotors sit and which way their reaction torque acts.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RotorLayout {

@@ -11,44 +11,13 @@ use rayon::prelude::*;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
-use crate::problem::{self, Problem};
+use crate::problem::{self, Problem, SweepFile};
 use crate::run::Percentiles;
 use crate::scenario::{Event, EventKind};
 use crate::source::{read_text, ProblemError, Source};
 
 /// Most runs a sweep may ask for.
 pub const MAX_RUNS: usize = 1_000_000;
-
-/// The `[sweep]` table: uniform ranges `[lo, hi]`.
-#[derive(Debug, Deserialize, JsonSchema, Default)]
-#[serde(deny_unknown_fields)]
-pub(crate) struct SweepFile {
-    /// Mean horizontal wind speed range [lo, hi], m/s; ≥ 0.
-    wind_speed: Option<[f64; 2]>,
-    /// Direction the wind blows towards, range [lo, hi], degrees from +x towards +y.
-    wind_direction: Option<[f64; 2]>,
-    /// Turbulence intensity range [lo, hi], m/s; ≥ 0.
-    turbulence: Option<[f64; 2]>,
-    /// Multiplier of the plant's mass, range [lo, hi]; > 0 (the controller keeps its
-    /// model).
-    mass_scale: Option<[f64; 2]>,
-    /// Multiplier of the plant's three inertias, range [lo, hi]; > 0.
-    inertia_scale: Option<[f64; 2]>,
-    /// When the drawn rotor failure happens, range [lo, hi], s.
-    rotor_failure_time: Option<[f64; 2]>,
-    /// Which rotor fails, range [lo, hi], 1–6.
-    rotor_failure_index: Option<[i64; 2]>,
-    /// Probability that a run loses one rotor; 0 to 1.
-    #[serde(default)]
-    rotor_failure_probability: f64,
-    /// Seed of the draws: run i draws from (seed, i); ≥ 0.
-    #[serde(default = "default_seed")]
-    seed: i64,
-}
-
-fn default_seed() -> i64 {
-    1
-}
 
 /// Checked sweep ranges (`None`: keep the problem's value).
 #[derive(Debug, Clone, PartialEq, Default)]

@@ -159,7 +159,7 @@ fn make_backend(
             hexa_qp::OsqpBackend::new(flat, s)
         })?)),
         #[cfg(not(feature = "osqp"))]
-        SolverKind::Osqp => Err(crate::config::ConfigError::new(
+        SolverKind::Osqp => Err(hexa_model::ConfigError::new(
             "solver",
             "\"osqp\" needs a build with the `osqp` cargo feature (cargo build --features osqp)",
         )

@@ -46,7 +46,7 @@ pub(crate) struct File {
     pub(super) estimator: Option<EstimatorFile>,
     /// Monte Carlo ranges for `hexa-mpc sweep` (other commands check it and fly without it).
     #[serde(default, rename = "sweep")]
-    #[schemars(with = "Option<crate::sweep::SweepFile>")]
+    #[schemars(with = "Option<SweepFile>")]
     pub(super) _sweep: Option<serde::de::IgnoredAny>,
 }
 
@@ -324,4 +324,31 @@ pub(super) struct EventFile {
     /// A sensor that reads again after an outage.
     #[schemars(extend("enum" = ["imu", "position", "velocity", "attitude", "heading", "baro"]))]
     pub(super) sensor_resume: Option<String>,
+}
+
+/// The `[sweep]` table: uniform ranges `[lo, hi]`.
+#[derive(Debug, Deserialize, JsonSchema, Default)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct SweepFile {
+    /// Mean horizontal wind speed range [lo, hi], m/s; ≥ 0.
+    pub(crate) wind_speed: Option<[f64; 2]>,
+    /// Direction the wind blows towards, range [lo, hi], degrees from +x towards +y.
+    pub(crate) wind_direction: Option<[f64; 2]>,
+    /// Turbulence intensity range [lo, hi], m/s; ≥ 0.
+    pub(crate) turbulence: Option<[f64; 2]>,
+    /// Multiplier of the plant's mass, range [lo, hi]; > 0 (the controller keeps its
+    /// model).
+    pub(crate) mass_scale: Option<[f64; 2]>,
+    /// Multiplier of the plant's three inertias, range [lo, hi]; > 0.
+    pub(crate) inertia_scale: Option<[f64; 2]>,
+    /// When the drawn rotor failure happens, range [lo, hi], s.
+    pub(crate) rotor_failure_time: Option<[f64; 2]>,
+    /// Which rotor fails, range [lo, hi], 1–6.
+    pub(crate) rotor_failure_index: Option<[i64; 2]>,
+    /// Probability that a run loses one rotor; 0 to 1.
+    #[serde(default)]
+    pub(crate) rotor_failure_probability: f64,
+    /// Seed of the draws: run i draws from (seed, i); ≥ 0.
+    #[serde(default = "default_seed")]
+    pub(crate) seed: i64,
 }

@@ -26,7 +26,7 @@ pub use crate::source::ProblemError;
 pub(crate) use check::stem;
 pub use check::{load, load_vehicle, parse};
 pub use estimation::{EstimationSettings, EstimatorKind};
-pub(crate) use file::File;
+pub(crate) use file::{File, SweepFile};
 
 /// The controller a problem asks for, in checked types.
 #[derive(Debug, Clone, PartialEq)]
