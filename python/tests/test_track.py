@@ -32,7 +32,7 @@ def test_track_gives_the_cli_summary_and_log(cli, root, tmp_path):
     with open(tmp_path / "log.csv", newline="") as f:
         words = list(csv.DictReader(f))
     for c in result.columns:
-        if c in ("qp_status", "flown", "rotors", "clipped"):
+        if result.log[c].dtype.kind == "U":
             # The word columns: the same words, row by row.
             assert list(result.log[c]) == [row[c] for row in words], c
         elif c not in ("solve_us", "step_us"):

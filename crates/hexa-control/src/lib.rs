@@ -35,7 +35,7 @@ pub use flatness::{Flatness, RefPoint};
 /// `hexa-qp` themselves.
 pub use hexa_qp::{
     BackendReport, FlatReport, Flattened, OcpBackend, OcpPattern, OcpQp, Qp, QpBackend, QpError,
-    QpSettings, QpStatus, RiccatiReport, Triplets,
+    QpSettings, QpStatus, RiccatiReport, SolvePath, Triplets,
 };
 pub use lag::{followable_slew, LagCompensated};
 pub use lqr::{hover_lqr, LqrController, LqrDesign};

@@ -147,7 +147,7 @@ fn every_problem_checks_ok_and_flies_briefly() {
         let header = log.lines().next().unwrap();
         assert!(header.starts_with("t,x,y,z,u,v,w,phi,theta,psi,p,q,r,x_ref,y_ref,z_ref,psi_ref,T1,T2,T3,T4,T5,T6,solve_us"), "{header}");
         assert!(
-            header.ends_with(",qp_status,flown,rotors,clipped"),
+            header.ends_with(",qp_status,flown,rotors,clipped,qp_path,qp_iterations,terminal"),
             "{header}"
         );
         let columns = header.split(',').count();

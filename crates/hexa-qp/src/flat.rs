@@ -108,4 +108,8 @@ pub trait QpBackend: Send {
     fn warm_start(&mut self, _x: &[f64]) {}
     /// Solves with the current values.
     fn solve(&mut self) -> QpResult<'_>;
+    /// How it solves, for the step's record (default: an interior point).
+    fn path(&self) -> crate::SolvePath {
+        crate::SolvePath::InteriorPoint
+    }
 }

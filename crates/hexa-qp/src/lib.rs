@@ -37,7 +37,7 @@ pub use flat::{Qp, QpBackend};
 pub use kkt::{kkt_residuals, KktResiduals, KktWorkspace};
 pub use ocp::{
     BackendReport, FlatReport, Flattened, InputStage, OcpBackend, OcpPattern, OcpQp, RiccatiReport,
-    StateBound, StateStage,
+    SolvePath, StateBound, StateStage,
 };
 #[cfg(feature = "osqp")]
 pub use osqp_backend::OsqpBackend;

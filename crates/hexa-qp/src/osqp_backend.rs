@@ -144,6 +144,10 @@ impl QpBackend for OsqpBackend {
         NAME
     }
 
+    fn path(&self) -> crate::SolvePath {
+        crate::SolvePath::Admm
+    }
+
     fn uses_warm_start(&self) -> bool {
         true
     }

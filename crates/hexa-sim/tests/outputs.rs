@@ -29,7 +29,7 @@ fn the_summary_names_the_failure_and_the_log_the_working_rotors() {
     assert_eq!(events[0].at, 8.0);
     assert_eq!(events[0].what, "rotor 3 failed");
     for r in &out.rows {
-        let [status, flown, rotors, clipped] = r.flags();
+        let [status, flown, rotors, clipped, ..] = r.flags();
         let expect = if r.t < 8.0 { "123456" } else { "12456" };
         assert_eq!(rotors, expect, "t = {}", r.t);
         assert_eq!(status, "solved", "t = {}", r.t);
@@ -71,4 +71,62 @@ fn clipping_counts_what_no_plan_asked_for_and_riding_a_limit_is_apart() {
         out.rows.iter().all(|r| !r.clipped[2]),
         "rotor 3 counted as clipped"
     );
+}
+
+/// The log says, step by step, how each answer was reached, and the summary's counts are
+/// those of the log. The Riccati backend's prepared guess holds on most steps of this
+/// flight (its answer then costs no iteration beyond the guess's one recursion, never
+/// more than the three guesses it may make); Clarabel runs its interior point on every
+/// step; the LQR has no QP and says so. The slowest step in the summary is the log's.
+#[test]
+fn each_step_says_how_its_answer_was_reached() {
+    use hexa_control::SolverKind;
+    let riccati = fly(&rotor_failure().with_solver(SolverKind::Riccati));
+    let clarabel = fly(&rotor_failure().with_solver(SolverKind::Clarabel));
+    let lqr = fly(&rotor_failure().with_controller_kind(ControllerKind::Lqr).unwrap());
+    for out in [&riccati, &clarabel] {
+        let s = &out.summary;
+        let mut counted = 0;
+        for (name, p) in &s.solve_paths.paths {
+            let in_log = out.rows.iter().filter(|r| r.flags()[4] == *name).count();
+            assert_eq!(p.steps, in_log, "{name}");
+            counted += p.steps;
+        }
+        assert_eq!(counted, s.steps, "every step of an MPC has a path");
+        let solved = out.rows.iter().filter(|r| r.flags()[6] == "solved").count();
+        let kept = out.rows.iter().filter(|r| r.flags()[6] == "kept").count();
+        assert_eq!((solved, solved + kept), (s.terminal_solves, s.steps));
+        assert!(solved >= 1 && kept >= 1, "{solved} solved, {kept} kept");
+        let w = s.worst_step.expect("a worst step");
+        let slowest = out
+            .rows
+            .iter()
+            .max_by(|a, b| a.step_us.total_cmp(&b.step_us))
+            .unwrap();
+        assert_eq!((w.t, w.step_us), (slowest.t, slowest.step_us));
+        assert_eq!(w.path, slowest.flags()[4].as_str().into());
+    }
+    let paths = |out: &RunOutput| -> Vec<String> {
+        out.rows.iter().map(|r| r.flags()[4].clone()).collect()
+    };
+    let held = paths(&riccati).iter().filter(|p| *p == "held").count();
+    assert!(held * 10 >= riccati.rows.len() * 9, "held on {held} of {}", riccati.rows.len());
+    for r in &riccati.rows {
+        let [_, _, _, _, path, iterations, _] = r.flags();
+        let iterations: u32 = iterations.parse().unwrap();
+        if path == "held" || path == "active_set" {
+            assert!((1..=3).contains(&iterations), "t = {}: {path} in {iterations}", r.t);
+        }
+    }
+    assert_eq!(
+        riccati.summary.prepared_misses,
+        held.abs_diff(riccati.rows.len()),
+        "a miss is a step the prepared guess did not settle"
+    );
+    assert!(paths(&clarabel).iter().all(|p| p == "interior_point"));
+    assert!(clarabel.rows.iter().all(|r| r.flags()[5].parse::<u32>().unwrap() >= 1));
+    for r in &lqr.rows {
+        assert_eq!(r.flags()[4..], ["-", "-", "-"], "t = {}", r.t);
+    }
+    assert!(lqr.summary.solve_paths.paths.is_empty());
 }

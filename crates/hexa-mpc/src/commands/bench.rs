@@ -120,6 +120,7 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
         "prepared_misses": s.prepared_misses,
         "prepared_miss_fraction": s.prepared_misses as f64 / s.steps.max(1) as f64,
         "feedback_us_missed": s.feedback_us_missed, "terminal_solves": s.terminal_solves,
+        "solve_paths": s.solve_paths, "worst_step": s.worst_step,
         "relinearised_steps": s.relinearised_steps,
         "stages_linearised_per_step": s.stages_linearised as f64 / s.steps.max(1) as f64,
         "qp_iterations": s.qp_iterations,
@@ -172,6 +173,34 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
             println!(
                 "  prepared guess missed on {} of {} steps (feedback p50 there {:.1} µs)",
                 s.prepared_misses, s.steps, s.feedback_us_missed.p50
+            );
+        }
+        for (name, p) in &s.solve_paths.paths {
+            println!(
+                "  {name:>14}: {:>5.1} % of steps, whole step p50 {:>8.1} µs  p99 {:>8.1}  max {:>8.1}",
+                100.0 * p.fraction, p.step_us.p50, p.step_us.p99, p.step_us.max
+            );
+        }
+        for (name, p) in [
+            ("terminal solved", &s.solve_paths.terminal_solved),
+            ("terminal kept", &s.solve_paths.terminal_kept),
+        ] {
+            if let Some(p) = p {
+                println!(
+                    "  {name:>14}: {:>5.1} % of steps, whole step p50 {:>8.1} µs  p99 {:>8.1}  max {:>8.1}",
+                    100.0 * p.fraction, p.step_us.p50, p.step_us.p99, p.step_us.max
+                );
+            }
+        }
+        if let Some(w) = &s.worst_step {
+            println!(
+                "  worst step at t = {:.3} s: {:.1} µs, path {}, {} iterations, terminal {}",
+                w.t,
+                w.step_us,
+                w.path.unwrap_or("-"),
+                w.iterations.map_or("-".into(), |i| i.to_string()),
+                w.terminal_solved
+                    .map_or("-", |t| if t { "solved" } else { "kept" })
             );
         }
         if let Some(e) = &s.estimation {

@@ -18,13 +18,47 @@ pub enum BackendReport {
     Riccati(RiccatiReport),
 }
 
-/// A flat backend's time, µs.
+/// How a backend reached its last answer: what a step's time is explained by.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SolvePath {
+    /// The Riccati backend's active-set guess, made and factorised before the
+    /// measurement, held for it: one forward pass after the measurement.
+    Held,
+    /// An active-set guess made after the measurement held (the Riccati backend: one
+    /// recursion per guess).
+    ActiveSet,
+    /// An interior point ran (the Riccati backend's after its guesses failed, or
+    /// Clarabel's).
+    InteriorPoint,
+    /// ADMM iterations ran (OSQP).
+    Admm,
+}
+
+impl SolvePath {
+    /// Every path, in the order the summary lists them.
+    pub const ALL: [Self; 4] = [Self::Held, Self::ActiveSet, Self::InteriorPoint, Self::Admm];
+
+    /// The path's name in `log.csv` and `summary.json`.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Held => "held",
+            Self::ActiveSet => "active_set",
+            Self::InteriorPoint => "interior_point",
+            Self::Admm => "admm",
+        }
+    }
+}
+
+/// A flat backend's time, µs, and how it solved.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct FlatReport {
     /// Writing the stages into the flat form and the backend taking them.
     pub update_us: f64,
     /// The solver's run (Clarabel's interior point, OSQP's ADMM with its own update).
     pub solve_us: f64,
+    /// The solver's method ([`QpBackend::path`]), if it solved since the last report.
+    pub path: Option<SolvePath>,
 }
 
 /// The Riccati backend's phases, µs, and whether its prepared work held.
@@ -45,6 +79,8 @@ pub struct RiccatiReport {
     /// `prepare` did (the active-set guess held for the measured state); `None` if there
     /// was none.
     pub prepared_held: Option<bool>,
+    /// How the last answer was reached, if there was one since the last report.
+    pub path: Option<SolvePath>,
 }
 
 impl BackendReport {
@@ -58,6 +94,15 @@ impl BackendReport {
         }
     }
 
+    /// How the backend reached its last answer, if it gave one since the report began.
+    #[must_use]
+    pub fn path(&self) -> Option<SolvePath> {
+        match self {
+            Self::Riccati(r) => r.path,
+            Self::Flat(f) => f.path,
+        }
+    }
+
     /// This report followed by `later`'s (the same backend): times added, the rest
     /// `later`'s. A report of another backend's replaces this one.
     #[must_use]
@@ -66,6 +111,7 @@ impl BackendReport {
             (Self::Flat(a), Self::Flat(b)) => Self::Flat(FlatReport {
                 update_us: a.update_us + b.update_us,
                 solve_us: a.solve_us + b.solve_us,
+                path: b.path.or(a.path),
             }),
             (Self::Riccati(a), Self::Riccati(b)) => Self::Riccati(RiccatiReport {
                 update_us: a.update_us + b.update_us,
@@ -73,6 +119,7 @@ impl BackendReport {
                 forward_us: a.forward_us + b.forward_us,
                 solve_us: a.solve_us + b.solve_us,
                 prepared_held: b.prepared_held,
+                path: b.path.or(a.path),
             }),
             (_, b) => b,
         }
@@ -208,6 +255,7 @@ impl<B: QpBackend, const NX: usize, const NU: usize> OcpBackend<NX, NU> for Flat
     fn solve(&mut self) -> QpResult<'_> {
         let start = Instant::now();
         self.pass_warm_start();
+        self.times.path = Some(self.backend.path());
         let result = self.backend.solve();
         self.times.solve_us += us_since(start);
         result
@@ -231,6 +279,7 @@ impl<B: QpBackend, const NX: usize, const NU: usize> OcpBackend<NX, NU> for Flat
             return Err(e);
         }
         self.pass_warm_start();
+        self.times.path = Some(self.backend.path());
         let result = self.backend.solve();
         self.times.solve_us += us_since(start);
         Ok(result)

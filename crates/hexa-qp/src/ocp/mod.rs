@@ -42,7 +42,7 @@ mod backend;
 mod flatten;
 
 pub(crate) use backend::us_since;
-pub use backend::{BackendReport, FlatReport, Flattened, OcpBackend, RiccatiReport};
+pub use backend::{BackendReport, FlatReport, Flattened, OcpBackend, RiccatiReport, SolvePath};
 
 use nalgebra::{SMatrix, SVector};
 

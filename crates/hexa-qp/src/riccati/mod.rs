@@ -68,7 +68,9 @@ use std::time::Instant;
 use nalgebra::{SMatrix, SVector};
 
 use crate::csc::CscPattern;
-use crate::ocp::{us_since, BackendReport, OcpBackend, OcpPattern, OcpQp, RiccatiReport};
+use crate::ocp::{
+    us_since, BackendReport, OcpBackend, OcpPattern, OcpQp, RiccatiReport, SolvePath,
+};
 use crate::{QpError, QpResult, QpSettings, QpStatus};
 
 use data::StageData;
@@ -380,6 +382,11 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         let (tol, scale) = self.tolerance_and_scale();
         let attempt = self.active_set_step(tol, scale);
         self.active.solved = attempt.is_some();
+        self.times.path = Some(if attempt.is_some() {
+            SolvePath::ActiveSet
+        } else {
+            SolvePath::InteriorPoint
+        });
         let result = match attempt {
             Some(attempts) => (QpStatus::Solved, attempts),
             None => {
@@ -499,6 +506,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             Some(attempts) => {
                 self.active.solved = true;
                 self.warm = false;
+                self.times.path = Some(SolvePath::Held);
                 (QpStatus::Solved, attempts)
             }
             None => self.run(),

@@ -1,7 +1,7 @@
 //! What the loop hands a recorder each control step, and the rows of `log.csv`
 //! and `estimate.csv` made from it.
 
-use hexa_control::{ControlOutput, Fallback, QpStatus};
+use hexa_control::{ControlOutput, Fallback, QpStatus, SolvePath};
 use hexa_estimation::{Estimate, Fused};
 use hexa_model::{State, Thrusts, NU};
 
@@ -75,6 +75,14 @@ pub struct LogRow {
     pub working: [bool; NU],
     /// Which commands were clipped to the rotors' limits ([`hexa_control::Clip::cut`]).
     pub clipped: [bool; NU],
+    /// How the QP's answer was reached, if the controller's backend says.
+    pub qp_path: Option<SolvePath>,
+    /// The QP solver's iterations (active-set recursions, interior-point or ADMM
+    /// iterations), if a QP was solved.
+    pub qp_iterations: Option<u32>,
+    /// Whether the terminal cost was solved again this step; `None` for a controller
+    /// without a QP.
+    pub terminal_solved: Option<bool>,
 }
 
 /// The estimator's columns of a log row.
@@ -152,7 +160,15 @@ pub fn estimate_header() -> Vec<&'static str> {
 
 /// The columns that end every log row, after the numbers: what happened at the step, as
 /// words ([`LogRow::flags`]).
-pub const FLAG_HEADER: [&str; 4] = ["qp_status", "flown", "rotors", "clipped"];
+pub const FLAG_HEADER: [&str; 7] = [
+    "qp_status",
+    "flown",
+    "rotors",
+    "clipped",
+    "qp_path",
+    "qp_iterations",
+    "terminal",
+];
 
 /// Rotors as the digits of those set (`"12456"`), `-` for none.
 fn rotor_digits(set: &[bool; NU]) -> String {
@@ -170,14 +186,21 @@ fn rotor_digits(set: &[bool; NU]) -> String {
 impl LogRow {
     /// The step's [`FLAG_HEADER`] columns: the QP's status (`solved`, `almost_solved`,
     /// `max_iterations`, …; `-` without a QP), what flew (`plan`, or the fallback:
-    /// `shifted-plan`, `lqr`), the working rotors and the clipped ones as digits.
+    /// `shifted-plan`, `lqr`), the working rotors and the clipped ones as digits, how the
+    /// answer was reached (`held`, `active_set`, `interior_point`, `admm`), the solver's
+    /// iterations, and the terminal cost (`solved` again, `kept`); `-` where there is none.
     #[must_use]
-    pub fn flags(&self) -> [String; 4] {
+    pub fn flags(&self) -> [String; 7] {
         [
             self.qp_status.map_or("-", QpStatus::name).to_string(),
             self.fallback.map_or("plan", Fallback::name).to_string(),
             rotor_digits(&self.working),
             rotor_digits(&self.clipped),
+            self.qp_path.map_or("-", SolvePath::name).to_string(),
+            self.qp_iterations.map_or("-".into(), |i| i.to_string()),
+            self.terminal_solved
+                .map_or("-", |s| if s { "solved" } else { "kept" })
+                .to_string(),
         ]
     }
 

@@ -8,7 +8,8 @@ use hexa_model::wrap_angle;
 use super::exit::ExitReason;
 use super::log::{EstimateRow, LogRow, Recorder, StepRecord};
 use super::summary::{
-    EstimationSums, EventRecord, FallbackCounts, Percentiles, PhasePercentiles, Summary,
+    EstimationSums, EventRecord, FallbackCounts, PathSummary, Percentiles, PhasePercentiles,
+    Summary, WorstStep,
 };
 use crate::scenario::Scenario;
 
@@ -166,6 +167,8 @@ impl FlightRecorder {
             prepared_misses: self.feedback_missed.len(),
             feedback_us_missed: Percentiles::of(&self.feedback_missed),
             terminal_solves: self.phases.iter().filter(|p| p.terminal_solved).count(),
+            solve_paths: PathSummary::of(rows),
+            worst_step: WorstStep::of(rows),
             stages_linearised: self.phases.iter().map(|p| p.stages_linearised).sum(),
             relinearised_steps: self.relinearised,
             qp_iterations: Percentiles::of(&self.iterations),
@@ -256,6 +259,9 @@ impl Recorder for FlightRecorder {
             fallback: st.fallback,
             working: s.working,
             clipped: st.clipped,
+            qp_path: st.phases.backend.and_then(|b| b.path()),
+            qp_iterations: st.qp_status.map(|_| st.iterations),
+            terminal_solved: st.phases.backend.map(|_| st.phases.terminal_solved),
         });
     }
 }

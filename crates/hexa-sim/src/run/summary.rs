@@ -1,6 +1,6 @@
 //! `summary.json`: the run's metrics, and the sums they are made from.
 
-use hexa_control::BackendReport;
+use hexa_control::{BackendReport, SolvePath};
 use hexa_estimation::SensorStats;
 use hexa_model::{
     layout::{PHI, PSI, U},
@@ -9,7 +9,7 @@ use hexa_model::{
 use serde::Serialize;
 
 use super::exit::ExitReason;
-use super::log::EstimationRecord;
+use super::log::{EstimationRecord, LogRow};
 
 /// Median and tail of a set of timings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
@@ -103,6 +103,94 @@ fn backend_phases(report: Option<BackendReport>) -> [f64; 4] {
     }
 }
 
+/// The steps that took one path, and their whole-step times.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PathSteps {
+    /// Steps.
+    pub steps: usize,
+    /// Their share of the run's steps.
+    pub fraction: f64,
+    /// Their whole-step times, µs.
+    pub step_us: Percentiles,
+}
+
+impl PathSteps {
+    fn of(times: &[f64], total: usize) -> Self {
+        Self {
+            steps: times.len(),
+            fraction: times.len() as f64 / total.max(1) as f64,
+            step_us: Percentiles::of(times),
+        }
+    }
+}
+
+/// What the step times are explained by: the path each QP answer took, and whether the
+/// step solved the terminal cost again. Paths no step took are absent.
+#[derive(Debug, Clone, PartialEq, Serialize, Default)]
+pub struct PathSummary {
+    /// Per [`SolvePath::name`], the steps that took it.
+    pub paths: std::collections::BTreeMap<&'static str, PathSteps>,
+    /// Steps that solved the terminal cost again (absent without one).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub terminal_solved: Option<PathSteps>,
+    /// Steps that kept it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub terminal_kept: Option<PathSteps>,
+}
+
+impl PathSummary {
+    pub(super) fn of(rows: &[LogRow]) -> Self {
+        let total = rows.len();
+        let times = |keep: &dyn Fn(&LogRow) -> bool| -> Vec<f64> {
+            rows.iter().filter(|r| keep(r)).map(|r| r.step_us).collect()
+        };
+        let mut paths = std::collections::BTreeMap::new();
+        for path in SolvePath::ALL {
+            let t = times(&|r| r.qp_path == Some(path));
+            if !t.is_empty() {
+                paths.insert(path.name(), PathSteps::of(&t, total));
+            }
+        }
+        let terminal = |solved: bool| {
+            let t = times(&|r| r.terminal_solved == Some(solved));
+            (!t.is_empty()).then(|| PathSteps::of(&t, total))
+        };
+        Self {
+            paths,
+            terminal_solved: terminal(true),
+            terminal_kept: terminal(false),
+        }
+    }
+}
+
+/// The slowest step of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct WorstStep {
+    /// Its time, s.
+    pub t: f64,
+    /// Its whole-step time, µs.
+    pub step_us: f64,
+    /// How its QP's answer was reached ([`SolvePath::name`]).
+    pub path: Option<&'static str>,
+    /// Its solver's iterations.
+    pub iterations: Option<u32>,
+    /// Whether it solved the terminal cost again.
+    pub terminal_solved: Option<bool>,
+}
+
+impl WorstStep {
+    pub(super) fn of(rows: &[LogRow]) -> Option<Self> {
+        let r = rows.iter().max_by(|a, b| a.step_us.total_cmp(&b.step_us))?;
+        Some(Self {
+            t: r.t,
+            step_us: r.step_us,
+            path: r.qp_path.map(SolvePath::name),
+            iterations: r.qp_iterations,
+            terminal_solved: r.terminal_solved,
+        })
+    }
+}
+
 /// How often each fallback acted.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
 pub struct FallbackCounts {
@@ -190,6 +278,12 @@ pub struct Summary {
     pub feedback_us_missed: Percentiles,
     /// Steps on which the terminal cost was solved again.
     pub terminal_solves: usize,
+    /// Per way the QP's answers were reached (`held`, `active_set`, `interior_point`,
+    /// `admm`), the steps that took it and their whole-step times; and the steps that
+    /// solved the terminal cost again against those that kept it.
+    pub solve_paths: PathSummary,
+    /// The slowest step: when, how long, and what it ran.
+    pub worst_step: Option<WorstStep>,
     /// Stage linearisations and ZOHs computed over the flight (of N per step: the others
     /// were kept, their points not having moved; see `linearisation_reuse`).
     pub stages_linearised: usize,
