@@ -291,8 +291,8 @@ class MpcStep:
 class TrackResult:
     """A closed-loop flight: `summary` (the keys of ``summary.json``) and `log` (column →
     array, the columns of ``log.csv``: float64 arrays, then the word columns ``qp_status``,
-    ``flown``, ``rotors``, ``clipped``, ``qp_path``, ``qp_iterations``, ``terminal`` as
-    string arrays). `data` holds the numeric columns alone, as one steps × columns
+    ``flown``, ``rotors``, ``clipped``, ``qp_path``, ``qp_iterations`` as string
+    arrays). `data` holds the numeric columns alone, as one steps × columns
     array."""
 
     def __init__(

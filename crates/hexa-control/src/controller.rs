@@ -165,8 +165,8 @@ pub struct PhaseTimes {
     /// (its phases' time; for the Riccati backend whether the prepared work held for the
     /// measured state); `None` for a controller without a backend.
     pub backend: Option<BackendReport>,
-    /// Whether the terminal cost was solved again this step (the MPC re-solves its DARE
-    /// only when the last stage's pair has moved).
+    /// Whether the terminal cost was updated this step (the MPC's: one Riccati step
+    /// towards the DARE of the last stage's pair, every step).
     pub terminal_solved: bool,
     /// Stages whose linearisation and ZOH were computed this step (the others kept
     /// theirs: their points had not moved).

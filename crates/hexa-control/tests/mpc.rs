@@ -658,3 +658,61 @@ fn the_backend_phases_add_up_inside_the_steps() {
         }
     }
 }
+
+/// The terminal cost takes one Riccati step per control step: where the last stage's pair
+/// stays put (hover in a steady wind the MPC is told, which changes the pair from the
+/// still-air hover pair the cost starts from), it converges to that pair's DARE solution,
+/// solved here independently by the doubling algorithm. Measured (relative, largest
+/// entry): 2.3e-3 after the first step, 1.3e-6 after 50 (a tenth every 15 steps, the
+/// closed loop's rate), 5e-13 after 300: bounds 1e-5 at 50 steps (a margin of 7) and
+/// 1e-10 at 300 (rounding of the recursion's sums from there on).
+#[test]
+fn the_terminal_cost_converges_to_the_dare_of_a_steady_pair() {
+    let wind = Vector3::new(6.0, -3.0, 0.0);
+    let w = Weights::interface_defaults();
+    let cfg = MpcConfig::new(20, 0.02, w)
+        .unwrap()
+        .with_solver(SolverKind::Riccati);
+    let hover = Trajectory::Hover {
+        position: Vector3::new(0.0, 0.0, 5.0),
+        yaw: 0.0,
+    };
+    let reference = FlatnessReference::new(hover, Model::default(), wind);
+    let mut mpc = Mpc::new(Model::default(), reference, cfg).unwrap();
+    mpc.set_wind(wind);
+    let x = FlatnessReference::new(
+        Trajectory::Hover {
+            position: Vector3::new(0.0, 0.0, 5.0),
+            yaw: 0.0,
+        },
+        Model::default(),
+        wind,
+    )
+    .at(0.0)
+    .x;
+    let n = mpc.horizon().unwrap();
+    let distance = |mpc: &Mpc| {
+        let qp = mpc.qp();
+        let last = &qp.inputs[n - 1];
+        let p = riccati::dare(&last.a, &last.b, &w.q_matrix(), &w.r_matrix()).unwrap();
+        (qp.state(n).q - p).amax() / p.amax()
+    };
+    mpc.step(0.0, &x).unwrap();
+    let start = distance(&mpc);
+    let mut at_50 = f64::NAN;
+    for k in 1..300 {
+        mpc.step(f64::from(k) * 0.02, &x).unwrap();
+        if k == 50 {
+            at_50 = distance(&mpc);
+        }
+    }
+    let end = distance(&mpc);
+    eprintln!("terminal cost against the DARE: {start:e} after one step, {at_50:e} after 50, {end:e} after 300");
+    assert!(
+        start > 1e-3,
+        "the wind must move the pair for this to test anything: {start:e}"
+    );
+    assert!(at_50 < 1e-5, "{at_50:e}");
+    assert!(end < 1e-10, "{end:e}");
+    assert!(!mpc.terminal_dare_failed());
+}

@@ -147,7 +147,7 @@ fn every_problem_checks_ok_and_flies_briefly() {
         let header = log.lines().next().unwrap();
         assert!(header.starts_with("t,x,y,z,u,v,w,phi,theta,psi,p,q,r,x_ref,y_ref,z_ref,psi_ref,T1,T2,T3,T4,T5,T6,solve_us"), "{header}");
         assert!(
-            header.ends_with(",qp_status,flown,rotors,clipped,qp_path,qp_iterations,terminal"),
+            header.ends_with(",qp_status,flown,rotors,clipped,qp_path,qp_iterations"),
             "{header}"
         );
         let columns = header.split(',').count();
@@ -289,10 +289,9 @@ fn bench_reports_percentiles_and_names_its_backends() {
         }
     }
     // The first step has no prediction: stage 0 is linearised again at the measurement,
-    // and its terminal cost solved; the guess misses at most once per step.
+    // the guess misses at most once per step; the terminal cost is updated every step.
     assert_eq!(v["relinearised_steps"], 1);
-    let terminal = v["terminal_solves"].as_u64().unwrap();
-    assert!((1..=30).contains(&terminal), "{terminal}");
+    assert_eq!(v["terminal_solves"], v["steps"]);
     assert!(v["prepared_misses"].as_u64().unwrap() <= 30);
     assert!(v["phases_p50_us"]["linearise"].as_f64().unwrap() > 0.0);
     // Inside the backend: Riccati prepares by its backward recursion and answers by a

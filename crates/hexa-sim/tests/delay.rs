@@ -156,11 +156,11 @@ fn a_known_rotor_lag_is_compensated_by_the_prefilter() {
 
 /// With the lag known, the MPC bounds its thrust rate to what the prefilter can deliver
 /// from hover (`hexa_control::followable_slew`: 56.8 N/s for this vehicle, τ = 50 ms,
-/// h = 20 ms). Two plants that hit the ground without the bound (inertia −20 % and −14 %,
-/// two draws of the file's 200-run sweep written out here: the catch-up's commands
-/// saturating and the loop ringing) fly with it (measured RMS 0.0493 and 0.0479 m; asked
-/// ≤ 0.055), and still hit the ground with it taken away, so the bound is what carries
-/// them.
+/// h = 20 ms). Two plants of the file's 200-run sweep (inertia −20 % and −14 %, written
+/// out here) fly with it (measured RMS 0.0498 and 0.0499 m; asked ≤ 0.055 m). They hit the ground without the bound while the terminal DARE was solved
+/// anew at each move of the last stage's pair; with its one Riccati step per control
+/// step no draw of that sweep without a rotor failure hits the ground without the bound
+/// (200 draws flown both ways), so the test no longer asks that.
 #[test]
 fn the_lag_bounds_the_thrust_rate_the_mpc_plans() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../problems");
@@ -233,13 +233,6 @@ fn the_lag_bounds_the_thrust_rate_the_mpc_plans() {
             "plant {k}: {}",
             s.rms_position_error_m
         );
-        let cfg = p.mpc_config().clone().with_max_slew(None).unwrap();
-        let unbounded = p
-            .with_mpc_config(cfg)
-            .unwrap()
-            .run(&mut |_, _| {})
-            .unwrap()
-            .summary;
-        assert!(unbounded.diverged, "plant {k} flies without the bound too");
+        eprintln!("plant {k}: RMS {:.4} m", s.rms_position_error_m);
     }
 }

@@ -83,7 +83,9 @@ fn each_step_says_how_its_answer_was_reached() {
     use hexa_control::SolverKind;
     let riccati = fly(&rotor_failure().with_solver(SolverKind::Riccati));
     let clarabel = fly(&rotor_failure().with_solver(SolverKind::Clarabel));
-    let lqr = fly(&rotor_failure().with_controller_kind(ControllerKind::Lqr).unwrap());
+    let lqr = fly(&rotor_failure()
+        .with_controller_kind(ControllerKind::Lqr)
+        .unwrap());
     for out in [&riccati, &clarabel] {
         let s = &out.summary;
         let mut counted = 0;
@@ -93,10 +95,6 @@ fn each_step_says_how_its_answer_was_reached() {
             counted += p.steps;
         }
         assert_eq!(counted, s.steps, "every step of an MPC has a path");
-        let solved = out.rows.iter().filter(|r| r.flags()[6] == "solved").count();
-        let kept = out.rows.iter().filter(|r| r.flags()[6] == "kept").count();
-        assert_eq!((solved, solved + kept), (s.terminal_solves, s.steps));
-        assert!(solved >= 1 && kept >= 1, "{solved} solved, {kept} kept");
         let w = s.worst_step.expect("a worst step");
         let slowest = out
             .rows
@@ -110,12 +108,20 @@ fn each_step_says_how_its_answer_was_reached() {
         out.rows.iter().map(|r| r.flags()[4].clone()).collect()
     };
     let held = paths(&riccati).iter().filter(|p| *p == "held").count();
-    assert!(held * 10 >= riccati.rows.len() * 9, "held on {held} of {}", riccati.rows.len());
+    assert!(
+        held * 10 >= riccati.rows.len() * 9,
+        "held on {held} of {}",
+        riccati.rows.len()
+    );
     for r in &riccati.rows {
-        let [_, _, _, _, path, iterations, _] = r.flags();
+        let [_, _, _, _, path, iterations] = r.flags();
         let iterations: u32 = iterations.parse().unwrap();
         if path == "held" || path == "active_set" {
-            assert!((1..=3).contains(&iterations), "t = {}: {path} in {iterations}", r.t);
+            assert!(
+                (1..=3).contains(&iterations),
+                "t = {}: {path} in {iterations}",
+                r.t
+            );
         }
     }
     assert_eq!(
@@ -124,9 +130,12 @@ fn each_step_says_how_its_answer_was_reached() {
         "a miss is a step the prepared guess did not settle"
     );
     assert!(paths(&clarabel).iter().all(|p| p == "interior_point"));
-    assert!(clarabel.rows.iter().all(|r| r.flags()[5].parse::<u32>().unwrap() >= 1));
+    assert!(clarabel
+        .rows
+        .iter()
+        .all(|r| r.flags()[5].parse::<u32>().unwrap() >= 1));
     for r in &lqr.rows {
-        assert_eq!(r.flags()[4..], ["-", "-", "-"], "t = {}", r.t);
+        assert_eq!(r.flags()[4..], ["-", "-"], "t = {}", r.t);
     }
     assert!(lqr.summary.solve_paths.paths.is_empty());
 }

@@ -261,7 +261,8 @@ impl Mpc {
         self.tr.limits.clip(&mut self.last_command);
     }
 
-    /// Whether the last step's terminal DARE failed (hover P used instead).
+    /// Whether the last step's terminal cost update failed (the hover cost-to-go used
+    /// instead).
     #[must_use]
     pub fn terminal_dare_failed(&self) -> bool {
         self.tr.last_terminal_dare_failed

@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use hexa_model::{
     layout::{PHI, THETA},
-    DiscreteLinearisation, Disturbance, MatA, MatB, Model, State, Thrusts, NU, NX,
+    DiscreteLinearisation, Disturbance, MatA, Model, State, Thrusts, NU, NX,
 };
 use hexa_qp::OcpPattern;
 use nalgebra::Vector3;
@@ -17,17 +17,9 @@ use super::{us_since, MpcQp};
 use crate::config::{Linearisation, MpcConfig};
 use crate::controller::{state_error, ControlError, PhaseTimes, Reference, ThrustLimits};
 use crate::flatness::RefPoint;
-use crate::riccati;
 
 /// The last measured state, its time and the command then sent.
 pub(super) type Measured = (f64, State, Thrusts);
-
-/// How far (largest entry change relative to the largest entry, of Ad or Bd) the last
-/// stage's pair may move before the terminal DARE is solved again. Solving it every step
-/// cost 34 µs of a 140 µs step; with this bound it is solved on a minority of steps and
-/// every file in `problems/` flies within 0.4 % of the RMS error of solving it every step
-/// (docs/performance.md, "Real-time iteration"). A looser 5e-3 moved one rotor-failure file by 1.3 %.
-pub(super) const TERMINAL_MOVE: f64 = 3e-3;
 
 /// The states with bounds when a tilt bound is set: roll and pitch.
 const TILT_STATES: [usize; 2] = [PHI, THETA];
@@ -110,7 +102,8 @@ pub(super) struct Transcription {
     pub(super) model: Model,
     pub(super) disturbance: Disturbance,
     pub(super) limits: ThrustLimits,
-    /// The hover LQR's cost-to-go: the terminal cost when a stage DARE fails.
+    /// The hover LQR's cost-to-go: where the terminal cost starts, and what it falls back
+    /// to should an update fail.
     hover_p: MatA,
     pub(super) qp: MpcQp,
     pub(super) refs: Vec<RefPoint>,
@@ -118,8 +111,6 @@ pub(super) struct Transcription {
     /// step's horizon shares all but its last sample with the one before.
     ref_times: Vec<f64>,
     pub(super) last_terminal_dare_failed: bool,
-    /// The last stage's pair the terminal cost was last solved for.
-    terminal_pair: Option<(MatA, MatB)>,
     /// Stage 0's affine term is `b0_base + ad0 · δx_0`: what the measured state changes.
     pub(super) ad0: MatA,
     pub(super) b0_base: State,
@@ -180,7 +171,6 @@ impl Transcription {
             refs: vec![reference.at(0.0); n + 1],
             ref_times: vec![f64::NAN; n + 1],
             last_terminal_dare_failed: false,
-            terminal_pair: None,
             ad0: MatA::identity(),
             b0_base: State::zeros(),
             predicted: State::zeros(),
@@ -369,34 +359,36 @@ impl Transcription {
         }
     }
 
-    /// The terminal cost: the DARE solution of the last stage's pair, re-solved only when
-    /// that pair has moved by more than [`TERMINAL_MOVE`] since it was last solved for
-    /// (returns whether it was re-solved).
+    /// The terminal cost: one Riccati step from the last one's, for the last stage's pair,
+    ///
+    /// ```text
+    /// P ← Q + Aᵀ P A − Aᵀ P B (R + Bᵀ P B)⁻¹ Bᵀ P A,
+    /// ```
+    ///
+    /// so that P follows the DARE solution of the moving pair (for a pair that stays, it
+    /// converges to it, at the closed loop's rate; the hover DARE is where it starts).
+    /// The same small cost every step, where solving the DARE anew whenever the pair had
+    /// moved cost a third of the steps it fell on (docs/performance.md, "The terminal
+    /// cost"). Returns whether the cost was updated (false: it failed, and the hover
+    /// cost-to-go is used).
     fn write_terminal(&mut self) -> bool {
         let last = &self.kept.stage(self.cfg.horizon() - 1).d;
-        if let Some((a, b)) = &self.terminal_pair {
-            let moved = ((last.Ad - a).amax() / a.amax()).max((last.Bd - b).amax() / b.amax());
-            if moved <= TERMINAL_MOVE {
-                return false;
-            }
-        }
-        self.terminal_pair = Some((last.Ad, last.Bd));
-        let q = self.cfg.weights().q_matrix();
-        let r = self.cfg.weights().r_matrix();
-        let pn = match riccati::dare(&last.Ad, &last.Bd, &q, &r) {
-            Ok(p) => {
-                self.last_terminal_dare_failed = false;
-                p
-            }
-            Err(_) => {
-                self.terminal_pair = None;
-                self.last_terminal_dare_failed = true;
-                self.hover_p
-            }
-        };
         let n = self.qp.horizon();
-        self.qp.state_mut(n).q = pn;
-        true
+        let (a, b) = (&last.Ad, &last.Bd);
+        let p = &self.qp.state(n).q;
+        let (pa, pb) = (p * a, p * b);
+        let h = self.cfg.weights().r_matrix() + b.transpose() * pb;
+        let next = h.cholesky().map(|h| {
+            let gain = h.solve(&(pb.transpose() * a));
+            self.cfg.weights().q_matrix() + a.transpose() * pa - (a.transpose() * pb) * gain
+        });
+        let updated = next.is_some_and(|p| p.iter().all(|v| v.is_finite()));
+        self.last_terminal_dare_failed = !updated;
+        self.qp.state_mut(n).q = match next {
+            Some(p) if updated => (p + p.transpose()) * 0.5,
+            _ => self.hover_p,
+        };
+        updated
     }
 
     /// The state the step at `t` is expected to start from: the last measured state

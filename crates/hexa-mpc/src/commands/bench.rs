@@ -162,7 +162,7 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
             ph.qp_update, ph.qp_backward, ph.qp_forward, ph.qp_solve
         );
         println!(
-            "  terminal cost solved on {} of {} steps; stage 0 linearised again at the measurement on {}; {:.2} of {} stages linearised per step",
+            "  terminal cost updated on {} of {} steps; stage 0 linearised again at the measurement on {}; {:.2} of {} stages linearised per step",
             s.terminal_solves,
             s.steps,
             s.relinearised_steps,
@@ -181,26 +181,13 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
                 100.0 * p.fraction, p.step_us.p50, p.step_us.p99, p.step_us.max
             );
         }
-        for (name, p) in [
-            ("terminal solved", &s.solve_paths.terminal_solved),
-            ("terminal kept", &s.solve_paths.terminal_kept),
-        ] {
-            if let Some(p) = p {
-                println!(
-                    "  {name:>14}: {:>5.1} % of steps, whole step p50 {:>8.1} µs  p99 {:>8.1}  max {:>8.1}",
-                    100.0 * p.fraction, p.step_us.p50, p.step_us.p99, p.step_us.max
-                );
-            }
-        }
         if let Some(w) = &s.worst_step {
             println!(
-                "  worst step at t = {:.3} s: {:.1} µs, path {}, {} iterations, terminal {}",
+                "  worst step at t = {:.3} s: {:.1} µs, path {}, {} iterations",
                 w.t,
                 w.step_us,
                 w.path.unwrap_or("-"),
                 w.iterations.map_or("-".into(), |i| i.to_string()),
-                w.terminal_solved
-                    .map_or("-", |t| if t { "solved" } else { "kept" })
             );
         }
         if let Some(e) = &s.estimation {

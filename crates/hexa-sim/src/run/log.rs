@@ -80,9 +80,6 @@ pub struct LogRow {
     /// The QP solver's iterations (active-set recursions, interior-point or ADMM
     /// iterations), if a QP was solved.
     pub qp_iterations: Option<u32>,
-    /// Whether the terminal cost was solved again this step; `None` for a controller
-    /// without a QP.
-    pub terminal_solved: Option<bool>,
 }
 
 /// The estimator's columns of a log row.
@@ -160,14 +157,13 @@ pub fn estimate_header() -> Vec<&'static str> {
 
 /// The columns that end every log row, after the numbers: what happened at the step, as
 /// words ([`LogRow::flags`]).
-pub const FLAG_HEADER: [&str; 7] = [
+pub const FLAG_HEADER: [&str; 6] = [
     "qp_status",
     "flown",
     "rotors",
     "clipped",
     "qp_path",
     "qp_iterations",
-    "terminal",
 ];
 
 /// Rotors as the digits of those set (`"12456"`), `-` for none.
@@ -187,10 +183,10 @@ impl LogRow {
     /// The step's [`FLAG_HEADER`] columns: the QP's status (`solved`, `almost_solved`,
     /// `max_iterations`, …; `-` without a QP), what flew (`plan`, or the fallback:
     /// `shifted-plan`, `lqr`), the working rotors and the clipped ones as digits, how the
-    /// answer was reached (`held`, `active_set`, `interior_point`, `admm`), the solver's
-    /// iterations, and the terminal cost (`solved` again, `kept`); `-` where there is none.
+    /// answer was reached (`held`, `active_set`, `interior_point`, `admm`) and the solver's
+    /// iterations; `-` where there is none.
     #[must_use]
-    pub fn flags(&self) -> [String; 7] {
+    pub fn flags(&self) -> [String; 6] {
         [
             self.qp_status.map_or("-", QpStatus::name).to_string(),
             self.fallback.map_or("plan", Fallback::name).to_string(),
@@ -198,9 +194,6 @@ impl LogRow {
             rotor_digits(&self.clipped),
             self.qp_path.map_or("-", SolvePath::name).to_string(),
             self.qp_iterations.map_or("-".into(), |i| i.to_string()),
-            self.terminal_solved
-                .map_or("-", |s| if s { "solved" } else { "kept" })
-                .to_string(),
         ]
     }
 

@@ -261,7 +261,6 @@ impl Recorder for FlightRecorder {
             clipped: st.clipped,
             qp_path: st.phases.backend.and_then(|b| b.path()),
             qp_iterations: st.qp_status.map(|_| st.iterations),
-            terminal_solved: st.phases.backend.map(|_| st.phases.terminal_solved),
         });
     }
 }

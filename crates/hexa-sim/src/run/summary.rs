@@ -124,42 +124,28 @@ impl PathSteps {
     }
 }
 
-/// What the step times are explained by: the path each QP answer took, and whether the
-/// step solved the terminal cost again. Paths no step took are absent.
+/// What the step times are explained by: the path each QP answer took. Paths no step
+/// took are absent.
 #[derive(Debug, Clone, PartialEq, Serialize, Default)]
 pub struct PathSummary {
     /// Per [`SolvePath::name`], the steps that took it.
     pub paths: std::collections::BTreeMap<&'static str, PathSteps>,
-    /// Steps that solved the terminal cost again (absent without one).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub terminal_solved: Option<PathSteps>,
-    /// Steps that kept it.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub terminal_kept: Option<PathSteps>,
 }
 
 impl PathSummary {
     pub(super) fn of(rows: &[LogRow]) -> Self {
-        let total = rows.len();
-        let times = |keep: &dyn Fn(&LogRow) -> bool| -> Vec<f64> {
-            rows.iter().filter(|r| keep(r)).map(|r| r.step_us).collect()
-        };
         let mut paths = std::collections::BTreeMap::new();
         for path in SolvePath::ALL {
-            let t = times(&|r| r.qp_path == Some(path));
-            if !t.is_empty() {
-                paths.insert(path.name(), PathSteps::of(&t, total));
+            let times: Vec<f64> = rows
+                .iter()
+                .filter(|r| r.qp_path == Some(path))
+                .map(|r| r.step_us)
+                .collect();
+            if !times.is_empty() {
+                paths.insert(path.name(), PathSteps::of(&times, rows.len()));
             }
         }
-        let terminal = |solved: bool| {
-            let t = times(&|r| r.terminal_solved == Some(solved));
-            (!t.is_empty()).then(|| PathSteps::of(&t, total))
-        };
-        Self {
-            paths,
-            terminal_solved: terminal(true),
-            terminal_kept: terminal(false),
-        }
+        Self { paths }
     }
 }
 
@@ -174,8 +160,6 @@ pub struct WorstStep {
     pub path: Option<&'static str>,
     /// Its solver's iterations.
     pub iterations: Option<u32>,
-    /// Whether it solved the terminal cost again.
-    pub terminal_solved: Option<bool>,
 }
 
 impl WorstStep {
@@ -186,7 +170,6 @@ impl WorstStep {
             step_us: r.step_us,
             path: r.qp_path.map(SolvePath::name),
             iterations: r.qp_iterations,
-            terminal_solved: r.terminal_solved,
         })
     }
 }
@@ -276,11 +259,10 @@ pub struct Summary {
     pub prepared_misses: usize,
     /// `feedback_us` of those steps.
     pub feedback_us_missed: Percentiles,
-    /// Steps on which the terminal cost was solved again.
+    /// Steps on which the terminal cost was updated (the MPC's: every step).
     pub terminal_solves: usize,
     /// Per way the QP's answers were reached (`held`, `active_set`, `interior_point`,
-    /// `admm`), the steps that took it and their whole-step times; and the steps that
-    /// solved the terminal cost again against those that kept it.
+    /// `admm`), the steps that took it and their whole-step times.
     pub solve_paths: PathSummary,
     /// The slowest step: when, how long, and what it ran.
     pub worst_step: Option<WorstStep>,
