@@ -76,7 +76,7 @@ fn flies_only_with(with: &Problem, without: &Problem, ideal: &Problem, what: &st
     }
 }
 
-/// Measured: MPC RMS 1.1006 of the ideal's (the catch-up from rest, whose first 20 ms act
+/// Measured: MPC RMS 1.1009 of the ideal's (the catch-up from rest, whose first 20 ms act
 /// on the initial thrust), last lap 1.097; LQR 1.0731 and 1.086. Asked: 1.11 and 1.12.
 #[test]
 fn a_compensated_delay_flies_and_an_uncompensated_one_crashes() {
@@ -134,7 +134,7 @@ fn a_known_rotor_lag_is_compensated_by_the_prefilter() {
     let ideal = hexa_sim::load(&dir.join("figure8.toml"))
         .unwrap()
         .with_solver(SolverKind::Riccati);
-    // Measured: MPC RMS 1.0139 of the ideal's, last lap 1.000; LQR 1.0183 and 1.001.
+    // Measured: MPC RMS 1.0189 of the ideal's, last lap 0.999; LQR 1.0183 and 1.001.
     flies_only_with(
         &with,
         &without,
