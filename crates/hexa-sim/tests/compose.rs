@@ -25,12 +25,12 @@ use std::collections::BTreeMap;
 use hexa_sim::problem::parse;
 use hexa_sim::RunOutput;
 
-/// A cell's RMS over the ideal's, at most. The largest over the full matrix is 2.10
+/// A cell's RMS over the ideal's, at most. The largest over the full matrix is 2.20
 /// (`docs/combinations.md`): the SE(3) tracker with a 0.1 s delay and the lag prefilter.
 /// A delay adds a cost of its own to the catch-up from rest (no command acts for its
 /// first 0.1 s, while the reference moves 0.22 m away), about 0.05 m of RMS for every
 /// controller, and the SE(3) tracker's ideal is the tightest (0.05 m against the MPC's
-/// 0.08-0.10 m, whose worst cell is at 1.80).
+/// 0.08-0.10 m, whose worst cell is at 1.87).
 const RMS_FACTOR: f64 = 2.5;
 /// The second half's RMS over the ideal's, at most (or the floor below).
 const SETTLED_FACTOR: f64 = 3.0;
