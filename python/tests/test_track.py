@@ -176,6 +176,8 @@ def test_prepare_then_feedback_answers_the_qp(root):
         worst = max(worst, float(np.max(np.abs(a.thrusts - b.thrusts))))
         assert b.stats["qp_status"] == "Solved", (k, b.stats)
         held.append(b.stats["prepared_held"])
+        # A held guess is the path `held`; a miss is solved again another way.
+        assert (b.stats["qp_path"] == "held") == b.stats["prepared_held"], b.stats
         x = _rk4(model, x, b.thrusts, period)
     assert worst < 5e-4, worst
     # Measured: it fails on steps 1-3 only, the catch-up from 10 cm low (solved by the

@@ -124,6 +124,7 @@ impl PyMpc {
             "saturated": s.saturated,
             "max_slack": s.max_slack,
             "prepared_held": s.phases.backend.and_then(|b| b.prepared_held()),
+            "qp_path": s.phases.backend.and_then(|b| b.path()).map(|p| p.name()),
             "relinearised": s.relinearised,
         });
         let thrusts: Thrusts = out.thrusts;
