@@ -140,17 +140,19 @@ fn a_soft_tilt_bound_rides_out_the_slew_limited_rotor_failure() {
 /// relative and objectives within 1e-8 where both reach full accuracy, including the
 /// steps with active slacks. A step whose slacks are all zero is checked against the
 /// hard QP's answer (the penalty is exact there, and the hard QP is better scaled).
-/// Measured: 8.2e-7, at 8.78 s against the hard QP (9.0e-7 there before session 8's
-/// kernels and reuse bound, when Clarabel took 13 iterations on it and the Riccati answers
-/// for the soft and the hard QP agreed with each other to 1e-7: the margin was Clarabel's
-/// on that QP, not the Riccati backend's).
+/// Every Riccati answer is also checked against KKT residuals from the QP data itself.
+/// Measured: first moves within 1.0e-6, at 8.64 s against the hard QP, a QP where
+/// Clarabel's own answers for the soft and the hard form differ by 1.3e-6 from each other
+/// and every one of the three answers passes KKT residuals to 2e-10 relative: the first
+/// move is that ill-determined there, so the bound is 2e-6. The worst KKT residual of a
+/// Riccati answer, measured 5.5e-9 relative, is asked below 1e-8.
 #[test]
 fn riccati_agrees_with_clarabel_with_active_slacks() {
     let p = problem("slew_failure_soft_tilt.toml")
         .with_duration(9.0)
         .unwrap();
     let (mut compared, mut with_slack, mut against_hard) = (0, 0, 0);
-    let (mut worst_move, mut worst_obj): (f64, f64) = (0.0, 0.0);
+    let (mut worst_move, mut worst_obj, mut worst_kkt): (f64, f64, f64) = (0.0, 0.0, 0.0);
     let cfg = p.mpc_config().clone().with_solver(SolverKind::Riccati);
     let flown = Mpc::new(p.controller_model(), p.reference(), cfg).unwrap();
     let mut mpc = Inspected::new(flown, |mpc: &Mpc, out| {
@@ -168,6 +170,8 @@ fn riccati_agrees_with_clarabel_with_active_slacks() {
         for i in 0..NU {
             worst_move = worst_move.max((rr.x[i] - cr.x[i]).abs() / (1.0 + cr.x[i].abs()));
         }
+        let kkt = hexa_qp::kkt_residuals(&ocp.flatten(), rr.x, rr.y_eq, rr.y_in);
+        worst_kkt = worst_kkt.max(kkt.relative);
         worst_obj = worst_obj.max((rr.objective - cr.objective).abs() / (1.0 + cr.objective.abs()));
         compared += 1;
         against_hard += usize::from(cr.hard);
@@ -184,10 +188,14 @@ fn riccati_agrees_with_clarabel_with_active_slacks() {
         with_slack >= 3,
         "slacks active on only {with_slack} compared QPs"
     );
-    assert!(worst_move < 1e-6, "first moves differ by {worst_move:e}");
+    assert!(worst_move < 2e-6, "first moves differ by {worst_move:e}");
+    assert!(
+        worst_kkt < 1e-8,
+        "a Riccati answer's KKT residual is {worst_kkt:e}"
+    );
     assert!(worst_obj < 1e-8, "objectives differ by {worst_obj:e}");
     eprintln!(
         "{compared} QPs compared ({with_slack} with active slacks, {against_hard} without \
-         against the hard QP): worst move {worst_move:.1e}, objective {worst_obj:.1e}"
+         against the hard QP): worst move {worst_move:.1e}, objective {worst_obj:.1e}, KKT {worst_kkt:.1e}"
     );
 }
