@@ -265,7 +265,7 @@ impl Mpc {
     /// instead).
     #[must_use]
     pub fn terminal_dare_failed(&self) -> bool {
-        self.tr.last_terminal_dare_failed
+        self.tr.last_terminal_failed
     }
 
     /// First phase of the step at `t`, before the measurement: the reference, the stages

@@ -110,7 +110,7 @@ pub(super) struct Transcription {
     /// The time each of `refs` was sampled at (NaN: to be sampled), turned with them: a
     /// step's horizon shares all but its last sample with the one before.
     ref_times: Vec<f64>,
-    pub(super) last_terminal_dare_failed: bool,
+    pub(super) last_terminal_failed: bool,
     /// Stage 0's affine term is `b0_base + ad0 · δx_0`: what the measured state changes.
     pub(super) ad0: MatA,
     pub(super) b0_base: State,
@@ -158,7 +158,8 @@ impl Transcription {
             },
         };
         let mut qp = MpcQp::new(pattern)?;
-        // Costs: R on every δu_k, Q on δx_1..δx_{N−1} (constant), P_N from a DARE per step.
+        // Costs: R on every δu_k, Q on δx_1..δx_{N−1} (constant), P_N from the hover DARE
+        // on, one Riccati step per control step (`write_terminal`).
         let w = cfg.weights();
         for st in &mut qp.inputs {
             st.r = nalgebra::SMatrix::from_diagonal(w.r());
@@ -170,7 +171,7 @@ impl Transcription {
         Ok(Self {
             refs: vec![reference.at(0.0); n + 1],
             ref_times: vec![f64::NAN; n + 1],
-            last_terminal_dare_failed: false,
+            last_terminal_failed: false,
             ad0: MatA::identity(),
             b0_base: State::zeros(),
             predicted: State::zeros(),
@@ -383,7 +384,7 @@ impl Transcription {
             self.cfg.weights().q_matrix() + a.transpose() * pa - (a.transpose() * pb) * gain
         });
         let updated = next.is_some_and(|p| p.iter().all(|v| v.is_finite()));
-        self.last_terminal_dare_failed = !updated;
+        self.last_terminal_failed = !updated;
         self.qp.state_mut(n).q = match next {
             Some(p) if updated => (p + p.transpose()) * 0.5,
             _ => self.hover_p,
