@@ -379,17 +379,16 @@ impl Transcription {
         let p = &self.qp.state(n).q;
         let (pa, pb) = (p * a, p * b);
         let h = self.cfg.weights().r_matrix() + b.transpose() * pb;
-        let next = h.cholesky().map(|h| {
-            let gain = h.solve(&(pb.transpose() * a));
-            self.cfg.weights().q_matrix() + a.transpose() * pa - (a.transpose() * pb) * gain
-        });
-        let updated = next.is_some_and(|p| p.iter().all(|v| v.is_finite()));
-        self.last_terminal_failed = !updated;
-        self.qp.state_mut(n).q = match next {
-            Some(p) if updated => (p + p.transpose()) * 0.5,
-            _ => self.hover_p,
-        };
-        updated
+        let next = h
+            .cholesky()
+            .map(|h| {
+                let gain = h.solve(&(pb.transpose() * a));
+                self.cfg.weights().q_matrix() + a.transpose() * pa - (a.transpose() * pb) * gain
+            })
+            .filter(|p| p.iter().all(|v| v.is_finite()));
+        self.last_terminal_failed = next.is_none();
+        self.qp.state_mut(n).q = next.map_or(self.hover_p, |p| (p + p.transpose()) * 0.5);
+        next.is_some()
     }
 
     /// The state the step at `t` is expected to start from: the last measured state

@@ -1,5 +1,7 @@
 //! `summary.json`: the run's metrics, and the sums they are made from.
 
+use std::collections::BTreeMap;
+
 use hexa_control::{BackendReport, SolvePath};
 use hexa_estimation::SensorStats;
 use hexa_model::{
@@ -129,12 +131,12 @@ impl PathSteps {
 #[derive(Debug, Clone, PartialEq, Serialize, Default)]
 pub struct PathSummary {
     /// Per [`SolvePath::name`], the steps that took it.
-    pub paths: std::collections::BTreeMap<&'static str, PathSteps>,
+    pub paths: BTreeMap<&'static str, PathSteps>,
 }
 
 impl PathSummary {
     pub(super) fn of(rows: &[LogRow]) -> Self {
-        let mut paths = std::collections::BTreeMap::new();
+        let mut paths = BTreeMap::new();
         for path in SolvePath::ALL {
             let times: Vec<f64> = rows
                 .iter()
