@@ -274,8 +274,9 @@ def _plant_step(period: float) -> float:
 class MpcStep:
     """What one MPC step returns: `thrusts` (6, N), the plan's states (N+1 × 12) and
     thrusts (N × 6), and the step's statistics (QP status, iterations, solve time, µs;
-    whether the prepared work held for the measured state, and whether stage 0 had to be
-    linearised again at it)."""
+    whether the prepared work held for the measured state, whether stage 0 had to be
+    linearised again at it, and ``deadline_exit``: whether the solve stopped at the
+    deadline's iteration budget and its best iterate flew, with its ``kkt_residual``)."""
 
     thrusts: np.ndarray
     plan_states: np.ndarray

@@ -8,6 +8,7 @@ use hexa_qp::{QpError, QpSettings};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
+use crate::deadline::Deadline;
 use crate::weights::Weights;
 
 /// Longest MPC horizon accepted, stages.
@@ -156,6 +157,7 @@ pub struct MpcConfig {
     discretiser: Discretiser,
     qp: QpSettings,
     verify: bool,
+    deadline: Option<Deadline>,
 }
 
 /// The price of violating a soft bound: `linear σ + ½ quadratic σ²` for a violation σ
@@ -296,6 +298,7 @@ impl MpcConfig {
             discretiser: Discretiser::default(),
             qp: SolverKind::default().default_settings(),
             verify: false,
+            deadline: None,
         })
     }
 
@@ -419,6 +422,47 @@ impl MpcConfig {
     pub fn with_verify(mut self, verify: bool) -> Self {
         self.verify = verify;
         self
+    }
+
+    /// The same with a deadline on each step's solve, or none (the default): the solve
+    /// stops after the iterations that fit ([`Deadline`]) and its best iterate is flown,
+    /// projected into the first move's bounds and counted.
+    ///
+    /// # Errors
+    /// [`ConfigError`] for `deadline` when not one iteration of the backend fits at this
+    /// horizon (checked again by [`MpcConfig::iteration_budget`] when either changes).
+    pub fn with_deadline(mut self, deadline: Option<Deadline>) -> Result<Self, ConfigError> {
+        self.deadline = deadline;
+        self.iteration_budget()?;
+        Ok(self)
+    }
+
+    /// The deadline, if one is set.
+    #[must_use]
+    pub fn deadline(&self) -> Option<Deadline> {
+        self.deadline
+    }
+
+    /// The iterations a solve may take before the deadline, if one is set.
+    ///
+    /// # Errors
+    /// As [`Deadline::budget`].
+    pub fn iteration_budget(&self) -> Result<Option<u32>, ConfigError> {
+        self.deadline
+            .map(|d| d.budget(self.solver, self.horizon, self.max_slew.is_some()))
+            .transpose()
+    }
+
+    /// The backend's tolerances with the iteration limit cut to the deadline's budget.
+    ///
+    /// # Errors
+    /// As [`Deadline::budget`].
+    pub fn solve_settings(&self) -> Result<QpSettings, ConfigError> {
+        let mut qp = self.qp;
+        if let Some(budget) = self.iteration_budget()? {
+            qp.max_iter = qp.max_iter.min(budget);
+        }
+        Ok(qp)
     }
 
     /// Whether every answer is checked before it is flown.

@@ -127,6 +127,10 @@ pub struct StepStats {
     /// The measured state was too far from the prediction stage 0 was linearised at, so
     /// feedback linearised it again at the measurement (and the backend prepared again).
     pub relinearised: bool,
+    /// The solve stopped at the deadline's iteration budget and its best iterate was
+    /// flown, projected into the first move's bounds (its KKT residual in
+    /// `kkt_residual`).
+    pub deadline_exit: bool,
     /// The largest slack of the answer flown, in its bound's unit (rad for tilt): how far
     /// the plan violates a soft bound; `None` without soft bounds or without an answer.
     pub max_slack: Option<f64>,
@@ -257,6 +261,11 @@ pub trait Controller: Send {
         None
     }
 
+    /// The iterations a solve may take before the step's deadline, if it has one.
+    fn iteration_budget(&self) -> Option<u32> {
+        None
+    }
+
     /// The plan of the last step, for a controller that plans ahead: the predicted states
     /// (N + 1, from the step's state) and thrusts (N). `None` otherwise.
     fn plan(&self) -> Option<(&[State], &[Thrusts])> {
@@ -289,13 +298,16 @@ impl<C: Controller + ?Sized> Controller for Box<C> {
     fn horizon(&self) -> Option<usize> {
         (**self).horizon()
     }
+    fn iteration_budget(&self) -> Option<u32> {
+        (**self).iteration_budget()
+    }
     fn plan(&self) -> Option<(&[State], &[Thrusts])> {
         (**self).plan()
     }
 }
 
 /// The [`Controller`] methods a wrapper passes through unchanged (what flies: its
-/// name, backend, horizon and plan) to the wrapped controller in `self.$field`.
+/// name, backend, horizon, iteration budget and plan) to the wrapped controller in `self.$field`.
 macro_rules! forward_identity {
     ($field:ident) => {
         fn name(&self) -> &'static str {
@@ -308,6 +320,10 @@ macro_rules! forward_identity {
 
         fn horizon(&self) -> Option<usize> {
             self.$field.horizon()
+        }
+
+        fn iteration_budget(&self) -> Option<u32> {
+            self.$field.iteration_budget()
         }
 
         fn plan(&self) -> Option<(&[hexa_model::State], &[hexa_model::Thrusts])> {

@@ -7,6 +7,7 @@ pub mod authority;
 pub mod cascade;
 pub mod config;
 pub mod controller;
+pub mod deadline;
 pub mod delay;
 pub mod flatness;
 pub mod lag;
@@ -29,6 +30,7 @@ pub use controller::{
     state_error, Clip, ControlError, ControlOutput, Controller, Fallback, FlatnessReference,
     PhaseTimes, Reference, StepStats, ThrustLimits, CLIP_TOLERANCE,
 };
+pub use deadline::Deadline;
 pub use delay::DelayCompensated;
 pub use flatness::{Flatness, RefPoint};
 /// Re-exported: the QP types in [`Mpc`]'s signatures, so users need not depend on

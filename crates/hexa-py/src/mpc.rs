@@ -125,6 +125,8 @@ impl PyMpc {
             "max_slack": s.max_slack,
             "prepared_held": s.phases.backend.and_then(|b| b.prepared_held()),
             "qp_path": s.phases.backend.and_then(|b| b.path()).map(|p| p.name()),
+            "deadline_exit": s.deadline_exit,
+            "kkt_residual": s.kkt_residual,
             "relinearised": s.relinearised,
         });
         let thrusts: Thrusts = out.thrusts;

@@ -1,6 +1,7 @@
 //! The settings space as a whole: control rate, delay, rotor lag, estimator, controller
 //! (the MPC on two backends, the LQR, and the two baselines with their default gains),
-//! sensor latency and the start (at rest, or on the reference), combined the way a user changes them one at a time, each cell
+//! sensor latency, the start (at rest, or on the reference) and a deadline on the MPC's
+//! solve, combined the way a user changes them one at a time, each cell
 //! judged against the ideal loop (the same controller at the same rate on the true state,
 //! without delay or lag) on the same short figure-8 (8 s, 2 m/s wind, light turbulence).
 //!
@@ -15,6 +16,7 @@
 //!   (the catch-up from rest over) within [`SETTLED_FACTOR`] of the ideal's or
 //!   [`SETTLED_FLOOR_M`], whichever is larger;
 //! - no QP failed;
+//! - with a deadline: no solve took more iterations than its budget ([`DEADLINE`]);
 //! - with an EKF: mean NEES below [`NEES_BOUND`] (the truth here has turbulence and an
 //!   unmodelled wind drag, so it does not follow the filter's noise model: the seeded
 //!   consistency test in `estimation.rs` checks the χ² band where it does), no reading
@@ -47,6 +49,12 @@ const GNSS_FLOOR_M: f64 = 0.03;
 /// confident than a consistent filter (the filter is tuned conservative for these
 /// disturbances: 5.9 to 7.4 over the full matrix).
 const NEES_BOUND: f64 = 12.0;
+/// The deadline cells' `[controller]` keys: 2 ms at 0.25 ms per iteration, a budget of 8
+/// iterations (given, so the budget is the same on every machine). It binds: Clarabel
+/// takes 5 to 10 iterations a step on this figure-8, the Riccati backend's interior point
+/// 10 to 12 on the catch-up from rest.
+const DEADLINE: &str = "deadline = 2e-3\niteration_time = 2.5e-4\n";
+const BUDGET: u32 = 8;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 enum Estimator {
@@ -82,10 +90,12 @@ struct Cell {
     long_latency: bool,
     /// Started on the reference (`[initial] from = "reference"`) instead of at rest.
     on_reference: bool,
+    /// The MPC's solve under [`DEADLINE`] (ignored by the other controllers).
+    deadline: bool,
 }
 
 /// How many settings a cell combines.
-const F: usize = 7;
+const F: usize = 8;
 
 const RATES: [f64; 5] = [25.0, 50.0, 62.5, 125.0, 250.0];
 /// None, shorter than a filter period (10 ms), several periods, many commands in flight.
@@ -105,7 +115,7 @@ const CONTROLS: [Control; 5] = [
 ];
 
 /// The levels of each setting, by index: rate, delay, lag, estimator, control, latency,
-/// start.
+/// start, deadline.
 fn levels() -> [usize; F] {
     [
         RATES.len(),
@@ -113,6 +123,7 @@ fn levels() -> [usize; F] {
         2,
         ESTIMATORS.len(),
         CONTROLS.len(),
+        2,
         2,
         2,
     ]
@@ -127,6 +138,7 @@ fn cell(l: [usize; F]) -> Cell {
         control: CONTROLS[l[4]],
         long_latency: l[5] == 1,
         on_reference: l[6] == 1,
+        deadline: l[7] == 1,
     }
 }
 
@@ -204,7 +216,7 @@ rate = {rate}
 horizon = 20
 delay = {delay}
 lag_compensation = {lag}
-[disturbance]
+{deadline}[disturbance]
 wind = [2.0, 0.0, 0.0]
 turbulence = 0.2
 seed = 1
@@ -212,6 +224,7 @@ seed = 1
         rate = c.rate,
         delay = c.delay,
         lag = c.lag,
+        deadline = if c.deadline { DEADLINE } else { "" },
     );
     if c.lag {
         s += "[vehicle]\nmotor_tau = 0.03\n";
@@ -304,6 +317,16 @@ fn judge(c: &Cell, ideals: &BTreeMap<(u64, Control, bool), RunOutput>) -> Outcom
     if s.qp_failures > 0 {
         failures.push(format!("{} QP failures", s.qp_failures));
     }
+    let mpc = matches!(c.control, Control::MpcClarabel | Control::MpcRiccati);
+    if c.deadline && mpc {
+        if s.iteration_budget != Some(BUDGET) {
+            failures.push(format!("budget {:?}, not {BUDGET}", s.iteration_budget));
+        }
+        let most = out.rows.iter().filter_map(|r| r.qp_iterations).max();
+        if most > Some(BUDGET) {
+            failures.push(format!("a solve took {most:?} iterations"));
+        }
+    }
     let nees = s.estimation.as_ref().and_then(|e| {
         if matches!(c.estimator, Estimator::Truth | Estimator::Observer) {
             return None;
@@ -354,6 +377,7 @@ fn run(cells: &[Cell]) -> Vec<Outcome> {
                 control,
                 long_latency: false,
                 on_reference,
+                deadline: false,
             };
             ((rate, control, on_reference), fly(&ideal))
         })
@@ -363,13 +387,13 @@ fn run(cells: &[Cell]) -> Vec<Outcome> {
 
 fn table<'a>(outcomes: impl IntoIterator<Item = &'a Outcome>) -> String {
     let mut t = String::from(
-        "| rate Hz | delay s | lag | estimator | controller | latency | rms m | ideal | second half m | ideal | NEES | |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| rate Hz | delay s | lag | estimator | controller | latency | deadline | rms m | ideal | second half m | ideal | NEES | |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for o in outcomes {
         let c = &o.cell;
         t += &format!(
-            "| {} | {} | {} | {:?} | {:?}{} | {} | {:.4} | {:.4} | {:.5} | {:.5} | {} | {} |\n",
+            "| {} | {} | {} | {:?} | {:?}{} | {} | {} | {:.4} | {:.4} | {:.5} | {:.5} | {} | {} |\n",
             c.rate,
             c.delay,
             if c.lag { "30 ms" } else { "none" },
@@ -381,6 +405,7 @@ fn table<'a>(outcomes: impl IntoIterator<Item = &'a Outcome>) -> String {
                 ""
             },
             if c.long_latency { "long" } else { "preset" },
+            if c.deadline { "2 ms" } else { "none" },
             o.rms,
             o.ideal_rms,
             o.settled,
@@ -438,7 +463,7 @@ fn every_pair_of_settings_flies() {
 }
 
 #[test]
-#[ignore = "the full matrix, 1200 flights: docs/reproduce compose"]
+#[ignore = "the full matrix, 1680 flights: docs/reproduce compose"]
 fn the_full_matrix() {
     let n = levels();
     let mut cells = Vec::new();
@@ -448,15 +473,25 @@ fn the_full_matrix() {
                 for e in 0..n[3] {
                     for c in 0..n[4] {
                         for lat in 0..n[5] {
-                            // From rest: the start is crossed with every pair of
-                            // the others in the covering array.
-                            let cell = cell([r, d, l, e, c, lat, 0]);
-                            let ekf =
-                                matches!(cell.estimator, Estimator::EkfMocap | Estimator::EkfGnss);
-                            if lat == 1 && !ekf {
-                                continue; // latency is a sensor setting: no sensors, no cell
+                            for dl in 0..n[7] {
+                                // From rest: the start is crossed with every pair of
+                                // the others in the covering array.
+                                let cell = cell([r, d, l, e, c, lat, 0, dl]);
+                                let ekf = matches!(
+                                    cell.estimator,
+                                    Estimator::EkfMocap | Estimator::EkfGnss
+                                );
+                                let mpc = matches!(
+                                    cell.control,
+                                    Control::MpcClarabel | Control::MpcRiccati
+                                );
+                                // Latency is a sensor setting, the deadline the MPC's:
+                                // without them, no cell.
+                                if (lat == 1 && !ekf) || (dl == 1 && !mpc) {
+                                    continue;
+                                }
+                                cells.push(cell);
                             }
-                            cells.push(cell);
                         }
                     }
                 }
@@ -495,6 +530,7 @@ fn an_lqr_with_a_long_delay_diverges_only_on_the_catch_up_from_rest() {
         control: Control::Lqr,
         long_latency: false,
         on_reference: false,
+        deadline: false,
     };
     let fly_text = |text: &str| {
         parse("compose.toml", text, "compose")

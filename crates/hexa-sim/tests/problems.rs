@@ -83,6 +83,10 @@ fn bad_cases() -> Vec<(
         ("estimator without sensors", format!("{GOOD}\n[estimator]\nkind = \"ekf\"\n"), "estimator", Some(11), "needs [sensors]"),
         ("estimator rate not dividing", format!("{GOOD}\n[sensors]\npreset = \"mocap\"\n[estimator]\nrate = 300.0\n"), "estimator.rate", Some(14), "divide the IMU rate"),
         ("outage of a sensor that is not one", format!("{GOOD}\n[sensors]\npreset = \"mocap\"\n[[events]]\nat = 1.0\nsensor_outage = \"gps\"\n"), "events.0.sensor_outage", Some(15), "not a sensor"),
+        ("deadline shorter than an iteration", format!("{GOOD}\n[controller]\nsolver = \"riccati\"\ndeadline = 1e-4\n"), "controller.deadline", Some(13), "shorter than one iteration"),
+        ("negative deadline", format!("{GOOD}\n[controller]\ndeadline = -1e-3\n"), "controller.deadline", Some(12), "positive finite"),
+        ("iteration time without a deadline", format!("{GOOD}\n[controller]\niteration_time = 1e-4\n"), "controller.iteration_time", Some(12), "set deadline"),
+        ("zero iteration time", format!("{GOOD}\n[controller]\ndeadline = 1e-3\niteration_time = 0.0\n"), "controller.iteration_time", Some(13), "positive finite"),
         ("outage without sensors", format!("{GOOD}\n[[events]]\nat = 1.0\nsensor_outage = \"position\"\n"), "events.0", Some(11), "needs [sensors]"),
     ]
 }

@@ -124,6 +124,8 @@ pub struct Mpc {
     prepared: Option<Prepared>,
     /// The plan is shifted once per step, by the first prepare after a feedback.
     shift_due: bool,
+    /// The deadline's iteration budget, if a deadline is set.
+    budget: Option<u32>,
 }
 
 /// What [`Mpc::prepare`] left for [`Mpc::feedback`].
@@ -207,8 +209,9 @@ impl Mpc {
         // The backend is built from a real QP (the reference's start, at rest on it) so
         // that its equilibration is scaled by representative values, not placeholders.
         tr.write_qp(0.0, false, &plan, &hover, None)?;
-        let backend = make(&tr.qp, tr.cfg.qp())?;
+        let backend = make(&tr.qp, &tr.cfg.solve_settings()?)?;
         Ok(Self {
+            budget: tr.cfg.iteration_budget()?,
             check: Check::new(&tr.qp),
             warm: vec![0.0; tr.qp.flat_vars()],
             tr,
@@ -352,7 +355,11 @@ impl Mpc {
                 stats.qp_status = Some(res.status);
                 stats.iterations = res.iterations;
                 stats.objective = Some(res.objective);
-                let accepted = res.status.is_usable()
+                // Stopped by the deadline's budget: the best iterate is flown (measured,
+                // and projected into the first move's bounds below), not a late command.
+                stats.deadline_exit =
+                    self.budget.is_some() && res.status == QpStatus::MaxIterations;
+                let accepted = (res.status.is_usable() || stats.deadline_exit)
                     && self
                         .check
                         .accepts(&self.tr.qp, &self.tr.cfg, &res, &mut stats);
@@ -370,9 +377,13 @@ impl Mpc {
             (prepared, answered) => answered.or(prepared),
         };
         let mut thrusts = if solved {
+            if stats.deadline_exit {
+                self.plan.project_first(&self.tr.qp, &self.tr.refs);
+            }
             self.plan.flown();
             self.plan.u[0]
         } else {
+            stats.deadline_exit = false;
             if stats.qp_status.is_some_and(QpStatus::is_usable) {
                 // "Solved" with a non-finite plan, or one that failed its verification:
                 // never fly it.
@@ -457,6 +468,10 @@ impl Controller for Mpc {
 
     fn horizon(&self) -> Option<usize> {
         Some(self.tr.cfg.horizon())
+    }
+
+    fn iteration_budget(&self) -> Option<u32> {
+        self.budget
     }
 
     fn plan(&self) -> Option<(&[State], &[Thrusts])> {

@@ -62,6 +62,17 @@ impl Plan {
         true
     }
 
+    /// Moves the first thrust into the box every bound on it leaves (`qp`'s, about
+    /// `refs[0]`): an iterate stopped before convergence may lie outside.
+    pub(super) fn project_first(&mut self, qp: &MpcQp, refs: &[RefPoint]) {
+        for i in 0..NU {
+            let (lo, hi) = qp.first_move_box(i);
+            let du = self.u[0][i] - refs[0].thrusts[i];
+            // `max` then `min`: an empty box (no feasible first move) keeps the upper side.
+            self.u[0][i] = refs[0].thrusts[i] + du.max(lo).min(hi);
+        }
+    }
+
     /// The plan was just solved for and flown.
     pub(super) fn flown(&mut self) {
         self.age = 0;

@@ -35,10 +35,12 @@ impl Check {
 }
 
 impl Check {
-    /// Whether a usable answer `res` of `ocp` may be flown. Its KKT residuals are
-    /// computed from the data for every answer when `cfg` asks to verify, and always for
-    /// an inexact one (so that what is flown is measured), into `stats`; with `verify` on,
-    /// an answer that does not satisfy its own problem is refused.
+    /// Whether an answer `res` of `ocp` (usable, or stopped at the deadline's budget) may
+    /// be flown. Its KKT residuals are computed from the data for every answer when `cfg`
+    /// asks to verify, and always for an inexact one or one stopped at the deadline (so
+    /// that what is flown is measured), into `stats`; with `verify` on, an answer said to
+    /// be solved that does not satisfy its own problem is refused (a deadline's iterate
+    /// does not claim to: it is flown, its residual reported).
     pub(super) fn accepts(
         &mut self,
         ocp: &MpcQp,
@@ -47,7 +49,8 @@ impl Check {
         stats: &mut StepStats,
     ) -> bool {
         let verify = cfg.verify();
-        if !(verify || res.status == QpStatus::AlmostSolved) {
+        let inexact = res.status != QpStatus::Solved;
+        if !(verify || inexact) {
             return true;
         }
         let start = Instant::now();
@@ -55,7 +58,7 @@ impl Check {
         let kkt = self.kkt.residuals(&self.qp, res.x, res.y_eq, res.y_in);
         stats.kkt_residual = Some(kkt.max());
         let mut accepted = true;
-        if verify && !(kkt.relative <= Self::tolerance(cfg.qp())) {
+        if verify && res.status.is_usable() && !(kkt.relative <= Self::tolerance(cfg.qp())) {
             // A "solved" answer that does not satisfy its own problem: never fly it.
             accepted = false;
             stats.verify_failed = true;

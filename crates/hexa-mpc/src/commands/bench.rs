@@ -125,6 +125,8 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
         "stages_linearised_per_step": s.stages_linearised as f64 / s.steps.max(1) as f64,
         "qp_iterations": s.qp_iterations,
         "qp_failures": s.qp_failures, "qp_inexact": s.qp_inexact, "qp_worst_kkt_residual": s.qp_worst_kkt_residual,
+        "iteration_budget": s.iteration_budget, "deadline_exits": s.deadline_exits,
+        "deadline_worst_kkt_residual": s.deadline_worst_kkt_residual,
         "verify": a.verify, "rms_position_error_m": s.rms_position_error_m, "diverged": s.diverged,
         "delay_s": p.delay().0, "delay_compensation": p.delay().1,
         "estimate_us": s.estimation.as_ref().map(|e| e.estimate_us),
@@ -177,8 +179,9 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
         }
         for (name, p) in &s.solve_paths.paths {
             println!(
-                "  {name:>14}: {:>5.1} % of steps, whole step p50 {:>8.1} µs  p99 {:>8.1}  max {:>8.1}",
-                100.0 * p.fraction, p.step_us.p50, p.step_us.p99, p.step_us.max
+                "  {name:>14}: {:>5.1} % of steps, whole step p50 {:>8.1} µs  p99 {:>8.1}  max {:>8.1}; per iteration p50 {:>6.1} µs  p99 {:>6.1}",
+                100.0 * p.fraction, p.step_us.p50, p.step_us.p99, p.step_us.max,
+                p.us_per_iteration.p50, p.us_per_iteration.p99
             );
         }
         if let Some(w) = &s.worst_step {
@@ -203,6 +206,14 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
             println!(
                 "  estimator per filter period (prediction, fusion): p50 {:.1} µs",
                 e.estimate_us_per_period_p50
+            );
+        }
+        if let Some(budget) = s.iteration_budget {
+            println!(
+                "  deadline: {} iterations per solve; {} steps stopped there and flew their best iterate (worst KKT residual {})",
+                budget,
+                s.deadline_exits,
+                s.deadline_worst_kkt_residual.map_or("-".into(), |r| format!("{r:.2e}"))
             );
         }
         println!("  qp failures {}, diverged {}", s.qp_failures, s.diverged);

@@ -93,6 +93,16 @@ fn print_summary(s: &Summary, files: &[PathBuf]) {
             .map(|r| format!(" (worst KKT residual {r:.1e})"))
             .unwrap_or_default();
         println!("  inexact answers flown: {}{worst}", s.qp_inexact);
+        if let Some(budget) = s.iteration_budget {
+            let worst = s
+                .deadline_worst_kkt_residual
+                .map(|r| format!(" (worst KKT residual {r:.1e})"))
+                .unwrap_or_default();
+            println!(
+                "  deadline: {budget} iterations per solve; {} steps stopped there and flew their best iterate{worst}",
+                s.deadline_exits
+            );
+        }
         println!(
             "  real-time split: prepare p50 {:.0} µs (before the measurement), feedback p50 {:.1} µs, p99 {:.1} µs (measurement to command)",
             s.prepare_us.p50, s.feedback_us.p50, s.feedback_us.p99

@@ -402,6 +402,19 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
         self.horizon() * Self::STAGE + 2 * i + usize::from(upper)
     }
 
+    /// The box every bound on `u_0` leaves for input i: its own bounds and its rate row's
+    /// (empty only for a QP with no feasible first move).
+    #[must_use]
+    pub fn first_move_box(&self, i: usize) -> (f64, f64) {
+        let s = &self.inputs[0];
+        let (lo, hi) = if self.pattern.rate {
+            self.rate_bounds(0, i)
+        } else {
+            (f64::NEG_INFINITY, f64::INFINITY)
+        };
+        (lo.max(s.u_lo[i]), hi.min(s.u_hi[i]))
+    }
+
     /// Bounds of rate row (k, i) as a bound on the row's terms: on `u_0,i` alone at k = 0
     /// (shifted by u_{−1}), on `u_k,i − u_{k−1},i` after.
     #[must_use]

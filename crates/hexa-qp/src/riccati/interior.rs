@@ -67,25 +67,12 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         let mut status = QpStatus::MaxIterations;
         let mut iterations = self.settings.max_iter;
         for it in 0..self.settings.max_iter {
-            let Norms {
-                dual: rd,
-                equality: re,
-                inequality: ri,
-                mu,
-                dual_scale,
-            } = sys.residuals(&self.it, &mut self.rhs);
-            if ![rd, re, ri, mu].iter().all(|v| v.is_finite()) {
+            let norms = sys.residuals(&self.it, &mut self.rhs);
+            let Some(score) = score(&norms, tol, scale) else {
                 (status, iterations) = (QpStatus::NumericalError, it);
                 break;
-            }
-            // Primal residuals relative to the data (b, bounds), the dual one relative to
-            // the terms it sums (as Clarabel does), complementarity to the data.
-            // μ two orders below the residuals: with weakly weighted inputs the first moves
-            // are the least determined part of the answer, and they follow μ most.
-            let score = f64::max(
-                (rd / (1.0 + dual_scale)).max(re / scale).max(ri / scale),
-                mu / (1e-2 * scale),
-            ) / tol;
+            };
+            let mu = norms.mu;
             if score <= 1.0 {
                 return (QpStatus::Solved, it);
             }
@@ -150,10 +137,47 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 break;
             }
         }
+        if status == QpStatus::MaxIterations {
+            // Stopped by the iteration limit (a deadline's budget): the last step's iterate
+            // is scored too, and the best of all is the answer.
+            let last = score(&sys.residuals(&self.it, &mut self.rhs), tol, scale);
+            if last.is_some_and(|v| v < self.ip.best_score) {
+                self.ip.best_score = last.unwrap_or(f64::INFINITY);
+                self.ip.best.copy_from(&self.it);
+            }
+            if self.ip.best_score.is_finite() {
+                self.it.copy_from(&self.ip.best);
+            }
+        }
         if self.ip.best_score <= 1e3 {
             self.it.copy_from(&self.ip.best);
             status = QpStatus::AlmostSolved;
         }
         (status, iterations)
     }
+}
+
+/// An iterate's worst residual in units of its tolerance (`None` if one is not finite).
+/// Primal residuals relative to the data (b, bounds), the dual one relative to the terms
+/// it sums (as Clarabel does), complementarity to the data; μ two orders below the
+/// residuals: with weakly weighted inputs the first moves are the least determined part
+/// of the answer, and they follow μ most.
+#[inline(always)]
+fn score(n: &Norms, tol: f64, scale: f64) -> Option<f64> {
+    let Norms {
+        dual: rd,
+        equality: re,
+        inequality: ri,
+        mu,
+        dual_scale,
+    } = *n;
+    if ![rd, re, ri, mu].iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    Some(
+        f64::max(
+            (rd / (1.0 + dual_scale)).max(re / scale).max(ri / scale),
+            mu / (1e-2 * scale),
+        ) / tol,
+    )
 }

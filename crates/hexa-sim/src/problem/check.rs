@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use hexa_control::{
-    ConfigError, ControllerKind, FlatnessReference, MpcConfig, Reference, Trajectory, Waypoints,
+    ConfigError, ControllerKind, Deadline, FlatnessReference, MpcConfig, Reference, Trajectory, Waypoints,
     Weights,
 };
 use hexa_estimation::SensorKind;
@@ -471,8 +471,20 @@ fn controller_settings(
             "prices slack of soft bounds, and none is soft: set soft = [\"tilt\"]",
         ));
     }
+    if c.iteration_time.is_some() && c.deadline.is_none() {
+        return Err(src.err(
+            &["controller", "iteration_time"],
+            "sets the deadline's iteration budget, and there is no deadline: set deadline",
+        ));
+    }
+    let deadline = c
+        .deadline
+        .map(|d| Deadline::new(d, c.iteration_time))
+        .transpose()
+        .map_err(cfg)?;
     let mpc = mpc
         .with_soft_tilt(soft_tilt.then(|| c.slack.unwrap_or_default()))
+        .and_then(|m| m.with_deadline(deadline))
         .map_err(cfg)?;
     if c.kind == ControllerKind::Mpc {
         scenario

@@ -165,6 +165,15 @@ pub(super) struct ControllerFile {
     /// Check every answer against KKT residuals from the QP data before flying it.
     #[serde(default)]
     pub(super) verify: bool,
+    /// Deadline on each MPC step's solve, s; > 0. Absent: none. The solve stops after the
+    /// iterations that fit (the deadline over `iteration_time`, at least one) and flies
+    /// its best iterate, projected into the first move's bounds and counted
+    /// (`deadline_exits`).
+    pub(super) deadline: Option<f64>,
+    /// What one solver iteration costs on the computer that flies, s; > 0, only with
+    /// `deadline` (`hexa-mpc bench` measures it: `us_per_iteration`). Absent: the
+    /// reference machine's cost for the solver and horizon.
+    pub(super) iteration_time: Option<f64>,
     /// The MPC's and LQR's quadratic weights.
     #[serde(default)]
     pub(super) weights: WeightsFile,
@@ -198,6 +207,8 @@ impl Default for ControllerFile {
             delay_compensation: true,
             lag_compensation: false,
             verify: false,
+            deadline: None,
+            iteration_time: None,
             weights: WeightsFile::default(),
             vehicle: None,
             open_loop: None,

@@ -71,6 +71,8 @@ pub struct LogRow {
     pub qp_status: Option<QpStatus>,
     /// The fallback flown instead of this step's answer, if one was.
     pub fallback: Option<Fallback>,
+    /// The solve stopped at the deadline's budget and its best iterate flew.
+    pub deadline_exit: bool,
     /// Which of the plant's rotors work.
     pub working: [bool; NU],
     /// Which commands were clipped to the rotors' limits ([`hexa_control::Clip::cut`]).
@@ -181,15 +183,20 @@ fn rotor_digits(set: &[bool; NU]) -> String {
 
 impl LogRow {
     /// The step's [`FLAG_HEADER`] columns: the QP's status (`solved`, `almost_solved`,
-    /// `max_iterations`, …; `-` without a QP), what flew (`plan`, or the fallback:
-    /// `shifted-plan`, `lqr`), the working rotors and the clipped ones as digits, how the
+    /// `max_iterations`, …; `-` without a QP), what flew (`plan`; `best-iterate`, the
+    /// iterate a deadline stopped; or the fallback: `shifted-plan`, `lqr`), the working rotors and the clipped ones as digits, how the
     /// answer was reached (`held`, `active_set`, `interior_point`, `admm`) and the solver's
     /// iterations; `-` where there is none.
     #[must_use]
     pub fn flags(&self) -> [String; 6] {
         [
             self.qp_status.map_or("-", QpStatus::name).to_string(),
-            self.fallback.map_or("plan", Fallback::name).to_string(),
+            match (self.fallback, self.deadline_exit) {
+                (Some(f), _) => f.name(),
+                (None, true) => "best-iterate",
+                (None, false) => "plan",
+            }
+            .to_string(),
             rotor_digits(&self.working),
             rotor_digits(&self.clipped),
             self.qp_path.map_or("-", SolvePath::name).to_string(),

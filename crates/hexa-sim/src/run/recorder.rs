@@ -42,6 +42,8 @@ pub struct FlightRecorder {
     qp_failures: usize,
     qp_inexact: usize,
     worst_kkt: Option<f64>,
+    deadline_exits: usize,
+    deadline_worst_kkt: Option<f64>,
     clipped: usize,
     at_limit: usize,
     fallbacks: FallbackCounts,
@@ -139,6 +141,9 @@ impl FlightRecorder {
             qp_failures: self.qp_failures,
             qp_inexact: self.qp_inexact,
             qp_worst_kkt_residual: self.worst_kkt,
+            iteration_budget: controller.iteration_budget(),
+            deadline_exits: self.deadline_exits,
+            deadline_worst_kkt_residual: self.deadline_worst_kkt,
             saturated_fraction: self.clipped as f64 / n,
             at_limit_fraction: self.at_limit as f64 / n,
             events: scenario
@@ -187,7 +192,7 @@ impl Recorder for FlightRecorder {
     fn record(&mut self, s: &StepRecord<'_>) {
         let st = s.output.stats;
         if let Some(status) = st.qp_status {
-            if !status.is_usable() {
+            if !(status.is_usable() || st.deadline_exit) {
                 self.qp_failures += 1;
             }
             self.solve.push(st.solve_us);
@@ -199,8 +204,14 @@ impl Recorder for FlightRecorder {
         if st.fallback.is_none() && st.qp_status == Some(hexa_control::QpStatus::AlmostSolved) {
             self.qp_inexact += 1;
         }
+        let worst = |w: Option<f64>, r: f64| Some(w.map_or(r, |w: f64| w.max(r)));
+        self.deadline_exits += usize::from(st.deadline_exit);
         if let Some(r) = st.kkt_residual {
-            self.worst_kkt = Some(self.worst_kkt.map_or(r, |w: f64| w.max(r)));
+            if st.deadline_exit {
+                self.deadline_worst_kkt = worst(self.deadline_worst_kkt, r);
+            } else {
+                self.worst_kkt = worst(self.worst_kkt, r);
+            }
         }
         match st.fallback {
             Some(Fallback::ShiftedPlan) => self.fallbacks.shifted_plan += 1,
@@ -257,6 +268,7 @@ impl Recorder for FlightRecorder {
             estimate,
             qp_status: st.qp_status,
             fallback: st.fallback,
+            deadline_exit: st.deadline_exit,
             working: s.working,
             clipped: st.clipped,
             qp_path: st.phases.backend.and_then(|b| b.path()),

@@ -114,14 +114,27 @@ pub struct PathSteps {
     pub fraction: f64,
     /// Their whole-step times, µs.
     pub step_us: Percentiles,
+    /// Their whole-step times over their solver iterations, µs: what one iteration
+    /// costs with the step's fixed work spread over them (a deadline's `iteration_time`
+    /// is this figure's p99, in s).
+    pub us_per_iteration: Percentiles,
 }
 
 impl PathSteps {
-    fn of(times: &[f64], total: usize) -> Self {
+    fn of(rows: &[&LogRow], total: usize) -> Self {
+        let times: Vec<f64> = rows.iter().map(|r| r.step_us).collect();
+        let per_iteration: Vec<f64> = rows
+            .iter()
+            .filter_map(|r| {
+                let n = r.qp_iterations.filter(|&n| n > 0)?;
+                Some(r.step_us / f64::from(n))
+            })
+            .collect();
         Self {
-            steps: times.len(),
-            fraction: times.len() as f64 / total.max(1) as f64,
-            step_us: Percentiles::of(times),
+            steps: rows.len(),
+            fraction: rows.len() as f64 / total.max(1) as f64,
+            step_us: Percentiles::of(&times),
+            us_per_iteration: Percentiles::of(&per_iteration),
         }
     }
 }
@@ -138,13 +151,9 @@ impl PathSummary {
     pub(super) fn of(rows: &[LogRow]) -> Self {
         let mut paths = BTreeMap::new();
         for path in SolvePath::ALL {
-            let times: Vec<f64> = rows
-                .iter()
-                .filter(|r| r.qp_path == Some(path))
-                .map(|r| r.step_us)
-                .collect();
-            if !times.is_empty() {
-                paths.insert(path.name(), PathSteps::of(&times, rows.len()));
+            let on: Vec<&LogRow> = rows.iter().filter(|r| r.qp_path == Some(path)).collect();
+            if !on.is_empty() {
+                paths.insert(path.name(), PathSteps::of(&on, rows.len()));
             }
         }
         Self { paths }
@@ -220,6 +229,15 @@ pub struct Summary {
     /// The largest KKT residual (from the QP data) of an answer that was checked: every
     /// inexact one, and every one with `verify` on.
     pub qp_worst_kkt_residual: Option<f64>,
+    /// The iterations a solve may take before the step's deadline (`deadline` over
+    /// `iteration_time`); `None` without a deadline.
+    pub iteration_budget: Option<u32>,
+    /// Steps whose solve stopped at that budget and flew its best iterate, projected into
+    /// the first move's bounds (not counted in `qp_failures`).
+    pub deadline_exits: usize,
+    /// The largest KKT residual (from the QP data) of those iterates: how far from
+    /// optimal the worst one flown was.
+    pub deadline_worst_kkt_residual: Option<f64>,
     /// Fraction of steps whose command was clipped: some rotor asked for more (or less)
     /// than it can give and was cut to its limit. A plan at a limit, as an MPC makes
     /// one, is not clipped; nor is a failed rotor held at zero.
