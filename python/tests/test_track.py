@@ -274,3 +274,30 @@ def test_the_baselines_fly_from_python(root):
         assert (result.log["flown"] == "plan").all()
     with pytest.raises(ValueError, match="controller"):
         problem.with_controller("pid")
+
+
+def test_a_deadline_from_python_flies_and_counts_its_best_iterates(root):
+    """A problem file's `deadline` reaches Python: `track` counts the steps that stopped at
+    the budget (`flown` = best-iterate), and `Mpc(problem)` stepped on the logged states
+    says which (`deadline_exit`, with the iterate's KKT residual) and commands the logged
+    thrusts bit for bit (the budget is a count, not the clock). The soft-tilt rotor
+    failure, 2 ms: a budget of 6 Riccati recursions, which the interior point exceeds
+    after the failure at 8 s."""
+    text = (root / "problems" / "slew_failure_soft_tilt.toml").read_text()
+    text = text.replace("[controller]\n", "[controller]\ndeadline = 2e-3\n", 1)
+    problem = h.Problem.from_toml(text, name="deadline").with_duration(9.0)
+    r = h.track(problem)
+    assert r.summary["iteration_budget"] == 6
+    exits = [k for k, f in enumerate(r.log["flown"]) if f == "best-iterate"]
+    assert len(exits) == r.summary["deadline_exits"] > 0
+    col = {c: i for i, c in enumerate(r.columns)}
+    states = r.data[:, [col[n] for n in h.STATE_NAMES]]
+    thrusts = r.data[:, [col[f"T{i}"] for i in range(1, 7)]]
+    mpc = h.Mpc(problem)
+    rate = 1.0 / problem.control_period
+    for k in range(len(states)):
+        out = mpc.step(k / rate, states[k])
+        assert np.array_equal(out.thrusts, thrusts[k]), k
+        assert out.stats["deadline_exit"] == (k in exits), (k, out.stats)
+        if out.stats["deadline_exit"]:
+            assert out.stats["kkt_residual"] > 0.0

@@ -426,7 +426,7 @@ impl MpcConfig {
 
     /// The same with a deadline on each step's solve, or none (the default): the solve
     /// stops after the iterations that fit ([`Deadline`]) and its best iterate is flown,
-    /// projected into the first move's bounds and counted.
+    /// its thrusts moved into their bounds, and counted.
     ///
     /// # Errors
     /// [`ConfigError`] for `deadline` when not one iteration of the backend fits at this

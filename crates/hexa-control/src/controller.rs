@@ -128,7 +128,7 @@ pub struct StepStats {
     /// feedback linearised it again at the measurement (and the backend prepared again).
     pub relinearised: bool,
     /// The solve stopped at the deadline's iteration budget and its best iterate was
-    /// flown, projected into the first move's bounds (its KKT residual in
+    /// flown, its thrusts moved into their bounds (its KKT residual in
     /// `kkt_residual`).
     pub deadline_exit: bool,
     /// The largest slack of the answer flown, in its bound's unit (rad for tilt): how far

@@ -6,8 +6,8 @@
 //! into a number of solver iterations: the deadline divided by the time one iteration
 //! costs, measured beforehand (`hexa-mpc bench` prints it per path as
 //! `us_per_iteration`). A solve that reaches the budget stops there and its best iterate
-//! is flown, projected into the first move's bounds and counted (`deadline_exits`, with
-//! its KKT residual).
+//! is flown, its thrusts moved into their bounds and counted (`deadline_exits`, with its
+//! KKT residual). The Riccati backend counts its active-set guess in the budget.
 
 use crate::config::{positive, ConfigError, SolverKind};
 

@@ -144,6 +144,7 @@ fn us_since(start: Instant) -> f64 {
 fn make_backend(
     kind: SolverKind,
     slew: bool,
+    budget: Option<u32>,
     qp: &MpcQp,
     s: &QpSettings,
 ) -> Result<Box<MpcBackend>, ControlError> {
@@ -152,10 +153,13 @@ fn make_backend(
             ClarabelBackend::new(flat, s)
         })?)),
         // Slew rows couple consecutive inputs: the recursion runs on x̃ = [x; T_prev].
-        SolverKind::Riccati if slew => {
-            Ok(Box::new(RiccatiBackend::<NX, NU, { NX + NU }>::new(qp, s)?))
-        }
-        SolverKind::Riccati => Ok(Box::new(RiccatiBackend::<NX, NU>::new(qp, s)?)),
+        // A deadline's budget bounds the step's recursions, the guesses' included.
+        SolverKind::Riccati if slew => Ok(Box::new(
+            RiccatiBackend::<NX, NU, { NX + NU }>::new(qp, s)?.with_step_budget(budget),
+        )),
+        SolverKind::Riccati => Ok(Box::new(
+            RiccatiBackend::<NX, NU>::new(qp, s)?.with_step_budget(budget),
+        )),
         #[cfg(feature = "osqp")]
         SolverKind::Osqp => Ok(Box::new(Flattened::new(qp, |flat| {
             hexa_qp::OsqpBackend::new(flat, s)
@@ -183,8 +187,9 @@ impl Mpc {
         cfg: MpcConfig,
     ) -> Result<Self, ControlError> {
         let (kind, slew) = (cfg.solver(), cfg.max_slew().is_some());
+        let budget = cfg.iteration_budget()?;
         Self::with_backend(model, reference, cfg, |qp, s| {
-            make_backend(kind, slew, qp, s)
+            make_backend(kind, slew, budget, qp, s)
         })
     }
 
@@ -356,7 +361,7 @@ impl Mpc {
                 stats.iterations = res.iterations;
                 stats.objective = Some(res.objective);
                 // Stopped by the deadline's budget: the best iterate is flown (measured,
-                // and projected into the first move's bounds below), not a late command.
+                // its inputs moved into their bounds and rolled out), not a late command.
                 stats.deadline_exit =
                     self.budget.is_some() && res.status == QpStatus::MaxIterations;
                 let accepted = (res.status.is_usable() || stats.deadline_exit)
@@ -367,7 +372,13 @@ impl Mpc {
                     let slacks = &res.x[self.tr.cfg.horizon() * MpcQp::STAGE..];
                     stats.max_slack = Some(slacks.iter().fold(0.0, |m: f64, s| m.max(*s)));
                 }
-                accepted && self.plan.store(&self.tr.refs, &dx0, res.x)
+                accepted
+                    && if stats.deadline_exit {
+                        self.plan
+                            .store_within_bounds(&self.tr.qp, &self.tr.refs, &dx0, res.x)
+                    } else {
+                        self.plan.store(&self.tr.refs, &dx0, res.x)
+                    }
             }
         };
         let answered = self.backend.take_report();
@@ -377,9 +388,6 @@ impl Mpc {
             (prepared, answered) => answered.or(prepared),
         };
         let mut thrusts = if solved {
-            if stats.deadline_exit {
-                self.plan.project_first(&self.tr.qp, &self.tr.refs);
-            }
             self.plan.flown();
             self.plan.u[0]
         } else {

@@ -62,15 +62,42 @@ impl Plan {
         true
     }
 
-    /// Moves the first thrust into the box every bound on it leaves (`qp`'s, about
-    /// `refs[0]`): an iterate stopped before convergence may lie outside.
-    pub(super) fn project_first(&mut self, qp: &MpcQp, refs: &[RefPoint]) {
-        for i in 0..NU {
-            let (lo, hi) = qp.first_move_box(i);
-            let du = self.u[0][i] - refs[0].thrusts[i];
-            // `max` then `min`: an empty box (no feasible first move) keeps the upper side.
-            self.u[0][i] = refs[0].thrusts[i] + du.max(lo).min(hi);
+    /// Takes an iterate `z` of `qp` stopped before convergence as the plan: its inputs
+    /// moved, stage by stage, into the box their thrust and rate bounds leave (an
+    /// interior point's iterates need not satisfy them yet), and the states those inputs
+    /// give through the QP's dynamics (the iterate's own need not satisfy them either).
+    /// What the next step linearises along and starts from is then a trajectory of the
+    /// model, not a half-converged point. False (the plan then to be discarded) if `z`
+    /// has a non-finite entry.
+    pub(super) fn store_within_bounds(
+        &mut self,
+        qp: &MpcQp,
+        refs: &[RefPoint],
+        dx0: &State,
+        z: &[f64],
+    ) -> bool {
+        if z.iter().any(|v| !v.is_finite()) {
+            return false;
         }
+        self.x[0] = refs[0].x + dx0;
+        let (mut du, mut dx) = (Thrusts::zeros(), State::zeros());
+        for k in 0..self.u.len() {
+            let st = &qp.inputs[k];
+            for i in 0..NU {
+                let (lo, hi) = qp.input_box(k, i, du[i]);
+                // `max` then `min`: an empty box keeps its upper side.
+                du[i] = z[MpcQp::u_col(k) + i].max(lo).min(hi);
+            }
+            // x_1 = B_0 u_0 + b_0 (b_0 holds A_0 x_0); A_k is read from stage 1.
+            dx = if k == 0 {
+                st.b * du + st.c
+            } else {
+                st.a * dx + st.b * du + st.c
+            };
+            self.u[k] = refs[k].thrusts + du;
+            self.x[k + 1] = refs[k + 1].x + dx;
+        }
+        true
     }
 
     /// The plan was just solved for and flown.

@@ -402,15 +402,16 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
         self.horizon() * Self::STAGE + 2 * i + usize::from(upper)
     }
 
-    /// The box every bound on `u_0` leaves for input i: its own bounds and its rate row's
-    /// (empty only for a QP with no feasible first move).
+    /// The box the bounds on `u_k,i` leave it when `u_{k−1},i` is `prev` (at k = 0 the
+    /// rate row is about [`OcpQp::u_prev`] and `prev` is not read): its own bounds and
+    /// its rate row's. Empty only where no input satisfies both.
     #[must_use]
-    pub fn first_move_box(&self, i: usize) -> (f64, f64) {
-        let s = &self.inputs[0];
-        let (lo, hi) = if self.pattern.rate {
-            self.rate_bounds(0, i)
-        } else {
-            (f64::NEG_INFINITY, f64::INFINITY)
+    pub fn input_box(&self, k: usize, i: usize, prev: f64) -> (f64, f64) {
+        let s = &self.inputs[k];
+        let (lo, hi) = match (self.pattern.rate, k) {
+            (false, _) => (f64::NEG_INFINITY, f64::INFINITY),
+            (true, 0) => self.rate_bounds(0, i),
+            (true, _) => (prev + s.du_lo[i], prev + s.du_hi[i]),
         };
         (lo.max(s.u_lo[i]), hi.min(s.u_hi[i]))
     }

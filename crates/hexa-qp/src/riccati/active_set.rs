@@ -11,7 +11,11 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
     /// `None` to hand over to the interior point.
     #[inline(always)]
     pub(super) fn active_set_step(&mut self, tol: f64, scale: f64) -> Option<u32> {
-        if self.active.attempts == 0 {
+        let attempts = match self.step_budget {
+            Some(_) => self.active.attempts.min(1),
+            None => self.active.attempts,
+        };
+        if attempts == 0 {
             return None;
         }
         let n = self.n;
@@ -29,7 +33,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         // inputs, and the rest are checked after.
         let ineq = std::mem::take(&mut self.ineq);
         let mut accepted = None;
-        for attempt in 1..=self.active.attempts {
+        for attempt in 1..=attempts {
             self.active.fixed.copy_from_slice(&self.active.fixed_qp);
             for (e, on) in ineq.iter().zip(self.active.guess.iter_mut()) {
                 if let (Var::U(k, i), true) = (e.var, *on) {
@@ -50,6 +54,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             let sys = System::of(&self.data, &[], &self.active.fixed, &self.shape);
             sys.roll_out(&mut self.it);
             sys.residuals(&self.it, &mut self.rhs);
+            self.active.spent += 1;
             if self.newton.factor(&sys, &self.it).is_err() {
                 break;
             }

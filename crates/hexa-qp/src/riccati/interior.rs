@@ -56,7 +56,8 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         }
     }
 
-    pub(super) fn interior_point(&mut self, tol: f64, scale: f64) -> (QpStatus, u32) {
+    /// At most `limit` iterations.
+    pub(super) fn interior_point(&mut self, tol: f64, scale: f64, limit: u32) -> (QpStatus, u32) {
         self.initialise();
         let sys = System::of(&self.data, &self.ineq, &self.active.fixed, &self.shape);
         let m = sys.pairs().max(1) as f64;
@@ -65,8 +66,8 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         // an earlier one, which is then the answer (at reduced accuracy, if within 1e3).
         self.ip.best_score = f64::INFINITY;
         let mut status = QpStatus::MaxIterations;
-        let mut iterations = self.settings.max_iter;
-        for it in 0..self.settings.max_iter {
+        let mut iterations = limit;
+        for it in 0..limit {
             let norms = sys.residuals(&self.it, &mut self.rhs);
             let Some(score) = score(&norms, tol, scale) else {
                 (status, iterations) = (QpStatus::NumericalError, it);

@@ -115,6 +115,8 @@ pub struct RiccatiBackend<const NX: usize, const NU: usize, const NR: usize = NX
     out: FlatAnswer,
     /// Whether a warm start was given for this solve.
     warm: bool,
+    /// Recursions per step's solve, if bounded ([`Self::with_step_budget`]).
+    step_budget: Option<u32>,
     times: RiccatiReport,
 }
 
@@ -161,6 +163,9 @@ struct ActiveSet<const NU: usize> {
     /// The recursions `prepare` spent on a guess that held for the provisional stage 0
     /// (its factorisation kept for `feedback`), if one did.
     prepared: Option<u32>,
+    /// The recursions the guesses of this step's solve have spent so far (its
+    /// preparations' and its own), counted against the iteration limit.
+    spent: u32,
 }
 
 /// What the interior point keeps across its iterations.
@@ -285,6 +290,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 warm_u: zu(),
                 dual_scale: 0.0,
                 prepared: None,
+                spent: 0,
             },
             it: Point::new(n, m_max),
             step: Point::new(n, m_max),
@@ -302,6 +308,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 y_in: vec![0.0; m_rows],
             },
             warm: false,
+            step_budget: None,
             times: RiccatiReport::default(),
         }
         .with_augmentation()
@@ -324,6 +331,18 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
     #[must_use]
     pub fn with_guess_attempts(mut self, attempts: u32) -> Self {
         self.active.attempts = attempts;
+        self
+    }
+
+    /// A budget of recursions for each step's solve (a deadline's, [`QpSettings::max_iter`]
+    /// being one solve's): the active-set step makes one guess, in the preparation when
+    /// there is one (not again after the measurement), and the interior point takes what
+    /// is left, at least one iteration. `None` (the default): the guesses of
+    /// [`Self::with_guess_attempts`] in each phase, and the iteration limit for the
+    /// interior point alone.
+    #[must_use]
+    pub fn with_step_budget(mut self, budget: Option<u32>) -> Self {
+        self.step_budget = budget;
         self
     }
 
@@ -380,7 +399,14 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
     fn run(&mut self) -> (QpStatus, u32) {
         let start = Instant::now();
         let (tol, scale) = self.tolerance_and_scale();
-        let attempt = self.active_set_step(tol, scale);
+        // Under a step budget a guess the preparation made is not made again after the
+        // measurement: the interior point gets those recursions.
+        let guess = self.step_budget.is_none() || self.active.spent == 0;
+        let attempt = if guess {
+            self.active_set_step(tol, scale)
+        } else {
+            None
+        };
         self.active.solved = attempt.is_some();
         self.times.path = Some(if attempt.is_some() {
             SolvePath::ActiveSet
@@ -391,9 +417,16 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             Some(attempts) => (QpStatus::Solved, attempts),
             None => {
                 self.active.fixed.copy_from_slice(&self.active.fixed_qp);
-                self.interior_point(tol, scale)
+                // A step budget counts every recursion of the step: the guesses' come
+                // off the interior point's.
+                let limit = match self.step_budget {
+                    Some(b) => b.saturating_sub(self.active.spent).max(1),
+                    None => self.settings.max_iter,
+                };
+                self.interior_point(tol, scale, limit)
             }
         };
+        self.active.spent = 0;
         self.warm = false;
         self.times.solve_us += us_since(start);
         result
@@ -443,6 +476,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> OcpBackend<NX, NU>
 
     fn solve(&mut self) -> QpResult<'_> {
         self.active.prepared = None;
+        self.active.spent = 0;
         self.times.prepared_held = None;
         let (status, iterations) = self.run();
         self.answer(status, iterations)
@@ -505,6 +539,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         let (status, iterations) = match held {
             Some(attempts) => {
                 self.active.solved = true;
+                self.active.spent = 0;
                 self.warm = false;
                 self.times.path = Some(SolvePath::Held);
                 (QpStatus::Solved, attempts)

@@ -167,7 +167,7 @@ pub(super) struct ControllerFile {
     pub(super) verify: bool,
     /// Deadline on each MPC step's solve, s; > 0. Absent: none. The solve stops after the
     /// iterations that fit (the deadline over `iteration_time`, at least one) and flies
-    /// its best iterate, projected into the first move's bounds and counted
+    /// its best iterate, its thrusts moved into their bounds, counted
     /// (`deadline_exits`).
     pub(super) deadline: Option<f64>,
     /// What one solver iteration costs on the computer that flies, s; > 0, only with

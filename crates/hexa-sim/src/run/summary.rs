@@ -233,7 +233,7 @@ pub struct Summary {
     /// `iteration_time`); `None` without a deadline.
     pub iteration_budget: Option<u32>,
     /// Steps whose solve stopped at that budget and flew its best iterate, projected into
-    /// the first move's bounds (not counted in `qp_failures`).
+    /// their thrust and slew bounds (not counted in `qp_failures`).
     pub deadline_exits: usize,
     /// The largest KKT residual (from the QP data) of those iterates: how far from
     /// optimal the worst one flown was.
