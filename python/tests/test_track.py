@@ -203,16 +203,20 @@ def test_mpc_of_a_problem_is_the_controller_track_flies(root):
     compensated), it commands the thrusts `track` logged, bit for bit. Without the delay
     compensation (the bare MPC) the commands differ by newtons."""
     problem = h.Problem.load(root / "problems" / "figure8_delay.toml").with_solver("riccati").with_duration(2.0)
-    r = h.track(problem)
-    col = {c: i for i, c in enumerate(r.columns)}
-    states = r.data[:, [col[n] for n in h.STATE_NAMES]]
-    thrusts = r.data[:, [col[f"T{i}"] for i in range(1, 7)]]
+    for k, out, logged in _replayed(problem, h.track(problem)):
+        assert np.array_equal(out.thrusts, logged), (k, out.thrusts, logged)
+
+
+def _replayed(problem, result):
+    """`Mpc(problem)` stepped on the states `result` logged: per step, its index, the
+    step's answer and the thrusts logged."""
+    col = {c: i for i, c in enumerate(result.columns)}
+    states = result.data[:, [col[n] for n in h.STATE_NAMES]]
+    thrusts = result.data[:, [col[f"T{i}"] for i in range(1, 7)]]
     mpc = h.Mpc(problem)
     rate = 1.0 / problem.control_period
-    for k in range(len(states)):
-        # k / rate, as the loop counts time (k * period differs in the last bit).
-        out = mpc.step(k / rate, states[k])
-        assert np.array_equal(out.thrusts, thrusts[k]), (k, out.thrusts, thrusts[k])
+    # k / rate, as the loop counts time (k * period differs in the last bit).
+    return [(k, mpc.step(k / rate, states[k]), thrusts[k]) for k in range(len(states))]
 
 
 def test_an_mpc_for_a_reference_takes_the_delay_it_is_given():
@@ -280,24 +284,18 @@ def test_a_deadline_from_python_flies_and_counts_its_best_iterates(root):
     """A problem file's `deadline` reaches Python: `track` counts the steps that stopped at
     the budget (`flown` = best-iterate), and `Mpc(problem)` stepped on the logged states
     says which (`deadline_exit`, with the iterate's KKT residual) and commands the logged
-    thrusts bit for bit (the budget is a count, not the clock). The soft-tilt rotor
-    failure, 2 ms: a budget of 6 Riccati recursions, which the interior point exceeds
-    after the failure at 8 s."""
-    text = (root / "problems" / "slew_failure_soft_tilt.toml").read_text()
+    thrusts bit for bit (the budget is a count, not the clock). The rotor failure under a
+    100 N/s slew bound and a tilt bound, 2 ms: a budget of 6 Riccati recursions, which the
+    interior point exceeds after the failure at 8 s."""
+    text = (root / "problems" / "robustness" / "slew100_tilt_failure.toml").read_text()
     text = text.replace("[controller]\n", "[controller]\ndeadline = 2e-3\n", 1)
     problem = h.Problem.from_toml(text, name="deadline").with_duration(9.0)
     r = h.track(problem)
     assert r.summary["iteration_budget"] == 6
     exits = [k for k, f in enumerate(r.log["flown"]) if f == "best-iterate"]
     assert len(exits) == r.summary["deadline_exits"] > 0
-    col = {c: i for i, c in enumerate(r.columns)}
-    states = r.data[:, [col[n] for n in h.STATE_NAMES]]
-    thrusts = r.data[:, [col[f"T{i}"] for i in range(1, 7)]]
-    mpc = h.Mpc(problem)
-    rate = 1.0 / problem.control_period
-    for k in range(len(states)):
-        out = mpc.step(k / rate, states[k])
-        assert np.array_equal(out.thrusts, thrusts[k]), k
+    for k, out, logged in _replayed(problem, r):
+        assert np.array_equal(out.thrusts, logged), k
         assert out.stats["deadline_exit"] == (k in exits), (k, out.stats)
         if out.stats["deadline_exit"]:
             assert out.stats["kkt_residual"] > 0.0

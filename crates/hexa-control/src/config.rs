@@ -102,6 +102,25 @@ impl SolverKind {
         }
     }
 
+    /// What one iteration of this backend costs on the reference machine (the 2-core
+    /// machine of the docs' timings), s, at horizon N, with or without slew bounds:
+    /// `fixed + per_stage · N`, fitted to the p99 over the interior-point (OSQP: ADMM)
+    /// steps of the rotor-failure files at N = 20 and N = 80 of the whole step's time
+    /// divided by its iterations (docs/performance.md, "The deadline", has the
+    /// measurements and the command). With slew bounds the Riccati recursion runs on 18
+    /// states instead of 12, and every backend has twice the rows.
+    #[must_use]
+    pub fn reference_iteration_time(self, horizon: usize, slew: bool) -> f64 {
+        let (fixed, per_stage) = match (self, slew) {
+            (Self::Riccati, false) => (90e-6, 3.6e-6),
+            (Self::Riccati, true) => (130e-6, 8.4e-6),
+            (Self::Clarabel, false) => (150e-6, 15e-6),
+            (Self::Clarabel, true) => (150e-6, 27e-6),
+            (Self::Osqp, _) => (0.0, 2.5e-6),
+        };
+        fixed + per_stage * horizon as f64
+    }
+
     /// The backends this build carries.
     #[must_use]
     pub fn available() -> &'static [SolverKind] {
@@ -448,9 +467,10 @@ impl MpcConfig {
     /// # Errors
     /// As [`Deadline::budget`].
     pub fn iteration_budget(&self) -> Result<Option<u32>, ConfigError> {
-        self.deadline
-            .map(|d| d.budget(self.solver, self.horizon, self.max_slew.is_some()))
-            .transpose()
+        let slew = self.max_slew.is_some();
+        let each = self.solver.reference_iteration_time(self.horizon, slew);
+        let what = format!("{} at horizon {}", self.solver.name(), self.horizon);
+        self.deadline.map(|d| d.budget(each, &what)).transpose()
     }
 
     /// The backend's tolerances with the iteration limit cut to the deadline's budget.

@@ -9,27 +9,11 @@
 //! is flown, its thrusts moved into their bounds and counted (`deadline_exits`, with its
 //! KKT residual). The Riccati backend counts its active-set guess in the budget.
 
-use crate::config::{positive, ConfigError, SolverKind};
+use hexa_model::ConfigError;
 
-/// What one iteration of each backend costs on the reference machine, s: `fixed +
-/// per_stage · N`, fitted to the p99 over the interior-point (OSQP: ADMM) steps of the
-/// rotor-failure files at N = 20 and N = 80 of the whole step's time divided by its
-/// iterations (docs/performance.md, "The deadline", has the measurements and the
-/// command). The step's fixed work (the linearisation, the active-set guesses) is in the
-/// figure, spread over the iterations. With slew bounds the Riccati recursion runs on 18
-/// states instead of 12 and every backend has twice the rows.
-fn reference_cost(solver: SolverKind, slew: bool) -> (f64, f64) {
-    match (solver, slew) {
-        (SolverKind::Riccati, false) => (90e-6, 3.6e-6),
-        (SolverKind::Riccati, true) => (130e-6, 8.4e-6),
-        (SolverKind::Clarabel, false) => (150e-6, 15e-6),
-        (SolverKind::Clarabel, true) => (150e-6, 27e-6),
-        (SolverKind::Osqp, _) => (0.0, 2.5e-6),
-    }
-}
-
-/// A deadline on the step's solve, s, and what one iteration costs (given, or the
-/// reference machine's figure for the backend and horizon).
+/// A deadline on the step's solve, s, and what one iteration costs, if given (else the
+/// reference machine's figure for the backend and horizon flown,
+/// [`crate::SolverKind::reference_iteration_time`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Deadline {
     time: f64,
@@ -43,9 +27,19 @@ impl Deadline {
     /// # Errors
     /// [`ConfigError`] for `deadline` or `iteration_time` unless positive and finite.
     pub fn new(time: f64, iteration_time: Option<f64>) -> Result<Self, ConfigError> {
-        positive("deadline", time, " s")?;
+        let positive = |field: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(ConfigError::new(
+                    field,
+                    format!("{v} s: must be a positive finite number"),
+                ))
+            }
+        };
+        positive("deadline", time)?;
         if let Some(t) = iteration_time {
-            positive("iteration_time", t, " s")?;
+            positive("iteration_time", t)?;
         }
         Ok(Self {
             time,
@@ -59,31 +53,29 @@ impl Deadline {
         self.time
     }
 
-    /// What one iteration costs, s: as given, or the reference machine's figure.
+    /// What one iteration costs, s, as given.
     #[must_use]
-    pub fn iteration_time(&self, solver: SolverKind, horizon: usize, slew: bool) -> f64 {
-        self.iteration_time.unwrap_or_else(|| {
-            let (fixed, per_stage) = reference_cost(solver, slew);
-            fixed + per_stage * horizon as f64
-        })
+    pub fn iteration_time(&self) -> Option<f64> {
+        self.iteration_time
     }
 
-    /// How many iterations fit before the deadline: at least one.
+    /// How many iterations fit before the deadline when one costs `iteration_time` as
+    /// given, else `default_iteration_time` (s): at least one. `what` names the solver in
+    /// the error.
     ///
     /// # Errors
     /// [`ConfigError`] for `deadline` when not one iteration fits.
-    pub fn budget(&self, solver: SolverKind, horizon: usize, slew: bool) -> Result<u32, ConfigError> {
-        let each = self.iteration_time(solver, horizon, slew);
+    pub fn budget(&self, default_iteration_time: f64, what: &str) -> Result<u32, ConfigError> {
+        let each = self.iteration_time.unwrap_or(default_iteration_time);
         // Below one part in 1e9 of an iteration, a quotient is a whole number (0.3 / 0.1).
         let fits = (self.time / each * (1.0 + 1e-9)).floor();
         if fits < 1.0 {
             return Err(ConfigError::new(
                 "deadline",
                 format!(
-                    "{} s is shorter than one iteration of {} at horizon {horizon} ({each:.3e} s): \
+                    "{} s is shorter than one iteration of {what} ({each:.3e} s): \
                      lengthen it, shorten the horizon, or give iteration_time as measured",
-                    self.time,
-                    solver.name()
+                    self.time
                 ),
             ));
         }
@@ -98,23 +90,17 @@ mod tests {
     #[test]
     fn the_budget_is_the_whole_iterations_that_fit() {
         let d = Deadline::new(1e-3, Some(1e-4)).unwrap();
-        assert_eq!(d.budget(SolverKind::Riccati, 20, false).unwrap(), 10);
-        let d = Deadline::new(0.3, Some(0.1)).unwrap();
-        assert_eq!(d.budget(SolverKind::Clarabel, 5, true).unwrap(), 3);
+        assert_eq!(d.budget(5e-4, "riccati").unwrap(), 10, "the given time wins");
+        let d = Deadline::new(0.3, None).unwrap();
+        assert_eq!(d.budget(0.1, "clarabel").unwrap(), 3);
         let d = Deadline::new(1.99e-4, Some(1e-4)).unwrap();
-        assert_eq!(d.budget(SolverKind::Riccati, 20, false).unwrap(), 1);
-        // The reference machine's cost grows with the horizon and the slew bound.
-        let d = Deadline::new(1e-3, None).unwrap();
-        let plain = d.budget(SolverKind::Riccati, 20, false).unwrap();
-        assert!(plain > d.budget(SolverKind::Riccati, 40, false).unwrap());
-        assert!(plain > d.budget(SolverKind::Riccati, 20, true).unwrap());
-        assert!(plain > d.budget(SolverKind::Clarabel, 20, false).unwrap());
+        assert_eq!(d.budget(1.0, "riccati").unwrap(), 1);
     }
 
     #[test]
     fn a_deadline_shorter_than_an_iteration_is_refused_by_name() {
         let d = Deadline::new(5e-5, Some(1e-4)).unwrap();
-        let e = d.budget(SolverKind::Riccati, 20, false).unwrap_err();
+        let e = d.budget(1e-6, "riccati at horizon 20").unwrap_err();
         assert_eq!(e.field, "deadline");
         assert!(e.to_string().contains("shorter than one iteration"), "{e}");
         for (time, it) in [(0.0, None), (f64::NAN, None), (1e-3, Some(-1.0))] {

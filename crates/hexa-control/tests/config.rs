@@ -150,3 +150,26 @@ fn setting_names_round_trip_through_serde() {
 fn toml_from<T: serde::de::DeserializeOwned>(text: &str) -> T {
     toml::from_str(text).unwrap()
 }
+
+/// The deadline's budget from the reference machine's cost per iteration, computed here
+/// from the documented figures (docs/performance.md, "The deadline"), not read back.
+#[test]
+fn a_deadline_becomes_the_iterations_that_fit() {
+    let base = || MpcConfig::new(20, 0.02, Weights::interface_defaults()).unwrap();
+    let with = |cfg: MpcConfig, d: f64| cfg.with_deadline(Some(Deadline::new(d, None).unwrap()));
+    // Riccati, N = 20: 90 + 20 × 3.6 = 162 µs; with slew bounds 130 + 20 × 8.4 = 298 µs.
+    let riccati = base().with_solver(SolverKind::Riccati);
+    assert_eq!(with(riccati.clone(), 1e-3).unwrap().iteration_budget().unwrap(), Some(6));
+    let slew = riccati.clone().with_max_slew(Some(40.0)).unwrap();
+    assert_eq!(with(slew, 2e-3).unwrap().iteration_budget().unwrap(), Some(6));
+    // Clarabel, N = 80: 150 + 80 × 15 = 1350 µs: one in 2 ms, none in 1 ms.
+    let clarabel = base().with_horizon(80).unwrap();
+    assert_eq!(with(clarabel.clone(), 2e-3).unwrap().iteration_budget().unwrap(), Some(1));
+    let e = with(clarabel, 1e-3).unwrap_err();
+    assert_eq!(e.field, "deadline");
+    assert!(e.reason.contains("clarabel at horizon 80"), "{e}");
+    // No deadline, no budget; the settings' limit cut to it.
+    assert_eq!(base().iteration_budget().unwrap(), None);
+    let cut = with(riccati, 1e-3).unwrap().solve_settings().unwrap();
+    assert_eq!(cut.max_iter, 6);
+}

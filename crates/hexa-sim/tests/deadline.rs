@@ -4,26 +4,32 @@
 use hexa_sim::problem::parse;
 use hexa_sim::RunOutput;
 
-/// The slew-limited rotor failure with the soft tilt bound, its hardest file for the
-/// interior point (which runs on most steps after the failure at 8 s), flown 12 s.
-fn soft_tilt_failure(deadline: Option<&str>) -> (String, RunOutput) {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../problems/slew_failure_soft_tilt.toml");
+/// The rotor failure under a 100 N/s slew bound and a 0.3 rad tilt bound, flown 12 s: the
+/// interior point runs on most steps after the failure at 8 s, and the deadline's budget
+/// is short of what it needs there (it flies on the stopped iterates: docs/performance.md,
+/// "The deadline").
+fn slew_tilt_failure(deadline: Option<&str>) -> (String, RunOutput) {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../problems/robustness/slew100_tilt_failure.toml"
+    );
     let mut text = std::fs::read_to_string(path).unwrap();
     text = text.replacen("duration = 24.0", "duration = 12.0", 1);
     assert!(text.contains("duration = 12.0"), "the file's duration moved");
     if let Some(d) = deadline {
         text = text.replacen("[controller]\n", &format!("[controller]\n{d}\n"), 1);
     }
-    let p = parse("soft_tilt.toml", &text, "soft_tilt").unwrap();
+    let p = parse("slew_tilt.toml", &text, "slew_tilt").unwrap();
     let out = p.run(&mut |_, _| {}).unwrap();
     (text, out)
 }
 
 /// 2 ms at the default cost of a Riccati iteration with slew bounds at N = 20
-/// (130 µs + 20 × 8.4 µs = 298 µs): 6 iterations, from the formula, not the code.
+/// (130 µs + 20 × 8.4 µs = 298 µs): 6 recursions, from the formula, not the code, of
+/// which the guess before the measurement takes one.
 #[test]
 fn a_deadline_bounds_every_solve_and_its_exits_fly_inside_the_bounds() {
-    let (text, out) = soft_tilt_failure(Some("deadline = 2e-3"));
+    let (text, out) = slew_tilt_failure(Some("deadline = 2e-3"));
     assert!(text.contains("solver = \"riccati\""), "the file's solver moved");
     let s = &out.summary;
     let budget = (2e-3 / (130e-6 + 20.0 * 8.4e-6)) as u32;
@@ -33,17 +39,19 @@ fn a_deadline_bounds_every_solve_and_its_exits_fly_inside_the_bounds() {
     assert_eq!(s.qp_failures, 0);
     let exits: Vec<_> = out.rows.iter().filter(|r| r.deadline_exit).collect();
     assert_eq!(exits.len(), s.deadline_exits);
-    // It binds: the interior point needs 15 iterations at the median after the failure.
-    assert!(s.deadline_exits > 50, "{} exits", s.deadline_exits);
+    // It binds: the interior point needs about 12 iterations after the failure (measured:
+    // 70 of the 600 steps stop at the budget, most after the failure).
+    assert!(s.deadline_exits > 30, "{} exits", s.deadline_exits);
     assert!(s.deadline_worst_kkt_residual.is_some());
     for r in &out.rows {
+        // The interior point's iterations after the guess's recursion.
         let n = r.qp_iterations.unwrap();
-        assert!(n <= budget, "t = {}: {n} iterations", r.t);
+        assert!(n < budget, "t = {}: {n} iterations", r.t);
         assert_eq!(r.flags()[1] == "best-iterate", r.deadline_exit);
     }
     // Every command inside the thrust limits and the slew bound from the last one
     // (a failed rotor: 0): max_slew × the period, with the interior points' 1e-6 N.
-    let slew: f64 = 40.0 * 0.02;
+    let slew: f64 = 100.0 * 0.02;
     let t_max = hexa_model::Vehicle::default().params.t_max;
     for w in out.rows.windows(2) {
         for i in 0..6 {
@@ -60,7 +68,7 @@ fn a_deadline_bounds_every_solve_and_its_exits_fly_inside_the_bounds() {
         }
     }
     // The same flight again: the budget is a count, not the clock, so the bits repeat.
-    let (_, again) = soft_tilt_failure(Some("deadline = 2e-3"));
+    let (_, again) = slew_tilt_failure(Some("deadline = 2e-3"));
     assert_eq!(again.rows.len(), out.rows.len());
     for (a, b) in out.rows.iter().zip(&again.rows) {
         let bits = |r: &hexa_sim::LogRow| r.thrusts.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
@@ -68,16 +76,26 @@ fn a_deadline_bounds_every_solve_and_its_exits_fly_inside_the_bounds() {
     }
 }
 
-/// Without a deadline nothing exits, and a deadline long enough for every solve changes
-/// no bit of the flight.
+/// Without a deadline nothing exits, and a deadline long enough for every solve flies the
+/// same flight: its one guess per step instead of three before the measurement and three
+/// after it reaches the same answers of the same QPs (exact or to the interior point's
+/// 1e-9), so the commands agree to the answers' accuracy (measured 1.1e-7 N over the
+/// 600 steps; bound 1e-6 N, the first moves' accuracy where the failure leaves them weakly
+/// determined, `soft_bounds.rs`).
 #[test]
-fn a_deadline_that_never_binds_changes_nothing() {
-    let (_, free) = soft_tilt_failure(None);
-    let (_, long) = soft_tilt_failure(Some("deadline = 1.0\niteration_time = 1e-2"));
+fn a_deadline_that_never_binds_flies_the_same_flight() {
+    let (_, free) = slew_tilt_failure(None);
+    let (_, long) = slew_tilt_failure(Some("deadline = 1.0\niteration_time = 1e-2"));
     assert_eq!(free.summary.iteration_budget, None);
     assert_eq!(long.summary.iteration_budget, Some(100));
     assert_eq!(free.summary.deadline_exits + long.summary.deadline_exits, 0);
+    assert_eq!(free.rows.len(), long.rows.len());
+    let mut worst: f64 = 0.0;
     for (a, b) in free.rows.iter().zip(&long.rows) {
-        assert_eq!(a.thrusts, b.thrusts, "t = {}", a.t);
+        for i in 0..6 {
+            worst = worst.max((a.thrusts[i] - b.thrusts[i]).abs());
+        }
     }
+    eprintln!("never-binding deadline: commands within {worst:e} N");
+    assert!(worst < 1e-6, "commands differ by {worst:e} N");
 }
