@@ -284,12 +284,14 @@ def test_a_deadline_from_python_flies_and_counts_its_best_iterates(root):
     """A problem file's `deadline` reaches Python: `track` counts the steps that stopped at
     the budget (`flown` = best-iterate), and `Mpc(problem)` stepped on the logged states
     says which (`deadline_exit`, with the iterate's KKT residual) and commands the logged
-    thrusts bit for bit (the budget is a count, not the clock). The rotor failure under a
-    100 N/s slew bound and a tilt bound, 2 ms: a budget of 6 Riccati recursions, which the
-    interior point exceeds after the failure at 8 s."""
+    thrusts bit for bit (the budget is a count, not the clock). The figure-8 under a
+    100 N/s slew bound and a tilt bound (`slew100_tilt_failure.toml` before its rotor
+    failure at 8 s, which an `Mpc` stepped from Python is not told of), 2 ms: a budget of 6
+    Riccati recursions, which the interior point exceeds on the catch-up from rest
+    (measured: 24 steps)."""
     text = (root / "problems" / "robustness" / "slew100_tilt_failure.toml").read_text()
     text = text.replace("[controller]\n", "[controller]\ndeadline = 2e-3\n", 1)
-    problem = h.Problem.from_toml(text, name="deadline").with_duration(9.0)
+    problem = h.Problem.from_toml(text, name="deadline").with_duration(7.9)
     r = h.track(problem)
     assert r.summary["iteration_budget"] == 6
     exits = [k for k, f in enumerate(r.log["flown"]) if f == "best-iterate"]
