@@ -255,6 +255,19 @@ class Mpc:
         ["prepared_held"]``). A ValueError without a ``prepare`` since the last one."""
         return MpcStep._of(self._c.feedback(_arr(x)))
 
+    def rotor_failed(self, rotor: int) -> None:
+        """Rotor `rotor` (1 to 6, as problem files number them) gives no thrust from now
+        on: the MPC plans with its bounds at zero from its next step (as ``track`` tells
+        it at a ``rotor_failure`` event, before that step)."""
+        self._c.rotor_failed(int(rotor))
+
+    def set_disturbance(self, wind=None, force=None, moment=None) -> None:
+        """The disturbance the MPC plans with from its next step, in place of the one it
+        was told (the problem's mean wind): `wind` (3, E, m/s), `force` (3, B, N),
+        `moment` (3, B, N m), each absent zero."""
+        opt = lambda v: None if v is None else _arr(v)
+        self._c.set_disturbance(opt(wind), opt(force), opt(moment))
+
     @property
     def horizon(self) -> int:
         return self._c.horizon

@@ -207,16 +207,44 @@ def test_mpc_of_a_problem_is_the_controller_track_flies(root):
         assert np.array_equal(out.thrusts, logged), (k, out.thrusts, logged)
 
 
-def _replayed(problem, result):
+def _replayed(problem, result, events=None):
     """`Mpc(problem)` stepped on the states `result` logged: per step, its index, the
-    step's answer and the thrusts logged."""
+    step's answer and the thrusts logged. `events` maps a step to what to tell the MPC
+    before it."""
     col = {c: i for i, c in enumerate(result.columns)}
     states = result.data[:, [col[n] for n in h.STATE_NAMES]]
     thrusts = result.data[:, [col[f"T{i}"] for i in range(1, 7)]]
     mpc = h.Mpc(problem)
     rate = 1.0 / problem.control_period
-    # k / rate, as the loop counts time (k * period differs in the last bit).
-    return [(k, mpc.step(k / rate, states[k]), thrusts[k]) for k in range(len(states))]
+    out = []
+    for k in range(len(states)):
+        if events and k in events:
+            events[k](mpc)
+        # k / rate, as the loop counts time (k * period differs in the last bit).
+        out.append((k, mpc.step(k / rate, states[k]), thrusts[k]))
+    return out
+
+
+def test_an_mpc_is_told_rotor_failures_and_disturbances(root):
+    """`rotor_failed` and `set_disturbance` change what the MPC plans with: a failed
+    rotor is commanded 0 N from the next step on; told a 10 N body force downwards at
+    hover, the MPC asks for more thrust in all than told nothing (the force is in its
+    model); a wrong argument is a ValueError naming it."""
+    problem = h.Problem.load(root / "problems" / "hover_wind.toml").with_solver("riccati")
+    hover = np.zeros(12)
+    hover[:3] = [0.0, 0.0, 5.0]  # the file's hover point, at rest
+    told, plain = h.Mpc(problem), h.Mpc(problem)
+    told.set_disturbance(wind=[0.0, 0.0, 0.0], force=[0.0, 0.0, -10.0])
+    plain.set_disturbance(wind=[0.0, 0.0, 0.0])
+    assert told.step(0.0, hover).thrusts.sum() > plain.step(0.0, hover).thrusts.sum() + 5.0
+    told.rotor_failed(2)
+    assert told.step(0.02, hover).thrusts[1] == 0.0
+    with pytest.raises(ValueError, match="rotor: 7: must be within 1..6"):
+        told.rotor_failed(7)
+    with pytest.raises(ValueError, match="force"):
+        told.set_disturbance(force=[1.0, 2.0])
+    with pytest.raises(ValueError, match="moment"):
+        told.set_disturbance(moment=[float("nan"), 0.0, 0.0])
 
 
 def test_an_mpc_for_a_reference_takes_the_delay_it_is_given():
@@ -284,19 +312,20 @@ def test_a_deadline_from_python_flies_and_counts_its_best_iterates(root):
     """A problem file's `deadline` reaches Python: `track` counts the steps that stopped at
     the budget (`flown` = best-iterate), and `Mpc(problem)` stepped on the logged states
     says which (`deadline_exit`, with the iterate's KKT residual) and commands the logged
-    thrusts bit for bit (the budget is a count, not the clock). The figure-8 under a
-    100 N/s slew bound and a tilt bound (`slew100_tilt_failure.toml` before its rotor
-    failure at 8 s, which an `Mpc` stepped from Python is not told of), 2 ms: a budget of 6
-    Riccati recursions, which the interior point exceeds on the catch-up from rest
-    (measured: 24 steps)."""
+    thrusts bit for bit (the budget is a count, not the clock), told of the rotor failure
+    at 8 s as `track` tells it (`rotor_failed(3)` before that step). The figure-8 under a
+    100 N/s slew bound and a tilt bound, rotor 3 failing at 8 s
+    (`slew100_tilt_failure.toml`), 2 ms: a budget of 6 Riccati recursions, which the
+    interior point exceeds on the catch-up from rest and after the failure."""
     text = (root / "problems" / "robustness" / "slew100_tilt_failure.toml").read_text()
     text = text.replace("[controller]\n", "[controller]\ndeadline = 2e-3\n", 1)
-    problem = h.Problem.from_toml(text, name="deadline").with_duration(7.9)
+    problem = h.Problem.from_toml(text, name="deadline").with_duration(10.0)
     r = h.track(problem)
     assert r.summary["iteration_budget"] == 6
     exits = [k for k, f in enumerate(r.log["flown"]) if f == "best-iterate"]
     assert len(exits) == r.summary["deadline_exits"] > 0
-    for k, out, logged in _replayed(problem, r):
+    assert any(k >= 400 for k in exits), exits
+    for k, out, logged in _replayed(problem, r, events={400: lambda mpc: mpc.rotor_failed(3)}):
         assert np.array_equal(out.thrusts, logged), k
         assert out.stats["deadline_exit"] == (k in exits), (k, out.stats)
         if out.stats["deadline_exit"]:

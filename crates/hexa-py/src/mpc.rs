@@ -1,12 +1,12 @@
 //! `Mpc`: the controller a problem describes, stepped from Python.
 
 use hexa_control::{ControlOutput, Controller};
-use hexa_model::{State, Thrusts, NU, NX};
+use hexa_model::{Disturbance, State, Thrusts, NU, NX};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
 
-use crate::args::{finite_time, out1, vector, Arr1, Arr2};
+use crate::args::{finite_time, optional3, out1, vector, Arr1, Arr2};
 use crate::problem::PyProblem;
 use crate::value_error;
 
@@ -84,6 +84,39 @@ impl PyMpc {
             .ok_or_else(|| value_error(hexa_control::ControlError::NotPrepared))?;
         let out = self.ctl().step(t, &x).map_err(value_error)?;
         Ok(self.answer(py, &out))
+    }
+
+    /// Rotor `rotor` (1 to 6, as problem files number them) gives no thrust from now on:
+    /// the MPC plans with its bounds at zero from its next step, as `track` tells it at a
+    /// `rotor_failure` event (before that step).
+    fn rotor_failed(&mut self, rotor: i64) -> PyResult<()> {
+        let i = usize::try_from(rotor)
+            .ok()
+            .filter(|r| (1..=NU).contains(r))
+            .ok_or_else(|| value_error(format!("rotor: {rotor}: must be within 1..{NU}")))?;
+        self.prepared = None;
+        self.ctl().rotor_failed(i - 1);
+        Ok(())
+    }
+
+    /// The disturbance the MPC plans with from its next step, in place of the one it was
+    /// told (a problem's mean wind): `wind` (E, m/s), `force` (B, N), `moment` (B, N m),
+    /// each absent zero, as an estimator's disturbance is told in `track`.
+    #[pyo3(signature = (wind=None, force=None, moment=None))]
+    fn set_disturbance(
+        &mut self,
+        wind: Option<PyReadonlyArrayDyn<'_, f64>>,
+        force: Option<PyReadonlyArrayDyn<'_, f64>>,
+        moment: Option<PyReadonlyArrayDyn<'_, f64>>,
+    ) -> PyResult<()> {
+        let d = Disturbance {
+            wind_e: optional3("wind", wind.as_ref())?,
+            force_b: optional3("force", force.as_ref())?,
+            moment_b: optional3("moment", moment.as_ref())?,
+        };
+        self.prepared = None;
+        self.ctl().set_disturbance(&d);
+        Ok(())
     }
 
     #[getter]
