@@ -90,7 +90,11 @@ mod tests {
     #[test]
     fn the_budget_is_the_whole_iterations_that_fit() {
         let d = Deadline::new(1e-3, Some(1e-4)).unwrap();
-        assert_eq!(d.budget(5e-4, "riccati").unwrap(), 10, "the given time wins");
+        assert_eq!(
+            d.budget(5e-4, "riccati").unwrap(),
+            10,
+            "the given time wins"
+        );
         let d = Deadline::new(0.3, None).unwrap();
         assert_eq!(d.budget(0.1, "clarabel").unwrap(), 3);
         let d = Deadline::new(1.99e-4, Some(1e-4)).unwrap();
@@ -105,7 +109,11 @@ mod tests {
         assert!(e.to_string().contains("shorter than one iteration"), "{e}");
         for (time, it) in [(0.0, None), (f64::NAN, None), (1e-3, Some(-1.0))] {
             let e = Deadline::new(time, it).unwrap_err();
-            let want = if time > 0.0 { "iteration_time" } else { "deadline" };
+            let want = if time > 0.0 {
+                "iteration_time"
+            } else {
+                "deadline"
+            };
             assert_eq!(e.field, want);
         }
     }

@@ -159,12 +159,27 @@ fn a_deadline_becomes_the_iterations_that_fit() {
     let with = |cfg: MpcConfig, d: f64| cfg.with_deadline(Some(Deadline::new(d, None).unwrap()));
     // Riccati, N = 20: 90 + 20 × 3.6 = 162 µs; with slew bounds 130 + 20 × 8.4 = 298 µs.
     let riccati = base().with_solver(SolverKind::Riccati);
-    assert_eq!(with(riccati.clone(), 1e-3).unwrap().iteration_budget().unwrap(), Some(6));
+    assert_eq!(
+        with(riccati.clone(), 1e-3)
+            .unwrap()
+            .iteration_budget()
+            .unwrap(),
+        Some(6)
+    );
     let slew = riccati.clone().with_max_slew(Some(40.0)).unwrap();
-    assert_eq!(with(slew, 2e-3).unwrap().iteration_budget().unwrap(), Some(6));
+    assert_eq!(
+        with(slew, 2e-3).unwrap().iteration_budget().unwrap(),
+        Some(6)
+    );
     // Clarabel, N = 80: 150 + 80 × 15 = 1350 µs: one in 2 ms, none in 1 ms.
     let clarabel = base().with_horizon(80).unwrap();
-    assert_eq!(with(clarabel.clone(), 2e-3).unwrap().iteration_budget().unwrap(), Some(1));
+    assert_eq!(
+        with(clarabel.clone(), 2e-3)
+            .unwrap()
+            .iteration_budget()
+            .unwrap(),
+        Some(1)
+    );
     let e = with(clarabel, 1e-3).unwrap_err();
     assert_eq!(e.field, "deadline");
     assert!(e.reason.contains("clarabel at horizon 80"), "{e}");

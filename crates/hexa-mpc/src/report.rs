@@ -118,10 +118,11 @@ fn data(rows: &[LogRow], s: &Summary, t_min: f64, t_max: f64) -> Value {
         ["QP failures (fallback flown)", s.qp_failures.to_string()],
         [
             "stopped at the deadline (best iterate flown)",
-            s.iteration_budget.map_or("— (no deadline)".into(), |b| format!(
-                "{} steps (budget {b} iterations)",
-                s.deadline_exits
-            ))
+            s.iteration_budget
+                .map_or("— (no deadline)".into(), |b| format!(
+                    "{} steps (budget {b} iterations)",
+                    s.deadline_exits
+                ))
         ],
         [
             "steps with commands clipped",

@@ -15,7 +15,10 @@ fn slew_tilt_failure(deadline: Option<&str>) -> (String, RunOutput) {
     );
     let mut text = std::fs::read_to_string(path).unwrap();
     text = text.replacen("duration = 24.0", "duration = 12.0", 1);
-    assert!(text.contains("duration = 12.0"), "the file's duration moved");
+    assert!(
+        text.contains("duration = 12.0"),
+        "the file's duration moved"
+    );
     if let Some(d) = deadline {
         text = text.replacen("[controller]\n", &format!("[controller]\n{d}\n"), 1);
     }
@@ -30,7 +33,10 @@ fn slew_tilt_failure(deadline: Option<&str>) -> (String, RunOutput) {
 #[test]
 fn a_deadline_bounds_every_solve_and_its_exits_fly_inside_the_bounds() {
     let (text, out) = slew_tilt_failure(Some("deadline = 2e-3"));
-    assert!(text.contains("solver = \"riccati\""), "the file's solver moved");
+    assert!(
+        text.contains("solver = \"riccati\""),
+        "the file's solver moved"
+    );
     let s = &out.summary;
     let budget = (2e-3 / (130e-6 + 20.0 * 8.4e-6)) as u32;
     assert_eq!(budget, 6);
@@ -56,7 +62,12 @@ fn a_deadline_bounds_every_solve_and_its_exits_fly_inside_the_bounds() {
     for w in out.rows.windows(2) {
         for i in 0..6 {
             let (prev, now) = (w[0].thrusts[i], w[1].thrusts[i]);
-            assert!((0.0..=t_max + 1e-9).contains(&now), "t = {}: T{} = {now}", w[1].t, i + 1);
+            assert!(
+                (0.0..=t_max + 1e-9).contains(&now),
+                "t = {}: T{} = {now}",
+                w[1].t,
+                i + 1
+            );
             let failed = !w[1].working[i];
             assert!(
                 failed || (now - prev).abs() <= slew + 1e-6,

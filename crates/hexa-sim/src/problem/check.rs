@@ -4,8 +4,8 @@
 use std::path::Path;
 
 use hexa_control::{
-    ConfigError, ControllerKind, Deadline, FlatnessReference, MpcConfig, Reference, Trajectory, Waypoints,
-    Weights,
+    ConfigError, ControllerKind, Deadline, FlatnessReference, MpcConfig, Reference, Trajectory,
+    Waypoints, Weights,
 };
 use hexa_estimation::SensorKind;
 use hexa_model::{Model, State, Vehicle, VehicleParams, NU};
