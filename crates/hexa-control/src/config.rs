@@ -281,20 +281,7 @@ pub fn finite3(field: &str, v: &nalgebra::Vector3<f64>) -> Result<(), ConfigErro
 /// mismatch about twice as many stages are kept as at 1e-3.
 pub const DEFAULT_LINEARISATION_REUSE: f64 = 3e-3;
 
-/// `v` if it is a positive finite number, else an error for `field` that shows the value
-/// with its `unit` (`" s"`, or `""`).
-///
-/// # Errors
-/// [`ConfigError`] for `field`.
-pub fn positive(field: &str, v: f64, unit: &str) -> Result<f64, ConfigError> {
-    if !(v.is_finite() && v > 0.0) {
-        return Err(ConfigError::new(
-            field,
-            format!("{v}{unit}: must be a positive finite number"),
-        ));
-    }
-    Ok(v)
-}
+pub use hexa_model::error::positive;
 
 impl MpcConfig {
     /// Horizon N (stages), stage length = control period (s), weights; Clarabel, the

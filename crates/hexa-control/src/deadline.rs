@@ -9,6 +9,7 @@
 //! is flown, its thrusts moved into their bounds and counted (`deadline_exits`, with its
 //! KKT residual). The Riccati backend counts its active-set guess in the budget.
 
+use hexa_model::error::positive;
 use hexa_model::ConfigError;
 
 /// A deadline on the step's solve, s, and what one iteration costs, if given (else the
@@ -27,19 +28,9 @@ impl Deadline {
     /// # Errors
     /// [`ConfigError`] for `deadline` or `iteration_time` unless positive and finite.
     pub fn new(time: f64, iteration_time: Option<f64>) -> Result<Self, ConfigError> {
-        let positive = |field: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(ConfigError::new(
-                    field,
-                    format!("{v} s: must be a positive finite number"),
-                ))
-            }
-        };
-        positive("deadline", time)?;
+        positive("deadline", time, " s")?;
         if let Some(t) = iteration_time {
-            positive("iteration_time", t)?;
+            positive("iteration_time", t, " s")?;
         }
         Ok(Self {
             time,

@@ -57,6 +57,21 @@ impl ConfigError {
     }
 }
 
+/// `v` if it is a positive finite number, else an error for `field` that shows the value
+/// with its `unit` (`" s"`, or `""`).
+///
+/// # Errors
+/// [`ConfigError`] for `field`.
+pub fn positive(field: &str, v: f64, unit: &str) -> Result<f64, ConfigError> {
+    if !(v.is_finite() && v > 0.0) {
+        return Err(ConfigError::new(
+            field,
+            format!("{v}{unit}: must be a positive finite number"),
+        ));
+    }
+    Ok(v)
+}
+
 /// A number as a person reads it: plain when moderate, in scientific notation when very
 /// large or small (`1e200`, not two hundred digits).
 #[must_use]
