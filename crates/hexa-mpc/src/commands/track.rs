@@ -88,19 +88,20 @@ fn print_summary(s: &Summary, files: &[PathBuf]) {
             "  QP solve: p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; whole step p50 {:.0} µs; qp failures {} (fallbacks: {} shifted plan, {} lqr)",
             s.solve_us.p50, s.solve_us.p99, s.solve_us.max, s.step_us.p50, s.qp_failures, s.fallbacks.shifted_plan, s.fallbacks.lqr
         );
-        let worst = s
-            .qp_worst_kkt_residual
-            .map(|r| format!(" (worst KKT residual {r:.1e})"))
-            .unwrap_or_default();
-        println!("  inexact answers flown: {}{worst}", s.qp_inexact);
+        let worst = |r: Option<f64>| {
+            r.map(|r| format!(" (worst KKT residual {r:.1e})"))
+                .unwrap_or_default()
+        };
+        println!(
+            "  inexact answers flown: {}{}",
+            s.qp_inexact,
+            worst(s.qp_worst_kkt_residual)
+        );
         if let Some(budget) = s.iteration_budget {
-            let worst = s
-                .deadline_worst_kkt_residual
-                .map(|r| format!(" (worst KKT residual {r:.1e})"))
-                .unwrap_or_default();
             println!(
-                "  deadline: {budget} iterations per solve; {} steps stopped there and flew their best iterate{worst}",
-                s.deadline_exits
+                "  deadline: {budget} iterations per solve; {} steps stopped there and flew their best iterate{}",
+                s.deadline_exits,
+                worst(s.deadline_worst_kkt_residual)
             );
         }
         println!(

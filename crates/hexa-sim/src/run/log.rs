@@ -184,9 +184,10 @@ fn rotor_digits(set: &[bool; NU]) -> String {
 impl LogRow {
     /// The step's [`FLAG_HEADER`] columns: the QP's status (`solved`, `almost_solved`,
     /// `max_iterations`, …; `-` without a QP), what flew (`plan`; `best-iterate`, the
-    /// iterate a deadline stopped; or the fallback: `shifted-plan`, `lqr`), the working rotors and the clipped ones as digits, how the
-    /// answer was reached (`held`, `active_set`, `interior_point`, `admm`) and the solver's
-    /// iterations; `-` where there is none.
+    /// iterate a deadline stopped; or the fallback: `shifted-plan`, `lqr`), the working
+    /// rotors and the clipped ones as digits, how the answer was reached (`held`,
+    /// `active_set`, `interior_point`, `admm`) and the solver's iterations; `-` where there
+    /// is none.
     #[must_use]
     pub fn flags(&self) -> [String; 6] {
         [
