@@ -22,6 +22,7 @@ pub mod dynamics;
 pub mod error;
 pub mod integrate;
 pub mod layout;
+pub mod motor;
 pub mod params;
 pub mod rotors;
 

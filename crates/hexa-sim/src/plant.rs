@@ -6,6 +6,7 @@ use hexa_model::layout::{P, U};
 use hexa_model::{Disturbance, Integrator, Model, ModelError, State, Thrusts, NU, NX};
 use nalgebra::{SVector, Vector3};
 
+use crate::scenario::Scenario;
 use crate::turbulence::Dryden;
 
 /// The plant's state beyond the model: what the disturbances and rotors are doing.
@@ -49,6 +50,25 @@ impl Plant {
             turbulence,
             wind_e: Vector3::zeros(),
         }
+    }
+
+    /// The plant `scenario` starts from: its vehicle, integrator, initial state and
+    /// thrusts, mean wind, body force and moment, and turbulence with its seed (events
+    /// are the loop's to apply).
+    #[must_use]
+    pub fn for_scenario(scenario: &Scenario) -> Self {
+        let d = scenario.disturbance();
+        let mut plant = Self::new(
+            Model::new(scenario.vehicle().clone()),
+            scenario.integrator(),
+            *scenario.initial(),
+            Dryden::new(d.turbulence, d.seed),
+        );
+        plant.thrusts = scenario.initial_thrusts();
+        plant.mean_wind_e = d.wind_e;
+        plant.force_b = d.force_b;
+        plant.moment_b = d.moment_b;
+        plant
     }
 
     /// What the rotors can physically give for a command.

@@ -178,6 +178,33 @@ impl Problem {
         (self.controller.delay, self.controller.delay_compensation)
     }
 
+    /// The EKF the problem's `[estimator]` asks for, as the loop flies it: on the
+    /// controller's model and the file's sensors, started at t = 0 from the file's
+    /// initial estimate, reading the commands through [`Problem::actuator`].
+    ///
+    /// # Errors
+    /// [`ConfigError`] (`estimator.kind`) for a problem without an EKF, and as
+    /// [`Ekf::new`].
+    pub fn build_ekf(&self) -> Result<Ekf, ConfigError> {
+        let e = self
+            .estimation
+            .as_ref()
+            .filter(|e| e.kind == EstimatorKind::Ekf)
+            .ok_or_else(|| {
+                ConfigError::new("estimator.kind", "the problem has no EKF (kind = \"ekf\")")
+            })?;
+        let x0 = e.initial_estimate(self.scenario.initial());
+        Ekf::new(
+            self.controller_model(),
+            e.spec,
+            e.ekf,
+            0.0,
+            &x0,
+            self.initial_thrusts(),
+        )?
+        .with_actuator(self.actuator())
+    }
+
     /// As [`Problem::run`], with a controller the caller built (tests inject faulty ones).
     ///
     /// # Errors
@@ -206,13 +233,7 @@ impl Problem {
         let sim = sim.with_sensors(SimulatedSensors::new(e.spec, e.seed));
         Ok(match e.kind {
             EstimatorKind::Truth | EstimatorKind::Observer => sim.run(progress),
-            EstimatorKind::Ekf => {
-                let model = self.controller_model();
-                let x0 = e.initial_estimate(self.scenario.initial());
-                let ekf = Ekf::new(model, e.spec, e.ekf, 0.0, &x0, self.initial_thrusts())?
-                    .with_actuator(self.actuator())?;
-                sim.with_estimator(ekf).run(progress)
-            }
+            EstimatorKind::Ekf => sim.with_estimator(self.build_ekf()?).run(progress),
         })
     }
 }

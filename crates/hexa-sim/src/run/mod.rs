@@ -57,7 +57,6 @@ use hexa_model::{Actuator, Model, State, Timeline};
 use crate::plant::Plant;
 use crate::scenario::{Event, EventKind, Scenario};
 use crate::sensors::{Sensors, TrueState};
-use crate::turbulence::Dryden;
 
 /// A closed loop ready to fly: a scenario, a controller and the stages between them.
 pub struct Simulation<'a> {
@@ -231,17 +230,7 @@ struct World {
 impl World {
     fn new(sim: &Simulation<'_>) -> Self {
         let sc = sim.scenario;
-        let d = sc.disturbance();
-        let mut plant = Plant::new(
-            Model::new(sc.vehicle().clone()),
-            sc.integrator(),
-            *sc.initial(),
-            Dryden::new(d.turbulence, d.seed),
-        );
-        plant.thrusts = sc.initial_thrusts();
-        plant.mean_wind_e = d.wind_e;
-        plant.force_b = d.force_b;
-        plant.moment_b = d.moment_b;
+        let plant = Plant::for_scenario(sc);
         let kept = if sim.estimating {
             (TRUTH_KEPT_S / sc.dt()).ceil() as usize + 2
         } else {
