@@ -463,7 +463,8 @@ HexaStatus hexa_mpc_horizon(const HexaMpc *mpc, size_t *out);
 
 /**
  * The last step's plan: `states` gets (horizon + 1) × 12 doubles, `thrusts` horizon × 6,
- * stage by stage (either may be null). Before the first step: an error.
+ * stage by stage (either may be null). Before the first step: the plan the MPC starts
+ * from.
  */
 HexaStatus hexa_mpc_plan(const HexaMpc *mpc, double *states, double *thrusts);
 
@@ -644,6 +645,12 @@ HexaStatus hexa_plant_state(const HexaPlant *plant, double *x);
  * a failed one, through their lag if the vehicle has one).
  */
 HexaStatus hexa_plant_advance(HexaPlant *plant, const double *thrusts);
+
+/**
+ * One plant step (the problem's `dt`) with `thrusts` (6, N) commanded: for a caller
+ * that samples its sensors between them.
+ */
+HexaStatus hexa_plant_step(HexaPlant *plant, const double *thrusts);
 
 /**
  * Rotor `rotor` (1 to 6) gives no thrust from now on.

@@ -310,7 +310,16 @@ fn trajectory(w: *const HexaWaypoints) -> Result<Trajectory, Failure> {
     ))
 }
 
-fn weights(q: [f64; HEXA_NX], r: [f64; HEXA_NU]) -> Result<Weights, Failure> {
+/// The weights `q` and `r`, named `{prefix}q` and `{prefix}r` in errors.
+fn weights(prefix: &str, q: [f64; HEXA_NX], r: [f64; HEXA_NU]) -> Result<Weights, Failure> {
+    for (name, v) in [("q", &q[..]), ("r", &r[..])] {
+        if let Some(i) = v.iter().position(|w| !(w.is_finite() && *w >= 0.0)) {
+            return Err(Failure::invalid(format!(
+                "{prefix}{name}[{i}]: {}: must be finite and not negative",
+                v[i]
+            )));
+        }
+    }
     Weights::new(State::from(q), hexa_model::Thrusts::from(r)).map_err(Failure::invalid)
 }
 
@@ -351,7 +360,7 @@ fn config(s: &HexaMpcSettings) -> Result<MpcConfig, Failure> {
         .map(|d| hexa_control::Deadline::new(d, None))
         .transpose()
         .map_err(Failure::invalid)?;
-    MpcConfig::new(s.horizon, s.period, weights(s.q, s.r)?)
+    MpcConfig::new(s.horizon, s.period, weights("settings.", s.q, s.r)?)
         .map(|c| c.with_solver(solver))
         .and_then(|c| c.with_max_tilt(optional(s.max_tilt)))
         .and_then(|c| c.with_max_slew(optional(s.max_slew)))
@@ -452,7 +461,8 @@ pub unsafe extern "C" fn hexa_mpc_horizon(mpc: *const HexaMpc, out: *mut usize) 
 }
 
 /// The last step's plan: `states` gets (horizon + 1) × 12 doubles, `thrusts` horizon × 6,
-/// stage by stage (either may be null). Before the first step: an error.
+/// stage by stage (either may be null). Before the first step: the plan the MPC starts
+/// from.
 #[no_mangle]
 pub unsafe extern "C" fn hexa_mpc_plan(
     mpc: *const HexaMpc,
@@ -464,7 +474,7 @@ pub unsafe extern "C" fn hexa_mpc_plan(
         let (xs, us) = ctl
             .plan()
             .filter(|(xs, _)| !xs.is_empty())
-            .ok_or_else(|| Failure::control("no plan yet: step the MPC first"))?;
+            .ok_or_else(|| Failure::control("the controller has no plan"))?;
         if !states.is_null() {
             for (k, x) in xs.iter().enumerate() {
                 // SAFETY: the caller's contract is room for (horizon + 1) × 12 doubles.
@@ -517,7 +527,7 @@ pub unsafe extern "C" fn hexa_lqr_new(
 ) -> HexaStatus {
     guard(|| {
         let model = object(model, "model")?.model.clone();
-        let w = weights(array::<NX>(q, "q")?, array::<NU>(r, "r")?)?;
+        let w = weights("", array::<NX>(q, "q")?, array::<NU>(r, "r")?)?;
         if !(period.is_finite() && period > 0.0) {
             return Err(Failure::invalid(format!(
                 "period: {period}: must be positive"

@@ -201,3 +201,52 @@ pub(crate) fn rotor_index(rotor: u32) -> Result<usize, Failure> {
         .map(|r| r - 1)
         .ok_or_else(|| Failure::invalid(format!("rotor: {rotor}: must be within 1..{n}")))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn last() -> String {
+        // SAFETY: the pointer is the thread's message, valid until the next failure.
+        unsafe { CStr::from_ptr(hexa_last_error()) }
+            .to_string_lossy()
+            .into_owned()
+    }
+
+    #[test]
+    fn a_panic_is_caught_at_the_boundary_and_named() {
+        let s = guard(|| panic!("index 7 out of range"));
+        assert_eq!(s, HexaStatus::HexaPanic);
+        assert_eq!(
+            last(),
+            "internal error (a panic, caught): index 7 out of range"
+        );
+        let s = guard(|| -> Outcome {
+            let v: Vec<u8> = Vec::new();
+            let i = v.len() + 3;
+            Err(Failure::invalid(v[i]))
+        });
+        assert_eq!(s, HexaStatus::HexaPanic);
+        assert!(last().contains("index out of bounds"), "{}", last());
+    }
+
+    #[test]
+    fn a_destructor_that_panics_does_not_unwind_into_c() {
+        struct Bad;
+        impl Drop for Bad {
+            fn drop(&mut self) {
+                panic!("in drop");
+            }
+        }
+        take_back(Box::into_raw(Box::new(Bad)));
+    }
+
+    #[test]
+    fn a_message_with_a_nul_is_cut_there_and_success_keeps_the_last_failure() {
+        let s = guard(|| Err(Failure::invalid("first\0second")));
+        assert_eq!(s, HexaStatus::HexaInvalidArgument);
+        assert_eq!(last(), "first");
+        assert_eq!(guard(|| Ok(())), HexaStatus::HexaOk);
+        assert_eq!(last(), "first");
+    }
+}

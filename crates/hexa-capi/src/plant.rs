@@ -59,13 +59,26 @@ pub unsafe extern "C" fn hexa_plant_advance(
     guard(|| {
         let p = object_mut(plant, "plant")?;
         let cmd = Thrusts::from(finite_array::<6>(thrusts, "thrusts")?);
-        for _ in 0..p.steps {
-            p.plant
-                .step(&cmd, p.dt)
-                .map_err(|e| Failure::new(HexaStatus::HexaModelError, e))?;
-        }
-        Ok(())
+        (0..p.steps).try_for_each(|_| p.step(&cmd))
     })
+}
+
+/// One plant step (the problem's `dt`) with `thrusts` (6, N) commanded: for a caller
+/// that samples its sensors between them.
+#[no_mangle]
+pub unsafe extern "C" fn hexa_plant_step(plant: *mut HexaPlant, thrusts: *const f64) -> HexaStatus {
+    guard(|| {
+        let p = object_mut(plant, "plant")?;
+        p.step(&Thrusts::from(finite_array::<6>(thrusts, "thrusts")?))
+    })
+}
+
+impl HexaPlant {
+    fn step(&mut self, cmd: &Thrusts) -> Result<(), Failure> {
+        self.plant
+            .step(cmd, self.dt)
+            .map_err(|e| Failure::new(HexaStatus::HexaModelError, e))
+    }
 }
 
 /// Rotor `rotor` (1 to 6) gives no thrust from now on.

@@ -3,6 +3,7 @@
 
 use std::ffi::c_char;
 
+use hexa_control::FlatnessReference;
 use hexa_sim::Problem;
 
 use crate::ffi::{give, guard, object, take_back, text, write, Failure, HexaStatus};
@@ -11,6 +12,8 @@ use crate::{HEXA_NU, HEXA_NX};
 /// A checked problem (opaque). Immutable once made: it may be shared between threads.
 pub struct HexaProblem {
     pub(crate) problem: Problem,
+    /// Its reference, built once: sampling it allocates nothing.
+    reference: FlatnessReference,
 }
 
 /// The timing and the start of a problem.
@@ -35,8 +38,11 @@ pub struct HexaProblemInfo {
 }
 
 fn checked(p: Result<Problem, hexa_sim::ProblemError>) -> Result<HexaProblem, Failure> {
-    p.map(|problem| HexaProblem { problem })
-        .map_err(|e| Failure::new(HexaStatus::HexaProblemError, e))
+    p.map(|problem| HexaProblem {
+        reference: problem.reference(),
+        problem,
+    })
+    .map_err(|e| Failure::new(HexaStatus::HexaProblemError, e))
 }
 
 /// Reads the problem file at `path` (NUL-terminated, UTF-8) into `*out`.
@@ -102,11 +108,11 @@ pub unsafe extern "C" fn hexa_problem_reference(
 ) -> HexaStatus {
     use hexa_control::Reference;
     guard(|| {
-        let p = &object(problem, "problem")?.problem;
+        let p = object(problem, "problem")?;
         if !t.is_finite() {
             return Err(Failure::invalid(format!("t: {t}: must be finite")));
         }
-        let r = p.reference().at(t);
+        let r = p.reference.at(t);
         if !state.is_null() {
             write(state, "state", r.x.as_slice())?;
         }
