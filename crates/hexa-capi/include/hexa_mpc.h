@@ -361,21 +361,6 @@ typedef struct {
 } HexaProblemInfo;
 
 /**
- * Clarabel's interior point.
- */
-#define HEXA_SOLVER_CLARABEL 0
-
-/**
- * OSQP (only in a build with the `osqp` feature; refused otherwise).
- */
-#define HEXA_SOLVER_OSQP 1
-
-/**
- * hexa-mpc's Riccati-structured active-set and interior-point solver.
- */
-#define HEXA_SOLVER_RICCATI 2
-
-/**
  * Position, E, m (3 values).
  */
 #define HEXA_FIX_POSITION 0
@@ -400,15 +385,24 @@ typedef struct {
  */
 #define HEXA_FIX_ALTITUDE 4
 
+/**
+ * Clarabel's interior point.
+ */
+#define HEXA_SOLVER_CLARABEL 0
+
+/**
+ * OSQP (only in a build with the `osqp` feature; refused otherwise).
+ */
+#define HEXA_SOLVER_OSQP 1
+
+/**
+ * hexa-mpc's Riccati-structured active-set and interior-point solver.
+ */
+#define HEXA_SOLVER_RICCATI 2
+
 #ifdef __cplusplus
 extern "C" {
 #endif // __cplusplus
-
-/**
- * The interface defaults: 20 stages at 50 Hz, the documented weights, Clarabel, no
- * tilt, slew or deadline bound.
- */
-HexaStatus hexa_mpc_settings_default(HexaMpcSettings *out);
 
 /**
  * The MPC `problem` describes, built as `track` flies it (its controller vehicle,
@@ -702,6 +696,12 @@ HexaStatus hexa_problem_reference(const HexaProblem *problem,
  * Frees a problem (null is ignored).
  */
 void hexa_problem_free(HexaProblem *problem);
+
+/**
+ * The interface defaults: 20 stages at 50 Hz, the documented weights, Clarabel, no
+ * tilt, slew or deadline bound.
+ */
+HexaStatus hexa_mpc_settings_default(HexaMpcSettings *out);
 
 #ifdef __cplusplus
 }  // extern "C"

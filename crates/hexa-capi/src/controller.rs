@@ -1,10 +1,7 @@
 //! `HexaMpc` and `HexaLqr`: the controllers, built from a problem (as `track` flies them)
 //! or from settings, stepped from C in the real-time split or in one call.
 
-use hexa_control::{
-    ControlOutput, Controller, Fallback, FlatnessReference, LqrController, Mpc, MpcConfig,
-    QpStatus, SolvePath, SolverKind, Trajectory, Waypoints, Weights,
-};
+use hexa_control::{Controller, FlatnessReference, LqrController, Mpc};
 use hexa_model::{State, NU, NX};
 use nalgebra::Vector3;
 
@@ -14,7 +11,8 @@ use crate::ffi::{
 };
 use crate::model::{disturbance, HexaDisturbance, HexaModel};
 use crate::problem::HexaProblem;
-use crate::{HEXA_NU, HEXA_NX};
+use crate::settings::{config, trajectory, weights, HexaMpcSettings, HexaWaypoints};
+use crate::stats::HexaStepStats;
 
 /// A controller and its real-time split: the time `prepare` was called for, until its
 /// `feedback`.
@@ -29,122 +27,6 @@ pub struct HexaMpc(Stepped);
 /// The LQR about hover (opaque). One thread at a time may use it; it may move between
 /// threads.
 pub struct HexaLqr(Stepped);
-
-/// A QP's outcome in a step.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum HexaQpStatus {
-    /// No QP was solved (the LQR).
-    HexaQpNone = 0,
-    /// Converged to the tolerances.
-    HexaQpSolved = 1,
-    /// Converged to the reduced tolerances only (flown, counted as inexact).
-    HexaQpAlmostSolved = 2,
-    /// Stopped at the iteration limit (with a deadline: the budget).
-    HexaQpMaxIterations = 3,
-    /// The constraints cannot all hold.
-    HexaQpPrimalInfeasible = 4,
-    /// The objective is unbounded below.
-    HexaQpDualInfeasible = 5,
-    /// The solver lost accuracy.
-    HexaQpNumericalError = 6,
-    /// Any other outcome.
-    HexaQpOther = 7,
-}
-
-/// Which path the QP backend took in a step.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum HexaSolvePath {
-    /// No QP, or a backend that does not say.
-    HexaPathNone = 0,
-    /// The Riccati backend's guess, prepared before the measurement, held.
-    HexaPathHeld = 1,
-    /// An active-set guess after the measurement held.
-    HexaPathActiveSet = 2,
-    /// An interior point ran.
-    HexaPathInteriorPoint = 3,
-    /// ADMM iterations ran (OSQP).
-    HexaPathAdmm = 4,
-}
-
-/// What acted when the optimiser gave no usable answer.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum HexaFallback {
-    /// The step's own answer was flown.
-    HexaFallbackNone = 0,
-    /// The previous plan, shifted by one step.
-    HexaFallbackShiftedPlan = 1,
-    /// The LQR about the reference.
-    HexaFallbackLqr = 2,
-}
-
-/// One step's statistics (what `log.csv` records per step).
-#[repr(C)]
-#[derive(Debug, Clone, Copy)]
-pub struct HexaStepStats {
-    /// The QP's outcome.
-    pub qp_status: HexaQpStatus,
-    /// The backend's path.
-    pub qp_path: HexaSolvePath,
-    /// Solver iterations.
-    pub iterations: u32,
-    /// Time in the QP solver, µs.
-    pub solve_us: f64,
-    /// Set when the command is a fallback's.
-    pub fallback: HexaFallback,
-    /// A working rotor's command sits at a limit.
-    pub saturated: bool,
-    /// The solve stopped at the deadline's budget and its best iterate was flown.
-    pub deadline_exit: bool,
-    /// The measurement was far from the prediction: stage 0 was linearised again.
-    pub relinearised: bool,
-    /// The answer's largest KKT residual when it was checked, else NaN.
-    pub kkt_residual: f64,
-    /// The QP's objective at the answer, else NaN.
-    pub objective: f64,
-}
-
-impl HexaStepStats {
-    fn of(out: &ControlOutput) -> Self {
-        let s = &out.stats;
-        let qp_status = match s.qp_status {
-            None => HexaQpStatus::HexaQpNone,
-            Some(QpStatus::Solved) => HexaQpStatus::HexaQpSolved,
-            Some(QpStatus::AlmostSolved) => HexaQpStatus::HexaQpAlmostSolved,
-            Some(QpStatus::MaxIterations) => HexaQpStatus::HexaQpMaxIterations,
-            Some(QpStatus::PrimalInfeasible) => HexaQpStatus::HexaQpPrimalInfeasible,
-            Some(QpStatus::DualInfeasible) => HexaQpStatus::HexaQpDualInfeasible,
-            Some(QpStatus::NumericalError) => HexaQpStatus::HexaQpNumericalError,
-            Some(QpStatus::Other) => HexaQpStatus::HexaQpOther,
-        };
-        let qp_path = match s.phases.backend.and_then(|b| b.path()) {
-            None => HexaSolvePath::HexaPathNone,
-            Some(SolvePath::Held) => HexaSolvePath::HexaPathHeld,
-            Some(SolvePath::ActiveSet) => HexaSolvePath::HexaPathActiveSet,
-            Some(SolvePath::InteriorPoint) => HexaSolvePath::HexaPathInteriorPoint,
-            Some(SolvePath::Admm) => HexaSolvePath::HexaPathAdmm,
-        };
-        let fallback = match s.fallback {
-            None => HexaFallback::HexaFallbackNone,
-            Some(Fallback::ShiftedPlan) => HexaFallback::HexaFallbackShiftedPlan,
-            Some(Fallback::Lqr) => HexaFallback::HexaFallbackLqr,
-        };
-        Self {
-            qp_status,
-            qp_path,
-            iterations: s.iterations,
-            solve_us: s.solve_us,
-            fallback,
-            saturated: s.saturated,
-            deadline_exit: s.deadline_exit,
-            relinearised: s.relinearised,
-            kkt_residual: s.kkt_residual.unwrap_or(f64::NAN),
-            objective: s.objective.unwrap_or(f64::NAN),
-        }
-    }
-}
 
 impl Stepped {
     fn new(ctl: Box<dyn Controller>) -> Self {
@@ -223,149 +105,6 @@ fn time(t: f64) -> Result<f64, Failure> {
 
 fn state(x: *const f64) -> Result<State, Failure> {
     Ok(State::from(finite_array::<NX>(x, "x")?))
-}
-
-/// The QP backend of an MPC built from settings (`HEXA_SOLVER_*`; an integer so that a
-/// value outside the list is an error, not undefined behaviour).
-pub type HexaSolver = u32;
-/// Clarabel's interior point.
-pub const HEXA_SOLVER_CLARABEL: HexaSolver = 0;
-/// OSQP (only in a build with the `osqp` feature; refused otherwise).
-pub const HEXA_SOLVER_OSQP: HexaSolver = 1;
-/// hexa-mpc's Riccati-structured active-set and interior-point solver.
-pub const HEXA_SOLVER_RICCATI: HexaSolver = 2;
-
-/// An MPC's settings (what `[controller]` gives in a problem file). Fill it with
-/// `hexa_mpc_settings_default`, then change what differs.
-#[repr(C)]
-#[derive(Debug, Clone, Copy)]
-pub struct HexaMpcSettings {
-    /// Stages of the horizon.
-    pub horizon: usize,
-    /// The control period (and stage length), s.
-    pub period: f64,
-    /// State weights (12, the state's order).
-    pub q: [f64; HEXA_NX],
-    /// Thrust weights (6).
-    pub r: [f64; HEXA_NU],
-    /// The QP backend (`HEXA_SOLVER_*`).
-    pub solver: HexaSolver,
-    /// Hard bound on tilt (rad); 0: none.
-    pub max_tilt: f64,
-    /// Bound on each thrust's rate of change (N/s); 0: none.
-    pub max_slew: f64,
-    /// The step's deadline (s; its iteration budget at the reference machine's cost per
-    /// iteration); 0: none.
-    pub deadline: f64,
-}
-
-/// The reference to track: `count` points `positions` (3 each, E, m) reached at `times`
-/// (s, increasing), at heading `yaw` (rad). One point: hold it.
-#[repr(C)]
-#[derive(Debug, Clone, Copy)]
-pub struct HexaWaypoints {
-    /// `count` times, s (ignored for one point).
-    pub times: *const f64,
-    /// `3 × count` coordinates, point by point.
-    pub positions: *const f64,
-    /// How many points (at least 1).
-    pub count: usize,
-    /// Heading, rad.
-    pub yaw: f64,
-}
-
-fn trajectory(w: *const HexaWaypoints) -> Result<Trajectory, Failure> {
-    let w = object(w, "reference")?;
-    let n = w.count;
-    if n == 0 || n > 1_000_000 {
-        return Err(Failure::invalid(format!(
-            "reference.count: {n}: must be within 1..1000000"
-        )));
-    }
-    if w.positions.is_null() {
-        return Err(crate::ffi::null("reference.positions"));
-    }
-    // SAFETY: non-null; the caller's contract is 3 × count readable doubles.
-    let coords = unsafe { std::slice::from_raw_parts(w.positions, 3 * n) };
-    let points: Vec<Vector3<f64>> = coords.chunks(3).map(Vector3::from_column_slice).collect();
-    let invalid = |e: hexa_control::ConfigError| Failure::invalid(format!("reference: {e}"));
-    if n == 1 {
-        if !(points[0].iter().all(|v| v.is_finite()) && w.yaw.is_finite()) {
-            return Err(Failure::invalid(
-                "reference: the point and yaw must be finite",
-            ));
-        }
-        return Ok(Trajectory::Hover {
-            position: points[0],
-            yaw: w.yaw,
-        });
-    }
-    if w.times.is_null() {
-        return Err(crate::ffi::null("reference.times"));
-    }
-    // SAFETY: non-null; the caller's contract is `count` readable doubles.
-    let times = unsafe { std::slice::from_raw_parts(w.times, n) }.to_vec();
-    Ok(Trajectory::Waypoints(
-        Waypoints::new(points, times, w.yaw).map_err(invalid)?,
-    ))
-}
-
-/// The weights `q` and `r`, named `{prefix}q` and `{prefix}r` in errors.
-fn weights(prefix: &str, q: [f64; HEXA_NX], r: [f64; HEXA_NU]) -> Result<Weights, Failure> {
-    for (name, v) in [("q", &q[..]), ("r", &r[..])] {
-        if let Some(i) = v.iter().position(|w| !(w.is_finite() && *w >= 0.0)) {
-            return Err(Failure::invalid(format!(
-                "{prefix}{name}[{i}]: {}: must be finite and not negative",
-                v[i]
-            )));
-        }
-    }
-    Weights::new(State::from(q), hexa_model::Thrusts::from(r)).map_err(Failure::invalid)
-}
-
-/// The interface defaults: 20 stages at 50 Hz, the documented weights, Clarabel, no
-/// tilt, slew or deadline bound.
-#[no_mangle]
-pub unsafe extern "C" fn hexa_mpc_settings_default(out: *mut HexaMpcSettings) -> HexaStatus {
-    guard(|| {
-        let w = Weights::interface_defaults();
-        let s = HexaMpcSettings {
-            horizon: 20,
-            period: 0.02,
-            q: (*w.q()).into(),
-            r: (*w.r()).into(),
-            solver: HEXA_SOLVER_CLARABEL,
-            max_tilt: 0.0,
-            max_slew: 0.0,
-            deadline: 0.0,
-        };
-        *object_mut(out, "out")? = s;
-        Ok(())
-    })
-}
-
-fn config(s: &HexaMpcSettings) -> Result<MpcConfig, Failure> {
-    let solver = match s.solver {
-        HEXA_SOLVER_CLARABEL => SolverKind::Clarabel,
-        HEXA_SOLVER_OSQP => SolverKind::Osqp,
-        HEXA_SOLVER_RICCATI => SolverKind::Riccati,
-        other => {
-            return Err(Failure::invalid(format!(
-                "settings.solver: {other}: not a HEXA_SOLVER_ value (0..2)"
-            )))
-        }
-    };
-    let optional = |v: f64| (v != 0.0).then_some(v);
-    let deadline = optional(s.deadline)
-        .map(|d| hexa_control::Deadline::new(d, None))
-        .transpose()
-        .map_err(Failure::invalid)?;
-    MpcConfig::new(s.horizon, s.period, weights("settings.", s.q, s.r)?)
-        .map(|c| c.with_solver(solver))
-        .and_then(|c| c.with_max_tilt(optional(s.max_tilt)))
-        .and_then(|c| c.with_max_slew(optional(s.max_slew)))
-        .and_then(|c| c.with_deadline(deadline))
-        .map_err(Failure::invalid)
 }
 
 /// The MPC `problem` describes, built as `track` flies it (its controller vehicle,

@@ -27,6 +27,8 @@ mod ffi;
 mod model;
 mod plant;
 mod problem;
+mod settings;
+mod stats;
 
 pub use controller::*;
 pub use ekf::*;
@@ -34,6 +36,8 @@ pub use ffi::{hexa_last_error, hexa_version, HexaStatus};
 pub use model::*;
 pub use plant::*;
 pub use problem::*;
+pub use settings::*;
+pub use stats::*;
 
 /// The state's length: `x y z u v w φ θ ψ p q r`.
 pub const HEXA_NX: usize = 12;
