@@ -1,7 +1,7 @@
 //! `HexaMpc` and `HexaLqr`: the controllers, built from a problem (as `track` flies them)
 //! or from settings, stepped from C in the real-time split or in one call.
 
-use hexa_control::{Controller, FlatnessReference, LqrController, Mpc};
+use hexa_control::{Controller, ControllerKind, FlatnessReference, LqrController, Mpc};
 use hexa_model::{State, NU, NX};
 use nalgebra::Vector3;
 
@@ -29,6 +29,13 @@ pub struct HexaMpc(Stepped);
 pub struct HexaLqr(Stepped);
 
 impl Stepped {
+    /// The controller of `kind` `problem` describes, built and wrapped as `track` flies it.
+    fn from_problem(problem: *const HexaProblem, kind: ControllerKind) -> Result<Self, Failure> {
+        let p = object(problem, "problem")?.problem.clone();
+        let p = p.with_controller_kind(kind).map_err(Failure::invalid)?;
+        Ok(Self::new(p.build_controller().map_err(Failure::control)?))
+    }
+
     fn new(ctl: Box<dyn Controller>) -> Self {
         Self {
             ctl,
@@ -116,12 +123,10 @@ pub unsafe extern "C" fn hexa_mpc_from_problem(
     out: *mut *mut HexaMpc,
 ) -> HexaStatus {
     guard(|| {
-        let p = object(problem, "problem")?.problem.clone();
-        let p = p
-            .with_controller_kind(hexa_control::ControllerKind::Mpc)
-            .map_err(Failure::invalid)?;
-        let ctl = p.build_controller().map_err(Failure::control)?;
-        give(out, HexaMpc(Stepped::new(ctl)))
+        give(
+            out,
+            HexaMpc(Stepped::from_problem(problem, ControllerKind::Mpc)?),
+        )
     })
 }
 
@@ -244,12 +249,10 @@ pub unsafe extern "C" fn hexa_lqr_from_problem(
     out: *mut *mut HexaLqr,
 ) -> HexaStatus {
     guard(|| {
-        let p = object(problem, "problem")?.problem.clone();
-        let p = p
-            .with_controller_kind(hexa_control::ControllerKind::Lqr)
-            .map_err(Failure::invalid)?;
-        let ctl = p.build_controller().map_err(Failure::control)?;
-        give(out, HexaLqr(Stepped::new(ctl)))
+        give(
+            out,
+            HexaLqr(Stepped::from_problem(problem, ControllerKind::Lqr)?),
+        )
     })
 }
 

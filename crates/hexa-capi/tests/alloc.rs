@@ -6,10 +6,12 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::ffi::CString;
 use std::ptr::{null, null_mut};
 
 use hexa_capi::*;
+
+mod common;
+use common::{ok, parse};
 
 struct Counting;
 thread_local! {
@@ -31,10 +33,6 @@ static GLOBAL: Counting = Counting;
 
 fn allocations() -> usize {
     ALLOCS.with(Cell::get)
-}
-
-fn ok(s: HexaStatus) {
-    assert_eq!(s, HexaStatus::HexaOk);
 }
 
 /// A step up by 0.5 m, so that the solver has work on every step of the count.
@@ -61,10 +59,7 @@ max_tilt = 0.3
 preset = "mocap"
 "#
     );
-    let (t, n) = (CString::new(text).unwrap(), CString::new("alloc").unwrap());
-    let mut p = null_mut();
-    ok(unsafe { hexa_problem_parse(t.as_ptr(), n.as_ptr(), &mut p) });
-    p
+    parse(&text)
 }
 
 /// Allocations in steps `from..to` of the loop, the handles built before.

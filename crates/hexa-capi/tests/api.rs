@@ -2,16 +2,13 @@
 //! errors named and outputs untouched, the settings and the model checked against
 //! closed forms and finite differences, the EKF against the truth it estimates.
 
-use std::ffi::{CStr, CString};
+use std::ffi::CString;
 use std::ptr::{null, null_mut};
 
 use hexa_capi::*;
 
-fn last_error() -> String {
-    unsafe { CStr::from_ptr(hexa_last_error()) }
-        .to_string_lossy()
-        .into_owned()
-}
+mod common;
+use common::{default_settings, hold, last_error, ok, parse};
 
 /// `status` is `want` and the message says `says`.
 fn refused(status: HexaStatus, want: HexaStatus, says: &str) {
@@ -19,17 +16,6 @@ fn refused(status: HexaStatus, want: HexaStatus, says: &str) {
     let msg = last_error();
     assert!(msg.contains(says), "{msg:?} does not say {says:?}");
     assert!(!msg.contains('\n'), "{msg:?}: not one line");
-}
-
-fn ok(status: HexaStatus) {
-    assert_eq!(status, HexaStatus::HexaOk, "{}", last_error());
-}
-
-fn parse(text: &str) -> *mut HexaProblem {
-    let (t, n) = (CString::new(text).unwrap(), CString::new("test").unwrap());
-    let mut p = null_mut();
-    ok(unsafe { hexa_problem_parse(t.as_ptr(), n.as_ptr(), &mut p) });
-    p
 }
 
 const HOVER: &str = r#"
@@ -116,16 +102,9 @@ fn bad_input_is_refused_by_name_and_leaves_the_outputs_alone() {
     // Settings out of range, by field.
     let mut model = null_mut();
     ok(unsafe { hexa_model_default(&mut model) });
-    let mut settings = std::mem::MaybeUninit::<HexaMpcSettings>::uninit();
-    ok(unsafe { hexa_mpc_settings_default(settings.as_mut_ptr()) });
-    let settings = unsafe { settings.assume_init() };
-    let hold = [0.0, 0.0, 5.0];
-    let reference = HexaWaypoints {
-        times: null(),
-        positions: hold.as_ptr(),
-        count: 1,
-        yaw: 0.0,
-    };
+    let settings = default_settings();
+    let point = [0.0, 0.0, 5.0];
+    let reference = hold(&point, 0.0);
     let mut m = null_mut();
     let wrong = HexaMpcSettings {
         solver: 9,
@@ -193,20 +172,13 @@ fn an_mpc_from_settings_holds_a_point_on_the_hover_thrust() {
     let p = hexa_model::VehicleParams::default();
     assert!((hover - p.m * p.g / 6.0).abs() < 1e-12);
     for solver in [HEXA_SOLVER_CLARABEL, HEXA_SOLVER_RICCATI] {
-        let mut s = std::mem::MaybeUninit::<HexaMpcSettings>::uninit();
-        ok(unsafe { hexa_mpc_settings_default(s.as_mut_ptr()) });
         let settings = HexaMpcSettings {
             solver,
             max_tilt: 0.5,
-            ..unsafe { s.assume_init() }
+            ..default_settings()
         };
-        let hold = [1.0, -2.0, 5.0];
-        let reference = HexaWaypoints {
-            times: null(),
-            positions: hold.as_ptr(),
-            count: 1,
-            yaw: 0.3,
-        };
+        let point = [1.0, -2.0, 5.0];
+        let reference = hold(&point, 0.3);
         let mut mpc = null_mut();
         ok(unsafe { hexa_mpc_new(model, &settings, &reference, &mut mpc) });
         let mut n = 0;
@@ -360,16 +332,9 @@ fn the_lqr_holds_hover_from_a_problem_and_from_weights() {
     ok(unsafe { hexa_lqr_from_problem(problem, &mut from_problem) });
     let mut model = null_mut();
     ok(unsafe { hexa_model_from_problem(problem, &mut model) });
-    let mut settings = std::mem::MaybeUninit::<HexaMpcSettings>::uninit();
-    ok(unsafe { hexa_mpc_settings_default(settings.as_mut_ptr()) });
-    let settings = unsafe { settings.assume_init() };
-    let hold = [0.0, 0.0, 5.0];
-    let reference = HexaWaypoints {
-        times: null(),
-        positions: hold.as_ptr(),
-        count: 1,
-        yaw: 0.0,
-    };
+    let settings = default_settings();
+    let point = [0.0, 0.0, 5.0];
+    let reference = hold(&point, 0.0);
     let mut from_weights = null_mut();
     ok(unsafe {
         hexa_lqr_new(
