@@ -23,8 +23,10 @@ from . import _core
 __version__ = _core.__version__
 
 __all__ = [
+    "Controller",
     "Model",
     "Mpc",
+    "Observer",
     "Problem",
     "TrackResult",
     "SweepResult",
@@ -148,6 +150,16 @@ class Problem:
 
     def with_duration(self, duration: float) -> "Problem":
         return Problem(self._p.with_duration(float(duration)))
+
+    @property
+    def initial(self) -> Tuple[np.ndarray, np.ndarray]:
+        """The plant's start: its state (12) and the thrusts acting (6, N)."""
+        return self._p.initial
+
+    def reference(self, t: float) -> Tuple[np.ndarray, np.ndarray]:
+        """The reference at time t (s): its state (12) and thrusts (6, N), as the
+        problem's controller tracks it."""
+        return self._p.reference(float(t))
 
     def with_weights(self, q, r) -> "Problem":
         """The controller's diagonal stage weights: `q` (12), `r` (6)."""
@@ -275,6 +287,49 @@ class Mpc:
     @property
     def backend(self) -> Optional[str]:
         return self._c.backend
+
+
+class Controller(Mpc):
+    """The controller a problem's ``[controller] kind`` asks for (``mpc``, ``lqr``,
+    ``se3``, ``cascade``, ``open-loop``), built as ``track`` builds it and stepped as `Mpc`
+    is (an LQR's ``prepare`` does nothing; its plan is empty)."""
+
+    def __init__(self, problem: "Problem") -> None:  # noqa: D107
+        if not isinstance(problem, Problem):
+            raise ValueError("Controller(problem): a Problem is needed")
+        self._c = _core.Mpc(problem._p, True)
+
+    @property
+    def name(self) -> str:
+        """``mpc``, ``lqr``, …"""
+        return self._c.name
+
+
+class Observer:
+    """The disturbance observer a problem describes, fed from a loop outside hexa-mpc:
+    ``measure(t, x)`` and ``command(t, thrusts)`` in, ``estimate(t)`` out (body force and
+    moment, to tell the MPC with ``set_disturbance``), as ``track`` runs it with
+    ``[estimator] kind = "observer"``."""
+
+    def __init__(self, problem: "Problem") -> None:  # noqa: D107
+        self._o = _core.Observer(problem._p)
+
+    def measure(self, t: float, x) -> None:
+        """The state x (12) measured at time t (s)."""
+        self._o.measure(float(t), _arr(x))
+
+    def command(self, t: float, thrusts) -> None:
+        """The command (6, N) sent at time t (s)."""
+        self._o.command(float(t), _arr(thrusts))
+
+    def rotor_failed(self, t: float, rotor: int) -> None:
+        """Rotor `rotor` (1 to 6) failed at time t (s)."""
+        self._o.rotor_failed(float(t), int(rotor))
+
+    def estimate(self, t: float) -> Optional[Tuple[np.ndarray, np.ndarray]]:
+        """(force (3, B, N), moment (3, B, N m)) at time t, or None before any
+        measurement."""
+        return self._o.estimate(float(t))
 
 
 def _plant_step(period: float) -> float:

@@ -14,11 +14,13 @@
 //! - `args`: arguments from Python and arrays back;
 //! - `model`: `Model`, `lqr`, `dare`;
 //! - `problem`: `Problem`, `track`, the sweep's rows;
-//! - `mpc`: `Mpc`.
+//! - `mpc`: `Mpc` (any controller a problem describes);
+//! - `observer`: `Observer`.
 
 mod args;
 mod model;
 mod mpc;
+mod observer;
 mod problem;
 
 use pyo3::exceptions::PyValueError;
@@ -40,6 +42,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<model::PyModel>()?;
     m.add_class::<problem::PyProblem>()?;
     m.add_class::<mpc::PyMpc>()?;
+    m.add_class::<observer::PyObserver>()?;
     m.add_function(wrap_pyfunction!(model::lqr, m)?)?;
     m.add_function(wrap_pyfunction!(model::dare, m)?)?;
     m.add_function(wrap_pyfunction!(problem::track, m)?)?;

@@ -26,15 +26,17 @@ pub(crate) struct PyMpc {
 impl PyMpc {
     /// The MPC `problem` describes, built as `track` builds it (its controller vehicle,
     /// reference and settings, the mean wind told, the delay compensation and the lag
-    /// prefilter the file asks for).
+    /// prefilter the file asks for); with `own_kind`, the controller of the file's own
+    /// `kind` (LQR, SE(3), cascade, …) built the same way.
     #[new]
-    fn new(problem: &PyProblem) -> PyResult<Self> {
-        let p = problem
-            .sweep
-            .problem
-            .clone()
-            .with_controller_kind(hexa_control::ControllerKind::Mpc)
-            .map_err(value_error)?;
+    #[pyo3(signature = (problem, own_kind = false))]
+    fn new(problem: &PyProblem, own_kind: bool) -> PyResult<Self> {
+        let mut p = problem.sweep.problem.clone();
+        if !own_kind {
+            p = p
+                .with_controller_kind(hexa_control::ControllerKind::Mpc)
+                .map_err(value_error)?;
+        }
         let ctl = p.build_controller().map_err(value_error)?;
         Ok(Self {
             ctl: std::sync::Mutex::new(ctl),
@@ -128,6 +130,12 @@ impl PyMpc {
     #[getter]
     fn backend(&mut self) -> Option<&'static str> {
         self.ctl().backend()
+    }
+
+    /// The controller's name (`mpc`, `lqr`, …).
+    #[getter]
+    fn name(&mut self) -> &'static str {
+        self.ctl().name()
     }
 }
 

@@ -8,7 +8,7 @@ use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
 
-use crate::args::{count, vector, Arr2};
+use crate::args::{count, out1, vector, Arr1, Arr2};
 use crate::value_error;
 
 /// A problem (a problem file and its `[sweep]` table), checked as `hexa-mpc` checks it.
@@ -91,6 +91,21 @@ impl PyProblem {
                 ))
             })?;
         self.map(|p| p.with_controller_kind(kind))
+    }
+
+    /// The reference at `t` (s): (state (12), thrusts (6)), as the controller tracks it.
+    fn reference<'py>(&self, py: Python<'py>, t: f64) -> PyResult<(Arr1<'py>, Arr1<'py>)> {
+        use hexa_control::Reference;
+        let t = crate::args::finite_time(t)?;
+        let r = self.sweep.problem.reference().at(t);
+        Ok((out1(py, &r.x), out1(py, &r.thrusts)))
+    }
+
+    /// The plant's start: (state (12), the thrusts acting (6, N)).
+    #[getter]
+    fn initial<'py>(&self, py: Python<'py>) -> (Arr1<'py>, Arr1<'py>) {
+        let sc = self.sweep.problem.scenario();
+        (out1(py, sc.initial()), out1(py, &sc.initial_thrusts()))
     }
 
     fn with_horizon(&self, horizon: i64) -> PyResult<Self> {

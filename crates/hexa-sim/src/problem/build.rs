@@ -205,6 +205,30 @@ impl Problem {
         .with_actuator(self.actuator())
     }
 
+    /// The disturbance observer as the loop flies it with `[estimator] kind =
+    /// "observer"`: on the controller's model, told the mean wind, with the file's time
+    /// constant (the default one for a file that asks for another estimator or none),
+    /// reading the commands through [`Problem::actuator`].
+    ///
+    /// # Errors
+    /// As [`DisturbanceObserver::new`].
+    pub fn build_observer(&self) -> Result<DisturbanceObserver, ConfigError> {
+        let time_constant = self
+            .estimation
+            .as_ref()
+            .filter(|e| e.kind == EstimatorKind::Observer)
+            .map_or(super::estimation::OBSERVER_TIME_CONSTANT, |e| {
+                e.time_constant
+            });
+        DisturbanceObserver::new(
+            self.controller_model(),
+            self.scenario.disturbance().wind_e,
+            time_constant,
+            self.initial_thrusts(),
+        )?
+        .with_actuator(self.actuator())
+    }
+
     /// As [`Problem::run`], with a controller the caller built (tests inject faulty ones).
     ///
     /// # Errors
@@ -221,14 +245,7 @@ impl Problem {
             return Ok(sim.run(progress));
         };
         if e.kind == EstimatorKind::Observer {
-            let observer = DisturbanceObserver::new(
-                self.controller_model(),
-                self.scenario.disturbance().wind_e,
-                e.time_constant,
-                self.initial_thrusts(),
-            )?
-            .with_actuator(self.actuator())?;
-            return Ok(sim.with_estimator(observer).run(progress));
+            return Ok(sim.with_estimator(self.build_observer()?).run(progress));
         }
         let sim = sim.with_sensors(SimulatedSensors::new(e.spec, e.seed));
         Ok(match e.kind {
