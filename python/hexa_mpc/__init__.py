@@ -32,6 +32,7 @@ __all__ = [
     "SweepResult",
     "lqr",
     "dare",
+    "fly",
     "track",
     "sweep",
     "merge",
@@ -401,6 +402,20 @@ def track(problem: "Problem | os.PathLike[str] | str") -> TrackResult:
     """Flies the closed loop on the nonlinear plant, as ``hexa-mpc track`` does. Releases
     the GIL while it flies."""
     summary, columns, data, flags = _core.track(_problem(problem)._p)
+    return TrackResult(json.loads(summary), list(columns), data, list(flags))
+
+
+def fly(problem: "Problem | os.PathLike[str] | str", controller: Any) -> TrackResult:
+    """Flies `controller`, written in Python, inside the Rust closed loop of `problem`:
+    its plant, sensors, estimator, delay and events, as ``track`` flies the file's own
+    controller. `controller` has ``step(t, x) -> thrusts`` (6, N: clipped to the rotors'
+    limits, counted as ``track`` counts clipping) and optionally ``prepare(t)`` (called
+    before the state is measured), ``rotor_failed(rotor)`` (1 to 6) and
+    ``set_disturbance(wind, force, moment)`` (the mean wind, or an estimator's
+    disturbance). An exception it raises ends the flight and is raised again here. The
+    GIL is released between its calls; the step's time in ``summary["step_us"]``
+    includes the call into Python."""
+    summary, columns, data, flags = _core.fly(_problem(problem)._p, controller)
     return TrackResult(json.loads(summary), list(columns), data, list(flags))
 
 

@@ -14,10 +14,12 @@
 //! - `args`: arguments from Python and arrays back;
 //! - `model`: `Model`, `lqr`, `dare`;
 //! - `problem`: `Problem`, `track`, the sweep's rows;
+//! - `fly`: a Python controller flown in the Rust loop;
 //! - `mpc`: `Mpc` (any controller a problem describes);
 //! - `observer`: `Observer`.
 
 mod args;
+mod fly;
 mod model;
 mod mpc;
 mod observer;
@@ -46,6 +48,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(model::lqr, m)?)?;
     m.add_function(wrap_pyfunction!(model::dare, m)?)?;
     m.add_function(wrap_pyfunction!(problem::track, m)?)?;
+    m.add_function(wrap_pyfunction!(fly::fly, m)?)?;
     m.add_function(wrap_pyfunction!(problem::sweep_rows, m)?)?;
     m.add_function(wrap_pyfunction!(problem::aggregate_rows, m)?)?;
     m.add_function(wrap_pyfunction!(_panic_for_test, m)?)?;

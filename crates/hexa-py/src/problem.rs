@@ -148,18 +148,26 @@ impl PyProblem {
 /// string per step each.
 pub(crate) type Flags = Vec<(String, Vec<String>)>;
 
-/// Flies `problem`'s closed loop (the GIL released): (summary as the JSON of
-/// `summary.json`, the log's numeric column names, those columns as a steps × columns
-/// array, and the word columns that end `log.csv`).
+/// What `track` and `fly` return: (summary as the JSON of `summary.json`, the log's
+/// numeric column names, those columns as a steps × columns array, and the word columns
+/// that end `log.csv`).
+pub(crate) type TrackAnswer<'py> = (String, Vec<String>, Arr2<'py>, Flags);
+
+/// Flies `problem`'s closed loop (the GIL released): see [`TrackAnswer`].
 #[pyfunction]
-pub(crate) fn track<'py>(
-    py: Python<'py>,
-    problem: &PyProblem,
-) -> PyResult<(String, Vec<String>, Arr2<'py>, Flags)> {
+pub(crate) fn track<'py>(py: Python<'py>, problem: &PyProblem) -> PyResult<TrackAnswer<'py>> {
     let p = &problem.sweep.problem;
     let out = py
         .allow_threads(|| p.run(&mut |_, _| {}))
         .map_err(|e| value_error(format!("{}: {e}", p.name())))?;
+    track_answer(py, &out)
+}
+
+/// A flight's outputs as Python gets them.
+pub(crate) fn track_answer<'py>(
+    py: Python<'py>,
+    out: &hexa_sim::RunOutput,
+) -> PyResult<TrackAnswer<'py>> {
     let summary = serde_json::to_string_pretty(&out.summary).map_err(value_error)?;
     let mut header: Vec<String> = hexa_sim::log_header()
         .iter()
