@@ -24,9 +24,12 @@ __version__ = _core.__version__
 
 __all__ = [
     "Controller",
+    "Ekf",
     "Model",
     "Mpc",
     "Observer",
+    "Plant",
+    "Sensors",
     "Problem",
     "TrackResult",
     "SweepResult",
@@ -331,6 +334,105 @@ class Observer:
         """(force (3, B, N), moment (3, B, N m)) at time t, or None before any
         measurement."""
         return self._o.estimate(float(t))
+
+
+class Plant:
+    """The plant a problem describes (the nonlinear model with its wind, turbulence, body
+    force and moment, rotor limits and lag), stepped from Python. ``apply_events(t)``
+    applies the file's events due by t and returns them (dicts with the keys of
+    ``[[events]]``) for the caller to tell its controller, estimator and sensors."""
+
+    def __init__(self, problem: "Problem") -> None:  # noqa: D107
+        self._p = _core.Plant(problem._p)
+
+    @property
+    def state(self) -> np.ndarray:
+        """The true state (12)."""
+        return self._p.state
+
+    @property
+    def thrusts(self) -> np.ndarray:
+        """What the rotors give now (6, N)."""
+        return self._p.thrusts
+
+    @property
+    def wind(self) -> np.ndarray:
+        """The wind last felt, mean and turbulence (E, m/s)."""
+        return self._p.wind
+
+    def specific_force(self) -> np.ndarray:
+        """What an accelerometer reads now (B, m/s²)."""
+        return self._p.specific_force()
+
+    def apply_events(self, t: float) -> List[Dict[str, Any]]:
+        return self._p.apply_events(float(t))
+
+    def step(self, thrusts) -> None:
+        """One plant step (the file's dt) with `thrusts` (6, N) commanded."""
+        self._p.step(_arr(thrusts))
+
+    def advance(self, thrusts) -> None:
+        """One control period with `thrusts` held."""
+        self._p.advance(_arr(thrusts))
+
+    def rotor_failed(self, rotor: int) -> None:
+        self._p.rotor_failed(int(rotor))
+
+    def set_disturbance(self, wind=None, force=None, moment=None) -> None:
+        """The mean wind (E), body force and moment (B) from now on, each absent zero."""
+        opt = lambda v: None if v is None else _arr(v)
+        self._p.set_disturbance(opt(wind), opt(force), opt(moment))
+
+
+class Sensors:
+    """The simulated sensors of a problem's ``[sensors]``: ``sample(t, plant)`` gives the
+    readings taken at t, each ``(sensor, taken, arrives, values)``."""
+
+    def __init__(self, problem: "Problem") -> None:  # noqa: D107
+        self._s = _core.Sensors(problem._p)
+
+    def sample(self, t: float, plant: Plant) -> List[Tuple[str, float, float, np.ndarray]]:
+        return self._s.sample(float(t), plant._p)
+
+    def set_available(self, sensor: str, available: bool) -> None:
+        self._s.set_available(sensor, bool(available))
+
+
+class Ekf:
+    """The EKF a problem's sensors and ``[estimator]`` describe, as ``track`` flies it.
+    ``estimate(t)`` is a dict: ``state``, ``wind``, ``force``, ``moment``, ``fused_t``,
+    ``covariance`` (12 × 12), ``disturbance_sigma``; None once the filter's state has left
+    the model's domain."""
+
+    def __init__(self, problem: "Problem") -> None:  # noqa: D107
+        self._e = _core.Ekf(problem._p)
+
+    def reading(self, reading: Tuple[str, float, float, Any]) -> None:
+        """A reading as `Sensors.sample` gives it."""
+        sensor, taken, arrives, values = reading
+        self._e.reading(sensor, float(taken), float(arrives), _arr(values))
+
+    def imu(self, taken: float, arrives: float, gyro, accel) -> None:
+        self._e.imu(float(taken), float(arrives), _arr(gyro), _arr(accel))
+
+    def fix(self, sensor: str, taken: float, arrives: float, values) -> None:
+        """`sensor`: ``position``, ``velocity``, ``attitude`` (3 values), ``heading``,
+        ``baro`` (1)."""
+        self._e.fix(sensor, float(taken), float(arrives), _arr(np.atleast_1d(values)))
+
+    def command(self, t: float, thrusts) -> None:
+        self._e.command(float(t), _arr(thrusts))
+
+    def rotor_failed(self, t: float, rotor: int) -> None:
+        self._e.rotor_failed(float(t), int(rotor))
+
+    def disturbance(self) -> Optional[Tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """(wind, force, moment) the filter assumes now: what ``track`` tells the
+        controller when the filter joins the loop, before its first step."""
+        return self._e.disturbance()
+
+    def estimate(self, t: float) -> Optional[Dict[str, Any]]:
+        return self._e.estimate(float(t))
 
 
 def _plant_step(period: float) -> float:

@@ -69,3 +69,87 @@ def test_the_observer_finds_the_files_body_force(root):
         o.measure(0.0, [0.0] * 11)
     with pytest.raises(ValueError, match="rotor: 7"):
         o.rotor_failed(1.0, 7)
+
+
+def _python_loop(p):
+    """`track`'s loop assembled in Python from the pieces: the plant, its sensors (their
+    readings delivered when they arrive), the EKF, the controller; the file's events told
+    to each as `track` tells them. The true states and the commands, per step."""
+    plant, sensors, ekf, ctl = h.Plant(p), h.Sensors(p), h.Ekf(p), h.Controller(p)
+    rate = 1.0 / p.control_period
+    steps = int(round(p.duration * rate))
+    per = int(round(p.control_period / 0.002))
+    dt = p.control_period / per
+    in_flight = []
+
+    def sense(t):
+        in_flight.extend(sensors.sample(t, plant))
+        waiting = []
+        for r in in_flight:
+            if r[2] <= t + 1e-9:
+                ekf.reading(r)
+            else:
+                waiting.append(r)
+        in_flight[:] = waiting
+
+    # The filter joins the loop: the controller assumes its disturbance from the start.
+    ctl.set_disturbance(*ekf.disturbance())
+    sense(0.0)
+    xs, us = [], []
+    for k in range(steps):
+        t = k / rate
+        for e in plant.apply_events(t):
+            if "rotor_failure" in e:
+                ctl.rotor_failed(e["rotor_failure"])
+                ekf.rotor_failed(t, e["rotor_failure"])
+            if "sensor_outage" in e:
+                sensors.set_available(e["sensor_outage"], False)
+            if "sensor_resume" in e:
+                sensors.set_available(e["sensor_resume"], True)
+        ctl.prepare(t)
+        est = ekf.estimate(t)
+        u = ctl.feedback(est["state"]).thrusts
+        xs.append(plant.state)
+        us.append(u)
+        ekf.command(t, u)
+        ctl.set_disturbance(est["wind"], est["force"], est["moment"])
+        for s in range(per):
+            plant.step(u)
+            sense((k * per + s + 1) * dt)
+    return np.array(xs), np.array(us)
+
+
+@pytest.mark.parametrize("file, duration", [("figure8_mocap.toml", 4.0), ("figure8_gnss_outage.toml", 12.0)])
+def test_the_loop_assembled_in_python_is_tracks(root, file, duration):
+    """Plant, Sensors, Ekf and Controller, put together by hand, fly `track`'s flight bit
+    for bit: motion capture, and GNSS through its outage and its return."""
+    p = h.Problem.load(root / "problems" / file).with_solver("riccati").with_duration(duration)
+    xs, us = _python_loop(p)
+    r = h.track(p)
+    assert np.array_equal(xs, _columns(r, h.STATE_NAMES))
+    assert np.array_equal(us, _columns(r, h.THRUST_NAMES))
+
+
+def test_the_pieces_refuse_bad_input_by_name(root):
+    p = h.Problem.load(root / "problems" / "figure8_mocap.toml")
+    plant, ekf = h.Plant(p), h.Ekf(p)
+    with pytest.raises(ValueError, match="thrusts"):
+        plant.step([1.0] * 5)
+    with pytest.raises(ValueError, match="rotor: 0"):
+        plant.rotor_failed(0)
+    with pytest.raises(ValueError, match="sensor: .lidar."):
+        ekf.reading(("lidar", 0.0, 0.0, [0.0, 0.0, 0.0]))
+    with pytest.raises(ValueError, match="not a fix"):
+        ekf.fix("imu", 0.0, 0.0, [0.0] * 6)
+    with pytest.raises(ValueError, match="arrives"):
+        ekf.fix("position", 1.0, 0.5, [0.0, 0.0, 5.0])
+    with pytest.raises(ValueError, match="no \\[sensors\\]"):
+        h.Sensors(h.Problem.load(root / "problems" / "figure8.toml"))
+    with pytest.raises(ValueError, match="estimator.kind"):
+        h.Ekf(h.Problem.load(root / "problems" / "figure8.toml"))
+    # A fix on the plant's truth, and the estimate's covariance is the filter's.
+    ekf.imu(0.002, 0.002, [0.0, 0.0, 0.0], plant.specific_force())
+    ekf.fix("position", 0.002, 0.002, plant.state[:3])
+    est = ekf.estimate(0.02)
+    cov = est["covariance"]
+    assert cov.shape == (12, 12) and np.allclose(cov, cov.T) and np.all(np.diag(cov) > 0)

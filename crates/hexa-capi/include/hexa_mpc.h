@@ -545,8 +545,8 @@ HexaStatus hexa_ekf_command(HexaEkf *ekf, double t, const double *thrusts);
 HexaStatus hexa_ekf_rotor_failed(HexaEkf *ekf, double t, uint32_t rotor);
 
 /**
- * The estimate at `t` (s) into `*out`. A filter that has no estimate (no IMU sample
- * yet, or its state left the model's domain) returns `HEXA_CONTROL_ERROR`.
+ * The estimate at `t` (s) into `*out` (before any reading: the prior, predicted). A
+ * filter whose state has left the model's domain returns `HEXA_CONTROL_ERROR`.
  */
 HexaStatus hexa_ekf_estimate(HexaEkf *ekf, double t, HexaEstimate *out);
 

@@ -167,8 +167,8 @@ pub unsafe extern "C" fn hexa_ekf_rotor_failed(
     })
 }
 
-/// The estimate at `t` (s) into `*out`. A filter that has no estimate (no IMU sample
-/// yet, or its state left the model's domain) returns `HEXA_CONTROL_ERROR`.
+/// The estimate at `t` (s) into `*out` (before any reading: the prior, predicted). A
+/// filter whose state has left the model's domain returns `HEXA_CONTROL_ERROR`.
 #[no_mangle]
 pub unsafe extern "C" fn hexa_ekf_estimate(
     ekf: *mut HexaEkf,

@@ -16,13 +16,17 @@
 //! - `problem`: `Problem`, `track`, the sweep's rows;
 //! - `fly`: a Python controller flown in the Rust loop;
 //! - `mpc`: `Mpc` (any controller a problem describes);
-//! - `observer`: `Observer`.
+//! - `observer`: `Observer`;
+//! - `plant`: `Plant`, `Sensors`;
+//! - `ekf`: `Ekf`.
 
 mod args;
+mod ekf;
 mod fly;
 mod model;
 mod mpc;
 mod observer;
+mod plant;
 mod problem;
 
 use pyo3::exceptions::PyValueError;
@@ -45,6 +49,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<problem::PyProblem>()?;
     m.add_class::<mpc::PyMpc>()?;
     m.add_class::<observer::PyObserver>()?;
+    m.add_class::<plant::PyPlant>()?;
+    m.add_class::<plant::PySensors>()?;
+    m.add_class::<ekf::PyEkf>()?;
     m.add_function(wrap_pyfunction!(model::lqr, m)?)?;
     m.add_function(wrap_pyfunction!(model::dare, m)?)?;
     m.add_function(wrap_pyfunction!(problem::track, m)?)?;

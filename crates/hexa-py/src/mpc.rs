@@ -92,12 +92,9 @@ impl PyMpc {
     /// the MPC plans with its bounds at zero from its next step, as `track` tells it at a
     /// `rotor_failure` event (before that step).
     fn rotor_failed(&mut self, rotor: i64) -> PyResult<()> {
-        let i = usize::try_from(rotor)
-            .ok()
-            .filter(|r| (1..=NU).contains(r))
-            .ok_or_else(|| value_error(format!("rotor: {rotor}: must be within 1..{NU}")))?;
+        let i = rotor_index(rotor)?;
         self.prepared = None;
-        self.ctl().rotor_failed(i - 1);
+        self.ctl().rotor_failed(i);
         Ok(())
     }
 
@@ -137,6 +134,15 @@ impl PyMpc {
     fn name(&mut self) -> &'static str {
         self.ctl().name()
     }
+}
+
+/// The 0-based index of rotor `rotor`, numbered 1 to 6 as problem files number them.
+pub(crate) fn rotor_index(rotor: i64) -> PyResult<usize> {
+    usize::try_from(rotor)
+        .ok()
+        .filter(|r| (1..=NU).contains(r))
+        .map(|r| r - 1)
+        .ok_or_else(|| value_error(format!("rotor: {rotor}: must be within 1..{NU}")))
 }
 
 impl PyMpc {

@@ -54,11 +54,8 @@ impl PyObserver {
 
     /// Rotor `rotor` (1 to 6) failed at `t` (s).
     fn rotor_failed(&mut self, t: f64, rotor: i64) -> PyResult<()> {
-        let i = usize::try_from(rotor)
-            .ok()
-            .filter(|r| (1..=NU).contains(r))
-            .ok_or_else(|| value_error(format!("rotor: {rotor}: must be within 1..{NU}")))?;
-        self.get().rotor_failed(finite_time(t)?, i - 1);
+        let i = crate::mpc::rotor_index(rotor)?;
+        self.get().rotor_failed(finite_time(t)?, i);
         Ok(())
     }
 
