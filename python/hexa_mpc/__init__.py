@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import _core
 
@@ -43,8 +44,9 @@ __all__ = [
     "THRUST_NAMES",
 ]
 
-STATE_NAMES = ("x", "y", "z", "u", "v", "w", "phi", "theta", "psi", "p", "q", "r")
-THRUST_NAMES = ("T1", "T2", "T3", "T4", "T5", "T6")
+#: The state's entries in order, and the thrusts': the Rust library's own names.
+STATE_NAMES: Tuple[str, ...] = tuple(_core.STATE_NAMES)
+THRUST_NAMES: Tuple[str, ...] = tuple(_core.THRUST_NAMES)
 
 
 def _arr(a: Any) -> np.ndarray:
@@ -66,23 +68,24 @@ class Model:
     @property
     def params(self) -> Dict[str, Any]:
         """Every vehicle parameter, as the problem file spells it."""
-        return json.loads(self._m.params_json())
+        params: Dict[str, Any] = json.loads(self._m.params_json())
+        return params
 
-    def f(self, x, thrusts, wind=None, force=None, moment=None) -> np.ndarray:
+    def f(self, x: ArrayLike, thrusts: ArrayLike, wind: Optional[ArrayLike] = None, force: Optional[ArrayLike] = None, moment: Optional[ArrayLike] = None) -> np.ndarray:
         """State derivative f(x, T, d) (12,): wind in E (m/s), body force (N) and moment
         (N m) in B."""
         return self._m.f(_arr(x), _arr(thrusts), _opt(wind), _opt(force), _opt(moment))
 
-    def jacobians(self, x, thrusts, wind=None, force=None, moment=None):
+    def jacobians(self, x: ArrayLike, thrusts: ArrayLike, wind: Optional[ArrayLike] = None, force: Optional[ArrayLike] = None, moment: Optional[ArrayLike] = None) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Analytic (A, B, Aw, E): df/dx (12×12), df/dT (12×6), df/d(wind) (12×3),
         df/d(body force, body moment) (12×6)."""
         return self._m.jacobians(_arr(x), _arr(thrusts), _opt(wind), _opt(force), _opt(moment))
 
-    def discretise(self, x, thrusts, dt: float, wind=None):
+    def discretise(self, x: ArrayLike, thrusts: ArrayLike, dt: float, wind: Optional[ArrayLike] = None) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Zero-order hold over dt (s) of the linearisation at (x, T): (Ad, Bd, drift)."""
         return self._m.discretise(_arr(x), _arr(thrusts), float(dt), _opt(wind))
 
-    def hover(self, position=None, yaw: float = 0.0):
+    def hover(self, position: Optional[ArrayLike] = None, yaw: float = 0.0) -> Tuple[np.ndarray, np.ndarray]:
         """(x, thrusts) of hover at `position` (m, E) with heading `yaw` (rad)."""
         return self._m.hover(_opt(position), float(yaw))
 
@@ -91,18 +94,18 @@ class Model:
         moments (N m)."""
         return self._m.wrench_map()
 
-    def wrench(self, thrusts) -> np.ndarray:
+    def wrench(self, thrusts: ArrayLike) -> np.ndarray:
         """Total thrust (N) and roll, pitch, yaw moments (N m) of six rotor thrusts."""
         return self._m.wrench(_arr(thrusts))
 
 
-def lqr(model: Model, q, r, dt: Optional[float] = None, yaw: float = 0.0):
+def lqr(model: Model, q: ArrayLike, r: ArrayLike, dt: Optional[float] = None, yaw: float = 0.0) -> Tuple[np.ndarray, np.ndarray]:
     """(K, P) of the LQR about hover (T = T_hover − K δx); `q` (12) and `r` (6) are the
     diagonal weights; discrete for the ZOH at `dt` (s) if given, continuous otherwise."""
     return _core.lqr(model._m, _arr(q), _arr(r), None if dt is None else float(dt), float(yaw))
 
 
-def dare(a, b, q, r) -> np.ndarray:
+def dare(a: ArrayLike, b: ArrayLike, q: ArrayLike, r: ArrayLike) -> np.ndarray:
     """Stabilising solution P of the discrete algebraic Riccati equation."""
     return _core.dare(_arr(a), _arr(b), _arr(q), _arr(r))
 
@@ -165,7 +168,7 @@ class Problem:
         problem's controller tracks it."""
         return self._p.reference(float(t))
 
-    def with_weights(self, q, r) -> "Problem":
+    def with_weights(self, q: ArrayLike, r: ArrayLike) -> "Problem":
         """The controller's diagonal stage weights: `q` (12), `r` (6)."""
         return Problem(self._p.with_weights(_arr(q), _arr(r)))
 
@@ -253,7 +256,7 @@ class Mpc:
             tables["vehicle"] = model.params
         return cls(Problem.from_dict(tables, name="mpc"))
 
-    def step(self, t: float, x) -> "MpcStep":
+    def step(self, t: float, x: ArrayLike) -> "MpcStep":
         """One control step at time t (s) from state x (12): the command and the plan.
         The same as ``prepare(t)`` then ``feedback(x)``."""
         return MpcStep._of(self._c.step(float(t), _arr(x)))
@@ -265,7 +268,7 @@ class Mpc:
         work; run it while waiting for the measurement."""
         self._c.prepare(float(t))
 
-    def feedback(self, x) -> "MpcStep":
+    def feedback(self, x: ArrayLike) -> "MpcStep":
         """The second half, from the measured state x (12) to the command (Riccati: a
         forward pass and the checks when the prepared guess holds, ``stats
         ["prepared_held"]``). A ValueError without a ``prepare`` since the last one."""
@@ -277,12 +280,11 @@ class Mpc:
         it at a ``rotor_failure`` event, before that step)."""
         self._c.rotor_failed(int(rotor))
 
-    def set_disturbance(self, wind=None, force=None, moment=None) -> None:
+    def set_disturbance(self, wind: Optional[ArrayLike] = None, force: Optional[ArrayLike] = None, moment: Optional[ArrayLike] = None) -> None:
         """The disturbance the MPC plans with from its next step, in place of the one it
         was told (the problem's mean wind): `wind` (3, E, m/s), `force` (3, B, N),
         `moment` (3, B, N m), each absent zero."""
-        opt = lambda v: None if v is None else _arr(v)
-        self._c.set_disturbance(opt(wind), opt(force), opt(moment))
+        self._c.set_disturbance(_opt(wind), _opt(force), _opt(moment))
 
     @property
     def horizon(self) -> int:
@@ -318,11 +320,11 @@ class Observer:
     def __init__(self, problem: "Problem") -> None:  # noqa: D107
         self._o = _core.Observer(problem._p)
 
-    def measure(self, t: float, x) -> None:
+    def measure(self, t: float, x: ArrayLike) -> None:
         """The state x (12) measured at time t (s)."""
         self._o.measure(float(t), _arr(x))
 
-    def command(self, t: float, thrusts) -> None:
+    def command(self, t: float, thrusts: ArrayLike) -> None:
         """The command (6, N) sent at time t (s)."""
         self._o.command(float(t), _arr(thrusts))
 
@@ -367,21 +369,20 @@ class Plant:
     def apply_events(self, t: float) -> List[Dict[str, Any]]:
         return self._p.apply_events(float(t))
 
-    def step(self, thrusts) -> None:
+    def step(self, thrusts: ArrayLike) -> None:
         """One plant step (the file's dt) with `thrusts` (6, N) commanded."""
         self._p.step(_arr(thrusts))
 
-    def advance(self, thrusts) -> None:
+    def advance(self, thrusts: ArrayLike) -> None:
         """One control period with `thrusts` held."""
         self._p.advance(_arr(thrusts))
 
     def rotor_failed(self, rotor: int) -> None:
         self._p.rotor_failed(int(rotor))
 
-    def set_disturbance(self, wind=None, force=None, moment=None) -> None:
+    def set_disturbance(self, wind: Optional[ArrayLike] = None, force: Optional[ArrayLike] = None, moment: Optional[ArrayLike] = None) -> None:
         """The mean wind (E), body force and moment (B) from now on, each absent zero."""
-        opt = lambda v: None if v is None else _arr(v)
-        self._p.set_disturbance(opt(wind), opt(force), opt(moment))
+        self._p.set_disturbance(_opt(wind), _opt(force), _opt(moment))
 
 
 class Sensors:
@@ -412,15 +413,15 @@ class Ekf:
         sensor, taken, arrives, values = reading
         self._e.reading(sensor, float(taken), float(arrives), _arr(values))
 
-    def imu(self, taken: float, arrives: float, gyro, accel) -> None:
+    def imu(self, taken: float, arrives: float, gyro: ArrayLike, accel: ArrayLike) -> None:
         self._e.imu(float(taken), float(arrives), _arr(gyro), _arr(accel))
 
-    def fix(self, sensor: str, taken: float, arrives: float, values) -> None:
+    def fix(self, sensor: str, taken: float, arrives: float, values: ArrayLike) -> None:
         """`sensor`: ``position``, ``velocity``, ``attitude`` (3 values), ``heading``,
         ``baro`` (1)."""
         self._e.fix(sensor, float(taken), float(arrives), _arr(np.atleast_1d(values)))
 
-    def command(self, t: float, thrusts) -> None:
+    def command(self, t: float, thrusts: ArrayLike) -> None:
         self._e.command(float(t), _arr(thrusts))
 
     def rotor_failed(self, t: float, rotor: int) -> None:
@@ -455,7 +456,7 @@ class MpcStep:
     stats: Dict[str, Any]
 
     @classmethod
-    def _of(cls, answer) -> "MpcStep":
+    def _of(cls, answer: Tuple[np.ndarray, np.ndarray, np.ndarray, str]) -> "MpcStep":
         thrusts, plan_x, plan_u, stats = answer
         return cls(thrusts, plan_x, plan_u, json.loads(stats))
 
@@ -472,7 +473,7 @@ class TrackResult:
         summary: Dict[str, Any],
         columns: List[str],
         data: np.ndarray,
-        flags: "List[Tuple[str, List[str]]]" = (),
+        flags: "Sequence[Tuple[str, List[str]]]" = (),
     ) -> None:
         self.summary = summary
         self.data = data
@@ -481,13 +482,13 @@ class TrackResult:
             self.log[name] = np.array(values, dtype=str)
         self.columns = list(columns) + [name for name, _ in flags]
 
-    def to_pandas(self):
-        import pandas as pd
+    def to_pandas(self) -> Any:
+        import pandas as pd  # type: ignore[import-untyped,unused-ignore]
 
         return pd.DataFrame({c: self.log[c] for c in self.columns})
 
-    def to_polars(self):
-        import polars as pl
+    def to_polars(self) -> Any:
+        import polars as pl  # type: ignore[import-not-found,unused-ignore]
 
         return pl.DataFrame({c: self.log[c] for c in self.columns})
 
@@ -538,9 +539,16 @@ class SweepResult:
     def csv(self) -> str:
         return "\n".join(self.rows) + "\n"
 
+    def to_pandas(self) -> Any:
+        """The table as a pandas DataFrame, one row per run (needs pandas)."""
+        import pandas as pd  # type: ignore[import-untyped,unused-ignore]
+
+        return pd.DataFrame(self.table)
+
     def aggregate(self) -> Dict[str, Any]:
         """``sweep.json`` of these rows."""
-        return json.loads(_core.aggregate_rows(self.problem, self.control_period, self.rows))
+        agg: Dict[str, Any] = json.loads(_core.aggregate_rows(self.problem, self.control_period, self.rows))
+        return agg
 
 
 def _cell(s: str) -> float:

@@ -9,7 +9,10 @@ both are z-up with body rates in B, as here.
 
 from __future__ import annotations
 
+from typing import Tuple
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = [
     "rotation",
@@ -57,11 +60,11 @@ def _matrix(q: np.ndarray) -> np.ndarray:
     )
 
 
-def euler_from_quaternion(q, scalar_first: bool = False) -> np.ndarray:
+def euler_from_quaternion(q: ArrayLike, scalar_first: bool = False) -> np.ndarray:
     """(phi, theta, psi) of a unit quaternion, ``[x, y, z, w]`` (RotorPy, SciPy) or, with
     `scalar_first`, ``[w, x, y, z]`` (MuJoCo)."""
-    q = np.asarray(q, dtype=float)
-    wxyz = q if scalar_first else np.array([q[3], q[0], q[1], q[2]])
+    qa = np.asarray(q, dtype=float)
+    wxyz = qa if scalar_first else np.array([qa[3], qa[0], qa[1], qa[2]])
     return euler_from_rotation(_matrix(wxyz))
 
 
@@ -78,27 +81,33 @@ def quaternion_from_euler(phi: float, theta: float, psi: float, scalar_first: bo
     return q if scalar_first else np.array([q[1], q[2], q[3], q[0]])
 
 
-def state_from(position, quaternion, velocity_world, rates_body, scalar_first: bool = False) -> np.ndarray:
+def state_from(
+    position: ArrayLike, quaternion: ArrayLike, velocity_world: ArrayLike, rates_body: ArrayLike, scalar_first: bool = False
+) -> np.ndarray:
     """hexa-mpc's 12-state from a simulator's position (E), quaternion, world-frame
     velocity and body rates."""
     euler = euler_from_quaternion(quaternion, scalar_first)
-    r = rotation(*euler)
+    r = rotation(float(euler[0]), float(euler[1]), float(euler[2]))
     v_body = r.T @ np.asarray(velocity_world, dtype=float)
     return np.concatenate([np.asarray(position, dtype=float), v_body, euler, np.asarray(rates_body, dtype=float)])
 
 
-def parts_of(x, scalar_first: bool = False):
+def parts_of(x: ArrayLike, scalar_first: bool = False) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The inverse of `state_from`: (position, quaternion, world-frame velocity, body rates)."""
-    x = np.asarray(x, dtype=float)
-    r = rotation(*x[6:9])
-    return x[0:3].copy(), quaternion_from_euler(*x[6:9], scalar_first=scalar_first), r @ x[3:6], x[9:12].copy()
+    xa = np.asarray(x, dtype=float)
+    phi, theta, psi = (float(v) for v in xa[6:9])
+    r = rotation(phi, theta, psi)
+    q = quaternion_from_euler(phi, theta, psi, scalar_first=scalar_first)
+    return xa[0:3].copy(), q, r @ xa[3:6], xa[9:12].copy()
 
 
-def thrust_from_speed(speed, k_thrust: float):
+def thrust_from_speed(speed: ArrayLike, k_thrust: float) -> np.ndarray:
     """Thrust (N) of rotor speed (rad/s): ``k_T ω²``."""
-    return k_thrust * np.asarray(speed, dtype=float) ** 2
+    out: np.ndarray = k_thrust * np.asarray(speed, dtype=float) ** 2
+    return out
 
 
-def speed_from_thrust(thrust, k_thrust: float):
+def speed_from_thrust(thrust: ArrayLike, k_thrust: float) -> np.ndarray:
     """Rotor speed (rad/s) that gives thrust (N, negative taken as zero)."""
-    return np.sqrt(np.maximum(np.asarray(thrust, dtype=float), 0.0) / k_thrust)
+    out: np.ndarray = np.sqrt(np.maximum(np.asarray(thrust, dtype=float), 0.0) / k_thrust)
+    return out

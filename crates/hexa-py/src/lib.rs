@@ -60,5 +60,13 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(problem::aggregate_rows, m)?)?;
     m.add_function(wrap_pyfunction!(_panic_for_test, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add(
+        "STATE_NAMES",
+        pyo3::types::PyTuple::new(m.py(), hexa_model::STATE_NAMES)?,
+    )?;
+    m.add(
+        "THRUST_NAMES",
+        pyo3::types::PyTuple::new(m.py(), hexa_model::THRUST_NAMES)?,
+    )?;
     Ok(())
 }
