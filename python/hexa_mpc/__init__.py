@@ -28,6 +28,8 @@ __all__ = [
     "Ekf",
     "Model",
     "Mpc",
+    "MpcConfig",
+    "Reference",
     "Observer",
     "Plant",
     "Sensors",
@@ -197,6 +199,96 @@ def _plain(v: Any, key: str) -> Any:
     raise ValueError(f"{key}: {type(v).__name__} is not a problem-file value")
 
 
+class Reference:
+    """A reference to track: a trajectory through the flatness map of a model, in a mean
+    wind. ``Reference(model, {"kind": "figure8", ...})`` takes a ``[trajectory]`` table;
+    `waypoints` takes arrays (a planner's output); `of` a problem's. ``at(t)`` samples it:
+    a dict of ``state`` (12), ``thrusts`` (6), ``xdot`` (12), ``position`` (5 × 3:
+    position and its first four derivatives, E) and ``yaw`` (heading, rate,
+    acceleration)."""
+
+    def __init__(self, model: "Model", trajectory: Dict[str, Any], wind: Optional[ArrayLike] = None) -> None:
+        self._r = _core.Reference.from_json(model._m, json.dumps(_plain(trajectory, "trajectory")), _opt(wind))
+
+    @classmethod
+    def _of(cls, native: "_core.Reference") -> "Reference":
+        r = cls.__new__(cls)
+        r._r = native
+        return r
+
+    @classmethod
+    def waypoints(
+        cls,
+        model: "Model",
+        times: ArrayLike,
+        positions: ArrayLike,
+        yaw: float = 0.0,
+        headings: Optional[ArrayLike] = None,
+        velocities: Optional[ArrayLike] = None,
+        accelerations: Optional[ArrayLike] = None,
+        wind: Optional[ArrayLike] = None,
+    ) -> "Reference":
+        """Through `positions` (n × 3, E, m) at `times` (s), heading `yaw` or one of
+        `headings` per point; with `velocities` and `accelerations` (n × 3) the path passes
+        each point with them, as given."""
+        return cls._of(
+            _core.Reference.waypoints(
+                model._m, _arr(times), _arr(positions), float(yaw), _opt(headings), _opt(velocities),
+                _opt(accelerations), _opt(wind),
+            )
+        )
+
+    @classmethod
+    def of(cls, problem: "Problem") -> "Reference":
+        """The reference `problem`'s controller tracks."""
+        return cls._of(_core.Reference.of_problem(problem._p))
+
+    def at(self, t: float) -> Dict[str, Any]:
+        return self._r.at(float(t))
+
+
+class MpcConfig:
+    """The MPC's settings, checked as the library checks them: `horizon` stages of
+    `period` s, the weights `q` (12) and `r` (6) (absent: the documented defaults), the QP
+    backend `solver` (``clarabel``, ``riccati``, ``osqp`` where built), ``max_tilt``
+    (rad), ``max_slew`` (N/s), a ``deadline`` with its ``iteration_time`` (s), and
+    ``verify`` (check every answer's KKT residuals)."""
+
+    def __init__(
+        self,
+        horizon: int = 20,
+        period: float = 0.02,
+        q: Optional[ArrayLike] = None,
+        r: Optional[ArrayLike] = None,
+        solver: str = "clarabel",
+        max_tilt: Optional[float] = None,
+        max_slew: Optional[float] = None,
+        deadline: Optional[float] = None,
+        iteration_time: Optional[float] = None,
+        verify: bool = False,
+    ) -> None:
+        self._c = _core.MpcConfig(
+            int(horizon), float(period), _opt(q), _opt(r), solver, max_tilt, max_slew, deadline, iteration_time,
+            bool(verify),
+        )
+
+    @property
+    def horizon(self) -> int:
+        return self._c.horizon
+
+    @property
+    def period(self) -> float:
+        return self._c.period
+
+    @property
+    def solver(self) -> str:
+        return self._c.solver
+
+    @property
+    def iteration_budget(self) -> Optional[int]:
+        return self._c.iteration_budget
+
+
 class Mpc:
     """The LTV-MPC, stepped from Python.
 
@@ -208,7 +300,8 @@ class Mpc:
     def __init__(
         self,
         model: "Model | Problem",
-        reference: Optional[Dict[str, Any]] = None,
+        reference: "Optional[Dict[str, Any] | Reference]" = None,
+        config: "Optional[MpcConfig]" = None,
         horizon: int = 20,
         period: float = 0.02,
         weights: Optional[Dict[str, Any]] = None,
@@ -220,8 +313,15 @@ class Mpc:
                 raise ValueError("Mpc(problem): the problem holds the reference already")
             self._c = _core.Mpc(model._p)
             return
+        if isinstance(reference, Reference):
+            if not isinstance(config, MpcConfig):
+                raise ValueError("Mpc(model, Reference, config): config must be an MpcConfig")
+            self._c = _core.Mpc.from_settings(model._m, reference._r, config._c)
+            return
         if reference is None:
             raise ValueError("Mpc(model, reference, ...): a reference ([trajectory] dict) is needed")
+        if config is not None:
+            raise ValueError("Mpc(model, dict, config): pass a Reference with an MpcConfig")
         self._c = Mpc.for_reference(reference, horizon, period, weights, solver, model, **controller)._c
 
     @classmethod
@@ -304,6 +404,18 @@ class Controller(Mpc):
         if not isinstance(problem, Problem):
             raise ValueError("Controller(problem): a Problem is needed")
         self._c = _core.Mpc(problem._p, True)
+
+    @classmethod
+    def lqr(
+        cls, model: "Model", reference: Reference, period: float = 0.02, q: Optional[ArrayLike] = None,
+        r: Optional[ArrayLike] = None,
+    ) -> "Controller":
+        """The discrete LQR of `model` at `period` (s), weights `q` (12) and `r` (6)
+        (absent: the documented defaults), about hover at the reference's initial yaw,
+        tracking `reference`."""
+        c = cls.__new__(cls)
+        c._c = _core.Mpc.lqr(model._m, reference._r, float(period), _opt(q), _opt(r))
+        return c
 
     @property
     def name(self) -> str:

@@ -287,7 +287,41 @@ impl Waypoints {
         times: Vec<f64>,
         headings: Vec<f64>,
     ) -> Result<Self, ConfigError> {
+        Self::with_derivatives(points, times, headings, None, None)
+    }
+
+    /// As [`Waypoints::with_headings`], passing each point with the velocity and the
+    /// acceleration given (a planner's output, followed as given): where none are given,
+    /// the velocity is the central difference of the neighbours (zero at the ends) and the
+    /// acceleration zero. The jerk at the points is zero either way.
+    ///
+    /// # Errors
+    /// As [`Waypoints::with_headings`]; `trajectory.velocities` or
+    /// `trajectory.accelerations` for a list of another length or a value that is not
+    /// finite.
+    pub fn with_derivatives(
+        points: Vec<Vector3<f64>>,
+        times: Vec<f64>,
+        headings: Vec<f64>,
+        velocities: Option<Vec<Vector3<f64>>>,
+        accelerations: Option<Vec<Vector3<f64>>>,
+    ) -> Result<Self, ConfigError> {
         let n = points.len();
+        for (key, given) in [
+            ("velocities", &velocities),
+            ("accelerations", &accelerations),
+        ] {
+            let Some(v) = given else { continue };
+            if v.len() != n {
+                return Err(ConfigError::new(
+                    format!("trajectory.{key}"),
+                    format!("has {} entries for {n} points", v.len()),
+                ));
+            }
+            for (i, p) in v.iter().enumerate() {
+                finite3(&format!("{key}.{i}"), p)?;
+            }
+        }
         if n < 2 {
             return Err(ConfigError::new(
                 "trajectory.points",
@@ -334,15 +368,17 @@ impl Waypoints {
         };
         let vel: Vec<[f64; 4]> = (0..n)
             .map(|i| {
-                std::array::from_fn(|ax| {
-                    if i == 0 || i + 1 == n {
-                        0.0
-                    } else {
-                        (value(i + 1, ax) - value(i - 1, ax)) / (times[i + 1] - times[i - 1])
-                    }
+                std::array::from_fn(|ax| match &velocities {
+                    Some(v) if ax < 3 => v[i][ax],
+                    _ if i == 0 || i + 1 == n => 0.0,
+                    _ => (value(i + 1, ax) - value(i - 1, ax)) / (times[i + 1] - times[i - 1]),
                 })
             })
             .collect();
+        let acc = |i: usize, ax: usize| match &accelerations {
+            Some(a) if ax < 3 => a[i][ax],
+            _ => 0.0,
+        };
         let mut coeffs = Vec::with_capacity(n.saturating_sub(1));
         for i in 0..n - 1 {
             let h = times[i + 1] - times[i];
@@ -362,11 +398,11 @@ impl Waypoints {
                 let rhs = SVector::<f64, 8>::from_column_slice(&[
                     value(i, ax),
                     vel[i][ax],
-                    0.0,
+                    acc(i, ax),
                     0.0,
                     value(i + 1, ax),
                     vel[i + 1][ax],
-                    0.0,
+                    acc(i + 1, ax),
                     0.0,
                 ]);
                 *c = match lu.solve(&rhs) {

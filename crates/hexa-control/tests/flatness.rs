@@ -84,6 +84,68 @@ fn waypoint_headings_are_met_and_smooth() {
     assert_eq!(err.field, "trajectory.headings");
 }
 
+/// Waypoints given with velocities and accelerations pass through each point with them:
+/// the position, and its rate and acceleration by central differences of the positions
+/// sampled about the point (independent of the polynomial's own derivatives). A list of
+/// the wrong length, or a NaN in it, is refused by name.
+#[test]
+fn waypoints_follow_the_velocities_and_accelerations_given() {
+    let points = POINTS.map(Vector3::from).to_vec();
+    let vel = vec![
+        Vector3::new(0.0, 0.0, 0.0),
+        Vector3::new(0.8, -0.2, 0.1),
+        Vector3::new(-0.3, -0.5, 0.0),
+        Vector3::new(0.0, 0.0, 0.0),
+    ];
+    let acc = vec![
+        Vector3::new(0.0, 0.0, 0.0),
+        Vector3::new(0.1, 0.3, -0.2),
+        Vector3::new(-0.4, 0.2, 0.05),
+        Vector3::new(0.0, 0.0, 0.0),
+    ];
+    let w = Waypoints::with_derivatives(
+        points.clone(),
+        TIMES.to_vec(),
+        vec![0.0; 4],
+        Some(vel.clone()),
+        Some(acc.clone()),
+    )
+    .unwrap();
+    let traj = Trajectory::Waypoints(w);
+    let e = 1e-4;
+    for i in 1..3 {
+        let t = TIMES[i];
+        let (m, c, p) = (traj.sample(t - e), traj.sample(t), traj.sample(t + e));
+        assert!((c.pos[0] - points[i]).amax() < 1e-12);
+        let rate = (p.pos[0] - m.pos[0]) / (2.0 * e);
+        let second = (p.pos[0] - 2.0 * c.pos[0] + m.pos[0]) / (e * e);
+        assert!(
+            (rate - vel[i]).amax() < 1e-7,
+            "point {i}: {rate} vs {}",
+            vel[i]
+        );
+        assert!(
+            (second - acc[i]).amax() < 1e-4,
+            "point {i}: {second} vs {}",
+            acc[i]
+        );
+    }
+    let short = Waypoints::with_derivatives(
+        points.clone(),
+        TIMES.to_vec(),
+        vec![0.0; 4],
+        Some(vel[..3].to_vec()),
+        None,
+    )
+    .unwrap_err();
+    assert_eq!(short.field, "trajectory.velocities");
+    let mut nan = acc;
+    nan[2][1] = f64::NAN;
+    let bad = Waypoints::with_derivatives(points, TIMES.to_vec(), vec![0.0; 4], None, Some(nan))
+        .unwrap_err();
+    assert_eq!(bad.field, "trajectory.accelerations.2");
+}
+
 #[test]
 fn reference_satisfies_the_model_at_random_times() {
     let wind = Vector3::new(2.0, -0.5, 0.0);

@@ -18,7 +18,8 @@
 //! - `mpc`: `Mpc` (any controller a problem describes);
 //! - `observer`: `Observer`;
 //! - `plant`: `Plant`, `Sensors`;
-//! - `ekf`: `Ekf`.
+//! - `ekf`: `Ekf`;
+//! - `settings`: `Reference`, `MpcConfig`.
 
 mod args;
 mod ekf;
@@ -28,6 +29,7 @@ mod mpc;
 mod observer;
 mod plant;
 mod problem;
+mod settings;
 
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -52,6 +54,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<plant::PyPlant>()?;
     m.add_class::<plant::PySensors>()?;
     m.add_class::<ekf::PyEkf>()?;
+    m.add_class::<settings::PyReference>()?;
+    m.add_class::<settings::PyMpcConfig>()?;
     m.add_function(wrap_pyfunction!(model::lqr, m)?)?;
     m.add_function(wrap_pyfunction!(model::dare, m)?)?;
     m.add_function(wrap_pyfunction!(problem::track, m)?)?;

@@ -12,7 +12,7 @@ use crate::value_error;
 /// The vehicle model: `f`, its analytic Jacobians, the ZOH, hover, the wrench map.
 #[pyclass(module = "hexa_mpc._core", name = "Model", frozen)]
 pub(crate) struct PyModel {
-    model: Model,
+    pub(crate) model: Model,
 }
 
 #[pymethods]

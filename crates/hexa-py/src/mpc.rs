@@ -7,7 +7,9 @@ use numpy::{IntoPyArray, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
 
 use crate::args::{finite_time, optional3, out1, vector, Arr1, Arr2};
+use crate::model::PyModel;
 use crate::problem::PyProblem;
+use crate::settings::{PyMpcConfig, PyReference};
 use crate::value_error;
 
 /// The controller a problem describes (its MPC, wrapped for the file's delay and rotor
@@ -37,11 +39,44 @@ impl PyMpc {
                 .with_controller_kind(hexa_control::ControllerKind::Mpc)
                 .map_err(value_error)?;
         }
-        let ctl = p.build_controller().map_err(value_error)?;
-        Ok(Self {
-            ctl: std::sync::Mutex::new(ctl),
-            prepared: None,
-        })
+        Ok(Self::of(p.build_controller().map_err(value_error)?))
+    }
+
+    /// The MPC of `model` with `config`, tracking `reference` (told its mean wind), built
+    /// from the library's types: no problem file.
+    #[staticmethod]
+    fn from_settings(
+        model: &PyModel,
+        reference: &PyReference,
+        config: &PyMpcConfig,
+    ) -> PyResult<Self> {
+        let r = reference.reference.clone();
+        let wind = reference.wind;
+        let mut mpc = hexa_control::Mpc::new(model.model.clone(), r, config.config.clone())
+            .map_err(value_error)?;
+        mpc.set_wind(wind);
+        Ok(Self::of(Box::new(mpc)))
+    }
+
+    /// The discrete LQR of `model` at `period` (s) with weights `q` (12) and `r` (6)
+    /// (absent: the documented defaults) about hover at the reference's initial yaw,
+    /// tracking `reference`.
+    #[staticmethod]
+    #[pyo3(signature = (model, reference, period, q = None, r = None))]
+    fn lqr(
+        model: &PyModel,
+        reference: &PyReference,
+        period: f64,
+        q: Option<PyReadonlyArrayDyn<'_, f64>>,
+        r: Option<PyReadonlyArrayDyn<'_, f64>>,
+    ) -> PyResult<Self> {
+        let w = crate::settings::weights(q, r)?;
+        let wind = reference.wind;
+        let reference = reference.reference.clone();
+        let mut lqr = hexa_control::LqrController::new(&model.model, reference, &w, period)
+            .map_err(value_error)?;
+        lqr.set_wind(wind);
+        Ok(Self::of(Box::new(lqr)))
     }
 
     /// One control step at time `t` (s) from state `x`: (thrusts (6), the plan's states
@@ -146,6 +181,13 @@ pub(crate) fn rotor_index(rotor: i64) -> PyResult<usize> {
 }
 
 impl PyMpc {
+    fn of(ctl: Box<dyn Controller>) -> Self {
+        Self {
+            ctl: std::sync::Mutex::new(ctl),
+            prepared: None,
+        }
+    }
+
     fn ctl(&mut self) -> &mut Box<dyn Controller> {
         self.ctl
             .get_mut()

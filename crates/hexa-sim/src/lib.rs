@@ -18,7 +18,9 @@ pub mod sweep;
 pub mod turbulence;
 
 pub use hexa_estimation::{Estimate, Estimator, PassThrough, Reading};
-pub use problem::{load, load_vehicle, parse, ControllerSettings, Problem, ProblemError};
+pub use problem::{
+    load, load_vehicle, parse, parse_trajectory, ControllerSettings, Problem, ProblemError,
+};
 pub use problem::{EstimationSettings, EstimatorKind};
 pub use run::{
     estimate_header, log_header, Envelope, EstimateRow, EstimationRecord, EstimationSummary,

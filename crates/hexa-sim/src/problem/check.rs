@@ -49,6 +49,28 @@ pub fn parse(file: &str, text: &str, stem: &str) -> Result<Problem, ProblemError
     check(&src, raw, stem)
 }
 
+/// A `[trajectory]` table alone, checked as in a problem file: `text` is TOML holding that
+/// one table, `file` names it in errors.
+///
+/// # Errors
+/// As [`load`], for the table's keys.
+pub fn parse_trajectory(file: &str, text: &str) -> Result<Trajectory, ProblemError> {
+    #[derive(serde::Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct Only {
+        trajectory: TrajectoryFile,
+    }
+    let doc = toml_edit::Document::parse(text).ok();
+    let src = Source { file, text, doc };
+    let de = toml::de::Deserializer::parse(text).map_err(|e| src.toml_error(&e, ""))?;
+    let raw: Only = serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.into_inner();
+        src.toml_error(&inner, if path == "." { "" } else { &path })
+    })?;
+    trajectory(&src, &raw.trajectory)
+}
+
 fn finite3(src: &Source, path: &[&str], v: [f64; 3]) -> Result<Vector3<f64>, ProblemError> {
     if let Some(i) = v.iter().position(|x| !x.is_finite()) {
         return Err(src.err(path, format!("entry {} is {}: must be finite", i + 1, v[i])));

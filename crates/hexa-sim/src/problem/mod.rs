@@ -24,7 +24,7 @@ use crate::scenario::Scenario;
 pub use crate::source::ProblemError;
 
 pub(crate) use check::stem;
-pub use check::{load, load_vehicle, parse};
+pub use check::{load, load_vehicle, parse, parse_trajectory};
 pub use estimation::{EstimationSettings, EstimatorKind};
 pub(crate) use file::{File, SweepFile};
 
