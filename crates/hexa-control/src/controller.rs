@@ -372,6 +372,20 @@ impl ThrustLimits {
         std::array::from_fn(|i| self.hi[i] > 0.0)
     }
 
+    /// A step's output commanding `thrusts` clipped to these limits, with what the clip
+    /// did in its statistics (for controllers whose law knows no limits).
+    #[must_use]
+    pub fn output(&self, t: f64, mut thrusts: Thrusts, reference: RefPoint) -> ControlOutput {
+        let mut stats = StepStats::default();
+        stats.note(self.clip(&mut thrusts));
+        ControlOutput {
+            t,
+            thrusts,
+            reference,
+            stats,
+        }
+    }
+
     /// Clips to the limits, saying what that did.
     pub fn clip(&self, t: &mut Thrusts) -> Clip {
         let mut c = Clip::default();

@@ -7,7 +7,7 @@ use nalgebra::{DMatrix, SMatrix, Vector3};
 
 use crate::config::{positive, ConfigError};
 use crate::controller::{
-    state_error, ControlError, ControlOutput, Controller, Reference, StepStats, ThrustLimits,
+    state_error, ControlError, ControlOutput, Controller, Reference, ThrustLimits,
 };
 use crate::riccati;
 use crate::weights::Weights;
@@ -124,15 +124,8 @@ impl LqrController {
 impl Controller for LqrController {
     fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
         let r = self.reference.at(t);
-        let mut thrusts = Self::law(&self.design.K, x, &r.x, &r.thrusts);
-        let mut stats = StepStats::default();
-        stats.note(self.limits.clip(&mut thrusts));
-        Ok(ControlOutput {
-            t,
-            thrusts,
-            reference: r,
-            stats,
-        })
+        let thrusts = Self::law(&self.design.K, x, &r.x, &r.thrusts);
+        Ok(self.limits.output(t, thrusts, r))
     }
 
     fn rotor_failed(&mut self, index: usize) {

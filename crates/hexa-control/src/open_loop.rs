@@ -6,9 +6,7 @@ use nalgebra::Vector3;
 use schemars::JsonSchema;
 use serde::Deserialize;
 
-use crate::controller::{
-    ControlError, ControlOutput, Controller, Reference, StepStats, ThrustLimits,
-};
+use crate::controller::{ControlError, ControlOutput, Controller, Reference, ThrustLimits};
 use hexa_model::ConfigError;
 
 /// The paper's artificial inputs (pitch, roll, yaw, collective), rpm; as
@@ -93,15 +91,7 @@ impl OpenLoopMixer {
 
 impl Controller for OpenLoopMixer {
     fn step(&mut self, t: f64, _x: &hexa_model::State) -> Result<ControlOutput, ControlError> {
-        let mut thrusts = self.thrusts;
-        let mut stats = StepStats::default();
-        stats.note(self.limits.clip(&mut thrusts));
-        Ok(ControlOutput {
-            t,
-            thrusts,
-            reference: self.reference.at(t),
-            stats,
-        })
+        Ok(self.limits.output(t, self.thrusts, self.reference.at(t)))
     }
 
     fn rotor_failed(&mut self, index: usize) {

@@ -93,3 +93,30 @@ pub(crate) fn finite_time(t: f64) -> PyResult<f64> {
         Err(value_error(format!("t: {t} s: must be finite")))
     }
 }
+
+/// The disturbance of three optional 3-vectors: `wind` (E, m/s), `force` (B, N),
+/// `moment` (B, N m), each absent zero.
+pub(crate) fn disturbance(
+    wind: Option<&PyReadonlyArrayDyn<'_, f64>>,
+    force: Option<&PyReadonlyArrayDyn<'_, f64>>,
+    moment: Option<&PyReadonlyArrayDyn<'_, f64>>,
+) -> PyResult<hexa_model::Disturbance> {
+    Ok(hexa_model::Disturbance {
+        wind_e: optional3("wind", wind)?,
+        force_b: optional3("force", force)?,
+        moment_b: optional3("moment", moment)?,
+    })
+}
+
+/// The QP backend named `name`, if this build carries it.
+pub(crate) fn solver(name: &str) -> PyResult<hexa_control::SolverKind> {
+    hexa_control::SolverKind::available()
+        .iter()
+        .copied()
+        .find(|k| k.name() == name)
+        .ok_or_else(|| {
+            value_error(format!(
+                "solver: {name:?}: not a backend this build carries"
+            ))
+        })
+}

@@ -1,7 +1,7 @@
 //! `Ekf`: the extended Kalman filter a problem's sensors and `[estimator]` describe, fed
 //! readings and commands from Python.
 
-use hexa_estimation::{Ekf, Estimator, Observation, Reading};
+use hexa_estimation::{Ekf, Estimator, Observation};
 use hexa_model::{Thrusts, NU, NX};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyReadonlyArrayDyn};
@@ -9,7 +9,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::args::{finite_time, out1, vector};
-use crate::plant::reading_from_py;
+use crate::plant::{reading_from_py, stamped};
 use crate::problem::PyProblem;
 use crate::value_error;
 
@@ -39,7 +39,7 @@ impl PyEkf {
         values: PyReadonlyArrayDyn<'_, f64>,
     ) -> PyResult<()> {
         let r = reading_from_py(sensor, taken, arrives, &values)?;
-        self.read(&r)
+        self.read(r.taken, r.arrives, r.what)
     }
 
     /// An IMU sample taken at `taken` that reaches the filter at `arrives` (s): body rates
@@ -56,12 +56,7 @@ impl PyEkf {
             accel: vector::<3>("accel", &accel)?,
             samples: 1,
         };
-        let r = Reading {
-            taken: finite_time(taken)?,
-            arrives: finite_time(arrives)?,
-            what,
-        };
-        self.read(&r)
+        self.read(taken, arrives, what)
     }
 
     /// A fix: `sensor` one of `position`, `velocity`, `attitude` (3 values), `heading`,
@@ -149,13 +144,9 @@ impl PyEkf {
             .unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
-    fn read(&mut self, r: &Reading) -> PyResult<()> {
-        if r.arrives < r.taken {
-            return Err(value_error(format!(
-                "arrives: {}: before it was taken ({})",
-                r.arrives, r.taken
-            )));
-        }
-        self.get().reading(r).map_err(value_error)
+    /// `what`, taken at `taken` and arriving at `arrives` (s), both checked.
+    fn read(&mut self, taken: f64, arrives: f64, what: Observation) -> PyResult<()> {
+        let r = stamped(taken, arrives, what)?;
+        self.get().reading(&r).map_err(value_error)
     }
 }

@@ -2,7 +2,7 @@
 //! problem's plant, sensors, estimator, delay and events.
 
 use hexa_control::{
-    ConfigError, ControlError, ControlOutput, Controller, FlatnessReference, Reference, StepStats,
+    ConfigError, ControlError, ControlOutput, Controller, FlatnessReference, Reference,
     ThrustLimits,
 };
 use hexa_model::{Disturbance, State, Thrusts, NU};
@@ -72,7 +72,7 @@ impl Controller for PyController {
             let a: PyReadonlyArrayDyn<'_, f64> = a.extract()?;
             vector::<NU>("step(t, x)'s thrusts", &a)
         });
-        let mut thrusts = answer.map_err(|e| self.stop("step", e))?;
+        let thrusts = answer.map_err(|e| self.stop("step", e))?;
         if let Some(i) = thrusts.iter().position(|v| !v.is_finite()) {
             return Err(ConfigError::new(
                 "controller.step",
@@ -80,18 +80,12 @@ impl Controller for PyController {
             )
             .into());
         }
-        let mut stats = StepStats::default();
-        stats.note(self.limits.clip(&mut thrusts));
-        Ok(ControlOutput {
-            t,
-            thrusts,
-            reference: self.reference.at(t),
-            stats,
-        })
+        Ok(self.limits.output(t, thrusts, self.reference.at(t)))
     }
 
     fn rotor_failed(&mut self, index: usize) {
         self.limits.fail(index);
+        self.reference.set_healthy(self.limits.healthy());
         let rotor = index + 1;
         self.call_optional("rotor_failed", |py| pyo3::types::PyTuple::new(py, [rotor]));
     }

@@ -1,12 +1,12 @@
 //! `Mpc`: the controller a problem describes, stepped from Python.
 
 use hexa_control::{ControlOutput, Controller};
-use hexa_model::{Disturbance, State, Thrusts, NU, NX};
+use hexa_model::{State, Thrusts, NU, NX};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
 
-use crate::args::{finite_time, optional3, out1, vector, Arr1, Arr2};
+use crate::args::{finite_time, out1, vector, Arr1, Arr2};
 use crate::model::PyModel;
 use crate::problem::PyProblem;
 use crate::settings::{PyMpcConfig, PyReference};
@@ -143,11 +143,7 @@ impl PyMpc {
         force: Option<PyReadonlyArrayDyn<'_, f64>>,
         moment: Option<PyReadonlyArrayDyn<'_, f64>>,
     ) -> PyResult<()> {
-        let d = Disturbance {
-            wind_e: optional3("wind", wind.as_ref())?,
-            force_b: optional3("force", force.as_ref())?,
-            moment_b: optional3("moment", moment.as_ref())?,
-        };
+        let d = crate::args::disturbance(wind.as_ref(), force.as_ref(), moment.as_ref())?;
         self.prepared = None;
         self.ctl().set_disturbance(&d);
         Ok(())

@@ -2,7 +2,7 @@
 //! sensors, stepped from Python, for loops assembled piece by piece.
 
 use hexa_estimation::{Observation, Reading, SensorKind};
-use hexa_model::{Disturbance, Thrusts, NU, NX};
+use hexa_model::{Thrusts, NU, NX};
 use hexa_sim::plant::Plant;
 use hexa_sim::sensors::{Sensors, SimulatedSensors};
 use hexa_sim::{Event, EventKind};
@@ -10,7 +10,7 @@ use numpy::PyReadonlyArrayDyn;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use crate::args::{finite_time, optional3, out1, vector, Arr1};
+use crate::args::{finite_time, out1, vector, Arr1};
 use crate::problem::PyProblem;
 use crate::value_error;
 
@@ -135,11 +135,7 @@ impl PyPlant {
         force: Option<PyReadonlyArrayDyn<'_, f64>>,
         moment: Option<PyReadonlyArrayDyn<'_, f64>>,
     ) -> PyResult<()> {
-        let d = Disturbance {
-            wind_e: optional3("wind", wind.as_ref())?,
-            force_b: optional3("force", force.as_ref())?,
-            moment_b: optional3("moment", moment.as_ref())?,
-        };
+        let d = crate::args::disturbance(wind.as_ref(), force.as_ref(), moment.as_ref())?;
         self.plant.mean_wind_e = d.wind_e;
         self.plant.force_b = d.force_b;
         self.plant.moment_b = d.moment_b;
@@ -183,12 +179,6 @@ pub(crate) fn reading_from_py(
             names.join(", ")
         ))
     })?;
-    let (taken, arrives) = (finite_time(taken)?, finite_time(arrives)?);
-    if arrives < taken {
-        return Err(value_error(format!(
-            "arrives: {arrives}: before it was taken ({taken})"
-        )));
-    }
     let three = || vector::<3>("values", values);
     let one = || vector::<1>("values", values).map(|v| v[0]);
     let what = match kind {
@@ -207,6 +197,18 @@ pub(crate) fn reading_from_py(
         SensorKind::Baro => Observation::Altitude(one()?),
         SensorKind::State => Observation::State(vector::<NX>("values", values)?),
     };
+    stamped(taken, arrives, what)
+}
+
+/// `what` stamped with when it was taken and when it arrives (s): finite, arriving no
+/// earlier than taken.
+pub(crate) fn stamped(taken: f64, arrives: f64, what: Observation) -> PyResult<Reading> {
+    let (taken, arrives) = (finite_time(taken)?, finite_time(arrives)?);
+    if arrives < taken {
+        return Err(value_error(format!(
+            "arrives: {arrives}: before it was taken ({taken})"
+        )));
+    }
     Ok(Reading {
         taken,
         arrives,

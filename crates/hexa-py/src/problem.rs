@@ -64,15 +64,7 @@ impl PyProblem {
 
     /// The same problem with another QP backend ("clarabel", "osqp", "riccati").
     fn with_solver(&self, solver: &str) -> PyResult<Self> {
-        let kind = hexa_control::SolverKind::available()
-            .iter()
-            .copied()
-            .find(|k| k.name() == solver)
-            .ok_or_else(|| {
-                value_error(format!(
-                    "solver: {solver:?}: not a backend this build carries"
-                ))
-            })?;
+        let kind = crate::args::solver(solver)?;
         self.map(|p| Ok(p.with_solver(kind)))
     }
 

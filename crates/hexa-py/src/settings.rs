@@ -2,7 +2,7 @@
 //! library's own checked types (no problem text), and the reference sampled.
 
 use hexa_control::{
-    Deadline, FlatnessReference, MpcConfig, Reference, SolverKind, Trajectory, Waypoints, Weights,
+    Deadline, FlatnessReference, MpcConfig, Reference, Trajectory, Waypoints, Weights,
 };
 use hexa_model::{State, Thrusts, NU, NX};
 use nalgebra::Vector3;
@@ -189,15 +189,7 @@ impl PyMpcConfig {
         verify: bool,
     ) -> PyResult<Self> {
         let horizon = crate::args::count("horizon", horizon)?;
-        let solver = SolverKind::available()
-            .iter()
-            .copied()
-            .find(|k| k.name() == solver)
-            .ok_or_else(|| {
-                value_error(format!(
-                    "solver: {solver:?}: not a backend this build carries"
-                ))
-            })?;
+        let solver = crate::args::solver(solver)?;
         if iteration_time.is_some() && deadline.is_none() {
             return Err(value_error("iteration_time: needs a deadline"));
         }

@@ -38,14 +38,12 @@ pub(crate) fn stem(path: &Path) -> String {
 /// # Errors
 /// As [`load`].
 pub fn parse(file: &str, text: &str, stem: &str) -> Result<Problem, ProblemError> {
-    let doc = toml_edit::Document::parse(text).ok();
-    let src = Source { file, text, doc };
-    let de = toml::de::Deserializer::parse(text).map_err(|e| src.toml_error(&e, ""))?;
-    let raw: File = serde_path_to_error::deserialize(de).map_err(|e| {
-        let path = e.path().to_string();
-        let inner = e.into_inner();
-        src.toml_error(&inner, if path == "." { "" } else { &path })
-    })?;
+    let src = Source {
+        file,
+        text,
+        doc: toml_edit::Document::parse(text).ok(),
+    };
+    let raw: File = deserialize(&src)?;
     check(&src, raw, stem)
 }
 
@@ -60,15 +58,23 @@ pub fn parse_trajectory(file: &str, text: &str) -> Result<Trajectory, ProblemErr
     struct Only {
         trajectory: TrajectoryFile,
     }
-    let doc = toml_edit::Document::parse(text).ok();
-    let src = Source { file, text, doc };
-    let de = toml::de::Deserializer::parse(text).map_err(|e| src.toml_error(&e, ""))?;
-    let raw: Only = serde_path_to_error::deserialize(de).map_err(|e| {
+    let src = Source {
+        file,
+        text,
+        doc: toml_edit::Document::parse(text).ok(),
+    };
+    let raw: Only = deserialize(&src)?;
+    trajectory(&src, &raw.trajectory)
+}
+
+/// `src`'s text read into `T`, an error naming the key it was at.
+fn deserialize<T: serde::de::DeserializeOwned>(src: &Source) -> Result<T, ProblemError> {
+    let de = toml::de::Deserializer::parse(src.text).map_err(|e| src.toml_error(&e, ""))?;
+    serde_path_to_error::deserialize(de).map_err(|e| {
         let path = e.path().to_string();
         let inner = e.into_inner();
         src.toml_error(&inner, if path == "." { "" } else { &path })
-    })?;
-    trajectory(&src, &raw.trajectory)
+    })
 }
 
 fn finite3(src: &Source, path: &[&str], v: [f64; 3]) -> Result<Vector3<f64>, ProblemError> {
