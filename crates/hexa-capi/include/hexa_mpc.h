@@ -30,6 +30,11 @@
 #define HEXA_NU 6
 
 /**
+ * The most readings one sample gives: one per sensor.
+ */
+#define HEXA_MAX_READINGS 7
+
+/**
  * How a call ended. Every function but the `_free`s and `hexa_last_error` returns one;
  * on anything but `HEXA_OK` the outputs are untouched and `hexa_last_error()` says what
  * was wrong.
@@ -187,6 +192,12 @@ typedef struct HexaPlant HexaPlant;
 typedef struct HexaProblem HexaProblem;
 
 /**
+ * The simulated sensors (opaque). One thread at a time may use them; they may move
+ * between threads.
+ */
+typedef struct HexaSensors HexaSensors;
+
+/**
  * The QP backend of an MPC built from settings (`HEXA_SOLVER_*`; an integer so that a
  * value outside the list is an error, not undefined behaviour).
  */
@@ -326,6 +337,38 @@ typedef struct {
 typedef uint32_t HexaFixKind;
 
 /**
+ * A sensor (`HEXA_SENSOR_*`; an integer so that a value outside the list is an error).
+ */
+typedef uint32_t HexaSensor;
+
+/**
+ * One reading: which sensor, when it was taken and when it reaches an estimator (s), and
+ * its `count` values.
+ */
+typedef struct {
+  /**
+   * `HEXA_SENSOR_*`.
+   */
+  HexaSensor sensor;
+  /**
+   * When the sensor took it, s.
+   */
+  double taken;
+  /**
+   * When it reaches the estimator, s.
+   */
+  double arrives;
+  /**
+   * How many of `values` it has.
+   */
+  uint32_t count;
+  /**
+   * Its values, as `HEXA_SENSOR_*` says.
+   */
+  double values[HEXA_NX];
+} HexaReading;
+
+/**
  * The timing and the start of a problem.
  */
 typedef struct {
@@ -384,6 +427,41 @@ typedef struct {
  * Barometric altitude, m (1 value).
  */
 #define HEXA_FIX_ALTITUDE 4
+
+/**
+ * Gyroscope and accelerometer: `values` = body rates (3, rad/s), specific force (3, m/s²).
+ */
+#define HEXA_SENSOR_IMU 0
+
+/**
+ * Position, E, m (3).
+ */
+#define HEXA_SENSOR_POSITION 1
+
+/**
+ * Velocity, E, m/s (3).
+ */
+#define HEXA_SENSOR_VELOCITY 2
+
+/**
+ * Euler angles, rad (3).
+ */
+#define HEXA_SENSOR_ATTITUDE 3
+
+/**
+ * Heading, rad (1).
+ */
+#define HEXA_SENSOR_HEADING 4
+
+/**
+ * Barometric altitude, m (1).
+ */
+#define HEXA_SENSOR_BARO 5
+
+/**
+ * The full state, exactly (12).
+ */
+#define HEXA_SENSOR_STATE 6
 
 /**
  * Clarabel's interior point.
@@ -551,6 +629,17 @@ HexaStatus hexa_ekf_rotor_failed(HexaEkf *ekf, double t, uint32_t rotor);
 HexaStatus hexa_ekf_estimate(HexaEkf *ekf, double t, HexaEstimate *out);
 
 /**
+ * A reading as the simulated sensors give it (`hexa_sensors_sample`).
+ */
+HexaStatus hexa_ekf_reading(HexaEkf *ekf, const HexaReading *reading);
+
+/**
+ * The disturbance the filter assumes now, into `*out`: what the loop tells the
+ * controller when the filter joins it, before the first step.
+ */
+HexaStatus hexa_ekf_disturbance(const HexaEkf *ekf, HexaDisturbance *out);
+
+/**
  * Frees an EKF (null is ignored).
  */
 void hexa_ekf_free(HexaEkf *ekf);
@@ -696,6 +785,34 @@ HexaStatus hexa_problem_reference(const HexaProblem *problem,
  * Frees a problem (null is ignored).
  */
 void hexa_problem_free(HexaProblem *problem);
+
+/**
+ * The simulated sensors of `problem`'s `[sensors]`, into `*out`. A problem without
+ * sensors is refused.
+ */
+HexaStatus hexa_sensors_from_problem(const HexaProblem *problem, HexaSensors **out);
+
+/**
+ * The readings the sensors take of `plant` at `t` (s), into `readings` (room for
+ * `capacity`; `HEXA_MAX_READINGS` is always enough), their number into `*count`. A
+ * reading reaches an estimator at its `arrives`.
+ */
+HexaStatus hexa_sensors_sample(HexaSensors *sensors,
+                               double t,
+                               const HexaPlant *plant,
+                               HexaReading *readings,
+                               size_t capacity,
+                               size_t *count);
+
+/**
+ * Switches `sensor` (`HEXA_SENSOR_*`) off or on, as an outage event does.
+ */
+HexaStatus hexa_sensors_set_available(HexaSensors *sensors, HexaSensor sensor, bool available);
+
+/**
+ * Frees the sensors (null is ignored).
+ */
+void hexa_sensors_free(HexaSensors *sensors);
 
 /**
  * The interface defaults: 20 stages at 50 Hz, the documented weights, Clarabel, no

@@ -9,7 +9,9 @@ use crate::ffi::{
     finite_array, give, guard, object, object_mut, rotor_index, take_back, write_optional, Failure,
     HexaStatus, Outcome,
 };
+use crate::model::HexaDisturbance;
 use crate::problem::HexaProblem;
+use crate::sensors::HexaReading;
 use crate::HEXA_NX;
 
 /// The EKF (opaque). One thread at a time may use it; it may move between threads.
@@ -37,8 +39,9 @@ pub const HEXA_FIX_ALTITUDE: HexaFixKind = 4;
 pub struct HexaEstimate {
     /// The state to fly on (12).
     pub state: [f64; HEXA_NX],
-    /// The body force (B, N) and moment (B, N m) estimated with it.
-    pub disturbance: [f64; 6],
+    /// The disturbance estimated with it (the told wind, the body force and moment): what
+    /// to tell the controller for its next step (`hexa_mpc_set_disturbance`).
+    pub disturbance: HexaDisturbance,
     /// The time of the fused estimate behind it, s (older than the step's with delayed
     /// fusion).
     pub fused_t: f64,
@@ -188,14 +191,7 @@ pub unsafe extern "C" fn hexa_ekf_estimate(
             .unwrap_or_else(hexa_model::Disturbance::none);
         let mut answer = HexaEstimate {
             state: est.state.into(),
-            disturbance: [
-                d.force_b[0],
-                d.force_b[1],
-                d.force_b[2],
-                d.moment_b[0],
-                d.moment_b[1],
-                d.moment_b[2],
-            ],
+            disturbance: HexaDisturbance::from(&d),
             fused_t: f64::NAN,
             covariance: [f64::NAN; NX * NX],
         };
@@ -204,6 +200,39 @@ pub unsafe extern "C" fn hexa_ekf_estimate(
             answer.covariance.copy_from_slice(f.cov.as_slice());
         }
         write_optional(out, answer);
+        Ok(())
+    })
+}
+
+/// A reading as the simulated sensors give it (`hexa_sensors_sample`).
+#[no_mangle]
+pub unsafe extern "C" fn hexa_ekf_reading(
+    ekf: *mut HexaEkf,
+    reading: *const HexaReading,
+) -> HexaStatus {
+    guard(|| {
+        let r = crate::sensors::reading(object(reading, "reading")?)?;
+        stamp(r.taken, r.arrives)?;
+        object_mut(ekf, "ekf")?
+            .ekf
+            .reading(&r)
+            .map_err(Failure::invalid)
+    })
+}
+
+/// The disturbance the filter assumes now, into `*out`: what the loop tells the
+/// controller when the filter joins it, before the first step.
+#[no_mangle]
+pub unsafe extern "C" fn hexa_ekf_disturbance(
+    ekf: *const HexaEkf,
+    out: *mut HexaDisturbance,
+) -> HexaStatus {
+    guard(|| {
+        let d = object(ekf, "ekf")?
+            .ekf
+            .disturbance()
+            .unwrap_or_else(hexa_model::Disturbance::none);
+        *object_mut(out, "out")? = HexaDisturbance::from(&d);
         Ok(())
     })
 }

@@ -27,6 +27,16 @@ pub struct HexaDisturbance {
     pub moment: [f64; 3],
 }
 
+impl From<&Disturbance> for HexaDisturbance {
+    fn from(d: &Disturbance) -> Self {
+        Self {
+            wind: d.wind_e.into(),
+            force: d.force_b.into(),
+            moment: d.moment_b.into(),
+        }
+    }
+}
+
 /// The disturbance `d` points at (null: none), every value finite.
 pub(crate) fn disturbance(d: *const HexaDisturbance) -> Result<Disturbance, Failure> {
     // SAFETY: null is none; otherwise the caller's contract is one readable struct.

@@ -74,6 +74,10 @@ pub unsafe extern "C" fn hexa_plant_step(plant: *mut HexaPlant, thrusts: *const 
 }
 
 impl HexaPlant {
+    pub(crate) fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
     fn step(&mut self, cmd: &Thrusts) -> Result<(), Failure> {
         self.plant
             .step(cmd, self.dt)

@@ -1,7 +1,7 @@
 //! Nothing allocates after construction: a whole closed loop through the C interface
-//! (the Riccati-backed MPC in the real-time split, the plant, its sensors read, the EKF
-//! fed and asked, the reference and the model sampled), counted by a global allocator
-//! wrapper, per thread. With Clarabel the only allocation is its solve's own (one per
+//! (the Riccati-backed MPC in the real-time split, the plant, its simulated sensors
+//! sampled, the EKF fed and asked, the reference and the model sampled), counted by a
+//! global allocator wrapper, per thread. With Clarabel the only allocation is its solve's own (one per
 //! solve, as `hexa-control/tests/alloc.rs` measures).
 
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -70,6 +70,15 @@ fn allocations_flying(solver: &str, warm: usize, counted: usize) -> usize {
     ok(unsafe { hexa_plant_from_problem(problem, &mut plant) });
     ok(unsafe { hexa_ekf_from_problem(problem, &mut ekf) });
     ok(unsafe { hexa_model_from_problem(problem, &mut model) });
+    let mut sensors = null_mut();
+    ok(unsafe { hexa_sensors_from_problem(problem, &mut sensors) });
+    let mut readings = [HexaReading {
+        sensor: 0,
+        taken: 0.0,
+        arrives: 0.0,
+        count: 0,
+        values: [0.0; 12],
+    }; HEXA_MAX_READINGS];
     let (mut x, mut u, mut reference, mut dx) = ([0.0; 12], [0.0; 6], [0.0; 12], [0.0; 12]);
     let (mut a, mut b, mut accel) = ([0.0; 144], [0.0; 72], [0.0; 3]);
     let mut stats = std::mem::MaybeUninit::<HexaStepStats>::uninit();
@@ -118,6 +127,19 @@ fn allocations_flying(solver: &str, warm: usize, counted: usize) -> usize {
                 ok(hexa_plant_state(plant, x.as_mut_ptr()));
                 ok(hexa_plant_sense(plant, accel.as_mut_ptr(), null_mut()));
                 ok(hexa_ekf_imu(ekf, ts, ts, x[9..].as_ptr(), accel.as_ptr()));
+                // The simulated sensors too (readings that have arrived by now are fed).
+                let mut n = 0;
+                ok(hexa_sensors_sample(
+                    sensors,
+                    ts,
+                    plant,
+                    readings.as_mut_ptr(),
+                    readings.len(),
+                    &mut n,
+                ));
+                for r in readings[..n].iter().filter(|r| r.arrives <= ts) {
+                    ok(hexa_ekf_reading(ekf, r));
+                }
                 if s % 5 == 0 {
                     ok(hexa_ekf_fix(ekf, HEXA_FIX_POSITION, ts, ts, x.as_ptr()));
                     ok(hexa_ekf_fix(
@@ -136,6 +158,7 @@ fn allocations_flying(solver: &str, warm: usize, counted: usize) -> usize {
         hexa_mpc_free(mpc);
         hexa_plant_free(plant);
         hexa_ekf_free(ekf);
+        hexa_sensors_free(sensors);
         hexa_model_free(model);
         hexa_problem_free(problem);
     }

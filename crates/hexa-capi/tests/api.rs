@@ -435,3 +435,114 @@ fn handles_are_send_and_the_immutable_ones_sync() {
     sync::<HexaProblem>();
     sync::<HexaModel>();
 }
+
+/// `track`'s loop with its EKF, through the C interface: the plant, its simulated sensors
+/// (each reading delivered when it arrives), the EKF and the MPC, as a C program would
+/// write it, fly `track`'s flight on motion capture bit for bit.
+#[test]
+fn the_loop_with_sensors_and_the_ekf_through_the_interface_is_tracks() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let path = root.join("problems/figure8_mocap.toml");
+    let want = hexa_sim::load(&path)
+        .unwrap()
+        .with_duration(4.0)
+        .unwrap()
+        .run(&mut |_, _| {})
+        .unwrap();
+    let text = std::fs::read_to_string(&path)
+        .unwrap()
+        .replace("duration = 24.0", "duration = 4.0");
+    let problem = parse(&text);
+    let (mut mpc, mut plant, mut sensors, mut ekf) =
+        (null_mut(), null_mut(), null_mut(), null_mut());
+    let mut info = HexaProblemInfo::default();
+    unsafe {
+        ok(hexa_problem_info(problem, &mut info));
+        ok(hexa_mpc_from_problem(problem, &mut mpc));
+        ok(hexa_plant_from_problem(problem, &mut plant));
+        ok(hexa_sensors_from_problem(problem, &mut sensors));
+        ok(hexa_ekf_from_problem(problem, &mut ekf));
+    }
+    let mut in_flight: Vec<HexaReading> = Vec::new();
+    let mut buf = [HexaReading {
+        sensor: 0,
+        taken: 0.0,
+        arrives: 0.0,
+        count: 0,
+        values: [0.0; 12],
+    }; HEXA_MAX_READINGS];
+    let mut sense = |t: f64, in_flight: &mut Vec<HexaReading>| {
+        let mut n = 0;
+        ok(unsafe { hexa_sensors_sample(sensors, t, plant, buf.as_mut_ptr(), buf.len(), &mut n) });
+        in_flight.extend_from_slice(&buf[..n]);
+        in_flight.retain(|r| {
+            let arrived = r.arrives <= t + 1e-9;
+            if arrived {
+                ok(unsafe { hexa_ekf_reading(ekf, r) });
+            }
+            !arrived
+        });
+    };
+    let mut d = HexaDisturbance::default();
+    unsafe {
+        ok(hexa_ekf_disturbance(ekf, &mut d));
+        ok(hexa_mpc_set_disturbance(mpc, &d));
+    }
+    sense(0.0, &mut in_flight);
+    let mut est = std::mem::MaybeUninit::<HexaEstimate>::uninit();
+    let (mut x, mut u) = ([0.0; 12], [0.0; 6]);
+    let per = info.steps_per_control;
+    for k in 0..info.control_steps {
+        let t = k as f64 / info.control_rate;
+        unsafe {
+            ok(hexa_mpc_prepare(mpc, t));
+            ok(hexa_ekf_estimate(ekf, t, est.as_mut_ptr()));
+            let e = est.assume_init();
+            ok(hexa_mpc_feedback(
+                mpc,
+                e.state.as_ptr(),
+                u.as_mut_ptr(),
+                null_mut(),
+            ));
+            ok(hexa_plant_state(plant, x.as_mut_ptr()));
+            ok(hexa_ekf_command(ekf, t, u.as_ptr()));
+            ok(hexa_mpc_set_disturbance(mpc, &e.disturbance));
+        }
+        let row = &want.rows[k];
+        assert_eq!(x, <[f64; 12]>::from(row.x), "state at step {k}");
+        assert_eq!(u, <[f64; 6]>::from(row.thrusts), "command at step {k}");
+        for s in 0..per {
+            ok(unsafe { hexa_plant_step(plant, u.as_ptr()) });
+            sense((k * per + s + 1) as f64 * info.plant_step, &mut in_flight);
+        }
+    }
+    assert_eq!(info.control_steps, want.rows.len());
+    // A reading of an unknown sensor, or with the wrong count, is refused by name.
+    let mut bad = buf[0];
+    bad.sensor = 9;
+    refused(
+        unsafe { hexa_ekf_reading(ekf, &bad) },
+        HexaStatus::HexaInvalidArgument,
+        "reading.sensor: 9",
+    );
+    bad.sensor = HEXA_SENSOR_POSITION;
+    bad.count = 2;
+    refused(
+        unsafe { hexa_ekf_reading(ekf, &bad) },
+        HexaStatus::HexaInvalidArgument,
+        "reading.count: 2",
+    );
+    let mut n = 0;
+    refused(
+        unsafe { hexa_sensors_sample(sensors, 5.0, plant, buf.as_mut_ptr(), 3, &mut n) },
+        HexaStatus::HexaInvalidArgument,
+        "capacity: 3",
+    );
+    unsafe {
+        hexa_ekf_free(ekf);
+        hexa_sensors_free(sensors);
+        hexa_plant_free(plant);
+        hexa_mpc_free(mpc);
+        hexa_problem_free(problem);
+    }
+}
