@@ -35,7 +35,7 @@ const KINDS: [SensorKind; 7] = SensorKind::ALL;
 /// One reading: which sensor, when it was taken and when it reaches an estimator (s), and
 /// its `count` values.
 #[repr(C)]
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, Default)]
 pub struct HexaReading {
     /// `HEXA_SENSOR_*`.
     pub sensor: HexaSensor,

@@ -72,13 +72,7 @@ fn allocations_flying(solver: &str, warm: usize, counted: usize) -> usize {
     ok(unsafe { hexa_model_from_problem(problem, &mut model) });
     let mut sensors = null_mut();
     ok(unsafe { hexa_sensors_from_problem(problem, &mut sensors) });
-    let mut readings = [HexaReading {
-        sensor: 0,
-        taken: 0.0,
-        arrives: 0.0,
-        count: 0,
-        values: [0.0; 12],
-    }; HEXA_MAX_READINGS];
+    let mut readings = [HexaReading::default(); HEXA_MAX_READINGS];
     let (mut x, mut u, mut reference, mut dx) = ([0.0; 12], [0.0; 6], [0.0; 12], [0.0; 12]);
     let (mut a, mut b, mut accel) = ([0.0; 144], [0.0; 72], [0.0; 3]);
     let mut stats = std::mem::MaybeUninit::<HexaStepStats>::uninit();

@@ -464,13 +464,7 @@ fn the_loop_with_sensors_and_the_ekf_through_the_interface_is_tracks() {
         ok(hexa_ekf_from_problem(problem, &mut ekf));
     }
     let mut in_flight: Vec<HexaReading> = Vec::new();
-    let mut buf = [HexaReading {
-        sensor: 0,
-        taken: 0.0,
-        arrives: 0.0,
-        count: 0,
-        values: [0.0; 12],
-    }; HEXA_MAX_READINGS];
+    let mut buf = [HexaReading::default(); HEXA_MAX_READINGS];
     let mut sense = |t: f64, in_flight: &mut Vec<HexaReading>| {
         let mut n = 0;
         ok(unsafe { hexa_sensors_sample(sensors, t, plant, buf.as_mut_ptr(), buf.len(), &mut n) });

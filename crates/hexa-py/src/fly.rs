@@ -20,6 +20,8 @@ use crate::value_error;
 /// controller error does) and is raised again when the run returns.
 struct PyController {
     obj: Py<PyAny>,
+    /// `numpy.asarray`, looked up once rather than on every step.
+    asarray: Py<PyAny>,
     reference: FlatnessReference,
     limits: ThrustLimits,
     raised: Option<PyErr>,
@@ -66,9 +68,7 @@ impl Controller for PyController {
     fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
         let answer = Python::with_gil(|py| -> PyResult<Thrusts> {
             let r = self.obj.bind(py).call_method1("step", (t, out1(py, x)))?;
-            let a = py
-                .import("numpy")?
-                .call_method1("asarray", (r, "float64"))?;
+            let a = self.asarray.bind(py).call1((r, "float64"))?;
             let a: PyReadonlyArrayDyn<'_, f64> = a.extract()?;
             vector::<NU>("step(t, x)'s thrusts", &a)
         });
@@ -133,6 +133,7 @@ pub(crate) fn fly<'py>(
     let v = p.controller_vehicle();
     let mut ctl = PyController {
         obj: controller,
+        asarray: py.import("numpy")?.getattr("asarray")?.unbind(),
         reference: p.reference(),
         limits: ThrustLimits::new(v.params.t_min, v.params.t_max),
         raised: None,
