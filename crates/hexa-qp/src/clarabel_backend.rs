@@ -30,6 +30,8 @@ pub struct ClarabelBackend {
     b_buf: Vec<f64>,
     y_eq: Vec<f64>,
     y_in: Vec<f64>,
+    /// The iteration limit it was set up with (a stop there is `limit_reached`).
+    max_iter: u32,
 }
 
 /// Fraction of the step to the cone boundary Clarabel takes (its default 0.99). On
@@ -106,6 +108,7 @@ impl ClarabelBackend {
             y_eq: vec![0.0; n_eq],
             y_in: vec![0.0; qp.c.nrows],
             rows,
+            max_iter: s.max_iter,
         };
         me.fill(qp)?;
         let g = &me.m;
@@ -222,6 +225,9 @@ impl QpBackend for ClarabelBackend {
             y_in: &self.y_in,
             objective: sol.obj_val,
             iterations: sol.iterations,
+            // Clarabel reports a stop at `max_iter` within its reduced tolerances as
+            // AlmostSolved.
+            limit_reached: status != QpStatus::Solved && sol.iterations >= self.max_iter,
         }
     }
 }

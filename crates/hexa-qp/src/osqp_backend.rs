@@ -26,6 +26,8 @@ pub struct OsqpBackend {
     x: Vec<f64>,
     y_eq: Vec<f64>,
     y_in: Vec<f64>,
+    /// The iteration limit it was set up with (a stop there is `limit_reached`).
+    max_iter: u32,
 }
 
 fn settings(s: &QpSettings) -> Settings {
@@ -74,6 +76,7 @@ impl OsqpBackend {
             y_eq: vec![0.0; n_eq],
             y_in: vec![0.0; qp.c.nrows],
             n_eq,
+            max_iter: s.max_iter,
         };
         me.fill(qp)?;
         me.problem = Problem::new(
@@ -207,6 +210,9 @@ impl QpBackend for OsqpBackend {
             y_in: &self.y_in,
             objective,
             iterations,
+            // OSQP reports a stop at `max_iter` within its inaccurate tolerances as
+            // SolvedInaccurate.
+            limit_reached: st != QpStatus::Solved && iterations >= self.max_iter,
         }
     }
 }

@@ -61,6 +61,10 @@ pub struct QpResult<'a> {
     pub objective: f64,
     /// Iterations taken.
     pub iterations: u32,
+    /// Stopped by the iteration limit ([`QpSettings::max_iter`], or a step's budget):
+    /// the answer is an iterate the solve had when it stopped, whatever `status` says
+    /// (`MaxIterations`, or `AlmostSolved` where that iterate met the reduced tolerances).
+    pub limit_reached: bool,
 }
 
 /// Errors at set-up or update: misuse, not solver outcomes (those are [`QpStatus`]).

@@ -110,3 +110,80 @@ fn a_deadline_that_never_binds_flies_the_same_flight() {
     eprintln!("never-binding deadline: commands within {worst:e} N");
     assert!(worst < 1e-6, "commands differ by {worst:e} N");
 }
+
+/// The rotor failure without a slew bound, 12 s, by the Riccati backend, with and
+/// without a deadline.
+fn plain_failure(deadline: Option<&str>) -> RunOutput {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../problems/rotor_failure.toml"
+    );
+    let mut text = std::fs::read_to_string(path).unwrap();
+    text = text.replacen("duration = 24.0", "duration = 12.0", 1);
+    assert!(
+        text.contains("duration = 12.0"),
+        "the file's duration moved"
+    );
+    let d = deadline.unwrap_or_default();
+    text = text.replacen(
+        "[controller]\n",
+        &format!("[controller]\nsolver = \"riccati\"\n{d}\n"),
+        1,
+    );
+    parse("rotor_failure.toml", &text, "rotor_failure")
+        .unwrap()
+        .run(&mut |_, _| {})
+        .unwrap()
+}
+
+/// 1 ms at the default cost of a Riccati iteration at N = 20 (90 µs + 20 × 3.6 µs =
+/// 162 µs): 6 recursions, the guess's one and 5 for the interior point. The failure at
+/// 8 s makes the interior point run, and its 5 iterations are short of the 10 or 11 it
+/// needs there. Every solve stopped there is an exit, whatever status its iterate earned
+/// (one within the reduced tolerances is `almost_solved`, and used to be counted as an
+/// inexact answer instead). And the stopped iterates' plans must not keep the guess from
+/// holding again: the last 2 s are held on every step, as without the deadline (measured
+/// 100 of 100; 0 of 100 when a stopped plan's inputs were left just inside their bounds),
+/// and the flight is the deadline-free one's to 1 % RMS (measured −0.2 %).
+#[test]
+fn every_stop_at_the_budget_is_an_exit_and_the_guess_holds_again_after_it() {
+    let free = plain_failure(None);
+    let out = plain_failure(Some("deadline = 1e-3"));
+    let s = &out.summary;
+    let budget = (1e-3 / (90e-6 + 20.0 * 3.6e-6)) as u32;
+    assert_eq!(budget, 6);
+    assert_eq!(s.iteration_budget, Some(budget));
+    assert!(!s.diverged, "{:?}", s.diverged_reason);
+    let stopped = |r: &&hexa_sim::LogRow| {
+        r.qp_path == Some(hexa_control::SolvePath::InteriorPoint)
+            && r.qp_iterations == Some(budget - 1)
+            && r.qp_status != Some(hexa_control::QpStatus::Solved)
+    };
+    let stops = out.rows.iter().filter(stopped).count();
+    assert!(stops > 10, "{stops} stops: the deadline does not bind");
+    for r in out.rows.iter().filter(stopped) {
+        assert!(
+            r.deadline_exit,
+            "t = {}: a stop at the budget not counted",
+            r.t
+        );
+    }
+    assert_eq!(s.deadline_exits, stops);
+    assert_eq!(s.qp_inexact, 0);
+    let late: Vec<_> = out.rows.iter().filter(|r| r.t >= 10.0).collect();
+    let held = late
+        .iter()
+        .filter(|r| r.qp_path == Some(hexa_control::SolvePath::Held))
+        .count();
+    assert_eq!(
+        held,
+        late.len(),
+        "held on {held} of the last {} steps",
+        late.len()
+    );
+    let (a, b) = (free.summary.rms_position_error_m, s.rms_position_error_m);
+    assert!(
+        (b - a).abs() <= 0.01 * a,
+        "rms {a} without the deadline, {b} with it"
+    );
+}

@@ -362,8 +362,9 @@ impl Mpc {
                 stats.objective = Some(res.objective);
                 // Stopped by the deadline's budget: the best iterate is flown (measured,
                 // its inputs moved into their bounds and rolled out), not a late command.
-                stats.deadline_exit =
-                    self.budget.is_some() && res.status == QpStatus::MaxIterations;
+                // Whatever its status: one stopped within the reduced tolerances is
+                // still a stop at the budget, not an answer.
+                stats.deadline_exit = self.budget.is_some() && res.limit_reached;
                 let accepted = (res.status.is_usable() || stats.deadline_exit)
                     && self
                         .check

@@ -87,6 +87,9 @@ impl Plan {
                 let (lo, hi) = qp.input_box(k, i, du[i]);
                 // `max` then `min`: an empty box keeps its upper side.
                 du[i] = z[MpcQp::u_col(k) + i].max(lo).min(hi);
+                if k > 0 {
+                    du[i] = onto_near_bound(du[i], st.u_lo[i], st.u_hi[i], lo, hi);
+                }
             }
             // x_1 = B_0 u_0 + b_0 (b_0 holds A_0 x_0); A_k is read from stage 1.
             dx = if k == 0 {
@@ -132,5 +135,46 @@ impl Plan {
         } else {
             (LqrController::law(k, x, &r.x, &r.thrusts), Fallback::Lqr)
         }
+    }
+}
+
+/// How near (relative to the bound's size) a stopped iterate's input must be to its
+/// thrust bound to be put on it.
+const NEAR_BOUND: f64 = 1e-2;
+
+/// `u` put on the thrust bound `u_lo` or `u_hi` it is within [`NEAR_BOUND`] of, if that
+/// lies in the box `[lo, hi]` it must stay in. An interior point stopped early holds the
+/// inputs it is driving onto a bound just inside it; on the bound, the next step's
+/// active-set guess (the warm start's inputs that sit on a bound) starts from the set the
+/// iterate was approaching instead of discovering it a stage per attempt. Not applied to
+/// the flown stage (the next step's warm start starts one stage later).
+fn onto_near_bound(u: f64, u_lo: f64, u_hi: f64, lo: f64, hi: f64) -> f64 {
+    let near = |b: f64| (u - b).abs() <= NEAR_BOUND * (1.0 + b.abs()) && (lo..=hi).contains(&b);
+    if near(u_hi) {
+        u_hi
+    } else if near(u_lo) {
+        u_lo
+    } else {
+        u
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::onto_near_bound;
+
+    /// Put on a thrust bound within 1e-2 × (1 + |bound|) of it, never out of the box the
+    /// rate bound leaves, and left alone elsewhere.
+    #[test]
+    fn a_stopped_input_is_put_on_the_bound_it_is_near() {
+        let (lo, hi) = (-4.0, 6.0);
+        // 1e-2 × (1 + 6) = 0.07 from the upper bound, 0.05 from the lower.
+        assert_eq!(onto_near_bound(5.94, lo, hi, lo, hi), hi);
+        assert_eq!(onto_near_bound(5.92, lo, hi, lo, hi), 5.92);
+        assert_eq!(onto_near_bound(-3.96, lo, hi, lo, hi), lo);
+        assert_eq!(onto_near_bound(-3.94, lo, hi, lo, hi), -3.94);
+        assert_eq!(onto_near_bound(1.0, lo, hi, lo, hi), 1.0);
+        // A rate bound leaves [5.0, 5.95]: the thrust bound is out of reach.
+        assert_eq!(onto_near_bound(5.94, lo, hi, 5.0, 5.95), 5.94);
     }
 }

@@ -58,8 +58,10 @@ impl Check {
         let kkt = self.kkt.residuals(&self.qp, res.x, res.y_eq, res.y_in);
         stats.kkt_residual = Some(kkt.max());
         let mut accepted = true;
-        if verify && res.status.is_usable() && !(kkt.relative <= Self::tolerance(cfg.qp())) {
-            // A "solved" answer that does not satisfy its own problem: never fly it.
+        let claims_solved = res.status.is_usable() && !stats.deadline_exit;
+        if verify && claims_solved && !(kkt.relative <= Self::tolerance(cfg.qp())) {
+            // A "solved" answer that does not satisfy its own problem: never fly it (a
+            // deadline's iterate claims nothing: it is measured and flown).
             accepted = false;
             stats.verify_failed = true;
         }

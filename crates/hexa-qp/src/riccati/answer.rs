@@ -1,13 +1,13 @@
 //! The answer in the flat layout of [`crate::ocp`], multipliers in its convention.
 
 use super::rows::{Bounds, Var};
-use super::{RiccatiBackend, Vx};
-use crate::{QpResult, QpStatus};
+use super::{Ending, RiccatiBackend, Vx};
+use crate::QpResult;
 
 impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, NR> {
     /// The iterate in the flat layout, with the multipliers in the flat convention.
     #[inline(always)]
-    pub(super) fn answer(&mut self, status: QpStatus, iterations: u32) -> QpResult<'_> {
+    pub(super) fn answer(&mut self, ending: Ending) -> QpResult<'_> {
         let n = self.n;
         for k in 0..n {
             let base = k * self.shape.nstage;
@@ -61,12 +61,13 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         }
         let objective = self.objective();
         QpResult {
-            status,
+            status: ending.status,
             x: &self.out.z,
             y_eq: &self.out.y_eq,
             y_in: &self.out.y_in,
             objective,
-            iterations,
+            iterations: ending.iterations,
+            limit_reached: ending.limit_reached,
         }
     }
 }

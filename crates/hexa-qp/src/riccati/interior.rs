@@ -3,7 +3,7 @@
 
 use super::newton::System;
 use super::point::Norms;
-use super::{RiccatiBackend, Vx};
+use super::{Ending, RiccatiBackend, Vx};
 use crate::QpStatus;
 
 impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, NR> {
@@ -57,7 +57,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
     }
 
     /// At most `limit` iterations.
-    pub(super) fn interior_point(&mut self, tol: f64, scale: f64, limit: u32) -> (QpStatus, u32) {
+    pub(super) fn interior_point(&mut self, tol: f64, scale: f64, limit: u32) -> Ending {
         self.initialise();
         let sys = System::of(&self.data, &self.ineq, &self.active.fixed, &self.shape);
         let m = sys.pairs().max(1) as f64;
@@ -75,7 +75,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             };
             let mu = norms.mu;
             if score <= 1.0 {
-                return (QpStatus::Solved, it);
+                return Ending::of(QpStatus::Solved, it);
             }
             if score < self.ip.best_score {
                 self.ip.best_score = score;
@@ -138,7 +138,8 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 break;
             }
         }
-        if status == QpStatus::MaxIterations {
+        let limit_reached = status == QpStatus::MaxIterations;
+        if limit_reached {
             // Stopped by the iteration limit (a deadline's budget): the last step's iterate
             // is scored too, and the best of all is the answer.
             let last = score(&sys.residuals(&self.it, &mut self.rhs), tol, scale);
@@ -154,7 +155,11 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             self.it.copy_from(&self.ip.best);
             status = QpStatus::AlmostSolved;
         }
-        (status, iterations)
+        Ending {
+            status,
+            iterations,
+            limit_reached,
+        }
     }
 }
 

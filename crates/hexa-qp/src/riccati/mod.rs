@@ -168,6 +168,26 @@ struct ActiveSet<const NU: usize> {
     spent: u32,
 }
 
+/// How a solve ended: what its [`QpResult`] reports.
+#[derive(Debug, Clone, Copy)]
+struct Ending {
+    status: QpStatus,
+    iterations: u32,
+    /// Stopped by the iteration limit (see [`QpResult::limit_reached`]).
+    limit_reached: bool,
+}
+
+impl Ending {
+    /// An ending before any limit.
+    fn of(status: QpStatus, iterations: u32) -> Self {
+        Self {
+            status,
+            iterations,
+            limit_reached: false,
+        }
+    }
+}
+
 /// What the interior point keeps across its iterations.
 struct InteriorWork<const NU: usize, const NR: usize> {
     /// The best iterate so far, with its score (see `interior_point`).
@@ -396,7 +416,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
     }
 
     /// The whole solve (guesses, then the interior point), timed as the iterative solve.
-    fn run(&mut self) -> (QpStatus, u32) {
+    fn run(&mut self) -> Ending {
         let start = Instant::now();
         let (tol, scale) = self.tolerance_and_scale();
         // Under a step budget a guess the preparation made is not made again after the
@@ -414,7 +434,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             SolvePath::InteriorPoint
         });
         let result = match attempt {
-            Some(attempts) => (QpStatus::Solved, attempts),
+            Some(attempts) => Ending::of(QpStatus::Solved, attempts),
             None => {
                 self.active.fixed.copy_from_slice(&self.active.fixed_qp);
                 // A step budget counts every recursion of the step: the guesses' come
@@ -478,8 +498,8 @@ impl<const NX: usize, const NU: usize, const NR: usize> OcpBackend<NX, NU>
         self.active.prepared = None;
         self.active.spent = 0;
         self.times.prepared_held = None;
-        let (status, iterations) = self.run();
-        self.answer(status, iterations)
+        let ending = self.run();
+        self.answer(ending)
     }
 
     /// The active-set step with the provisional stage 0: with the guess accepted, its
@@ -536,17 +556,17 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         };
         self.times.forward_us += us_since(start);
         self.times.prepared_held = Some(held.is_some());
-        let (status, iterations) = match held {
+        let ending = match held {
             Some(attempts) => {
                 self.active.solved = true;
                 self.active.spent = 0;
                 self.warm = false;
                 self.times.path = Some(SolvePath::Held);
-                (QpStatus::Solved, attempts)
+                Ending::of(QpStatus::Solved, attempts)
             }
             None => self.run(),
         };
-        Ok(self.answer(status, iterations))
+        Ok(self.answer(ending))
     }
 }
 

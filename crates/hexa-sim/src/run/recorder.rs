@@ -201,7 +201,9 @@ impl Recorder for FlightRecorder {
         if st.qp_status.is_none() && st.fallback.is_some() {
             self.qp_failures += 1;
         }
-        if st.fallback.is_none() && st.qp_status == Some(hexa_control::QpStatus::AlmostSolved) {
+        // A stop at the deadline's budget is counted as that, whatever its status.
+        let inexact = st.qp_status == Some(hexa_control::QpStatus::AlmostSolved);
+        if st.fallback.is_none() && inexact && !st.deadline_exit {
             self.qp_inexact += 1;
         }
         let worst = |w: Option<f64>, r: f64| Some(w.map_or(r, |w: f64| w.max(r)));

@@ -224,7 +224,7 @@ pub struct Summary {
     /// Steps whose QP gave no usable answer.
     pub qp_failures: usize,
     /// Steps that flew an answer solved to the backend's reduced tolerances only
-    /// (`AlmostSolved`, OSQP's `SolvedInaccurate`).
+    /// (`AlmostSolved`, OSQP's `SolvedInaccurate`), a deadline's stops apart.
     pub qp_inexact: usize,
     /// The largest KKT residual (from the QP data) of an answer that was checked: every
     /// inexact one, and every one with `verify` on.
@@ -233,7 +233,8 @@ pub struct Summary {
     /// `iteration_time`); `None` without a deadline.
     pub iteration_budget: Option<u32>,
     /// Steps whose solve stopped at that budget and flew its best iterate, projected into
-    /// their thrust and slew bounds (not counted in `qp_failures`).
+    /// their thrust and slew bounds: every stop there, whatever the iterate's status (one
+    /// within the reduced tolerances too; not counted in `qp_failures` nor `qp_inexact`).
     pub deadline_exits: usize,
     /// The largest KKT residual (from the QP data) of those iterates: how far from
     /// optimal the worst one flown was.
