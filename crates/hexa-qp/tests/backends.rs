@@ -182,3 +182,36 @@ fn infeasible_problems_report_a_status() {
         assert_eq!(res.status, QpStatus::PrimalInfeasible, "{name}");
     }
 }
+
+/// A solve cut short by its iteration limit says so, whatever status its last iterate
+/// earned (Clarabel and OSQP report a stop at `max_iter` within their reduced
+/// tolerances as almost solved); a solve that converges does not.
+#[test]
+fn a_stop_at_the_iteration_limit_is_reported() {
+    let mut r = ChaCha8Rng::seed_from_u64(11);
+    let qp = random_qp(&mut r, 12);
+    let limited = |max_iter: u32, s: QpSettings| QpSettings { max_iter, ..s };
+    #[allow(unused_mut)]
+    let mut short: Vec<(Box<dyn QpBackend>, u32)> = vec![(
+        Box::new(ClarabelBackend::new(&qp, &limited(2, QpSettings::default())).unwrap()),
+        2,
+    )];
+    #[cfg(feature = "osqp")]
+    short.push((
+        Box::new(OsqpBackend::new(&qp, &limited(3, QpSettings::first_order_accurate())).unwrap()),
+        3,
+    ));
+    for (mut b, limit) in short {
+        let name = b.name();
+        let res = b.solve();
+        assert_ne!(res.status, QpStatus::Solved, "{name}");
+        assert_eq!(res.iterations, limit, "{name}");
+        assert!(res.limit_reached, "{name}: {:?}", res.status);
+    }
+    for (mut b, _) in backends(&qp) {
+        let name = b.name();
+        let res = b.solve();
+        assert_eq!(res.status, QpStatus::Solved, "{name}");
+        assert!(!res.limit_reached, "{name}");
+    }
+}
