@@ -21,9 +21,15 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         let n = self.n;
         self.active.guess.clear();
         for e in &self.ineq {
-            let on = match e.var {
-                Var::U(k, i) if self.warm && e.g2 == 0.0 => {
+            let on = match (e.var, e.var2) {
+                (Var::U(k, i), _) if self.warm && e.g2 == 0.0 => {
                     (e.g * self.active.warm_u[k][i] - e.h).abs() <= 1e-6 * (1.0 + e.h.abs())
+                }
+                // A rate row past stage 0: its second variable is x̃_k[NX + i] = u_{k−1,i}.
+                (Var::U(k, i), Var::X(_, c)) if self.warm && k > 0 => {
+                    let prev = self.active.warm_u[k - 1][c - (NR - NU)];
+                    let lhs = e.g * self.active.warm_u[k][i] + e.g2 * prev;
+                    (lhs - e.h).abs() <= 1e-6 * (1.0 + e.h.abs())
                 }
                 _ => false,
             };
@@ -34,24 +40,14 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         let ineq = std::mem::take(&mut self.ineq);
         let mut accepted = None;
         for attempt in 1..=attempts {
-            self.active.fixed.copy_from_slice(&self.active.fixed_qp);
-            for (e, on) in ineq.iter().zip(self.active.guess.iter_mut()) {
-                if let (Var::U(k, i), true) = (e.var, *on) {
-                    // One guessed row per input (a thrust bound and a slew bound on u_0
-                    // can coincide); a second is dropped and checked like any other.
-                    if self.active.fixed[k][i].is_some() {
-                        *on = false;
-                    } else {
-                        self.active.fixed[k][i] = Some(e.h / e.g);
-                    }
-                }
-            }
+            self.hold_guess(&ineq);
             // One Newton step from a point with the fixed values and the dynamics
             // satisfied solves the equality-constrained problem exactly.
             for k in 0..n {
                 self.it.u[k] = Vx::from_fn(|i, _| self.active.fixed[k][i].unwrap_or(0.0));
             }
-            let sys = System::of(&self.data, &[], &self.active.fixed, &self.shape);
+            let sys = System::of(&self.data, &[], &self.active.fixed, &self.shape)
+                .following(&self.active.follows);
             sys.roll_out(&mut self.it);
             sys.residuals(&self.it, &mut self.rhs);
             self.active.spent += 1;
@@ -76,6 +72,88 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         Some(attempts)
     }
 
+    /// The guessed rows held by the inputs they fix: bounds on one input first (constant
+    /// values); then rate rows past stage 0 whose input is held constant, from the last
+    /// stage back, by the input before it (`u_{k−1},i = (h − g u_k,i)/g₂`, constant too:
+    /// a rate row and a thrust bound active on one input, or a run of rate rows from
+    /// one); then the other rate rows by their own input, which follows the state
+    /// (`u_k,i = h/g − (g₂/g) x̃_k[c]`). One row per input: a row left without one is
+    /// dropped from the guess and checked like any other.
+    #[inline(always)]
+    fn hold_guess(&mut self, ineq: &[Ineq]) {
+        let nx = NR - NU;
+        self.active.fixed.copy_from_slice(&self.active.fixed_qp);
+        self.active.follows.fill([None; NU]);
+        self.active.by_previous.fill([None; NU]);
+        for (e, on) in ineq.iter().zip(self.active.guess.iter_mut()) {
+            if let (Var::U(k, i), true) = (e.var, *on) {
+                if e.g2 != 0.0 {
+                    continue;
+                }
+                match self.active.fixed[k][i] {
+                    Some(_) => *on = false,
+                    None => self.active.fixed[k][i] = Some(e.h / e.g),
+                }
+            }
+        }
+        let rate = |e: &Ineq| match (e.var, e.var2) {
+            (Var::U(k, i), Var::X(_, c)) if e.g2 != 0.0 => Some((k, i, c)),
+            _ => None,
+        };
+        for (j, e) in ineq.iter().enumerate().rev() {
+            let (Some((k, i, c)), true) = (rate(e), self.active.guess[j]) else {
+                continue;
+            };
+            if let (Some(v), None) = (self.active.fixed[k][i], self.active.fixed[k - 1][c - nx]) {
+                self.active.fixed[k - 1][c - nx] = Some((e.h - e.g * v) / e.g2);
+                self.active.by_previous[k][i] = Some(j);
+            }
+        }
+        for (j, e) in ineq.iter().enumerate() {
+            let (Some((k, i, c)), true) = (rate(e), self.active.guess[j]) else {
+                continue;
+            };
+            if self.active.by_previous[k][i] == Some(j) {
+                continue;
+            }
+            if self.active.fixed[k][i].is_none() {
+                self.active.fixed[k][i] = Some(e.h / e.g);
+                self.active.follows[k][i] = Some((c, -e.g2 / e.g));
+            } else {
+                self.active.guess[j] = false;
+            }
+        }
+    }
+
+    /// A guessed row's multiplier: what the stationarity of the input holding it leaves
+    /// for it to balance, after the share of a rate row that input also carries (one held
+    /// by the input before: [`Self::earlier_share`]).
+    #[inline(always)]
+    fn guessed_multiplier(&self, ineq: &[Ineq], j: usize) -> f64 {
+        let e = &ineq[j];
+        let Var::U(k, i) = e.var else { return 0.0 };
+        if self.active.by_previous[k][i] == Some(j) {
+            -(self.input_stationarity(k - 1, i) + self.earlier_share(ineq, k - 1, i)) / e.g2
+        } else {
+            -(self.input_stationarity(k, i) + self.earlier_share(ineq, k, i)) / e.g
+        }
+    }
+
+    /// `g λ` of the rate row on u_k,i held by u_{k−1},i, if there is one: what it adds to
+    /// u_k,i's stationarity (a run of such rows back from a bound: each one's multiplier
+    /// is what the input it holds leaves after the next one's share).
+    fn earlier_share(&self, ineq: &[Ineq], k: usize, i: usize) -> f64 {
+        match self.active.by_previous[k][i] {
+            Some(r) => {
+                let row = &ineq[r];
+                let lam = -(self.input_stationarity(k - 1, i) + self.earlier_share(ineq, k - 1, i))
+                    / row.g2;
+                row.g * lam
+            }
+            None => 0.0,
+        }
+    }
+
     /// After an accepted guess and a change `dc` of stage 0's affine term only (the
     /// real-time feedback): the exact solution for the new term from the factorisation
     /// already done. The guess's problem is an equality-constrained LQ problem, so the
@@ -87,6 +165,8 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
     pub(super) fn correct_for_initial_state(&mut self, dc: &Vx<NR>, tol: f64, scale: f64) -> bool {
         let n = self.n;
         // Stage 0: Δu_0 = −H_0⁻¹ B_0ᵀ P_1 Δc (fixed inputs do not move); Δx_0 = 0.
+        let sys = System::of(&self.data, &[], &self.active.fixed, &self.shape)
+            .following(&self.active.follows);
         let mut hu_rhs = self.data.b[0].tr_mul(&(self.newton.fact.p[1] * dc));
         for i in 0..NU {
             if self.active.fixed[0][i].is_some() {
@@ -101,7 +181,8 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             self.step.u[k] = self.newton.fact.k[k] * self.step.x[k];
             self.step.x[k + 1] = self.data.a[k] * self.step.x[k] + self.data.b[k] * self.step.u[k];
         }
-        // Δy_{k−1} = A_kᵀ Δy_k − Q_k Δx_k (− S_kᵀ Δu_k), as in the Newton step.
+        // Δy_{k−1} = A_kᵀ Δy_k − Q_k Δx_k (− S_kᵀ Δu_k, − the held rate rows'), as in
+        // the Newton step.
         for k in (1..=n).rev() {
             let mut v = -(self.data.q[k] * self.step.x[k]);
             if k < n {
@@ -109,6 +190,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 if self.shape.has_cross {
                     v -= self.data.s[k].tr_mul(&self.step.u[k]);
                 }
+                sys.held_rows_change(k, &self.step, &mut v);
             }
             self.step.y[k - 1] = v;
         }
@@ -134,6 +216,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             dual_scale,
             ..
         } = System::of(&self.data, &[], &self.active.fixed, &self.shape)
+            .following(&self.active.follows)
             .residuals(&self.it, &mut self.rhs);
         if !(rd <= tol * (1.0 + dual_scale) && re <= tol * scale) {
             return Verdict::Hopeless;
@@ -150,22 +233,22 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         for (j, e) in ineq.iter().enumerate() {
             let violated = e.lhs(&self.it.u, &self.it.x) - e.h > tol * scale;
             match (e.var, self.active.guess[j]) {
-                // Rate bounds and state bounds cannot be fixed here: the interior
-                // point's job.
-                _ if e.g2 != 0.0 => hopeless |= violated,
-                (Var::U(k, i), true) => {
+                // Input and rate rows are held by their input (a rate row's follows the
+                // state); state rows cannot be held here: the interior point's job.
+                (Var::U(..), true) => {
                     // A guessed row holds with equality by construction; anything
                     // else is a conflict no guess can mend.
                     hopeless |= (e.lhs(&self.it.u, &self.it.x) - e.h).abs() > tol * scale;
-                    if -self.input_stationarity(k, i) / e.g < -tol * (1.0 + dual_scale) {
+                    if self.guessed_multiplier(ineq, j) < -tol * (1.0 + dual_scale) {
                         self.active.guess[j] = false;
                         changed = true;
                     }
                 }
                 (Var::U(k, i), false) if violated => {
-                    // An input another row already holds (or the QP fixes) cannot
-                    // take this bound too.
-                    hopeless |= self.active.fixed[k][i].is_some();
+                    // A bound on an input the QP fixes cannot hold (a rate row there
+                    // can, by the input before it); one another row holds takes its
+                    // turn in the next guess ([`Self::hold_guess`]).
+                    hopeless |= e.g2 == 0.0 && self.active.fixed_qp[k][i].is_some();
                     self.active.guess[j] = true;
                     changed = true;
                 }
@@ -189,7 +272,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         for (j, e) in self.ineq.iter().enumerate() {
             self.it.s[j] = (e.h - e.lhs(&self.it.u, &self.it.x)).max(0.0);
             self.it.lam[j] = match (e.var, self.active.guess[j]) {
-                (Var::U(k, i), true) => (-self.input_stationarity(k, i) / e.g).max(0.0),
+                (Var::U(..), true) => self.guessed_multiplier(&self.ineq, j).max(0.0),
                 _ => 0.0,
             };
             if let Some(soft) = e.soft {

@@ -16,13 +16,17 @@
 //! couples `u_k` with `x̃_k`. A problem with rate rows is refused by `NR = NX`.
 //!
 //! Before the interior point runs, an exact active-set step is tried: guess which input
-//! bounds are active (those the warm start sits on; none without one), fix those inputs at
-//! their bounds, solve the remaining equality-constrained LQ problem with one Riccati
+//! and rate rows are active (those the warm start sits on; none without one), hold each
+//! by an input (a bound fixes its input at the bound; a rate row past stage 0 makes its
+//! input follow the state, `u_k,i = u_{k−1},i ± d`, a change of variables the recursion
+//! takes at no extra cost, or, where a bound already holds its input, fixes the input
+//! before), solve the remaining equality-constrained LQ problem with one Riccati
 //! recursion, and accept it only if it satisfies every KKT condition (all bounds hold,
-//! every fixed input's multiplier has the right sign). Otherwise the guess is corrected
-//! (violated bounds added, wrongly signed ones dropped) a few times, then the interior
+//! every held row's multiplier has the right sign). Otherwise the guess is corrected
+//! (violated rows added, wrongly signed ones dropped) a few times, then the interior
 //! point solves from the warm start. In MPC the active set changes rarely from one step to
-//! the next, so most steps cost one recursion instead of five or more iterations.
+//! the next, so most steps cost one recursion instead of five or more iterations. State
+//! rows are not guessed: a violated one hands over to the interior point.
 //!
 //! A soft bound's side keeps its slack σ ≥ 0 and the price `ρ₁ σ + ½ ρ₂ σ²` inside the
 //! stage: each iteration eliminates σ with the side's own slack and multiplier, so the
@@ -75,7 +79,7 @@ use crate::{QpError, QpResult, QpSettings, QpStatus};
 
 use data::StageData;
 use kernels::{structure, with_avx2, PatternOffsets};
-use newton::Newton;
+use newton::{Follows, Newton};
 use point::{Point, Residuals};
 use rows::{Bounds, Ineq, Row, Var};
 
@@ -150,6 +154,11 @@ struct ActiveSet<const NU: usize> {
     /// and, during the active-set step, those guessed at a bound.
     fixed: Vec<[Option<f64>; NU]>,
     fixed_qp: Vec<[Option<f64>; NU]>,
+    /// Of the guessed inputs, those held on a rate row (following the state).
+    follows: Vec<Follows<NU>>,
+    /// Per input: the guessed rate row on it held by the input before (its own held
+    /// constant by another row), if one is.
+    by_previous: Vec<[Option<usize>; NU]>,
     /// The guess per input bound (same order as `ineq`), and how many guesses to try
     /// before the interior point.
     guess: Vec<bool>,
@@ -304,8 +313,10 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             active: ActiveSet {
                 fixed: vec![[None; NU]; n],
                 fixed_qp: vec![[None; NU]; n],
+                follows: vec![[None; NU]; n],
+                by_previous: vec![[None; NU]; n],
                 guess: Vec::with_capacity(m_max),
-                attempts: 3,
+                attempts: if NR > NX { 8 } else { 3 },
                 solved: false,
                 warm_u: zu(),
                 dual_scale: 0.0,
@@ -346,8 +357,11 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         self
     }
 
-    /// How many active-set guesses to try before the interior point (default 3; 0 runs
-    /// the interior point alone).
+    /// How many active-set guesses to try before the interior point (0 runs the interior
+    /// point alone). Default 3, and 8 with rate rows: a slew-limited ramp's active rows
+    /// move along the horizon from one step to the next, and the corrections take a few
+    /// more guesses, each one recursion (`slew40_failure.toml`: interior-point steps 294
+    /// of 1200 with 3, 80 with 8, 69 with 10).
     #[must_use]
     pub fn with_guess_attempts(mut self, attempts: u32) -> Self {
         self.active.attempts = attempts;

@@ -58,14 +58,22 @@ impl<const NU: usize, const NR: usize> Factorisation<NU, NR> {
     }
 }
 
+/// An input the active-set step holds on a rate row: `u_k,i = v + a x̃_k[c]`, `v` its
+/// entry in the fixed values and `(c, a)` here (`c ≥ NX`, the augmented state that is
+/// `u_{k−1}`). The stage is solved in the remaining inputs, the held one substituted (a
+/// change of variables: it costs the recursion nothing more than a fixed input).
+pub(super) type Follows<const NU: usize> = [Option<(usize, f64)>; NU];
+
 /// What one Newton system is formed from, borrowed for the call: the stages, the
 /// inequality sides in the system (none in the active-set step, where the guessed ones are
-/// fixed inputs), the inputs held fixed, and the structure set up.
+/// fixed inputs), the inputs held fixed, those of them that follow the state (a held rate
+/// row; none outside the active-set step: an empty slice), and the structure set up.
 #[derive(Clone, Copy)]
 pub(super) struct System<'a, const NU: usize, const NR: usize> {
     pub(super) data: &'a StageData<NU, NR>,
     pub(super) ineq: &'a [Ineq],
     pub(super) fixed: &'a [[Option<f64>; NU]],
+    pub(super) follows: &'a [Follows<NU>],
     pub(super) shape: &'a Shape,
 }
 
@@ -80,7 +88,40 @@ impl<'a, const NU: usize, const NR: usize> System<'a, NU, NR> {
             data,
             ineq,
             fixed,
+            follows: &[],
             shape,
+        }
+    }
+
+    /// The same system with inputs held on rate rows.
+    pub(super) fn following(mut self, follows: &'a [Follows<NU>]) -> Self {
+        self.follows = follows;
+        self
+    }
+
+    /// Stage k's inputs that follow the state, if any does.
+    #[inline(always)]
+    pub(super) fn follows_at(&self, k: usize) -> Option<&'a Follows<NU>> {
+        self.follows
+            .get(k)
+            .filter(|f| f.iter().any(Option::is_some))
+    }
+
+    /// The change, through a step, of what stage k's held rate rows add to its state's
+    /// stationarity (subtracted from `v`): a held row's multiplier balances its input's
+    /// stationarity (`g λ = −(R u + r − Bᵀ y + S x)_i`) and enters the state's with `g₂`,
+    /// so `a` times the change of that stationarity, `(R Δu − Bᵀ Δy + S Δx)_i`.
+    #[inline(always)]
+    pub(super) fn held_rows_change(&self, k: usize, step: &Point<NU, NR>, v: &mut Vx<NR>) {
+        let Some(f) = self.follows_at(k) else { return };
+        for (i, fi) in f.iter().enumerate() {
+            let Some((c, a)) = *fi else { continue };
+            let mut d = self.data.r[k].row(i).dot(&step.u[k].transpose())
+                - self.data.b[k].column(i).dot(&step.y[k]);
+            if self.shape.has_cross {
+                d += self.data.s[k].row(i).dot(&step.x[k].transpose());
+            }
+            v[c] -= a * d;
         }
     }
 
@@ -100,6 +141,13 @@ impl<'a, const NU: usize, const NR: usize> System<'a, NU, NR> {
     #[inline(always)]
     pub(super) fn roll_out(&self, it: &mut Point<NU, NR>) {
         for k in 0..self.stages() {
+            if let Some(f) = self.follows_at(k) {
+                for (i, fi) in f.iter().enumerate() {
+                    if let (Some((c, a)), Some(v)) = (fi, self.fixed[k][i]) {
+                        it.u[k][i] = v + a * it.x[k][*c];
+                    }
+                }
+            }
             let ax = self.data.a_mul(k, &it.x[k]);
             it.x[k + 1] = ax + self.data.b[k] * it.u[k] + self.data.c[k];
         }
@@ -170,6 +218,15 @@ impl<'a, const NU: usize, const NR: usize> System<'a, NU, NR> {
             }
         }
         for k in 0..n {
+            // A held rate row's input is a function of the state: its stationarity is
+            // part of that state's in the reduced problem.
+            if let Some(f) = self.follows_at(k) {
+                for (i, fi) in f.iter().enumerate() {
+                    if let Some((c, a)) = fi {
+                        rhs.d_x[k][*c] += a * rhs.d_u[k][i];
+                    }
+                }
+            }
             for i in 0..NU {
                 if self.fixed[k][i].is_some() {
                     rhs.d_u[k][i] = 0.0;
@@ -286,6 +343,7 @@ impl<const NU: usize, const NR: usize> Newton<NU, NR> {
         let mut hu = Mx::<NU, NU>::zeros();
         let mut gux = Mx::<NU, NR>::zeros();
         let mut gk = Mx::<NR, NR>::zeros();
+        let mut qm = Mx::<NR, NR>::zeros();
         for k in (0..n).rev() {
             let (p1, a, b) = (&self.fact.p[k + 1], &sys.data.a[k], &sys.data.b[k]);
             mul_sparse(p1, b, &sys.shape.b_nz, &mut pb);
@@ -304,6 +362,29 @@ impl<const NU: usize, const NR: usize> Newton<NU, NR> {
                 }
             } else {
                 gux.fill(0.0);
+            }
+            // Inputs held on a rate row, u = M x̃ + (the rest): the stage's Hessian in
+            // (x̃, rest) is G' = G + H M and Q̄' = Q̄ + Mᵀ G + Gᵀ M + Mᵀ H M (the last
+            // three in `qm`, added to Q̄ below), and the gain K' + M.
+            let follows = if k > 0 { sys.follows_at(k) } else { None };
+            if let Some(f) = follows {
+                qm.fill(0.0);
+                let g = gux;
+                for (i, fi) in f.iter().enumerate() {
+                    let Some((c, a)) = *fi else { continue };
+                    for r in 0..NU {
+                        gux[(r, c)] += a * hu[(r, i)];
+                    }
+                    for col in 0..NR {
+                        qm[(c, col)] += a * g[(i, col)];
+                        qm[(col, c)] += a * g[(i, col)];
+                    }
+                    for (j, fj) in f.iter().enumerate() {
+                        if let Some((c2, a2)) = *fj {
+                            qm[(c, c2)] += a * a2 * hu[(i, j)];
+                        }
+                    }
+                }
             }
             for i in 0..NU {
                 if sys.fixed[k][i].is_some() {
@@ -329,6 +410,14 @@ impl<const NU: usize, const NR: usize> Newton<NU, NR> {
                 apa += gk;
                 for i in 0..NR {
                     apa[(i, i)] += self.fact.wx[k][i];
+                }
+                if let Some(f) = follows {
+                    apa += qm;
+                    for (i, fi) in f.iter().enumerate() {
+                        if let Some((c, a)) = *fi {
+                            self.fact.k[k][(i, c)] += a;
+                        }
+                    }
                 }
                 let pk = &mut self.fact.p[k];
                 for j in 0..NR {
@@ -376,6 +465,15 @@ impl<const NU: usize, const NR: usize> Newton<NU, NR> {
             let cbar = -rhs.e[k];
             let t = self.fact.p[k + 1] * cbar + self.fact.pv[k + 1];
             let mut hu_rhs = self.gu[k] + sys.data.b[k].tr_mul(&t);
+            // A held rate row's input: its gradient is its state's (`Mᵀ h_u`).
+            let mut held = Vx::<NR>::zeros();
+            if let Some(f) = if k > 0 { sys.follows_at(k) } else { None } {
+                for (i, fi) in f.iter().enumerate() {
+                    if let Some((c, a)) = *fi {
+                        held[c] += a * hu_rhs[i];
+                    }
+                }
+            }
             for i in 0..NU {
                 if sys.fixed[k][i].is_some() {
                     hu_rhs[i] = 0.0;
@@ -387,7 +485,7 @@ impl<const NU: usize, const NR: usize> Newton<NU, NR> {
             self.fact.kv[k] = kv;
             if k > 0 {
                 self.fact.pv[k] =
-                    self.gx[k] + sys.data.a[k].tr_mul(&t) + self.fact.gux[k].tr_mul(&kv);
+                    self.gx[k] + sys.data.a[k].tr_mul(&t) + self.fact.gux[k].tr_mul(&kv) + held;
             }
         }
         // Forward.
@@ -436,6 +534,7 @@ impl<const NU: usize, const NR: usize> Newton<NU, NR> {
                 if sys.shape.has_cross {
                     v -= sys.data.s[k].tr_mul(&step.u[k]);
                 }
+                sys.held_rows_change(k, step, &mut v);
             }
             step.y[k - 1] = v;
         }
