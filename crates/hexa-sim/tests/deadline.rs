@@ -88,11 +88,13 @@ fn a_deadline_bounds_every_solve_and_its_exits_fly_inside_the_bounds() {
 }
 
 /// Without a deadline nothing exits, and a deadline long enough for every solve flies the
-/// same flight: its one guess per step instead of three before the measurement and three
-/// after it reaches the same answers of the same QPs (exact or to the interior point's
-/// 1e-9), so the commands agree to the answers' accuracy (measured 1.1e-7 N over the
-/// 600 steps; bound 1e-6 N, the first moves' accuracy where the failure leaves them weakly
-/// determined, `soft_bounds.rs`).
+/// same flight: the same QPs' answers, reached another way. Under a budget a step makes
+/// one guess and holds no state row, so after the failure, where the tilt bound is active,
+/// the interior point answers (to its 1e-9) QPs that the guesses answer exactly without
+/// the deadline; after the failure the first moves are weakly determined and the loop
+/// carries each difference on. Measured over the 600 steps: commands within 4.8e-5 N
+/// (1.1e-7 N when neither flight held state rows); bound 1e-4 N, against thrusts of
+/// 3 to 8 N.
 #[test]
 fn a_deadline_that_never_binds_flies_the_same_flight() {
     let (_, free) = slew_tilt_failure(None);
@@ -108,7 +110,7 @@ fn a_deadline_that_never_binds_flies_the_same_flight() {
         }
     }
     eprintln!("never-binding deadline: commands within {worst:e} N");
-    assert!(worst < 1e-6, "commands differ by {worst:e} N");
+    assert!(worst < 1e-4, "commands differ by {worst:e} N");
 }
 
 /// The rotor failure without a slew bound, 12 s, by the Riccati backend, with and

@@ -1,8 +1,9 @@
 //! The exact active-set step tried before the interior point (see the module docs).
 
-use super::newton::System;
+use super::held_states::MAX_HELD;
 use super::point::Norms;
 use super::rows::{Ineq, Var};
+use super::system::System;
 use super::{RiccatiBackend, Vx};
 
 impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, NR> {
@@ -20,8 +21,19 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         }
         let n = self.n;
         self.active.guess.clear();
-        for e in &self.ineq {
+        self.held.reset_modes(self.ineq.len());
+        for (j, e) in self.ineq.iter().enumerate() {
             let on = match (e.var, e.var2) {
+                // A state row on its bound in the warm start, or a soft one past it
+                // (its slack then priced: held "over" its bound).
+                (Var::X(k, c), _) if self.warm && !self.active.warm_z.is_empty() => {
+                    let x = self.active.warm_z[(k - 1) * self.shape.nstage + NU + c];
+                    let r = e.g * x - e.h;
+                    let near = 1e-6 * (1.0 + e.h.abs());
+                    let over = e.soft.is_some_and(|s| s.quadratic > 0.0) && r > near;
+                    self.held.over[j] = over;
+                    r.abs() <= near || over
+                }
                 (Var::U(k, i), _) if self.warm && e.g2 == 0.0 => {
                     (e.g * self.active.warm_u[k][i] - e.h).abs() <= 1e-6 * (1.0 + e.h.abs())
                 }
@@ -55,6 +67,17 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 break;
             }
             self.newton.solve(&sys, &self.it, &self.rhs, &mut self.step);
+            let held = &mut self.held;
+            if !held.hold(
+                &mut self.newton,
+                &sys,
+                &self.it,
+                &mut self.rhs,
+                &mut self.step,
+                &ineq,
+            ) {
+                break;
+            }
             // The exact step (length 1) on the stage variables; the bounds are set after.
             self.it.add_scaled(1.0, &self.step, 0);
             match self.judge_guess(&ineq, tol, scale) {
@@ -93,6 +116,24 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 match self.active.fixed[k][i] {
                     Some(_) => *on = false,
                     None => self.active.fixed[k][i] = Some(e.h / e.g),
+                }
+            }
+        }
+        self.held.clear(ineq.len());
+        // Under a step budget a guess counts as one recursion, and a held state row costs
+        // a back-substitution more: none are held there (the interior point's, as the
+        // budget's cost figures assume).
+        let most = if self.step_budget.is_some() {
+            0
+        } else {
+            MAX_HELD
+        };
+        for (j, e) in ineq.iter().enumerate() {
+            if let (Var::X(..), true) = (e.var, self.active.guess[j]) {
+                if self.held.rows.len() < most {
+                    self.held.rows.push(j);
+                } else {
+                    self.active.guess[j] = false;
                 }
             }
         }
@@ -163,6 +204,33 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
     /// new point passes the bound and sign checks the guess passed.
     #[inline(always)]
     pub(super) fn correct_for_initial_state(&mut self, dc: &Vx<NR>, tol: f64, scale: f64) -> bool {
+        if self.held.rows.is_empty() {
+            self.step_for_initial_state(dc);
+        } else {
+            // Held state rows' multipliers move with the measurement: two
+            // back-substitutions and the kept Schur factor.
+            let sys = System::of(&self.data, &[], &self.active.fixed, &self.shape)
+                .following(&self.active.follows);
+            let ineq = std::mem::take(&mut self.ineq);
+            self.held
+                .correct(&mut self.newton, &sys, &self.it, dc, &mut self.step, &ineq);
+            self.ineq = ineq;
+        }
+        self.it.add_scaled(1.0, &self.step, 0);
+        let ineq = std::mem::take(&mut self.ineq);
+        // The dual scale the guess was judged with stands: the data but b_0 are unchanged.
+        let holds = self.judge_bounds(&ineq, tol, scale, self.active.dual_scale) == Verdict::Holds;
+        self.ineq = ineq;
+        if holds {
+            self.settle_bounds();
+        }
+        holds
+    }
+
+    /// The step of [`Self::correct_for_initial_state`] without held state rows, into
+    /// `self.step`: the stage-0 gain, a forward pass, the multipliers' backward pass.
+    #[inline(always)]
+    fn step_for_initial_state(&mut self, dc: &Vx<NR>) {
         let n = self.n;
         // Stage 0: Δu_0 = −H_0⁻¹ B_0ᵀ P_1 Δc (fixed inputs do not move); Δx_0 = 0.
         let sys = System::of(&self.data, &[], &self.active.fixed, &self.shape)
@@ -194,15 +262,6 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             }
             self.step.y[k - 1] = v;
         }
-        self.it.add_scaled(1.0, &self.step, 0);
-        let ineq = std::mem::take(&mut self.ineq);
-        // The dual scale the guess was judged with stands: the data but b_0 are unchanged.
-        let holds = self.judge_bounds(&ineq, tol, scale, self.active.dual_scale) == Verdict::Holds;
-        self.ineq = ineq;
-        if holds {
-            self.settle_bounds();
-        }
-        holds
     }
 
     /// Whether the iterate, the exact solution for the fixed inputs, satisfies every KKT
@@ -217,6 +276,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             ..
         } = System::of(&self.data, &[], &self.active.fixed, &self.shape)
             .following(&self.active.follows)
+            .holding(&self.held.terms)
             .residuals(&self.it, &mut self.rhs);
         if !(rd <= tol * (1.0 + dual_scale) && re <= tol * scale) {
             return Verdict::Hopeless;
@@ -252,7 +312,38 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                     self.active.guess[j] = true;
                     changed = true;
                 }
-                (Var::X(..), _) => hopeless |= violated,
+                (Var::X(..), true) => {
+                    // Held by its multiplier: on its bound (or, over it, at its slack)
+                    // by construction, the multiplier's sign right; a soft row's
+                    // multiplier above its price goes over its bound, and one over it
+                    // whose slack would be negative comes back onto it.
+                    let mu = self.held.mu_of[j];
+                    let dual_tol = tol * (1.0 + dual_scale);
+                    let sigma = self.held.slack(j, e);
+                    hopeless |= (e.lhs(&self.it.u, &self.it.x) - e.h - sigma).abs() > tol * scale;
+                    match (e.soft, self.held.over[j]) {
+                        (_, false) if mu < -dual_tol => {
+                            self.active.guess[j] = false;
+                            changed = true;
+                        }
+                        (Some(soft), false) if mu > soft.linear + dual_tol => {
+                            // Over its bound needs a priced slack (ρ₂ > 0); an L1 price
+                            // alone leaves σ undetermined here: the interior point's.
+                            hopeless |= !(soft.quadratic > 0.0);
+                            self.held.over[j] = true;
+                            changed = true;
+                        }
+                        (_, true) if sigma < -tol * scale => {
+                            self.held.over[j] = false;
+                            changed = true;
+                        }
+                        _ => {}
+                    }
+                }
+                (Var::X(..), false) if violated => {
+                    self.active.guess[j] = true;
+                    changed = true;
+                }
                 _ => {}
             }
         }
@@ -265,18 +356,36 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
 
     /// Slacks and multipliers of the bounds for an accepted guess.
     /// Every soft side's slack is zero (the guess holds only where no state bound is
-    /// violated), so `σ ≥ 0` is active with ν = ρ₁ (σ's stationarity with λ = 0).
+    /// violated), so `σ ≥ 0` is active with ν = ρ₁ − λ (σ's stationarity; λ ≤ ρ₁ is
+    /// checked, and 0 but on a held row).
     #[inline(always)]
     fn settle_bounds(&mut self) {
         self.it.reset_bounds(self.ineq.len());
         for (j, e) in self.ineq.iter().enumerate() {
-            self.it.s[j] = (e.h - e.lhs(&self.it.u, &self.it.x)).max(0.0);
+            let sigma = if self.active.guess[j] {
+                self.held.slack(j, e)
+            } else {
+                0.0
+            };
+            self.it.s[j] = (e.h - e.lhs(&self.it.u, &self.it.x) + sigma.max(0.0)).max(0.0);
             self.it.lam[j] = match (e.var, self.active.guess[j]) {
                 (Var::U(..), true) => self.guessed_multiplier(&self.ineq, j).max(0.0),
+                (Var::X(..), true) => self.held.mu_of[j].max(0.0),
                 _ => 0.0,
             };
             if let Some(soft) = e.soft {
-                self.it.nu[j] = soft.linear;
+                let over = self.active.guess[j] && self.held.over[j];
+                let sigma = if over {
+                    self.held.slack(j, e).max(0.0)
+                } else {
+                    0.0
+                };
+                (self.it.sig[j], self.it.t[j]) = (sigma, sigma);
+                self.it.nu[j] = if over {
+                    0.0
+                } else {
+                    (soft.linear - self.it.lam[j]).max(0.0)
+                };
             }
         }
     }

@@ -1,8 +1,8 @@
 //! The interior point: Mehrotra predictor-corrector steps on the Newton system of
 //! `newton`, from the warm start, keeping the best iterate.
 
-use super::newton::System;
 use super::point::Norms;
+use super::system::System;
 use super::{Ending, RiccatiBackend, Vx};
 use crate::QpStatus;
 

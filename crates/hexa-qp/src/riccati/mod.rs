@@ -26,15 +26,17 @@
 //! (violated rows added, wrongly signed ones dropped) a few times, then the interior
 //! point solves from the warm start. In MPC the active set changes rarely from one step to
 //! the next, so most steps cost one recursion instead of five or more iterations. State
-//! rows are not guessed: a violated one hands over to the interior point.
+//! rows (those the warm start sits on, or a soft one past) are held by their multipliers
+//! through their Schur complement in the guess's Newton system (`held_states`); a soft
+//! one whose multiplier exceeds its price is held over its bound, its slack priced.
 //!
 //! A soft bound's side keeps its slack σ ≥ 0 and the price `ρ₁ σ + ½ ρ₂ σ²` inside the
 //! stage: each iteration eliminates σ with the side's own slack and multiplier, so the
 //! side enters the recursion as a hard one does, a barrier weight on its state's diagonal
 //! (`W (ρ₂ + V) / (ρ₂ + W + V)`, W and V the weights of the side and of σ ≥ 0) and a term
-//! of the gradient: the cost per iteration stays linear in N. The active-set step treats
-//! soft bounds as hard ones (a solution with every slack zero is the hard solution); a
-//! violated soft bound is the interior point's.
+//! of the gradient: the cost per iteration stays linear in N. The active-set step holds a
+//! soft side on its bound (σ = 0, multiplier at most ρ₁) or over it (`σ = (λ − ρ₁)/ρ₂`,
+//! with ρ₂ > 0).
 //!
 //! Each iteration eliminates slacks and multipliers, leaving an equality-constrained LQ
 //! problem with the barrier Hessian on the diagonal; the Riccati factorisation is done once
@@ -50,9 +52,11 @@
 //! - `point`: a primal-dual point (its update, its longest step inside the bounds), the
 //!   KKT residuals and their norms;
 //! - `kernels`: the fixed-size dense kernels and the AVX2 dispatch;
-//! - `newton`: the Newton system (what it is formed from, borrowed; the residuals) and
-//!   its solver (the factorisation, the step, a refinement), each given the point and
-//!   right-hand side it works on;
+//! - `system`: what a Newton system is formed from (borrowed), its residuals and
+//!   roll-out;
+//! - `newton`: its solver (the factorisation, the step, a refinement), given the point
+//!   and right-hand side it works on;
+//! - `held_states`: the active-set step's state rows, through their Schur complement;
 //! - `active_set`, `interior`: the two ways a solve ends, the solver's algorithm over the
 //!   pieces above;
 //! - `answer`: the answer in the flat layout;
@@ -61,11 +65,13 @@
 mod active_set;
 mod answer;
 mod data;
+mod held_states;
 mod interior;
 mod kernels;
 mod newton;
 mod point;
 mod rows;
+mod system;
 
 use std::time::Instant;
 
@@ -78,10 +84,12 @@ use crate::ocp::{
 use crate::{QpError, QpResult, QpSettings, QpStatus};
 
 use data::StageData;
+use held_states::HeldStates;
 use kernels::{structure, with_avx2, PatternOffsets};
-use newton::{Follows, Newton};
+use newton::Newton;
 use point::{Point, Residuals};
 use rows::{Bounds, Ineq, Row, Var};
+use system::Follows;
 
 const NAME: &str = "riccati";
 
@@ -115,6 +123,8 @@ pub struct RiccatiBackend<const NX: usize, const NU: usize, const NR: usize = NX
     ip: InteriorWork<NU, NR>,
     /// The Newton system's factorisation and the solver's storage for it.
     newton: Newton<NU, NR>,
+    /// The state rows the active-set step holds, and what holding them keeps.
+    held: HeldStates<NU, NR>,
     /// The answer in the flat layout.
     out: FlatAnswer,
     /// Whether a warm start was given for this solve.
@@ -167,6 +177,8 @@ struct ActiveSet<const NU: usize> {
     solved: bool,
     /// The inputs of the warm start, if one was given for this solve.
     warm_u: Vec<Vx<NU>>,
+    /// The warm start itself (flat layout), for its states.
+    warm_z: Vec<f64>,
     /// The dual residual's scale when the last guess was accepted.
     dual_scale: f64,
     /// The recursions `prepare` spent on a guess that held for the provisional stage 0
@@ -319,6 +331,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 attempts: if NR > NX { 8 } else { 3 },
                 solved: false,
                 warm_u: zu(),
+                warm_z: Vec::with_capacity(flat_n),
                 dual_scale: 0.0,
                 prepared: None,
                 spent: 0,
@@ -333,6 +346,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 dlam_aff: Vec::with_capacity(2 * m_max),
             },
             newton: Newton::new(n, m_max),
+            held: HeldStates::new(n, m_max),
             out: FlatAnswer {
                 z: vec![0.0; flat_n],
                 y_eq: vec![0.0; flat_eq],
@@ -505,6 +519,8 @@ impl<const NX: usize, const NU: usize, const NR: usize> OcpBackend<NX, NU>
             let base = k * self.shape.nstage;
             self.active.warm_u[k] = Vx::from_column_slice(&z[base..base + NU]);
         }
+        self.active.warm_z.clear();
+        self.active.warm_z.extend_from_slice(z);
         self.warm = true;
     }
 
@@ -587,7 +603,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
 #[cfg(test)]
 mod tests {
     use super::kernels::tr_mul_blocked;
-    use super::newton::System;
+    use super::system::System;
     use super::*;
 
     /// Entries of mixed signs and magnitudes from a fixed sequence.
