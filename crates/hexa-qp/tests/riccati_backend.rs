@@ -207,6 +207,20 @@ fn active_set_step_agrees_with_interior_point() {
     );
 }
 
+/// A Riccati answer against Clarabel's (`cz`, `cobj`) on the flat problem `qp`: its KKT
+/// residual from the data below `kkt_bound` and the objectives within 1e-8 relative;
+/// the answers' largest relative difference.
+fn agrees(qp: &Qp, res: &QpResult<'_>, cz: &[f64], cobj: f64, kkt_bound: f64, case: usize) -> f64 {
+    let kkt = kkt_residuals(qp, res.x, res.y_eq, res.y_in);
+    assert!(kkt.max() < kkt_bound, "case {case}: {kkt:?}");
+    assert!(
+        (res.objective - cobj).abs() <= 1e-8 * (1.0 + cobj.abs()),
+        "case {case}: objective {} vs {cobj}",
+        res.objective
+    );
+    rel_diff(res.x, cz)
+}
+
 /// The same problem with rate rows |u_k,i − u_{k−1},i| ≤ d (k ≥ 1; the first row absent),
 /// rows coupling consecutive stages.
 fn with_rate_bounds(base: &OcpQp<NX, NU>, d: f64) -> OcpQp<NX, NU> {
@@ -250,15 +264,7 @@ fn rate_bounds_through_the_augmented_state() {
             continue;
         }
         assert_eq!(res.status, QpStatus::Solved, "case {case} (N = {n})");
-        let kkt = kkt_residuals(&qp, res.x, res.y_eq, res.y_in);
-        assert!(kkt.max() < 1e-8, "case {case}: {kkt:?}");
-        for (a, b) in res.x.iter().zip(&cz) {
-            worst = worst.max((a - b).abs() / (1.0 + b.abs()));
-        }
-        assert!(
-            (res.objective - cobj).abs() <= 1e-8 * (1.0 + cobj.abs()),
-            "case {case}"
-        );
+        worst = worst.max(agrees(&qp, &res, &cz, cobj, 1e-8, case));
         // Some rate bound active: the case tests the coupling, not just its presence.
         let rate_rows = ocp.row_offsets().1..qp.c.nrows;
         active += usize::from(res.y_in[rate_rows].iter().any(|y| y.abs() > 1e-6));
@@ -317,15 +323,7 @@ fn rate_rows_are_held_by_the_active_set_step() {
         ric.warm_start(&cz);
         let res = ric.solve();
         assert_eq!(res.status, QpStatus::Solved, "case {case}");
-        let kkt = kkt_residuals(&qp, res.x, res.y_eq, res.y_in);
-        assert!(kkt.max() < 1e-9, "case {case}: {kkt:?}");
-        for (a, b) in res.x.iter().zip(&cz) {
-            worst = worst.max((a - b).abs() / (1.0 + b.abs()));
-        }
-        assert!(
-            (res.objective - cobj).abs() <= 1e-8 * (1.0 + cobj.abs()),
-            "case {case}"
-        );
+        worst = worst.max(agrees(&qp, &res, &cz, cobj, 1e-9, case));
         let one = res.iterations == 1;
         at_once += usize::from(ric.solved_by_active_set() && one);
     }

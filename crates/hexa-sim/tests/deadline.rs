@@ -4,27 +4,33 @@
 use hexa_sim::problem::parse;
 use hexa_sim::RunOutput;
 
+/// `problems/FILE` flown 12 s (of its 24) with `extra` lines at the top of its
+/// `[controller]` table; the text flown and the flight.
+fn flight(file: &str, extra: &str) -> (String, RunOutput) {
+    let path = format!("{}/../../problems/{file}", env!("CARGO_MANIFEST_DIR"));
+    let mut text = std::fs::read_to_string(path).unwrap();
+    text = text.replacen("duration = 24.0", "duration = 12.0", 1);
+    assert!(
+        text.contains("duration = 12.0"),
+        "{file}: the file's duration moved"
+    );
+    text = text.replacen("[controller]\n", &format!("[controller]\n{extra}\n"), 1);
+    let out = parse(file, &text, "flight")
+        .unwrap()
+        .run(&mut |_, _| {})
+        .unwrap();
+    (text, out)
+}
+
 /// The rotor failure under a 100 N/s slew bound and a 0.3 rad tilt bound, flown 12 s: the
 /// interior point runs on most steps after the failure at 8 s, and the deadline's budget
 /// is short of what it needs there (it flies on the stopped iterates: docs/performance.md,
 /// "The deadline").
 fn slew_tilt_failure(deadline: Option<&str>) -> (String, RunOutput) {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../problems/robustness/slew100_tilt_failure.toml"
-    );
-    let mut text = std::fs::read_to_string(path).unwrap();
-    text = text.replacen("duration = 24.0", "duration = 12.0", 1);
-    assert!(
-        text.contains("duration = 12.0"),
-        "the file's duration moved"
-    );
-    if let Some(d) = deadline {
-        text = text.replacen("[controller]\n", &format!("[controller]\n{d}\n"), 1);
-    }
-    let p = parse("slew_tilt.toml", &text, "slew_tilt").unwrap();
-    let out = p.run(&mut |_, _| {}).unwrap();
-    (text, out)
+    flight(
+        "robustness/slew100_tilt_failure.toml",
+        deadline.unwrap_or_default(),
+    )
 }
 
 /// 2 ms at the default cost of a Riccati iteration with slew bounds at N = 20
@@ -116,26 +122,8 @@ fn a_deadline_that_never_binds_flies_the_same_flight() {
 /// The rotor failure without a slew bound, 12 s, by the Riccati backend, with and
 /// without a deadline.
 fn plain_failure(deadline: Option<&str>) -> RunOutput {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../problems/rotor_failure.toml"
-    );
-    let mut text = std::fs::read_to_string(path).unwrap();
-    text = text.replacen("duration = 24.0", "duration = 12.0", 1);
-    assert!(
-        text.contains("duration = 12.0"),
-        "the file's duration moved"
-    );
-    let d = deadline.unwrap_or_default();
-    text = text.replacen(
-        "[controller]\n",
-        &format!("[controller]\nsolver = \"riccati\"\n{d}\n"),
-        1,
-    );
-    parse("rotor_failure.toml", &text, "rotor_failure")
-        .unwrap()
-        .run(&mut |_, _| {})
-        .unwrap()
+    let extra = format!("solver = \"riccati\"\n{}", deadline.unwrap_or_default());
+    flight("rotor_failure.toml", &extra).1
 }
 
 /// 1 ms at the default cost of a Riccati iteration at N = 20 (90 µs + 20 × 3.6 µs =
