@@ -677,6 +677,22 @@ fn both(ocp: &OcpQp<NX, NU>) -> Option<(Vec<f64>, f64, Vec<f64>, f64, f64)> {
     Some((cz, cobj, z, obj, kkt))
 }
 
+/// Clarabel's answer of `ocp` (tight) and the largest multiplier of its state bounds
+/// (‖λ*‖_∞), or `None` if it is not solved (`fully`) or not usable.
+fn state_bound_multiplier(ocp: &OcpQp<NX, NU>, fully: bool) -> Option<(Vec<f64>, f64)> {
+    let qp = ocp.flatten();
+    let mut cl = ClarabelBackend::new(&qp, &tight()).unwrap();
+    let res = cl.solve();
+    if !res.status.is_usable() || (fully && res.status != QpStatus::Solved) {
+        return None;
+    }
+    let (state_row, rate_row) = ocp.row_offsets();
+    let lambda = res.y_in[state_row..rate_row]
+        .iter()
+        .fold(0.0, |m: f64, y| m.max(y.abs()));
+    Some((res.x.to_vec(), lambda))
+}
+
 /// Largest relative difference of two answers.
 fn rel_diff(a: &[f64], b: &[f64]) -> f64 {
     a.iter()
@@ -702,20 +718,12 @@ fn soft_bounds_are_exact_above_the_largest_multiplier() {
         if case % 2 == 1 {
             hard = with_rate_bounds(&hard, 0.3);
         }
-        let qp = hard.flatten();
-        let mut cl = ClarabelBackend::new(&qp, &tight()).unwrap();
-        let res = cl.solve();
-        if !res.status.is_usable() {
+        let Some((z_hard, lambda)) = state_bound_multiplier(&hard, false) else {
             continue;
-        }
-        let (state_row, rate_row) = hard.row_offsets();
-        let lambda = res.y_in[state_row..rate_row]
-            .iter()
-            .fold(0.0, |m: f64, y| m.max(y.abs()));
+        };
         if lambda < 1e-3 {
             continue; // the state bound inactive: nothing to test
         }
-        let z_hard = res.x.to_vec();
         cases += 1;
         let nz = z_hard.len();
         for (factor, exact) in [(1.1, true), (0.5, false)] {
@@ -761,16 +769,9 @@ fn state_rows_are_held_by_the_active_set_step() {
     for case in 0..60 {
         let n = [3, 8, 20][case % 3];
         let hard = two_sided(&ocp(&mut r, n, false), 0.3);
-        let qp = hard.flatten();
-        let mut cl = ClarabelBackend::new(&qp, &tight()).unwrap();
-        let res = cl.solve();
-        if res.status != QpStatus::Solved {
+        let Some((_, lambda)) = state_bound_multiplier(&hard, true) else {
             continue;
-        }
-        let (state_row, rate_row) = hard.row_offsets();
-        let lambda = res.y_in[state_row..rate_row]
-            .iter()
-            .fold(0.0, |m: f64, y| m.max(y.abs()));
+        };
         if lambda < 1e-3 {
             continue; // the state bound inactive: nothing to test
         }
