@@ -47,8 +47,8 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             };
             self.active.guess.push(on);
         }
-        // The bounds are not in the Newton system (`&[]`): the guessed ones are fixed
-        // inputs, and the rest are checked after.
+        // The bounds are not in the Newton system (`&[]`): the guessed ones hold inputs
+        // (or, state rows, their multipliers), and the rest are checked after.
         let ineq = std::mem::take(&mut self.ineq);
         let mut accepted = None;
         for attempt in 1..=attempts {
@@ -398,6 +398,7 @@ enum Verdict {
     Holds,
     /// Some bound was added or dropped: try again.
     Changed,
-    /// No guess of this kind can mend it (a state or rate bound, a conflict).
+    /// No guess can mend it (a conflict with what the QP fixes, a soft row over its
+    /// bound at an L1 price alone, a singular system).
     Hopeless,
 }
