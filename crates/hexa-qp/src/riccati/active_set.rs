@@ -293,8 +293,8 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         for (j, e) in ineq.iter().enumerate() {
             let violated = e.lhs(&self.it.u, &self.it.x) - e.h > tol * scale;
             match (e.var, self.active.guess[j]) {
-                // Input and rate rows are held by their input (a rate row's follows the
-                // state); state rows cannot be held here: the interior point's job.
+                // Input and rate rows are held by an input ([`Self::hold_guess`]),
+                // state rows by their multipliers (`held_states`).
                 (Var::U(..), true) => {
                     // A guessed row holds with equality by construction; anything
                     // else is a conflict no guess can mend.
