@@ -23,27 +23,17 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         self.active.guess.clear();
         self.held.reset_modes(self.ineq.len());
         for (j, e) in self.ineq.iter().enumerate() {
-            let on = match (e.var, e.var2) {
-                // A state row on its bound in the warm start, or a soft one past it
-                // (its slack then priced: held "over" its bound).
-                (Var::X(k, c), _) if self.warm && !self.active.warm_z.is_empty() => {
-                    let x = self.active.warm_z[(k - 1) * self.shape.nstage + NU + c];
-                    let r = e.g * x - e.h;
-                    let near = 1e-6 * (1.0 + e.h.abs());
-                    let over = e.soft.is_some_and(|s| s.quadratic > 0.0) && r > near;
-                    self.held.over[j] = over;
-                    r.abs() <= near || over
+            // The rows the warm start sits on (a rate row's second variable, x̃_k[NX + i],
+            // is u_{k−1},i), and a soft state row past its bound, held over it.
+            let on = self.warm && {
+                let mut lhs = e.g * self.warm_value(e.var);
+                if e.g2 != 0.0 {
+                    lhs += e.g2 * self.warm_value(e.var2);
                 }
-                (Var::U(k, i), _) if self.warm && e.g2 == 0.0 => {
-                    (e.g * self.active.warm_u[k][i] - e.h).abs() <= 1e-6 * (1.0 + e.h.abs())
-                }
-                // A rate row past stage 0: its second variable is x̃_k[NX + i] = u_{k−1,i}.
-                (Var::U(k, i), Var::X(_, c)) if self.warm && k > 0 => {
-                    let prev = self.active.warm_u[k - 1][c - (NR - NU)];
-                    let lhs = e.g * self.active.warm_u[k][i] + e.g2 * prev;
-                    (lhs - e.h).abs() <= 1e-6 * (1.0 + e.h.abs())
-                }
-                _ => false,
+                let (r, near) = (lhs - e.h, 1e-6 * (1.0 + e.h.abs()));
+                let over = e.soft.is_some_and(|s| s.quadratic > 0.0) && r > near;
+                self.held.over[j] = over;
+                r.abs() <= near || over
             };
             self.active.guess.push(on);
         }

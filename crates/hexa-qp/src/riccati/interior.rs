@@ -2,6 +2,7 @@
 //! `newton`, from the warm start, keeping the best iterate.
 
 use super::point::Norms;
+use super::rows::Var;
 use super::system::System;
 use super::{Ending, RiccatiBackend, Vx};
 use crate::QpStatus;
@@ -13,7 +14,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         let n = self.n;
         for k in 0..n {
             self.it.u[k] = if self.warm {
-                self.active.warm_u[k]
+                Vx::from_fn(|i, _| self.warm_value(Var::U(k, i)))
             } else {
                 Vx::zeros()
             };

@@ -175,9 +175,8 @@ struct ActiveSet<const NU: usize> {
     attempts: u32,
     /// Whether the last solve was settled by the active-set step.
     solved: bool,
-    /// The inputs of the warm start, if one was given for this solve.
-    warm_u: Vec<Vx<NU>>,
-    /// The warm start itself (flat layout), for its states.
+    /// The warm start (flat layout), if one was given for this solve
+    /// ([`RiccatiBackend::warm_value`]).
     warm_z: Vec<f64>,
     /// The dual residual's scale when the last guess was accepted.
     dual_scale: f64,
@@ -296,7 +295,6 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         let m_rows = ocp.slack_row() + 2 * ocp.soft_bounds();
         let m_max = 2 * rows.len();
         let nb = pattern.bounded_states.len();
-        let zu = || vec![Vx::<NU>::zeros(); n];
         Self {
             n,
             settings: *settings,
@@ -330,7 +328,6 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 guess: Vec::with_capacity(m_max),
                 attempts: if NR > NX { 8 } else { 3 },
                 solved: false,
-                warm_u: zu(),
                 warm_z: Vec::with_capacity(flat_n),
                 dual_scale: 0.0,
                 prepared: None,
@@ -480,6 +477,18 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         result
     }
 
+    /// The warm start's value of a stage variable (an augmented state `x̃_k[NX + i]` is
+    /// `u_{k−1},i`).
+    #[inline(always)]
+    fn warm_value(&self, var: Var) -> f64 {
+        let nstage = self.shape.nstage;
+        match var {
+            Var::U(k, i) => self.active.warm_z[k * nstage + i],
+            Var::X(k, c) if c < NX => self.active.warm_z[(k - 1) * nstage + NU + c],
+            Var::X(k, c) => self.active.warm_z[(k - 1) * nstage + c - NX],
+        }
+    }
+
     /// (R u + r − Bᵀ y)_i at stage k: what a bound multiplier on u_k,i must balance.
     #[inline(always)]
     fn input_stationarity(&self, k: usize, i: usize) -> f64 {
@@ -514,10 +523,6 @@ impl<const NX: usize, const NU: usize, const NR: usize> OcpBackend<NX, NU>
     fn warm_start(&mut self, z: &[f64]) {
         if z.len() != self.out.z.len() || z.iter().any(|v| !v.is_finite()) {
             return;
-        }
-        for k in 0..self.n {
-            let base = k * self.shape.nstage;
-            self.active.warm_u[k] = Vx::from_column_slice(&z[base..base + NU]);
         }
         self.active.warm_z.clear();
         self.active.warm_z.extend_from_slice(z);
