@@ -4,7 +4,6 @@
 
 use hexa_estimation::{Observation, Reading, SensorKind};
 use hexa_sim::sensors::{Sensors, SimulatedSensors};
-use nalgebra::Vector3;
 
 use crate::ffi::{give, guard, object, object_mut, take_back, Failure, HexaStatus};
 use crate::plant::HexaPlant;
@@ -50,31 +49,14 @@ pub struct HexaReading {
 }
 
 fn of(r: &Reading) -> HexaReading {
-    let mut out = HexaReading {
-        sensor: KINDS
-            .iter()
-            .position(|k| *k == r.what.kind())
-            .unwrap_or_default() as u32,
+    let kind = r.what.kind();
+    HexaReading {
+        sensor: KINDS.iter().position(|k| *k == kind).unwrap_or_default() as u32,
         taken: r.taken,
         arrives: r.arrives,
-        count: 0,
-        values: [0.0; HEXA_NX],
-    };
-    let mut put = |v: &[f64]| {
-        out.values[..v.len()].copy_from_slice(v);
-        out.count = v.len() as u32;
-    };
-    match r.what {
-        Observation::Imu { gyro, accel, .. } => {
-            put(&[gyro[0], gyro[1], gyro[2], accel[0], accel[1], accel[2]]);
-        }
-        Observation::Position(v) | Observation::Velocity(v) | Observation::Attitude(v) => {
-            put(v.as_slice());
-        }
-        Observation::Heading(v) | Observation::Altitude(v) => put(&[v]),
-        Observation::State(x) => put(x.as_slice()),
+        count: kind.dim() as u32,
+        values: r.what.values(),
     }
-    out
 }
 
 /// The reading `r` describes, its values checked finite.
@@ -88,12 +70,7 @@ pub(crate) fn reading(r: &HexaReading) -> Result<Reading, Failure> {
                 r.sensor
             ))
         })?;
-    let want = match kind {
-        SensorKind::Imu => 6,
-        SensorKind::Position | SensorKind::Velocity | SensorKind::Attitude => 3,
-        SensorKind::Heading | SensorKind::Baro => 1,
-        SensorKind::State => HEXA_NX,
-    };
+    let want = kind.dim();
     if r.count as usize != want {
         return Err(Failure::invalid(format!(
             "reading.count: {}: a {} reading has {want} values",
@@ -108,20 +85,8 @@ pub(crate) fn reading(r: &HexaReading) -> Result<Reading, Failure> {
             v[i]
         )));
     }
-    let v3 = || Vector3::new(v[0], v[1], v[2]);
-    let what = match kind {
-        SensorKind::Imu => Observation::Imu {
-            gyro: v3(),
-            accel: Vector3::new(v[3], v[4], v[5]),
-            samples: 1,
-        },
-        SensorKind::Position => Observation::Position(v3()),
-        SensorKind::Velocity => Observation::Velocity(v3()),
-        SensorKind::Attitude => Observation::Attitude(v3()),
-        SensorKind::Heading => Observation::Heading(v[0]),
-        SensorKind::Baro => Observation::Altitude(v[0]),
-        SensorKind::State => Observation::State(hexa_model::State::from_column_slice(v)),
-    };
+    let what = Observation::from_values(*kind, v)
+        .ok_or_else(|| Failure::invalid("reading: its values do not fit its sensor"))?;
     Ok(Reading {
         taken: r.taken,
         arrives: r.arrives,

@@ -95,6 +95,46 @@ impl SensorKind {
 }
 
 impl Observation {
+    /// Its values in a flat array, the first `kind().dim()` of 12 (the IMU's: gyroscope,
+    /// then accelerometer); the rest zero. The order interfaces hand readings over in.
+    #[must_use]
+    pub fn values(&self) -> [f64; 12] {
+        let mut out = [0.0; 12];
+        let mut put = |v: &[f64]| out[..v.len()].copy_from_slice(v);
+        match self {
+            Self::Imu { gyro, accel, .. } => {
+                put(&[gyro[0], gyro[1], gyro[2], accel[0], accel[1], accel[2]]);
+            }
+            Self::Position(v) | Self::Velocity(v) | Self::Attitude(v) => put(v.as_slice()),
+            Self::Heading(v) | Self::Altitude(v) => put(&[*v]),
+            Self::State(x) => put(x.as_slice()),
+        }
+        out
+    }
+
+    /// The observation of `kind` with the values of [`Self::values`] (an IMU reading of
+    /// one sample); `None` unless there are `kind.dim()` of them.
+    #[must_use]
+    pub fn from_values(kind: SensorKind, v: &[f64]) -> Option<Self> {
+        if v.len() != kind.dim() {
+            return None;
+        }
+        let v3 = || Vector3::new(v[0], v[1], v[2]);
+        Some(match kind {
+            SensorKind::Imu => Self::Imu {
+                gyro: v3(),
+                accel: Vector3::new(v[3], v[4], v[5]),
+                samples: 1,
+            },
+            SensorKind::Position => Self::Position(v3()),
+            SensorKind::Velocity => Self::Velocity(v3()),
+            SensorKind::Attitude => Self::Attitude(v3()),
+            SensorKind::Heading => Self::Heading(v[0]),
+            SensorKind::Baro => Self::Altitude(v[0]),
+            SensorKind::State => Self::State(State::from_column_slice(v)),
+        })
+    }
+
     /// The sensor that gives it.
     #[must_use]
     pub fn kind(&self) -> SensorKind {
@@ -119,4 +159,38 @@ pub struct Reading {
     pub arrives: f64,
     /// What it says.
     pub what: Observation,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every kind's observation to its flat values and back, the values in the documented
+    /// order; a wrong count refused.
+    #[test]
+    fn an_observation_goes_to_its_values_and_back() {
+        let x = State::from_fn(|i, _| i as f64 + 0.5);
+        let all = [
+            Observation::Imu {
+                gyro: Vector3::new(1.0, 2.0, 3.0),
+                accel: Vector3::new(4.0, 5.0, 6.0),
+                samples: 1,
+            },
+            Observation::Position(Vector3::new(-1.0, 0.5, 7.0)),
+            Observation::Velocity(Vector3::new(0.1, 0.2, 0.3)),
+            Observation::Attitude(Vector3::new(0.01, -0.02, 1.5)),
+            Observation::Heading(0.7),
+            Observation::Altitude(4.9),
+            Observation::State(x),
+        ];
+        for o in all {
+            let kind = o.kind();
+            let v = o.values();
+            assert!(v[kind.dim()..].iter().all(|&x| x == 0.0), "{kind:?}");
+            assert_eq!(Observation::from_values(kind, &v[..kind.dim()]), Some(o));
+            assert_eq!(Observation::from_values(kind, &v[..kind.dim() - 1]), None);
+        }
+        let imu = all[0].values();
+        assert_eq!(imu[..6], [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+    }
 }

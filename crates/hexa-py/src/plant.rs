@@ -149,14 +149,7 @@ impl PyPlant {
 pub(crate) type PyReading<'py> = (String, f64, f64, Arr1<'py>);
 
 pub(crate) fn reading_to_py<'py>(py: Python<'py>, r: &Reading) -> PyReading<'py> {
-    let values: Vec<f64> = match r.what {
-        Observation::Imu { gyro, accel, .. } => gyro.iter().chain(accel.iter()).copied().collect(),
-        Observation::Position(v) | Observation::Velocity(v) | Observation::Attitude(v) => {
-            v.iter().copied().collect()
-        }
-        Observation::Heading(v) | Observation::Altitude(v) => vec![v],
-        Observation::State(x) => x.iter().copied().collect(),
-    };
+    let values = r.what.values()[..r.what.kind().dim()].to_vec();
     (
         r.what.kind().name().to_string(),
         r.taken,
