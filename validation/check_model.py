@@ -1,17 +1,20 @@
 """Cross-checks `hexa-mpc linearize` (f, analytic A, B; the estimator's disturbance
 columns E and the accelerometer's specific force with its velocity Jacobian) against
 CasADi's automatic differentiation of docs/model.md, at hover and at 50 seeded random points
-with wind, force and moment, then at 12 points with the optional quadratic drag on.
+with wind, force and moment, then at 12 points with the optional quadratic drag on, then at
+12 points for each preset airframe (with and without cant, the Y6 with weaker lower rotors)
+and for a random rotor table with tilted axes, off-plane hubs and per-rotor coefficients.
 
 Tolerance: 1e-9 relative per entry, 1e-12 absolute near zero.
 """
+import math
 import sys
 import tempfile
 
 import numpy as np
 
 from common import Checker, call_json, vec
-from hexamodel import TABLE1, build, build_estimation
+from hexamodel import TABLE1, build, build_estimation, preset_rotors
 
 
 def random_point(rng):
@@ -64,6 +67,32 @@ def main():
         fh.write(f"[vehicle]\ndrag_area = [{drag[0]}, {drag[1]}, {drag[2]}]\n")
         vehicle_file = fh.name
     run(check, model_q, [random_point(rng) for _ in range(12)], vehicle_file, est_q)
+
+    # Airframes: the presets from docs/model.md's description, and a random rotor table.
+    presets = [
+        ('airframe = "hexa_x"', preset_rotors("hexa_x")),
+        ("cant = 0.3", preset_rotors("hexa", cant=0.3)),
+        ('airframe = "hexa_x"\ncant = -0.2', preset_rotors("hexa_x", cant=-0.2)),
+        ('airframe = "coax_y6"\ncoax_efficiency = 0.8', preset_rotors("coax_y6", lower=0.8)),
+        ('airframe = "coax_y6"\ncoax_efficiency = 0.7\ncant = 0.15', preset_rotors("coax_y6", cant=0.15, lower=0.7)),
+    ]
+    lines, table = [], []
+    for i in range(6):
+        a = i * math.pi / 3 + rng.uniform(-0.3, 0.3)
+        r = (0.36 * math.cos(a), 0.36 * math.sin(a), rng.uniform(-0.05, 0.05))
+        axis = np.array([rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), 1.0])
+        s, kq, kt, eta = (1 if i % 2 == 0 else -1), rng.uniform(2e-7, 5e-7), rng.uniform(2e-5, 4e-5), rng.uniform(0.6, 1.0)
+        lines.append(f"[[vehicle.rotors]]\nposition = [{vec(r)}]\naxis = [{vec(axis)}]\n"
+                     f"spin = \"{'cw' if s > 0 else 'ccw'}\"\nk_thrust = {kt!r}\nk_torque = {kq!r}\nefficiency = {eta!r}\n")
+        table.append((r, tuple(axis / np.linalg.norm(axis)), s * kq / kt, eta))
+    presets.append(("\n".join(lines), table))
+    for keys, rotors in presets:
+        with tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False) as fh:
+            fh.write(f"[vehicle]\ndrag_area = [{drag[0]}, {drag[1]}, {drag[2]}]\n{keys}\n")
+            vehicle_file = fh.name
+        model_a, _ = build({"drag_area": drag, "rotors": rotors})
+        est_a, _ = build_estimation({"drag_area": drag, "rotors": rotors})
+        run(check, model_a, [random_point(rng) for _ in range(12)], vehicle_file, est_a)
     return check.finish()
 
 

@@ -12,6 +12,33 @@ TABLE1 = dict(m=4.0, g=9.806, l=0.36, rho=1.293, R=0.15, A=0.071, jx=3.8e-3, jy=
               drag_area=(0.0, 0.0, 0.0))
 
 
+def preset_rotors(airframe="hexa", l=0.36, kappa=None, cant=0.0, lower=1.0):
+    """A preset's rotor table as docs/model.md describes it: (position, axis, signed torque
+    per thrust, efficiency) per rotor, written from the page's words, not from the Rust."""
+    if kappa is None:
+        kappa = TABLE1["cq"] * TABLE1["R"] / TABLE1["ct"]
+    if airframe in ("hexa", "hexa_x"):
+        # The paper's numbering by angle from +x_B: 2, 6, 3, 1, 5, 4 at 0, 60, ..., 300 deg.
+        angle = {2: 0, 6: 60, 3: 120, 1: 180, 5: 240, 4: 300}
+        spin = {1: 1, 2: -1, 3: -1, 4: 1, 5: -1, 6: 1}
+        turn = 30 if airframe == "hexa_x" else 0
+        rows = [(l, angle[i] + turn, 0.0, spin[i], 1.0) for i in range(1, 7)]
+    elif airframe == "coax_y6":
+        rows = []
+        for arm in (60, 180, 300):
+            rows += [(l, arm, l / 8, 1, 1.0), (l, arm, -l / 8, -1, lower)]
+    else:
+        raise ValueError(airframe)
+    table = []
+    for radius, deg, z, s, eta in rows:
+        a = math.radians(deg)
+        r = (radius * math.cos(a), radius * math.sin(a), z)
+        tangent = (-math.sin(a), math.cos(a), 0.0)
+        axis = (s * math.sin(cant) * tangent[0], s * math.sin(cant) * tangent[1], math.cos(cant))
+        table.append((r, axis, s * kappa, eta))
+    return table
+
+
 def build(params=None):
     """Returns a CasADi Function (x[12], T[6], wind[3], force[3], moment[3]) -> (f, A, B)."""
     x, T, wind, Fd, Md, f, _, p = _expressions(params)
@@ -64,13 +91,24 @@ def _expressions(params):
     nVa = ca.sqrt(ua ** 2 + va ** 2 + wa ** 2 + 1e-300)
     quad = [c[0] * nVa * ua / m, c[1] * nVa * va / m, c[2] * nVa * wa / m]
     sumT = T[0] + T[1] + T[2] + T[3] + T[4] + T[5]
-    udot = -(kt / m) * ua + g * st - (q * w - r * v) + Fd[0] / m - quad[0]
-    vdot = -(kt / m) * va - g * sf * ct - (r * u - pp * w) + Fd[1] / m - quad[1]
-    wdot = sumT / m - (kt / m) * wa - g * cf * ct - (pp * v - q * u) + Fd[2] / m - quad[2]
     s3 = math.sqrt(3.0)
     Mx = s3 / 2 * l * (T[2] - T[3] - T[4] + T[5])
     My = 0.5 * l * (2 * T[0] - 2 * T[1] + T[2] - T[3] + T[4] - T[5])
     Mz = (kQ / kT) * (T[0] - T[1] - T[2] + T[3] - T[4] + T[5])
+    rotor_force = ca.vertcat(0, 0, sumT)
+    if p.get("rotors") is not None:
+        # A rotor table: rotor i gives the force eta_i a_i T_i and the moment
+        # (eta_i r_i x a_i + tau_i a_i) T_i (docs/model.md, "Airframes").
+        rotor_force = ca.SX.zeros(3)
+        moment = ca.SX.zeros(3)
+        for i, (hub, axis, tau, eta) in enumerate(p["rotors"]):
+            rv, av = ca.DM(hub), ca.DM(axis)
+            rotor_force += eta * av * T[i]
+            moment += (eta * ca.cross(rv, av) + tau * av) * T[i]
+        Mx, My, Mz = moment[0], moment[1], moment[2]
+    udot = rotor_force[0] / m - (kt / m) * ua + g * st - (q * w - r * v) + Fd[0] / m - quad[0]
+    vdot = rotor_force[1] / m - (kt / m) * va - g * sf * ct - (r * u - pp * w) + Fd[1] / m - quad[1]
+    wdot = rotor_force[2] / m - (kt / m) * wa - g * cf * ct - (pp * v - q * u) + Fd[2] / m - quad[2]
     pdot = (Mx - kr * pp - q * r * (jz - jy) + Md[0]) / jx
     qdot = (My - kr * q - pp * r * (jx - jz) + Md[1]) / jy
     rdot = (Mz - kr * r - pp * q * (jy - jx) + Md[2]) / jz
@@ -84,8 +122,8 @@ def _expressions(params):
     f = ca.vertcat(xi_dot, udot, vdot, wdot, sigma_dot, pdot, qdot, rdot)
     # The accelerometer: the same forces without gravity and the Coriolis term.
     a = ca.vertcat(
-        -(kt / m) * ua + Fd[0] / m - quad[0],
-        -(kt / m) * va + Fd[1] / m - quad[1],
-        sumT / m - (kt / m) * wa + Fd[2] / m - quad[2],
+        rotor_force[0] / m - (kt / m) * ua + Fd[0] / m - quad[0],
+        rotor_force[1] / m - (kt / m) * va + Fd[1] / m - quad[1],
+        rotor_force[2] / m - (kt / m) * wa + Fd[2] / m - quad[2],
     )
     return x, T, wind, Fd, Md, f, a, p

@@ -92,12 +92,18 @@ class Model:
         return self._m.hover(_opt(position), float(yaw))
 
     def wrench_map(self) -> np.ndarray:
-        """The 4 × 6 map from rotor thrusts (N) to total thrust (N) and roll, pitch, yaw
-        moments (N m)."""
+        """The 4 × 6 map from rotor thrusts (N) to the thrust along z_B (N; their sum for
+        rotors along z_B) and roll, pitch, yaw moments (N m)."""
         return self._m.wrench_map()
 
+    def force_moment_map(self) -> np.ndarray:
+        """The whole 6 × 6 map from rotor thrusts (N) to the rotors' force (N) and moment
+        (N m) in B; its first two rows (the force across z_B) are zero unless rotors are
+        tilted (``cant``, a ``rotors`` table)."""
+        return self._m.force_moment_map()
+
     def wrench(self, thrusts: ArrayLike) -> np.ndarray:
-        """Total thrust (N) and roll, pitch, yaw moments (N m) of six rotor thrusts."""
+        """Thrust along z_B (N) and roll, pitch, yaw moments (N m) of six rotor thrusts."""
         return self._m.wrench(_arr(thrusts))
 
 

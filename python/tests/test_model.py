@@ -76,6 +76,35 @@ def test_hover_is_an_equilibrium_and_the_wrench_balances_weight():
     assert np.allclose(m.wrench_map()[0], 1.0)  # total thrust: the sum
 
 
+def test_a_rotor_table_from_python_gives_the_wrench_of_its_geometry():
+    """A tilted rotor table given as Python data: the model's 6 x 6 map is each rotor's
+    force eta a and moment eta r x a + tau a, computed here with NumPy from the same
+    table (tau = +k_Q/k_T clockwise, - counter-clockwise), and hover balances it."""
+    rng = np.random.default_rng(7)
+    rows, expect = [], np.zeros((6, 6))
+    kappa = 1.037e-3 * 0.15 / 0.01458  # k_Q / k_T = C_Q R / C_T
+    for i in range(6):
+        a = i * np.pi / 3
+        r = np.array([0.36 * np.cos(a), 0.36 * np.sin(a), rng.uniform(-0.05, 0.05)])
+        axis = np.array([*rng.uniform(-0.3, 0.3, 2), 1.0])
+        eta = rng.uniform(0.7, 1.0)
+        spin = "cw" if i % 2 == 0 else "ccw"
+        rows.append(dict(position=list(r), axis=list(axis), spin=spin, efficiency=eta))
+        unit = axis / np.linalg.norm(axis)
+        tau = kappa if spin == "cw" else -kappa
+        expect[:3, i] = eta * unit
+        expect[3:, i] = eta * np.cross(r, unit) + tau * unit
+    m = h.Model(rotors=rows)
+    assert np.allclose(m.force_moment_map(), expect, rtol=1e-12, atol=1e-14)
+    assert np.allclose(m.wrench_map(), expect[2:], rtol=1e-12, atol=1e-14)
+    x, t = m.hover()
+    assert np.abs(m.f(x, t)).max() < 1e-10
+    # The preset keys work the same way, and a bad row is named.
+    assert np.abs(h.Model(cant=0.3).force_moment_map()[:2]).max() > 0.1
+    with pytest.raises(ValueError, match="rotor 2 efficiency 1.5"):
+        h.Model(rotors=[dict(rows[0])] + [dict(rows[1], efficiency=1.5)] + rows[2:])
+
+
 def test_lqr_matches_python_control():
     import control
 

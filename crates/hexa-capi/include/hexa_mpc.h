@@ -687,9 +687,10 @@ HexaStatus hexa_model_jacobians(const HexaModel *model,
                                 double *b);
 
 /**
- * Each rotor's thrust in hover, N (the weight shared by six), into `*out`.
+ * The rotors' thrusts in hover, N (`HEXA_NU` of them: the weight shared by six for the
+ * paper's hexacopter), into `out`.
  */
-HexaStatus hexa_model_hover_thrust(const HexaModel *model, double *out);
+HexaStatus hexa_model_hover_thrusts(const HexaModel *model, double *out);
 
 /**
  * Frees a model (null is ignored).

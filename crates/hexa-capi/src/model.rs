@@ -132,16 +132,16 @@ pub unsafe extern "C" fn hexa_model_jacobians(
     })
 }
 
-/// Each rotor's thrust in hover, N (the weight shared by six), into `*out`.
+/// The rotors' thrusts in hover, N (`HEXA_NU` of them: the weight shared by six for the
+/// paper's hexacopter), into `out`.
 #[no_mangle]
-pub unsafe extern "C" fn hexa_model_hover_thrust(
+pub unsafe extern "C" fn hexa_model_hover_thrusts(
     model: *const HexaModel,
     out: *mut f64,
 ) -> HexaStatus {
     guard(|| {
-        let t = object(model, "model")?.model.vehicle.hover_thrust();
-        *object_mut(out, "out")? = t;
-        Ok(())
+        let t = object(model, "model")?.model.vehicle.hover_thrusts();
+        write(out, "out", t.as_slice())
     })
 }
 

@@ -167,10 +167,11 @@ fn bad_input_is_refused_by_name_and_leaves_the_outputs_alone() {
 fn an_mpc_from_settings_holds_a_point_on_the_hover_thrust() {
     let mut model = null_mut();
     ok(unsafe { hexa_model_default(&mut model) });
-    let mut hover = 0.0;
-    ok(unsafe { hexa_model_hover_thrust(model, &mut hover) });
+    let mut hovers = [0.0; 6];
+    ok(unsafe { hexa_model_hover_thrusts(model, hovers.as_mut_ptr()) });
     let p = hexa_model::VehicleParams::default();
-    assert!((hover - p.m * p.g / 6.0).abs() < 1e-12);
+    assert!(hovers.iter().all(|h| (h - p.m * p.g / 6.0).abs() < 1e-12));
+    let hover = hovers[0];
     for solver in [HEXA_SOLVER_CLARABEL, HEXA_SOLVER_RICCATI] {
         let settings = HexaMpcSettings {
             solver,
@@ -246,11 +247,11 @@ fn rk4(model: *const HexaModel, x: &[f64; 12], u: &[f64; 6], h: f64) -> [f64; 12
 fn the_model_agrees_with_closed_form_hover_and_finite_differences() {
     let mut model = null_mut();
     ok(unsafe { hexa_model_default(&mut model) });
-    let mut hover = 0.0;
-    ok(unsafe { hexa_model_hover_thrust(model, &mut hover) });
+    let mut hover = [0.0; 6];
+    ok(unsafe { hexa_model_hover_thrusts(model, hover.as_mut_ptr()) });
     let mut x = [0.0; 12];
     x[2] = 5.0;
-    let dx = f(model, &x, &[hover; 6]);
+    let dx = f(model, &x, &hover);
     assert!(dx.iter().all(|v| v.abs() < 1e-12), "{dx:?}");
 
     let x = [

@@ -4,9 +4,12 @@
 //! rotor failed, balancing the yaw moment may be out of reach while roll and pitch are
 //! not: the vehicle then holds altitude only spinning (yaw given up).
 //!
-//! Each figure is a linear programme (maximise `Σ Tᵢ` subject to the moment rows of the
-//! wrench map being zero and `t_min ≤ Tᵢ ≤ t_max`, a failed rotor at zero), solved by
-//! Clarabel.
+//! Each figure is a linear programme (maximise the force along z_B subject to the moment
+//! rows of the wrench map being zero and `t_min ≤ Tᵢ ≤ t_max`, a failed rotor at zero),
+//! solved by Clarabel. Where rotors are tilted the force may have a part across z_B: the
+//! vehicle then hovers tilted so that the whole force is vertical, and its size is at
+//! least the force along z_B, so the figure is a sufficient condition (conservative by
+//! the cosine of that tilt).
 
 use hexa_model::{Model, NU};
 use hexa_qp::{ClarabelBackend, Qp, QpBackend, QpError, QpSettings};
@@ -41,12 +44,13 @@ impl HoverAuthority {
 /// [`QpError`] if Clarabel cannot be set up (not for an infeasible balance: that is
 /// `None`).
 pub fn hover_authority(model: &Model, failed: [bool; NU]) -> Result<HoverAuthority, QpError> {
-    let w = model.vehicle.rotors.allocation();
+    // Rows of W: F_x, F_y, F_z, Mx, My, Mz.
+    let w = model.vehicle.rotors.wrench_map();
     let p = &model.vehicle.params;
     let weight = p.m * p.g;
     let best = |moments: &[usize]| -> Result<Option<f64>, QpError> {
         let mut qp = Qp::new(NU, moments.len(), NU);
-        qp.q = vec![-1.0; NU];
+        qp.q = (0..NU).map(|j| -w[(2, j)]).collect();
         for (row, &k) in moments.iter().enumerate() {
             for j in 0..NU {
                 qp.a.push(row, j);
@@ -66,12 +70,13 @@ pub fn hover_authority(model: &Model, failed: [bool; NU]) -> Result<HoverAuthori
         }
         let mut solver = ClarabelBackend::new(&qp, &QpSettings::default())?;
         let r = solver.solve();
-        Ok(r.status
-            .is_usable()
-            .then(|| r.x.iter().sum::<f64>() / weight))
+        Ok(r.status.is_usable().then(|| {
+            let lift: f64 = (0..NU).map(|j| w[(2, j)] * r.x[j]).sum();
+            lift / weight
+        }))
     };
     Ok(HoverAuthority {
-        balanced: best(&[1, 2, 3])?,
-        yaw_free: best(&[1, 2])?,
+        balanced: best(&[3, 4, 5])?,
+        yaw_free: best(&[3, 4])?,
     })
 }

@@ -18,18 +18,22 @@ use hexa_model::ConfigError;
 
 /// The thrust rate (N/s) the prefilter can always deliver from hover: over one period h it
 /// moves the period's mean thrust by `(1 − a)(u − T₀)` at most, with u within the rotor
-/// limits, so from the hover thrust by `(1 − a) min(T_hover − T_min, T_max − T_hover)`.
+/// limits, so from the hover thrusts by `(1 − a) min_i min(T_hover,i − T_min, T_max −
+/// T_hover,i)`.
 /// An MPC that asks for faster changes gets saturated commands whose mean is not what it
 /// planned with (the prefilter amplifies a change by `1/(1 − a)`: 5.7 for τ = 50 ms,
 /// h = 20 ms), and the loop can ring; bounded to this rate, it plans only what the lagged
 /// rotors follow. `None` for a lag or period that is not positive and finite.
 #[must_use]
-pub fn followable_slew(tau: f64, h: f64, t_min: f64, t_max: f64, t_hover: f64) -> Option<f64> {
+pub fn followable_slew(tau: f64, h: f64, t_min: f64, t_max: f64, t_hover: &Thrusts) -> Option<f64> {
     if !(tau.is_finite() && tau > 0.0 && h.is_finite() && h > 0.0) {
         return None;
     }
     let a = tau / h * (1.0 - (-h / tau).exp());
-    let room = (t_hover - t_min).min(t_max - t_hover);
+    let room = t_hover
+        .iter()
+        .map(|t| (t - t_min).min(t_max - t))
+        .fold(f64::INFINITY, f64::min);
     (room > 0.0).then(|| (1.0 - a) * room / h)
 }
 

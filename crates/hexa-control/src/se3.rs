@@ -191,7 +191,7 @@ impl Law {
         let rot = rotation(&euler(x));
         let rot_ref = rotation(&euler(&r.x));
         let e3 = Vector3::z();
-        let thrust_ref: f64 = r.thrusts.iter().sum();
+        let thrust_ref = model.vehicle.rotors.lift(&r.thrusts);
         let force_ref = rot_ref * e3 * thrust_ref;
         let e_x = x.fixed_rows::<3>(X) - r.x.fixed_rows::<3>(X);
         let e_v = rot * velocity_b(x) - r.xdot.fixed_rows::<3>(X);

@@ -138,7 +138,7 @@ fn delay_and_lag_compensation_allocate_nothing() {
         .with_solver(SolverKind::Riccati);
     let mpc = Mpc::new(model.clone(), reference.clone(), cfg).unwrap();
     let p = &model.vehicle.params;
-    let hover = hexa_model::Thrusts::repeat(model.vehicle.hover_thrust());
+    let hover = model.vehicle.hover_thrusts();
     let lagged = LagCompensated::new(mpc, 0.03, 0.02, p.t_min, p.t_max, hover).unwrap();
     let actuator = hexa_model::Actuator::immediate(p.t_min, p.t_max, 50.0)
         .with_delay(0.1)

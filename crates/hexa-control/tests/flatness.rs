@@ -190,8 +190,8 @@ fn hover_reference_is_equal_thrusts() {
         }
         .sample(1.0),
     );
-    let th = flat.model().vehicle.hover_thrust();
-    assert!((r.thrusts - Thrusts::repeat(th)).amax() < 1e-12);
+    let th = flat.model().vehicle.hover_thrusts();
+    assert!((r.thrusts - th).amax() < 1e-12);
     assert!((r.x[PSI] - 0.5).abs() < 1e-15);
 }
 

@@ -200,12 +200,12 @@ impl Model {
     pub fn new(vehicle: Vehicle) -> Self {
         let p = &vehicle.params;
         let inv_j = vehicle.inertia.map(|j| 1.0 / j);
-        let e = vehicle.rotors.allocation();
+        let w = vehicle.rotors.wrench_map();
         let mut b = MatB::zeros();
         for i in 0..NU {
-            b[(W, i)] = e[(0, i)] / p.m;
             for k in 0..3 {
-                b[(P + k, i)] = e[(1 + k, i)] * inv_j[k];
+                b[(U + k, i)] = w[(k, i)] / p.m;
+                b[(P + k, i)] = w[(3 + k, i)] * inv_j[k];
             }
         }
         let quad_drag = Vector3::from(p.drag_area) * (0.5 * p.rho);
@@ -258,9 +258,15 @@ impl Model {
         let jom = j.component_mul(&om);
         let mut omdot =
             (d.moment_b - self.vehicle.params.kr * om - om.cross(&jom)).component_mul(&self.inv_j);
-        // Thrust: B is constant, so its product covers both ΣT/m and J⁻¹ M(T).
+        // Thrust: B is constant, so its product covers both the rotors' force over m and
+        // J⁻¹ M(T). The force across z_B only where rotors are tilted: adding its zeros
+        // could turn a −0 into +0, and the paper's hexacopter flies the same bits as ever.
         let bt = self.b * t;
         vdot[2] += bt[W];
+        if self.vehicle.rotors.lateral() {
+            vdot[0] += bt[U];
+            vdot[1] += bt[V];
+        }
         omdot += bt.fixed_rows::<3>(P);
 
         let mut xdot = State::zeros();
@@ -308,7 +314,12 @@ impl Model {
         let r = tr.rz() * tr.ry() * tr.rx();
         let va = velocity_b(x) - r.tr_mul(&d.wind_e);
         let mut a = (self.drag(&va) + d.force_b) / self.vehicle.params.m;
-        a[2] += (self.b * t)[W];
+        let bt = self.b * t;
+        a[2] += bt[W];
+        if self.vehicle.rotors.lateral() {
+            a[0] += bt[U];
+            a[1] += bt[V];
+        }
         Ok(a)
     }
 
@@ -397,13 +408,14 @@ impl Model {
     }
 
     /// The state of hover at `position` with yaw `psi`, and the thrusts that hold it with
-    /// no disturbance (equal thrusts `m g / 6`).
+    /// no disturbance ([`Vehicle::hover_thrusts`]: `m g / 6` each for the paper's
+    /// hexacopter).
     #[must_use]
     pub fn hover(&self, position: Vector3<f64>, psi: f64) -> (State, Thrusts) {
         let mut x = State::zeros();
         x.fixed_rows_mut::<3>(X).copy_from(&position);
         x[PSI] = psi;
-        (x, Thrusts::repeat(self.vehicle.hover_thrust()))
+        (x, self.vehicle.hover_thrusts())
     }
 
     /// `J⁻¹` diagonal, 1/(kg m²).

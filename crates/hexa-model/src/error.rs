@@ -33,6 +33,23 @@ pub enum ModelError {
         /// Why it is refused.
         reason: &'static str,
     },
+    /// The rotor table (or a preset key beside it) is refused.
+    #[error("{}", rotor_message(*.rotor, .key, .reason))]
+    BadRotors {
+        /// The row, from 0; `None` for the table as a whole or a key of `[vehicle]`.
+        rotor: Option<usize>,
+        /// The key: a row's (`axis`, `efficiency`, …) or `[vehicle]`'s (`airframe`, `cant`).
+        key: &'static str,
+        /// Why it is refused, starting with the value.
+        reason: String,
+    },
+}
+
+fn rotor_message(rotor: Option<usize>, key: &str, reason: &str) -> String {
+    match rotor {
+        Some(i) => format!("vehicle.rotors: rotor {} {key} {reason}", i + 1),
+        None => format!("vehicle.{key}: {reason}"),
+    }
 }
 
 /// A setting that is out of its range. `field` is the setting's name as a problem file

@@ -17,6 +17,7 @@
 #![allow(non_snake_case)]
 
 pub mod actuation;
+pub mod airframe;
 pub mod discretize;
 pub mod dynamics;
 pub mod error;
@@ -27,12 +28,13 @@ pub mod params;
 pub mod rotors;
 
 pub use actuation::{Actuator, Timeline};
+pub use airframe::{Airframe, RotorSpec, Spin};
 pub use discretize::{DiscreteLinearisation, Discretiser};
 pub use dynamics::{Disturbance, Jacobians, Model};
 pub use error::{ConfigError, ModelError};
 pub use integrate::Integrator;
 pub use params::{Vehicle, VehicleParams};
-pub use rotors::{paper_mixer, RotorLayout};
+pub use rotors::{paper_mixer, Rotor, RotorLayout};
 // The state-index constants (X, …, PSI, P, Q, R) stay in `layout`: at the crate root
 // their one-letter names would shadow the Riccati matrices of every user's code.
 pub use layout::{

@@ -5,8 +5,10 @@ use nalgebra::{Matrix3, Vector3};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
+use crate::airframe::{Airframe, RotorSpec};
 use crate::error::ModelError;
-use crate::rotors::RotorLayout;
+use crate::layout::{Thrusts, NU};
+use crate::rotors::{wrench_pseudo_inverse, RotorLayout};
 
 /// The user-facing parameter set, as in a `[vehicle]` table. SI units throughout.
 /// Unknown keys are rejected.
@@ -17,7 +19,7 @@ pub struct VehicleParams {
     pub m: f64,
     /// Gravity, m/s² (9.806).
     pub g: f64,
-    /// Arm length, centre of gravity to rotor hub, m (0.36).
+    /// Arm length, centre of gravity to rotor hub, m (0.36): the presets' scale.
     pub l: f64,
     /// Air density, kg/m³ (1.293).
     pub rho: f64,
@@ -50,6 +52,23 @@ pub struct VehicleParams {
     /// Optional first-order rotor lag time constant, s (extension, default off: 0).
     /// A plant term only: the 12-state model does not carry rotor states.
     pub motor_tau: f64,
+    /// The rotor arrangement, a preset scaled by `l` (default `hexa`, the paper's
+    /// hexacopter). Not with `rotors`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub airframe: Option<Airframe>,
+    /// Each rotor of a preset tilted about its arm by this angle, rad, |cant| < 1.2: the
+    /// thrust's part across z_B then adds to the rotor's reaction torque about z_B (more
+    /// yaw authority) and, with alternating spins, differential thrust gives a lateral
+    /// force (default 0). Not with `rotors`.
+    pub cant: f64,
+    /// The share of its thrust each lower rotor of a coaxial preset delivers, in (0, 1]
+    /// (default 1; about 0.8 on real coaxial pairs). Only with `airframe = "coax_y6"`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub coax_efficiency: Option<f64>,
+    /// A rotor table instead of a preset, `[[vehicle.rotors]]`, one row per rotor in
+    /// their numbering (six rows).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rotors: Option<Vec<RotorSpec>>,
 }
 
 impl Default for VehicleParams {
@@ -72,6 +91,10 @@ impl Default for VehicleParams {
             t_min: 0.0,
             drag_area: [0.0; 3],
             motor_tau: 0.0,
+            airframe: None,
+            cant: 0.0,
+            coax_efficiency: None,
+            rotors: None,
         }
     }
 }
@@ -87,8 +110,11 @@ pub struct Vehicle {
     pub k_torque: f64,
     /// Diagonal inertia, kg m².
     pub inertia: Vector3<f64>,
-    /// Rotor positions and spin signs, and the wrench map derived from them.
+    /// The rotors (position, axis, reaction torque, efficiency) and the wrench map derived
+    /// from them.
     pub rotors: RotorLayout,
+    /// The thrusts that hold the vehicle level and still with no disturbance.
+    hover: Thrusts,
 }
 
 impl Default for Vehicle {
@@ -219,8 +245,8 @@ impl Vehicle {
                 return Err(ModelError::BadParameter { key, value, reason });
             }
         }
-        let rotors = RotorLayout::paper_hexacopter(p.l, k_torque / k_thrust);
-        if rotors.allocation().iter().any(|v| !v.is_finite()) {
+        let rotors = RotorLayout::new(rotor_rows(p, k_thrust, k_torque)?);
+        if rotors.wrench_map().iter().any(|v| !v.is_finite()) {
             return Err(ModelError::BadParameter {
                 key: "l",
                 value: p.l,
@@ -248,11 +274,17 @@ impl Vehicle {
                 reason: "gives a wrench map too ill-conditioned to control (thrust, roll, pitch and yaw authority more than 1e10 apart)",
             });
         }
+        let hover = hover_thrusts(&rotors, p.m * p.g).ok_or_else(|| ModelError::BadRotors {
+            rotor: None,
+            key: "rotors",
+            reason: "no thrusts hold the vehicle level and still: the rotors' forces and moments cannot balance the weight alone".into(),
+        })?;
         Ok(Self {
             k_thrust,
             k_torque,
             inertia: Vector3::new(jx, jy, jz),
             rotors,
+            hover,
             params,
         })
     }
@@ -263,10 +295,12 @@ impl Vehicle {
         Matrix3::from_diagonal(&self.inertia)
     }
 
-    /// Thrust of each rotor at hover, N: `m g / n` (equal thrusts, no disturbance).
+    /// The rotors' thrusts at hover, N: equal thrusts `m g / Σ ηᵢ a_z,i` where those
+    /// balance every moment and lateral force (`m g / 6` for the paper's hexacopter, and
+    /// for every preset), else the least-squares thrusts that do.
     #[must_use]
-    pub fn hover_thrust(&self) -> f64 {
-        self.params.m * self.params.g / self.rotors.count() as f64
+    pub fn hover_thrusts(&self) -> Thrusts {
+        self.hover
     }
 
     /// Rotor speed for a thrust, rad/s: `ω = √(T / k_T)` (negative thrust clamps to 0).
@@ -280,4 +314,108 @@ impl Vehicle {
     pub fn thrust_from_speed(&self, omega: f64) -> f64 {
         self.k_thrust * omega * omega
     }
+}
+
+/// The rotors `p` describes: its table, else its preset (the paper's hexacopter by
+/// default).
+fn rotor_rows(
+    p: &VehicleParams,
+    k_thrust: f64,
+    k_torque: f64,
+) -> Result<[crate::rotors::Rotor; NU], ModelError> {
+    let bad = |key, value, reason| Err(ModelError::BadParameter { key, value, reason });
+    if !(p.cant.is_finite() && p.cant.abs() < 1.2) {
+        return bad(
+            "cant",
+            p.cant,
+            "must be finite and below 1.2 rad in magnitude",
+        );
+    }
+    let Some(table) = &p.rotors else {
+        let airframe = p.airframe.unwrap_or_default();
+        let lower = match p.coax_efficiency {
+            Some(e) if !airframe.coaxial() => {
+                return bad(
+                    "coax_efficiency",
+                    e,
+                    "only a coaxial airframe (airframe = \"coax_y6\") has lower rotors",
+                );
+            }
+            Some(e) if !(e > 0.0 && e <= 1.0) => {
+                return bad("coax_efficiency", e, "must be in (0, 1]");
+            }
+            Some(e) => e,
+            None => 1.0,
+        };
+        return Ok(airframe.rotors(p.l, k_torque / k_thrust, k_thrust, p.cant, lower));
+    };
+    if let Some(a) = p.airframe {
+        return Err(ModelError::BadRotors {
+            rotor: None,
+            key: "airframe",
+            reason: format!(
+                "\"{}\" and a rotor table both given: one describes the rotors",
+                a.name()
+            ),
+        });
+    }
+    for (key, given) in [
+        ("cant", p.cant != 0.0),
+        ("coax_efficiency", p.coax_efficiency.is_some()),
+    ] {
+        if given {
+            return Err(ModelError::BadRotors {
+                rotor: None,
+                key,
+                reason:
+                    "shapes a preset: with a rotor table, give each rotor's axis and efficiency"
+                        .into(),
+            });
+        }
+    }
+    if table.len() != NU {
+        return Err(ModelError::BadRotors {
+            rotor: None,
+            key: "rotors",
+            reason: format!(
+                "{} rows: the vehicle has {NU} rotors, one row each",
+                table.len()
+            ),
+        });
+    }
+    let mut rows = [crate::rotors::Rotor {
+        position: Vector3::zeros(),
+        axis: Vector3::z(),
+        torque_per_thrust: 0.0,
+        efficiency: 1.0,
+        k_thrust,
+    }; NU];
+    for (i, spec) in table.iter().enumerate() {
+        rows[i] = spec
+            .rotor(k_thrust, k_torque)
+            .map_err(|e| ModelError::BadRotors {
+                rotor: Some(i),
+                key: e.key,
+                reason: e.reason,
+            })?;
+    }
+    Ok(rows)
+}
+
+/// Equal thrusts where they balance (every preset: bit for bit `m g / 6` for the paper's
+/// hexacopter), else the least-squares thrusts of the wrench `[0, 0, m g, 0, 0, 0]`; `None`
+/// where even those leave a residual wrench (the rotors cannot hold the vehicle still).
+fn hover_thrusts(rotors: &RotorLayout, weight: f64) -> Option<Thrusts> {
+    let w = rotors.wrench_map();
+    let lift: f64 = w.row(2).iter().sum();
+    let want = nalgebra::Vector6::new(0.0, 0.0, weight, 0.0, 0.0, 0.0);
+    let balances = |t: &Thrusts| (w * t - want).amax() <= 1e-9 * weight;
+    if lift > 0.0 {
+        let equal = Thrusts::repeat(weight / lift);
+        if balances(&equal) {
+            return Some(equal);
+        }
+    }
+    let t = wrench_pseudo_inverse(w) * want;
+    balances(&t).then_some(t)
 }

@@ -1,12 +1,17 @@
-//! Rotor geometry as data (positions in the x_B–y_B plane, spin signs) and the wrench map
-//! that follows from it, plus the paper's Section VI mixer (for replaying its scenario).
+//! Rotors as data (hub position, thrust axis, reaction torque, efficiency, in B) and the
+//! wrench map that follows from them, plus the paper's Section VI mixer (for replaying its
+//! scenario). The presets and the problem file's rotor table are in [`crate::airframe`].
 
-use nalgebra::{SMatrix, Vector4};
+use nalgebra::{SMatrix, Vector3, Vector4};
 
 use crate::layout::{Thrusts, NU};
 
-/// The 4×6 wrench-effectiveness matrix: `[ΣT, Mx, My, Mz]ᵀ = E T`.
+/// The 4 × 6 map of the thrust along z_B and the body moments: `[F_z, Mx, My, Mz]ᵀ = E T`.
+/// For rotors thrusting along z_B, `F_z = ΣTᵢ`.
 pub type Allocation = SMatrix<f64, 4, NU>;
+
+/// The 6 × 6 wrench map: `[F_x, F_y, F_z, Mx, My, Mz]ᵀ = W T`, force and moment in B.
+pub type WrenchMap = SMatrix<f64, 6, NU>;
 
 /// Most sweeps of the SVD behind the inverse (a 4 × 6 matrix converges in a few dozen).
 const SVD_MAX_ITERATIONS: usize = 1000;
@@ -23,55 +28,85 @@ pub fn pseudo_inverse(e: &Allocation) -> SMatrix<f64, NU, 4> {
         .unwrap_or_else(|| SMatrix::repeat(f64::NAN))
 }
 
-/// Where the rotors sit and which way their reaction torque acts.
+/// `W⁺` of the whole wrench map, as [`pseudo_inverse`] does it.
+#[must_use]
+pub fn wrench_pseudo_inverse(w: &WrenchMap) -> SMatrix<f64, NU, 6> {
+    w.try_svd_unordered(true, true, 5.0 * f64::EPSILON, SVD_MAX_ITERATIONS)
+        .and_then(|svd| svd.pseudo_inverse(1e-12).ok())
+        .unwrap_or_else(|| SMatrix::repeat(f64::NAN))
+}
+
+/// One rotor, in the body frame B.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rotor {
+    /// Hub position, m.
+    pub position: Vector3<f64>,
+    /// Thrust direction, a unit vector (`+z_B` for a rotor in the frame's plane).
+    pub axis: Vector3<f64>,
+    /// Reaction torque on the body per unit thrust, along the axis, m: `+k_Q/k_T` for a
+    /// rotor turning clockwise seen from above its disc (its angular velocity along
+    /// `−axis`), `−k_Q/k_T` counter-clockwise.
+    pub torque_per_thrust: f64,
+    /// The share of its thrust the rotor delivers to the body (1; less for the lower rotor
+    /// of a coaxial pair, working in the upper one's wake). Its reaction torque is that of
+    /// the thrust it is commanded.
+    pub efficiency: f64,
+    /// Thrust per squared rotor speed, N s²: `T = k_T ω²`.
+    pub k_thrust: f64,
+}
+
+impl Rotor {
+    /// Force and moment on the body per unit thrust: `η a` and `η (r × a) + τ a`.
+    fn wrench(&self) -> (Vector3<f64>, Vector3<f64>) {
+        let force = self.axis * self.efficiency;
+        let moment =
+            self.position.cross(&self.axis) * self.efficiency + self.axis * self.torque_per_thrust;
+        (force, moment)
+    }
+
+    /// Rotor speed for a thrust, rad/s: `ω = √(T / k_T)` (negative thrust clamps to 0).
+    #[must_use]
+    pub fn speed(&self, thrust: f64) -> f64 {
+        (thrust.max(0.0) / self.k_thrust).sqrt()
+    }
+}
+
+/// The rotors of one vehicle and the maps that follow from them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RotorLayout {
-    /// Hub positions in B, m: `(x_B, y_B)`; all thrust along +z_B.
-    pub positions: [(f64, f64); NU],
-    /// Reaction-torque sign about z_B: +1 gives `+k_Q ω²`.
-    pub spin: [f64; NU],
-    /// Reaction torque per unit thrust, m: `k_Q / k_T`.
-    pub torque_per_thrust: f64,
-    /// Derived from the fields above by [`RotorLayout::new`].
+    rotors: [Rotor; NU],
+    wrench_map: WrenchMap,
     allocation: Allocation,
+    lateral: bool,
 }
 
 impl RotorLayout {
-    /// Builds a layout and its wrench map: rotor i at `(xi, yi)` thrusting `Ti` along +z_B
-    /// gives the moment `(yi Ti, −xi Ti, si (k_Q/k_T) Ti)`.
+    /// The layout of `rotors` and its wrench map: rotor i thrusting `Tᵢ` gives the force
+    /// `ηᵢ aᵢ Tᵢ` and the moment `(ηᵢ rᵢ × aᵢ + τᵢ aᵢ) Tᵢ`. For the paper's hexacopter
+    /// (`rᵢ = (xᵢ, yᵢ, 0)`, `aᵢ = e_z`, `ηᵢ = 1`) these are exactly docs/model.md's
+    /// `(yᵢ Tᵢ, −xᵢ Tᵢ, τᵢ Tᵢ)`.
     #[must_use]
-    pub fn new(positions: [(f64, f64); NU], spin: [f64; NU], torque_per_thrust: f64) -> Self {
-        let mut allocation = Allocation::zeros();
-        for i in 0..NU {
-            let (x, y) = positions[i];
-            allocation[(0, i)] = 1.0;
-            allocation[(1, i)] = y;
-            allocation[(2, i)] = -x;
-            allocation[(3, i)] = spin[i] * torque_per_thrust;
+    pub fn new(rotors: [Rotor; NU]) -> Self {
+        let mut wrench_map = WrenchMap::zeros();
+        for (i, rotor) in rotors.iter().enumerate() {
+            let (force, moment) = rotor.wrench();
+            wrench_map.fixed_view_mut::<3, 1>(0, i).copy_from(&force);
+            wrench_map.fixed_view_mut::<3, 1>(3, i).copy_from(&moment);
         }
+        let allocation = wrench_map.fixed_rows::<4>(2).into_owned();
+        let lateral = wrench_map.fixed_rows::<2>(0).iter().any(|v| *v != 0.0);
         Self {
-            positions,
-            spin,
-            torque_per_thrust,
+            rotors,
+            wrench_map,
             allocation,
+            lateral,
         }
     }
 
-    /// The paper's numbering (docs/model.md's rotor table): by angle from +x_B the rotors run
-    /// 2, 6, 3, 1, 5, 4.
+    /// The rotors, in their numbering (rotor 1 first).
     #[must_use]
-    pub fn paper_hexacopter(l: f64, torque_per_thrust: f64) -> Self {
-        let h = 3f64.sqrt() / 2.0 * l;
-        let positions = [
-            (-l, 0.0),
-            (l, 0.0),
-            (-l / 2.0, h),
-            (l / 2.0, -h),
-            (-l / 2.0, -h),
-            (l / 2.0, h),
-        ];
-        let spin = [1.0, -1.0, -1.0, 1.0, -1.0, 1.0];
-        Self::new(positions, spin, torque_per_thrust)
+    pub fn rotors(&self) -> &[Rotor; NU] {
+        &self.rotors
     }
 
     /// Number of rotors.
@@ -80,13 +115,32 @@ impl RotorLayout {
         NU
     }
 
-    /// `E`: rows `[ΣT, Mx, My, Mz]`.
+    /// `W`: rows `[F_x, F_y, F_z, Mx, My, Mz]`, in B.
+    #[must_use]
+    pub fn wrench_map(&self) -> &WrenchMap {
+        &self.wrench_map
+    }
+
+    /// `E`: rows `[F_z, Mx, My, Mz]` of the wrench map, what a controller that steers the
+    /// thrust along z_B (and takes any lateral force as a disturbance) allocates with.
     #[must_use]
     pub fn allocation(&self) -> &Allocation {
         &self.allocation
     }
 
-    /// Total thrust and body moments `[ΣT, Mx, My, Mz]` for the given thrusts.
+    /// Whether any rotor's force has a part across z_B (tilted or canted axes).
+    #[must_use]
+    pub fn lateral(&self) -> bool {
+        self.lateral
+    }
+
+    /// The rotors' force along z_B for the given thrusts, N (`ΣTᵢ` for rotors along z_B).
+    #[must_use]
+    pub fn lift(&self, t: &Thrusts) -> f64 {
+        (0..NU).map(|i| self.allocation[(0, i)] * t[i]).sum()
+    }
+
+    /// Thrust along z_B and body moments `[F_z, Mx, My, Mz]` for the given thrusts.
     #[must_use]
     pub fn wrench(&self, t: &Thrusts) -> Vector4<f64> {
         self.allocation * t

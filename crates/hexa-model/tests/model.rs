@@ -47,11 +47,11 @@ fn derived_constants_match_model_md() {
     assert!((v.k_thrust - 3.0116e-5).abs() < 1e-9);
     assert!((v.k_torque - 3.2130e-7).abs() < 1e-11);
     assert!((v.k_torque / v.k_thrust - 0.0106687).abs() < 1e-7);
-    assert!((v.hover_thrust() - 6.5373).abs() < 1e-4);
-    let omega = v.speed_from_thrust(v.hover_thrust());
+    assert!((v.hover_thrusts()[0] - 6.5373).abs() < 1e-4);
+    let omega = v.speed_from_thrust(v.hover_thrusts()[0]);
     assert!((omega - 465.91).abs() < 0.01, "{omega}");
     assert!((omega * 60.0 / (2.0 * std::f64::consts::PI) - 4449.1).abs() < 0.1);
-    assert!((v.thrust_from_speed(omega) - v.hover_thrust()).abs() < 1e-12);
+    assert!((v.thrust_from_speed(omega) - v.hover_thrusts()[0]).abs() < 1e-12);
 }
 
 #[test]
@@ -225,6 +225,43 @@ fn analytic_jacobians_of_an_asymmetric_vehicle_match_central_differences() {
     check_jacobians(&Model::new(Vehicle::new(p).unwrap()), 60);
 }
 
+/// Rotors tilted every which way (a random rotor table, off-plane hubs, per-rotor
+/// coefficients and efficiencies): B gains lateral-force rows and the moments their
+/// lever arms; the analytic A, B, Aw still agree with central differences of f.
+#[test]
+fn analytic_jacobians_of_a_tilted_rotor_table_match_central_differences() {
+    let mut r = rng();
+    let mut p = VehicleParams::default();
+    p.drag_area = [0.05, 0.07, 0.12];
+    let rows: Vec<String> = (0..NU)
+        .map(|i| {
+            let a = i as f64 * std::f64::consts::FRAC_PI_3 + uniform(&mut r, -0.2, 0.2);
+            format!(
+                "[[rotors]]\nposition = [{}, {}, {}]\naxis = [{}, {}, 1.0]\nspin = \"{}\"\nk_torque = {}\nefficiency = {}\n",
+                0.36 * a.cos(),
+                0.36 * a.sin(),
+                uniform(&mut r, -0.05, 0.05),
+                uniform(&mut r, -0.4, 0.4),
+                uniform(&mut r, -0.4, 0.4),
+                if i % 2 == 0 { "cw" } else { "ccw" },
+                uniform(&mut r, 2e-7, 5e-7),
+                uniform(&mut r, 0.7, 1.0),
+            )
+        })
+        .collect();
+    let mut t: VehicleParams = toml::from_str(&rows.concat()).unwrap();
+    t.drag_area = p.drag_area;
+    p = t;
+    let m = Model::new(Vehicle::new(p).unwrap());
+    assert!(m.vehicle.rotors.lateral());
+    assert!(
+        m.b().fixed_rows::<2>(U).amax() > 0.01,
+        "lateral force rows: {}",
+        m.b()
+    );
+    check_jacobians(&m, 60);
+}
+
 /// At rest in still air the airspeed is exactly zero, where the quadratic drag's
 /// Jacobian has a removable singularity (`v vᵀ / |v|`): it must be finite there and equal
 /// the central differences (zero for the quadratic part), and B must be ∂f/∂T.
@@ -309,7 +346,7 @@ fn integration_error(integ: Integrator, dt: f64) -> f64 {
         .copy_from(&Vector3::new(0.2, -0.3, 1.0));
     x0.fixed_rows_mut::<3>(P)
         .copy_from(&Vector3::new(0.5, -0.4, 0.3));
-    let t = Thrusts::from_fn(|i, _| m.vehicle.hover_thrust() + 0.02 * (i as f64 - 2.5));
+    let t = Thrusts::from_fn(|i, _| m.vehicle.hover_thrusts()[0] + 0.02 * (i as f64 - 2.5));
     let rhs = |x: &State| m.f(x, &t, &d);
     let run = |integ: Integrator, dt: f64| {
         let n = (1.0 / dt).round() as usize;

@@ -111,12 +111,18 @@ impl PyModel {
         Ok((out1(py, &x), out1(py, &t)))
     }
 
-    /// The wrench map (4 × 6): (thrust, roll, pitch, yaw moment) = M · thrusts.
+    /// The wrench map (4 × 6): (thrust along z_B, roll, pitch, yaw moment) = M · thrusts.
     fn wrench_map<'py>(&self, py: Python<'py>) -> Arr2<'py> {
         out2(py, self.model.vehicle.rotors.allocation())
     }
 
-    /// (thrust, roll, pitch, yaw moment) of six rotor thrusts.
+    /// The whole wrench map (6 × 6): (force x, y, z, moment x, y, z) in B = W · thrusts;
+    /// its first two rows are zero unless rotors are tilted (`cant`, a rotor table).
+    fn force_moment_map<'py>(&self, py: Python<'py>) -> Arr2<'py> {
+        out2(py, self.model.vehicle.rotors.wrench_map())
+    }
+
+    /// (thrust along z_B, roll, pitch, yaw moment) of six rotor thrusts.
     fn wrench<'py>(
         &self,
         py: Python<'py>,

@@ -37,7 +37,7 @@ impl Plant {
     #[must_use]
     /// The plant at `x0`, hovering thrusts, no wind, force or moment.
     pub fn new(model: Model, integrator: Integrator, x0: State, turbulence: Dryden) -> Self {
-        let hover = Thrusts::repeat(model.vehicle.hover_thrust());
+        let hover = model.vehicle.hover_thrusts();
         Self {
             model,
             integrator,

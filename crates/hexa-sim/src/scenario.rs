@@ -326,7 +326,7 @@ impl Scenario {
     #[must_use]
     pub fn initial_thrusts(&self) -> Thrusts {
         self.initial_thrusts
-            .unwrap_or_else(|| Thrusts::repeat(self.vehicle.hover_thrust()))
+            .unwrap_or_else(|| self.vehicle.hover_thrusts())
     }
 
     /// Name.

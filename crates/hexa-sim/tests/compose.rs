@@ -75,6 +75,29 @@ enum Control {
     Cascade,
 }
 
+/// The vehicle's rotors: the matrix flies the paper's hexacopter; the airframe test the
+/// others.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+enum Frame {
+    Hexa,
+    HexaX,
+    /// The hexacopter, rotors canted 0.2 rad: a lateral force from differential thrust.
+    Canted,
+    /// The coaxial Y6, lower rotors at 80 %.
+    Y6,
+}
+
+impl Frame {
+    fn keys(self) -> &'static str {
+        match self {
+            Self::Hexa => "",
+            Self::HexaX => "airframe = \"hexa_x\"\n",
+            Self::Canted => "cant = 0.2\n",
+            Self::Y6 => "airframe = \"coax_y6\"\ncoax_efficiency = 0.8\n",
+        }
+    }
+}
+
 /// One combination.
 #[derive(Debug, Clone, Copy, PartialEq, PartialOrd)]
 struct Cell {
@@ -92,6 +115,8 @@ struct Cell {
     on_reference: bool,
     /// The MPC's solve under [`DEADLINE`] (ignored by the other controllers).
     deadline: bool,
+    /// The airframe (the same for the plant and the controller).
+    frame: Frame,
 }
 
 /// How many settings a cell combines.
@@ -139,6 +164,7 @@ fn cell(l: [usize; F]) -> Cell {
         long_latency: l[5] == 1,
         on_reference: l[6] == 1,
         deadline: l[7] == 1,
+        frame: Frame::Hexa,
     }
 }
 
@@ -226,8 +252,10 @@ seed = 1
         lag = c.lag,
         deadline = if c.deadline { DEADLINE } else { "" },
     );
+    s += "[vehicle]\n";
+    s += c.frame.keys();
     if c.lag {
-        s += "[vehicle]\nmotor_tau = 0.03\n";
+        s += "motor_tau = 0.03\n";
     }
     if c.on_reference {
         s += "[initial]\nfrom = \"reference\"\n";
@@ -286,9 +314,16 @@ struct Outcome {
     failures: Vec<String>,
 }
 
-fn judge(c: &Cell, ideals: &BTreeMap<(u64, Control, bool), RunOutput>) -> Outcome {
+/// What a cell's ideal is told apart by: rate, controller, start, airframe.
+type IdealKey = (u64, Control, bool, Frame);
+
+fn ideal_key(c: &Cell) -> IdealKey {
+    (c.rate.to_bits(), c.control, c.on_reference, c.frame)
+}
+
+fn judge(c: &Cell, ideals: &BTreeMap<IdealKey, RunOutput>) -> Outcome {
     let out = fly(c);
-    let ideal = &ideals[&(c.rate.to_bits(), c.control, c.on_reference)];
+    let ideal = &ideals[&ideal_key(c)];
     let s = &out.summary;
     let mut failures = Vec::new();
     let (rms, settled) = (s.rms_position_error_m, second_half_rms(&out));
@@ -360,15 +395,12 @@ fn judge(c: &Cell, ideals: &BTreeMap<(u64, Control, bool), RunOutput>) -> Outcom
 /// Flies `cells` and their ideals on the machine's cores.
 fn run(cells: &[Cell]) -> Vec<Outcome> {
     use rayon::prelude::*;
-    let mut keys: Vec<(u64, Control, bool)> = cells
-        .iter()
-        .map(|c| (c.rate.to_bits(), c.control, c.on_reference))
-        .collect();
+    let mut keys: Vec<IdealKey> = cells.iter().map(ideal_key).collect();
     keys.sort();
     keys.dedup();
     let ideals: BTreeMap<_, _> = keys
         .par_iter()
-        .map(|&(rate, control, on_reference)| {
+        .map(|&(rate, control, on_reference, frame)| {
             let ideal = Cell {
                 rate: f64::from_bits(rate),
                 delay: 0.0,
@@ -378,8 +410,9 @@ fn run(cells: &[Cell]) -> Vec<Outcome> {
                 long_latency: false,
                 on_reference,
                 deadline: false,
+                frame,
             };
-            ((rate, control, on_reference), fly(&ideal))
+            ((rate, control, on_reference, frame), fly(&ideal))
         })
         .collect();
     cells.par_iter().map(|c| judge(c, &ideals)).collect()
@@ -387,13 +420,13 @@ fn run(cells: &[Cell]) -> Vec<Outcome> {
 
 fn table<'a>(outcomes: impl IntoIterator<Item = &'a Outcome>) -> String {
     let mut t = String::from(
-        "| rate Hz | delay s | lag | estimator | controller | latency | deadline | rms m | ideal | second half m | ideal | NEES | |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| rate Hz | delay s | lag | estimator | controller | latency | deadline | airframe | rms m | ideal | second half m | ideal | NEES | |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for o in outcomes {
         let c = &o.cell;
         t += &format!(
-            "| {} | {} | {} | {:?} | {:?}{} | {} | {} | {:.4} | {:.4} | {:.5} | {:.5} | {} | {} |\n",
+            "| {} | {} | {} | {:?} | {:?}{} | {} | {} | {:?} | {:.4} | {:.4} | {:.5} | {:.5} | {} | {} |\n",
             c.rate,
             c.delay,
             if c.lag { "30 ms" } else { "none" },
@@ -406,6 +439,7 @@ fn table<'a>(outcomes: impl IntoIterator<Item = &'a Outcome>) -> String {
             },
             if c.long_latency { "long" } else { "preset" },
             if c.deadline { "2 ms" } else { "none" },
+            c.frame,
             o.rms,
             o.ideal_rms,
             o.settled,
@@ -457,6 +491,52 @@ fn the_covering_array_covers_every_pair() {
 #[test]
 fn every_pair_of_settings_flies() {
     let cells: Vec<Cell> = covering_array().into_iter().map(cell).collect();
+    let outcomes = run(&cells);
+    eprintln!("{}", table(&outcomes));
+    check(&outcomes);
+}
+
+/// Every airframe but the paper's (which the matrix flies) with every controller and
+/// estimator, and with each controller under a delay and the lag prefilter together,
+/// each cell against the same airframe's ideal. The one combination refused (the LQR
+/// through the lag prefilter on canted rotors) is refused with its message.
+#[test]
+fn every_airframe_flies_with_every_controller_and_estimator() {
+    let base = cell([1, 0, 0, 0, 0, 0, 0, 0]);
+    let mut cells = Vec::new();
+    for frame in [Frame::HexaX, Frame::Canted, Frame::Y6] {
+        for control in CONTROLS {
+            for estimator in ESTIMATORS {
+                cells.push(Cell {
+                    estimator,
+                    control,
+                    frame,
+                    ..base
+                });
+            }
+            let lagged = Cell {
+                delay: 0.03,
+                lag: true,
+                control,
+                frame,
+                ..base
+            };
+            if frame == Frame::Canted && control == Control::Lqr {
+                let e = parse("compose.toml", &problem_text(&lagged), "compose")
+                    .unwrap()
+                    .run(&mut |_, _| {})
+                    .err()
+                    .map(|e| e.to_string())
+                    .unwrap_or_default();
+                assert!(
+                    e.contains("controller.lag_compensation: the LQR is not flown through the lag prefilter"),
+                    "{e}"
+                );
+                continue;
+            }
+            cells.push(lagged);
+        }
+    }
     let outcomes = run(&cells);
     eprintln!("{}", table(&outcomes));
     check(&outcomes);
@@ -531,6 +611,7 @@ fn an_lqr_with_a_long_delay_diverges_only_on_the_catch_up_from_rest() {
         long_latency: false,
         on_reference: false,
         deadline: false,
+        frame: Frame::Hexa,
     };
     let fly_text = |text: &str| {
         parse("compose.toml", text, "compose")

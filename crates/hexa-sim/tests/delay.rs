@@ -170,7 +170,7 @@ fn the_lag_bounds_the_thrust_rate_the_mpc_plans() {
     let v = base.controller_vehicle();
     let (tau, h) = (v.params.motor_tau, 0.02);
     let a = tau / h * (1.0 - (-h / tau).exp());
-    let t_hover = v.hover_thrust();
+    let t_hover = v.hover_thrusts()[0];
     let room = (t_hover - v.params.t_min).min(v.params.t_max - t_hover);
     assert!((slew - (1.0 - a) * room / h).abs() < 1e-9, "{slew}");
     // (wind speed m/s, direction deg, turbulence m/s, seed, mass scale, inertia scale)

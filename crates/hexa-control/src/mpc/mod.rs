@@ -100,8 +100,8 @@ const RELINEARISE: f64 = 5e-2;
 /// let mut x = State::zeros();
 /// x[2] = 1.9;
 /// let out = mpc.step(0.0, &x)?;
-/// let hover_thrust = hexa_model::Vehicle::default().hover_thrust();
-/// assert!(out.thrusts.iter().all(|t| *t > hover_thrust));
+/// let hover = hexa_model::Vehicle::default().hover_thrusts();
+/// assert!(out.thrusts.iter().zip(hover.iter()).all(|(t, h)| t > h));
 /// # Ok::<(), hexa_control::ControlError>(())
 /// ```
 pub struct Mpc {
@@ -208,7 +208,7 @@ impl Mpc {
         let n = cfg.horizon();
         let psi0 = reference.at(0.0).x[hexa_model::layout::PSI];
         let lqr = hover_lqr(&model, cfg.weights(), psi0, Some(cfg.period()))?;
-        let hover = Thrusts::repeat(model.vehicle.hover_thrust());
+        let hover = model.vehicle.hover_thrusts();
         let plan = Plan::new(n, hover);
         let mut tr = Transcription::new(model, Box::new(reference), cfg, lqr.P)?;
         // The backend is built from a real QP (the reference's start, at rest on it) so

@@ -53,11 +53,23 @@ fn physics(file: &Path, vehicle: &Vehicle) -> Result<Vec<String>> {
             p.m
         );
     };
+    let hover = vehicle.hover_thrusts();
+    let (low, high) = (hover.min(), hover.max());
+    let per_rotor = if high - low <= 1e-9 * high {
+        format!(
+            "{high:.2} N per rotor ({:.0} % of t_max)",
+            100.0 * high / p.t_max
+        )
+    } else {
+        format!(
+            "{low:.2} to {high:.2} N per rotor (up to {:.0} % of t_max)",
+            100.0 * high / p.t_max
+        )
+    };
     let mut lines = vec![format!(
-        "vehicle: thrust-to-weight {ratio:.2} ({:.1} N of rotor thrust against {weight:.1} N), hovering at {:.2} N per rotor ({:.0} % of t_max)",
+        "vehicle: {}, thrust-to-weight {ratio:.2} ({:.1} N of rotor thrust against {weight:.1} N), hovering at {per_rotor}",
+        airframe(vehicle),
         ratio * weight,
-        vehicle.hover_thrust(),
-        100.0 * vehicle.hover_thrust() / p.t_max
     )];
     if ratio < THRUST_MARGIN {
         lines.push(format!(
@@ -95,4 +107,21 @@ fn physics(file: &Path, vehicle: &Vehicle) -> Result<Vec<String>> {
         lines.push(format!("failure of {who} {}: {verdict}", names.join(", ")));
     }
     Ok(lines)
+}
+
+/// The airframe as the problem file gives it: its preset (with its cant), or its table.
+fn airframe(vehicle: &Vehicle) -> String {
+    let p = &vehicle.params;
+    let lateral = if vehicle.rotors.lateral() {
+        ", tilted: differential thrust gives a lateral force"
+    } else {
+        ""
+    };
+    match (&p.rotors, p.airframe.unwrap_or_default()) {
+        (Some(_), _) => format!("rotor table ({NU} rotors{lateral})"),
+        (None, a) if p.cant != 0.0 => {
+            format!("{}, cant {} rad ({NU} rotors{lateral})", a.name(), p.cant)
+        }
+        (None, a) => format!("{} ({NU} rotors)", a.name()),
+    }
 }

@@ -56,6 +56,17 @@ impl Problem {
         let model = self.controller_model();
         let ctl: Box<dyn Controller> = match self.controller.kind {
             ControllerKind::Lqr => {
+                if self.controller.lag_compensation && model.vehicle.rotors.lateral() {
+                    // Measured: the figure-8 at cant 0.2 rad with a 30 ms lag diverges in
+                    // 2 s (the flat hexacopter flies, and cant 0.1 does, 2.3 times its
+                    // ideal); rather than guess a safe cant, every lateral airframe is
+                    // refused. The MPC bounds the thrust rate to what the rotors follow.
+                    return Err(ConfigError::new(
+                        "controller.lag_compensation",
+                        "the LQR is not flown through the lag prefilter on rotors that give a lateral force (cant, tilted axes): its unconstrained differential-thrust gains saturate the prefiltered rotors and the loop diverges; use kind = \"mpc\", which plans within the rotors' thrust rate",
+                    )
+                    .into());
+                }
                 let m = &self.controller.mpc;
                 Box::new(LqrController::new(
                     &model,
@@ -149,7 +160,7 @@ impl Problem {
         if self.on_reference {
             self.scenario.initial_thrusts()
         } else {
-            Thrusts::repeat(self.controller_vehicle.hover_thrust())
+            self.controller_vehicle.hover_thrusts()
         }
     }
 

@@ -93,6 +93,25 @@ fn vehicle(src: &Source, table: &str, p: VehicleParams) -> Result<Vehicle, Probl
                 format!("{}: {reason}", hexa_model::error::short(value)),
             )
         }
+        hexa_model::ModelError::BadRotors { rotor, key, reason } => {
+            let mut path: Vec<String> = table.split('.').map(String::from).collect();
+            match rotor {
+                // The row's line, named as a reader counts rotors (from 1).
+                Some(i) => {
+                    path.extend(["rotors".into(), i.to_string(), key.into()]);
+                    let at: Vec<&str> = path.iter().map(String::as_str).collect();
+                    ProblemError {
+                        key: format!("{table}.rotors[{}].{key}", i + 1),
+                        ..src.err(&at, reason)
+                    }
+                }
+                None => {
+                    path.push(key.into());
+                    let at: Vec<&str> = path.iter().map(String::as_str).collect();
+                    src.err(&at, reason)
+                }
+            }
+        }
         other => src.err(&[table], other.to_string()),
     })
 }
@@ -308,7 +327,7 @@ fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
             controller.mpc.period(),
             v.t_min,
             v.t_max,
-            controller_vehicle.hover_thrust(),
+            &controller_vehicle.hover_thrusts(),
         );
         controller.mpc = controller
             .mpc
