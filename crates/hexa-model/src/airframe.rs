@@ -188,7 +188,7 @@ impl RotorSpec {
         let position = finite("position", self.position)?;
         let axis = finite("axis", self.axis)?;
         let n = axis.norm();
-        if !(n >= 1e-9) {
+        if n < 1e-9 {
             return Err(bad("axis", format!("{:?}: must not be zero", self.axis)));
         }
         let positive = |key, v: Option<f64>, default: f64| match v {

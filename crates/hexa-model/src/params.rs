@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::airframe::{Airframe, RotorSpec};
 use crate::error::ModelError;
 use crate::layout::{Thrusts, NU};
-use crate::rotors::{wrench_pseudo_inverse, RotorLayout};
+use crate::rotors::{wrench_pseudo_inverse, Rotor, RotorLayout};
 
 /// The user-facing parameter set, as in a `[vehicle]` table. SI units throughout.
 /// Unknown keys are rejected.
@@ -318,11 +318,7 @@ impl Vehicle {
 
 /// The rotors `p` describes: its table, else its preset (the paper's hexacopter by
 /// default).
-fn rotor_rows(
-    p: &VehicleParams,
-    k_thrust: f64,
-    k_torque: f64,
-) -> Result<[crate::rotors::Rotor; NU], ModelError> {
+fn rotor_rows(p: &VehicleParams, k_thrust: f64, k_torque: f64) -> Result<[Rotor; NU], ModelError> {
     let bad = |key, value, reason| Err(ModelError::BadParameter { key, value, reason });
     if !(p.cant.is_finite() && p.cant.abs() < 1.2) {
         return bad(
@@ -383,23 +379,21 @@ fn rotor_rows(
             ),
         });
     }
-    let mut rows = [crate::rotors::Rotor {
-        position: Vector3::zeros(),
-        axis: Vector3::z(),
-        torque_per_thrust: 0.0,
-        efficiency: 1.0,
-        k_thrust,
-    }; NU];
-    for (i, spec) in table.iter().enumerate() {
-        rows[i] = spec
-            .rotor(k_thrust, k_torque)
-            .map_err(|e| ModelError::BadRotors {
-                rotor: Some(i),
-                key: e.key,
-                reason: e.reason,
-            })?;
-    }
-    Ok(rows)
+    let rows: Vec<Rotor> = table
+        .iter()
+        .enumerate()
+        .map(|(i, spec)| {
+            spec.rotor(k_thrust, k_torque)
+                .map_err(|e| ModelError::BadRotors {
+                    rotor: Some(i),
+                    key: e.key,
+                    reason: e.reason,
+                })
+        })
+        .collect::<Result<_, _>>()?;
+    Ok(rows
+        .try_into()
+        .expect("the table's length is checked above"))
 }
 
 /// Equal thrusts where they balance (every preset: bit for bit `m g / 6` for the paper's
