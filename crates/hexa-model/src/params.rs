@@ -19,7 +19,8 @@ pub struct VehicleParams {
     pub m: f64,
     /// Gravity, m/s² (9.806).
     pub g: f64,
-    /// Arm length, centre of gravity to rotor hub, m (0.36): the presets' scale.
+    /// Arm length, centre of gravity to rotor hub, m (0.36): the presets' scale (a rotor
+    /// table gives its hubs' positions instead).
     pub l: f64,
     /// Air density, kg/m³ (1.293).
     pub rho: f64,
