@@ -13,6 +13,9 @@
 //! and `T` is the minimum-norm solution of the wrench equation over the healthy rotors:
 //! of the six thrusts only four wrench directions are controlled, and the two redundant
 //! directions (the null space of E) are set to zero, i.e. no internal thrust fight.
+//! Where rotors are tilted (a cant, a rotor table), differential thrust also gives a force
+//! across z_B: the thrusts then solve the whole wrench map for no lateral force, so the
+//! reference stays a trajectory of the model (its attitude is still a flat vehicle's).
 //!
 //! With the optional quadratic drag the thrust vector includes it (two fixed-point
 //! passes for the attitude it depends on), but rates and moments neglect its derivatives.
@@ -67,6 +70,9 @@ pub struct Flatness {
     moment_b: Vector3<f64>,
     /// Minimum-norm right inverse of the wrench map over the healthy rotors (6 × 4).
     alloc_pinv: SMatrix<f64, NU, 4>,
+    /// Where rotors are tilted, that of the whole 6 × 6 map (force across z_B held at
+    /// zero); `None` for rotors along z_B.
+    lateral_pinv: Option<SMatrix<f64, NU, 6>>,
 }
 
 impl Flatness {
@@ -79,6 +85,7 @@ impl Flatness {
             force_b: Vector3::zeros(),
             moment_b: Vector3::zeros(),
             alloc_pinv: SMatrix::zeros(),
+            lateral_pinv: None,
         };
         f.set_healthy([true; NU]);
         f
@@ -87,13 +94,19 @@ impl Flatness {
     /// Re-derives the allocation for the rotors that still work (a failed rotor's column
     /// of E is removed, so it gets zero thrust).
     pub fn set_healthy(&mut self, healthy: [bool; NU]) {
-        let mut e: Allocation = *self.model.vehicle.rotors.allocation();
+        let rotors = &self.model.vehicle.rotors;
+        let mut e: Allocation = *rotors.allocation();
+        let mut w = *rotors.wrench_map();
         for (i, ok) in healthy.iter().enumerate() {
             if !ok {
                 e.column_mut(i).fill(0.0);
+                w.column_mut(i).fill(0.0);
             }
         }
         self.alloc_pinv = hexa_model::rotors::pseudo_inverse(&e);
+        self.lateral_pinv = rotors
+            .lateral()
+            .then(|| hexa_model::rotors::wrench_pseudo_inverse(&w));
     }
 
     /// The mean wind the feed-forward compensates, E, m/s.
@@ -115,10 +128,17 @@ impl Flatness {
         &self.model
     }
 
-    /// Thrusts for a wrench `[ΣT, Mx, My, Mz]` (minimum norm over healthy rotors).
+    /// Thrusts for a wrench `[F_z, Mx, My, Mz]` (minimum norm over healthy rotors; with
+    /// tilted rotors, no force across z_B, or as little as the healthy ones can give).
     #[must_use]
     pub fn allocate(&self, wrench: &Vector4<f64>) -> Thrusts {
-        self.alloc_pinv * wrench
+        match &self.lateral_pinv {
+            Some(pinv) => {
+                let w = wrench;
+                pinv * nalgebra::Vector6::new(0.0, 0.0, w[0], w[1], w[2], w[3])
+            }
+            None => self.alloc_pinv * wrench,
+        }
     }
 
     /// The model state, thrusts and state derivative that realise `out`.

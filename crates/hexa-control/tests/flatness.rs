@@ -146,6 +146,59 @@ fn waypoints_follow_the_velocities_and_accelerations_given() {
     assert_eq!(bad.field, "trajectory.accelerations.2");
 }
 
+/// The airframes whose differential thrust also pushes across z_B: the canted hexacopter,
+/// the canted Y6 with weaker lower rotors, a rotor table with tilted axes.
+fn tilted_models() -> Vec<Model> {
+    let table: String = (0..NU)
+        .map(|i| {
+            // Tilted towards the spin's tangent by 0.1 to 0.25, hubs 2 cm above the plane.
+            let a = i as f64 * std::f64::consts::FRAC_PI_3;
+            let k = if i % 2 == 0 { 1.0 } else { -1.0 } * (0.1 + 0.03 * i as f64);
+            format!(
+                "[[rotors]]\nposition = [{}, {}, 0.02]\naxis = [{}, {}, 1.0]\nspin = \"{}\"\n",
+                0.36 * a.cos(),
+                0.36 * a.sin(),
+                -k * a.sin(),
+                k * a.cos(),
+                if i % 2 == 0 { "cw" } else { "ccw" }
+            )
+        })
+        .collect();
+    ["cant = 0.3", "airframe = \"coax_y6\"\ncoax_efficiency = 0.8\ncant = 0.1", &table]
+        .iter()
+        .map(|text| Model::new(Vehicle::new(toml::from_str(text).unwrap()).unwrap()))
+        .collect()
+}
+
+/// With tilted rotors too the reference is a trajectory of the model: its thrusts give no
+/// force across z_B (before, the four-row allocation let differential thrust push the
+/// reference off itself).
+#[test]
+fn reference_of_tilted_rotors_satisfies_the_model() {
+    let wind = Vector3::new(2.0, -0.5, 0.0);
+    let d = Disturbance {
+        wind_e: wind,
+        ..Disturbance::none()
+    };
+    for model in tilted_models() {
+        assert!(model.vehicle.rotors.lateral());
+        let flat = Flatness::new(model, wind);
+        for traj in trajectories() {
+            for k in 0..20 {
+                let t = 0.2 + 0.437 * k as f64;
+                let r = flat.reference(&traj.sample(t));
+                let f = flat.model().f(&r.x, &r.thrusts, &d).unwrap();
+                let scale = 1.0 + r.xdot.amax();
+                assert!(
+                    (f - r.xdot).amax() < 1e-10 * scale,
+                    "{traj:?} t={t}: f - xdot = {}",
+                    f - r.xdot
+                );
+            }
+        }
+    }
+}
+
 #[test]
 fn reference_satisfies_the_model_at_random_times() {
     let wind = Vector3::new(2.0, -0.5, 0.0);
@@ -193,6 +246,36 @@ fn hover_reference_is_equal_thrusts() {
     let th = flat.model().vehicle.hover_thrusts();
     assert!((r.thrusts - th).amax() < 1e-12);
     assert!((r.x[PSI] - 0.5).abs() < 1e-15);
+}
+
+/// Each preset's hover reference against its closed form: equal thrusts
+/// `m g / (n_eff cos c)` (the minimum-norm thrusts balancing the weight with no moment
+/// are equal for every preset: for the Y6 the yaw row makes each pair's two equal).
+#[test]
+fn each_presets_hover_reference_is_its_closed_form() {
+    let p = VehicleParams::default();
+    let weight = p.m * p.g;
+    for (text, closed_form) in [
+        ("airframe = \"hexa_x\"", weight / 6.0),
+        ("cant = 0.25", weight / (6.0 * 0.25f64.cos())),
+        ("airframe = \"coax_y6\"\ncoax_efficiency = 0.8", weight / (3.0 * 1.8)),
+        ("airframe = \"coax_y6\"\ncant = 0.2", weight / (6.0 * 0.2f64.cos())),
+    ] {
+        let model = Model::new(Vehicle::new(toml::from_str(text).unwrap()).unwrap());
+        let flat = Flatness::new(model, Vector3::zeros());
+        let r = flat.reference(
+            &Trajectory::Hover {
+                position: Vector3::new(1.0, 2.0, 3.0),
+                yaw: 0.5,
+            }
+            .sample(1.0),
+        );
+        assert!(
+            r.thrusts.iter().all(|t| (t - closed_form).abs() < 1e-12),
+            "{text}: {} vs {closed_form}",
+            r.thrusts
+        );
+    }
 }
 
 #[test]
