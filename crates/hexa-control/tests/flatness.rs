@@ -164,10 +164,14 @@ fn tilted_models() -> Vec<Model> {
             )
         })
         .collect();
-    ["cant = 0.3", "airframe = \"coax_y6\"\ncoax_efficiency = 0.8\ncant = 0.1", &table]
-        .iter()
-        .map(|text| Model::new(Vehicle::new(toml::from_str(text).unwrap()).unwrap()))
-        .collect()
+    [
+        "cant = 0.3",
+        "airframe = \"coax_y6\"\ncoax_efficiency = 0.8\ncant = 0.1",
+        &table,
+    ]
+    .iter()
+    .map(|text| Model::new(Vehicle::new(toml::from_str(text).unwrap()).unwrap()))
+    .collect()
 }
 
 /// With tilted rotors too the reference is a trajectory of the model: its thrusts give no
@@ -258,8 +262,14 @@ fn each_presets_hover_reference_is_its_closed_form() {
     for (text, closed_form) in [
         ("airframe = \"hexa_x\"", weight / 6.0),
         ("cant = 0.25", weight / (6.0 * 0.25f64.cos())),
-        ("airframe = \"coax_y6\"\ncoax_efficiency = 0.8", weight / (3.0 * 1.8)),
-        ("airframe = \"coax_y6\"\ncant = 0.2", weight / (6.0 * 0.2f64.cos())),
+        (
+            "airframe = \"coax_y6\"\ncoax_efficiency = 0.8",
+            weight / (3.0 * 1.8),
+        ),
+        (
+            "airframe = \"coax_y6\"\ncant = 0.2",
+            weight / (6.0 * 0.2f64.cos()),
+        ),
     ] {
         let model = Model::new(Vehicle::new(toml::from_str(text).unwrap()).unwrap());
         let flat = Flatness::new(model, Vector3::zeros());
