@@ -271,8 +271,7 @@ impl<R: Reference> Controller for CascadeController<R> {
         // feed-forward: mass times acceleration and gravity, with the drag of the known
         // wind and an estimated body force (what the other controllers are told too).
         let v_ref = r.xdot.fixed_rows::<3>(X).into_owned();
-        let thrust_ref = self.model.vehicle.rotors.lift(&r.thrusts);
-        let force_ref = rot_ref * Vector3::z() * thrust_ref;
+        let force_ref = self.model.vehicle.rotors.force_in_e(&rot_ref, &r.thrusts);
         // 1. Position P, speeds limited.
         let e_p = r.x.fixed_rows::<3>(X) - position;
         let mut v_sp = v_ref

@@ -14,8 +14,11 @@
 //! of the six thrusts only four wrench directions are controlled, and the two redundant
 //! directions (the null space of E) are set to zero, i.e. no internal thrust fight.
 //! Where rotors are tilted (a cant, a rotor table), differential thrust also gives a force
-//! across z_B: the thrusts then solve the whole wrench map for no lateral force, so the
-//! reference stays a trajectory of the model (its attitude is still a flat vehicle's).
+//! across z_B, and the thrusts solve the whole 6 × 6 wrench map. With every rotor working
+//! the attitude then follows the acceleration alone, `t_att = m (ξ̈ + g e3)`, and the rotors'
+//! lateral force takes the drag and the body force (the vehicle holds level against a
+//! known wind instead of leaning into it); with a rotor failed the map loses rank, and the
+//! attitude is a flat vehicle's, the thrusts giving as little lateral force as they can.
 //!
 //! With the optional quadratic drag the thrust vector includes it (two fixed-point
 //! passes for the attitude it depends on), but rates and moments neglect its derivatives.
@@ -70,9 +73,10 @@ pub struct Flatness {
     moment_b: Vector3<f64>,
     /// Minimum-norm right inverse of the wrench map over the healthy rotors (6 × 4).
     alloc_pinv: SMatrix<f64, NU, 4>,
-    /// Where rotors are tilted, that of the whole 6 × 6 map (force across z_B held at
-    /// zero); `None` for rotors along z_B.
+    /// Where rotors are tilted, that of the whole 6 × 6 map; `None` for rotors along z_B.
     lateral_pinv: Option<SMatrix<f64, NU, 6>>,
+    /// Tilted rotors, all working: the lateral force takes the drag and body force.
+    holds_level: bool,
 }
 
 impl Flatness {
@@ -86,6 +90,7 @@ impl Flatness {
             moment_b: Vector3::zeros(),
             alloc_pinv: SMatrix::zeros(),
             lateral_pinv: None,
+            holds_level: false,
         };
         f.set_healthy([true; NU]);
         f
@@ -107,6 +112,7 @@ impl Flatness {
         self.lateral_pinv = rotors
             .lateral()
             .then(|| hexa_model::rotors::wrench_pseudo_inverse(&w));
+        self.holds_level = rotors.lateral() && healthy.iter().all(|ok| *ok);
     }
 
     /// The mean wind the feed-forward compensates, E, m/s.
@@ -154,28 +160,36 @@ impl Flatness {
         let dt = m * j + kt * a;
         let ddt = m * s + kt * j;
         let quad = self.model.vehicle.params.drag_area.iter().any(|&c| c > 0.0);
-        let mut frame = self.frame(t, dt, ddt, psi, dpsi, ddpsi);
-        if quad || self.force_b != Vector3::zeros() {
-            // What depends on the attitude (quadratic drag in B, the body force) by two
-            // fixed-point passes.
-            let c = Vector3::from(self.model.vehicle.params.drag_area) * (0.5 * p.rho);
-            let extra = |frame: &[[Vector3<f64>; 3]; 3]| {
-                let r = Matrix3::from_columns(&[frame[0][0], frame[0][1], frame[0][2]]);
-                let va_b = r.tr_mul(&va);
-                r * (c.component_mul(&va_b) * va_b.norm() - self.force_b)
-            };
-            // Each pass shrinks the error by |F_b + drag| / ΣT (a few per cent): two for
-            // the drag alone as before, six with a body force (7e-10 m/s² left, measured).
-            let passes = if self.force_b == Vector3::zeros() {
-                2
-            } else {
-                6
-            };
-            for _ in 0..passes {
-                frame = self.frame(t + extra(&frame), dt, ddt, psi, dpsi, ddpsi);
+        // What depends on the attitude (quadratic drag in B, the body force), in E.
+        let c = Vector3::from(self.model.vehicle.params.drag_area) * (0.5 * p.rho);
+        let extra = |frame: &[[Vector3<f64>; 3]; 3]| {
+            let r = Matrix3::from_columns(&[frame[0][0], frame[0][1], frame[0][2]]);
+            let va_b = r.tr_mul(&va);
+            r * (c.component_mul(&va_b) * va_b.norm() - self.force_b)
+        };
+        let (frame, rotor_force_b) = if self.holds_level {
+            // The attitude from the acceleration alone; the rotors' force in B is all of
+            // it, the drag and body force included.
+            let frame = self.frame(m * (a + g * e3), m * j, m * s, psi, dpsi, ddpsi);
+            let r = Matrix3::from_columns(&[frame[0][0], frame[0][1], frame[0][2]]);
+            (frame, Some(r.tr_mul(&(t + extra(&frame)))))
+        } else {
+            let mut frame = self.frame(t, dt, ddt, psi, dpsi, ddpsi);
+            if quad || self.force_b != Vector3::zeros() {
+                // Each pass shrinks the error by |F_b + drag| / ΣT (a few per cent): two for
+                // the drag alone as before, six with a body force (7e-10 m/s² left, measured).
+                let passes = if self.force_b == Vector3::zeros() {
+                    2
+                } else {
+                    6
+                };
+                for _ in 0..passes {
+                    frame = self.frame(t + extra(&frame), dt, ddt, psi, dpsi, ddpsi);
+                }
+                t += extra(&frame);
             }
-            t += extra(&frame);
-        }
+            (frame, None)
+        };
         let [r, dr, ddr] = frame.map(|cols| Matrix3::from_columns(&cols));
         let omega = vee(&(r.transpose() * dr));
         let domega = vee(&(dr.transpose() * dr + r.transpose() * ddr));
@@ -187,7 +201,12 @@ impl Flatness {
         let moment =
             jv.component_mul(&domega) + omega.cross(&jv.component_mul(&omega)) + p.kr * omega
                 - self.moment_b;
-        let thrusts = self.allocate(&Vector4::new(t.norm(), moment[0], moment[1], moment[2]));
+        let thrusts = match (rotor_force_b, &self.lateral_pinv) {
+            (Some(f), Some(pinv)) => {
+                pinv * nalgebra::Vector6::new(f.x, f.y, f.z, moment[0], moment[1], moment[2])
+            }
+            _ => self.allocate(&Vector4::new(t.norm(), moment[0], moment[1], moment[2])),
+        };
 
         let mut x = State::zeros();
         x.fixed_rows_mut::<3>(X).copy_from(&out.pos[0]);

@@ -191,8 +191,7 @@ impl Law {
         let rot = rotation(&euler(x));
         let rot_ref = rotation(&euler(&r.x));
         let e3 = Vector3::z();
-        let thrust_ref = model.vehicle.rotors.lift(&r.thrusts);
-        let force_ref = rot_ref * e3 * thrust_ref;
+        let force_ref = model.vehicle.rotors.force_in_e(&rot_ref, &r.thrusts);
         let e_x = x.fixed_rows::<3>(X) - r.x.fixed_rows::<3>(X);
         let e_v = rot * velocity_b(x) - r.xdot.fixed_rows::<3>(X);
         let force = force_ref - e_x * self.k_x - e_v * self.k_v;

@@ -166,7 +166,7 @@ fn tilted_models() -> Vec<Model> {
         .collect();
     [
         "cant = 0.3",
-        "airframe = \"coax_y6\"\ncoax_efficiency = 0.8\ncant = 0.1",
+        "airframe = \"coax_y6\"\ncoax_efficiency = 0.8\ncant = 0.1\ndrag_area = [0.1, 0.12, 0.15]",
         &table,
     ]
     .iter()
@@ -174,33 +174,73 @@ fn tilted_models() -> Vec<Model> {
     .collect()
 }
 
-/// With tilted rotors too the reference is a trajectory of the model: its thrusts give no
-/// force across z_B (before, the four-row allocation let differential thrust push the
-/// reference off itself).
+/// With tilted rotors too the reference is a trajectory of the model (quadratic drag and a
+/// body force included): the rotors' lateral force takes the drag and the body force.
 #[test]
 fn reference_of_tilted_rotors_satisfies_the_model() {
     let wind = Vector3::new(2.0, -0.5, 0.0);
     let d = Disturbance {
         wind_e: wind,
-        ..Disturbance::none()
+        force_b: Vector3::new(0.3, -0.2, 0.1),
+        moment_b: Vector3::new(0.01, 0.0, -0.02),
     };
     for model in tilted_models() {
         assert!(model.vehicle.rotors.lateral());
-        let flat = Flatness::new(model, wind);
-        for traj in trajectories() {
-            for k in 0..20 {
-                let t = 0.2 + 0.437 * k as f64;
-                let r = flat.reference(&traj.sample(t));
-                let f = flat.model().f(&r.x, &r.thrusts, &d).unwrap();
-                let scale = 1.0 + r.xdot.amax();
-                assert!(
-                    (f - r.xdot).amax() < 1e-10 * scale,
-                    "{traj:?} t={t}: f - xdot = {}",
-                    f - r.xdot
-                );
-            }
+        let mut flat = Flatness::new(model, wind);
+        flat.set_disturbance(&d);
+        check_tilted(&flat, &d);
+    }
+}
+
+fn check_tilted(flat: &Flatness, d: &Disturbance) {
+    for traj in trajectories() {
+        for k in 0..20 {
+            let t = 0.2 + 0.437 * k as f64;
+            let r = flat.reference(&traj.sample(t));
+            let f = flat.model().f(&r.x, &r.thrusts, d).unwrap();
+            let scale = 1.0 + r.xdot.amax();
+            assert!(
+                (f - r.xdot).amax() < 1e-10 * scale,
+                "{traj:?} t={t}: f - xdot = {}",
+                f - r.xdot
+            );
         }
     }
+}
+
+/// Told a wind, the canted hexacopter's reference holds level and hovers on differential
+/// thrust whose lateral force is the wind's drag, where the flat hexacopter's leans into
+/// it; with a rotor failed it leans too.
+#[test]
+fn a_canted_reference_holds_level_against_a_known_wind() {
+    let wind = Vector3::new(4.0, -3.0, 0.0);
+    let hover = Trajectory::Hover {
+        position: Vector3::new(0.0, 0.0, 5.0),
+        yaw: 0.5,
+    }
+    .sample(1.0);
+    let text = "cant = 0.3\ndrag_area = [0.1, 0.1, 0.15]";
+    let canted = Model::new(Vehicle::new(toml::from_str(text).unwrap()).unwrap());
+    let flat_text = "drag_area = [0.1, 0.1, 0.15]";
+    let flat_model = Model::new(Vehicle::new(toml::from_str(flat_text).unwrap()).unwrap());
+    let tilt = |r: &hexa_control::RefPoint| r.x[PHI].hypot(r.x[THETA]);
+    let level = Flatness::new(canted.clone(), wind).reference(&hover);
+    let leaning = Flatness::new(flat_model, wind).reference(&hover);
+    assert!(tilt(&level) < 1e-12, "{}", tilt(&level));
+    assert!(tilt(&leaning) > 0.03, "{}", tilt(&leaning));
+    // The rotors' lateral force is the drag of the wind (½ ρ C_D A |w| w plus k_t w, in B).
+    let w = canted.vehicle.rotors.wrench_map() * level.thrusts;
+    let p = &canted.vehicle.params;
+    let (s, c) = 0.5f64.sin_cos();
+    let wind_b = Vector3::new(c * wind.x + s * wind.y, -s * wind.x + c * wind.y, 0.0);
+    let drag = wind_b * p.kt + wind_b * (0.5 * p.rho * 0.1 * wind_b.norm());
+    assert!(
+        (w[0] + drag.x).abs() < 1e-9 && (w[1] + drag.y).abs() < 1e-9,
+        "{w} vs {drag}"
+    );
+    let mut failed = Flatness::new(canted, wind);
+    failed.set_healthy([true, true, false, true, true, true]);
+    assert!(tilt(&failed.reference(&hover)) > 0.03);
 }
 
 #[test]

@@ -2,7 +2,7 @@
 //! wrench map that follows from them, plus the paper's Section VI mixer (for replaying its
 //! scenario). The presets and the problem file's rotor table are in [`crate::airframe`].
 
-use nalgebra::{SMatrix, Vector3, Vector4};
+use nalgebra::{Matrix3, SMatrix, Vector3, Vector4};
 
 use crate::layout::{Thrusts, NU};
 
@@ -138,6 +138,18 @@ impl RotorLayout {
     #[must_use]
     pub fn lift(&self, t: &Thrusts) -> f64 {
         (0..NU).map(|i| self.allocation[(0, i)] * t[i]).sum()
+    }
+
+    /// The rotors' force in E for the attitude `rot` (body to E), N: `R e3 · lift` for
+    /// rotors along z_B (computed so, to the bit), `R W_F T` with the part across z_B where
+    /// rotors are tilted.
+    #[must_use]
+    pub fn force_in_e(&self, rot: &Matrix3<f64>, t: &Thrusts) -> Vector3<f64> {
+        if self.lateral {
+            rot * (self.wrench_map.fixed_rows::<3>(0) * t)
+        } else {
+            rot * Vector3::z() * self.lift(t)
+        }
     }
 
     /// Thrust along z_B and body moments `[F_z, Mx, My, Mz]` for the given thrusts.
