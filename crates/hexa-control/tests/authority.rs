@@ -7,7 +7,8 @@ use hexa_control::hover_authority;
 use hexa_model::{Model, Vehicle, VehicleParams, NU};
 use nalgebra::{DMatrix, DVector};
 
-/// The best `Σ T / weight` over the vertices, `None` if no vertex is feasible.
+/// The best lift (`Σ F_z,i T_i`, `Σ T` for rotors along z_B) over the weight at the
+/// vertices, `None` if no vertex is feasible.
 fn by_vertices(model: &Model, failed: [bool; NU], moments: &[usize]) -> Option<f64> {
     let w = model.vehicle.rotors.allocation();
     let p = &model.vehicle.params;
@@ -49,7 +50,7 @@ fn by_vertices(model: &Model, failed: [bool; NU], moments: &[usize]) -> Option<f
             t[j] >= lo - 1e-9 && t[j] <= hi + 1e-9
         });
         if inside {
-            let r = t.iter().sum::<f64>() / (p.m * p.g);
+            let r = (0..NU).map(|j| w[(0, j)] * t[j]).sum::<f64>() / (p.m * p.g);
             best = Some(best.map_or(r, |b: f64| b.max(r)));
         }
     }
@@ -80,7 +81,11 @@ fn the_healthy_hexacopter_has_six_rotors_at_full_thrust() {
 
 #[test]
 fn every_single_failure_agrees_with_the_vertex_enumeration() {
+    let airframe = |text: &str| toml::from_str::<VehicleParams>(text).unwrap();
     for params in [
+        airframe("airframe = \"hexa_x\""),
+        airframe("cant = 0.3"),
+        airframe("airframe = \"coax_y6\"\ncoax_efficiency = 0.8\nt_max = 16.0"),
         VehicleParams::default(),
         VehicleParams {
             t_min: 0.5,
@@ -115,6 +120,28 @@ fn every_single_failure_agrees_with_the_vertex_enumeration() {
             );
         }
     }
+}
+
+/// The Y6 with lower rotors at η = 0.8 and 16 N rotors, worked by hand: the arms at 120°
+/// must lift equally (F each) to balance roll and pitch. A lower rotor failed: its arm's
+/// upper rotor alone gives F ≤ 16 N, and the other arms balance the yaw moment with
+/// upper thrusts F/3 and lower 5F/6 (within limits), so 3 × 16 = 48 N. An upper rotor
+/// failed: the lower alone gives F = 0.8 T ≤ 12.8 N, 38.4 N, short of the weight.
+#[test]
+fn the_y6s_failures_are_its_closed_forms() {
+    let p: VehicleParams =
+        toml::from_str("airframe = \"coax_y6\"\ncoax_efficiency = 0.8\nt_max = 16.0").unwrap();
+    let weight = p.m * p.g;
+    let model = Model::new(Vehicle::new(p).unwrap());
+    let mut lower = [false; NU];
+    lower[1] = true;
+    let a = hover_authority(&model, lower).unwrap();
+    assert!((a.balanced.unwrap() - 48.0 / weight).abs() < 1e-6, "{a:?}");
+    let mut upper = [false; NU];
+    upper[0] = true;
+    let a = hover_authority(&model, upper).unwrap();
+    assert!((a.balanced.unwrap() - 38.4 / weight).abs() < 1e-6, "{a:?}");
+    assert!(!a.holds() && !a.holds_spinning());
 }
 
 #[test]
