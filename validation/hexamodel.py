@@ -23,10 +23,20 @@ def preset_rotors(airframe="hexa", l=0.36, kappa=None, cant=0.0, lower=1.0):
         spin = {1: 1, 2: -1, 3: -1, 4: 1, 5: -1, 6: 1}
         turn = 30 if airframe == "hexa_x" else 0
         rows = [(l, angle[i] + turn, 0.0, spin[i], 1.0) for i in range(1, 7)]
+    elif airframe in ("quad_x", "quad_plus", "octo_x"):
+        # Rotor 1 on the first arm, counter-clockwise round the frame, spins from cw on.
+        n, first = {"quad_x": (4, 45), "quad_plus": (4, 0), "octo_x": (8, 22.5)}[airframe]
+        rows = [(l, first + 360 / n * k, 0.0, 1 if k % 2 == 0 else -1, 1.0) for k in range(n)]
     elif airframe == "coax_y6":
         rows = []
         for arm in (60, 180, 300):
             rows += [(l, arm, l / 8, 1, 1.0), (l, arm, -l / 8, -1, lower)]
+    elif airframe == "coax_x8":
+        # Upper rotors cw, ccw, cw, ccw by arm; each lower one turns against its upper one.
+        rows = []
+        for k, arm in enumerate((45, 135, 225, 315)):
+            s = 1 if k % 2 == 0 else -1
+            rows += [(l, arm, l / 8, s, 1.0), (l, arm, -l / 8, -s, lower)]
     else:
         raise ValueError(airframe)
     table = []
@@ -40,7 +50,8 @@ def preset_rotors(airframe="hexa", l=0.36, kappa=None, cant=0.0, lower=1.0):
 
 
 def build(params=None):
-    """Returns a CasADi Function (x[12], T[6], wind[3], force[3], moment[3]) -> (f, A, B)."""
+    """Returns a CasADi Function (x[12], T[n], wind[3], force[3], moment[3]) -> (f, A, B),
+    n the rotor table's length (6 without one)."""
     x, T, wind, Fd, Md, f, _, p = _expressions(params)
     A = ca.jacobian(f, x)
     B = ca.jacobian(f, T)
@@ -62,7 +73,7 @@ def _expressions(params):
     p = dict(TABLE1)
     p.update(params or {})
     x = ca.SX.sym("x", 12)
-    T = ca.SX.sym("T", 6)
+    T = ca.SX.sym("T", len(p["rotors"]) if p.get("rotors") is not None else 6)
     wind = ca.SX.sym("wind", 3)
     Fd = ca.SX.sym("Fd", 3)
     Md = ca.SX.sym("Md", 3)
@@ -90,13 +101,15 @@ def _expressions(params):
     c = [0.5 * p["rho"] * a for a in p["drag_area"]]
     nVa = ca.sqrt(ua ** 2 + va ** 2 + wa ** 2 + 1e-300)
     quad = [c[0] * nVa * ua / m, c[1] * nVa * va / m, c[2] * nVa * wa / m]
-    sumT = T[0] + T[1] + T[2] + T[3] + T[4] + T[5]
-    s3 = math.sqrt(3.0)
-    Mx = s3 / 2 * l * (T[2] - T[3] - T[4] + T[5])
-    My = 0.5 * l * (2 * T[0] - 2 * T[1] + T[2] - T[3] + T[4] - T[5])
-    Mz = (kQ / kT) * (T[0] - T[1] - T[2] + T[3] - T[4] + T[5])
-    rotor_force = ca.vertcat(0, 0, sumT)
-    if p.get("rotors") is not None:
+    if p.get("rotors") is None:
+        # docs/model.md's moment formulas of the paper's hexacopter, as printed.
+        sumT = T[0] + T[1] + T[2] + T[3] + T[4] + T[5]
+        s3 = math.sqrt(3.0)
+        Mx = s3 / 2 * l * (T[2] - T[3] - T[4] + T[5])
+        My = 0.5 * l * (2 * T[0] - 2 * T[1] + T[2] - T[3] + T[4] - T[5])
+        Mz = (kQ / kT) * (T[0] - T[1] - T[2] + T[3] - T[4] + T[5])
+        rotor_force = ca.vertcat(0, 0, sumT)
+    else:
         # A rotor table: rotor i gives the force eta_i a_i T_i and the moment
         # (eta_i r_i x a_i + tau_i a_i) T_i (docs/model.md, "Airframes").
         rotor_force = ca.SX.zeros(3)

@@ -11,7 +11,7 @@
 //! least the force along z_B, so the figure is a sufficient condition (conservative by
 //! the cosine of that tilt).
 
-use hexa_model::{Model, NU};
+use hexa_model::Model;
 use hexa_qp::{ClarabelBackend, Qp, QpBackend, QpError, QpSettings};
 
 /// The largest total thrust over the weight, with every moment balanced and with only
@@ -43,21 +43,24 @@ impl HoverAuthority {
 /// # Errors
 /// [`QpError`] if Clarabel cannot be set up (not for an infeasible balance: that is
 /// `None`).
-pub fn hover_authority(model: &Model, failed: [bool; NU]) -> Result<HoverAuthority, QpError> {
+pub fn hover_authority<const ROTORS: usize>(
+    model: &Model<ROTORS>,
+    failed: [bool; ROTORS],
+) -> Result<HoverAuthority, QpError> {
     // Rows of W: F_x, F_y, F_z, Mx, My, Mz.
     let w = model.vehicle.rotors.wrench_map();
     let p = &model.vehicle.params;
     let weight = p.m * p.g;
     let best = |moments: &[usize]| -> Result<Option<f64>, QpError> {
-        let mut qp = Qp::new(NU, moments.len(), NU);
-        qp.q = (0..NU).map(|j| -w[(2, j)]).collect();
+        let mut qp = Qp::new(ROTORS, moments.len(), ROTORS);
+        qp.q = (0..ROTORS).map(|j| -w[(2, j)]).collect();
         for (row, &k) in moments.iter().enumerate() {
-            for j in 0..NU {
+            for j in 0..ROTORS {
                 qp.a.push(row, j);
                 qp.a_val.push(w[(k, j)]);
             }
         }
-        for j in 0..NU {
+        for j in 0..ROTORS {
             qp.c.push(j, j);
             qp.c_val.push(1.0);
             let (lo, hi) = if failed[j] {
@@ -71,7 +74,7 @@ pub fn hover_authority(model: &Model, failed: [bool; NU]) -> Result<HoverAuthori
         let mut solver = ClarabelBackend::new(&qp, &QpSettings::default())?;
         let r = solver.solve();
         Ok(r.status.is_usable().then(|| {
-            let lift: f64 = (0..NU).map(|j| w[(2, j)] * r.x[j]).sum();
+            let lift: f64 = (0..ROTORS).map(|j| w[(2, j)] * r.x[j]).sum();
             lift / weight
         }))
     };

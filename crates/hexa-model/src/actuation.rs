@@ -119,29 +119,29 @@ impl Actuator {
 /// One piece of the timeline: from `from` on (until the next piece) the rotors follow
 /// `target`, having had the thrusts `start` at `from`.
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct Piece {
+struct Piece<const ROTORS: usize> {
     from: f64,
-    target: Thrusts,
-    start: Thrusts,
+    target: Thrusts<ROTORS>,
+    start: Thrusts<ROTORS>,
 }
 
 /// The thrust that acts at every instant, from the commands sent (module docs).
 #[derive(Debug, Clone)]
-pub struct Timeline {
+pub struct Timeline<const ROTORS: usize = NU> {
     actuator: Actuator,
     /// Rotors that have failed.
-    failed: [bool; NU],
+    failed: [bool; ROTORS],
     /// Rotors reported failed without a time, to fail at the next [`Timeline::step_to`].
-    failing: [bool; NU],
+    failing: [bool; ROTORS],
     /// In time order; the first acts at or before every time still asked about.
-    pieces: VecDeque<Piece>,
+    pieces: VecDeque<Piece<ROTORS>>,
 }
 
-impl Timeline {
+impl<const ROTORS: usize> Timeline<ROTORS> {
     /// A timeline whose rotors give `initial` until the first command acts, sized for
     /// readers that look `history` s back (see [`Actuator::capacity`]).
     #[must_use]
-    pub fn new(actuator: Actuator, initial: Thrusts, history: f64) -> Self {
+    pub fn new(actuator: Actuator, initial: Thrusts<ROTORS>, history: f64) -> Self {
         let mut pieces = VecDeque::with_capacity(actuator.capacity(history));
         pieces.push_back(Piece {
             from: f64::NEG_INFINITY,
@@ -150,8 +150,8 @@ impl Timeline {
         });
         Self {
             actuator,
-            failed: [false; NU],
-            failing: [false; NU],
+            failed: [false; ROTORS],
+            failing: [false; ROTORS],
             pieces,
         }
     }
@@ -163,9 +163,9 @@ impl Timeline {
     }
 
     /// What the rotors can give of `command`: within the limits, nothing from a failed one.
-    fn realisable(&self, command: &Thrusts) -> Thrusts {
+    fn realisable(&self, command: &Thrusts<ROTORS>) -> Thrusts<ROTORS> {
         let a = &self.actuator;
-        Thrusts::from_fn(|i, _| {
+        Thrusts::<ROTORS>::from_fn(|i, _| {
             if self.failed[i] {
                 0.0
             } else {
@@ -175,7 +175,7 @@ impl Timeline {
     }
 
     /// The piece acting at `t` (a change at exactly `t` counts as acting).
-    fn piece_at(&self, t: f64) -> &Piece {
+    fn piece_at(&self, t: f64) -> &Piece<ROTORS> {
         self.pieces
             .iter()
             .rev()
@@ -184,7 +184,7 @@ impl Timeline {
     }
 
     /// The thrusts of `piece` at `t` (at or after its start).
-    fn thrust_of(&self, piece: &Piece, t: f64) -> Thrusts {
+    fn thrust_of(&self, piece: &Piece<ROTORS>, t: f64) -> Thrusts<ROTORS> {
         let tau = self.actuator.tau;
         if tau <= 0.0 || !piece.from.is_finite() {
             return piece.target;
@@ -195,14 +195,14 @@ impl Timeline {
 
     /// The rotors' thrusts at `t`, N.
     #[must_use]
-    pub fn thrust_at(&self, t: f64) -> Thrusts {
+    pub fn thrust_at(&self, t: f64) -> Thrusts<ROTORS> {
         self.thrust_of(self.piece_at(t), t)
     }
 
     /// The rotors' thrusts just before `t` (a change at exactly `t` has not acted yet):
     /// what a sensor sampling at the end of an interval felt over it.
     #[must_use]
-    pub fn thrust_before(&self, t: f64) -> Thrusts {
+    pub fn thrust_before(&self, t: f64) -> Thrusts<ROTORS> {
         let piece = self
             .pieces
             .iter()
@@ -214,7 +214,7 @@ impl Timeline {
 
     /// The command the rotors follow at `t` (what they settle to), N.
     #[must_use]
-    pub fn target_at(&self, t: f64) -> Thrusts {
+    pub fn target_at(&self, t: f64) -> Thrusts<ROTORS> {
         self.piece_at(t).target
     }
 
@@ -230,7 +230,7 @@ impl Timeline {
     /// Inserts a change at `from` whose target `edit` makes from the one acting then, and
     /// makes every later piece consistent with it (their starts, and `edit` applied to
     /// their targets when `later` says so).
-    fn insert(&mut self, from: f64, edit: impl Fn(&mut Thrusts), later: bool) {
+    fn insert(&mut self, from: f64, edit: impl Fn(&mut Thrusts<ROTORS>), later: bool) {
         let at = self
             .pieces
             .iter()
@@ -264,7 +264,7 @@ impl Timeline {
     }
 
     /// `command` was sent at `t`; returns when it acts. Commands are sent in time order.
-    pub fn send(&mut self, t: f64, command: &Thrusts) -> f64 {
+    pub fn send(&mut self, t: f64, command: &Thrusts<ROTORS>) -> f64 {
         let acts = t + self.actuator.delay;
         let target = self.realisable(command);
         self.insert(acts, |u| *u = target, false);
@@ -273,7 +273,7 @@ impl Timeline {
 
     /// Rotor `index` gives nothing from `t` on (commands in flight included).
     pub fn fail(&mut self, t: f64, index: usize) {
-        if index >= NU || self.failed[index] {
+        if index >= ROTORS || self.failed[index] {
             return;
         }
         self.failed[index] = true;
@@ -283,7 +283,7 @@ impl Timeline {
     /// Rotor `index` has failed, told without a time (a controller learns it between two
     /// steps): it gives nothing from the next [`Timeline::step_to`] on.
     pub fn fail_at_next_step(&mut self, index: usize) {
-        if index < NU {
+        if index < ROTORS {
             self.failing[index] = true;
         }
     }
@@ -292,7 +292,10 @@ impl Timeline {
     /// rotors [`Timeline::fail_at_next_step`] was told of.
     pub fn step_to(&mut self, t: f64) {
         self.forget_before(t);
-        for (i, failing) in std::mem::take(&mut self.failing).into_iter().enumerate() {
+        for (i, failing) in std::mem::replace(&mut self.failing, [false; ROTORS])
+            .into_iter()
+            .enumerate()
+        {
             if failing {
                 self.fail(t, i);
             }
@@ -315,7 +318,7 @@ impl Timeline {
     /// [`ModelError`] when the state leaves the model's domain.
     pub fn integrate(
         &self,
-        model: &Model,
+        model: &Model<ROTORS>,
         x: &State,
         d: &Disturbance,
         t0: f64,
@@ -355,11 +358,11 @@ impl Timeline {
 }
 
 /// One classical RK4 step with the thrusts at the step's start, middle and end.
-fn rk4_varying(
-    model: &Model,
+fn rk4_varying<const ROTORS: usize>(
+    model: &Model<ROTORS>,
     x: &State,
     d: &Disturbance,
-    [u0, um, u1]: [&Thrusts; 3],
+    [u0, um, u1]: [&Thrusts<ROTORS>; 3],
     h: f64,
 ) -> Result<State, ModelError> {
     let k1 = model.f(x, u0, d)?;
@@ -379,14 +382,15 @@ mod tests {
 
     #[test]
     fn a_command_acts_after_the_delay_and_not_before() {
-        let mut tl = Timeline::new(actuator().with_delay(0.03), Thrusts::repeat(6.0), 0.0);
+        let mut tl: Timeline =
+            Timeline::new(actuator().with_delay(0.03), Thrusts::repeat(6.0), 0.0);
         assert_eq!(tl.send(0.0, &Thrusts::repeat(8.0)), 0.03);
         tl.send(0.02, &Thrusts::repeat(9.0));
-        assert_eq!(tl.thrust_at(0.029), Thrusts::repeat(6.0));
-        assert_eq!(tl.thrust_at(0.03), Thrusts::repeat(8.0));
-        assert_eq!(tl.thrust_before(0.03), Thrusts::repeat(6.0));
-        assert_eq!(tl.thrust_at(0.049), Thrusts::repeat(8.0));
-        assert_eq!(tl.thrust_at(0.05), Thrusts::repeat(9.0));
+        assert_eq!(tl.thrust_at(0.029), Thrusts::<NU>::repeat(6.0));
+        assert_eq!(tl.thrust_at(0.03), Thrusts::<NU>::repeat(8.0));
+        assert_eq!(tl.thrust_before(0.03), Thrusts::<NU>::repeat(6.0));
+        assert_eq!(tl.thrust_at(0.049), Thrusts::<NU>::repeat(8.0));
+        assert_eq!(tl.thrust_at(0.05), Thrusts::<NU>::repeat(9.0));
         assert_eq!(tl.next_change(0.0, 1.0), Some(0.03));
         assert_eq!(tl.next_change(0.03, 0.05), None);
     }
@@ -394,7 +398,7 @@ mod tests {
     #[test]
     fn the_lag_is_the_exact_exponential_and_continuous_across_commands() {
         let tau = 0.05;
-        let mut tl = Timeline::new(actuator().with_lag(tau), Thrusts::repeat(6.0), 0.0);
+        let mut tl: Timeline = Timeline::new(actuator().with_lag(tau), Thrusts::repeat(6.0), 0.0);
         tl.send(0.0, &Thrusts::repeat(10.0));
         tl.send(0.02, &Thrusts::repeat(2.0));
         // Closed form: T(0.02) = 10 − 4 e^{−0.4}; then towards 2 from there.
@@ -407,7 +411,8 @@ mod tests {
 
     #[test]
     fn commands_are_clipped_and_a_failed_rotor_gives_nothing_even_in_flight() {
-        let mut tl = Timeline::new(actuator().with_delay(0.04), Thrusts::repeat(6.0), 0.0);
+        let mut tl: Timeline =
+            Timeline::new(actuator().with_delay(0.04), Thrusts::repeat(6.0), 0.0);
         tl.send(0.0, &Thrusts::repeat(20.0));
         tl.send(0.02, &Thrusts::repeat(-1.0));
         tl.fail(0.01, 2);
@@ -423,7 +428,8 @@ mod tests {
 
     #[test]
     fn a_failure_told_without_a_time_counts_from_the_next_step() {
-        let mut tl = Timeline::new(actuator().with_delay(0.04), Thrusts::repeat(6.0), 0.0);
+        let mut tl: Timeline =
+            Timeline::new(actuator().with_delay(0.04), Thrusts::repeat(6.0), 0.0);
         tl.send(0.0, &Thrusts::repeat(8.0));
         tl.fail_at_next_step(4);
         assert_eq!(tl.thrust_at(0.05)[4], 8.0, "failed before the step began");
@@ -436,13 +442,13 @@ mod tests {
 
     #[test]
     fn forgetting_keeps_the_piece_acting() {
-        let mut tl = Timeline::new(actuator(), Thrusts::repeat(6.0), 0.0);
+        let mut tl: Timeline = Timeline::new(actuator(), Thrusts::repeat(6.0), 0.0);
         for k in 0..10 {
             tl.send(f64::from(k) * 0.02, &Thrusts::repeat(f64::from(k)));
         }
         tl.forget_before(0.05);
-        assert_eq!(tl.thrust_at(0.05), Thrusts::repeat(2.0));
-        assert_eq!(tl.thrust_at(0.19), Thrusts::repeat(9.0));
+        assert_eq!(tl.thrust_at(0.05), Thrusts::<NU>::repeat(2.0));
+        assert_eq!(tl.thrust_at(0.19), Thrusts::<NU>::repeat(9.0));
         assert_eq!(tl.pieces.len(), 8);
     }
 
@@ -457,7 +463,8 @@ mod tests {
             nalgebra::Vector3::new(0.1, 0.0, -0.1),
         );
         let d = Disturbance::none();
-        let mut tl = Timeline::new(actuator().with_delay(0.004), Thrusts::repeat(6.0), 0.0);
+        let mut tl: Timeline =
+            Timeline::new(actuator().with_delay(0.004), Thrusts::repeat(6.0), 0.0);
         let u = Thrusts::from_column_slice(&[5.0, 7.0, 6.5, 6.0, 5.5, 7.5]);
         tl.send(0.0, &u);
         let got = tl.integrate(&model, &x, &d, 0.0, 0.01, 0.01).unwrap();
@@ -477,7 +484,7 @@ mod tests {
     #[test]
     fn the_capacity_covers_the_commands_in_flight_and_looked_back_at() {
         let a = actuator().with_delay(0.3);
-        let mut tl = Timeline::new(a, Thrusts::repeat(6.0), 0.1);
+        let mut tl: Timeline = Timeline::new(a, Thrusts::repeat(6.0), 0.1);
         let cap = tl.pieces.capacity();
         for k in 0..1000 {
             let t = f64::from(k) / a.rate;

@@ -6,10 +6,10 @@ use nalgebra::Vector3;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
-use crate::layout::NU;
 use crate::rotors::Rotor;
 
-/// A preset rotor arrangement, scaled by the arm length `l`.
+/// A preset rotor arrangement, scaled by the arm length `l`. Angles are measured from
+/// +x_B towards +y_B; "cw" is clockwise seen from above the disc.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, JsonSchema, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Airframe {
@@ -20,17 +20,42 @@ pub enum Airframe {
     /// The same six rotors turned 30° about z_B (arms at ±30°, ±90°, ±150°), numbering and
     /// spins as `hexa`.
     HexaX,
+    /// Four rotors at radius `l` on arms at 45°, 135°, 225° and 315° (rotors 1 to 4),
+    /// turning cw, ccw, cw, ccw: the diagonal pairs turn together.
+    QuadX,
+    /// Four rotors at radius `l` on arms at 0°, 90°, 180° and 270° (rotors 1 to 4), turning
+    /// cw, ccw, cw, ccw.
+    QuadPlus,
+    /// Eight rotors at radius `l` on arms at 22.5° + 45° k (rotors 1 to 8), turning
+    /// alternately from cw.
+    OctoX,
     /// Three arms at 60°, 180° and 300° from +x_B, each with a coaxial pair `l / 8` above
     /// and below its end: rotors 1, 3, 5 the upper ones (clockwise), 2, 4, 6 the lower ones
     /// (counter-clockwise, delivering `coax_efficiency` of their thrust).
     CoaxY6,
+    /// Four arms at 45°, 135°, 225° and 315°, each with a coaxial pair `l / 8` above and
+    /// below its end: rotors 1, 3, 5, 7 the upper ones (cw, ccw, cw, ccw), 2, 4, 6, 8 the
+    /// lower ones, each turning against the rotor above it and delivering
+    /// `coax_efficiency` of its thrust.
+    CoaxX8,
 }
 
 impl Airframe {
+    /// Every preset, in the order the docs list them.
+    pub const ALL: [Self; 7] = [
+        Self::Hexa,
+        Self::HexaX,
+        Self::QuadX,
+        Self::QuadPlus,
+        Self::OctoX,
+        Self::CoaxY6,
+        Self::CoaxX8,
+    ];
+
     /// Whether the airframe has lower coaxial rotors (for which `coax_efficiency` counts).
     #[must_use]
     pub fn coaxial(self) -> bool {
-        matches!(self, Self::CoaxY6)
+        matches!(self, Self::CoaxY6 | Self::CoaxX8)
     }
 
     /// The preset's name as a problem file spells it.
@@ -39,21 +64,46 @@ impl Airframe {
         match self {
             Self::Hexa => "hexa",
             Self::HexaX => "hexa_x",
+            Self::QuadX => "quad_x",
+            Self::QuadPlus => "quad_plus",
+            Self::OctoX => "octo_x",
             Self::CoaxY6 => "coax_y6",
+            Self::CoaxX8 => "coax_x8",
         }
     }
 
-    /// The preset's rotors. `kappa = k_Q / k_T`; `cant` tilts each rotor about its arm so
-    /// that the thrust's part across z_B turns the vehicle the way the rotor's reaction
-    /// torque does (more yaw authority, and with alternating spins a lateral force from
-    /// differential thrust); `lower` is the lower coaxial rotors' efficiency.
+    /// Its number of rotors.
     #[must_use]
-    pub fn rotors(self, l: f64, kappa: f64, k_thrust: f64, cant: f64, lower: f64) -> [Rotor; NU] {
+    pub fn count(self) -> usize {
+        match self {
+            Self::QuadX | Self::QuadPlus => 4,
+            Self::Hexa | Self::HexaX | Self::CoaxY6 => 6,
+            Self::OctoX | Self::CoaxX8 => 8,
+        }
+    }
+
+    /// The preset's rotors, [`Airframe::count`] of them. `kappa = k_Q / k_T`; `cant` tilts
+    /// each rotor about its arm so that the thrust's part across z_B turns the vehicle the
+    /// way the rotor's reaction torque does (more yaw authority, and with alternating
+    /// spins a lateral force from differential thrust); `lower` is the lower coaxial
+    /// rotors' efficiency.
+    #[must_use]
+    pub fn rotors(self, l: f64, kappa: f64, k_thrust: f64, cant: f64, lower: f64) -> Vec<Rotor> {
+        let arm = |deg: f64, z: f64| {
+            let (s, c) = deg.to_radians().sin_cos();
+            Vector3::new(l * c, l * s, z)
+        };
+        // Alternating spins from cw: +1, −1, +1, …
+        let alternate = |n: usize| {
+            (0..n)
+                .map(|i| if i % 2 == 0 { 1.0 } else { -1.0 })
+                .collect()
+        };
         // (position, spin: +1 clockwise from above, efficiency)
-        let (positions, spin, efficiency): ([Vector3<f64>; NU], [f64; NU], [f64; NU]) = match self {
+        let (positions, spin, efficiency): (Vec<Vector3<f64>>, Vec<f64>, Vec<f64>) = match self {
             Self::Hexa | Self::HexaX => {
                 let h = 3f64.sqrt() / 2.0 * l;
-                let mut p = [
+                let mut p = vec![
                     Vector3::new(-l, 0.0, 0.0),
                     Vector3::new(l, 0.0, 0.0),
                     Vector3::new(-l / 2.0, h, 0.0),
@@ -66,40 +116,47 @@ impl Airframe {
                         &Vector3::z_axis(),
                         std::f64::consts::FRAC_PI_6,
                     );
-                    p = p.map(|r| turn * r);
+                    p = p.into_iter().map(|r| turn * r).collect();
                 }
-                (p, [1.0, -1.0, -1.0, 1.0, -1.0, 1.0], [1.0; NU])
+                (p, vec![1.0, -1.0, -1.0, 1.0, -1.0, 1.0], vec![1.0; 6])
             }
-            Self::CoaxY6 => {
-                let arm = |deg: f64, z: f64| {
-                    let (s, c) = deg.to_radians().sin_cos();
-                    Vector3::new(l * c, l * s, z)
+            Self::QuadX | Self::QuadPlus | Self::OctoX => {
+                let (n, first) = match self {
+                    Self::QuadX => (4, 45.0),
+                    Self::QuadPlus => (4, 0.0),
+                    _ => (8, 22.5),
+                };
+                let step = 360.0 / n as f64;
+                let p = (0..n).map(|i| arm(first + step * i as f64, 0.0)).collect();
+                (p, alternate(n), vec![1.0; n])
+            }
+            Self::CoaxY6 | Self::CoaxX8 => {
+                let (arms, first, step, upper): (usize, f64, f64, fn(usize) -> f64) = match self {
+                    Self::CoaxY6 => (3, 60.0, 120.0, |_| 1.0),
+                    _ => (4, 45.0, 90.0, |k| if k % 2 == 0 { 1.0 } else { -1.0 }),
                 };
                 let h = l / 8.0;
-                (
-                    [
-                        arm(60.0, h),
-                        arm(60.0, -h),
-                        arm(180.0, h),
-                        arm(180.0, -h),
-                        arm(300.0, h),
-                        arm(300.0, -h),
-                    ],
-                    [1.0, -1.0, 1.0, -1.0, 1.0, -1.0],
-                    [1.0, lower, 1.0, lower, 1.0, lower],
-                )
+                let (mut p, mut s, mut e) = (vec![], vec![], vec![]);
+                for k in 0..arms {
+                    let deg = first + step * k as f64;
+                    p.extend([arm(deg, h), arm(deg, -h)]);
+                    s.extend([upper(k), -upper(k)]);
+                    e.extend([1.0, lower]);
+                }
+                (p, s, e)
             }
         };
-        std::array::from_fn(|i| {
-            let r = positions[i];
-            Rotor {
+        positions
+            .iter()
+            .zip(spin.iter().zip(&efficiency))
+            .map(|(&r, (&spin, &efficiency))| Rotor {
                 position: r,
-                axis: canted(r, spin[i], cant),
-                torque_per_thrust: spin[i] * kappa,
-                efficiency: efficiency[i],
+                axis: canted(r, spin, cant),
+                torque_per_thrust: spin * kappa,
+                efficiency,
                 k_thrust,
-            }
-        })
+            })
+            .collect()
     }
 }
 

@@ -7,8 +7,10 @@
 //! ```
 //! i.e. `x⁺ = Ad x + Bd T + cd` with `cd = x̄ + Γ f̄ − Ad x̄ − Bd T̄`.
 //!
-//! Two ways to compute it: [`Discretiser::Exact`] exponentiates the 19×19 augmented
-//! matrix `[[A, B, f̄], [0, 0, 0]] h` (Padé with scaling and squaring); the hot-path
+//! Two ways to compute it: [`Discretiser::Exact`] exponentiates the augmented matrix
+//! `[[A, B, f̄], [0, 0, 0]] h` (19 × 19 for six rotors; Padé with scaling and squaring),
+//! and for other rotor counts `[[A, f̄, I], [0, 0, 0]] h`, whose exponential gives Γ and
+//! `Bd = Γ B` (the same map, in a matrix whose size does not depend on the count); the hot-path
 //! default [`Discretiser::Series`] evaluates Γ by a Horner-form Taylor series, then
 //! `Ad = I + A Γ`. At the control periods used (h ≤ 0.05 s) `‖A h‖` is small and A is
 //! nearly nilpotent (positions ← velocities ← attitude ← rates), so a handful of terms
@@ -31,25 +33,31 @@ use crate::layout::*;
 
 /// `x⁺ ≈ x̄ + drift + Ad (x − x̄) + Bd (T − T̄)` over one hold period.
 #[derive(Debug, Clone, PartialEq)]
-pub struct DiscreteLinearisation {
+pub struct DiscreteLinearisation<const ROTORS: usize = NU> {
     /// The discrete state matrix `e^{A h}`.
     pub Ad: MatA,
     /// The discrete input matrix `Γ B`.
-    pub Bd: MatB,
+    pub Bd: MatB<ROTORS>,
     /// `Γ f̄`: where the linearisation point itself goes in one period, minus `x̄`.
     pub drift: State,
 }
 
-impl DiscreteLinearisation {
+impl<const ROTORS: usize> DiscreteLinearisation<ROTORS> {
     /// The affine term of `x⁺ = Ad x + Bd T + cd` for the linearisation point `(x̄, T̄)`.
     #[must_use]
-    pub fn cd(&self, x_bar: &State, t_bar: &Thrusts) -> State {
+    pub fn cd(&self, x_bar: &State, t_bar: &Thrusts<ROTORS>) -> State {
         x_bar + self.drift - self.Ad * x_bar - self.Bd * t_bar
     }
 
     /// One-step prediction of the linear model.
     #[must_use]
-    pub fn predict(&self, x_bar: &State, t_bar: &Thrusts, x: &State, t: &Thrusts) -> State {
+    pub fn predict(
+        &self,
+        x_bar: &State,
+        t_bar: &Thrusts<ROTORS>,
+        x: &State,
+        t: &Thrusts<ROTORS>,
+    ) -> State {
         x_bar + self.drift + self.Ad * (x - x_bar) + self.Bd * (t - t_bar)
     }
 }
@@ -101,9 +109,12 @@ fn norm_inf<const N: usize>(m: &SMatrix<f64, N, N>) -> f64 {
     m.row_iter().map(|r| r.abs().sum()).fold(0.0, f64::max)
 }
 
+/// The six-rotor augmented matrix `[[A, B, f̄], [0, 0, 0]]`.
 const NA: usize = NX + NU + 1;
 /// The augmented matrix with Γ's identity columns as well.
 const NG: usize = NA + NX;
+/// `[[A, f̄, I], [0, 0, 0]]`, for any rotor count.
+const NF: usize = NX + 1 + NX;
 /// Positions lead the state; z is the rest.
 const NP: usize = 3;
 const NZ: usize = NX - NP;
@@ -144,11 +155,11 @@ fn mul_block_upper(a: &MatZ, b: &MatZ) -> MatZ {
 /// The series ZOH on the z block (module docs), with as many terms as the full series
 /// would take for `series` (a [`Discretiser::Series`] or [`Discretiser::Adaptive`]).
 #[inline(always)]
-fn series_position_free(
-    j: &Jacobians,
+fn series_position_free<const ROTORS: usize>(
+    j: &Jacobians<ROTORS>,
     h: f64,
     series: Discretiser,
-) -> (DiscreteLinearisation, MatA) {
+) -> (DiscreteLinearisation<ROTORS>, MatA) {
     let m: MatZ = j.A.fixed_view::<NZ, NZ>(NP, NP) * h;
     let a_pz = j.A.fixed_view::<NP, NZ>(0, NP);
     let eye = MatZ::identity();
@@ -179,7 +190,7 @@ fn series_position_free(
         .copy_from(&(a_pz * phi1 * h));
     ad.fixed_view_mut::<NZ, NZ>(NP, NP)
         .copy_from(&(eye + mul(&m, &phi1)));
-    let mut bd = MatB::zeros();
+    let mut bd = MatB::<ROTORS>::zeros();
     bd.fixed_rows_mut::<NP>(0)
         .copy_from(&(b_p * h + gamma_pz * b_z));
     bd.fixed_rows_mut::<NZ>(NP).copy_from(&(gamma_zz * b_z));
@@ -201,18 +212,77 @@ fn series_position_free(
     )
 }
 
-/// The exact ZOH without Γ: the exponential of the 19 × 19 augmented matrix.
-fn exact(j: &Jacobians, h: f64) -> DiscreteLinearisation {
+/// The exact ZOH without Γ: the exponential of the 19 × 19 augmented matrix for six
+/// rotors, else as [`exact_with_gamma`].
+fn exact<const ROTORS: usize>(j: &Jacobians<ROTORS>, h: f64) -> DiscreteLinearisation<ROTORS> {
+    if ROTORS != NU {
+        return exact_with_gamma(j, h).0;
+    }
     let mut m = SMatrix::<f64, NA, NA>::zeros();
     m.fixed_view_mut::<NX, NX>(0, 0).copy_from(&(j.A * h));
-    m.fixed_view_mut::<NX, NU>(0, NX).copy_from(&(j.B * h));
+    put_b(&mut m, j, h);
     m.fixed_view_mut::<NX, 1>(0, NX + NU).copy_from(&(j.f * h));
     let e = m.exp();
     DiscreteLinearisation {
         Ad: e.fixed_view::<NX, NX>(0, 0).into_owned(),
-        Bd: e.fixed_view::<NX, NU>(0, NX).into_owned(),
+        Bd: MatB::<ROTORS>::from_fn(|i, c| e[(i, NX + c)]),
         drift: e.fixed_view::<NX, 1>(0, NX + NU).into_owned(),
     }
+}
+
+/// `B h` into the columns after A's, entry by entry: the six-rotor matrices are built for
+/// one count while `j` is generic over it (the copies are exact).
+fn put_b<const N: usize, const ROTORS: usize>(
+    m: &mut SMatrix<f64, N, N>,
+    j: &Jacobians<ROTORS>,
+    h: f64,
+) {
+    for c in 0..ROTORS {
+        for i in 0..NX {
+            m[(i, NX + c)] = j.B[(i, c)] * h;
+        }
+    }
+}
+
+/// The exact ZOH with Γ. Six rotors: `[[A, B, f̄, I], [0, 0, 0, 0]] h`, whose last block
+/// column's exponential is Γ itself (the bits every six-rotor flight was recorded with).
+/// Any other count: `[[A, f̄, I], [0, 0, 0]] h` gives `Ad`, `Γ f̄` and Γ, and `Bd = Γ B`.
+fn exact_with_gamma<const ROTORS: usize>(
+    j: &Jacobians<ROTORS>,
+    h: f64,
+) -> (DiscreteLinearisation<ROTORS>, MatA) {
+    if ROTORS == NU {
+        let mut m = SMatrix::<f64, NG, NG>::zeros();
+        m.fixed_view_mut::<NX, NX>(0, 0).copy_from(&(j.A * h));
+        put_b(&mut m, j, h);
+        m.fixed_view_mut::<NX, 1>(0, NX + NU).copy_from(&(j.f * h));
+        m.fixed_view_mut::<NX, NX>(0, NA)
+            .copy_from(&(MatA::identity() * h));
+        let e = m.exp();
+        return (
+            DiscreteLinearisation {
+                Ad: e.fixed_view::<NX, NX>(0, 0).into_owned(),
+                Bd: MatB::<ROTORS>::from_fn(|i, c| e[(i, NX + c)]),
+                drift: e.fixed_view::<NX, 1>(0, NX + NU).into_owned(),
+            },
+            e.fixed_view::<NX, NX>(0, NA).into_owned(),
+        );
+    }
+    let mut m = SMatrix::<f64, NF, NF>::zeros();
+    m.fixed_view_mut::<NX, NX>(0, 0).copy_from(&(j.A * h));
+    m.fixed_view_mut::<NX, 1>(0, NX).copy_from(&(j.f * h));
+    m.fixed_view_mut::<NX, NX>(0, NX + 1)
+        .copy_from(&(MatA::identity() * h));
+    let e = m.exp();
+    let gamma: MatA = e.fixed_view::<NX, NX>(0, NX + 1).into_owned();
+    (
+        DiscreteLinearisation {
+            Ad: e.fixed_view::<NX, NX>(0, 0).into_owned(),
+            Bd: gamma * j.B,
+            drift: e.fixed_view::<NX, 1>(0, NX).into_owned(),
+        },
+        gamma,
+    )
 }
 
 impl Discretiser {
@@ -220,7 +290,11 @@ impl Discretiser {
     /// run where the CPU has it (as the Riccati factorisation is): the same operations in
     /// the same order, so the same bits, in fewer instructions.
     #[must_use]
-    pub fn discretise(self, j: &Jacobians, h: f64) -> DiscreteLinearisation {
+    pub fn discretise<const ROTORS: usize>(
+        self,
+        j: &Jacobians<ROTORS>,
+        h: f64,
+    ) -> DiscreteLinearisation<ROTORS> {
         if self == Self::Exact {
             return exact(j, h);
         }
@@ -230,7 +304,11 @@ impl Discretiser {
     /// As [`Discretiser::discretise`], with `Γ = ∫₀ʰ e^{A s} ds` itself: any other input
     /// held over the period (the estimator's disturbance columns `E`) enters as `Γ E`.
     #[must_use]
-    pub fn discretise_with_gamma(self, j: &Jacobians, h: f64) -> (DiscreteLinearisation, MatA) {
+    pub fn discretise_with_gamma<const ROTORS: usize>(
+        self,
+        j: &Jacobians<ROTORS>,
+        h: f64,
+    ) -> (DiscreteLinearisation<ROTORS>, MatA) {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2, checked just above.
@@ -241,32 +319,22 @@ impl Discretiser {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    fn discretise_avx2(self, j: &Jacobians, h: f64) -> (DiscreteLinearisation, MatA) {
+    fn discretise_avx2<const ROTORS: usize>(
+        self,
+        j: &Jacobians<ROTORS>,
+        h: f64,
+    ) -> (DiscreteLinearisation<ROTORS>, MatA) {
         self.discretise_portable(j, h)
     }
 
     #[inline(always)]
-    fn discretise_portable(self, j: &Jacobians, h: f64) -> (DiscreteLinearisation, MatA) {
+    fn discretise_portable<const ROTORS: usize>(
+        self,
+        j: &Jacobians<ROTORS>,
+        h: f64,
+    ) -> (DiscreteLinearisation<ROTORS>, MatA) {
         match self {
-            Self::Exact => {
-                // [[A, B, f̄, I], [0, 0, 0, 0]] h: the last block column of its
-                // exponential is Γ itself.
-                let mut m = SMatrix::<f64, NG, NG>::zeros();
-                m.fixed_view_mut::<NX, NX>(0, 0).copy_from(&(j.A * h));
-                m.fixed_view_mut::<NX, NU>(0, NX).copy_from(&(j.B * h));
-                m.fixed_view_mut::<NX, 1>(0, NX + NU).copy_from(&(j.f * h));
-                m.fixed_view_mut::<NX, NX>(0, NA)
-                    .copy_from(&(MatA::identity() * h));
-                let e = m.exp();
-                (
-                    DiscreteLinearisation {
-                        Ad: e.fixed_view::<NX, NX>(0, 0).into_owned(),
-                        Bd: e.fixed_view::<NX, NU>(0, NX).into_owned(),
-                        drift: e.fixed_view::<NX, 1>(0, NX + NU).into_owned(),
-                    },
-                    e.fixed_view::<NX, NX>(0, NA).into_owned(),
-                )
-            }
+            Self::Exact => exact_with_gamma(j, h),
             Self::Series(_) | Self::Adaptive { .. } if position_free(&j.A) => {
                 series_position_free(j, h, self)
             }

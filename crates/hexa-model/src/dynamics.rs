@@ -43,18 +43,19 @@ impl Disturbance {
 
 /// `f`, `A = ∂f/∂x`, `B = ∂f/∂T` and `∂f/∂w_E` at one point.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Jacobians {
+pub struct Jacobians<const ROTORS: usize = NU> {
     /// `f(x, T, d)`, the state derivative.
     pub f: State,
     /// `∂f/∂x`.
     pub A: MatA,
     /// `∂f/∂T`.
-    pub B: MatB,
+    pub B: MatB<ROTORS>,
     /// `∂f/∂w_E`, 12×3.
     pub Aw: SMatrix<f64, NX, 3>,
 }
 
-/// The hexacopter's equations of motion for one vehicle.
+/// The equations of motion of one vehicle with `R` rotors (the paper's hexacopter by
+/// default).
 ///
 /// ```
 /// use hexa_model::{Disturbance, Model, Thrusts};
@@ -76,11 +77,11 @@ pub struct Jacobians {
 /// # Ok::<(), hexa_model::ModelError>(())
 /// ```
 #[derive(Debug, Clone, PartialEq)]
-pub struct Model {
+pub struct Model<const ROTORS: usize = NU> {
     /// The vehicle: parameters, rotor geometry and what follows from them.
-    pub vehicle: Vehicle,
+    pub vehicle: Vehicle<ROTORS>,
     /// `B` does not depend on the state (thrusts enter affinely): computed once.
-    b: MatB,
+    b: MatB<ROTORS>,
     inv_j: Vector3<f64>,
     /// `½ ρ C_D A_ref` per body axis, kg/m.
     quad_drag: Vector3<f64>,
@@ -186,7 +187,11 @@ fn check_finite<const N: usize>(
     }
 }
 
-fn check_inputs(x: &State, t: &Thrusts, d: &Disturbance) -> Result<(), ModelError> {
+fn check_inputs<const ROTORS: usize>(
+    x: &State,
+    t: &Thrusts<ROTORS>,
+    d: &Disturbance,
+) -> Result<(), ModelError> {
     check_finite("state", x)?;
     check_finite("thrust", t)?;
     check_finite("wind", &d.wind_e)?;
@@ -194,15 +199,15 @@ fn check_inputs(x: &State, t: &Thrusts, d: &Disturbance) -> Result<(), ModelErro
     check_finite("moment", &d.moment_b)
 }
 
-impl Model {
+impl<const ROTORS: usize> Model<ROTORS> {
     #[must_use]
     /// The model of `vehicle`.
-    pub fn new(vehicle: Vehicle) -> Self {
+    pub fn new(vehicle: Vehicle<ROTORS>) -> Self {
         let p = &vehicle.params;
         let inv_j = vehicle.inertia.map(|j| 1.0 / j);
         let w = vehicle.rotors.wrench_map();
-        let mut b = MatB::zeros();
-        for i in 0..NU {
+        let mut b = MatB::<ROTORS>::zeros();
+        for i in 0..ROTORS {
             for k in 0..3 {
                 b[(U + k, i)] = w[(k, i)] / p.m;
                 b[(P + k, i)] = w[(3 + k, i)] * inv_j[k];
@@ -240,13 +245,13 @@ impl Model {
     /// # Errors
     /// [`ModelError::GimbalLock`] where |cos θ| < 1e-6, [`ModelError::NonFinite`] for a NaN
     /// or infinite input.
-    pub fn f(&self, x: &State, t: &Thrusts, d: &Disturbance) -> Result<State, ModelError> {
+    pub fn f(&self, x: &State, t: &Thrusts<ROTORS>, d: &Disturbance) -> Result<State, ModelError> {
         check_inputs(x, t, d)?;
         let tr = Trig::new(x)?;
         Ok(self.f_unchecked(&tr, x, t, d))
     }
 
-    fn f_unchecked(&self, tr: &Trig, x: &State, t: &Thrusts, d: &Disturbance) -> State {
+    fn f_unchecked(&self, tr: &Trig, x: &State, t: &Thrusts<ROTORS>, d: &Disturbance) -> State {
         let p = &self.vehicle.params;
         let r = tr.rz() * tr.ry() * tr.rx();
         let vb = velocity_b(x);
@@ -279,7 +284,7 @@ impl Model {
 
     /// `B = ∂f/∂T`: constant, since the thrusts enter affinely.
     #[must_use]
-    pub fn b(&self) -> &MatB {
+    pub fn b(&self) -> &MatB<ROTORS> {
         &self.b
     }
 
@@ -306,7 +311,7 @@ impl Model {
     pub fn specific_force(
         &self,
         x: &State,
-        t: &Thrusts,
+        t: &Thrusts<ROTORS>,
         d: &Disturbance,
     ) -> Result<Vector3<f64>, ModelError> {
         check_inputs(x, t, d)?;
@@ -337,9 +342,9 @@ impl Model {
     pub fn jacobians(
         &self,
         x: &State,
-        t: &Thrusts,
+        t: &Thrusts<ROTORS>,
         d: &Disturbance,
-    ) -> Result<Jacobians, ModelError> {
+    ) -> Result<Jacobians<ROTORS>, ModelError> {
         check_inputs(x, t, d)?;
         let tr = Trig::new(x)?;
         let f = self.f_unchecked(&tr, x, t, d);
@@ -411,7 +416,7 @@ impl Model {
     /// no disturbance ([`Vehicle::hover_thrusts`]: `m g / 6` each for the paper's
     /// hexacopter).
     #[must_use]
-    pub fn hover(&self, position: Vector3<f64>, psi: f64) -> (State, Thrusts) {
+    pub fn hover(&self, position: Vector3<f64>, psi: f64) -> (State, Thrusts<ROTORS>) {
         let mut x = State::zeros();
         x.fixed_rows_mut::<3>(X).copy_from(&position);
         x[PSI] = psi;

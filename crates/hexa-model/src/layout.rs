@@ -7,8 +7,12 @@ use nalgebra::{SMatrix, SVector, Vector3};
 
 /// Number of states.
 pub const NX: usize = 12;
-/// Number of inputs (rotor thrusts).
+/// Number of inputs of the paper's hexacopter (six rotor thrusts): the default rotor
+/// count of every type generic over it.
 pub const NU: usize = 6;
+/// The rotor counts the types are built for (the quadrotors, the hexacopters, the
+/// octocopters and X8, and twelve rotors); a vehicle with another count is refused.
+pub const ROTOR_COUNTS: [usize; 4] = [4, 6, 8, 12];
 
 /// Position in E, m.
 pub const X: usize = 0;
@@ -41,15 +45,19 @@ pub const STATE_NAMES: [&str; NX] = [
 ];
 /// The input names.
 pub const THRUST_NAMES: [&str; NU] = ["T1", "T2", "T3", "T4", "T5", "T6"];
+/// The input names of a vehicle with up to twelve rotors: its first `R`.
+pub const ROTOR_THRUST_NAMES: [&str; 12] = [
+    "T1", "T2", "T3", "T4", "T5", "T6", "T7", "T8", "T9", "T10", "T11", "T12",
+];
 
 /// A 12-state vector.
 pub type State = SVector<f64, NX>;
-/// The six rotor thrusts, N.
-pub type Thrusts = SVector<f64, NU>;
+/// The rotor thrusts, N (six for the paper's hexacopter).
+pub type Thrusts<const ROTORS: usize = NU> = SVector<f64, ROTORS>;
 /// `∂f/∂x`.
 pub type MatA = SMatrix<f64, NX, NX>;
 /// `∂f/∂T`.
-pub type MatB = SMatrix<f64, NX, NU>;
+pub type MatB<const ROTORS: usize = NU> = SMatrix<f64, NX, ROTORS>;
 
 /// Builds a state from its four physical blocks.
 #[must_use]

@@ -1,4 +1,5 @@
-//! The hexacopter model of `docs/model.md`: a rigid body driven by six rotor thrusts,
+//! The multirotor model of `docs/model.md`: a rigid body driven by its rotor thrusts (six
+//! for the paper's hexacopter, the default; 4, 6, 8 or 12 as the types' parameter `ROTORS`),
 //! with linear (and optionally quadratic) aerodynamic drag on the air-relative velocity,
 //! body-frame disturbance forces and moments, and analytic Jacobians.
 //!
@@ -7,7 +8,7 @@
 //! body vectors into E.
 //!
 //! State (12): `x = [x y z | u v w | φ θ ψ | p q r]` — position in E (m), velocity in B
-//! (m/s), Euler angles (rad), body rates (rad/s). Input (6): rotor thrusts `T1..T6` (N).
+//! (m/s), Euler angles (rad), body rates (rad/s). Input (N): rotor thrusts `T1..TN` (N).
 //!
 //! ```text
 //! ξ̇ = R V                     σ̇ = S(φ, θ) Ω
@@ -33,11 +34,11 @@ pub use discretize::{DiscreteLinearisation, Discretiser};
 pub use dynamics::{Disturbance, Jacobians, Model};
 pub use error::{ConfigError, ModelError};
 pub use integrate::Integrator;
-pub use params::{Vehicle, VehicleParams};
+pub use params::{AnyVehicle, Vehicle, VehicleParams};
 pub use rotors::{paper_mixer, Rotor, RotorLayout};
 // The state-index constants (X, …, PSI, P, Q, R) stay in `layout`: at the crate root
 // their one-letter names would shadow the Riccati matrices of every user's code.
 pub use layout::{
     euler, position, rates_b, state_from_parts, velocity_b, wrap_angle, MatA, MatB, State, Thrusts,
-    NU, NX, STATE_NAMES, THRUST_NAMES,
+    NU, NX, ROTOR_COUNTS, ROTOR_THRUST_NAMES, STATE_NAMES, THRUST_NAMES,
 };

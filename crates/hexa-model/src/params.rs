@@ -7,8 +7,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::airframe::{Airframe, RotorSpec};
 use crate::error::ModelError;
-use crate::layout::{Thrusts, NU};
-use crate::rotors::{wrench_pseudo_inverse, Rotor, RotorLayout};
+use crate::layout::{Thrusts, NU, ROTOR_COUNTS};
+use crate::rotors::{condition, wrench_pseudo_inverse, Rotor, RotorLayout};
 
 /// The user-facing parameter set, as in a `[vehicle]` table. SI units throughout.
 /// Unknown keys are rejected.
@@ -67,7 +67,7 @@ pub struct VehicleParams {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub coax_efficiency: Option<f64>,
     /// A rotor table instead of a preset, `[[vehicle.rotors]]`, one row per rotor in
-    /// their numbering (six rows).
+    /// their numbering (4, 6, 8 or 12 rows).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rotors: Option<Vec<RotorSpec>>,
 }
@@ -100,9 +100,21 @@ impl Default for VehicleParams {
     }
 }
 
-/// A validated vehicle: parameters plus the constants derived from them.
+impl VehicleParams {
+    /// How many rotors the parameters describe: the rotor table's rows, else the preset's
+    /// count (six for the paper's hexacopter).
+    #[must_use]
+    pub fn rotor_count(&self) -> usize {
+        match &self.rotors {
+            Some(table) => table.len(),
+            None => self.airframe.unwrap_or_default().count(),
+        }
+    }
+}
+
+/// A validated vehicle with `R` rotors: parameters plus the constants derived from them.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Vehicle {
+pub struct Vehicle<const ROTORS: usize = NU> {
     /// The parameters as given (checked).
     pub params: VehicleParams,
     /// `k_T = ρ C_T A R²`, N s² (thrust per squared rotor speed).
@@ -113,9 +125,9 @@ pub struct Vehicle {
     pub inertia: Vector3<f64>,
     /// The rotors (position, axis, reaction torque, efficiency) and the wrench map derived
     /// from them.
-    pub rotors: RotorLayout,
+    pub rotors: RotorLayout<ROTORS>,
     /// The thrusts that hold the vehicle level and still with no disturbance.
-    hover: Thrusts,
+    hover: Thrusts<ROTORS>,
 }
 
 impl Default for Vehicle {
@@ -127,11 +139,13 @@ impl Default for Vehicle {
 /// Largest condition number of the wrench map a vehicle may have.
 pub const MAX_WRENCH_CONDITION: f64 = 1e10;
 
-impl Vehicle {
+impl<const ROTORS: usize> Vehicle<ROTORS> {
     /// Validates the parameters and derives `k_T`, `k_Q` and the rotor layout.
     ///
     /// # Errors
-    /// [`ModelError::BadParameter`] naming the first key out of range.
+    /// [`ModelError::BadParameter`] naming the first key out of range,
+    /// [`ModelError::BadRotors`] for a rotor table or preset that does not describe `R`
+    /// rotors (or a row that is wrong).
     pub fn new(params: VehicleParams) -> Result<Self, ModelError> {
         let p = &params;
         let positive = [
@@ -235,8 +249,8 @@ impl Vehicle {
                 culprit(&[("cq", p.cq), ("ct", p.ct), ("R", p.r)]),
             ),
             (
-                "gives a hover thrust m g / 6 outside the floating-point range",
-                p.m * p.g / 6.0,
+                "gives a hover thrust m g / rotor count outside the floating-point range",
+                p.m * p.g / ROTORS as f64,
                 culprit(&[("m", p.m), ("g", p.g)]),
             ),
         ];
@@ -246,7 +260,7 @@ impl Vehicle {
                 return Err(ModelError::BadParameter { key, value, reason });
             }
         }
-        let rotors = RotorLayout::new(rotor_rows(p, k_thrust, k_torque)?);
+        let rotors = RotorLayout::new(rotor_rows::<ROTORS>(p, k_thrust, k_torque)?);
         if rotors.wrench_map().iter().any(|v| !v.is_finite()) {
             return Err(ModelError::BadParameter {
                 key: "l",
@@ -257,11 +271,7 @@ impl Vehicle {
         // Conditioning: thrust, roll and pitch moments (∝ l) and yaw moment (∝ k_Q/k_T) in
         // one map; when their scales are too far apart no controller can use the weak axes
         // (the Table 1 vehicle: about 80). Bounded SVD: a 4 × 6 matrix of finite numbers.
-        let cond = rotors
-            .allocation()
-            .try_svd_unordered(false, false, 5.0 * f64::EPSILON, 1000)
-            .map(|svd| svd.singular_values.max() / svd.singular_values.min())
-            .unwrap_or(f64::INFINITY);
+        let cond = condition(rotors.allocation());
         if !(cond <= MAX_WRENCH_CONDITION) {
             let ratio = k_torque / k_thrust;
             let (key, value) = if p.l.ln().abs() >= ratio.ln().abs() {
@@ -300,7 +310,7 @@ impl Vehicle {
     /// balance every moment and lateral force (`m g / 6` for the paper's hexacopter, and
     /// for every preset), else the least-squares thrusts that do.
     #[must_use]
-    pub fn hover_thrusts(&self) -> Thrusts {
+    pub fn hover_thrusts(&self) -> Thrusts<ROTORS> {
         self.hover
     }
 
@@ -319,7 +329,11 @@ impl Vehicle {
 
 /// The rotors `p` describes: its table, else its preset (the paper's hexacopter by
 /// default).
-fn rotor_rows(p: &VehicleParams, k_thrust: f64, k_torque: f64) -> Result<[Rotor; NU], ModelError> {
+fn rotor_rows<const ROTORS: usize>(
+    p: &VehicleParams,
+    k_thrust: f64,
+    k_torque: f64,
+) -> Result<[Rotor; ROTORS], ModelError> {
     let bad = |key, value, reason| Err(ModelError::BadParameter { key, value, reason });
     if !(p.cant.is_finite() && p.cant.abs() < 1.2) {
         return bad(
@@ -335,7 +349,7 @@ fn rotor_rows(p: &VehicleParams, k_thrust: f64, k_torque: f64) -> Result<[Rotor;
                 return bad(
                     "coax_efficiency",
                     e,
-                    "only a coaxial airframe (airframe = \"coax_y6\") has lower rotors",
+                    "only a coaxial airframe (coax_y6, coax_x8) has lower rotors",
                 );
             }
             Some(e) if !(e > 0.0 && e <= 1.0) => {
@@ -344,7 +358,21 @@ fn rotor_rows(p: &VehicleParams, k_thrust: f64, k_torque: f64) -> Result<[Rotor;
             Some(e) => e,
             None => 1.0,
         };
-        return Ok(airframe.rotors(p.l, k_torque / k_thrust, k_thrust, p.cant, lower));
+        if airframe.count() != ROTORS {
+            return Err(ModelError::BadRotors {
+                rotor: None,
+                key: "airframe",
+                reason: format!(
+                    "\"{}\" has {} rotors: this vehicle is built for {ROTORS}",
+                    airframe.name(),
+                    airframe.count()
+                ),
+            });
+        }
+        let rows = airframe.rotors(p.l, k_torque / k_thrust, k_thrust, p.cant, lower);
+        return Ok(rows
+            .try_into()
+            .expect("the preset's count is checked above"));
     };
     if let Some(a) = p.airframe {
         return Err(ModelError::BadRotors {
@@ -370,14 +398,21 @@ fn rotor_rows(p: &VehicleParams, k_thrust: f64, k_torque: f64) -> Result<[Rotor;
             });
         }
     }
-    if table.len() != NU {
+    if !ROTOR_COUNTS.contains(&table.len()) {
         return Err(ModelError::BadRotors {
             rotor: None,
             key: "rotors",
             reason: format!(
-                "{} rows: the vehicle has {NU} rotors, one row each",
+                "{} rows: a rotor table has 4, 6, 8 or 12 rows, one per rotor",
                 table.len()
             ),
+        });
+    }
+    if table.len() != ROTORS {
+        return Err(ModelError::BadRotors {
+            rotor: None,
+            key: "rotors",
+            reason: format!("{} rows: this vehicle is built for {ROTORS}", table.len()),
         });
     }
     let rows: Vec<Rotor> = table
@@ -400,17 +435,87 @@ fn rotor_rows(p: &VehicleParams, k_thrust: f64, k_torque: f64) -> Result<[Rotor;
 /// Equal thrusts where they balance (every preset: bit for bit `m g / 6` for the paper's
 /// hexacopter), else the least-squares thrusts of the wrench `[0, 0, m g, 0, 0, 0]`; `None`
 /// where even those leave a residual wrench (the rotors cannot hold the vehicle still).
-fn hover_thrusts(rotors: &RotorLayout, weight: f64) -> Option<Thrusts> {
+fn hover_thrusts<const ROTORS: usize>(
+    rotors: &RotorLayout<ROTORS>,
+    weight: f64,
+) -> Option<Thrusts<ROTORS>> {
     let w = rotors.wrench_map();
     let lift: f64 = w.row(2).iter().sum();
     let want = nalgebra::Vector6::new(0.0, 0.0, weight, 0.0, 0.0, 0.0);
-    let balances = |t: &Thrusts| (w * t - want).amax() <= 1e-9 * weight;
+    let balances = |t: &Thrusts<ROTORS>| (w * t - want).amax() <= 1e-9 * weight;
     if lift > 0.0 {
-        let equal = Thrusts::repeat(weight / lift);
+        let equal = Thrusts::<ROTORS>::repeat(weight / lift);
         if balances(&equal) {
             return Some(equal);
         }
     }
     let t = wrench_pseudo_inverse(w) * want;
     balances(&t).then_some(t)
+}
+
+/// A vehicle of any rotor count the types are built for, chosen by the parameters: for a
+/// program that reads a vehicle from a file and then calls code generic over the count
+/// ([`with_vehicle!`](crate::with_vehicle) runs one body for whichever it is).
+#[derive(Debug, Clone, PartialEq)]
+pub enum AnyVehicle {
+    /// A quadrotor (or any four-rotor table).
+    Four(Vehicle<4>),
+    /// A hexacopter, the paper's by default.
+    Six(Vehicle<6>),
+    /// An octocopter or X8.
+    Eight(Vehicle<8>),
+    /// Twelve rotors (a table).
+    Twelve(Vehicle<12>),
+}
+
+impl AnyVehicle {
+    /// The vehicle `params` describe, with as many rotors as its table or preset has.
+    ///
+    /// # Errors
+    /// As [`Vehicle::new`]; a table of a count no type is built for is refused naming
+    /// `rotors`.
+    pub fn new(params: VehicleParams) -> Result<Self, ModelError> {
+        Ok(match params.rotor_count() {
+            4 => Self::Four(Vehicle::new(params)?),
+            8 => Self::Eight(Vehicle::new(params)?),
+            12 => Self::Twelve(Vehicle::new(params)?),
+            // Six, and every count refused (the six-rotor check names it).
+            _ => Self::Six(Vehicle::new(params)?),
+        })
+    }
+
+    /// Its number of rotors.
+    #[must_use]
+    pub fn count(&self) -> usize {
+        crate::with_vehicle!(self, v => v.rotors.count())
+    }
+
+    /// Its parameters.
+    #[must_use]
+    pub fn params(&self) -> &VehicleParams {
+        crate::with_vehicle!(self, v => &v.params)
+    }
+}
+
+/// Runs `body` with `v` bound to the vehicle inside an [`AnyVehicle`], whatever its rotor
+/// count: the body is compiled once per count, so it may call code generic over it.
+///
+/// ```
+/// use hexa_model::{with_vehicle, AnyVehicle, Model, VehicleParams};
+/// let p: VehicleParams = toml::from_str("airframe = \"quad_x\"").unwrap();
+/// let any = AnyVehicle::new(p)?;
+/// let lift = with_vehicle!(&any, v => Model::new(v.clone()).vehicle.hover_thrusts().sum());
+/// assert!((lift - 4.0 * 9.806).abs() < 1e-12);
+/// # Ok::<(), hexa_model::ModelError>(())
+/// ```
+#[macro_export]
+macro_rules! with_vehicle {
+    ($any:expr, $v:ident => $body:expr) => {
+        match $any {
+            $crate::AnyVehicle::Four($v) => $body,
+            $crate::AnyVehicle::Six($v) => $body,
+            $crate::AnyVehicle::Eight($v) => $body,
+            $crate::AnyVehicle::Twelve($v) => $body,
+        }
+    };
 }

@@ -6,15 +6,47 @@ use nalgebra::{Matrix3, SMatrix, Vector3, Vector4};
 
 use crate::layout::{Thrusts, NU};
 
-/// The 4 × 6 map of the thrust along z_B and the body moments: `[F_z, Mx, My, Mz]ᵀ = E T`.
+/// The 4 × R map of the thrust along z_B and the body moments: `[F_z, Mx, My, Mz]ᵀ = E T`.
 /// For rotors thrusting along z_B, `F_z = ΣTᵢ`.
-pub type Allocation = SMatrix<f64, 4, NU>;
+pub type Allocation<const ROTORS: usize = NU> = SMatrix<f64, 4, ROTORS>;
 
-/// The 6 × 6 wrench map: `[F_x, F_y, F_z, Mx, My, Mz]ᵀ = W T`, force and moment in B.
-pub type WrenchMap = SMatrix<f64, 6, NU>;
+/// The 6 × R wrench map: `[F_x, F_y, F_z, Mx, My, Mz]ᵀ = W T`, force and moment in B.
+pub type WrenchMap<const ROTORS: usize = NU> = SMatrix<f64, 6, ROTORS>;
 
 /// Most sweeps of the SVD behind the inverse (a 4 × 6 matrix converges in a few dozen).
 const SVD_MAX_ITERATIONS: usize = 1000;
+
+/// The pseudo-inverse of a `K × R` matrix by a bounded SVD, NaN where it does not
+/// converge. The SVD is taken on the concrete size of each rotor count the crate is built
+/// for (stable Rust cannot state its bounds for a generic one); the copies in and out are
+/// exact, so six rotors get the bits they always had.
+fn svd_pseudo_inverse<const K: usize, const ROTORS: usize>(
+    m: &SMatrix<f64, K, ROTORS>,
+) -> SMatrix<f64, ROTORS, K> {
+    macro_rules! at {
+        ($k:literal, $r:literal) => {{
+            let c = SMatrix::<f64, $k, $r>::from_fn(|i, j| m[(i, j)]);
+            match c
+                .try_svd_unordered(true, true, 5.0 * f64::EPSILON, SVD_MAX_ITERATIONS)
+                .and_then(|svd| svd.pseudo_inverse(1e-12).ok())
+            {
+                Some(p) => SMatrix::<f64, ROTORS, K>::from_fn(|i, j| p[(i, j)]),
+                None => SMatrix::repeat(f64::NAN),
+            }
+        }};
+    }
+    match (K, ROTORS) {
+        (4, 4) => at!(4, 4),
+        (4, 6) => at!(4, 6),
+        (4, 8) => at!(4, 8),
+        (4, 12) => at!(4, 12),
+        (6, 4) => at!(6, 4),
+        (6, 6) => at!(6, 6),
+        (6, 8) => at!(6, 8),
+        (6, 12) => at!(6, 12),
+        _ => SMatrix::repeat(f64::NAN),
+    }
+}
 
 /// `E⁺` of a wrench map (failed rotors' columns zeroed), by SVD: with a failed rotor `E`
 /// may lose rank (yaw authority), where `EEᵀ` is singular, and the pseudo-inverse then
@@ -22,18 +54,37 @@ const SVD_MAX_ITERATIONS: usize = 1000;
 /// wrench map finite, but should an SVD still not converge the inverse is NaN, which the
 /// model refuses downstream with a typed error, rather than a loop that never ends.
 #[must_use]
-pub fn pseudo_inverse(e: &Allocation) -> SMatrix<f64, NU, 4> {
-    e.try_svd_unordered(true, true, 5.0 * f64::EPSILON, SVD_MAX_ITERATIONS)
-        .and_then(|svd| svd.pseudo_inverse(1e-12).ok())
-        .unwrap_or_else(|| SMatrix::repeat(f64::NAN))
+pub fn pseudo_inverse<const ROTORS: usize>(e: &Allocation<ROTORS>) -> SMatrix<f64, ROTORS, 4> {
+    svd_pseudo_inverse(e)
 }
 
 /// `W⁺` of the whole wrench map, as [`pseudo_inverse`] does it.
 #[must_use]
-pub fn wrench_pseudo_inverse(w: &WrenchMap) -> SMatrix<f64, NU, 6> {
-    w.try_svd_unordered(true, true, 5.0 * f64::EPSILON, SVD_MAX_ITERATIONS)
-        .and_then(|svd| svd.pseudo_inverse(1e-12).ok())
-        .unwrap_or_else(|| SMatrix::repeat(f64::NAN))
+pub fn wrench_pseudo_inverse<const ROTORS: usize>(
+    w: &WrenchMap<ROTORS>,
+) -> SMatrix<f64, ROTORS, 6> {
+    svd_pseudo_inverse(w)
+}
+
+/// The singular values' largest over smallest of a `K × R` matrix (∞ where the SVD does
+/// not converge or a rotor count is not one the crate is built for).
+#[must_use]
+pub fn condition<const K: usize, const ROTORS: usize>(m: &SMatrix<f64, K, ROTORS>) -> f64 {
+    macro_rules! at {
+        ($k:literal, $r:literal) => {{
+            SMatrix::<f64, $k, $r>::from_fn(|i, j| m[(i, j)])
+                .try_svd_unordered(false, false, 5.0 * f64::EPSILON, SVD_MAX_ITERATIONS)
+                .map(|svd| svd.singular_values.max() / svd.singular_values.min())
+                .unwrap_or(f64::INFINITY)
+        }};
+    }
+    match (K, ROTORS) {
+        (4, 4) => at!(4, 4),
+        (4, 6) => at!(4, 6),
+        (4, 8) => at!(4, 8),
+        (4, 12) => at!(4, 12),
+        _ => f64::INFINITY,
+    }
 }
 
 /// One rotor, in the body frame B.
@@ -73,21 +124,21 @@ impl Rotor {
 
 /// The rotors of one vehicle and the maps that follow from them.
 #[derive(Debug, Clone, PartialEq)]
-pub struct RotorLayout {
-    rotors: [Rotor; NU],
-    wrench_map: WrenchMap,
-    allocation: Allocation,
+pub struct RotorLayout<const ROTORS: usize = NU> {
+    rotors: [Rotor; ROTORS],
+    wrench_map: WrenchMap<ROTORS>,
+    allocation: Allocation<ROTORS>,
     lateral: bool,
 }
 
-impl RotorLayout {
+impl<const ROTORS: usize> RotorLayout<ROTORS> {
     /// The layout of `rotors` and its wrench map: rotor i thrusting `Tᵢ` gives the force
     /// `ηᵢ aᵢ Tᵢ` and the moment `(ηᵢ rᵢ × aᵢ + τᵢ aᵢ) Tᵢ`. For the paper's hexacopter
     /// (`rᵢ = (xᵢ, yᵢ, 0)`, `aᵢ = e_z`, `ηᵢ = 1`) these are exactly docs/model.md's
     /// `(yᵢ Tᵢ, −xᵢ Tᵢ, τᵢ Tᵢ)`.
     #[must_use]
-    pub fn new(rotors: [Rotor; NU]) -> Self {
-        let mut wrench_map = WrenchMap::zeros();
+    pub fn new(rotors: [Rotor; ROTORS]) -> Self {
+        let mut wrench_map = WrenchMap::<ROTORS>::zeros();
         for (i, rotor) in rotors.iter().enumerate() {
             let (force, moment) = rotor.wrench();
             wrench_map.fixed_view_mut::<3, 1>(0, i).copy_from(&force);
@@ -105,26 +156,26 @@ impl RotorLayout {
 
     /// The rotors, in their numbering (rotor 1 first).
     #[must_use]
-    pub fn rotors(&self) -> &[Rotor; NU] {
+    pub fn rotors(&self) -> &[Rotor; ROTORS] {
         &self.rotors
     }
 
     /// Number of rotors.
     #[must_use]
     pub fn count(&self) -> usize {
-        NU
+        ROTORS
     }
 
     /// `W`: rows `[F_x, F_y, F_z, Mx, My, Mz]`, in B.
     #[must_use]
-    pub fn wrench_map(&self) -> &WrenchMap {
+    pub fn wrench_map(&self) -> &WrenchMap<ROTORS> {
         &self.wrench_map
     }
 
     /// `E`: rows `[F_z, Mx, My, Mz]` of the wrench map, what a controller that steers the
     /// thrust along z_B (and takes any lateral force as a disturbance) allocates with.
     #[must_use]
-    pub fn allocation(&self) -> &Allocation {
+    pub fn allocation(&self) -> &Allocation<ROTORS> {
         &self.allocation
     }
 
@@ -136,15 +187,15 @@ impl RotorLayout {
 
     /// The rotors' force along z_B for the given thrusts, N (`ΣTᵢ` for rotors along z_B).
     #[must_use]
-    pub fn lift(&self, t: &Thrusts) -> f64 {
-        (0..NU).map(|i| self.allocation[(0, i)] * t[i]).sum()
+    pub fn lift(&self, t: &Thrusts<ROTORS>) -> f64 {
+        (0..ROTORS).map(|i| self.allocation[(0, i)] * t[i]).sum()
     }
 
     /// The rotors' force in E for the attitude `rot` (body to E), N: `R e3 · lift` for
     /// rotors along z_B (computed so, to the bit), `R W_F T` with the part across z_B where
     /// rotors are tilted.
     #[must_use]
-    pub fn force_in_e(&self, rot: &Matrix3<f64>, t: &Thrusts) -> Vector3<f64> {
+    pub fn force_in_e(&self, rot: &Matrix3<f64>, t: &Thrusts<ROTORS>) -> Vector3<f64> {
         if self.lateral {
             rot * (self.wrench_map.fixed_rows::<3>(0) * t)
         } else {
@@ -154,7 +205,7 @@ impl RotorLayout {
 
     /// Thrust along z_B and body moments `[F_z, Mx, My, Mz]` for the given thrusts.
     #[must_use]
-    pub fn wrench(&self, t: &Thrusts) -> Vector4<f64> {
+    pub fn wrench(&self, t: &Thrusts<ROTORS>) -> Vector4<f64> {
         self.allocation * t
     }
 }

@@ -14,7 +14,7 @@ fn vehicle(toml_text: &str) -> Vehicle {
 
 fn refused(toml_text: &str) -> String {
     let p: VehicleParams = toml::from_str(toml_text).unwrap();
-    Vehicle::new(p).unwrap_err().to_string()
+    Vehicle::<NU>::new(p).unwrap_err().to_string()
 }
 
 /// docs/model.md's rotor table, written as a problem file's `[[vehicle.rotors]]`.
@@ -243,7 +243,7 @@ fn a_bad_table_or_preset_key_is_refused_naming_the_rotor_and_key() {
         ),
         (
             row("").replacen("[[rotors]]\nposition = [1, 0, 0.0]\nspin = \"cw\"\n", "", 1),
-            "vehicle.rotors: 5 rows: the vehicle has 6 rotors",
+            "vehicle.rotors: 5 rows: a rotor table has 4, 6, 8 or 12 rows",
         ),
         (
             format!("airframe = \"hexa_x\"\n{}", row("")),
@@ -255,7 +255,7 @@ fn a_bad_table_or_preset_key_is_refused_naming_the_rotor_and_key() {
         ),
         (
             "coax_efficiency = 0.8".to_string(),
-            "vehicle.coax_efficiency = 0.8: only a coaxial airframe",
+            "vehicle.coax_efficiency = 0.8: only a coaxial airframe (coax_y6, coax_x8)",
         ),
         (
             "airframe = \"coax_y6\"\ncoax_efficiency = 0".to_string(),
@@ -281,4 +281,236 @@ fn a_bad_table_or_preset_key_is_refused_naming_the_rotor_and_key() {
     ] {
         assert!(toml::from_str::<VehicleParams>(&text).is_err(), "{text}");
     }
+}
+
+fn vehicle_of<const N: usize>(toml_text: &str) -> Vehicle<N> {
+    let p: VehicleParams = toml::from_str(toml_text).unwrap();
+    assert_eq!(p.rotor_count(), N, "{toml_text}");
+    Vehicle::<N>::new(p).unwrap()
+}
+
+/// Hover holds on equal thrusts and f = 0 there, for `N` rotors.
+fn hovers_on<const N: usize>(toml_text: &str, closed_form: f64) {
+    let v = vehicle_of::<N>(toml_text);
+    let hover = v.hover_thrusts();
+    assert!(
+        hover.iter().all(|t| (t - closed_form).abs() < 1e-12),
+        "{toml_text}: {hover} vs {closed_form}"
+    );
+    let m = Model::new(v);
+    let (x, t) = m.hover(Vector3::new(0.0, 0.0, 3.0), -0.7);
+    let f = m.f(&x, &t, &Disturbance::none()).unwrap();
+    assert!(f.amax() < 1e-12, "{toml_text}: f at hover {f}");
+}
+
+/// The four- and eight-rotor presets hover on `m g / (n_eff cos c)` each, as the
+/// hexacopters do: the quads' and the octo's spins alternate round the frame (the X8's
+/// pairs counter-rotate, diagonal arms alike), so equal thrusts leave no moment and, with
+/// cant, no lateral force.
+#[test]
+fn the_four_and_eight_rotor_presets_hover_on_their_closed_forms() {
+    let p = VehicleParams::default();
+    let weight = p.m * p.g;
+    hovers_on::<4>("airframe = \"quad_x\"", weight / 4.0);
+    hovers_on::<4>("airframe = \"quad_plus\"", weight / 4.0);
+    hovers_on::<4>(
+        "airframe = \"quad_x\"\ncant = 0.15",
+        weight / (4.0 * 0.15f64.cos()),
+    );
+    hovers_on::<8>("airframe = \"octo_x\"", weight / 8.0);
+    hovers_on::<8>(
+        "airframe = \"octo_x\"\ncant = -0.2",
+        weight / (8.0 * 0.2f64.cos()),
+    );
+    hovers_on::<8>("airframe = \"coax_x8\"", weight / 8.0);
+    hovers_on::<8>(
+        "airframe = \"coax_x8\"\ncoax_efficiency = 0.8",
+        weight / (4.0 * 1.8),
+    );
+}
+
+/// Each flat preset's wrench map against its geometry: rotor i at angle θᵢ on radius l
+/// (height ±l/8 for the X8's pairs) gives per unit thrust the lift ηᵢ, the moments
+/// `ηᵢ (l sin θᵢ, −l cos θᵢ)` and the yaw moment `sᵢ κ`.
+#[test]
+fn the_flat_presets_wrench_maps_follow_from_their_arms_and_spins() {
+    fn check<const N: usize>(text: &str, arms: [(f64, f64, f64); N]) {
+        let v = vehicle_of::<N>(text);
+        let kappa = v.k_torque / v.k_thrust;
+        let l = v.params.l;
+        let w = v.rotors.wrench_map();
+        for (i, (deg, spin, eta)) in arms.into_iter().enumerate() {
+            let (s, c) = deg.to_radians().sin_cos();
+            let expect = [0.0, 0.0, eta, eta * l * s, -eta * l * c, spin * kappa];
+            for (row, want) in expect.iter().enumerate() {
+                assert!(
+                    (w[(row, i)] - want).abs() < 1e-15,
+                    "{text}: rotor {} row {row}: {} vs {want}",
+                    i + 1,
+                    w[(row, i)]
+                );
+            }
+        }
+        assert!(!v.rotors.lateral());
+        assert_eq!(v.rotors.count(), N);
+    }
+    let (cw, ccw) = (1.0, -1.0);
+    check::<4>(
+        "airframe = \"quad_x\"",
+        [
+            (45.0, cw, 1.0),
+            (135.0, ccw, 1.0),
+            (225.0, cw, 1.0),
+            (315.0, ccw, 1.0),
+        ],
+    );
+    check::<4>(
+        "airframe = \"quad_plus\"",
+        [
+            (0.0, cw, 1.0),
+            (90.0, ccw, 1.0),
+            (180.0, cw, 1.0),
+            (270.0, ccw, 1.0),
+        ],
+    );
+    let octo: [(f64, f64, f64); 8] = std::array::from_fn(|i| {
+        (
+            22.5 + 45.0 * i as f64,
+            if i % 2 == 0 { cw } else { ccw },
+            1.0,
+        )
+    });
+    check::<8>("airframe = \"octo_x\"", octo);
+    let eta = 0.85;
+    let x8: [(f64, f64, f64); 8] = std::array::from_fn(|i| {
+        let (arm, lower) = (i / 2, i % 2 == 1);
+        let upper_spin = if arm % 2 == 0 { cw } else { ccw };
+        (
+            45.0 + 90.0 * arm as f64,
+            if lower { -upper_spin } else { upper_spin },
+            if lower { eta } else { 1.0 },
+        )
+    });
+    check::<8>(
+        &format!("airframe = \"coax_x8\"\ncoax_efficiency = {eta}"),
+        x8,
+    );
+    // The X8's lower rotors sit l/8 below the upper ones.
+    let v = vehicle_of::<8>("airframe = \"coax_x8\"");
+    let r = v.rotors.rotors();
+    assert!((r[0].position.z - 0.045).abs() < 1e-15 && (r[1].position.z + 0.045).abs() < 1e-15);
+}
+
+/// A vehicle type built for one count refuses a table or preset of another, and a table of
+/// a count no type is built for is refused whatever the type.
+#[test]
+fn a_rotor_count_other_than_the_types_is_refused_by_name() {
+    let refused_as = |text: &str| {
+        let p: VehicleParams = toml::from_str(text).unwrap();
+        Vehicle::<NU>::new(p).unwrap_err().to_string()
+    };
+    let e = refused_as("airframe = \"quad_x\"");
+    assert!(
+        e.starts_with("vehicle.airframe: \"quad_x\" has 4 rotors: this vehicle is built for 6"),
+        "{e}"
+    );
+    let rows = |n: usize| {
+        (0..n)
+            .map(|i| {
+                let a = i as f64 * std::f64::consts::TAU / n as f64;
+                format!(
+                    "[[rotors]]\nposition = [{}, {}, 0.0]\nspin = \"{}\"\n",
+                    0.3 * a.cos(),
+                    0.3 * a.sin(),
+                    if i % 2 == 0 { "cw" } else { "ccw" }
+                )
+            })
+            .collect::<String>()
+    };
+    let e = refused_as(&rows(8));
+    assert!(
+        e.starts_with("vehicle.rotors: 8 rows: this vehicle is built for 6"),
+        "{e}"
+    );
+    let p: VehicleParams = toml::from_str(&rows(10)).unwrap();
+    let e = Vehicle::<8>::new(p).unwrap_err().to_string();
+    assert!(
+        e.starts_with("vehicle.rotors: 10 rows: a rotor table has 4, 6, 8 or 12 rows"),
+        "{e}"
+    );
+    // The right type takes them.
+    assert_eq!(vehicle_of::<8>(&rows(8)).rotors.count(), 8);
+    assert_eq!(vehicle_of::<12>(&rows(12)).rotors.count(), 12);
+}
+
+/// Twelve rotors made of the hexacopter's six each split into two coincident halves are
+/// the hexacopter: its B columns twice over, and the exact ZOH (taken through Γ for twelve
+/// rotors, through B in the exponential for six) the same map to rounding.
+#[test]
+fn twelve_rotors_splitting_the_hexacopters_six_are_the_hexacopter() {
+    let hexa = Model::default();
+    let mut table = String::new();
+    for r in hexa.vehicle.rotors.rotors() {
+        let spin = if r.torque_per_thrust > 0.0 {
+            "cw"
+        } else {
+            "ccw"
+        };
+        for _ in 0..2 {
+            table += &format!(
+                "[[rotors]]\nposition = [{}, {}, {}]\nspin = \"{spin}\"\n",
+                r.position.x, r.position.y, r.position.z
+            );
+        }
+    }
+    let twelve = Model::new(vehicle_of::<12>(&table));
+    for i in 0..12 {
+        assert_eq!(twelve.b().column(i), hexa.b().column(i / 2), "column {i}");
+    }
+    let x = state_from_parts(
+        Vector3::new(1.0, -2.0, 3.0),
+        Vector3::new(2.0, -1.0, 0.5),
+        Vector3::new(0.3, -0.2, 0.9),
+        Vector3::new(0.5, 0.4, -0.3),
+    );
+    let t6 = Thrusts::<NU>::from_fn(|i, _| 5.0 + i as f64 * 0.4);
+    let t12 = Thrusts::<12>::from_fn(|i, _| t6[i / 2] / 2.0);
+    let d = Disturbance {
+        wind_e: Vector3::new(3.0, -1.0, 0.5),
+        ..Disturbance::none()
+    };
+    let (j6, j12) = (
+        hexa.jacobians(&x, &t6, &d).unwrap(),
+        twelve.jacobians(&x, &t12, &d).unwrap(),
+    );
+    assert!((j6.f - j12.f).amax() < 1e-13);
+    for zoh in [Discretiser::Exact, Discretiser::default()] {
+        let (a, b) = (zoh.discretise(&j6, 0.02), zoh.discretise(&j12, 0.02));
+        assert!((a.Ad - b.Ad).amax() < 1e-14, "{zoh:?} Ad");
+        assert!((a.drift - b.drift).amax() < 1e-14, "{zoh:?} drift");
+        for i in 0..12 {
+            assert!(
+                (a.Bd.column(i / 2) - b.Bd.column(i)).amax() < 1e-15,
+                "{zoh:?} Bd {i}"
+            );
+        }
+    }
+}
+
+/// The actuation timeline for four rotors: a failed rotor gives nothing, the others their
+/// commands.
+#[test]
+fn a_quadrotors_timeline_fails_its_rotor() {
+    let mut tl: Timeline<4> = Timeline::new(
+        Actuator::immediate(0.0, 13.0, 50.0),
+        Thrusts::<4>::repeat(9.8),
+        0.0,
+    );
+    tl.send(0.0, &Thrusts::<4>::new(9.0, 10.0, 11.0, 12.0));
+    tl.fail(0.01, 3);
+    assert_eq!(
+        tl.thrust_at(0.005),
+        Thrusts::<4>::new(9.0, 10.0, 11.0, 12.0)
+    );
+    assert_eq!(tl.thrust_at(0.02), Thrusts::<4>::new(9.0, 10.0, 11.0, 0.0));
 }

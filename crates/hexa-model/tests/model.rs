@@ -17,7 +17,10 @@ fn uniform(r: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
 
 /// A random point of the kind the cross-check uses: attitudes up to ±1.2 rad, moving,
 /// rotating, thrusts within limits, wind, force and moment.
-fn random_point(r: &mut ChaCha8Rng, m: &Model) -> (State, Thrusts, Disturbance) {
+fn random_point<const N: usize>(
+    r: &mut ChaCha8Rng,
+    m: &Model<N>,
+) -> (State, Thrusts<N>, Disturbance) {
     let mut x = State::zeros();
     for i in 0..3 {
         x[X + i] = uniform(r, -10.0, 10.0);
@@ -26,7 +29,7 @@ fn random_point(r: &mut ChaCha8Rng, m: &Model) -> (State, Thrusts, Disturbance) 
         x[P + i] = uniform(r, -3.0, 3.0);
     }
     let tmax = m.vehicle.params.t_max;
-    let t = Thrusts::from_fn(|_, _| uniform(r, 0.0, tmax));
+    let t = Thrusts::<N>::from_fn(|_, _| uniform(r, 0.0, tmax));
     let d = Disturbance {
         wind_e: Vector3::from_fn(|_, _| uniform(r, -6.0, 6.0)),
         force_b: Vector3::from_fn(|_, _| uniform(r, -2.0, 2.0)),
@@ -148,7 +151,7 @@ fn free_fall_accelerates_at_minus_g_in_e() {
     }
 }
 
-fn check_jacobians(m: &Model, points: usize) {
+fn check_jacobians<const N: usize>(m: &Model<N>, points: usize) {
     let mut r = rng();
     let h = 1e-6;
     let mut worst: f64 = 0.0;
@@ -174,7 +177,7 @@ fn check_jacobians(m: &Model, points: usize) {
                 );
             }
         }
-        for c in 0..NU {
+        for c in 0..N {
             let mut tp = t;
             let mut tm = t;
             tp[c] += h;
@@ -222,7 +225,32 @@ fn analytic_jacobians_of_an_asymmetric_vehicle_match_central_differences() {
     p.jx *= 0.9;
     p.jy *= 1.2;
     p.drag_area = [0.05, 0.07, 0.12];
-    check_jacobians(&Model::new(Vehicle::new(p).unwrap()), 60);
+    check_jacobians(&Model::new(Vehicle::<NU>::new(p).unwrap()), 60);
+}
+
+/// A random rotor table of `n` rows with axes tilted up to `tilt` (x and y parts of an
+/// axis whose z part is 1), off-plane hubs and per-rotor coefficients and efficiencies,
+/// hubs near radius 0.36 m every 360°/n, spins alternating.
+fn tilted_table(r: &mut ChaCha8Rng, n: usize, tilt: f64) -> VehicleParams {
+    let rows: Vec<String> = (0..n)
+        .map(|i| {
+            let a = i as f64 * std::f64::consts::TAU / n as f64 + uniform(r, -0.2, 0.2);
+            format!(
+                "[[rotors]]\nposition = [{}, {}, {}]\naxis = [{}, {}, 1.0]\nspin = \"{}\"\nk_torque = {}\nefficiency = {}\n",
+                0.36 * a.cos(),
+                0.36 * a.sin(),
+                uniform(r, -0.05, 0.05),
+                tilt * uniform(r, -1.0, 1.0),
+                tilt * uniform(r, -1.0, 1.0),
+                if i % 2 == 0 { "cw" } else { "ccw" },
+                uniform(r, 2e-7, 5e-7),
+                uniform(r, 0.7, 1.0),
+            )
+        })
+        .collect();
+    let mut p: VehicleParams = toml::from_str(&rows.concat()).unwrap();
+    p.drag_area = [0.05, 0.07, 0.12];
+    p
 }
 
 /// Rotors tilted every which way (a random rotor table, off-plane hubs, per-rotor
@@ -230,29 +258,7 @@ fn analytic_jacobians_of_an_asymmetric_vehicle_match_central_differences() {
 /// lever arms; the analytic A, B, Aw still agree with central differences of f.
 #[test]
 fn analytic_jacobians_of_a_tilted_rotor_table_match_central_differences() {
-    let mut r = rng();
-    let mut p = VehicleParams::default();
-    p.drag_area = [0.05, 0.07, 0.12];
-    let rows: Vec<String> = (0..NU)
-        .map(|i| {
-            let a = i as f64 * std::f64::consts::FRAC_PI_3 + uniform(&mut r, -0.2, 0.2);
-            format!(
-                "[[rotors]]\nposition = [{}, {}, {}]\naxis = [{}, {}, 1.0]\nspin = \"{}\"\nk_torque = {}\nefficiency = {}\n",
-                0.36 * a.cos(),
-                0.36 * a.sin(),
-                uniform(&mut r, -0.05, 0.05),
-                uniform(&mut r, -0.4, 0.4),
-                uniform(&mut r, -0.4, 0.4),
-                if i % 2 == 0 { "cw" } else { "ccw" },
-                uniform(&mut r, 2e-7, 5e-7),
-                uniform(&mut r, 0.7, 1.0),
-            )
-        })
-        .collect();
-    let mut t: VehicleParams = toml::from_str(&rows.concat()).unwrap();
-    t.drag_area = p.drag_area;
-    p = t;
-    let m = Model::new(Vehicle::new(p).unwrap());
+    let m = Model::new(Vehicle::<NU>::new(tilted_table(&mut rng(), NU, 0.4)).unwrap());
     assert!(m.vehicle.rotors.lateral());
     assert!(
         m.b().fixed_rows::<2>(U).amax() > 0.01,
@@ -260,6 +266,38 @@ fn analytic_jacobians_of_a_tilted_rotor_table_match_central_differences() {
         m.b()
     );
     check_jacobians(&m, 60);
+}
+
+/// The same for four, eight and twelve tilted rotors, and for the presets of four and
+/// eight: the model and its Jacobians are one piece of code for every count.
+#[test]
+fn analytic_jacobians_of_every_rotor_count_match_central_differences() {
+    let mut r = rng();
+    // Four rotors have four thrusts for the six equations of hover: tilted at random they
+    // leave a lateral force no thrust cancels (refused), so their axes stay along z_B.
+    check_jacobians(
+        &Model::new(Vehicle::<4>::new(tilted_table(&mut r, 4, 0.0)).unwrap()),
+        30,
+    );
+    check_jacobians(
+        &Model::new(Vehicle::<8>::new(tilted_table(&mut r, 8, 0.4)).unwrap()),
+        30,
+    );
+    check_jacobians(
+        &Model::new(Vehicle::<12>::new(tilted_table(&mut r, 12, 0.4)).unwrap()),
+        30,
+    );
+    for text in [
+        "airframe = \"quad_x\"\ncant = 0.2",
+        "airframe = \"coax_x8\"",
+    ] {
+        let p: VehicleParams = toml::from_str(text).unwrap();
+        match p.rotor_count() {
+            4 => check_jacobians(&Model::new(Vehicle::<4>::new(p).unwrap()), 20),
+            8 => check_jacobians(&Model::new(Vehicle::<8>::new(p).unwrap()), 20),
+            n => panic!("{text}: {n} rotors"),
+        }
+    }
 }
 
 /// At rest in still air the airspeed is exactly zero, where the quadratic drag's
@@ -373,7 +411,17 @@ fn rk4_is_fourth_order_and_rk2_second_order() {
 
 #[test]
 fn zoh_matches_fine_integration_of_the_linear_system() {
-    let m = Model::default();
+    check_zoh(&Model::default());
+    // Other counts take the exact ZOH from Γ (`Bd = Γ B`), not from B in the exponential.
+    let quad: VehicleParams = toml::from_str("airframe = \"quad_plus\"").unwrap();
+    check_zoh(&Model::new(Vehicle::<4>::new(quad).unwrap()));
+    check_zoh(&Model::new(
+        Vehicle::<12>::new(tilted_table(&mut rng(), 12, 0.4)).unwrap(),
+    ));
+}
+
+/// The exact ZOH of `m` against a fine RK4 integration of its linear system.
+fn check_zoh<const N: usize>(m: &Model<N>) {
     let mut r = rng();
     for _ in 0..10 {
         let (x, t, d) = random_point(&mut r, &m);
@@ -385,8 +433,8 @@ fn zoh_matches_fine_integration_of_the_linear_system() {
         // the drift from the affine term alone.
         let n = 2000;
         let dt = h / n as f64;
-        let lin = |y: &State, du: &Thrusts, aff: f64| j.A * y + j.B * du + j.f * aff;
-        let flow = |y0: State, du: Thrusts, aff: f64| {
+        let lin = |y: &State, du: &Thrusts<N>, aff: f64| j.A * y + j.B * du + j.f * aff;
+        let flow = |y0: State, du: Thrusts<N>, aff: f64| {
             let mut y = y0;
             for _ in 0..n {
                 y = Integrator::Rk4
@@ -396,18 +444,22 @@ fn zoh_matches_fine_integration_of_the_linear_system() {
             y
         };
         for c in 0..NX {
-            let col = flow(State::ith(c, 1.0), Thrusts::zeros(), 0.0);
+            let col = flow(State::ith(c, 1.0), Thrusts::<N>::zeros(), 0.0);
             assert!((col - exact.Ad.column(c)).amax() < 1e-12, "Ad col {c}");
         }
-        for c in 0..NU {
-            let col = flow(State::zeros(), Thrusts::ith(c, 1.0), 0.0);
+        for c in 0..N {
+            let col = flow(
+                State::zeros(),
+                Thrusts::<N>::from_fn(|i, _| f64::from(u8::from(i == c))),
+                0.0,
+            );
             assert!((col - exact.Bd.column(c)).amax() < 1e-12, "Bd col {c}");
         }
-        let drift = flow(State::zeros(), Thrusts::zeros(), 1.0);
+        let drift = flow(State::zeros(), Thrusts::<N>::zeros(), 1.0);
         assert!((drift - exact.drift).amax() < 1e-12);
         // predict() from another state and thrust: the linear flow of all three at once.
         let dx = State::from_fn(|i, _| 0.01 * ((i + 1) as f64).sin());
-        let du = Thrusts::from_fn(|i, _| 0.3 * ((i + 2) as f64).cos());
+        let du = Thrusts::<N>::from_fn(|i, _| 0.3 * ((i + 2) as f64).cos());
         let moved = flow(dx, du, 1.0);
         let predicted = exact.predict(&x, &t, &(x + dx), &(t + du));
         assert!((predicted - (x + moved)).amax() < 1e-11, "predict");
@@ -517,7 +569,7 @@ fn bad_vehicle_values_are_refused_with_their_key() {
     ];
     for (line, expect) in bad {
         let p: VehicleParams = toml::from_str(line).unwrap();
-        let e = Vehicle::new(p).unwrap_err().to_string();
+        let e = Vehicle::<NU>::new(p).unwrap_err().to_string();
         assert!(e.starts_with(expect), "{line}: {e}");
     }
     let e = toml::from_str::<VehicleParams>("mass = 4.0")
@@ -544,7 +596,7 @@ fn derived_quantities_outside_the_floating_point_range_are_refused() {
     ];
     for (line, expect) in bad {
         let p: VehicleParams = toml::from_str(line).unwrap();
-        let e = Vehicle::new(p).unwrap_err().to_string();
+        let e = Vehicle::<NU>::new(p).unwrap_err().to_string();
         assert!(e.starts_with(expect), "{line}: {e}");
     }
     // Finite and normal but hopeless: moment arms or yaw authority 1e-300 of the thrust.
@@ -559,12 +611,12 @@ fn derived_quantities_outside_the_floating_point_range_are_refused() {
         ),
     ] {
         let p: VehicleParams = toml::from_str(line).unwrap();
-        let e = Vehicle::new(p).unwrap_err().to_string();
+        let e = Vehicle::<NU>::new(p).unwrap_err().to_string();
         assert!(e.starts_with(key), "{line}: {e}");
     }
     // Large but representable is fine, and so is the model it gives.
     let p: VehicleParams = toml::from_str("rho = 1e100").unwrap();
-    let v = Vehicle::new(p).unwrap();
+    let v = Vehicle::<NU>::new(p).unwrap();
     assert!(v.k_thrust.is_finite() && v.rotors.allocation().iter().all(|x| x.is_finite()));
 }
 

@@ -322,6 +322,68 @@ fn bench_reports_percentiles_and_names_its_backends() {
 }
 
 /// Writes `text` to a problem file in `dir`.
+/// Four, eight and twelve rotors: `linearize` gives their model (B has a column per
+/// rotor, f vanishes at the closed-form hover), `check` their hover and failures, and a
+/// flight is refused in one line naming the key and its line.
+#[test]
+fn other_rotor_counts_are_modelled_checked_and_refused_a_flight() {
+    let dir = tmpdir("rotor-counts");
+    let octo = file(&dir, "octo.toml", b"[vehicle]\nairframe = \"octo_x\"\n");
+    let hover = format!("{0},{0},{0},{0},{0},{0},{0},{0}", 4.0 * 9.806 / 8.0);
+    let o = hexa(&[
+        "linearize",
+        "--state=0,0,5,0,0,0,0,0,0.4,0,0,0",
+        "--thrust",
+        &hover,
+        "--vehicle",
+        &octo,
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let rows = v["B"].as_array().unwrap();
+    assert!(rows.iter().all(|r| r.as_array().unwrap().len() == 8));
+    let f = v["f"].as_array().unwrap();
+    assert!(f.iter().all(|x| x.as_f64().unwrap().abs() < 1e-12), "{f:?}");
+    // Six thrusts for eight rotors: refused by name.
+    assert_one_line_error(
+        &[
+            "linearize",
+            "--state=0,0,5,0,0,0,0,0,0,0,0,0",
+            "--thrust=1,1,1,1,1,1",
+            "--vehicle",
+            &octo,
+        ],
+        &["--thrust", "expected 8"],
+    );
+    assert_one_line_error(&["lqr", "--q", "1", "--r", "1", "--vehicle", &octo], &["8 rotors"]);
+    let figure8 = std::fs::read_to_string(root().join("problems/figure8.toml")).unwrap();
+    let quad = file(
+        &dir,
+        "quad.toml",
+        format!("{figure8}\n[vehicle]\nairframe = \"quad_x\"\nt_max = 20.0\n").as_bytes(),
+    );
+    let line = figure8.lines().count() + 3;
+    let o = hexa(&["check", &quad]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(!o.status.success());
+    assert!(out.contains("vehicle: quad_x (4 rotors), thrust-to-weight 2.04"), "{out}");
+    assert!(
+        out.contains("failure of rotors 1, 2, 3, 4: holds altitude only with yaw given up"),
+        "{out}"
+    );
+    for args in [&["check", &quad][..], &["track", &quad, "--duration", "1"]] {
+        assert_one_line_error(
+            args,
+            &[
+                &format!("quad.toml:{line}: vehicle.airframe"),
+                "\"quad_x\" has 4 rotors",
+                "six-rotor",
+            ],
+        );
+    }
+}
+
 fn file(dir: &Path, name: &str, text: &[u8]) -> String {
     let p = dir.join(name);
     std::fs::write(&p, text).unwrap();

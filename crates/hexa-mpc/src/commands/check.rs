@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use hexa_model::{Model, Vehicle, NU};
+use hexa_model::{with_vehicle, Model, Vehicle, NU};
 
 use super::load;
 
@@ -19,7 +19,21 @@ pub struct CheckArgs {
 const THRUST_MARGIN: f64 = std::f64::consts::SQRT_2;
 
 pub fn check(a: &CheckArgs) -> Result<()> {
-    let p = load(&a.problem)?;
+    let p = match load(&a.problem) {
+        Ok(p) => p,
+        Err(e) => {
+            // A vehicle the model takes but a flight does not (another rotor count): its
+            // physics still, then the refusal.
+            if let Ok(any) = hexa_sim::load_any_vehicle(&a.problem) {
+                if any.count() != NU {
+                    for l in with_vehicle!(&any, v => physics(&a.problem, v))? {
+                        println!("{l}");
+                    }
+                }
+            }
+            return Err(e);
+        }
+    };
     p.build_controller()
         .with_context(|| format!("{}: controller", a.problem.display()))?;
     let lines = physics(&a.problem, p.scenario().vehicle())?;
@@ -34,7 +48,7 @@ pub fn check(a: &CheckArgs) -> Result<()> {
 /// warning below [`THRUST_MARGIN`], and which single rotor failures leave it able to hold
 /// altitude (every moment balanced, or only roll and pitch: yaw given up). A vehicle that
 /// cannot hover at all is an error naming `vehicle.t_max`.
-fn physics(file: &Path, vehicle: &Vehicle) -> Result<Vec<String>> {
+fn physics<const N: usize>(file: &Path, vehicle: &Vehicle<N>) -> Result<Vec<String>> {
     let model = Model::new(vehicle.clone());
     let p = &vehicle.params;
     let weight = p.m * p.g;
@@ -42,7 +56,7 @@ fn physics(file: &Path, vehicle: &Vehicle) -> Result<Vec<String>> {
         hexa_control::hover_authority(&model, failed)
             .with_context(|| format!("{}: hover authority", file.display()))
     };
-    let healthy = authority([false; NU])?;
+    let healthy = authority([false; N])?;
     let Some(ratio) = healthy.balanced.filter(|r| *r >= 1.0) else {
         bail!(
             "{}: vehicle.t_max: the rotors give at most {:.1} N with the moments balanced (t_max = {} N each), less than the weight {:.1} N (m = {} kg): the vehicle cannot hover",
@@ -78,8 +92,8 @@ fn physics(file: &Path, vehicle: &Vehicle) -> Result<Vec<String>> {
     }
     // Rotors whose failure reads the same are listed together.
     let mut verdicts: Vec<(String, Vec<usize>)> = Vec::new();
-    for i in 0..NU {
-        let mut failed = [false; NU];
+    for i in 0..N {
+        let mut failed = [false; N];
         failed[i] = true;
         let a = authority(failed)?;
         let verdict = match (a.holds(), a.holds_spinning()) {
@@ -110,7 +124,7 @@ fn physics(file: &Path, vehicle: &Vehicle) -> Result<Vec<String>> {
 }
 
 /// The airframe as the problem file gives it: its preset (with its cant), or its table.
-fn airframe(vehicle: &Vehicle) -> String {
+fn airframe<const N: usize>(vehicle: &Vehicle<N>) -> String {
     let p = &vehicle.params;
     let lateral = if vehicle.rotors.lateral() {
         ", tilted: differential thrust gives a lateral force"
@@ -118,10 +132,10 @@ fn airframe(vehicle: &Vehicle) -> String {
         ""
     };
     match (&p.rotors, p.airframe.unwrap_or_default()) {
-        (Some(_), _) => format!("rotor table ({NU} rotors{lateral})"),
+        (Some(_), _) => format!("rotor table ({N} rotors{lateral})"),
         (None, a) if p.cant != 0.0 => {
-            format!("{}, cant {} rad ({NU} rotors{lateral})", a.name(), p.cant)
+            format!("{}, cant {} rad ({N} rotors{lateral})", a.name(), p.cant)
         }
-        (None, a) => format!("{} ({NU} rotors)", a.name()),
+        (None, a) => format!("{} ({N} rotors)", a.name()),
     }
 }

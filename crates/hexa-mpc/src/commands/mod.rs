@@ -5,7 +5,7 @@ use std::path::Path;
 
 use anyhow::Result;
 use hexa_control::ConfigError;
-use hexa_model::Vehicle;
+use hexa_model::{AnyVehicle, Vehicle};
 use hexa_sim::Problem;
 
 mod bench;
@@ -48,10 +48,23 @@ pub(super) fn with_horizon(p: Problem, h: Option<usize>) -> Result<Problem> {
     }
 }
 
-pub(super) fn vehicle(path: Option<&Path>) -> Result<Vehicle> {
+/// The vehicle of `--vehicle FILE` (the paper's hexacopter without one), any rotor count.
+pub(super) fn any_vehicle(path: Option<&Path>) -> Result<AnyVehicle> {
     match path {
-        None => Ok(Vehicle::default()),
-        Some(p) => hexa_sim::load_vehicle(p).map_err(anyhow::Error::from),
+        None => Ok(AnyVehicle::Six(Vehicle::default())),
+        Some(p) => hexa_sim::load_any_vehicle(p).map_err(anyhow::Error::from),
+    }
+}
+
+/// As [`any_vehicle`], for a command that takes six rotors only.
+pub(super) fn vehicle(path: Option<&Path>, command: &str) -> Result<Vehicle> {
+    match any_vehicle(path)? {
+        AnyVehicle::Six(v) => Ok(v),
+        other => anyhow::bail!(
+            "{}: {} rotors: `{command}` takes six-rotor vehicles (the model, `linearize` and `check` take 4, 8 and 12)",
+            path.map(|p| p.display().to_string()).unwrap_or_default(),
+            other.count()
+        ),
     }
 }
 

@@ -5,11 +5,14 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use hexa_control::Weights;
-use hexa_model::{Disturbance, Model, State, Thrusts, NU, NX, STATE_NAMES, THRUST_NAMES};
+use hexa_model::{
+    with_vehicle, Disturbance, Model, State, Thrusts, Vehicle, NU, NX, ROTOR_THRUST_NAMES,
+    STATE_NAMES, THRUST_NAMES,
+};
 use nalgebra::Vector3;
 use serde_json::json;
 
-use super::vehicle;
+use super::{any_vehicle, vehicle};
 use crate::vectors::{self, Numbers};
 
 #[derive(Args)]
@@ -17,7 +20,7 @@ pub struct LinearizeArgs {
     /// State x y z u v w phi theta psi p q r (12 numbers).
     #[arg(long, value_parser = vectors::numbers, allow_hyphen_values = true)]
     state: Numbers,
-    /// Rotor thrusts T1..T6, N.
+    /// Rotor thrusts T1..Tn, N (one per rotor of the vehicle: six for the hexacopter).
     #[arg(long, value_parser = vectors::numbers, allow_hyphen_values = true)]
     thrust: Numbers,
     /// Wind in E, m/s.
@@ -82,8 +85,13 @@ fn print_matrix(
 }
 
 pub fn linearize(a: &LinearizeArgs) -> Result<()> {
+    let any = any_vehicle(a.vehicle.as_deref())?;
+    with_vehicle!(any, v => linearize_for(a, v))
+}
+
+fn linearize_for<const N: usize>(a: &LinearizeArgs, vehicle: Vehicle<N>) -> Result<()> {
     let x = State::from(vectors::sized::<NX>("--state", &a.state.0, false)?);
-    let t = Thrusts::from(vectors::sized::<NU>("--thrust", &a.thrust.0, false)?);
+    let t = Thrusts::<N>::from(vectors::sized::<N>("--thrust", &a.thrust.0, false)?);
     let v3 = |name: &str, v: &Option<Numbers>| -> Result<Vector3<f64>> {
         Ok(match v {
             Some(v) => Vector3::from(vectors::sized::<3>(name, &v.0, false)?),
@@ -95,7 +103,7 @@ pub fn linearize(a: &LinearizeArgs) -> Result<()> {
         force_b: v3("--force", &a.force)?,
         moment_b: v3("--moment", &a.moment)?,
     };
-    let model = Model::new(vehicle(a.vehicle.as_deref())?);
+    let model = Model::new(vehicle);
     let j = model.jacobians(&x, &t, &d).context("--state/--thrust")?;
     if a.json {
         let sf = model
@@ -115,7 +123,9 @@ pub fn linearize(a: &LinearizeArgs) -> Result<()> {
         println!();
         print_matrix("A = df/dx", &row_names, &STATE_NAMES, |i, c| j.A[(i, c)]);
         println!();
-        print_matrix("B = df/dT", &row_names, &THRUST_NAMES, |i, c| j.B[(i, c)]);
+        print_matrix("B = df/dT", &row_names, &ROTOR_THRUST_NAMES[..N], |i, c| {
+            j.B[(i, c)]
+        });
     }
     Ok(())
 }
@@ -136,7 +146,7 @@ pub fn lqr(a: &LqrArgs) -> Result<()> {
         };
         anyhow::anyhow!("{flag}: {}", e.reason)
     })?;
-    let model = Model::new(vehicle(a.vehicle.as_deref())?);
+    let model = Model::new(vehicle(a.vehicle.as_deref(), "lqr")?);
     let design = hexa_control::hover_lqr(&model, &w, 0.0, a.dt).context("LQR")?;
     if a.json {
         println!("{}", json!({ "K": rows(&design.K), "P": rows(&design.P) }));

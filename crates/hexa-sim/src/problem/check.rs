@@ -8,11 +8,12 @@ use hexa_control::{
     Waypoints, Weights,
 };
 use hexa_estimation::SensorKind;
-use hexa_model::{Model, State, Vehicle, VehicleParams, NU};
+use hexa_model::{Model, State, NU};
 use nalgebra::Vector3;
 
 use super::estimation;
 use super::file::{ControllerFile, EventFile, File, InitialFile, SoftBound, TrajectoryFile};
+use super::vehicle::{flown_vehicle, overlay_vehicle};
 use super::{ControllerSettings, EstimatorKind, Problem};
 use crate::scenario::{DisturbanceSettings, Event, EventKind, Scenario};
 use crate::source::{expand_at, read_text, ProblemError, Scalars, Source};
@@ -82,58 +83,6 @@ fn finite3(src: &Source, path: &[&str], v: [f64; 3]) -> Result<Vector3<f64>, Pro
         return Err(src.err(path, format!("entry {} is {}: must be finite", i + 1, v[i])));
     }
     Ok(Vector3::from(v))
-}
-
-fn vehicle(src: &Source, table: &str, p: VehicleParams) -> Result<Vehicle, ProblemError> {
-    Vehicle::new(p).map_err(|e| match e {
-        hexa_model::ModelError::BadParameter { key, value, reason } => {
-            let path: Vec<&str> = table.split('.').chain([key]).collect();
-            src.err(
-                &path,
-                format!("{}: {reason}", hexa_model::error::short(value)),
-            )
-        }
-        hexa_model::ModelError::BadRotors { rotor, key, reason } => {
-            let mut path: Vec<String> = table.split('.').map(String::from).collect();
-            match rotor {
-                // The row's line, named as a reader counts rotors (from 1).
-                Some(i) => {
-                    path.extend(["rotors".into(), i.to_string(), key.into()]);
-                    let at: Vec<&str> = path.iter().map(String::as_str).collect();
-                    ProblemError {
-                        key: format!("{table}.rotors[{}].{key}", i + 1),
-                        ..src.err(&at, reason)
-                    }
-                }
-                None => {
-                    path.push(key.into());
-                    let at: Vec<&str> = path.iter().map(String::as_str).collect();
-                    src.err(&at, reason)
-                }
-            }
-        }
-        other => src.err(&[table], other.to_string()),
-    })
-}
-
-/// The plant's vehicle with the keys of `[controller.vehicle]` laid over it. (The typed
-/// parse has already checked those keys and their types.)
-fn overlay_vehicle(src: &Source, plant: &VehicleParams) -> Result<VehicleParams, ProblemError> {
-    let fail = |m: String| src.err(&["controller", "vehicle"], m);
-    let mut base = toml::Table::try_from(plant).map_err(|e| fail(e.to_string()))?;
-    let file: toml::Table = toml::from_str(src.text).map_err(|e| fail(e.to_string()))?;
-    if let Some(over) = file
-        .get("controller")
-        .and_then(|c| c.get("vehicle"))
-        .and_then(toml::Value::as_table)
-    {
-        for (k, v) in over {
-            base.insert(k.clone(), v.clone());
-        }
-    }
-    toml::Value::Table(base)
-        .try_into()
-        .map_err(|e: toml::de::Error| fail(e.message().to_string()))
 }
 
 fn expand<const N: usize>(src: &Source, key: &str, s: &Scalars) -> Result<[f64; N], ProblemError> {
@@ -248,9 +197,9 @@ fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
             format!("{name:?}: must be a plain, non-empty file name"),
         ));
     }
-    let plant = vehicle(src, "vehicle", raw.vehicle.clone())?;
+    let plant = flown_vehicle(src, "vehicle", raw.vehicle.clone())?;
     let controller_vehicle = match raw.controller.vehicle {
-        Some(_) => vehicle(
+        Some(_) => flown_vehicle(
             src,
             "controller.vehicle",
             overlay_vehicle(src, &raw.vehicle)?,
@@ -564,41 +513,4 @@ fn controller_settings(
         se3,
         cascade,
     })
-}
-
-/// Reads a vehicle file for `linearize` and `lqr`: a TOML file whose `[vehicle]` table
-/// (a problem file works) or, without one, whose top level holds the vehicle keys.
-///
-/// # Errors
-/// [`ProblemError`] naming the file, key and line.
-pub fn load_vehicle(path: &Path) -> Result<Vehicle, ProblemError> {
-    let (file, text) = read_text(path)?;
-    let doc = toml_edit::Document::parse(text.as_str()).ok();
-    let src = Source {
-        file: &file,
-        text: &text,
-        doc,
-    };
-    let table: toml::Table = toml::from_str(&text).map_err(|e| src.toml_error(&e, ""))?;
-    let (prefix, value) = match table.get("vehicle") {
-        Some(v) => ("vehicle", v.clone()),
-        None => ("", toml::Value::Table(table)),
-    };
-    let params: VehicleParams = serde_path_to_error::deserialize(value).map_err(|e| {
-        let key = e.path().to_string();
-        let key = if prefix.is_empty() {
-            key
-        } else {
-            format!("{prefix}.{key}")
-        };
-        let segs: Vec<&str> = key.split('.').collect();
-        let mut err = src.err(&segs, e.into_inner().message().to_string());
-        err.key = key;
-        err
-    })?;
-    vehicle(
-        &src,
-        if prefix.is_empty() { "vehicle" } else { prefix },
-        params,
-    )
 }

@@ -6,6 +6,7 @@
 //!
 //! - `file`: the schema serde reads and schemars describes;
 //! - `estimation`: the `[sensors]` and `[estimator]` tables, read and checked;
+//! - `vehicle`: the `[vehicle]` table, and vehicle files read alone;
 //! - `check`: the rest of the file read into checked types;
 //! - `build`: what a checked problem builds and flies.
 
@@ -13,6 +14,7 @@ mod build;
 mod check;
 mod estimation;
 mod file;
+mod vehicle;
 
 use hexa_control::{
     CascadeGains, ConfigError, ControllerKind, MpcConfig, OpenLoopInputs, Se3Settings, SolverKind,
@@ -24,9 +26,10 @@ use crate::scenario::Scenario;
 pub use crate::source::ProblemError;
 
 pub(crate) use check::stem;
-pub use check::{load, load_vehicle, parse, parse_trajectory};
+pub use check::{load, parse, parse_trajectory};
 pub use estimation::{EstimationSettings, EstimatorKind};
 pub(crate) use file::{File, SweepFile};
+pub use vehicle::{load_any_vehicle, load_vehicle};
 
 /// The controller a problem asks for, in checked types.
 #[derive(Debug, Clone, PartialEq)]
