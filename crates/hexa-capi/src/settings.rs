@@ -2,7 +2,7 @@
 //! `[controller]` and `[trajectory]` give), checked into the library's own types.
 
 use hexa_control::{MpcConfig, SolverKind, Trajectory, Waypoints, Weights};
-use hexa_model::State;
+use hexa_model::{State, NU};
 use nalgebra::Vector3;
 
 use crate::ffi::{guard, object, object_mut, Failure, HexaStatus};
@@ -115,7 +115,7 @@ pub(crate) fn weights(
 #[no_mangle]
 pub unsafe extern "C" fn hexa_mpc_settings_default(out: *mut HexaMpcSettings) -> HexaStatus {
     guard(|| {
-        let w = Weights::interface_defaults();
+        let w = Weights::<NU>::interface_defaults();
         let s = HexaMpcSettings {
             horizon: 20,
             period: 0.02,

@@ -14,9 +14,9 @@ use crate::weights::Weights;
 
 /// The gain and cost-to-go matrix of an LQR design.
 #[derive(Debug, Clone, PartialEq)]
-pub struct LqrDesign {
+pub struct LqrDesign<const ROTORS: usize = NU> {
     /// The gain, `T = T_ref − K δx`.
-    pub K: SMatrix<f64, NU, NX>,
+    pub K: SMatrix<f64, ROTORS, NX>,
     /// The cost-to-go matrix, `J = δxᵀ P δx` (½ of it for the discrete design's QP).
     pub P: SMatrix<f64, NX, NX>,
 }
@@ -37,12 +37,12 @@ pub struct LqrDesign {
 /// assert!(dz.iter().all(|k| (k - dz[0]).abs() < 1e-9 && *k > 0.0));
 /// # Ok::<(), hexa_control::ControlError>(())
 /// ```
-pub fn hover_lqr(
-    model: &Model,
-    weights: &Weights,
+pub fn hover_lqr<const ROTORS: usize>(
+    model: &Model<ROTORS>,
+    weights: &Weights<ROTORS>,
     psi: f64,
     dt: Option<f64>,
-) -> Result<LqrDesign, ControlError> {
+) -> Result<LqrDesign<ROTORS>, ControlError> {
     if !psi.is_finite() {
         return Err(ConfigError::new("yaw", format!("{psi} rad: must be finite")).into());
     }
@@ -60,9 +60,9 @@ pub fn hover_lqr(
         None => {
             let dm = |m: &dyn Fn(usize, usize) -> f64, rows, cols| DMatrix::from_fn(rows, cols, m);
             let a = dm(&|i, k| j.A[(i, k)], NX, NX);
-            let b = dm(&|i, k| j.B[(i, k)], NX, NU);
+            let b = dm(&|i, k| j.B[(i, k)], NX, ROTORS);
             let qd = dm(&|i, k| q[(i, k)], NX, NX);
-            let rd = dm(&|i, k| r[(i, k)], NU, NU);
+            let rd = dm(&|i, k| r[(i, k)], ROTORS, ROTORS);
             let p = riccati::care(&a, &b, &qd, &rd)?;
             let k = riccati::lqr_gain(&b, &rd, &p)?;
             Ok(LqrDesign {

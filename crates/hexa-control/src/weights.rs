@@ -16,21 +16,22 @@ use hexa_model::ConfigError;
 /// # Ok::<(), hexa_control::ConfigError>(())
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Weights {
+pub struct Weights<const ROTORS: usize = NU> {
     q: State,
-    r: Thrusts,
+    r: Thrusts<ROTORS>,
 }
 
 /// The block names of Q, as a problem file's `[controller.weights]` spells them.
 const Q_BLOCKS: [&str; 4] = ["position", "velocity", "attitude", "rates"];
 
-impl Weights {
-    /// From the diagonals of Q (12, not negative) and R (6, positive), all finite.
+impl<const ROTORS: usize> Weights<ROTORS> {
+    /// From the diagonals of Q (12, not negative) and R (one per rotor, positive), all
+    /// finite.
     ///
     /// # Errors
     /// [`ConfigError`] naming the block (`weights.position`, …, `weights.thrust`) and
     /// the entry that is out of range.
-    pub fn new(q: State, r: Thrusts) -> Result<Self, ConfigError> {
+    pub fn new(q: State, r: Thrusts<ROTORS>) -> Result<Self, ConfigError> {
         for (i, v) in q.iter().enumerate() {
             if !(v.is_finite() && *v >= 0.0) {
                 return Err(ConfigError::new(
@@ -53,7 +54,8 @@ impl Weights {
         Ok(Self { q, r })
     }
 
-    /// From per-block weights: position, velocity, attitude, rates (3 each), thrust (6).
+    /// From per-block weights: position, velocity, attitude, rates (3 each), thrust (one
+    /// per rotor).
     ///
     /// # Errors
     /// As [`Weights::new`].
@@ -62,7 +64,7 @@ impl Weights {
         velocity: [f64; 3],
         attitude: [f64; 3],
         rates: [f64; 3],
-        thrust: [f64; NU],
+        thrust: [f64; ROTORS],
     ) -> Result<Self, ConfigError> {
         let mut q = State::zeros();
         for i in 0..3 {
@@ -71,7 +73,7 @@ impl Weights {
             q[6 + i] = attitude[i];
             q[9 + i] = rates[i];
         }
-        Self::new(q, Thrusts::from_column_slice(&thrust))
+        Self::new(q, Thrusts::<ROTORS>::from_column_slice(&thrust))
     }
 
     /// The diagonal of Q.
@@ -82,7 +84,7 @@ impl Weights {
 
     /// The diagonal of R.
     #[must_use]
-    pub fn r(&self) -> &Thrusts {
+    pub fn r(&self) -> &Thrusts<ROTORS> {
         &self.r
     }
 
@@ -94,8 +96,8 @@ impl Weights {
 
     #[must_use]
     /// `R = diag(r)`.
-    pub fn r_matrix(&self) -> SMatrix<f64, NU, NU> {
-        SMatrix::<f64, NU, NU>::from_diagonal(&self.r)
+    pub fn r_matrix(&self) -> SMatrix<f64, ROTORS, ROTORS> {
+        SMatrix::<f64, ROTORS, ROTORS>::from_diagonal(&self.r)
     }
 
     /// The default weights: position 50, velocity 5, attitude 5, rates 0.5,
@@ -109,7 +111,7 @@ impl Weights {
         }
         Self {
             q,
-            r: Thrusts::repeat(t),
+            r: Thrusts::<ROTORS>::repeat(t),
         }
     }
 }

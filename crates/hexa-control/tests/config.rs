@@ -2,7 +2,7 @@
 //! setting as a problem file spells it.
 
 use hexa_control::*;
-use hexa_model::{State, Thrusts};
+use hexa_model::{State, Thrusts, NU};
 
 fn cfg() -> MpcConfig {
     MpcConfig::new(20, 0.02, Weights::interface_defaults()).unwrap()
@@ -83,12 +83,12 @@ fn choosing_a_solver_brings_its_tolerances() {
 
 #[test]
 fn weights_name_the_block_and_entry_that_is_wrong() {
-    let mut q = *Weights::interface_defaults().q();
+    let mut q = *Weights::<NU>::interface_defaults().q();
     q[7] = f64::NAN; // theta, in the attitude block
-    let e = Weights::new(q, Thrusts::repeat(0.01)).unwrap_err();
+    let e = Weights::<NU>::new(q, Thrusts::<NU>::repeat(0.01)).unwrap_err();
     assert_eq!(e.field, "weights.attitude");
     assert!(e.reason.starts_with("entry 2 is NaN"), "{}", e.reason);
-    let e = Weights::new(
+    let e = Weights::<NU>::new(
         State::repeat(1.0),
         Thrusts::from_fn(|i, _| if i == 4 { 0.0 } else { 1.0 }),
     )
@@ -102,11 +102,13 @@ fn weights_name_the_block_and_entry_that_is_wrong() {
     let mut q = State::repeat(1.0);
     q[0] = -1.0;
     assert_eq!(
-        Weights::new(q, Thrusts::repeat(1.0)).unwrap_err().field,
+        Weights::<NU>::new(q, Thrusts::<NU>::repeat(1.0))
+            .unwrap_err()
+            .field,
         "weights.position"
     );
     // Q may be singular (a zero weight), R may not.
-    assert!(Weights::new(State::zeros(), Thrusts::repeat(1e-6)).is_ok());
+    assert!(Weights::<NU>::new(State::zeros(), Thrusts::<NU>::repeat(1e-6)).is_ok());
 }
 
 #[test]

@@ -356,7 +356,21 @@ fn other_rotor_counts_are_modelled_checked_and_refused_a_flight() {
         ],
         &["--thrust", "expected 8"],
     );
-    assert_one_line_error(&["lqr", "--q", "1", "--r", "1", "--vehicle", &octo], &["8 rotors"]);
+    let o = hexa(&[
+        "lqr",
+        "--q",
+        "1",
+        "--r",
+        "1",
+        "--dt",
+        "0.02",
+        "--vehicle",
+        &octo,
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["K"].as_array().unwrap().len(), 8);
     let figure8 = std::fs::read_to_string(root().join("problems/figure8.toml")).unwrap();
     let quad = file(
         &dir,
@@ -367,7 +381,10 @@ fn other_rotor_counts_are_modelled_checked_and_refused_a_flight() {
     let o = hexa(&["check", &quad]);
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(!o.status.success());
-    assert!(out.contains("vehicle: quad_x (4 rotors), thrust-to-weight 2.04"), "{out}");
+    assert!(
+        out.contains("vehicle: quad_x (4 rotors), thrust-to-weight 2.04"),
+        "{out}"
+    );
     assert!(
         out.contains("failure of rotors 1, 2, 3, 4: holds altitude only with yaw given up"),
         "{out}"

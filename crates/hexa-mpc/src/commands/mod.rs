@@ -56,18 +56,6 @@ pub(super) fn any_vehicle(path: Option<&Path>) -> Result<AnyVehicle> {
     }
 }
 
-/// As [`any_vehicle`], for a command that takes six rotors only.
-pub(super) fn vehicle(path: Option<&Path>, command: &str) -> Result<Vehicle> {
-    match any_vehicle(path)? {
-        AnyVehicle::Six(v) => Ok(v),
-        other => anyhow::bail!(
-            "{}: {} rotors: `{command}` takes six-rotor vehicles (the model, `linearize` and `check` take 4, 8 and 12)",
-            path.map(|p| p.display().to_string()).unwrap_or_default(),
-            other.count()
-        ),
-    }
-}
-
 pub(crate) fn progress_bar(total: usize, unit: &str, quiet: bool) -> indicatif::ProgressBar {
     if quiet || !std::io::stderr().is_terminal() {
         return indicatif::ProgressBar::hidden();

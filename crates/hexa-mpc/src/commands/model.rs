@@ -6,13 +6,12 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use hexa_control::Weights;
 use hexa_model::{
-    with_vehicle, Disturbance, Model, State, Thrusts, Vehicle, NU, NX, ROTOR_THRUST_NAMES,
-    STATE_NAMES, THRUST_NAMES,
+    with_vehicle, Disturbance, Model, State, Thrusts, Vehicle, NX, ROTOR_THRUST_NAMES, STATE_NAMES,
 };
 use nalgebra::Vector3;
 use serde_json::json;
 
-use super::{any_vehicle, vehicle};
+use super::any_vehicle;
 use crate::vectors::{self, Numbers};
 
 #[derive(Args)]
@@ -45,7 +44,7 @@ pub struct LqrArgs {
     /// Diagonal of Q (12 numbers, or one to broadcast).
     #[arg(long, value_parser = vectors::numbers, allow_hyphen_values = true)]
     q: Numbers,
-    /// Diagonal of R (6 numbers, or one to broadcast).
+    /// Diagonal of R (one number per rotor, or one to broadcast).
     #[arg(long, value_parser = vectors::numbers, allow_hyphen_values = true)]
     r: Numbers,
     /// Sampling period for the discrete LQR of the zero-order hold, s; continuous without.
@@ -131,14 +130,19 @@ fn linearize_for<const N: usize>(a: &LinearizeArgs, vehicle: Vehicle<N>) -> Resu
 }
 
 pub fn lqr(a: &LqrArgs) -> Result<()> {
+    let any = any_vehicle(a.vehicle.as_deref())?;
+    with_vehicle!(any, v => lqr_for(a, v))
+}
+
+fn lqr_for<const N: usize>(a: &LqrArgs, vehicle: Vehicle<N>) -> Result<()> {
     let q = vectors::sized::<NX>("--q", &a.q.0, true)?;
-    let r = vectors::sized::<NU>("--r", &a.r.0, true)?;
+    let r = vectors::sized::<N>("--r", &a.r.0, true)?;
     if let Some(dt) = a.dt {
         if !(dt.is_finite() && dt > 0.0) {
             bail!("--dt {dt}: must be a positive number of seconds");
         }
     }
-    let w = Weights::new(State::from(q), Thrusts::from(r)).map_err(|e| {
+    let w = Weights::<N>::new(State::from(q), Thrusts::<N>::from(r)).map_err(|e| {
         let flag = if e.field == "weights.thrust" {
             "--r"
         } else {
@@ -146,7 +150,7 @@ pub fn lqr(a: &LqrArgs) -> Result<()> {
         };
         anyhow::anyhow!("{flag}: {}", e.reason)
     })?;
-    let model = Model::new(vehicle(a.vehicle.as_deref(), "lqr")?);
+    let model = Model::new(vehicle);
     let design = hexa_control::hover_lqr(&model, &w, 0.0, a.dt).context("LQR")?;
     if a.json {
         println!("{}", json!({ "K": rows(&design.K), "P": rows(&design.P) }));
@@ -156,7 +160,9 @@ pub fn lqr(a: &LqrArgs) -> Result<()> {
             None => "continuous LQR".into(),
         };
         println!("{kind}, hover at the origin, zero yaw; T = T_hover - K (x - x_hover)");
-        print_matrix("K", &THRUST_NAMES, &STATE_NAMES, |i, c| design.K[(i, c)]);
+        print_matrix("K", &ROTOR_THRUST_NAMES[..N], &STATE_NAMES, |i, c| {
+            design.K[(i, c)]
+        });
         println!();
         print_matrix("P", &STATE_NAMES, &STATE_NAMES, |i, c| design.P[(i, c)]);
     }

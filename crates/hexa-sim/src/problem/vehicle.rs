@@ -63,7 +63,7 @@ pub(super) fn flown_vehicle(
         };
         return Err(src.err(
             &[table, key],
-            format!("{what}: flights (track, bench, sweep) take six-rotor vehicles; the model, `linearize` and `check` take 4, 8 and 12"),
+            format!("{what}: flights (track, bench, sweep) take six-rotor vehicles; the model, `linearize`, `lqr` and `check` take 4, 8 and 12"),
         ));
     }
     vehicle(src, table, p)
