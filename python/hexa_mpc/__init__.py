@@ -62,10 +62,18 @@ def _opt(a: Any) -> Optional[np.ndarray]:
 
 class Model:
     """The vehicle model of docs/model.md. ``Model(m=4.4, ...)``: keyword arguments are the keys
-    of a problem file's ``[vehicle]`` table (defaults: Table 1 of the paper)."""
+    of a problem file's ``[vehicle]`` table (defaults: Table 1 of the paper). Any airframe
+    of 4, 6, 8 or 12 rotors (``Model(airframe="quad_x")``, a ``rotors`` table) gives its
+    model and `lqr`; the controllers and the plant fly six-rotor vehicles (a ValueError
+    says so for another count)."""
 
     def __init__(self, **vehicle: Any) -> None:
         self._m = _core.Model(json.dumps(vehicle) if vehicle else None)
+
+    @property
+    def rotor_count(self) -> int:
+        """The number of rotors n: the length of the thrust vectors and of B's columns."""
+        return self._m.rotor_count()
 
     @property
     def params(self) -> Dict[str, Any]:
@@ -79,7 +87,7 @@ class Model:
         return self._m.f(_arr(x), _arr(thrusts), _opt(wind), _opt(force), _opt(moment))
 
     def jacobians(self, x: ArrayLike, thrusts: ArrayLike, wind: Optional[ArrayLike] = None, force: Optional[ArrayLike] = None, moment: Optional[ArrayLike] = None) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Analytic (A, B, Aw, E): df/dx (12×12), df/dT (12×6), df/d(wind) (12×3),
+        """Analytic (A, B, Aw, E): df/dx (12×12), df/dT (12×n), df/d(wind) (12×3),
         df/d(body force, body moment) (12×6)."""
         return self._m.jacobians(_arr(x), _arr(thrusts), _opt(wind), _opt(force), _opt(moment))
 
@@ -92,23 +100,23 @@ class Model:
         return self._m.hover(_opt(position), float(yaw))
 
     def wrench_map(self) -> np.ndarray:
-        """The 4 × 6 map from rotor thrusts (N) to the thrust along z_B (N; their sum for
+        """The 4 × n map from rotor thrusts (N) to the thrust along z_B (N; their sum for
         rotors along z_B) and roll, pitch, yaw moments (N m)."""
         return self._m.wrench_map()
 
     def force_moment_map(self) -> np.ndarray:
-        """The whole 6 × 6 map from rotor thrusts (N) to the rotors' force (N) and moment
+        """The whole 6 × n map from rotor thrusts (N) to the rotors' force (N) and moment
         (N m) in B; its first two rows (the force across z_B) are zero unless rotors are
         tilted (``cant``, a ``rotors`` table)."""
         return self._m.force_moment_map()
 
     def wrench(self, thrusts: ArrayLike) -> np.ndarray:
-        """Thrust along z_B (N) and roll, pitch, yaw moments (N m) of six rotor thrusts."""
+        """Thrust along z_B (N) and roll, pitch, yaw moments (N m) of the n rotor thrusts."""
         return self._m.wrench(_arr(thrusts))
 
 
 def lqr(model: Model, q: ArrayLike, r: ArrayLike, dt: Optional[float] = None, yaw: float = 0.0) -> Tuple[np.ndarray, np.ndarray]:
-    """(K, P) of the LQR about hover (T = T_hover − K δx); `q` (12) and `r` (6) are the
+    """(K, P) of the LQR about hover (T = T_hover − K δx); `q` (12) and `r` (n) are the
     diagonal weights; discrete for the ZOH at `dt` (s) if given, continuous otherwise."""
     return _core.lqr(model._m, _arr(q), _arr(r), None if dt is None else float(dt), float(yaw))
 

@@ -123,6 +123,40 @@ def test_lqr_matches_python_control():
             assert np.allclose(mine, ref, rtol=1e-6, atol=1e-9 * np.abs(ref).max())
 
 
+def test_any_rotor_count_gives_its_model_and_lqr_against_casadi_and_python_control():
+    """A quadrotor, an X8 and a twelve-rotor table: f and B against CasADi's model of the
+    same rotors, hover an equilibrium, the LQR against python-control; the controllers
+    refuse them by name."""
+    import control
+    from hexamodel import build, preset_rotors
+
+    rows12 = [
+        dict(position=[0.3 * np.cos(a), 0.3 * np.sin(a), 0.0], axis=[0.1 * np.sin(a), 0.0, 1.0], spin="cw" if k % 2 == 0 else "ccw")
+        for k, a in enumerate(np.arange(12) * np.pi / 6)
+    ]
+    for m, count in [(h.Model(airframe="quad_x"), 4), (h.Model(airframe="coax_x8", coax_efficiency=0.8), 8), (h.Model(rotors=rows12), 12)]:
+        assert m.rotor_count == count
+        x, t = m.hover()
+        assert t.shape == (count,) and np.abs(m.f(x, t)).max() < 1e-12
+        assert m.force_moment_map().shape == (6, count)
+        k, _ = h.lqr(m, Q, [0.01] * count, dt=0.02)
+        ad, bd, _ = m.discretise(x, t, 0.02)
+        k_ref, _, _ = control.dlqr(ad, bd, np.diag(Q), np.diag([0.01] * count))
+        assert k.shape == (count, 12)
+        assert np.allclose(k, k_ref, rtol=1e-6, atol=1e-9 * np.abs(k_ref).max())
+    model, _ = build({"rotors": preset_rotors("quad_x")})
+    quad = h.Model(airframe="quad_x")
+    x, t, wind = state(3)
+    t = t[:4]
+    f, _, b = (np.array(v) for v in model(x, t, wind, np.zeros(3), np.zeros(3)))
+    assert np.allclose(quad.f(x, t, wind=wind), f.ravel(), rtol=1e-9, atol=1e-12)
+    assert np.allclose(quad.jacobians(x, t, wind=wind)[1], b, rtol=1e-9, atol=1e-12)
+    with pytest.raises(ValueError, match="thrusts"):
+        quad.f(x, np.ones(6))
+    with pytest.raises(ValueError, match="4 rotors: the controllers and the plant fly six-rotor"):
+        h.Reference(quad, {"kind": "hover", "position": [0, 0, 1]})
+
+
 def test_dare_against_the_riccati_equation():
     r = np.random.default_rng(3)
     a = np.eye(4) + 0.1 * r.standard_normal((4, 4))

@@ -1,18 +1,51 @@
-//! `Model` (the vehicle model, its Jacobians, ZOH and wrench map), the hover LQR and the
-//! DARE.
+//! `Model` (the vehicle model, its Jacobians, ZOH and wrench map, for 4, 6, 8 or 12
+//! rotors), the hover LQR and the DARE.
 
 use hexa_control::Weights;
-use hexa_model::{Disturbance, Model, State, Thrusts, Vehicle, VehicleParams, NU, NX};
+use hexa_model::{AnyVehicle, Disturbance, Model, State, Thrusts, VehicleParams, NX};
 use numpy::PyReadonlyArrayDyn;
 use pyo3::prelude::*;
 
 use crate::args::{optional3, out1, out2, out_dyn, square, vector, Arg, Arr1, Arr2};
 use crate::value_error;
 
+/// The model of a vehicle of any rotor count the crates are built for.
+pub(crate) enum AnyModel {
+    Four(Model<4>),
+    Six(Model),
+    Eight(Model<8>),
+    Twelve(Model<12>),
+}
+
+/// Runs `body` with `m` bound to the model inside an [`AnyModel`], compiled per count.
+macro_rules! with_model {
+    ($any:expr, $m:ident => $body:expr) => {
+        match $any {
+            AnyModel::Four($m) => $body,
+            AnyModel::Six($m) => $body,
+            AnyModel::Eight($m) => $body,
+            AnyModel::Twelve($m) => $body,
+        }
+    };
+}
+
 /// The vehicle model: `f`, its analytic Jacobians, the ZOH, hover, the wrench map.
 #[pyclass(module = "hexa_mpc._core", name = "Model", frozen)]
 pub(crate) struct PyModel {
-    pub(crate) model: Model,
+    model: AnyModel,
+}
+
+impl PyModel {
+    /// The six-rotor model, for what flies (the controllers and the plant take six rotors).
+    pub(crate) fn six(&self, what: &str) -> PyResult<&Model> {
+        match &self.model {
+            AnyModel::Six(m) => Ok(m),
+            other => Err(value_error(format!(
+                "{what}: the vehicle has {} rotors: the controllers and the plant fly six-rotor vehicles (the model and lqr take 4, 8 and 12)",
+                with_model!(other, m => m.vehicle.rotors.count())
+            ))),
+        }
+    }
 }
 
 #[pymethods]
@@ -25,15 +58,24 @@ impl PyModel {
             Some(j) => serde_json::from_str(j).map_err(|e| value_error(format!("vehicle: {e}")))?,
             None => VehicleParams::default(),
         };
-        let vehicle = Vehicle::new(params).map_err(|e| value_error(format!("vehicle: {e}")))?;
-        Ok(Self {
-            model: Model::new(vehicle),
-        })
+        let vehicle = AnyVehicle::new(params).map_err(|e| value_error(format!("vehicle: {e}")))?;
+        let model = match vehicle {
+            AnyVehicle::Four(v) => AnyModel::Four(Model::new(v)),
+            AnyVehicle::Six(v) => AnyModel::Six(Model::new(v)),
+            AnyVehicle::Eight(v) => AnyModel::Eight(Model::new(v)),
+            AnyVehicle::Twelve(v) => AnyModel::Twelve(Model::new(v)),
+        };
+        Ok(Self { model })
     }
 
     /// The parameters, as JSON.
     fn params_json(&self) -> String {
-        serde_json::to_string(&self.model.vehicle.params).unwrap_or_default()
+        with_model!(&self.model, m => serde_json::to_string(&m.vehicle.params)).unwrap_or_default()
+    }
+
+    /// The number of rotors.
+    fn rotor_count(&self) -> usize {
+        with_model!(&self.model, m => m.vehicle.rotors.count())
     }
 
     #[pyo3(signature = (x, thrusts, wind = None, force = None, moment = None))]
@@ -46,9 +88,11 @@ impl PyModel {
         force: Option<PyReadonlyArrayDyn<'py, f64>>,
         moment: Option<PyReadonlyArrayDyn<'py, f64>>,
     ) -> PyResult<Arr1<'py>> {
-        let (x, t, d) = point(&x, &thrusts, wind.as_ref(), force.as_ref(), moment.as_ref())?;
-        let f = self.model.f(&x, &t, &d).map_err(value_error)?;
-        Ok(out1(py, &f))
+        with_model!(&self.model, m => {
+            let (x, t, d) = point(&x, &thrusts, wind.as_ref(), force.as_ref(), moment.as_ref())?;
+            let f = m.f(&x, &t, &d).map_err(value_error)?;
+            Ok(out1(py, &f))
+        })
     }
 
     /// (A, B, Aw, E): ∂f/∂x, ∂f/∂T, ∂f/∂wind (12×3), ∂f/∂(body force, body moment) (12×6).
@@ -63,15 +107,17 @@ impl PyModel {
         force: Option<PyReadonlyArrayDyn<'py, f64>>,
         moment: Option<PyReadonlyArrayDyn<'py, f64>>,
     ) -> PyResult<(Arr2<'py>, Arr2<'py>, Arr2<'py>, Arr2<'py>)> {
-        let (x, t, d) = point(&x, &thrusts, wind.as_ref(), force.as_ref(), moment.as_ref())?;
-        let j = self.model.jacobians(&x, &t, &d).map_err(value_error)?;
-        let e = self.model.disturbance_matrix();
-        Ok((
-            out2(py, &j.A),
-            out2(py, &j.B),
-            out2(py, &j.Aw),
-            out2(py, &e),
-        ))
+        with_model!(&self.model, m => {
+            let (x, t, d) = point(&x, &thrusts, wind.as_ref(), force.as_ref(), moment.as_ref())?;
+            let j = m.jacobians(&x, &t, &d).map_err(value_error)?;
+            let e = m.disturbance_matrix();
+            Ok((
+                out2(py, &j.A),
+                out2(py, &j.B),
+                out2(py, &j.Aw),
+                out2(py, &e),
+            ))
+        })
     }
 
     /// (Ad, Bd, drift): the zero-order hold over `dt` of the Jacobians at (x, thrusts).
@@ -89,10 +135,12 @@ impl PyModel {
                 "dt: {dt} s: must be a positive finite number"
             )));
         }
-        let (x, t, d) = point(&x, &thrusts, wind.as_ref(), None, None)?;
-        let j = self.model.jacobians(&x, &t, &d).map_err(value_error)?;
-        let z = hexa_model::Discretiser::default().discretise(&j, dt);
-        Ok((out2(py, &z.Ad), out2(py, &z.Bd), out1(py, &z.drift)))
+        with_model!(&self.model, m => {
+            let (x, t, d) = point(&x, &thrusts, wind.as_ref(), None, None)?;
+            let j = m.jacobians(&x, &t, &d).map_err(value_error)?;
+            let z = hexa_model::Discretiser::default().discretise(&j, dt);
+            Ok((out2(py, &z.Ad), out2(py, &z.Bd), out1(py, &z.drift)))
+        })
     }
 
     /// (x, thrusts): hover at `position` with yaw `yaw`.
@@ -107,49 +155,54 @@ impl PyModel {
             return Err(value_error(format!("yaw: {yaw} rad: must be finite")));
         }
         let p = optional3("position", position.as_ref())?;
-        let (x, t) = self.model.hover(p, yaw);
-        Ok((out1(py, &x), out1(py, &t)))
+        with_model!(&self.model, m => {
+            let (x, t) = m.hover(p, yaw);
+            Ok((out1(py, &x), out1(py, &t)))
+        })
     }
 
-    /// The wrench map (4 × 6): (thrust along z_B, roll, pitch, yaw moment) = M · thrusts.
+    /// The wrench map (4 × n): (thrust along z_B, roll, pitch, yaw moment) = M · thrusts.
     fn wrench_map<'py>(&self, py: Python<'py>) -> Arr2<'py> {
-        out2(py, self.model.vehicle.rotors.allocation())
+        with_model!(&self.model, m => out2(py, m.vehicle.rotors.allocation()))
     }
 
-    /// The whole wrench map (6 × 6): (force x, y, z, moment x, y, z) in B = W · thrusts;
+    /// The whole wrench map (6 × n): (force x, y, z, moment x, y, z) in B = W · thrusts;
     /// its first two rows are zero unless rotors are tilted (`cant`, a rotor table).
     fn force_moment_map<'py>(&self, py: Python<'py>) -> Arr2<'py> {
-        out2(py, self.model.vehicle.rotors.wrench_map())
+        with_model!(&self.model, m => out2(py, m.vehicle.rotors.wrench_map()))
     }
 
-    /// (thrust along z_B, roll, pitch, yaw moment) of six rotor thrusts.
+    /// (thrust along z_B, roll, pitch, yaw moment) of the rotor thrusts.
     fn wrench<'py>(
         &self,
         py: Python<'py>,
         thrusts: PyReadonlyArrayDyn<'py, f64>,
     ) -> PyResult<Arr1<'py>> {
-        let t = vector::<NU>("thrusts", &thrusts)?;
-        Ok(out1(py, &self.model.vehicle.rotors.wrench(&t)))
+        with_model!(&self.model, m => {
+            let t = vector("thrusts", &thrusts)?;
+            Ok(out1(py, &m.vehicle.rotors.wrench(&t)))
+        })
     }
 }
 
 /// A state, thrusts and disturbance (wind in E, force and moment in B; absent: zero).
-pub(crate) fn point(
+pub(crate) fn point<const N: usize>(
     x: Arg<'_, '_>,
     thrusts: Arg<'_, '_>,
     wind: Option<Arg<'_, '_>>,
     force: Option<Arg<'_, '_>>,
     moment: Option<Arg<'_, '_>>,
-) -> PyResult<(State, Thrusts, Disturbance)> {
+) -> PyResult<(State, Thrusts<N>, Disturbance)> {
     let d = Disturbance {
         wind_e: optional3("wind", wind)?,
         force_b: optional3("force", force)?,
         moment_b: optional3("moment", moment)?,
     };
-    Ok((vector::<NX>("x", x)?, vector::<NU>("thrusts", thrusts)?, d))
+    Ok((vector::<NX>("x", x)?, vector::<N>("thrusts", thrusts)?, d))
 }
 
-/// (K, P): the LQR about hover with state weights `q` (12) and thrust weights `r` (6);
+/// (K, P): the LQR about hover with state weights `q` (12) and thrust weights `r` (one per
+/// rotor);
 /// discrete for the ZOH at `dt` when given, continuous otherwise.
 #[pyfunction]
 #[pyo3(signature = (model, q, r, dt = None, yaw = 0.0))]
@@ -161,9 +214,11 @@ pub(crate) fn lqr<'py>(
     dt: Option<f64>,
     yaw: f64,
 ) -> PyResult<(Arr2<'py>, Arr2<'py>)> {
-    let w = Weights::new(vector::<NX>("q", &q)?, vector::<NU>("r", &r)?).map_err(value_error)?;
-    let d = hexa_control::hover_lqr(&model.model, &w, yaw, dt).map_err(value_error)?;
-    Ok((out2(py, &d.K), out2(py, &d.P)))
+    with_model!(&model.model, m => {
+        let w = Weights::new(vector::<NX>("q", &q)?, vector("r", &r)?).map_err(value_error)?;
+        let d = hexa_control::hover_lqr(m, &w, yaw, dt).map_err(value_error)?;
+        Ok((out2(py, &d.K), out2(py, &d.P)))
+    })
 }
 
 /// P: the stabilising solution of the discrete algebraic Riccati equation.

@@ -52,7 +52,7 @@ impl PyMpc {
     ) -> PyResult<Self> {
         let r = reference.reference.clone();
         let wind = reference.wind;
-        let mut mpc = hexa_control::Mpc::new(model.model.clone(), r, config.config.clone())
+        let mut mpc = hexa_control::Mpc::new(model.six("Mpc")?.clone(), r, config.config.clone())
             .map_err(value_error)?;
         mpc.set_wind(wind);
         Ok(Self::of(Box::new(mpc)))
@@ -73,7 +73,7 @@ impl PyMpc {
         let w = crate::settings::weights(q, r)?;
         let wind = reference.wind;
         let reference = reference.reference.clone();
-        let mut lqr = hexa_control::LqrController::new(&model.model, reference, &w, period)
+        let mut lqr = hexa_control::LqrController::new(model.six("Lqr")?, reference, &w, period)
             .map_err(value_error)?;
         lqr.set_wind(wind);
         Ok(Self::of(Box::new(lqr)))

@@ -144,7 +144,7 @@ impl PyReference {
             .unwrap_or_else(Vector3::zeros);
         trajectory.validate().map_err(value_error)?;
         Ok(Self {
-            reference: FlatnessReference::new(trajectory, model.model.clone(), wind),
+            reference: FlatnessReference::new(trajectory, model.six("Reference")?.clone(), wind),
             wind,
         })
     }
