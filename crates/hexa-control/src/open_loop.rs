@@ -73,7 +73,9 @@ impl OpenLoopMixer {
         let rpm = std::f64::consts::PI / 30.0;
         let OpenLoopInputs { u_p, u_r, u_y, u_t } = inputs;
         let omega = paper_mixer(u_p, u_r, u_y, u_t);
-        let thrusts = Thrusts::from_fn(|i, _| v.thrust_from_speed(omega[i] * rpm));
+        // Each rotor's own k_T (a rotor table may give them apart; the presets share one).
+        let rotors = v.rotors.rotors();
+        let thrusts = Thrusts::from_fn(|i, _| rotors[i].thrust(omega[i] * rpm));
         let limits = ThrustLimits::new(v.params.t_min, v.params.t_max);
         Ok(Self {
             reference: Box::new(reference),

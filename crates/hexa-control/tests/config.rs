@@ -190,3 +190,47 @@ fn a_deadline_becomes_the_iterations_that_fit() {
     let cut = with(riccati, 1e-3).unwrap().solve_settings().unwrap();
     assert_eq!(cut.max_iter, 6);
 }
+
+/// The paper's mixer gives rotor speeds; each rotor's own k_T turns them into thrust: a
+/// table whose rotors differ in k_T gets `k_T,i ω_i²`, not the shared coefficient's.
+#[test]
+fn the_open_loop_mixer_takes_each_rotors_thrust_coefficient() {
+    let v = hexa_model::Vehicle::default();
+    let mut table = String::new();
+    for (i, r) in v.rotors.rotors().iter().enumerate() {
+        let spin = if r.torque_per_thrust > 0.0 {
+            "cw"
+        } else {
+            "ccw"
+        };
+        table += &format!(
+            "[[rotors]]\nposition = [{}, {}, 0.0]\nspin = \"{spin}\"\nk_thrust = {}\n",
+            r.position.x,
+            r.position.y,
+            v.k_thrust * (1.0 + 0.05 * i as f64)
+        );
+    }
+    let p: hexa_model::VehicleParams = toml::from_str(&table).unwrap();
+    let model = hexa_model::Model::new(hexa_model::Vehicle::<NU>::new(p).unwrap());
+    let inputs = OpenLoopInputs {
+        u_p: 0.0,
+        u_r: 0.0,
+        u_y: 0.0,
+        u_t: 4000.0,
+    };
+    let hover = Trajectory::Hover {
+        position: nalgebra::Vector3::new(0.0, 0.0, 5.0),
+        yaw: 0.0,
+    };
+    let reference = FlatnessReference::new(hover, model.clone(), nalgebra::Vector3::zeros());
+    let mixer = OpenLoopMixer::new(&model, reference, inputs).unwrap();
+    let omega = 4000.0 * std::f64::consts::PI / 30.0;
+    for (i, t) in mixer.thrusts().iter().enumerate() {
+        let want = v.k_thrust * (1.0 + 0.05 * i as f64) * omega * omega;
+        assert!(
+            (t - want).abs() < 1e-12 * want,
+            "rotor {}: {t} vs {want}",
+            i + 1
+        );
+    }
+}

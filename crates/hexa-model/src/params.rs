@@ -314,13 +314,15 @@ impl<const ROTORS: usize> Vehicle<ROTORS> {
         self.hover
     }
 
-    /// Rotor speed for a thrust, rad/s: `ω = √(T / k_T)` (negative thrust clamps to 0).
+    /// Rotor speed for a thrust, rad/s, with the shared `k_T` (`ω = √(T / k_T)`; negative
+    /// thrust clamps to 0). A rotor table may give each rotor its own: [`Rotor::speed`].
     #[must_use]
     pub fn speed_from_thrust(&self, thrust: f64) -> f64 {
         (thrust.max(0.0) / self.k_thrust).sqrt()
     }
 
-    /// Thrust for a rotor speed, N: `T = k_T ω²`.
+    /// Thrust for a rotor speed, N, with the shared `k_T` (`T = k_T ω²`); each rotor's own:
+    /// [`Rotor::thrust`].
     #[must_use]
     pub fn thrust_from_speed(&self, omega: f64) -> f64 {
         self.k_thrust * omega * omega

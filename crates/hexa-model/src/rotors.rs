@@ -120,6 +120,12 @@ impl Rotor {
     pub fn speed(&self, thrust: f64) -> f64 {
         (thrust.max(0.0) / self.k_thrust).sqrt()
     }
+
+    /// Thrust for a rotor speed, N: `T = k_T ω²`, with this rotor's `k_T`.
+    #[must_use]
+    pub fn thrust(&self, omega: f64) -> f64 {
+        self.k_thrust * omega * omega
+    }
 }
 
 /// The rotors of one vehicle and the maps that follow from them.
