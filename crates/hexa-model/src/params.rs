@@ -54,7 +54,7 @@ pub struct VehicleParams {
     /// A plant term only: the 12-state model does not carry rotor states.
     pub motor_tau: f64,
     /// The rotor arrangement, a preset scaled by `l` (default `hexa`, the paper's
-    /// hexacopter). Not with `rotors`.
+    /// hexacopter; flights take the six-rotor ones). Not with `rotors`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub airframe: Option<Airframe>,
     /// Each rotor of a preset tilted about its arm by this angle, rad, |cant| < 1.2: the
@@ -63,11 +63,12 @@ pub struct VehicleParams {
     /// force (default 0). Not with `rotors`.
     pub cant: f64,
     /// The share of its thrust each lower rotor of a coaxial preset delivers, in (0, 1]
-    /// (default 1; about 0.8 on real coaxial pairs). Only with `airframe = "coax_y6"`.
+    /// (default 1; about 0.8 on real coaxial pairs). Only with `airframe = "coax_y6"` or
+    /// `"coax_x8"`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub coax_efficiency: Option<f64>,
     /// A rotor table instead of a preset, `[[vehicle.rotors]]`, one row per rotor in
-    /// their numbering (4, 6, 8 or 12 rows).
+    /// their numbering (4, 6, 8 or 12 rows; flights take six).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rotors: Option<Vec<RotorSpec>>,
 }
