@@ -51,25 +51,29 @@ impl Priorities {
 
 /// Thrusts for wrenches, within limits, with PX4's priorities.
 #[derive(Debug, Clone)]
-pub struct PrioritisedAllocation {
-    wrench_map: Allocation,
+pub struct PrioritisedAllocation<const ROTORS: usize = NU> {
+    wrench_map: Allocation<ROTORS>,
     /// Minimum-norm right inverse of the wrench map over the working rotors (6 × 4).
-    inverse: SMatrix<f64, NU, 4>,
+    inverse: SMatrix<f64, ROTORS, 4>,
     /// An orthonormal basis of the working rotors' thrust patterns that give no wrench
     /// (the null space of the map, failed rotors held at zero); `null_dim` of them used.
-    null: [Thrusts; 2],
+    null: [Thrusts<ROTORS>; 2],
     null_dim: usize,
-    limits: ThrustLimits,
+    limits: ThrustLimits<ROTORS>,
 }
 
 /// The interval of s over which `a + s b` stays within `[lo, hi]` in every entry (empty
 /// when `lo > hi` comes back). An entry `b` does not move and that lies outside its
 /// limits by v empties it by `2 K v`, so that `hi − lo` stays concave in `a` (which the
 /// searches over it need) and negative exactly when no s fits.
-fn interval(a: &Thrusts, b: &Thrusts, limits: &ThrustLimits) -> (f64, f64) {
+fn interval<const ROTORS: usize>(
+    a: &Thrusts<ROTORS>,
+    b: &Thrusts<ROTORS>,
+    limits: &ThrustLimits<ROTORS>,
+) -> (f64, f64) {
     const K: f64 = 1e6;
     let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
-    for i in 0..NU {
+    for i in 0..ROTORS {
         let (l, h) = (limits.lo[i] - SLACK, limits.hi[i] + SLACK);
         if b[i].abs() < 1e-15 {
             let v = (l - a[i]).max(a[i] - h);
@@ -86,15 +90,15 @@ fn interval(a: &Thrusts, b: &Thrusts, limits: &ThrustLimits) -> (f64, f64) {
     (lo, hi)
 }
 
-impl PrioritisedAllocation {
+impl<const ROTORS: usize> PrioritisedAllocation<ROTORS> {
     /// The allocation of `model`'s rotors within its thrust limits, every rotor working.
     #[must_use]
-    pub fn new(model: &Model) -> Self {
+    pub fn new(model: &Model<ROTORS>) -> Self {
         let p = &model.vehicle.params;
         let mut a = Self {
             wrench_map: *model.vehicle.rotors.allocation(),
             inverse: SMatrix::zeros(),
-            null: [Thrusts::zeros(); 2],
+            null: [Thrusts::<ROTORS>::zeros(); 2],
             null_dim: 0,
             limits: ThrustLimits::new(p.t_min, p.t_max),
         };
@@ -111,7 +115,7 @@ impl PrioritisedAllocation {
 
     /// The limits it allocates within.
     #[must_use]
-    pub fn limits(&self) -> &ThrustLimits {
+    pub fn limits(&self) -> &ThrustLimits<ROTORS> {
         &self.limits
     }
 
@@ -126,14 +130,14 @@ impl PrioritisedAllocation {
         // The null space: I − E⁺E over the working rotors, orthonormalised column by
         // column (Gram-Schmidt keeps the columns that add a new direction).
         let healthy = self.limits.healthy();
-        let projector = SMatrix::<f64, NU, NU>::identity() - self.inverse * e;
+        let projector = SMatrix::<f64, ROTORS, ROTORS>::identity() - self.inverse * e;
         self.null_dim = 0;
-        for j in 0..NU {
+        for j in 0..ROTORS {
             if self.null_dim == self.null.len() || !healthy[j] {
                 continue;
             }
-            let mut v: Thrusts = projector.column(j).into_owned();
-            for i in 0..NU {
+            let mut v: Thrusts<ROTORS> = projector.column(j).into_owned();
+            for i in 0..ROTORS {
                 if !healthy[i] {
                     v[i] = 0.0;
                 }
@@ -151,9 +155,9 @@ impl PrioritisedAllocation {
     /// How much room thrusts `a` leave, concave in `a`: without a redundant pattern the
     /// least distance to a limit; with one, the width of the interval of its moves that
     /// bring `a` within the limits. Non-negative exactly when `a` can be made to fit.
-    fn margin(&self, a: &Thrusts) -> f64 {
+    fn margin(&self, a: &Thrusts<ROTORS>) -> f64 {
         if self.null_dim == 0 {
-            (0..NU)
+            (0..ROTORS)
                 .map(|i| (a[i] - self.limits.lo[i]).min(self.limits.hi[i] - a[i]))
                 .fold(f64::INFINITY, f64::min)
         } else {
@@ -163,15 +167,15 @@ impl PrioritisedAllocation {
     }
 
     /// Whether thrusts `a` are within the limits.
-    fn fits(&self, a: &Thrusts) -> bool {
-        (0..NU).all(|i| a[i] >= self.limits.lo[i] - SLACK && a[i] <= self.limits.hi[i] + SLACK)
+    fn fits(&self, a: &Thrusts<ROTORS>) -> bool {
+        (0..ROTORS).all(|i| a[i] >= self.limits.lo[i] - SLACK && a[i] <= self.limits.hi[i] + SLACK)
     }
 
     /// Thrusts `a` moved within the null space into the limits, if a move exists (one
     /// pattern: its interval; two: a ternary search over the first for the widest
     /// interval of the second, which is concave in it). The move closest to none is
     /// taken along the last pattern.
-    fn within_limits(&self, a: &Thrusts) -> Option<Thrusts> {
+    fn within_limits(&self, a: &Thrusts<ROTORS>) -> Option<Thrusts<ROTORS>> {
         match self.null_dim {
             0 => None,
             1 => {
@@ -206,7 +210,7 @@ impl PrioritisedAllocation {
 
     /// The wrench the thrusts `t` give.
     #[must_use]
-    pub fn wrench(&self, t: &Thrusts) -> Vector4<f64> {
+    pub fn wrench(&self, t: &Thrusts<ROTORS>) -> Vector4<f64> {
         self.wrench_map * t
     }
 
@@ -214,7 +218,7 @@ impl PrioritisedAllocation {
     /// statistics: clipped where the minimum-norm thrusts lay beyond a limit (what the
     /// controller asked of the rotors), at a limit where the thrusts flown are.
     #[must_use]
-    pub fn command(&self, wrench: &Vector4<f64>) -> (Thrusts, StepStats) {
+    pub fn command(&self, wrench: &Vector4<f64>) -> (Thrusts<ROTORS>, StepStats<ROTORS>) {
         let (thrusts, _) = self.allocate(wrench);
         let mut asked = self.unconstrained(wrench);
         let mut stats = StepStats::default();
@@ -226,15 +230,15 @@ impl PrioritisedAllocation {
     /// The minimum-norm thrusts for `wrench` over the working rotors, limits ignored:
     /// what the wrench asks of the rotors.
     #[must_use]
-    pub fn unconstrained(&self, wrench: &Vector4<f64>) -> Thrusts {
+    pub fn unconstrained(&self, wrench: &Vector4<f64>) -> Thrusts<ROTORS> {
         self.inverse * wrench
     }
 
     /// Thrusts for `wrench = [ΣT, Mx, My, Mz]` within the limits, and what was given up.
     #[must_use]
-    pub fn allocate(&self, wrench: &Vector4<f64>) -> (Thrusts, Priorities) {
+    pub fn allocate(&self, wrench: &Vector4<f64>) -> (Thrusts<ROTORS>, Priorities) {
         let inv = &self.inverse;
-        let column = |k: usize| -> Thrusts { inv.column(k).into_owned() };
+        let column = |k: usize| -> Thrusts<ROTORS> { inv.column(k).into_owned() };
         let (f, mx, my, mz) = (wrench[0], wrench[1], wrench[2], wrench[3]);
         let roll_pitch = column(1) * mx + column(2) * my;
         let base = column(0) * f + roll_pitch;

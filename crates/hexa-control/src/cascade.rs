@@ -36,7 +36,7 @@ use serde::{Deserialize, Serialize};
 use hexa_model::{
     dynamics::rotation,
     layout::{euler, rates_b, velocity_b, PSI, X},
-    Disturbance, Model, State,
+    Disturbance, Model, State, NU,
 };
 
 use crate::allocation::PrioritisedAllocation;
@@ -149,13 +149,13 @@ impl CascadeGains {
 }
 
 /// The cascade on a reference.
-pub struct CascadeController<R: Reference> {
-    model: Model,
+pub struct CascadeController<R: Reference<ROTORS>, const ROTORS: usize = NU> {
+    model: Model<ROTORS>,
     reference: R,
     gains: CascadeGains,
     period: f64,
     rate_p: f64,
-    allocation: PrioritisedAllocation,
+    allocation: PrioritisedAllocation<ROTORS>,
     force_d: Vector3<f64>,
     moment_d: Vector3<f64>,
     /// The velocity loop's integral (E) and the last velocity (for its D term).
@@ -168,14 +168,14 @@ pub struct CascadeController<R: Reference> {
     rate_integral_limit: Vector3<f64>,
 }
 
-impl<R: Reference> CascadeController<R> {
+impl<R: Reference<ROTORS>, const ROTORS: usize> CascadeController<R, ROTORS> {
     /// The cascade for `model` on `reference`, stepped every `period` s.
     ///
     /// # Errors
     /// [`ConfigError`] for gains [`CascadeGains::validate`] refuses or a period that is
     /// not a positive finite number.
     pub fn new(
-        model: Model,
+        model: Model<ROTORS>,
         reference: R,
         gains: CascadeGains,
         period: f64,
@@ -256,10 +256,15 @@ impl<R: Reference> CascadeController<R> {
     }
 }
 
-impl<R: Reference> Controller for CascadeController<R> {
-    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
-        self.model
-            .f(x, &hexa_model::Thrusts::zeros(), &Disturbance::none())?;
+impl<R: Reference<ROTORS>, const ROTORS: usize> Controller<ROTORS>
+    for CascadeController<R, ROTORS>
+{
+    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput<ROTORS>, ControlError> {
+        self.model.f(
+            x,
+            &hexa_model::Thrusts::<ROTORS>::zeros(),
+            &Disturbance::none(),
+        )?;
         let g = self.gains;
         let p = &self.model.vehicle.params;
         let r = self.reference.at(t);

@@ -3,7 +3,7 @@
 //! checked where it is set, so no caller (a problem file, a CLI override, a program)
 //! can hold an unchecked configuration.
 
-use hexa_model::Discretiser;
+use hexa_model::{Discretiser, NU};
 use hexa_qp::{QpError, QpSettings};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -150,23 +150,25 @@ pub enum Linearisation {
     PreviousSolution,
 }
 
-/// MPC settings, checked when set; see [`crate::mpc`] for the problem they define.
+/// MPC settings, checked when set; see [`crate::mpc`] for the problem they define. The
+/// rotor count is that of the weights' R (six unless the type says otherwise, as in
+/// `MpcConfig<4>`).
 ///
 /// ```
 /// use hexa_control::{MpcConfig, SolverKind, Weights};
-/// let cfg = MpcConfig::new(20, 0.02, Weights::interface_defaults())?
+/// let cfg: MpcConfig = MpcConfig::new(20, 0.02, Weights::interface_defaults())?
 ///     .with_solver(SolverKind::Riccati)
 ///     .with_max_tilt(Some(0.35))?;
 /// assert_eq!(cfg.horizon(), 20);
-/// assert!(MpcConfig::new(0, 0.02, Weights::interface_defaults()).is_err());
+/// assert!(MpcConfig::<6>::new(0, 0.02, Weights::interface_defaults()).is_err());
 /// assert!(cfg.clone().with_max_tilt(Some(2.0)).is_err());
 /// # Ok::<(), hexa_control::ConfigError>(())
 /// ```
 #[derive(Debug, Clone, PartialEq)]
-pub struct MpcConfig {
+pub struct MpcConfig<const ROTORS: usize = NU> {
     horizon: usize,
     period: f64,
-    weights: Weights,
+    weights: Weights<ROTORS>,
     solver: SolverKind,
     linearisation: Linearisation,
     linearisation_reuse: f64,
@@ -283,14 +285,14 @@ pub const DEFAULT_LINEARISATION_REUSE: f64 = 3e-3;
 
 pub use hexa_model::error::positive;
 
-impl MpcConfig {
+impl<const ROTORS: usize> MpcConfig<ROTORS> {
     /// Horizon N (stages), stage length = control period (s), weights; Clarabel, the
     /// previous-solution linearisation, no tilt or slew bound, the series ZOH.
     ///
     /// # Errors
     /// [`ConfigError`] for a horizon outside 1..=[`MAX_HORIZON`] or a period that is not
     /// a positive finite number of seconds.
-    pub fn new(horizon: usize, period: f64, weights: Weights) -> Result<Self, ConfigError> {
+    pub fn new(horizon: usize, period: f64, weights: Weights<ROTORS>) -> Result<Self, ConfigError> {
         Ok(Self {
             horizon: check_horizon(horizon)?,
             period: positive("period", period, " s")?,
@@ -327,7 +329,7 @@ impl MpcConfig {
 
     /// The same with other weights (always valid: [`Weights`] checks itself).
     #[must_use]
-    pub fn with_weights(mut self, weights: Weights) -> Self {
+    pub fn with_weights(mut self, weights: Weights<ROTORS>) -> Self {
         self.weights = weights;
         self
     }
@@ -490,7 +492,7 @@ impl MpcConfig {
     }
     /// The stage weights (the terminal weight comes from a DARE).
     #[must_use]
-    pub fn weights(&self) -> &Weights {
+    pub fn weights(&self) -> &Weights<ROTORS> {
         &self.weights
     }
     /// The QP backend.

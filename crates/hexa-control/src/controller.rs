@@ -11,9 +11,9 @@ use hexa_model::ConfigError;
 
 /// What a controller tracks: states and thrusts of the model along time. Sampled at
 /// every stage of every step, so `at` should not allocate.
-pub trait Reference: Send {
+pub trait Reference<const ROTORS: usize = NU>: Send {
     /// State, thrusts and state derivative of the reference at time `t`, s.
-    fn at(&self, t: f64) -> RefPoint;
+    fn at(&self, t: f64) -> RefPoint<ROTORS>;
 
     /// The mean wind (E, m/s) has changed; a reference that depends on it re-derives
     /// itself. Default: ignored.
@@ -27,21 +27,21 @@ pub trait Reference: Send {
 
     /// Only the rotors marked `true` work now; a reference that allocates thrusts
     /// re-allocates over them. Default: ignored.
-    fn set_healthy(&mut self, _healthy: [bool; NU]) {}
+    fn set_healthy(&mut self, _healthy: [bool; ROTORS]) {}
 }
 
 /// The flatness reference: a flat-output trajectory (position and yaw) and the flatness
 /// map of one vehicle with a known mean wind that turns it into model states and thrusts.
 #[derive(Debug, Clone)]
-pub struct FlatnessReference {
+pub struct FlatnessReference<const ROTORS: usize = NU> {
     trajectory: Trajectory,
-    flatness: Flatness,
+    flatness: Flatness<ROTORS>,
 }
 
-impl FlatnessReference {
+impl<const ROTORS: usize> FlatnessReference<ROTORS> {
     /// `trajectory` through the flatness map of `model` with the mean wind `wind_e`.
     #[must_use]
-    pub fn new(trajectory: Trajectory, model: Model, wind_e: Vector3<f64>) -> Self {
+    pub fn new(trajectory: Trajectory, model: Model<ROTORS>, wind_e: Vector3<f64>) -> Self {
         Self {
             trajectory,
             flatness: Flatness::new(model, wind_e),
@@ -56,13 +56,13 @@ impl FlatnessReference {
 
     /// The flatness map.
     #[must_use]
-    pub fn flatness(&self) -> &Flatness {
+    pub fn flatness(&self) -> &Flatness<ROTORS> {
         &self.flatness
     }
 }
 
-impl Reference for FlatnessReference {
-    fn at(&self, t: f64) -> RefPoint {
+impl<const ROTORS: usize> Reference<ROTORS> for FlatnessReference<ROTORS> {
+    fn at(&self, t: f64) -> RefPoint<ROTORS> {
         self.flatness.reference(&self.trajectory.sample(t))
     }
 
@@ -74,7 +74,7 @@ impl Reference for FlatnessReference {
         self.flatness.set_disturbance(d);
     }
 
-    fn set_healthy(&mut self, healthy: [bool; NU]) {
+    fn set_healthy(&mut self, healthy: [bool; ROTORS]) {
         self.flatness.set_healthy(healthy);
     }
 }
@@ -100,8 +100,8 @@ impl Fallback {
 }
 
 /// Per-step statistics.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct StepStats {
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepStats<const ROTORS: usize = NU> {
     /// Time in the QP solver call alone, µs (0 for controllers without one).
     pub solve_us: f64,
     /// QP outcome, if a QP was solved.
@@ -116,7 +116,7 @@ pub struct StepStats {
     pub saturated: bool,
     /// The rotors whose command was clipped: beyond a limit, cut to it ([`Clip::cut`]).
     /// An MPC plans within the limits, so this is what no plan asked for.
-    pub clipped: [bool; NU],
+    pub clipped: [bool; ROTORS],
     /// The largest KKT residual of the answer, from the problem's data, when it was checked
     /// (every answer with `MpcConfig::with_verify`, and every inexact one).
     pub kkt_residual: Option<f64>,
@@ -136,9 +136,30 @@ pub struct StepStats {
     pub max_slack: Option<f64>,
 }
 
-impl StepStats {
+// By hand: an array's `Default` is not derived for a generic length.
+impl<const ROTORS: usize> Default for StepStats<ROTORS> {
+    fn default() -> Self {
+        Self {
+            solve_us: 0.0,
+            qp_status: None,
+            objective: None,
+            iterations: 0,
+            fallback: None,
+            saturated: false,
+            clipped: [false; ROTORS],
+            kkt_residual: None,
+            verify_failed: false,
+            phases: PhaseTimes::default(),
+            relinearised: false,
+            deadline_exit: false,
+            max_slack: None,
+        }
+    }
+}
+
+impl<const ROTORS: usize> StepStats<ROTORS> {
     /// Takes in what a clip of the command did.
-    pub fn note(&mut self, clip: Clip) {
+    pub fn note(&mut self, clip: Clip<ROTORS>) {
         self.saturated |= clip.at_limit;
         for (c, cut) in self.clipped.iter_mut().zip(clip.cut) {
             *c |= cut;
@@ -179,15 +200,15 @@ pub struct PhaseTimes {
 
 /// One control step's result.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ControlOutput {
+pub struct ControlOutput<const ROTORS: usize = NU> {
     /// The time the command is for, s.
     pub t: f64,
     /// The command, N, within the rotor limits.
-    pub thrusts: Thrusts,
+    pub thrusts: Thrusts<ROTORS>,
     /// The reference at this step's time.
-    pub reference: RefPoint,
+    pub reference: RefPoint<ROTORS>,
     /// What the step cost and how it ended.
-    pub stats: StepStats,
+    pub stats: StepStats<ROTORS>,
 }
 
 /// Errors that stop a controller (bad configuration or a state outside the model's
@@ -216,7 +237,7 @@ pub enum ControlError {
 /// A step can be split the way real-time iteration intends: [`Controller::prepare`]
 /// before the measurement arrives, then [`Controller::step`] with it, which then does only
 /// what needs the state. Calling `step` alone does both.
-pub trait Controller: Send {
+pub trait Controller<const ROTORS: usize = NU>: Send {
     /// Everything of the step at time `t` that does not need the measured state (for the
     /// MPC: the reference, the linearisation along the shifted plan, the QP, and with the
     /// Riccati backend the backward recursion). Default: nothing to prepare.
@@ -233,7 +254,7 @@ pub trait Controller: Send {
     /// # Errors
     /// [`ControlError`] when the state is outside the model's domain; solver failures
     /// are handled inside (fallback) and reported in the stats.
-    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError>;
+    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput<ROTORS>, ControlError>;
 
     /// Rotor `index` (0-based) has failed: plan with its thrust bound at zero from now on.
     fn rotor_failed(&mut self, index: usize);
@@ -268,16 +289,16 @@ pub trait Controller: Send {
 
     /// The plan of the last step, for a controller that plans ahead: the predicted states
     /// (N + 1, from the step's state) and thrusts (N). `None` otherwise.
-    fn plan(&self) -> Option<(&[State], &[Thrusts])> {
+    fn plan(&self) -> Option<(&[State], &[Thrusts<ROTORS>])> {
         None
     }
 }
 
-impl<C: Controller + ?Sized> Controller for Box<C> {
+impl<const ROTORS: usize, C: Controller<ROTORS> + ?Sized> Controller<ROTORS> for Box<C> {
     fn prepare(&mut self, t: f64) -> Result<(), ControlError> {
         (**self).prepare(t)
     }
-    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
+    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput<ROTORS>, ControlError> {
         (**self).step(t, x)
     }
     fn rotor_failed(&mut self, index: usize) {
@@ -301,7 +322,7 @@ impl<C: Controller + ?Sized> Controller for Box<C> {
     fn iteration_budget(&self) -> Option<u32> {
         (**self).iteration_budget()
     }
-    fn plan(&self) -> Option<(&[State], &[Thrusts])> {
+    fn plan(&self) -> Option<(&[State], &[Thrusts<ROTORS>])> {
         (**self).plan()
     }
 }
@@ -326,7 +347,7 @@ macro_rules! forward_identity {
             self.$field.iteration_budget()
         }
 
-        fn plan(&self) -> Option<(&[hexa_model::State], &[hexa_model::Thrusts])> {
+        fn plan(&self) -> Option<(&[hexa_model::State], &[hexa_model::Thrusts<ROTORS>])> {
             $crate::controller::Controller::plan(&self.$field)
         }
     };
@@ -343,20 +364,20 @@ pub fn state_error(x: &State, x_ref: &State) -> State {
 
 /// Per-rotor thrust limits, N. A failed rotor has both at zero.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ThrustLimits {
+pub struct ThrustLimits<const ROTORS: usize = NU> {
     /// Lower limits.
-    pub lo: Thrusts,
+    pub lo: Thrusts<ROTORS>,
     /// Upper limits.
-    pub hi: Thrusts,
+    pub hi: Thrusts<ROTORS>,
 }
 
-impl ThrustLimits {
+impl<const ROTORS: usize> ThrustLimits<ROTORS> {
     /// The same limits on every rotor.
     #[must_use]
     pub fn new(t_min: f64, t_max: f64) -> Self {
         Self {
-            lo: Thrusts::repeat(t_min),
-            hi: Thrusts::repeat(t_max),
+            lo: Thrusts::<ROTORS>::repeat(t_min),
+            hi: Thrusts::<ROTORS>::repeat(t_max),
         }
     }
 
@@ -368,14 +389,19 @@ impl ThrustLimits {
 
     /// Which rotors still work.
     #[must_use]
-    pub fn healthy(&self) -> [bool; NU] {
+    pub fn healthy(&self) -> [bool; ROTORS] {
         std::array::from_fn(|i| self.hi[i] > 0.0)
     }
 
     /// A step's output commanding `thrusts` clipped to these limits, with what the clip
     /// did in its statistics (for controllers whose law knows no limits).
     #[must_use]
-    pub fn output(&self, t: f64, mut thrusts: Thrusts, reference: RefPoint) -> ControlOutput {
+    pub fn output(
+        &self,
+        t: f64,
+        mut thrusts: Thrusts<ROTORS>,
+        reference: RefPoint<ROTORS>,
+    ) -> ControlOutput<ROTORS> {
         let mut stats = StepStats::default();
         stats.note(self.clip(&mut thrusts));
         ControlOutput {
@@ -387,9 +413,9 @@ impl ThrustLimits {
     }
 
     /// Clips to the limits, saying what that did.
-    pub fn clip(&self, t: &mut Thrusts) -> Clip {
+    pub fn clip(&self, t: &mut Thrusts<ROTORS>) -> Clip<ROTORS> {
         let mut c = Clip::default();
-        for i in 0..NU {
+        for i in 0..ROTORS {
             let working = self.hi[i] > self.lo[i];
             if working && (t[i] <= self.lo[i] + 1e-6 || t[i] >= self.hi[i] - 1e-6) {
                 c.at_limit = true;
@@ -408,13 +434,22 @@ impl ThrustLimits {
 pub const CLIP_TOLERANCE: f64 = 1e-3;
 
 /// What clipping a command to the rotors' limits did.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct Clip {
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Clip<const ROTORS: usize = NU> {
     /// Some working rotor's thrust is at a limit (within 1e-6 N), as planned or cut to it.
     /// A failed rotor, pinned at zero, does not count.
     pub at_limit: bool,
     /// The working rotors whose command lay beyond a limit by more than
     /// [`CLIP_TOLERANCE`] and was cut to it: what the controller asked for and did not
     /// get (a failed rotor's command is set to zero, not counted).
-    pub cut: [bool; NU],
+    pub cut: [bool; ROTORS],
+}
+
+impl<const ROTORS: usize> Default for Clip<ROTORS> {
+    fn default() -> Self {
+        Self {
+            at_limit: false,
+            cut: [false; ROTORS],
+        }
+    }
 }

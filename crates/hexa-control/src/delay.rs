@@ -9,7 +9,7 @@
 //! `t + delay` from that predicted state. Its `prepare(t)` is the inner
 //! `prepare(t + delay)`.
 
-use hexa_model::{Actuator, Disturbance, Model, State, Thrusts, Timeline};
+use hexa_model::{Actuator, Disturbance, Model, State, Thrusts, Timeline, NU};
 use nalgebra::Vector3;
 
 use crate::controller::{forward_identity, ControlError, ControlOutput, Controller, Reference};
@@ -19,20 +19,20 @@ use hexa_model::ConfigError;
 const SUBSTEP: f64 = 0.002;
 
 /// A controller planning for the time its command will act (module docs).
-pub struct DelayCompensated<C: Controller> {
+pub struct DelayCompensated<C: Controller<ROTORS>, const ROTORS: usize = NU> {
     /// The controller that plans.
     pub inner: C,
     /// The reference, for what each step reports as its own (at the step's time, not at
     /// the time its command acts).
-    reference: Box<dyn Reference>,
-    model: Model,
+    reference: Box<dyn Reference<ROTORS>>,
+    model: Model<ROTORS>,
     delay: f64,
     disturbance: Disturbance,
     /// The commands sent and what they do; sized for every command in flight.
-    actuation: Timeline,
+    actuation: Timeline<ROTORS>,
 }
 
-impl<C: Controller> DelayCompensated<C> {
+impl<C: Controller<ROTORS>, const ROTORS: usize> DelayCompensated<C, ROTORS> {
     /// `inner` with commands that act as `actuator` says (its delay, and its rotor lag if
     /// it has one), predicted with `model`; `acting` is the thrust acting at the start,
     /// `reference` what `inner` tracks.
@@ -42,10 +42,10 @@ impl<C: Controller> DelayCompensated<C> {
     /// range: a delay that is negative, not finite or longer than a second.
     pub fn new(
         inner: C,
-        reference: Box<dyn Reference>,
-        model: Model,
+        reference: Box<dyn Reference<ROTORS>>,
+        model: Model<ROTORS>,
         actuator: Actuator,
-        acting: Thrusts,
+        acting: Thrusts<ROTORS>,
     ) -> Result<Self, ConfigError> {
         actuator.validate()?;
         Ok(Self {
@@ -66,7 +66,7 @@ impl<C: Controller> DelayCompensated<C> {
 
     /// The actuation timeline it predicts through.
     #[must_use]
-    pub fn actuation(&self) -> &Timeline {
+    pub fn actuation(&self) -> &Timeline<ROTORS> {
         &self.actuation
     }
 
@@ -82,12 +82,14 @@ impl<C: Controller> DelayCompensated<C> {
     }
 }
 
-impl<C: Controller> Controller for DelayCompensated<C> {
+impl<C: Controller<ROTORS>, const ROTORS: usize> Controller<ROTORS>
+    for DelayCompensated<C, ROTORS>
+{
     fn prepare(&mut self, t: f64) -> Result<(), ControlError> {
         self.inner.prepare(t + self.delay)
     }
 
-    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
+    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput<ROTORS>, ControlError> {
         // Commands that acted before t are done with, but the one acting now.
         self.actuation.step_to(t);
         let ahead = self.predict(t, x)?;

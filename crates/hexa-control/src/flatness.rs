@@ -35,11 +35,11 @@ use crate::trajectory::FlatOutput;
 
 /// One point of the model trajectory that realises a flat output.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RefPoint {
+pub struct RefPoint<const ROTORS: usize = NU> {
     /// The model state.
     pub x: State,
     /// The rotor thrusts, N.
-    pub thrusts: Thrusts,
+    pub thrusts: Thrusts<ROTORS>,
     /// `ẋ` along the reference, for checks: `f(x, T) = ẋ`.
     pub xdot: State,
 }
@@ -65,24 +65,24 @@ fn vee(m: &Matrix3<f64>) -> Vector3<f64> {
 
 /// The flatness map for one vehicle, a known mean wind and a set of healthy rotors.
 #[derive(Debug, Clone)]
-pub struct Flatness {
-    model: Model,
+pub struct Flatness<const ROTORS: usize = NU> {
+    model: Model<ROTORS>,
     wind_e: Vector3<f64>,
     /// Body force (B, N) and moment (B, N m) the feed-forward compensates.
     force_b: Vector3<f64>,
     moment_b: Vector3<f64>,
     /// Minimum-norm right inverse of the wrench map over the healthy rotors (6 × 4).
-    alloc_pinv: SMatrix<f64, NU, 4>,
+    alloc_pinv: SMatrix<f64, ROTORS, 4>,
     /// Where rotors are tilted, that of the whole 6 × 6 map; `None` for rotors along z_B.
-    lateral_pinv: Option<SMatrix<f64, NU, 6>>,
+    lateral_pinv: Option<SMatrix<f64, ROTORS, 6>>,
     /// Tilted rotors, all working: the lateral force takes the drag and body force.
     holds_level: bool,
 }
 
-impl Flatness {
+impl<const ROTORS: usize> Flatness<ROTORS> {
     #[must_use]
     /// The flatness map of `model` with the mean wind `wind_e` (E, m/s), every rotor working.
-    pub fn new(model: Model, wind_e: Vector3<f64>) -> Self {
+    pub fn new(model: Model<ROTORS>, wind_e: Vector3<f64>) -> Self {
         let mut f = Self {
             model,
             wind_e,
@@ -92,15 +92,15 @@ impl Flatness {
             lateral_pinv: None,
             holds_level: false,
         };
-        f.set_healthy([true; NU]);
+        f.set_healthy([true; ROTORS]);
         f
     }
 
     /// Re-derives the allocation for the rotors that still work (a failed rotor's column
     /// of E is removed, so it gets zero thrust).
-    pub fn set_healthy(&mut self, healthy: [bool; NU]) {
+    pub fn set_healthy(&mut self, healthy: [bool; ROTORS]) {
         let rotors = &self.model.vehicle.rotors;
-        let mut e: Allocation = *rotors.allocation();
+        let mut e: Allocation<ROTORS> = *rotors.allocation();
         let mut w = *rotors.wrench_map();
         for (i, ok) in healthy.iter().enumerate() {
             if !ok {
@@ -130,14 +130,14 @@ impl Flatness {
 
     #[must_use]
     /// The model the map inverts.
-    pub fn model(&self) -> &Model {
+    pub fn model(&self) -> &Model<ROTORS> {
         &self.model
     }
 
     /// Thrusts for a wrench `[F_z, Mx, My, Mz]` (minimum norm over healthy rotors; with
     /// tilted rotors, no force across z_B, or as little as the healthy ones can give).
     #[must_use]
-    pub fn allocate(&self, wrench: &Vector4<f64>) -> Thrusts {
+    pub fn allocate(&self, wrench: &Vector4<f64>) -> Thrusts<ROTORS> {
         match &self.lateral_pinv {
             Some(pinv) => {
                 let w = wrench;
@@ -149,7 +149,7 @@ impl Flatness {
 
     /// The model state, thrusts and state derivative that realise `out`.
     #[must_use]
-    pub fn reference(&self, out: &FlatOutput) -> RefPoint {
+    pub fn reference(&self, out: &FlatOutput) -> RefPoint<ROTORS> {
         let p = &self.model.vehicle.params;
         let (m, g, kt) = (p.m, p.g, p.kt);
         let [_, v, a, j, s] = out.pos;

@@ -10,7 +10,7 @@
 //! What it returns is the command sent, not a thrust: whoever predicts with it (the delay
 //! compensation, an estimator) reads the rotors' thrust from a timeline with the same lag.
 
-use hexa_model::{Actuator, Disturbance, State, Thrusts, Timeline};
+use hexa_model::{Actuator, Disturbance, State, Thrusts, Timeline, NU};
 use nalgebra::Vector3;
 
 use crate::controller::{forward_identity, ControlError, ControlOutput, Controller, ThrustLimits};
@@ -25,7 +25,13 @@ use hexa_model::ConfigError;
 /// h = 20 ms), and the loop can ring; bounded to this rate, it plans only what the lagged
 /// rotors follow. `None` for a lag or period that is not positive and finite.
 #[must_use]
-pub fn followable_slew(tau: f64, h: f64, t_min: f64, t_max: f64, t_hover: &Thrusts) -> Option<f64> {
+pub fn followable_slew<const ROTORS: usize>(
+    tau: f64,
+    h: f64,
+    t_min: f64,
+    t_max: f64,
+    t_hover: &Thrusts<ROTORS>,
+) -> Option<f64> {
     if !(tau.is_finite() && tau > 0.0 && h.is_finite() && h > 0.0) {
         return None;
     }
@@ -38,18 +44,18 @@ pub fn followable_slew(tau: f64, h: f64, t_min: f64, t_max: f64, t_hover: &Thrus
 }
 
 /// A controller whose commands are prefiltered for a first-order rotor lag (module docs).
-pub struct LagCompensated<C: Controller> {
+pub struct LagCompensated<C: Controller<ROTORS>, const ROTORS: usize = NU> {
     /// The controller that plans.
     pub inner: C,
     /// `a` of the module docs.
     mean_of_start: f64,
-    limits: ThrustLimits,
+    limits: ThrustLimits<ROTORS>,
     /// The commands sent, in the time the inner controller is asked for, and the
     /// rotors' thrusts they give.
-    actuation: Timeline,
+    actuation: Timeline<ROTORS>,
 }
 
-impl<C: Controller> LagCompensated<C> {
+impl<C: Controller<ROTORS>, const ROTORS: usize> LagCompensated<C, ROTORS> {
     /// `inner` at the control period `h` (s), for rotors of time constant `tau` (s)
     /// between `t_min` and `t_max` (N), starting at the thrusts `actual`.
     ///
@@ -62,7 +68,7 @@ impl<C: Controller> LagCompensated<C> {
         h: f64,
         t_min: f64,
         t_max: f64,
-        actual: Thrusts,
+        actual: Thrusts<ROTORS>,
     ) -> Result<Self, ConfigError> {
         if !(tau.is_finite() && tau > 0.0) {
             return Err(ConfigError::new(
@@ -88,12 +94,12 @@ impl<C: Controller> LagCompensated<C> {
     }
 }
 
-impl<C: Controller> Controller for LagCompensated<C> {
+impl<C: Controller<ROTORS>, const ROTORS: usize> Controller<ROTORS> for LagCompensated<C, ROTORS> {
     fn prepare(&mut self, t: f64) -> Result<(), ControlError> {
         self.inner.prepare(t)
     }
 
-    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
+    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput<ROTORS>, ControlError> {
         let mut out = self.inner.step(t, x)?;
         self.actuation.step_to(t);
         let a = self.mean_of_start;

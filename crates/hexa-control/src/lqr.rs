@@ -74,22 +74,22 @@ pub fn hover_lqr<const ROTORS: usize>(
 }
 
 /// The LQR tracking controller.
-pub struct LqrController {
-    design: LqrDesign,
-    reference: Box<dyn Reference>,
-    limits: ThrustLimits,
+pub struct LqrController<const ROTORS: usize = NU> {
+    design: LqrDesign<ROTORS>,
+    reference: Box<dyn Reference<ROTORS>>,
+    limits: ThrustLimits<ROTORS>,
 }
 
-impl LqrController {
+impl<const ROTORS: usize> LqrController<ROTORS> {
     /// The discrete LQR of `model` at `period` about hover at the reference's initial
     /// yaw, tracking `reference` within `model`'s rotor limits.
     ///
     /// # Errors
     /// As [`hover_lqr`].
     pub fn new(
-        model: &Model,
-        reference: impl Reference + 'static,
-        weights: &Weights,
+        model: &Model<ROTORS>,
+        reference: impl Reference<ROTORS> + 'static,
+        weights: &Weights<ROTORS>,
         period: f64,
     ) -> Result<Self, ControlError> {
         let psi = reference.at(0.0).x[hexa_model::layout::PSI];
@@ -105,24 +105,24 @@ impl LqrController {
 
     /// The design flown.
     #[must_use]
-    pub fn design(&self) -> &LqrDesign {
+    pub fn design(&self) -> &LqrDesign<ROTORS> {
         &self.design
     }
 
     /// The LQR law about a reference point, before the limits (shared with the MPC's
     /// fallback, which clips it as it clips every command).
     pub(crate) fn law(
-        k: &SMatrix<f64, NU, NX>,
+        k: &SMatrix<f64, ROTORS, NX>,
         x: &State,
         x_ref: &State,
-        t_ref: &Thrusts,
-    ) -> Thrusts {
+        t_ref: &Thrusts<ROTORS>,
+    ) -> Thrusts<ROTORS> {
         t_ref - k * state_error(x, x_ref)
     }
 }
 
-impl Controller for LqrController {
-    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
+impl<const ROTORS: usize> Controller<ROTORS> for LqrController<ROTORS> {
+    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput<ROTORS>, ControlError> {
         let r = self.reference.at(t);
         let thrusts = Self::law(&self.design.K, x, &r.x, &r.thrusts);
         Ok(self.limits.output(t, thrusts, r))

@@ -1,7 +1,7 @@
 //! The paper's scenario: constant artificial inputs through its Section VI mixer, no
 //! feedback. Rotor speeds in rpm become thrusts `k_T ω²`.
 
-use hexa_model::{paper_mixer, Model, Thrusts};
+use hexa_model::{paper_mixer, Model, Thrusts, NU};
 use nalgebra::Vector3;
 use schemars::JsonSchema;
 use serde::Deserialize;
@@ -51,21 +51,21 @@ impl OpenLoopInputs {
 }
 
 /// Open loop through the paper's mixer.
-pub struct OpenLoopMixer {
-    reference: Box<dyn Reference>,
-    thrusts: Thrusts,
-    limits: ThrustLimits,
+pub struct OpenLoopMixer<const ROTORS: usize = NU> {
+    reference: Box<dyn Reference<ROTORS>>,
+    thrusts: Thrusts<ROTORS>,
+    limits: ThrustLimits<ROTORS>,
 }
 
-impl OpenLoopMixer {
+impl<const ROTORS: usize> OpenLoopMixer<ROTORS> {
     /// Constant `inputs` through the mixer into `model`'s rotors; `reference` is only
     /// reported (the loop measures the error against it).
     ///
     /// # Errors
     /// [`ControlError::Config`] for a non-finite input.
     pub fn new(
-        model: &Model,
-        reference: impl Reference + 'static,
+        model: &Model<ROTORS>,
+        reference: impl Reference<ROTORS> + 'static,
         inputs: OpenLoopInputs,
     ) -> Result<Self, ControlError> {
         inputs.validate()?;
@@ -75,7 +75,7 @@ impl OpenLoopMixer {
         let omega = paper_mixer(u_p, u_r, u_y, u_t);
         // Each rotor's own k_T (a rotor table may give them apart; the presets share one).
         let rotors = v.rotors.rotors();
-        let thrusts = Thrusts::from_fn(|i, _| rotors[i].thrust(omega[i] * rpm));
+        let thrusts = Thrusts::<ROTORS>::from_fn(|i, _| rotors[i].thrust(omega[i] * rpm));
         let limits = ThrustLimits::new(v.params.t_min, v.params.t_max);
         Ok(Self {
             reference: Box::new(reference),
@@ -86,13 +86,17 @@ impl OpenLoopMixer {
 
     /// The thrusts the mixer gives, N.
     #[must_use]
-    pub fn thrusts(&self) -> Thrusts {
+    pub fn thrusts(&self) -> Thrusts<ROTORS> {
         self.thrusts
     }
 }
 
-impl Controller for OpenLoopMixer {
-    fn step(&mut self, t: f64, _x: &hexa_model::State) -> Result<ControlOutput, ControlError> {
+impl<const ROTORS: usize> Controller<ROTORS> for OpenLoopMixer<ROTORS> {
+    fn step(
+        &mut self,
+        t: f64,
+        _x: &hexa_model::State,
+    ) -> Result<ControlOutput<ROTORS>, ControlError> {
         Ok(self.limits.output(t, self.thrusts, self.reference.at(t)))
     }
 

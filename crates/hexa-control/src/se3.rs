@@ -29,7 +29,7 @@ use serde::{Deserialize, Serialize};
 use hexa_model::{
     dynamics::rotation,
     layout::{euler, rates_b, velocity_b, P, X},
-    Disturbance, Model, State,
+    Disturbance, Model, State, NU,
 };
 
 use crate::allocation::PrioritisedAllocation;
@@ -167,7 +167,7 @@ pub(crate) struct Law {
 }
 
 impl Law {
-    pub(crate) fn of(model: &Model, g: &Se3Gains) -> Self {
+    pub(crate) fn of<const ROTORS: usize>(model: &Model<ROTORS>, g: &Se3Gains) -> Self {
         let p = &model.vehicle.params;
         let j = Matrix3::from_diagonal(&model.vehicle.inertia);
         let (wx, wr, z) = (g.position_bandwidth, g.attitude_bandwidth, g.damping);
@@ -179,11 +179,11 @@ impl Law {
         }
     }
 
-    pub(crate) fn wrench(
+    pub(crate) fn wrench<const ROTORS: usize>(
         &self,
-        model: &Model,
+        model: &Model<ROTORS>,
         x: &State,
-        r: &crate::flatness::RefPoint,
+        r: &crate::flatness::RefPoint<ROTORS>,
         moment_d: &Vector3<f64>,
     ) -> Vector4<f64> {
         let p = &model.vehicle.params;
@@ -217,20 +217,20 @@ impl Law {
 }
 
 /// The SE(3) tracking controller on a reference, its wrench allocated with priorities.
-pub struct Se3Controller<R: Reference> {
-    model: Model,
+pub struct Se3Controller<R: Reference<ROTORS>, const ROTORS: usize = NU> {
+    model: Model<ROTORS>,
     reference: R,
     law: Law,
-    allocation: PrioritisedAllocation,
+    allocation: PrioritisedAllocation<ROTORS>,
     moment_d: Vector3<f64>,
 }
 
-impl<R: Reference> Se3Controller<R> {
+impl<R: Reference<ROTORS>, const ROTORS: usize> Se3Controller<R, ROTORS> {
     /// The controller for `model` on `reference` with `gains`.
     ///
     /// # Errors
     /// [`ConfigError`] for gains [`Se3Gains::validate`] refuses.
-    pub fn new(model: Model, reference: R, gains: Se3Gains) -> Result<Self, ConfigError> {
+    pub fn new(model: Model<ROTORS>, reference: R, gains: Se3Gains) -> Result<Self, ConfigError> {
         gains.validate()?;
         Ok(Self {
             law: Law::of(&model, &gains),
@@ -242,7 +242,7 @@ impl<R: Reference> Se3Controller<R> {
     }
 }
 
-impl<R: Reference> Se3Controller<R> {
+impl<R: Reference<ROTORS>, const ROTORS: usize> Se3Controller<R, ROTORS> {
     /// The law's wrench `[f, Mx, My, Mz]` for the state `x` at time `t`, before the
     /// allocation.
     #[must_use]
@@ -252,11 +252,14 @@ impl<R: Reference> Se3Controller<R> {
     }
 }
 
-impl<R: Reference> Controller for Se3Controller<R> {
-    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
+impl<R: Reference<ROTORS>, const ROTORS: usize> Controller<ROTORS> for Se3Controller<R, ROTORS> {
+    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput<ROTORS>, ControlError> {
         // The model's domain, as every controller checks it (a state at gimbal lock).
-        self.model
-            .f(x, &hexa_model::Thrusts::zeros(), &Disturbance::none())?;
+        self.model.f(
+            x,
+            &hexa_model::Thrusts::<ROTORS>::zeros(),
+            &Disturbance::none(),
+        )?;
         let r = self.reference.at(t);
         let wrench = self.law.wrench(&self.model, x, &r, &self.moment_d);
         if let Some(index) = wrench.iter().position(|v| !v.is_finite()) {

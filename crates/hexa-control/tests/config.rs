@@ -14,7 +14,7 @@ fn field(e: ConfigError) -> String {
 
 #[test]
 fn mpc_config_refuses_out_of_range_values_by_name() {
-    let w = Weights::interface_defaults();
+    let w = Weights::<NU>::interface_defaults();
     for h in [0, MAX_HORIZON + 1] {
         assert_eq!(field(MpcConfig::new(h, 0.02, w).unwrap_err()), "horizon");
         assert_eq!(field(cfg().with_horizon(h).unwrap_err()), "horizon");

@@ -294,9 +294,29 @@ fn hover_reference_is_equal_thrusts() {
 
 /// Each preset's hover reference against its closed form: equal thrusts
 /// `m g / (n_eff cos c)` (the minimum-norm thrusts balancing the weight with no moment
-/// are equal for every preset: for the Y6 the yaw row makes each pair's two equal).
+/// are equal for every preset: for the Y6 the yaw row makes each pair's two equal), for
+/// every rotor count. The X8 is the exception: its arms alternate their pairs' spins, so
+/// yaw cancels across arms and the least norm puts `a = W / (4 (1 + η²))` on each upper
+/// rotor and `η a` on each lower one.
 #[test]
 fn each_presets_hover_reference_is_its_closed_form() {
+    fn check<const N: usize>(text: &str, closed_form: impl Fn(usize) -> f64) {
+        let model = Model::<N>::new(Vehicle::new(toml::from_str(text).unwrap()).unwrap());
+        let flat = Flatness::new(model, Vector3::zeros());
+        let r = flat.reference(
+            &Trajectory::Hover {
+                position: Vector3::new(1.0, 2.0, 3.0),
+                yaw: 0.5,
+            }
+            .sample(1.0),
+        );
+        let expected = Thrusts::<N>::from_fn(|i, _| closed_form(i));
+        assert!(
+            (r.thrusts - expected).amax() < 1e-12,
+            "{text}: {} vs {expected}",
+            r.thrusts
+        );
+    }
     let p = VehicleParams::default();
     let weight = p.m * p.g;
     for (text, closed_form) in [
@@ -311,21 +331,20 @@ fn each_presets_hover_reference_is_its_closed_form() {
             weight / (6.0 * 0.2f64.cos()),
         ),
     ] {
-        let model = Model::new(Vehicle::new(toml::from_str(text).unwrap()).unwrap());
-        let flat = Flatness::new(model, Vector3::zeros());
-        let r = flat.reference(
-            &Trajectory::Hover {
-                position: Vector3::new(1.0, 2.0, 3.0),
-                yaw: 0.5,
-            }
-            .sample(1.0),
-        );
-        assert!(
-            r.thrusts.iter().all(|t| (t - closed_form).abs() < 1e-12),
-            "{text}: {} vs {closed_form}",
-            r.thrusts
-        );
+        check::<6>(text, |_| closed_form);
     }
+    check::<4>("airframe = \"quad_x\"", |_| weight / 4.0);
+    check::<4>("airframe = \"quad_plus\"", |_| weight / 4.0);
+    check::<8>("airframe = \"octo_x\"", |_| weight / 8.0);
+    let upper = weight / (4.0 * (1.0 + 0.8 * 0.8));
+    check::<8>("airframe = \"coax_x8\"\ncoax_efficiency = 0.8", |i| {
+        // Upper and lower rotors alternate in the preset's table.
+        if i % 2 == 0 {
+            upper
+        } else {
+            0.8 * upper
+        }
+    });
 }
 
 #[test]

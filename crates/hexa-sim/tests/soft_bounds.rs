@@ -176,7 +176,7 @@ fn riccati_agrees_with_clarabel_with_active_slacks() {
         compared += 1;
         against_hard += usize::from(cr.hard);
         if !cr.hard {
-            let slacks = &cr.x[ocp.horizon() * MpcQp::STAGE..];
+            let slacks = &cr.x[ocp.horizon() * <MpcQp>::STAGE..];
             with_slack += usize::from(slacks.iter().any(|s| *s > 1e-6));
         }
     });

@@ -8,25 +8,27 @@ use crate::controller::{ControlError, ControlOutput, Controller};
 
 /// An [`Mpc`] that hands itself and each step's output to `inspect` after the step: for
 /// exporting the QPs it solved, cross-checking backends on them, or logging.
-pub struct Inspected<F: FnMut(&Mpc, &ControlOutput)> {
+pub struct Inspected<const ROTORS: usize, F: FnMut(&Mpc<ROTORS>, &ControlOutput<ROTORS>)> {
     /// The MPC that flies.
-    pub mpc: Mpc,
+    pub mpc: Mpc<ROTORS>,
     inspect: F,
 }
 
-impl<F: FnMut(&Mpc, &ControlOutput)> Inspected<F> {
+impl<const ROTORS: usize, F: FnMut(&Mpc<ROTORS>, &ControlOutput<ROTORS>)> Inspected<ROTORS, F> {
     /// `mpc`, with `inspect` called after each of its steps.
-    pub fn new(mpc: Mpc, inspect: F) -> Self {
+    pub fn new(mpc: Mpc<ROTORS>, inspect: F) -> Self {
         Self { mpc, inspect }
     }
 }
 
-impl<F: FnMut(&Mpc, &ControlOutput) + Send> Controller for Inspected<F> {
+impl<const ROTORS: usize, F: FnMut(&Mpc<ROTORS>, &ControlOutput<ROTORS>) + Send> Controller<ROTORS>
+    for Inspected<ROTORS, F>
+{
     fn prepare(&mut self, t: f64) -> Result<(), ControlError> {
         self.mpc.prepare(t)
     }
 
-    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
+    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput<ROTORS>, ControlError> {
         let out = self.mpc.step(t, x)?;
         (self.inspect)(&self.mpc, &out);
         Ok(out)

@@ -50,7 +50,7 @@ use std::time::Instant;
 
 use hexa_model::{Disturbance, Model, State, Thrusts, NU, NX};
 use hexa_qp::{
-    ClarabelBackend, Flattened, OcpBackend, OcpQp, QpSettings, QpStatus, RiccatiBackend,
+    ClarabelBackend, Flattened, OcpBackend, OcpQp, QpError, QpSettings, QpStatus, RiccatiBackend,
 };
 use nalgebra::Vector3;
 
@@ -72,9 +72,9 @@ use transcription::{Measured, Transcription};
 use verify::Check;
 
 /// The MPC's QP: NX states, NU inputs per stage.
-pub type MpcQp = OcpQp<NX, NU>;
+pub type MpcQp<const ROTORS: usize = NU> = OcpQp<NX, ROTORS>;
 /// A backend for the MPC's QP.
-pub type MpcBackend = dyn OcpBackend<NX, NU>;
+pub type MpcBackend<const ROTORS: usize = NU> = dyn OcpBackend<NX, ROTORS>;
 
 /// How far the measured state may be from the one stage 0 was linearised at (largest
 /// component, SI units: m, m/s, rad, rad/s) before feedback linearises stage 0 again at
@@ -104,20 +104,20 @@ const RELINEARISE: f64 = 5e-2;
 /// assert!(out.thrusts.iter().zip(hover.iter()).all(|(t, h)| t > h));
 /// # Ok::<(), hexa_control::ControlError>(())
 /// ```
-pub struct Mpc {
+pub struct Mpc<const ROTORS: usize = NU> {
     /// What writes each step's QP.
-    tr: Transcription,
-    backend: Box<MpcBackend>,
+    tr: Transcription<ROTORS>,
+    backend: Box<MpcBackend<ROTORS>>,
     /// The flat form and a workspace, to check answers against the data.
     check: Check,
-    plan: Plan,
+    plan: Plan<ROTORS>,
     /// The hover LQR's gain: the last fallback.
-    lqr_k: nalgebra::SMatrix<f64, NU, NX>,
-    last_command: Thrusts,
+    lqr_k: nalgebra::SMatrix<f64, ROTORS, NX>,
+    last_command: Thrusts<ROTORS>,
     /// The last measured state, its time and the command then sent: the start of the
     /// next step's prediction (the command as flown, before a rotor failure clipped
     /// `last_command`: the rotor failed at the end of that interval, not before).
-    last_measured: Option<Measured>,
+    last_measured: Option<Measured<ROTORS>>,
     /// Warm-start point for backends that use one, in QP coordinates.
     warm: Vec<f64>,
     /// The step prepared, if any: its time, whether the backend took it, its phase times.
@@ -141,24 +141,22 @@ fn us_since(start: Instant) -> f64 {
     start.elapsed().as_secs_f64() * 1e6
 }
 
-fn make_backend(
+fn make_backend<const ROTORS: usize>(
     kind: SolverKind,
     slew: bool,
     budget: Option<u32>,
-    qp: &MpcQp,
+    qp: &MpcQp<ROTORS>,
     s: &QpSettings,
-) -> Result<Box<MpcBackend>, ControlError> {
+) -> Result<Box<MpcBackend<ROTORS>>, ControlError> {
     match kind {
         SolverKind::Clarabel => Ok(Box::new(Flattened::new(qp, |flat| {
             ClarabelBackend::new(flat, s)
         })?)),
         // Slew rows couple consecutive inputs: the recursion runs on x̃ = [x; T_prev].
         // A deadline's budget bounds the step's recursions, the guesses' included.
-        SolverKind::Riccati if slew => Ok(Box::new(
-            RiccatiBackend::<NX, NU, { NX + NU }>::new(qp, s)?.with_step_budget(budget),
-        )),
+        SolverKind::Riccati if slew => augmented_riccati(qp, s, budget),
         SolverKind::Riccati => Ok(Box::new(
-            RiccatiBackend::<NX, NU>::new(qp, s)?.with_step_budget(budget),
+            RiccatiBackend::<NX, ROTORS>::new(qp, s)?.with_step_budget(budget),
         )),
         #[cfg(feature = "osqp")]
         SolverKind::Osqp => Ok(Box::new(Flattened::new(qp, |flat| {
@@ -173,7 +171,45 @@ fn make_backend(
     }
 }
 
-impl Mpc {
+/// The Riccati backend with slew rows, whose recursion runs on `x̃ = [x; T_prev]`: its
+/// state size `NX + ROTORS` is named per rotor count (a sum of const parameters is not a
+/// type in stable Rust), and the backend built for that count handed back as this one.
+fn augmented_riccati<const ROTORS: usize>(
+    qp: &MpcQp<ROTORS>,
+    s: &QpSettings,
+    budget: Option<u32>,
+) -> Result<Box<MpcBackend<ROTORS>>, ControlError> {
+    use std::any::Any;
+    /// The backend for `R` rotors, if `qp` is a QP of `R` rotors (as a `Box<MpcBackend<R>>`).
+    fn build<const R: usize, const NR: usize>(
+        qp: &dyn Any,
+        s: &QpSettings,
+        budget: Option<u32>,
+    ) -> Option<Result<Box<dyn Any>, QpError>> {
+        let qp = qp.downcast_ref::<MpcQp<R>>()?;
+        Some(RiccatiBackend::<NX, R, NR>::new(qp, s).map(|b| {
+            let b: Box<MpcBackend<R>> = Box::new(b.with_step_budget(budget));
+            Box::new(b) as Box<dyn Any>
+        }))
+    }
+    let built = build::<4, { NX + 4 }>(qp, s, budget)
+        .or_else(|| build::<6, { NX + 6 }>(qp, s, budget))
+        .or_else(|| build::<8, { NX + 8 }>(qp, s, budget))
+        .or_else(|| build::<12, { NX + 12 }>(qp, s, budget))
+        .transpose()?;
+    built
+        .and_then(|b| b.downcast::<Box<MpcBackend<ROTORS>>>().ok())
+        .map(|b| *b)
+        .ok_or_else(|| {
+            hexa_model::ConfigError::new(
+                "vehicle.rotors",
+                format!("{ROTORS} rotors: the MPC is built for 4, 6, 8 or 12"),
+            )
+            .into()
+        })
+}
+
+impl<const ROTORS: usize> Mpc<ROTORS> {
     /// Builds the QP structure and the backend: `model` predicts, `reference` is tracked,
     /// `cfg` (checked when it was built) says how.
     ///
@@ -182,9 +218,9 @@ impl Mpc {
     /// [`ControlError::Qp`] if the backend's set-up fails; [`ControlError::Riccati`] if
     /// the hover LQR (the fallback) has no solution.
     pub fn new(
-        model: Model,
-        reference: impl Reference + 'static,
-        cfg: MpcConfig,
+        model: Model<ROTORS>,
+        reference: impl Reference<ROTORS> + 'static,
+        cfg: MpcConfig<ROTORS>,
     ) -> Result<Self, ControlError> {
         let (kind, slew) = (cfg.solver(), cfg.max_slew().is_some());
         let budget = cfg.iteration_budget()?;
@@ -200,10 +236,10 @@ impl Mpc {
     /// # Errors
     /// As [`Mpc::new`], and whatever `make` returns.
     pub fn with_backend(
-        model: Model,
-        reference: impl Reference + 'static,
-        cfg: MpcConfig,
-        make: impl FnOnce(&MpcQp, &QpSettings) -> Result<Box<MpcBackend>, ControlError>,
+        model: Model<ROTORS>,
+        reference: impl Reference<ROTORS> + 'static,
+        cfg: MpcConfig<ROTORS>,
+        make: impl FnOnce(&MpcQp<ROTORS>, &QpSettings) -> Result<Box<MpcBackend<ROTORS>>, ControlError>,
     ) -> Result<Self, ControlError> {
         let n = cfg.horizon();
         let psi0 = reference.at(0.0).x[hexa_model::layout::PSI];
@@ -233,7 +269,7 @@ impl Mpc {
     /// Tracks `reference` from the next step on, without rebuilding the QP (replanning).
     /// The previous plan is kept as the next linearisation point; the reference is told
     /// the mean wind and the failed rotors this MPC knows of.
-    pub fn set_reference(&mut self, reference: impl Reference + 'static) {
+    pub fn set_reference(&mut self, reference: impl Reference<ROTORS> + 'static) {
         self.prepared = None;
         let tr = &mut self.tr;
         tr.forget_reference();
@@ -245,25 +281,25 @@ impl Mpc {
     /// The QP as last written, in stage form (for export and checks; `flatten()` gives
     /// the sparse form the general backends solve).
     #[must_use]
-    pub fn qp(&self) -> &MpcQp {
+    pub fn qp(&self) -> &MpcQp<ROTORS> {
         &self.tr.qp
     }
 
     /// The settings it was built with.
     #[must_use]
-    pub fn config(&self) -> &MpcConfig {
+    pub fn config(&self) -> &MpcConfig<ROTORS> {
         &self.tr.cfg
     }
 
     /// The last plan's predicted states, absolute (valid after a successful step).
     #[must_use]
-    pub fn plan(&self) -> (&[State], &[Thrusts]) {
+    pub fn plan(&self) -> (&[State], &[Thrusts<ROTORS>]) {
         (&self.plan.x, &self.plan.u)
     }
 
     /// The rotors give `thrusts` before the first step (hover is assumed otherwise): the
     /// last command its slew bounds and its prediction to the first stage start from.
-    pub fn set_acting(&mut self, thrusts: &Thrusts) {
+    pub fn set_acting(&mut self, thrusts: &Thrusts<ROTORS>) {
         self.prepared = None;
         self.last_command = *thrusts;
         self.tr.limits.clip(&mut self.last_command);
@@ -322,7 +358,7 @@ impl Mpc {
     /// # Errors
     /// [`ControlError::NotPrepared`] without a [`Mpc::prepare`] since the last feedback;
     /// [`ControlError::Model`] when `x` is outside the model's domain.
-    pub fn feedback(&mut self, x: &State) -> Result<ControlOutput, ControlError> {
+    pub fn feedback(&mut self, x: &State) -> Result<ControlOutput<ROTORS>, ControlError> {
         let prepared = self.prepared.take().ok_or(ControlError::NotPrepared)?;
         // The stages were linearised at the prediction: the measurement itself must be in
         // the model's domain too.
@@ -370,7 +406,7 @@ impl Mpc {
                         .check
                         .accepts(&self.tr.qp, &self.tr.cfg, &res, &mut stats);
                 if accepted && self.tr.qp.soft_bounds() > 0 {
-                    let slacks = &res.x[self.tr.cfg.horizon() * MpcQp::STAGE..];
+                    let slacks = &res.x[self.tr.cfg.horizon() * MpcQp::<ROTORS>::STAGE..];
                     stats.max_slack = Some(slacks.iter().fold(0.0, |m: f64, s| m.max(*s)));
                 }
                 accepted
@@ -422,7 +458,7 @@ impl Mpc {
         x: &State,
         dx0: &State,
         backend_ok: bool,
-        stats: &mut StepStats,
+        stats: &mut StepStats<ROTORS>,
     ) -> Result<bool, ControlError> {
         let at_prediction = self.tr.cfg.linearisation() == Linearisation::PreviousSolution;
         if !(at_prediction && state_error(x, &self.tr.predicted).amax() > RELINEARISE) {
@@ -434,12 +470,12 @@ impl Mpc {
     }
 }
 
-impl Controller for Mpc {
+impl<const ROTORS: usize> Controller<ROTORS> for Mpc<ROTORS> {
     fn prepare(&mut self, t: f64) -> Result<(), ControlError> {
         Mpc::prepare(self, t)
     }
 
-    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput, ControlError> {
+    fn step(&mut self, t: f64, x: &State) -> Result<ControlOutput<ROTORS>, ControlError> {
         if self.prepared.map(|p| p.t) != Some(t) {
             Mpc::prepare(self, t)?;
         }
@@ -483,7 +519,7 @@ impl Controller for Mpc {
         self.budget
     }
 
-    fn plan(&self) -> Option<(&[State], &[Thrusts])> {
+    fn plan(&self) -> Option<(&[State], &[Thrusts<ROTORS>])> {
         Some(Mpc::plan(self))
     }
 }

@@ -10,17 +10,17 @@ use crate::lqr::LqrController;
 
 /// The last solution, absolute, aligned with the current step after the shift at the
 /// start of a step: `x[k]` ≈ state at stage k, `u[k]` thrust at stage k.
-pub(super) struct Plan {
+pub(super) struct Plan<const ROTORS: usize = NU> {
     pub(super) x: Vec<State>,
-    pub(super) u: Vec<Thrusts>,
+    pub(super) u: Vec<Thrusts<ROTORS>>,
     /// Steps since the plan was computed; the plan is usable while this is < N
     /// (`usize::MAX`: there has been none).
     age: usize,
 }
 
-impl Plan {
+impl<const ROTORS: usize> Plan<ROTORS> {
     /// No plan yet, over `n` stages, hovering at `hover`.
-    pub(super) fn new(n: usize, hover: Thrusts) -> Self {
+    pub(super) fn new(n: usize, hover: Thrusts<ROTORS>) -> Self {
         Self {
             x: vec![State::zeros(); n + 1],
             u: vec![hover; n],
@@ -49,14 +49,14 @@ impl Plan {
     /// Takes a QP solution `z` (deviations from `refs`, stage 0 from `dx0`) as the plan;
     /// refuses (returns false, the plan then half-written and to be discarded by the
     /// caller's fallback) a solution with a non-finite entry.
-    pub(super) fn store(&mut self, refs: &[RefPoint], dx0: &State, z: &[f64]) -> bool {
+    pub(super) fn store(&mut self, refs: &[RefPoint<ROTORS>], dx0: &State, z: &[f64]) -> bool {
         if z.iter().any(|v| !v.is_finite()) {
             return false;
         }
         self.x[0] = refs[0].x + dx0;
         for k in 0..self.u.len() {
-            let (u, x) = (MpcQp::u_col(k), MpcQp::x_col(k + 1));
-            self.u[k] = refs[k].thrusts + Thrusts::from_fn(|i, _| z[u + i]);
+            let (u, x) = (MpcQp::<ROTORS>::u_col(k), MpcQp::<ROTORS>::x_col(k + 1));
+            self.u[k] = refs[k].thrusts + Thrusts::<ROTORS>::from_fn(|i, _| z[u + i]);
             self.x[k + 1] = refs[k + 1].x + State::from_fn(|i, _| z[x + i]);
         }
         true
@@ -71,8 +71,8 @@ impl Plan {
     /// has a non-finite entry.
     pub(super) fn store_within_bounds(
         &mut self,
-        qp: &MpcQp,
-        refs: &[RefPoint],
+        qp: &MpcQp<ROTORS>,
+        refs: &[RefPoint<ROTORS>],
         dx0: &State,
         z: &[f64],
     ) -> bool {
@@ -80,13 +80,13 @@ impl Plan {
             return false;
         }
         self.x[0] = refs[0].x + dx0;
-        let (mut du, mut dx) = (Thrusts::zeros(), State::zeros());
+        let (mut du, mut dx) = (Thrusts::<ROTORS>::zeros(), State::zeros());
         for k in 0..self.u.len() {
             let st = &qp.inputs[k];
-            for i in 0..NU {
+            for i in 0..ROTORS {
                 let (lo, hi) = qp.input_box(k, i, du[i]);
                 // `max` then `min`: an empty box keeps its upper side.
-                du[i] = z[MpcQp::u_col(k) + i].max(lo).min(hi);
+                du[i] = z[MpcQp::<ROTORS>::u_col(k) + i].max(lo).min(hi);
                 if k > 0 {
                     du[i] = onto_near_bound(du[i], st.u_lo[i], st.u_hi[i], lo, hi);
                 }
@@ -109,10 +109,10 @@ impl Plan {
     }
 
     /// The plan in QP (deviation) coordinates about `refs`, for warm-starting.
-    pub(super) fn warm_start(&self, refs: &[RefPoint], warm: &mut [f64]) {
+    pub(super) fn warm_start(&self, refs: &[RefPoint<ROTORS>], warm: &mut [f64]) {
         for k in 0..self.u.len() {
-            let (u, x) = (MpcQp::u_col(k), MpcQp::x_col(k + 1));
-            for i in 0..NU {
+            let (u, x) = (MpcQp::<ROTORS>::u_col(k), MpcQp::<ROTORS>::x_col(k + 1));
+            for i in 0..ROTORS {
                 warm[u + i] = self.u[k][i] - refs[k].thrusts[i];
             }
             let dx = state_error(&self.x[k + 1], &refs[k + 1].x);
@@ -126,10 +126,10 @@ impl Plan {
     /// else the hover LQR `k` about `r` at `x`.
     pub(super) fn fallback(
         &self,
-        k: &nalgebra::SMatrix<f64, NU, NX>,
+        k: &nalgebra::SMatrix<f64, ROTORS, NX>,
         x: &State,
-        r: &RefPoint,
-    ) -> (Thrusts, Fallback) {
+        r: &RefPoint<ROTORS>,
+    ) -> (Thrusts<ROTORS>, Fallback) {
         if self.usable() {
             (self.u[0], Fallback::ShiftedPlan)
         } else {

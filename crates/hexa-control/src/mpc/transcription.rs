@@ -19,7 +19,7 @@ use crate::controller::{state_error, ControlError, PhaseTimes, Reference, Thrust
 use crate::flatness::RefPoint;
 
 /// The last measured state, its time and the command then sent.
-pub(super) type Measured = (f64, State, Thrusts);
+pub(super) type Measured<const ROTORS: usize = NU> = (f64, State, Thrusts<ROTORS>);
 
 /// The states with bounds when a tilt bound is set: roll and pitch.
 const TILT_STATES: [usize; 2] = [PHI, THETA];
@@ -27,12 +27,14 @@ const TILT_STATES: [usize; 2] = [PHI, THETA];
 /// Structural sparsity of `A` over every state the model can be in, found by OR-ing the
 /// non-zeros of Jacobians at scattered points (wind on), then closed under the matrix
 /// exponential: `Ad = e^{Ah}` can be non-zero wherever A's graph (plus I) reaches.
-fn zoh_pattern(model: &Model) -> (Vec<(usize, usize)>, Vec<(usize, usize)>) {
+fn zoh_pattern<const ROTORS: usize>(
+    model: &Model<ROTORS>,
+) -> (Vec<(usize, usize)>, Vec<(usize, usize)>) {
     let mut a_nz = [[false; NX]; NX];
     for s in 0..8 {
         let v = |i: usize| ((s * 31 + i * 17) as f64 * 0.7913).sin();
         let x = State::from_fn(|i, _| 0.9 * v(i));
-        let t = Thrusts::from_fn(|i, _| 5.0 + v(20 + i));
+        let t = Thrusts::<ROTORS>::from_fn(|i, _| 5.0 + v(20 + i));
         let d = Disturbance {
             wind_e: Vector3::new(v(40), v(41), v(42)) * 3.0,
             ..Disturbance::none()
@@ -70,7 +72,7 @@ fn zoh_pattern(model: &Model) -> (Vec<(usize, usize)>, Vec<(usize, usize)>) {
         .flat_map(|c| (0..NX).map(move |i| (i, c)))
         .filter(|&(i, c)| reach[i][c])
         .collect();
-    let bd = (0..NU)
+    let bd = (0..ROTORS)
         .flat_map(|c| (0..NX).map(move |i| (i, c)))
         .filter(|&(i, c)| (0..NX).any(|k| reach[i][k] && b[(k, c)] != 0.0))
         .collect();
@@ -96,17 +98,17 @@ fn load(d: &Disturbance) -> nalgebra::Vector6<f64> {
 }
 
 /// What writes the MPC's QP, and what it keeps from step to step to write the next.
-pub(super) struct Transcription {
-    pub(super) cfg: MpcConfig,
-    pub(super) reference: Box<dyn Reference>,
-    pub(super) model: Model,
+pub(super) struct Transcription<const ROTORS: usize = NU> {
+    pub(super) cfg: MpcConfig<ROTORS>,
+    pub(super) reference: Box<dyn Reference<ROTORS>>,
+    pub(super) model: Model<ROTORS>,
     pub(super) disturbance: Disturbance,
-    pub(super) limits: ThrustLimits,
+    pub(super) limits: ThrustLimits<ROTORS>,
     /// The hover LQR's cost-to-go: where the terminal cost starts, and what it falls back
     /// to should an update fail.
     hover_p: MatA,
-    pub(super) qp: MpcQp,
-    pub(super) refs: Vec<RefPoint>,
+    pub(super) qp: MpcQp<ROTORS>,
+    pub(super) refs: Vec<RefPoint<ROTORS>>,
     /// The time each of `refs` was sampled at (NaN: to be sampled), turned with them: a
     /// step's horizon shares all but its last sample with the one before.
     ref_times: Vec<f64>,
@@ -117,21 +119,21 @@ pub(super) struct Transcription {
     /// The state stage 0 was linearised at in the last prepare.
     pub(super) predicted: State,
     /// Each stage's last linearisation, shifted with the plan.
-    kept: KeptStages,
+    kept: KeptStages<ROTORS>,
     /// `∂f/∂(F_d, M_d)`, constant.
     e_load: nalgebra::SMatrix<f64, NX, 6>,
 }
 
-impl Transcription {
+impl<const ROTORS: usize> Transcription<ROTORS> {
     /// The QP's structure for `cfg` on `model`, its constant costs (the terminal cost
     /// `hover_p` until a stage DARE replaces it), tracking `reference`.
     ///
     /// # Errors
     /// [`ControlError::Qp`] if the structure is refused.
     pub(super) fn new(
-        model: Model,
-        reference: Box<dyn Reference>,
-        cfg: MpcConfig,
+        model: Model<ROTORS>,
+        reference: Box<dyn Reference<ROTORS>>,
+        cfg: MpcConfig<ROTORS>,
         hover_p: MatA,
     ) -> Result<Self, ControlError> {
         let n = cfg.horizon();
@@ -143,7 +145,7 @@ impl Transcription {
             a: ad,
             b: bd,
             q: (0..NX).map(|i| (i, i)).collect(),
-            r: (0..NU).map(|i| (i, i)).collect(),
+            r: (0..ROTORS).map(|i| (i, i)).collect(),
             s: Vec::new(),
             bounded_states: if cfg.max_tilt().is_some() {
                 TILT_STATES.to_vec()
@@ -157,7 +159,7 @@ impl Transcription {
                 Vec::new()
             },
         };
-        let mut qp = MpcQp::new(pattern)?;
+        let mut qp = MpcQp::<ROTORS>::new(pattern)?;
         // Costs: R on every δu_k, Q on δx_1..δx_{N−1} (constant), P_N from the hover DARE
         // on, one Riccati step per control step (`write_terminal`).
         let w = cfg.weights();
@@ -214,7 +216,12 @@ impl Transcription {
     }
 
     /// Linearisation point of stage k.
-    fn linearisation_point(&self, k: usize, dx0: &State, plan: &Plan) -> (State, Thrusts) {
+    fn linearisation_point(
+        &self,
+        k: usize,
+        dx0: &State,
+        plan: &Plan<ROTORS>,
+    ) -> (State, Thrusts<ROTORS>) {
         let r = &self.refs[k];
         match self.cfg.linearisation() {
             Linearisation::Reference => (r.x, r.thrusts),
@@ -234,8 +241,8 @@ impl Transcription {
     fn discretise(
         &self,
         x_bar: &State,
-        t_bar: &Thrusts,
-    ) -> Result<(DiscreteLinearisation, MatA), ControlError> {
+        t_bar: &Thrusts<ROTORS>,
+    ) -> Result<(DiscreteLinearisation<ROTORS>, MatA), ControlError> {
         let j = self.model.jacobians(x_bar, t_bar, &self.disturbance)?;
         Ok(self
             .cfg
@@ -250,7 +257,7 @@ impl Transcription {
         &mut self,
         k: usize,
         dx0: &State,
-        plan: &Plan,
+        plan: &Plan<ROTORS>,
     ) -> Result<bool, ControlError> {
         let (xb, tb) = self.linearisation_point(k, dx0, plan);
         let load_now = load(&self.disturbance);
@@ -292,7 +299,7 @@ impl Transcription {
         &mut self,
         k: usize,
         dx0: &State,
-        plan: &Plan,
+        plan: &Plan<ROTORS>,
     ) -> Result<bool, ControlError> {
         let fresh = self.linearise_stage(k, dx0, plan)?;
         let Kept {
@@ -320,7 +327,7 @@ impl Transcription {
 
     /// The thrust, tilt and slew bounds of every stage; the slew bound's first row from
     /// `last_command`.
-    fn write_bounds(&mut self, last_command: &Thrusts) {
+    fn write_bounds(&mut self, last_command: &Thrusts<ROTORS>) {
         let n = self.cfg.horizon();
         for k in 0..n {
             let tr = self.refs[k].thrusts;
@@ -349,12 +356,12 @@ impl Transcription {
             for k in 0..n {
                 let st = &mut self.qp.inputs[k];
                 if k == 0 {
-                    st.du_lo = Thrusts::repeat(-dmax);
-                    st.du_hi = Thrusts::repeat(dmax);
+                    st.du_lo = Thrusts::<ROTORS>::repeat(-dmax);
+                    st.du_hi = Thrusts::<ROTORS>::repeat(dmax);
                 } else {
                     let offset = self.refs[k].thrusts - self.refs[k - 1].thrusts;
-                    st.du_lo = Thrusts::from_fn(|i, _| -dmax - offset[i]);
-                    st.du_hi = Thrusts::from_fn(|i, _| dmax - offset[i]);
+                    st.du_lo = Thrusts::<ROTORS>::from_fn(|i, _| -dmax - offset[i]);
+                    st.du_hi = Thrusts::<ROTORS>::from_fn(|i, _| dmax - offset[i]);
                 }
             }
         }
@@ -395,7 +402,7 @@ impl Transcription {
     /// carried through the model with the last command (one RK4 step), or the reference
     /// when there is none (the first step, a gap in the calls, a prediction leaving the
     /// model's domain).
-    fn predicted_state(&self, t: f64, last_measured: Option<Measured>) -> State {
+    fn predicted_state(&self, t: f64, last_measured: Option<Measured<ROTORS>>) -> State {
         let h = self.cfg.period();
         let Some((t_last, x_last, sent)) = last_measured else {
             return self.refs[0].x;
@@ -419,9 +426,9 @@ impl Transcription {
         &mut self,
         t: f64,
         shift: bool,
-        plan: &Plan,
-        last_command: &Thrusts,
-        last_measured: Option<Measured>,
+        plan: &Plan<ROTORS>,
+        last_command: &Thrusts<ROTORS>,
+        last_measured: Option<Measured<ROTORS>>,
     ) -> Result<PhaseTimes, ControlError> {
         let mut phases = PhaseTimes::default();
         let start = Instant::now();

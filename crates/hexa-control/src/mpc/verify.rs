@@ -20,7 +20,7 @@ pub(super) struct Check {
 }
 
 impl Check {
-    pub(super) fn new(ocp: &MpcQp) -> Self {
+    pub(super) fn new<const ROTORS: usize>(ocp: &MpcQp<ROTORS>) -> Self {
         let qp = ocp.flatten();
         let kkt = hexa_qp::KktWorkspace::new(&qp);
         Self { qp, kkt }
@@ -41,12 +41,12 @@ impl Check {
     /// that what is flown is measured), into `stats`; with `verify` on, an answer said to
     /// be solved that does not satisfy its own problem is refused (a deadline's iterate
     /// does not claim to: it is flown, its residual reported).
-    pub(super) fn accepts(
+    pub(super) fn accepts<const ROTORS: usize>(
         &mut self,
-        ocp: &MpcQp,
-        cfg: &MpcConfig,
+        ocp: &MpcQp<ROTORS>,
+        cfg: &MpcConfig<ROTORS>,
         res: &QpResult<'_>,
-        stats: &mut StepStats,
+        stats: &mut StepStats<ROTORS>,
     ) -> bool {
         let verify = cfg.verify();
         let inexact = res.status != QpStatus::Solved;

@@ -30,7 +30,7 @@ pub fn clarabel_reference(ocp: &MpcQp, settings: &QpSettings) -> Reference {
         }
     };
     let soft = solve(&ocp.flatten(), false);
-    let slacks = &soft.x[ocp.horizon() * MpcQp::STAGE..];
+    let slacks = &soft.x[ocp.horizon() * <MpcQp>::STAGE..];
     if ocp.soft_bounds() > 0 && soft.status == QpStatus::Solved && slacks.iter().all(|s| *s < 1e-9)
     {
         solve(&ocp.with_hard_bounds().flatten(), true)
