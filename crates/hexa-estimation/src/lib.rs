@@ -22,7 +22,7 @@ pub use observer::DisturbanceObserver;
 pub use reading::{Observation, Reading, SensorKind};
 pub use spec::{FixSpec, ImuSpec, ScalarSpec, SensorSpec};
 
-use hexa_model::{Disturbance, MatA, Model, State, Thrusts};
+use hexa_model::{Disturbance, MatA, Model, State, Thrusts, NU};
 use thiserror::Error;
 
 /// A reading an estimator cannot take.
@@ -68,7 +68,7 @@ pub struct Fused {
 
 /// The estimator: readings in as they arrive, the commands as they are sent, an estimate
 /// out at each control step. Allocation-free per call in the implementations here.
-pub trait Estimator {
+pub trait Estimator<const ROTORS: usize = NU> {
     /// A reading has arrived (at `r.arrives`, not before).
     ///
     /// # Errors
@@ -77,7 +77,7 @@ pub trait Estimator {
     fn reading(&mut self, r: &Reading) -> Result<(), ReadingError>;
     /// The controller sent `thrusts` at `t`. When they act, and what the rotors then
     /// give, is the estimator's actuation model's to say (its [`hexa_model::Timeline`]).
-    fn command(&mut self, t: f64, thrusts: &Thrusts);
+    fn command(&mut self, t: f64, thrusts: &Thrusts<ROTORS>);
     /// Rotor `index` has failed at `t`: it gives nothing from then on. Default: ignored
     /// (an estimator without an actuation model).
     fn rotor_failed(&mut self, _t: f64, _index: usize) {}
@@ -97,16 +97,16 @@ pub trait Estimator {
     /// estimates are what this model, with the wind it was told, lacks to move as the
     /// vehicle does (wind, loads, and its own errors of mass, inertia or drag). `None`
     /// for an estimator that estimates none.
-    fn model(&self) -> Option<&Model> {
+    fn model(&self) -> Option<&Model<ROTORS>> {
         None
     }
 }
 
-impl<E: Estimator + ?Sized> Estimator for Box<E> {
+impl<const ROTORS: usize, E: Estimator<ROTORS> + ?Sized> Estimator<ROTORS> for Box<E> {
     fn reading(&mut self, r: &Reading) -> Result<(), ReadingError> {
         (**self).reading(r)
     }
-    fn command(&mut self, t: f64, thrusts: &Thrusts) {
+    fn command(&mut self, t: f64, thrusts: &Thrusts<ROTORS>) {
         (**self).command(t, thrusts);
     }
     fn rotor_failed(&mut self, t: f64, index: usize) {
@@ -121,7 +121,7 @@ impl<E: Estimator + ?Sized> Estimator for Box<E> {
     fn disturbance(&self) -> Option<Disturbance> {
         (**self).disturbance()
     }
-    fn model(&self) -> Option<&Model> {
+    fn model(&self) -> Option<&Model<ROTORS>> {
         (**self).model()
     }
 }
@@ -132,7 +132,7 @@ pub struct PassThrough {
     last: Option<State>,
 }
 
-impl Estimator for PassThrough {
+impl<const ROTORS: usize> Estimator<ROTORS> for PassThrough {
     fn reading(&mut self, r: &Reading) -> Result<(), ReadingError> {
         match r.what {
             Observation::State(x) => {
@@ -142,7 +142,7 @@ impl Estimator for PassThrough {
             other => Err(ReadingError::UnknownSensor(other.kind())),
         }
     }
-    fn command(&mut self, _t: f64, _thrusts: &Thrusts) {}
+    fn command(&mut self, _t: f64, _thrusts: &Thrusts<ROTORS>) {}
     fn estimate(&mut self, _t: f64) -> Option<Estimate> {
         self.last.map(|state| Estimate {
             state,

@@ -16,7 +16,7 @@
 
 use hexa_model::{
     layout::{P, U},
-    Actuator, ConfigError, Disturbance, Model, State, Thrusts, Timeline,
+    Actuator, ConfigError, Disturbance, Model, State, Thrusts, Timeline, NU,
 };
 use nalgebra::Vector3;
 
@@ -25,18 +25,18 @@ use crate::{Estimate, Estimator, ReadingError};
 
 /// The observer (module docs). Allocation-free.
 #[derive(Debug, Clone)]
-pub struct DisturbanceObserver {
-    model: Model,
+pub struct DisturbanceObserver<const ROTORS: usize = NU> {
+    model: Model<ROTORS>,
     time_constant: f64,
     /// The mean wind the controller was told: part of the model, not estimated.
     wind_e: Vector3<f64>,
     force: Vector3<f64>,
     moment: Vector3<f64>,
     last: Option<(f64, State)>,
-    actuation: Timeline,
+    actuation: Timeline<ROTORS>,
 }
 
-impl DisturbanceObserver {
+impl<const ROTORS: usize> DisturbanceObserver<ROTORS> {
     /// An observer for `model` with the told wind `wind_e` and time constant
     /// `time_constant` (s), starting from no force or moment and the thrusts `command`.
     ///
@@ -44,10 +44,10 @@ impl DisturbanceObserver {
     /// [`ConfigError`] (`estimator.time_constant`) for a time constant that is not
     /// positive and finite.
     pub fn new(
-        model: Model,
+        model: Model<ROTORS>,
         wind_e: Vector3<f64>,
         time_constant: f64,
-        command: Thrusts,
+        command: Thrusts<ROTORS>,
     ) -> Result<Self, ConfigError> {
         if !(time_constant.is_finite() && time_constant > 0.0) {
             return Err(ConfigError::new(
@@ -67,7 +67,7 @@ impl DisturbanceObserver {
     }
 
     /// Commands acting as sent, without lag, within the model's limits.
-    fn default_actuator(model: &Model) -> Actuator {
+    fn default_actuator(model: &Model<ROTORS>) -> Actuator {
         let p = &model.vehicle.params;
         Actuator::immediate(p.t_min, p.t_max, 1.0)
     }
@@ -94,7 +94,7 @@ impl DisturbanceObserver {
     }
 }
 
-impl Estimator for DisturbanceObserver {
+impl<const ROTORS: usize> Estimator<ROTORS> for DisturbanceObserver<ROTORS> {
     fn reading(&mut self, r: &Reading) -> Result<(), ReadingError> {
         let Observation::State(x) = r.what else {
             return Err(ReadingError::UnknownSensor(r.what.kind()));
@@ -123,7 +123,7 @@ impl Estimator for DisturbanceObserver {
         Ok(())
     }
 
-    fn command(&mut self, t: f64, thrusts: &Thrusts) {
+    fn command(&mut self, t: f64, thrusts: &Thrusts<ROTORS>) {
         self.actuation.send(t, thrusts);
     }
 
@@ -143,7 +143,7 @@ impl Estimator for DisturbanceObserver {
         Some(self.current())
     }
 
-    fn model(&self) -> Option<&Model> {
+    fn model(&self) -> Option<&Model<ROTORS>> {
         Some(&self.model)
     }
 }

@@ -36,7 +36,7 @@
 use hexa_model::{
     layout::{P as RP, PHI, PSI, U, X, Z},
     wrap_angle, Actuator, ConfigError, Discretiser, Disturbance, Model, ModelError, State, Thrusts,
-    Timeline, NX,
+    Timeline, NU, NX,
 };
 use nalgebra::{SMatrix, SVector, Vector3};
 
@@ -73,8 +73,8 @@ type MatS = SMatrix<f64, NS, NS>;
 
 /// The filter (module docs). Allocation-free after [`Ekf::new`].
 #[derive(Debug, Clone)]
-pub struct Ekf {
-    model: Model,
+pub struct Ekf<const ROTORS: usize = NU> {
+    model: Model<ROTORS>,
     spec: SensorSpec,
     settings: EkfSettings,
     /// The IMU period: the prediction step, s.
@@ -100,12 +100,12 @@ pub struct Ekf {
     /// Readings waiting for the delayed horizon, sized for the latencies and rates.
     pending: Vec<Reading>,
     /// The thrust that acts, from the commands sent: the prediction's input.
-    actuation: Timeline,
+    actuation: Timeline<ROTORS>,
     stats: [SensorStats; 7],
     failed: Option<ModelError>,
 }
 
-impl Ekf {
+impl<const ROTORS: usize> Ekf<ROTORS> {
     /// A filter for `model` with `spec`'s sensors, started at `t0` from `x0` (vehicle
     /// states; disturbance and biases zero) with the prior of `settings` and the
     /// thrusts `command` held until the first command is sent.
@@ -116,12 +116,12 @@ impl Ekf {
     /// # Panics
     /// Never: sensors without an IMU are refused as an error first.
     pub fn new(
-        model: Model,
+        model: Model<ROTORS>,
         spec: SensorSpec,
         settings: EkfSettings,
         t0: f64,
         x0: &State,
-        command: Thrusts,
+        command: Thrusts<ROTORS>,
     ) -> Result<Self, ConfigError> {
         settings.validate()?;
         let rate = filter_rate(&spec, &settings)?;
@@ -443,7 +443,7 @@ impl Ekf {
     }
 }
 
-impl Ekf {
+impl<const ROTORS: usize> Ekf<ROTORS> {
     /// Keeps `r` until the delayed horizon reaches it. The queue is sized in
     /// [`Ekf::new`] for every reading the sensors' rates and latencies put in it, so it
     /// never allocates at those rates; readings beyond them make it grow, none is dropped.
@@ -466,7 +466,7 @@ impl Ekf {
     }
 }
 
-impl Estimator for Ekf {
+impl<const ROTORS: usize> Estimator<ROTORS> for Ekf<ROTORS> {
     fn reading(&mut self, r: &Reading) -> Result<(), ReadingError> {
         let kind = r.what.kind();
         if !self.has_sensor(kind) {
@@ -516,7 +516,7 @@ impl Estimator for Ekf {
         Ok(())
     }
 
-    fn command(&mut self, t: f64, thrusts: &Thrusts) {
+    fn command(&mut self, t: f64, thrusts: &Thrusts<ROTORS>) {
         self.actuation.send(t, thrusts);
     }
 
@@ -547,7 +547,7 @@ impl Estimator for Ekf {
         Some(Self::disturbance_of(&self.x))
     }
 
-    fn model(&self) -> Option<&Model> {
+    fn model(&self) -> Option<&Model<ROTORS>> {
         Some(&self.model)
     }
 

@@ -62,7 +62,7 @@ impl Row {
     }
 }
 
-impl Ekf {
+impl<const ROTORS: usize> Ekf<ROTORS> {
     /// The measurement rows of `obs` at the current estimate, for the filter period that
     /// ends now. Returns how many.
     fn rows(&self, obs: &Observation) -> ([Row; 6], usize) {
