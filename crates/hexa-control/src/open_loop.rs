@@ -62,13 +62,23 @@ impl<const ROTORS: usize> OpenLoopMixer<ROTORS> {
     /// reported (the loop measures the error against it).
     ///
     /// # Errors
-    /// [`ControlError::Config`] for a non-finite input.
+    /// [`ControlError::Config`] for a non-finite input, or a vehicle of other than six
+    /// rotors (the paper's mixer is the hexacopter's).
     pub fn new(
         model: &Model<ROTORS>,
         reference: impl Reference<ROTORS> + 'static,
         inputs: OpenLoopInputs,
     ) -> Result<Self, ControlError> {
         inputs.validate()?;
+        if ROTORS != NU {
+            return Err(ConfigError::new(
+                "controller.kind",
+                format!(
+                    "\"open-loop\" is the paper's mixer of six rotors: this vehicle has {ROTORS}"
+                ),
+            )
+            .into());
+        }
         let v = &model.vehicle;
         let rpm = std::f64::consts::PI / 30.0;
         let OpenLoopInputs { u_p, u_r, u_y, u_t } = inputs;

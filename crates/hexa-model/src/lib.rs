@@ -33,7 +33,7 @@ pub use airframe::{Airframe, RotorSpec, Spin};
 pub use discretize::{DiscreteLinearisation, Discretiser};
 pub use dynamics::{Disturbance, Jacobians, Model};
 pub use error::{ConfigError, ModelError};
-pub use integrate::Integrator;
+pub use integrate::{FlowState, Integrator};
 pub use params::{AnyVehicle, Vehicle, VehicleParams};
 pub use rotors::{paper_mixer, Rotor, RotorLayout};
 // The state-index constants (X, …, PSI, P, Q, R) stay in `layout`: at the crate root

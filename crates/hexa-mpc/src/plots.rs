@@ -1,5 +1,5 @@
 //! SVG plots of a run: the path against the reference, position error, attitude, the
-//! six thrusts with their limits, and solve time per step.
+//! rotor thrusts with their limits, and solve time per step.
 
 use std::path::Path;
 
@@ -9,13 +9,19 @@ use hexa_sim::LogRow;
 use crate::output::Staged;
 use plotters::prelude::*;
 
-const COLORS: [RGBColor; 6] = [
+const COLORS: [RGBColor; 12] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),
     RGBColor(214, 39, 40),
     RGBColor(148, 103, 189),
     RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+    RGBColor(57, 59, 121),
+    RGBColor(99, 121, 57),
 ];
 
 struct Series<'a> {
@@ -218,9 +224,9 @@ fn band_chart(path: &Path, title: &str, ylabel: &str, panels: &[Panel], cols: us
 /// The estimator's plots: position and attitude errors of the state flown on with the
 /// fused estimate's ±3σ, and the disturbance estimate against the plant's equivalent
 /// force and moment with its ±3σ.
-fn estimation_charts(
+fn estimation_charts<const ROTORS: usize>(
     file: &mut dyn FnMut(&str) -> std::path::PathBuf,
-    rows: &[LogRow],
+    rows: &[LogRow<ROTORS>],
 ) -> Result<()> {
     let est: Vec<(f64, hexa_sim::EstimateRow)> = rows
         .iter()
@@ -344,15 +350,18 @@ fn log_error_chart(path: &Path, points: &[(f64, f64)]) -> Result<()> {
     Ok(())
 }
 
-fn col(rows: &[LogRow], f: impl Fn(&LogRow) -> f64) -> Vec<(f64, f64)> {
+fn col<const ROTORS: usize>(
+    rows: &[LogRow<ROTORS>],
+    f: impl Fn(&LogRow<ROTORS>) -> f64,
+) -> Vec<(f64, f64)> {
     rows.iter().map(|r| (r.t, f(r))).collect()
 }
 
 /// Writes the plots into `dir` (through temporary names the caller renames) and returns
 /// `(temporary, final)` path pairs.
-pub fn write_all(
+pub fn write_all<const ROTORS: usize>(
     dir: &Path,
-    rows: &[LogRow],
+    rows: &[LogRow<ROTORS>],
     t_min: f64,
     t_max: f64,
     with_solver: bool,
@@ -391,7 +400,7 @@ pub fn write_all(
         &[],
         true,
     )?;
-    let err = |r: &LogRow, i: usize| r.x[i] - r.reference[i];
+    let err = |r: &LogRow<ROTORS>, i: usize| r.x[i] - r.reference[i];
     chart(
         &file("position_error.svg"),
         "Position error",
@@ -432,9 +441,9 @@ pub fn write_all(
         &[],
         false,
     )?;
-    let thrusts: Vec<Series> = (0..6)
+    let thrusts: Vec<Series> = (0..ROTORS)
         .map(|i| Series {
-            name: hexa_model::THRUST_NAMES[i],
+            name: hexa_model::ROTOR_THRUST_NAMES[i],
             points: col(rows, |r| r.thrusts[i]),
             dashed: false,
         })

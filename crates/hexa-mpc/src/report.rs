@@ -15,7 +15,12 @@ const MAX_SAMPLES: usize = 4000;
 
 /// The page for a run: its log rows, summary and the rotors' thrust limits.
 #[must_use]
-pub fn html(rows: &[LogRow], summary: &Summary, t_min: f64, t_max: f64) -> String {
+pub fn html<const ROTORS: usize>(
+    rows: &[LogRow<ROTORS>],
+    summary: &Summary,
+    t_min: f64,
+    t_max: f64,
+) -> String {
     let data = data(rows, summary, t_min, t_max);
     // `</` cannot end the script element from inside a JSON string.
     let data = data.to_string().replace("</", "<\\/");
@@ -39,9 +44,9 @@ fn escape(s: &str) -> String {
 }
 
 /// Every `stride`-th row and the last one.
-fn thinned(rows: &[LogRow]) -> Vec<&LogRow> {
+fn thinned<const ROTORS: usize>(rows: &[LogRow<ROTORS>]) -> Vec<&LogRow<ROTORS>> {
     let stride = rows.len().div_ceil(MAX_SAMPLES).max(1);
-    let mut out: Vec<&LogRow> = rows.iter().step_by(stride).collect();
+    let mut out: Vec<&LogRow<ROTORS>> = rows.iter().step_by(stride).collect();
     if let Some(last) = rows.last() {
         if rows.len() > 1 && !(rows.len() - 1).is_multiple_of(stride) {
             out.push(last);
@@ -59,25 +64,34 @@ fn num(v: f64) -> Value {
     }
 }
 
-fn data(rows: &[LogRow], s: &Summary, t_min: f64, t_max: f64) -> Value {
+fn data<const ROTORS: usize>(
+    rows: &[LogRow<ROTORS>],
+    s: &Summary,
+    t_min: f64,
+    t_max: f64,
+) -> Value {
     let rows = thinned(rows);
-    let column =
-        |f: &dyn Fn(&LogRow) -> f64| -> Vec<Value> { rows.iter().map(|r| num(f(r))).collect() };
-    let state = |i: usize| column(&|r: &LogRow| r.x[i]);
-    let reference = |i: usize| column(&|r: &LogRow| r.reference[i]);
-    let error = column(&|r: &LogRow| {
+    let column = |f: &dyn Fn(&LogRow<ROTORS>) -> f64| -> Vec<Value> {
+        rows.iter().map(|r| num(f(r))).collect()
+    };
+    let state = |i: usize| column(&|r: &LogRow<ROTORS>| r.x[i]);
+    let reference = |i: usize| column(&|r: &LogRow<ROTORS>| r.reference[i]);
+    let error = column(&|r: &LogRow<ROTORS>| {
         ((r.x[0] - r.reference[0]).powi(2)
             + (r.x[1] - r.reference[1]).powi(2)
             + (r.x[2] - r.reference[2]).powi(2))
         .sqrt()
     });
-    let thrusts: Vec<Vec<Value>> = (0..hexa_model::NU)
-        .map(|i| column(&|r: &LogRow| r.thrusts[i]))
+    let thrusts: Vec<Vec<Value>> = (0..ROTORS)
+        .map(|i| column(&|r: &LogRow<ROTORS>| r.thrusts[i]))
         .collect();
     let estimate = rows.first().and_then(|r| r.estimate.as_ref()).map(|_| {
-        let est = |i: usize| column(&|r: &LogRow| r.estimate.as_ref().map_or(f64::NAN, |e| e.x[i]));
-        let sigma =
-            |i: usize| column(&|r: &LogRow| r.estimate.as_ref().map_or(f64::NAN, |e| e.sigma[i]));
+        let est = |i: usize| {
+            column(&|r: &LogRow<ROTORS>| r.estimate.as_ref().map_or(f64::NAN, |e| e.x[i]))
+        };
+        let sigma = |i: usize| {
+            column(&|r: &LogRow<ROTORS>| r.estimate.as_ref().map_or(f64::NAN, |e| e.sigma[i]))
+        };
         json!({
             "position": [est(0), est(1), est(2)],
             "sigma": [sigma(0), sigma(1), sigma(2)],
@@ -140,7 +154,7 @@ fn data(rows: &[LogRow], s: &Summary, t_min: f64, t_max: f64) -> Value {
         "diverged": s.diverged,
         "figures": figures,
         "events": s.events.iter().map(|e| json!({"at": e.at, "what": e.what})).collect::<Vec<_>>(),
-        "t": column(&|r: &LogRow| r.t),
+        "t": column(&|r: &LogRow<ROTORS>| r.t),
         "position": [state(0), state(1), state(2)],
         "reference": [reference(0), reference(1), reference(2)],
         "error": error,
@@ -168,7 +182,8 @@ canvas.tall { height: 480px; cursor: grab; }
 
 const SCRIPT: &str = r##"
 "use strict";
-const COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b"];
+const COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b",
+  "#e377c2", "#7f7f7f", "#bcbd22", "#17becf", "#393b79", "#637939"];
 const errors = [];
 window.addEventListener("error", (e) => { errors.push(String(e.message)); document.body.dataset.errors = errors.join(" | "); });
 const D = JSON.parse(document.getElementById("data").textContent);

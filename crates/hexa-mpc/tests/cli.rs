@@ -323,10 +323,11 @@ fn bench_reports_percentiles_and_names_its_backends() {
 
 /// Writes `text` to a problem file in `dir`.
 /// Four, eight and twelve rotors: `linearize` gives their model (B has a column per
-/// rotor, f vanishes at the closed-form hover), `check` their hover and failures, and a
-/// flight is refused in one line naming the key and its line.
+/// rotor, f vanishes at the closed-form hover), `check` their hover and failures, `track`
+/// flies them with as many thrust columns as rotors, and a `[sweep]` table (sweeps fly six
+/// rotors) is refused in one line naming the key and its line.
 #[test]
-fn other_rotor_counts_are_modelled_checked_and_refused_a_flight() {
+fn other_rotor_counts_are_modelled_checked_and_flown() {
     let dir = tmpdir("rotor-counts");
     let octo = file(&dir, "octo.toml", b"[vehicle]\nairframe = \"octo_x\"\n");
     let hover = format!("{0},{0},{0},{0},{0},{0},{0},{0}", 4.0 * 9.806 / 8.0);
@@ -371,16 +372,14 @@ fn other_rotor_counts_are_modelled_checked_and_refused_a_flight() {
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["K"].as_array().unwrap().len(), 8);
+    // The figure-8 without its [sweep] table, on a quadrotor with 20 N rotors.
     let figure8 = std::fs::read_to_string(root().join("problems/figure8.toml")).unwrap();
-    let quad = file(
-        &dir,
-        "quad.toml",
-        format!("{figure8}\n[vehicle]\nairframe = \"quad_x\"\nt_max = 20.0\n").as_bytes(),
-    );
-    let line = figure8.lines().count() + 3;
+    let (flight, sweep) = figure8.split_at(figure8.find("[sweep]").unwrap());
+    let quad_text = format!("{flight}\n[vehicle]\nairframe = \"quad_x\"\nt_max = 20.0\n");
+    let quad = file(&dir, "quad.toml", quad_text.as_bytes());
     let o = hexa(&["check", &quad]);
     let out = String::from_utf8_lossy(&o.stdout);
-    assert!(!o.status.success());
+    assert!(o.status.success(), "{}", stderr(&o));
     assert!(
         out.contains("vehicle: quad_x (4 rotors), thrust-to-weight 2.04"),
         "{out}"
@@ -389,13 +388,47 @@ fn other_rotor_counts_are_modelled_checked_and_refused_a_flight() {
         out.contains("failure of rotors 1, 2, 3, 4: holds altitude only with yaw given up"),
         "{out}"
     );
-    for args in [&["check", &quad][..], &["track", &quad, "--duration", "1"]] {
+    // It flies, and logs four thrusts and four working rotors.
+    let out_dir = dir.join("quad-out");
+    let o = hexa(&[
+        "track",
+        &quad,
+        "--duration",
+        "1",
+        "--solver",
+        "riccati",
+        "--quiet",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let log = std::fs::read_to_string(out_dir.join("log.csv")).unwrap();
+    let header: Vec<&str> = log.lines().next().unwrap().split(',').collect();
+    assert!(
+        header.contains(&"T4") && !header.contains(&"T5"),
+        "{header:?}"
+    );
+    let rotors = header.iter().position(|c| *c == "rotors").unwrap();
+    let last: Vec<&str> = log.lines().last().unwrap().split(',').collect();
+    assert_eq!(last[rotors], "1234");
+    // Sweeps fly six rotors: a quadrotor's [sweep] table is refused at its line.
+    let swept = file(
+        &dir,
+        "quad_sweep.toml",
+        format!("{quad_text}\n{sweep}").as_bytes(),
+    );
+    let line = quad_text.lines().count() + 2;
+    for args in [
+        &["check", &swept][..],
+        &["track", &swept, "--duration", "1"],
+        &["sweep", &swept, "--runs", "2"],
+    ] {
         assert_one_line_error(
             args,
             &[
-                &format!("quad.toml:{line}: vehicle.airframe"),
-                "\"quad_x\" has 4 rotors",
+                &format!("quad_sweep.toml:{line}: sweep"),
                 "six-rotor",
+                "has 4",
             ],
         );
     }

@@ -161,7 +161,7 @@ pub(crate) fn track_answer<'py>(
     out: &hexa_sim::RunOutput,
 ) -> PyResult<TrackAnswer<'py>> {
     let summary = serde_json::to_string_pretty(&out.summary).map_err(value_error)?;
-    let mut header: Vec<String> = hexa_sim::log_header()
+    let mut header: Vec<String> = hexa_sim::log_header(hexa_model::NU)
         .iter()
         .map(|s| s.to_string())
         .collect();

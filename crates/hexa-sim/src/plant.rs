@@ -3,25 +3,25 @@
 //! lag, mean wind plus Dryden turbulence, and constant body force and moment.
 
 use hexa_model::layout::{P, U};
-use hexa_model::{Disturbance, Integrator, Model, ModelError, State, Thrusts, NU, NX};
-use nalgebra::{SVector, Vector3};
+use hexa_model::{Disturbance, Integrator, Model, ModelError, State, Thrusts, NU};
+use nalgebra::Vector3;
 
 use crate::scenario::Scenario;
 use crate::turbulence::Dryden;
 
 /// The plant's state beyond the model: what the disturbances and rotors are doing.
 #[derive(Debug, Clone)]
-pub struct Plant {
+pub struct Plant<const ROTORS: usize = NU> {
     /// The true model (the plant's vehicle).
-    pub model: Model,
+    pub model: Model<ROTORS>,
     /// How it is integrated.
     pub integrator: Integrator,
     /// The true state.
     pub x: State,
     /// Actual rotor thrusts, N (differ from the command only with rotor lag).
-    pub thrusts: Thrusts,
+    pub thrusts: Thrusts<ROTORS>,
     /// Which rotors work.
-    pub healthy: [bool; NU],
+    pub healthy: [bool; ROTORS],
     /// Mean wind, E, m/s (turbulence comes on top).
     pub mean_wind_e: Vector3<f64>,
     /// Body force, B, N.
@@ -33,17 +33,22 @@ pub struct Plant {
     pub wind_e: Vector3<f64>,
 }
 
-impl Plant {
+impl<const ROTORS: usize> Plant<ROTORS> {
     #[must_use]
     /// The plant at `x0`, hovering thrusts, no wind, force or moment.
-    pub fn new(model: Model, integrator: Integrator, x0: State, turbulence: Dryden) -> Self {
+    pub fn new(
+        model: Model<ROTORS>,
+        integrator: Integrator,
+        x0: State,
+        turbulence: Dryden,
+    ) -> Self {
         let hover = model.vehicle.hover_thrusts();
         Self {
             model,
             integrator,
             x: x0,
             thrusts: hover,
-            healthy: [true; NU],
+            healthy: [true; ROTORS],
             mean_wind_e: Vector3::zeros(),
             force_b: Vector3::zeros(),
             moment_b: Vector3::zeros(),
@@ -56,7 +61,7 @@ impl Plant {
     /// thrusts, mean wind, body force and moment, and turbulence with its seed (events
     /// are the loop's to apply).
     #[must_use]
-    pub fn for_scenario(scenario: &Scenario) -> Self {
+    pub fn for_scenario(scenario: &Scenario<ROTORS>) -> Self {
         let d = scenario.disturbance();
         let mut plant = Self::new(
             Model::new(scenario.vehicle().clone()),
@@ -72,7 +77,7 @@ impl Plant {
     }
 
     /// What the rotors can physically give for a command.
-    fn realisable(&self, cmd: &Thrusts) -> Thrusts {
+    fn realisable(&self, cmd: &Thrusts<ROTORS>) -> Thrusts<ROTORS> {
         let p = &self.model.vehicle.params;
         Thrusts::from_fn(|i, _| {
             if self.healthy[i] {
@@ -87,7 +92,7 @@ impl Plant {
     ///
     /// # Errors
     /// [`ModelError`] when the state leaves the model's domain during the step.
-    pub fn step(&mut self, cmd: &Thrusts, dt: f64) -> Result<(), ModelError> {
+    pub fn step(&mut self, cmd: &Thrusts<ROTORS>, dt: f64) -> Result<(), ModelError> {
         let target = self.realisable(cmd);
         let airspeed = (self.model_velocity_e() - self.mean_wind_e).norm();
         let gust = self.turbulence.step(
@@ -105,22 +110,11 @@ impl Plant {
         let tau = self.model.vehicle.params.motor_tau;
         if tau > 0.0 {
             // Rotor lag: Ṫ = (T_cmd − T)/τ, integrated with the rigid body.
-            let mut s = SVector::<f64, { NX + NU }>::zeros();
-            s.fixed_rows_mut::<NX>(0).copy_from(&self.x);
-            s.fixed_rows_mut::<NU>(NX).copy_from(&self.thrusts);
             let model = &self.model;
-            let rhs =
-                |s: &SVector<f64, { NX + NU }>| -> Result<SVector<f64, { NX + NU }>, ModelError> {
-                    let x: State = s.fixed_rows::<NX>(0).into_owned();
-                    let t: Thrusts = s.fixed_rows::<NU>(NX).into_owned();
-                    let mut ds = SVector::<f64, { NX + NU }>::zeros();
-                    ds.fixed_rows_mut::<NX>(0).copy_from(&model.f(&x, &t, &d)?);
-                    ds.fixed_rows_mut::<NU>(NX).copy_from(&((target - t) / tau));
-                    Ok(ds)
-                };
-            let s = self.integrator.step(rhs, &s, dt)?;
-            self.x = s.fixed_rows::<NX>(0).into_owned();
-            self.thrusts = s.fixed_rows::<NU>(NX).into_owned();
+            let rhs = |(x, t): &(State, Thrusts<ROTORS>)| -> Result<_, ModelError> {
+                Ok((model.f(x, t, &d)?, (target - t) / tau))
+            };
+            (self.x, self.thrusts) = self.integrator.step(rhs, &(self.x, self.thrusts), dt)?;
         } else {
             self.thrusts = target;
             let model = &self.model;
@@ -163,7 +157,7 @@ impl Plant {
     /// [`ModelError`] outside the model's domain.
     pub fn lumped_disturbance(
         &self,
-        model: &Model,
+        model: &Model<ROTORS>,
         wind_e: &Vector3<f64>,
     ) -> Result<[f64; 6], ModelError> {
         let truth = self.model.f(&self.x, &self.thrusts, &self.disturbance())?;

@@ -116,12 +116,12 @@ pub struct Event {
 }
 
 impl Event {
-    /// Time finite and not negative, rotor index within range, vectors finite.
-    /// `field` names the event in errors (`events.3`).
+    /// Time finite and not negative, rotor index within a vehicle of `rotors` rotors,
+    /// vectors finite. `field` names the event in errors (`events.3`).
     ///
     /// # Errors
     /// [`ConfigError`] naming the event's key.
-    pub fn validate(&self, field: &str) -> Result<(), ConfigError> {
+    pub fn validate(&self, field: &str, rotors: usize) -> Result<(), ConfigError> {
         let at = self.at;
         finite(&format!("{field}.at"), at)?;
         if at < 0.0 {
@@ -131,9 +131,9 @@ impl Event {
             ));
         }
         match self.kind {
-            EventKind::RotorFailure(i) if i >= NU => Err(ConfigError::new(
+            EventKind::RotorFailure(i) if i >= rotors => Err(ConfigError::new(
                 format!("{field}.rotor_failure"),
-                format!("{}: rotor index must be within 1..{NU}", i + 1),
+                format!("{}: rotor index must be within 1..{rotors}", i + 1),
             )),
             EventKind::RotorFailure(_) => Ok(()),
             EventKind::Wind(w) => finite3(&format!("{field}.wind"), &w),
@@ -157,12 +157,12 @@ impl Event {
 /// # Ok::<(), hexa_control::ConfigError>(())
 /// ```
 #[derive(Debug, Clone)]
-pub struct Scenario {
+pub struct Scenario<const ROTORS: usize = NU> {
     name: String,
-    vehicle: Vehicle,
+    vehicle: Vehicle<ROTORS>,
     initial: State,
     /// The rotors' thrusts at the start; `None`: hovering.
-    initial_thrusts: Option<Thrusts>,
+    initial_thrusts: Option<Thrusts<ROTORS>>,
     duration: f64,
     dt: f64,
     integrator: Integrator,
@@ -171,14 +171,18 @@ pub struct Scenario {
     events: Vec<Event>,
 }
 
-impl Scenario {
+impl<const ROTORS: usize> Scenario<ROTORS> {
     /// `vehicle` starting in `initial`, flown for `duration` s; plant step 2 ms with RK4,
     /// control at 50 Hz, no disturbance, no event, named "scenario".
     ///
     /// # Errors
     /// [`ConfigError`] for a duration outside (0, [`MAX_DURATION`]] or an initial state
     /// that is not finite, underground or pitched to 1.5 rad or more.
-    pub fn new(vehicle: Vehicle, initial: State, duration: f64) -> Result<Self, ConfigError> {
+    pub fn new(
+        vehicle: Vehicle<ROTORS>,
+        initial: State,
+        duration: f64,
+    ) -> Result<Self, ConfigError> {
         if let Some(i) = initial.iter().position(|v| !v.is_finite()) {
             return Err(ConfigError::new(
                 "initial",
@@ -295,7 +299,7 @@ impl Scenario {
     /// As [`Event::validate`] (`events.i`), or `events.i.at` out of order.
     pub fn with_events(mut self, events: Vec<Event>) -> Result<Self, ConfigError> {
         for (i, e) in events.iter().enumerate() {
-            e.validate(&format!("events.{i}"))?;
+            e.validate(&format!("events.{i}"), ROTORS)?;
             if i > 0 && e.at < events[i - 1].at {
                 return Err(ConfigError::new(
                     format!("events.{i}.at"),
@@ -309,7 +313,7 @@ impl Scenario {
 
     /// The same with the plant's vehicle replaced (a sweep's scaled plant).
     #[must_use]
-    pub fn with_vehicle(mut self, vehicle: Vehicle) -> Self {
+    pub fn with_vehicle(mut self, vehicle: Vehicle<ROTORS>) -> Self {
         self.vehicle = vehicle;
         self
     }
@@ -317,14 +321,14 @@ impl Scenario {
     /// The same with the rotors giving `thrusts` at the start (clipped to the plant's
     /// limits as every command is) instead of the hover thrust.
     #[must_use]
-    pub fn with_initial_thrusts(mut self, thrusts: Thrusts) -> Self {
+    pub fn with_initial_thrusts(mut self, thrusts: Thrusts<ROTORS>) -> Self {
         self.initial_thrusts = Some(thrusts);
         self
     }
 
     /// The rotors' thrusts at the start: as set, else each rotor's share of the weight.
     #[must_use]
-    pub fn initial_thrusts(&self) -> Thrusts {
+    pub fn initial_thrusts(&self) -> Thrusts<ROTORS> {
         self.initial_thrusts
             .unwrap_or_else(|| self.vehicle.hover_thrusts())
     }
@@ -336,7 +340,7 @@ impl Scenario {
     }
     /// The plant's vehicle.
     #[must_use]
-    pub fn vehicle(&self) -> &Vehicle {
+    pub fn vehicle(&self) -> &Vehicle<ROTORS> {
         &self.vehicle
     }
     /// The state the run starts in.

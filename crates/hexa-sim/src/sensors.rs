@@ -5,7 +5,7 @@
 //! run with an outage sees the same noise as one without.
 
 use hexa_estimation::{Observation, Reading, SensorKind, SensorSpec};
-use hexa_model::{euler, position, rates_b, wrap_angle};
+use hexa_model::{euler, position, rates_b, wrap_angle, NU};
 use nalgebra::Vector3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -14,17 +14,17 @@ use rand_distr::{Distribution, StandardNormal};
 use crate::plant::Plant;
 
 /// The sensors: readings of the plant at `t`, handed over as they are taken.
-pub trait Sensors {
+pub trait Sensors<const ROTORS: usize = NU> {
     /// The readings taken at `t`, the time the plant has just reached (0 at the start,
     /// then after every plant step), each handed to `out`.
-    fn sample(&mut self, t: f64, plant: &Plant, out: &mut dyn FnMut(Reading));
+    fn sample(&mut self, t: f64, plant: &Plant<ROTORS>, out: &mut dyn FnMut(Reading));
 
     /// A sensor stops (`false`) or resumes (`true`). Default: ignored.
     fn set_available(&mut self, _kind: SensorKind, _available: bool) {}
 }
 
-impl<S: Sensors + ?Sized> Sensors for Box<S> {
-    fn sample(&mut self, t: f64, plant: &Plant, out: &mut dyn FnMut(Reading)) {
+impl<const ROTORS: usize, S: Sensors<ROTORS> + ?Sized> Sensors<ROTORS> for Box<S> {
+    fn sample(&mut self, t: f64, plant: &Plant<ROTORS>, out: &mut dyn FnMut(Reading)) {
         (**self).sample(t, plant, out);
     }
     fn set_available(&mut self, kind: SensorKind, available: bool) {
@@ -36,8 +36,8 @@ impl<S: Sensors + ?Sized> Sensors for Box<S> {
 #[derive(Debug, Clone, Copy, Default)]
 pub struct TrueState;
 
-impl Sensors for TrueState {
-    fn sample(&mut self, t: f64, plant: &Plant, out: &mut dyn FnMut(Reading)) {
+impl<const ROTORS: usize> Sensors<ROTORS> for TrueState {
+    fn sample(&mut self, t: f64, plant: &Plant<ROTORS>, out: &mut dyn FnMut(Reading)) {
         out(Reading {
             taken: t,
             arrives: t,
@@ -64,6 +64,11 @@ pub struct SimulatedSensors {
 }
 
 impl SimulatedSensors {
+    /// A sensor stops (`false`) or resumes (`true`), whatever vehicle it is on.
+    pub fn set_available(&mut self, kind: SensorKind, available: bool) {
+        self.off[kind as usize] = !available;
+    }
+
     /// Sensors as `spec` says, their draws seeded by `seed`.
     #[must_use]
     pub fn new(spec: SensorSpec, seed: u64) -> Self {
@@ -115,8 +120,8 @@ impl SimulatedSensors {
     }
 }
 
-impl Sensors for SimulatedSensors {
-    fn sample(&mut self, t: f64, plant: &Plant, out: &mut dyn FnMut(Reading)) {
+impl<const ROTORS: usize> Sensors<ROTORS> for SimulatedSensors {
+    fn sample(&mut self, t: f64, plant: &Plant<ROTORS>, out: &mut dyn FnMut(Reading)) {
         let x = &plant.x;
         if let Some(imu) = self.spec.imu {
             // An IMU sample covers the period before it: none at the start.
@@ -181,6 +186,6 @@ impl Sensors for SimulatedSensors {
     }
 
     fn set_available(&mut self, kind: SensorKind, available: bool) {
-        self.off[kind as usize] = !available;
+        SimulatedSensors::set_available(self, kind, available);
     }
 }

@@ -91,6 +91,38 @@ pub fn parse(file: &str, text: &str, stem: &str) -> Result<Sweep, ProblemError> 
     Ok(Sweep { problem, settings })
 }
 
+/// A problem file of any rotor count: a hexacopter's read as [`load`] reads it, its
+/// `[sweep]` table checked; another's `[sweep]` table refused (sweeps fly six rotors).
+///
+/// # Errors
+/// As [`load`], and `sweep` for a table on another rotor count.
+pub fn load_any(path: &Path) -> Result<problem::AnyProblem, ProblemError> {
+    let (file, text) = read_text(path)?;
+    let stem = problem::stem(path);
+    let any = problem::parse_any(&file, &text, &stem)?;
+    if let problem::AnyProblem::Six(_) = any {
+        return parse(&file, &text, &stem).map(|sw| problem::AnyProblem::Six(sw.problem));
+    }
+    let src = Source {
+        file: &file,
+        text: &text,
+        doc: toml_edit::Document::parse(text.as_str()).ok(),
+    };
+    let de = toml::de::Deserializer::parse(&text).map_err(|e| src.toml_error(&e, ""))?;
+    let table: SweepTable = serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        src.toml_error(&e.into_inner(), &path)
+    })?;
+    if table.sweep.is_some() {
+        let n = crate::with_problem!(&any, p => p.scenario().vehicle().rotors.count());
+        return Err(src.err(
+            &["sweep"],
+            format!("sweeps fly six-rotor vehicles: this one has {n} (track and bench fly it without the table)"),
+        ));
+    }
+    Ok(any)
+}
+
 /// The plant of a run: `base` with its mass and its three inertias scaled.
 fn scaled_vehicle(
     base: &hexa_model::Vehicle,

@@ -344,7 +344,7 @@ fn the_filter_is_consistent_when_commands_change_inside_its_periods() {
 fn the_accelerometer_reads_the_motion_minus_gravity_on_the_figure8() {
     let mut p = hexa_model::VehicleParams::default();
     p.drag_area = [0.1, 0.1, 0.15];
-    let model = Model::new(hexa_model::Vehicle::new(p).unwrap());
+    let model: Model = Model::new(hexa_model::Vehicle::new(p).unwrap());
     let traj = figure8();
     let reference =
         FlatnessReference::new(traj.clone(), model.clone(), Vector3::new(2.0, 0.0, 0.0));

@@ -5,9 +5,10 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Result};
 use clap::Args;
 use hexa_control::{ControlOutput, ControllerKind, Inspected, Mpc, SolverKind};
+use hexa_sim::Problem;
 use serde_json::json;
 
-use super::{flag_error, load, with_horizon};
+use super::{flag_error, load_any, with_horizon};
 use crate::output::{self, Staged};
 
 #[derive(Args)]
@@ -48,7 +49,13 @@ fn bound_json(v: &[f64]) -> Vec<Option<f64>> {
 }
 
 /// Writes the QP an MPC step solved, in the `hexa-mpc-qp/1` format.
-fn export_qp(dir: &Path, k: usize, t: f64, mpc: &Mpc, out: &ControlOutput) -> Result<()> {
+fn export_qp<const N: usize>(
+    dir: &Path,
+    k: usize,
+    t: f64,
+    mpc: &Mpc<N>,
+    out: &ControlOutput<N>,
+) -> Result<()> {
     let qp = mpc.qp().flatten();
     let (_, plan_u) = mpc.plan();
     let v = json!({
@@ -67,11 +74,17 @@ fn export_qp(dir: &Path, k: usize, t: f64, mpc: &Mpc, out: &ControlOutput) -> Re
 }
 
 pub fn bench(a: &BenchArgs) -> Result<()> {
-    let mut p = match &a.problem {
-        Some(path) => load(path)?,
+    let any = match &a.problem {
+        Some(path) => load_any(path)?,
         None => hexa_sim::parse("<built-in figure8>", BUILTIN_FIGURE8, "figure8")
+            .map(hexa_sim::AnyProblem::Six)
             .map_err(anyhow::Error::from)?,
     };
+    hexa_sim::with_problem!(any, p => bench_problem(a, p))
+}
+
+/// `bench` on a problem of `N` rotors.
+fn bench_problem<const N: usize>(a: &BenchArgs, mut p: Problem<N>) -> Result<()> {
     // Solver and horizon first: the run's length is checked against the horizon last.
     if let Some(s) = a.solver {
         p = p.with_solver(s);

@@ -4,9 +4,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use hexa_model::{with_vehicle, Model, Vehicle, NU};
+use hexa_model::{Model, Vehicle};
+use hexa_sim::Problem;
 
-use super::load;
+use super::load_any;
 
 #[derive(Args)]
 pub struct CheckArgs {
@@ -19,24 +20,14 @@ pub struct CheckArgs {
 const THRUST_MARGIN: f64 = std::f64::consts::SQRT_2;
 
 pub fn check(a: &CheckArgs) -> Result<()> {
-    let p = match load(&a.problem) {
-        Ok(p) => p,
-        Err(e) => {
-            // A vehicle the model takes but a flight does not (another rotor count): its
-            // physics still, then the refusal.
-            if let Ok(any) = hexa_sim::load_any_vehicle(&a.problem) {
-                if any.count() != NU {
-                    for l in with_vehicle!(&any, v => physics(&a.problem, v))? {
-                        println!("{l}");
-                    }
-                }
-            }
-            return Err(e);
-        }
-    };
+    hexa_sim::with_problem!(load_any(&a.problem)?, p => check_problem(&a.problem, &p))
+}
+
+/// The checks of a problem of `N` rotors: its controller built, its physics reported.
+fn check_problem<const N: usize>(file: &Path, p: &Problem<N>) -> Result<()> {
     p.build_controller()
-        .with_context(|| format!("{}: controller", a.problem.display()))?;
-    let lines = physics(&a.problem, p.scenario().vehicle())?;
+        .with_context(|| format!("{}: controller", file.display()))?;
+    let lines = physics(file, p.scenario().vehicle())?;
     println!("ok");
     for l in lines {
         println!("{l}");

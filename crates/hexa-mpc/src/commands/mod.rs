@@ -6,7 +6,7 @@ use std::path::Path;
 use anyhow::Result;
 use hexa_control::ConfigError;
 use hexa_model::{AnyVehicle, Vehicle};
-use hexa_sim::Problem;
+use hexa_sim::{AnyProblem, Problem};
 
 mod bench;
 mod check;
@@ -39,7 +39,13 @@ pub(super) fn flag_error(
     anyhow::anyhow!("{flag} {value}: {}", e.reason)
 }
 
-pub(super) fn with_horizon(p: Problem, h: Option<usize>) -> Result<Problem> {
+/// A problem file of any rotor count (4, 6, 8 or 12), its `[sweep]` table checked (a
+/// hexacopter's) or refused (another's: sweeps fly six rotors).
+pub(crate) fn load_any(path: &Path) -> Result<AnyProblem> {
+    hexa_sim::sweep::load_any(path).map_err(anyhow::Error::from)
+}
+
+pub(super) fn with_horizon<const N: usize>(p: Problem<N>, h: Option<usize>) -> Result<Problem<N>> {
     match h {
         Some(h) => p
             .with_horizon(h)

@@ -5,9 +5,9 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use hexa_control::{ControllerKind, SolverKind};
-use hexa_sim::{RunOutput, Summary};
+use hexa_sim::{Problem, RunOutput, Summary};
 
-use super::{flag_error, load, progress_bar, with_horizon};
+use super::{flag_error, load_any, progress_bar, with_horizon};
 use crate::output::{self, Staged};
 use crate::plots;
 
@@ -41,8 +41,8 @@ pub struct TrackArgs {
     force: bool,
 }
 
-fn log_csv(out: &RunOutput) -> String {
-    let mut header = hexa_sim::log_header();
+fn log_csv<const N: usize>(out: &RunOutput<N>) -> String {
+    let mut header = hexa_sim::log_header(N);
     if out.rows.first().is_some_and(|r| r.estimate.is_some()) {
         header.extend(hexa_sim::estimate_header());
     }
@@ -201,7 +201,11 @@ fn print_estimation(e: &hexa_sim::EstimationSummary) {
 const TRACK_OUTPUTS: [&str; 2] = ["summary.json", "log.csv"];
 
 pub fn track(a: &TrackArgs) -> Result<()> {
-    let mut p = load(&a.problem)?;
+    hexa_sim::with_problem!(load_any(&a.problem)?, p => fly(a, p))
+}
+
+/// `track` on a problem of `N` rotors.
+fn fly<const N: usize>(a: &TrackArgs, mut p: Problem<N>) -> Result<()> {
     if let Some(c) = a.controller {
         p = p
             .with_controller_kind(c)

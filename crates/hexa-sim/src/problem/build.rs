@@ -12,17 +12,17 @@ use super::{EstimatorKind, Problem};
 use crate::run::{RunOutput, Simulation};
 use crate::sensors::SimulatedSensors;
 
-impl Problem {
+impl<const ROTORS: usize> Problem<ROTORS> {
     /// The controller's model.
     #[must_use]
-    pub fn controller_model(&self) -> Model {
+    pub fn controller_model(&self) -> Model<ROTORS> {
         Model::new(self.controller_vehicle.clone())
     }
 
     /// The reference the controller tracks: the trajectory through the flatness map of
     /// the controller's vehicle, with the known mean wind.
     #[must_use]
-    pub fn reference(&self) -> FlatnessReference {
+    pub fn reference(&self) -> FlatnessReference<ROTORS> {
         FlatnessReference::new(
             self.trajectory.clone(),
             self.controller_model(),
@@ -34,7 +34,7 @@ impl Problem {
     ///
     /// # Errors
     /// [`ControlError`] for a backend that is not built in or fails to set up.
-    pub fn build_mpc(&self) -> Result<Mpc, ControlError> {
+    pub fn build_mpc(&self) -> Result<Mpc<ROTORS>, ControlError> {
         let mut mpc = Mpc::new(
             self.controller_model(),
             self.reference(),
@@ -52,9 +52,9 @@ impl Problem {
     ///
     /// # Errors
     /// [`ControlError`] when it cannot be built.
-    pub fn build_controller(&self) -> Result<Box<dyn Controller>, ControlError> {
+    pub fn build_controller(&self) -> Result<Box<dyn Controller<ROTORS>>, ControlError> {
         let model = self.controller_model();
-        let ctl: Box<dyn Controller> = match self.controller.kind {
+        let ctl: Box<dyn Controller<ROTORS>> = match self.controller.kind {
             ControllerKind::Lqr => {
                 if self.controller.lag_compensation && model.vehicle.rotors.lateral() {
                     // Measured: the figure-8 at cant 0.2 rad with a 30 ms lag diverges in
@@ -111,7 +111,10 @@ impl Problem {
     /// # Errors
     /// [`ControlError`] only for a controller that cannot be built; a state leaving the
     /// domain ends the run as diverged (in the summary), it is not an error.
-    pub fn run(&self, progress: &mut dyn FnMut(usize, usize)) -> Result<RunOutput, ControlError> {
+    pub fn run(
+        &self,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<RunOutput<ROTORS>, ControlError> {
         let mut ctl = self.build_controller()?;
         self.run_with(ctl.as_mut(), progress)
     }
@@ -125,8 +128,8 @@ impl Problem {
     /// [`ControlError`] when a wrapper refuses the file's lag or delay.
     pub fn wrapped<'a>(
         &self,
-        ctl: Box<dyn Controller + 'a>,
-    ) -> Result<Box<dyn Controller + 'a>, ControlError> {
+        ctl: Box<dyn Controller<ROTORS> + 'a>,
+    ) -> Result<Box<dyn Controller<ROTORS> + 'a>, ControlError> {
         let mut ctl = ctl;
         let v = &self.controller_vehicle;
         let hover = self.initial_thrusts();
@@ -156,7 +159,7 @@ impl Problem {
     /// The thrusts the controller's side knows to act at the start: the reference's when
     /// the run starts on it, else its own vehicle's hover thrust.
     #[must_use]
-    pub fn initial_thrusts(&self) -> Thrusts {
+    pub fn initial_thrusts(&self) -> Thrusts<ROTORS> {
         if self.on_reference {
             self.scenario.initial_thrusts()
         } else {
@@ -196,7 +199,7 @@ impl Problem {
     /// # Errors
     /// [`ConfigError`] (`estimator.kind`) for a problem without an EKF, and as
     /// [`Ekf::new`].
-    pub fn build_ekf(&self) -> Result<Ekf, ConfigError> {
+    pub fn build_ekf(&self) -> Result<Ekf<ROTORS>, ConfigError> {
         let e = self
             .estimation
             .as_ref()
@@ -223,7 +226,7 @@ impl Problem {
     ///
     /// # Errors
     /// As [`DisturbanceObserver::new`].
-    pub fn build_observer(&self) -> Result<DisturbanceObserver, ConfigError> {
+    pub fn build_observer(&self) -> Result<DisturbanceObserver<ROTORS>, ConfigError> {
         let time_constant = self
             .estimation
             .as_ref()
@@ -246,9 +249,9 @@ impl Problem {
     /// As [`Problem::run`], and the work limit for the controller's horizon.
     pub fn run_with(
         &self,
-        ctl: &mut dyn Controller,
+        ctl: &mut dyn Controller<ROTORS>,
         progress: &mut dyn FnMut(usize, usize),
-    ) -> Result<RunOutput, ControlError> {
+    ) -> Result<RunOutput<ROTORS>, ControlError> {
         let sim = Simulation::new(&self.scenario, ctl)?
             .with_lap(self.lap())
             .with_delay(self.controller.delay)?;

@@ -8,17 +8,17 @@ use hexa_control::{
     Waypoints, Weights,
 };
 use hexa_estimation::SensorKind;
-use hexa_model::{Model, State, NU};
+use hexa_model::{Model, State};
 use nalgebra::Vector3;
 
 use super::estimation;
 use super::file::{ControllerFile, EventFile, File, InitialFile, SoftBound, TrajectoryFile};
-use super::vehicle::{flown_vehicle, overlay_vehicle};
-use super::{ControllerSettings, EstimatorKind, Problem};
+use super::vehicle::{overlay_vehicle, vehicle};
+use super::{AnyProblem, ControllerSettings, EstimatorKind, Problem};
 use crate::scenario::{DisturbanceSettings, Event, EventKind, Scenario};
 use crate::source::{expand_at, read_text, ProblemError, Scalars, Source};
 
-/// Reads and checks a problem file.
+/// Reads and checks a problem file of a six-rotor vehicle ([`load_any`] takes every count).
 ///
 /// # Errors
 /// [`ProblemError`] naming the file, key and line of the first problem found.
@@ -46,6 +46,36 @@ pub fn parse(file: &str, text: &str, stem: &str) -> Result<Problem, ProblemError
     };
     let raw: File = deserialize(&src)?;
     check(&src, raw, stem)
+}
+
+/// Reads and checks a problem file of any rotor count the types are built for (4, 6, 8
+/// or 12: as many as its `[vehicle]` table or preset has).
+///
+/// # Errors
+/// As [`load`].
+pub fn load_any(path: &Path) -> Result<AnyProblem, ProblemError> {
+    let (file, text) = read_text(path)?;
+    parse_any(&file, &text, &stem(path))
+}
+
+/// As [`parse`], with as many rotors as the file's vehicle has.
+///
+/// # Errors
+/// As [`load`].
+pub fn parse_any(file: &str, text: &str, stem: &str) -> Result<AnyProblem, ProblemError> {
+    let src = Source {
+        file,
+        text,
+        doc: toml_edit::Document::parse(text).ok(),
+    };
+    let raw: File = deserialize(&src)?;
+    // A count no type is built for goes to six, whose vehicle refuses it by name.
+    Ok(match raw.vehicle.rotor_count() {
+        4 => AnyProblem::Four(check(&src, raw, stem)?),
+        8 => AnyProblem::Eight(check(&src, raw, stem)?),
+        12 => AnyProblem::Twelve(check(&src, raw, stem)?),
+        _ => AnyProblem::Six(check(&src, raw, stem)?),
+    })
 }
 
 /// A `[trajectory]` table alone, checked as in a problem file: `text` is TOML holding that
@@ -189,7 +219,11 @@ fn trajectory(src: &Source, t: &TrajectoryFile) -> Result<Trajectory, ProblemErr
     Ok(traj)
 }
 
-fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
+fn check<const ROTORS: usize>(
+    src: &Source,
+    raw: File,
+    stem: &str,
+) -> Result<Problem<ROTORS>, ProblemError> {
     let name = raw.name.clone().unwrap_or_else(|| stem.to_string());
     if name.is_empty() || name.contains(['/', '\\']) || name.starts_with('.') {
         return Err(src.err(
@@ -197,9 +231,9 @@ fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
             format!("{name:?}: must be a plain, non-empty file name"),
         ));
     }
-    let plant = flown_vehicle(src, "vehicle", raw.vehicle.clone())?;
+    let plant = vehicle(src, "vehicle", raw.vehicle.clone())?;
     let controller_vehicle = match raw.controller.vehicle {
-        Some(_) => flown_vehicle(
+        Some(_) => vehicle(
             src,
             "controller.vehicle",
             overlay_vehicle(src, &raw.vehicle)?,
@@ -251,7 +285,7 @@ fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
         force_b: Vector3::from(d.force),
         moment_b: Vector3::from(d.moment),
     };
-    let events = events(src, &raw.events)?;
+    let events = events(src, &raw.events, ROTORS)?;
     let scenario = scenario
         .with_disturbance(disturbance)
         .and_then(|sc| sc.with_events(events))
@@ -319,16 +353,16 @@ fn check(src: &Source, raw: File, stem: &str) -> Result<Problem, ProblemError> {
 /// The events as the library types them. Each is checked by `Event::validate` under
 /// the file's index (one file event may give several library events); what only the
 /// file can get wrong (an event that says nothing, a negative rotor index) is checked here.
-fn events(src: &Source, raw: &[EventFile]) -> Result<Vec<Event>, ProblemError> {
+fn events(src: &Source, raw: &[EventFile], rotors: usize) -> Result<Vec<Event>, ProblemError> {
     let mut events: Vec<Event> = Vec::new();
     for (i, e) in raw.iter().enumerate() {
         let idx = i.to_string();
         let mut kinds = Vec::new();
         if let Some(r) = e.rotor_failure {
-            if !(1..=NU as i64).contains(&r) {
+            if !(1..=rotors as i64).contains(&r) {
                 return Err(src.err(
                     &["events", &idx, "rotor_failure"],
-                    format!("{r}: rotor index must be within 1..{NU}"),
+                    format!("{r}: rotor index must be within 1..{rotors}"),
                 ));
             }
             kinds.push(EventKind::RotorFailure(r as usize - 1));
@@ -365,7 +399,7 @@ fn events(src: &Source, raw: &[EventFile]) -> Result<Vec<Event>, ProblemError> {
         }
         for kind in kinds {
             let ev = Event { at: e.at, kind };
-            ev.validate(&format!("events.{i}"))
+            ev.validate(&format!("events.{i}"), rotors)
                 .map_err(|err| src.config("", &err))?;
             if events.last().is_some_and(|last| ev.at < last.at) {
                 return Err(src.err(&["events", &idx, "at"], "events must be in time order"));
@@ -419,11 +453,11 @@ fn initial_state(
 }
 
 /// The controller's settings, each checked by its own type.
-fn controller_settings(
+fn controller_settings<const ROTORS: usize>(
     src: &Source,
     c: &ControllerFile,
-    scenario: &Scenario,
-) -> Result<ControllerSettings, ProblemError> {
+    scenario: &Scenario<ROTORS>,
+) -> Result<ControllerSettings<ROTORS>, ProblemError> {
     let cfg = |e: ConfigError| src.config("controller", &e);
     let w = &c.weights;
     let weights = Weights::from_blocks(
@@ -431,7 +465,7 @@ fn controller_settings(
         expand::<3>(src, "velocity", &w.velocity)?,
         expand::<3>(src, "attitude", &w.attitude)?,
         expand::<3>(src, "rates", &w.rates)?,
-        expand::<NU>(src, "thrust", &w.thrust)?,
+        expand::<ROTORS>(src, "thrust", &w.thrust)?,
     )
     .map_err(cfg)?;
     let horizon = usize::try_from(c.horizon).unwrap_or(0);

@@ -20,20 +20,20 @@ use hexa_control::{
     CascadeGains, ConfigError, ControllerKind, MpcConfig, OpenLoopInputs, Se3Settings, SolverKind,
     Trajectory,
 };
-use hexa_model::Vehicle;
+use hexa_model::{Vehicle, NU};
 
 use crate::scenario::Scenario;
 pub use crate::source::ProblemError;
 
 pub(crate) use check::stem;
-pub use check::{load, parse, parse_trajectory};
+pub use check::{load, load_any, parse, parse_any, parse_trajectory};
 pub use estimation::{EstimationSettings, EstimatorKind};
 pub(crate) use file::{File, SweepFile};
 pub use vehicle::{load_any_vehicle, load_vehicle};
 
 /// The controller a problem asks for, in checked types.
 #[derive(Debug, Clone, PartialEq)]
-pub struct ControllerSettings {
+pub struct ControllerSettings<const ROTORS: usize = NU> {
     kind: ControllerKind,
     /// Seconds from computing a command to its acting.
     delay: f64,
@@ -42,7 +42,7 @@ pub struct ControllerSettings {
     /// Whether the commands are prefiltered for the controller vehicle's rotor lag.
     lag_compensation: bool,
     /// The MPC's settings; the LQR reads its weights and period.
-    mpc: MpcConfig,
+    mpc: MpcConfig<ROTORS>,
     open_loop: Option<OpenLoopInputs>,
     /// The SE(3) controller's bandwidths the file gives (the rule's for the others, at
     /// the controller's rate and rotor lag when it is built).
@@ -54,12 +54,12 @@ pub struct ControllerSettings {
 /// A problem file, read into checked types: a scenario, a trajectory, the controller's
 /// settings and its own model. Changed only through methods that check.
 #[derive(Debug, Clone)]
-pub struct Problem {
-    scenario: Scenario,
+pub struct Problem<const ROTORS: usize = NU> {
+    scenario: Scenario<ROTORS>,
     trajectory: Trajectory,
     /// The vehicle the controller believes in (the plant's unless `[controller.vehicle]`).
-    controller_vehicle: Vehicle,
-    controller: ControllerSettings,
+    controller_vehicle: Vehicle<ROTORS>,
+    controller: ControllerSettings<ROTORS>,
     /// Sensors and estimator; `None`: the ideal measurement of the true state.
     estimation: Option<EstimationSettings>,
     /// Whether the run starts on the reference (`[initial] from = "reference"`): its
@@ -67,10 +67,10 @@ pub struct Problem {
     on_reference: bool,
 }
 
-impl Problem {
+impl<const ROTORS: usize> Problem<ROTORS> {
     /// The scenario: plant, timing, disturbances, events.
     #[must_use]
-    pub fn scenario(&self) -> &Scenario {
+    pub fn scenario(&self) -> &Scenario<ROTORS> {
         &self.scenario
     }
 
@@ -88,7 +88,7 @@ impl Problem {
 
     /// The vehicle the controller believes in.
     #[must_use]
-    pub fn controller_vehicle(&self) -> &Vehicle {
+    pub fn controller_vehicle(&self) -> &Vehicle<ROTORS> {
         &self.controller_vehicle
     }
 
@@ -100,7 +100,7 @@ impl Problem {
 
     /// The MPC's settings (the LQR reads its weights and period).
     #[must_use]
-    pub fn mpc_config(&self) -> &MpcConfig {
+    pub fn mpc_config(&self) -> &MpcConfig<ROTORS> {
         &self.controller.mpc
     }
 
@@ -152,7 +152,7 @@ impl Problem {
     ///
     /// # Errors
     /// [`ConfigError`] for another period, or more MPC work than the limit.
-    pub fn with_mpc_config(mut self, cfg: MpcConfig) -> Result<Self, ConfigError> {
+    pub fn with_mpc_config(mut self, cfg: MpcConfig<ROTORS>) -> Result<Self, ConfigError> {
         if cfg.period() != self.controller.mpc.period() {
             return Err(ConfigError::new(
                 "controller.rate",
@@ -212,7 +212,7 @@ impl Problem {
     ///
     /// # Errors
     /// [`ConfigError`] for another control rate, or more MPC work than the limit.
-    pub fn with_scenario(mut self, scenario: Scenario) -> Result<Self, ConfigError> {
+    pub fn with_scenario(mut self, scenario: Scenario<ROTORS>) -> Result<Self, ConfigError> {
         if scenario.control_rate() != self.scenario.control_rate() {
             return Err(ConfigError::new(
                 "controller.rate",
@@ -228,7 +228,7 @@ impl Problem {
         Ok(self)
     }
 
-    pub(crate) fn scenario_mut(&mut self) -> &mut Scenario {
+    pub(crate) fn scenario_mut(&mut self) -> &mut Scenario<ROTORS> {
         &mut self.scenario
     }
 
@@ -245,4 +245,31 @@ impl Problem {
     pub fn lap(&self) -> Option<f64> {
         self.trajectory.period()
     }
+}
+
+/// A problem of any rotor count the types are built for, as [`load_any`] reads it.
+#[derive(Debug, Clone)]
+pub enum AnyProblem {
+    /// A quadrotor (or any four-rotor table).
+    Four(Problem<4>),
+    /// A hexacopter, the paper's by default.
+    Six(Problem<6>),
+    /// An octocopter or X8.
+    Eight(Problem<8>),
+    /// Twelve rotors (a table).
+    Twelve(Problem<12>),
+}
+
+/// Runs `$body` with `$p` bound to the problem inside an [`AnyProblem`], whatever its
+/// rotor count (the body is compiled once per count).
+#[macro_export]
+macro_rules! with_problem {
+    ($any:expr, $p:ident => $body:expr) => {
+        match $any {
+            $crate::AnyProblem::Four($p) => $body,
+            $crate::AnyProblem::Six($p) => $body,
+            $crate::AnyProblem::Eight($p) => $body,
+            $crate::AnyProblem::Twelve($p) => $body,
+        }
+    };
 }

@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use hexa_model::{AnyVehicle, Vehicle, VehicleParams, NU, ROTOR_COUNTS};
+use hexa_model::{AnyVehicle, Vehicle, VehicleParams};
 
 use crate::source::{read_text, ProblemError, Source};
 
@@ -43,30 +43,6 @@ pub(super) fn vehicle<const N: usize>(
         }
         other => src.err(&[table], other.to_string()),
     })
-}
-
-/// The vehicle a flight takes: six rotors, and a clear refusal of the counts the model is
-/// built for but the controllers and the simulation are not yet.
-pub(super) fn flown_vehicle(
-    src: &Source,
-    table: &str,
-    p: VehicleParams,
-) -> Result<Vehicle, ProblemError> {
-    let n = p.rotor_count();
-    if n != NU && ROTOR_COUNTS.contains(&n) {
-        let (key, what) = match (&p.rotors, p.airframe) {
-            (Some(_), _) => ("rotors", format!("a table of {n} rotors")),
-            (None, a) => (
-                "airframe",
-                format!("\"{}\" has {n} rotors", a.unwrap_or_default().name()),
-            ),
-        };
-        return Err(src.err(
-            &[table, key],
-            format!("{what}: flights (track, bench, sweep) take six-rotor vehicles; the model, `linearize`, `lqr` and `check` take 4, 8 and 12"),
-        ));
-    }
-    vehicle(src, table, p)
 }
 
 /// The plant's vehicle with the keys of `[controller.vehicle]` laid over it. (The typed

@@ -7,7 +7,7 @@ use hexa_model::{State, Thrusts, NU};
 
 /// One control step as the loop saw it, handed to a [`Recorder`].
 #[derive(Debug, Clone, Copy)]
-pub struct StepRecord<'a> {
+pub struct StepRecord<'a, const ROTORS: usize = NU> {
     /// Control step index.
     pub k: usize,
     /// Time, s.
@@ -17,7 +17,7 @@ pub struct StepRecord<'a> {
     /// The state the controller flew on.
     pub estimate: &'a State,
     /// What the controller returned.
-    pub output: &'a ControlOutput,
+    pub output: &'a ControlOutput<ROTORS>,
     /// Wall time of the controller's step, µs: `prepare_us + feedback_us`.
     pub step_us: f64,
     /// Wall time of [`Controller::prepare`](hexa_control::Controller::prepare), before the measurement, µs.
@@ -28,7 +28,7 @@ pub struct StepRecord<'a> {
     /// What the estimator gave, when it is more than the measured state.
     pub estimation: Option<EstimationRecord<'a>>,
     /// Which of the plant's rotors work.
-    pub working: [bool; NU],
+    pub working: [bool; ROTORS],
 }
 
 /// An estimator's step, for the recorder.
@@ -44,14 +44,14 @@ pub struct EstimationRecord<'a> {
 }
 
 /// Sees every control step of a loop.
-pub trait Recorder {
+pub trait Recorder<const ROTORS: usize = NU> {
     /// Called once per control step, after the controller and before the plant moves.
-    fn record(&mut self, step: &StepRecord<'_>);
+    fn record(&mut self, step: &StepRecord<'_, ROTORS>);
 }
 
 /// One row of `log.csv`: one control step.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LogRow {
+pub struct LogRow<const ROTORS: usize = NU> {
     /// Time, s.
     pub t: f64,
     /// The plant's state.
@@ -60,7 +60,7 @@ pub struct LogRow {
     pub reference: [f64; 4],
     /// Commanded thrusts, N (as held over the step; the plant clips them to what the
     /// rotors can give).
-    pub thrusts: Thrusts,
+    pub thrusts: Thrusts<ROTORS>,
     /// Time in the QP solver call, µs.
     pub solve_us: f64,
     /// Time of the whole controller step, µs.
@@ -74,9 +74,9 @@ pub struct LogRow {
     /// The solve stopped at the deadline's budget and its best iterate flew.
     pub deadline_exit: bool,
     /// Which of the plant's rotors work.
-    pub working: [bool; NU],
+    pub working: [bool; ROTORS],
     /// Which commands were clipped to the rotors' limits ([`hexa_control::Clip::cut`]).
-    pub clipped: [bool; NU],
+    pub clipped: [bool; ROTORS],
     /// How the QP's answer was reached, if the controller's backend says.
     pub qp_path: Option<SolvePath>,
     /// The QP solver's iterations (active-set recursions, interior-point or ADMM
@@ -100,13 +100,14 @@ pub struct EstimateRow {
     pub disturbance_truth: [f64; 6],
 }
 
-/// The log's column names, in order: t, the states, the reference, the thrusts, `solve_us`, `step_us`.
+/// The log's column names for a vehicle of `rotors` rotors, in order: t, the states, the
+/// reference, the thrusts (`T1` … `T<rotors>`), `solve_us`, `step_us`.
 #[must_use]
-pub fn log_header() -> Vec<&'static str> {
+pub fn log_header(rotors: usize) -> Vec<&'static str> {
     let mut h = vec!["t"];
     h.extend(hexa_model::STATE_NAMES);
     h.extend(["x_ref", "y_ref", "z_ref", "psi_ref"]);
-    h.extend(hexa_model::THRUST_NAMES);
+    h.extend(&hexa_model::ROTOR_THRUST_NAMES[..rotors]);
     h.extend(["solve_us", "step_us"]);
     h
 }
@@ -168,11 +169,12 @@ pub const FLAG_HEADER: [&str; 6] = [
     "qp_iterations",
 ];
 
-/// Rotors as the digits of those set (`"12456"`), `-` for none.
-fn rotor_digits(set: &[bool; NU]) -> String {
-    let s: String = (0..NU)
+/// Rotors as the digits of those set (`"12456"`; rotors 10 to 12 as `a`, `b`, `c`), `-`
+/// for none.
+fn rotor_digits<const ROTORS: usize>(set: &[bool; ROTORS]) -> String {
+    let s: String = (0..ROTORS)
         .filter(|&i| set[i])
-        .map(|i| char::from_digit(i as u32 + 1, 10).unwrap_or('?'))
+        .map(|i| char::from_digit(i as u32 + 1, 36).unwrap_or('?'))
         .collect();
     if s.is_empty() {
         "-".into()
@@ -181,7 +183,7 @@ fn rotor_digits(set: &[bool; NU]) -> String {
     }
 }
 
-impl LogRow {
+impl<const ROTORS: usize> LogRow<ROTORS> {
     /// The step's [`FLAG_HEADER`] columns: the QP's status (`solved`, `almost_solved`,
     /// `max_iterations`, …; `-` without a QP), what flew (`plan`; `best-iterate`, the
     /// iterate a deadline stopped; or the fallback: `shifted-plan`, `lqr`), the working

@@ -52,18 +52,18 @@ use std::time::Instant;
 
 use hexa_control::{ConfigError, Controller};
 use hexa_estimation::{Estimator, PassThrough, Reading, ReadingError};
-use hexa_model::{Actuator, Model, State, Timeline};
+use hexa_model::{Actuator, Model, State, Timeline, NU};
 
 use crate::plant::Plant;
 use crate::scenario::{Event, EventKind, Scenario};
 use crate::sensors::{Sensors, TrueState};
 
 /// A closed loop ready to fly: a scenario, a controller and the stages between them.
-pub struct Simulation<'a> {
-    scenario: &'a Scenario,
-    controller: &'a mut dyn Controller,
-    sensors: Box<dyn Sensors + 'a>,
-    estimator: Box<dyn Estimator + 'a>,
+pub struct Simulation<'a, const ROTORS: usize = NU> {
+    scenario: &'a Scenario<ROTORS>,
+    controller: &'a mut dyn Controller<ROTORS>,
+    sensors: Box<dyn Sensors<ROTORS> + 'a>,
+    estimator: Box<dyn Estimator<ROTORS> + 'a>,
     /// Whether the estimator is more than the measured state (then the loop keeps the
     /// recent truth for its consistency figures).
     estimating: bool,
@@ -86,13 +86,18 @@ const TRUTH_KEPT_S: f64 = 1.1;
 
 /// The readings `sensors` take at `t`, put on their way (none is dropped: the queue
 /// starts with room for a second of fast sensors and grows past it if it must).
-fn sample(sensors: &mut dyn Sensors, t: f64, plant: &Plant, in_flight: &mut Vec<Reading>) {
+fn sample<const ROTORS: usize>(
+    sensors: &mut dyn Sensors<ROTORS>,
+    t: f64,
+    plant: &Plant<ROTORS>,
+    in_flight: &mut Vec<Reading>,
+) {
     sensors.sample(t, plant, &mut |r| in_flight.push(r));
 }
 
 /// Hands `estimator` the readings that have arrived by `t`, in the order taken.
-fn deliver(
-    estimator: &mut dyn Estimator,
+fn deliver<const ROTORS: usize>(
+    estimator: &mut dyn Estimator<ROTORS>,
     t: f64,
     in_flight: &mut Vec<Reading>,
 ) -> Result<(), ReadingError> {
@@ -108,15 +113,15 @@ fn deliver(
     Ok(())
 }
 
-impl<'a> Simulation<'a> {
+impl<'a, const ROTORS: usize> Simulation<'a, ROTORS> {
     /// `controller` flying `scenario` on the true state, told the scenario's mean wind.
     ///
     /// # Errors
     /// [`ConfigError`] when the controller's horizon over the scenario's control steps
     /// is more MPC work than [`crate::scenario::MAX_STAGE_STEPS`].
     pub fn new(
-        scenario: &'a Scenario,
-        controller: &'a mut dyn Controller,
+        scenario: &'a Scenario<ROTORS>,
+        controller: &'a mut dyn Controller<ROTORS>,
     ) -> Result<Self, ConfigError> {
         if let Some(h) = controller.horizon() {
             scenario.check_stage_steps(h)?;
@@ -135,7 +140,7 @@ impl<'a> Simulation<'a> {
 
     /// The same with other sensors.
     #[must_use]
-    pub fn with_sensors(mut self, sensors: impl Sensors + 'a) -> Self {
+    pub fn with_sensors(mut self, sensors: impl Sensors<ROTORS> + 'a) -> Self {
         self.sensors = Box::new(sensors);
         self
     }
@@ -143,7 +148,7 @@ impl<'a> Simulation<'a> {
     /// The same with an estimator: the controller flies on its estimate, and where it
     /// estimates a disturbance, assumes that in place of the mean wind it was told.
     #[must_use]
-    pub fn with_estimator(mut self, estimator: impl Estimator + 'a) -> Self {
+    pub fn with_estimator(mut self, estimator: impl Estimator<ROTORS> + 'a) -> Self {
         if let Some(d) = estimator.disturbance() {
             self.controller.set_disturbance(&d);
         }
@@ -175,7 +180,7 @@ impl<'a> Simulation<'a> {
     /// Flies the loop, recording with a [`FlightRecorder`]; `progress(done, total)` is
     /// called after each control step. A state leaving the domain, or a controller that
     /// stops, ends the run as diverged (in the summary): that is an outcome, not an error.
-    pub fn run(mut self, progress: &mut dyn FnMut(usize, usize)) -> RunOutput {
+    pub fn run(mut self, progress: &mut dyn FnMut(usize, usize)) -> RunOutput<ROTORS> {
         let mut rec = FlightRecorder::with_capacity(self.scenario.control_steps());
         let end = self.fly(&mut rec, progress);
         rec.set_sensor_stats(self.estimator.sensor_stats());
@@ -185,7 +190,7 @@ impl<'a> Simulation<'a> {
     /// Flies the loop, handing every control step to `recorder`.
     pub fn fly(
         &mut self,
-        recorder: &mut dyn Recorder,
+        recorder: &mut dyn Recorder<ROTORS>,
         progress: &mut dyn FnMut(usize, usize),
     ) -> LoopEnd {
         let wall = Instant::now();
@@ -209,11 +214,11 @@ impl<'a> Simulation<'a> {
 
 /// What the loop carries from step to step: the plant, the commands on their way to it,
 /// the readings on their way to the estimator, and the recent truth.
-struct World {
-    plant: Plant,
+struct World<const ROTORS: usize = NU> {
+    plant: Plant<ROTORS>,
     /// The commands sent and when each acts (the delay later). The plant integrates its
     /// own rotors' lag, so this timeline has none: what it gives is what they follow.
-    acting: Timeline,
+    acting: Timeline<ROTORS>,
     next_event: usize,
     /// Readings on their way (taken, not yet arrived).
     in_flight: Vec<Reading>,
@@ -223,12 +228,12 @@ struct World {
     /// The estimate's disturbance is judged against what the estimator's own model
     /// lacks (with the wind it was told), not against the plant's loads alone: a mass
     /// error it estimates correctly is then no error.
-    judge: Model,
+    judge: Model<ROTORS>,
     told_wind: nalgebra::Vector3<f64>,
 }
 
-impl World {
-    fn new(sim: &Simulation<'_>) -> Self {
+impl<const ROTORS: usize> World<ROTORS> {
+    fn new(sim: &Simulation<'_, ROTORS>) -> Self {
         let sc = sim.scenario;
         let plant = Plant::for_scenario(sc);
         let kept = if sim.estimating {
@@ -258,7 +263,7 @@ impl World {
     }
 
     /// Samples the sensors at `t`, delivers what has arrived, and remembers the truth.
-    fn sense(&mut self, sim: &mut Simulation<'_>, t: f64) -> Result<(), ExitReason> {
+    fn sense(&mut self, sim: &mut Simulation<'_, ROTORS>, t: f64) -> Result<(), ExitReason> {
         sample(sim.sensors.as_mut(), t, &self.plant, &mut self.in_flight);
         deliver(sim.estimator.as_mut(), t, &mut self.in_flight).map_err(|e| {
             ExitReason::Reading {
@@ -290,7 +295,7 @@ impl World {
 
     /// The events due by `t`, applied to the plant, the sensors, the controller and the
     /// estimator.
-    fn apply_events(&mut self, sim: &mut Simulation<'_>, events: &[Event], t: f64) {
+    fn apply_events(&mut self, sim: &mut Simulation<'_, ROTORS>, events: &[Event], t: f64) {
         while self.next_event < events.len() && events[self.next_event].at <= t + 1e-9 {
             match events[self.next_event].kind {
                 EventKind::RotorFailure(i) => {
@@ -313,9 +318,9 @@ impl World {
     /// estimate, the record, and the command sent. Returns the step's time.
     fn control_step(
         &mut self,
-        sim: &mut Simulation<'_>,
+        sim: &mut Simulation<'_, ROTORS>,
         k: usize,
-        recorder: &mut dyn Recorder,
+        recorder: &mut dyn Recorder<ROTORS>,
     ) -> Result<f64, ExitReason> {
         // k / rate rather than k * period: exact decimals in the log (0.6, not 0.6000000000000001).
         let t = k as f64 / sim.scenario.control_rate();
@@ -378,7 +383,12 @@ impl World {
     }
 
     /// The plant steps of control period `k` (from `t`), with the sensors between them.
-    fn hold(&mut self, sim: &mut Simulation<'_>, k: usize, t: f64) -> Result<(), ExitReason> {
+    fn hold(
+        &mut self,
+        sim: &mut Simulation<'_, ROTORS>,
+        k: usize,
+        t: f64,
+    ) -> Result<(), ExitReason> {
         let sc = sim.scenario;
         let (per, dt) = (sc.steps_per_control(), sc.dt());
         for s in 0..per {

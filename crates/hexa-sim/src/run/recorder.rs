@@ -3,7 +3,7 @@
 use hexa_control::{Controller, Fallback};
 use hexa_estimation::SensorStats;
 use hexa_model::layout::{PHI, PSI, THETA, Z};
-use hexa_model::wrap_angle;
+use hexa_model::{wrap_angle, NU};
 
 use super::exit::ExitReason;
 use super::log::{EstimateRow, LogRow, Recorder, StepRecord};
@@ -15,9 +15,9 @@ use crate::scenario::Scenario;
 
 /// A run's log and summary.
 #[derive(Debug, Clone)]
-pub struct RunOutput {
+pub struct RunOutput<const ROTORS: usize = NU> {
     /// One row per control step.
-    pub rows: Vec<LogRow>,
+    pub rows: Vec<LogRow<ROTORS>>,
     /// The metrics.
     pub summary: Summary,
 }
@@ -37,8 +37,8 @@ pub const SLACK_ACTIVE: f64 = 1e-6;
 
 /// The standard recorder: the log rows and the counts behind [`Summary`].
 #[derive(Debug, Clone, Default)]
-pub struct FlightRecorder {
-    rows: Vec<LogRow>,
+pub struct FlightRecorder<const ROTORS: usize = NU> {
+    rows: Vec<LogRow<ROTORS>>,
     qp_failures: usize,
     qp_inexact: usize,
     worst_kkt: Option<f64>,
@@ -61,7 +61,7 @@ pub struct FlightRecorder {
     sensors: Vec<SensorStats>,
 }
 
-impl FlightRecorder {
+impl<const ROTORS: usize> FlightRecorder<ROTORS> {
     /// Room for `steps` control steps.
     #[must_use]
     pub fn with_capacity(steps: usize) -> Self {
@@ -87,13 +87,13 @@ impl FlightRecorder {
     #[must_use]
     pub fn finish(
         self,
-        scenario: &Scenario,
-        controller: &dyn Controller,
+        scenario: &Scenario<ROTORS>,
+        controller: &dyn Controller<ROTORS>,
         lap: Option<f64>,
         end: LoopEnd,
-    ) -> RunOutput {
+    ) -> RunOutput<ROTORS> {
         let rows = &self.rows;
-        let err = |r: &LogRow| {
+        let err = |r: &LogRow<ROTORS>| {
             ((r.x[0] - r.reference[0]).powi(2)
                 + (r.x[1] - r.reference[1]).powi(2)
                 + (r.x[2] - r.reference[2]).powi(2))
@@ -188,8 +188,8 @@ impl FlightRecorder {
     }
 }
 
-impl Recorder for FlightRecorder {
-    fn record(&mut self, s: &StepRecord<'_>) {
+impl<const ROTORS: usize> Recorder<ROTORS> for FlightRecorder<ROTORS> {
+    fn record(&mut self, s: &StepRecord<'_, ROTORS>) {
         let st = s.output.stats;
         if let Some(status) = st.qp_status {
             if !(status.is_usable() || st.deadline_exit) {

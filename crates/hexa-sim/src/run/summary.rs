@@ -121,7 +121,7 @@ pub struct PathSteps {
 }
 
 impl PathSteps {
-    fn of(rows: &[&LogRow], total: usize) -> Self {
+    fn of<const ROTORS: usize>(rows: &[&LogRow<ROTORS>], total: usize) -> Self {
         let times: Vec<f64> = rows.iter().map(|r| r.step_us).collect();
         let per_iteration: Vec<f64> = rows
             .iter()
@@ -148,10 +148,11 @@ pub struct PathSummary {
 }
 
 impl PathSummary {
-    pub(super) fn of(rows: &[LogRow]) -> Self {
+    pub(super) fn of<const ROTORS: usize>(rows: &[LogRow<ROTORS>]) -> Self {
         let mut paths = BTreeMap::new();
         for path in SolvePath::ALL {
-            let on: Vec<&LogRow> = rows.iter().filter(|r| r.qp_path == Some(path)).collect();
+            let on: Vec<&LogRow<ROTORS>> =
+                rows.iter().filter(|r| r.qp_path == Some(path)).collect();
             if !on.is_empty() {
                 paths.insert(path.name(), PathSteps::of(&on, rows.len()));
             }
@@ -174,7 +175,7 @@ pub struct WorstStep {
 }
 
 impl WorstStep {
-    pub(super) fn of(rows: &[LogRow]) -> Option<Self> {
+    pub(super) fn of<const ROTORS: usize>(rows: &[LogRow<ROTORS>]) -> Option<Self> {
         let r = rows.iter().max_by(|a, b| a.step_us.total_cmp(&b.step_us))?;
         Some(Self {
             t: r.t,
