@@ -1,5 +1,5 @@
-//! The controllers at every rotor count (4, 8 and 12 rotors besides the hexacopter): the
-//! Riccati backend against a freshly built Clarabel on the MPC's QPs, with and without
+//! The controllers at every rotor count (4, 6, 8 and 12 rotors): the Riccati backend
+//! against a freshly built Clarabel on the MPC's QPs, with and without
 //! slew rows (the recursion on `[x; T_prev]`), and closed loops on the nonlinear model of
 //! the same airframe against the reference they track.
 
@@ -151,6 +151,15 @@ fn riccati_matches_clarabel<const N: usize>(
                 cr.objective
             );
             compared += 1;
+        } else if cr.status != QpStatus::Solved {
+            // Clarabel at reduced accuracy (on a zero-width bound): the Riccati answer is
+            // at least as good.
+            assert!(
+                r_obj <= cr.objective + 1e-8 * r_obj.abs(),
+                "{N} rotors, step {step}: {r_obj} vs Clarabel's {:?} {}",
+                cr.status,
+                cr.objective
+            );
         }
         assert!(
             (ua.thrusts - ub.thrusts).amax() < 1e-2,
@@ -185,6 +194,21 @@ macro_rules! riccati {
 fn assert_agree((worst, compared): (f64, usize), bound: f64) {
     assert!(compared >= 50, "{compared} steps compared");
     assert!(worst < bound, "first moves differ by {worst:e} relative");
+}
+
+/// The paper's hexacopter, rotor 3 out from step 30 (measured: 5.2e-8 over 57 of the 60
+/// steps; on the other three one of the two solvers stops at reduced accuracy, Clarabel on
+/// the failed rotor's zero-width bound or the Riccati backend at its round-off floor, and
+/// the answers are checked by KKT residuals and objective instead).
+#[test]
+fn riccati_matches_clarabel_for_the_hexacopter() {
+    let hexa = Model::default();
+    assert_agree(
+        riccati_matches_clarabel(&hexa, None, Some(2), riccati!(6)),
+        1e-6,
+    );
+    let slew = riccati_matches_clarabel(&hexa, Some(40.0), Some(2), riccati!(6, augmented));
+    assert_agree(slew, 2e-5);
 }
 
 #[test]

@@ -20,7 +20,7 @@ pub mod turbulence;
 pub use hexa_estimation::{Estimate, Estimator, PassThrough, Reading};
 pub use problem::{
     load, load_any, load_any_vehicle, load_vehicle, parse, parse_any, parse_trajectory, AnyProblem,
-    ControllerSettings, Problem, ProblemError,
+    ControllerSettings, Flight, Problem, ProblemError,
 };
 pub use problem::{EstimationSettings, EstimatorKind};
 pub use run::{

@@ -24,8 +24,8 @@
 
 use std::collections::BTreeMap;
 
-use hexa_sim::problem::parse;
-use hexa_sim::RunOutput;
+use hexa_sim::problem::{parse, parse_any};
+use hexa_sim::{RunOutput, Summary};
 
 /// A cell's RMS over the ideal's, at most. The largest over the full matrix is 2.20
 /// (`docs/combinations.md`): the SE(3) tracker with a 0.1 s delay and the lag prefilter.
@@ -85,6 +85,10 @@ enum Frame {
     Canted,
     /// The coaxial Y6, lower rotors at 80 %.
     Y6,
+    /// A quadrotor in X with 20 N rotors (thrust-to-weight 2.04, as the hexacopter's).
+    QuadX,
+    /// An octocopter in X.
+    OctoX,
 }
 
 impl Frame {
@@ -94,6 +98,8 @@ impl Frame {
             Self::HexaX => "airframe = \"hexa_x\"\n",
             Self::Canted => "cant = 0.2\n",
             Self::Y6 => "airframe = \"coax_y6\"\ncoax_efficiency = 0.8\n",
+            Self::QuadX => "airframe = \"quad_x\"\nt_max = 20.0\n",
+            Self::OctoX => "airframe = \"octo_x\"\n",
         }
     }
 }
@@ -280,16 +286,33 @@ seed = 1
     s
 }
 
-fn fly(c: &Cell) -> RunOutput {
+/// What a flight of a cell gave, whatever its rotor count.
+struct Flown {
+    summary: Summary,
+    /// RMS position error over the second half, m.
+    settled: f64,
+    /// The most iterations a solve took.
+    most_iterations: Option<u32>,
+}
+
+fn fly(c: &Cell) -> Flown {
     let text = problem_text(c);
-    let p = parse("compose.toml", &text, "compose")
+    let any = parse_any("compose.toml", &text, "compose")
         .unwrap_or_else(|e| panic!("{c:?} is a legal combination, refused: {e}\n{text}"));
-    p.run(&mut |_, _| {})
-        .unwrap_or_else(|e| panic!("{c:?}: no controller: {e}"))
+    hexa_sim::with_problem!(any, p => {
+        let out = p
+            .run(&mut |_, _| {})
+            .unwrap_or_else(|e| panic!("{c:?}: no controller: {e}"));
+        Flown {
+            settled: second_half_rms(&out),
+            most_iterations: out.rows.iter().filter_map(|r| r.qp_iterations).max(),
+            summary: out.summary,
+        }
+    })
 }
 
 /// RMS position error over the second half of the flight, m.
-fn second_half_rms(out: &RunOutput) -> f64 {
+fn second_half_rms<const N: usize>(out: &RunOutput<N>) -> f64 {
     let rows = &out.rows;
     let half = &rows[rows.len() / 2..];
     let sum: f64 = half
@@ -321,13 +344,13 @@ fn ideal_key(c: &Cell) -> IdealKey {
     (c.rate.to_bits(), c.control, c.on_reference, c.frame)
 }
 
-fn judge(c: &Cell, ideals: &BTreeMap<IdealKey, RunOutput>) -> Outcome {
+fn judge(c: &Cell, ideals: &BTreeMap<IdealKey, Flown>) -> Outcome {
     let out = fly(c);
     let ideal = &ideals[&ideal_key(c)];
     let s = &out.summary;
     let mut failures = Vec::new();
-    let (rms, settled) = (s.rms_position_error_m, second_half_rms(&out));
-    let (ideal_rms, ideal_settled) = (ideal.summary.rms_position_error_m, second_half_rms(ideal));
+    let (rms, settled) = (s.rms_position_error_m, out.settled);
+    let (ideal_rms, ideal_settled) = (ideal.summary.rms_position_error_m, ideal.settled);
     if !ideal.summary.diverged {
         if s.diverged {
             failures.push(format!("diverged: {:?}", s.diverged_reason));
@@ -357,7 +380,7 @@ fn judge(c: &Cell, ideals: &BTreeMap<IdealKey, RunOutput>) -> Outcome {
         if s.iteration_budget != Some(BUDGET) {
             failures.push(format!("budget {:?}, not {BUDGET}", s.iteration_budget));
         }
-        let most = out.rows.iter().filter_map(|r| r.qp_iterations).max();
+        let most = out.most_iterations;
         if most > Some(BUDGET) {
             failures.push(format!("a solve took {most:?} iterations"));
         }
@@ -496,15 +519,22 @@ fn every_pair_of_settings_flies() {
     check(&outcomes);
 }
 
-/// Every airframe but the paper's (which the matrix flies) with every controller and
-/// estimator, and with each controller under a delay and the lag prefilter together,
+/// Every airframe but the paper's (which the matrix flies), four and eight rotors too,
+/// with every controller and estimator, and with each controller under a delay and the
+/// lag prefilter together,
 /// each cell against the same airframe's ideal. The one combination refused (the LQR
 /// through the lag prefilter on canted rotors) is refused with its message.
 #[test]
 fn every_airframe_flies_with_every_controller_and_estimator() {
     let base = cell([1, 0, 0, 0, 0, 0, 0, 0]);
     let mut cells = Vec::new();
-    for frame in [Frame::HexaX, Frame::Canted, Frame::Y6] {
+    for frame in [
+        Frame::HexaX,
+        Frame::Canted,
+        Frame::Y6,
+        Frame::QuadX,
+        Frame::OctoX,
+    ] {
         for control in CONTROLS {
             for estimator in ESTIMATORS {
                 cells.push(Cell {

@@ -18,9 +18,11 @@ fn every_shipped_problem_loads_and_builds_its_controller() {
     for entry in files {
         let path = entry.unwrap().path();
         if path.extension().is_some_and(|e| e == "toml") {
-            let p = load(&path).unwrap_or_else(|e| panic!("{e}"));
-            assert_eq!(p.name(), path.file_stem().unwrap().to_string_lossy());
-            p.build_controller().unwrap();
+            let any = hexa_sim::load_any(&path).unwrap_or_else(|e| panic!("{e}"));
+            hexa_sim::with_problem!(any, p => {
+                assert_eq!(p.name(), path.file_stem().unwrap().to_string_lossy());
+                p.build_controller().unwrap();
+            });
             n += 1;
         }
     }

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Result};
 use clap::Args;
 use hexa_control::{ControlOutput, ControllerKind, Inspected, Mpc, SolverKind};
-use hexa_sim::Problem;
+use hexa_sim::{Flight, Problem};
 use serde_json::json;
 
 use super::{flag_error, load_any, with_horizon};
@@ -84,7 +84,10 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
 }
 
 /// `bench` on a problem of `N` rotors.
-fn bench_problem<const N: usize>(a: &BenchArgs, mut p: Problem<N>) -> Result<()> {
+fn bench_problem<const N: usize>(a: &BenchArgs, mut p: Problem<N>) -> Result<()>
+where
+    Problem<N>: Flight<N>,
+{
     // Solver and horizon first: the run's length is checked against the horizon last.
     if let Some(s) = a.solver {
         p = p.with_solver(s);

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use hexa_model::{Model, Vehicle};
-use hexa_sim::Problem;
+use hexa_sim::{Flight, Problem};
 
 use super::load_any;
 
@@ -24,7 +24,10 @@ pub fn check(a: &CheckArgs) -> Result<()> {
 }
 
 /// The checks of a problem of `N` rotors: its controller built, its physics reported.
-fn check_problem<const N: usize>(file: &Path, p: &Problem<N>) -> Result<()> {
+fn check_problem<const N: usize>(file: &Path, p: &Problem<N>) -> Result<()>
+where
+    Problem<N>: Flight<N>,
+{
     p.build_controller()
         .with_context(|| format!("{}: controller", file.display()))?;
     let lines = physics(file, p.scenario().vehicle())?;

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use hexa_control::{ControllerKind, SolverKind};
-use hexa_sim::{Problem, RunOutput, Summary};
+use hexa_sim::{Flight, Problem, RunOutput, Summary};
 
 use super::{flag_error, load_any, progress_bar, with_horizon};
 use crate::output::{self, Staged};
@@ -205,7 +205,10 @@ pub fn track(a: &TrackArgs) -> Result<()> {
 }
 
 /// `track` on a problem of `N` rotors.
-fn fly<const N: usize>(a: &TrackArgs, mut p: Problem<N>) -> Result<()> {
+fn fly<const N: usize>(a: &TrackArgs, mut p: Problem<N>) -> Result<()>
+where
+    Problem<N>: Flight<N>,
+{
     if let Some(c) = a.controller {
         p = p
             .with_controller_kind(c)

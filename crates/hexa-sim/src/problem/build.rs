@@ -34,7 +34,7 @@ impl<const ROTORS: usize> Problem<ROTORS> {
     ///
     /// # Errors
     /// [`ControlError`] for a backend that is not built in or fails to set up.
-    pub fn build_mpc(&self) -> Result<Mpc<ROTORS>, ControlError> {
+    fn build_mpc_n(&self) -> Result<Mpc<ROTORS>, ControlError> {
         let mut mpc = Mpc::new(
             self.controller_model(),
             self.reference(),
@@ -52,7 +52,7 @@ impl<const ROTORS: usize> Problem<ROTORS> {
     ///
     /// # Errors
     /// [`ControlError`] when it cannot be built.
-    pub fn build_controller(&self) -> Result<Box<dyn Controller<ROTORS>>, ControlError> {
+    fn build_controller_n(&self) -> Result<Box<dyn Controller<ROTORS>>, ControlError> {
         let model = self.controller_model();
         let ctl: Box<dyn Controller<ROTORS>> = match self.controller.kind {
             ControllerKind::Lqr => {
@@ -75,7 +75,7 @@ impl<const ROTORS: usize> Problem<ROTORS> {
                     m.period(),
                 )?)
             }
-            ControllerKind::Mpc => Box::new(self.build_mpc()?),
+            ControllerKind::Mpc => Box::new(self.build_mpc_n()?),
             ControllerKind::OpenLoop => {
                 let Some(inputs) = self.controller.open_loop else {
                     return Err(ConfigError::new(
@@ -100,7 +100,7 @@ impl<const ROTORS: usize> Problem<ROTORS> {
                 self.controller.mpc.period(),
             )?),
         };
-        let mut ctl = self.wrapped(ctl)?;
+        let mut ctl = self.wrapped_n(ctl)?;
         ctl.set_wind(self.scenario.disturbance().wind_e);
         Ok(ctl)
     }
@@ -111,12 +111,12 @@ impl<const ROTORS: usize> Problem<ROTORS> {
     /// # Errors
     /// [`ControlError`] only for a controller that cannot be built; a state leaving the
     /// domain ends the run as diverged (in the summary), it is not an error.
-    pub fn run(
+    fn run_n(
         &self,
         progress: &mut dyn FnMut(usize, usize),
     ) -> Result<RunOutput<ROTORS>, ControlError> {
-        let mut ctl = self.build_controller()?;
-        self.run_with(ctl.as_mut(), progress)
+        let mut ctl = self.build_controller_n()?;
+        self.run_with_n(ctl.as_mut(), progress)
     }
 
     /// `ctl` wrapped as the file asks: the rotor-lag prefilter, then the delay
@@ -126,7 +126,7 @@ impl<const ROTORS: usize> Problem<ROTORS> {
     ///
     /// # Errors
     /// [`ControlError`] when a wrapper refuses the file's lag or delay.
-    pub fn wrapped<'a>(
+    fn wrapped_n<'a>(
         &self,
         ctl: Box<dyn Controller<ROTORS> + 'a>,
     ) -> Result<Box<dyn Controller<ROTORS> + 'a>, ControlError> {
@@ -199,7 +199,7 @@ impl<const ROTORS: usize> Problem<ROTORS> {
     /// # Errors
     /// [`ConfigError`] (`estimator.kind`) for a problem without an EKF, and as
     /// [`Ekf::new`].
-    pub fn build_ekf(&self) -> Result<Ekf<ROTORS>, ConfigError> {
+    fn build_ekf_n(&self) -> Result<Ekf<ROTORS>, ConfigError> {
         let e = self
             .estimation
             .as_ref()
@@ -226,7 +226,7 @@ impl<const ROTORS: usize> Problem<ROTORS> {
     ///
     /// # Errors
     /// As [`DisturbanceObserver::new`].
-    pub fn build_observer(&self) -> Result<DisturbanceObserver<ROTORS>, ConfigError> {
+    fn build_observer_n(&self) -> Result<DisturbanceObserver<ROTORS>, ConfigError> {
         let time_constant = self
             .estimation
             .as_ref()
@@ -247,7 +247,7 @@ impl<const ROTORS: usize> Problem<ROTORS> {
     ///
     /// # Errors
     /// As [`Problem::run`], and the work limit for the controller's horizon.
-    pub fn run_with(
+    fn run_with_n(
         &self,
         ctl: &mut dyn Controller<ROTORS>,
         progress: &mut dyn FnMut(usize, usize),
@@ -259,12 +259,153 @@ impl<const ROTORS: usize> Problem<ROTORS> {
             return Ok(sim.run(progress));
         };
         if e.kind == EstimatorKind::Observer {
-            return Ok(sim.with_estimator(self.build_observer()?).run(progress));
+            return Ok(sim.with_estimator(self.build_observer_n()?).run(progress));
         }
         let sim = sim.with_sensors(SimulatedSensors::new(e.spec, e.seed));
         Ok(match e.kind {
             EstimatorKind::Truth | EstimatorKind::Observer => sim.run(progress),
-            EstimatorKind::Ekf => sim.with_estimator(self.build_ekf()?).run(progress),
+            EstimatorKind::Ekf => sim.with_estimator(self.build_ekf_n()?).run(progress),
         })
     }
 }
+
+/// What a problem builds and flies, for code generic over the rotor count (`where
+/// Problem<N>: Flight<N>`). Each count's problem has the same methods as its own, and
+/// both are compiled here once per count: a crate that flies a problem does not compile
+/// the controllers, the estimators and the loop again.
+pub trait Flight<const ROTORS: usize> {
+    /// As [`Problem::build_mpc`].
+    ///
+    /// # Errors
+    /// As [`Problem::build_mpc`].
+    fn build_mpc(&self) -> Result<Mpc<ROTORS>, ControlError>;
+    /// As [`Problem::build_controller`].
+    ///
+    /// # Errors
+    /// As [`Problem::build_controller`].
+    fn build_controller(&self) -> Result<Box<dyn Controller<ROTORS>>, ControlError>;
+    /// As [`Problem::run`].
+    ///
+    /// # Errors
+    /// As [`Problem::run`].
+    fn run(
+        &self,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<RunOutput<ROTORS>, ControlError>;
+    /// As [`Problem::run_with`].
+    ///
+    /// # Errors
+    /// As [`Problem::run_with`].
+    fn run_with(
+        &self,
+        ctl: &mut dyn Controller<ROTORS>,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<RunOutput<ROTORS>, ControlError>;
+}
+
+/// The flying methods of the problems of each rotor count, as inherent methods (no import
+/// needed) and as [`Flight`].
+macro_rules! flights {
+    ($($n:literal),*) => {$(
+        impl Problem<$n> {
+            /// The MPC the problem describes (whatever its controller kind), told the mean
+            /// wind.
+            ///
+            /// # Errors
+            /// [`ControlError`] for a backend that is not built in or fails to set up.
+            pub fn build_mpc(&self) -> Result<Mpc<$n>, ControlError> {
+                self.build_mpc_n()
+            }
+
+            /// The controller the problem asks for, with the controller's own vehicle and
+            /// the known mean wind, wrapped for the rotor lag and the delay where the file
+            /// asks.
+            ///
+            /// # Errors
+            /// [`ControlError`] when it cannot be built.
+            pub fn build_controller(&self) -> Result<Box<dyn Controller<$n>>, ControlError> {
+                self.build_controller_n()
+            }
+
+            /// Flies the problem's controller through its scenario; `progress(done,
+            /// total)` after each control step.
+            ///
+            /// # Errors
+            /// [`ControlError`] only for a controller that cannot be built; a state leaving
+            /// the domain ends the run as diverged (in the summary), it is not an error.
+            pub fn run(
+                &self,
+                progress: &mut dyn FnMut(usize, usize),
+            ) -> Result<RunOutput<$n>, ControlError> {
+                self.run_n(progress)
+            }
+
+            /// `ctl` wrapped as the file asks: the rotor-lag prefilter, then the delay
+            /// compensation (outermost: it plans for when the prefiltered command acts).
+            /// For a controller built outside the file (an inspected MPC, another
+            /// backend) that should fly as the file's would.
+            ///
+            /// # Errors
+            /// [`ControlError`] when a wrapper refuses the file's lag or delay.
+            pub fn wrapped<'a>(
+                &self,
+                ctl: Box<dyn Controller<$n> + 'a>,
+            ) -> Result<Box<dyn Controller<$n> + 'a>, ControlError> {
+                self.wrapped_n(ctl)
+            }
+
+            /// The EKF the problem's `[estimator]` describes.
+            ///
+            /// # Errors
+            /// [`ConfigError`] without an EKF in the problem, or for its settings.
+            pub fn build_ekf(&self) -> Result<Ekf<$n>, ConfigError> {
+                self.build_ekf_n()
+            }
+
+            /// The disturbance observer on the controller's model.
+            ///
+            /// # Errors
+            /// [`ConfigError`] for its settings.
+            pub fn build_observer(&self) -> Result<DisturbanceObserver<$n>, ConfigError> {
+                self.build_observer_n()
+            }
+
+            /// Flies `ctl` (built outside the problem) through the problem's scenario,
+            /// with its sensors and estimator.
+            ///
+            /// # Errors
+            /// As [`Problem::run`].
+            pub fn run_with(
+                &self,
+                ctl: &mut dyn Controller<$n>,
+                progress: &mut dyn FnMut(usize, usize),
+            ) -> Result<RunOutput<$n>, ControlError> {
+                self.run_with_n(ctl, progress)
+            }
+        }
+
+        impl Flight<$n> for Problem<$n> {
+            fn build_mpc(&self) -> Result<Mpc<$n>, ControlError> {
+                self.build_mpc_n()
+            }
+            fn build_controller(&self) -> Result<Box<dyn Controller<$n>>, ControlError> {
+                self.build_controller_n()
+            }
+            fn run(
+                &self,
+                progress: &mut dyn FnMut(usize, usize),
+            ) -> Result<RunOutput<$n>, ControlError> {
+                self.run_n(progress)
+            }
+            fn run_with(
+                &self,
+                ctl: &mut dyn Controller<$n>,
+                progress: &mut dyn FnMut(usize, usize),
+            ) -> Result<RunOutput<$n>, ControlError> {
+                self.run_with_n(ctl, progress)
+            }
+        }
+    )*};
+}
+
+flights!(4, 6, 8, 12);

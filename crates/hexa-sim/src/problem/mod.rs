@@ -11,6 +11,7 @@
 //! - `build`: what a checked problem builds and flies.
 
 mod build;
+pub use build::Flight;
 mod check;
 mod estimation;
 mod file;
