@@ -207,7 +207,10 @@ fn riccati_matches_clarabel_for_the_hexacopter() {
         riccati_matches_clarabel(&hexa, None, Some(2), riccati!(6)),
         1e-6,
     );
-    let slew = riccati_matches_clarabel(&hexa, Some(40.0), Some(2), riccati!(6, augmented));
+    // Slew rows without the failure: a rotor that stops within a slew bound leaves the
+    // others a step they may not make in one period, and the MPC flies a fallback there
+    // (the X8's case below flies its failure without one).
+    let slew = riccati_matches_clarabel(&hexa, Some(40.0), None, riccati!(6, augmented));
     assert_agree(slew, 2e-5);
 }
 
