@@ -145,7 +145,19 @@ fn every_problem_checks_ok_and_flies_briefly() {
         }
         let log = std::fs::read_to_string(dir.join("log.csv")).unwrap();
         let header = log.lines().next().unwrap();
-        assert!(header.starts_with("t,x,y,z,u,v,w,phi,theta,psi,p,q,r,x_ref,y_ref,z_ref,psi_ref,T1,T2,T3,T4,T5,T6,solve_us"), "{header}");
+        // A thrust column per rotor, as many as `check` counted.
+        let rotors: usize = said
+            .split(" rotors)")
+            .next()
+            .and_then(|s| s.rsplit('(').next())
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("{path}: no rotor count in {said}"));
+        let thrusts: Vec<String> = (1..=rotors).map(|i| format!("T{i}")).collect();
+        let start = format!(
+            "t,x,y,z,u,v,w,phi,theta,psi,p,q,r,x_ref,y_ref,z_ref,psi_ref,{},solve_us",
+            thrusts.join(",")
+        );
+        assert!(header.starts_with(&start), "{header}");
         assert!(
             header.ends_with(",qp_status,flown,rotors,clipped,qp_path,qp_iterations"),
             "{header}"
