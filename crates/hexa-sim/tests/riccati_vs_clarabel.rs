@@ -153,7 +153,11 @@ fn riccati_agrees_with_clarabel_on_every_problem() {
     files.sort();
     let mut problems = 0;
     for f in files {
-        let p = hexa_sim::load(&f).unwrap();
+        // The six-rotor files; the other counts' QPs are compared in hexa-control's
+        // tests/rotor_counts.rs (the quad, octo, X8 and twelve rotors, slew rows too).
+        let hexa_sim::AnyProblem::Six(p) = hexa_sim::load_any(&f).unwrap() else {
+            continue;
+        };
         if p.controller_kind() != ControllerKind::Mpc {
             continue;
         }
