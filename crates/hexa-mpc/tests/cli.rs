@@ -147,7 +147,7 @@ fn every_problem_checks_ok_and_flies_briefly() {
         let header = log.lines().next().unwrap();
         // A thrust column per rotor, as many as `check` counted.
         let rotors: usize = said
-            .split(" rotors)")
+            .split(" rotors")
             .next()
             .and_then(|s| s.rsplit('(').next())
             .and_then(|n| n.parse().ok())
