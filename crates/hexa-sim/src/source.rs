@@ -46,7 +46,17 @@ pub(crate) struct Source<'a> {
     pub(crate) doc: Option<toml_edit::Document<&'a str>>,
 }
 
-impl Source<'_> {
+impl<'a> Source<'a> {
+    /// `text`, named `file` in errors, with its layout parsed for the errors' lines (none
+    /// if it is not TOML: the parse names that).
+    pub(crate) fn new(file: &'a str, text: &'a str) -> Self {
+        Self {
+            file,
+            text,
+            doc: toml_edit::Document::parse(text).ok(),
+        }
+    }
+
     pub(crate) fn line_of_offset(&self, offset: usize) -> usize {
         self.text[..offset.min(self.text.len())]
             .matches('\n')

@@ -72,16 +72,8 @@ pub fn load(path: &Path) -> Result<Sweep, ProblemError> {
 /// As [`load`].
 pub fn parse(file: &str, text: &str, stem: &str) -> Result<Sweep, ProblemError> {
     let problem = problem::parse(file, text, stem)?;
-    let src = Source {
-        file,
-        text,
-        doc: toml_edit::Document::parse(text).ok(),
-    };
-    let de = toml::de::Deserializer::parse(text).map_err(|e| src.toml_error(&e, ""))?;
-    let table: SweepTable = serde_path_to_error::deserialize(de).map_err(|e| {
-        let path = e.path().to_string();
-        src.toml_error(&e.into_inner(), &path)
-    })?;
+    let src = Source::new(file, text);
+    let table = sweep_table(&src)?;
     let err = |path: &[&str], msg: String| src.err(path, msg);
     let settings = match &table.sweep {
         Some(sw) => check(sw, &err)?,
@@ -103,17 +95,8 @@ pub fn load_any(path: &Path) -> Result<problem::AnyProblem, ProblemError> {
     if let problem::AnyProblem::Six(_) = any {
         return parse(&file, &text, &stem).map(|sw| problem::AnyProblem::Six(sw.problem));
     }
-    let src = Source {
-        file: &file,
-        text: &text,
-        doc: toml_edit::Document::parse(text.as_str()).ok(),
-    };
-    let de = toml::de::Deserializer::parse(&text).map_err(|e| src.toml_error(&e, ""))?;
-    let table: SweepTable = serde_path_to_error::deserialize(de).map_err(|e| {
-        let path = e.path().to_string();
-        src.toml_error(&e.into_inner(), &path)
-    })?;
-    if table.sweep.is_some() {
+    let src = Source::new(&file, &text);
+    if sweep_table(&src)?.sweep.is_some() {
         let n = crate::with_problem!(&any, p => p.scenario().vehicle().rotors.count());
         return Err(src.err(
             &["sweep"],
@@ -121,6 +104,15 @@ pub fn load_any(path: &Path) -> Result<problem::AnyProblem, ProblemError> {
         ));
     }
     Ok(any)
+}
+
+/// The file's `[sweep]` table, if it has one.
+fn sweep_table(src: &Source) -> Result<SweepTable, ProblemError> {
+    let de = toml::de::Deserializer::parse(src.text).map_err(|e| src.toml_error(&e, ""))?;
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        src.toml_error(&e.into_inner(), &path)
+    })
 }
 
 /// The plant of a run: `base` with its mass and its three inertias scaled.

@@ -39,11 +39,7 @@ pub(crate) fn stem(path: &Path) -> String {
 /// # Errors
 /// As [`load`].
 pub fn parse(file: &str, text: &str, stem: &str) -> Result<Problem, ProblemError> {
-    let src = Source {
-        file,
-        text,
-        doc: toml_edit::Document::parse(text).ok(),
-    };
+    let src = Source::new(file, text);
     let raw: File = deserialize(&src)?;
     check(&src, raw, stem)
 }
@@ -63,11 +59,7 @@ pub fn load_any(path: &Path) -> Result<AnyProblem, ProblemError> {
 /// # Errors
 /// As [`load`].
 pub fn parse_any(file: &str, text: &str, stem: &str) -> Result<AnyProblem, ProblemError> {
-    let src = Source {
-        file,
-        text,
-        doc: toml_edit::Document::parse(text).ok(),
-    };
+    let src = Source::new(file, text);
     let raw: File = deserialize(&src)?;
     // A count no type is built for goes to six, whose vehicle refuses it by name.
     Ok(match raw.vehicle.rotor_count() {
@@ -89,11 +81,7 @@ pub fn parse_trajectory(file: &str, text: &str) -> Result<Trajectory, ProblemErr
     struct Only {
         trajectory: TrajectoryFile,
     }
-    let src = Source {
-        file,
-        text,
-        doc: toml_edit::Document::parse(text).ok(),
-    };
+    let src = Source::new(file, text);
     let raw: Only = deserialize(&src)?;
     trajectory(&src, &raw.trajectory)
 }

@@ -100,12 +100,7 @@ fn read_vehicle<T>(
     build: impl FnOnce(&Source, &str, VehicleParams) -> Result<T, ProblemError>,
 ) -> Result<T, ProblemError> {
     let (file, text) = read_text(path)?;
-    let doc = toml_edit::Document::parse(text.as_str()).ok();
-    let src = Source {
-        file: &file,
-        text: &text,
-        doc,
-    };
+    let src = Source::new(&file, &text);
     let table: toml::Table = toml::from_str(&text).map_err(|e| src.toml_error(&e, ""))?;
     let (prefix, value) = match table.get("vehicle") {
         Some(v) => ("vehicle", v.clone()),
