@@ -64,8 +64,8 @@ class Model:
     """The vehicle model of docs/model.md. ``Model(m=4.4, ...)``: keyword arguments are the keys
     of a problem file's ``[vehicle]`` table (defaults: Table 1 of the paper). Any airframe
     of 4, 6, 8 or 12 rotors (``Model(airframe="quad_x")``, a ``rotors`` table) gives its
-    model and `lqr`; the controllers and the plant fly six-rotor vehicles (a ValueError
-    says so for another count)."""
+    model and `lqr`, and `Mpc.for_reference` flies it; `Reference`, `MpcConfig` and the
+    loop's pieces take six-rotor models (a ValueError says so for another count)."""
 
     def __init__(self, **vehicle: Any) -> None:
         self._m = _core.Model(json.dumps(vehicle) if vehicle else None)
@@ -159,6 +159,14 @@ class Problem:
         """The controller's period, s (1 / its rate)."""
         return self._p.control_period
 
+    @property
+    def rotor_count(self) -> int:
+        """The number of rotors of the vehicle (4, 6, 8 or 12): the length of its thrust
+        vectors. `track`, `Mpc`, `Controller`, `reference` and `initial` take every count;
+        the loop's pieces (`Plant`, `Sensors`, `Ekf`, `Observer`, `fly`) and sweeps fly six
+        rotors and refuse another count with a ValueError."""
+        return self._p.rotor_count
+
     def with_solver(self, solver: str) -> "Problem":
         return Problem(self._p.with_solver(solver))
 
@@ -176,16 +184,16 @@ class Problem:
 
     @property
     def initial(self) -> Tuple[np.ndarray, np.ndarray]:
-        """The plant's start: its state (12) and the thrusts acting (6, N)."""
+        """The plant's start: its state (12) and the thrusts acting (one per rotor, N)."""
         return self._p.initial
 
     def reference(self, t: float) -> Tuple[np.ndarray, np.ndarray]:
-        """The reference at time t (s): its state (12) and thrusts (6, N), as the
-        problem's controller tracks it."""
+        """The reference at time t (s): its state (12) and thrusts (one per rotor, N), as
+        the problem's controller tracks it."""
         return self._p.reference(float(t))
 
     def with_weights(self, q: ArrayLike, r: ArrayLike) -> "Problem":
-        """The controller's diagonal stage weights: `q` (12), `r` (6)."""
+        """The controller's diagonal stage weights: `q` (12), `r` (one per rotor)."""
         return Problem(self._p.with_weights(_arr(q), _arr(r)))
 
     def __repr__(self) -> str:
@@ -389,10 +397,15 @@ class Mpc:
         return MpcStep._of(self._c.feedback(_arr(x)))
 
     def rotor_failed(self, rotor: int) -> None:
-        """Rotor `rotor` (1 to 6, as problem files number them) gives no thrust from now
-        on: the MPC plans with its bounds at zero from its next step (as ``track`` tells
-        it at a ``rotor_failure`` event, before that step)."""
+        """Rotor `rotor` (1 to `rotor_count`, as problem files number them) gives no
+        thrust from now on: the MPC plans with its bounds at zero from its next step (as
+        ``track`` tells it at a ``rotor_failure`` event, before that step)."""
         self._c.rotor_failed(int(rotor))
+
+    @property
+    def rotor_count(self) -> int:
+        """The number of rotors the controller commands: the length of its thrusts."""
+        return self._c.rotor_count
 
     def set_disturbance(self, wind: Optional[ArrayLike] = None, force: Optional[ArrayLike] = None, moment: Optional[ArrayLike] = None) -> None:
         """The disturbance the MPC plans with from its next step, in place of the one it
@@ -570,11 +583,12 @@ def _plant_step(period: float) -> float:
 
 @dataclass(frozen=True)
 class MpcStep:
-    """What one MPC step returns: `thrusts` (6, N), the plan's states (N+1 × 12) and
-    thrusts (N × 6), and the step's statistics (QP status, iterations, solve time, µs;
-    whether the prepared work held for the measured state, whether stage 0 had to be
-    linearised again at it, and ``deadline_exit``: whether the solve stopped at the
-    deadline's iteration budget and its best iterate flew, with its ``kkt_residual``)."""
+    """What one MPC step returns: `thrusts` (one per rotor, N), the plan's states
+    (N+1 × 12) and thrusts (N × rotors), and the step's statistics (QP status,
+    iterations, solve time, µs; whether the prepared work held for the measured state,
+    whether stage 0 had to be linearised again at it, and ``deadline_exit``: whether the
+    solve stopped at the deadline's iteration budget and its best iterate flew, with its
+    ``kkt_residual``)."""
 
     thrusts: np.ndarray
     plan_states: np.ndarray

@@ -125,8 +125,8 @@ def test_lqr_matches_python_control():
 
 def test_any_rotor_count_gives_its_model_and_lqr_against_casadi_and_python_control():
     """A quadrotor, an X8 and a twelve-rotor table: f and B against CasADi's model of the
-    same rotors, hover an equilibrium, the LQR against python-control; the controllers
-    refuse them by name."""
+    same rotors, hover an equilibrium, the LQR against python-control; the typed
+    settings refuse them by name."""
     import control
     from hexamodel import build, preset_rotors
 
@@ -153,7 +153,7 @@ def test_any_rotor_count_gives_its_model_and_lqr_against_casadi_and_python_contr
     assert np.allclose(quad.jacobians(x, t, wind=wind)[1], b, rtol=1e-9, atol=1e-12)
     with pytest.raises(ValueError, match="thrusts"):
         quad.f(x, np.ones(6))
-    with pytest.raises(ValueError, match="4 rotors: the controllers and the plant fly six-rotor"):
+    with pytest.raises(ValueError, match="4 rotors: it takes six-rotor models"):
         h.Reference(quad, {"kind": "hover", "position": [0, 0, 1]})
 
 

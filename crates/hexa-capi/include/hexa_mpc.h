@@ -25,9 +25,16 @@
 #define HEXA_NX 12
 
 /**
- * The number of rotors (thrusts).
+ * The paper's hexacopter's number of rotors (thrusts), the default vehicle's. A problem
+ * or model of another count (4, 8, 12) has as many thrusts as its `rotors`.
  */
 #define HEXA_NU 6
+
+/**
+ * The most rotors a vehicle has (the counts built are 4, 6, 8 and 12): room for the
+ * thrusts of any vehicle.
+ */
+#define HEXA_MAX_ROTORS 12
 
 /**
  * The most readings one sample gives: one per sensor.
@@ -172,7 +179,8 @@ typedef struct HexaEstimate HexaEstimate;
 typedef struct HexaLqr HexaLqr;
 
 /**
- * The vehicle model (opaque). Immutable: it may be shared between threads.
+ * The vehicle model (opaque), of any rotor count. Immutable: it may be shared between
+ * threads.
  */
 typedef struct HexaModel HexaModel;
 
@@ -187,7 +195,8 @@ typedef struct HexaMpc HexaMpc;
 typedef struct HexaPlant HexaPlant;
 
 /**
- * A checked problem (opaque). Immutable once made: it may be shared between threads.
+ * A checked problem (opaque), of any rotor count. Immutable once made: it may be shared
+ * between threads.
  */
 typedef struct HexaProblem HexaProblem;
 
@@ -398,9 +407,14 @@ typedef struct {
    */
   double initial_state[HEXA_NX];
   /**
-   * The thrusts acting at the start, N.
+   * The vehicle's number of rotors (4, 6, 8 or 12): the length of every thrust array
+   * of this problem's model, reference and controllers.
    */
-  double initial_thrusts[HEXA_NU];
+  size_t rotors;
+  /**
+   * The thrusts acting at the start, N: the first `rotors` entries (the rest 0).
+   */
+  double initial_thrusts[HEXA_MAX_ROTORS];
 } HexaProblemInfo;
 
 /**
@@ -485,13 +499,14 @@ extern "C" {
 /**
  * The MPC `problem` describes, built as `track` flies it (its controller vehicle,
  * reference and settings, told the mean wind, wrapped for the file's delay and rotor
- * lag), into `*out`.
+ * lag), into `*out`. Its thrusts are as many as the problem's rotors
+ * (`HexaProblemInfo::rotors`).
  */
 HexaStatus hexa_mpc_from_problem(const HexaProblem *problem, HexaMpc **out);
 
 /**
- * An MPC of `model` with `settings`, tracking `reference` (no wind told: see
- * `hexa_mpc_set_disturbance`), into `*out`.
+ * An MPC of `model` (six rotors) with `settings`, tracking `reference` (no wind told:
+ * see `hexa_mpc_set_disturbance`), into `*out`.
  */
 HexaStatus hexa_mpc_new(const HexaModel *model,
                         const HexaMpcSettings *settings,
@@ -504,7 +519,8 @@ HexaStatus hexa_mpc_new(const HexaModel *model,
 HexaStatus hexa_mpc_prepare(HexaMpc *mpc, double t);
 
 /**
- * The second half: from the measured state `x` (12) to the command `thrusts` (6, N);
+ * The second half: from the measured state `x` (12) to the command `thrusts` (one per
+ * rotor, N);
  * `stats` (may be null) gets the step's statistics. Needs `hexa_mpc_prepare` first.
  */
 HexaStatus hexa_mpc_feedback(HexaMpc *mpc, const double *x, double *thrusts, HexaStepStats *stats);
@@ -519,7 +535,7 @@ HexaStatus hexa_mpc_step(HexaMpc *mpc,
                          HexaStepStats *stats);
 
 /**
- * Rotor `rotor` (1 to 6) gives no thrust from the next step on.
+ * Rotor `rotor` (1 to the rotor count) gives no thrust from the next step on.
  */
 HexaStatus hexa_mpc_rotor_failed(HexaMpc *mpc, uint32_t rotor);
 
@@ -534,9 +550,9 @@ HexaStatus hexa_mpc_set_disturbance(HexaMpc *mpc, const HexaDisturbance *disturb
 HexaStatus hexa_mpc_horizon(const HexaMpc *mpc, size_t *out);
 
 /**
- * The last step's plan: `states` gets (horizon + 1) × 12 doubles, `thrusts` horizon × 6,
- * stage by stage (either may be null). Before the first step: the plan the MPC starts
- * from.
+ * The last step's plan: `states` gets (horizon + 1) × 12 doubles, `thrusts` horizon ×
+ * the rotor count, stage by stage (either may be null). Before the first step: the plan
+ * the MPC starts from.
  */
 HexaStatus hexa_mpc_plan(const HexaMpc *mpc, double *states, double *thrusts);
 
@@ -547,13 +563,15 @@ void hexa_mpc_free(HexaMpc *mpc);
 
 /**
  * The LQR `problem` describes (its weights and control period, about hover at the
- * reference's initial yaw, wrapped as the file asks), into `*out`.
+ * reference's initial yaw, wrapped as the file asks; as many thrusts as the problem's
+ * rotors), into `*out`.
  */
 HexaStatus hexa_lqr_from_problem(const HexaProblem *problem, HexaLqr **out);
 
 /**
- * The discrete LQR of `model` at `period` (s) with weights `q` (12) and `r` (6), about
- * hover at the reference's initial yaw, tracking `reference`, into `*out`.
+ * The discrete LQR of `model` (six rotors) at `period` (s) with weights `q` (12) and
+ * `r` (6), about hover at the reference's initial yaw, tracking `reference`, into
+ * `*out`.
  */
 HexaStatus hexa_lqr_new(const HexaModel *model,
                         const double *q,
@@ -563,7 +581,8 @@ HexaStatus hexa_lqr_new(const HexaModel *model,
                         HexaLqr **out);
 
 /**
- * One step at `t` (s) from `x` (12) to `thrusts` (6, N); `stats` may be null.
+ * One step at `t` (s) from `x` (12) to `thrusts` (one per rotor, N); `stats` may be
+ * null.
  */
 HexaStatus hexa_lqr_step(HexaLqr *lqr,
                          double t,
@@ -572,7 +591,7 @@ HexaStatus hexa_lqr_step(HexaLqr *lqr,
                          HexaStepStats *stats);
 
 /**
- * Rotor `rotor` (1 to 6) gives no thrust from the next step on.
+ * Rotor `rotor` (1 to the rotor count) gives no thrust from the next step on.
  */
 HexaStatus hexa_lqr_rotor_failed(HexaLqr *lqr, uint32_t rotor);
 
@@ -667,7 +686,14 @@ HexaStatus hexa_model_default(HexaModel **out);
 HexaStatus hexa_model_from_problem(const HexaProblem *problem, HexaModel **out);
 
 /**
- * `ẋ = f(x, T, d)` into `xdot` (12); `disturbance` may be null (none).
+ * The model's number of rotors (4, 6, 8 or 12: the length of its thrust arrays), into
+ * `*out`.
+ */
+HexaStatus hexa_model_rotor_count(const HexaModel *model, size_t *out);
+
+/**
+ * `ẋ = f(x, T, d)` into `xdot` (12), `thrusts` one per rotor; `disturbance` may be
+ * null (none).
  */
 HexaStatus hexa_model_f(const HexaModel *model,
                         const double *x,
@@ -676,8 +702,8 @@ HexaStatus hexa_model_f(const HexaModel *model,
                         double *xdot);
 
 /**
- * The analytic Jacobians at (x, T, d): `a` = ∂f/∂x (12 × 12) and `b` = ∂f/∂T (12 × 6),
- * row-major (either may be null).
+ * The analytic Jacobians at (x, T, d): `a` = ∂f/∂x (12 × 12) and `b` = ∂f/∂T (12 × the
+ * rotor count), row-major (either may be null).
  */
 HexaStatus hexa_model_jacobians(const HexaModel *model,
                                 const double *x,
@@ -687,7 +713,7 @@ HexaStatus hexa_model_jacobians(const HexaModel *model,
                                 double *b);
 
 /**
- * The rotors' thrusts in hover, N (`HEXA_NU` of them: the weight shared by six for the
+ * The rotors' thrusts in hover, N (one per rotor: the weight shared by six for the
  * paper's hexacopter), into `out`.
  */
 HexaStatus hexa_model_hover_thrusts(const HexaModel *model, double *out);
@@ -758,7 +784,8 @@ HexaStatus hexa_plant_sense(const HexaPlant *plant, double *accel, double *wind)
 void hexa_plant_free(HexaPlant *plant);
 
 /**
- * Reads the problem file at `path` (NUL-terminated, UTF-8) into `*out`.
+ * Reads the problem file at `path` (NUL-terminated, UTF-8; a vehicle of 4, 6, 8 or 12
+ * rotors) into `*out`.
  */
 HexaStatus hexa_problem_load(const char *path, HexaProblem **out);
 
@@ -774,8 +801,8 @@ HexaStatus hexa_problem_parse(const char *toml, const char *name, HexaProblem **
 HexaStatus hexa_problem_info(const HexaProblem *problem, HexaProblemInfo *out);
 
 /**
- * The problem's reference at `t` (s): state (12) into `state`, thrusts (6) into
- * `thrusts` (either may be null).
+ * The problem's reference at `t` (s): state (12) into `state`, thrusts (one per rotor:
+ * `HexaProblemInfo::rotors`) into `thrusts` (either may be null).
  */
 HexaStatus hexa_problem_reference(const HexaProblem *problem,
                                   double t,

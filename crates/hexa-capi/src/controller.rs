@@ -1,8 +1,9 @@
 //! `HexaMpc` and `HexaLqr`: the controllers, built from a problem (as `track` flies them)
 //! or from settings, stepped from C in the real-time split or in one call.
 
-use hexa_control::{Controller, ControllerKind, FlatnessReference, LqrController, Mpc};
+use hexa_control::{ControllerKind, FlatnessReference, LqrController, Mpc};
 use hexa_model::{State, NU, NX};
+use hexa_sim::{with_controller, AnyController};
 use nalgebra::Vector3;
 
 use crate::ffi::{
@@ -17,7 +18,7 @@ use crate::stats::HexaStepStats;
 /// A controller and its real-time split: the time `prepare` was called for, until its
 /// `feedback`.
 struct Stepped {
-    ctl: Box<dyn Controller>,
+    ctl: AnyController,
     prepared: Option<f64>,
 }
 
@@ -36,7 +37,7 @@ impl Stepped {
         Ok(Self::new(p.build_controller().map_err(Failure::control)?))
     }
 
-    fn new(ctl: Box<dyn Controller>) -> Self {
+    fn new(ctl: AnyController) -> Self {
         Self {
             ctl,
             prepared: None,
@@ -46,7 +47,7 @@ impl Stepped {
     fn prepare(&mut self, t: f64) -> Outcome {
         let t = time(t)?;
         self.prepared = None;
-        self.ctl.prepare(t).map_err(Failure::control)?;
+        with_controller!(&mut self.ctl, c => c.prepare(t)).map_err(Failure::control)?;
         self.prepared = Some(t);
         Ok(())
     }
@@ -81,23 +82,25 @@ impl Stepped {
             return Err(crate::ffi::null("thrusts"));
         }
         self.prepared = None;
-        let out = self.ctl.step(t, x).map_err(Failure::control)?;
-        write(thrusts, "thrusts", out.thrusts.as_slice())?;
-        write_optional(stats, HexaStepStats::of(&out));
+        with_controller!(&mut self.ctl, c => {
+            let out = c.step(t, x).map_err(Failure::control)?;
+            write(thrusts, "thrusts", out.thrusts.as_slice())?;
+            write_optional(stats, HexaStepStats::of(&out));
+        });
         Ok(())
     }
 
     fn rotor_failed(&mut self, rotor: u32) -> Outcome {
-        let i = rotor_index(rotor)?;
+        let i = rotor_index(rotor, self.ctl.rotor_count())?;
         self.prepared = None;
-        self.ctl.rotor_failed(i);
+        with_controller!(&mut self.ctl, c => c.rotor_failed(i));
         Ok(())
     }
 
     fn set_disturbance(&mut self, d: *const HexaDisturbance) -> Outcome {
         let d = disturbance(d)?;
         self.prepared = None;
-        self.ctl.set_disturbance(&d);
+        with_controller!(&mut self.ctl, c => c.set_disturbance(&d));
         Ok(())
     }
 }
@@ -116,7 +119,8 @@ fn state(x: *const f64) -> Result<State, Failure> {
 
 /// The MPC `problem` describes, built as `track` flies it (its controller vehicle,
 /// reference and settings, told the mean wind, wrapped for the file's delay and rotor
-/// lag), into `*out`.
+/// lag), into `*out`. Its thrusts are as many as the problem's rotors
+/// (`HexaProblemInfo::rotors`).
 #[no_mangle]
 pub unsafe extern "C" fn hexa_mpc_from_problem(
     problem: *const HexaProblem,
@@ -130,8 +134,8 @@ pub unsafe extern "C" fn hexa_mpc_from_problem(
     })
 }
 
-/// An MPC of `model` with `settings`, tracking `reference` (no wind told: see
-/// `hexa_mpc_set_disturbance`), into `*out`.
+/// An MPC of `model` (six rotors) with `settings`, tracking `reference` (no wind told:
+/// see `hexa_mpc_set_disturbance`), into `*out`.
 #[no_mangle]
 pub unsafe extern "C" fn hexa_mpc_new(
     model: *const HexaModel,
@@ -140,12 +144,15 @@ pub unsafe extern "C" fn hexa_mpc_new(
     out: *mut *mut HexaMpc,
 ) -> HexaStatus {
     guard(|| {
-        let model = object(model, "model")?.model.clone();
+        let model = object(model, "model")?.six("hexa_mpc_new")?.clone();
         let cfg = config(object(settings, "settings")?)?;
         let reference =
             FlatnessReference::new(trajectory(reference)?, model.clone(), Vector3::zeros());
         let mpc = Mpc::new(model, reference, cfg).map_err(Failure::control)?;
-        give(out, HexaMpc(Stepped::new(Box::new(mpc))))
+        give(
+            out,
+            HexaMpc(Stepped::new(AnyController::Six(Box::new(mpc)))),
+        )
     })
 }
 
@@ -155,7 +162,8 @@ pub unsafe extern "C" fn hexa_mpc_prepare(mpc: *mut HexaMpc, t: f64) -> HexaStat
     guard(|| object_mut(mpc, "mpc")?.0.prepare(t))
 }
 
-/// The second half: from the measured state `x` (12) to the command `thrusts` (6, N);
+/// The second half: from the measured state `x` (12) to the command `thrusts` (one per
+/// rotor, N);
 /// `stats` (may be null) gets the step's statistics. Needs `hexa_mpc_prepare` first.
 #[no_mangle]
 pub unsafe extern "C" fn hexa_mpc_feedback(
@@ -179,7 +187,7 @@ pub unsafe extern "C" fn hexa_mpc_step(
     guard(|| object_mut(mpc, "mpc")?.0.step(t, x, thrusts, stats))
 }
 
-/// Rotor `rotor` (1 to 6) gives no thrust from the next step on.
+/// Rotor `rotor` (1 to the rotor count) gives no thrust from the next step on.
 #[no_mangle]
 pub unsafe extern "C" fn hexa_mpc_rotor_failed(mpc: *mut HexaMpc, rotor: u32) -> HexaStatus {
     guard(|| object_mut(mpc, "mpc")?.0.rotor_failed(rotor))
@@ -198,15 +206,15 @@ pub unsafe extern "C" fn hexa_mpc_set_disturbance(
 #[no_mangle]
 pub unsafe extern "C" fn hexa_mpc_horizon(mpc: *const HexaMpc, out: *mut usize) -> HexaStatus {
     guard(|| {
-        let n = object(mpc, "mpc")?.0.ctl.horizon().unwrap_or_default();
+        let n = with_controller!(&object(mpc, "mpc")?.0.ctl, c => c.horizon()).unwrap_or_default();
         *object_mut(out, "out")? = n;
         Ok(())
     })
 }
 
-/// The last step's plan: `states` gets (horizon + 1) × 12 doubles, `thrusts` horizon × 6,
-/// stage by stage (either may be null). Before the first step: the plan the MPC starts
-/// from.
+/// The last step's plan: `states` gets (horizon + 1) × 12 doubles, `thrusts` horizon ×
+/// the rotor count, stage by stage (either may be null). Before the first step: the plan
+/// the MPC starts from.
 #[no_mangle]
 pub unsafe extern "C" fn hexa_mpc_plan(
     mpc: *const HexaMpc,
@@ -214,23 +222,24 @@ pub unsafe extern "C" fn hexa_mpc_plan(
     thrusts: *mut f64,
 ) -> HexaStatus {
     guard(|| {
-        let ctl = &object(mpc, "mpc")?.0.ctl;
-        let (xs, us) = ctl
-            .plan()
-            .filter(|(xs, _)| !xs.is_empty())
-            .ok_or_else(|| Failure::control("the controller has no plan"))?;
-        if !states.is_null() {
-            for (k, x) in xs.iter().enumerate() {
-                // SAFETY: the caller's contract is room for (horizon + 1) × 12 doubles.
-                write(unsafe { states.add(k * NX) }, "states", x.as_slice())?;
+        with_controller!(&object(mpc, "mpc")?.0.ctl, ctl => {
+            let (xs, us) = ctl
+                .plan()
+                .filter(|(xs, _)| !xs.is_empty())
+                .ok_or_else(|| Failure::control("the controller has no plan"))?;
+            if !states.is_null() {
+                for (k, x) in xs.iter().enumerate() {
+                    // SAFETY: the caller's contract is room for (horizon + 1) × 12 doubles.
+                    write(unsafe { states.add(k * NX) }, "states", x.as_slice())?;
+                }
             }
-        }
-        if !thrusts.is_null() {
-            for (k, u) in us.iter().enumerate() {
-                // SAFETY: the caller's contract is room for horizon × 6 doubles.
-                write(unsafe { thrusts.add(k * NU) }, "thrusts", u.as_slice())?;
+            if !thrusts.is_null() {
+                for (k, u) in us.iter().enumerate() {
+                    // SAFETY: the caller's contract is room for horizon × rotors doubles.
+                    write(unsafe { thrusts.add(k * u.len()) }, "thrusts", u.as_slice())?;
+                }
             }
-        }
+        });
         Ok(())
     })
 }
@@ -242,7 +251,8 @@ pub unsafe extern "C" fn hexa_mpc_free(mpc: *mut HexaMpc) {
 }
 
 /// The LQR `problem` describes (its weights and control period, about hover at the
-/// reference's initial yaw, wrapped as the file asks), into `*out`.
+/// reference's initial yaw, wrapped as the file asks; as many thrusts as the problem's
+/// rotors), into `*out`.
 #[no_mangle]
 pub unsafe extern "C" fn hexa_lqr_from_problem(
     problem: *const HexaProblem,
@@ -256,8 +266,9 @@ pub unsafe extern "C" fn hexa_lqr_from_problem(
     })
 }
 
-/// The discrete LQR of `model` at `period` (s) with weights `q` (12) and `r` (6), about
-/// hover at the reference's initial yaw, tracking `reference`, into `*out`.
+/// The discrete LQR of `model` (six rotors) at `period` (s) with weights `q` (12) and
+/// `r` (6), about hover at the reference's initial yaw, tracking `reference`, into
+/// `*out`.
 #[no_mangle]
 pub unsafe extern "C" fn hexa_lqr_new(
     model: *const HexaModel,
@@ -268,7 +279,7 @@ pub unsafe extern "C" fn hexa_lqr_new(
     out: *mut *mut HexaLqr,
 ) -> HexaStatus {
     guard(|| {
-        let model = object(model, "model")?.model.clone();
+        let model = object(model, "model")?.six("hexa_lqr_new")?.clone();
         let w = weights("", array::<NX>(q, "q")?, array::<NU>(r, "r")?)?;
         if !(period.is_finite() && period > 0.0) {
             return Err(Failure::invalid(format!(
@@ -278,11 +289,15 @@ pub unsafe extern "C" fn hexa_lqr_new(
         let reference =
             FlatnessReference::new(trajectory(reference)?, model.clone(), Vector3::zeros());
         let lqr = LqrController::new(&model, reference, &w, period).map_err(Failure::control)?;
-        give(out, HexaLqr(Stepped::new(Box::new(lqr))))
+        give(
+            out,
+            HexaLqr(Stepped::new(AnyController::Six(Box::new(lqr)))),
+        )
     })
 }
 
-/// One step at `t` (s) from `x` (12) to `thrusts` (6, N); `stats` may be null.
+/// One step at `t` (s) from `x` (12) to `thrusts` (one per rotor, N); `stats` may be
+/// null.
 #[no_mangle]
 pub unsafe extern "C" fn hexa_lqr_step(
     lqr: *mut HexaLqr,
@@ -294,7 +309,7 @@ pub unsafe extern "C" fn hexa_lqr_step(
     guard(|| object_mut(lqr, "lqr")?.0.step(t, x, thrusts, stats))
 }
 
-/// Rotor `rotor` (1 to 6) gives no thrust from the next step on.
+/// Rotor `rotor` (1 to the rotor count) gives no thrust from the next step on.
 #[no_mangle]
 pub unsafe extern "C" fn hexa_lqr_rotor_failed(lqr: *mut HexaLqr, rotor: u32) -> HexaStatus {
     guard(|| object_mut(lqr, "lqr")?.0.rotor_failed(rotor))

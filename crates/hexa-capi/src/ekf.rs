@@ -58,7 +58,7 @@ pub unsafe extern "C" fn hexa_ekf_from_problem(
     out: *mut *mut HexaEkf,
 ) -> HexaStatus {
     guard(|| {
-        let p = &object(problem, "problem")?.problem;
+        let p = object(problem, "problem")?.six("hexa_ekf_from_problem")?;
         let ekf = p.build_ekf().map_err(Failure::invalid)?;
         give(out, HexaEkf { ekf })
     })
@@ -164,7 +164,7 @@ pub unsafe extern "C" fn hexa_ekf_rotor_failed(
     rotor: u32,
 ) -> HexaStatus {
     guard(|| {
-        let i = rotor_index(rotor)?;
+        let i = rotor_index(rotor, hexa_model::NU)?;
         object_mut(ekf, "ekf")?.ekf.rotor_failed(t, i);
         Ok(())
     })

@@ -192,9 +192,8 @@ pub(crate) fn take_back<T>(p: *mut T) {
     }
 }
 
-/// The rotor index (0-based) of a rotor numbered 1..=NU, as problem files number them.
-pub(crate) fn rotor_index(rotor: u32) -> Result<usize, Failure> {
-    let n = hexa_model::NU;
+/// The rotor index (0-based) of a rotor numbered 1..=n, as problem files number them.
+pub(crate) fn rotor_index(rotor: u32, n: usize) -> Result<usize, Failure> {
     usize::try_from(rotor)
         .ok()
         .filter(|r| (1..=n).contains(r))

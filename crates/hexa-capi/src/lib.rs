@@ -43,6 +43,10 @@ pub use stats::*;
 
 /// The state's length: `x y z u v w φ θ ψ p q r`.
 pub const HEXA_NX: usize = 12;
-/// The number of rotors (thrusts).
+/// The paper's hexacopter's number of rotors (thrusts), the default vehicle's. A problem
+/// or model of another count (4, 8, 12) has as many thrusts as its `rotors`.
 pub const HEXA_NU: usize = 6;
+/// The most rotors a vehicle has (the counts built are 4, 6, 8 and 12): room for the
+/// thrusts of any vehicle.
+pub const HEXA_MAX_ROTORS: usize = 12;
 const _: () = assert!(HEXA_NX == hexa_model::NX && HEXA_NU == hexa_model::NU);

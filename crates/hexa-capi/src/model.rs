@@ -2,7 +2,7 @@
 //! as C passes it, and the map from thrust to the normalised motor command autopilots take.
 
 use hexa_model::motor::ThrustCurve;
-use hexa_model::{Disturbance, Model, State, Thrusts, NU, NX};
+use hexa_model::{with_model, AnyModel, Disturbance, Model, State, Thrusts, NX};
 use nalgebra::Vector3;
 
 use crate::ffi::{
@@ -10,9 +10,24 @@ use crate::ffi::{
 };
 use crate::problem::HexaProblem;
 
-/// The vehicle model (opaque). Immutable: it may be shared between threads.
+/// The vehicle model (opaque), of any rotor count. Immutable: it may be shared between
+/// threads.
 pub struct HexaModel {
-    pub(crate) model: Model,
+    model: AnyModel,
+}
+
+impl HexaModel {
+    /// The hexacopter's model, for what takes six rotors only (`what`: the function,
+    /// named in the error another count gets).
+    pub(crate) fn six(&self, what: &str) -> Result<&Model, Failure> {
+        match &self.model {
+            AnyModel::Six(m) => Ok(m),
+            other => Err(Failure::invalid(format!(
+                "{what}: the model has {} rotors: it takes six-rotor models (hexa_mpc_from_problem and hexa_lqr_from_problem fly 4, 8 and 12)",
+                other.rotor_count()
+            ))),
+        }
+    }
 }
 
 /// What acts on the body beyond the thrusts.
@@ -58,7 +73,7 @@ pub unsafe extern "C" fn hexa_model_default(out: *mut *mut HexaModel) -> HexaSta
         give(
             out,
             HexaModel {
-                model: Model::default(),
+                model: AnyModel::Six(Model::default()),
             },
         )
     })
@@ -72,15 +87,40 @@ pub unsafe extern "C" fn hexa_model_from_problem(
     out: *mut *mut HexaModel,
 ) -> HexaStatus {
     guard(|| {
-        let model = object(problem, "problem")?.problem.controller_model();
+        use hexa_sim::AnyProblem as P;
+        let model = match &object(problem, "problem")?.problem {
+            P::Four(p) => AnyModel::Four(p.controller_model()),
+            P::Six(p) => AnyModel::Six(p.controller_model()),
+            P::Eight(p) => AnyModel::Eight(p.controller_model()),
+            P::Twelve(p) => AnyModel::Twelve(p.controller_model()),
+        };
         give(out, HexaModel { model })
     })
 }
 
-fn point(x: *const f64, thrusts: *const f64) -> Result<(State, Thrusts), Failure> {
+/// The model's number of rotors (4, 6, 8 or 12: the length of its thrust arrays), into
+/// `*out`.
+#[no_mangle]
+pub unsafe extern "C" fn hexa_model_rotor_count(
+    model: *const HexaModel,
+    out: *mut usize,
+) -> HexaStatus {
+    guard(|| {
+        let n = object(model, "model")?.model.rotor_count();
+        *object_mut(out, "out")? = n;
+        Ok(())
+    })
+}
+
+/// The state and the thrusts (as many as `_m` has rotors) `x` and `thrusts` point at.
+fn point<const ROTORS: usize>(
+    _m: &Model<ROTORS>,
+    x: *const f64,
+    thrusts: *const f64,
+) -> Result<(State, Thrusts<ROTORS>), Failure> {
     Ok((
         State::from(finite_array::<NX>(x, "x")?),
-        Thrusts::from(finite_array::<NU>(thrusts, "thrusts")?),
+        Thrusts::from(finite_array::<ROTORS>(thrusts, "thrusts")?),
     ))
 }
 
@@ -88,7 +128,8 @@ fn model_error(e: hexa_model::ModelError) -> Failure {
     Failure::new(HexaStatus::HexaModelError, e)
 }
 
-/// `ẋ = f(x, T, d)` into `xdot` (12); `disturbance` may be null (none).
+/// `ẋ = f(x, T, d)` into `xdot` (12), `thrusts` one per rotor; `disturbance` may be
+/// null (none).
 #[no_mangle]
 pub unsafe extern "C" fn hexa_model_f(
     model: *const HexaModel,
@@ -98,16 +139,17 @@ pub unsafe extern "C" fn hexa_model_f(
     xdot: *mut f64,
 ) -> HexaStatus {
     guard(|| {
-        let m = &object(model, "model")?.model;
-        let (x, t) = point(x, thrusts)?;
-        let d = self::disturbance(disturbance)?;
-        let f = m.f(&x, &t, &d).map_err(model_error)?;
-        write(xdot, "xdot", f.as_slice())
+        with_model!(&object(model, "model")?.model, m => {
+            let (x, t) = point(m, x, thrusts)?;
+            let d = self::disturbance(disturbance)?;
+            let f = m.f(&x, &t, &d).map_err(model_error)?;
+            write(xdot, "xdot", f.as_slice())
+        })
     })
 }
 
-/// The analytic Jacobians at (x, T, d): `a` = ∂f/∂x (12 × 12) and `b` = ∂f/∂T (12 × 6),
-/// row-major (either may be null).
+/// The analytic Jacobians at (x, T, d): `a` = ∂f/∂x (12 × 12) and `b` = ∂f/∂T (12 × the
+/// rotor count), row-major (either may be null).
 #[no_mangle]
 pub unsafe extern "C" fn hexa_model_jacobians(
     model: *const HexaModel,
@@ -118,21 +160,22 @@ pub unsafe extern "C" fn hexa_model_jacobians(
     b: *mut f64,
 ) -> HexaStatus {
     guard(|| {
-        let m = &object(model, "model")?.model;
-        let (x, t) = point(x, thrusts)?;
-        let d = self::disturbance(disturbance)?;
-        let j = m.jacobians(&x, &t, &d).map_err(model_error)?;
-        if !a.is_null() {
-            write(a, "a", j.A.transpose().as_slice())?;
-        }
-        if !b.is_null() {
-            write(b, "b", j.B.transpose().as_slice())?;
-        }
+        with_model!(&object(model, "model")?.model, m => {
+            let (x, t) = point(m, x, thrusts)?;
+            let d = self::disturbance(disturbance)?;
+            let j = m.jacobians(&x, &t, &d).map_err(model_error)?;
+            if !a.is_null() {
+                write(a, "a", j.A.transpose().as_slice())?;
+            }
+            if !b.is_null() {
+                write(b, "b", j.B.transpose().as_slice())?;
+            }
+        });
         Ok(())
     })
 }
 
-/// The rotors' thrusts in hover, N (`HEXA_NU` of them: the weight shared by six for the
+/// The rotors' thrusts in hover, N (one per rotor: the weight shared by six for the
 /// paper's hexacopter), into `out`.
 #[no_mangle]
 pub unsafe extern "C" fn hexa_model_hover_thrusts(
@@ -140,8 +183,9 @@ pub unsafe extern "C" fn hexa_model_hover_thrusts(
     out: *mut f64,
 ) -> HexaStatus {
     guard(|| {
-        let t = object(model, "model")?.model.vehicle.hover_thrusts();
-        write(out, "out", t.as_slice())
+        with_model!(&object(model, "model")?.model, m => {
+            write(out, "out", m.vehicle.hover_thrusts().as_slice())
+        })
     })
 }
 

@@ -30,7 +30,9 @@ pub unsafe extern "C" fn hexa_plant_from_problem(
     out: *mut *mut HexaPlant,
 ) -> HexaStatus {
     guard(|| {
-        let sc = object(problem, "problem")?.problem.scenario();
+        let sc = object(problem, "problem")?
+            .six("hexa_plant_from_problem")?
+            .scenario();
         give(
             out,
             HexaPlant {
@@ -89,7 +91,7 @@ impl HexaPlant {
 #[no_mangle]
 pub unsafe extern "C" fn hexa_plant_rotor_failed(plant: *mut HexaPlant, rotor: u32) -> HexaStatus {
     guard(|| {
-        let i = rotor_index(rotor)?;
+        let i = rotor_index(rotor, hexa_model::NU)?;
         object_mut(plant, "plant")?.plant.healthy[i] = false;
         Ok(())
     })

@@ -108,7 +108,7 @@ pub unsafe extern "C" fn hexa_sensors_from_problem(
     out: *mut *mut HexaSensors,
 ) -> HexaStatus {
     guard(|| {
-        let p = &object(problem, "problem")?.problem;
+        let p = object(problem, "problem")?.six("hexa_sensors_from_problem")?;
         let e = p
             .estimation()
             .filter(|e| e.kind != hexa_sim::EstimatorKind::Observer)

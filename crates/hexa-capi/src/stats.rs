@@ -79,7 +79,7 @@ pub struct HexaStepStats {
 }
 
 impl HexaStepStats {
-    pub(crate) fn of(out: &ControlOutput) -> Self {
+    pub(crate) fn of<const ROTORS: usize>(out: &ControlOutput<ROTORS>) -> Self {
         let s = &out.stats;
         let qp_status = match s.qp_status {
             None => HexaQpStatus::HexaQpNone,

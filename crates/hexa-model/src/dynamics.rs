@@ -435,3 +435,52 @@ impl Default for Model {
         Self::new(Vehicle::default())
     }
 }
+
+/// The model of a vehicle of any rotor count the types are built for: what a program
+/// holds that reads its vehicle from a file ([`with_model!`](crate::with_model) runs one
+/// body for whichever it is).
+#[derive(Debug, Clone, PartialEq)]
+pub enum AnyModel {
+    /// A quadrotor (or any four-rotor table).
+    Four(Model<4>),
+    /// A hexacopter, the paper's by default.
+    Six(Model<6>),
+    /// An octocopter or X8.
+    Eight(Model<8>),
+    /// Twelve rotors (a table).
+    Twelve(Model<12>),
+}
+
+impl AnyModel {
+    /// The model of `vehicle`.
+    #[must_use]
+    pub fn new(vehicle: crate::AnyVehicle) -> Self {
+        use crate::AnyVehicle as V;
+        match vehicle {
+            V::Four(v) => Self::Four(Model::new(v)),
+            V::Six(v) => Self::Six(Model::new(v)),
+            V::Eight(v) => Self::Eight(Model::new(v)),
+            V::Twelve(v) => Self::Twelve(Model::new(v)),
+        }
+    }
+
+    /// Its number of rotors.
+    #[must_use]
+    pub fn rotor_count(&self) -> usize {
+        crate::with_model!(self, m => m.vehicle.rotors.count())
+    }
+}
+
+/// Runs `body` with `m` bound to the model inside an [`AnyModel`], whatever its rotor
+/// count (the body is compiled once per count).
+#[macro_export]
+macro_rules! with_model {
+    ($any:expr, $m:ident => $body:expr) => {
+        match $any {
+            $crate::AnyModel::Four($m) => $body,
+            $crate::AnyModel::Six($m) => $body,
+            $crate::AnyModel::Eight($m) => $body,
+            $crate::AnyModel::Twelve($m) => $body,
+        }
+    };
+}

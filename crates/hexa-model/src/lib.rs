@@ -31,7 +31,7 @@ pub mod rotors;
 pub use actuation::{Actuator, Timeline};
 pub use airframe::{Airframe, RotorSpec, Spin};
 pub use discretize::{DiscreteLinearisation, Discretiser};
-pub use dynamics::{Disturbance, Jacobians, Model};
+pub use dynamics::{AnyModel, Disturbance, Jacobians, Model};
 pub use error::{ConfigError, ModelError};
 pub use integrate::{FlowState, Integrator};
 pub use params::{AnyVehicle, Vehicle, VehicleParams};

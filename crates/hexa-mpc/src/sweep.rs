@@ -221,15 +221,18 @@ pub fn sweep(a: &SweepArgs) -> Result<()> {
         .as_deref()
         .expect("clap requires it without --merge");
     // Another rotor count's [sweep] table is refused at its line; without one, here.
-    let any = hexa_sim::sweep::load_any(path).map_err(anyhow::Error::from)?;
-    if !matches!(any, hexa_sim::AnyProblem::Six(_)) {
-        let n = hexa_sim::with_problem!(&any, p => p.scenario().vehicle().rotors.count());
-        anyhow::bail!(
-            "{}: sweeps fly six-rotor vehicles: this one has {n} (track and bench fly it)",
-            path.display()
-        );
-    }
-    let mut sw = hexa_sim::sweep::load(path).map_err(anyhow::Error::from)?;
+    let (any, settings) = hexa_sim::sweep::load_any(path).map_err(anyhow::Error::from)?;
+    let problem = match any {
+        hexa_sim::AnyProblem::Six(problem) => problem,
+        other => {
+            let n = other.rotor_count();
+            anyhow::bail!(
+                "{}: sweeps fly six-rotor vehicles: this one has {n} (track and bench fly it)",
+                path.display()
+            );
+        }
+    };
+    let mut sw = hexa_sim::sweep::Sweep { problem, settings };
     if let Some(c) = a.controller {
         sw.problem = sw
             .problem

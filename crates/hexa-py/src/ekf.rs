@@ -24,7 +24,7 @@ pub(crate) struct PyEkf {
 impl PyEkf {
     #[new]
     fn new(problem: &PyProblem) -> PyResult<Self> {
-        let ekf = problem.sweep.problem.build_ekf().map_err(value_error)?;
+        let ekf = problem.six("Ekf")?.build_ekf().map_err(value_error)?;
         Ok(Self {
             ekf: std::sync::Mutex::new(ekf),
         })
@@ -85,7 +85,7 @@ impl PyEkf {
 
     /// Rotor `rotor` (1 to 6) failed at `t` (s).
     fn rotor_failed(&mut self, t: f64, rotor: i64) -> PyResult<()> {
-        let i = crate::mpc::rotor_index(rotor)?;
+        let i = crate::mpc::rotor_index(rotor, hexa_model::NU)?;
         self.get().rotor_failed(finite_time(t)?, i);
         Ok(())
     }

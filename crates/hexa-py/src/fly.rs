@@ -126,7 +126,7 @@ pub(crate) fn fly<'py>(
     problem: &PyProblem,
     controller: Py<PyAny>,
 ) -> PyResult<TrackAnswer<'py>> {
-    let p = &problem.sweep.problem;
+    let p = problem.six("fly")?;
     if !controller.bind(py).hasattr("step")? {
         return Err(value_error("controller: has no step(t, x) method"));
     }

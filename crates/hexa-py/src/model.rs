@@ -2,32 +2,14 @@
 //! rotors), the hover LQR and the DARE.
 
 use hexa_control::Weights;
-use hexa_model::{AnyVehicle, Disturbance, Model, State, Thrusts, VehicleParams, NX};
+use hexa_model::{
+    with_model, AnyModel, AnyVehicle, Disturbance, Model, State, Thrusts, VehicleParams, NX,
+};
 use numpy::PyReadonlyArrayDyn;
 use pyo3::prelude::*;
 
 use crate::args::{optional3, out1, out2, out_dyn, square, vector, Arg, Arr1, Arr2};
 use crate::value_error;
-
-/// The model of a vehicle of any rotor count the crates are built for.
-pub(crate) enum AnyModel {
-    Four(Model<4>),
-    Six(Model),
-    Eight(Model<8>),
-    Twelve(Model<12>),
-}
-
-/// Runs `body` with `m` bound to the model inside an [`AnyModel`], compiled per count.
-macro_rules! with_model {
-    ($any:expr, $m:ident => $body:expr) => {
-        match $any {
-            AnyModel::Four($m) => $body,
-            AnyModel::Six($m) => $body,
-            AnyModel::Eight($m) => $body,
-            AnyModel::Twelve($m) => $body,
-        }
-    };
-}
 
 /// The vehicle model: `f`, its analytic Jacobians, the ZOH, hover, the wrench map.
 #[pyclass(module = "hexa_mpc._core", name = "Model", frozen)]
@@ -36,13 +18,14 @@ pub(crate) struct PyModel {
 }
 
 impl PyModel {
-    /// The six-rotor model, for what flies (the controllers and the plant take six rotors).
+    /// The six-rotor model, for what takes six rotors only (the typed settings: a
+    /// `Reference`, `Mpc.from_settings`, `Controller.lqr`).
     pub(crate) fn six(&self, what: &str) -> PyResult<&Model> {
         match &self.model {
             AnyModel::Six(m) => Ok(m),
             other => Err(value_error(format!(
-                "{what}: the vehicle has {} rotors: the controllers and the plant fly six-rotor vehicles (the model and lqr take 4, 8 and 12)",
-                with_model!(other, m => m.vehicle.rotors.count())
+                "{what}: the vehicle has {} rotors: it takes six-rotor models (a problem and Mpc.for_reference fly 4, 8 and 12)",
+                other.rotor_count()
             ))),
         }
     }
@@ -59,13 +42,9 @@ impl PyModel {
             None => VehicleParams::default(),
         };
         let vehicle = AnyVehicle::new(params).map_err(|e| value_error(format!("vehicle: {e}")))?;
-        let model = match vehicle {
-            AnyVehicle::Four(v) => AnyModel::Four(Model::new(v)),
-            AnyVehicle::Six(v) => AnyModel::Six(Model::new(v)),
-            AnyVehicle::Eight(v) => AnyModel::Eight(Model::new(v)),
-            AnyVehicle::Twelve(v) => AnyModel::Twelve(Model::new(v)),
-        };
-        Ok(Self { model })
+        Ok(Self {
+            model: AnyModel::new(vehicle),
+        })
     }
 
     /// The parameters, as JSON.
@@ -75,7 +54,7 @@ impl PyModel {
 
     /// The number of rotors.
     fn rotor_count(&self) -> usize {
-        with_model!(&self.model, m => m.vehicle.rotors.count())
+        self.model.rotor_count()
     }
 
     #[pyo3(signature = (x, thrusts, wind = None, force = None, moment = None))]

@@ -1,7 +1,8 @@
 //! `Mpc`: the controller a problem describes, stepped from Python.
 
 use hexa_control::{ControlOutput, Controller};
-use hexa_model::{State, Thrusts, NU, NX};
+use hexa_model::{State, NX};
+use hexa_sim::{with_controller, AnyController};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
@@ -19,7 +20,7 @@ use crate::value_error;
 pub(crate) struct PyMpc {
     /// The controller (a mutex only to be `Sync` as Python asks: the methods take it
     /// mutably, so it is never locked).
-    ctl: std::sync::Mutex<Box<dyn Controller>>,
+    ctl: std::sync::Mutex<AnyController>,
     /// The time of the last `prepare` not yet followed by its `feedback`.
     prepared: Option<f64>,
 }
@@ -33,7 +34,7 @@ impl PyMpc {
     #[new]
     #[pyo3(signature = (problem, own_kind = false))]
     fn new(problem: &PyProblem, own_kind: bool) -> PyResult<Self> {
-        let mut p = problem.sweep.problem.clone();
+        let mut p = problem.problem.clone();
         if !own_kind {
             p = p
                 .with_controller_kind(hexa_control::ControllerKind::Mpc)
@@ -55,7 +56,7 @@ impl PyMpc {
         let mut mpc = hexa_control::Mpc::new(model.six("Mpc")?.clone(), r, config.config.clone())
             .map_err(value_error)?;
         mpc.set_wind(wind);
-        Ok(Self::of(Box::new(mpc)))
+        Ok(Self::of(AnyController::Six(Box::new(mpc))))
     }
 
     /// The discrete LQR of `model` at `period` (s) with weights `q` (12) and `r` (6)
@@ -76,12 +77,12 @@ impl PyMpc {
         let mut lqr = hexa_control::LqrController::new(model.six("Lqr")?, reference, &w, period)
             .map_err(value_error)?;
         lqr.set_wind(wind);
-        Ok(Self::of(Box::new(lqr)))
+        Ok(Self::of(AnyController::Six(Box::new(lqr))))
     }
 
-    /// One control step at time `t` (s) from state `x`: (thrusts (6), the plan's states
-    /// (N+1 × 12), the plan's thrusts (N × 6), the step's statistics as JSON). The same
-    /// as `prepare(t)` then `feedback(x)`.
+    /// One control step at time `t` (s) from state `x`: (thrusts (one per rotor), the
+    /// plan's states (N+1 × 12), the plan's thrusts (N × rotors), the step's statistics
+    /// as JSON). The same as `prepare(t)` then `feedback(x)`.
     #[allow(clippy::type_complexity)]
     fn step<'py>(
         &mut self,
@@ -92,8 +93,7 @@ impl PyMpc {
         let t = finite_time(t)?;
         let x: State = vector::<NX>("x", &x)?;
         self.prepared = None;
-        let out = self.ctl().step(t, &x).map_err(value_error)?;
-        Ok(self.answer(py, &out))
+        with_controller!(self.ctl(), c => answer(py, c.as_mut(), t, &x))
     }
 
     /// The real-time step's first half at `t` (s), before the state is measured: the
@@ -102,7 +102,7 @@ impl PyMpc {
     fn prepare(&mut self, t: f64) -> PyResult<()> {
         let t = finite_time(t)?;
         self.prepared = None;
-        self.ctl().prepare(t).map_err(value_error)?;
+        with_controller!(self.ctl(), c => c.prepare(t)).map_err(value_error)?;
         self.prepared = Some(t);
         Ok(())
     }
@@ -119,18 +119,23 @@ impl PyMpc {
             .prepared
             .take()
             .ok_or_else(|| value_error(hexa_control::ControlError::NotPrepared))?;
-        let out = self.ctl().step(t, &x).map_err(value_error)?;
-        Ok(self.answer(py, &out))
+        with_controller!(self.ctl(), c => answer(py, c.as_mut(), t, &x))
     }
 
-    /// Rotor `rotor` (1 to 6, as problem files number them) gives no thrust from now on:
-    /// the MPC plans with its bounds at zero from its next step, as `track` tells it at a
-    /// `rotor_failure` event (before that step).
+    /// Rotor `rotor` (1 to the rotor count, as problem files number them) gives no thrust
+    /// from now on: the MPC plans with its bounds at zero from its next step, as `track`
+    /// tells it at a `rotor_failure` event (before that step).
     fn rotor_failed(&mut self, rotor: i64) -> PyResult<()> {
-        let i = rotor_index(rotor)?;
+        let i = rotor_index(rotor, self.ctl().rotor_count())?;
+        with_controller!(self.ctl(), c => c.rotor_failed(i));
         self.prepared = None;
-        self.ctl().rotor_failed(i);
         Ok(())
+    }
+
+    /// The number of rotors the controller commands: the length of its thrusts.
+    #[getter]
+    fn rotor_count(&mut self) -> usize {
+        self.ctl().rotor_count()
     }
 
     /// The disturbance the MPC plans with from its next step, in place of the one it was
@@ -145,81 +150,84 @@ impl PyMpc {
     ) -> PyResult<()> {
         let d = crate::args::disturbance(wind.as_ref(), force.as_ref(), moment.as_ref())?;
         self.prepared = None;
-        self.ctl().set_disturbance(&d);
+        with_controller!(self.ctl(), c => c.set_disturbance(&d));
         Ok(())
     }
 
     #[getter]
     fn horizon(&mut self) -> usize {
         // Built as an MPC (`new`): it has a horizon.
-        self.ctl().horizon().unwrap_or_default()
+        with_controller!(self.ctl(), c => c.horizon()).unwrap_or_default()
     }
 
     #[getter]
     fn backend(&mut self) -> Option<&'static str> {
-        self.ctl().backend()
+        with_controller!(self.ctl(), c => c.backend())
     }
 
     /// The controller's name (`mpc`, `lqr`, …).
     #[getter]
     fn name(&mut self) -> &'static str {
-        self.ctl().name()
+        with_controller!(self.ctl(), c => c.name())
     }
 }
 
-/// The 0-based index of rotor `rotor`, numbered 1 to 6 as problem files number them.
-pub(crate) fn rotor_index(rotor: i64) -> PyResult<usize> {
+/// The 0-based index of rotor `rotor`, numbered 1 to `rotors` as problem files number
+/// them.
+pub(crate) fn rotor_index(rotor: i64, rotors: usize) -> PyResult<usize> {
     usize::try_from(rotor)
         .ok()
-        .filter(|r| (1..=NU).contains(r))
+        .filter(|r| (1..=rotors).contains(r))
         .map(|r| r - 1)
-        .ok_or_else(|| value_error(format!("rotor: {rotor}: must be within 1..{NU}")))
+        .ok_or_else(|| value_error(format!("rotor: {rotor}: must be within 1..{rotors}")))
+}
+
+/// One step of `ctl` at `t` from `x`: the command, the plan, and the statistics, as
+/// `step` and `feedback` return them.
+fn answer<'py, const ROTORS: usize>(
+    py: Python<'py>,
+    ctl: &mut dyn Controller<ROTORS>,
+    t: f64,
+    x: &State,
+) -> PyResult<(Arr1<'py>, Arr2<'py>, Arr2<'py>, String)> {
+    let out: ControlOutput<ROTORS> = ctl.step(t, x).map_err(value_error)?;
+    let (px, pu) = ctl.plan().unwrap_or((&[], &[]));
+    let plan_x = Array2::from_shape_fn((px.len(), NX), |(k, i)| px[k][i]);
+    let plan_u = Array2::from_shape_fn((pu.len(), ROTORS), |(k, i)| pu[k][i]);
+    let s = &out.stats;
+    let stats = serde_json::json!({
+        "qp_status": s.qp_status.map(|q| format!("{q:?}")),
+        "iterations": s.iterations,
+        "objective": s.objective,
+        "solve_us": s.solve_us,
+        "fallback": s.fallback.map(|f| format!("{f:?}")),
+        "saturated": s.saturated,
+        "max_slack": s.max_slack,
+        "prepared_held": s.phases.backend.and_then(|b| b.prepared_held()),
+        "qp_path": s.phases.backend.and_then(|b| b.path()).map(|p| p.name()),
+        "deadline_exit": s.deadline_exit,
+        "kkt_residual": s.kkt_residual,
+        "relinearised": s.relinearised,
+    });
+    Ok((
+        out1(py, &out.thrusts),
+        plan_x.into_pyarray(py),
+        plan_u.into_pyarray(py),
+        stats.to_string(),
+    ))
 }
 
 impl PyMpc {
-    fn of(ctl: Box<dyn Controller>) -> Self {
+    fn of(ctl: AnyController) -> Self {
         Self {
             ctl: std::sync::Mutex::new(ctl),
             prepared: None,
         }
     }
 
-    fn ctl(&mut self) -> &mut Box<dyn Controller> {
+    fn ctl(&mut self) -> &mut AnyController {
         self.ctl
             .get_mut()
             .unwrap_or_else(std::sync::PoisonError::into_inner)
-    }
-
-    /// What `step` and `feedback` return: the command, the plan, and the statistics.
-    fn answer<'py>(
-        &mut self,
-        py: Python<'py>,
-        out: &ControlOutput,
-    ) -> (Arr1<'py>, Arr2<'py>, Arr2<'py>, String) {
-        let (px, pu) = self.ctl().plan().unwrap_or((&[], &[]));
-        let plan_x = Array2::from_shape_fn((px.len(), NX), |(k, i)| px[k][i]);
-        let plan_u = Array2::from_shape_fn((pu.len(), NU), |(k, i)| pu[k][i]);
-        let s = &out.stats;
-        let stats = serde_json::json!({
-            "qp_status": s.qp_status.map(|q| format!("{q:?}")),
-            "iterations": s.iterations,
-            "objective": s.objective,
-            "solve_us": s.solve_us,
-            "fallback": s.fallback.map(|f| format!("{f:?}")),
-            "saturated": s.saturated,
-            "max_slack": s.max_slack,
-            "prepared_held": s.phases.backend.and_then(|b| b.prepared_held()),
-            "qp_path": s.phases.backend.and_then(|b| b.path()).map(|p| p.name()),
-            "deadline_exit": s.deadline_exit,
-            "kkt_residual": s.kkt_residual,
-            "relinearised": s.relinearised,
-        });
-        let thrusts: Thrusts = out.thrusts;
-        (
-            out1(py, &thrusts),
-            plan_x.into_pyarray(py),
-            plan_u.into_pyarray(py),
-            stats.to_string(),
-        )
     }
 }

@@ -23,8 +23,7 @@ impl PyObserver {
     #[new]
     fn new(problem: &PyProblem) -> PyResult<Self> {
         let o = problem
-            .sweep
-            .problem
+            .six("Observer")?
             .build_observer()
             .map_err(value_error)?;
         Ok(Self {
@@ -54,7 +53,7 @@ impl PyObserver {
 
     /// Rotor `rotor` (1 to 6) failed at `t` (s).
     fn rotor_failed(&mut self, t: f64, rotor: i64) -> PyResult<()> {
-        let i = crate::mpc::rotor_index(rotor)?;
+        let i = crate::mpc::rotor_index(rotor, hexa_model::NU)?;
         self.get().rotor_failed(finite_time(t)?, i);
         Ok(())
     }

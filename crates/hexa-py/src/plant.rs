@@ -33,15 +33,15 @@ fn thrusts(a: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<Thrusts> {
 impl PyPlant {
     /// The plant `problem` starts from, at t = 0.
     #[new]
-    fn new(problem: &PyProblem) -> Self {
-        let sc = problem.sweep.problem.scenario();
-        Self {
+    fn new(problem: &PyProblem) -> PyResult<Self> {
+        let sc = problem.six("Plant")?.scenario();
+        Ok(Self {
             plant: Plant::for_scenario(sc),
             events: sc.events().to_vec(),
             next_event: 0,
             steps: sc.steps_per_control(),
             dt: sc.dt(),
-        }
+        })
     }
 
     /// The true state (12).
@@ -121,7 +121,7 @@ impl PyPlant {
 
     /// Rotor `rotor` (1 to 6) gives no thrust from now on.
     fn rotor_failed(&mut self, rotor: i64) -> PyResult<()> {
-        let i = crate::mpc::rotor_index(rotor)?;
+        let i = crate::mpc::rotor_index(rotor, hexa_model::NU)?;
         self.plant.healthy[i] = false;
         Ok(())
     }
@@ -221,8 +221,7 @@ impl PySensors {
     #[new]
     fn new(problem: &PyProblem) -> PyResult<Self> {
         let e = problem
-            .sweep
-            .problem
+            .six("Sensors")?
             .estimation()
             .filter(|e| e.kind != hexa_sim::EstimatorKind::Observer)
             .ok_or_else(|| value_error("sensors: the problem has no [sensors]"))?;

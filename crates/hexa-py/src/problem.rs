@@ -1,9 +1,11 @@
 //! `Problem` (a problem file, checked and changed by typed methods), `track` and the
 //! sweep's rows.
 
+use hexa_control::ConfigError;
 use hexa_control::Weights;
-use hexa_model::{NU, NX};
-use hexa_sim::sweep::{self, RunRecord, Sweep, MAX_RUNS, RUN_COLUMNS};
+use hexa_model::NX;
+use hexa_sim::sweep::{self, RunRecord, Sweep, SweepSettings, MAX_RUNS, RUN_COLUMNS};
+use hexa_sim::{map_problem, with_problem, AnyProblem, Problem, ProblemError};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
@@ -11,29 +13,55 @@ use pyo3::prelude::*;
 use crate::args::{count, out1, vector, Arr1, Arr2};
 use crate::value_error;
 
-/// A problem (a problem file and its `[sweep]` table), checked as `hexa-mpc` checks it.
+/// A problem (a problem file of any rotor count the crates are built for), checked as
+/// `hexa-mpc` checks it, and what its `[sweep]` table varies (a hexacopter's only:
+/// sweeps fly six rotors).
 #[pyclass(module = "hexa_mpc._core", name = "Problem", frozen)]
 #[derive(Clone)]
 pub(crate) struct PyProblem {
-    pub(crate) sweep: Sweep,
+    pub(crate) problem: AnyProblem,
+    sweep: SweepSettings,
+}
+
+impl PyProblem {
+    fn of(read: Result<(AnyProblem, SweepSettings), ProblemError>) -> PyResult<Self> {
+        let (problem, sweep) = read.map_err(value_error)?;
+        Ok(Self { problem, sweep })
+    }
+
+    /// The hexacopter's problem, for what flies six rotors only; `what` names the caller
+    /// in the error another count gets.
+    pub(crate) fn six(&self, what: &str) -> PyResult<&Problem> {
+        match &self.problem {
+            AnyProblem::Six(p) => Ok(p),
+            other => Err(value_error(format!(
+                "{what}: the vehicle has {} rotors: it flies six-rotor vehicles (track, Mpc, reference and initial take 4, 8 and 12)",
+                other.rotor_count()
+            ))),
+        }
+    }
+
+    /// The same problem changed by `f`, its sweep kept.
+    fn map(&self, f: impl FnOnce(AnyProblem) -> Result<AnyProblem, ConfigError>) -> PyResult<Self> {
+        Ok(Self {
+            problem: f(self.problem.clone()).map_err(value_error)?,
+            sweep: self.sweep.clone(),
+        })
+    }
 }
 
 #[pymethods]
 impl PyProblem {
     #[staticmethod]
     fn load(path: std::path::PathBuf) -> PyResult<Self> {
-        Ok(Self {
-            sweep: sweep::load(&path).map_err(value_error)?,
-        })
+        Self::of(sweep::load_any(&path))
     }
 
     /// Problem text; `name` is the default name and what errors call the file.
     #[staticmethod]
     #[pyo3(signature = (text, name = "problem"))]
     fn from_toml(text: &str, name: &str) -> PyResult<Self> {
-        Ok(Self {
-            sweep: sweep::parse(&format!("<{name}>"), text, name).map_err(value_error)?,
-        })
+        Self::of(sweep::parse_any(&format!("<{name}>"), text, name))
     }
 
     /// A problem given as JSON (what `Problem.from_dict` passes): the tables of a file.
@@ -47,25 +75,31 @@ impl PyProblem {
 
     #[getter]
     fn name(&self) -> String {
-        self.sweep.problem.name().to_string()
+        with_problem!(&self.problem, p => p.name().to_string())
+    }
+
+    /// The number of rotors of the plant's vehicle: the length of the thrust vectors.
+    #[getter]
+    fn rotor_count(&self) -> usize {
+        self.problem.rotor_count()
     }
 
     /// Simulated duration, s.
     #[getter]
     fn duration(&self) -> f64 {
-        self.sweep.problem.scenario().duration()
+        with_problem!(&self.problem, p => p.scenario().duration())
     }
 
     /// The control period, s.
     #[getter]
     fn control_period(&self) -> f64 {
-        1.0 / self.sweep.problem.scenario().control_rate()
+        with_problem!(&self.problem, p => 1.0 / p.scenario().control_rate())
     }
 
     /// The same problem with another QP backend ("clarabel", "osqp", "riccati").
     fn with_solver(&self, solver: &str) -> PyResult<Self> {
         let kind = crate::args::solver(solver)?;
-        self.map(|p| Ok(p.with_solver(kind)))
+        self.map(|any| map_problem!(any, p => Ok(p.with_solver(kind))))
     }
 
     /// The same problem flown by another controller ("mpc", "lqr", "se3", "cascade",
@@ -82,58 +116,63 @@ impl PyProblem {
                     names.join(", ")
                 ))
             })?;
-        self.map(|p| p.with_controller_kind(kind))
+        self.map(|any| any.with_controller_kind(kind))
     }
 
-    /// The reference at `t` (s): (state (12), thrusts (6)), as the controller tracks it.
+    /// The reference at `t` (s): (state (12), thrusts (one per rotor)), as the controller
+    /// tracks it.
     fn reference<'py>(&self, py: Python<'py>, t: f64) -> PyResult<(Arr1<'py>, Arr1<'py>)> {
         use hexa_control::Reference;
         let t = crate::args::finite_time(t)?;
-        let r = self.sweep.problem.reference().at(t);
-        Ok((out1(py, &r.x), out1(py, &r.thrusts)))
+        with_problem!(&self.problem, p => {
+            let r = p.reference().at(t);
+            Ok((out1(py, &r.x), out1(py, &r.thrusts)))
+        })
     }
 
-    /// The plant's start: (state (12), the thrusts acting (6, N)).
+    /// The plant's start: (state (12), the thrusts acting (one per rotor, N)).
     #[getter]
     fn initial<'py>(&self, py: Python<'py>) -> (Arr1<'py>, Arr1<'py>) {
-        let sc = self.sweep.problem.scenario();
-        (out1(py, sc.initial()), out1(py, &sc.initial_thrusts()))
+        with_problem!(&self.problem, p => {
+            let sc = p.scenario();
+            (out1(py, sc.initial()), out1(py, &sc.initial_thrusts()))
+        })
     }
 
     fn with_horizon(&self, horizon: i64) -> PyResult<Self> {
         let horizon = count("horizon", horizon)?;
-        self.map(|p| p.with_horizon(horizon))
+        self.map(|any| map_problem!(any, p => p.with_horizon(horizon)))
     }
 
     /// The same problem flown for `duration` s (at most its own).
     fn with_duration(&self, duration: f64) -> PyResult<Self> {
-        self.map(|p| p.with_duration(duration))
+        self.map(|any| map_problem!(any, p => p.with_duration(duration)))
     }
 
-    /// The same problem with the MPC's (and LQR's) stage weights: `q` (12), `r` (6).
+    /// The same problem with the MPC's (and LQR's) stage weights: `q` (12), `r` (one per
+    /// rotor).
     fn with_weights(
         &self,
         q: PyReadonlyArrayDyn<'_, f64>,
         r: PyReadonlyArrayDyn<'_, f64>,
     ) -> PyResult<Self> {
-        let w =
-            Weights::new(vector::<NX>("q", &q)?, vector::<NU>("r", &r)?).map_err(value_error)?;
-        self.map(|p| {
-            let cfg = p.mpc_config().clone().with_weights(w);
-            p.with_mpc_config(cfg)
+        let problem = map_problem!(self.problem.clone(), p => with_weights(p, &q, &r))?;
+        Ok(Self {
+            problem,
+            sweep: self.sweep.clone(),
         })
     }
 }
 
-impl PyProblem {
-    fn map(
-        &self,
-        f: impl FnOnce(hexa_sim::Problem) -> Result<hexa_sim::Problem, hexa_control::ConfigError>,
-    ) -> PyResult<Self> {
-        let mut sweep = self.sweep.clone();
-        sweep.problem = f(sweep.problem).map_err(value_error)?;
-        Ok(Self { sweep })
-    }
+/// `p` with the stage weights `q` (12) and `r` (one per rotor).
+fn with_weights<const ROTORS: usize>(
+    p: Problem<ROTORS>,
+    q: &PyReadonlyArrayDyn<'_, f64>,
+    r: &PyReadonlyArrayDyn<'_, f64>,
+) -> PyResult<Problem<ROTORS>> {
+    let w = Weights::new(vector::<NX>("q", q)?, vector::<ROTORS>("r", r)?).map_err(value_error)?;
+    let cfg = p.mpc_config().clone().with_weights(w);
+    p.with_mpc_config(cfg).map_err(value_error)
 }
 
 /// The log's word columns (`qp_status`, `flown`, `rotors`, `clipped`), by name: one
@@ -148,20 +187,21 @@ pub(crate) type TrackAnswer<'py> = (String, Vec<String>, Arr2<'py>, Flags);
 /// Flies `problem`'s closed loop (the GIL released): see [`TrackAnswer`].
 #[pyfunction]
 pub(crate) fn track<'py>(py: Python<'py>, problem: &PyProblem) -> PyResult<TrackAnswer<'py>> {
-    let p = &problem.sweep.problem;
-    let out = py
-        .allow_threads(|| p.run(&mut |_, _| {}))
-        .map_err(|e| value_error(format!("{}: {e}", p.name())))?;
-    track_answer(py, &out)
+    with_problem!(&problem.problem, p => {
+        let out = py
+            .allow_threads(|| p.run(&mut |_, _| {}))
+            .map_err(|e| value_error(format!("{}: {e}", p.name())))?;
+        track_answer(py, &out)
+    })
 }
 
 /// A flight's outputs as Python gets them.
-pub(crate) fn track_answer<'py>(
+pub(crate) fn track_answer<'py, const ROTORS: usize>(
     py: Python<'py>,
-    out: &hexa_sim::RunOutput,
+    out: &hexa_sim::RunOutput<ROTORS>,
 ) -> PyResult<TrackAnswer<'py>> {
     let summary = serde_json::to_string_pretty(&out.summary).map_err(value_error)?;
-    let mut header: Vec<String> = hexa_sim::log_header(hexa_model::NU)
+    let mut header: Vec<String> = hexa_sim::log_header(ROTORS)
         .iter()
         .map(|s| s.to_string())
         .collect();
@@ -197,6 +237,10 @@ pub(crate) fn sweep_rows(
     shard: (i64, i64),
     jobs: Option<i64>,
 ) -> PyResult<Vec<String>> {
+    let sweep = Sweep {
+        problem: problem.six("sweep")?.clone(),
+        settings: problem.sweep.clone(),
+    };
     let runs = count("runs", runs)?;
     let shard = (count("shard", shard.0)?, count("shard", shard.1)?);
     let jobs = jobs.map(|j| count("jobs", j)).transpose()?;
@@ -217,7 +261,7 @@ pub(crate) fn sweep_rows(
     }
     let indices = sweep::shard_indices(runs, shard);
     let rows = py
-        .allow_threads(|| problem.sweep.fly_all(&indices, jobs, &|| {}))
+        .allow_threads(|| sweep.fly_all(&indices, jobs, &|| {}))
         .map_err(value_error)?;
     let mut out = vec![RUN_COLUMNS.join(",")];
     out.extend(rows.iter().map(RunRecord::csv_row));

@@ -106,12 +106,12 @@ impl PyReference {
     /// The reference `problem`'s controller tracks (its trajectory, controller vehicle
     /// and mean wind).
     #[staticmethod]
-    fn of_problem(problem: &PyProblem) -> Self {
-        let p = &problem.sweep.problem;
-        Self {
+    fn of_problem(problem: &PyProblem) -> PyResult<Self> {
+        let p = problem.six("Reference.of")?;
+        Ok(Self {
             reference: p.reference(),
             wind: p.scenario().disturbance().wind_e,
-        }
+        })
     }
 
     /// The reference at `t` (s), as a dict: `state` (12), `thrusts` (6, N), `xdot` (12,

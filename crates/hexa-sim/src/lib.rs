@@ -19,8 +19,8 @@ pub mod turbulence;
 
 pub use hexa_estimation::{Estimate, Estimator, PassThrough, Reading};
 pub use problem::{
-    load, load_any, load_any_vehicle, load_vehicle, parse, parse_any, parse_trajectory, AnyProblem,
-    ControllerSettings, Flight, Problem, ProblemError,
+    load, load_any, load_any_vehicle, load_vehicle, parse, parse_any, parse_trajectory,
+    AnyController, AnyProblem, ControllerSettings, Flight, Problem, ProblemError,
 };
 pub use problem::{EstimationSettings, EstimatorKind};
 pub use run::{

@@ -72,38 +72,56 @@ pub fn load(path: &Path) -> Result<Sweep, ProblemError> {
 /// As [`load`].
 pub fn parse(file: &str, text: &str, stem: &str) -> Result<Sweep, ProblemError> {
     let problem = problem::parse(file, text, stem)?;
-    let src = Source::new(file, text);
-    let table = sweep_table(&src)?;
+    let settings = settings(&Source::new(file, text), &problem)?;
+    Ok(Sweep { problem, settings })
+}
+
+/// The checked `[sweep]` table of `problem`'s text (none: only the seed varies).
+fn settings(src: &Source, problem: &Problem) -> Result<SweepSettings, ProblemError> {
     let err = |path: &[&str], msg: String| src.err(path, msg);
-    let settings = match &table.sweep {
+    let settings = match &sweep_table(src)?.sweep {
         Some(sw) => check(sw, &err)?,
         None => SweepSettings::default(),
     };
     check_corners(problem.scenario().vehicle(), &settings, &err)?;
-    Ok(Sweep { problem, settings })
+    Ok(settings)
 }
 
-/// A problem file of any rotor count: a hexacopter's read as [`load`] reads it, its
-/// `[sweep]` table checked; another's `[sweep]` table refused (sweeps fly six rotors).
+/// A problem file of any rotor count and what its sweep varies: a hexacopter's read as
+/// [`load`] reads it, its `[sweep]` table checked; another's `[sweep]` table refused
+/// (sweeps fly six rotors), so its settings are the defaults.
 ///
 /// # Errors
 /// As [`load`], and `sweep` for a table on another rotor count.
-pub fn load_any(path: &Path) -> Result<problem::AnyProblem, ProblemError> {
+pub fn load_any(path: &Path) -> Result<(problem::AnyProblem, SweepSettings), ProblemError> {
     let (file, text) = read_text(path)?;
-    let stem = problem::stem(path);
-    let any = problem::parse_any(&file, &text, &stem)?;
-    if let problem::AnyProblem::Six(_) = any {
-        return parse(&file, &text, &stem).map(|sw| problem::AnyProblem::Six(sw.problem));
+    parse_any(&file, &text, &problem::stem(path))
+}
+
+/// Problem text of any rotor count, as [`load_any`] reads a file; arguments as
+/// [`problem::parse`].
+///
+/// # Errors
+/// As [`load_any`].
+pub fn parse_any(
+    file: &str,
+    text: &str,
+    stem: &str,
+) -> Result<(problem::AnyProblem, SweepSettings), ProblemError> {
+    let src = Source::new(file, text);
+    let any = problem::parse_any(file, text, stem)?;
+    if let problem::AnyProblem::Six(p) = &any {
+        let settings = settings(&src, p)?;
+        return Ok((any, settings));
     }
-    let src = Source::new(&file, &text);
     if sweep_table(&src)?.sweep.is_some() {
-        let n = crate::with_problem!(&any, p => p.scenario().vehicle().rotors.count());
+        let n = any.rotor_count();
         return Err(src.err(
             &["sweep"],
             format!("sweeps fly six-rotor vehicles: this one has {n} (track and bench fly it without the table)"),
         ));
     }
-    Ok(any)
+    Ok((any, SweepSettings::default()))
 }
 
 /// The file's `[sweep]` table, if it has one.

@@ -42,7 +42,9 @@ pub(super) fn flag_error(
 /// A problem file of any rotor count (4, 6, 8 or 12), its `[sweep]` table checked (a
 /// hexacopter's) or refused (another's: sweeps fly six rotors).
 pub(crate) fn load_any(path: &Path) -> Result<AnyProblem> {
-    hexa_sim::sweep::load_any(path).map_err(anyhow::Error::from)
+    hexa_sim::sweep::load_any(path)
+        .map(|(p, _)| p)
+        .map_err(anyhow::Error::from)
 }
 
 pub(super) fn with_horizon<const N: usize>(p: Problem<N>, h: Option<usize>) -> Result<Problem<N>> {

@@ -8,8 +8,11 @@
 //! - `estimation`: the `[sensors]` and `[estimator]` tables, read and checked;
 //! - `vehicle`: the `[vehicle]` table, and vehicle files read alone;
 //! - `check`: the rest of the file read into checked types;
-//! - `build`: what a checked problem builds and flies.
+//! - `build`: what a checked problem builds and flies;
+//! - `any`: a problem and its controller of any rotor count.
 
+mod any;
+pub use any::{AnyController, AnyProblem};
 mod build;
 pub use build::Flight;
 mod check;
@@ -246,31 +249,4 @@ impl<const ROTORS: usize> Problem<ROTORS> {
     pub fn lap(&self) -> Option<f64> {
         self.trajectory.period()
     }
-}
-
-/// A problem of any rotor count the types are built for, as [`load_any`] reads it.
-#[derive(Debug, Clone)]
-pub enum AnyProblem {
-    /// A quadrotor (or any four-rotor table).
-    Four(Problem<4>),
-    /// A hexacopter, the paper's by default.
-    Six(Problem<6>),
-    /// An octocopter or X8.
-    Eight(Problem<8>),
-    /// Twelve rotors (a table).
-    Twelve(Problem<12>),
-}
-
-/// Runs `$body` with `$p` bound to the problem inside an [`AnyProblem`], whatever its
-/// rotor count (the body is compiled once per count).
-#[macro_export]
-macro_rules! with_problem {
-    ($any:expr, $p:ident => $body:expr) => {
-        match $any {
-            $crate::AnyProblem::Four($p) => $body,
-            $crate::AnyProblem::Six($p) => $body,
-            $crate::AnyProblem::Eight($p) => $body,
-            $crate::AnyProblem::Twelve($p) => $body,
-        }
-    };
 }
