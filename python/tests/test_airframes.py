@@ -8,30 +8,15 @@ import pytest
 
 import hexa_mpc as h
 
-# The quad-X figure-8 without its turbulence: the plant's wind is then the mean wind,
-# which the Python integration below can apply.
-QUAD = (
-    """
-name = "quad"
-[vehicle]
-airframe = "quad_x"
-[sim]
-duration = 3.0
-dt = 0.002
-[trajectory]
-kind = "figure8"
-center = [0.0, 0.0, 5.0]
-size = [3.0, 1.5]
-period = 12.0
-[controller]
-kind = "mpc"
-rate = 50.0
-horizon = 20
-[disturbance]
-wind = [2.0, 0.0, 0.0]
-"""
-)
 WIND = np.array([2.0, 0.0, 0.0])
+
+
+def _quad(root):
+    """The quad-X figure-8 for 3 s without its turbulence: the plant's wind is then the
+    mean wind, which the Python integration below can apply."""
+    text = (root / "problems" / "quad_x_figure8.toml").read_text()
+    text = text.replace("duration = 24.0", "duration = 3.0").replace("turbulence = 0.2", "turbulence = 0.0")
+    return h.Problem.from_toml(text, "quad")
 
 
 def _columns(result, names):
@@ -53,12 +38,12 @@ def _rk4(model, x, thrusts, dt, steps):
     return x
 
 
-def test_a_quadrotor_flies_as_its_model_says():
+def test_a_quadrotor_flies_as_its_model_says(root):
     """`track` on a quad-X: four thrust columns, and each logged state is the one before
     it integrated here (RK4 of `Model(airframe="quad_x").f`, ten 2 ms steps with the
     logged thrusts and the file's wind) to 1e-9 (states of order 10; the two RK4s differ
     in the order of their sums, about 1e-15 a step)."""
-    p = h.Problem.from_toml(QUAD)
+    p = _quad(root)
     assert p.rotor_count == 4
     r = h.track(p)
     assert "T4" in r.columns and "T5" not in r.columns
@@ -74,12 +59,12 @@ def test_a_quadrotor_flies_as_its_model_says():
     assert np.linalg.norm(err[100:], axis=1).max() < 0.05
 
 
-def test_the_reference_of_a_quadrotor_is_a_trajectory_of_its_model():
+def test_the_reference_of_a_quadrotor_is_a_trajectory_of_its_model(root):
     """The reference's state and thrusts (4) satisfy the quad's model in the told wind:
     f(x_ref, T_ref) against a central difference of x_ref (step 1e-4 s: truncation about
     1e-8 on the figure-8's derivatives), to 1e-6; the start has one thrust per rotor,
     the hover's m g / 4 at rest."""
-    p = h.Problem.from_toml(QUAD)
+    p = _quad(root)
     quad = h.Model(airframe="quad_x")
     x0, u0 = p.initial
     assert u0.shape == (4,)
@@ -92,11 +77,14 @@ def test_the_reference_of_a_quadrotor_is_a_trajectory_of_its_model():
         assert np.abs(quad.f(x, u, wind=WIND) - fd).max() < 1e-6, t
 
 
-@pytest.mark.parametrize("file, count, failure", [("quad_x_figure8.toml", 4, None), ("octo_two_failures.toml", 8, (400, 1))])
+@pytest.mark.parametrize(
+    "file, count, failure",
+    [("quad_x_figure8.toml", 4, None), ("octo_two_failures.toml", 8, (400, 1)), ("coax_x12_figure8.toml", 12, None)],
+)
 def test_mpc_of_a_problem_of_any_count_is_the_controller_track_flies(root, file, count, failure):
-    """`Mpc(problem)` of a quad and of an octo (told its rotor failure at the step the
-    file's event falls on) commands the thrusts `track` logged on its logged states, bit
-    for bit; its plan has one column per rotor."""
+    """`Mpc(problem)` of a quad, an octo (told its rotor failure at the step the file's
+    event falls on) and twelve rotors commands the thrusts `track` logged on its logged
+    states, bit for bit; its plan has one column per rotor."""
     p = h.Problem.load(root / "problems" / file).with_duration(8.4 if failure else 2.0)
     r = h.track(p)
     states, thrusts = _columns(r, h.STATE_NAMES), _columns(r, _thrusts(count))
