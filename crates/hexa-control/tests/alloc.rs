@@ -162,3 +162,67 @@ fn delay_and_lag_compensation_allocate_nothing() {
     let allocs = allocations() - before;
     assert_eq!(allocs, 0, "{allocs} allocations in 30 steps");
 }
+
+/// Ten whole Riccati steps of an MPC of `model` (after three to warm up), from 10 cm off a
+/// figure-8 in wind, with slew bounds or without: the allocations counted.
+fn riccati_allocations<const N: usize>(model: Model<N>, slew: Option<f64>) -> usize {
+    let wind = Vector3::new(2.0, 0.0, 0.0);
+    let reference = FlatnessReference::new(common::figure8(0.0), model.clone(), wind);
+    let cfg = MpcConfig::<N>::new(20, 0.02, Weights::interface_defaults())
+        .and_then(|c| c.with_max_tilt(Some(0.5)))
+        .and_then(|c| c.with_max_slew(slew))
+        .unwrap()
+        .with_solver(SolverKind::Riccati);
+    let mut mpc = Mpc::new(model, reference.clone(), cfg).unwrap();
+    mpc.set_wind(wind);
+    let mut x: State = reference.at(0.0).x;
+    x[0] += 0.1;
+    for k in 0..3 {
+        mpc.step(k as f64 * 0.02, &x).unwrap();
+    }
+    let before = allocations();
+    for k in 3..13 {
+        let out = mpc.step(k as f64 * 0.02, &x).unwrap();
+        assert!(
+            out.stats.fallback.is_none(),
+            "{N} rotors: a fallback at step {k}"
+        );
+    }
+    allocations() - before
+}
+
+fn preset<const N: usize>(airframe: &str) -> Model<N> {
+    let params: hexa_model::VehicleParams =
+        toml::from_str(&format!("airframe = \"{airframe}\"")).unwrap();
+    Model::new(hexa_model::Vehicle::new(params).unwrap())
+}
+
+/// The Riccati backend's step allocates nothing for any rotor count: a quad-X, an octo-X
+/// and a twelve-rotor table, with and without slew bounds (each count's own augmented
+/// backend).
+#[test]
+fn riccati_steps_allocate_nothing_for_every_rotor_count() {
+    let mut twelve = String::new();
+    for i in 0..12 {
+        let (s, c) = (i as f64 * std::f64::consts::TAU / 12.0).sin_cos();
+        let spin = if i % 2 == 0 { "ccw" } else { "cw" };
+        twelve += &format!(
+            "[[rotors]]\nposition = [{}, {}, 0.0]\nspin = \"{spin}\"\n",
+            0.3 * c,
+            0.3 * s
+        );
+    }
+    let twelve: hexa_model::VehicleParams = toml::from_str(&twelve).unwrap();
+    let twelve = Model::<12>::new(hexa_model::Vehicle::new(twelve).unwrap());
+    for slew in [None, Some(200.0)] {
+        let counts = [
+            riccati_allocations(preset::<4>("quad_x"), slew),
+            riccati_allocations(preset::<8>("octo_x"), slew),
+            riccati_allocations(twelve.clone(), slew),
+        ];
+        assert_eq!(
+            counts, [0; 3],
+            "slew {slew:?}: allocations for 4, 8, 12 rotors"
+        );
+    }
+}
