@@ -162,9 +162,10 @@ class Problem:
     @property
     def rotor_count(self) -> int:
         """The number of rotors of the vehicle (4, 6, 8 or 12): the length of its thrust
-        vectors. `track`, `Mpc`, `Controller`, `reference` and `initial` take every count;
-        the loop's pieces (`Plant`, `Sensors`, `Ekf`, `Observer`, `fly`) and sweeps fly six
-        rotors and refuse another count with a ValueError."""
+        vectors. `track`, `Mpc`, `Controller`, `reference`, `initial` and `with_weights`
+        take every count; the loop's pieces (`Plant`, `Sensors`, `Ekf`, `Observer`, `fly`),
+        `Reference.of` and sweeps fly six rotors and refuse another count with a
+        ValueError."""
         return self._p.rotor_count
 
     def with_solver(self, solver: str) -> "Problem":
