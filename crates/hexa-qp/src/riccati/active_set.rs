@@ -57,15 +57,17 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 break;
             }
             self.newton.solve(&sys, &self.it, &self.rhs, &mut self.step);
-            self.held.hold(
+            let held = &mut self.held;
+            if !held.hold(
                 &mut self.newton,
                 &sys,
                 &self.it,
                 &mut self.rhs,
                 &mut self.step,
                 &ineq,
-                &mut self.active.guess,
-            );
+            ) {
+                break;
+            }
             // The exact step (length 1) on the stage variables; the bounds are set after.
             self.it.add_scaled(1.0, &self.step, 0);
             match self.judge_guess(&ineq, tol, scale) {

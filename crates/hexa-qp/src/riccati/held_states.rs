@@ -92,16 +92,13 @@ impl<const NU: usize, const NR: usize> HeldStates<NU, NR> {
     }
 
     /// The Schur matrix `C K⁻¹ Cᵀ` of the held rows with the factorisation in `newton`,
-    /// factored in place. A row dependent on those before it (on the same state as
-    /// another, or on one the fixed inputs already determine) is dropped from the rows
-    /// and from `guess`; false if none is left.
+    /// factored in place; false if it is not positive definite (dependent rows).
     fn factor(
         &mut self,
         newton: &mut Newton<NU, NR>,
         sys: &System<'_, NU, NR>,
         it: &Point<NU, NR>,
         ineq: &[Ineq],
-        guess: &mut [bool],
     ) -> bool {
         let m = self.rows.len();
         self.schur.clear();
@@ -122,31 +119,13 @@ impl<const NU: usize, const NR: usize> HeldStates<NU, NR> {
                 self.schur[r * m + r] += 1.0 / soft.quadratic;
             }
         }
-        let mut dependent = [false; MAX_HELD];
-        if cholesky_skipping(&mut self.schur, m, &mut dependent) > 0 {
-            // Held by the others (or by the fixed inputs alone) a row has no multiplier of
-            // its own: it leaves the guess, and is checked with the rows not held.
-            let mut kept = 0;
-            for r in 0..m {
-                if dependent[r] {
-                    guess[self.rows[r]] = false;
-                } else {
-                    self.rows[kept] = self.rows[r];
-                    kept += 1;
-                }
-            }
-            self.rows.truncate(kept);
-            compact(&mut self.schur, m, &dependent);
-        }
-        !self.rows.is_empty()
+        cholesky(&mut self.schur, m)
     }
 
     /// Solves for the multipliers that put the held rows on their bounds from `it` after
     /// the step `step` (the guess's step without them), and replaces `step` by the step
-    /// with them (`rhs`, the residuals `step` was solved from, gains `Cᵀ μ`). Rows that
-    /// cannot be held apart from the others are dropped from the rows and from `guess`
-    /// ([`Self::factor`]).
-    #[allow(clippy::too_many_arguments)]
+    /// with them (`rhs`, the residuals `step` was solved from, gains `Cᵀ μ`). False if the
+    /// rows cannot all be held (their Schur matrix is singular).
     pub(super) fn hold(
         &mut self,
         newton: &mut Newton<NU, NR>,
@@ -155,11 +134,12 @@ impl<const NU: usize, const NR: usize> HeldStates<NU, NR> {
         rhs: &mut Residuals<NU, NR>,
         step: &mut Point<NU, NR>,
         ineq: &[Ineq],
-        guess: &mut [bool],
-    ) {
-        if self.rows.is_empty() || !self.factor(newton, sys, it, ineq, guess) {
-            // No row left to hold: the step without them stands.
-            return;
+    ) -> bool {
+        if self.rows.is_empty() {
+            return true;
+        }
+        if !self.factor(newton, sys, it, ineq) {
+            return false;
         }
         self.mu.clear();
         for &j in &self.rows {
@@ -181,6 +161,7 @@ impl<const NU: usize, const NR: usize> HeldStates<NU, NR> {
             self.mu_of[j] = self.mu[r];
         }
         newton.solve(sys, it, rhs, step);
+        true
     }
 
     /// The real-time feedback's correction with held state rows: the step for a change
@@ -219,25 +200,16 @@ impl<const NU: usize, const NR: usize> HeldStates<NU, NR> {
     }
 }
 
-/// In-place Cholesky of the symmetric positive semi-definite `m × m` matrix `a`
-/// (row-major, lower triangle used and overwritten with L), skipping each row whose pivot
-/// is not positive (in the span of the rows before it): `dependent[j]` is set, its column
-/// of L zeroed, and the factor of the other rows is that of their own submatrix. Returns
-/// the rows skipped.
-fn cholesky_skipping(a: &mut [f64], m: usize, dependent: &mut [bool]) -> usize {
-    let mut skipped = 0;
+/// In-place Cholesky of the symmetric positive definite `m × m` matrix `a` (row-major,
+/// lower triangle used and overwritten with L); false if it is not positive definite.
+fn cholesky(a: &mut [f64], m: usize) -> bool {
     for j in 0..m {
         let mut d = a[j * m + j];
         for k in 0..j {
             d -= a[j * m + k] * a[j * m + k];
         }
         if !(d > 1e-14 * (1.0 + a[j * m + j].abs())) {
-            dependent[j] = true;
-            skipped += 1;
-            for i in j + 1..m {
-                a[i * m + j] = 0.0;
-            }
-            continue;
+            return false;
         }
         let d = d.sqrt();
         a[j * m + j] = d;
@@ -249,29 +221,7 @@ fn cholesky_skipping(a: &mut [f64], m: usize, dependent: &mut [bool]) -> usize {
             a[i * m + j] = v / d;
         }
     }
-    skipped
-}
-
-/// The lower triangle of the `m × m` row-major `a` without the `dependent` rows and
-/// columns, in place, row-major at the smaller size (each entry moves to a place no later
-/// than its own, so a forward pass overwrites only entries already moved).
-fn compact(a: &mut [f64], m: usize, dependent: &[bool]) {
-    let kept = m - dependent[..m].iter().filter(|&&d| d).count();
-    let mut ni = 0;
-    for i in 0..m {
-        if dependent[i] {
-            continue;
-        }
-        let mut nj = 0;
-        for j in 0..=i {
-            if dependent[j] {
-                continue;
-            }
-            a[ni * kept + nj] = a[i * m + j];
-            nj += 1;
-        }
-        ni += 1;
-    }
+    true
 }
 
 /// Solves `L Lᵀ x = b` in place with the factor of [`cholesky`].
@@ -294,43 +244,19 @@ fn cholesky_solve(l: &[f64], m: usize, b: &mut [f64]) {
 
 #[cfg(test)]
 mod tests {
-    use super::{cholesky_skipping, cholesky_solve, compact, MAX_HELD};
+    use super::{cholesky, cholesky_solve};
 
     /// Against a system solved by hand: A = [[4, 2, 0], [2, 5, 1], [0, 1, 3]], x = (1, −1, 2).
     #[test]
     fn the_dense_cholesky_solves_a_small_system() {
         let mut a = [4.0, 2.0, 0.0, 2.0, 5.0, 1.0, 0.0, 1.0, 3.0];
         let mut b = [4.0 - 2.0, 2.0 - 5.0 + 2.0, -1.0 + 6.0];
-        let mut dependent = [false; MAX_HELD];
-        assert_eq!(cholesky_skipping(&mut a, 3, &mut dependent), 0);
+        assert!(cholesky(&mut a, 3));
         cholesky_solve(&a, 3, &mut b);
         for (x, want) in b.iter().zip([1.0, -1.0, 2.0]) {
             assert!((x - want).abs() < 1e-14, "{x} against {want}");
         }
-    }
-
-    /// The same matrix with its second row and column doubled and the original second row
-    /// put after them, `D A D` bordered by a row in its span (a state row the others
-    /// already hold): that row is skipped, and what is left factors `D A D` with
-    /// D = diag(1, 2, 1), whose solution for `D b` is `D⁻¹ x` = (1, −1/2, 2).
-    #[test]
-    fn the_dense_cholesky_skips_a_dependent_row() {
-        let rows = [[4.0, 2.0, 0.0], [2.0, 5.0, 1.0], [0.0, 1.0, 3.0]];
-        let (order, scale) = ([0usize, 1, 1, 2], [1.0, 2.0, 1.0, 1.0]);
-        let mut a = [0.0; 16];
-        for i in 0..4 {
-            for j in 0..4 {
-                a[i * 4 + j] = scale[i] * scale[j] * rows[order[i]][order[j]];
-            }
-        }
-        let mut dependent = [false; MAX_HELD];
-        assert_eq!(cholesky_skipping(&mut a, 4, &mut dependent), 1);
-        assert_eq!(&dependent[..4], &[false, false, true, false]);
-        compact(&mut a, 4, &dependent);
-        let mut b = [2.0, 2.0 * -1.0, 5.0];
-        cholesky_solve(&a, 3, &mut b);
-        for (x, want) in b.iter().zip([1.0, -0.5, 2.0]) {
-            assert!((x - want).abs() < 1e-14, "{x} against {want}");
-        }
+        let mut singular = [1.0, 1.0, 1.0, 1.0];
+        assert!(!cholesky(&mut singular, 2));
     }
 }
