@@ -624,6 +624,55 @@ fn prepare_then_feedback_equals_a_fresh_solve() {
     );
 }
 
+/// Guesses the preparation lost are not made again after the measurement: from the same
+/// warm start they would lose again, so the feedback runs the interior point at once (one
+/// guess in the step's report, not two), and its answer is Clarabel's.
+#[test]
+fn guesses_lost_before_the_measurement_are_not_made_again() {
+    let mut r = ChaCha8Rng::seed_from_u64(31);
+    let mut lost = 0;
+    for case in 0..24 {
+        let n = [4, 10, 20][case % 3];
+        let qp = ocp(&mut r, n, case % 2 == 0);
+        let mut cl = ClarabelBackend::new(&qp.flatten(), &tight()).unwrap();
+        let fresh = cl.solve();
+        if fresh.status != QpStatus::Solved {
+            continue;
+        }
+        let z_ref = fresh.x.to_vec();
+        // One guess and no warm start: the guess holds no bound, and loses wherever the
+        // problem's answer sits on one.
+        let mut b = RiccatiBackend::<NX, NU>::new(&qp, &tight())
+            .unwrap()
+            .with_guess_attempts(1);
+        b.take_report();
+        b.prepare(&qp).unwrap();
+        let res = b.feedback(&qp.inputs[0].c).unwrap();
+        assert_eq!(res.status, QpStatus::Solved, "case {case}");
+        let diff = res
+            .x
+            .iter()
+            .zip(&z_ref)
+            .fold(0.0f64, |m, (a, c)| m.max((a - c).abs() / (1.0 + c.abs())));
+        let Some(BackendReport::Riccati(report)) = b.take_report() else {
+            panic!("case {case}: no Riccati report");
+        };
+        if report.prepared_held == Some(true) {
+            assert_eq!(report.guesses, 1, "case {case}");
+            continue;
+        }
+        lost += 1;
+        assert_eq!(report.path, Some(SolvePath::InteriorPoint), "case {case}");
+        assert_eq!(
+            report.guesses, 1,
+            "case {case}: the lost guess was made again"
+        );
+        // Clarabel's and the interior point's answers at their tolerance of 1e-10.
+        assert!(diff < 1e-6, "case {case}: {diff:e} from Clarabel");
+    }
+    assert!(lost >= 8, "only {lost} steps lost their guess");
+}
+
 /// `base` with its state bound two-sided, |x_k[0]| ≤ `bound`.
 fn two_sided(base: &OcpQp<NX, NU>, bound: f64) -> OcpQp<NX, NU> {
     let mut out = base.clone();

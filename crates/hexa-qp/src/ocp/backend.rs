@@ -81,6 +81,9 @@ pub struct RiccatiReport {
     pub prepared_held: Option<bool>,
     /// How the last answer was reached, if there was one since the last report.
     pub path: Option<SolvePath>,
+    /// Recursions the active-set guesses took since the last report, before the
+    /// measurement and after it.
+    pub guesses: u32,
 }
 
 impl BackendReport {
@@ -103,8 +106,8 @@ impl BackendReport {
         }
     }
 
-    /// This report followed by `later`'s (the same backend): times added, the rest
-    /// `later`'s. A report of another backend's replaces this one.
+    /// This report followed by `later`'s (the same backend): times and guesses added,
+    /// the rest `later`'s. A report of another backend's replaces this one.
     #[must_use]
     pub fn then(self, later: Self) -> Self {
         match (self, later) {
@@ -120,6 +123,7 @@ impl BackendReport {
                 solve_us: a.solve_us + b.solve_us,
                 prepared_held: b.prepared_held,
                 path: b.path.or(a.path),
+                guesses: a.guesses + b.guesses,
             }),
             (_, b) => b,
         }

@@ -53,6 +53,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             sys.roll_out(&mut self.it);
             sys.residuals(&self.it, &mut self.rhs);
             self.active.spent += 1;
+            self.times.guesses += 1;
             if self.newton.factor(&sys, &self.it).is_err() {
                 break;
             }

@@ -383,8 +383,9 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
     /// being one solve's): the active-set step makes one guess, in the preparation when
     /// there is one (not again after the measurement), and the interior point takes what
     /// is left, at least one iteration. `None` (the default): the guesses of
-    /// [`Self::with_guess_attempts`] in each phase, and the iteration limit for the
-    /// interior point alone.
+    /// [`Self::with_guess_attempts`] in the preparation, and after the measurement again
+    /// only where the prepared guess held before it; the iteration limit for the interior
+    /// point alone.
     #[must_use]
     pub fn with_step_budget(mut self, budget: Option<u32>) -> Self {
         self.step_budget = budget;
@@ -440,13 +441,11 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         (tol, scale)
     }
 
-    /// The whole solve (guesses, then the interior point), timed as the iterative solve.
-    fn run(&mut self) -> Ending {
+    /// The whole solve (the guesses if `guess`, then the interior point), timed as the
+    /// iterative solve.
+    fn run(&mut self, guess: bool) -> Ending {
         let start = Instant::now();
         let (tol, scale) = self.tolerance_and_scale();
-        // Under a step budget a guess the preparation made is not made again after the
-        // measurement: the interior point gets those recursions.
-        let guess = self.step_budget.is_none() || self.active.spent == 0;
         let attempt = if guess {
             self.active_set_step(tol, scale)
         } else {
@@ -533,7 +532,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> OcpBackend<NX, NU>
         self.active.prepared = None;
         self.active.spent = 0;
         self.times.prepared_held = None;
-        let ending = self.run();
+        let ending = self.run(true);
         self.answer(ending)
     }
 
@@ -545,8 +544,9 @@ impl<const NX: usize, const NU: usize, const NR: usize> OcpBackend<NX, NU>
     }
 
     /// One back-substitution and a forward pass from the new stage 0 when the prepared
-    /// guess still holds; otherwise the whole solve (guesses again, then the interior
-    /// point).
+    /// guess still holds; when it held before the measurement but not after, the whole
+    /// solve (guesses again, then the interior point); when the preparation's guesses
+    /// failed, the interior point alone.
     fn feedback(&mut self, b0: &Vx<NX>) -> Result<QpResult<'_>, QpError> {
         self.feedback_dispatch(b0)
     }
@@ -585,7 +585,8 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             .copy_from(&(b0 - self.data.c[0].fixed_rows::<NX>(0)));
         self.data.c[0].fixed_rows_mut::<NX>(0).copy_from(b0);
         let (tol, scale) = self.tolerance_and_scale();
-        let held = match self.active.prepared.take() {
+        let prepared = self.active.prepared.take();
+        let held = match prepared {
             Some(attempts) if self.correct_for_initial_state(&dc, tol, scale) => Some(attempts),
             _ => None,
         };
@@ -599,7 +600,15 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 self.times.path = Some(SolvePath::Held);
                 Ending::of(QpStatus::Solved, attempts)
             }
-            None => self.run(),
+            // After the measurement the guesses go again where the preparation's held for
+            // the provisional stage 0 (its correction is what failed) or none was made.
+            // Guesses the preparation lost lose again from the same warm start (on 969 of
+            // the 970 such steps of `problems/`), so the interior point runs at once; under
+            // a step budget no guess is made twice (the interior point gets its recursions).
+            None => {
+                let again = prepared.is_some() && self.step_budget.is_none();
+                self.run(again || self.active.spent == 0)
+            }
         };
         Ok(self.answer(ending))
     }
