@@ -5,8 +5,9 @@
 //! factorisation K (inputs fixed or following, no state row), the step that also puts the
 //! held rows `C z = h` on their bounds is `Δz = Δz₀ + W μ`, `W = −K⁻¹ Cᵀ`, with
 //! `(C K⁻¹ Cᵀ) μ = C (z + Δz₀) − h`: one back-substitution per held row for the columns
-//! of W's rows in C (the matrix is m × m, m the held rows), a dense Cholesky, and one
-//! more back-substitution with the multipliers in the right-hand side. The cost stays
+//! of W's rows in C (the matrix is m × m, m the held rows; each needs the states alone,
+//! from the row's stage down), a dense Cholesky, and one more back-substitution with the
+//! multipliers in the right-hand side. The cost stays
 //! linear in N per held row; the rows held are few (a tilt bound over the stages it is
 //! active on), and more than [`MAX_HELD`] are left to the interior point.
 
@@ -108,7 +109,7 @@ impl<const NU: usize, const NR: usize> HeldStates<NU, NR> {
             let (k, c) = Self::at(e);
             self.zero_rhs();
             self.rhs.d_x[k][c] = e.g;
-            newton.solve(sys, it, &self.rhs, &mut self.step);
+            newton.solve_states(sys, it, &self.rhs, &mut self.step, k);
             for q in 0..m {
                 let eq = &ineq[self.rows[q]];
                 let (kq, cq) = Self::at(eq);

@@ -246,7 +246,43 @@ impl<const NU: usize, const NR: usize> Newton<NU, NR> {
         step: &mut Point<NU, NR>,
     ) {
         let n = sys.stages();
-        // Gradient of the reduced problem: r_d + Gᵀ (W r_i − S⁻¹ r_c).
+        self.reduced_gradient(sys, it, rhs);
+        self.backward(sys, rhs, n);
+        self.forward(sys, rhs, step);
+        self.multipliers(sys, it, rhs, step);
+    }
+
+    /// The step's states alone (not its multipliers) for a right-hand side of the
+    /// equality-constrained system (no inequality sides) that is zero past stage `last`
+    /// and on every dynamics residual: what a held state row's column of the Schur matrix
+    /// reads. The backward pass starts at `last`, where above it everything is zero; the
+    /// states have the bits [`Self::solve`] gives them (but for the sign of a zero).
+    #[inline(always)]
+    pub(super) fn solve_states(
+        &mut self,
+        sys: &System<'_, NU, NR>,
+        it: &Point<NU, NR>,
+        rhs: &Residuals<NU, NR>,
+        step: &mut Point<NU, NR>,
+        last: usize,
+    ) {
+        self.reduced_gradient(sys, it, rhs);
+        self.backward(sys, rhs, last);
+        for kv in &mut self.fact.kv[last..] {
+            *kv = Vx::zeros();
+        }
+        self.forward(sys, rhs, step);
+    }
+
+    /// Gradient of the reduced problem into `gu`, `gx`: r_d + Gᵀ (W r_i − S⁻¹ r_c).
+    #[inline(always)]
+    fn reduced_gradient(
+        &mut self,
+        sys: &System<'_, NU, NR>,
+        it: &Point<NU, NR>,
+        rhs: &Residuals<NU, NR>,
+    ) {
+        let n = sys.stages();
         for k in 0..n {
             self.gu[k] = rhs.d_u[k];
         }
@@ -264,9 +300,15 @@ impl<const NU: usize, const NR: usize> Newton<NU, NR> {
                 }
             }
         }
-        // Backward: value function gradient p_k; affine term of the step dynamics −r_e.
-        self.fact.pv[n] = self.gx[n];
-        for k in (0..n).rev() {
+    }
+
+    /// Backward pass from stage `top` (N for a whole solve): the value function gradient
+    /// p_k and the feedforward k_k of stages below it; the affine term of the step
+    /// dynamics is −r_e.
+    #[inline(always)]
+    fn backward(&mut self, sys: &System<'_, NU, NR>, rhs: &Residuals<NU, NR>, top: usize) {
+        self.fact.pv[top] = self.gx[top];
+        for k in (0..top).rev() {
             let cbar = -rhs.e[k];
             let t = self.fact.p[k + 1] * cbar + self.fact.pv[k + 1];
             let mut hu_rhs = self.gu[k] + sys.data.b[k].tr_mul(&t);
@@ -293,13 +335,30 @@ impl<const NU: usize, const NR: usize> Newton<NU, NR> {
                     self.gx[k] + sys.data.a[k].tr_mul(&t) + self.fact.gux[k].tr_mul(&kv) + held;
             }
         }
-        // Forward.
+    }
+
+    /// Forward pass of the closed loop: the step's inputs and states.
+    #[inline(always)]
+    fn forward(&self, sys: &System<'_, NU, NR>, rhs: &Residuals<NU, NR>, step: &mut Point<NU, NR>) {
         step.x[0] = Vx::zeros();
-        for k in 0..n {
+        for k in 0..sys.stages() {
             step.u[k] = self.fact.k[k] * step.x[k] + self.fact.kv[k];
             let ax = sys.data.a_mul(k, &step.x[k]);
             step.x[k + 1] = ax + sys.data.b[k] * step.u[k] - rhs.e[k];
         }
+    }
+
+    /// The step's multipliers, of the bounds and of the dynamics, from its states and
+    /// inputs.
+    #[inline(always)]
+    fn multipliers(
+        &mut self,
+        sys: &System<'_, NU, NR>,
+        it: &Point<NU, NR>,
+        rhs: &Residuals<NU, NR>,
+        step: &mut Point<NU, NR>,
+    ) {
+        let n = sys.stages();
         // Multipliers and slacks of the bounds, then Gᵀ Δλ (gu and gx are free now; only
         // the state part is used).
         for k in 0..n {
