@@ -50,8 +50,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             }
             let sys = System::of(&self.data, &[], &self.active.fixed, &self.shape)
                 .following(&self.active.follows);
-            sys.roll_out(&mut self.it);
-            sys.residuals(&self.it, &mut self.rhs);
+            sys.roll_out_with_residuals(&mut self.it, &mut self.rhs);
             self.active.spent += 1;
             self.times.guesses += 1;
             if self.newton.factor(&sys, &self.it).is_err() {

@@ -100,18 +100,82 @@ impl<'a, const NU: usize, const NR: usize> System<'a, NU, NR> {
     #[inline(always)]
     pub(super) fn roll_out(&self, it: &mut Point<NU, NR>) {
         for k in 0..self.stages() {
-            if let Some(f) = self.follows_at(k) {
-                for (i, fi) in f.iter().enumerate() {
-                    if let (Some((c, a)), Some(v)) = (fi, self.fixed[k][i]) {
-                        it.u[k][i] = v + a * it.x[k][*c];
-                    }
-                }
-            }
+            self.follow(k, it);
             let ax = self.data.a_mul(k, &it.x[k]);
             it.x[k + 1] = ax + self.data.b[k] * it.u[k] + self.data.c[k];
         }
         for y in &mut it.y {
             *y = Vx::zeros();
+        }
+    }
+
+    /// [`Self::roll_out`] and the residuals at the point it gives (into `rhs`), for a
+    /// system without inequality sides or held state rows: where the active-set step
+    /// starts. The equality multipliers are zero there, so `Bᵀ y` and `Aᵀ y` add nothing,
+    /// and the dynamics' residuals reuse the roll-out's products: the residuals of
+    /// [`Self::residuals`] to the bit (but for the sign of a zero), without their norms.
+    #[inline(always)]
+    pub(super) fn roll_out_with_residuals(
+        &self,
+        it: &mut Point<NU, NR>,
+        rhs: &mut Residuals<NU, NR>,
+    ) {
+        debug_assert!(self.ineq.is_empty() && self.held_states.is_empty());
+        let n = self.stages();
+        for k in 0..n {
+            self.follow(k, it);
+            let ax = self.data.a_mul(k, &it.x[k]);
+            let bu = self.data.b[k] * it.u[k];
+            it.x[k + 1] = ax + bu + self.data.c[k];
+            rhs.e[k] = it.x[k + 1] - ax - bu - self.data.c[k];
+            rhs.d_u[k] = self.data.r[k] * it.u[k] + self.data.rv[k];
+            if self.shape.has_cross {
+                rhs.d_u[k] += self.data.s[k] * it.x[k];
+            }
+        }
+        for y in &mut it.y {
+            *y = Vx::zeros();
+        }
+        for k in 1..=n {
+            let mut v = self.data.q[k] * it.x[k] + self.data.qv[k];
+            if k < n && self.shape.has_cross {
+                v += self.data.s[k].tr_mul(&it.u[k]);
+            }
+            rhs.d_x[k] = v;
+        }
+        self.reduce_inputs(rhs);
+    }
+
+    /// Stage k's inputs held on a rate row, from the state they follow.
+    #[inline(always)]
+    fn follow(&self, k: usize, it: &mut Point<NU, NR>) {
+        if let Some(f) = self.follows_at(k) {
+            for (i, fi) in f.iter().enumerate() {
+                if let (Some((c, a)), Some(v)) = (fi, self.fixed[k][i]) {
+                    it.u[k][i] = v + a * it.x[k][*c];
+                }
+            }
+        }
+    }
+
+    /// The inputs' stationarity in the reduced problem: a held rate row's input is a
+    /// function of the state, so its stationarity is part of that state's; a fixed
+    /// input has none.
+    #[inline(always)]
+    fn reduce_inputs(&self, rhs: &mut Residuals<NU, NR>) {
+        for k in 0..self.stages() {
+            if let Some(f) = self.follows_at(k) {
+                for (i, fi) in f.iter().enumerate() {
+                    if let Some((c, a)) = fi {
+                        rhs.d_x[k][*c] += a * rhs.d_u[k][i];
+                    }
+                }
+            }
+            for i in 0..NU {
+                if self.fixed[k][i].is_some() {
+                    rhs.d_u[k][i] = 0.0;
+                }
+            }
         }
     }
 
@@ -179,22 +243,7 @@ impl<'a, const NU: usize, const NR: usize> System<'a, NU, NR> {
                 comp += it.t[j] * nu;
             }
         }
-        for k in 0..n {
-            // A held rate row's input is a function of the state: its stationarity is
-            // part of that state's in the reduced problem.
-            if let Some(f) = self.follows_at(k) {
-                for (i, fi) in f.iter().enumerate() {
-                    if let Some((c, a)) = fi {
-                        rhs.d_x[k][*c] += a * rhs.d_u[k][i];
-                    }
-                }
-            }
-            for i in 0..NU {
-                if self.fixed[k][i].is_some() {
-                    rhs.d_u[k][i] = 0.0;
-                }
-            }
-        }
+        self.reduce_inputs(rhs);
         let inf_u = |v: &[Vx<NU>]| v.iter().map(|x| x.amax()).fold(0.0, f64::max);
         let inf_x = |v: &[Vx<NR>]| v.iter().map(|x| x.amax()).fold(0.0, f64::max);
         let rd = inf_u(&rhs.d_u).max(inf_x(&rhs.d_x[1..])).max(rd_sig);
