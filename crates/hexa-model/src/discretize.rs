@@ -122,7 +122,8 @@ type MatZ = SMatrix<f64, NZ, NZ>;
 
 /// Whether no state derivative depends on position.
 fn position_free(a: &MatA) -> bool {
-    a.fixed_columns::<NP>(0).iter().all(|&v| v == 0.0)
+    // The first NP columns, contiguous in the column-major storage.
+    a.as_slice()[..NP * NX].iter().all(|&v| v == 0.0)
 }
 
 /// Whether M is block upper-triangular in (velocity, attitude, rates): rates do not
@@ -170,12 +171,17 @@ fn series_position_free<const ROTORS: usize>(
         Discretiser::Adaptive { tol } => terms_for(norm_inf(&m), norm_inf(&mul(&m, &m)), tol),
         Discretiser::Exact => unreachable!("the exact ZOH takes no series"),
     };
-    // φ₂ with terms − 1 terms by Horner: ½ (I + M/3 (I + M/4 (… (I + M/terms)))).
+    // φ₂ with terms − 1 terms by Horner: ½ (I + M/3 (I + M/4 (… (I + M/terms)))), from
+    // its innermost factor I + M/terms, which takes no product (M I is M, bit for bit).
     let phi2 = if terms < 2 {
         MatZ::zeros()
     } else {
-        let mut g = eye;
-        for k in (3..=terms).rev() {
+        let mut g = if terms >= 3 {
+            eye + m * (1.0 / terms as f64)
+        } else {
+            eye
+        };
+        for k in (3..terms).rev() {
             g = eye + mul(&m, &g) * (1.0 / k as f64);
         }
         g * 0.5
