@@ -224,10 +224,13 @@ impl<const NU: usize, const NR: usize> Newton<NU, NR> {
                         }
                     }
                 }
+                // Symmetrised: each pair once (the sum is the same either way round).
                 let pk = &mut self.fact.p[k];
                 for j in 0..NR {
-                    for i in 0..NR {
-                        pk[(i, j)] = (apa[(i, j)] + apa[(j, i)]) * 0.5;
+                    for i in j..NR {
+                        let v = (apa[(i, j)] + apa[(j, i)]) * 0.5;
+                        pk[(i, j)] = v;
+                        pk[(j, i)] = v;
                     }
                 }
             }
