@@ -242,7 +242,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         // Δy_{k−1} = A_kᵀ Δy_k − Q_k Δx_k (− S_kᵀ Δu_k, − the held rate rows'), as in
         // the Newton step.
         for k in (1..=n).rev() {
-            let mut v = -(self.data.q[k] * self.step.x[k]);
+            let mut v = -self.data.q_mul(k, &self.step.x[k]);
             if k < n {
                 v += self.data.a[k].tr_mul(&self.step.y[k]);
                 if self.shape.has_cross {

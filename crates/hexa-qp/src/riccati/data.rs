@@ -19,6 +19,9 @@ pub(super) struct StageData<const NU: usize, const NR: usize> {
     pub(super) r: Vec<Mx<NU, NU>>,
     pub(super) qv: Vec<Vx<NR>>,
     pub(super) rv: Vec<Vx<NU>>,
+    /// Whether the stage state costs q_1..q_{N−1} are diagonal (the pattern's), so that
+    /// [`Self::q_mul`] takes their diagonal alone.
+    pub(super) q_diagonal: bool,
 }
 
 impl<const NU: usize, const NR: usize> StageData<NU, NR> {
@@ -33,7 +36,19 @@ impl<const NU: usize, const NR: usize> StageData<NU, NR> {
         }
     }
 
-    pub(super) fn new(n: usize) -> Self {
+    /// `q_k v`. With a diagonal q_k (k < N) its diagonal alone: the dense product adds
+    /// only zeros to each diagonal term, so the bits are the same (but for the sign of a
+    /// zero).
+    #[inline(always)]
+    pub(super) fn q_mul(&self, k: usize, v: &Vx<NR>) -> Vx<NR> {
+        if self.q_diagonal && k + 1 < self.q.len() {
+            self.q[k].diagonal().component_mul(v)
+        } else {
+            self.q[k] * v
+        }
+    }
+
+    pub(super) fn new(n: usize, q_diagonal: bool) -> Self {
         Self {
             a: vec![Mx::zeros(); n],
             b: vec![Mx::zeros(); n],
@@ -43,6 +58,7 @@ impl<const NU: usize, const NR: usize> StageData<NU, NR> {
             r: vec![Mx::zeros(); n],
             qv: vec![Vx::zeros(); n + 1],
             rv: vec![Vx::zeros(); n],
+            q_diagonal,
         }
     }
 }

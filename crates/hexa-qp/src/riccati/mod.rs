@@ -295,6 +295,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         let m_rows = ocp.slack_row() + 2 * ocp.soft_bounds();
         let m_max = 2 * rows.len();
         let nb = pattern.bounded_states.len();
+        let q_diagonal = pattern.q.iter().all(|&(i, j)| i == j);
         Self {
             n,
             settings: *settings,
@@ -318,7 +319,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 slack_prices: vec![(0.0, 0.0); (n + 1) * nb],
                 rows,
             },
-            data: StageData::new(n),
+            data: StageData::new(n, q_diagonal),
             ineq: Vec::with_capacity(m_max),
             active: ActiveSet {
                 fixed: vec![[None; NU]; n],
@@ -414,7 +415,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             }
         }
         for k in 1..=self.n {
-            v += 0.5 * self.it.x[k].dot(&(self.data.q[k] * self.it.x[k]))
+            v += 0.5 * self.it.x[k].dot(&self.data.q_mul(k, &self.it.x[k]))
                 + self.data.qv[k].dot(&self.it.x[k]);
         }
         for (j, e) in self.ineq.iter().enumerate() {

@@ -395,7 +395,7 @@ impl<const NU: usize, const NR: usize> Newton<NU, NR> {
         // barrier terms: Δy_{k−1} = A_kᵀ Δy_k − (Q_k Δx_k + r_d,x + Gᵀ Δλ). The costate form
         // −(P Δx + p) would subtract numbers carrying barrier weights of 1e10 near the end.
         for k in (1..=n).rev() {
-            let mut v = -(sys.data.q[k] * step.x[k] + rhs.d_x[k] + self.gx[k]);
+            let mut v = -(sys.data.q_mul(k, &step.x[k]) + rhs.d_x[k] + self.gx[k]);
             if k < n {
                 v += sys.data.a[k].tr_mul(&step.y[k]);
                 if sys.shape.has_cross {
@@ -432,7 +432,7 @@ impl<const NU: usize, const NR: usize> Newton<NU, NR> {
             self.refine_rhs.e[k] = step.x[k + 1] - ax - sys.data.b[k] * step.u[k] + rhs.e[k];
         }
         for k in 1..=n {
-            let mut v = sys.data.q[k] * step.x[k] + step.y[k - 1] + rhs.d_x[k];
+            let mut v = sys.data.q_mul(k, &step.x[k]) + step.y[k - 1] + rhs.d_x[k];
             if k < n {
                 v -= sys.data.a[k].tr_mul(&step.y[k]);
                 if sys.shape.has_cross {

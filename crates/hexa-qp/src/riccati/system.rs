@@ -137,7 +137,7 @@ impl<'a, const NU: usize, const NR: usize> System<'a, NU, NR> {
             *y = Vx::zeros();
         }
         for k in 1..=n {
-            let mut v = self.data.q[k] * it.x[k] + self.data.qv[k];
+            let mut v = self.data.q_mul(k, &it.x[k]) + self.data.qv[k];
             if k < n && self.shape.has_cross {
                 v += self.data.s[k].tr_mul(&it.u[k]);
             }
@@ -200,7 +200,7 @@ impl<'a, const NU: usize, const NR: usize> System<'a, NU, NR> {
             rhs.e[k] = it.x[k + 1] - ax - self.data.b[k] * it.u[k] - self.data.c[k];
         }
         for k in 1..=n {
-            let qx = self.data.q[k] * it.x[k];
+            let qx = self.data.q_mul(k, &it.x[k]);
             dual_scale = dual_scale
                 .max(qx.amax())
                 .max(it.y[k - 1].amax())
