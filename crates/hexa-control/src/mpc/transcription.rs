@@ -120,26 +120,27 @@ pub(super) struct Transcription<const ROTORS: usize = NU> {
     pub(super) predicted: State,
     /// Each stage's last linearisation, shifted with the plan.
     kept: KeptStages<ROTORS>,
-    /// `∂f/∂(F_d, M_d)`, constant, and its structural non-zeros (column, row), column by
-    /// column: forces enter the velocities, moments the rates.
+    /// `∂f/∂(F_d, M_d)`, constant.
     e_load: nalgebra::SMatrix<f64, NX, 6>,
-    e_load_nz: Vec<(usize, usize)>,
 }
 
-/// `m · s` for an `s` whose non-zeros are at most at `nz` ((column, row), each column's
-/// rows in order): each column of the product sums m's columns scaled by that column's
-/// entries in order, as nalgebra's product does, so skipping s's zeros changes no bit of
-/// a finite result.
-fn mul_sparse<const R: usize, const K: usize, const C: usize>(
+/// `m · s` over s's non-zero entries alone: each column of the product sums m's columns
+/// scaled by that column's entries in order, as nalgebra's product does, so skipping the
+/// zeros changes no bit of a finite result. For `Γ E`, whose E has a handful of non-zeros
+/// (forces enter the velocities, moments the rates).
+fn mul_skipping_zeros<const R: usize, const K: usize, const C: usize>(
     m: &nalgebra::SMatrix<f64, R, K>,
     s: &nalgebra::SMatrix<f64, K, C>,
-    nz: &[(usize, usize)],
 ) -> nalgebra::SMatrix<f64, R, C> {
     let mut out = nalgebra::SMatrix::<f64, R, C>::zeros();
-    for &(j, k) in nz {
-        let v = s[(k, j)];
-        for i in 0..R {
-            out[(i, j)] += m[(i, k)] * v;
+    for j in 0..C {
+        for k in 0..K {
+            let v = s[(k, j)];
+            if v != 0.0 {
+                for i in 0..R {
+                    out[(i, j)] += m[(i, k)] * v;
+                }
+            }
         }
     }
     out
@@ -181,11 +182,6 @@ impl<const ROTORS: usize> Transcription<ROTORS> {
             },
         };
         let mut qp = MpcQp::<ROTORS>::new(pattern)?;
-        let e_load = model.disturbance_matrix();
-        let e_load_nz = (0..6)
-            .flat_map(|j| (0..NX).map(move |k| (j, k)))
-            .filter(|&(j, k)| e_load[(k, j)] != 0.0)
-            .collect();
         // Costs: R on every δu_k, Q on δx_1..δx_{N−1} (constant), P_N from the hover DARE
         // on, one Riccati step per control step (`write_terminal`).
         let w = cfg.weights();
@@ -204,8 +200,7 @@ impl<const ROTORS: usize> Transcription<ROTORS> {
             b0_base: State::zeros(),
             predicted: State::zeros(),
             kept: KeptStages::new(n),
-            e_load,
-            e_load_nz,
+            e_load: model.disturbance_matrix(),
             hover_p,
             disturbance: Disturbance::none(),
             cfg,
@@ -314,7 +309,7 @@ impl<const ROTORS: usize> Transcription<ROTORS> {
             x: xb,
             t: tb,
             load: load_now,
-            gamma_e: mul_sparse(&gamma, &self.e_load, &self.e_load_nz),
+            gamma_e: mul_skipping_zeros(&gamma, &self.e_load),
             d,
         };
         Ok(true)

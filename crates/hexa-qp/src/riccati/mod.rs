@@ -603,9 +603,10 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             }
             // After the measurement the guesses go again where the preparation's held for
             // the provisional stage 0 (its correction is what failed) or none was made.
-            // Guesses the preparation lost lose again from the same warm start (on 969 of
-            // the 970 such steps of `problems/`), so the interior point runs at once; under
-            // a step budget no guess is made twice (the interior point gets its recursions).
+            // Guesses the preparation lost start again from the same warm start and lose
+            // again (docs/performance.md, "Guesses lost before the measurement"), so the
+            // interior point runs at once; under a step budget no guess is made twice (the
+            // interior point gets its recursions).
             None => {
                 let again = prepared.is_some() && self.step_budget.is_none();
                 self.run(again || self.active.spent == 0)
