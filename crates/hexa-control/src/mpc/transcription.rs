@@ -329,20 +329,19 @@ impl<const ROTORS: usize> Transcription<ROTORS> {
         } = self.kept.stage(k);
         let (r0, r1) = (&self.refs[k], &self.refs[k + 1]);
         let mut e = xb + d.drift + d.Ad * (r0.x - xb) + d.Bd * (r0.thrusts - tb) - r1.x;
-        let (pattern, stage) = self.qp.pattern_and_input_mut(k);
+        let stage = &mut self.qp.inputs[k];
+        // The QP reads A_k and B_k at its pattern's entries only, and outside them Ad and
+        // Bd are zero (the pattern is their structure), so they are copied whole: one
+        // block move rather than an indexed write per entry.
         if k == 0 {
             // x_0 is data: A_0 δx_0 is part of b_0, the one value the measurement changes.
             self.b0_base = e;
             self.ad0 = d.Ad;
             e += d.Ad * dx0;
         } else {
-            for &(i, c) in &pattern.a {
-                stage.a[(i, c)] = d.Ad[(i, c)];
-            }
+            stage.a = d.Ad;
         }
-        for &(i, c) in &pattern.b {
-            stage.b[(i, c)] = d.Bd[(i, c)];
-        }
+        stage.b = d.Bd;
         stage.c = e;
         Ok(fresh)
     }
@@ -486,5 +485,58 @@ impl<const ROTORS: usize> Transcription<ROTORS> {
         self.write_bounds(last_command);
         phases.terminal_us = us_since(start);
         Ok(phases)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hexa_model::{Discretiser, Vehicle};
+
+    /// What `write_stage` copies whole is zero outside the QP's pattern: the default
+    /// discretiser's Ad and Bd, at points and winds the pattern was not sampled at
+    /// (harsh attitudes and rates, thrusts across the range), on the flat, canted and
+    /// coaxial airframes, are exactly 0.0 wherever the pattern has no entry.
+    #[test]
+    fn discretised_stages_are_zero_outside_the_pattern() {
+        let airframes = [
+            "",
+            "cant = 0.3\ndrag_area = [0.1, 0.1, 0.15]",
+            "airframe = \"coax_y6\"\ncoax_efficiency = 0.8\ndrag_area = [0.1, 0.12, 0.15]",
+        ];
+        for text in airframes {
+            let model = Model::<6>::new(Vehicle::new(toml::from_str(text).unwrap()).unwrap());
+            let (ad, bd) = zoh_pattern(&model);
+            let mut checked = 0;
+            for s in 0..40 {
+                let v = |i: usize| ((s * 53 + i * 29) as f64 * 1.3171).cos();
+                let x = State::from_fn(|i, _| 1.2 * v(i));
+                let t = Thrusts::<6>::from_fn(|i, _| 8.0 + 7.0 * v(30 + i));
+                let d = Disturbance {
+                    wind_e: Vector3::new(v(50), v(51), v(52)) * 6.0,
+                    ..Disturbance::none()
+                };
+                let j = model.jacobians(&x, &t, &d).unwrap();
+                let lin = Discretiser::default().discretise(&j, 0.02);
+                for (i, c) in (0..NX).flat_map(|c| (0..NX).map(move |i| (i, c))) {
+                    if !ad.contains(&(i, c)) {
+                        assert_eq!(lin.Ad[(i, c)], 0.0, "{text:?}: Ad[({i}, {c})]");
+                        checked += 1;
+                    }
+                }
+                for (i, c) in (0..6).flat_map(|c| (0..NX).map(move |i| (i, c))) {
+                    if !bd.contains(&(i, c)) {
+                        assert_eq!(lin.Bd[(i, c)], 0.0, "{text:?}: Bd[({i}, {c})]");
+                        checked += 1;
+                    }
+                }
+            }
+            // The pattern leaves entries out (the position columns off the diagonal,
+            // at least): the test checks something.
+            assert!(
+                checked >= 40 * 33,
+                "{text:?}: only {checked} entries outside"
+            );
+        }
     }
 }

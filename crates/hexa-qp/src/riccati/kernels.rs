@@ -80,27 +80,38 @@ macro_rules! with_avx2 {
 }
 pub(super) use with_avx2;
 
-/// Flat `(source, destination)` offsets of a pattern's entries, for the update's copies.
+/// Where a pattern's entries go in the update's copies: runs of entries contiguous in
+/// both matrices (column-major: a column's consecutive rows), each `(source, destination,
+/// length)` in flat offsets.
 pub(super) struct PatternOffsets {
-    pub(super) a: Vec<(usize, usize)>,
-    pub(super) b: Vec<(usize, usize)>,
-    pub(super) q: Vec<(usize, usize)>,
-    pub(super) r: Vec<(usize, usize)>,
-    pub(super) s: Vec<(usize, usize)>,
+    pub(super) a: Vec<(usize, usize, usize)>,
+    pub(super) b: Vec<(usize, usize, usize)>,
+    pub(super) q: Vec<(usize, usize, usize)>,
+    pub(super) r: Vec<(usize, usize, usize)>,
+    pub(super) s: Vec<(usize, usize, usize)>,
 }
 
 impl PatternOffsets {
     pub(super) fn new<const NX: usize, const NU: usize, const NR: usize>(p: &OcpPattern) -> Self {
-        // From a matrix of `from` rows to one of `to` rows, column-major.
+        // From a matrix of `from` rows to one of `to` rows, column-major; a symmetric
+        // one's upper entries are mirrored below.
         let at = |from: usize, to: usize, symmetric: bool, entries: &[(usize, usize)]| {
-            let mut v = Vec::with_capacity(2 * entries.len());
+            let mut pairs = Vec::with_capacity(2 * entries.len());
             for &(i, j) in entries {
-                v.push((i + j * from, i + j * to));
+                pairs.push((i + j * from, i + j * to));
                 if symmetric && i != j {
-                    v.push((i + j * from, j + i * to));
+                    pairs.push((i + j * from, j + i * to));
                 }
             }
-            v
+            pairs.sort_unstable_by_key(|&(_, d)| d);
+            let mut runs: Vec<(usize, usize, usize)> = Vec::with_capacity(pairs.len());
+            for (s, d) in pairs {
+                match runs.last_mut() {
+                    Some((s0, d0, len)) if *s0 + *len == s && *d0 + *len == d => *len += 1,
+                    _ => runs.push((s, d, 1)),
+                }
+            }
+            runs
         };
         Self {
             a: at(NX, NR, false, &p.a),
@@ -112,11 +123,16 @@ impl PatternOffsets {
     }
 }
 
-/// `dst[d] = src[s]` at each offset pair.
+/// `dst[d..d + len] = src[s..s + len]` for each run (a single entry without the block
+/// copy's call: a diagonal's runs are all single).
 #[inline(always)]
-pub(super) fn copy_at(src: &[f64], dst: &mut [f64], at: &[(usize, usize)]) {
-    for &(s, d) in at {
-        dst[d] = src[s];
+pub(super) fn copy_at(src: &[f64], dst: &mut [f64], runs: &[(usize, usize, usize)]) {
+    for &(s, d, len) in runs {
+        if len == 1 {
+            dst[d] = src[s];
+        } else {
+            dst[d..d + len].copy_from_slice(&src[s..s + len]);
+        }
     }
 }
 
