@@ -2,7 +2,8 @@
 //! Clarabel (tight tolerance) and against KKT residuals computed from the data alone.
 //! The KKT bounds are about ten times the worst residual measured in each test (at the
 //! solvers' tolerance of 1e-10): 3.2e-11 plain, 3.5e-11 from warm starts, 8.4e-10 with
-//! rate bounds, 2.0e-9 with cross costs, 2.9e-9 through the real-time split.
+//! rate bounds, 2.0e-9 with cross costs, 2.9e-9 through the real-time split, 4.5e-9 for
+//! the interior point alone from a warm start.
 
 use hexa_qp::*;
 use rand::{Rng, SeedableRng};
@@ -204,6 +205,54 @@ fn active_set_step_agrees_with_interior_point() {
         "{by_guess} of {} solves by the active-set step ({first_time} of {feasible} at once \
          from the answer); worst difference {worst:e}",
         3 * feasible
+    );
+}
+
+/// The interior point warm-started near its answer (the answer moved by up to 1e-3, as a
+/// shifted plan is near the next one) takes fewer iterations than from a cold start, and
+/// ends at the same answer.
+#[test]
+fn a_warm_start_shortens_the_interior_point() {
+    let mut r = ChaCha8Rng::seed_from_u64(23);
+    let (mut cold_total, mut warm_total, mut feasible) = (0, 0, 0);
+    let (mut worst_kkt, mut worst): (f64, f64) = (0.0, 0.0);
+    for case in 0..40 {
+        let n = [3, 8, 20][case % 3];
+        let ocp = ocp(&mut r, n, case % 2 == 0);
+        let qp = ocp.flatten();
+        let ipm = || {
+            RiccatiBackend::<NX, NU>::new(&ocp, &tight())
+                .unwrap()
+                .with_guess_attempts(0)
+        };
+        let mut cold = ipm();
+        let reference = cold.solve();
+        if reference.status != QpStatus::Solved {
+            continue;
+        }
+        feasible += 1;
+        cold_total += reference.iterations;
+        let z = reference.x.to_vec();
+        let near: Vec<f64> = z.iter().map(|v| v + r.random_range(-1e-3..1e-3)).collect();
+        let mut warm = ipm();
+        warm.warm_start(&near);
+        let res = warm.solve();
+        assert_eq!(res.status, QpStatus::Solved, "case {case}");
+        let kkt = kkt_residuals(&qp, res.x, res.y_eq, res.y_in);
+        worst_kkt = worst_kkt.max(kkt.max());
+        worst = worst.max(rel_diff(res.x, &z));
+        warm_total += res.iterations;
+    }
+    assert!(feasible >= 30, "only {feasible} feasible cases");
+    eprintln!(
+        "{feasible} problems: {cold_total} iterations cold, {warm_total} warm; worst KKT \
+         residual {worst_kkt:e}, worst difference from the cold answer {worst:e}"
+    );
+    assert!(worst_kkt < 5e-8, "worst KKT residual {worst_kkt:e}");
+    assert!(worst < 1e-6, "worst difference {worst:e}");
+    assert!(
+        warm_total < cold_total,
+        "{warm_total} warm against {cold_total} cold"
     );
 }
 

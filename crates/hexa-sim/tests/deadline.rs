@@ -98,7 +98,7 @@ fn a_deadline_bounds_every_solve_and_its_exits_fly_inside_the_bounds() {
 /// one guess and holds no state row, so after the failure, where the tilt bound is active,
 /// the interior point answers (to its 1e-9) QPs that the guesses answer exactly without
 /// the deadline; after the failure the first moves are weakly determined and the loop
-/// carries each difference on. Measured over the 600 steps: commands within 4.8e-5 N
+/// carries each difference on. Measured over the 600 steps: commands within 4.0e-5 N
 /// (1.1e-7 N when neither flight held state rows); bound 1e-4 N, against thrusts of
 /// 3 to 8 N.
 #[test]

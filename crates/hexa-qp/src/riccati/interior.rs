@@ -7,9 +7,15 @@ use super::system::System;
 use super::{Ending, RiccatiBackend, Vx};
 use crate::QpStatus;
 
+/// From a warm start, the least slack a side starts with, and the complementarity
+/// `s λ` every side starts at (a cold start has `s ≥ 1`, `λ = 1`).
+const WARM_SLACK: f64 = 0.1;
+const WARM_MU: f64 = 10.0;
+
 impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, NR> {
     /// Initial point: the equality-constrained minimiser (no bounds) or the warm start,
-    /// with fixed inputs at their values and slacks pushed inside.
+    /// with fixed inputs at their values and slacks pushed inside (from a warm start, no
+    /// further than [`WARM_SLACK`]).
     pub(super) fn initialise(&mut self) {
         let n = self.n;
         for k in 0..n {
@@ -42,8 +48,16 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 0.0
             };
             let slack = e.h - e.lhs(&self.it.u, &self.it.x) + sig;
-            self.it.s[j] = slack.max(1.0);
-            self.it.lam[j] = 1.0;
+            (self.it.s[j], self.it.lam[j]) = if self.warm {
+                // The warm start says which rows sit near their bounds: their slack is
+                // kept small and their multiplier made large, every pair at the one
+                // complementarity WARM_MU (docs/performance.md, "The interior point's
+                // start").
+                let s = slack.max(WARM_SLACK);
+                (s, WARM_MU / s)
+            } else {
+                (slack.max(1.0), 1.0)
+            };
             if e.soft.is_some() {
                 (self.it.sig[j], self.it.t[j], self.it.nu[j]) = (sig, sig, price);
             }
