@@ -300,11 +300,6 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
         &self.pattern
     }
 
-    /// The structure and input stage k's values, to write the values in place.
-    pub fn pattern_and_input_mut(&mut self, k: usize) -> (&OcpPattern, &mut InputStage<NX, NU>) {
-        (&self.pattern, &mut self.inputs[k])
-    }
-
     /// State stage k, k = 1..N (k = N: the terminal cost and bounds).
     ///
     /// # Panics

@@ -14,8 +14,8 @@ const WARM_MU: f64 = 10.0;
 
 impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, NR> {
     /// Initial point: the equality-constrained minimiser (no bounds) or the warm start,
-    /// with fixed inputs at their values and slacks pushed inside (from a warm start, no
-    /// further than [`WARM_SLACK`]).
+    /// with fixed inputs at their values and slacks pushed inside: to at least 1 from a
+    /// cold start, to at least [`WARM_SLACK`] from a warm one.
     pub(super) fn initialise(&mut self) {
         let n = self.n;
         for k in 0..n {
