@@ -589,7 +589,8 @@ class MpcStep:
     iterations, solve time, µs; whether the prepared work held for the measured state,
     whether stage 0 had to be linearised again at it, and ``deadline_exit``: whether the
     solve stopped at the deadline's iteration budget and its best iterate flew, with its
-    ``kkt_residual``)."""
+    ``kkt_residual``; ``active_changes``, the bound sides the answer holds or leaves
+    against the shifted plan, as ``log.csv``'s ``qp_active_changes``)."""
 
     thrusts: np.ndarray
     plan_states: np.ndarray
@@ -605,7 +606,8 @@ class MpcStep:
 class TrackResult:
     """A closed-loop flight: `summary` (the keys of ``summary.json``) and `log` (column →
     array, the columns of ``log.csv``: float64 arrays, then the word columns ``qp_status``,
-    ``flown``, ``rotors``, ``clipped``, ``qp_path``, ``qp_iterations`` as string
+    ``flown``, ``rotors``, ``clipped``, ``qp_path``, ``qp_iterations``,
+    ``qp_active_changes`` as string
     arrays). `data` holds the numeric columns alone, as one steps × columns
     array."""
 

@@ -319,6 +319,12 @@ typedef struct {
    * The QP's objective at the answer, else NaN.
    */
   double objective;
+  /**
+   * The bound sides the answer holds or leaves against the shifted plan it started
+   * from (rows within 1e-6 of a bound, relative to 1 + |bound|); −1 without a plan or
+   * an answer flown.
+   */
+  int64_t active_changes;
 } HexaStepStats;
 
 /**

@@ -76,6 +76,10 @@ pub struct HexaStepStats {
     pub kkt_residual: f64,
     /// The QP's objective at the answer, else NaN.
     pub objective: f64,
+    /// The bound sides the answer holds or leaves against the shifted plan it started
+    /// from (rows within 1e-6 of a bound, relative to 1 + |bound|); −1 without a plan or
+    /// an answer flown.
+    pub active_changes: i64,
 }
 
 impl HexaStepStats {
@@ -114,6 +118,10 @@ impl HexaStepStats {
             relinearised: s.relinearised,
             kkt_residual: s.kkt_residual.unwrap_or(f64::NAN),
             objective: s.objective.unwrap_or(f64::NAN),
+            active_changes: s
+                .active_changes
+                .and_then(|n| i64::try_from(n).ok())
+                .unwrap_or(-1),
         }
     }
 }

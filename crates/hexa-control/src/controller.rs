@@ -134,6 +134,12 @@ pub struct StepStats<const ROTORS: usize = NU> {
     /// The largest slack of the answer flown, in its bound's unit (rad for tilt): how far
     /// the plan violates a soft bound; `None` without soft bounds or without an answer.
     pub max_slack: Option<f64>,
+    /// How many bound sides the answer flown holds that the shifted plan it started from
+    /// did not, or leaves that the plan held (rows of thrust, tilt and slew bounds, each
+    /// side within 1e-6 of its bound, relative to 1 + |bound|): how far the active set
+    /// moved in one step, what an active-set guess from the plan has to find. `None`
+    /// without a plan to start from or without an answer flown.
+    pub active_changes: Option<usize>,
 }
 
 // By hand: an array's `Default` is not derived for a generic length.
@@ -153,6 +159,7 @@ impl<const ROTORS: usize> Default for StepStats<ROTORS> {
             relinearised: false,
             deadline_exit: false,
             max_slack: None,
+            active_changes: None,
         }
     }
 }

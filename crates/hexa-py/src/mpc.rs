@@ -208,6 +208,7 @@ fn answer<'py, const ROTORS: usize>(
         "deadline_exit": s.deadline_exit,
         "kkt_residual": s.kkt_residual,
         "relinearised": s.relinearised,
+        "active_changes": s.active_changes,
     });
     Ok((
         out1(py, &out.thrusts),

@@ -1014,3 +1014,46 @@ fn osqp_solves_soft_bounds_through_the_flat_form() {
     assert!(worst < 1e-6, "OSQP differs from Clarabel by {worst:e}");
     eprintln!("OSQP on soft bounds: worst difference from Clarabel {worst:e}");
 }
+
+/// `OcpQp::sides_on` against the flat form's rows: at random problems' answers (with
+/// rate rows, many sides held) and at points moved off them, each row's value from the
+/// flat matrix `C z` and its sides `lo`, `hi` say which side it holds, and the two agree
+/// on every row (the slack rows excepted: they are not the bounds' rows).
+#[test]
+fn the_sides_a_point_holds_are_those_of_the_flat_rows() {
+    let mut r = ChaCha8Rng::seed_from_u64(41);
+    let tol = 1e-6;
+    let (mut held, mut compared) = (0, 0);
+    for case in 0..12 {
+        let n = [2, 5, 12][case % 3];
+        let ocp = with_rate_bounds(&ocp(&mut r, n, case % 2 == 0), [0.05, 0.2, 1.0][case % 3]);
+        let flat = ocp.flatten();
+        let mut cl = ClarabelBackend::new(&flat, &tight()).unwrap();
+        let answer = cl.solve().x.to_vec();
+        // The answer, and the answer moved by up to 1e-3: sides held and sides left.
+        let moved: Vec<f64> = answer.iter().map(|v| v + r.gen_range(-1e-3..1e-3)).collect();
+        for z in [&answer, &moved] {
+            let mut cz = vec![0.0; flat.lo.len()];
+            for ((&row, &col), v) in flat.c.rows.iter().zip(&flat.c.cols).zip(&flat.c_val) {
+                cz[row] += v * z[col];
+            }
+            let mut sides = Vec::new();
+            ocp.sides_on(z, tol, &mut sides);
+            assert_eq!(sides.len(), ocp.slack_row(), "case {case}");
+            for (row, &side) in sides.iter().enumerate() {
+                let (lo, hi) = (flat.lo[row], flat.hi[row]);
+                let want = if hi.is_finite() && cz[row] >= hi - tol * (1.0 + hi.abs()) {
+                    1
+                } else if lo.is_finite() && cz[row] <= lo + tol * (1.0 + lo.abs()) {
+                    -1
+                } else {
+                    0
+                };
+                assert_eq!(side, want, "case {case}, row {row}: C z = {}", cz[row]);
+                held += usize::from(side != 0);
+                compared += 1;
+            }
+        }
+    }
+    assert!(held * 10 > compared, "{held} of {compared} rows held: too few to test");
+}

@@ -73,6 +73,40 @@ fn clipping_counts_what_no_plan_asked_for_and_riding_a_limit_is_apart() {
     );
 }
 
+/// The log's `qp_active_changes` counts the bound sides an answer holds or leaves against
+/// the shifted plan it started from, and the Riccati backend's own path agrees with it:
+/// on this flight a guess that held at once (one recursion) changed no side, one that
+/// needed corrections changed some, and so did every interior-point step (the catch-up
+/// from rest). The first step has no plan to compare with; every other has a count, with
+/// Clarabel too.
+#[test]
+fn each_step_counts_the_sides_its_active_set_moved() {
+    use hexa_control::SolverKind;
+    for solver in [SolverKind::Riccati, SolverKind::Clarabel] {
+        let out = fly(&rotor_failure().with_solver(solver));
+        assert_eq!(out.rows[0].qp_active_changes, None, "{solver:?}: no plan yet");
+        assert!(out.rows[1..].iter().all(|r| r.qp_active_changes.is_some()));
+        if solver != SolverKind::Riccati {
+            continue;
+        }
+        let (mut at_once, mut corrected) = (0, 0);
+        for r in &out.rows[1..] {
+            let changes = r.qp_active_changes.unwrap();
+            match (r.flags()[4].as_str(), r.qp_iterations) {
+                ("held" | "active_set", Some(1)) => {
+                    assert_eq!(changes, 0, "t = {}: held at once", r.t);
+                    at_once += 1;
+                }
+                _ => {
+                    assert!(changes > 0, "t = {}: {} without a change", r.t, r.flags()[4]);
+                    corrected += 1;
+                }
+            }
+        }
+        assert!(at_once > 1000 && corrected > 5, "{at_once} held at once, {corrected} not");
+    }
+}
+
 /// The log says, step by step, how each answer was reached, and the summary's counts are
 /// those of the log. The Riccati backend's prepared guess holds on most steps of this
 /// flight (its answer then costs no iteration beyond the guess's one recursion, never
@@ -114,7 +148,7 @@ fn each_step_says_how_its_answer_was_reached() {
         riccati.rows.len()
     );
     for r in &riccati.rows {
-        let [_, _, _, _, path, iterations] = r.flags();
+        let [_, _, _, _, path, iterations, _] = r.flags();
         let iterations: u32 = iterations.parse().unwrap();
         if path == "held" || path == "active_set" {
             assert!(
@@ -135,7 +169,7 @@ fn each_step_says_how_its_answer_was_reached() {
         .iter()
         .all(|r| r.flags()[5].parse::<u32>().unwrap() >= 1));
     for r in &lqr.rows {
-        assert_eq!(r.flags()[4..], ["-", "-"], "t = {}", r.t);
+        assert_eq!(r.flags()[4..], ["-", "-", "-"], "t = {}", r.t);
     }
     assert!(lqr.summary.solve_paths.paths.is_empty());
 }

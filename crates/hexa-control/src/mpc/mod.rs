@@ -118,8 +118,11 @@ pub struct Mpc<const ROTORS: usize = NU> {
     /// next step's prediction (the command as flown, before a rotor failure clipped
     /// `last_command`: the rotor failed at the end of that interval, not before).
     last_measured: Option<Measured<ROTORS>>,
-    /// Warm-start point for backends that use one, in QP coordinates.
+    /// The shifted plan in QP coordinates: the warm start of backends that use one.
     warm: Vec<f64>,
+    /// The bound sides the shifted plan sits on ([`MpcQp::sides_on`], row by row), and
+    /// the answer's: what `active_changes` compares.
+    sides: ActiveSides,
     /// The step prepared, if any: its time, whether the backend took it, its phase times.
     prepared: Option<Prepared>,
     /// The plan is shifted once per step, by the first prepare after a feedback.
@@ -134,7 +137,19 @@ struct Prepared {
     t: f64,
     backend_ok: bool,
     phases: PhaseTimes,
+    /// Whether the step started from a plan (its sides in `sides.plan`).
+    from_plan: bool,
 }
+
+/// The bound sides a point sits on, row by row (+1 upper, −1 lower, 0 neither).
+struct ActiveSides {
+    plan: Vec<i8>,
+    answer: Vec<i8>,
+}
+
+/// How near its bound a side must be to count as held, relative to `1 + |bound|`: what
+/// an active-set guess from a warm start takes as held.
+const ON_BOUND: f64 = 1e-6;
 
 /// Microseconds since `start`.
 fn us_since(start: Instant) -> f64 {
@@ -255,6 +270,10 @@ impl<const ROTORS: usize> Mpc<ROTORS> {
             budget: tr.cfg.iteration_budget()?,
             check: Check::new(&tr.qp),
             warm: vec![0.0; tr.qp.flat_vars()],
+            sides: ActiveSides {
+                plan: Vec::with_capacity(tr.qp.slack_row()),
+                answer: Vec::with_capacity(tr.qp.slack_row()),
+            },
             tr,
             backend,
             plan,
@@ -328,10 +347,12 @@ impl<const ROTORS: usize> Mpc<ROTORS> {
         let mut phases =
             self.tr
                 .write_qp(t, shift, &self.plan, &self.last_command, self.last_measured)?;
-        let warm = self.backend.uses_warm_start() && self.plan.usable();
-        if warm {
+        let from_plan = self.plan.usable();
+        if from_plan {
             self.plan.warm_start(&self.tr.refs, &mut self.warm);
+            self.tr.qp.sides_on(&self.warm, ON_BOUND, &mut self.sides.plan);
         }
+        let warm = self.backend.uses_warm_start() && from_plan;
         let start = Instant::now();
         // What the backend did before this step (set-up, a step that stopped on an
         // error) is not this step's.
@@ -346,6 +367,7 @@ impl<const ROTORS: usize> Mpc<ROTORS> {
             t,
             backend_ok,
             phases,
+            from_plan,
         });
         Ok(())
     }
@@ -405,6 +427,12 @@ impl<const ROTORS: usize> Mpc<ROTORS> {
                     && self
                         .check
                         .accepts(&self.tr.qp, &self.tr.cfg, &res, &mut stats);
+                if accepted && prepared.from_plan {
+                    self.tr.qp.sides_on(res.x, ON_BOUND, &mut self.sides.answer);
+                    let (plan, answer) = (&self.sides.plan, &self.sides.answer);
+                    stats.active_changes =
+                        Some(plan.iter().zip(answer).filter(|(a, b)| a != b).count());
+                }
                 if accepted && self.tr.qp.soft_bounds() > 0 {
                     let slacks = &res.x[self.tr.cfg.horizon() * MpcQp::<ROTORS>::STAGE..];
                     stats.max_slack = Some(slacks.iter().fold(0.0, |m: f64, s| m.max(*s)));

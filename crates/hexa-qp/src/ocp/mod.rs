@@ -411,6 +411,53 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
         (lo.max(s.u_lo[i]), hi.min(s.u_hi[i]))
     }
 
+    /// Which side of each bound row (the flat layout's order, the slack rows excepted)
+    /// `z` sits on, into `sides`: +1 its upper bound, −1 its lower, 0 neither, each
+    /// within `tol · (1 + |bound|)`; past a side counts as on it (a soft row over its
+    /// bound; a row whose bounds coincide is on its upper). Two points' sides differ
+    /// where a bound one holds the other leaves: how far an active-set guess from one
+    /// starts from the other.
+    pub fn sides_on(&self, z: &[f64], tol: f64, sides: &mut Vec<i8>) {
+        // An infinite side compares with NaN (∞ − ∞): never held.
+        let side = |v: f64, lo: f64, hi: f64| -> i8 {
+            if v >= hi - tol * (1.0 + hi.abs()) {
+                1
+            } else if v <= lo + tol * (1.0 + lo.abs()) {
+                -1
+            } else {
+                0
+            }
+        };
+        let n = self.horizon();
+        sides.clear();
+        sides.resize(self.slack_row(), 0);
+        let mut row = 0;
+        for (k, st) in self.inputs.iter().enumerate() {
+            let u = &z[Self::u_col(k)..Self::u_col(k) + NU];
+            for i in 0..NU {
+                sides[row + i] = side(u[i], st.u_lo[i], st.u_hi[i]);
+            }
+            row += NU;
+        }
+        for k in 1..=n {
+            let x = &z[Self::x_col(k)..Self::x_col(k) + NX];
+            for (b, &j) in self.state(k).bounds.iter().zip(&self.pattern.bounded_states) {
+                sides[row] = side(x[j], b.lo, b.hi);
+                row += 1;
+            }
+        }
+        if self.pattern.rate {
+            for k in 0..n {
+                for i in 0..NU {
+                    let before = if k == 0 { 0.0 } else { z[Self::u_col(k - 1) + i] };
+                    let (lo, hi) = self.rate_bounds(k, i);
+                    sides[row] = side(z[Self::u_col(k) + i] - before, lo, hi);
+                    row += 1;
+                }
+            }
+        }
+    }
+
     /// Bounds of rate row (k, i) as a bound on the row's terms: on `u_0,i` alone at k = 0
     /// (shifted by u_{−1}), on `u_k,i − u_{k−1},i` after.
     #[must_use]

@@ -82,6 +82,9 @@ pub struct LogRow<const ROTORS: usize = NU> {
     /// The QP solver's iterations (active-set recursions, interior-point or ADMM
     /// iterations), if a QP was solved.
     pub qp_iterations: Option<u32>,
+    /// The bound sides the answer holds or leaves against the shifted plan it started
+    /// from ([`hexa_control::StepStats::active_changes`]).
+    pub qp_active_changes: Option<usize>,
 }
 
 /// The estimator's columns of a log row.
@@ -160,13 +163,14 @@ pub fn estimate_header() -> Vec<&'static str> {
 
 /// The columns that end every log row, after the numbers: what happened at the step, as
 /// words ([`LogRow::flags`]).
-pub const FLAG_HEADER: [&str; 6] = [
+pub const FLAG_HEADER: [&str; 7] = [
     "qp_status",
     "flown",
     "rotors",
     "clipped",
     "qp_path",
     "qp_iterations",
+    "qp_active_changes",
 ];
 
 /// Rotors as the digits of those set (`"12456"`; rotors 10 to 12 as `a`, `b`, `c`), `-`
@@ -188,10 +192,10 @@ impl<const ROTORS: usize> LogRow<ROTORS> {
     /// `max_iterations`, …; `-` without a QP), what flew (`plan`; `best-iterate`, the
     /// iterate a deadline stopped; or the fallback: `shifted-plan`, `lqr`), the working
     /// rotors and the clipped ones as digits, how the answer was reached (`held`,
-    /// `active_set`, `interior_point`, `admm`) and the solver's iterations; `-` where there
-    /// is none.
+    /// `active_set`, `interior_point`, `admm`), the solver's iterations and the bound
+    /// sides that changed against the plan; `-` where there is none.
     #[must_use]
-    pub fn flags(&self) -> [String; 6] {
+    pub fn flags(&self) -> [String; 7] {
         [
             self.qp_status.map_or("-", QpStatus::name).to_string(),
             match (self.fallback, self.deadline_exit) {
@@ -204,6 +208,7 @@ impl<const ROTORS: usize> LogRow<ROTORS> {
             rotor_digits(&self.clipped),
             self.qp_path.map_or("-", SolvePath::name).to_string(),
             self.qp_iterations.map_or("-".into(), |i| i.to_string()),
+            self.qp_active_changes.map_or("-".into(), |i| i.to_string()),
         ]
     }
 

@@ -275,6 +275,7 @@ impl<const ROTORS: usize> Recorder<ROTORS> for FlightRecorder<ROTORS> {
             clipped: st.clipped,
             qp_path: st.phases.backend.and_then(|b| b.path()),
             qp_iterations: st.qp_status.map(|_| st.iterations),
+            qp_active_changes: st.active_changes,
         });
     }
 }

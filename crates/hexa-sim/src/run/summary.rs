@@ -118,6 +118,9 @@ pub struct PathSteps {
     /// costs with the step's fixed work spread over them (a deadline's `iteration_time`
     /// is this figure's p99, in s).
     pub us_per_iteration: Percentiles,
+    /// The bound sides their answers held or left against the shifted plans they started
+    /// from (`qp_active_changes`): how far the active set moved on those steps.
+    pub active_changes: Percentiles,
 }
 
 impl PathSteps {
@@ -130,8 +133,13 @@ impl PathSteps {
                 Some(r.step_us / f64::from(n))
             })
             .collect();
+        let changes: Vec<f64> = rows
+            .iter()
+            .filter_map(|r| r.qp_active_changes.map(|n| n as f64))
+            .collect();
         Self {
             steps: rows.len(),
+            active_changes: Percentiles::of(&changes),
             fraction: rows.len() as f64 / total.max(1) as f64,
             step_us: Percentiles::of(&times),
             us_per_iteration: Percentiles::of(&per_iteration),
