@@ -159,7 +159,9 @@ fn every_problem_checks_ok_and_flies_briefly() {
         );
         assert!(header.starts_with(&start), "{header}");
         assert!(
-            header.ends_with(",qp_status,flown,rotors,clipped,qp_path,qp_iterations,qp_active_changes"),
+            header.ends_with(
+                ",qp_status,flown,rotors,clipped,qp_path,qp_iterations,qp_active_changes"
+            ),
             "{header}"
         );
         let columns = header.split(',').count();

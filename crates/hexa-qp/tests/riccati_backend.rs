@@ -1031,7 +1031,10 @@ fn the_sides_a_point_holds_are_those_of_the_flat_rows() {
         let mut cl = ClarabelBackend::new(&flat, &tight()).unwrap();
         let answer = cl.solve().x.to_vec();
         // The answer, and the answer moved by up to 1e-3: sides held and sides left.
-        let moved: Vec<f64> = answer.iter().map(|v| v + r.gen_range(-1e-3..1e-3)).collect();
+        let moved: Vec<f64> = answer
+            .iter()
+            .map(|v| v + r.random_range(-1e-3..1e-3))
+            .collect();
         for z in [&answer, &moved] {
             let mut cz = vec![0.0; flat.lo.len()];
             for ((&row, &col), v) in flat.c.rows.iter().zip(&flat.c.cols).zip(&flat.c_val) {
@@ -1055,5 +1058,8 @@ fn the_sides_a_point_holds_are_those_of_the_flat_rows() {
             }
         }
     }
-    assert!(held * 10 > compared, "{held} of {compared} rows held: too few to test");
+    assert!(
+        held * 10 > compared,
+        "{held} of {compared} rows held: too few to test"
+    );
 }

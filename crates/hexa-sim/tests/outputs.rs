@@ -84,7 +84,10 @@ fn each_step_counts_the_sides_its_active_set_moved() {
     use hexa_control::SolverKind;
     for solver in [SolverKind::Riccati, SolverKind::Clarabel] {
         let out = fly(&rotor_failure().with_solver(solver));
-        assert_eq!(out.rows[0].qp_active_changes, None, "{solver:?}: no plan yet");
+        assert_eq!(
+            out.rows[0].qp_active_changes, None,
+            "{solver:?}: no plan yet"
+        );
         assert!(out.rows[1..].iter().all(|r| r.qp_active_changes.is_some()));
         if solver != SolverKind::Riccati {
             continue;
@@ -98,12 +101,20 @@ fn each_step_counts_the_sides_its_active_set_moved() {
                     at_once += 1;
                 }
                 _ => {
-                    assert!(changes > 0, "t = {}: {} without a change", r.t, r.flags()[4]);
+                    assert!(
+                        changes > 0,
+                        "t = {}: {} without a change",
+                        r.t,
+                        r.flags()[4]
+                    );
                     corrected += 1;
                 }
             }
         }
-        assert!(at_once > 1000 && corrected > 5, "{at_once} held at once, {corrected} not");
+        assert!(
+            at_once > 1000 && corrected > 5,
+            "{at_once} held at once, {corrected} not"
+        );
     }
 }
 

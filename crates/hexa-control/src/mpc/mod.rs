@@ -350,7 +350,9 @@ impl<const ROTORS: usize> Mpc<ROTORS> {
         let from_plan = self.plan.usable();
         if from_plan {
             self.plan.warm_start(&self.tr.refs, &mut self.warm);
-            self.tr.qp.sides_on(&self.warm, ON_BOUND, &mut self.sides.plan);
+            self.tr
+                .qp
+                .sides_on(&self.warm, ON_BOUND, &mut self.sides.plan);
         }
         let warm = self.backend.uses_warm_start() && from_plan;
         let start = Instant::now();

@@ -441,7 +441,12 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
         }
         for k in 1..=n {
             let x = &z[Self::x_col(k)..Self::x_col(k) + NX];
-            for (b, &j) in self.state(k).bounds.iter().zip(&self.pattern.bounded_states) {
+            for (b, &j) in self
+                .state(k)
+                .bounds
+                .iter()
+                .zip(&self.pattern.bounded_states)
+            {
                 sides[row] = side(x[j], b.lo, b.hi);
                 row += 1;
             }
@@ -449,7 +454,11 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
         if self.pattern.rate {
             for k in 0..n {
                 for i in 0..NU {
-                    let before = if k == 0 { 0.0 } else { z[Self::u_col(k - 1) + i] };
+                    let before = if k == 0 {
+                        0.0
+                    } else {
+                        z[Self::u_col(k - 1) + i]
+                    };
                     let (lo, hi) = self.rate_bounds(k, i);
                     sides[row] = side(z[Self::u_col(k) + i] - before, lo, hi);
                     row += 1;

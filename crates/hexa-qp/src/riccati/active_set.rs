@@ -6,6 +6,16 @@ use super::rows::{Ineq, Var};
 use super::system::System;
 use super::{RiccatiBackend, Vx};
 
+/// The guesses a solve makes by default (fewer once state rows are held:
+/// [`RiccatiBackend::with_guess_attempts`]).
+pub(super) const ATTEMPTS: u32 = 16;
+
+/// A correction made while no state row is held changes only the rows at least this
+/// share of the largest change of their kind: violations (added), multipliers of the
+/// wrong sign (dropped). Correcting every wrong row at once cycles where the active set
+/// moved by many rows (docs/performance.md, "Damped corrections").
+const DAMPING: f64 = 0.7;
+
 impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, NR> {
     /// The exact active-set step of the module docs. Returns the number of recursions
     /// spent if a guess passed every KKT check (iterate, slacks and multipliers set), or
@@ -42,6 +52,11 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         let ineq = std::mem::take(&mut self.ineq);
         let mut accepted = None;
         for attempt in 1..=attempts {
+            // The last guess held state rows: past the backend's count, the interior
+            // point is the cheaper way on.
+            if attempt > self.active.attempts_held && !self.held.rows.is_empty() {
+                break;
+            }
             self.hold_guess(&ineq);
             // One Newton step from a point with the fixed values and the dynamics
             // satisfied solves the equality-constrained problem exactly.
@@ -70,7 +85,12 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             }
             // The exact step (length 1) on the stage variables; the bounds are set after.
             self.it.add_scaled(1.0, &self.step, 0);
-            match self.judge_guess(&ineq, tol, scale) {
+            let damping = if self.held.rows.is_empty() {
+                DAMPING
+            } else {
+                0.0
+            };
+            match self.judge_guess(&ineq, tol, scale, damping) {
                 Verdict::Holds => {
                     accepted = Some(attempt);
                     break;
@@ -209,7 +229,8 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         self.it.add_scaled(1.0, &self.step, 0);
         let ineq = std::mem::take(&mut self.ineq);
         // The dual scale the guess was judged with stands: the data but b_0 are unchanged.
-        let holds = self.judge_bounds(&ineq, tol, scale, self.active.dual_scale) == Verdict::Holds;
+        let holds =
+            self.judge_bounds(&ineq, tol, scale, self.active.dual_scale, 0.0) == Verdict::Holds;
         self.ineq = ineq;
         if holds {
             self.settle_bounds();
@@ -258,7 +279,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
     /// condition; corrects the guess where it does not (violated bounds added, wrongly
     /// signed ones dropped).
     #[inline(always)]
-    fn judge_guess(&mut self, ineq: &[Ineq], tol: f64, scale: f64) -> Verdict {
+    fn judge_guess(&mut self, ineq: &[Ineq], tol: f64, scale: f64, damping: f64) -> Verdict {
         let Norms {
             dual: rd,
             equality: re,
@@ -272,16 +293,39 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             return Verdict::Hopeless;
         }
         self.active.dual_scale = dual_scale;
-        self.judge_bounds(ineq, tol, scale, dual_scale)
+        self.judge_bounds(ineq, tol, scale, dual_scale, damping)
     }
 
     /// The bound and multiplier-sign part of [`Self::judge_guess`], for an iterate whose
     /// stationarity and dynamics hold.
     #[inline(always)]
-    fn judge_bounds(&mut self, ineq: &[Ineq], tol: f64, scale: f64, dual_scale: f64) -> Verdict {
+    fn judge_bounds(
+        &mut self,
+        ineq: &[Ineq],
+        tol: f64,
+        scale: f64,
+        dual_scale: f64,
+        damping: f64,
+    ) -> Verdict {
         let (mut changed, mut hopeless) = (false, false);
+        // Damped ([`DAMPING`]): a row is added or dropped only if its violation, or its
+        // multiplier's wrong sign, is at least `damping` of the largest one (the largest
+        // always is, so a guess that is wrong always changes).
+        let (mut most_over, mut most_wrong) = (0.0f64, 0.0f64);
+        if damping > 0.0 {
+            for (j, e) in ineq.iter().enumerate() {
+                match (e.var, self.active.guess[j]) {
+                    (Var::U(..), true) => {
+                        most_wrong = most_wrong.max(-self.guessed_multiplier(ineq, j));
+                    }
+                    (Var::X(..), true) => most_wrong = most_wrong.max(-self.held.mu_of[j]),
+                    (_, false) => most_over = most_over.max(e.lhs(&self.it.u, &self.it.x) - e.h),
+                }
+            }
+        }
         for (j, e) in ineq.iter().enumerate() {
-            let violated = e.lhs(&self.it.u, &self.it.x) - e.h > tol * scale;
+            let r = e.lhs(&self.it.u, &self.it.x) - e.h;
+            let violated = r > tol * scale && r >= damping * most_over;
             match (e.var, self.active.guess[j]) {
                 // Input and rate rows are held by an input ([`Self::hold_guess`]),
                 // state rows by their multipliers (`held_states`).
@@ -289,7 +333,8 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                     // A guessed row holds with equality by construction; anything
                     // else is a conflict no guess can mend.
                     hopeless |= (e.lhs(&self.it.u, &self.it.x) - e.h).abs() > tol * scale;
-                    if self.guessed_multiplier(ineq, j) < -tol * (1.0 + dual_scale) {
+                    let lam = self.guessed_multiplier(ineq, j);
+                    if lam < -tol * (1.0 + dual_scale) && -lam >= damping * most_wrong {
                         self.active.guess[j] = false;
                         changed = true;
                     }
@@ -312,7 +357,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                     let sigma = self.held.slack(j, e);
                     hopeless |= (e.lhs(&self.it.u, &self.it.x) - e.h - sigma).abs() > tol * scale;
                     match (e.soft, self.held.over[j]) {
-                        (_, false) if mu < -dual_tol => {
+                        (_, false) if mu < -dual_tol && -mu >= damping * most_wrong => {
                             self.active.guess[j] = false;
                             changed = true;
                         }

@@ -23,8 +23,10 @@
 //! before), solve the remaining equality-constrained LQ problem with one Riccati
 //! recursion, and accept it only if it satisfies every KKT condition (all bounds hold,
 //! every held row's multiplier has the right sign). Otherwise the guess is corrected
-//! (violated rows added, wrongly signed ones dropped) a few times, then the interior
-//! point solves from the warm start. In MPC the active set changes rarely from one step to
+//! (violated rows added, wrongly signed ones dropped; while no state row is held, only
+//! the rows at least 0.7 of the largest violation or wrong sign, which keeps the
+//! corrections from cycling) a few times, then the interior point solves from the warm
+//! start. In MPC the active set changes rarely from one step to
 //! the next, so most steps cost one recursion instead of five or more iterations. State
 //! rows (those the warm start sits on, or a soft one past) are held by their multipliers
 //! through their Schur complement in the guess's Newton system (`held_states`); a soft
@@ -83,6 +85,7 @@ use crate::ocp::{
 };
 use crate::{QpError, QpResult, QpSettings, QpStatus};
 
+use active_set::ATTEMPTS;
 use data::StageData;
 use held_states::HeldStates;
 use kernels::{structure, with_avx2, PatternOffsets};
@@ -169,10 +172,11 @@ struct ActiveSet<const NU: usize> {
     /// Per input: the guessed rate row on it held by the input before (its own held
     /// constant by another row), if one is.
     by_previous: Vec<[Option<usize>; NU]>,
-    /// The guess per input bound (same order as `ineq`), and how many guesses to try
-    /// before the interior point.
+    /// The guess per input bound (same order as `ineq`), how many guesses to try before
+    /// the interior point, and how many once a guess holds state rows.
     guess: Vec<bool>,
     attempts: u32,
+    attempts_held: u32,
     /// Whether the last solve was settled by the active-set step.
     solved: bool,
     /// The warm start (flat layout), if one was given for this solve
@@ -327,7 +331,8 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 follows: vec![[None; NU]; n],
                 by_previous: vec![[None; NU]; n],
                 guess: Vec::with_capacity(m_max),
-                attempts: if NR > NX { 8 } else { 3 },
+                attempts: ATTEMPTS,
+                attempts_held: if NR > NX { 8 } else { 3 },
                 solved: false,
                 warm_z: Vec::with_capacity(flat_n),
                 dual_scale: 0.0,
@@ -370,13 +375,17 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
     }
 
     /// How many active-set guesses to try before the interior point (0 runs the interior
-    /// point alone). Default 3, and 8 with rate rows: a slew-limited ramp's active rows
-    /// move along the horizon from one step to the next, and the corrections take a few
-    /// more guesses, each one recursion (`slew40_failure.toml`: interior-point steps 294
-    /// of 1200 with 3, 80 with 8, 69 with 10).
+    /// point alone). Default 16, each one recursion, and once a guess holds state rows 3,
+    /// or 8 with rate rows (each of those guesses costs a back-substitution per held row
+    /// more; a slew-limited ramp's active rows move along the horizon from one step to
+    /// the next, and the corrections take a few more guesses: `slew40_failure.toml`'s
+    /// interior-point steps were 294 of 1200 with 3 undamped guesses, 80 with 8, and are
+    /// 8 with the damped 16; docs/performance.md, "Damped corrections"). This sets both
+    /// counts.
     #[must_use]
     pub fn with_guess_attempts(mut self, attempts: u32) -> Self {
         self.active.attempts = attempts;
+        self.active.attempts_held = attempts;
         self
     }
 
