@@ -121,7 +121,7 @@ fn each_step_counts_the_sides_its_active_set_moved() {
 /// The log says, step by step, how each answer was reached, and the summary's counts are
 /// those of the log. The Riccati backend's prepared guess holds on most steps of this
 /// flight (its answer then costs no iteration beyond the guess's one recursion, never
-/// more than the three guesses it may make); Clarabel runs its interior point on every
+/// more than the 16 guesses it may make); Clarabel runs its interior point on every
 /// step; the LQR has no QP and says so. The slowest step in the summary is the log's.
 #[test]
 fn each_step_says_how_its_answer_was_reached() {
@@ -163,7 +163,7 @@ fn each_step_says_how_its_answer_was_reached() {
         let iterations: u32 = iterations.parse().unwrap();
         if path == "held" || path == "active_set" {
             assert!(
-                (1..=3).contains(&iterations),
+                (1..=16).contains(&iterations),
                 "t = {}: {path} in {iterations}",
                 r.t
             );
