@@ -185,8 +185,8 @@ def test_prepare_then_feedback_answers_the_qp(root):
         assert (b.stats["qp_path"] == "held") == b.stats["prepared_held"], b.stats
         x = _rk4(model, x, b.thrusts, period)
     assert worst < 3e-3, worst
-    # Measured: it fails on steps 1-3 only, the catch-up from 10 cm low (solved by the
-    # interior point instead), as on 3 of 1200 steps of `hexa-mpc bench`.
+    # The catch-up from 10 cm low may miss on its first steps (solved again another
+    # way); from the tenth step on every prepared guess holds.
     assert all(held[10:]) and sum(held) >= 45, held
     with pytest.raises(ValueError, match="call prepare"):
         split.feedback(x)
