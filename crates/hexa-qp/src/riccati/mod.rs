@@ -23,10 +23,8 @@
 //! before), solve the remaining equality-constrained LQ problem with one Riccati
 //! recursion, and accept it only if it satisfies every KKT condition (all bounds hold,
 //! every held row's multiplier has the right sign). Otherwise the guess is corrected
-//! (violated rows added, wrongly signed ones dropped; while no state row is held, only
-//! the rows at least 0.7 of the largest violation or wrong sign, which keeps the
-//! corrections from cycling) a few times, then the interior point solves from the warm
-//! start. In MPC the active set changes rarely from one step to
+//! (violated rows added, wrongly signed ones dropped, damped while no state row is
+//! held) a few times, then the interior point solves from the warm start. In MPC the active set changes rarely from one step to
 //! the next, so most steps cost one recursion instead of five or more iterations. State
 //! rows (those the warm start sits on, or a soft one past) are held by their multipliers
 //! through their Schur complement in the guess's Newton system (`held_states`); a soft
@@ -375,13 +373,9 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
     }
 
     /// How many active-set guesses to try before the interior point (0 runs the interior
-    /// point alone). Default 16, each one recursion, and once a guess holds state rows 3,
-    /// or 8 with rate rows (each of those guesses costs a back-substitution per held row
-    /// more; a slew-limited ramp's active rows move along the horizon from one step to
-    /// the next, and the corrections take a few more guesses: `slew40_failure.toml`'s
-    /// interior-point steps were 294 of 1200 with 3 undamped guesses, 80 with 8, and are
-    /// 8 with the damped 16; docs/performance.md, "Damped corrections"). This sets both
-    /// counts.
+    /// point alone; this sets both counts). Default 16, and once a guess holds state rows
+    /// 3, or 8 with rate rows: each of those costs a back-substitution per held row more
+    /// (docs/performance.md, "Damped corrections").
     #[must_use]
     pub fn with_guess_attempts(mut self, attempts: u32) -> Self {
         self.active.attempts = attempts;
