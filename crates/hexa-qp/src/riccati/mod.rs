@@ -170,8 +170,7 @@ struct ActiveSet<const NU: usize> {
     /// Per input: the guessed rate row on it held by the input before (its own held
     /// constant by another row), if one is.
     by_previous: Vec<[Option<usize>; NU]>,
-    /// The guess per input bound (same order as `ineq`), how many guesses to try before
-    /// the interior point, and how many once a guess holds state rows.
+    /// The guess per bound side (`ineq`'s order); guesses to make (and with held state rows).
     guess: Vec<bool>,
     attempts: u32,
     attempts_held: u32,
