@@ -23,9 +23,9 @@
 //! before), solve the remaining equality-constrained LQ problem with one Riccati
 //! recursion, and accept it only if it satisfies every KKT condition (all bounds hold,
 //! every held row's multiplier has the right sign). Otherwise the guess is corrected
-//! (violated rows added, wrongly signed ones dropped, damped while no state row is
-//! held) a few times, then the interior point solves from the warm start. In MPC the active set changes rarely from one step to
-//! the next, so most steps cost one recursion instead of five or more iterations. State
+//! (violated rows added, wrongly signed ones dropped; damped without held state rows)
+//! a few times, then the interior point solves from the warm start. In MPC the active
+//! set changes rarely, so most steps cost one recursion instead of five or more. State
 //! rows (those the warm start sits on, or a soft one past) are held by their multipliers
 //! through their Schur complement in the guess's Newton system (`held_states`); a soft
 //! one whose multiplier exceeds its price is held over its bound, its slack priced.
@@ -83,7 +83,6 @@ use crate::ocp::{
 };
 use crate::{QpError, QpResult, QpSettings, QpStatus};
 
-use active_set::ATTEMPTS;
 use data::StageData;
 use held_states::HeldStates;
 use kernels::{structure, with_avx2, PatternOffsets};
@@ -170,7 +169,8 @@ struct ActiveSet<const NU: usize> {
     /// Per input: the guessed rate row on it held by the input before (its own held
     /// constant by another row), if one is.
     by_previous: Vec<[Option<usize>; NU]>,
-    /// The guess per bound side (`ineq`'s order); guesses to make (and with held state rows).
+    /// The guess per bound side (`ineq`'s order); the guesses to make, without and with
+    /// held state rows.
     guess: Vec<bool>,
     attempts: u32,
     attempts_held: u32,
@@ -328,7 +328,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 follows: vec![[None; NU]; n],
                 by_previous: vec![[None; NU]; n],
                 guess: Vec::with_capacity(m_max),
-                attempts: ATTEMPTS,
+                attempts: active_set::ATTEMPTS,
                 attempts_held: if NR > NX { 8 } else { 3 },
                 solved: false,
                 warm_z: Vec::with_capacity(flat_n),
