@@ -673,17 +673,26 @@ fn prepare_then_feedback_equals_a_fresh_solve() {
     );
 }
 
-/// Guesses the preparation lost are not made again after the measurement: from the same
-/// warm start they would lose again, so the feedback runs the interior point at once (one
-/// guess in the step's report, not two), and its answer is Clarabel's.
+/// Guesses the preparation lost are not made again: the interior point runs in the
+/// preparation, on the provisional b_0, and its answer is polished there (the active set
+/// it identifies settled exactly); the feedback corrects that for the measured b_0 as it
+/// does a held guess, and solves afresh only if the correction breaks the active set.
+/// Either way the answer is Clarabel's for the measured b_0; moves of b_0 up to 1e-4
+/// keep the polished active set (the correction is exact while it holds), or the
+/// polish or its correction is wrong.
 #[test]
-fn guesses_lost_before_the_measurement_are_not_made_again() {
+fn guesses_lost_before_the_measurement_go_to_the_interior_point_before_it() {
     let mut r = ChaCha8Rng::seed_from_u64(31);
-    let mut lost = 0;
-    for case in 0..24 {
+    let (mut lost, mut corrected, mut resolved) = (0, 0, 0);
+    for case in 0..48 {
         let n = [4, 10, 20][case % 3];
         let qp = ocp(&mut r, n, case % 2 == 0);
-        let mut cl = ClarabelBackend::new(&qp.flatten(), &tight()).unwrap();
+        let size = [0.0, 1e-6, 1e-4, 1e-1][(case / 3) % 4];
+        let mut measured = qp.clone();
+        for i in 0..NX {
+            measured.inputs[0].c[i] += size * r.random_range(-1.0..1.0);
+        }
+        let mut cl = ClarabelBackend::new(&measured.flatten(), &tight()).unwrap();
         let fresh = cl.solve();
         if fresh.status != QpStatus::Solved {
             continue;
@@ -696,30 +705,47 @@ fn guesses_lost_before_the_measurement_are_not_made_again() {
             .with_guess_attempts(1);
         b.take_report();
         b.prepare(&qp).unwrap();
-        let res = b.feedback(&qp.inputs[0].c).unwrap();
+        let res = b.feedback(&measured.inputs[0].c).unwrap();
         assert_eq!(res.status, QpStatus::Solved, "case {case}");
         let diff = res
             .x
             .iter()
             .zip(&z_ref)
             .fold(0.0f64, |m, (a, c)| m.max((a - c).abs() / (1.0 + c.abs())));
+        // Clarabel's and the interior point's answers at their tolerance of 1e-10.
+        assert!(diff < 1e-6, "case {case}: {diff:e} from Clarabel");
         let Some(BackendReport::Riccati(report)) = b.take_report() else {
             panic!("case {case}: no Riccati report");
         };
-        if report.prepared_held == Some(true) {
+        if report.path != Some(SolvePath::InteriorPoint) {
             assert_eq!(report.guesses, 1, "case {case}");
-            continue;
+            continue; // the guess held
         }
         lost += 1;
-        assert_eq!(report.path, Some(SolvePath::InteriorPoint), "case {case}");
-        assert_eq!(
-            report.guesses, 1,
-            "case {case}: the lost guess was made again"
-        );
-        // Clarabel's and the interior point's answers at their tolerance of 1e-10.
-        assert!(diff < 1e-6, "case {case}: {diff:e} from Clarabel");
+        match report.prepared_held {
+            // The lost guess and the polish's one or two.
+            Some(true) => {
+                corrected += 1;
+                assert!((2..=3).contains(&report.guesses), "case {case}: {report:?}");
+                assert!(b.solved_by_active_set(), "case {case}: not exact");
+            }
+            Some(false) => resolved += 1,
+            None => panic!("case {case}: no verdict on the prepared answer"),
+        }
+        if size <= 1e-4 {
+            assert_eq!(
+                report.prepared_held,
+                Some(true),
+                "case {case}: a move of {size:e} lost the polished active set"
+            );
+        }
     }
-    assert!(lost >= 8, "only {lost} steps lost their guess");
+    assert!(lost >= 16, "only {lost} steps lost their guess");
+    assert!(
+        corrected >= 12 && resolved >= 1,
+        "{corrected} polished answers corrected, {resolved} re-solved"
+    );
+    eprintln!("{lost} lost guesses: {corrected} polished answers corrected, {resolved} re-solved");
 }
 
 /// `base` with its state bound two-sided, |x_k[0]| ≤ `bound`.

@@ -27,8 +27,8 @@ pub enum SolvePath {
     /// An active-set guess made after the measurement held (the Riccati backend: one
     /// recursion per guess).
     ActiveSet,
-    /// An interior point ran (the Riccati backend's after its guesses failed, or
-    /// Clarabel's).
+    /// An interior point ran (the Riccati backend's after its guesses failed, in
+    /// `prepare` where it can, its answer polished; or Clarabel's).
     InteriorPoint,
     /// ADMM iterations ran (OSQP).
     Admm,
@@ -67,17 +67,18 @@ pub struct RiccatiReport {
     /// Taking the values (`update`, and `prepare`'s share of it).
     pub update_us: f64,
     /// In `prepare`: the active-set guess's factorisation and solve, that is the whole
-    /// backward recursion.
+    /// backward recursion (where every guess fails, with the interior point and the
+    /// polish of its answer).
     pub backward_us: f64,
     /// In `feedback`: the correction for the measured state (stage-0 gain, a forward
     /// pass, the guess's checks) when the prepared guess holds.
     pub forward_us: f64,
-    /// The interior point (when the prepared guess fails, after its new guesses), or a
-    /// whole `solve`.
+    /// The interior point in `feedback` (when the prepared work fails, after any new
+    /// guesses), or a whole `solve`.
     pub solve_us: f64,
     /// Whether the `feedback` since the last report was settled by the work its
-    /// `prepare` did (the active-set guess held for the measured state); `None` if there
-    /// was none.
+    /// `prepare` did (the active-set guess, or the interior point's polished answer, held
+    /// for the measured state); `None` if there was none.
     pub prepared_held: Option<bool>,
     /// How the last answer was reached, if there was one since the last report.
     pub path: Option<SolvePath>,

@@ -3,18 +3,75 @@
 use super::held_states::MAX_HELD;
 use super::point::Norms;
 use super::rows::{Ineq, Var};
-use super::system::System;
+use super::system::{Follows, System};
 use super::{RiccatiBackend, Vx};
 
 /// The guesses a solve makes by default (fewer once state rows are held:
 /// [`RiccatiBackend::with_guess_attempts`]).
-pub(super) const ATTEMPTS: u32 = 16;
+const ATTEMPTS: u32 = 16;
 
 /// A correction made while no state row is held changes only the rows at least this
 /// share of the largest change of their kind: violations (added), multipliers of the
 /// wrong sign (dropped). Correcting every wrong row at once cycles where the active set
 /// moved by many rows (docs/performance.md, "Damped corrections").
 const DAMPING: f64 = 0.7;
+
+/// The guesses a polish of the interior point's answer makes: the active set of an
+/// answer within the interior point's tolerance is nearly always the exact answer's at
+/// once; where none holds, the feedback solves again after the measurement.
+const POLISH_ATTEMPTS: u32 = 2;
+
+/// The active-set step's state.
+pub(super) struct ActiveSet<const NU: usize> {
+    /// Fixed inputs and their values: those the QP fixes (coinciding bounds, `fixed_qp`)
+    /// and, during the active-set step, those guessed at a bound.
+    pub(super) fixed: Vec<[Option<f64>; NU]>,
+    pub(super) fixed_qp: Vec<[Option<f64>; NU]>,
+    /// Of the guessed inputs, those held on a rate row (following the state).
+    pub(super) follows: Vec<Follows<NU>>,
+    /// Per input: the guessed rate row on it held by the input before (its own held
+    /// constant by another row), if one is.
+    pub(super) by_previous: Vec<[Option<usize>; NU]>,
+    /// The guess per bound side (`ineq`'s order); the guesses to make, without and with
+    /// held state rows.
+    pub(super) guess: Vec<bool>,
+    pub(super) attempts: u32,
+    pub(super) attempts_held: u32,
+    /// Whether the last solve was settled by the active-set step.
+    pub(super) solved: bool,
+    /// The warm start (flat layout), if one was given for this solve
+    /// ([`RiccatiBackend::warm_value`]).
+    pub(super) warm_z: Vec<f64>,
+    /// The dual residual's scale when the last guess was accepted.
+    pub(super) dual_scale: f64,
+    /// The recursions `prepare` spent on a guess that held for the provisional stage 0
+    /// (its factorisation kept for `feedback`), if one did.
+    pub(super) prepared: Option<u32>,
+    /// The recursions the guesses of this step's solve have spent so far (its
+    /// preparations' and its own), counted against the iteration limit.
+    pub(super) spent: u32,
+}
+
+impl<const NU: usize> ActiveSet<NU> {
+    /// For `n` stages, up to `m_max` bound sides and a flat layout of `flat_n` columns;
+    /// `augmented` (rate rows) allows more guesses once state rows are held.
+    pub(super) fn new(n: usize, m_max: usize, flat_n: usize, augmented: bool) -> Self {
+        Self {
+            fixed: vec![[None; NU]; n],
+            fixed_qp: vec![[None; NU]; n],
+            follows: vec![[None; NU]; n],
+            by_previous: vec![[None; NU]; n],
+            guess: Vec::with_capacity(m_max),
+            attempts: ATTEMPTS,
+            attempts_held: if augmented { 8 } else { 3 },
+            solved: false,
+            warm_z: Vec::with_capacity(flat_n),
+            dual_scale: 0.0,
+            prepared: None,
+            spent: 0,
+        }
+    }
+}
 
 impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, NR> {
     /// The exact active-set step of the module docs. Returns the number of recursions
@@ -29,7 +86,6 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         if attempts == 0 {
             return None;
         }
-        let n = self.n;
         self.active.guess.clear();
         self.held.reset_modes(self.ineq.len());
         for (j, e) in self.ineq.iter().enumerate() {
@@ -47,6 +103,31 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             };
             self.active.guess.push(on);
         }
+        self.settle_guess(tol, scale, attempts)
+    }
+
+    /// The interior point's answer polished: the sides it holds (multiplier above slack;
+    /// a soft side over its bound where its slack σ exceeds σ ≥ 0's multiplier) taken
+    /// as the guess and settled exactly, with up to [`POLISH_ATTEMPTS`] guesses.
+    /// Returns the guesses spent if one held.
+    pub(super) fn polish(&mut self, tol: f64, scale: f64) -> Option<u32> {
+        self.active.guess.clear();
+        self.held.reset_modes(self.ineq.len());
+        for (j, e) in self.ineq.iter().enumerate() {
+            let over = e.soft.is_some_and(|s| s.quadratic > 0.0) && self.it.t[j] > self.it.nu[j];
+            self.held.over[j] = over;
+            self.active
+                .guess
+                .push(self.it.lam[j] > self.it.s[j] || over);
+        }
+        self.settle_guess(tol, scale, POLISH_ATTEMPTS)
+    }
+
+    /// The guess in `active.guess` settled: held, solved exactly, judged and corrected,
+    /// up to `attempts` times.
+    #[inline(always)]
+    fn settle_guess(&mut self, tol: f64, scale: f64, attempts: u32) -> Option<u32> {
+        let n = self.n;
         // The bounds are not in the Newton system (`&[]`): the guessed ones hold inputs
         // (or, state rows, their multipliers), and the rest are checked after.
         let ineq = std::mem::take(&mut self.ineq);

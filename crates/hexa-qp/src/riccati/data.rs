@@ -68,6 +68,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
     #[inline(always)]
     pub(super) fn take_values(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {
         self.active.prepared = None;
+        self.ip.prepared = None;
         if *ocp.pattern() != self.shape.pattern {
             return Err(update_error("structure differs from set-up".into()));
         }

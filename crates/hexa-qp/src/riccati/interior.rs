@@ -1,11 +1,39 @@
 //! The interior point: Mehrotra predictor-corrector steps on the Newton system of
 //! `newton`, from the warm start, keeping the best iterate.
 
-use super::point::Norms;
+use super::point::{Norms, Point};
 use super::rows::Var;
 use super::system::System;
 use super::{Ending, RiccatiBackend, Vx};
 use crate::QpStatus;
+
+/// What the interior point keeps across its iterations, and across the real-time split.
+pub(super) struct InteriorWork<const NU: usize, const NR: usize> {
+    /// The best iterate so far, with its score (see `iterate`).
+    pub(super) best: Point<NU, NR>,
+    pub(super) best_score: f64,
+    /// The predictor's slack and multiplier steps, for the corrector: one per
+    /// complementarity pair (an inequality, and a soft side's slack), so room for twice
+    /// the inequalities.
+    pub(super) ds_aff: Vec<f64>,
+    pub(super) dlam_aff: Vec<f64>,
+    /// How the interior point run by `prepare` ended, where its answer was polished
+    /// (the polish's recursions are `active.prepared`, its factorisation the one
+    /// `feedback` corrects: [`RiccatiBackend::interior_before_measurement`]).
+    pub(super) prepared: Option<Ending>,
+}
+
+impl<const NU: usize, const NR: usize> InteriorWork<NU, NR> {
+    pub(super) fn new(n: usize, m_max: usize) -> Self {
+        Self {
+            best: Point::new(n, m_max),
+            best_score: f64::INFINITY,
+            ds_aff: Vec::with_capacity(2 * m_max),
+            dlam_aff: Vec::with_capacity(2 * m_max),
+            prepared: None,
+        }
+    }
+}
 
 /// From a warm start, the least slack a side starts with, and the complementarity
 /// `s λ` every side starts at (a cold start has `s ≥ 1`, `λ = 1`).
@@ -71,9 +99,30 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         }
     }
 
-    /// At most `limit` iterations.
+    /// At most `limit` iterations from the initial point.
     pub(super) fn interior_point(&mut self, tol: f64, scale: f64, limit: u32) -> Ending {
         self.initialise();
+        self.iterate(tol, scale, limit)
+    }
+
+    /// The interior point of a preparation whose guesses failed, on the provisional
+    /// stage 0, then its answer polished: the active set it identifies settled exactly
+    /// ([`Self::polish`]), whose factorisation `feedback` corrects for the measured
+    /// stage 0 as it does a held guess's. `None` (the feedback then solves afresh) if the
+    /// interior point ended on a numerical error or its active set did not hold.
+    pub(super) fn interior_before_measurement(&mut self, tol: f64, scale: f64) -> Option<Ending> {
+        self.active.fixed.copy_from_slice(&self.active.fixed_qp);
+        let ending = self.interior_point(tol, scale, self.settings.max_iter);
+        if ending.status == QpStatus::NumericalError {
+            return None;
+        }
+        let guesses = self.polish(tol, scale)?;
+        self.active.prepared = Some(guesses);
+        Some(ending)
+    }
+
+    /// At most `limit` iterations from the current point.
+    fn iterate(&mut self, tol: f64, scale: f64, limit: u32) -> Ending {
         let sys = System::of(&self.data, &self.ineq, &self.active.fixed, &self.shape);
         let m = sys.pairs().max(1) as f64;
         // The best iterate so far, by its worst residual in units of its tolerance: near

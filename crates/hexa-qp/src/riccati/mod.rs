@@ -24,7 +24,9 @@
 //! recursion, and accept it only if it satisfies every KKT condition (all bounds hold,
 //! every held row's multiplier has the right sign). Otherwise the guess is corrected
 //! (violated rows added, wrongly signed ones dropped; damped without held state rows)
-//! a few times, then the interior point solves from the warm start. In MPC the active
+//! a few times, then the interior point solves from the warm start (in the real-time
+//! split, before the measurement, its answer then polished: the active set it identifies
+//! settled exactly, for the feedback to correct). In MPC the active
 //! set changes rarely, so most steps cost one recursion instead of five or more. State
 //! rows (those the warm start sits on, or a soft one past) are held by their multipliers
 //! through their Schur complement in the guess's Newton system (`held_states`); a soft
@@ -83,13 +85,14 @@ use crate::ocp::{
 };
 use crate::{QpError, QpResult, QpSettings, QpStatus};
 
+use active_set::ActiveSet;
 use data::StageData;
 use held_states::HeldStates;
+use interior::InteriorWork;
 use kernels::{structure, with_avx2, PatternOffsets};
 use newton::Newton;
 use point::{Point, Residuals};
 use rows::{Bounds, Ineq, Row, Var};
-use system::Follows;
 
 const NAME: &str = "riccati";
 
@@ -158,37 +161,6 @@ struct Shape {
     slack_prices: Vec<(f64, f64)>,
 }
 
-/// The active-set step's state.
-struct ActiveSet<const NU: usize> {
-    /// Fixed inputs and their values: those the QP fixes (coinciding bounds, `fixed_qp`)
-    /// and, during the active-set step, those guessed at a bound.
-    fixed: Vec<[Option<f64>; NU]>,
-    fixed_qp: Vec<[Option<f64>; NU]>,
-    /// Of the guessed inputs, those held on a rate row (following the state).
-    follows: Vec<Follows<NU>>,
-    /// Per input: the guessed rate row on it held by the input before (its own held
-    /// constant by another row), if one is.
-    by_previous: Vec<[Option<usize>; NU]>,
-    /// The guess per bound side (`ineq`'s order); the guesses to make, without and with
-    /// held state rows.
-    guess: Vec<bool>,
-    attempts: u32,
-    attempts_held: u32,
-    /// Whether the last solve was settled by the active-set step.
-    solved: bool,
-    /// The warm start (flat layout), if one was given for this solve
-    /// ([`RiccatiBackend::warm_value`]).
-    warm_z: Vec<f64>,
-    /// The dual residual's scale when the last guess was accepted.
-    dual_scale: f64,
-    /// The recursions `prepare` spent on a guess that held for the provisional stage 0
-    /// (its factorisation kept for `feedback`), if one did.
-    prepared: Option<u32>,
-    /// The recursions the guesses of this step's solve have spent so far (its
-    /// preparations' and its own), counted against the iteration limit.
-    spent: u32,
-}
-
 /// How a solve ended: what its [`QpResult`] reports.
 #[derive(Debug, Clone, Copy)]
 struct Ending {
@@ -207,18 +179,6 @@ impl Ending {
             limit_reached: false,
         }
     }
-}
-
-/// What the interior point keeps across its iterations.
-struct InteriorWork<const NU: usize, const NR: usize> {
-    /// The best iterate so far, with its score (see `interior_point`).
-    best: Point<NU, NR>,
-    best_score: f64,
-    /// The predictor's slack and multiplier steps, for the corrector: one per
-    /// complementarity pair (an inequality, and a soft side's slack), so room for twice
-    /// the inequalities.
-    ds_aff: Vec<f64>,
-    dlam_aff: Vec<f64>,
 }
 
 /// The answer in the flat layout of [`crate::ocp`].
@@ -322,29 +282,11 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             },
             data: StageData::new(n, q_diagonal),
             ineq: Vec::with_capacity(m_max),
-            active: ActiveSet {
-                fixed: vec![[None; NU]; n],
-                fixed_qp: vec![[None; NU]; n],
-                follows: vec![[None; NU]; n],
-                by_previous: vec![[None; NU]; n],
-                guess: Vec::with_capacity(m_max),
-                attempts: active_set::ATTEMPTS,
-                attempts_held: if NR > NX { 8 } else { 3 },
-                solved: false,
-                warm_z: Vec::with_capacity(flat_n),
-                dual_scale: 0.0,
-                prepared: None,
-                spent: 0,
-            },
+            active: ActiveSet::new(n, m_max, flat_n, NR > NX),
             it: Point::new(n, m_max),
             step: Point::new(n, m_max),
             rhs: Residuals::new(n, m_max),
-            ip: InteriorWork {
-                best: Point::new(n, m_max),
-                best_score: f64::INFINITY,
-                ds_aff: Vec::with_capacity(2 * m_max),
-                dlam_aff: Vec::with_capacity(2 * m_max),
-            },
+            ip: InteriorWork::new(n, m_max),
             newton: Newton::new(n, m_max),
             held: HeldStates::new(n, m_max),
             out: FlatAnswer {
@@ -395,7 +337,8 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         self
     }
 
-    /// Whether the last solve was settled by the active-set step (else the interior point).
+    /// Whether the last solve's answer is the active-set step's (a guess, or the interior
+    /// point's polished answer), exact; else the interior point's.
     #[must_use]
     pub fn solved_by_active_set(&self) -> bool {
         self.active.solved
@@ -533,6 +476,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> OcpBackend<NX, NU>
 
     fn solve(&mut self) -> QpResult<'_> {
         self.active.prepared = None;
+        self.ip.prepared = None;
         self.active.spent = 0;
         self.times.prepared_held = None;
         let ending = self.run(true);
@@ -541,15 +485,19 @@ impl<const NX: usize, const NU: usize, const NR: usize> OcpBackend<NX, NU>
 
     /// The active-set step with the provisional stage 0: with the guess accepted, its
     /// factorisation (the whole backward recursion of the matrices) is what `feedback`
-    /// reuses.
+    /// reuses. Where every guess fails, the interior point, and its answer polished into
+    /// an exact active-set answer whose factorisation `feedback` reuses the same way
+    /// (not under a step budget, whose recursions are the feedback's, nor without
+    /// guesses).
     fn prepare(&mut self, ocp: &OcpQp<NX, NU>) -> Result<(), QpError> {
         self.prepare_dispatch(ocp)
     }
 
     /// One back-substitution and a forward pass from the new stage 0 when the prepared
-    /// guess still holds; when it held before the measurement but not after, the whole
-    /// solve (guesses again, then the interior point); when the preparation's guesses
-    /// failed, the interior point alone.
+    /// guess (or polished answer) still holds; when a guess held before the measurement
+    /// but not after, the whole solve (guesses again, then the interior point); when the
+    /// preparation's guesses failed (and its polished answer, if any), the interior point
+    /// alone.
     fn feedback(&mut self, b0: &Vx<NX>) -> Result<QpResult<'_>, QpError> {
         self.feedback_dispatch(b0)
     }
@@ -572,6 +520,12 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         let start = Instant::now();
         let (tol, scale) = self.tolerance_and_scale();
         self.active.prepared = self.active_set_step(tol, scale);
+        // Without guesses (`with_guess_attempts(0)`) the interior point is the answer,
+        // unpolished, and it runs after the measurement.
+        if self.active.prepared.is_none() && self.step_budget.is_none() && self.active.attempts > 0
+        {
+            self.ip.prepared = self.interior_before_measurement(tol, scale);
+        }
         self.times.backward_us += us_since(start);
         Ok(())
     }
@@ -580,6 +534,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
     fn feedback_portable(&mut self, b0: &Vx<NX>) -> Result<QpResult<'_>, QpError> {
         if !b0.iter().all(|v| v.is_finite()) {
             self.active.prepared = None;
+            self.ip.prepared = None;
             return Err(update_error("stage 0's affine term is not finite".into()));
         }
         let start = Instant::now();
@@ -589,27 +544,35 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         self.data.c[0].fixed_rows_mut::<NX>(0).copy_from(b0);
         let (tol, scale) = self.tolerance_and_scale();
         let prepared = self.active.prepared.take();
+        let interior = self.ip.prepared.take();
         let held = match prepared {
             Some(attempts) if self.correct_for_initial_state(&dc, tol, scale) => Some(attempts),
             _ => None,
         };
         self.times.forward_us += us_since(start);
         self.times.prepared_held = Some(held.is_some());
-        let ending = match held {
-            Some(attempts) => {
-                self.active.solved = true;
-                self.active.spent = 0;
-                self.warm = false;
-                self.times.path = Some(SolvePath::Held);
-                Ending::of(QpStatus::Solved, attempts)
+        let ending = match (held, interior) {
+            (Some(attempts), interior) => {
+                (self.active.solved, self.active.spent, self.warm) = (true, 0, false);
+                // The interior point's polished answer (`interior_before_measurement`),
+                // corrected as a held guess is: exact, its iterations the path's.
+                let (path, iterations) = match interior {
+                    Some(ip) => (SolvePath::InteriorPoint, ip.iterations + attempts),
+                    None => (SolvePath::Held, attempts),
+                };
+                self.times.path = Some(path);
+                Ending::of(QpStatus::Solved, iterations)
             }
+            // The polished answer's active set lost to the measurement: the interior point
+            // again, without the guesses the preparation lost.
+            (None, Some(_)) => self.run(false),
             // After the measurement the guesses go again where the preparation's held for
             // the provisional stage 0 (its correction is what failed) or none was made.
             // Guesses the preparation lost start again from the same warm start and lose
             // again (docs/performance.md, "Guesses lost before the measurement"), so the
             // interior point runs at once; under a step budget no guess is made twice (the
             // interior point gets its recursions).
-            None => {
+            (None, None) => {
                 let again = prepared.is_some() && self.step_budget.is_none();
                 self.run(again || self.active.spent == 0)
             }
