@@ -75,8 +75,10 @@ impl<const NU: usize> ActiveSet<NU> {
 
 impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, NR> {
     /// The exact active-set step of the module docs. Returns the number of recursions
-    /// spent if a guess passed every KKT check (iterate, slacks and multipliers set), or
-    /// `None` to hand over to the interior point.
+    /// spent if a guess passed every KKT check (the iterate set; the bounds' slacks and
+    /// multipliers are left to [`Self::settle_bounds`], which an answer needs and a
+    /// preparation, whose feedback moves the iterate, does not), or `None` to hand over
+    /// to the interior point.
     #[inline(always)]
     pub(super) fn active_set_step(&mut self, tol: f64, scale: f64) -> Option<u32> {
         let attempts = match self.step_budget {
@@ -181,9 +183,7 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
             }
         }
         self.ineq = ineq;
-        let attempts = accepted?;
-        self.settle_bounds();
-        Some(attempts)
+        accepted
     }
 
     /// The guessed rows held by the inputs they fix: bounds on one input first (constant
@@ -470,12 +470,12 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         }
     }
 
-    /// Slacks and multipliers of the bounds for an accepted guess.
+    /// Slacks and multipliers of the bounds for an accepted guess, for its answer.
     /// Every soft side's slack is zero (the guess holds only where no state bound is
     /// violated), so `σ ≥ 0` is active with ν = ρ₁ − λ (σ's stationarity; λ ≤ ρ₁ is
     /// checked, and 0 but on a held row).
     #[inline(always)]
-    fn settle_bounds(&mut self) {
+    pub(super) fn settle_bounds(&mut self) {
         self.it.reset_bounds(self.ineq.len());
         for (j, e) in self.ineq.iter().enumerate() {
             let sigma = if self.active.guess[j] {

@@ -397,6 +397,9 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         } else {
             None
         };
+        if attempt.is_some() {
+            self.settle_bounds();
+        }
         self.active.solved = attempt.is_some();
         self.times.path = Some(if attempt.is_some() {
             SolvePath::ActiveSet
