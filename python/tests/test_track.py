@@ -38,7 +38,7 @@ def test_track_gives_the_cli_summary_and_log(cli, root, tmp_path):
         if result.log[c].dtype.kind == "U":
             # The word columns: the same words, row by row.
             assert list(result.log[c]) == [row[c] for row in words], c
-        elif c not in ("solve_us", "step_us"):
+        elif c not in ("solve_us", "step_us", "prepare_us", "feedback_us"):
             # log.csv prints shortest round-trip decimals: the same doubles.
             assert np.array_equal(result.log[c], log[c]), c
     assert set(result.log["qp_status"]) == {"solved"}

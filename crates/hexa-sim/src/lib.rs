@@ -26,7 +26,7 @@ pub use problem::{EstimationSettings, EstimatorKind};
 pub use run::{
     estimate_header, log_header, Envelope, EstimateRow, EstimationRecord, EstimationSummary,
     EventRecord, ExitReason, FlightRecorder, LogRow, LoopEnd, Percentiles, PhasePercentiles,
-    Recorder, RunOutput, SensorSummary, Simulation, StepRecord, Summary,
+    Recorder, RunOutput, SensorSummary, Simulation, StepRecord, Summary, TIMED_COLUMNS,
 };
 pub use scenario::{DisturbanceSettings, Event, EventKind, Scenario};
 pub use sensors::{Sensors, SimulatedSensors, TrueState};

@@ -50,7 +50,8 @@ fn figure8_mpc_meets_its_target_and_beats_the_lqr() {
 }
 
 fn without_timing(rows: &[hexa_sim::LogRow]) -> Vec<Vec<f64>> {
-    let n = hexa_sim::log_header(hexa_model::NU).len() - 2; // solve_us and step_us are measured times
+    // The measured times end the row.
+    let n = hexa_sim::log_header(hexa_model::NU).len() - hexa_sim::TIMED_COLUMNS.len();
     rows.iter().map(|r| r.values()[..n].to_vec()).collect()
 }
 

@@ -63,8 +63,12 @@ pub struct LogRow<const ROTORS: usize = NU> {
     pub thrusts: Thrusts<ROTORS>,
     /// Time in the QP solver call, µs.
     pub solve_us: f64,
-    /// Time of the whole controller step, µs.
+    /// Time of the whole controller step, µs: `prepare_us + feedback_us`.
     pub step_us: f64,
+    /// Its part before the measurement, µs.
+    pub prepare_us: f64,
+    /// Its part from the measurement (the estimate) to the command, µs.
+    pub feedback_us: f64,
     /// The estimate, when an estimator flew.
     pub estimate: Option<EstimateRow>,
     /// The QP's outcome, if the controller solved one.
@@ -103,15 +107,20 @@ pub struct EstimateRow {
     pub disturbance_truth: [f64; 6],
 }
 
+/// The columns [`log_header`] ends with: measured times, µs, which differ between two runs
+/// that otherwise fly the same bits.
+pub const TIMED_COLUMNS: [&str; 4] = ["solve_us", "step_us", "prepare_us", "feedback_us"];
+
 /// The log's column names for a vehicle of `rotors` rotors, in order: t, the states, the
-/// reference, the thrusts (`T1` … `T<rotors>`), `solve_us`, `step_us`.
+/// reference, the thrusts (`T1` … `T<rotors>`), `solve_us`, `step_us` and its two parts
+/// `prepare_us`, `feedback_us` (the timed columns, last).
 #[must_use]
 pub fn log_header(rotors: usize) -> Vec<&'static str> {
     let mut h = vec!["t"];
     h.extend(hexa_model::STATE_NAMES);
     h.extend(["x_ref", "y_ref", "z_ref", "psi_ref"]);
     h.extend(&hexa_model::ROTOR_THRUST_NAMES[..rotors]);
-    h.extend(["solve_us", "step_us"]);
+    h.extend(TIMED_COLUMNS);
     h
 }
 
@@ -221,8 +230,12 @@ impl<const ROTORS: usize> LogRow<ROTORS> {
         v.extend(self.x.iter());
         v.extend(self.reference);
         v.extend(self.thrusts.iter());
-        v.push(self.solve_us);
-        v.push(self.step_us);
+        v.extend([
+            self.solve_us,
+            self.step_us,
+            self.prepare_us,
+            self.feedback_us,
+        ]);
         if let Some(e) = &self.estimate {
             v.extend(e.x.iter());
             v.extend(e.disturbance);

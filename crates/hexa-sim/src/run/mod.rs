@@ -39,7 +39,7 @@ mod summary;
 pub use exit::{Envelope, ExitReason, DIVERGED_PITCH};
 pub use log::{
     estimate_header, log_header, EstimateRow, EstimationRecord, LogRow, Recorder, StepRecord,
-    FLAG_HEADER,
+    FLAG_HEADER, TIMED_COLUMNS,
 };
 pub use recorder::{FlightRecorder, LoopEnd, RunOutput, SLACK_ACTIVE};
 pub use summary::{

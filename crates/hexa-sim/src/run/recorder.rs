@@ -267,6 +267,8 @@ impl<const ROTORS: usize> Recorder<ROTORS> for FlightRecorder<ROTORS> {
             thrusts: s.output.thrusts,
             solve_us: st.solve_us,
             step_us: s.step_us,
+            prepare_us: s.prepare_us,
+            feedback_us: s.feedback_us,
             estimate,
             qp_status: st.qp_status,
             fallback: st.fallback,
