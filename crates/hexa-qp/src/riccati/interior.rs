@@ -108,17 +108,20 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
     /// The interior point of a preparation whose guesses failed, on the provisional
     /// stage 0, then its answer polished: the active set it identifies settled exactly
     /// ([`Self::polish`]), whose factorisation `feedback` corrects for the measured
-    /// stage 0 as it does a held guess's. `None` (the feedback then solves afresh) if the
-    /// interior point ended on a numerical error or its active set did not hold.
-    pub(super) fn interior_before_measurement(&mut self, tol: f64, scale: f64) -> Option<Ending> {
+    /// stage 0 as it does a held guess's. Returns how the interior point ended and the
+    /// polish's guesses; `None` (the feedback then solves afresh) if the interior point
+    /// ended on a numerical error or its active set did not hold.
+    pub(super) fn interior_before_measurement(
+        &mut self,
+        tol: f64,
+        scale: f64,
+    ) -> Option<(Ending, u32)> {
         self.active.fixed.copy_from_slice(&self.active.fixed_qp);
         let ending = self.interior_point(tol, scale, self.settings.max_iter);
         if ending.status == QpStatus::NumericalError {
             return None;
         }
-        let guesses = self.polish(tol, scale)?;
-        self.active.prepared = Some(guesses);
-        Some(ending)
+        Some((ending, self.polish(tol, scale)?))
     }
 
     /// At most `limit` iterations from the current point.

@@ -527,7 +527,9 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
         // unpolished, and it runs after the measurement.
         if self.active.prepared.is_none() && self.step_budget.is_none() && self.active.attempts > 0
         {
-            self.ip.prepared = self.interior_before_measurement(tol, scale);
+            if let Some((ending, guesses)) = self.interior_before_measurement(tol, scale) {
+                (self.ip.prepared, self.active.prepared) = (Some(ending), Some(guesses));
+            }
         }
         self.times.backward_us += us_since(start);
         Ok(())
@@ -566,17 +568,15 @@ impl<const NX: usize, const NU: usize, const NR: usize> RiccatiBackend<NX, NU, N
                 self.times.path = Some(path);
                 Ending::of(QpStatus::Solved, iterations)
             }
-            // The polished answer's active set lost to the measurement: the interior point
-            // again, without the guesses the preparation lost.
-            (None, Some(_)) => self.run(false),
             // After the measurement the guesses go again where the preparation's held for
             // the provisional stage 0 (its correction is what failed) or none was made.
             // Guesses the preparation lost start again from the same warm start and lose
             // again (docs/performance.md, "Guesses lost before the measurement"), so the
-            // interior point runs at once; under a step budget no guess is made twice (the
-            // interior point gets its recursions).
-            (None, None) => {
-                let again = prepared.is_some() && self.step_budget.is_none();
+            // interior point runs at once, as it does where they were lost and the polished
+            // answer then lost to the measurement; under a step budget no guess is made
+            // twice (the interior point gets its recursions).
+            (None, interior) => {
+                let again = prepared.is_some() && interior.is_none() && self.step_budget.is_none();
                 self.run(again || self.active.spent == 0)
             }
         };
